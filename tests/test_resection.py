@@ -1,0 +1,84 @@
+import cv2
+import numpy as np
+import pytest
+
+from validate.estimator.resection import (STATUS_CONVERGED, STATUS_DEGENERATE, STATUS_TOO_FEW_POINTS,
+                                          cramer_rao_std, resect, resect_single_camera)
+from validate.geometry import invert_transform, make_transform, perturb_pose, pose_difference
+
+PRIOR_ERROR = np.r_[np.radians([1.5, -1.0, 2.0]), [60.0, -40.0, 30.0]]
+
+
+def test_noise_free_recovers_truth_from_prior_and_from_pnp(scene, frame):
+    cam, X, uv, T = frame
+    for prior in (perturb_pose(T, PRIOR_ERROR), None):
+        res = resect(scene.rig, cam, uv, X, prior)
+        assert res.status == STATUS_CONVERGED
+        err = pose_difference(res.T_world_rig, T)
+        assert np.abs(err).max() < 1e-6, err      # deg and mm
+        assert res.sigma0 < 1e-6
+
+
+def test_monte_carlo_precision_reaches_cramer_rao_and_covariance_is_consistent(scene, frame):
+    cam, X, uv, T = frame
+    sigma = 0.1
+    crb = cramer_rao_std(scene.rig, cam, X, T, sigma)
+    rng = np.random.default_rng(7)
+    n = 600
+    errs, nees = np.empty((n, 6)), np.empty(n)
+    for i in range(n):
+        prior = perturb_pose(T, PRIOR_ERROR * rng.uniform(-1, 1, 6))
+        res = resect(scene.rig, cam, uv + rng.normal(0, sigma, uv.shape), X, prior, sigma_px=sigma)
+        assert res.status == STATUS_CONVERGED
+        errs[i] = pose_difference(res.T_world_rig, T)
+        nees[i] = errs[i] @ np.linalg.solve(res.covariance, errs[i])
+    ratio = errs.std(axis=0, ddof=1) / crb
+    assert np.all(np.abs(ratio - 1.0) < 0.10), ratio
+    assert abs(nees.mean() / 6.0 - 1.0) < 0.10, nees.mean()
+
+
+def test_sigma0_estimates_the_image_noise(scene, frame, rng):
+    cam, X, uv, T = frame
+    s0 = [resect(scene.rig, cam, uv + rng.normal(0, 0.3, uv.shape), X, T, sigma_px=0.3).sigma0
+          for _ in range(50)]
+    assert abs(np.mean(s0) - 1.0) < 0.05
+
+
+def test_single_camera_mode_agrees_with_opencv_iterative(scene, frame, rng):
+    cam, X, uv, T = frame
+    noisy = uv + rng.normal(0, 0.2, uv.shape)
+    for k, camera in enumerate(scene.rig.cameras):
+        sel = cam == k
+        res = resect_single_camera(scene.rig, k, cam, noisy, X, perturb_pose(T, PRIOR_ERROR * 0.2))
+        assert res.ok and res.n_per_camera[k] == sel.sum() and res.n_per_camera.sum() == sel.sum()
+        T_cam_world = scene.rig.T_cam_rig[k] @ invert_transform(T)
+        rvec0 = cv2.Rodrigues(T_cam_world[:3, :3])[0]
+        crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-15)
+        ok, rvec, tvec = cv2.solvePnP(X[sel], noisy[sel], camera.K, camera.dist8, rvec0.copy(),
+                                      T_cam_world[:3, 3].copy(), useExtrinsicGuess=True,
+                                      flags=cv2.SOLVEPNP_ITERATIVE)
+        rvec, tvec = cv2.solvePnPRefineLM(X[sel], noisy[sel], camera.K, camera.dist8, rvec, tvec, crit)
+        T_cv = invert_transform(scene.rig.T_rig_cam[k] @ make_transform(cv2.Rodrigues(rvec)[0], tvec.ravel()))
+        assert np.abs(pose_difference(res.T_world_rig, T_cv)).max() < 1e-6
+
+
+def test_too_few_points_and_degenerate_geometry_are_reported(scene, frame):
+    cam, X, uv, T = frame
+    res = resect(scene.rig, cam[:3], uv[:3], X[:3], T)
+    assert res.status == STATUS_TOO_FEW_POINTS and not res.ok and np.isnan(res.T_world_rig).all()
+    # every observation of one single LED: the pose is not determined
+    k = cam == 0
+    one = np.repeat(X[k][:1], 8, axis=0)
+    uv1 = np.repeat(uv[k][:1], 8, axis=0)
+    res = resect(scene.rig, np.zeros(8, int), uv1, one, T)
+    assert res.status == STATUS_DEGENERATE and not res.ok and np.isnan(res.T_world_rig).all()
+
+
+def test_robust_loss_survives_gross_outliers(scene, frame, rng):
+    cam, X, uv, T = frame
+    bad = uv.copy()
+    bad[::10] += 40.0
+    plain = resect(scene.rig, cam, bad, X, T)
+    robust = resect(scene.rig, cam, bad, X, T, loss="huber", sigma_px=0.1)
+    assert np.abs(pose_difference(robust.T_world_rig, T)).max() < 0.1 * np.abs(
+        pose_difference(plain.T_world_rig, T)).max()

@@ -1,0 +1,1 @@
+"""The estimator: LED spot extraction and multi-camera space resection."""

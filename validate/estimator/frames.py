@@ -1,0 +1,63 @@
+"""Resection of every frame of a labelled detection table."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from ..geometry.rig import ControlField, Rig
+from ..geometry.transforms import matrix_to_quaternion
+from .resection import POSE_PARAMETERS, resect
+
+
+def resect_frames(rig: Rig, field: ControlField, detections: pd.DataFrame, *, sigma_px=None,
+                  camera: str | None = None, prior: np.ndarray | None = None, progress=None,
+                  **resect_kwargs) -> pd.DataFrame:
+    """Solve ``T_world_rig`` for each frame of labelled detections.
+
+    Parameters
+    ----------
+    rig, field : the session's (nominal) geometry.
+    detections : DataFrame with ``frame, time_s, camera, u_px, v_px, led_id``; rows
+        without an LED id are ignored.
+    sigma_px : image sigma for the weights (see :func:`validate.estimator.resection.resect`).
+    camera : name of one camera for the single-camera mode, or None for the whole rig.
+    prior : (4, 4) starting pose of the first frame; each next frame starts from the
+        previous solution (a still rig), falling back to PnP after a failure.
+    progress : optional callable ``progress(n)`` called after each frame.
+
+    Returns
+    -------
+    DataFrame, one row per frame: ``frame, time_s, x_mm .. z_mm, qx .. qw`` (as the pose
+    files), ``status, iterations, sigma0, n_points`` and the standard deviations
+    ``std_rx_deg .. std_z_mm`` from the pose covariance.
+    """
+    det = detections.dropna(subset=["led_id"])
+    if camera is not None:
+        det = det[det["camera"] == camera]
+    cam_idx_all = det["camera"].map({n: i for i, n in enumerate(rig.names)}).to_numpy()
+    led_idx_all = field.indices(det["led_id"].to_numpy())
+    uv_all = det[["u_px", "v_px"]].to_numpy(dtype=float)
+    frames = det["frame"].to_numpy()
+    times = det["time_s"].to_numpy()
+    bounds = np.flatnonzero(np.r_[True, frames[1:] != frames[:-1], True])
+    out = []
+    T_prev = prior
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        ci, li = cam_idx_all[a:b], led_idx_all[a:b]
+        res = resect(rig, ci, uv_all[a:b], field.xyz[li], T_prev, sigma_px=sigma_px,
+                     point_sigma_mm=None, **resect_kwargs)
+        if res.ok:
+            T_prev = res.T_world_rig
+        else:
+            T_prev = None
+        T = res.T_world_rig
+        q = matrix_to_quaternion(T[:3, :3]) if res.ok else np.full(4, np.nan)
+        row = {"frame": int(frames[a]), "time_s": float(times[a]), "x_mm": T[0, 3], "y_mm": T[1, 3],
+               "z_mm": T[2, 3], "qx": q[0], "qy": q[1], "qz": q[2], "qw": q[3], "status": res.status,
+               "iterations": res.iterations, "sigma0": res.sigma0, "n_points": int(b - a)}
+        row.update({f"std_{p}": s for p, s in zip(POSE_PARAMETERS, res.std)})
+        out.append(row)
+        if progress is not None:
+            progress(1)
+    return pd.DataFrame(out)

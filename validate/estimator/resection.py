@@ -1,0 +1,330 @@
+"""Multi-camera space resection (paper section 3.3).
+
+Unknowns: the rig pose ``T_world_rig`` (6 parameters). Observations: image
+coordinates of LEDs with known world coordinates, seen by any camera of the rig.
+The collinearity equations run through each camera's fixed extrinsics; the
+weighted least-squares problem is solved by Levenberg-Marquardt with the analytic
+Jacobian. The rotation is parameterized minimally by a left (world-frame)
+rotation vector update, ``R <- exp([d_theta]x) R``, so no orthogonality
+constraint is needed.
+
+Pose covariance convention (used everywhere in the suite): the 6-vector
+``(d_theta_x, d_theta_y, d_theta_z, d_x, d_y, d_z)`` with ``R_true = exp(d_theta) R_est``
+about world axes, in degrees, and ``t_true = t_est + d_t`` in mm, world frame,
+where ``t`` is the rig origin in the world.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from ..geometry.camera import project_camera_points
+from ..geometry.rig import Rig
+from ..geometry.transforms import invert_transform, make_transform, rotvec_to_matrix
+
+#: Unit conversion from the internal (rad, mm) parameter order to the reported (deg, mm).
+TO_REPORTED = np.array([180.0 / np.pi] * 3 + [1.0] * 3)
+POSE_PARAMETERS = ("rx_deg", "ry_deg", "rz_deg", "x_mm", "y_mm", "z_mm")
+
+STATUS_CONVERGED = "converged"
+STATUS_MAX_ITERATIONS = "max_iterations"
+STATUS_TOO_FEW_POINTS = "too_few_points"
+STATUS_DEGENERATE = "degenerate"
+STATUS_NO_INITIAL_POSE = "no_initial_pose"
+
+
+@dataclass
+class ResectionResult:
+    """Outcome of one space resection.
+
+    Attributes
+    ----------
+    T_world_rig : (4, 4) array, mm. NaN when ``ok`` is False.
+    covariance : (6, 6) array
+        Pose covariance in the order of :data:`POSE_PARAMETERS` (deg, mm). It is the
+        a-priori covariance when image sigmas were given, else scaled by ``sigma0**2``.
+    sigma0 : float
+        A-posteriori standard deviation of unit weight, sqrt(r'Wr / (2m - 6)).
+        Near 1 when the stated image sigmas are right.
+    residuals_px : (m, 2) array, observed minus projected, px.
+    weights : (m,) array, final weight of each observation (1/px^2, robust weights included).
+    rms_per_camera_px : (C,) array, RMS of the residual vector length per camera (NaN if unseen).
+    n_per_camera : (C,) int array, observations used per camera.
+    iterations : int
+    status : str, one of the ``STATUS_*`` constants.
+    """
+
+    T_world_rig: np.ndarray
+    covariance: np.ndarray
+    sigma0: float
+    residuals_px: np.ndarray
+    weights: np.ndarray
+    rms_per_camera_px: np.ndarray
+    n_per_camera: np.ndarray
+    iterations: int
+    status: str
+    message: str = ""
+    information: np.ndarray = field(default=None, repr=False)
+
+    @property
+    def ok(self) -> bool:
+        return self.status == STATUS_CONVERGED
+
+    @property
+    def std(self) -> np.ndarray:
+        """(6,) standard deviations (deg, deg, deg, mm, mm, mm)."""
+        return np.sqrt(np.diag(self.covariance))
+
+
+class _Problem:
+    """Observations gathered per point once, so that each LM iteration is a few array ops."""
+
+    def __init__(self, rig: Rig, camera_index, uv, points_world):
+        self.idx = np.asarray(camera_index, dtype=int)
+        self.uv = np.asarray(uv, dtype=float).reshape(-1, 2)
+        self.X = np.asarray(points_world, dtype=float).reshape(-1, 3)
+        f, c, d = rig.per_camera_arrays()
+        self.f, self.c, self.d = f[self.idx], c[self.idx], d[self.idx]
+        T_cam_rig = rig.T_cam_rig
+        self.R_cr = T_cam_rig[:, :3, :3]
+        self.t_cr = T_cam_rig[:, :3, 3]
+
+    def evaluate(self, R_wr, t_wr, jacobian=True):
+        """Residuals (m, 2) = observed - projected and the (m, 2, 6) Jacobian of the projection."""
+        R_cw = self.R_cr @ R_wr.T                       # (C, 3, 3), world -> camera rotation
+        t_cw = self.t_cr - R_cw @ t_wr                   # (C, 3)
+        Rg = R_cw[self.idx]
+        X_cam = np.einsum("nij,nj->ni", Rg, self.X) + t_cw[self.idx]
+        if not jacobian:
+            uv = project_camera_points(X_cam, self.f, self.c, self.d)
+            return self.uv - uv, None
+        uv, Jp = project_camera_points(X_cam, self.f, self.c, self.d, jacobian=True)
+        A = Jp @ Rg                                      # d uv / d X_world, (m, 2, 3)
+        v = self.X - t_wr
+        J = np.empty((self.X.shape[0], 2, 6))
+        J[:, :, :3] = np.cross(A, v[:, None, :])         # d uv / d theta (left, world axes)
+        J[:, :, 3:] = -A                                 # d uv / d t_world_rig
+        return self.uv - uv, J
+
+
+def _robust_weights(r2_norm: np.ndarray, loss: str, scale: float) -> np.ndarray:
+    """IRLS weights for squared normalized residual lengths."""
+    if loss == "linear":
+        return np.ones_like(r2_norm)
+    s = np.sqrt(r2_norm) / scale
+    if loss == "huber":
+        return np.where(s <= 1.0, 1.0, 1.0 / np.maximum(s, 1e-300))
+    if loss == "cauchy":
+        return 1.0 / (1.0 + s * s)
+    raise ValueError(f"unknown loss {loss!r}; expected 'linear', 'huber' or 'cauchy'")
+
+
+def observation_sigma(sigma_px, point_sigma_mm, problem: _Problem, R_wr, t_wr) -> np.ndarray:
+    """Per-observation image sigma (m,), px: the stated image noise, plus control-point
+    uncertainty projected into the image when ``point_sigma_mm`` is given."""
+    m = problem.X.shape[0]
+    s = np.broadcast_to(np.asarray(1.0 if sigma_px is None else sigma_px, dtype=float), (m,)).copy()
+    if point_sigma_mm is not None:
+        _, J = problem.evaluate(R_wr, t_wr)
+        A = -J[:, :, 3:]                                  # d uv / d X_world
+        ps = np.broadcast_to(np.asarray(point_sigma_mm, dtype=float).reshape(m, -1), (m, 3))
+        var = np.einsum("nij,nj->ni", A**2, ps**2).mean(axis=1)
+        s = np.sqrt(s**2 + var)
+    return s
+
+
+def pose_information(rig: Rig, camera_index, points_world, T_world_rig, sigma_px) -> np.ndarray:
+    """Fisher information (6, 6) of the pose, internal units (rad, mm).
+
+    For Gaussian image noise of ``sigma_px`` (scalar or (m,)) the inverse is the
+    Cramér-Rao bound of any unbiased pose estimator from these observations.
+    """
+    problem = _Problem(rig, camera_index, np.zeros((len(camera_index), 2)), points_world)
+    _, J = problem.evaluate(T_world_rig[:3, :3], T_world_rig[:3, 3])
+    w = 1.0 / np.broadcast_to(np.asarray(sigma_px, dtype=float), (J.shape[0],)) ** 2
+    Jf = J.reshape(-1, 6)
+    return Jf.T @ (np.repeat(w, 2)[:, None] * Jf)
+
+
+def cramer_rao_std(rig: Rig, camera_index, points_world, T_world_rig, sigma_px) -> np.ndarray:
+    """(6,) Cramér-Rao standard deviations in the reported units (deg, mm)."""
+    cov = np.linalg.inv(pose_information(rig, camera_index, points_world, T_world_rig, sigma_px))
+    return np.sqrt(np.diag(cov)) * TO_REPORTED
+
+
+def initial_pose_pnp(rig: Rig, camera_index, uv, points_world, method: int = cv2.SOLVEPNP_SQPNP):
+    """Initial ``T_world_rig`` from single-camera PnP (OpenCV), best camera wins.
+
+    Each camera with at least 4 points is solved alone; the candidate pose with the
+    smallest median reprojection error over *all* observations is returned, or
+    None when no camera has enough points.
+    """
+    idx = np.asarray(camera_index, dtype=int)
+    uv = np.asarray(uv, dtype=float).reshape(-1, 2)
+    X = np.asarray(points_world, dtype=float).reshape(-1, 3)
+    problem = _Problem(rig, idx, uv, X)
+    best, best_err = None, np.inf
+    for k, cam in enumerate(rig.cameras):
+        sel = idx == k
+        if sel.sum() < 4:
+            continue
+        ok, rvec, tvec = cv2.solvePnP(X[sel], uv[sel], cam.K, cam.dist8, flags=method)
+        if not ok:
+            continue
+        T_cam_world = make_transform(cv2.Rodrigues(rvec)[0], tvec.ravel())
+        T_world_rig = invert_transform(rig.T_rig_cam[k] @ T_cam_world)
+        r, _ = problem.evaluate(T_world_rig[:3, :3], T_world_rig[:3, 3], jacobian=False)
+        err = np.nanmedian(np.linalg.norm(r, axis=1)) if np.isfinite(r).any() else np.inf
+        if np.isnan(r).any():
+            err = max(err, 1e6)
+        if err < best_err:
+            best, best_err = T_world_rig, err
+    return best
+
+
+def _failed(status, message, rig, m) -> ResectionResult:
+    nan6 = np.full((6, 6), np.nan)
+    return ResectionResult(np.full((4, 4), np.nan), nan6, np.nan, np.full((m, 2), np.nan),
+                           np.zeros(m), np.full(rig.n_cameras, np.nan), np.zeros(rig.n_cameras, int),
+                           0, status, message)
+
+
+def resect(rig: Rig, camera_index, uv, points_world, T_world_rig_prior=None, *,
+           sigma_px=None, point_sigma_mm=None, loss: str = "linear", loss_scale: float = 3.0,
+           min_points: int = 4, max_iterations: int = 50, xtol_mm: float = 1e-10,
+           max_condition: float = 1e12) -> ResectionResult:
+    """Solve the rig pose from matched image points of all cameras jointly.
+
+    Parameters
+    ----------
+    rig : Rig
+    camera_index : (m,) int array, camera of each observation (index into ``rig.cameras``).
+    uv : (m, 2) array, observed image points, px (distorted, as measured).
+    points_world : (m, 3) array, matched control points, world frame, mm.
+    T_world_rig_prior : (4, 4) array, optional
+        Starting pose. Without it, the start comes from :func:`initial_pose_pnp`.
+    sigma_px : float or (m,) array, optional
+        Image standard deviation. Given: weights 1/sigma^2 and an a-priori
+        covariance. Omitted: unit weights, covariance scaled by ``sigma0**2``.
+    point_sigma_mm : (m,) or (m, 3) array, optional
+        Control-point standard uncertainty, propagated into the weights.
+    loss : {'linear', 'huber', 'cauchy'}
+        Robust loss on the normalized residual length (IRLS), threshold ``loss_scale``.
+    min_points : int
+        Fewer observations give status ``too_few_points``.
+    max_iterations, xtol_mm : stopping rules: a step moves no point at 1 m by more
+        than ``xtol_mm`` (rotation) and no position by more than ``xtol_mm``.
+    max_condition : float
+        Normal matrices worse conditioned than this (after scaling) give ``degenerate``.
+
+    Returns
+    -------
+    ResectionResult
+    """
+    idx = np.asarray(camera_index, dtype=int).ravel()
+    m = idx.size
+    if m < min_points:
+        return _failed(STATUS_TOO_FEW_POINTS, f"{m} observations, at least {min_points} needed", rig, m)
+    problem = _Problem(rig, idx, uv, points_world)
+    if T_world_rig_prior is None:
+        T_world_rig_prior = initial_pose_pnp(rig, idx, problem.uv, problem.X)
+        if T_world_rig_prior is None:
+            return _failed(STATUS_NO_INITIAL_POSE, "no camera sees 4 or more points for PnP", rig, m)
+    R = np.array(T_world_rig_prior[:3, :3], dtype=float)
+    t = np.array(T_world_rig_prior[:3, 3], dtype=float)
+
+    sigma = observation_sigma(sigma_px, point_sigma_mm, problem, R, t)
+    w0 = 1.0 / sigma**2
+
+    r, J = problem.evaluate(R, t)
+    if not np.all(np.isfinite(r)):
+        return _failed(STATUS_DEGENERATE, "a control point lies behind its camera at the initial pose",
+                       rig, m)
+
+    def normal_equations(r, J):
+        rn2 = np.einsum("ni,ni->n", r, r) * w0
+        w = w0 * _robust_weights(rn2, loss, loss_scale)
+        cost = float(np.sum(w * np.einsum("ni,ni->n", r, r)))
+        JW = J * w[:, None, None]
+        N = np.einsum("nia,nib->ab", JW, J)
+        g = np.einsum("nia,ni->a", JW, r)
+        return cost, N, g, w
+
+    cost, N, g, w = normal_equations(r, J)
+
+    def moved(step):
+        return np.linalg.norm(step[:3]) * 1000.0 + np.linalg.norm(step[3:])
+
+    lam = 0.0                     # Gauss-Newton while it works, damped when a step fails
+    status = STATUS_MAX_ITERATIONS
+    it = 0
+    for it in range(1, max_iterations + 1):
+        try:
+            step_gn = np.linalg.solve(N, g)               # r = obs - proj, so J step = r
+        except np.linalg.LinAlgError:
+            break
+        if moved(step_gn) < xtol_mm:
+            status = STATUS_CONVERGED
+            break
+        step = step_gn if lam == 0.0 else np.linalg.solve(N + lam * np.diag(np.diag(N)), g)
+        R_new = rotvec_to_matrix(step[:3]) @ R
+        t_new = t + step[3:]
+        r_new, J_new = problem.evaluate(R_new, t_new)
+        cost_new = np.inf
+        if np.all(np.isfinite(r_new)):
+            cost_new, N_new, g_new, w_new = normal_equations(r_new, J_new)
+        if cost_new <= cost * (1.0 + 1e-12):
+            R, t, r, J = R_new, t_new, r_new, J_new
+            cost, N, g, w = cost_new, N_new, g_new, w_new
+            lam = 0.0 if lam < 1e-9 else lam / 10.0
+        else:
+            lam = max(1e-4, lam * 10.0)
+            if lam > 1e10:
+                break
+
+    scale = np.sqrt(np.diag(N))
+    Ns = N / np.outer(scale, scale)
+    cond = np.linalg.cond(Ns) if np.all(scale > 0) else np.inf
+    if not np.isfinite(cond) or cond > max_condition:
+        res = _failed(STATUS_DEGENERATE, f"normal matrix condition number {cond:.3g} (geometry too weak)",
+                      rig, m)
+        res.iterations = it
+        return res
+
+    dof = 2 * m - 6
+    sigma0 = float(np.sqrt(cost / dof)) if dof > 0 else np.nan
+    Q = np.linalg.inv(N)
+    cov_internal = Q if sigma_px is not None else Q * (sigma0**2 if dof > 0 else np.nan)
+    cov = cov_internal * np.outer(TO_REPORTED, TO_REPORTED)
+
+    rlen2 = np.einsum("ni,ni->n", r, r)
+    n_per = np.bincount(idx, minlength=rig.n_cameras)
+    sums = np.bincount(idx, weights=rlen2, minlength=rig.n_cameras)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rms = np.sqrt(sums / n_per)
+    message = "" if status == STATUS_CONVERGED else f"stopped after {it} iterations without converging"
+    return ResectionResult(make_transform(R, t), cov, sigma0, r, w, rms, n_per, it, status, message,
+                           information=N)
+
+
+def resect_single_camera(rig: Rig, camera: int, camera_index, uv, points_world,
+                         T_world_rig_prior=None, **kwargs) -> ResectionResult:
+    """Resection from one camera of the rig alone (the paper's single-camera mode).
+
+    The returned pose is still ``T_world_rig``, through that camera's extrinsics, so
+    that rig and single-camera results compare directly.
+    """
+    idx = np.asarray(camera_index, dtype=int).ravel()
+    sel = idx == camera
+    sigma = kwargs.pop("sigma_px", None)
+    if sigma is not None and np.ndim(sigma) > 0:
+        sigma = np.asarray(sigma)[sel]
+    psig = kwargs.pop("point_sigma_mm", None)
+    if psig is not None:
+        psig = np.asarray(psig)[sel]
+    res = resect(rig, idx[sel], np.asarray(uv)[sel], np.asarray(points_world)[sel],
+                 T_world_rig_prior, sigma_px=sigma, point_sigma_mm=psig, **kwargs)
+    return res

@@ -1,0 +1,206 @@
+"""Pinhole camera with OpenCV's lens distortion.
+
+Distortion coefficients are in OpenCV's order and convention
+``(k1, k2, p1, p2[, k3[, k4, k5, k6]])``: the 4-, 5- and 8-coefficient forms of
+``cv2.projectPoints``. Pixel coordinates follow OpenCV: the centre of the
+top-left pixel is (0, 0), u to the right, v down.
+
+The projection is written once, in :func:`distort_normalized`, over arrays of
+per-point parameters, so that one call projects points of several cameras at
+once (the space resection needs that); :class:`Camera` is the thin per-camera face.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+SUPPORTED_DISTORTION_LENGTHS = (0, 4, 5, 8)
+
+
+def pad_distortion(coeffs) -> np.ndarray:
+    """Return the 8 OpenCV rational-model coefficients from a 0/4/5/8 vector.
+
+    Raises
+    ------
+    ValueError
+        For any other length (OpenCV's 12- and 14-coefficient thin-prism and
+        tilted models are not supported) or for non-finite values.
+    """
+    c = np.asarray(coeffs, dtype=float).ravel()
+    if c.size not in SUPPORTED_DISTORTION_LENGTHS:
+        raise ValueError(
+            f"distortion has {c.size} coefficients; expected 4, 5 or 8 in OpenCV order "
+            "(k1, k2, p1, p2[, k3[, k4, k5, k6]])")
+    if not np.all(np.isfinite(c)):
+        raise ValueError("distortion coefficients must be finite numbers")
+    out = np.zeros(8)
+    out[: c.size] = c
+    return out
+
+
+def distort_normalized(xy: np.ndarray, dist8: np.ndarray, jacobian: bool = False):
+    """Apply OpenCV's distortion to normalized image coordinates.
+
+    Parameters
+    ----------
+    xy : (N, 2) array
+        Ideal normalized coordinates ``(X/Z, Y/Z)``.
+    dist8 : (8,) or (N, 8) array
+        ``(k1, k2, p1, p2, k3, k4, k5, k6)``, one row per point or shared.
+    jacobian : bool
+        Also return d(xd, yd)/d(x, y) as (N, 2, 2).
+
+    Returns
+    -------
+    xd : (N, 2) array
+    J : (N, 2, 2) array, only when ``jacobian``.
+    """
+    d = np.broadcast_to(np.asarray(dist8, dtype=float), (xy.shape[0], 8))
+    k1, k2, p1, p2, k3, k4, k5, k6 = d.T
+    x, y = xy[:, 0], xy[:, 1]
+    r2 = x * x + y * y
+    a = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    b = 1.0 + r2 * (k4 + r2 * (k5 + r2 * k6))
+    rad = a / b
+    xy2 = 2.0 * x * y
+    xd = x * rad + p1 * xy2 + p2 * (r2 + 2.0 * x * x)
+    yd = y * rad + p1 * (r2 + 2.0 * y * y) + p2 * xy2
+    out = np.stack([xd, yd], axis=1)
+    if not jacobian:
+        return out
+    da = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)
+    db = k4 + r2 * (2.0 * k5 + 3.0 * k6 * r2)
+    drad = (da * b - a * db) / (b * b)  # d rad / d r2
+    J = np.empty((xy.shape[0], 2, 2))
+    J[:, 0, 0] = rad + 2.0 * x * x * drad + 2.0 * p1 * y + 6.0 * p2 * x
+    J[:, 0, 1] = 2.0 * x * y * drad + 2.0 * p1 * x + 2.0 * p2 * y
+    J[:, 1, 0] = 2.0 * x * y * drad + 2.0 * p1 * x + 2.0 * p2 * y
+    J[:, 1, 1] = rad + 2.0 * y * y * drad + 6.0 * p1 * y + 2.0 * p2 * x
+    return out, J
+
+
+def project_camera_points(X_cam: np.ndarray, f: np.ndarray, c: np.ndarray, dist8: np.ndarray,
+                          jacobian: bool = False):
+    """Project points given in camera frames to pixels, with per-point parameters.
+
+    Parameters
+    ----------
+    X_cam : (N, 3) array, mm, camera frame (z forward).
+    f, c : (2,) or (N, 2) arrays, focal lengths and principal point, px.
+    dist8 : (8,) or (N, 8) array, see :func:`distort_normalized`.
+    jacobian : bool
+        Also return d(u, v)/d(X_cam) as (N, 2, 3).
+
+    Returns
+    -------
+    uv : (N, 2) array, px. Points with z <= 0 give NaN.
+    J : (N, 2, 3) array, only when ``jacobian``.
+    """
+    X_cam = np.asarray(X_cam, dtype=float)
+    z = X_cam[:, 2]
+    in_front = z > 0
+    inv_z = np.where(in_front, 1.0 / np.where(in_front, z, 1.0), np.nan)
+    xy = X_cam[:, :2] * inv_z[:, None]
+    f = np.asarray(f, dtype=float)
+    c = np.asarray(c, dtype=float)
+    if not jacobian:
+        return distort_normalized(xy, dist8) * f + c
+    xd, Jd = distort_normalized(xy, dist8, jacobian=True)
+    uv = xd * f + c
+    # d(x, y)/dX = [[1/z, 0, -x/z], [0, 1/z, -y/z]]
+    Jn = np.zeros((X_cam.shape[0], 2, 3))
+    Jn[:, 0, 0] = inv_z
+    Jn[:, 1, 1] = inv_z
+    Jn[:, 0, 2] = -xy[:, 0] * inv_z
+    Jn[:, 1, 2] = -xy[:, 1] * inv_z
+    J = np.einsum("ni,nij,njk->nik", np.broadcast_to(f, (X_cam.shape[0], 2)), Jd, Jn)
+    return uv, J
+
+
+@dataclass(frozen=True)
+class Camera:
+    """Intrinsics of one camera.
+
+    Attributes
+    ----------
+    name : str
+    width, height : int, image size in px.
+    fx, fy, cx, cy : float, px.
+    distortion : (n,) array, OpenCV order, n in (0, 4, 5, 8); kept as given so
+        that files round-trip with the same number of coefficients.
+    """
+
+    name: str
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    distortion: np.ndarray = field(default_factory=lambda: np.zeros(5))
+
+    def __post_init__(self):
+        object.__setattr__(self, "distortion", np.asarray(self.distortion, dtype=float).ravel())
+        pad_distortion(self.distortion)
+        for attr in ("fx", "fy"):
+            if not (np.isfinite(getattr(self, attr)) and getattr(self, attr) > 0):
+                raise ValueError(f"camera {self.name!r}: {attr} must be a positive number of px")
+        if self.width <= 0 or self.height <= 0:
+            raise ValueError(f"camera {self.name!r}: image size must be positive")
+
+    @property
+    def K(self) -> np.ndarray:
+        """(3, 3) camera matrix as OpenCV uses it."""
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    @property
+    def dist8(self) -> np.ndarray:
+        return pad_distortion(self.distortion)
+
+    @property
+    def focal(self) -> np.ndarray:
+        return np.array([self.fx, self.fy])
+
+    @property
+    def principal_point(self) -> np.ndarray:
+        return np.array([self.cx, self.cy])
+
+    def project(self, X_cam: np.ndarray, jacobian: bool = False):
+        """Project (N, 3) points in this camera's frame (mm) to (N, 2) px.
+
+        With ``jacobian`` also returns d(u, v)/d(X_cam), (N, 2, 3) in px/mm.
+        Points behind the camera give NaN.
+        """
+        X_cam = np.atleast_2d(np.asarray(X_cam, dtype=float))
+        return project_camera_points(X_cam, self.focal, self.principal_point, self.dist8, jacobian)
+
+    def pixels_to_normalized(self, uv: np.ndarray) -> np.ndarray:
+        """Distorted pixel coordinates (N, 2) to distorted normalized coordinates."""
+        return (np.atleast_2d(uv) - self.principal_point) / self.focal
+
+    def undistort_points(self, uv: np.ndarray, iterations: int = 20) -> np.ndarray:
+        """Remove lens distortion: pixels (N, 2) to ideal normalized coordinates (N, 2).
+
+        Newton's method on :func:`distort_normalized` with its analytic
+        Jacobian, vectorized; converges to machine precision inside the
+        image for any calibration a lens can have.
+        """
+        target = self.pixels_to_normalized(np.asarray(uv, dtype=float))
+        xy = target.copy()
+        d = self.dist8
+        for _ in range(iterations):
+            xd, J = distort_normalized(xy, d, jacobian=True)
+            r = xd - target
+            step = np.linalg.solve(J, r[..., None])[..., 0]
+            xy = xy - step
+            if np.max(np.abs(step), initial=0.0) < 1e-15:
+                break
+        return xy
+
+    def in_image(self, uv: np.ndarray, margin: float = 0.0) -> np.ndarray:
+        """(N,) bool: pixel positions inside the image, at least ``margin`` px from the edge."""
+        uv = np.atleast_2d(uv)
+        return ((uv[:, 0] >= -0.5 + margin) & (uv[:, 0] <= self.width - 0.5 - margin)
+                & (uv[:, 1] >= -0.5 + margin) & (uv[:, 1] <= self.height - 0.5 - margin))

@@ -1,0 +1,123 @@
+"""The camera rig and the LED control field."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .camera import Camera, pad_distortion
+from .transforms import invert_transform, is_rotation
+
+
+@dataclass(frozen=True)
+class Rig:
+    """Cameras fixed on one rigid body.
+
+    Attributes
+    ----------
+    cameras : tuple of Camera
+    T_rig_cam : (C, 4, 4) array
+        Extrinsics: maps camera-``i`` coordinates into the rig frame, mm.
+    serial : str
+    calibration_id : str
+        Identifies the calibration these numbers come from (free text).
+    """
+
+    cameras: tuple
+    T_rig_cam: np.ndarray
+    serial: str = ""
+    calibration_id: str = ""
+    metadata: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        object.__setattr__(self, "cameras", tuple(self.cameras))
+        T = np.asarray(self.T_rig_cam, dtype=float).reshape(-1, 4, 4)
+        object.__setattr__(self, "T_rig_cam", T)
+        if len(self.cameras) == 0:
+            raise ValueError("a rig needs at least one camera")
+        if T.shape[0] != len(self.cameras):
+            raise ValueError(f"{len(self.cameras)} cameras but {T.shape[0]} extrinsic transforms")
+        names = [c.name for c in self.cameras]
+        if len(set(names)) != len(names):
+            raise ValueError(f"camera names must be unique, got {names}")
+        for name, Ti in zip(names, T):
+            if not is_rotation(Ti[:3, :3]) or not np.allclose(Ti[3], [0, 0, 0, 1]):
+                raise ValueError(f"camera {name!r}: T_rig_cam is not a rigid transform")
+
+    @property
+    def names(self) -> list[str]:
+        return [c.name for c in self.cameras]
+
+    @property
+    def n_cameras(self) -> int:
+        return len(self.cameras)
+
+    @property
+    def T_cam_rig(self) -> np.ndarray:
+        """(C, 4, 4) transforms mapping rig coordinates into each camera frame."""
+        return invert_transform(self.T_rig_cam)
+
+    def index(self, name: str) -> int:
+        try:
+            return self.names.index(name)
+        except ValueError:
+            raise KeyError(f"no camera named {name!r}; the rig has {self.names}") from None
+
+    def per_camera_arrays(self):
+        """Stacked intrinsics for vectorized projection: f (C, 2), c (C, 2), dist8 (C, 8)."""
+        f = np.array([[c.fx, c.fy] for c in self.cameras])
+        c = np.array([[c.cx, c.cy] for c in self.cameras])
+        d = np.array([pad_distortion(c.distortion) for c in self.cameras])
+        return f, c, d
+
+    def with_extrinsics(self, T_rig_cam: np.ndarray) -> "Rig":
+        return Rig(self.cameras, T_rig_cam, self.serial, self.calibration_id, dict(self.metadata))
+
+    def subset(self, index: int) -> "Rig":
+        """A one-camera rig (same rig frame) holding camera ``index`` only."""
+        return Rig((self.cameras[index],), self.T_rig_cam[index:index + 1], self.serial,
+                   self.calibration_id, dict(self.metadata))
+
+
+@dataclass(frozen=True)
+class ControlField:
+    """LED control points surveyed in the world (site) frame.
+
+    Attributes
+    ----------
+    ids : (N,) array of str
+    xyz : (N, 3) array, mm, world frame.
+    sigma : (N, 3) array, mm, standard uncertainty of each coordinate.
+    """
+
+    ids: np.ndarray
+    xyz: np.ndarray
+    sigma: np.ndarray
+    metadata: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        ids = np.asarray(self.ids).astype(str)
+        xyz = np.asarray(self.xyz, dtype=float).reshape(-1, 3)
+        sigma = np.asarray(self.sigma, dtype=float)
+        sigma = np.broadcast_to(sigma.reshape(-1, 1) if sigma.ndim == 1 else sigma, xyz.shape).copy()
+        if ids.shape[0] != xyz.shape[0]:
+            raise ValueError("ids and xyz differ in length")
+        if len(set(ids.tolist())) != ids.shape[0]:
+            raise ValueError("LED ids must be unique")
+        object.__setattr__(self, "ids", ids)
+        object.__setattr__(self, "xyz", xyz)
+        object.__setattr__(self, "sigma", sigma)
+
+    def __len__(self) -> int:
+        return self.xyz.shape[0]
+
+    def indices(self, ids) -> np.ndarray:
+        """Row indices of the given LED ids; KeyError naming the first unknown one."""
+        lookup = {k: i for i, k in enumerate(self.ids.tolist())}
+        out = np.empty(len(ids), dtype=int)
+        for n, k in enumerate(np.asarray(ids).astype(str).tolist()):
+            if k not in lookup:
+                raise KeyError(f"LED id {k!r} is not in the control field")
+            out[n] = lookup[k]
+        return out

@@ -1,0 +1,198 @@
+"""SO(3) and SE(3) helpers, vectorized over leading axes.
+
+Conventions (see ``docs/conventions.md``):
+
+* A transform ``T_a_b`` is a 4x4 homogeneous matrix mapping coordinates in frame
+  ``b`` into frame ``a``: ``X_a = R_a_b @ X_b + t_a_b``. Lengths are in mm.
+* Rotation vectors are axis * angle in radians inside the code.
+* Quaternions are Hamilton, scalar last ``(qx, qy, qz, qw)`` as in the TUM / evo
+  trajectory formats, with ``qw >= 0``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def skew(v: np.ndarray) -> np.ndarray:
+    """Cross-product matrices of vectors.
+
+    Parameters
+    ----------
+    v : (..., 3) array
+
+    Returns
+    -------
+    (..., 3, 3) array ``S`` with ``S @ w == cross(v, w)``.
+    """
+    v = np.asarray(v, dtype=float)
+    S = np.zeros(v.shape[:-1] + (3, 3))
+    S[..., 0, 1] = -v[..., 2]
+    S[..., 0, 2] = v[..., 1]
+    S[..., 1, 0] = v[..., 2]
+    S[..., 1, 2] = -v[..., 0]
+    S[..., 2, 0] = -v[..., 1]
+    S[..., 2, 1] = v[..., 0]
+    return S
+
+
+def rotvec_to_matrix(rotvec: np.ndarray) -> np.ndarray:
+    """Rodrigues' formula, (..., 3) rotation vectors (rad) to (..., 3, 3) matrices."""
+    rotvec = np.asarray(rotvec, dtype=float)
+    theta = np.linalg.norm(rotvec, axis=-1)[..., None, None]
+    K = skew(rotvec)
+    small = theta < 1e-8
+    safe = np.where(small, 1.0, theta)
+    a = np.where(small, 1.0 - theta**2 / 6.0, np.sin(safe) / safe)
+    b = np.where(small, 0.5 - theta**2 / 24.0, (1.0 - np.cos(safe)) / safe**2)
+    return np.eye(3) + a * K + b * (K @ K)
+
+
+def matrix_to_rotvec(R: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`rotvec_to_matrix`, (..., 3, 3) to (..., 3) in rad.
+
+    Goes through the quaternion, which is stable for every angle up to pi.
+    """
+    q = matrix_to_quaternion(R)
+    xyz, w = q[..., :3], q[..., 3]
+    s = np.linalg.norm(xyz, axis=-1)
+    angle = 2.0 * np.arctan2(s, w)
+    small = s < 1e-12
+    scale = np.where(small, 2.0 / np.where(w == 0, 1.0, w), angle / np.where(small, 1.0, s))
+    return xyz * scale[..., None]
+
+
+def matrix_to_quaternion(R: np.ndarray) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) to unit quaternions (..., 4) as (x, y, z, w), w >= 0."""
+    R = np.asarray(R, dtype=float)
+    m = R.reshape(-1, 3, 3)
+    tr = np.trace(m, axis1=1, axis2=2)
+    # Shepperd's method: pick the largest of 4 candidate denominators.
+    cand = np.stack([tr, m[:, 0, 0], m[:, 1, 1], m[:, 2, 2]], axis=1)
+    k = np.argmax(cand, axis=1)
+    q = np.empty((m.shape[0], 4))
+    for case in range(4):
+        sel = k == case
+        if not np.any(sel):
+            continue
+        r = m[sel]
+        if case == 0:
+            s = np.sqrt(1.0 + tr[sel]) * 2.0
+            q[sel] = np.stack([(r[:, 2, 1] - r[:, 1, 2]) / s, (r[:, 0, 2] - r[:, 2, 0]) / s,
+                               (r[:, 1, 0] - r[:, 0, 1]) / s, 0.25 * s], axis=1)
+        else:
+            i = case - 1
+            j, l = (i + 1) % 3, (i + 2) % 3
+            s = np.sqrt(1.0 + r[:, i, i] - r[:, j, j] - r[:, l, l]) * 2.0
+            qq = np.empty((r.shape[0], 4))
+            qq[:, i] = 0.25 * s
+            qq[:, j] = (r[:, j, i] + r[:, i, j]) / s
+            qq[:, l] = (r[:, l, i] + r[:, i, l]) / s
+            qq[:, 3] = (r[:, l, j] - r[:, j, l]) / s
+            q[sel] = qq
+    q *= np.where(q[:, 3:4] < 0, -1.0, 1.0)
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    return q.reshape(R.shape[:-2] + (4,))
+
+
+def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
+    """Quaternions (..., 4) as (x, y, z, w) to rotation matrices (..., 3, 3); normalizes first."""
+    q = np.asarray(q, dtype=float)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    R = np.empty(q.shape[:-1] + (3, 3))
+    R[..., 0, 0] = 1 - 2 * (y * y + z * z)
+    R[..., 0, 1] = 2 * (x * y - z * w)
+    R[..., 0, 2] = 2 * (x * z + y * w)
+    R[..., 1, 0] = 2 * (x * y + z * w)
+    R[..., 1, 1] = 1 - 2 * (x * x + z * z)
+    R[..., 1, 2] = 2 * (y * z - x * w)
+    R[..., 2, 0] = 2 * (x * z - y * w)
+    R[..., 2, 1] = 2 * (y * z + x * w)
+    R[..., 2, 2] = 1 - 2 * (x * x + y * y)
+    return R
+
+
+def make_transform(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Stack rotations (..., 3, 3) and translations (..., 3) into (..., 4, 4) transforms."""
+    R = np.asarray(R, dtype=float)
+    t = np.asarray(t, dtype=float)
+    T = np.zeros(np.broadcast_shapes(R.shape[:-2], t.shape[:-1]) + (4, 4))
+    T[..., :3, :3] = R
+    T[..., :3, 3] = t
+    T[..., 3, 3] = 1.0
+    return T
+
+
+def transform_from_rotvec(rotvec: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Transforms (..., 4, 4) from rotation vectors (rad) and translations (mm)."""
+    return make_transform(rotvec_to_matrix(rotvec), t)
+
+
+def invert_transform(T: np.ndarray) -> np.ndarray:
+    """Invert rigid transforms (..., 4, 4): ``T_b_a`` from ``T_a_b``."""
+    T = np.asarray(T, dtype=float)
+    R = T[..., :3, :3]
+    t = T[..., :3, 3]
+    Rt = np.swapaxes(R, -1, -2)
+    return make_transform(Rt, -np.einsum("...ij,...j->...i", Rt, t))
+
+
+def transform_points(T_a_b: np.ndarray, X_b: np.ndarray) -> np.ndarray:
+    """Map points (N, 3) in frame b into frame a with one transform ``T_a_b`` (4, 4)."""
+    X_b = np.asarray(X_b, dtype=float)
+    return X_b @ T_a_b[:3, :3].T + T_a_b[:3, 3]
+
+
+def is_rotation(R: np.ndarray, tol: float = 1e-6) -> bool:
+    """True when ``R`` (3, 3) is orthonormal with determinant +1 within ``tol``."""
+    R = np.asarray(R, dtype=float)
+    if R.shape != (3, 3) or not np.all(np.isfinite(R)):
+        return False
+    return bool(np.allclose(R.T @ R, np.eye(3), atol=tol) and abs(np.linalg.det(R) - 1.0) < tol)
+
+
+def pose_difference(T_world_est: np.ndarray, T_world_true: np.ndarray) -> np.ndarray:
+    """Pose errors as (..., 6): rotation vector (deg) then position (mm), world axes.
+
+    The rotation error is ``log(R_est @ R_true^T)``, the left (world-frame)
+    perturbation used for every pose covariance in the suite; the position
+    error is ``t_est - t_true``.
+    """
+    R_est = T_world_est[..., :3, :3]
+    R_true = T_world_true[..., :3, :3]
+    dR = R_est @ np.swapaxes(R_true, -1, -2)
+    drot = np.degrees(matrix_to_rotvec(dR))
+    dpos = T_world_est[..., :3, 3] - T_world_true[..., :3, 3]
+    return np.concatenate([drot, dpos], axis=-1)
+
+
+def perturb_pose(T_world_rig: np.ndarray, delta: np.ndarray) -> np.ndarray:
+    """Apply a left perturbation ``delta`` (6,) = (rotvec rad, translation mm) in world axes."""
+    delta = np.asarray(delta, dtype=float)
+    R = rotvec_to_matrix(delta[:3]) @ T_world_rig[:3, :3]
+    return make_transform(R, T_world_rig[:3, 3] + delta[3:])
+
+
+def look_at_rotation(forward: np.ndarray, up_hint: np.ndarray) -> np.ndarray:
+    """Rotation ``R_parent_cam`` whose camera z axis points along ``forward``.
+
+    Camera axes follow OpenCV: x right, y down, z forward. ``up_hint`` is a
+    direction in the parent frame that should appear "up" (towards -y) in the image.
+    """
+    z = np.asarray(forward, dtype=float)
+    z = z / np.linalg.norm(z)
+    x = np.cross(z, np.asarray(up_hint, dtype=float))
+    if np.linalg.norm(x) < 1e-9:
+        raise ValueError("look_at_rotation: forward and up_hint are parallel")
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    return np.stack([x, y, z], axis=1)
+
+
+def mean_pose(T_world_rig: np.ndarray) -> np.ndarray:
+    """Mean of (n, 4, 4) poses: chordal L2 mean rotation (SVD projection), mean position."""
+    M = T_world_rig[:, :3, :3].sum(axis=0)
+    U, _, Vt = np.linalg.svd(M)
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
+    return make_transform(U @ D @ Vt, T_world_rig[:, :3, 3].mean(axis=0))

@@ -1,0 +1,60 @@
+"""The one error type users see for bad input files, and safe writing."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from contextlib import contextmanager
+from pathlib import Path
+
+
+class InputError(Exception):
+    """A user's input file is wrong.
+
+    The message names the file, the line or field, what was expected and, where
+    possible, what to do. The command line prints it without a traceback and exits 2.
+    """
+
+    def __init__(self, path, problem: str, *, line: int | None = None, field: str | None = None,
+                 expected: str | None = None, hint: str | None = None):
+        self.path = str(path)
+        self.line = line
+        self.field = field
+        self.problem = problem
+        self.expected = expected
+        self.hint = hint
+        where = self.path
+        if line is not None:
+            where += f", line {line}"
+        if field is not None:
+            where += f", field '{field}'"
+        msg = f"{where}: {problem}"
+        if expected:
+            msg += f"; expected {expected}"
+        if hint:
+            msg += f". {hint}"
+        super().__init__(msg)
+
+
+@contextmanager
+def atomic_write(path, mode: str = "w", *, overwrite: bool = False, **kwargs):
+    """Write ``path`` through a temporary file renamed into place only on success.
+
+    An existing file is kept (``FileExistsError``) unless ``overwrite``; an
+    exception inside the block leaves nothing under the final name.
+    """
+    path = Path(path)
+    if path.exists() and not overwrite:
+        raise FileExistsError(f"{path} exists; refusing to overwrite it")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent)
+    try:
+        with os.fdopen(fd, mode, **kwargs) as fh:
+            yield fh
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise

@@ -1,0 +1,178 @@
+"""CSV formats of the session: LED control field, spot detections, poses.
+
+Column lists here are the single definition of each format; ``docs/formats.md``
+is written from them.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..geometry.rig import ControlField, Rig
+from ..geometry.transforms import make_transform, matrix_to_quaternion, quaternion_to_matrix
+from .errors import InputError, atomic_write
+from .tables import Column, iter_table, read_table
+
+CONTROL_FIELD_COLUMNS = [
+    Column("led_id", "str", description="unique LED identifier"),
+    Column("x_mm", unit="mm", description="world X"),
+    Column("y_mm", unit="mm", description="world Y"),
+    Column("z_mm", unit="mm", description="world Z"),
+    Column("sigma_mm", required=False, unit="mm",
+           description="standard uncertainty of each coordinate (or give sigma_x_mm, sigma_y_mm, sigma_z_mm)"),
+    Column("sigma_x_mm", required=False, unit="mm", description="standard uncertainty of X"),
+    Column("sigma_y_mm", required=False, unit="mm", description="standard uncertainty of Y"),
+    Column("sigma_z_mm", required=False, unit="mm", description="standard uncertainty of Z"),
+]
+
+DETECTION_COLUMNS = [
+    Column("frame", "int", description="frame number, increasing"),
+    Column("time_s", unit="s", description="exposure mid-time"),
+    Column("camera", "str", description="camera name as in the rig file"),
+    Column("u_px", unit="px", description="spot centre, column (0 = centre of the first pixel)"),
+    Column("v_px", unit="px", description="spot centre, row"),
+    Column("led_id", "str", required=False, description="LED id when the spot is labelled"),
+    Column("intensity", required=False, unit="DN", description="background-removed integrated intensity"),
+    Column("area_px", required=False, unit="px", description="spot area"),
+]
+
+POSE_COLUMNS = [
+    Column("frame", "int", description="frame number"),
+    Column("time_s", unit="s", description="time"),
+    Column("x_mm", unit="mm", description="rig origin in the world, X"),
+    Column("y_mm", unit="mm", description="rig origin in the world, Y"),
+    Column("z_mm", unit="mm", description="rig origin in the world, Z"),
+    Column("qx", description="rotation R_world_rig as a unit quaternion, x"),
+    Column("qy", description="quaternion y"),
+    Column("qz", description="quaternion z"),
+    Column("qw", description="quaternion w (scalar)"),
+]
+
+
+def read_control_field(path) -> ControlField:
+    df = read_table(path, CONTROL_FIELD_COLUMNS)
+    ids = df["led_id"].to_numpy()
+    seen = {}
+    for i, k in enumerate(ids):
+        if k in seen:
+            raise InputError(path, f"LED id {k!r} repeats line {seen[k]}", line=i + 2, field="led_id",
+                             expected="unique LED ids")
+        seen[k] = i + 2
+    if "sigma_mm" in df:
+        sigma = np.repeat(df["sigma_mm"].to_numpy()[:, None], 3, axis=1)
+    elif all(c in df for c in ("sigma_x_mm", "sigma_y_mm", "sigma_z_mm")):
+        sigma = df[["sigma_x_mm", "sigma_y_mm", "sigma_z_mm"]].to_numpy()
+    else:
+        raise InputError(path, "no uncertainty columns", line=1, field="sigma_mm",
+                         expected="'sigma_mm' or all of 'sigma_x_mm', 'sigma_y_mm', 'sigma_z_mm'")
+    if np.isnan(sigma).any() or (sigma < 0).any():
+        i = int(np.flatnonzero(np.isnan(sigma).any(1) | (sigma < 0).any(1))[0])
+        raise InputError(path, "uncertainty missing or negative", line=i + 2, field="sigma_mm",
+                         expected="a standard uncertainty >= 0 in mm")
+    return ControlField(ids, df[["x_mm", "y_mm", "z_mm"]].to_numpy(), sigma,
+                        metadata={"source": str(path)})
+
+
+def write_control_field(path, field: ControlField, overwrite: bool = False) -> None:
+    df = pd.DataFrame({"led_id": field.ids, "x_mm": field.xyz[:, 0], "y_mm": field.xyz[:, 1],
+                       "z_mm": field.xyz[:, 2], "sigma_x_mm": field.sigma[:, 0],
+                       "sigma_y_mm": field.sigma[:, 1], "sigma_z_mm": field.sigma[:, 2]})
+    with atomic_write(path, overwrite=overwrite, newline="") as fh:
+        df.to_csv(fh, index=False, float_format="%.6f")
+
+
+def _check_detections(df: pd.DataFrame, path, rig: Rig | None, field: ControlField | None, first_line=2):
+    if rig is not None:
+        known = set(rig.names)
+        bad = ~df["camera"].isin(known).to_numpy()
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise InputError(path, f"unknown camera {df['camera'].iloc[i]!r}", line=first_line + i,
+                             field="camera", expected=f"one of the rig's cameras {sorted(known)}")
+    if field is not None and "led_id" in df:
+        lab = df["led_id"].fillna("").astype(str)
+        bad = (lab != "").to_numpy() & ~lab.isin(set(field.ids.tolist())).to_numpy()
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise InputError(path, f"LED id {lab.iloc[i]!r} is not in the control field", line=first_line + i,
+                             field="led_id", expected="an id of the control field file, or empty")
+    f = df["frame"].to_numpy()
+    back = np.flatnonzero(np.diff(f) < 0)
+    if back.size:
+        raise InputError(path, f"frame {f[back[0] + 1]} follows frame {f[back[0]]}",
+                         line=first_line + back[0] + 1, field="frame",
+                         expected="rows sorted by frame (sort the file by frame)")
+    return df
+
+
+def read_detections(path, rig: Rig | None = None, field: ControlField | None = None) -> pd.DataFrame:
+    """All detections as a DataFrame with the columns of :data:`DETECTION_COLUMNS`."""
+    df = read_table(path, DETECTION_COLUMNS)
+    if "led_id" in df:
+        df["led_id"] = df["led_id"].replace("", np.nan)
+    return _check_detections(df, path, rig, field)
+
+
+def iter_detection_frames(path, rig: Rig | None = None, field: ControlField | None = None,
+                          chunksize: int = 50_000):
+    """Yield ``(frame, time_s, DataFrame)`` one frame at a time, reading in chunks (bounded memory)."""
+    pending = None
+    line = 2
+    last_frame = None
+    for chunk in iter_table(path, DETECTION_COLUMNS, chunksize):
+        _check_detections(chunk, path, rig, field, first_line=line)
+        if last_frame is not None and len(chunk) and chunk["frame"].iloc[0] < last_frame:
+            raise InputError(path, "frames out of order", line=line, field="frame",
+                             expected="rows sorted by frame")
+        line += len(chunk)
+        if pending is not None:
+            chunk = pd.concat([pending, chunk])
+        frames = chunk["frame"].to_numpy()
+        if frames.size == 0:
+            continue
+        last_frame = frames[-1]
+        keep = frames == last_frame
+        for fr, g in chunk[~keep].groupby("frame", sort=False):
+            yield int(fr), float(g["time_s"].iloc[0]), g
+        pending = chunk[keep]
+    if pending is not None and len(pending):
+        yield int(pending["frame"].iloc[0]), float(pending["time_s"].iloc[0]), pending
+
+
+def write_detections(path, df: pd.DataFrame, overwrite: bool = False) -> None:
+    cols = [c.name for c in DETECTION_COLUMNS if c.name in df.columns]
+    with atomic_write(path, overwrite=overwrite, newline="") as fh:
+        df[cols].to_csv(fh, index=False, float_format="%.4f")
+
+
+def poses_to_frame(frames, times, T_world_rig: np.ndarray) -> pd.DataFrame:
+    q = matrix_to_quaternion(T_world_rig[:, :3, :3])
+    t = T_world_rig[:, :3, 3]
+    return pd.DataFrame({"frame": np.asarray(frames, dtype=np.int64), "time_s": times, "x_mm": t[:, 0],
+                         "y_mm": t[:, 1], "z_mm": t[:, 2], "qx": q[:, 0], "qy": q[:, 1], "qz": q[:, 2],
+                         "qw": q[:, 3]})
+
+
+def frame_to_poses(df: pd.DataFrame) -> np.ndarray:
+    """(n, 4, 4) ``T_world_rig`` from a pose table."""
+    R = quaternion_to_matrix(df[["qx", "qy", "qz", "qw"]].to_numpy(dtype=float))
+    return make_transform(R, df[["x_mm", "y_mm", "z_mm"]].to_numpy(dtype=float))
+
+
+def read_poses(path) -> pd.DataFrame:
+    df = read_table(path, POSE_COLUMNS)
+    q = df[["qx", "qy", "qz", "qw"]].to_numpy()
+    n = np.linalg.norm(q, axis=1)
+    bad = np.flatnonzero(np.abs(n - 1.0) > 1e-6)
+    if bad.size:
+        raise InputError(path, f"quaternion has norm {n[bad[0]]:.6g}", line=int(bad[0]) + 2, field="qx..qw",
+                         expected="a unit quaternion (norm 1 within 1e-6)")
+    return df
+
+
+def write_poses(path, df: pd.DataFrame, overwrite: bool = False) -> None:
+    with atomic_write(path, overwrite=overwrite, newline="") as fh:
+        df.to_csv(fh, index=False, float_format="%.9g")

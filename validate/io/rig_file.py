@@ -1,0 +1,228 @@
+"""Rig calibration files: the suite's own YAML, OpenCV FileStorage cameras, Kalibr camchains.
+
+The suite's file (``format: rigval-rig``, ``format_version: 1``) is documented in
+``docs/formats.md``. Lengths in mm; ``T_rig_cam`` maps camera coordinates into the
+rig frame. A camera entry may instead point at an OpenCV FileStorage file for its
+intrinsics (``opencv_file: cam0.yml``) and carry only ``T_rig_cam``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import yaml
+
+from ..geometry.camera import Camera, pad_distortion
+from ..geometry.rig import Rig
+from ..geometry.transforms import invert_transform, is_rotation
+from .errors import InputError, atomic_write
+
+RIG_FORMAT = "rigval-rig"
+RIG_FORMAT_VERSION = 1
+
+
+def load_yaml(path) -> dict:
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(path, "file not found")
+    try:
+        with open(path, encoding="utf-8") as fh:
+            text = fh.read()
+        if text.startswith("%YAML:1.0"):          # OpenCV FileStorage header PyYAML rejects
+            text = text.split("\n", 1)[1]
+        data = yaml.safe_load(text.replace("!!opencv-matrix", ""))
+    except yaml.YAMLError as exc:
+        line = getattr(getattr(exc, "problem_mark", None), "line", None)
+        raise InputError(path, f"not valid YAML ({getattr(exc, 'problem', exc)})",
+                         line=None if line is None else line + 1) from None
+    if not isinstance(data, dict):
+        raise InputError(path, "the file holds no mapping", expected="'key: value' entries")
+    return data
+
+
+def _matrix(path, value, shape, field):
+    try:
+        a = np.asarray(value, dtype=float)
+        if a.size == int(np.prod(shape)):
+            a = a.reshape(shape)
+    except (TypeError, ValueError):
+        raise InputError(path, "not a numeric matrix", field=field,
+                         expected=f"a {shape[0]}x{shape[1] if len(shape) > 1 else ''} list of numbers") from None
+    if a.shape != tuple(shape) or not np.all(np.isfinite(a)):
+        raise InputError(path, f"has shape {a.shape} or non-finite values", field=field,
+                         expected=f"{'x'.join(map(str, shape))} finite numbers")
+    return a
+
+
+def _transform(path, value, field):
+    T = _matrix(path, value, (4, 4), field)
+    if not is_rotation(T[:3, :3], 1e-6) or not np.allclose(T[3], [0, 0, 0, 1]):
+        raise InputError(path, "is not a rigid transform", field=field,
+                         expected="a 4x4 matrix [[R, t], [0 0 0 1]] with R orthonormal, det +1")
+    return T
+
+
+def _get(path, d, key, where):
+    if key not in d:
+        raise InputError(path, "missing", field=f"{where}{key}")
+    return d[key]
+
+
+def read_opencv_camera(path, name: str | None = None) -> Camera:
+    """Intrinsics from an OpenCV FileStorage file (YAML/XML/JSON) as written by OpenCV's
+    calibration sample: ``camera_matrix``, ``distortion_coefficients``, ``image_width``,
+    ``image_height`` (``K``/``D`` and ``cameraMatrix``/``distCoeffs`` are accepted too)."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(path, "file not found")
+    try:
+        fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    except cv2.error as exc:
+        raise InputError(path, f"OpenCV cannot read it ({exc.err})") from None
+    try:
+        def mat(*keys):
+            for k in keys:
+                node = fs.getNode(k)
+                if not node.empty():
+                    return node.mat(), k
+            return None, keys[0]
+        K, kname = mat("camera_matrix", "K", "cameraMatrix")
+        D, dname = mat("distortion_coefficients", "D", "distCoeffs", "dist_coeffs")
+        if K is None:
+            raise InputError(path, "missing", field="camera_matrix", expected="a 3x3 opencv-matrix")
+        K = _matrix(path, K, (3, 3), kname)
+        if abs(K[0, 1]) > 1e-9:
+            raise InputError(path, "has a non-zero skew K[0][1]", field=kname,
+                             expected="skew 0, as OpenCV's calibration produces")
+        D = np.zeros(5) if D is None else np.asarray(D, dtype=float).ravel()
+        try:
+            pad_distortion(D)
+        except ValueError as exc:
+            raise InputError(path, str(exc), field=dname) from None
+        w, h = fs.getNode("image_width").real(), fs.getNode("image_height").real()
+        if not (w > 0 and h > 0):
+            raise InputError(path, "missing or not positive", field="image_width/image_height",
+                             expected="the image size in px")
+    finally:
+        fs.release()
+    return Camera(name or path.stem, int(w), int(h), K[0, 0], K[1, 1], K[0, 2], K[1, 2], D)
+
+
+def write_opencv_camera(path, camera: Camera) -> None:
+    """Write a camera's intrinsics as OpenCV FileStorage YAML (round-trips with the reader)."""
+    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)
+    fs.write("image_width", camera.width)
+    fs.write("image_height", camera.height)
+    fs.write("camera_matrix", camera.K)
+    fs.write("distortion_coefficients", camera.distortion.reshape(1, -1))
+    fs.release()
+
+
+def read_kalibr_camchain(path) -> Rig:
+    """A rig from a Kalibr ``camchain.yaml`` (pinhole + radtan cameras).
+
+    The rig frame is cam0's frame; ``T_cn_cnm1`` chains are composed and Kalibr's
+    metres are converted to mm.
+    """
+    data = load_yaml(path)
+    keys = sorted((k for k in data if str(k).startswith("cam")), key=lambda k: int(str(k)[3:]))
+    if not keys:
+        raise InputError(path, "no 'cam0', 'cam1', ... entries", expected="a Kalibr camchain")
+    cams, T_rig_cam = [], []
+    T_c_c0 = np.eye(4)
+    for i, k in enumerate(keys):
+        c = data[k]
+        where = f"{k}."
+        model = _get(path, c, "camera_model", where)
+        if model != "pinhole":
+            raise InputError(path, f"camera model {model!r} is not supported", field=f"{k}.camera_model",
+                             expected="'pinhole'")
+        dmodel = c.get("distortion_model", "radtan")
+        if dmodel not in ("radtan", "none"):
+            raise InputError(path, f"distortion model {dmodel!r} is not supported",
+                             field=f"{k}.distortion_model", expected="'radtan' (OpenCV's k1, k2, p1, p2)")
+        fu, fv, pu, pv = _matrix(path, _get(path, c, "intrinsics", where), (4,), f"{k}.intrinsics")
+        D = _matrix(path, c.get("distortion_coeffs", [0, 0, 0, 0]), (4,), f"{k}.distortion_coeffs")
+        w, h = _matrix(path, _get(path, c, "resolution", where), (2,), f"{k}.resolution")
+        if i > 0:
+            T = _transform(path, _get(path, c, "T_cn_cnm1", where), f"{k}.T_cn_cnm1")
+            T[:3, 3] *= 1000.0
+            T_c_c0 = T @ T_c_c0
+        cams.append(Camera(str(k), int(w), int(h), fu, fv, pu, pv, D))
+        T_rig_cam.append(invert_transform(T_c_c0))
+    return Rig(cams, np.stack(T_rig_cam), serial="", calibration_id=f"kalibr:{Path(path).name}")
+
+
+def read_rig(path) -> Rig:
+    """Read the suite's rig calibration file (see ``docs/formats.md``)."""
+    path = Path(path)
+    data = load_yaml(path)
+    fmt = data.get("format")
+    if fmt != RIG_FORMAT:
+        raise InputError(path, f"format is {fmt!r}", field="format", expected=f"'{RIG_FORMAT}'",
+                         hint="Kalibr camchains are read with the 'kalibr' importer")
+    version = data.get("format_version")
+    if version not in (1,):
+        raise InputError(path, f"format_version {version!r} is not known", field="format_version",
+                         expected="1", hint="a newer rigval may read it")
+    cams_raw = _get(path, data, "cameras", "")
+    if not isinstance(cams_raw, list) or not cams_raw:
+        raise InputError(path, "must be a non-empty list", field="cameras")
+    cams, T = [], []
+    for i, c in enumerate(cams_raw):
+        where = f"cameras[{i}]."
+        if not isinstance(c, dict):
+            raise InputError(path, "must be a mapping", field=f"cameras[{i}]")
+        name = str(_get(path, c, "name", where))
+        if "opencv_file" in c:
+            cam = read_opencv_camera(path.parent / str(c["opencv_file"]), name)
+        else:
+            w, h = _matrix(path, _get(path, c, "image_size", where), (2,), where + "image_size")
+            intr = _get(path, c, "intrinsics", where)
+            if not isinstance(intr, dict):
+                raise InputError(path, "must be a mapping", field=where + "intrinsics",
+                                 expected="fx, fy, cx, cy in px")
+            vals = [_matrix(path, _get(path, intr, k, where + "intrinsics."), (1,), where + "intrinsics." + k)[0]
+                    for k in ("fx", "fy", "cx", "cy")]
+            dist = np.asarray(c.get("distortion", []), dtype=float)
+            try:
+                cam = Camera(name, int(w), int(h), *vals, dist)
+            except ValueError as exc:
+                raise InputError(path, str(exc), field=where + "distortion") from None
+        cams.append(cam)
+        T.append(_transform(path, _get(path, c, "T_rig_cam", where), where + "T_rig_cam"))
+    names = [c.name for c in cams]
+    dupes = sorted({n for n in names if names.count(n) > 1})
+    if dupes:
+        raise InputError(path, f"camera name(s) {dupes} appear more than once", field="cameras[].name",
+                         expected="unique camera names")
+    meta = {k: v for k, v in data.items() if k not in ("format", "format_version", "cameras")}
+    return Rig(cams, np.stack(T), serial=str(data.get("serial", "")),
+               calibration_id=str(data.get("calibration_id", "")), metadata=meta)
+
+
+def rig_to_dict(rig: Rig) -> dict:
+    cams = []
+    for cam, T in zip(rig.cameras, rig.T_rig_cam):
+        cams.append({
+            "name": cam.name,
+            "image_size": [cam.width, cam.height],
+            "intrinsics": {"fx": float(cam.fx), "fy": float(cam.fy), "cx": float(cam.cx), "cy": float(cam.cy)},
+            "distortion": [float(x) for x in cam.distortion],
+            "T_rig_cam": [[float(x) for x in row] for row in T],
+        })
+    out = {"format": RIG_FORMAT, "format_version": RIG_FORMAT_VERSION, "serial": rig.serial,
+           "calibration_id": rig.calibration_id}
+    out.update({k: v for k, v in rig.metadata.items() if k not in out})
+    out["cameras"] = cams
+    return out
+
+
+def write_rig(path, rig: Rig, overwrite: bool = False) -> None:
+    with atomic_write(path, overwrite=overwrite, encoding="utf-8") as fh:
+        fh.write("# rigval rig calibration: lengths in mm, pixels with (0, 0) at the centre of the\n"
+                 "# top-left pixel, distortion in OpenCV order (k1, k2, p1, p2, k3[, k4, k5, k6]),\n"
+                 "# T_rig_cam maps camera coordinates into the rig frame.\n")
+        yaml.safe_dump(rig_to_dict(rig), fh, sort_keys=False, default_flow_style=None, width=120)

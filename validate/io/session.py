@@ -1,0 +1,181 @@
+"""The session folder: what a capture (real or synthetic) leaves on disk.
+
+::
+
+    session.yaml              metadata (format: rigval-session, format_version: 1)
+    rig.yaml                  rig calibration (validate.io.rig_file)
+    control_field.csv         LED control field
+    detections.csv            spot detections (optional when images are given)
+    images/<camera>/<frame>.png   8- or 16-bit single-channel frames (optional)
+    frames.csv                frame, time_s of the image frames (with images)
+    ground_truth/             synthetic sessions only: poses.csv, detections.csv, rig.yaml, control_field.csv
+
+File names inside ``session.yaml``'s ``files`` mapping override the defaults.
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pandas as pd
+import yaml
+
+from ..geometry.rig import ControlField, Rig
+from .errors import InputError
+from .point_files import (read_control_field, read_detections, read_poses, write_control_field,
+                          write_detections, write_poses)
+from .rig_file import load_yaml, read_rig, write_rig
+from .tables import Column, read_table
+
+SESSION_FORMAT = "rigval-session"
+SESSION_FORMAT_VERSION = 1
+DEFAULT_FILES = {"rig": "rig.yaml", "control_field": "control_field.csv", "detections": "detections.csv",
+                 "images": "images", "frames": "frames.csv", "ground_truth": "ground_truth"}
+FRAME_COLUMNS = [Column("frame", "int", description="frame number"),
+                 Column("time_s", unit="s", description="exposure mid-time")]
+METADATA_KEYS = ("session_id", "rig_serial", "site", "operator", "customer", "date", "description",
+                 "instruments", "environment", "synthetic", "prior_pose")
+
+
+@dataclass
+class GroundTruth:
+    """What a synthetic session knows and a real one cannot: the true poses and geometry."""
+
+    poses: pd.DataFrame                       # validate.io.point_files.POSE_COLUMNS
+    detections: pd.DataFrame | None = None    # detections with true_u_px, true_v_px, true_led_id
+    rig: Rig | None = None                    # true rig (differs from the session's when errors injected)
+    control_field: ControlField | None = None
+
+
+@dataclass
+class Session:
+    """A capture in memory. ``images`` maps (frame, camera name) to a 2-D array."""
+
+    metadata: dict
+    rig: Rig
+    control_field: ControlField
+    detections: pd.DataFrame | None = None
+    frames: pd.DataFrame | None = None
+    images: dict = field(default_factory=dict)
+    ground_truth: GroundTruth | None = None
+    path: Path | None = None
+
+
+def image_path(root: Path, camera: str, frame: int) -> Path:
+    return root / camera / f"{frame:06d}.png"
+
+
+def read_image(path) -> np.ndarray:
+    """A single-channel 8- or 16-bit PNG/TIFF as a 2-D array."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(path, "image file not found")
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise InputError(path, "not a readable image", expected="an 8- or 16-bit PNG or TIFF")
+    if img.ndim != 2 or img.dtype not in (np.uint8, np.uint16):
+        raise InputError(path, f"image is {img.dtype} with shape {img.shape}",
+                         expected="a single-channel (grey) 8- or 16-bit image")
+    return img
+
+
+def write_image(path, img: np.ndarray) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(path), img):
+        raise OSError(f"could not write {path}")
+
+
+def read_session(folder, load_images: bool = True) -> Session:
+    """Read a session folder; every problem is an :class:`InputError` naming its file."""
+    folder = Path(folder)
+    meta_path = folder / "session.yaml"
+    if not folder.is_dir():
+        raise InputError(folder, "session folder not found")
+    meta = load_yaml(meta_path)
+    if meta.get("format") != SESSION_FORMAT:
+        raise InputError(meta_path, f"format is {meta.get('format')!r}", field="format",
+                         expected=f"'{SESSION_FORMAT}'")
+    if meta.get("format_version") not in (1,):
+        raise InputError(meta_path, f"format_version {meta.get('format_version')!r} is not known",
+                         field="format_version", expected="1")
+    files = dict(DEFAULT_FILES)
+    files.update(meta.get("files") or {})
+    rig = read_rig(folder / files["rig"])
+    field_ = read_control_field(folder / files["control_field"])
+    det_path = folder / files["detections"]
+    detections = read_detections(det_path, rig, field_) if det_path.is_file() else None
+    frames = None
+    images = {}
+    img_root = folder / files["images"]
+    if img_root.is_dir():
+        frames = read_table(folder / files["frames"], FRAME_COLUMNS)
+        if load_images:
+            for fr in frames["frame"]:
+                for cam in rig.names:
+                    p = image_path(img_root, cam, int(fr))
+                    if p.is_file():
+                        images[(int(fr), cam)] = read_image(p)
+    if detections is None and not images:
+        raise InputError(folder, "the session has neither a detections file nor images",
+                         expected=f"{files['detections']} or an {files['images']}/ folder")
+    gt = None
+    gt_root = folder / files["ground_truth"]
+    if (gt_root / "poses.csv").is_file():
+        gt_det = None
+        if (gt_root / "detections.csv").is_file():
+            gt_det = pd.read_csv(gt_root / "detections.csv", dtype={"led_id": str, "true_led_id": str})
+        gt = GroundTruth(read_poses(gt_root / "poses.csv"), gt_det,
+                         read_rig(gt_root / "rig.yaml") if (gt_root / "rig.yaml").is_file() else None,
+                         read_control_field(gt_root / "control_field.csv")
+                         if (gt_root / "control_field.csv").is_file() else None)
+    return Session(meta, rig, field_, detections, frames, images, gt, folder)
+
+
+def write_session(folder, session: Session, overwrite: bool = False) -> Path:
+    """Write a session folder atomically (built in a temporary folder, then renamed).
+
+    An existing folder is kept unless ``overwrite``.
+    """
+    folder = Path(folder)
+    if folder.exists() and not overwrite:
+        raise FileExistsError(f"{folder} exists; choose another folder or allow overwriting")
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".partial", dir=folder.parent))
+    try:
+        meta = {"format": SESSION_FORMAT, "format_version": SESSION_FORMAT_VERSION}
+        meta.update({k: v for k, v in session.metadata.items() if k not in meta})
+        meta["files"] = dict(DEFAULT_FILES)
+        with open(tmp / "session.yaml", "w", encoding="utf-8") as fh:
+            yaml.safe_dump(meta, fh, sort_keys=False)
+        write_rig(tmp / "rig.yaml", session.rig)
+        write_control_field(tmp / "control_field.csv", session.control_field)
+        if session.detections is not None:
+            write_detections(tmp / "detections.csv", session.detections)
+        if session.images:
+            for (fr, cam), img in session.images.items():
+                write_image(image_path(tmp / "images", cam, fr), img)
+            session.frames.to_csv(tmp / "frames.csv", index=False, float_format="%.6f")
+        gt = session.ground_truth
+        if gt is not None:
+            g = tmp / "ground_truth"
+            g.mkdir()
+            write_poses(g / "poses.csv", gt.poses)
+            if gt.detections is not None:
+                gt.detections.to_csv(g / "detections.csv", index=False, float_format="%.6f")
+            if gt.rig is not None:
+                write_rig(g / "rig.yaml", gt.rig)
+            if gt.control_field is not None:
+                write_control_field(g / "control_field.csv", gt.control_field)
+        if folder.exists():
+            shutil.rmtree(folder)
+        tmp.rename(folder)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return folder

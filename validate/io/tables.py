@@ -1,0 +1,114 @@
+"""Reading CSV tables with checked columns, reporting bad cells by file and line."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .errors import InputError
+
+
+@dataclass(frozen=True)
+class Column:
+    """One column of a table format.
+
+    ``kind`` is 'float' (finite number), 'int' (integer) or 'str' (non-empty text).
+    """
+
+    name: str
+    kind: str = "float"
+    required: bool = True
+    unit: str = ""
+    description: str = ""
+
+
+def check_table(df: pd.DataFrame, path, columns: list[Column], first_line: int = 2) -> pd.DataFrame:
+    """Validate and convert a raw string table in place of the given format.
+
+    ``first_line`` is the file line of the first data row (the header is line 1).
+    Raises :class:`InputError` at the first missing column or bad cell.
+    """
+    names = [c.name for c in columns]
+    for c in columns:
+        if c.required and c.name not in df.columns:
+            raise InputError(path, f"missing column '{c.name}'", line=1,
+                             expected=f"a header with the columns {', '.join(names)}")
+    out = {}
+    for c in columns:
+        if c.name not in df.columns:
+            continue
+        raw = df[c.name]
+        if c.kind == "str":
+            vals = raw.fillna("").astype(str).str.strip()
+            bad = vals == ""
+            if c.required and bad.any():
+                i = int(np.flatnonzero(bad.to_numpy())[0])
+                raise InputError(path, "empty value", line=first_line + i, field=c.name,
+                                 expected="a non-empty text")
+            out[c.name] = vals
+            continue
+        num = pd.to_numeric(raw, errors="coerce")
+        blank = raw.isna() | (raw.astype(str).str.strip() == "")
+        bad = ~np.isfinite(num.to_numpy(dtype=float))
+        if not c.required:
+            bad &= ~blank.to_numpy()
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise InputError(path, f"value {raw.iloc[i]!r} is not a finite number", line=first_line + i,
+                             field=c.name, expected=f"a number{' in ' + c.unit if c.unit else ''}")
+        if c.kind == "int":
+            v = num.to_numpy(dtype=float)
+            frac = np.isfinite(v) & (v != np.round(v))
+            if frac.any():
+                i = int(np.flatnonzero(frac)[0])
+                raise InputError(path, f"value {raw.iloc[i]!r} is not an integer", line=first_line + i,
+                                 field=c.name, expected="an integer")
+            out[c.name] = num.astype("Int64") if not c.required else num.astype(np.int64)
+        else:
+            out[c.name] = num.astype(float)
+    return pd.DataFrame(out, index=df.index)
+
+
+def read_table(path, columns: list[Column]) -> pd.DataFrame:
+    """Read a whole CSV file and check it against ``columns``."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(path, "file not found")
+    try:
+        df = pd.read_csv(path, dtype=str, skip_blank_lines=False, keep_default_na=False,
+                         skipinitialspace=True)
+    except (pd.errors.ParserError, UnicodeDecodeError, pd.errors.EmptyDataError) as exc:
+        raise InputError(path, f"not a readable CSV table ({exc})") from None
+    df.columns = [str(c).strip() for c in df.columns]
+    df = df.replace("", np.nan)
+    return check_table(df, path, columns)
+
+
+def iter_table(path, columns: list[Column], chunksize: int = 50_000):
+    """Read a large CSV file in checked chunks (bounded memory)."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(path, "file not found")
+    line = 2
+    try:
+        reader = pd.read_csv(path, dtype=str, skip_blank_lines=False, keep_default_na=False,
+                             skipinitialspace=True, chunksize=chunksize)
+        for df in reader:
+            df.columns = [str(c).strip() for c in df.columns]
+            df = df.replace("", np.nan)
+            yield check_table(df, path, columns, first_line=line)
+            line += len(df)
+    except (pd.errors.ParserError, UnicodeDecodeError) as exc:
+        raise InputError(path, f"not a readable CSV table ({exc})") from None
+
+
+def describe_columns(columns: list[Column]) -> str:
+    """Markdown table of a format's columns (for the format documentation)."""
+    rows = ["| column | type | unit | required | meaning |", "|---|---|---|---|---|"]
+    for c in columns:
+        rows.append(f"| `{c.name}` | {c.kind} | {c.unit or '-'} | {'yes' if c.required else 'no'} | "
+                    f"{c.description} |")
+    return "\n".join(rows)
