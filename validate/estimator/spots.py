@@ -267,7 +267,7 @@ def extract_spots(image: np.ndarray, cfg: SpotConfig | None = None,
                       np.asarray(truncs, bool))
 
 
-def extract_spots_roi(image: np.ndarray, centres: np.ndarray, half_size: int = 7,
+def extract_spots_roi(image: np.ndarray, centres: np.ndarray, half_size: int = 8,
                       cfg: SpotConfig | None = None,
                       background: tuple[float, float] | None = None) -> Spots:
     """Measure one spot in each window around predicted positions (tracking mode).

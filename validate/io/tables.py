@@ -31,11 +31,11 @@ def check_table(df: pd.DataFrame, path, columns: list[Column], first_line: int =
     ``first_line`` is the file line of the first data row (the header is line 1).
     Raises :class:`InputError` at the first missing column or bad cell.
     """
-    names = [c.name for c in columns]
+    required = [c.name for c in columns if c.required]
     for c in columns:
         if c.required and c.name not in df.columns:
-            raise InputError(path, f"missing column '{c.name}'", line=1,
-                             expected=f"a header with the columns {', '.join(names)}")
+            raise InputError(path, f"missing column '{c.name}'", line=1, field=c.name,
+                             expected=f"a header with at least the columns {', '.join(required)}")
     out = {}
     for c in columns:
         if c.name not in df.columns:

@@ -1,0 +1,92 @@
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from validate.cli import repeatability_table
+from validate.estimator.frames import resect_frames
+from validate.geometry import pose_difference
+from validate.io.point_files import frame_to_poses
+from validate.simulate.capture import CaptureConfig, simulate_static
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def rigval(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "validate", *map(str, args)], capture_output=True, text=True,
+                          cwd=cwd)
+
+
+def test_simulate_then_resect_from_the_command_line(tmp_path):
+    r = rigval("simulate", tmp_path / "s", "--frames", 20)
+    assert r.returncode == 0, r.stderr
+    r = rigval("resect", tmp_path / "s", "--out", tmp_path / "poses.csv", "--json")
+    assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout)
+    assert summary["frames"] == summary["converged"] == 20
+    poses = pd.read_csv(tmp_path / "poses.csv")
+    truth = pd.read_csv(tmp_path / "s" / "ground_truth" / "poses.csv")
+    err = pose_difference(frame_to_poses(poses), frame_to_poses(truth))
+    assert np.all(np.abs(err[:, 3:]) < 5 * poses[["std_x_mm", "std_y_mm", "std_z_mm"]].to_numpy())
+    # an existing result is not overwritten silently
+    r = rigval("resect", tmp_path / "s", "--out", tmp_path / "poses.csv")
+    assert r.returncode == 2 and "--force" in r.stderr
+
+
+def test_bad_input_gives_a_message_and_exit_2_without_traceback(tmp_path):
+    r = rigval("simulate", tmp_path / "s", "--frames", 2)
+    assert r.returncode == 0
+    det = tmp_path / "s" / "detections.csv"
+    lines = det.read_text().splitlines()
+    lines[3] = lines[3].replace("cam0", "camX", 1) if "cam0" in lines[3] else lines[3].split(",", 3)[0] + \
+        ",0,camX," + lines[3].split(",", 3)[3]
+    det.write_text("\n".join(lines) + "\n")
+    r = rigval("resect", tmp_path / "s")
+    assert r.returncode == 2
+    assert "Traceback" not in r.stderr
+    assert "detections.csv, line 4, field 'camera'" in r.stderr and "camX" in r.stderr
+    r = rigval("resect", tmp_path / "nowhere")
+    assert r.returncode == 2 and "not found" in r.stderr
+
+
+def test_help_explains_each_command():
+    for cmd in ("simulate", "resect", "demo"):
+        r = rigval(cmd, "--help")
+        assert r.returncode == 0 and "Example:" in r.stdout
+
+
+def test_default_scenario_repeatability_is_of_the_order_of_the_papers_table1():
+    session = simulate_static(cfg=CaptureConfig(n_frames=150))
+    table = repeatability_table(resect_frames(session.rig, session.control_field, session.detections))
+    paper = pd.read_csv(ROOT / "reference_data" / "paper_table1_repeatability.csv").set_index("dof")
+    ratio = table.set_index("dof")["std"] / paper["multi_camera_rig"]
+    assert np.all((ratio > 1 / 3) & (ratio < 3)), ratio
+
+
+def test_injected_control_field_scale_error_is_systematic():
+    """A scale error in the survey biases the pose; repetition does not average it away."""
+    scale = simulate_static(cfg=CaptureConfig(n_frames=40, control_field_scale_ppm=500.0))
+    poses = resect_frames(scale.rig, scale.control_field, scale.detections)
+    err = pose_difference(frame_to_poses(poses), frame_to_poses(scale.ground_truth.poses))
+    mean = err.mean(axis=0)
+    sem = err.std(axis=0, ddof=1) / np.sqrt(len(err))
+    # the nominal world is the true one scaled about the room centre, and so is the solved rig position
+    t_true = frame_to_poses(scale.ground_truth.poses)[0, :3, 3]
+    expected = (t_true - np.array([0.0, 0.0, 2000.0])) * 500e-6          # (0.115, -0.205, -0.25) mm
+    assert np.all(np.abs(mean[3:] - expected) < 4 * sem[3:]), (mean[3:], expected, sem[3:])
+    assert np.abs(mean[5]) > 4 * sem[5]
+
+
+def test_same_seed_same_numbers():
+    a = simulate_static(cfg=CaptureConfig(n_frames=5, spurious_per_camera=0.5))
+    b = simulate_static(cfg=CaptureConfig(n_frames=5, spurious_per_camera=0.5))
+    pd.testing.assert_frame_equal(a.detections, b.detections)
+
+
+def test_packaged_copy_of_table1_matches_reference_data():
+    a = pd.read_csv(ROOT / "reference_data" / "paper_table1_repeatability.csv")
+    b = pd.read_csv(ROOT / "validate" / "data" / "paper_table1_repeatability.csv")
+    pd.testing.assert_frame_equal(a, b)

@@ -1,0 +1,154 @@
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+
+from validate.geometry import Camera, invert_transform
+from validate.io import InputError
+from validate.io.point_files import (frame_to_poses, poses_to_frame, read_control_field, read_detections,
+                                     read_poses, write_control_field, write_detections, write_poses)
+from validate.io.rig_file import (read_kalibr_camchain, read_opencv_camera, read_rig, write_opencv_camera,
+                                  write_rig)
+from validate.io.session import read_session, write_session
+from validate.simulate.capture import CaptureConfig, simulate_static
+
+
+def test_rig_round_trip(tmp_path, scene):
+    write_rig(tmp_path / "rig.yaml", scene.rig)
+    back = read_rig(tmp_path / "rig.yaml")
+    assert back.names == scene.rig.names
+    assert np.allclose(back.T_rig_cam, scene.rig.T_rig_cam, atol=1e-12)
+    for a, b in zip(back.cameras, scene.rig.cameras):
+        assert a.K.tolist() == b.K.tolist() and a.distortion.tolist() == b.distortion.tolist()
+
+
+def test_existing_file_is_not_overwritten(tmp_path, scene):
+    write_rig(tmp_path / "rig.yaml", scene.rig)
+    with pytest.raises(FileExistsError):
+        write_rig(tmp_path / "rig.yaml", scene.rig)
+
+
+@pytest.mark.parametrize("n", [4, 5, 8])
+def test_opencv_camera_file_round_trip_and_use_in_rig_file(tmp_path, scene, n):
+    cam = Camera("cam0", 2448, 2048, 2001.5, 1999.5, 1223.0, 1020.0, np.arange(1, n + 1) * 1e-3)
+    write_opencv_camera(tmp_path / "cam0.yml", cam)
+    back = read_opencv_camera(tmp_path / "cam0.yml")
+    assert np.allclose(back.K, cam.K) and np.allclose(back.distortion, cam.distortion)
+    rig = {"format": "rigval-rig", "format_version": 1, "serial": "R1",
+           "cameras": [{"name": "cam0", "opencv_file": "cam0.yml", "T_rig_cam": np.eye(4).tolist()}]}
+    (tmp_path / "rig.yaml").write_text(yaml.safe_dump(rig))
+    assert read_rig(tmp_path / "rig.yaml").cameras[0].distortion.size == n
+
+
+def test_kalibr_camchain_import(tmp_path):
+    T10 = np.eye(4)
+    T10[:3, :3] = [[0, 0, 1], [0, 1, 0], [-1, 0, 0]]
+    T10[:3, 3] = [0.1, 0.02, -0.03]                  # metres, as Kalibr writes them
+    chain = {
+        "cam0": {"camera_model": "pinhole", "intrinsics": [2000.0, 2001.0, 1224.0, 1024.0],
+                 "distortion_model": "radtan", "distortion_coeffs": [-0.1, 0.02, 1e-4, -2e-4],
+                 "resolution": [2448, 2048], "rostopic": "/cam0/image_raw"},
+        "cam1": {"camera_model": "pinhole", "intrinsics": [1990.0, 1991.0, 1220.0, 1030.0],
+                 "distortion_model": "radtan", "distortion_coeffs": [-0.11, 0.03, 0.0, 0.0],
+                 "resolution": [2448, 2048], "T_cn_cnm1": T10.tolist(), "rostopic": "/cam1/image_raw"},
+    }
+    (tmp_path / "camchain.yaml").write_text(yaml.safe_dump(chain))
+    rig = read_kalibr_camchain(tmp_path / "camchain.yaml")
+    assert rig.names == ["cam0", "cam1"]
+    assert np.allclose(rig.T_rig_cam[0], np.eye(4))
+    expected = invert_transform(T10)
+    expected[:3, 3] = invert_transform(np.block([[T10[:3, :3], T10[:3, 3:] * 1000], [T10[3:]]]))[:3, 3]
+    assert np.allclose(rig.T_rig_cam[1], expected)
+    assert rig.cameras[1].fx == 1990.0
+    chain["cam1"]["camera_model"] = "omni"
+    (tmp_path / "camchain.yaml").write_text(yaml.safe_dump(chain))
+    with pytest.raises(InputError, match="cam1.camera_model"):
+        read_kalibr_camchain(tmp_path / "camchain.yaml")
+
+
+def test_control_field_and_detection_round_trip(tmp_path, scene):
+    write_control_field(tmp_path / "f.csv", scene.control_field)
+    f = read_control_field(tmp_path / "f.csv")
+    assert f.ids.tolist() == scene.control_field.ids.tolist()
+    assert np.allclose(f.xyz, scene.control_field.xyz, atol=1e-6)
+    s = simulate_static(scene, cfg=CaptureConfig(n_frames=3, spurious_per_camera=1.0))
+    write_detections(tmp_path / "d.csv", s.detections)
+    d = read_detections(tmp_path / "d.csv", scene.rig, f)
+    assert len(d) == len(s.detections)
+    assert np.allclose(d[["u_px", "v_px"]], s.detections[["u_px", "v_px"]], atol=1e-4)
+    assert d["led_id"].isna().sum() == s.detections["led_id"].isna().sum() > 0
+
+
+def test_pose_round_trip(tmp_path, frame):
+    T = np.stack([frame[3]] * 3)
+    write_poses(tmp_path / "p.csv", poses_to_frame([0, 1, 2], [0.0, 0.1, 0.2], T))
+    assert np.allclose(frame_to_poses(read_poses(tmp_path / "p.csv")), T, atol=1e-6)
+
+
+def test_session_round_trip_with_images(tmp_path, scene):
+    s = simulate_static(scene, cfg=CaptureConfig(n_frames=2, render_frames=1))
+    write_session(tmp_path / "s", s)
+    back = read_session(tmp_path / "s")
+    assert len(back.images) == scene.rig.n_cameras
+    key = (0, "cam0")
+    assert np.array_equal(back.images[key], s.images[key]) and back.images[key].dtype == np.uint8
+    assert len(back.detections) == len(s.detections)
+    assert back.ground_truth is not None and len(back.ground_truth.poses) == 2
+    with pytest.raises(FileExistsError):
+        write_session(tmp_path / "s", s)
+    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".partial")]
+
+
+CF_HEADER = "led_id,x_mm,y_mm,z_mm,sigma_mm\n"
+
+
+@pytest.mark.parametrize("text, line, field", [
+    ("led_id,x_mm,y_mm,sigma_mm\nA,1,2,0.1\n", 1, "z_mm"),                      # missing column
+    (CF_HEADER + "A,1,2,3,0.1\nB,1,nan,3,0.1\n", 3, "y_mm"),                    # NaN
+    (CF_HEADER + "A,1,2,3,0.1\nB,1,x,3,0.1\n", 3, "y_mm"),                      # not a number
+    (CF_HEADER + "A,1,2,3,0.1\nA,4,5,6,0.1\n", 3, "led_id"),                    # duplicate id
+    (CF_HEADER + "A,1,2,3,-0.1\n", 2, "sigma_mm"),                              # negative sigma
+])
+def test_bad_control_field_names_file_line_and_field(tmp_path, text, line, field):
+    p = tmp_path / "field.csv"
+    p.write_text(text)
+    with pytest.raises(InputError) as e:
+        read_control_field(p)
+    assert e.value.line == line and e.value.field == field
+    assert "field.csv" in str(e.value) and f"line {line}" in str(e.value)
+
+
+def test_bad_detections_name_the_unknown_camera(tmp_path, scene):
+    p = tmp_path / "det.csv"
+    p.write_text("frame,time_s,camera,u_px,v_px\n0,0,cam0,1,2\n0,0,cam9,3,4\n")
+    with pytest.raises(InputError) as e:
+        read_detections(p, scene.rig)
+    assert e.value.line == 3 and e.value.field == "camera" and "cam9" in str(e.value)
+    p.write_text("frame,time_s,camera,u_px,v_px\n1,0,cam0,1,2\n0,0,cam0,3,4\n")
+    with pytest.raises(InputError, match="sorted by frame"):
+        read_detections(p, scene.rig)
+
+
+@pytest.mark.parametrize("mutate, field", [
+    (lambda c: c.update(T_rig_cam=[[1, 0, 0], [0, 1, 0]]), "cameras[0].T_rig_cam"),     # wrong shape
+    (lambda c: c.update(T_rig_cam=(2 * np.eye(4)).tolist()), "cameras[0].T_rig_cam"),  # not rigid
+    (lambda c: c.update(distortion=[0.1, 0.2, 0.3]), "cameras[0].distortion"),          # 3 coefficients
+    (lambda c: c.pop("intrinsics"), "cameras[0].intrinsics"),                          # missing
+])
+def test_bad_rig_file_names_the_field(tmp_path, scene, mutate, field):
+    write_rig(tmp_path / "rig.yaml", scene.rig)
+    data = yaml.safe_load((tmp_path / "rig.yaml").read_text())
+    mutate(data["cameras"][0])
+    (tmp_path / "rig.yaml").write_text(yaml.safe_dump(data))
+    with pytest.raises(InputError) as e:
+        read_rig(tmp_path / "rig.yaml")
+    assert e.value.field == field
+
+
+def test_wrong_format_version_is_refused(tmp_path, scene):
+    write_rig(tmp_path / "rig.yaml", scene.rig)
+    data = yaml.safe_load((tmp_path / "rig.yaml").read_text())
+    data["format_version"] = 99
+    (tmp_path / "rig.yaml").write_text(yaml.safe_dump(data))
+    with pytest.raises(InputError, match="format_version"):
+        read_rig(tmp_path / "rig.yaml")
