@@ -97,7 +97,7 @@ class _Problem:
         R_cw = self.R_cr @ R_wr.T                       # (C, 3, 3), world -> camera rotation
         t_cw = self.t_cr - R_cw @ t_wr                   # (C, 3)
         Rg = R_cw[self.idx]
-        X_cam = np.einsum("nij,nj->ni", Rg, self.X) + t_cw[self.idx]
+        X_cam = (Rg @ self.X[:, :, None])[:, :, 0] + t_cw[self.idx]
         if not jacobian:
             uv = project_camera_points(X_cam, self.f, self.c, self.d)
             return self.uv - uv, None
@@ -105,7 +105,10 @@ class _Problem:
         A = Jp @ Rg                                      # d uv / d X_world, (m, 2, 3)
         v = self.X - t_wr
         J = np.empty((self.X.shape[0], 2, 6))
-        J[:, :, :3] = np.cross(A, v[:, None, :])         # d uv / d theta (left, world axes)
+        # d uv / d theta (left perturbation, world axes): each row of A crossed with v
+        J[:, :, 0] = A[:, :, 1] * v[:, None, 2] - A[:, :, 2] * v[:, None, 1]
+        J[:, :, 1] = A[:, :, 2] * v[:, None, 0] - A[:, :, 0] * v[:, None, 2]
+        J[:, :, 2] = A[:, :, 0] * v[:, None, 1] - A[:, :, 1] * v[:, None, 0]
         J[:, :, 3:] = -A                                 # d uv / d t_world_rig
         return self.uv - uv, J
 
@@ -245,13 +248,12 @@ def resect(rig: Rig, camera_index, uv, points_world, T_world_rig_prior=None, *,
                        rig, m)
 
     def normal_equations(r, J):
-        rn2 = np.einsum("ni,ni->n", r, r) * w0
-        w = w0 * _robust_weights(rn2, loss, loss_scale)
-        cost = float(np.sum(w * np.einsum("ni,ni->n", r, r)))
-        JW = J * w[:, None, None]
-        N = np.einsum("nia,nib->ab", JW, J)
-        g = np.einsum("nia,ni->a", JW, r)
-        return cost, N, g, w
+        r2 = (r * r).sum(axis=1)
+        w = w0 if loss == "linear" else w0 * _robust_weights(r2 * w0, loss, loss_scale)
+        cost = float(w @ r2)
+        Jf = J.reshape(-1, 6)
+        JW = Jf * np.repeat(w, 2)[:, None]
+        return cost, JW.T @ Jf, JW.T @ r.ravel(), w
 
     cost, N, g, w = normal_equations(r, J)
 

@@ -105,7 +105,7 @@ class Spots:
         return Spots(np.zeros((0, 2)), z, z, z, z, np.zeros(0, dtype=int))
 
 
-def estimate_background(image: np.ndarray, step: int = 7) -> tuple[float, float]:
+def estimate_background(image: np.ndarray, step: int = 16) -> tuple[float, float]:
     """Background level and noise (DN) from a sparse pixel sample: median and 1.4826 * MAD.
 
     Robust to the few bright spots: they are a tiny fraction of the sampled pixels.
@@ -206,11 +206,17 @@ def extract_spots(image: np.ndarray, cfg: SpotConfig | None = None,
     sat = _saturation(image, cfg)
     H, W = image.shape
     T = cfg.tile_px
-    rows, cols = np.arange(0, H, T), np.arange(0, W, T)
-    tiles = np.maximum.reduceat(np.maximum.reduceat(image, rows, axis=0), cols, axis=1)
-    hot = (tiles > thr).astype(np.uint8)
-    if not hot.any():
+    # The few pixels above threshold, found by OpenCV's SIMD scans, mark the hot tiles.
+    if image.dtype == np.uint8 or image.dtype == np.uint16:
+        above = cv2.compare(image, np.array(np.floor(thr), dtype=image.dtype).item(), cv2.CMP_GT)
+    else:
+        above = (image > thr).astype(np.uint8) * 255
+    pts = cv2.findNonZero(above)
+    if pts is None:
         return Spots.empty()
+    pts = pts.reshape(-1, 2)
+    hot = np.zeros(((H + T - 1) // T, (W + T - 1) // T), np.uint8)
+    hot[pts[:, 1] // T, pts[:, 0] // T] = 1
     n_groups, _, stats, _ = cv2.connectedComponentsWithStats(hot, connectivity=8)
     pad = cfg.margin_px + 2
     windows, cores, supports, bgs, origins, truncs = [], [], [], [], [], []

@@ -115,7 +115,7 @@ def project_camera_points(X_cam: np.ndarray, f: np.ndarray, c: np.ndarray, dist8
     Jn[:, 1, 1] = inv_z
     Jn[:, 0, 2] = -xy[:, 0] * inv_z
     Jn[:, 1, 2] = -xy[:, 1] * inv_z
-    J = np.einsum("ni,nij,njk->nik", np.broadcast_to(f, (X_cam.shape[0], 2)), Jd, Jn)
+    J = (Jd @ Jn) * np.broadcast_to(f, (X_cam.shape[0], 2))[:, :, None]
     return uv, J
 
 

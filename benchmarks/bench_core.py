@@ -1,0 +1,103 @@
+"""Speed of the core estimator, each figure beside a baseline measured in the same run.
+
+    python benchmarks/bench_core.py [--repeat N] [--json]
+
+Spot extraction on 4 frames of 2448 x 2048 px with about 15 spots each (the default
+scenario's frames), against one plain read of the same frames (``numpy.max``) and
+``cv2.SimpleBlobDetector``; ROI mode on windows around the known positions;
+resection from a prior pose with covariance (4 cameras, ~60 points) against
+``cv2.solvePnP`` (SQPnP) summed over the 4 cameras. Times are the median of
+``--repeat`` runs; the machine is shared, so read the ratios rather than the times.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import timeit
+
+import cv2
+import numpy as np
+
+from validate.estimator.resection import resect
+from validate.estimator.spots import blob_detector_centres, extract_spots, extract_spots_roi
+from validate.geometry import perturb_pose
+from validate.simulate.render import RenderConfig, render_frame
+from validate.simulate.scene import SceneConfig, default_pose, make_scene, visible_leds
+
+
+def median_time(fn, repeat, number=1):
+    return float(np.median(timeit.repeat(fn, repeat=repeat, number=number))) / number
+
+
+def frames_and_spots(seed=0, n_frames=4, n_spots=15):
+    cfg = RenderConfig()
+    rng = np.random.default_rng(seed)
+    frames, centres = [], []
+    for _ in range(n_frames):
+        c = np.stack([rng.uniform(30, 2418, n_spots), rng.uniform(30, 2018, n_spots)], 1)
+        frames.append(render_frame((2048, 2448), c, np.full(n_spots, cfg.spot_peak_dn), cfg, rng))
+        centres.append(c)
+    return frames, centres
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--repeat", type=int, default=15)
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    out = {}
+
+    frames, centres = frames_and_spots()
+    predicted = [c + np.random.default_rng(1).uniform(-1.5, 1.5, c.shape) for c in centres]
+    t_read = median_time(lambda: [np.max(f) for f in frames], args.repeat)
+    t_full = median_time(lambda: [extract_spots(f) for f in frames], args.repeat)
+    t_blob = median_time(lambda: [blob_detector_centres(f) for f in frames], max(3, args.repeat // 3))
+    t_roi = median_time(lambda: [extract_spots_roi(f, p) for f, p in zip(frames, predicted)], args.repeat,
+                        number=20)
+    out["spots"] = {
+        "frames": 4, "spots_per_frame": 15,
+        "numpy_max_ms": t_read * 1e3, "full_frame_ms": t_full * 1e3, "blob_detector_ms": t_blob * 1e3,
+        "roi_ms": t_roi * 1e3,
+        "full_frame_over_read": t_full / t_read, "blob_over_read": t_blob / t_read,
+        "blob_over_full_frame": t_blob / t_full,
+    }
+
+    scene = make_scene(SceneConfig())
+    T = default_pose()
+    cam, led, uv = visible_leds(scene, T)
+    X = scene.control_field.xyz[led]
+    rng = np.random.default_rng(2)
+    noisy = uv + rng.normal(0, 0.1, uv.shape)
+    prior = perturb_pose(T, np.r_[np.radians([0.05, -0.05, 0.05]), [1.0, -1.0, 1.0]])
+    t_res = median_time(lambda: resect(scene.rig, cam, noisy, X, prior, sigma_px=0.1), args.repeat, number=20)
+    sel = [cam == k for k in range(scene.rig.n_cameras)]
+    Ks = [c.K for c in scene.rig.cameras]
+    Ds = [c.dist8 for c in scene.rig.cameras]
+    t_pnp = median_time(lambda: [cv2.solvePnP(X[s], noisy[s], K, D, flags=cv2.SOLVEPNP_SQPNP)
+                                 for s, K, D in zip(sel, Ks, Ds)], args.repeat, number=20)
+    res = resect(scene.rig, cam, noisy, X, prior, sigma_px=0.1)
+    out["resection"] = {"points": int(len(cam)), "cameras": scene.rig.n_cameras, "iterations": res.iterations,
+                        "resect_ms": t_res * 1e3, "sqpnp_4_cameras_ms": t_pnp * 1e3,
+                        "resect_over_sqpnp": t_res / t_pnp}
+
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return
+    s, r = out["spots"], out["resection"]
+    print("spot extraction, 4 frames of 2448x2048 px, 15 spots each (median of runs)")
+    print(f"  numpy.max over the frames   {s['numpy_max_ms']:8.2f} ms   (baseline)")
+    print(f"  full-frame extraction       {s['full_frame_ms']:8.2f} ms   {s['full_frame_over_read']:6.1f} x read"
+          f"   (goal <= 10 x)")
+    print(f"  cv2.SimpleBlobDetector      {s['blob_detector_ms']:8.2f} ms   {s['blob_over_read']:6.1f} x read"
+          f"   {s['blob_over_full_frame']:5.1f} x ours")
+    print(f"  ROI mode, 60 windows        {s['roi_ms']:8.3f} ms   (goal <= 0.1 ms)")
+    print(f"resection from a prior with covariance, {r['points']} points, {r['cameras']} cameras, "
+          f"{r['iterations']} iterations")
+    print(f"  cv2.solvePnP SQPnP x 4      {r['sqpnp_4_cameras_ms']:8.3f} ms   (baseline)")
+    print(f"  rigval resect               {r['resect_ms']:8.3f} ms   {r['resect_over_sqpnp']:6.2f} x SQPnP"
+          f"   (goal <= 2 x)")
+
+
+if __name__ == "__main__":
+    main()
