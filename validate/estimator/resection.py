@@ -20,10 +20,11 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
+from numba import njit
 
-from ..geometry.camera import project_camera_points
+from ..geometry.camera import project_point
 from ..geometry.rig import Rig
-from ..geometry.transforms import invert_transform, make_transform, rotvec_to_matrix
+from ..geometry.transforms import invert_transform, make_transform
 
 #: Unit conversion from the internal (rad, mm) parameter order to the reported (deg, mm).
 TO_REPORTED = np.array([180.0 / np.pi] * 3 + [1.0] * 3)
@@ -79,50 +80,117 @@ class ResectionResult:
         return np.sqrt(np.diag(self.covariance))
 
 
+LOSSES = {"linear": 0, "huber": 1, "cauchy": 2}
+
+
+@njit(cache=True)
+def _rig_system(R_wr, t_wr, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale, r, J, w, N, g):
+    """Residuals, Jacobian and weighted normal equations of the collinearity equations.
+
+    Fills ``r`` (m, 2) = observed - projected, ``J`` (m, 2, 6) = d projected / d pose
+    (left world-frame rotation, then position), ``w`` (m,) final weights (IRLS for
+    ``loss`` 1 Huber, 2 Cauchy, threshold ``scale`` in sigmas), ``N`` = J'WJ, ``g`` = J'Wr.
+    Returns the weighted cost sum(w |r|^2), or inf when a point is behind its camera.
+    """
+    C = R_cr.shape[0]
+    R_cw = np.empty((C, 3, 3))
+    t_cw = np.empty((C, 3))
+    for k in range(C):
+        for i in range(3):
+            for j in range(3):
+                R_cw[k, i, j] = R_cr[k, i, 0] * R_wr[j, 0] + R_cr[k, i, 1] * R_wr[j, 1] + R_cr[k, i, 2] * R_wr[j, 2]
+        for i in range(3):
+            t_cw[k, i] = t_cr[k, i] - (R_cw[k, i, 0] * t_wr[0] + R_cw[k, i, 1] * t_wr[1] + R_cw[k, i, 2] * t_wr[2])
+    N[:, :] = 0.0
+    g[:] = 0.0
+    cost = 0.0
+    for n in range(X.shape[0]):
+        k = idx[n]
+        P = np.empty(3)
+        for i in range(3):
+            P[i] = R_cw[k, i, 0] * X[n, 0] + R_cw[k, i, 1] * X[n, 1] + R_cw[k, i, 2] * X[n, 2] + t_cw[k, i]
+        u, v, a0, a1, a2, b0, b1, b2 = project_point(P[0], P[1], P[2], f[k, 0], f[k, 1], c[k, 0], c[k, 1], d[k])
+        if not P[2] > 0.0:
+            return np.inf
+        r[n, 0] = uv[n, 0] - u
+        r[n, 1] = uv[n, 1] - v
+        vx, vy, vz = X[n, 0] - t_wr[0], X[n, 1] - t_wr[1], X[n, 2] - t_wr[2]
+        for row in range(2):
+            p0, p1, p2 = (a0, a1, a2) if row == 0 else (b0, b1, b2)
+            # d uv / d X_world = Jp @ R_cw
+            A0 = p0 * R_cw[k, 0, 0] + p1 * R_cw[k, 1, 0] + p2 * R_cw[k, 2, 0]
+            A1 = p0 * R_cw[k, 0, 1] + p1 * R_cw[k, 1, 1] + p2 * R_cw[k, 2, 1]
+            A2 = p0 * R_cw[k, 0, 2] + p1 * R_cw[k, 1, 2] + p2 * R_cw[k, 2, 2]
+            J[n, row, 0] = A1 * vz - A2 * vy          # A x v: left rotation about world axes
+            J[n, row, 1] = A2 * vx - A0 * vz
+            J[n, row, 2] = A0 * vy - A1 * vx
+            J[n, row, 3] = -A0
+            J[n, row, 4] = -A1
+            J[n, row, 5] = -A2
+        r2 = r[n, 0] * r[n, 0] + r[n, 1] * r[n, 1]
+        wn = w0[n]
+        if loss != 0:
+            s = np.sqrt(r2 * wn) / scale
+            if loss == 1:
+                wn = wn if s <= 1.0 else wn / s
+            else:
+                wn = wn / (1.0 + s * s)
+        w[n] = wn
+        cost += wn * r2
+        for row in range(2):
+            for i in range(6):
+                wi = wn * J[n, row, i]
+                g[i] += wi * r[n, row]
+                for j in range(i, 6):
+                    N[i, j] += wi * J[n, row, j]
+    for i in range(6):
+        for j in range(i):
+            N[i, j] = N[j, i]
+    return cost
+
+
+@njit(cache=True)
+def _damped_step(N, g, lam):
+    """Solve (N + lam diag(N)) step = g; also return how far the step moves (mm, see resect)."""
+    A = N.copy()
+    for i in range(6):
+        A[i, i] += lam * N[i, i]
+    step = np.linalg.solve(A, g)
+    rot = np.sqrt(step[0] ** 2 + step[1] ** 2 + step[2] ** 2)
+    pos = np.sqrt(step[3] ** 2 + step[4] ** 2 + step[5] ** 2)
+    return step, rot * 1000.0 + pos
+
+
 class _Problem:
-    """Observations gathered per point once, so that each LM iteration is a few array ops."""
+    """Observations gathered per point once, so that each LM iteration is one compiled call."""
 
     def __init__(self, rig: Rig, camera_index, uv, points_world):
-        self.idx = np.asarray(camera_index, dtype=int)
-        self.uv = np.asarray(uv, dtype=float).reshape(-1, 2)
-        self.X = np.asarray(points_world, dtype=float).reshape(-1, 3)
-        f, c, d = rig.per_camera_arrays()
-        self.f, self.c, self.d = f[self.idx], c[self.idx], d[self.idx]
+        self.idx = np.ascontiguousarray(camera_index, dtype=np.int64)
+        self.uv = np.ascontiguousarray(uv, dtype=float).reshape(-1, 2)
+        self.X = np.ascontiguousarray(points_world, dtype=float).reshape(-1, 3)
+        self.f, self.c, self.d = rig.per_camera_arrays()
         T_cam_rig = rig.T_cam_rig
-        self.R_cr = T_cam_rig[:, :3, :3]
-        self.t_cr = T_cam_rig[:, :3, 3]
+        self.R_cr = np.ascontiguousarray(T_cam_rig[:, :3, :3])
+        self.t_cr = np.ascontiguousarray(T_cam_rig[:, :3, 3])
+        m = self.X.shape[0]
+        self.r = np.empty((m, 2))
+        self.J = np.empty((m, 2, 6))
+        self.w = np.empty(m)
 
-    def evaluate(self, R_wr, t_wr, jacobian=True):
-        """Residuals (m, 2) = observed - projected and the (m, 2, 6) Jacobian of the projection."""
-        R_cw = self.R_cr @ R_wr.T                       # (C, 3, 3), world -> camera rotation
-        t_cw = self.t_cr - R_cw @ t_wr                   # (C, 3)
-        Rg = R_cw[self.idx]
-        X_cam = (Rg @ self.X[:, :, None])[:, :, 0] + t_cw[self.idx]
-        if not jacobian:
-            uv = project_camera_points(X_cam, self.f, self.c, self.d)
-            return self.uv - uv, None
-        uv, Jp = project_camera_points(X_cam, self.f, self.c, self.d, jacobian=True)
-        A = Jp @ Rg                                      # d uv / d X_world, (m, 2, 3)
-        v = self.X - t_wr
-        J = np.empty((self.X.shape[0], 2, 6))
-        # d uv / d theta (left perturbation, world axes): each row of A crossed with v
-        J[:, :, 0] = A[:, :, 1] * v[:, None, 2] - A[:, :, 2] * v[:, None, 1]
-        J[:, :, 1] = A[:, :, 2] * v[:, None, 0] - A[:, :, 0] * v[:, None, 2]
-        J[:, :, 2] = A[:, :, 0] * v[:, None, 1] - A[:, :, 1] * v[:, None, 0]
-        J[:, :, 3:] = -A                                 # d uv / d t_world_rig
-        return self.uv - uv, J
+    def system(self, R_wr, t_wr, w0, loss: int = 0, scale: float = 3.0):
+        """Weighted cost, normal matrix (6, 6), gradient (6,), weights (m,) and residuals (m, 2)."""
+        N, g = np.empty((6, 6)), np.empty(6)
+        cost = _rig_system(np.ascontiguousarray(R_wr), np.ascontiguousarray(t_wr), self.R_cr, self.t_cr,
+                           self.idx, self.X, self.uv, self.f, self.c, self.d, w0, loss, scale,
+                           self.r, self.J, self.w, N, g)
+        return cost, N, g, self.w.copy(), self.r.copy()
 
-
-def _robust_weights(r2_norm: np.ndarray, loss: str, scale: float) -> np.ndarray:
-    """IRLS weights for squared normalized residual lengths."""
-    if loss == "linear":
-        return np.ones_like(r2_norm)
-    s = np.sqrt(r2_norm) / scale
-    if loss == "huber":
-        return np.where(s <= 1.0, 1.0, 1.0 / np.maximum(s, 1e-300))
-    if loss == "cauchy":
-        return 1.0 / (1.0 + s * s)
-    raise ValueError(f"unknown loss {loss!r}; expected 'linear', 'huber' or 'cauchy'")
+    def evaluate(self, R_wr, t_wr):
+        """Residuals (m, 2) = observed - projected and the (m, 2, 6) Jacobian; NaN behind a camera."""
+        cost, *_ = self.system(R_wr, t_wr, np.ones(self.X.shape[0]))
+        if not np.isfinite(cost):
+            return np.full(self.r.shape, np.nan), np.full(self.J.shape, np.nan)
+        return self.r.copy(), self.J.copy()
 
 
 def observation_sigma(sigma_px, point_sigma_mm, problem: _Problem, R_wr, t_wr) -> np.ndarray:
@@ -179,7 +247,7 @@ def initial_pose_pnp(rig: Rig, camera_index, uv, points_world, method: int = cv2
             continue
         T_cam_world = make_transform(cv2.Rodrigues(rvec)[0], tvec.ravel())
         T_world_rig = invert_transform(rig.T_rig_cam[k] @ T_cam_world)
-        r, _ = problem.evaluate(T_world_rig[:3, :3], T_world_rig[:3, 3], jacobian=False)
+        r, _ = problem.evaluate(T_world_rig[:3, :3], T_world_rig[:3, 3])
         err = np.nanmedian(np.linalg.norm(r, axis=1)) if np.isfinite(r).any() else np.inf
         if np.isnan(r).any():
             err = max(err, 1e6)
@@ -242,45 +310,33 @@ def resect(rig: Rig, camera_index, uv, points_world, T_world_rig_prior=None, *,
     sigma = observation_sigma(sigma_px, point_sigma_mm, problem, R, t)
     w0 = 1.0 / sigma**2
 
-    r, J = problem.evaluate(R, t)
-    if not np.all(np.isfinite(r)):
+    if loss not in LOSSES:
+        raise ValueError(f"unknown loss {loss!r}; expected one of {sorted(LOSSES)}")
+    loss_code = LOSSES[loss]
+    cost, N, g, w, r = problem.system(R, t, w0, loss_code, loss_scale)
+    if not np.isfinite(cost):
         return _failed(STATUS_DEGENERATE, "a control point lies behind its camera at the initial pose",
                        rig, m)
-
-    def normal_equations(r, J):
-        r2 = (r * r).sum(axis=1)
-        w = w0 if loss == "linear" else w0 * _robust_weights(r2 * w0, loss, loss_scale)
-        cost = float(w @ r2)
-        Jf = J.reshape(-1, 6)
-        JW = Jf * np.repeat(w, 2)[:, None]
-        return cost, JW.T @ Jf, JW.T @ r.ravel(), w
-
-    cost, N, g, w = normal_equations(r, J)
-
-    def moved(step):
-        return np.linalg.norm(step[:3]) * 1000.0 + np.linalg.norm(step[3:])
 
     lam = 0.0                     # Gauss-Newton while it works, damped when a step fails
     status = STATUS_MAX_ITERATIONS
     it = 0
     for it in range(1, max_iterations + 1):
         try:
-            step_gn = np.linalg.solve(N, g)               # r = obs - proj, so J step = r
-        except np.linalg.LinAlgError:
+            step, moved = _damped_step(N, g, 0.0)          # r = obs - proj, so J step = r
+        except np.linalg.LinAlgError:                      # singular normal matrix
             break
-        if moved(step_gn) < xtol_mm:
+        if moved < xtol_mm:
             status = STATUS_CONVERGED
             break
-        step = step_gn if lam == 0.0 else np.linalg.solve(N + lam * np.diag(np.diag(N)), g)
-        R_new = rotvec_to_matrix(step[:3]) @ R
+        if lam > 0.0:
+            step, _ = _damped_step(N, g, lam)
+        R_new = cv2.Rodrigues(step[:3])[0] @ R
         t_new = t + step[3:]
-        r_new, J_new = problem.evaluate(R_new, t_new)
-        cost_new = np.inf
-        if np.all(np.isfinite(r_new)):
-            cost_new, N_new, g_new, w_new = normal_equations(r_new, J_new)
-        if cost_new <= cost * (1.0 + 1e-12):
-            R, t, r, J = R_new, t_new, r_new, J_new
-            cost, N, g, w = cost_new, N_new, g_new, w_new
+        trial = problem.system(R_new, t_new, w0, loss_code, loss_scale)
+        if trial[0] <= cost * (1.0 + 1e-12):
+            R, t = R_new, t_new
+            cost, N, g, w, r = trial
             lam = 0.0 if lam < 1e-9 else lam / 10.0
         else:
             lam = max(1e-4, lam * 10.0)

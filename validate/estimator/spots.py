@@ -7,11 +7,12 @@ background-subtracted intensity-weighted centroid over the component grown by
 ``margin_px`` (so the faint skirt of the spot is weighed too and the threshold
 does not cut the spot asymmetrically).
 
-Two entry points share :func:`_centroids`, which works on a stack of equal windows:
+Two entry points share one compiled kernel, :func:`_measure_window`:
 
-* :func:`extract_spots` searches a whole frame: a coarse tile maximum finds the few
-  regions above threshold, components are separated there, each is cut into a window;
-* :func:`extract_spots_roi` measures windows around predicted positions (tracking).
+* :func:`extract_spots` searches a whole frame: the pixels above threshold mark a few
+  hot tiles, and each group of hot tiles is measured as one window;
+* :func:`extract_spots_roi` measures the brightest blob of each window around a
+  predicted position (tracking).
 
 Pixel coordinates follow OpenCV: (0, 0) is the centre of the top-left pixel.
 """
@@ -23,6 +24,7 @@ from dataclasses import asdict, dataclass, fields
 import cv2
 import numpy as np
 import pandas as pd
+from numba import njit
 
 FLAG_SATURATED = 1        # more than max_saturated_px pixels at the saturation level
 FLAG_TRUNCATED = 2        # touches the image or window border
@@ -126,64 +128,200 @@ def _saturation(image: np.ndarray, cfg: SpotConfig) -> float:
     return float(np.iinfo(image.dtype).max) if np.issubdtype(image.dtype, np.integer) else np.inf
 
 
-def _dilate_stack(mask: np.ndarray, r: int) -> np.ndarray:
-    """Square dilation by ``r`` px of a (k, h, w) boolean stack (separable shifts)."""
-    out = mask.copy()
-    for axis in (1, 2):
-        grown = out.copy()
-        for s in range(1, r + 1):
-            lo = [slice(None)] * 3
-            hi = [slice(None)] * 3
-            lo[axis], hi[axis] = slice(s, None), slice(None, -s)
-            grown[tuple(lo)] |= out[tuple(hi)]
-            grown[tuple(hi)] |= out[tuple(lo)]
-        out = grown
-    return out
+# Columns of the kernel's output rows.
+ROW_U, ROW_V, ROW_AREA, ROW_PEAK, ROW_INTENSITY, ROW_ELONGATION, ROW_FLAGS, ROW_BG = range(8)
+N_ROW = 8
 
 
-def _centroids(win: np.ndarray, core: np.ndarray, support: np.ndarray, bg: np.ndarray,
-               origin: np.ndarray, sat: float, cfg: SpotConfig, truncated=False) -> Spots:
-    """Centroids of a stack of windows.
+def _params(cfg: "SpotConfig", sat: float, noise: float) -> np.ndarray:
+    """The kernel's parameter vector (one array keeps the compiled signature short)."""
+    return np.array([cfg.threshold_sigma, cfg.min_threshold_dn, noise, cfg.margin_px, sat,
+                     cfg.max_saturated_px, cfg.min_area_px, cfg.max_area_px, cfg.max_elongation], float)
 
-    win : (k, h, w) float DN; core : (k, h, w) bool, pixels above threshold of the spot;
-    support : (k, h, w) bool, pixels weighed in the centroid; bg : (k,) local background;
-    origin : (k, 2) image coordinates (u, v) of each window's pixel [0, 0].
+
+@njit(cache=True)
+def _scratch(n):
+    return (np.empty(n), np.zeros(n, np.int32), np.zeros(n, np.int32), np.empty((n, 2), np.int64),
+            np.empty((n, 2), np.int64), np.empty(n + 1, np.int64))
+
+
+@njit(cache=True)
+def _measure_window(image, u0, v0, w, h, p, brightest_only, out, n_out, scratch):
+    """Find and measure the spots of one window ``image[v0:v0+h, u0:u0+w]``; the one kernel
+    behind both entry points.
+
+    Background and noise come from the window's border ring (median and 1.4826 * MAD;
+    ``noise`` > 0 overrides the noise). Pixels above ``bg + max(thr_sigma * noise, min_thr)``
+    form 8-connected components; with ``brightest_only`` only the component of the
+    brightest pixel is measured. Each component's centroid weighs ``pixel - bg`` over
+    the component grown by ``margin`` px (without other components' pixels).
+    Appends rows (columns ``ROW_*``, flags ``FLAG_*``) to ``out`` from row ``n_out`` on and
+    returns the new row count. ``p`` is :func:`_params`; ``scratch`` is :func:`_scratch`
+    of at least ``w * h`` pixels, reused between windows.
     """
-    k, h, w = win.shape
-    val = (win - bg[:, None, None]) * support
-    xs = np.arange(w, dtype=float)
-    ys = np.arange(h, dtype=float)
-    m0 = val.sum(axis=(1, 2))
-    colsum = val.sum(axis=1)                       # (k, w)
-    rowsum = val.sum(axis=2)                       # (k, h)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        cu = colsum @ xs / m0
-        cv = rowsum @ ys / m0
-        # shape from the thresholded core, unit weights above threshold
-        wc = np.where(core, np.maximum(val, 0.0), 0.0)
-        mc = wc.sum(axis=(1, 2))
-        du = xs[None, None, :] - cu[:, None, None]
-        dv = ys[None, :, None] - cv[:, None, None]
-        suu = (wc * du * du).sum(axis=(1, 2)) / mc
-        svv = (wc * dv * dv).sum(axis=(1, 2)) / mc
-        suv = (wc * du * dv).sum(axis=(1, 2)) / mc
-        tr, det = suu + svv, suu * svv - suv * suv
-        disc = np.sqrt(np.maximum(tr * tr / 4.0 - det, 0.0))
-        l1, l2 = tr / 2.0 + disc, np.maximum(tr / 2.0 - disc, 1e-12)
-        elong = np.sqrt(l1 / l2)
-    area = core.sum(axis=(1, 2)).astype(float)
-    peak = np.where(core, win, -np.inf).max(axis=(1, 2)) - bg
-    nsat = (core & (win >= sat)).sum(axis=(1, 2))
-    flags = np.zeros(k, dtype=int)
-    flags |= np.where(nsat > cfg.max_saturated_px, FLAG_SATURATED, 0)
-    flags |= np.where(area > cfg.max_area_px, FLAG_TOO_LARGE, 0)
-    flags |= np.where(area < cfg.min_area_px, FLAG_TOO_SMALL, 0)
-    flags |= np.where((area >= 2) & (elong > cfg.max_elongation), FLAG_ELONGATED, 0)
-    edge = support[:, 0, :].any(1) | support[:, -1, :].any(1) | support[:, :, 0].any(1) | support[:, :, -1].any(1)
-    flags |= np.where(edge | truncated, FLAG_TRUNCATED, 0)
-    flags |= np.where(area == 0, FLAG_NOT_FOUND, 0)
-    uv = np.stack([origin[:, 0] + cu, origin[:, 1] + cv], axis=1)
-    return Spots(uv, area, np.where(area > 0, peak, np.nan), m0, elong, flags)
+    thr_sigma, min_thr, noise, margin, sat = p[0], p[1], p[2], int(p[3]), p[4]
+    winf, labels_f, near_f, stack, members, starts = scratch
+    win = winf[:h * w].reshape((h, w))
+    labels = labels_f[:h * w].reshape((h, w))
+    near = near_f[:h * w].reshape((h, w))
+    for y in range(h):
+        for x in range(w):
+            win[y, x] = image[v0 + y, u0 + x]
+            labels[y, x] = 0
+            near[y, x] = 0
+    ring = np.empty(2 * w + 2 * (h - 2))
+    k = 0
+    for x in range(w):
+        ring[k] = win[0, x]
+        ring[k + 1] = win[h - 1, x]
+        k += 2
+    for y in range(1, h - 1):
+        ring[k] = win[y, 0]
+        ring[k + 1] = win[y, w - 1]
+        k += 2
+    bg = np.median(ring)
+    if noise <= 0.0:
+        noise = max(1.4826 * np.median(np.abs(ring - bg)), 0.5)
+    thr = bg + max(thr_sigma * noise, min_thr)
+
+    starts[0] = 0
+    n_comp = 0
+    n_members = 0
+    for y in range(h):
+        for x in range(w):
+            if win[y, x] > thr and labels[y, x] == 0:
+                n_comp += 1
+                labels[y, x] = n_comp
+                top = 0
+                stack[0, 0] = y
+                stack[0, 1] = x
+                top = 1
+                while top > 0:
+                    top -= 1
+                    cy, cx = stack[top, 0], stack[top, 1]
+                    members[n_members, 0] = cy
+                    members[n_members, 1] = cx
+                    n_members += 1
+                    for dy in range(-1, 2):
+                        for dx in range(-1, 2):
+                            ny, nx = cy + dy, cx + dx
+                            if 0 <= ny < h and 0 <= nx < w and labels[ny, nx] == 0 and win[ny, nx] > thr:
+                                labels[ny, nx] = n_comp
+                                stack[top, 0] = ny
+                                stack[top, 1] = nx
+                                top += 1
+                starts[n_comp] = n_members
+    if n_comp == 0:
+        return n_out
+    keep = -1
+    if brightest_only:
+        best = -np.inf
+        for i in range(n_members):
+            val = win[members[i, 0], members[i, 1]]
+            if val > best:
+                best = val
+                keep = labels[members[i, 0], members[i, 1]]
+    # near[y, x] = the component whose grown support holds the pixel
+    for c in range(1, n_comp + 1):
+        if keep > 0 and c != keep:
+            continue
+        if n_out >= out.shape[0]:
+            return n_out
+        a, b = starts[c - 1], starts[c]
+        edge = 0
+        for i in range(a, b):
+            for dy in range(-margin, margin + 1):
+                for dx in range(-margin, margin + 1):
+                    ny, nx = members[i, 0] + dy, members[i, 1] + dx
+                    if 0 <= ny < h and 0 <= nx < w:
+                        lab = labels[ny, nx]
+                        if lab == 0 or lab == c:
+                            near[ny, nx] = c
+                            if ny == 0 or nx == 0 or ny == h - 1 or nx == w - 1:
+                                edge = 1
+                    else:
+                        edge = 1
+        m0 = 0.0
+        mu = 0.0
+        mv = 0.0
+        y_lo, y_hi = h, -1
+        x_lo, x_hi = w, -1
+        for i in range(a, b):
+            y_lo = min(y_lo, members[i, 0] - margin)
+            y_hi = max(y_hi, members[i, 0] + margin)
+            x_lo = min(x_lo, members[i, 1] - margin)
+            x_hi = max(x_hi, members[i, 1] + margin)
+        for y in range(max(y_lo, 0), min(y_hi + 1, h)):
+            for x in range(max(x_lo, 0), min(x_hi + 1, w)):
+                if near[y, x] == c:
+                    val = win[y, x] - bg
+                    m0 += val
+                    mu += val * x
+                    mv += val * y
+        cu = mu / m0
+        cv = mv / m0
+        peak = -np.inf
+        nsat = 0
+        wsum = 0.0
+        suu = 0.0
+        svv = 0.0
+        suv = 0.0
+        for i in range(a, b):
+            y, x = members[i, 0], members[i, 1]
+            val = win[y, x]
+            peak = max(peak, val)
+            if val >= sat:
+                nsat += 1
+            wv = max(val - bg, 0.0)
+            wsum += wv
+            suu += wv * (x - cu) ** 2
+            svv += wv * (y - cv) ** 2
+            suv += wv * (x - cu) * (y - cv)
+        suu /= wsum
+        svv /= wsum
+        suv /= wsum
+        tr = suu + svv
+        disc = np.sqrt(max(tr * tr / 4.0 - (suu * svv - suv * suv), 0.0))
+        l2 = max(tr / 2.0 - disc, 1e-12)
+        area = b - a
+        elong = np.sqrt((tr / 2.0 + disc) / l2)
+        flags = 0
+        if nsat > p[5]:
+            flags |= FLAG_SATURATED
+        if area < p[6]:
+            flags |= FLAG_TOO_SMALL
+        if area > p[7]:
+            flags |= FLAG_TOO_LARGE
+        if area >= 2 and elong > p[8]:
+            flags |= FLAG_ELONGATED
+        if edge:
+            flags |= FLAG_TRUNCATED
+        out[n_out, ROW_U] = u0 + cu
+        out[n_out, ROW_V] = v0 + cv
+        out[n_out, ROW_AREA] = area
+        out[n_out, ROW_PEAK] = peak - bg
+        out[n_out, ROW_INTENSITY] = m0
+        out[n_out, ROW_ELONGATION] = elong
+        out[n_out, ROW_FLAGS] = flags
+        out[n_out, ROW_BG] = bg
+        n_out += 1
+    return n_out
+
+
+@njit(cache=True)
+def _measure_roi_windows(image, u0, v0, n, p, out):
+    """The brightest spot of each (n x n) window at (u0[i], v0[i]) into ``out[i]``."""
+    scratch = _scratch(n * n)
+    for i in range(u0.shape[0]):
+        if _measure_window(image, u0[i], v0[i], n, n, p, True, out[i:i + 1], 0, scratch) == 0:
+            out[i, ROW_AREA] = 0.0
+            out[i, ROW_FLAGS] = FLAG_NOT_FOUND
+
+
+def _spots_from_rows(rows: np.ndarray) -> Spots:
+    return Spots(rows[:, ROW_U:ROW_V + 1].copy(), rows[:, ROW_AREA].copy(), rows[:, ROW_PEAK].copy(),
+                 rows[:, ROW_INTENSITY].copy(), rows[:, ROW_ELONGATION].copy(),
+                 rows[:, ROW_FLAGS].astype(int))
 
 
 def extract_spots(image: np.ndarray, cfg: SpotConfig | None = None,
@@ -203,12 +341,11 @@ def extract_spots(image: np.ndarray, cfg: SpotConfig | None = None,
     cfg = cfg or SpotConfig()
     level, noise = background or estimate_background(image)
     thr = _threshold(level, noise, cfg)
-    sat = _saturation(image, cfg)
     H, W = image.shape
     T = cfg.tile_px
     # The few pixels above threshold, found by OpenCV's SIMD scans, mark the hot tiles.
-    if image.dtype == np.uint8 or image.dtype == np.uint16:
-        above = cv2.compare(image, np.array(np.floor(thr), dtype=image.dtype).item(), cv2.CMP_GT)
+    if image.dtype in (np.uint8, np.uint16):
+        above = cv2.compare(image, float(np.floor(thr)), cv2.CMP_GT)
     else:
         above = (image > thr).astype(np.uint8) * 255
     pts = cv2.findNonZero(above)
@@ -218,59 +355,16 @@ def extract_spots(image: np.ndarray, cfg: SpotConfig | None = None,
     hot = np.zeros(((H + T - 1) // T, (W + T - 1) // T), np.uint8)
     hot[pts[:, 1] // T, pts[:, 0] // T] = 1
     n_groups, _, stats, _ = cv2.connectedComponentsWithStats(hot, connectivity=8)
-    pad = cfg.margin_px + 2
-    windows, cores, supports, bgs, origins, truncs = [], [], [], [], [], []
+    pad = cfg.margin_px + 3
+    p = _params(cfg, _saturation(image, cfg), float(noise))
+    out = np.full((len(pts) + 1, N_ROW), np.nan)
+    n = 0
     for g in range(1, n_groups):
-        tx, ty, tw, th = stats[g, :4]
+        tx, ty, tw, th = (int(v) for v in stats[g, :4])
         u0, v0 = max(tx * T - pad, 0), max(ty * T - pad, 0)
         u1, v1 = min((tx + tw) * T + pad, W), min((ty + th) * T + pad, H)
-        crop = image[v0:v1, u0:u1]
-        mask = (crop > thr).astype(np.uint8)
-        n, labels, cstats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
-        if n <= 1:
-            continue
-        grown_all = cv2.dilate(mask, np.ones((2 * cfg.margin_px + 1,) * 2, np.uint8))
-        crop_f = crop.astype(np.float32)
-        free = grown_all == 0
-        local_bg = float(np.median(crop_f[free])) if free.sum() >= 16 else level
-        for c in range(1, n):
-            x, y, w, h, _ = cstats[c]
-            r = cfg.margin_px + 1
-            a0, b0 = x - r, y - r
-            a1, b1 = x + w + r, y + h + r
-            # window in crop coordinates, clipped; pad to keep the stack rectangular later
-            comp = labels == c
-            support = cv2.dilate(comp.astype(np.uint8), np.ones((2 * cfg.margin_px + 1,) * 2, np.uint8)) > 0
-            support &= (labels == 0) | comp
-            ca0, cb0, ca1, cb1 = max(a0, 0), max(b0, 0), min(a1, crop.shape[1]), min(b1, crop.shape[0])
-            win = np.full((b1 - b0, a1 - a0), local_bg, np.float32)
-            core_w = np.zeros(win.shape, bool)
-            sup_w = np.zeros(win.shape, bool)
-            sl = (slice(cb0 - b0, cb1 - b0), slice(ca0 - a0, ca1 - a0))
-            win[sl] = crop_f[cb0:cb1, ca0:ca1]
-            core_w[sl] = comp[cb0:cb1, ca0:ca1]
-            sup_w[sl] = support[cb0:cb1, ca0:ca1]
-            truncs.append((u0 + a0 < 0) or (v0 + b0 < 0) or (u0 + a1 > W) or (v0 + b1 > H))
-            windows.append(win)
-            cores.append(core_w)
-            supports.append(sup_w)
-            bgs.append(local_bg)
-            origins.append((u0 + a0, v0 + b0))
-    if not windows:
-        return Spots.empty()
-    # stack windows of different sizes by padding to the largest; padding lies outside every support
-    hmax = max(w.shape[0] for w in windows)
-    wmax = max(w.shape[1] for w in windows)
-    k = len(windows)
-    WIN = np.zeros((k, hmax, wmax), np.float32)
-    CORE = np.zeros((k, hmax, wmax), bool)
-    SUP = np.zeros((k, hmax, wmax), bool)
-    for i, (wi, ci, si) in enumerate(zip(windows, cores, supports)):
-        WIN[i, : wi.shape[0], : wi.shape[1]] = wi
-        CORE[i, : wi.shape[0], : wi.shape[1]] = ci
-        SUP[i, : wi.shape[0], : wi.shape[1]] = si
-    return _centroids(WIN, CORE, SUP, np.asarray(bgs, float), np.asarray(origins, float), sat, cfg,
-                      np.asarray(truncs, bool))
+        n = _measure_window(image, u0, v0, u1 - u0, v1 - v0, p, False, out, n, _scratch((u1 - u0) * (v1 - v0)))
+    return _spots_from_rows(out[:n])
 
 
 def extract_spots_roi(image: np.ndarray, centres: np.ndarray, half_size: int = 8,
@@ -284,13 +378,14 @@ def extract_spots_roi(image: np.ndarray, centres: np.ndarray, half_size: int = 8
     centres : (k, 2) px, predicted spot positions.
     half_size : int, windows are (2 * half_size + 1) px square.
     cfg : SpotConfig
-    background : (level, noise) DN, optional; by default the noise is taken from each
-        window's border ring (median and MAD), which follows background gradients.
+    background : (level, noise) DN, optional; only the noise is used. By default each
+        window's border ring gives its noise (median absolute deviation).
 
     Returns
     -------
-    Spots with one row per window, in the order of ``centres``; windows with nothing
-    above threshold carry ``FLAG_NOT_FOUND``, windows cut by the image border ``FLAG_TRUNCATED``.
+    Spots with one row per window, in the order of ``centres``; the brightest blob of
+    each window is measured. Windows with nothing above threshold carry
+    ``FLAG_NOT_FOUND`` and NaN centres, windows cut by the image border ``FLAG_TRUNCATED``.
     """
     cfg = cfg or SpotConfig()
     centres = np.asarray(centres, dtype=float).reshape(-1, 2)
@@ -299,25 +394,15 @@ def extract_spots_roi(image: np.ndarray, centres: np.ndarray, half_size: int = 8
         return Spots.empty()
     H, W = image.shape
     n = 2 * half_size + 1
-    cu = np.rint(centres[:, 0]).astype(int)
-    cv = np.rint(centres[:, 1]).astype(int)
+    cu = np.rint(centres[:, 0]).astype(np.int64)
+    cv = np.rint(centres[:, 1]).astype(np.int64)
     u0 = np.clip(cu - half_size, 0, W - n)
     v0 = np.clip(cv - half_size, 0, H - n)
-    off = np.arange(n)
-    win = image[(v0[:, None, None] + off[None, :, None]), (u0[:, None, None] + off[None, None, :])]
-    win = win.astype(np.float32)
-    ring = np.concatenate([win[:, 0, :], win[:, -1, :], win[:, 1:-1, 0], win[:, 1:-1, -1]], axis=1)
-    if background is None:
-        bg = np.median(ring, axis=1)
-        noise = np.maximum(1.4826 * np.median(np.abs(ring - bg[:, None]), axis=1), 0.5)
-    else:
-        bg = np.full(k, background[0])
-        noise = np.full(k, background[1])
-    core = win > _threshold(bg, noise, cfg)[:, None, None]
-    support = _dilate_stack(core, cfg.margin_px)
-    spots = _centroids(win, core, support, bg, np.stack([u0, v0], 1).astype(float), _saturation(image, cfg), cfg)
-    moved = (u0 != cu - half_size) | (v0 != cv - half_size)
-    spots.flags |= np.where(moved, FLAG_TRUNCATED, 0)
+    out = np.full((k, N_ROW), np.nan)
+    noise = -1.0 if background is None else float(background[1])
+    _measure_roi_windows(image, u0, v0, n, _params(cfg, _saturation(image, cfg), noise), out)
+    spots = _spots_from_rows(out)
+    spots.flags |= np.where((u0 != cu - half_size) | (v0 != cv - half_size), FLAG_TRUNCATED, 0)
     return spots
 
 

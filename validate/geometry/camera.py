@@ -15,6 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 SUPPORTED_DISTORTION_LENGTHS = (0, 4, 5, 8)
 
@@ -40,6 +41,78 @@ def pad_distortion(coeffs) -> np.ndarray:
     return out
 
 
+@njit(cache=True, inline="always")
+def distort_point(x, y, d):
+    """OpenCV's distortion of one normalized point and its 2x2 Jacobian.
+
+    ``d`` holds ``(k1, k2, p1, p2, k3, k4, k5, k6)``. Returns
+    ``xd, yd, dxd/dx, dxd/dy, dyd/dx, dyd/dy``. The one definition of the lens
+    model: every projection in the suite goes through it.
+    """
+    k1, k2, p1, p2, k3, k4, k5, k6 = d[0], d[1], d[2], d[3], d[4], d[5], d[6], d[7]
+    r2 = x * x + y * y
+    a = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    b = 1.0 + r2 * (k4 + r2 * (k5 + r2 * k6))
+    rad = a / b
+    xd = x * rad + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+    yd = y * rad + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+    da = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)
+    db = k4 + r2 * (2.0 * k5 + 3.0 * k6 * r2)
+    drad = (da * b - a * db) / (b * b)            # d rad / d r2
+    cross = 2.0 * x * y * drad + 2.0 * p1 * x + 2.0 * p2 * y
+    return (xd, yd, rad + 2.0 * x * x * drad + 2.0 * p1 * y + 6.0 * p2 * x, cross, cross,
+            rad + 2.0 * y * y * drad + 6.0 * p1 * y + 2.0 * p2 * x)
+
+
+@njit(cache=True, inline="always")
+def project_point(X, Y, Z, fx, fy, cx, cy, d):
+    """Pixel ``(u, v)`` of one camera-frame point and d(u, v)/d(X, Y, Z) as 6 numbers.
+
+    Returns ``u, v, du/dX, du/dY, du/dZ, dv/dX, dv/dY, dv/dZ``; NaN when Z <= 0.
+    """
+    if not Z > 0.0:
+        nan = np.nan
+        return nan, nan, nan, nan, nan, nan, nan, nan
+    iz = 1.0 / Z
+    x = X * iz
+    y = Y * iz
+    xd, yd, a, b, c, e = distort_point(x, y, d)
+    # d(x, y)/d(X, Y, Z) = [[iz, 0, -x iz], [0, iz, -y iz]]
+    return (fx * xd + cx, fy * yd + cy,
+            fx * a * iz, fx * b * iz, -fx * (a * x + b * y) * iz,
+            fy * c * iz, fy * e * iz, -fy * (c * x + e * y) * iz)
+
+
+@njit(cache=True)
+def _distort_many(xy, d, out, J):
+    for i in range(xy.shape[0]):
+        xd, yd, a, b, c, e = distort_point(xy[i, 0], xy[i, 1], d[i])
+        out[i, 0] = xd
+        out[i, 1] = yd
+        J[i, 0, 0] = a
+        J[i, 0, 1] = b
+        J[i, 1, 0] = c
+        J[i, 1, 1] = e
+
+
+@njit(cache=True)
+def _project_many(X, f, c, d, uv, J):
+    for i in range(X.shape[0]):
+        r = project_point(X[i, 0], X[i, 1], X[i, 2], f[i, 0], f[i, 1], c[i, 0], c[i, 1], d[i])
+        uv[i, 0] = r[0]
+        uv[i, 1] = r[1]
+        J[i, 0, 0] = r[2]
+        J[i, 0, 1] = r[3]
+        J[i, 0, 2] = r[4]
+        J[i, 1, 0] = r[5]
+        J[i, 1, 1] = r[6]
+        J[i, 1, 2] = r[7]
+
+
+def _rows(a, n, width):
+    return np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=float), (n, width)))
+
+
 def distort_normalized(xy: np.ndarray, dist8: np.ndarray, jacobian: bool = False):
     """Apply OpenCV's distortion to normalized image coordinates.
 
@@ -57,28 +130,12 @@ def distort_normalized(xy: np.ndarray, dist8: np.ndarray, jacobian: bool = False
     xd : (N, 2) array
     J : (N, 2, 2) array, only when ``jacobian``.
     """
-    d = np.broadcast_to(np.asarray(dist8, dtype=float), (xy.shape[0], 8))
-    k1, k2, p1, p2, k3, k4, k5, k6 = d.T
-    x, y = xy[:, 0], xy[:, 1]
-    r2 = x * x + y * y
-    a = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    b = 1.0 + r2 * (k4 + r2 * (k5 + r2 * k6))
-    rad = a / b
-    xy2 = 2.0 * x * y
-    xd = x * rad + p1 * xy2 + p2 * (r2 + 2.0 * x * x)
-    yd = y * rad + p1 * (r2 + 2.0 * y * y) + p2 * xy2
-    out = np.stack([xd, yd], axis=1)
-    if not jacobian:
-        return out
-    da = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)
-    db = k4 + r2 * (2.0 * k5 + 3.0 * k6 * r2)
-    drad = (da * b - a * db) / (b * b)  # d rad / d r2
-    J = np.empty((xy.shape[0], 2, 2))
-    J[:, 0, 0] = rad + 2.0 * x * x * drad + 2.0 * p1 * y + 6.0 * p2 * x
-    J[:, 0, 1] = 2.0 * x * y * drad + 2.0 * p1 * x + 2.0 * p2 * y
-    J[:, 1, 0] = 2.0 * x * y * drad + 2.0 * p1 * x + 2.0 * p2 * y
-    J[:, 1, 1] = rad + 2.0 * y * y * drad + 6.0 * p1 * y + 2.0 * p2 * x
-    return out, J
+    xy = np.ascontiguousarray(xy, dtype=float).reshape(-1, 2)
+    n = xy.shape[0]
+    out = np.empty((n, 2))
+    J = np.empty((n, 2, 2))
+    _distort_many(xy, _rows(dist8, n, 8), out, J)
+    return (out, J) if jacobian else out
 
 
 def project_camera_points(X_cam: np.ndarray, f: np.ndarray, c: np.ndarray, dist8: np.ndarray,
@@ -98,25 +155,12 @@ def project_camera_points(X_cam: np.ndarray, f: np.ndarray, c: np.ndarray, dist8
     uv : (N, 2) array, px. Points with z <= 0 give NaN.
     J : (N, 2, 3) array, only when ``jacobian``.
     """
-    X_cam = np.asarray(X_cam, dtype=float)
-    z = X_cam[:, 2]
-    in_front = z > 0
-    inv_z = np.where(in_front, 1.0 / np.where(in_front, z, 1.0), np.nan)
-    xy = X_cam[:, :2] * inv_z[:, None]
-    f = np.asarray(f, dtype=float)
-    c = np.asarray(c, dtype=float)
-    if not jacobian:
-        return distort_normalized(xy, dist8) * f + c
-    xd, Jd = distort_normalized(xy, dist8, jacobian=True)
-    uv = xd * f + c
-    # d(x, y)/dX = [[1/z, 0, -x/z], [0, 1/z, -y/z]]
-    Jn = np.zeros((X_cam.shape[0], 2, 3))
-    Jn[:, 0, 0] = inv_z
-    Jn[:, 1, 1] = inv_z
-    Jn[:, 0, 2] = -xy[:, 0] * inv_z
-    Jn[:, 1, 2] = -xy[:, 1] * inv_z
-    J = (Jd @ Jn) * np.broadcast_to(f, (X_cam.shape[0], 2))[:, :, None]
-    return uv, J
+    X_cam = np.ascontiguousarray(X_cam, dtype=float).reshape(-1, 3)
+    n = X_cam.shape[0]
+    uv = np.empty((n, 2))
+    J = np.empty((n, 2, 3))
+    _project_many(X_cam, _rows(f, n, 2), _rows(c, n, 2), _rows(dist8, n, 8), uv, J)
+    return (uv, J) if jacobian else uv
 
 
 @dataclass(frozen=True)

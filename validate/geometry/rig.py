@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -53,10 +54,12 @@ class Rig:
     def n_cameras(self) -> int:
         return len(self.cameras)
 
-    @property
+    @cached_property
     def T_cam_rig(self) -> np.ndarray:
-        """(C, 4, 4) transforms mapping rig coordinates into each camera frame."""
-        return invert_transform(self.T_rig_cam)
+        """(C, 4, 4) transforms mapping rig coordinates into each camera frame (read-only)."""
+        T = invert_transform(self.T_rig_cam)
+        T.flags.writeable = False
+        return T
 
     def index(self, name: str) -> int:
         try:
@@ -66,9 +69,15 @@ class Rig:
 
     def per_camera_arrays(self):
         """Stacked intrinsics for vectorized projection: f (C, 2), c (C, 2), dist8 (C, 8)."""
+        return self._intrinsic_arrays
+
+    @cached_property
+    def _intrinsic_arrays(self):
         f = np.array([[c.fx, c.fy] for c in self.cameras])
         c = np.array([[c.cx, c.cy] for c in self.cameras])
         d = np.array([pad_distortion(c.distortion) for c in self.cameras])
+        for a in (f, c, d):
+            a.flags.writeable = False
         return f, c, d
 
     def with_extrinsics(self, T_rig_cam: np.ndarray) -> "Rig":
