@@ -1,6 +1,5 @@
 import cv2
 import numpy as np
-import pytest
 
 from validate.estimator.resection import (STATUS_CONVERGED, STATUS_DEGENERATE, STATUS_TOO_FEW_POINTS,
                                           cramer_rao_std, resect, resect_single_camera)

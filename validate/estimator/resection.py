@@ -90,7 +90,8 @@ def _rig_system(R_wr, t_wr, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale, r,
     Fills ``r`` (m, 2) = observed - projected, ``J`` (m, 2, 6) = d projected / d pose
     (left world-frame rotation, then position), ``w`` (m,) final weights (IRLS for
     ``loss`` 1 Huber, 2 Cauchy, threshold ``scale`` in sigmas), ``N`` = J'WJ, ``g`` = J'Wr.
-    Returns the weighted cost sum(w |r|^2), or inf when a point is behind its camera.
+    Returns the cost sum(rho(w0 |r|^2)) of the loss (the plain weighted sum of squares for
+    ``loss`` 0), or inf when a point is behind its camera.
     """
     C = R_cr.shape[0]
     R_cw = np.empty((C, 3, 3))
@@ -128,15 +129,21 @@ def _rig_system(R_wr, t_wr, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale, r,
             J[n, row, 4] = -A1
             J[n, row, 5] = -A2
         r2 = r[n, 0] * r[n, 0] + r[n, 1] * r[n, 1]
+        s2 = r2 * w0[n]                                # squared normalized residual length
         wn = w0[n]
-        if loss != 0:
-            s = np.sqrt(r2 * wn) / scale
-            if loss == 1:
-                wn = wn if s <= 1.0 else wn / s
+        if loss == 0:
+            cost += s2
+        elif loss == 1:                                # Huber: rho = s2 inside, 2k|s| - k^2 outside
+            s = np.sqrt(s2)
+            if s <= scale:
+                cost += s2
             else:
-                wn = wn / (1.0 + s * s)
+                cost += 2.0 * scale * s - scale * scale
+                wn = wn * scale / s
+        else:                                          # Cauchy: rho = k^2 log(1 + s2 / k^2)
+            cost += scale * scale * np.log1p(s2 / (scale * scale))
+            wn = wn / (1.0 + s2 / (scale * scale))
         w[n] = wn
-        cost += wn * r2
         for row in range(2):
             for i in range(6):
                 wi = wn * J[n, row, i]

@@ -19,12 +19,14 @@ Pixel coordinates follow OpenCV: (0, 0) is the centre of the top-left pixel.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
 import pandas as pd
 from numba import njit
+
+from ..config import ConfigMixin
 
 FLAG_SATURATED = 1        # more than max_saturated_px pixels at the saturation level
 FLAG_TRUNCATED = 2        # touches the image or window border
@@ -38,7 +40,7 @@ FLAG_NAMES = {FLAG_SATURATED: "saturated", FLAG_TRUNCATED: "truncated", FLAG_ELO
 
 
 @dataclass
-class SpotConfig:
+class SpotConfig(ConfigMixin):
     """Parameters of spot extraction (pixels and digital numbers, DN)."""
 
     threshold_sigma: float = 8.0     # threshold above background in noise standard deviations
@@ -51,16 +53,6 @@ class SpotConfig:
     tile_px: int = 16                # coarse search tile (full-frame mode)
     saturation_dn: float | None = None   # default: the dtype's maximum
 
-    @classmethod
-    def from_dict(cls, d: dict) -> "SpotConfig":
-        known = {f.name for f in fields(cls)}
-        unknown = set(d) - known
-        if unknown:
-            raise ValueError(f"unknown spot parameter(s) {sorted(unknown)}; known: {sorted(known)}")
-        return cls(**d)
-
-    def to_dict(self) -> dict:
-        return asdict(self)
 
 
 @dataclass

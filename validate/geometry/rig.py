@@ -7,7 +7,7 @@ from functools import cached_property
 
 import numpy as np
 
-from .camera import Camera, pad_distortion
+from .camera import pad_distortion
 from .transforms import invert_transform, is_rotation
 
 

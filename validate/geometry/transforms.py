@@ -196,3 +196,27 @@ def mean_pose(T_world_rig: np.ndarray) -> np.ndarray:
     U, _, Vt = np.linalg.svd(M)
     D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
     return make_transform(U @ D @ Vt, T_world_rig[:, :3, 3].mean(axis=0))
+
+
+def _left_jacobian_so3(phi: np.ndarray) -> np.ndarray:
+    """V(phi) of the SE(3) exponential: t = V(phi) rho, (3,) -> (3, 3)."""
+    theta = np.linalg.norm(phi)
+    K = skew(phi)
+    if theta < 1e-8:
+        return np.eye(3) + 0.5 * K + K @ K / 6.0
+    return (np.eye(3) + (1.0 - np.cos(theta)) / theta**2 * K
+            + (theta - np.sin(theta)) / theta**3 * (K @ K))
+
+
+def se3_log(T: np.ndarray) -> np.ndarray:
+    """Twist (6,) = (rotation vector rad, rho mm) with ``se3_exp(twist) == T`` (4, 4)."""
+    phi = matrix_to_rotvec(T[:3, :3])
+    rho = np.linalg.solve(_left_jacobian_so3(phi), T[:3, 3])
+    return np.concatenate([phi, rho])
+
+
+def se3_exp(twist: np.ndarray) -> np.ndarray:
+    """Rigid transform (4, 4) of a twist (6,) = (rotation vector rad, rho mm): a screw motion."""
+    twist = np.asarray(twist, dtype=float)
+    phi, rho = twist[:3], twist[3:]
+    return make_transform(rotvec_to_matrix(phi), _left_jacobian_so3(phi) @ rho)

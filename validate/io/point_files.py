@@ -6,7 +6,6 @@ is written from them.
 
 from __future__ import annotations
 
-from pathlib import Path
 
 import numpy as np
 import pandas as pd

@@ -8,12 +8,13 @@ errors). Repetition does not average those away, which is the point of injecting
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
 
-from ..geometry.rig import ControlField, Rig
+from ..config import ConfigMixin
+from ..geometry.rig import ControlField
 from ..geometry.transforms import make_transform, rotvec_to_matrix
 from ..io.point_files import poses_to_frame
 from ..io.session import GroundTruth, Session
@@ -22,7 +23,7 @@ from .scene import Scene, SceneConfig, default_pose, make_scene, visible_leds
 
 
 @dataclass
-class CaptureConfig:
+class CaptureConfig(ConfigMixin):
     """What the synthetic capture contains, and its noise and injected errors."""
 
     n_frames: int = 100                 # repeated frames per static pose
@@ -35,18 +36,11 @@ class CaptureConfig:
     control_field_scale_ppm: float = 0.0  # nominal = true scaled about the room centre
     control_field_error_mm: float = 0.0   # random survey error per coordinate (std)
     extrinsic_error: dict = field(default_factory=dict)  # {camera: [rx, ry, rz deg, x, y, z mm]}
+    exposure_s: float = 0.002           # exposure time: spots smear along their path (images)
+    time_jitter_s: float = 0.0          # std of the error of recorded timestamps
+    occlusions: list = field(default_factory=list)  # [{camera: cam0 | all, first_frame: 10, n_frames: 10}]
     seed: int = 2019
 
-    @classmethod
-    def from_dict(cls, d: dict) -> "CaptureConfig":
-        known = {f.name for f in fields(cls)}
-        unknown = set(d) - known
-        if unknown:
-            raise ValueError(f"unknown capture parameter(s) {sorted(unknown)}; known: {sorted(known)}")
-        return cls(**d)
-
-    def to_dict(self) -> dict:
-        return asdict(self)
 
 
 def nominal_geometry(scene: Scene, cfg: CaptureConfig, rng: np.random.Generator):
@@ -81,66 +75,105 @@ def simulate_static(scene: Scene | None = None, poses: np.ndarray | None = None,
     -------
     Session with nominal rig and field, detections, optional images and ground truth.
     """
+    cfg = cfg or CaptureConfig()
+    poses = np.asarray(default_pose() if poses is None else poses, dtype=float).reshape(-1, 4, 4)
+    T = np.repeat(poses, cfg.n_frames, axis=0)
+    times = np.arange(T.shape[0]) / cfg.frame_rate_hz
+    meta = {"session_id": f"SIM-static-{cfg.seed}", "description": "synthetic static capture"}
+    meta.update(metadata or {})
+    return simulate_sequence(scene, times, T, T, T, cfg, render, meta)
+
+
+def simulate_motion(motion, duration_s: float, scene: Scene | None = None, cfg: CaptureConfig | None = None,
+                    render: RenderConfig | None = None, metadata: dict | None = None) -> Session:
+    """A dynamic capture of ``duration_s`` seconds at ``cfg.frame_rate_hz`` along ``motion``.
+
+    ``motion`` is a callable ``times -> (n, 4, 4) T_world_rig`` (``validate.simulate.motion``);
+    rendered spots are smeared over ``cfg.exposure_s`` around each frame time.
+    """
+    cfg = cfg or CaptureConfig()
+    times = np.arange(int(round(duration_s * cfg.frame_rate_hz))) / cfg.frame_rate_hz
+    half = cfg.exposure_s / 2.0
+    meta = {"session_id": f"SIM-{type(motion).__name__}-{cfg.seed}", "description": "synthetic dynamic capture",
+            "motion": {"kind": type(motion).__name__,
+                       **{k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in vars(motion).items()}}}
+    meta.update(metadata or {})
+    return simulate_sequence(scene, times, motion(times), motion(times - half), motion(times + half), cfg,
+                             render, meta)
+
+
+def _occluded(cfg: CaptureConfig, frame: int, names) -> np.ndarray:
+    out = np.zeros(len(names), bool)
+    for occ in cfg.occlusions or []:
+        first = int(occ.get("first_frame", 0))
+        if first <= frame < first + int(occ.get("n_frames", 1)):
+            cam = occ.get("camera", "all")
+            out |= np.ones(len(names), bool) if cam == "all" else (np.asarray(names) == cam)
+    return out
+
+
+def simulate_sequence(scene: Scene | None, times: np.ndarray, poses: np.ndarray, poses_start: np.ndarray,
+                      poses_end: np.ndarray, cfg: CaptureConfig | None = None,
+                      render: RenderConfig | None = None, metadata: dict | None = None) -> Session:
+    """The session of a sequence of frames at true ``times`` (n,) and true poses (n, 4, 4).
+
+    ``poses_start`` and ``poses_end`` are the poses at the start and end of each exposure
+    (equal to ``poses`` for a still rig). Detections are the noisy mid-exposure projections,
+    with dropouts, occluded cameras, spurious spots and timestamp jitter as ``cfg`` says.
+    """
     scene = scene or make_scene()
     cfg = cfg or CaptureConfig()
     render = render or RenderConfig()
-    poses = np.asarray(default_pose() if poses is None else poses, dtype=float).reshape(-1, 4, 4)
     rng = np.random.default_rng(cfg.seed)
     rig_nominal, field_nominal = nominal_geometry(scene, cfg, rng)
     names = np.array(scene.rig.names)
     brightness = render.spot_peak_dn * np.clip(
         1.0 + render.spot_peak_spread * rng.standard_normal(len(scene.control_field)), 0.3, 1.6)
 
-    rows, gt_rows, pose_rows, images, frame_rows = [], [], [], {}, []
-    frame = 0
-    for T in poses:
+    rows, gt_rows, images, frame_rows = [], [], {}, []
+    stamped = times + (rng.normal(0.0, cfg.time_jitter_s, times.shape) if cfg.time_jitter_s else 0.0)
+    for frame, (t, T) in enumerate(zip(stamped, poses)):
         cam, led, uv_true = visible_leds(scene, T)
-        for _ in range(cfg.n_frames):
-            t = frame / cfg.frame_rate_hz
-            keep = rng.random(led.size) >= cfg.dropout_probability
-            uv = uv_true + rng.normal(0.0, cfg.pixel_sigma_px, uv_true.shape)
-            c, l, u = cam[keep], led[keep], uv[keep]
-            n_spur = rng.poisson(cfg.spurious_per_camera, scene.rig.n_cameras) if cfg.spurious_per_camera else \
-                np.zeros(scene.rig.n_cameras, int)
-            sc = np.repeat(np.arange(scene.rig.n_cameras), n_spur)
-            w = np.array([scene.rig.cameras[k].width for k in sc])
-            h = np.array([scene.rig.cameras[k].height for k in sc])
-            su = np.stack([rng.uniform(0, 1, sc.size) * (w - 1), rng.uniform(0, 1, sc.size) * (h - 1)], 1) \
-                if sc.size else np.zeros((0, 2))
-            all_c = np.concatenate([c, sc])
-            all_uv = np.concatenate([u, su])
-            true_led = np.concatenate([scene.control_field.ids[l], np.full(sc.size, "")])
-            true_uv = np.concatenate([uv_true[keep], np.full((sc.size, 2), np.nan)])
-            order = np.argsort(all_c, kind="stable")
-            df = pd.DataFrame({"frame": frame, "time_s": t, "camera": names[all_c[order]],
-                               "u_px": all_uv[order, 0], "v_px": all_uv[order, 1]})
-            if cfg.labelled:
-                df["led_id"] = pd.Series(true_led[order]).replace("", np.nan).to_numpy()
-            rows.append(df)
-            g = df[["frame", "time_s", "camera", "u_px", "v_px"]].copy()
-            g["true_led_id"] = true_led[order]
-            g["true_u_px"] = true_uv[order, 0]
-            g["true_v_px"] = true_uv[order, 1]
-            gt_rows.append(g)
-            pose_rows.append((frame, t, T))
-            if frame < cfg.render_frames:
-                frame_rows.append((frame, t))
-                for k, camera in enumerate(scene.rig.cameras):
-                    sel = c == k
-                    images[(frame, camera.name)] = render_frame(
-                        (camera.height, camera.width), u[sel], brightness[l[sel]], render, rng)
-            frame += 1
+        keep = (rng.random(led.size) >= cfg.dropout_probability) & ~_occluded(cfg, frame, names)[cam]
+        uv = uv_true + rng.normal(0.0, cfg.pixel_sigma_px, uv_true.shape)
+        c, l, u = cam[keep], led[keep], uv[keep]
+        n_spur = rng.poisson(cfg.spurious_per_camera, scene.rig.n_cameras) if cfg.spurious_per_camera else \
+            np.zeros(scene.rig.n_cameras, int)
+        n_spur[_occluded(cfg, frame, names)] = 0
+        sc = np.repeat(np.arange(scene.rig.n_cameras), n_spur)
+        w = np.array([scene.rig.cameras[k].width for k in sc])
+        h = np.array([scene.rig.cameras[k].height for k in sc])
+        su = np.stack([rng.uniform(0, 1, sc.size) * (w - 1), rng.uniform(0, 1, sc.size) * (h - 1)], 1) \
+            if sc.size else np.zeros((0, 2))
+        all_c = np.concatenate([c, sc])
+        all_uv = np.concatenate([u, su])
+        true_led = np.concatenate([scene.control_field.ids[l], np.full(sc.size, "")])
+        true_uv = np.concatenate([uv_true[keep], np.full((sc.size, 2), np.nan)])
+        order = np.argsort(all_c, kind="stable")
+        df = pd.DataFrame({"frame": frame, "time_s": t, "camera": names[all_c[order]],
+                           "u_px": all_uv[order, 0], "v_px": all_uv[order, 1]})
+        if cfg.labelled:
+            df["led_id"] = pd.Series(true_led[order]).replace("", np.nan).to_numpy()
+        rows.append(df)
+        g = df[["frame", "time_s", "camera", "u_px", "v_px"]].copy()
+        g["true_led_id"] = true_led[order]
+        g["true_u_px"] = true_uv[order, 0]
+        g["true_v_px"] = true_uv[order, 1]
+        gt_rows.append(g)
+        if frame < cfg.render_frames:
+            frame_rows.append((frame, t))
+            _render_frame_images(scene, images, frame, c, l, u, poses_start[frame], poses_end[frame],
+                                 brightness, render, rng)
 
     det = pd.concat(rows, ignore_index=True)
     gt_det = pd.concat(gt_rows, ignore_index=True)
-    gt_poses = poses_to_frame([p[0] for p in pose_rows], [p[1] for p in pose_rows],
-                              np.stack([p[2] for p in pose_rows]))
+    gt_poses = poses_to_frame(np.arange(len(times)), times, poses)
     meta = {
-        "session_id": f"SIM-static-{cfg.seed}",
+        "session_id": f"SIM-{cfg.seed}",
         "rig_serial": scene.rig.serial,
         "site": "synthetic room",
         "operator": "simulator",
-        "description": "synthetic static capture",
+        "description": "synthetic capture",
         "instruments": [],
         "environment": {"temperature_C": 20.0, "humidity_percent": 45.0},
         "synthetic": {"scene": scene.config.to_dict(), "capture": cfg.to_dict(), "render": render.to_dict()},
@@ -149,6 +182,23 @@ def simulate_static(scene: Scene | None = None, poses: np.ndarray | None = None,
     frames = pd.DataFrame(frame_rows, columns=["frame", "time_s"]) if frame_rows else None
     return Session(meta, rig_nominal, field_nominal, det, frames, images,
                    GroundTruth(gt_poses, gt_det, scene.rig, scene.control_field))
+
+
+def _render_frame_images(scene, images, frame, cam, led, uv, T_start, T_end, brightness, render, rng):
+    """Images of one frame: each spot centred on its detection, smeared along its exposure path."""
+    path = None
+    if not np.allclose(T_start, T_end):
+        c0, l0, u0 = visible_leds(scene, T_start, margin_px=-50.0)
+        c1, l1, u1 = visible_leds(scene, T_end, margin_px=-50.0)
+        start = {(a, b): p for a, b, p in zip(c0, l0, u0)}
+        end = {(a, b): p for a, b, p in zip(c1, l1, u1)}
+        path = np.array([end.get((a, b), np.zeros(2)) - start.get((a, b), np.zeros(2)) if (a, b) in start
+                         and (a, b) in end else np.zeros(2) for a, b in zip(cam, led)]).reshape(-1, 2)
+    for k, camera in enumerate(scene.rig.cameras):
+        sel = cam == k
+        images[(frame, camera.name)] = render_frame(
+            (camera.height, camera.width), uv[sel], brightness[led[sel]], render, rng,
+            None if path is None else path[sel])
 
 
 def default_session(**capture_overrides) -> Session:

@@ -8,14 +8,16 @@ noise, clipped at saturation and quantized to 8 or 16 bits.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.special import erf
 
+from ..config import ConfigMixin
+
 
 @dataclass
-class RenderConfig:
+class RenderConfig(ConfigMixin):
     bit_depth: int = 8
     background_dn: float = 12.0
     background_gradient_dn: float = 6.0     # peak-to-peak across the frame
@@ -26,16 +28,6 @@ class RenderConfig:
     spot_peak_spread: float = 0.25          # relative spread of LED brightness
     motion_samples: int = 9                 # sub-exposure samples when a spot moves
 
-    @classmethod
-    def from_dict(cls, d: dict) -> "RenderConfig":
-        known = {f.name for f in fields(cls)}
-        unknown = set(d) - known
-        if unknown:
-            raise ValueError(f"unknown render parameter(s) {sorted(unknown)}; known: {sorted(known)}")
-        return cls(**d)
-
-    def to_dict(self) -> dict:
-        return asdict(self)
 
     @property
     def saturation_dn(self) -> int:

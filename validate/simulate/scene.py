@@ -7,17 +7,18 @@ the order of the paper's Table 1).
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..config import ConfigMixin
 from ..geometry.camera import Camera
 from ..geometry.rig import ControlField, Rig
 from ..geometry.transforms import look_at_rotation, make_transform, rotvec_to_matrix
 
 
 @dataclass
-class SceneConfig:
+class SceneConfig(ConfigMixin):
     """Geometry of a synthetic site and rig. Lengths in mm, angles in degrees."""
 
     room_mm: tuple = (10000.0, 8000.0, 4000.0)      # x, y, z extent; floor at z = 0, centred in x, y
@@ -35,16 +36,6 @@ class SceneConfig:
     max_range_mm: float = 9000.0
     seed: int = 7
 
-    @classmethod
-    def from_dict(cls, d: dict) -> "SceneConfig":
-        known = {f.name for f in fields(cls)}
-        unknown = set(d) - known
-        if unknown:
-            raise ValueError(f"unknown scene parameter(s) {sorted(unknown)}; known: {sorted(known)}")
-        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
-
-    def to_dict(self) -> dict:
-        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
 
 
 @dataclass

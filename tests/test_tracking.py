@@ -1,0 +1,166 @@
+import tracemalloc
+
+import numpy as np
+import pytest
+
+from validate.estimator.correspondence import match_mutual_nearest
+from validate.estimator.prediction import predict_pose
+from validate.estimator.tracker import (STATUS_LOST, TrackerConfig, covariance_from_row, frames_from_detections,
+                                        group_frames, track)
+from validate.geometry import pose_difference
+from validate.io.point_files import frame_to_poses, iter_detection_frames, write_detections
+from validate.simulate.capture import CaptureConfig, simulate_motion, simulate_static
+from validate.simulate.motion import FreeHand, RotaryTable
+from validate.simulate.scene import default_pose
+
+SPEED_SWEEP = dict(frame_rate_hz=5.0, pixel_sigma_px=0.3, time_jitter_s=0.001)
+
+
+def truth_frames(session):
+    """Tracker input with the synthetic truth attached (for mismatch accounting)."""
+    det = session.ground_truth.detections.copy()
+    if "led_id" in session.detections:
+        det["led_id"] = session.detections["led_id"].to_numpy()
+    return list(frames_from_detections(group_frames(det), session.rig))
+
+
+def brute_force_mutual(obs, pred, ratio):
+    pairs = set()
+    for i, o in enumerate(obs):
+        d = np.linalg.norm(pred - o, axis=1)
+        j = int(np.argmin(d))
+        d_sorted = np.sort(d)
+        if len(d) > 1 and not d_sorted[0] < ratio * d_sorted[1]:
+            continue
+        e = np.linalg.norm(obs - pred[j], axis=1)
+        e_sorted = np.sort(e)
+        if int(np.argmin(e)) != i or (len(e) > 1 and not e_sorted[0] < ratio * e_sorted[1]):
+            continue
+        pairs.add((i, j))
+    return pairs
+
+
+def test_mutual_matching_equals_a_brute_force_reading_of_the_rule(rng):
+    for _ in range(50):
+        pred = rng.uniform(0, 500, (rng.integers(1, 25), 2))
+        obs = np.concatenate([pred[rng.random(len(pred)) < 0.8] + rng.normal(0, 15, (1, 2)),
+                              rng.uniform(0, 500, (rng.integers(0, 5), 2))])
+        m = match_mutual_nearest(obs, pred, 0.5)
+        assert set(zip(m.observed.tolist(), m.predicted.tolist())) == brute_force_mutual(obs, pred, 0.5)
+
+
+def test_ambiguous_spot_between_two_predictions_is_rejected():
+    pred = np.array([[0.0, 0.0], [10.0, 0.0]])
+    m = match_mutual_nearest(np.array([[4.8, 0.0]]), pred, 0.5)
+    assert len(m) == 0
+    m = match_mutual_nearest(np.array([[1.0, 0.0]]), pred, 0.5)
+    assert m.observed.tolist() == [0] and m.predicted.tolist() == [0]
+
+
+def test_constant_velocity_prediction_is_exact_for_a_rotary_table():
+    motion = RotaryTable(default_pose(), omega_deg_s=40.0, axis_point_mm=(600.0, 0.0, 0.0),
+                         acceleration_deg_s2=0.0)
+    t = np.array([0.0, 0.1, 0.2])
+    T = motion(t)
+    pred = predict_pose(t[:2], T[:2], 0.2, "constant_velocity")
+    assert np.abs(pose_difference(pred, T[2])).max() < 1e-9
+    none = predict_pose(t[:2], T[:2], 0.2, "none")
+    assert np.abs(pose_difference(none, T[2])).max() > 1.0
+
+
+def sweep(omega):
+    motion = RotaryTable(default_pose(), omega_deg_s=omega, acceleration_deg_s2=100.0,
+                         axis_point_mm=(default_pose()[0, 3] + 300.0, default_pose()[1, 3], 0.0))
+    session = simulate_motion(motion, 6.0, cfg=CaptureConfig(**SPEED_SWEEP))
+    frames = truth_frames(session)
+    with_pred = track(session.rig, session.control_field, frames, TrackerConfig("constant_velocity"))
+    without = track(session.rig, session.control_field, frames, TrackerConfig("none"))
+    return with_pred, without
+
+
+@pytest.mark.parametrize("omega", [5, 10, 20])
+def test_no_mismatch_at_low_speed_with_prediction(omega):
+    with_pred, _ = sweep(omega)
+    assert with_pred.mismatched_frames == 0 and with_pred.lost_frames == 0
+
+
+@pytest.mark.parametrize("omega", [40, 50])
+def test_prediction_reduces_mismatches_at_high_speed(omega):
+    with_pred, without = sweep(omega)
+    assert without.mismatched_frames > 0
+    assert with_pred.mismatched_frames < without.mismatched_frames
+    assert with_pred.wrong_pose_frames == 0
+
+
+def test_tracked_poses_agree_with_truth_within_their_covariance():
+    motion = FreeHand(default_pose(), seed=3)
+    session = simulate_motion(motion, 20.0, cfg=CaptureConfig(frame_rate_hz=20.0, pixel_sigma_px=0.5))
+    res = track(session.rig, session.control_field, truth_frames(session),
+                TrackerConfig(sigma_px=0.5, loss="linear"))
+    ok = res.frames[res.frames["status"] != STATUS_LOST]
+    assert len(ok) == len(res.frames) == 400
+    truth = frame_to_poses(session.ground_truth.poses.iloc[ok.index])
+    err = pose_difference(frame_to_poses(ok), truth)
+    nees = np.array([e @ np.linalg.solve(covariance_from_row(r), e) for e, (_, r) in zip(err, ok.iterrows())])
+    # mean of n chi-square(6) values: 6 +- 3 standard errors
+    assert abs(nees.mean() - 6.0) < 3.0 * np.sqrt(12.0 / len(nees)), nees.mean()
+
+
+def test_total_occlusion_is_reported_as_lost_and_recovered():
+    motion = FreeHand(default_pose(), seed=5, amplitude_deg=5.0, amplitude_mm=150.0)
+    cfg = CaptureConfig(frame_rate_hz=20.0, pixel_sigma_px=0.3,
+                        occlusions=[{"camera": "all", "first_frame": 30, "n_frames": 10}])
+    session = simulate_motion(motion, 4.0, cfg=cfg)
+    frames = truth_frames(session)
+    for fi in frames:                      # unlabelled after the first frame: recovery must match
+        if fi.frame > 0:
+            fi.led_id = None
+    res = track(session.rig, session.control_field, frames, TrackerConfig())
+    st = res.frames["status"].astype(str).to_numpy()
+    assert np.all(st[30:40] == STATUS_LOST)
+    assert np.isnan(res.frames.loc[30:39, ["x_mm", "qw"]].to_numpy()).all()
+    assert st[40:43].tolist().count("reinitialized") == 1 and np.all(st[43:] == "tracked")
+    assert res.wrong_pose_frames == 0
+
+
+def test_spurious_spots_never_give_an_accepted_wrong_match_when_static():
+    session = simulate_static(cfg=CaptureConfig(n_frames=200, spurious_per_camera=1.8, pixel_sigma_px=0.5,
+                                                dropout_probability=0.1))
+    n_spots = session.detections.groupby("frame").size().mean()
+    assert session.detections["led_id"].isna().mean() > 0.09        # about 10 % of the spots are spurious
+    res = track(session.rig, session.control_field, truth_frames(session), TrackerConfig())
+    assert res.lost_frames == 0 and res.wrong_pose_frames == 0 and n_spots > 50
+
+
+def test_labelled_mode_uses_the_ids():
+    session = simulate_static(cfg=CaptureConfig(n_frames=20, spurious_per_camera=2.0))
+    res = track(session.rig, session.control_field, truth_frames(session), TrackerConfig(use_labels=True))
+    assert res.lost_frames == 0 and res.mismatched_frames == 0
+
+
+def test_memory_stays_bounded_when_streaming_a_long_detection_file(tmp_path):
+    motion = FreeHand(default_pose(), seed=1, amplitude_deg=4.0, amplitude_mm=100.0)
+    session = simulate_motion(motion, 125.0, cfg=CaptureConfig(frame_rate_hz=20.0, pixel_sigma_px=0.3))
+    path = tmp_path / "detections.csv"
+    write_detections(path, session.detections)
+    n_rows = len(session.detections)
+    del session
+
+    def peak(max_frames):
+        tracemalloc.start()
+        chunks = iter_detection_frames(path, chunksize=5000)
+        frames = (f for f in frames_from_detections(chunks, rig) if f.frame < max_frames)
+        res = track(rig, field, frames, TrackerConfig())
+        p = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        return p, res
+
+    from validate.simulate.scene import make_scene
+    scene = make_scene()
+    rig, field = scene.rig, scene.control_field
+    p1, r1 = peak(500)
+    p5, r5 = peak(2500)
+    assert len(r5.frames) == 2500 and r5.lost_frames == 0 and n_rows > 150_000
+    # 2000 more frames add their records (about 0.5 kB each) and nothing that scales with the file
+    assert p5 - p1 < 2000 * 1500, (p1, p5)
+    assert p5 < 40e6, p5

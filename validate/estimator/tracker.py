@@ -1,0 +1,374 @@
+"""Dynamic measurement: track the rig frame by frame (paper section 3.5).
+
+Each frame: predict the pose from the previous ones (:mod:`.prediction`), project the
+LEDs with it (the predicted image), match real spots to predicted points by the
+mutual ratio test (:mod:`.correspondence`), and resect with the matches. The first
+frame, and any frame after a loss, is acquired instead: from labelled spots, or from
+a coarse prior pose with a matching gate that widens until the match is consistent.
+
+The tracker streams: it takes frames one at a time from any iterable and keeps only
+the few previous poses, so memory does not grow with the length of the input; the
+per-frame records go into fixed-size numeric blocks.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from ..config import ConfigMixin
+from ..geometry.rig import ControlField, Rig
+from ..geometry.transforms import matrix_to_quaternion
+from .correspondence import DEFAULT_RATIO, match_mutual_nearest
+from .prediction import MODELS, predict_pose
+from .resection import POSE_PARAMETERS, ResectionResult, resect
+from .spots import extract_spots, extract_spots_roi
+
+STATUS_TRACKED = "tracked"
+STATUS_INITIALIZED = "initialized"
+STATUS_REINITIALIZED = "reinitialized"
+STATUS_LOST = "lost"
+STATUSES = (STATUS_TRACKED, STATUS_INITIALIZED, STATUS_REINITIALIZED, STATUS_LOST)
+
+
+@dataclass
+class TrackerConfig(ConfigMixin):
+    """Parameters of the tracker (px, s)."""
+
+    motion_model: str = "constant_velocity"
+    ratio: float = DEFAULT_RATIO
+    gate_px: float | None = None          # optional distance gate while tracking (paper: none)
+    acquire_gates_px: tuple = (30.0, 60.0, 120.0, 240.0, 480.0)
+    sigma_px: float | None = None          # image sigma for the weights; None: unit weights
+    loss: str = "huber"
+    loss_scale: float = 3.0
+    outlier_px: float = 6.0                # pairs with a larger residual after resection are dropped
+    min_matches: int = 6
+    max_rms_px: float = 4.0                # a pose whose residual RMS exceeds this is not accepted
+    use_labels: bool = False               # labelled mode: match by LED id when spots carry one
+    history: int = 3                       # previous poses kept for prediction
+    roi_half_size: int = 12                # ROI windows around predicted spots (image input)
+
+    def __post_init__(self):
+        if self.motion_model not in MODELS:
+            raise ValueError(f"motion_model {self.motion_model!r}; expected one of {MODELS}")
+
+
+
+@dataclass
+class FrameInput:
+    """One frame for the tracker: its spots (camera index, uv) or its images.
+
+    ``led_id`` (labelled spots, '' where unlabelled) and ``true_led_id`` (synthetic
+    ground truth, for mismatch accounting) are optional arrays aligned with ``uv``.
+    """
+
+    frame: int
+    time_s: float
+    camera_index: np.ndarray | None = None
+    uv: np.ndarray | None = None
+    led_id: np.ndarray | None = None
+    true_led_id: np.ndarray | None = None
+    images: dict | None = None             # camera index -> 2-D image
+
+
+def frames_from_detections(chunks, rig: Rig):
+    """``FrameInput`` per frame from ``(frame, time_s, DataFrame)`` tuples (detection file rows).
+
+    A frame number missing between two present ones (no spot in any camera, e.g. all
+    cameras occluded) is yielded as an empty frame, its time interpolated linearly, so
+    that the tracker reports it as lost instead of skipping it.
+    """
+    lookup = {n: i for i, n in enumerate(rig.names)}
+    last = None
+    for frame, t, df in chunks:
+        if last is not None and frame > last[0] + 1:
+            f0, t0 = last
+            for f in range(f0 + 1, frame):
+                yield FrameInput(f, t0 + (t - t0) * (f - f0) / (frame - f0), np.zeros(0, int), np.zeros((0, 2)))
+        last = (frame, t)
+        led = df["led_id"].fillna("").astype(str).to_numpy() if "led_id" in df else None
+        truth = df["true_led_id"].fillna("").astype(str).to_numpy() if "true_led_id" in df else None
+        yield FrameInput(frame, t, df["camera"].map(lookup).to_numpy(dtype=int),
+                         df[["u_px", "v_px"]].to_numpy(dtype=float), led, truth)
+
+
+def group_frames(df: pd.DataFrame):
+    """``(frame, time_s, rows)`` tuples of an in-memory detection table (sorted by frame)."""
+    for frame, g in df.groupby("frame", sort=True):
+        yield int(frame), float(g["time_s"].iloc[0]), g
+
+
+class _Records:
+    """Per-frame numeric records in fixed-size blocks (bounded overhead per frame)."""
+
+    def __init__(self, n_cameras: int, block: int = 4096):
+        self.cols = (["frame", "time_s", "x_mm", "y_mm", "z_mm", "qx", "qy", "qz", "qw", "status",
+                      "n_matches", "n_spots", "rms_px", "sigma0", "n_pairs", "n_wrong", "n_wrong_accepted",
+                      "iterations"]
+                     + [f"std_{p}" for p in POSE_PARAMETERS]
+                     + [f"cov_{i}{j}" for i in range(6) for j in range(i, 6)]
+                     + [f"n_matches_cam{k}" for k in range(n_cameras)]
+                     + [f"n_rejected_cam{k}" for k in range(n_cameras)])
+        self.index = {c: i for i, c in enumerate(self.cols)}
+        self.block = block
+        self.blocks = []
+        self.n = 0
+
+    def add(self, values: dict):
+        if self.n % self.block == 0:
+            self.blocks.append(np.full((self.block, len(self.cols)), np.nan))
+        row = self.blocks[-1][self.n % self.block]
+        for k, v in values.items():
+            row[self.index[k]] = v
+        self.n += 1
+
+    def frame(self, camera_names) -> pd.DataFrame:
+        data = np.concatenate(self.blocks)[: self.n] if self.blocks else np.zeros((0, len(self.cols)))
+        df = pd.DataFrame(data, columns=self.cols)
+        df["frame"] = df["frame"].astype(np.int64)
+        df["status"] = pd.Categorical.from_codes(df["status"].astype(int), categories=list(STATUSES))
+        for k, name in enumerate(camera_names):
+            df = df.rename(columns={f"n_matches_cam{k}": f"n_matches_{name}",
+                                    f"n_rejected_cam{k}": f"n_rejected_{name}"})
+        return df
+
+
+@dataclass
+class TrackResult:
+    """The tracker's output: one row per frame (see ``docs/formats.md``, track files)."""
+
+    frames: pd.DataFrame
+    config: dict = field(default_factory=dict)
+
+    @property
+    def mismatched_frames(self) -> int:
+        """Frames whose correspondence step paired at least one spot with the wrong LED (the
+        paper's Table 3 count; needs synthetic ground truth). In labelled frames it is the
+        labels' pairing."""
+        return int((self.frames["n_wrong"] > 0).sum())
+
+    @property
+    def wrong_pose_frames(self) -> int:
+        """Frames whose accepted pose used a wrong pair (what reaches the user)."""
+        return int((self.frames["n_wrong_accepted"] > 0).sum())
+
+    @property
+    def lost_frames(self) -> int:
+        return int((self.frames["status"] == STATUS_LOST).sum())
+
+
+class Tracker:
+    """Frame-by-frame rig tracking with motion prediction and mutual-nearest matching.
+
+    Parameters
+    ----------
+    rig, field : nominal geometry.
+    config : TrackerConfig
+    prior_pose : (4, 4) coarse ``T_world_rig`` for the first acquisition, optional.
+    """
+
+    def __init__(self, rig: Rig, field: ControlField, config: TrackerConfig | None = None,
+                 prior_pose: np.ndarray | None = None):
+        self.rig, self.field = rig, field
+        self.cfg = config or TrackerConfig()
+        self.prior_pose = prior_pose
+        self.times: list = []
+        self.poses: list = []
+        self.ever_tracked = False
+        self.last_good = prior_pose
+        self.records = _Records(rig.n_cameras)
+        self._id_lookup = {k: i for i, k in enumerate(field.ids.tolist())}
+        self._pairs = None
+
+    # -- geometry helpers -------------------------------------------------------------
+    def predicted_image(self, T_world_rig: np.ndarray, margin_px: float = -20.0):
+        """Visible LED projections: camera index (q,), LED index (q,), uv (q, 2)."""
+        T_cam_world = self.rig.T_cam_rig @ np.linalg.inv(T_world_rig)
+        cams, leds, uvs = [], [], []
+        X = self.field.xyz
+        for k, cam in enumerate(self.rig.cameras):
+            Xc = X @ T_cam_world[k, :3, :3].T + T_cam_world[k, :3, 3]
+            front = np.flatnonzero(Xc[:, 2] > 100.0)
+            uv = cam.project(Xc[front])
+            ok = cam.in_image(uv, margin_px)
+            cams.append(np.full(ok.sum(), k))
+            leds.append(front[ok])
+            uvs.append(uv[ok])
+        return np.concatenate(cams), np.concatenate(leds), np.concatenate(uvs)
+
+    def _match(self, T_pred, cam_idx, uv, gate):
+        """Matches of all cameras: (spot rows, LED indices). The first matching of a frame is
+        remembered as its correspondence result (the paper's mismatch count looks at it)."""
+        pc, pl, puv = self.predicted_image(T_pred)
+        rows, leds = [], []
+        for k in range(self.rig.n_cameras):
+            so = np.flatnonzero(cam_idx == k)
+            sp = np.flatnonzero(pc == k)
+            m = match_mutual_nearest(uv[so], puv[sp], self.cfg.ratio, gate)
+            rows.append(so[m.observed])
+            leds.append(pl[sp[m.predicted]])
+        rows, leds = np.concatenate(rows).astype(int), np.concatenate(leds).astype(int)
+        if self._pairs is None:
+            self._pairs = (rows, leds)
+        return rows, leds
+
+    def _solve(self, prior, cam_idx, uv, rows, leds):
+        """Resect with the pairs, drop pairs with large residuals, re-solve; check consistency."""
+        cfg = self.cfg
+        for _ in range(3):
+            if rows.size < cfg.min_matches:
+                return None, rows, leds
+            res = resect(self.rig, cam_idx[rows], uv[rows], self.field.xyz[leds], prior,
+                         sigma_px=cfg.sigma_px, loss=cfg.loss, loss_scale=cfg.loss_scale)
+            if not res.ok:
+                return None, rows, leds
+            bad = np.linalg.norm(res.residuals_px, axis=1) > cfg.outlier_px
+            if not bad.any():
+                break
+            rows, leds, prior = rows[~bad], leds[~bad], res.T_world_rig
+        else:
+            return None, rows, leds
+        if rows.size < cfg.min_matches:
+            return None, rows, leds
+        rms = float(np.sqrt(np.mean(np.sum(res.residuals_px**2, axis=1))))
+        if rms > cfg.max_rms_px:
+            return None, rows, leds
+        return res, rows, leds
+
+    def _labelled(self, cam_idx, uv, led_id):
+        if led_id is None:
+            return None
+        has = np.flatnonzero(led_id != "")
+        if has.size < self.cfg.min_matches:
+            return None
+        leds = np.array([self._id_lookup.get(k, -1) for k in led_id[has]])
+        ok = leds >= 0
+        rows, leds = has[ok], leds[ok]
+        return self._solve(None, cam_idx, uv, rows, leds)
+
+    def _acquire(self, prior, cam_idx, uv):
+        """Widening-gate search from a coarse prior until the match is consistent."""
+        for gate in self.cfg.acquire_gates_px:
+            rows, leds = self._match(prior, cam_idx, uv, gate)
+            res, rows, leds = self._solve(prior, cam_idx, uv, rows, leds)
+            if res is None:
+                continue
+            # consistency: matching again from the solved pose must reproduce a solvable set
+            rows2, leds2 = self._match(res.T_world_rig, cam_idx, uv, self.cfg.acquire_gates_px[0])
+            res2, rows2, leds2 = self._solve(res.T_world_rig, cam_idx, uv, rows2, leds2)
+            if res2 is not None and rows2.size >= rows.size:
+                return res2, rows2, leds2
+            if res2 is not None:
+                return res, rows, leds
+        return None, np.zeros(0, int), np.zeros(0, int)
+
+    # -- the frame loop ---------------------------------------------------------------
+    def _spots(self, fi: FrameInput, T_pred):
+        """(camera index, uv, led_id, true_led_id) of a frame; images go through spot extraction."""
+        if fi.images is None:
+            return fi.camera_index, fi.uv, fi.led_id, fi.true_led_id
+        cams, uvs = [], []
+        if T_pred is not None:
+            pc, _, puv = self.predicted_image(T_pred)
+        for k, img in fi.images.items():
+            if T_pred is None:
+                s = extract_spots(img)
+            else:
+                s = extract_spots_roi(img, puv[pc == k], self.cfg.roi_half_size)
+            s = s.select(s.accepted)
+            uv = np.unique(np.round(s.uv, 3), axis=0)        # overlapping windows find a spot twice
+            cams.append(np.full(uv.shape[0], k))
+            uvs.append(uv)
+        return np.concatenate(cams).astype(int), np.concatenate(uvs).reshape(-1, 2), None, None
+
+    def step(self, fi: FrameInput) -> dict:
+        """Process one frame; returns its record (also kept for :meth:`result`)."""
+        cfg = self.cfg
+        T_pred = None
+        if self.poses:
+            T_pred = predict_pose(self.times, self.poses, fi.time_s, cfg.motion_model)
+        elif self.last_good is not None:
+            T_pred = self.last_good
+        cam_idx, uv, led_id, truth = self._spots(fi, T_pred)
+        self._pairs = None
+        res, rows, leds, status = None, np.zeros(0, int), np.zeros(0, int), STATUS_LOST
+        if cfg.use_labels and led_id is not None:
+            res, rows, leds = self._labelled(cam_idx, uv, led_id) or (None, rows, leds)
+            if res is not None:
+                status = STATUS_TRACKED if self.poses else (
+                    STATUS_REINITIALIZED if self.ever_tracked else STATUS_INITIALIZED)
+        if res is None and self.poses:
+            rows, leds = self._match(T_pred, cam_idx, uv, cfg.gate_px)
+            res, rows, leds = self._solve(T_pred, cam_idx, uv, rows, leds)
+            status = STATUS_TRACKED if res is not None else STATUS_LOST
+        if res is None and not self.poses:
+            if T_pred is not None:
+                res, rows, leds = self._acquire(T_pred, cam_idx, uv)
+            if res is None and led_id is not None:
+                res, rows, leds = self._labelled(cam_idx, uv, led_id) or (None, rows, leds)
+            if res is not None:
+                status = STATUS_REINITIALIZED if self.ever_tracked else STATUS_INITIALIZED
+        return self._record(fi, res, rows, leds, status, cam_idx, truth)
+
+    def _record(self, fi, res: ResectionResult | None, rows, leds, status, cam_idx, truth) -> dict:
+        n_cam = self.rig.n_cameras
+        if res is None:                         # nothing was accepted in a lost frame
+            rows, leds = np.zeros(0, int), np.zeros(0, int)
+        rec = {"frame": fi.frame, "time_s": fi.time_s, "status": STATUSES.index(status),
+               "n_spots": int(cam_idx.size), "n_matches": int(rows.size)}
+        spots_per_cam = np.bincount(cam_idx, minlength=n_cam)
+        match_per_cam = np.bincount(cam_idx[rows], minlength=n_cam) if rows.size else np.zeros(n_cam, int)
+        for k in range(n_cam):
+            rec[f"n_matches_cam{k}"] = match_per_cam[k]
+            rec[f"n_rejected_cam{k}"] = spots_per_cam[k] - match_per_cam[k]
+        pairs = self._pairs if self._pairs is not None else (rows, leds)
+        rec["n_pairs"] = int(pairs[0].size)
+        if truth is not None:
+            rec["n_wrong"] = int(np.sum(truth[pairs[0]] != self.field.ids[pairs[1]]))
+            rec["n_wrong_accepted"] = int(np.sum(truth[rows] != self.field.ids[leds]))
+        if res is not None:
+            T = res.T_world_rig
+            q = matrix_to_quaternion(T[:3, :3])
+            rec.update({"x_mm": T[0, 3], "y_mm": T[1, 3], "z_mm": T[2, 3], "qx": q[0], "qy": q[1],
+                        "qz": q[2], "qw": q[3], "sigma0": res.sigma0, "iterations": res.iterations,
+                        "rms_px": float(np.sqrt(np.mean(np.sum(res.residuals_px**2, axis=1))))})
+            rec.update({f"std_{p}": s for p, s in zip(POSE_PARAMETERS, res.std)})
+            rec.update({f"cov_{i}{j}": res.covariance[i, j] for i in range(6) for j in range(i, 6)})
+            self.times.append(fi.time_s)
+            self.poses.append(T)
+            del self.times[:-self.cfg.history], self.poses[:-self.cfg.history]
+            self.ever_tracked = True
+            self.last_good = T
+        else:
+            if self.poses:       # lost: restart acquisition from the last pose, moved on by prediction
+                self.last_good = predict_pose(self.times, self.poses, fi.time_s, self.cfg.motion_model)
+            self.times.clear()
+            self.poses.clear()
+        self.records.add(rec)
+        return rec
+
+    def result(self) -> TrackResult:
+        return TrackResult(self.records.frame(self.rig.names), self.cfg.to_dict())
+
+
+def track(rig: Rig, field: ControlField, frames, config: TrackerConfig | None = None,
+          prior_pose: np.ndarray | None = None, progress=None) -> TrackResult:
+    """Track a whole sequence of :class:`FrameInput` (any iterable, consumed lazily)."""
+    tracker = Tracker(rig, field, config, prior_pose)
+    for fi in frames:
+        tracker.step(fi)
+        if progress is not None:
+            progress(1)
+    return tracker.result()
+
+
+def covariance_from_row(row) -> np.ndarray:
+    """The (6, 6) pose covariance of one track record (deg, mm; order of POSE_PARAMETERS)."""
+    C = np.empty((6, 6))
+    for i in range(6):
+        for j in range(i, 6):
+            C[i, j] = C[j, i] = row[f"cov_{i}{j}"]
+    return C
