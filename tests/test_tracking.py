@@ -164,3 +164,21 @@ def test_memory_stays_bounded_when_streaming_a_long_detection_file(tmp_path):
     # 2000 more frames add their records (about 0.5 kB each) and nothing that scales with the file
     assert p5 - p1 < 2000 * 1500, (p1, p5)
     assert p5 < 40e6, p5
+
+
+def test_tracking_from_images_goes_through_roi_spot_extraction():
+    from validate.estimator.tracker import FrameInput
+    from validate.geometry import perturb_pose
+    motion = FreeHand(default_pose(), seed=4, amplitude_deg=3.0, amplitude_mm=80.0)
+    cfg = CaptureConfig(frame_rate_hz=20.0, pixel_sigma_px=0.05, render_frames=6, exposure_s=0.004)
+    session = simulate_motion(motion, 0.3, cfg=cfg)
+    truth = frame_to_poses(session.ground_truth.poses)
+    frames = [FrameInput(f, f / 20.0, images={k: session.images[(f, n)] for k, n in enumerate(session.rig.names)})
+              for f in range(6)]
+    prior = perturb_pose(truth[0], np.r_[np.radians([0.5, -0.5, 1.0]), [30.0, -20.0, 10.0]])
+    res = track(session.rig, session.control_field, frames, TrackerConfig(), prior_pose=prior)
+    assert res.lost_frames == 0
+    err = pose_difference(frame_to_poses(res.frames), truth)
+    std = res.frames[["std_rx_deg", "std_ry_deg", "std_rz_deg", "std_x_mm", "std_y_mm", "std_z_mm"]].to_numpy()
+    assert np.all(np.abs(err) < 5 * std + 1e-3), (err, std)
+    assert res.frames["n_matches"].min() > 50

@@ -14,6 +14,8 @@ from pathlib import Path
 
 import pandas as pd
 
+import numpy as np
+
 from . import __version__
 from .io.errors import InputError
 
@@ -41,9 +43,24 @@ def repeatability_table(poses: pd.DataFrame) -> pd.DataFrame:
 def _cmd_simulate(args) -> int:
     from .io.session import write_session
     from .simulate.capture import CaptureConfig, simulate_static
-    cfg = CaptureConfig(n_frames=args.frames, render_frames=args.render, seed=args.seed,
+    from .simulate.capture import simulate_motion
+    from .simulate.motion import make_motion
+    from .simulate.scene import default_pose
+    cfg = CaptureConfig(n_frames=args.frames, render_frames=args.render, seed=args.seed, frame_rate_hz=args.rate,
                         spurious_per_camera=args.spurious, labelled=not args.unlabelled)
-    session = simulate_static(cfg=cfg)
+    if args.motion == "static":
+        session = simulate_static(cfg=cfg)
+    else:
+        params = {"omega_deg_s": args.omega} if args.motion == "rotary_table" else {}
+        session = simulate_motion(make_motion(args.motion, default_pose(), **params), args.frames / args.rate,
+                                  cfg=cfg)
+    if args.unlabelled:                     # a coarse prior pose, as an operator would give it
+        from .geometry.transforms import matrix_to_quaternion, perturb_pose
+        T = perturb_pose(default_pose(), np.r_[np.radians([1.0, -1.0, 2.0]), [40.0, -30.0, 20.0]])
+        q = matrix_to_quaternion(T[:3, :3])
+        session.metadata["prior_pose"] = {"x_mm": float(T[0, 3]), "y_mm": float(T[1, 3]), "z_mm": float(T[2, 3]),
+                                          "qx": float(q[0]), "qy": float(q[1]), "qz": float(q[2]),
+                                          "qw": float(q[3]), "tolerance_mm": 100.0, "tolerance_deg": 5.0}
     try:
         write_session(args.out, session, overwrite=args.force)
     except FileExistsError as exc:
@@ -91,6 +108,41 @@ def _cmd_resect(args) -> int:
     return EXIT_OK
 
 
+def _cmd_track(args) -> int:
+    from .estimator.tracker import TrackerConfig, frames_from_detections, track
+    from .io.errors import atomic_write
+    from .io.point_files import iter_detection_frames
+    from .io.session import prior_pose, read_session
+    session = read_session(args.session, load_images=False)
+    det_path = Path(args.session) / "detections.csv"
+    prior = prior_pose(session)
+    if session.detections is None:
+        raise InputError(args.session, "the session has no detections file", expected="detections.csv")
+    out = Path(args.out) if args.out else None
+    if out is not None and out.exists() and not args.force:
+        print(f"rigval track: {out} exists (use --force to replace it)", file=sys.stderr)
+        return EXIT_INPUT
+    cfg = TrackerConfig(motion_model="none" if args.no_prediction else args.model, ratio=args.ratio,
+                        sigma_px=args.sigma_px, use_labels=args.use_labels)
+    n = int(session.detections["frame"].max() - session.detections["frame"].min() + 1)
+    del session.detections                        # the tracker streams the file itself
+    frames = frames_from_detections(iter_detection_frames(det_path, session.rig, session.control_field),
+                                    session.rig)
+    with _progress(n, "tracking") as bar:
+        result = track(session.rig, session.control_field, frames, cfg, prior_pose=prior, progress=bar.update)
+    if out is not None:
+        with atomic_write(out, overwrite=args.force, newline="") as fh:
+            result.frames.to_csv(fh, index=False, float_format="%.9g")
+    summary = {"frames": len(result.frames), "lost": result.lost_frames,
+               "tracked": int((result.frames["status"] != "lost").sum()), "motion_model": cfg.motion_model}
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(f"{summary['frames']} frames: {summary['tracked']} with a pose, {summary['lost']} lost "
+              f"(motion model: {cfg.motion_model})")
+    return EXIT_OK
+
+
 def _cmd_demo(args) -> int:
     """Simulate the default static scenario, resect it, compare with the paper's Table 1."""
     from .io.session import read_session, write_session
@@ -130,15 +182,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"rigval {__version__}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    s = sub.add_parser("simulate", help="write a synthetic static session folder",
-                       description="Write a synthetic static capture of the default scenario "
-                                   "(4 cameras, LEDs on walls and ceiling) as a session folder.",
-                       epilog="Example: rigval simulate out/static --frames 200 --render 1")
+    s = sub.add_parser("simulate", help="write a synthetic session folder (static or moving rig)",
+                       description="Write a synthetic capture of the default scenario (4 cameras, LEDs "
+                                   "on walls and ceiling) as a session folder, ground truth beside it.",
+                       epilog="Example: rigval simulate out/rotary --motion rotary_table --omega 40 --frames 300")
     s.add_argument("out", help="session folder to create")
-    s.add_argument("--frames", type=int, default=100, help="repeated frames (default 100)")
+    s.add_argument("--frames", type=int, default=100, help="frames (default 100)")
     s.add_argument("--render", type=int, default=0, help="render images for the first N frames (default 0)")
     s.add_argument("--spurious", type=float, default=0.0, help="mean false spots per camera and frame")
     s.add_argument("--unlabelled", action="store_true", help="write detections without LED ids")
+    s.add_argument("--motion", default="static",
+                   choices=["static", "rotary_table", "linear_rail", "free_hand", "vibration"],
+                   help="rig motion (default static)")
+    s.add_argument("--omega", type=float, default=30.0, help="rotary table speed, deg/s (default 30)")
+    s.add_argument("--rate", type=float, default=30.0, help="frame rate, Hz (default 30)")
     s.add_argument("--seed", type=int, default=2019, help="random seed (default 2019)")
     s.add_argument("--force", action="store_true", help="replace an existing folder")
     s.set_defaults(func=_cmd_simulate)
@@ -155,6 +212,24 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--force", action="store_true", help="replace an existing output file")
     r.add_argument("--json", action="store_true", help="print a JSON summary")
     r.set_defaults(func=_cmd_resect)
+
+    t = sub.add_parser("track", help="track the rig through a session's frames",
+                       description="Track the rig frame by frame: motion prediction, predicted image, "
+                                   "mutual nearest-neighbour matching with the ratio test, resection. The "
+                                   "first frame is acquired from labelled spots or the session's prior pose. "
+                                   "The detection file is streamed (bounded memory).",
+                       epilog="Example: rigval track out/rotary --out track.csv --no-prediction")
+    t.add_argument("session", help="session folder")
+    t.add_argument("--out", help="write the per-frame track as CSV")
+    t.add_argument("--model", default="constant_velocity",
+                   choices=["none", "constant_velocity", "constant_acceleration"], help="motion model")
+    t.add_argument("--no-prediction", action="store_true", help="the previous pose is the prediction")
+    t.add_argument("--ratio", type=float, default=0.5, help="ratio-test threshold (default 0.5)")
+    t.add_argument("--sigma-px", type=float, default=None, help="a-priori image sigma, px")
+    t.add_argument("--use-labels", action="store_true", help="match by LED id where spots carry one")
+    t.add_argument("--force", action="store_true", help="replace an existing output file")
+    t.add_argument("--json", action="store_true", help="print a JSON summary")
+    t.set_defaults(func=_cmd_track)
 
     d = sub.add_parser("demo", help="simulate the default scenario and resect it (the main job for now)",
                        description="Simulate the default static scenario, resect every frame with the "

@@ -292,7 +292,10 @@ class Tracker:
             T_pred = predict_pose(self.times, self.poses, fi.time_s, cfg.motion_model)
         elif self.last_good is not None:
             T_pred = self.last_good
-        cam_idx, uv, led_id, truth = self._spots(fi, T_pred)
+        # images: ROI extraction around the predicted spots once the prediction knows the motion,
+        # full frames to acquire
+        informed = len(self.poses) >= (1 if cfg.motion_model == "none" else 2)
+        cam_idx, uv, led_id, truth = self._spots(fi, T_pred if informed else None)
         self._pairs = None
         res, rows, leds, status = None, np.zeros(0, int), np.zeros(0, int), STATUS_LOST
         if cfg.use_labels and led_id is not None:

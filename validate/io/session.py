@@ -66,6 +66,29 @@ class Session:
     path: Path | None = None
 
 
+def prior_pose(session: Session):
+    """The coarse prior ``T_world_rig`` of ``session.yaml``'s ``prior_pose`` (or None).
+
+    ``prior_pose: {x_mm, y_mm, z_mm, qx, qy, qz, qw, tolerance_mm, tolerance_deg}``; the
+    tolerances are informative (the tracker's acquisition widens its gate as needed).
+    """
+    from ..geometry.transforms import make_transform, quaternion_to_matrix
+    p = session.metadata.get("prior_pose")
+    if not p:
+        return None
+    where = (session.path or Path(".")) / "session.yaml"
+    try:
+        q = np.array([float(p[k]) for k in ("qx", "qy", "qz", "qw")])
+        t = np.array([float(p[k]) for k in ("x_mm", "y_mm", "z_mm")])
+    except (KeyError, TypeError, ValueError):
+        raise InputError(where, "incomplete or not numeric", field="prior_pose",
+                         expected="x_mm, y_mm, z_mm, qx, qy, qz, qw") from None
+    if not np.all(np.isfinite(np.r_[q, t])) or abs(np.linalg.norm(q) - 1.0) > 1e-3:
+        raise InputError(where, "quaternion is not of unit length", field="prior_pose",
+                         expected="a unit quaternion (qx, qy, qz, qw)")
+    return make_transform(quaternion_to_matrix(q), t)
+
+
 def image_path(root: Path, camera: str, frame: int) -> Path:
     return root / camera / f"{frame:06d}.png"
 
