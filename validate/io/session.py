@@ -8,7 +8,9 @@
     detections.csv            spot detections (optional when images are given)
     images/<camera>/<frame>.png   8- or 16-bit single-channel frames (optional)
     frames.csv                frame, time_s of the image frames (with images)
-    ground_truth/             synthetic sessions only: poses.csv, detections.csv, rig.yaml, control_field.csv
+    reference/<name>.csv      reference instrument exports (laser_tracker.csv: station, x_mm, y_mm, z_mm)
+    ground_truth/             synthetic sessions only: poses.csv, detections.csv, rig.yaml, control_field.csv,
+                              truth.yaml (true lever arm, instrument placement)
 
 File names inside ``session.yaml``'s ``files`` mapping override the defaults.
 """
@@ -50,6 +52,7 @@ class GroundTruth:
     detections: pd.DataFrame | None = None    # detections with true_u_px, true_v_px, true_led_id
     rig: Rig | None = None                    # true rig (differs from the session's when errors injected)
     control_field: ControlField | None = None
+    extra: dict = field(default_factory=dict)  # e.g. true lever arm, reference instrument placement
 
 
 @dataclass
@@ -64,6 +67,7 @@ class Session:
     images: dict = field(default_factory=dict)
     ground_truth: GroundTruth | None = None
     path: Path | None = None
+    references: dict = field(default_factory=dict)   # name -> DataFrame of reference/<name>.csv
 
 
 def prior_pose(session: Session):
@@ -147,6 +151,12 @@ def read_session(folder, load_images: bool = True) -> Session:
     if detections is None and not images:
         raise InputError(folder, "the session has neither a detections file nor images",
                          expected=f"{files['detections']} or an {files['images']}/ folder")
+    references = {}
+    ref_root = folder / "reference"
+    if ref_root.is_dir():
+        from .reference_files import read_reference_points
+        for p in sorted(ref_root.glob("*.csv")):
+            references[p.stem] = read_reference_points(p)
     gt = None
     gt_root = folder / files["ground_truth"]
     if (gt_root / "poses.csv").is_file():
@@ -156,8 +166,9 @@ def read_session(folder, load_images: bool = True) -> Session:
         gt = GroundTruth(read_poses(gt_root / "poses.csv"), gt_det,
                          read_rig(gt_root / "rig.yaml") if (gt_root / "rig.yaml").is_file() else None,
                          read_control_field(gt_root / "control_field.csv")
-                         if (gt_root / "control_field.csv").is_file() else None)
-    return Session(meta, rig, field_, detections, frames, images, gt, folder)
+                         if (gt_root / "control_field.csv").is_file() else None,
+                         load_yaml(gt_root / "truth.yaml") if (gt_root / "truth.yaml").is_file() else {})
+    return Session(meta, rig, field_, detections, frames, images, gt, folder, references)
 
 
 def write_session(folder, session: Session, overwrite: bool = False) -> Path:
@@ -184,6 +195,10 @@ def write_session(folder, session: Session, overwrite: bool = False) -> Path:
             for (fr, cam), img in session.images.items():
                 write_image(image_path(tmp / "images", cam, fr), img)
             session.frames.to_csv(tmp / "frames.csv", index=False, float_format="%.6f")
+        if session.references:
+            from .reference_files import write_reference_points
+            for name, df in session.references.items():
+                write_reference_points(tmp / "reference" / f"{name}.csv", df)
         gt = session.ground_truth
         if gt is not None:
             g = tmp / "ground_truth"
@@ -195,6 +210,9 @@ def write_session(folder, session: Session, overwrite: bool = False) -> Path:
                 write_rig(g / "rig.yaml", gt.rig)
             if gt.control_field is not None:
                 write_control_field(g / "control_field.csv", gt.control_field)
+            if gt.extra:
+                with open(g / "truth.yaml", "w", encoding="utf-8") as fh:
+                    yaml.safe_dump(gt.extra, fh, sort_keys=False)
         if folder.exists():
             shutil.rmtree(folder)
         tmp.rename(folder)

@@ -1,0 +1,54 @@
+"""Reference instrument exports (laser tracker points, 6-DOF probe poses) as CSV.
+
+The suite's own column names are below; an export with other names is read with a
+``mapping`` from the suite's name to the export's name, and ``length_unit`` ('mm',
+'m' or 'in') converts lengths to mm. For example a tracker export
+``Point,Time,X [m],Y [m],Z [m]`` is read with
+``mapping={"station": "Point", "time_s": "Time", "x_mm": "X [m]", "y_mm": "Y [m]", "z_mm": "Z [m]"}``
+and ``length_unit="m"``.
+"""
+
+from __future__ import annotations
+
+import pandas as pd
+
+from .errors import InputError, atomic_write
+from .tables import Column, check_table
+
+REFERENCE_POINT_COLUMNS = [
+    Column("station", "str", description="station or point name"),
+    Column("time_s", required=False, unit="s", description="measurement time (streams)"),
+    Column("x_mm", unit="mm", description="SMR centre X, tracker frame"),
+    Column("y_mm", unit="mm", description="SMR centre Y, tracker frame"),
+    Column("z_mm", unit="mm", description="SMR centre Z, tracker frame"),
+]
+LENGTH_UNITS = {"mm": 1.0, "m": 1000.0, "in": 25.4}
+
+
+def read_reference_points(path, mapping: dict | None = None, length_unit: str = "mm") -> pd.DataFrame:
+    """Laser-tracker points in the suite's columns (mm)."""
+    if length_unit not in LENGTH_UNITS:
+        raise InputError(path, f"unknown length unit {length_unit!r}", expected=f"one of {sorted(LENGTH_UNITS)}")
+    try:
+        raw = pd.read_csv(path, dtype=str, keep_default_na=False, skipinitialspace=True)
+    except FileNotFoundError:
+        raise InputError(path, "file not found") from None
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
+        raise InputError(path, f"not a readable CSV table ({exc})") from None
+    raw.columns = [str(c).strip() for c in raw.columns]
+    if mapping:
+        missing = [v for v in mapping.values() if v not in raw.columns]
+        if missing:
+            raise InputError(path, f"column '{missing[0]}' named in the column mapping is not in the file",
+                             line=1, expected=f"one of {list(raw.columns)}")
+        raw = raw.rename(columns={v: k for k, v in mapping.items()})
+    df = check_table(raw.replace("", None), path, REFERENCE_POINT_COLUMNS)
+    for c in ("x_mm", "y_mm", "z_mm"):
+        df[c] = df[c] * LENGTH_UNITS[length_unit]
+    return df
+
+
+def write_reference_points(path, df: pd.DataFrame, overwrite: bool = False) -> None:
+    cols = [c.name for c in REFERENCE_POINT_COLUMNS if c.name in df.columns]
+    with atomic_write(path, overwrite=overwrite, newline="") as fh:
+        df[cols].to_csv(fh, index=False, float_format="%.6f")

@@ -1,0 +1,1 @@
+"""Metrology: statistics, uncertainty, decision rules, reference instruments, registration, time sync."""

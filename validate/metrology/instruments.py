@@ -1,0 +1,134 @@
+"""Reference instruments: identity, uncertainty statement, and their simulation.
+
+A laser tracker measures a spherically mounted retroreflector (SMR) on the rig. Its
+accuracy statement has the form of ISO 10360-10 / ASME B89.4.19 MPEs, A + L/K written
+here as ``a_mm + b_um_per_m * L``, separately for the ranging (along the beam) and the
+transverse (across the beam) direction; the standard uncertainty of a coordinate is
+MPE / sqrt(3) (a rectangular bound) unless a certificate gives a standard uncertainty.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from ..geometry.transforms import transform_points
+
+
+@dataclass
+class Identity:
+    """Who the instrument is, for the report and the audit trail."""
+
+    role: str = "laser tracker"
+    maker: str = ""
+    model: str = ""
+    serial: str = ""
+    certificate: str = ""
+    due_date: str = ""
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class MPE:
+    """A maximum permissible error ``a_um + b_um_per_m * L`` (L in m), micrometres."""
+
+    a_um: float
+    b_um_per_m: float = 0.0
+
+    def at(self, length_mm) -> np.ndarray:
+        """The bound in mm at distance(s) ``length_mm``."""
+        return (self.a_um + self.b_um_per_m * np.asarray(length_mm, float) / 1000.0) / 1000.0
+
+    def text(self) -> str:
+        return f"{self.a_um:g} um + {self.b_um_per_m:g} um/m"
+
+
+@dataclass
+class LaserTracker:
+    """A laser tracker with ranging and transverse accuracy statements.
+
+    ``certificate_u_mm`` (a standard uncertainty per coordinate from a calibration
+    certificate) replaces the MPE-derived uncertainty when given.
+    """
+
+    identity: Identity = field(default_factory=lambda: Identity("laser tracker", "Example", "LT-1", "LT0001",
+                                                                "CAL-LT-0001", "2027-12-31"))
+    ranging: MPE = field(default_factory=lambda: MPE(10.0, 0.3))
+    transverse: MPE = field(default_factory=lambda: MPE(15.0, 6.0))
+    certificate_u_mm: float | None = None
+
+    def statement(self) -> str:
+        if self.certificate_u_mm is not None:
+            return f"standard uncertainty {self.certificate_u_mm * 1000:g} um per coordinate (certificate)"
+        return (f"MPE ranging {self.ranging.text()}, transverse {self.transverse.text()}; "
+                "taken as rectangular bounds (u = MPE / sqrt(3))")
+
+    def point_covariance(self, points_tracker: np.ndarray) -> np.ndarray:
+        """(n, 3, 3) covariance (mm^2) of measured points given in the tracker frame (origin at the tracker)."""
+        p = np.atleast_2d(np.asarray(points_tracker, float))
+        L = np.linalg.norm(p, axis=1)
+        d = p / L[:, None]
+        if self.certificate_u_mm is not None:
+            return np.broadcast_to(np.eye(3) * self.certificate_u_mm**2, (p.shape[0], 3, 3)).copy()
+        ur = self.ranging.at(L) / np.sqrt(3.0)
+        ut = self.transverse.at(L) / np.sqrt(3.0)
+        ddT = d[:, :, None] * d[:, None, :]
+        return ur[:, None, None] ** 2 * ddT + ut[:, None, None] ** 2 * (np.eye(3) - ddT)
+
+    def length_uncertainty(self, p1_tracker: np.ndarray, p2_tracker: np.ndarray) -> np.ndarray:
+        """Standard uncertainty (mm) of the distance between two measured points (independent errors)."""
+        p1 = np.atleast_2d(p1_tracker)
+        p2 = np.atleast_2d(p2_tracker)
+        e = (p2 - p1) / np.linalg.norm(p2 - p1, axis=1, keepdims=True)
+        C = self.point_covariance(p1) + self.point_covariance(p2)
+        return np.sqrt(np.einsum("ni,nij,nj->n", e, C, e))
+
+    def measure(self, points_tracker: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Simulated measurements: each error drawn uniformly within its MPE (or normal with the
+        certificate's u), along and across the beam."""
+        p = np.atleast_2d(np.asarray(points_tracker, float))
+        if self.certificate_u_mm is not None:
+            return p + rng.normal(0.0, self.certificate_u_mm, p.shape)
+        L = np.linalg.norm(p, axis=1)
+        d = p / L[:, None]
+        a = np.cross(d, [0.0, 0.0, 1.0])
+        a /= np.linalg.norm(a, axis=1, keepdims=True)
+        b = np.cross(d, a)
+        er = rng.uniform(-1, 1, L.size) * self.ranging.at(L)
+        et = rng.uniform(-1, 1, (L.size, 2)) * self.transverse.at(L)[:, None]
+        return p + er[:, None] * d + et[:, :1] * a + et[:, 1:] * b
+
+
+@dataclass
+class SixDofProbe:
+    """A 6-DOF tracker probe: pose reference with standard uncertainties per axis."""
+
+    identity: Identity = field(default_factory=lambda: Identity("6-DOF probe", "Example", "P-6", "P0001",
+                                                                "CAL-P-0001", "2027-12-31"))
+    u_position_mm: float = 0.03
+    u_rotation_deg: float = 0.003
+
+    def statement(self) -> str:
+        return f"standard uncertainty {self.u_position_mm * 1000:g} um per axis, {self.u_rotation_deg:g} deg per axis"
+
+
+@dataclass
+class RotaryEncoder:
+    """A rotary table's angle encoder: angle reference with a stated MPE (deg)."""
+
+    identity: Identity = field(default_factory=lambda: Identity("rotary table", "Example", "RT-1", "RT0001",
+                                                                "CAL-RT-0001", "2027-12-31"))
+    mpe_deg: float = 0.002
+
+    def statement(self) -> str:
+        return f"MPE {self.mpe_deg:g} deg (u = MPE / sqrt(3))"
+
+
+def smr_positions(T_world_rig: np.ndarray, lever_arm_rig: np.ndarray, T_tracker_world: np.ndarray) -> np.ndarray:
+    """True SMR centres (n, 3) in the tracker frame for rig poses (n, 4, 4) and the SMR at
+    ``lever_arm_rig`` (3,) mm in the rig frame."""
+    p_world = np.einsum("nij,j->ni", T_world_rig[:, :3, :3], lever_arm_rig) + T_world_rig[:, :3, 3]
+    return transform_points(T_tracker_world, p_world)

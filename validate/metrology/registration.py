@@ -1,0 +1,135 @@
+"""Registration of the rig's world frame to a reference instrument's frame.
+
+The laser tracker sees an SMR fixed on the rig at an unknown lever arm ``l`` (rig frame).
+At station i the rig reports ``T_world_rig_i`` and the tracker measures ``q_i``:
+
+    q_i = R_tw (R_i l + t_i) + t_tw,        T_tracker_world = [R_tw, t_tw]
+
+The 9 unknowns (T_tracker_world, l) are solved by weighted Gauss-Newton over the
+stations chosen for fitting; residuals of held-out stations are reported apart, since
+residuals on the fitting stations flatter the result (they are labelled as such).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..geometry.transforms import make_transform, rotvec_to_matrix, skew, transform_points
+
+PARAMETERS = ("rx_deg", "ry_deg", "rz_deg", "tx_mm", "ty_mm", "tz_mm", "lx_mm", "ly_mm", "lz_mm")
+_TO_REPORTED = np.array([180.0 / np.pi] * 3 + [1.0] * 6)
+
+
+def rigid_fit(A: np.ndarray, B: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+    """Least-squares rigid transform ``T_B_A`` with ``B ~ R A + t`` (Kabsch / Umeyama without scale)."""
+    A, B = np.asarray(A, float), np.asarray(B, float)
+    w = np.ones(A.shape[0]) if weights is None else np.asarray(weights, float)
+    w = w / w.sum()
+    ca, cb = w @ A, w @ B
+    H = ((A - ca) * w[:, None]).T @ (B - cb)
+    U, _, Vt = np.linalg.svd(H)
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
+    R = Vt.T @ D @ U.T
+    return make_transform(R, cb - R @ ca)
+
+
+@dataclass
+class Registration:
+    """Result of :func:`register_lever_arm`.
+
+    T_tracker_world : (4, 4); lever_arm_rig : (3,) mm; covariance : (9, 9) in the order
+    of :data:`PARAMETERS` (deg for the rotation about tracker axes, mm otherwise);
+    fit_residuals_mm : (n_fit, 3) on the fitting stations (these flatter: the fit chose them);
+    sigma0 : a-posteriori sigma of unit weight; fit_stations : indices used.
+    """
+
+    T_tracker_world: np.ndarray
+    lever_arm_rig: np.ndarray
+    covariance: np.ndarray
+    fit_residuals_mm: np.ndarray
+    sigma0: float
+    fit_stations: np.ndarray
+    iterations: int
+    lever_arm_estimated: bool
+
+    @property
+    def std(self) -> np.ndarray:
+        return np.sqrt(np.diag(self.covariance))
+
+    def predict(self, T_world_rig: np.ndarray) -> np.ndarray:
+        """SMR positions (n, 3) in the tracker frame predicted from rig poses (n, 4, 4)."""
+        p = np.einsum("nij,j->ni", T_world_rig[:, :3, :3], self.lever_arm_rig) + T_world_rig[:, :3, 3]
+        return transform_points(self.T_tracker_world, p)
+
+    def residuals(self, T_world_rig: np.ndarray, q_tracker: np.ndarray) -> np.ndarray:
+        """Measured minus predicted (n, 3) mm, e.g. on held-out stations."""
+        return np.asarray(q_tracker, float) - self.predict(T_world_rig)
+
+
+def register_lever_arm(T_world_rig: np.ndarray, q_tracker: np.ndarray, point_cov: np.ndarray | None = None,
+                       fit: np.ndarray | None = None, lever_arm_rig: np.ndarray | None = None,
+                       max_iterations: int = 50) -> Registration:
+    """Fit ``T_tracker_world`` and the SMR lever arm from stations.
+
+    Parameters
+    ----------
+    T_world_rig : (n, 4, 4) rig poses at the stations.
+    q_tracker : (n, 3) mm, SMR positions measured by the tracker.
+    point_cov : (n, 3, 3) mm^2 covariance of each observation (tracker and rig together);
+        identity when omitted (then the covariance is scaled by sigma0^2).
+    fit : indices or boolean mask of the stations used for fitting (default: all).
+    lever_arm_rig : (3,) mm, a known lever arm (not estimated); None estimates it, which
+        needs stations at different orientations.
+
+    Returns
+    -------
+    Registration
+    """
+    T_world_rig = np.asarray(T_world_rig, float)
+    q = np.asarray(q_tracker, float)
+    n_all = q.shape[0]
+    sel = np.arange(n_all) if fit is None else np.flatnonzero(np.isin(np.arange(n_all), fit)) \
+        if np.asarray(fit).dtype != bool else np.flatnonzero(fit)
+    Ti, qi = T_world_rig[sel], q[sel]
+    C = np.broadcast_to(np.eye(3), (sel.size, 3, 3)) if point_cov is None else np.asarray(point_cov)[sel]
+    W = np.linalg.inv(C)
+    estimate_l = lever_arm_rig is None
+    l = np.zeros(3) if estimate_l else np.asarray(lever_arm_rig, float)
+    p = np.einsum("nij,j->ni", Ti[:, :3, :3], l) + Ti[:, :3, 3]
+    T = rigid_fit(p, qi)
+    R, t = T[:3, :3], T[:3, 3]
+    n_par = 9 if estimate_l else 6
+    it = 0
+    for it in range(1, max_iterations + 1):
+        p = np.einsum("nij,j->ni", Ti[:, :3, :3], l) + Ti[:, :3, 3]
+        Rp = p @ R.T
+        r = qi - (Rp + t)
+        J = np.zeros((sel.size, 3, n_par))
+        J[:, :, :3] = -skew(Rp)
+        J[:, :, 3:6] = np.eye(3)
+        if estimate_l:
+            J[:, :, 6:9] = R @ Ti[:, :3, :3]
+        JW = np.einsum("nki,nkj->nij", J, W)
+        N = np.einsum("nij,njk->ik", JW, J)
+        g = np.einsum("nij,nj->i", JW, r)
+        step = np.linalg.solve(N, g)
+        R = rotvec_to_matrix(step[:3]) @ R
+        t = t + step[3:6]
+        if estimate_l:
+            l = l + step[6:9]
+        if np.linalg.norm(step[:3]) * 1e4 + np.linalg.norm(step[3:]) < 1e-10:
+            break
+    p = np.einsum("nij,j->ni", Ti[:, :3, :3], l) + Ti[:, :3, 3]
+    r = qi - (p @ R.T + t)
+    dof = 3 * sel.size - n_par
+    chi2 = float(np.einsum("ni,nij,nj->", r, W, r))
+    sigma0 = np.sqrt(chi2 / dof) if dof > 0 else np.nan
+    Q = np.linalg.inv(N)
+    if point_cov is None:
+        Q = Q * sigma0**2
+    cov = np.zeros((9, 9))
+    cov[:n_par, :n_par] = Q
+    cov *= np.outer(_TO_REPORTED, _TO_REPORTED)
+    return Registration(make_transform(R, t), l, cov, r, float(sigma0), sel, it, estimate_l)
