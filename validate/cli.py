@@ -1,7 +1,9 @@
 """The ``rigval`` command line: parses, calls the library, prints.
 
-Exit codes: 0 success; 2 usage or input error (a message, no traceback);
-1 an unexpected internal error.
+Exit codes: 0 success (for protocol runs: every criterion conforms); 1 a criterion does
+not conform; 2 usage or input error (a message naming the file and field, no traceback);
+3 inconclusive (no non-conformity, but not every criterion could be shown to conform);
+4 an unexpected internal error (with its traceback, for a bug report).
 """
 
 from __future__ import annotations
@@ -19,9 +21,8 @@ import numpy as np
 from . import __version__
 from .io.errors import InputError
 
-EXIT_OK, EXIT_INTERNAL, EXIT_INPUT = 0, 1, 2
+EXIT_OK, EXIT_FAILED, EXIT_INPUT, EXIT_INCONCLUSIVE, EXIT_INTERNAL = 0, 1, 2, 3, 4
 
-PAPER_TABLE1 = Path(__file__).resolve().parent / "data" / "paper_table1_repeatability.csv"
 
 
 def _progress(total: int, desc: str):
@@ -143,6 +144,71 @@ def _cmd_track(args) -> int:
     return EXIT_OK
 
 
+def _outcome_exit(outcome: str) -> int:
+    from .metrology.decision import CONFORMS, DOES_NOT_CONFORM
+    return EXIT_OK if outcome == CONFORMS else EXIT_FAILED if outcome == DOES_NOT_CONFORM else EXIT_INCONCLUSIVE
+
+
+def _load_protocol_session(name: str, path):
+    """The session(s) a protocol runs on: None (synthetic), one session, or for the operating-speed
+    sweep a folder of sessions, one per angular velocity."""
+    from .io.session import read_session
+    if path is None:
+        return None
+    if name != "operating_speed":
+        return read_session(path, load_images=False)
+    folders = sorted(p.parent for p in Path(path).glob("*/session.yaml"))
+    if not folders:
+        raise InputError(path, "no session folders inside", expected="one session folder per angular velocity")
+    out = []
+    for f in folders:
+        s = read_session(f, load_images=False)
+        omega = (s.metadata.get("motion") or {}).get("omega_deg_s", s.metadata.get("angular_velocity_deg_s"))
+        if omega is None:
+            raise InputError(f / "session.yaml", "missing", field="angular_velocity_deg_s",
+                             expected="the table's angular velocity in deg/s")
+        out.append((float(omega), s))
+    return sorted(out, key=lambda x: x[0])
+
+
+def _print_result(result, as_json: bool):
+    if as_json:
+        print(json.dumps({"protocol": result.protocol, "version": result.version, "outcome": result.outcome,
+                          "verdicts": [{"criterion": v.criterion, "outcome": v.outcome, "value": v.value,
+                                        "U": v.U, "unit": v.unit} for v in result.verdicts]}))
+        return
+    print(f"{result.title} ({result.protocol} {result.version}): {result.outcome.upper()}")
+    for v in result.verdicts:
+        lim = " .. ".join(f"{x:g}" for x in (v.lower_limit, v.upper_limit) if x is not None)
+        print(f"  {v.outcome:17s} {v.criterion}: {v.value:.4g} +- {v.U:.2g} {v.unit} (limit {lim})")
+
+
+def _cmd_protocols(args) -> int:
+    from .protocols import available, find_protocol_file, load_spec
+    for name in available():
+        spec = load_spec(name)
+        print(f"{name:22s} {spec.version:6s} {spec.title}   [{find_protocol_file(name)}]")
+    return EXIT_OK
+
+
+def _cmd_run(args) -> int:
+    from .protocols import load_spec, run_protocol
+    spec = load_spec(args.protocol)
+    out = Path(args.out) if args.out else None
+    if out is not None and out.exists() and not args.force:
+        print(f"rigval run: {out} exists (use --force to replace it)", file=sys.stderr)
+        return EXIT_INPUT
+    session = _load_protocol_session(spec.name, args.session)
+    from tqdm import tqdm
+    with tqdm(desc=spec.name, unit="step", disable=not sys.stderr.isatty(), leave=False) as bar:
+        result = run_protocol(spec, session, progress=bar.update)
+    result.provenance["command_line"] = "rigval " + " ".join(sys.argv[1:]) if sys.argv else ""
+    if out is not None:
+        result.save(out, overwrite=args.force)
+    _print_result(result, args.json)
+    return _outcome_exit(result.outcome)
+
+
 def _cmd_demo(args) -> int:
     """Simulate the default static scenario, resect it, compare with the paper's Table 1."""
     from .io.session import read_session, write_session
@@ -157,7 +223,8 @@ def _cmd_demo(args) -> int:
     session = read_session(out, load_images=False)
     rows = []
     rig_table = repeatability_table(_resect_session(session, None, None))
-    paper = pd.read_csv(PAPER_TABLE1)
+    from .protocols.paper import paper_table
+    paper = paper_table("table1")
     for cam in [None] + session.rig.names[:1]:
         t = rig_table if cam is None else repeatability_table(_resect_session(session, cam, None))
         rows.append(t.assign(mode="rig" if cam is None else f"single camera {cam}"))
@@ -231,6 +298,25 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--json", action="store_true", help="print a JSON summary")
     t.set_defaults(func=_cmd_track)
 
+    pl = sub.add_parser("protocols", help="list the protocol files that can be run",
+                        description="List the protocols found (the working copy's protocols/ folder first, then "
+                                    "the copy installed with the package).",
+                        epilog="Example: rigval protocols")
+    pl.set_defaults(func=_cmd_protocols)
+
+    rn = sub.add_parser("run", help="run one protocol (on its synthetic scenario, or on a session)",
+                        description="Run one protocol by name or protocol file. Without --session the protocol "
+                                    "makes the synthetic session of its scenario. Prints each criterion's verdict; "
+                                    "the exit code is the overall outcome (0 conforms, 1 does not conform, "
+                                    "3 inconclusive).",
+                        epilog="Example: rigval run distance --out results/distance")
+    rn.add_argument("protocol", help="protocol name (see 'rigval protocols') or a protocol file")
+    rn.add_argument("--session", help="session folder (operating_speed: a folder of sessions, one per speed)")
+    rn.add_argument("--out", help="save the result (result.json + CSV tables) in this folder")
+    rn.add_argument("--force", action="store_true", help="replace an existing result folder")
+    rn.add_argument("--json", action="store_true", help="print a JSON summary")
+    rn.set_defaults(func=_cmd_run)
+
     d = sub.add_parser("demo", help="simulate the default scenario and resect it (the main job for now)",
                        description="Simulate the default static scenario, resect every frame with the "
                                    "whole rig and with one camera, and compare the repeatability with "
@@ -254,6 +340,14 @@ def main(argv=None) -> int:
     except KeyError as exc:
         print(f"rigval: error: {exc.args[0]}", file=sys.stderr)
         return EXIT_INPUT
+    except ValueError as exc:               # parameter sets refuse unknown or bad values by name
+        print(f"rigval: error: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+    except Exception:                        # a bug: keep the traceback for the report
+        import traceback
+        traceback.print_exc()
+        print("rigval: internal error (exit 4); please report it with the traceback above", file=sys.stderr)
+        return EXIT_INTERNAL
 
 
 if __name__ == "__main__":

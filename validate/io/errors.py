@@ -58,3 +58,26 @@ def atomic_write(path, mode: str = "w", *, overwrite: bool = False, **kwargs):
         except FileNotFoundError:
             pass
         raise
+
+
+@contextmanager
+def atomic_folder(path, *, overwrite: bool = False):
+    """Build a folder under a temporary name, renamed to ``path`` only when the block succeeds.
+
+    An existing folder is kept (``FileExistsError``) unless ``overwrite``; after a failure
+    nothing is left under either name.
+    """
+    import shutil
+    path = Path(path)
+    if path.exists() and not overwrite:
+        raise FileExistsError(f"{path} exists; refusing to overwrite it")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent))
+    try:
+        yield tmp
+        if path.exists():
+            shutil.rmtree(path)
+        tmp.rename(path)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise

@@ -8,7 +8,8 @@
     detections.csv            spot detections (optional when images are given)
     images/<camera>/<frame>.png   8- or 16-bit single-channel frames (optional)
     frames.csv                frame, time_s of the image frames (with images)
-    reference/<name>.csv      reference instrument exports (laser_tracker.csv: station, x_mm, y_mm, z_mm)
+    reference/<name>.csv      reference instrument exports (laser_tracker.csv: station, x_mm, y_mm, z_mm;
+                              <name>_poses.csv: a pose stream in the pose format, e.g. a 6-DOF probe)
     ground_truth/             synthetic sessions only: poses.csv, detections.csv, rig.yaml, control_field.csv,
                               truth.yaml (true lever arm, instrument placement)
 
@@ -17,8 +18,6 @@ File names inside ``session.yaml``'s ``files`` mapping override the defaults.
 
 from __future__ import annotations
 
-import shutil
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -28,7 +27,7 @@ import pandas as pd
 import yaml
 
 from ..geometry.rig import ControlField, Rig
-from .errors import InputError
+from .errors import InputError, atomic_folder
 from .point_files import (read_control_field, read_detections, read_poses, write_control_field,
                           write_detections, write_poses)
 from .rig_file import load_yaml, read_rig, write_rig
@@ -156,7 +155,7 @@ def read_session(folder, load_images: bool = True) -> Session:
     if ref_root.is_dir():
         from .reference_files import read_reference_points
         for p in sorted(ref_root.glob("*.csv")):
-            references[p.stem] = read_reference_points(p)
+            references[p.stem] = read_poses(p) if p.stem.endswith("_poses") else read_reference_points(p)
     gt = None
     gt_root = folder / files["ground_truth"]
     if (gt_root / "poses.csv").is_file():
@@ -177,11 +176,7 @@ def write_session(folder, session: Session, overwrite: bool = False) -> Path:
     An existing folder is kept unless ``overwrite``.
     """
     folder = Path(folder)
-    if folder.exists() and not overwrite:
-        raise FileExistsError(f"{folder} exists; choose another folder or allow overwriting")
-    folder.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".partial", dir=folder.parent))
-    try:
+    with atomic_folder(folder, overwrite=overwrite) as tmp:
         meta = {"format": SESSION_FORMAT, "format_version": SESSION_FORMAT_VERSION}
         meta.update({k: v for k, v in session.metadata.items() if k not in meta})
         meta["files"] = dict(DEFAULT_FILES)
@@ -198,7 +193,11 @@ def write_session(folder, session: Session, overwrite: bool = False) -> Path:
         if session.references:
             from .reference_files import write_reference_points
             for name, df in session.references.items():
-                write_reference_points(tmp / "reference" / f"{name}.csv", df)
+                if name.endswith("_poses"):
+                    (tmp / "reference").mkdir(exist_ok=True)
+                    write_poses(tmp / "reference" / f"{name}.csv", df)
+                else:
+                    write_reference_points(tmp / "reference" / f"{name}.csv", df)
         gt = session.ground_truth
         if gt is not None:
             g = tmp / "ground_truth"
@@ -213,10 +212,4 @@ def write_session(folder, session: Session, overwrite: bool = False) -> Path:
             if gt.extra:
                 with open(g / "truth.yaml", "w", encoding="utf-8") as fh:
                     yaml.safe_dump(gt.extra, fh, sort_keys=False)
-        if folder.exists():
-            shutil.rmtree(folder)
-        tmp.rename(folder)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return folder

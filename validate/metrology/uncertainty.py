@@ -101,15 +101,12 @@ class Budget:
         return self.k * self.u_c
 
     def table(self):
-        """The budget as rows (for reports): component, kind, u, c, contribution, dof."""
+        """The budget as rows (for reports), one per component, with the combined figures beside."""
         import pandas as pd
-        rows = [{"component": c.name, "kind": c.kind, "u": c.u, "sensitivity": c.sensitivity,
-                 "contribution": c.contribution, "dof": c.dof, "note": c.note} for c in self.components]
-        rows.append({"component": "combined u_c", "kind": "", "u": self.u_c, "sensitivity": np.nan,
-                     "contribution": self.u_c, "dof": self.dof_eff, "note": f"k = {self.k:.3f}"})
-        rows.append({"component": f"expanded U ({self.confidence:.0%})", "kind": "", "u": self.U,
-                     "sensitivity": np.nan, "contribution": self.U, "dof": np.nan, "note": ""})
-        return pd.DataFrame(rows)
+        return pd.DataFrame([{"component": c.name, "kind": c.kind, "u": c.u, "sensitivity": c.sensitivity,
+                              "contribution": c.contribution, "dof": c.dof, "note": c.note, "u_c": self.u_c,
+                              "dof_eff": self.dof_eff, "k": self.k, "U": self.U, "confidence": self.confidence}
+                             for c in self.components])
 
 
 @dataclass

@@ -46,3 +46,32 @@ def add_laser_tracker_stations(session: Session, stations: pd.DataFrame, tracker
     session.ground_truth.extra = {"lever_arm_rig_mm": [float(v) for v in lever_arm_rig],
                                   "T_tracker_world": np.asarray(T_tracker_world).tolist()}
     return session
+
+
+def add_probe_stream(session: Session, motion, probe=None, rate_hz: float = 100.0, clock_offset_s: float = 0.02,
+                     seed: int = 12) -> Session:
+    """A 6-DOF probe's pose stream of the true motion, at its own rate and on its own clock.
+
+    The stream (``session.references['probe_poses']``, pose format, world frame) samples
+    ``motion`` at ``t_probe - clock_offset_s``, with normal errors of the probe's stated
+    uncertainties; the true offset goes to the ground truth.
+    """
+    from ..geometry.transforms import make_transform, rotvec_to_matrix
+    from ..io.point_files import poses_to_frame
+    from ..metrology.instruments import SixDofProbe
+    probe = probe or SixDofProbe()
+    rng = np.random.default_rng(seed)
+    t_end = float(session.ground_truth.poses["time_s"].max())
+    t_probe = np.arange(-0.1, t_end + 0.1, 1.0 / rate_hz) + clock_offset_s
+    T = motion(t_probe - clock_offset_s)
+    dR = rotvec_to_matrix(np.radians(rng.normal(0, probe.u_rotation_deg, (t_probe.size, 3))))
+    T = make_transform(dR @ T[:, :3, :3], T[:, :3, 3] + rng.normal(0, probe.u_position_mm, (t_probe.size, 3)))
+    session.references = dict(getattr(session, "references", {}) or {})
+    session.references["probe_poses"] = poses_to_frame(np.arange(t_probe.size), t_probe, T)
+    session.metadata.setdefault("instruments", [])
+    session.metadata["instruments"].append({**probe.identity.to_dict(), "uncertainty": probe.statement(),
+                                            "u_position_mm": probe.u_position_mm,
+                                            "u_rotation_deg": probe.u_rotation_deg,
+                                            "file": "reference/probe_poses.csv"})
+    session.ground_truth.extra = {**(session.ground_truth.extra or {}), "probe_clock_offset_s": clock_offset_s}
+    return session

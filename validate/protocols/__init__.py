@@ -1,0 +1,35 @@
+"""The protocols: one module per protocol over the common interface of :mod:`.base`.
+
+Each module has ``NAME``, ``SCHEMA`` and ``run(spec, session=None, progress=None) ->
+ProtocolResult``; with no session, ``run`` makes the synthetic session of the spec's scenario.
+"""
+
+from __future__ import annotations
+
+from . import distance, dynamic, error_simulation, operating_speed, static_repeatability
+from .base import ProtocolResult, ProtocolSpec, find_protocol_file, protocol_dirs, read_spec
+
+PROTOCOLS = {m.NAME: m for m in (static_repeatability, distance, operating_speed, dynamic, error_simulation)}
+SCHEMAS = {name: m.SCHEMA for name, m in PROTOCOLS.items()}
+
+#: The acceptance plan: what a newly built rig must pass, in this order.
+ACCEPTANCE_PLAN = ("static_repeatability", "distance", "operating_speed", "dynamic", "error_simulation")
+
+
+def load_spec(name_or_path: str) -> ProtocolSpec:
+    """A validated protocol file, by name or path."""
+    return read_spec(name_or_path, SCHEMAS)
+
+
+def run_protocol(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
+    """Run the protocol a spec names (on its synthetic scenario when ``session`` is None)."""
+    return PROTOCOLS[spec.name].run(spec, session, progress)
+
+
+def available() -> list[str]:
+    """Names of the protocol files that can be found."""
+    return sorted({p.stem for d in protocol_dirs() for p in d.glob("*.yaml")})
+
+
+__all__ = ["ACCEPTANCE_PLAN", "PROTOCOLS", "ProtocolResult", "ProtocolSpec", "available", "find_protocol_file",
+           "load_spec", "run_protocol"]

@@ -1,0 +1,250 @@
+"""What every protocol shares: its declarative file, its result object, the registry.
+
+A protocol file (YAML, ``protocols/<name>.yaml``) says which protocol it is, its version,
+its parameters, its acceptance limits, the decision rule and the synthetic scenario used
+when no session is given. Each protocol module declares the keys it knows
+(:class:`Schema`); loading checks the file against it and names any wrong key, wrong
+type or missing limit. A :class:`ProtocolResult` holds tidy tables, verdicts and
+provenance; it is saved as ``result.json`` plus one CSV per table and loads back
+without rerunning anything.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..io.errors import InputError
+from ..io.rig_file import load_yaml
+from ..metrology.decision import RULES, Verdict
+
+RESULT_FORMAT = "rigval-result"
+RESULT_FORMAT_VERSION = 1
+PROTOCOL_FORMAT_VERSION = 1
+
+_TYPES = {"int": (int,), "float": (int, float), "str": (str,), "bool": (bool,), "list": (list,),
+          "dict": (dict,), "float_or_null": (int, float, type(None)), "list_of_float": (list,)}
+
+
+@dataclass(frozen=True)
+class Schema:
+    """Keys a protocol file may hold: ``parameters`` name -> (type, default) and required limits."""
+
+    parameters: dict
+    limits: dict                    # name -> (unit, description)
+    scenario_keys: tuple = ("scene", "capture", "render", "motion", "reference", "sweep")
+
+
+def _type_ok(value, kind: str) -> bool:
+    if kind == "int":
+        return isinstance(value, int) and not isinstance(value, bool)
+    if kind in ("float", "float_or_null"):
+        if value is None:
+            return kind == "float_or_null"
+        return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    if kind == "list_of_float":
+        return isinstance(value, list) and all(_type_ok(v, "float") for v in value) and len(value) > 0
+    return isinstance(value, _TYPES[kind])
+
+
+@dataclass
+class ProtocolSpec:
+    """A validated protocol file."""
+
+    name: str
+    version: str
+    title: str
+    description: str
+    parameters: dict
+    limits: dict
+    decision_rule: str
+    scenario: dict
+    path: str
+    sha256: str
+
+    def to_dict(self) -> dict:
+        return {"protocol": self.name, "version": self.version, "title": self.title,
+                "description": self.description, "parameters": self.parameters, "limits": self.limits,
+                "decision_rule": self.decision_rule, "scenario": self.scenario, "path": self.path,
+                "sha256": self.sha256}
+
+
+def validate_spec(data: dict, schema: Schema, path) -> ProtocolSpec:
+    """Check a protocol file's content against the protocol's schema."""
+    allowed = {"protocol", "format_version", "version", "title", "description", "parameters", "limits",
+               "decision_rule", "scenario"}
+    for key in data:
+        if key not in allowed:
+            raise InputError(path, f"unknown key '{key}'", field=key, expected=f"one of {sorted(allowed)}")
+    for key in ("protocol", "version", "limits"):
+        if key not in data:
+            raise InputError(path, "missing", field=key)
+    if data.get("format_version", 1) != PROTOCOL_FORMAT_VERSION:
+        raise InputError(path, f"format_version {data.get('format_version')!r} is not known",
+                         field="format_version", expected=str(PROTOCOL_FORMAT_VERSION))
+    params = dict(data.get("parameters") or {})
+    for key, value in params.items():
+        if key not in schema.parameters:
+            raise InputError(path, f"unknown parameter '{key}'", field=f"parameters.{key}",
+                             expected=f"one of {sorted(schema.parameters)}")
+        kind, _ = schema.parameters[key]
+        if not _type_ok(value, kind):
+            raise InputError(path, f"value {value!r} has the wrong type", field=f"parameters.{key}",
+                             expected=f"a {kind.replace('_', ' ')}")
+    merged = {k: default for k, (_, default) in schema.parameters.items()}
+    merged.update(params)
+    limits = data.get("limits")
+    if not isinstance(limits, dict):
+        raise InputError(path, "must be a mapping of limit names to numbers", field="limits")
+    for key, value in limits.items():
+        if key not in schema.limits:
+            raise InputError(path, f"unknown limit '{key}'", field=f"limits.{key}",
+                             expected=f"one of {sorted(schema.limits)}")
+        if not _type_ok(value, "float"):
+            raise InputError(path, f"value {value!r} is not a number", field=f"limits.{key}",
+                             expected=f"a number in {schema.limits[key][0]}")
+    for key in schema.limits:
+        if key not in limits:
+            raise InputError(path, "missing limit", field=f"limits.{key}",
+                             expected=f"a number in {schema.limits[key][0]} ({schema.limits[key][1]})")
+    rule = data.get("decision_rule", "guarded")
+    if rule not in RULES:
+        raise InputError(path, f"unknown decision rule {rule!r}", field="decision_rule", expected=f"one of {RULES}")
+    scenario = dict(data.get("scenario") or {})
+    for key in scenario:
+        if key not in schema.scenario_keys:
+            raise InputError(path, f"unknown scenario key '{key}'", field=f"scenario.{key}",
+                             expected=f"one of {sorted(schema.scenario_keys)}")
+    text = Path(path).read_bytes() if Path(path).is_file() else json.dumps(data, sort_keys=True).encode()
+    return ProtocolSpec(str(data["protocol"]), str(data["version"]), str(data.get("title", data["protocol"])),
+                        str(data.get("description", "")), merged, dict(limits), rule, scenario, str(path),
+                        hashlib.sha256(text).hexdigest())
+
+
+def protocol_dirs() -> list[Path]:
+    """Where protocol files are looked up: the working copy's ``protocols/`` (editable installs)
+    and the copy installed with the package."""
+    here = Path(__file__).resolve()
+    dirs = [here.parents[2] / "protocols", here.parents[1] / "protocol_files"]
+    return [d for d in dirs if d.is_dir()]
+
+
+def find_protocol_file(name_or_path: str) -> Path:
+    """A protocol file by path, or by name (``static_repeatability`` -> ``.../static_repeatability.yaml``)."""
+    p = Path(name_or_path)
+    if p.suffix in (".yaml", ".yml") and p.is_file():
+        return p
+    for d in protocol_dirs():
+        cand = d / f"{name_or_path}.yaml"
+        if cand.is_file():
+            return cand
+    known = sorted({q.stem for d in protocol_dirs() for q in d.glob("*.yaml")})
+    raise InputError(name_or_path, "no such protocol file", expected=f"a path or one of {known}")
+
+
+def read_spec(name_or_path: str, schemas: dict) -> ProtocolSpec:
+    """Load and validate a protocol file; ``schemas`` maps protocol names to their Schema."""
+    path = find_protocol_file(name_or_path)
+    data = load_yaml(path)
+    name = data.get("protocol")
+    if name not in schemas:
+        raise InputError(path, f"unknown protocol {name!r}", field="protocol", expected=f"one of {sorted(schemas)}")
+    return validate_spec(data, schemas[name], path)
+
+
+def _jsonable(v):
+    if isinstance(v, dict):
+        return {str(k): _jsonable(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return _jsonable(v.tolist())
+    if isinstance(v, (np.floating, float)):
+        return None if not np.isfinite(v) else float(v)
+    if isinstance(v, (np.integer,)):
+        return int(v)
+    if isinstance(v, np.bool_):
+        return bool(v)
+    return v
+
+
+@dataclass
+class ProtocolResult:
+    """The outcome of one protocol run.
+
+    tables : name -> tidy DataFrame (units in the column names or a ``unit`` column);
+    verdicts : statements of conformity; summary : headline numbers; provenance : the
+    protocol file and its hash, the session and its hashes, seeds, software version.
+    """
+
+    protocol: str
+    version: str
+    title: str
+    spec: dict
+    tables: dict = field(default_factory=dict)
+    verdicts: list = field(default_factory=list)
+    summary: dict = field(default_factory=dict)
+    provenance: dict = field(default_factory=dict)
+    notes: list = field(default_factory=list)
+
+    @property
+    def outcome(self) -> str:
+        from ..metrology.decision import overall
+        return overall(self.verdicts)
+
+    def save(self, folder, overwrite: bool = False) -> Path:
+        """``result.json`` and ``<table>.csv`` in ``folder`` (written atomically as a whole)."""
+        from ..io.errors import atomic_folder
+        folder = Path(folder)
+        with atomic_folder(folder, overwrite=overwrite) as tmp:
+            for name, df in self.tables.items():
+                df.to_csv(tmp / f"{name}.csv", index=False, float_format="%.10g")
+            doc = {"format": RESULT_FORMAT, "format_version": RESULT_FORMAT_VERSION, "protocol": self.protocol,
+                   "version": self.version, "title": self.title, "spec": self.spec,
+                   "tables": sorted(self.tables), "verdicts": [v.to_dict() for v in self.verdicts],
+                   "outcome": self.outcome, "summary": self.summary, "provenance": self.provenance,
+                   "notes": self.notes}
+            (tmp / "result.json").write_text(json.dumps(_jsonable(doc), indent=2, sort_keys=True))
+        return folder
+
+    @classmethod
+    def load(cls, folder) -> "ProtocolResult":
+        folder = Path(folder)
+        path = folder / "result.json"
+        try:
+            doc = json.loads(path.read_text())
+        except FileNotFoundError:
+            raise InputError(path, "result file not found") from None
+        except json.JSONDecodeError as exc:
+            raise InputError(path, f"not valid JSON ({exc.msg})", line=exc.lineno) from None
+        if doc.get("format") != RESULT_FORMAT or doc.get("format_version") not in (1,):
+            raise InputError(path, "not a rigval result of a known version", field="format",
+                             expected=f"'{RESULT_FORMAT}' version 1")
+        tables = {n: pd.read_csv(folder / f"{n}.csv") for n in doc["tables"]}
+        verdicts = []
+        for v in doc["verdicts"]:
+            v = {k: (np.nan if x is None and k in ("value", "U", "margin", "risk") else x)
+                 for k, x in v.items() if k != "rule_text"}
+            verdicts.append(Verdict(**v))
+        return cls(doc["protocol"], doc["version"], doc["title"], doc["spec"], tables, verdicts, doc["summary"],
+                   doc["provenance"], doc.get("notes", []))
+
+
+def session_provenance(session) -> dict:
+    """Identification of a session for the report: id, rig serial, files and their SHA-256."""
+    out = {"session_id": session.metadata.get("session_id", ""), "rig_serial": session.rig.serial,
+           "calibration_id": session.rig.calibration_id, "synthetic": "synthetic" in session.metadata}
+    if session.path is not None:
+        files = {}
+        for p in sorted(Path(session.path).rglob("*")):
+            if p.is_file() and p.suffix in (".yaml", ".csv") and "ground_truth" not in p.parts:
+                files[str(p.relative_to(session.path))] = hashlib.sha256(p.read_bytes()).hexdigest()
+        out["path"] = str(session.path)
+        out["files_sha256"] = files
+    return out

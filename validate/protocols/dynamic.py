@@ -1,0 +1,108 @@
+"""Dynamic 6-DOF measurement (paper 5.2.2, Table 4).
+
+The rig moves; it is tracked frame by frame. A 6-DOF reference (a tracker probe's pose
+stream, in the world frame) is synchronized with the rig: a constant clock offset is
+estimated from the positions, and the reference is interpolated at the rig's times
+(linear positions, SLERP rotations), never taken at the nearest timestamp. Reported:
+per-DOF errors in world axes with std, RMS and max |e| and their intervals (the
+paper's Table 4 beside), absolute pose errors (position length, rotation angle) and
+relative pose errors over ``rpe_delta_s``. Verdicts: the std of each DOF against its
+limit, U = upper confidence bound - s. Modelled after ASTM E3064's relative pose error
+of a moving rigid body; no compliance with it is claimed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from ..estimator.tracker import STATUS_LOST, TrackerConfig, frames_from_detections, group_frames, track
+from ..estimator.resection import POSE_PARAMETERS
+from ..geometry.transforms import invert_transform, matrix_to_rotvec
+from ..io.errors import InputError
+from ..io.point_files import frame_to_poses
+from ..metrology.decision import decide
+from ..metrology.statistics import POSE_ERROR_UNITS, describe_table, pose_errors
+from ..metrology.timesync import estimate_time_offset, interpolate_poses
+from ..simulate.motion import make_motion
+from ..simulate.reference import add_probe_stream
+from ..simulate.scene import default_pose
+from .base import ProtocolResult, ProtocolSpec, Schema, session_provenance
+from .paper import paper_table
+from .scenario import motion_session
+
+NAME = "dynamic"
+UNITS = {p: ("deg" if p.endswith("deg") else "mm") for p in POSE_PARAMETERS}
+SCHEMA = Schema(
+    parameters={"duration_s": ("float", 20.0), "motion_model": ("str", "constant_velocity"),
+                "sigma_px": ("float_or_null", None), "rpe_delta_s": ("float", 1.0), "confidence": ("float", 0.95),
+                "max_offset_s": ("float", 0.5), "probe_rate_hz": ("float", 100.0),
+                "probe_clock_offset_s": ("float", 0.02)},
+    limits={f"std_{p}": (UNITS[p], f"maximum std of the {p[:2]} error in motion") for p in POSE_PARAMETERS},
+)
+
+
+def synthetic_session(spec: ProtocolSpec):
+    p = spec.parameters
+    session = motion_session(spec.scenario, p["duration_s"])
+    m = dict(spec.scenario.get("motion") or {"kind": "free_hand"})
+    motion = make_motion(m.pop("kind", "free_hand"), default_pose(), **m)
+    return add_probe_stream(session, motion, rate_hz=p["probe_rate_hz"], clock_offset_s=p["probe_clock_offset_s"])
+
+
+def relative_pose_errors(t: np.ndarray, T_est: np.ndarray, T_ref: np.ndarray, delta_s: float) -> pd.DataFrame:
+    """RPE between each frame and the first frame ``delta_s`` later: translation (mm) and angle (deg)."""
+    j = np.searchsorted(t, t + delta_s)
+    ok = j < t.size
+    i, j = np.flatnonzero(ok), j[ok]
+    d_est = invert_transform(T_est[i]) @ T_est[j]
+    d_ref = invert_transform(T_ref[i]) @ T_ref[j]
+    E = invert_transform(d_ref) @ d_est
+    return pd.DataFrame({"time_s": t[i], "rpe_translation_mm": np.linalg.norm(E[:, :3, 3], axis=1),
+                         "rpe_angle_deg": np.degrees(np.linalg.norm(matrix_to_rotvec(E[:, :3, :3]), axis=1))})
+
+
+def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
+    p = spec.parameters
+    session = session if session is not None else synthetic_session(spec)
+    if "probe_poses" not in session.references:
+        raise InputError(session.path or "session", "the dynamic protocol needs a 6-DOF reference stream",
+                         field="reference/probe_poses.csv", expected="the probe's poses in the pose format")
+    det = session.detections
+    frames = list(frames_from_detections(group_frames(det), session.rig))
+    for fi in frames[1:]:
+        fi.led_id = None                       # labels, if any, only start the track
+    res = track(session.rig, session.control_field, frames, TrackerConfig(p["motion_model"], sigma_px=p["sigma_px"]),
+                progress=progress)
+    tracked = res.frames[res.frames["status"] != STATUS_LOST].reset_index(drop=True)
+    T_est = frame_to_poses(tracked)
+    t = tracked["time_s"].to_numpy()
+    ref = session.references["probe_poses"]
+    T_ref_stream = frame_to_poses(ref)
+    t_ref = ref["time_s"].to_numpy()
+    sync = estimate_time_offset(t, T_est[:, :3, 3], t_ref, T_ref_stream[:, :3, 3], p["max_offset_s"])
+    T_ref = interpolate_poses(t_ref, T_ref_stream, t + sync.offset_s)
+    inside = np.isfinite(T_ref[:, 0, 0])
+    errors = pose_errors(T_est[inside], T_ref[inside], "world").assign(time_s=t[inside])
+    stats = describe_table(errors, POSE_ERROR_UNITS, p["confidence"])
+    paper = paper_table("table4").set_index("dof")
+    stats["paper_std"] = stats["quantity"].map(paper["std"])
+    rpe = relative_pose_errors(t[inside], T_est[inside], T_ref[inside], p["rpe_delta_s"])
+    rpe_stats = describe_table(rpe, {"rpe_translation_mm": "mm", "rpe_angle_deg": "deg"}, p["confidence"])
+    verdicts = []
+    s = stats.set_index("quantity")
+    for name in POSE_PARAMETERS:
+        verdicts.append(decide(float(s.loc[name, "std"]), float(s.loc[name, "std_high"] - s.loc[name, "std"]),
+                               upper=spec.limits[f"std_{name}"], rule=spec.decision_rule, unit=UNITS[name],
+                               criterion=f"dynamic error, std of {name}"))
+    summary = {"frames": len(res.frames), "lost_frames": res.lost_frames, "compared_frames": int(inside.sum()),
+               "clock_offset_s": sync.offset_s, "sync_rms_mm": sync.rms_mm,
+               "ape_position_rms_mm": float(np.sqrt(np.mean(errors["position_mm"] ** 2))),
+               "ape_angle_rms_deg": float(np.sqrt(np.mean(errors["angle_deg"] ** 2)))}
+    if session.ground_truth is not None and session.ground_truth.extra:
+        summary["true_clock_offset_s"] = session.ground_truth.extra.get("probe_clock_offset_s")
+    track_table = res.frames[["frame", "time_s", "status", "n_matches", "rms_px"]].copy()
+    track_table["status"] = track_table["status"].astype(str)
+    return ProtocolResult(NAME, spec.version, spec.title, spec.to_dict(),
+                          {"dof_errors": stats, "rpe": rpe_stats, "errors": errors, "track": track_table},
+                          verdicts, summary, {"session": session_provenance(session)})

@@ -1,0 +1,119 @@
+"""Measurement error simulation (paper section 4): which error source costs how much.
+
+Monte Carlo at the scenario's pose: the observations are perturbed by one error source
+at a time (image noise; control-point survey uncertainty; each camera's extrinsic
+calibration uncertainty; each camera's intrinsic uncertainty), the pose is resected from
+a perturbed prior each trial, and the spread of each DOF is the source's contribution.
+All sources together give the predicted total, beside the Cramér-Rao bound of image noise
+alone. Verdicts: the predicted total std against limits (a design check, not a test).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from ..estimator.resection import POSE_PARAMETERS, cramer_rao_std, resect
+from ..geometry.camera import Camera
+from ..geometry.transforms import make_transform, perturb_pose, pose_difference, rotvec_to_matrix
+from ..metrology.decision import decide
+from ..metrology.statistics import std_interval
+from ..simulate.scene import default_pose, visible_leds
+from .base import ProtocolResult, ProtocolSpec, Schema
+from .scenario import configs
+
+NAME = "error_simulation"
+UNITS = {p: ("deg" if p.endswith("deg") else "mm") for p in POSE_PARAMETERS}
+SCHEMA = Schema(
+    parameters={"trials": ("int", 400), "pixel_sigma_px": ("float", 1.2), "control_sigma_mm": ("float", 0.05),
+                "extrinsic_sigma_deg": ("float", 0.005), "extrinsic_sigma_mm": ("float", 0.1),
+                "focal_sigma_px": ("float", 0.5), "principal_point_sigma_px": ("float", 0.5), "seed": ("int", 4)},
+    limits={"total_std_rotation_deg": ("deg", "largest predicted std of a rotation DOF, all sources"),
+            "total_std_position_mm": ("mm", "largest predicted std of a position DOF, all sources")},
+)
+
+
+def _perturbed_rig(rig, rng, p, cams, extrinsic: bool, intrinsic: bool):
+    T = rig.T_rig_cam.copy()
+    cameras = list(rig.cameras)
+    for k in cams:
+        if extrinsic:
+            dT = make_transform(rotvec_to_matrix(np.radians(rng.normal(0, p["extrinsic_sigma_deg"], 3))),
+                                rng.normal(0, p["extrinsic_sigma_mm"], 3))
+            T[k] = T[k] @ dT
+        if intrinsic:
+            c = cameras[k]
+            df = rng.normal(0, p["focal_sigma_px"])
+            dc = rng.normal(0, p["principal_point_sigma_px"], 2)
+            cameras[k] = Camera(c.name, c.width, c.height, c.fx + df, c.fy + df, c.cx + dc[0], c.cy + dc[1],
+                                c.distortion)
+    from ..geometry.rig import Rig
+    return Rig(cameras, T, rig.serial, rig.calibration_id)
+
+
+def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
+    """``session`` is not used: the simulation works on the scenario's geometry."""
+    p = spec.parameters
+    scene, _, _ = configs(spec.scenario)
+    rig, field = scene.rig, scene.control_field
+    T = default_pose()
+    cam, led, uv = visible_leds(scene, T)
+    X = field.xyz[led]
+    rng = np.random.default_rng(p["seed"])
+    n_cam = rig.n_cameras
+    sources = [("image noise", "all", dict(img=True))]
+    sources.append(("control points", "all", dict(ctl=True)))
+    for k, c in enumerate(rig.cameras):
+        sources.append(("extrinsics", c.name, dict(ext=[k])))
+    for k, c in enumerate(rig.cameras):
+        sources.append(("intrinsics", c.name, dict(intr=[k])))
+    sources.append(("all sources", "all", dict(img=True, ctl=True, ext=list(range(n_cam)), intr=list(range(n_cam)))))
+    rows = []
+    for name, camera, what in sources:
+        errs = np.empty((p["trials"], 6))
+        for i in range(p["trials"]):
+            true_rig = rig
+            if what.get("ext") or what.get("intr"):
+                # the truth differs from the calibration the estimator uses
+                true_rig = _perturbed_rig(rig, rng, p, what.get("ext", []) or what.get("intr", []),
+                                          bool(what.get("ext")), bool(what.get("intr")))
+            Tc = true_rig.T_cam_rig @ np.linalg.inv(T)
+            obs = np.empty_like(uv)
+            Xt = X + (rng.normal(0, p["control_sigma_mm"], X.shape) if what.get("ctl") else 0.0)
+            for k in range(n_cam):
+                s = cam == k
+                Xc = Xt[s] @ Tc[k, :3, :3].T + Tc[k, :3, 3]
+                obs[s] = true_rig.cameras[k].project(Xc)
+            if what.get("img"):
+                obs = obs + rng.normal(0, p["pixel_sigma_px"], obs.shape)
+            prior = perturb_pose(T, np.r_[np.radians(rng.normal(0, 0.2, 3)), rng.normal(0, 5.0, 3)])
+            res = resect(rig, cam, obs, X, prior)
+            errs[i] = pose_difference(res.T_world_rig, T) if res.ok else np.nan
+        for k, dof in enumerate(POSE_PARAMETERS):
+            e = errs[np.isfinite(errs[:, k]), k]
+            ci = std_interval(e)
+            rows.append({"source": name, "camera": camera, "dof": dof, "unit": UNITS[dof], "n": e.size,
+                         "std": e.std(ddof=1), "std_low": ci.low, "std_high": ci.high, "bias": e.mean()})
+        if progress is not None:
+            progress(1)
+    table = pd.DataFrame(rows)
+    crb = cramer_rao_std(rig, cam, X, T, p["pixel_sigma_px"])
+    crb_table = pd.DataFrame({"dof": list(POSE_PARAMETERS), "unit": [UNITS[d] for d in POSE_PARAMETERS],
+                              "cramer_rao_std": crb})
+    contrib = table[table["source"] != "all sources"].copy()
+    contrib["variance_share"] = contrib["std"] ** 2 / contrib.groupby("dof")["std"].transform(lambda s: (s**2).sum())
+    ranking = (contrib.groupby(["source", "camera"])["variance_share"].mean().sort_values(ascending=False)
+               .reset_index())
+    total = table[table["source"] == "all sources"].set_index("dof")
+    verdicts = []
+    for unit, key in (("deg", "total_std_rotation_deg"), ("mm", "total_std_position_mm")):
+        sub = total[total["unit"] == unit]
+        worst = sub["std"].idxmax()
+        verdicts.append(decide(float(sub.loc[worst, "std"]), float(sub.loc[worst, "std_high"] - sub.loc[worst, "std"]),
+                               upper=spec.limits[key], rule=spec.decision_rule, unit=unit,
+                               criterion=f"predicted std, all sources ({worst})"))
+    summary = {"trials": p["trials"], "points": int(len(cam)),
+               "largest_source": f"{ranking['source'].iloc[0]} ({ranking['camera'].iloc[0]})"}
+    return ProtocolResult(NAME, spec.version, spec.title, spec.to_dict(),
+                          {"sources": table, "ranking": ranking, "cramer_rao": crb_table}, verdicts, summary,
+                          {"scenario": spec.scenario})

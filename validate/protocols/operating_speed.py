@@ -1,0 +1,100 @@
+"""Operating speed (paper 5.2.1, Table 3).
+
+The rig turns on a rotary table at each angular velocity of a sweep; the session of each
+speed is tracked with motion prediction and without (the previous pose as prediction).
+Reported per speed: frames with a wrong correspondence (the paper's count), frames whose
+accepted pose used a wrong pair, lost frames, and the tracker's processing rate on the
+same data, beside the paper's Table 3. Wrong correspondences are known only on synthetic
+data (its ground truth); on a captured sweep the table keeps lost frames and rates.
+Verdicts: mismatched frames with prediction up to the rated speed, and the processing
+rate (counts and rates carry no uncertainty here: U = 0).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pandas as pd
+
+from ..estimator.tracker import TrackerConfig, frames_from_detections, group_frames, track
+from ..metrology.decision import decide
+from ..simulate.motion import RotaryTable
+from ..simulate.scene import default_pose
+from .base import ProtocolResult, ProtocolSpec, Schema, session_provenance
+from .paper import paper_table
+from .scenario import configs
+
+NAME = "operating_speed"
+SCHEMA = Schema(
+    parameters={"angular_velocities_deg_s": ("list_of_float", [5.0, 10.0, 20.0, 30.0, 40.0, 50.0]),
+                "duration_s": ("float", 6.0), "acceleration_deg_s2": ("float", 100.0),
+                "axis_offset_mm": ("float", 300.0), "ratio": ("float", 0.5),
+                "rated_speed_deg_s": ("float", 20.0)},
+    limits={"max_mismatched_frames": ("frames", "frames with a wrong correspondence, with prediction, "
+                                                "at speeds up to the rated speed"),
+            "min_frames_per_second": ("frames/s", "processing rate of the tracker")},
+)
+
+
+def sweep_sessions(spec: ProtocolSpec):
+    """One synthetic rotary-table session per angular velocity."""
+    from ..simulate.capture import simulate_motion
+    p = spec.parameters
+    scene, capture, render = configs(spec.scenario)
+    T0 = default_pose()
+    for omega in p["angular_velocities_deg_s"]:
+        motion = RotaryTable(T0, omega_deg_s=omega, acceleration_deg_s2=p["acceleration_deg_s2"],
+                             axis_point_mm=(T0[0, 3] + p["axis_offset_mm"], T0[1, 3], 0.0))
+        yield omega, simulate_motion(motion, p["duration_s"], scene, capture, render)
+
+
+def _frames(session):
+    det = session.detections
+    if session.ground_truth is not None and session.ground_truth.detections is not None:
+        det = det.assign(true_led_id=session.ground_truth.detections["true_led_id"].to_numpy())
+    return list(frames_from_detections(group_frames(det), session.rig))
+
+
+def run(spec: ProtocolSpec, sessions=None, progress=None) -> ProtocolResult:
+    """``sessions``: iterable of (angular velocity deg/s, Session); synthetic when None."""
+    p = spec.parameters
+    sessions = sessions if sessions is not None else sweep_sessions(spec)
+    rows, prov = [], []
+    for omega, session in sessions:
+        frames = _frames(session)
+        row = {"angular_velocity_deg_s": omega, "frames": len(frames)}
+        for label, model in (("with_prediction", "constant_velocity"), ("without_prediction", "none")):
+            t0 = time.perf_counter()
+            res = track(session.rig, session.control_field, frames, TrackerConfig(model, ratio=p["ratio"]))
+            dt = time.perf_counter() - t0
+            has_truth = res.frames["n_wrong"].notna().all()
+            row[f"mismatched_{label}"] = res.mismatched_frames if has_truth else np.nan
+            row[f"wrong_pose_{label}"] = res.wrong_pose_frames if has_truth else np.nan
+            row[f"lost_{label}"] = res.lost_frames
+            row[f"fps_{label}"] = len(frames) / dt
+        rows.append(row)
+        prov.append(session_provenance(session))
+        if progress is not None:
+            progress(1)
+    table = pd.DataFrame(rows)
+    paper = paper_table("table3").set_index("angular_velocity_deg_s")
+    table["paper_mismatched_with_prediction"] = table["angular_velocity_deg_s"].map(
+        paper["mismatched_with_prediction"])
+    table["paper_mismatched_without_prediction"] = table["angular_velocity_deg_s"].map(
+        paper["mismatched_without_prediction"])
+    verdicts = []
+    rated = table[table["angular_velocity_deg_s"] <= p["rated_speed_deg_s"]]
+    if rated["mismatched_with_prediction"].notna().all() and len(rated):
+        worst = rated.loc[rated["mismatched_with_prediction"].idxmax()]
+        verdicts.append(decide(float(worst["mismatched_with_prediction"]), 0.0,
+                               upper=spec.limits["max_mismatched_frames"], rule=spec.decision_rule, unit="frames",
+                               criterion=f"mismatched frames with prediction up to {p['rated_speed_deg_s']:g} deg/s "
+                                         f"(worst at {worst['angular_velocity_deg_s']:g} deg/s)"))
+    fps = float(table["fps_with_prediction"].min())
+    verdicts.append(decide(fps, 0.0, lower=spec.limits["min_frames_per_second"], rule=spec.decision_rule,
+                           unit="frames/s", criterion="tracker processing rate (slowest speed of the sweep)"))
+    summary = {"speeds": len(table), "frames_per_speed": int(table["frames"].max()),
+               "min_fps_with_prediction": fps}
+    return ProtocolResult(NAME, spec.version, spec.title, spec.to_dict(), {"speed_sweep": table}, verdicts,
+                          summary, {"sessions": prov})

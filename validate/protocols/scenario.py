@@ -1,0 +1,41 @@
+"""Synthetic sessions from a protocol file's ``scenario`` mapping.
+
+``scene``, ``capture`` and ``render`` hold :class:`~validate.simulate.scene.SceneConfig`,
+:class:`~validate.simulate.capture.CaptureConfig` and
+:class:`~validate.simulate.render.RenderConfig` parameters; ``motion`` a motion kind and
+its parameters. Unknown parameters are refused by name.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..simulate.capture import CaptureConfig, simulate_motion, simulate_static
+from ..simulate.motion import make_motion
+from ..simulate.render import RenderConfig
+from ..simulate.scene import SceneConfig, default_pose, make_scene
+
+
+def configs(scenario: dict):
+    scene = make_scene(SceneConfig.from_dict(scenario.get("scene") or {}))
+    capture = CaptureConfig.from_dict(scenario.get("capture") or {})
+    render = RenderConfig.from_dict(scenario.get("render") or {})
+    return scene, capture, render
+
+
+def static_session(scenario: dict, poses: np.ndarray | None = None, **capture_overrides):
+    """A static capture of the scenario (at its default pose unless ``poses`` are given)."""
+    scene, capture, render = configs(scenario)
+    for k, v in capture_overrides.items():
+        setattr(capture, k, v)
+    return simulate_static(scene, poses, capture, render)
+
+
+def motion_session(scenario: dict, duration_s: float, **capture_overrides):
+    """A dynamic capture along the scenario's ``motion: {kind: ..., <parameters>}``."""
+    scene, capture, render = configs(scenario)
+    for k, v in capture_overrides.items():
+        setattr(capture, k, v)
+    m = dict(scenario.get("motion") or {"kind": "free_hand"})
+    kind = m.pop("kind", "free_hand")
+    return simulate_motion(make_motion(kind, default_pose(), **m), duration_s, scene, capture, render)

@@ -1,0 +1,98 @@
+"""Static repeatability (paper 5.1.1, Table 1).
+
+The rig stands still; every frame is resected with the whole rig and with each camera
+alone. Reported: the sample standard deviation of each DOF (rotations about world axes,
+deg; positions, mm) with its chi-square interval, for the rig and each camera, beside
+the paper's Table 1; and each camera's mean pose against the rig's mean pose (a camera
+whose extrinsics are off shows a significant offset). Verdicts: the rig's std of each
+DOF against its limit, with U = upper confidence bound - s (guarded acceptance then
+requires the upper bound to be within the limit); each camera's offset against its limit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from ..estimator.frames import resect_frames
+from ..estimator.resection import POSE_PARAMETERS
+from ..geometry.transforms import mean_pose, pose_difference
+from ..io.point_files import frame_to_poses
+from ..metrology.decision import decide
+from ..metrology.statistics import std_interval
+from .base import ProtocolResult, ProtocolSpec, Schema, session_provenance
+from .paper import paper_table
+from .scenario import static_session
+
+NAME = "static_repeatability"
+UNITS = {p: ("deg" if p.endswith("deg") else "mm") for p in POSE_PARAMETERS}
+SCHEMA = Schema(
+    parameters={"sigma_px": ("float_or_null", None), "confidence": ("float", 0.95), "single_camera": ("bool", True)},
+    limits={**{f"rig_std_{p}": (UNITS[p], f"maximum std of {p[:2]} for the whole rig") for p in POSE_PARAMETERS},
+            "camera_offset_deg": ("deg", "maximum rotation offset of a single camera's pose from the rig's"),
+            "camera_offset_mm": ("mm", "maximum position offset of a single camera's pose from the rig's")},
+)
+
+
+def _deviations(poses: pd.DataFrame):
+    ok = poses[poses["status"] == "converged"]
+    T = frame_to_poses(ok)
+    Tm = mean_pose(T)
+    return T, Tm, pose_difference(T, Tm[None])
+
+
+def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
+    """Run the protocol on ``session`` (a synthetic one from the spec's scenario when None)."""
+    p = spec.parameters
+    session = session if session is not None else static_session(spec.scenario)
+    modes = [("rig", None)] + ([(c, c) for c in session.rig.names] if p["single_camera"] else [])
+    rows, means, counts = [], {}, {}
+    for mode, cam in modes:
+        poses = resect_frames(session.rig, session.control_field, session.detections, sigma_px=p["sigma_px"],
+                              camera=cam, progress=progress)
+        T, Tm, dev = _deviations(poses)
+        means[mode] = (Tm, dev)
+        counts[mode] = (len(poses), len(T))
+        for k, name in enumerate(POSE_PARAMETERS):
+            ci = std_interval(dev[:, k], p["confidence"])
+            rows.append({"mode": mode, "dof": name, "unit": UNITS[name], "n": len(T),
+                         "std": dev[:, k].std(ddof=1), "std_low": ci.low, "std_high": ci.high})
+    table = pd.DataFrame(rows)
+    paper = paper_table("table1").set_index("dof")
+    table["paper_rig"] = table["dof"].map(paper["multi_camera_rig"])
+    table["paper_single_camera"] = table["dof"].map(paper["single_camera"])
+
+    offsets = []
+    Tr, dev_r = means["rig"]
+    n_r = dev_r.shape[0]
+    for mode, cam in modes[1:]:
+        Tc, dev_c = means[mode]
+        off = pose_difference(Tc, Tr)
+        u = np.sqrt(dev_c.var(axis=0, ddof=1) / dev_c.shape[0] + dev_r.var(axis=0, ddof=1) / n_r)
+        for k, name in enumerate(POSE_PARAMETERS):
+            offsets.append({"camera": cam, "dof": name, "unit": UNITS[name], "offset": off[k], "u": u[k],
+                            "z": off[k] / u[k], "significant": bool(abs(off[k]) > 3 * u[k])})
+    offsets = pd.DataFrame(offsets, columns=["camera", "dof", "unit", "offset", "u", "z", "significant"])
+
+    verdicts = []
+    rig = table[table["mode"] == "rig"].set_index("dof")
+    for name in POSE_PARAMETERS:
+        s, hi = rig.loc[name, "std"], rig.loc[name, "std_high"]
+        verdicts.append(decide(s, hi - s, upper=spec.limits[f"rig_std_{name}"], rule=spec.decision_rule,
+                               criterion=f"rig repeatability, std of {name}", unit=UNITS[name]))
+    for cam in offsets["camera"].unique() if len(offsets) else []:
+        o = offsets[offsets["camera"] == cam].set_index("dof")
+        for unit, limit in (("deg", spec.limits["camera_offset_deg"]), ("mm", spec.limits["camera_offset_mm"])):
+            sub = o[o["unit"] == unit]
+            k = int(np.argmax(np.abs(sub["offset"].to_numpy())))
+            verdicts.append(decide(float(sub["offset"].iloc[k]), float(2 * sub["u"].iloc[k]), lower=-limit,
+                                   upper=limit, rule=spec.decision_rule, unit=unit,
+                                   criterion=f"{cam} against rig, largest offset ({sub.index[k]})"))
+    summary = {"frames": counts["rig"][0], "converged_frames": counts["rig"][1],
+               **{f"rig_std_{n}": float(rig.loc[n, "std"]) for n in POSE_PARAMETERS}}
+    if session.ground_truth is not None:
+        err = pose_difference(Tr, frame_to_poses(session.ground_truth.poses.iloc[:1])[0])
+        summary["rig_mean_error_vs_truth"] = dict(zip(POSE_PARAMETERS, map(float, err)))
+    return ProtocolResult(NAME, spec.version, spec.title, spec.to_dict(),
+                          {"repeatability": table, "camera_vs_rig": offsets}, verdicts, summary,
+                          {"session": session_provenance(session)})
