@@ -53,7 +53,7 @@ def test_bad_input_gives_a_message_and_exit_2_without_traceback(tmp_path):
 
 
 def test_help_explains_each_command():
-    for cmd in ("simulate", "resect", "demo"):
+    for cmd in ("simulate", "resect", "track", "run", "acceptance", "report", "protocols"):
         r = rigval(cmd, "--help")
         assert r.returncode == 0 and "Example:" in r.stdout
 

@@ -11,7 +11,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import tempfile
 from pathlib import Path
 
 import pandas as pd
@@ -209,43 +208,97 @@ def _cmd_run(args) -> int:
     return _outcome_exit(result.outcome)
 
 
-def _cmd_demo(args) -> int:
-    """Simulate the default static scenario, resect it, compare with the paper's Table 1."""
-    from .io.session import read_session, write_session
-    from .simulate.capture import CaptureConfig, simulate_static
-    out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="rigval-demo-")) / "session"
-    session = simulate_static(cfg=CaptureConfig(n_frames=args.frames, render_frames=1))
-    try:
-        write_session(out, session, overwrite=args.force)
-    except FileExistsError as exc:
-        print(f"rigval demo: {exc} (use --force to replace it)", file=sys.stderr)
+def _report_id(acc, when) -> str:
+    import hashlib
+    digest = hashlib.sha256(json.dumps([r.summary for r in acc.results], sort_keys=True, default=str).encode())
+    return f"RV-{when:%Y%m%d-%H%M%S}-{digest.hexdigest()[:6].upper()}"
+
+
+def _write_reports(acc_folder: Path, html_path: Path, pdf_path: Path, issued: str, force: bool):
+    """Render the report of a saved acceptance folder to HTML and PDF (each written atomically)."""
+    from .io.errors import atomic_write
+    from .protocols.acceptance import Acceptance
+    from .report.render import render_html, render_pdf
+    acc = Acceptance.load(acc_folder)
+    html = render_html(acc, issued)
+    pdf = render_pdf(html)
+    with atomic_write(html_path, overwrite=force, encoding="utf-8") as fh:
+        fh.write(html)
+    with atomic_write(pdf_path, "wb", overwrite=force) as fh:
+        fh.write(pdf)
+    return acc
+
+
+def _cmd_acceptance(args) -> int:
+    import datetime as dt
+    from .io.errors import atomic_folder
+    from .protocols.acceptance import load_plan, run_acceptance
+    plan = load_plan(args.plan)
+    sessions = {}
+    for item in args.session or []:
+        name, _, path = item.partition("=")
+        if not path or name not in plan.protocols:
+            raise InputError(item, "not PROTOCOL=FOLDER", field="--session",
+                             expected=f"one of {plan.protocols} = a session folder")
+        sessions[name] = _load_protocol_session(name, path)
+    if args.out and Path(args.out).exists() and not args.force:
+        print(f"rigval acceptance: {args.out} exists (use --force to replace it)", file=sys.stderr)
         return EXIT_INPUT
-    session = read_session(out, load_images=False)
-    rows = []
-    rig_table = repeatability_table(_resect_session(session, None, None))
-    from .protocols.paper import paper_table
-    paper = paper_table("table1")
-    for cam in [None] + session.rig.names[:1]:
-        t = rig_table if cam is None else repeatability_table(_resect_session(session, cam, None))
-        rows.append(t.assign(mode="rig" if cam is None else f"single camera {cam}"))
-    table = pd.concat(rows)
-    wide = table.pivot(index="dof", columns="mode", values="std").reindex(rig_table["dof"])
-    wide["paper rig"] = paper.set_index("dof")["multi_camera_rig"].reindex(wide.index).to_numpy()
-    wide["paper single camera"] = paper.set_index("dof")["single_camera"].reindex(wide.index).to_numpy()
-    print(f"synthetic session: {out}")
-    print(f"static repeatability, sample std over {int(rig_table['n'].iloc[0])} frames "
-          "(deg for rotations about world axes, mm for positions)")
-    print(wide.to_string(float_format=lambda v: f"{v:.4f}"))
+    now = dt.datetime.now(dt.timezone.utc).replace(microsecond=0)
+    from tqdm import tqdm
+    with tqdm(desc="acceptance", unit="step", disable=not sys.stderr.isatty(), leave=False) as bar:
+        acc = run_acceptance(plan, sessions, progress=bar.update)
+    report_id = _report_id(acc, now)
+    out = Path(args.out) if args.out else Path("rigval-acceptance") / report_id
+    if out.exists() and not args.force:
+        print(f"rigval acceptance: {out} exists (use --force to replace it)", file=sys.stderr)
+        return EXIT_INPUT
+    acc.info = {"report_id": report_id, "test_date": now.date().isoformat(),
+                "command_line": "rigval " + " ".join(sys.argv[1:]), "raw_results": f"{out}/results/",
+                "laboratory": {**plan.laboratory, **({"name": args.lab} if args.lab else {})},
+                "customer": {**plan.customer, **({"name": args.customer} if args.customer else {})},
+                **({"operator": args.operator} if args.operator else {}),
+                "sign": {k: v for k, v in (("performed_by", args.performed_by),) if v}}
+    issued = now.isoformat()
+    with atomic_folder(out, overwrite=args.force) as tmp:
+        acc.save(tmp)
+        acc = _write_reports(tmp, tmp / "report.html", tmp / "report.pdf", issued, force=True)
+    summary = {"report_id": report_id, "outcome": acc.outcome, "html": str(out / "report.html"),
+               "pdf": str(out / "report.pdf"), "results": str(out / "results"),
+               "protocols": {r.protocol: r.outcome for r in acc.results}}
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(f"acceptance {report_id}: {acc.outcome.upper()}")
+        for r in acc.results:
+            print(f"  {r.outcome:17s} {r.title} ({r.protocol} {r.version})")
+        print(f"report: {summary['html']}\n        {summary['pdf']}")
+    return _outcome_exit(acc.outcome)
+
+
+def _cmd_report(args) -> int:
+    import datetime as dt
+    run = Path(args.run)
+    html = Path(args.html) if args.html else run / "report.html"
+    pdf = Path(args.pdf) if args.pdf else run / "report.pdf"
+    for p in (html, pdf):
+        if p.exists() and not args.force:
+            print(f"rigval report: {p} exists (use --force to replace it)", file=sys.stderr)
+            return EXIT_INPUT
+    issued = dt.datetime.now(dt.timezone.utc).replace(microsecond=0).isoformat()
+    acc = _write_reports(run, html, pdf, issued, args.force)
+    print(f"report {acc.info.get('report_id')}: {html}, {pdf}")
     return EXIT_OK
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="rigval",
-        description="Accuracy validation of multi-camera 6-DOF measurement rigs "
-                    "(Niu et al., Sensors 2019): synthetic captures, space resection, repeatability.",
-        epilog="Exit codes: 0 success, 2 usage or input error, 1 internal error. "
-               "Example: rigval simulate out/session && rigval resect out/session")
+        description="Accuracy validation of multi-camera 6-DOF measurement rigs (Niu et al., Sensors 2019): "
+                    "acceptance runs with HTML and PDF reports, single protocols, tracking, resection and "
+                    "synthetic captures.",
+        epilog="Exit codes: 0 success or conforms, 1 does not conform, 2 usage or input error, 3 inconclusive, "
+               "4 internal error. Example: rigval acceptance")
     p.add_argument("--version", action="version", version=f"rigval {__version__}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
@@ -317,15 +370,36 @@ def build_parser() -> argparse.ArgumentParser:
     rn.add_argument("--json", action="store_true", help="print a JSON summary")
     rn.set_defaults(func=_cmd_run)
 
-    d = sub.add_parser("demo", help="simulate the default scenario and resect it (the main job for now)",
-                       description="Simulate the default static scenario, resect every frame with the "
-                                   "whole rig and with one camera, and compare the repeatability with "
-                                   "the paper's Table 1.",
-                       epilog="Example: rigval demo --frames 200")
-    d.add_argument("--out", help="session folder to write (default: a new temporary folder)")
-    d.add_argument("--frames", type=int, default=200, help="repeated frames (default 200)")
-    d.add_argument("--force", action="store_true", help="replace an existing folder")
-    d.set_defaults(func=_cmd_demo)
+    ac = sub.add_parser("acceptance", help="run the acceptance plan and write the HTML and PDF report",
+                        description="Run every protocol of the acceptance plan (protocols/acceptance_plan.yaml) and "
+                                    "write one report, HTML and PDF, with the results, their uncertainty, the "
+                                    "decision rule and the statements of conformity. Without --session every "
+                                    "protocol runs on its bundled synthetic scenario. The exit code is the "
+                                    "overall outcome (0 conforms, 1 does not conform, 3 inconclusive).",
+                        epilog="Example: rigval acceptance --out acceptance/RIG-0001 "
+                               "--session static_repeatability=captures/static")
+    ac.add_argument("--plan", default="acceptance_plan", help="acceptance plan file or name")
+    ac.add_argument("--session", action="append", metavar="PROTOCOL=FOLDER",
+                    help="a captured session for one protocol (repeatable)")
+    ac.add_argument("--out", help="output folder (default rigval-acceptance/<report id>)")
+    ac.add_argument("--lab", help="laboratory name for the report")
+    ac.add_argument("--customer", help="customer name for the report")
+    ac.add_argument("--operator", help="operator name for the report")
+    ac.add_argument("--performed-by", help="who performed the test (signature field)")
+    ac.add_argument("--force", action="store_true", help="replace an existing output folder")
+    ac.add_argument("--json", action="store_true", help="print a JSON summary")
+    ac.set_defaults(func=_cmd_acceptance)
+
+    rp = sub.add_parser("report", help="render the report again from saved results (no recomputation)",
+                        description="Render report.html and report.pdf of a saved acceptance run from its "
+                                    "results. The output equals the original apart from the issue timestamp.",
+                        epilog="Example: rigval report rigval-acceptance/RV-20261212-101500-1A2B3C --force")
+    rp.add_argument("run", help="folder written by 'rigval acceptance'")
+    rp.add_argument("--html", help="HTML output (default RUN/report.html)")
+    rp.add_argument("--pdf", help="PDF output (default RUN/report.pdf)")
+    rp.add_argument("--force", action="store_true", help="replace existing report files")
+    rp.set_defaults(func=_cmd_report)
+
     return p
 
 

@@ -57,6 +57,7 @@ def resect_frames(rig: Rig, field: ControlField, detections: pd.DataFrame, *, si
                "z_mm": T[2, 3], "qx": q[0], "qy": q[1], "qz": q[2], "qw": q[3], "status": res.status,
                "iterations": res.iterations, "sigma0": res.sigma0, "n_points": int(b - a)}
         row.update({f"std_{p}": s for p, s in zip(POSE_PARAMETERS, res.std)})
+        row.update({f"rms_{name}_px": r for name, r in zip(rig.names, res.rms_per_camera_px)})
         out.append(row)
         if progress is not None:
             progress(1)

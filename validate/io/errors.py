@@ -8,6 +8,12 @@ from contextlib import contextmanager
 from pathlib import Path
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 class InputError(Exception):
     """A user's input file is wrong.
 
@@ -51,6 +57,7 @@ def atomic_write(path, mode: str = "w", *, overwrite: bool = False, **kwargs):
     try:
         with os.fdopen(fd, mode, **kwargs) as fh:
             yield fh
+        os.chmod(tmp, 0o666 & ~_umask())          # mkstemp makes 0600; a result is as readable as any file
         os.replace(tmp, path)
     except BaseException:
         try:
@@ -75,6 +82,7 @@ def atomic_folder(path, *, overwrite: bool = False):
     tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent))
     try:
         yield tmp
+        os.chmod(tmp, 0o777 & ~_umask())          # mkdtemp makes 0700
         if path.exists():
             shutil.rmtree(path)
         tmp.rename(path)

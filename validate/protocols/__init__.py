@@ -27,8 +27,8 @@ def run_protocol(spec: ProtocolSpec, session=None, progress=None) -> ProtocolRes
 
 
 def available() -> list[str]:
-    """Names of the protocol files that can be found."""
-    return sorted({p.stem for d in protocol_dirs() for p in d.glob("*.yaml")})
+    """Names of the protocol files that can be found (plan files are not protocols)."""
+    return sorted({p.stem for d in protocol_dirs() for p in d.glob("*.yaml") if not p.stem.endswith("_plan")})
 
 
 __all__ = ["ACCEPTANCE_PLAN", "PROTOCOLS", "ProtocolResult", "ProtocolSpec", "available", "find_protocol_file",

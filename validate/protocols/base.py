@@ -67,12 +67,13 @@ class ProtocolSpec:
     scenario: dict
     path: str
     sha256: str
+    text: str = ""
 
     def to_dict(self) -> dict:
         return {"protocol": self.name, "version": self.version, "title": self.title,
                 "description": self.description, "parameters": self.parameters, "limits": self.limits,
                 "decision_rule": self.decision_rule, "scenario": self.scenario, "path": self.path,
-                "sha256": self.sha256}
+                "sha256": self.sha256, "text": self.text}
 
 
 def validate_spec(data: dict, schema: Schema, path) -> ProtocolSpec:
@@ -124,7 +125,7 @@ def validate_spec(data: dict, schema: Schema, path) -> ProtocolSpec:
     text = Path(path).read_bytes() if Path(path).is_file() else json.dumps(data, sort_keys=True).encode()
     return ProtocolSpec(str(data["protocol"]), str(data["version"]), str(data.get("title", data["protocol"])),
                         str(data.get("description", "")), merged, dict(limits), rule, scenario, str(path),
-                        hashlib.sha256(text).hexdigest())
+                        hashlib.sha256(text).hexdigest(), text.decode("utf-8", "replace"))
 
 
 def protocol_dirs() -> list[Path]:
@@ -240,11 +241,28 @@ def session_provenance(session) -> dict:
     """Identification of a session for the report: id, rig serial, files and their SHA-256."""
     out = {"session_id": session.metadata.get("session_id", ""), "rig_serial": session.rig.serial,
            "calibration_id": session.rig.calibration_id, "synthetic": "synthetic" in session.metadata}
-    if session.path is not None:
+    if session.path is None:              # an in-memory (synthetic) session: hash what was generated
+        det = session.detections.to_csv(index=False, float_format="%.6f").encode() if session.detections is not None \
+            else b""
+        import yaml
+        from ..io.rig_file import rig_to_dict
+        f = session.control_field
+        field_csv = pd.DataFrame({"led_id": f.ids, "x": f.xyz[:, 0], "y": f.xyz[:, 1], "z": f.xyz[:, 2]}).to_csv(
+            index=False, float_format="%.6f").encode()
+        out["files_sha256"] = {"rig.yaml (generated)": hashlib.sha256(
+                                   yaml.safe_dump(rig_to_dict(session.rig), sort_keys=False).encode()).hexdigest(),
+                               "control_field.csv (generated)": hashlib.sha256(field_csv).hexdigest(),
+                               "detections.csv (generated)": hashlib.sha256(det).hexdigest()}
+        out["seeds"] = {k: (session.metadata.get("synthetic", {}).get(k) or {}).get("seed")
+                        for k in ("scene", "capture")}
+    else:
         files = {}
         for p in sorted(Path(session.path).rglob("*")):
             if p.is_file() and p.suffix in (".yaml", ".csv") and "ground_truth" not in p.parts:
                 files[str(p.relative_to(session.path))] = hashlib.sha256(p.read_bytes()).hexdigest()
         out["path"] = str(session.path)
         out["files_sha256"] = files
+    for key in ("site", "operator", "customer", "date", "environment", "instruments"):
+        if key in session.metadata:
+            out[key] = session.metadata[key]
     return out

@@ -47,9 +47,16 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
     session = session if session is not None else static_session(spec.scenario)
     modes = [("rig", None)] + ([(c, c) for c in session.rig.names] if p["single_camera"] else [])
     rows, means, counts = [], {}, {}
+    reprojection = None
     for mode, cam in modes:
         poses = resect_frames(session.rig, session.control_field, session.detections, sigma_px=p["sigma_px"],
                               camera=cam, progress=progress)
+        if cam is None:
+            rms = poses[[f"rms_{n}_px" for n in session.rig.names]]
+            reprojection = pd.DataFrame({"camera": session.rig.names, "n": rms.notna().sum().to_numpy(),
+                                         "mean_rms_px": rms.mean().to_numpy(),
+                                         "p95_rms_px": rms.quantile(0.95).to_numpy(),
+                                         "max_rms_px": rms.max().to_numpy()})
         T, Tm, dev = _deviations(poses)
         means[mode] = (Tm, dev)
         counts[mode] = (len(poses), len(T))
@@ -88,11 +95,20 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
             verdicts.append(decide(float(sub["offset"].iloc[k]), float(2 * sub["u"].iloc[k]), lower=-limit,
                                    upper=limit, rule=spec.decision_rule, unit=unit,
                                    criterion=f"{cam} against rig, largest offset ({sub.index[k]})"))
+    T_world_cam = Tr[None] @ session.rig.T_rig_cam
+    layout_cams = pd.DataFrame({"camera": session.rig.names, "x_mm": T_world_cam[:, 0, 3],
+                                "y_mm": T_world_cam[:, 1, 3], "z_mm": T_world_cam[:, 2, 3],
+                                "axis_x": T_world_cam[:, 0, 2], "axis_y": T_world_cam[:, 1, 2],
+                                "axis_z": T_world_cam[:, 2, 2]})
+    f = session.control_field
+    layout_leds = pd.DataFrame({"led_id": f.ids, "x_mm": f.xyz[:, 0], "y_mm": f.xyz[:, 1], "z_mm": f.xyz[:, 2],
+                                "sigma_mm": f.sigma.max(axis=1)})
     summary = {"frames": counts["rig"][0], "converged_frames": counts["rig"][1],
                **{f"rig_std_{n}": float(rig.loc[n, "std"]) for n in POSE_PARAMETERS}}
     if session.ground_truth is not None:
         err = pose_difference(Tr, frame_to_poses(session.ground_truth.poses.iloc[:1])[0])
         summary["rig_mean_error_vs_truth"] = dict(zip(POSE_PARAMETERS, map(float, err)))
     return ProtocolResult(NAME, spec.version, spec.title, spec.to_dict(),
-                          {"repeatability": table, "camera_vs_rig": offsets}, verdicts, summary,
+                          {"repeatability": table, "camera_vs_rig": offsets, "reprojection": reprojection,
+                           "layout_cameras": layout_cams, "layout_leds": layout_leds}, verdicts, summary,
                           {"session": session_provenance(session)})

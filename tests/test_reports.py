@@ -1,0 +1,140 @@
+import io
+import os
+import re
+import shlex
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+EVIL = "<script>alert(1)</script>"
+ISSUED = re.compile(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\d\+00:00")
+
+
+def rigval(*args, cwd=None, **kw):
+    return subprocess.run([sys.executable, "-m", "validate", *map(str, args)], capture_output=True, text=True,
+                          cwd=cwd, **kw)
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("acc") / "run"
+    r = rigval("acceptance", "--out", out, "--operator", EVIL, "--lab", "Lab & Co <test>")
+    assert r.returncode in (0, 1, 3), r.stderr
+    return out
+
+
+def chromium():
+    for name in ("chromium", "chromium-browser", "google-chrome"):
+        if shutil.which(name):
+            return shutil.which(name)
+    return None
+
+
+def test_html_renders_in_a_real_headless_browser_without_errors(run, tmp_path):
+    if chromium() is None or shutil.which("chromedriver") is None:
+        if os.environ.get("CI"):
+            pytest.fail("CI must install chromium and chromium-driver (see .ci/run)")
+        pytest.skip("no Chromium on this machine")
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+    opts = webdriver.ChromeOptions()
+    opts.binary_location = chromium()
+    for a in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+              "--disable-background-networking", "--disable-component-update", "--disable-sync",
+              f"--user-data-dir={tmp_path / 'profile'}", "--window-size=1280,900"):
+        opts.add_argument(a)
+    opts.set_capability("goog:loggingPrefs", {"browser": "ALL"})
+    driver = webdriver.Chrome(service=Service(shutil.which("chromedriver")), options=opts)
+    try:
+        driver.get((run / "report.html").as_uri())
+        time.sleep(0.5)
+        n_img = driver.execute_script("return document.images.length")
+        broken = driver.execute_script(
+            "return Array.from(document.images).filter(i => !i.complete || i.naturalWidth === 0).length")
+        errors = [e for e in driver.get_log("browser") if e["level"] == "SEVERE"]
+        png = driver.get_screenshot_as_png()
+        scripts = driver.execute_script("return document.scripts.length")
+    finally:
+        driver.quit()
+    assert n_img >= 8 and broken == 0 and errors == [], (n_img, broken, errors)
+    assert scripts == 0
+    import matplotlib.image as mpimg
+    img = mpimg.imread(io.BytesIO(png), format="png")
+    assert img.std() > 0.05, "the first screen is blank"
+
+
+def test_pdf_has_id_and_page_numbers_on_every_page_verdicts_first_and_every_figure(run):
+    from pypdf import PdfReader
+    html = (run / "report.html").read_text()
+    report_id = re.search(r'class="report-id">([^<]+)<', html).group(1)
+    n_figures = html.count("data:image/png;base64,")
+    reader = PdfReader(str(run / "report.pdf"))
+    n = len(reader.pages)
+    drawn = set()
+    for i, page in enumerate(reader.pages, start=1):
+        text = page.extract_text()
+        assert report_id in text, i
+        assert f"Page {i} of {n}" in text, i
+        # WeasyPrint shares one resource dictionary between pages: count the images a page really draws
+        xobjects = page["/Resources"].get("/XObject", {})
+        names = {k for k, v in xobjects.items() if v.get_object().get("/Subtype") == "/Image"}
+        content = page.get_contents().get_data().decode("latin-1")
+        drawn |= {(k, xobjects[k].get_object().get("/Width"), xobjects[k].get_object().get("/Height"))
+                  for k in names if re.search(re.escape(k) + r"\s+Do", content)}
+    images = len(drawn)
+    first = reader.pages[0].extract_text()
+    assert "Overall statement of conformity" in first and "Criterion" in first and "Statement" in first
+    assert re.search(r"CONFORMS|DOES NOT CONFORM|INCONCLUSIVE", first)
+    assert n_figures >= 8 and images == n_figures
+
+
+def test_user_text_is_escaped(run):
+    html = (run / "report.html").read_text()
+    assert "&lt;script&gt;alert(1)&lt;/script&gt;" in html
+    assert "<script" not in html and "Lab &amp; Co &lt;test&gt;" in html
+
+
+def test_report_command_reproduces_the_html_from_saved_results(run, tmp_path):
+    r = rigval("report", run, "--html", tmp_path / "again.html", "--pdf", tmp_path / "again.pdf")
+    assert r.returncode == 0, r.stderr
+    a = ISSUED.sub("ISSUED", (run / "report.html").read_text())
+    b = ISSUED.sub("ISSUED", (tmp_path / "again.html").read_text())
+    assert a == b
+    assert (tmp_path / "again.pdf").read_bytes()[:5] == b"%PDF-"
+    # an existing report is kept unless --force
+    before = (run / "report.html").read_bytes()
+    r = rigval("report", run)
+    assert r.returncode == 2 and "--force" in r.stderr and (run / "report.html").read_bytes() == before
+
+
+def test_existing_output_is_kept_and_an_interrupted_run_leaves_no_report(run, tmp_path):
+    before = (run / "report.html").read_bytes()
+    r = rigval("acceptance", "--out", run)
+    assert r.returncode == 2 and "--force" in r.stderr and (run / "report.html").read_bytes() == before
+    out = tmp_path / "killed"
+    p = subprocess.Popen([sys.executable, "-m", "validate", "acceptance", "--out", str(out)],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    time.sleep(8.0)                              # well into the protocols, before the report is written
+    p.send_signal(signal.SIGKILL)
+    p.wait()
+    assert not out.exists() and not (out / "report.html").exists()
+
+
+def test_readme_main_command_produces_both_reports(tmp_path):
+    block = (ROOT / "README.md").read_text().split("```")[1]
+    lines = [l for l in block.strip().splitlines() if l.strip()]
+    main = lines[0].split("&&")[-1].strip()
+    args = shlex.split(main)
+    assert args[0] == "rigval"
+    r = rigval(*args[1:], cwd=tmp_path)
+    assert r.returncode in (0, 1, 3), r.stderr
+    pdfs = list(tmp_path.rglob("report.pdf"))
+    htmls = list(tmp_path.rglob("report.html"))
+    assert len(pdfs) == 1 and len(htmls) == 1
+    assert pdfs[0].read_bytes()[:5] == b"%PDF-" and "<!DOCTYPE html>" in htmls[0].read_text()

@@ -1,0 +1,108 @@
+"""The acceptance plan: the protocols a newly built rig must pass, run together for one report.
+
+A plan file (``protocols/acceptance_plan.yaml``) names the protocols in order and the
+report's fixed fields (laboratory, customer, who performs, checks and authorises). The
+:class:`Acceptance` result holds every protocol result and the identification of the
+run; it saves as a folder (``acceptance.json`` + ``results/<protocol>/``) and reloads, so
+the report can be rendered again without rerunning anything.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..io.errors import InputError
+from ..io.rig_file import load_yaml
+from ..metrology.decision import overall
+from .base import ProtocolResult, _jsonable, find_protocol_file
+from . import PROTOCOLS, load_spec, run_protocol
+
+PLAN_FORMAT_VERSION = 1
+PLAN_KEYS = {"plan", "format_version", "version", "title", "protocols", "laboratory", "customer", "report"}
+
+
+@dataclass
+class Plan:
+    name: str
+    version: str
+    title: str
+    protocols: list
+    laboratory: dict
+    customer: dict
+    report: dict
+    path: str
+    sha256: str
+
+
+def load_plan(name_or_path: str = "acceptance_plan") -> Plan:
+    path = find_protocol_file(name_or_path)
+    data = load_yaml(path)
+    for key in data:
+        if key not in PLAN_KEYS:
+            raise InputError(path, f"unknown key '{key}'", field=key, expected=f"one of {sorted(PLAN_KEYS)}")
+    if "plan" not in data:
+        raise InputError(path, "not an acceptance plan", field="plan", expected="plan: <name>")
+    protocols = data.get("protocols") or []
+    if not isinstance(protocols, list) or not protocols:
+        raise InputError(path, "must list the protocols to run", field="protocols")
+    for i, name in enumerate(protocols):
+        if name not in PROTOCOLS:
+            raise InputError(path, f"unknown protocol {name!r}", field=f"protocols[{i}]",
+                             expected=f"one of {sorted(PROTOCOLS)}")
+    return Plan(str(data["plan"]), str(data.get("version", "1")), str(data.get("title", "Acceptance test")),
+                list(protocols), dict(data.get("laboratory") or {}), dict(data.get("customer") or {}),
+                dict(data.get("report") or {}), str(path), hashlib.sha256(Path(path).read_bytes()).hexdigest())
+
+
+@dataclass
+class Acceptance:
+    """Every protocol result of one acceptance run, with the run's identification."""
+
+    plan: dict
+    results: list
+    info: dict = field(default_factory=dict)     # report id, dates, lab, customer, rig, command line, ...
+
+    @property
+    def outcome(self) -> str:
+        return overall([v for r in self.results for v in r.verdicts])
+
+    def save(self, folder) -> Path:
+        """Write ``acceptance.json`` and ``results/<protocol>/`` into an existing (temporary) folder."""
+        folder = Path(folder)
+        for r in self.results:
+            r.save(folder / "results" / r.protocol)
+        doc = {"format": "rigval-acceptance", "format_version": 1, "plan": self.plan, "info": self.info,
+               "protocols": [r.protocol for r in self.results], "outcome": self.outcome}
+        (folder / "acceptance.json").write_text(json.dumps(_jsonable(doc), indent=2, sort_keys=True))
+        return folder
+
+    @classmethod
+    def load(cls, folder) -> "Acceptance":
+        folder = Path(folder)
+        path = folder / "acceptance.json"
+        try:
+            doc = json.loads(path.read_text())
+        except FileNotFoundError:
+            raise InputError(path, "not found", expected="a folder written by 'rigval acceptance'") from None
+        except json.JSONDecodeError as exc:
+            raise InputError(path, f"not valid JSON ({exc.msg})", line=exc.lineno) from None
+        if doc.get("format") != "rigval-acceptance" or doc.get("format_version") != 1:
+            raise InputError(path, "not a rigval acceptance record of a known version", field="format")
+        results = [ProtocolResult.load(folder / "results" / name) for name in doc["protocols"]]
+        return cls(doc["plan"], results, doc["info"])
+
+
+def run_acceptance(plan: Plan, sessions: dict | None = None, progress=None) -> Acceptance:
+    """Run every protocol of the plan; ``sessions`` maps protocol names to sessions (synthetic otherwise)."""
+    sessions = sessions or {}
+    results = []
+    for name in plan.protocols:
+        spec = load_spec(name)
+        results.append(run_protocol(spec, sessions.get(name), progress))
+    plan_doc = {"name": plan.name, "version": plan.version, "title": plan.title, "protocols": plan.protocols,
+                "laboratory": plan.laboratory, "customer": plan.customer, "report": plan.report,
+                "path": plan.path, "sha256": plan.sha256}
+    return Acceptance(plan_doc, results)

@@ -1,0 +1,196 @@
+"""Acceptance reports: one Jinja2 template, a self-contained HTML file and its PDF.
+
+The HTML embeds its stylesheet and figures (data URIs) and needs no network and no
+JavaScript. The PDF is the same HTML printed by WeasyPrint with the print stylesheet:
+every page carries the report id and "Page x of y". Everything in a report comes from
+the saved results, so :func:`render_html` of a reloaded :class:`Acceptance` gives the
+same bytes, apart from the issue timestamp (``issued``), which is passed in.
+User-supplied text (metadata, file names) is escaped by the template engine.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import platform
+from pathlib import Path
+
+import jinja2
+import numpy as np
+import pandas as pd
+
+from .. import __version__
+from ..metrology.decision import RULE_TEXT
+from .figures import figures_for, png_bytes
+
+#: Display tables per protocol: (table, caption, columns or None for all).
+DISPLAY = {
+    "static_repeatability": [
+        ("repeatability", "Standard deviation per DOF (sample std, 95 % chi-square interval), with the paper's Table 1",
+         ["mode", "dof", "unit", "n", "std", "std_low", "std_high", "paper_rig", "paper_single_camera"]),
+        ("camera_vs_rig", "Mean pose of each camera alone against the rig's (u: standard uncertainty of the "
+                          "difference; significant: |offset| > 3 u)", None),
+        ("reprojection", "Reprojection residual RMS per frame, px", None)],
+    "distance": [
+        ("lengths", "Length measurement error E = L_rig - L_tracker with its uncertainty and the MPE, "
+                    "beside the paper's Table 2", None),
+        ("budgets", "Uncertainty budget of each length (GUM)",
+         ["length", "component", "kind", "u", "sensitivity", "dof", "u_c", "dof_eff", "k", "U", "note"]),
+        ("registration_residuals", "Registration residuals, mm: fitting stations (these flatter the fit) and "
+                                   "held-out stations", None)],
+    "operating_speed": [("speed_sweep", "Frames with a wrong correspondence, lost frames and processing rate per "
+                                        "angular velocity, with the paper's Table 3", None)],
+    "dynamic": [("dof_errors", "Errors in motion per DOF (world axes) with 95 % intervals, with the paper's Table 4",
+                 ["quantity", "unit", "n", "mean", "mean_low", "mean_high", "std", "std_low", "std_high", "rms",
+                  "max_abs", "p95_abs", "paper_std"]),
+                ("rpe", "Relative pose error", ["quantity", "unit", "n", "mean", "std", "rms", "max_abs", "p95_abs"])],
+    "error_simulation": [("sources", "Pose spread from each error source (Monte Carlo)",
+                          ["source", "camera", "dof", "unit", "n", "std", "std_low", "std_high"]),
+                         ("ranking", "Mean share of the pose variance, by source", None),
+                         ("cramer_rao", "Cramér-Rao bound of image noise alone", None)],
+}
+
+
+def template_dir() -> Path:
+    """The report templates: the working copy's ``reports/``, or the copy installed with the package."""
+    here = Path(__file__).resolve()
+    for d in (here.parents[2] / "reports", here.parents[1] / "report_templates"):
+        if (d / "acceptance.html.j2").is_file():
+            return d
+    raise FileNotFoundError("report templates not found (reports/acceptance.html.j2)")
+
+
+def fmt(v) -> str:
+    """A table cell: 4 significant digits for floats, as is otherwise."""
+    if isinstance(v, (bool, np.bool_)):
+        return "yes" if v else "no"
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    if isinstance(v, (float, np.floating)):
+        if not np.isfinite(v):
+            return "inf" if np.isinf(v) else "-"
+        if v != 0 and (abs(v) >= 1e5 or abs(v) < 1e-3):
+            return f"{v:.3e}"
+        return f"{v:.4g}"
+    return "" if v is None else str(v)
+
+
+def _table(df: pd.DataFrame, caption: str, columns):
+    cols = [c for c in (columns or list(df.columns)) if c in df.columns]
+    rows = [[{"text": fmt(v), "cls": "num" if isinstance(v, (int, float, np.number)) and not isinstance(v, bool)
+              else ""} for v in rec] for rec in df[cols].itertuples(index=False)]
+    return {"caption": caption, "columns": cols, "rows": rows}
+
+
+def _limit_text(v) -> str:
+    parts = [fmt(x) for x in (v.lower_limit, v.upper_limit) if x is not None]
+    return (" .. ".join(parts) if len(parts) == 2 else ("<= " if v.upper_limit is not None else ">= ") + parts[0]) \
+        + f" {v.unit}"
+
+
+def _first(results, key, default=""):
+    for r in results:
+        s = r.provenance.get("session") or {}
+        if s.get(key):
+            return s[key]
+        for s in r.provenance.get("sessions", []):
+            if s.get(key):
+                return s[key]
+    return default
+
+
+def context(acc, issued: str) -> dict:
+    """Everything the template shows, from an :class:`~validate.protocols.acceptance.Acceptance`."""
+    info, plan, results = acc.info, acc.plan, acc.results
+    verdicts, sections, methods, inputs, instruments = [], [], [], [], []
+    fig_no = 0
+    for r in results:
+        for v in r.verdicts:
+            verdicts.append({"protocol": r.protocol, "criterion": v.criterion, "value": fmt(v.value), "unit": v.unit,
+                             "U": fmt(v.U), "limit": _limit_text(v), "outcome": v.outcome})
+        figs = []
+        for caption, fig in figures_for(r):
+            fig_no += 1
+            figs.append({"number": fig_no, "caption": caption, "data": base64.b64encode(png_bytes(fig)).decode()})
+        sections.append({"name": r.protocol, "version": r.version, "title": r.title, "outcome": r.outcome,
+                         "figures": figs, "notes": list(r.notes),
+                         "tables": [_table(r.tables[t], c, cols) for t, c, cols in DISPLAY.get(r.protocol, [])
+                                    if t in r.tables]})
+        spec = r.spec
+        seeds = {}
+        for k, v in (spec.get("scenario") or {}).items():
+            if isinstance(v, dict) and "seed" in v:
+                seeds[k] = v["seed"]
+        if "seed" in spec.get("parameters", {}):
+            seeds["parameters"] = spec["parameters"]["seed"]
+        methods.append({"name": r.protocol, "version": r.version, "title": r.title, "path": spec.get("path", ""),
+                        "sha256": spec.get("sha256", ""), "text": spec.get("text", ""),
+                        "parameters": ", ".join(f"{k} = {fmt(v) if not isinstance(v, list) else v}"
+                                                for k, v in spec.get("parameters", {}).items()),
+                        "seeds": json.dumps(seeds, sort_keys=True) if seeds else "none"})
+        sessions = [r.provenance["session"]] if "session" in r.provenance else r.provenance.get("sessions", [])
+        for s in sessions:
+            for name, h in sorted((s.get("files_sha256") or {}).items()):
+                inputs.append({"protocol": r.protocol, "name": f"{s.get('session_id', '')}: {name}", "sha256": h})
+            for inst in s.get("instruments", []) or []:
+                if inst not in instruments:
+                    instruments.append(inst)
+    rules = sorted({v.rule for r in results for v in r.verdicts})
+    static = next((r for r in results if r.protocol == "static_repeatability"), None)
+    files = ((static.provenance.get("session") or {}).get("files_sha256") or {}) if static else {}
+    rig_file = next((k for k in files if k.startswith("rig.yaml")), "")
+    field_file = next((k for k in files if k.startswith("control_field")), "")
+    leds = static.tables.get("layout_leds") if static else None
+    synthetic = any((r.provenance.get("session") or {}).get("synthetic") for r in results) or \
+        any(s.get("synthetic") for r in results for s in r.provenance.get("sessions", []))
+    deviations = list(info.get("deviations", []))
+    if synthetic:
+        deviations.insert(0, "Synthetic data: the sessions were generated by the suite's simulator from each "
+                             "protocol's scenario (seeded); no physical measurement was made. The reference "
+                             "instruments listed are simulated.")
+    if not deviations:
+        deviations = ["none"]
+    env = info.get("environment") or _first(results, "environment", {}) or {}
+    return {
+        "title": plan.get("title", "Acceptance test"), "report_id": info["report_id"], "issued": issued,
+        "css": (template_dir() / "report.css").read_text(), "outcome": acc.outcome,
+        "verdicts": verdicts, "rule_text": " ".join(RULE_TEXT[r] for r in rules),
+        "lab": info.get("laboratory") or plan.get("laboratory", {}),
+        "customer": info.get("customer") or plan.get("customer", {}),
+        "rig": {"serial": info.get("rig_serial") or _first(results, "rig_serial"),
+                "calibration_id": _first(results, "calibration_id"),
+                "cameras": len(static.tables["layout_cameras"]) if static is not None else "",
+                "calibration_file": rig_file, "calibration_sha256": files.get(rig_file, "")},
+        "field": {"n": len(leds) if leds is not None else "", "file": field_file,
+                  "sha256": files.get(field_file, ""),
+                  "survey": (f"standard uncertainty up to {leds['sigma_mm'].max():.3g} mm per coordinate"
+                             if leds is not None else "")},
+        "site": info.get("site") or _first(results, "site"),
+        "operator": info.get("operator") or _first(results, "operator"),
+        "test_date": info.get("test_date", ""),
+        "data_kind": "synthetic sessions (simulator)" if synthetic else "captured sessions",
+        "methods": methods, "environment": sorted((str(k), fmt(v)) for k, v in env.items()),
+        "instruments": instruments or [{"role": "none", "maker": "", "model": "", "serial": "", "certificate": "",
+                                        "due_date": "", "uncertainty": ""}],
+        "deviations": deviations, "sections": sections,
+        "sign": {**{"performed_by": "", "checked_by": "", "authorised_by": ""}, **(plan.get("report") or {}),
+                 **(info.get("sign") or {})},
+        "software": f"rigval {__version__}; Python {platform.python_version()}; numpy {np.__version__}; "
+                    f"pandas {pd.__version__}",
+        "command_line": info.get("command_line", ""), "raw_results": info.get("raw_results", "results/"),
+        "plan": plan, "inputs": inputs,
+    }
+
+
+def render_html(acc, issued: str) -> str:
+    env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(template_dir())),
+                             autoescape=jinja2.select_autoescape(["html", "j2"], default=True),
+                             undefined=jinja2.StrictUndefined, keep_trailing_newline=True)
+    env.filters["css"] = lambda s: str(s).replace(" ", "-")
+    return env.get_template("acceptance.html.j2").render(**context(acc, issued))
+
+
+def render_pdf(html: str) -> bytes:
+    """The PDF of a report's HTML (WeasyPrint, print stylesheet)."""
+    import weasyprint
+    return weasyprint.HTML(string=html, base_url=str(template_dir())).write_pdf()
