@@ -89,3 +89,19 @@ def atomic_folder(path, *, overwrite: bool = False):
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+
+
+def read_json_document(path, fmt: str, versions=(1,)) -> dict:
+    """A JSON file written by the suite, checked for its ``format`` and ``format_version``."""
+    import json
+    path = Path(path)
+    try:
+        doc = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise InputError(path, "not found", expected=f"a '{fmt}' file written by rigval") from None
+    except json.JSONDecodeError as exc:
+        raise InputError(path, f"not valid JSON ({exc.msg})", line=exc.lineno) from None
+    if not isinstance(doc, dict) or doc.get("format") != fmt or doc.get("format_version") not in versions:
+        raise InputError(path, f"not a {fmt} file of a known version", field="format",
+                         expected=f"format '{fmt}', format_version in {list(versions)}")
+    return doc

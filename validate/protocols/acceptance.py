@@ -81,16 +81,9 @@ class Acceptance:
 
     @classmethod
     def load(cls, folder) -> "Acceptance":
+        from ..io.errors import read_json_document
         folder = Path(folder)
-        path = folder / "acceptance.json"
-        try:
-            doc = json.loads(path.read_text())
-        except FileNotFoundError:
-            raise InputError(path, "not found", expected="a folder written by 'rigval acceptance'") from None
-        except json.JSONDecodeError as exc:
-            raise InputError(path, f"not valid JSON ({exc.msg})", line=exc.lineno) from None
-        if doc.get("format") != "rigval-acceptance" or doc.get("format_version") != 1:
-            raise InputError(path, "not a rigval acceptance record of a known version", field="format")
+        doc = read_json_document(folder / "acceptance.json", "rigval-acceptance")
         results = [ProtocolResult.load(folder / "results" / name) for name in doc["protocols"]]
         return cls(doc["plan"], results, doc["info"])
 

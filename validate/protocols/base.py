@@ -216,17 +216,9 @@ class ProtocolResult:
 
     @classmethod
     def load(cls, folder) -> "ProtocolResult":
+        from ..io.errors import read_json_document
         folder = Path(folder)
-        path = folder / "result.json"
-        try:
-            doc = json.loads(path.read_text())
-        except FileNotFoundError:
-            raise InputError(path, "result file not found") from None
-        except json.JSONDecodeError as exc:
-            raise InputError(path, f"not valid JSON ({exc.msg})", line=exc.lineno) from None
-        if doc.get("format") != RESULT_FORMAT or doc.get("format_version") not in (1,):
-            raise InputError(path, "not a rigval result of a known version", field="format",
-                             expected=f"'{RESULT_FORMAT}' version 1")
+        doc = read_json_document(folder / "result.json", RESULT_FORMAT, (RESULT_FORMAT_VERSION,))
         tables = {n: pd.read_csv(folder / f"{n}.csv") for n in doc["tables"]}
         verdicts = []
         for v in doc["verdicts"]:
