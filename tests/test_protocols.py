@@ -20,6 +20,7 @@ QUICK = {  # smaller runs of the bundled files, for test time; the files themsel
     "operating_speed": {"parameters": {"angular_velocities_deg_s": [10.0, 50.0], "duration_s": 4.0}},
     "dynamic": {"parameters": {"duration_s": 10.0}},
     "error_simulation": {"parameters": {"trials": 120}},
+    "interim_check": {"parameters": {"repeatability_frames": 60, "n_lengths": 3, "frames_per_station": 80}},
 }
 
 

@@ -1,8 +1,5 @@
-import io
-import os
 import re
 import shlex
-import shutil
 import signal
 import subprocess
 import sys
@@ -10,6 +7,7 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import open_in_browser
 
 ROOT = Path(__file__).resolve().parents[1]
 EVIL = "<script>alert(1)</script>"
@@ -29,44 +27,10 @@ def run(tmp_path_factory):
     return out
 
 
-def chromium():
-    for name in ("chromium", "chromium-browser", "google-chrome"):
-        if shutil.which(name):
-            return shutil.which(name)
-    return None
-
-
 def test_html_renders_in_a_real_headless_browser_without_errors(run, tmp_path):
-    if chromium() is None or shutil.which("chromedriver") is None:
-        if os.environ.get("CI"):
-            pytest.fail("CI must install chromium and chromium-driver (see .ci/run)")
-        pytest.skip("no Chromium on this machine")
-    from selenium import webdriver
-    from selenium.webdriver.chrome.service import Service
-    opts = webdriver.ChromeOptions()
-    opts.binary_location = chromium()
-    for a in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-              "--disable-background-networking", "--disable-component-update", "--disable-sync",
-              f"--user-data-dir={tmp_path / 'profile'}", "--window-size=1280,900"):
-        opts.add_argument(a)
-    opts.set_capability("goog:loggingPrefs", {"browser": "ALL"})
-    driver = webdriver.Chrome(service=Service(shutil.which("chromedriver")), options=opts)
-    try:
-        driver.get((run / "report.html").as_uri())
-        time.sleep(0.5)
-        n_img = driver.execute_script("return document.images.length")
-        broken = driver.execute_script(
-            "return Array.from(document.images).filter(i => !i.complete || i.naturalWidth === 0).length")
-        errors = [e for e in driver.get_log("browser") if e["level"] == "SEVERE"]
-        png = driver.get_screenshot_as_png()
-        scripts = driver.execute_script("return document.scripts.length")
-    finally:
-        driver.quit()
-    assert n_img >= 8 and broken == 0 and errors == [], (n_img, broken, errors)
-    assert scripts == 0
-    import matplotlib.image as mpimg
-    img = mpimg.imread(io.BytesIO(png), format="png")
-    assert img.std() > 0.05, "the first screen is blank"
+    page = open_in_browser(run / "report.html", tmp_path)
+    assert page["images"] >= 8 and page["broken"] == 0 and page["errors"] == [], page
+    assert page["scripts"] == 0 and page["screen_std"] > 0.05, "the first screen is blank"
 
 
 def test_pdf_has_id_and_page_numbers_on_every_page_verdicts_first_and_every_figure(run):

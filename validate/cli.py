@@ -263,7 +263,19 @@ def _cmd_acceptance(args) -> int:
     with atomic_folder(out, overwrite=args.force) as tmp:
         acc.save(tmp)
         acc = _write_reports(tmp, tmp / "report.html", tmp / "report.pdf", issued, force=True)
-    summary = {"report_id": report_id, "outcome": acc.outcome, "html": str(out / "report.html"),
+    run_id = None
+    if not args.no_history:
+        from .history.record import record_results
+        from .history.store import History
+        from .metrology.decision import CONFORMS
+        run_id = record_results(History(args.history), acc.results, kind="acceptance", protocol=plan.name,
+                                protocol_version=plan.version, outcome=acc.outcome,
+                                run_date=args.date or now.isoformat(),
+                                rig_serial=acc.results[0].provenance.get("session", {}).get("rig_serial", ""),
+                                operator=args.operator or "", report_path=out / "report.pdf",
+                                is_baseline=acc.outcome == CONFORMS and not args.not_baseline)
+    summary = {"report_id": report_id, "outcome": acc.outcome, "history_run_id": run_id,
+               "html": str(out / "report.html"),
                "pdf": str(out / "report.pdf"), "results": str(out / "results"),
                "protocols": {r.protocol: r.outcome for r in acc.results}}
     if args.json:
@@ -274,6 +286,101 @@ def _cmd_acceptance(args) -> int:
             print(f"  {r.outcome:17s} {r.title} ({r.protocol} {r.version})")
         print(f"report: {summary['html']}\n        {summary['pdf']}")
     return _outcome_exit(acc.outcome)
+
+
+def _cmd_check(args) -> int:
+    import datetime as dt
+    from .history.record import record_results
+    from .history.store import History
+    from .history.trend import RECALIBRATE, WITHIN, compare_with_baseline, recommendation
+    from .protocols import load_spec, run_protocol
+    history = History(args.history)
+    spec = load_spec(args.protocol)
+    sessions = {}
+    for item in args.session or []:
+        name, _, path = item.partition("=")
+        if name not in ("static_repeatability", "distance") or not path:
+            raise InputError(item, "not PART=FOLDER", field="--session",
+                             expected="static_repeatability=FOLDER or distance=FOLDER")
+        sessions[name] = _load_protocol_session(name, path)
+    result = run_protocol(spec, sessions or None)
+    rig = args.rig or result.provenance.get("session", {}).get("rig_serial", "")
+    runs = history.runs(rig)
+    baselines = runs[runs["is_baseline"] == 1]
+    when = args.date or dt.datetime.now(dt.timezone.utc).replace(microsecond=0).isoformat()
+    run_id = record_results(history, [result], kind="check", protocol=spec.name, protocol_version=spec.version,
+                            outcome=result.outcome, run_date=when, rig_serial=rig, operator=args.operator or "",
+                            is_baseline=args.baseline)
+    from .history.metrics import result_metrics
+    if baselines.empty:
+        cmp, rec = None, WITHIN if not args.baseline else "baseline"
+    else:
+        base = baselines.iloc[-1]
+        cmp = compare_with_baseline(result_metrics(result), history.metrics([base["run_id"]]),
+                                    spec.parameters["alpha"])
+        rec = recommendation(cmp)
+        if result.outcome == "does not conform":
+            rec = RECALIBRATE
+    if args.json:
+        print(json.dumps({"run_id": run_id, "rig_serial": rig, "outcome": result.outcome, "recommendation": rec,
+                          "significant": [] if cmp is None else cmp[cmp["significant"]]["name"].tolist()}))
+    else:
+        print(f"interim check of rig {rig} recorded as run {run_id}: {result.outcome}; recommendation: {rec}")
+        if cmp is None:
+            print("  no accepted baseline in the history yet" + (" (this run is now the baseline)" if args.baseline
+                                                                else ""))
+        else:
+            sig = cmp[cmp["significant"] | cmp["outside_limits"]]
+            for r in sig.itertuples():
+                print(f"  {r.recommendation:13s} {r.name}: {r.value:.4g} {r.unit} (baseline {r.baseline:.4g}, "
+                      f"change {r.change:+.3g} +- {r.u_change:.2g}, z = {r.z:.1f})")
+    return {WITHIN: EXIT_OK, "baseline": EXIT_OK, RECALIBRATE: EXIT_FAILED}.get(rec, EXIT_INCONCLUSIVE)
+
+
+def _cmd_history(args) -> int:
+    from .history.store import History
+    history = History(args.history)
+    filters = {"rig_serial": args.rig, "protocol": args.protocol, "since": args.since, "until": args.until}
+    if args.action == "export":
+        if not args.csv:
+            raise InputError("--csv", "missing", expected="the CSV file to write")
+        if Path(args.csv).exists() and not args.force:
+            print(f"rigval history: {args.csv} exists (use --force to replace it)", file=sys.stderr)
+            return EXIT_INPUT
+        if args.force and Path(args.csv).exists():
+            Path(args.csv).unlink()
+        table = history.export_csv(args.csv, **filters)
+        print(f"wrote {len(table)} rows to {args.csv}")
+        return EXIT_OK
+    runs = history.runs(**filters)
+    cols = ["run_id", "run_date", "rig_serial", "kind", "protocol", "protocol_version", "outcome", "is_baseline",
+            "corrects", "operator"]
+    if args.json:
+        print(runs[cols].to_json(orient="records"))
+    else:
+        print(runs[cols].to_string(index=False) if len(runs) else "no runs recorded")
+    return EXIT_OK
+
+
+def _cmd_trend(args) -> int:
+    import datetime as dt
+    from .history.store import History
+    from .history.trend_report import render_trend
+    from .io.errors import atomic_write
+    out = Path(args.out)
+    html_path, pdf_path = out.with_suffix(".html"), out.with_suffix(".pdf")
+    for p in (html_path, pdf_path):
+        if p.exists() and not args.force:
+            print(f"rigval trend: {p} exists (use --force to replace it)", file=sys.stderr)
+            return EXIT_INPUT
+    issued = dt.datetime.now(dt.timezone.utc).replace(microsecond=0).isoformat()
+    html, pdf = render_trend(History(args.history), args.rig, args.since, args.until, issued, args.alpha)
+    with atomic_write(html_path, overwrite=args.force, encoding="utf-8") as fh:
+        fh.write(html)
+    with atomic_write(pdf_path, "wb", overwrite=args.force) as fh:
+        fh.write(pdf)
+    print(f"trend report: {html_path}, {pdf_path}")
+    return EXIT_OK
 
 
 def _cmd_report(args) -> int:
@@ -289,6 +396,11 @@ def _cmd_report(args) -> int:
     acc = _write_reports(run, html, pdf, issued, args.force)
     print(f"report {acc.info.get('report_id')}: {html}, {pdf}")
     return EXIT_OK
+
+
+def _history_args(p):
+    p.add_argument("--history", default=None, metavar="DB",
+                   help="run-history database (default $RIGVAL_HISTORY or ./rigval-history.sqlite)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -388,7 +500,59 @@ def build_parser() -> argparse.ArgumentParser:
     ac.add_argument("--performed-by", help="who performed the test (signature field)")
     ac.add_argument("--force", action="store_true", help="replace an existing output folder")
     ac.add_argument("--json", action="store_true", help="print a JSON summary")
+    _history_args(ac)
+    ac.add_argument("--no-history", action="store_true", help="do not record the run in the history")
+    ac.add_argument("--not-baseline", action="store_true",
+                    help="do not make a conforming run the rig's accepted baseline")
+    ac.add_argument("--date", help="date of the test (ISO), default now")
     ac.set_defaults(func=_cmd_acceptance)
+
+    ck = sub.add_parser("check", help="interim check against the accepted baseline, recorded in the history",
+                        description="Run the interim check (a short repeatability burst and a few lengths), record "
+                                    "it, and compare every metric with the rig's accepted baseline: the change, its "
+                                    "uncertainty and significance, and a recommendation (within limits / watch / "
+                                    "recalibrate). Exit code 0 within limits, 3 watch, 1 recalibrate.",
+                        epilog="Example: rigval check --session static_repeatability=captures/2027-01/static "
+                               "--session distance=captures/2027-01/distance")
+    ck.add_argument("--protocol", default="interim_check", help="the check's protocol file or name")
+    ck.add_argument("--session", action="append", metavar="PART=FOLDER",
+                    help="captured session for static_repeatability or distance (repeatable)")
+    ck.add_argument("--rig", help="rig serial (default: from the session)")
+    ck.add_argument("--date", help="date of the check (ISO), default now")
+    ck.add_argument("--operator", help="operator name")
+    ck.add_argument("--baseline", action="store_true", help="make this check the accepted baseline")
+    ck.add_argument("--json", action="store_true", help="print a JSON summary")
+    _history_args(ck)
+    ck.set_defaults(func=_cmd_check)
+
+    hi = sub.add_parser("history", help="list or export the recorded runs",
+                        description="List the runs of the history (append-only), filtered, or export them with "
+                                    "their metrics as CSV.",
+                        epilog="Example: rigval history list --rig RIG-0001 --since 2027-01-01")
+    hi.add_argument("action", choices=["list", "export"])
+    hi.add_argument("--rig", help="rig serial")
+    hi.add_argument("--protocol", help="protocol or plan name")
+    hi.add_argument("--since", help="first date (ISO)")
+    hi.add_argument("--until", help="last date (ISO)")
+    hi.add_argument("--csv", help="export: the CSV file to write")
+    hi.add_argument("--force", action="store_true", help="export: replace an existing file")
+    hi.add_argument("--json", action="store_true", help="list: JSON records")
+    _history_args(hi)
+    hi.set_defaults(func=_cmd_history)
+
+    tr = sub.add_parser("trend", help="trend report (HTML and PDF) of a rig over a date range",
+                        description="Control charts of every metric across the recorded runs (baseline, limits, "
+                                    "each run with its uncertainty), drift per 30 days and the date a limit would be "
+                                    "reached, for an audit.",
+                        epilog="Example: rigval trend --rig RIG-0001 --since 2027-01-01 --out trend-2027")
+    tr.add_argument("--rig", required=True, help="rig serial")
+    tr.add_argument("--since", help="first date (ISO)")
+    tr.add_argument("--until", help="last date (ISO)")
+    tr.add_argument("--alpha", type=float, default=0.01, help="family-wise significance level of a check")
+    tr.add_argument("--out", default="trend-report", help="output name without suffix (default trend-report)")
+    tr.add_argument("--force", action="store_true", help="replace existing files")
+    _history_args(tr)
+    tr.set_defaults(func=_cmd_trend)
 
     rp = sub.add_parser("report", help="render the report again from saved results (no recomputation)",
                         description="Render report.html and report.pdf of a saved acceptance run from its "

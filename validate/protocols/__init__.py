@@ -6,10 +6,11 @@ ProtocolResult``; with no session, ``run`` makes the synthetic session of the sp
 
 from __future__ import annotations
 
-from . import distance, dynamic, error_simulation, operating_speed, static_repeatability
+from . import distance, dynamic, error_simulation, interim_check, operating_speed, static_repeatability
 from .base import ProtocolResult, ProtocolSpec, find_protocol_file, protocol_dirs, read_spec
 
-PROTOCOLS = {m.NAME: m for m in (static_repeatability, distance, operating_speed, dynamic, error_simulation)}
+PROTOCOLS = {m.NAME: m for m in (static_repeatability, distance, operating_speed, dynamic, error_simulation,
+                                 interim_check)}
 SCHEMAS = {name: m.SCHEMA for name, m in PROTOCOLS.items()}
 
 #: The acceptance plan: what a newly built rig must pass, in this order.

@@ -258,3 +258,14 @@ def session_provenance(session) -> dict:
         if key in session.metadata:
             out[key] = session.metadata[key]
     return out
+
+
+def derive_spec(spec: ProtocolSpec, parameters: dict | None = None, scenario: dict | None = None) -> ProtocolSpec:
+    """A copy of ``spec`` with some parameters and scenario entries replaced (one level deep)."""
+    import copy
+    from dataclasses import replace
+    params = {**spec.parameters, **(parameters or {})}
+    scen = copy.deepcopy(spec.scenario)
+    for k, v in (scenario or {}).items():
+        scen[k] = {**scen.get(k, {}), **v} if isinstance(v, dict) and isinstance(scen.get(k), dict) else v
+    return replace(spec, parameters=params, scenario=scen)

@@ -89,12 +89,13 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
                                criterion=f"rig repeatability, std of {name}", unit=UNITS[name]))
     for cam in offsets["camera"].unique() if len(offsets) else []:
         o = offsets[offsets["camera"] == cam].set_index("dof")
-        for unit, limit in (("deg", spec.limits["camera_offset_deg"]), ("mm", spec.limits["camera_offset_mm"])):
+        for unit, kind, limit in (("deg", "rotation", spec.limits["camera_offset_deg"]),
+                                  ("mm", "position", spec.limits["camera_offset_mm"])):
             sub = o[o["unit"] == unit]
             k = int(np.argmax(np.abs(sub["offset"].to_numpy())))
             verdicts.append(decide(float(sub["offset"].iloc[k]), float(2 * sub["u"].iloc[k]), lower=-limit,
                                    upper=limit, rule=spec.decision_rule, unit=unit,
-                                   criterion=f"{cam} against rig, largest offset ({sub.index[k]})"))
+                                   criterion=f"{cam} against rig, largest {kind} offset"))
     T_world_cam = Tr[None] @ session.rig.T_rig_cam
     layout_cams = pd.DataFrame({"camera": session.rig.names, "x_mm": T_world_cam[:, 0, 3],
                                 "y_mm": T_world_cam[:, 1, 3], "z_mm": T_world_cam[:, 2, 3],

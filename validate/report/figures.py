@@ -196,3 +196,31 @@ FIGURES = {
 def figures_for(result) -> list:
     """``(caption, Figure)`` pairs of a protocol result."""
     return [(caption, fn(result)) for caption, fn in FIGURES.get(result.protocol, [])]
+
+
+def control_chart(name: str, unit: str, dates, values, u, baseline: float | None, lower=None, upper=None,
+                  drift=None, k: float = 2.0):
+    """A metric across runs: each value with its expanded uncertainty bar (k u), the baseline,
+    the limits and the fitted drift line."""
+    import pandas as pd
+    t = pd.to_datetime(pd.Series(dates), utc=True).dt.tz_localize(None)
+    fig, ax = plt.subplots(figsize=(8, 2.6))
+    ax.errorbar(t, values, yerr=k * np.asarray(u, float), fmt="o", color=OURS, capsize=3, label=f"run, +- {k:g} u")
+    if baseline is not None and np.isfinite(baseline):
+        ax.axhline(baseline, color="k", lw=0.8, label="baseline")
+    for lim in (lower, upper):
+        if lim is not None and np.isfinite(lim):
+            ax.axhline(lim, color="#b22222", lw=0.9, ls="--")
+    if drift is not None and np.isfinite(drift.slope_per_30d):
+        t0 = pd.Timestamp(drift.t0).tz_localize(None) if pd.Timestamp(drift.t0).tzinfo is None else \
+            pd.Timestamp(drift.t0).tz_convert(None)
+        end = t.max() if drift.crossing is None else max(t.max(), pd.Timestamp(drift.crossing))
+        xs = pd.date_range(t0, end, periods=20)
+        days = (xs - t0).total_seconds() / 86400.0
+        ax.plot(xs, drift.intercept + drift.slope_per_30d / 30.0 * days, color=OTHER, lw=1,
+                label=f"drift {drift.slope_per_30d:.3g} {unit}/30 d")
+    ax.set_title(name, fontsize=9)
+    ax.set_ylabel(unit)
+    ax.legend(fontsize=7, loc="best")
+    fig.autofmt_xdate()
+    return fig

@@ -153,7 +153,7 @@ def context(acc, issued: str) -> dict:
     env = info.get("environment") or _first(results, "environment", {}) or {}
     return {
         "title": plan.get("title", "Acceptance test"), "report_id": info["report_id"], "issued": issued,
-        "css": (template_dir() / "report.css").read_text(), "outcome": acc.outcome,
+        "outcome": acc.outcome,
         "verdicts": verdicts, "rule_text": " ".join(RULE_TEXT[r] for r in rules),
         "lab": info.get("laboratory") or plan.get("laboratory", {}),
         "customer": info.get("customer") or plan.get("customer", {}),
@@ -182,12 +182,17 @@ def context(acc, issued: str) -> dict:
     }
 
 
-def render_html(acc, issued: str) -> str:
+def render_template(name: str, ctx: dict) -> str:
+    """Render a template of ``reports/`` with autoescaping (user text never becomes markup)."""
     env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(template_dir())),
                              autoescape=jinja2.select_autoescape(["html", "j2"], default=True),
                              undefined=jinja2.StrictUndefined, keep_trailing_newline=True)
     env.filters["css"] = lambda s: str(s).replace(" ", "-")
-    return env.get_template("acceptance.html.j2").render(**context(acc, issued))
+    return env.get_template(name).render(css=(template_dir() / "report.css").read_text(), **ctx)
+
+
+def render_html(acc, issued: str) -> str:
+    return render_template("acceptance.html.j2", context(acc, issued))
 
 
 def render_pdf(html: str) -> bytes:

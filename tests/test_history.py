@@ -1,0 +1,169 @@
+import sqlite3
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from conftest import open_in_browser
+
+from validate.history.metrics import result_metrics
+from validate.history.record import record_results
+from validate.history.store import History, RunRecord
+from validate.history.trend import WATCH, WITHIN, compare_with_baseline, drift, recommendation
+from validate.history.trend_report import render_trend
+from validate.io import InputError
+from validate.protocols import load_spec, run_protocol
+from validate.protocols.base import derive_spec
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def tiny_run(serial="RIG-1", value=1.0, date="2027-01-01", **kw):
+    m = pd.DataFrame([{"name": "m", "value": value, "u": 0.1, "unit": "mm", "n": 10, "lower_limit": None,
+                       "upper_limit": 2.0}])
+    v = pd.DataFrame([{"criterion": "m", "value": value, "U": 0.2, "unit": "mm", "lower_limit": None,
+                       "upper_limit": 2.0, "rule": "guarded", "outcome": "conforms"}])
+    return RunRecord(serial, "check", "interim_check", "1.0", date, "conforms", m, v, **kw)
+
+
+def test_history_survives_across_processes_and_is_append_only(tmp_path):
+    db = tmp_path / "h.sqlite"
+    code = textwrap.dedent(f"""
+        import sys; sys.path.insert(0, {str(ROOT / 'tests')!r})
+        from test_history import tiny_run
+        from validate.history.store import History
+        print(History({str(db)!r}).record(tiny_run(value=1.5)))
+    """)
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    h = History(db)
+    runs = h.runs("RIG-1")
+    assert len(runs) == 1 and h.metrics(runs["run_id"])["value"].tolist() == [1.5]
+    con = sqlite3.connect(db)
+    for sql in ("UPDATE runs SET outcome='x'", "DELETE FROM runs", "UPDATE metrics SET value=0",
+                "DELETE FROM verdicts"):
+        with pytest.raises(sqlite3.DatabaseError, match="append-only"):
+            con.execute(sql)
+    con.close()
+    fix = h.record(tiny_run(value=1.4, corrects=int(runs["run_id"].iloc[0]), note="typo in the tracker file"))
+    runs = h.runs("RIG-1")
+    assert len(runs) == 2 and runs.set_index("run_id").loc[fix, "corrects"] == runs["run_id"].iloc[0]
+
+
+def test_two_processes_writing_at_once_both_land(tmp_path):
+    db = tmp_path / "h.sqlite"
+    History(db)
+    code = textwrap.dedent(f"""
+        import sys; sys.path.insert(0, {str(ROOT / 'tests')!r})
+        from test_history import tiny_run
+        from validate.history.store import History
+        h = History({str(db)!r})
+        for i in range(25):
+            h.record(tiny_run(serial=sys.argv[1], value=float(i)))
+    """)
+    procs = [subprocess.Popen([sys.executable, "-c", code, s], stderr=subprocess.PIPE, text=True)
+             for s in ("RIG-A", "RIG-B")]
+    for p in procs:
+        assert p.wait(timeout=120) == 0, p.stderr.read()
+    h = History(db)
+    assert len(h.runs("RIG-A")) == 25 and len(h.runs("RIG-B")) == 25
+    assert len(h.metrics(h.runs()["run_id"])) == 50
+
+
+def test_a_damaged_database_is_reported_and_left_as_it_is(tmp_path):
+    db = tmp_path / "h.sqlite"
+    History(db).record(tiny_run())
+    data = bytearray(db.read_bytes())
+    data[:16] = b"this is no db..."                     # header destroyed
+    db.write_bytes(bytes(data))
+    before = db.read_bytes()
+    with pytest.raises(InputError) as e:
+        History(db)
+    assert "damaged or not an SQLite database" in str(e.value) and "h.sqlite" in str(e.value)
+    assert db.read_bytes() == before
+    r = subprocess.run([sys.executable, "-m", "validate", "history", "list", "--history", str(db)],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and "Traceback" not in r.stderr and "damaged" in r.stderr
+    assert db.read_bytes() == before
+    other = tmp_path / "other.sqlite"
+    sqlite3.connect(other).execute("CREATE TABLE x (a)").connection.close()
+    with pytest.raises(InputError, match="not a rigval run history"):
+        History(other)
+
+
+def test_export_lists_runs_with_their_metrics(tmp_path):
+    h = History(tmp_path / "h.sqlite")
+    for i, d in enumerate(("2027-01-01", "2027-02-01", "2027-03-01")):
+        h.record(tiny_run(value=1.0 + i, date=d))
+    t = h.export_csv(tmp_path / "runs.csv", since="2027-02-01")
+    back = pd.read_csv(tmp_path / "runs.csv")
+    assert len(t) == len(back) == 2 and back["value"].tolist() == [2.0, 3.0]
+
+
+def test_comparison_significance_drift_and_forecast():
+    cur = pd.DataFrame({"name": ["a", "b"], "value": [1.0, 5.0], "u": [0.1, 0.1], "unit": ["mm"] * 2,
+                        "lower_limit": [None, None], "upper_limit": [2.0, 4.0]})
+    base = cur.assign(value=[0.95, 4.9])
+    c = compare_with_baseline(cur, base, alpha=0.05)
+    assert c.set_index("name").loc["b", "recommendation"] == "recalibrate"      # outside its limit
+    assert not c["significant"].any() and recommendation(c) == "recalibrate"
+    c2 = compare_with_baseline(cur.assign(value=[1.6, 3.0], upper_limit=[2.0, 4.0]), base, alpha=0.05)
+    assert c2.set_index("name").loc["a", "recommendation"] == WATCH              # z = 0.65/0.141 = 4.6
+    dates = pd.date_range("2027-01-01", periods=6, freq="30D")
+    d = drift("a", dates, 1.0 + 0.1 * np.arange(6), np.full(6, 0.01), "mm", upper=2.0)
+    assert d.slope_per_30d == pytest.approx(0.1) and d.crossing == (dates[0] + pd.Timedelta(days=300)).date().isoformat()
+
+
+def test_slow_extrinsic_drift_is_flagged_when_it_becomes_significant(tmp_path):
+    """One camera's extrinsics creep by a known rotation every month; monthly interim checks are compared
+    with the baseline. The drifting camera's metric is flagged at the month its change crosses the critical
+    value (estimated from the series' own slope), not before and not much later, and nothing else is."""
+    h = History(tmp_path / "h.sqlite")
+    spec = load_spec("interim_check")
+    rate = 0.004                                              # deg per month about cam1's y axis
+    months = range(0, 11)
+    comparisons = {}
+    base = None
+    for k in months:
+        s = derive_spec(spec, scenario={"capture": {"seed": 500 + k,
+                                                    "extrinsic_error": {"cam1": [0.0, rate * k, 0.0, 0, 0, 0]}}})
+        res = run_protocol(s)
+        date = (pd.Timestamp("2027-01-01") + pd.DateOffset(months=k)).date().isoformat()
+        rid = record_results(h, [res], kind="check", protocol="interim_check", protocol_version="1.0",
+                             outcome=res.outcome, run_date=date, rig_serial="SIM-RIG-0001", is_baseline=k == 0)
+        if k == 0:
+            base = rid
+            continue
+        comparisons[k] = compare_with_baseline(result_metrics(res), h.metrics([base]), spec.parameters["alpha"])
+    last = comparisons[max(months)]
+    name = last.loc[last["z"].abs().idxmax(), "name"]
+    assert name.startswith("cam1 offset from the rig")
+    change = np.array([comparisons[k].set_index("name").loc[name, "change"] for k in comparisons])
+    ks = np.array(list(comparisons))
+    slope = np.sum(change * ks) / np.sum(ks**2)                   # change grows linearly from zero
+    u = comparisons[1].set_index("name").loc[name, "u_change"]
+    zc = comparisons[1]["z_critical"].iloc[0]
+    expected = int(np.ceil(zc * u / abs(slope)))                 # first month whose expected |z| exceeds zc
+    flagged = [k for k in comparisons if comparisons[k].set_index("name").loc[name, "significant"]]
+    assert 2 <= expected <= 9, expected
+    assert flagged and expected - 1 <= flagged[0] <= expected + 1, (flagged, expected)
+    # before the drift can be seen, no metric at all raises a false alarm (the check's family-wise alpha);
+    # later, the other cameras' offsets from the rig may follow, since the drifting camera pulls the rig pose
+    for k in comparisons:
+        if k < expected - 1:
+            assert not comparisons[k]["significant"].any(), (k, comparisons[k][comparisons[k]["significant"]])
+            assert recommendation(comparisons[k]) == WITHIN
+    assert recommendation(comparisons[flagged[0]]) == WATCH
+    # the trend report renders in the real browser and as PDF
+    html, pdf = render_trend(h, "SIM-RIG-0001", issued="2027-12-01T00:00:00+00:00")
+    (tmp_path / "trend.html").write_text(html)
+    page = open_in_browser(tmp_path / "trend.html", tmp_path)
+    assert page["images"] >= 5 and page["broken"] == 0 and page["errors"] == [] and page["screen_std"] > 0.05
+    from pypdf import PdfReader
+    import io
+    reader = PdfReader(io.BytesIO(pdf))
+    assert all(f"Page {i} of {len(reader.pages)}" in p.extract_text() for i, p in enumerate(reader.pages, 1))
+    assert name in html and "watch" in html

@@ -1,0 +1,107 @@
+"""Comparison with the accepted baseline, drift and the forecast of a limit crossing.
+
+A check's metric is compared with the same metric of the baseline run: the change, its
+standard uncertainty sqrt(u^2 + u_baseline^2) and z = change / u. A change is
+significant when |z| exceeds the two-sided critical value of the family-wise
+probability ``alpha`` with Bonferroni's correction over the metrics compared, so a check
+of 40 metrics does not cry wolf 40 times as often as a check of one. The recommendation
+of a metric: *recalibrate* when it is outside its limit, *watch* when its change is
+significant, else *within limits*; a check's recommendation is its worst metric's.
+
+Drift: a weighted straight line through a metric's values over time (weights 1/u^2),
+its slope per 30 days with a standard uncertainty, and the date at which the line
+reaches a limit (if it heads towards one).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+from scipy import stats
+
+WITHIN, WATCH, RECALIBRATE = "within limits", "watch", "recalibrate"
+ORDER = {WITHIN: 0, WATCH: 1, RECALIBRATE: 2}
+
+
+def critical_z(alpha: float, m: int) -> float:
+    """Two-sided critical value for family-wise ``alpha`` over ``m`` comparisons (Bonferroni)."""
+    return float(stats.norm.ppf(1.0 - alpha / (2.0 * max(m, 1))))
+
+
+def compare_with_baseline(current: pd.DataFrame, baseline: pd.DataFrame, alpha: float = 0.01) -> pd.DataFrame:
+    """One row per metric present in both: change, its uncertainty, z, significance and recommendation."""
+    cur = current.drop_duplicates("name").set_index("name")
+    base = baseline.drop_duplicates("name").set_index("name")
+    names = [n for n in cur.index if n in base.index and np.isfinite(cur.loc[n, "u"]) and np.isfinite(base.loc[n, "u"])]
+    zc = critical_z(alpha, len(names))
+    rows = []
+    for n in names:
+        c, b = cur.loc[n], base.loc[n]
+        change = c["value"] - b["value"]
+        u = float(np.hypot(c["u"], b["u"]))
+        z = change / u if u > 0 else np.inf * np.sign(change)
+        lo, hi = c.get("lower_limit"), c.get("upper_limit")
+        outside = (pd.notna(hi) and c["value"] > hi) or (pd.notna(lo) and c["value"] < lo)
+        significant = bool(abs(z) > zc)
+        rec = RECALIBRATE if outside else WATCH if significant else WITHIN
+        rows.append({"name": n, "unit": c["unit"], "value": c["value"], "u": c["u"], "baseline": b["value"],
+                     "u_baseline": b["u"], "change": change, "u_change": u, "z": z, "z_critical": zc,
+                     "significant": significant, "outside_limits": bool(outside), "recommendation": rec})
+    return pd.DataFrame(rows, columns=["name", "unit", "value", "u", "baseline", "u_baseline", "change", "u_change",
+                                       "z", "z_critical", "significant", "outside_limits", "recommendation"])
+
+
+def recommendation(comparison: pd.DataFrame) -> str:
+    if comparison.empty:
+        return WITHIN
+    return max(comparison["recommendation"], key=ORDER.get)
+
+
+@dataclass
+class Drift:
+    """A straight line through a metric's history; ``slope`` per 30 days, ``crossing`` an ISO date or None."""
+
+    name: str
+    unit: str
+    n: int
+    slope_per_30d: float
+    u_slope_per_30d: float
+    intercept: float
+    t0: str
+    crossing: str | None
+    limit: float | None
+
+
+def drift(name: str, dates, values, u, unit: str = "", lower=None, upper=None,
+          horizon_days: float = 3650.0) -> Drift:
+    """Weighted least-squares line value = a + b (t - t0), t in days; forecast of a limit crossing
+    within ``horizon_days`` after the last run (none beyond: the line says nothing that far)."""
+    t = pd.to_datetime(pd.Series(dates), utc=True)
+    t0 = t.min()
+    days = ((t - t0).dt.total_seconds() / 86400.0).to_numpy()
+    y = np.asarray(values, float)
+    w = 1.0 / np.maximum(np.asarray(u, float), 1e-12) ** 2
+    if len(y) < 2 or np.ptp(days) == 0:
+        return Drift(name, unit, len(y), np.nan, np.nan, float(y.mean()) if len(y) else np.nan, t0.isoformat(),
+                     None, None)
+    A = np.stack([np.ones_like(days), days], 1)
+    N = A.T @ (A * w[:, None])
+    coef = np.linalg.solve(N, A.T @ (w * y))
+    cov = np.linalg.inv(N)
+    r = y - A @ coef
+    if len(y) > 2:                       # scale by the scatter when it exceeds the stated uncertainties
+        chi2 = float(r @ (w * r)) / (len(y) - 2)
+        cov = cov * max(chi2, 1.0)
+    a, b = coef
+    crossing, limit = None, None
+    for lim in (upper, lower):
+        if lim is None or not np.isfinite(lim) or b == 0:
+            continue
+        t_cross = (lim - a) / b
+        if days.max() < t_cross < days.max() + horizon_days and ((lim > a and b > 0) or (lim < a and b < 0)):
+            crossing = (t0 + pd.Timedelta(days=float(t_cross))).date().isoformat()
+            limit = float(lim)
+    return Drift(name, unit, len(y), 30.0 * b, 30.0 * float(np.sqrt(cov[1, 1])), float(a), t0.isoformat(), crossing,
+                 limit)

@@ -1,0 +1,47 @@
+"""Interim check (periodic recalibration check): a short repeatability burst and a few lengths.
+
+Runs the static-repeatability and distance protocols with the check's shorter
+parameters, under their own limits (their protocol files). The comparison with the
+accepted baseline, and the recommendation, come from the run history
+(:mod:`validate.history.trend`), since they need earlier runs.
+"""
+
+from __future__ import annotations
+
+from . import distance, static_repeatability
+from .base import ProtocolResult, ProtocolSpec, Schema, derive_spec, read_spec
+
+NAME = "interim_check"
+SCHEMA = Schema(
+    parameters={"repeatability_frames": ("int", 100), "n_lengths": ("int", 3), "frames_per_station": ("int", 150),
+                "alpha": ("float", 0.01)},
+    limits={},
+)
+
+
+def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
+    """``session``: None (synthetic), or a dict with 'static_repeatability' and/or 'distance' sessions."""
+    p = spec.parameters
+    sessions = session or {}
+    schemas = {static_repeatability.NAME: static_repeatability.SCHEMA, distance.NAME: distance.SCHEMA}
+    rep_spec = derive_spec(read_spec(static_repeatability.NAME, schemas),
+                           scenario={**spec.scenario, "capture": {**spec.scenario.get("capture", {}),
+                                                                  "n_frames": p["repeatability_frames"]}})
+    dist_spec = derive_spec(read_spec(distance.NAME, schemas),
+                            parameters={"n_lengths": p["n_lengths"], "frames_per_station": p["frames_per_station"],
+                                        "fit_every": 1},
+                            scenario=spec.scenario)
+    parts = [static_repeatability.run(rep_spec, sessions.get("static_repeatability"), progress),
+             distance.run(dist_spec, sessions.get("distance"), progress)]
+    tables, verdicts, summary, provenance, limits = {}, [], {}, {}, {}
+    for r in parts:
+        tables.update(r.tables)
+        verdicts += r.verdicts
+        summary.update({f"{r.protocol}.{k}": v for k, v in r.summary.items()})
+        provenance[r.protocol] = r.provenance
+        limits.update(r.spec["limits"])
+    spec_doc = spec.to_dict()
+    spec_doc["limits"] = limits
+    spec_doc["parts"] = {r.protocol: r.spec for r in parts}
+    return ProtocolResult(NAME, spec.version, spec.title, spec_doc, tables, verdicts, summary,
+                          {"session": provenance["static_repeatability"].get("session", {}), "parts": provenance})
