@@ -151,3 +151,21 @@ def test_wrong_format_version_is_refused(tmp_path, scene):
     (tmp_path / "rig.yaml").write_text(yaml.safe_dump(data))
     with pytest.raises(InputError, match="format_version"):
         read_rig(tmp_path / "rig.yaml")
+
+
+def test_bundled_sample_session_reads_resects_and_its_image_matches_its_detections():
+    from pathlib import Path
+    from scipy.spatial import cKDTree
+    from validate.estimator.frames import resect_frames
+    from validate.estimator.spots import extract_spots
+    root = Path(__file__).resolve().parents[1] / "reference_data" / "sample_session"
+    s = read_session(root)
+    poses = resect_frames(s.rig, s.control_field, s.detections)
+    assert (poses["status"] == "converged").all() and len(poses) == 10
+    img = s.images[(0, "cam0")]
+    spots = extract_spots(img)
+    found = spots.uv[spots.accepted]
+    det = s.detections[(s.detections["frame"] == 0) & (s.detections["camera"] == "cam0")]
+    real = det.dropna(subset=["led_id"])[["u_px", "v_px"]].to_numpy()
+    d, _ = cKDTree(found).query(real)
+    assert len(found) == len(real) and d.max() < 0.2           # rendered at the detections' centres
