@@ -15,6 +15,7 @@ parameters:
   max_offset_s: 0.5           # clock offset search range
   probe_rate_hz: 100.0        # synthetic reference stream
   probe_clock_offset_s: 0.02  # synthetic reference clock ahead of the rig's
+  reference: auto             # probe (6-DOF stream), rotary_table or linear_rail (fitted motion), auto
 limits:
   std_rx_deg: 0.03
   std_ry_deg: 0.03

@@ -141,3 +141,18 @@ def test_protocols_are_found_by_name_after_a_non_editable_install(tmp_path):
                        env={"PYTHONPATH": str(target), "PATH": "/usr/bin:/bin"})
     assert r.returncode == 0, r.stderr
     assert str(target) in r.stdout and "protocol_files" in r.stdout
+
+
+def test_dynamic_protocol_without_a_6dof_reference_fits_the_rotary_table():
+    from dataclasses import replace
+    spec = spec_of("dynamic", parameters={"duration_s": 8.0, "reference": "auto"})
+    spec = replace(spec, scenario={**spec.scenario, "motion": {"kind": "rotary_table", "omega_deg_s": 20.0,
+                                                               "acceleration_deg_s2": 50.0}},
+                   parameters={**spec.parameters, "reference": "rotary_table"})
+    res = run_protocol(spec)
+    assert res.summary["reference"] == "rotary_table" and res.notes and "flatter" in res.notes[0]
+    axis = np.array(res.summary["motion_fit"]["axis"])
+    assert abs(abs(axis[2]) - 1.0) < 1e-3                 # the table turns about the vertical
+    s = res.tables["dof_errors"].set_index("quantity")["std"]
+    # the residuals are the rig's noise: of the order of the probe-referenced dynamic errors
+    assert 0.2 < s["x_mm"] < 1.5 and s["rz_deg"] < 1e-4    # rotation about the axis is absorbed by the fit

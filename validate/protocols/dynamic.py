@@ -6,7 +6,9 @@ estimated from the positions, and the reference is interpolated at the rig's tim
 (linear positions, SLERP rotations), never taken at the nearest timestamp. Reported:
 per-DOF errors in world axes with std, RMS and max |e| and their intervals (the
 paper's Table 4 beside), absolute pose errors (position length, rotation angle) and
-relative pose errors over ``rpe_delta_s``. Verdicts: the std of each DOF against its
+relative pose errors over ``rpe_delta_s``. Without a 6-DOF reference, the motion of the
+mechanism (``parameters.reference``: ``rotary_table``'s fixed axis or ``linear_rail``'s straight line,
+``auto`` from the session) is fitted to the rig's poses and its residuals are the errors. Verdicts: the std of each DOF against its
 limit, U = upper confidence bound - s. Modelled after ASTM E3064's relative pose error
 of a moving rigid body; no compliance with it is claimed.
 """
@@ -22,6 +24,7 @@ from ..geometry.transforms import invert_transform, matrix_to_rotvec
 from ..io.errors import InputError
 from ..io.point_files import frame_to_poses
 from ..metrology.decision import decide
+from ..metrology.motion_fit import FITS
 from ..metrology.statistics import POSE_ERROR_UNITS, describe_table, pose_errors
 from ..metrology.timesync import estimate_time_offset, interpolate_poses
 from ..simulate.motion import make_motion
@@ -37,7 +40,7 @@ SCHEMA = Schema(
     parameters={"duration_s": ("float", 20.0), "motion_model": ("str", "constant_velocity"),
                 "sigma_px": ("float_or_null", None), "rpe_delta_s": ("float", 1.0), "confidence": ("float", 0.95),
                 "max_offset_s": ("float", 0.5), "probe_rate_hz": ("float", 100.0),
-                "probe_clock_offset_s": ("float", 0.02)},
+                "probe_clock_offset_s": ("float", 0.02), "reference": ("str", "auto")},
     limits={f"std_{p}": (UNITS[p], f"maximum std of the {p[:2]} error in motion") for p in POSE_PARAMETERS},
 )
 
@@ -45,9 +48,25 @@ SCHEMA = Schema(
 def synthetic_session(spec: ProtocolSpec):
     p = spec.parameters
     session = motion_session(spec.scenario, p["duration_s"])
+    if p["reference"] in FITS:                 # a mechanism's fitted motion is the reference: no probe
+        return session
     m = dict(spec.scenario.get("motion") or {"kind": "free_hand"})
     motion = make_motion(m.pop("kind", "free_hand"), default_pose(), **m)
     return add_probe_stream(session, motion, rate_hz=p["probe_rate_hz"], clock_offset_s=p["probe_clock_offset_s"])
+
+
+def _reference_kind(spec, session) -> str:
+    kind = spec.parameters["reference"]
+    if kind == "auto":
+        if "probe_poses" in session.references:
+            return "probe"
+        motion = (session.metadata.get("motion") or {}).get("kind", "")
+        kind = {"RotaryTable": "rotary_table", "LinearRail": "linear_rail"}.get(motion, motion)
+    if kind not in ("probe", *FITS):
+        raise InputError(session.path or "session", "the dynamic protocol needs a 6-DOF reference stream or a "
+                         "mechanism whose motion can be fitted", field="reference/probe_poses.csv",
+                         expected="the probe's poses, or parameters.reference: rotary_table | linear_rail")
+    return kind
 
 
 def relative_pose_errors(t: np.ndarray, T_est: np.ndarray, T_ref: np.ndarray, delta_s: float) -> pd.DataFrame:
@@ -65,9 +84,7 @@ def relative_pose_errors(t: np.ndarray, T_est: np.ndarray, T_ref: np.ndarray, de
 def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
     p = spec.parameters
     session = session if session is not None else synthetic_session(spec)
-    if "probe_poses" not in session.references:
-        raise InputError(session.path or "session", "the dynamic protocol needs a 6-DOF reference stream",
-                         field="reference/probe_poses.csv", expected="the probe's poses in the pose format")
+    kind = _reference_kind(spec, session)
     det = session.detections
     frames = list(frames_from_detections(group_frames(det), session.rig))
     for fi in frames[1:]:
@@ -77,11 +94,17 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
     tracked = res.frames[res.frames["status"] != STATUS_LOST].reset_index(drop=True)
     T_est = frame_to_poses(tracked)
     t = tracked["time_s"].to_numpy()
-    ref = session.references["probe_poses"]
-    T_ref_stream = frame_to_poses(ref)
-    t_ref = ref["time_s"].to_numpy()
-    sync = estimate_time_offset(t, T_est[:, :3, 3], t_ref, T_ref_stream[:, :3, 3], p["max_offset_s"])
-    T_ref = interpolate_poses(t_ref, T_ref_stream, t + sync.offset_s)
+    notes, sync, fit_info = [], None, {}
+    if kind == "probe":
+        ref = session.references["probe_poses"]
+        T_ref_stream = frame_to_poses(ref)
+        t_ref = ref["time_s"].to_numpy()
+        sync = estimate_time_offset(t, T_est[:, :3, 3], t_ref, T_ref_stream[:, :3, 3], p["max_offset_s"])
+        T_ref = interpolate_poses(t_ref, T_ref_stream, t + sync.offset_s)
+    else:
+        T_ref, fit_info = FITS[kind](T_est)
+        notes.append(f"Reference: a {kind.replace('_', ' ')} motion fitted to the rig's own poses ({fit_info}); "
+                     "the errors are residuals from that fit and flatter the rig slightly.")
     inside = np.isfinite(T_ref[:, 0, 0])
     errors = pose_errors(T_est[inside], T_ref[inside], "world").assign(time_s=t[inside])
     stats = describe_table(errors, POSE_ERROR_UNITS, p["confidence"])
@@ -96,7 +119,8 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
                                upper=spec.limits[f"std_{name}"], rule=spec.decision_rule, unit=UNITS[name],
                                criterion=f"dynamic error, std of {name}"))
     summary = {"frames": len(res.frames), "lost_frames": res.lost_frames, "compared_frames": int(inside.sum()),
-               "clock_offset_s": sync.offset_s, "sync_rms_mm": sync.rms_mm,
+               "reference": kind, "clock_offset_s": sync.offset_s if sync else None,
+               "sync_rms_mm": sync.rms_mm if sync else None, "motion_fit": fit_info,
                "ape_position_rms_mm": float(np.sqrt(np.mean(errors["position_mm"] ** 2))),
                "ape_angle_rms_deg": float(np.sqrt(np.mean(errors["angle_deg"] ** 2)))}
     if session.ground_truth is not None and session.ground_truth.extra:
@@ -105,4 +129,4 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
     track_table["status"] = track_table["status"].astype(str)
     return ProtocolResult(NAME, spec.version, spec.title, spec.to_dict(),
                           {"dof_errors": stats, "rpe": rpe_stats, "errors": errors, "track": track_table},
-                          verdicts, summary, {"session": session_provenance(session)})
+                          verdicts, summary, {"session": session_provenance(session)}, notes)
