@@ -14,6 +14,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
+
+from ..geometry.camera import project_point
 
 #: Default ratio threshold for the bundled LED layout: image spacing of neighbouring LEDs
 #: is several hundred px, so a correct spot is far nearer to its own prediction than to
@@ -38,17 +41,50 @@ class Matches:
         return self.observed.size
 
 
-def _nearest_two(D: np.ndarray):
-    """Per row: index of the nearest column, its distance and the second-nearest distance."""
-    n, m = D.shape
-    if m == 0:
-        return np.zeros(n, int), np.full(n, np.inf), np.full(n, np.inf)
-    j = np.argmin(D, axis=1)
-    d1 = D[np.arange(n), j]
-    if m == 1:
-        return j, d1, np.full(n, np.inf)
-    d2 = np.partition(D, 1, axis=1)[:, 1]
-    return j, d1, d2
+@njit(cache=True)
+def _nearest_two(P, i, Q, qsel):
+    """Index (into qsel) of the point of Q[qsel] nearest to P[i], its distance, the second distance."""
+    best, d1, d2 = -1, np.inf, np.inf
+    for a in range(qsel.size):
+        j = qsel[a]
+        d = np.hypot(P[i, 0] - Q[j, 0], P[i, 1] - Q[j, 1])
+        if d < d1:
+            best, d1, d2 = a, d, d1
+        elif d < d2:
+            d2 = d
+    return best, d1, d2
+
+
+@njit(cache=True)
+def match_by_group(obs, obs_group, pred, pred_group, n_groups, ratio, gate):
+    """The mutual ratio-test matching inside each group (camera), compiled.
+
+    Returns (observed rows, predicted rows, distances) of the matched pairs, group by group.
+    """
+    rows, cols, dist = [], [], []
+    for g in range(n_groups):
+        so = np.flatnonzero(obs_group == g)
+        sp = np.flatnonzero(pred_group == g)
+        if so.size == 0 or sp.size == 0:
+            continue
+        for a in range(so.size):
+            i = so[a]
+            b, d1, d2 = _nearest_two(obs, i, pred, sp)          # real -> predicted
+            if not d1 < ratio * d2 or d1 > gate:
+                continue
+            j = sp[b]
+            back, e1, e2 = _nearest_two(pred, j, obs, so)      # predicted -> real
+            if so[back] != i or not e1 < ratio * e2:
+                continue
+            rows.append(i)
+            cols.append(j)
+            dist.append(d1)
+    out_r = np.empty(len(rows), np.int64)
+    out_c = np.empty(len(rows), np.int64)
+    out_d = np.empty(len(rows))
+    for k in range(len(rows)):
+        out_r[k], out_c[k], out_d[k] = rows[k], cols[k], dist[k]
+    return out_r, out_c, out_d
 
 
 def match_mutual_nearest(observed: np.ndarray, predicted: np.ndarray, ratio: float = DEFAULT_RATIO,
@@ -66,17 +102,47 @@ def match_mutual_nearest(observed: np.ndarray, predicted: np.ndarray, ratio: flo
     -------
     Matches
     """
-    observed = np.asarray(observed, float).reshape(-1, 2)
-    predicted = np.asarray(predicted, float).reshape(-1, 2)
-    empty = Matches(np.zeros(0, int), np.zeros(0, int), np.zeros(0))
-    if observed.shape[0] == 0 or predicted.shape[0] == 0:
-        return empty
-    D = np.sqrt(((observed[:, None, :] - predicted[None, :, :]) ** 2).sum(axis=2))
-    j, d1, d2 = _nearest_two(D)            # real -> predicted
-    i, e1, e2 = _nearest_two(D.T)          # predicted -> real
-    with np.errstate(invalid="ignore", divide="ignore"):
-        ok = (d1 < ratio * d2) & (i[j] == np.arange(observed.shape[0])) & (e1[j] < ratio * e2[j])
-    if max_distance_px is not None:
-        ok &= d1 <= max_distance_px
-    obs = np.flatnonzero(ok)
-    return Matches(obs, j[obs], d1[obs])
+    observed = np.ascontiguousarray(observed, dtype=float).reshape(-1, 2)
+    predicted = np.ascontiguousarray(predicted, dtype=float).reshape(-1, 2)
+    gate = np.inf if max_distance_px is None else float(max_distance_px)
+    r, c, d = match_by_group(observed, np.zeros(len(observed), np.int64), predicted,
+                             np.zeros(len(predicted), np.int64), 1, float(ratio), gate)
+    return Matches(r, c, d)
+
+
+@njit(cache=True)
+def _project_field(R_cw, t_cw, f, c, d, size, X, margin, min_depth):
+    n_cam, n = R_cw.shape[0], X.shape[0]
+    cams = np.empty(n_cam * n, np.int64)
+    leds = np.empty(n_cam * n, np.int64)
+    uv = np.empty((n_cam * n, 2))
+    q = 0
+    for k in range(n_cam):
+        for i in range(n):
+            P0 = R_cw[k, 0, 0] * X[i, 0] + R_cw[k, 0, 1] * X[i, 1] + R_cw[k, 0, 2] * X[i, 2] + t_cw[k, 0]
+            P1 = R_cw[k, 1, 0] * X[i, 0] + R_cw[k, 1, 1] * X[i, 1] + R_cw[k, 1, 2] * X[i, 2] + t_cw[k, 1]
+            P2 = R_cw[k, 2, 0] * X[i, 0] + R_cw[k, 2, 1] * X[i, 1] + R_cw[k, 2, 2] * X[i, 2] + t_cw[k, 2]
+            if P2 <= min_depth:
+                continue
+            r = project_point(P0, P1, P2, f[k, 0], f[k, 1], c[k, 0], c[k, 1], d[k])
+            if (r[0] >= -0.5 + margin and r[0] <= size[k, 0] - 0.5 - margin and r[1] >= -0.5 + margin
+                    and r[1] <= size[k, 1] - 0.5 - margin):
+                cams[q], leds[q], uv[q, 0], uv[q, 1] = k, i, r[0], r[1]
+                q += 1
+    return cams[:q], leds[:q], uv[:q]
+
+
+def predicted_image(rig, points_world: np.ndarray, T_world_rig: np.ndarray, margin_px: float = -20.0,
+                    min_depth_mm: float = 100.0):
+    """The predicted image: every LED projected into every camera with the pose ``T_world_rig``.
+
+    Returns camera index (q,), LED index (q,) and uv (q, 2) px of the LEDs in front of a camera
+    (deeper than ``min_depth_mm``) that fall inside its image, ``margin_px`` from the edge
+    (negative: also a little outside, for spots entering the view).
+    """
+    T_cam_world = rig.T_cam_rig @ np.linalg.inv(T_world_rig)
+    f, c, d = rig.per_camera_arrays()
+    size = np.array([[cam.width, cam.height] for cam in rig.cameras], float)
+    return _project_field(np.ascontiguousarray(T_cam_world[:, :3, :3]), np.ascontiguousarray(T_cam_world[:, :3, 3]),
+                          f, c, d, size, np.ascontiguousarray(points_world, dtype=float), float(margin_px),
+                          float(min_depth_mm))

@@ -21,7 +21,7 @@ import pandas as pd
 from ..config import ConfigMixin
 from ..geometry.rig import ControlField, Rig
 from ..geometry.transforms import matrix_to_quaternion
-from .correspondence import DEFAULT_RATIO, match_mutual_nearest
+from .correspondence import DEFAULT_RATIO, match_by_group, predicted_image
 from .prediction import MODELS, predict_pose
 from .resection import POSE_PARAMETERS, ResectionResult, resect
 from .spots import extract_spots, extract_spots_roi
@@ -186,31 +186,16 @@ class Tracker:
     # -- geometry helpers -------------------------------------------------------------
     def predicted_image(self, T_world_rig: np.ndarray, margin_px: float = -20.0):
         """Visible LED projections: camera index (q,), LED index (q,), uv (q, 2)."""
-        T_cam_world = self.rig.T_cam_rig @ np.linalg.inv(T_world_rig)
-        cams, leds, uvs = [], [], []
-        X = self.field.xyz
-        for k, cam in enumerate(self.rig.cameras):
-            Xc = X @ T_cam_world[k, :3, :3].T + T_cam_world[k, :3, 3]
-            front = np.flatnonzero(Xc[:, 2] > 100.0)
-            uv = cam.project(Xc[front])
-            ok = cam.in_image(uv, margin_px)
-            cams.append(np.full(ok.sum(), k))
-            leds.append(front[ok])
-            uvs.append(uv[ok])
-        return np.concatenate(cams), np.concatenate(leds), np.concatenate(uvs)
+        return predicted_image(self.rig, self.field.xyz, T_world_rig, margin_px)
 
     def _match(self, T_pred, cam_idx, uv, gate):
         """Matches of all cameras: (spot rows, LED indices). The first matching of a frame is
         remembered as its correspondence result (the paper's mismatch count looks at it)."""
         pc, pl, puv = self.predicted_image(T_pred)
-        rows, leds = [], []
-        for k in range(self.rig.n_cameras):
-            so = np.flatnonzero(cam_idx == k)
-            sp = np.flatnonzero(pc == k)
-            m = match_mutual_nearest(uv[so], puv[sp], self.cfg.ratio, gate)
-            rows.append(so[m.observed])
-            leds.append(pl[sp[m.predicted]])
-        rows, leds = np.concatenate(rows).astype(int), np.concatenate(leds).astype(int)
+        rows, cols, _ = match_by_group(np.ascontiguousarray(uv, dtype=float), np.asarray(cam_idx, np.int64), puv, pc,
+                                       self.rig.n_cameras, float(self.cfg.ratio),
+                                       np.inf if gate is None else float(gate))
+        rows, leds = rows.astype(int), pl[cols].astype(int)
         if self._pairs is None:
             self._pairs = (rows, leds)
         return rows, leds

@@ -12,6 +12,7 @@ Conventions (see ``docs/conventions.md``):
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 
 def skew(v: np.ndarray) -> np.ndarray:
@@ -62,36 +63,43 @@ def matrix_to_rotvec(R: np.ndarray) -> np.ndarray:
     return xyz * scale[..., None]
 
 
+@njit(cache=True)
+def _quaternions(m, q):
+    """Shepperd's method for each of (n, 3, 3): the largest of 4 candidate denominators."""
+    for n in range(m.shape[0]):
+        r = m[n]
+        tr = r[0, 0] + r[1, 1] + r[2, 2]
+        k = 0
+        best = tr
+        for i in range(3):
+            if r[i, i] > best:
+                best, k = r[i, i], i + 1
+        if k == 0:
+            s = np.sqrt(1.0 + tr) * 2.0
+            q[n, 0] = (r[2, 1] - r[1, 2]) / s
+            q[n, 1] = (r[0, 2] - r[2, 0]) / s
+            q[n, 2] = (r[1, 0] - r[0, 1]) / s
+            q[n, 3] = 0.25 * s
+        else:
+            i = k - 1
+            j, l = (i + 1) % 3, (i + 2) % 3
+            s = np.sqrt(1.0 + r[i, i] - r[j, j] - r[l, l]) * 2.0
+            q[n, i] = 0.25 * s
+            q[n, j] = (r[j, i] + r[i, j]) / s
+            q[n, l] = (r[l, i] + r[i, l]) / s
+            q[n, 3] = (r[l, j] - r[j, l]) / s
+        sign = -1.0 if q[n, 3] < 0 else 1.0
+        norm = np.sqrt(q[n, 0] ** 2 + q[n, 1] ** 2 + q[n, 2] ** 2 + q[n, 3] ** 2)
+        for a in range(4):
+            q[n, a] *= sign / norm
+
+
 def matrix_to_quaternion(R: np.ndarray) -> np.ndarray:
     """Rotation matrices (..., 3, 3) to unit quaternions (..., 4) as (x, y, z, w), w >= 0."""
     R = np.asarray(R, dtype=float)
-    m = R.reshape(-1, 3, 3)
-    tr = np.trace(m, axis1=1, axis2=2)
-    # Shepperd's method: pick the largest of 4 candidate denominators.
-    cand = np.stack([tr, m[:, 0, 0], m[:, 1, 1], m[:, 2, 2]], axis=1)
-    k = np.argmax(cand, axis=1)
+    m = np.ascontiguousarray(R.reshape(-1, 3, 3))
     q = np.empty((m.shape[0], 4))
-    for case in range(4):
-        sel = k == case
-        if not np.any(sel):
-            continue
-        r = m[sel]
-        if case == 0:
-            s = np.sqrt(1.0 + tr[sel]) * 2.0
-            q[sel] = np.stack([(r[:, 2, 1] - r[:, 1, 2]) / s, (r[:, 0, 2] - r[:, 2, 0]) / s,
-                               (r[:, 1, 0] - r[:, 0, 1]) / s, 0.25 * s], axis=1)
-        else:
-            i = case - 1
-            j, l = (i + 1) % 3, (i + 2) % 3
-            s = np.sqrt(1.0 + r[:, i, i] - r[:, j, j] - r[:, l, l]) * 2.0
-            qq = np.empty((r.shape[0], 4))
-            qq[:, i] = 0.25 * s
-            qq[:, j] = (r[:, j, i] + r[:, i, j]) / s
-            qq[:, l] = (r[:, l, i] + r[:, i, l]) / s
-            qq[:, 3] = (r[:, l, j] - r[:, j, l]) / s
-            q[sel] = qq
-    q *= np.where(q[:, 3:4] < 0, -1.0, 1.0)
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    _quaternions(m, q)
     return q.reshape(R.shape[:-2] + (4,))
 
 

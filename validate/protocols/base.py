@@ -145,7 +145,7 @@ def find_protocol_file(name_or_path: str) -> Path:
         cand = d / f"{name_or_path}.yaml"
         if cand.is_file():
             return cand
-    known = sorted({q.stem for d in protocol_dirs() for q in d.glob("*.yaml")})
+    known = sorted({q.stem for d in protocol_dirs() for q in d.glob("*.yaml") if not q.stem.endswith("_plan")})
     raise InputError(name_or_path, "no such protocol file", expected=f"a path or one of {known}")
 
 
