@@ -102,9 +102,20 @@ class Spots:
 def estimate_background(image: np.ndarray, step: int = 16) -> tuple[float, float]:
     """Background level and noise (DN) from a sparse pixel sample: median and 1.4826 * MAD.
 
-    Robust to the few bright spots: they are a tiny fraction of the sampled pixels.
+    Robust to the few bright spots: they are a tiny fraction of the sampled pixels. For
+    integer images both medians come from the sample's histogram (the lower median), which
+    is several times faster than sorting.
     """
-    sample = image[::step, ::step].astype(np.float32).ravel()
+    sample = image[::step, ::step]
+    if np.issubdtype(image.dtype, np.integer) and image.dtype.itemsize <= 2:
+        hist = np.bincount(sample.ravel(), minlength=2 ** (8 * image.dtype.itemsize))
+        cum = np.cumsum(hist)
+        level = int(np.searchsorted(cum, (cum[-1] + 1) // 2))
+        dev = np.bincount(np.abs(np.arange(hist.size) - level), weights=hist)
+        cdev = np.cumsum(dev)
+        mad = float(np.searchsorted(cdev, (cdev[-1] + 1) // 2))
+        return float(level), max(1.4826 * mad, 0.5)
+    sample = sample.astype(np.float32).ravel()
     level = float(np.median(sample))
     noise = 1.4826 * float(np.median(np.abs(sample - level)))
     return level, max(noise, 0.5)
@@ -301,19 +312,28 @@ def _measure_window(image, u0, v0, w, h, p, brightest_only, out, n_out, scratch)
 
 
 @njit(cache=True)
-def _measure_roi_windows(image, u0, v0, n, p, out):
-    """The brightest spot of each (n x n) window at (u0[i], v0[i]) into ``out[i]``."""
+def _measure_roi_windows(image, centres, half, p, out):
+    """The brightest spot of the (2 half + 1)-px window around each centre into ``out[i]``;
+    windows pushed inside the image by its border are flagged truncated."""
+    n = 2 * half + 1
+    H, W = image.shape
     scratch = _scratch(n * n)
-    for i in range(u0.shape[0]):
-        if _measure_window(image, u0[i], v0[i], n, n, p, True, out[i:i + 1], 0, scratch) == 0:
+    for i in range(centres.shape[0]):
+        cu = int(np.rint(centres[i, 0])) - half
+        cv = int(np.rint(centres[i, 1])) - half
+        u0 = min(max(cu, 0), W - n)
+        v0 = min(max(cv, 0), H - n)
+        if _measure_window(image, u0, v0, n, n, p, True, out[i:i + 1], 0, scratch) == 0:
             out[i, ROW_AREA] = 0.0
             out[i, ROW_FLAGS] = FLAG_NOT_FOUND
+        if u0 != cu or v0 != cv:
+            out[i, ROW_FLAGS] = int(out[i, ROW_FLAGS]) | FLAG_TRUNCATED
 
 
 def _spots_from_rows(rows: np.ndarray) -> Spots:
-    return Spots(rows[:, ROW_U:ROW_V + 1].copy(), rows[:, ROW_AREA].copy(), rows[:, ROW_PEAK].copy(),
-                 rows[:, ROW_INTENSITY].copy(), rows[:, ROW_ELONGATION].copy(),
-                 rows[:, ROW_FLAGS].astype(int))
+    """Spots viewing the kernel's rows (no copies)."""
+    return Spots(rows[:, ROW_U:ROW_V + 1], rows[:, ROW_AREA], rows[:, ROW_PEAK], rows[:, ROW_INTENSITY],
+                 rows[:, ROW_ELONGATION], rows[:, ROW_FLAGS].astype(np.int64))
 
 
 def extract_spots(image: np.ndarray, cfg: SpotConfig | None = None,
@@ -384,18 +404,10 @@ def extract_spots_roi(image: np.ndarray, centres: np.ndarray, half_size: int = 8
     k = centres.shape[0]
     if k == 0:
         return Spots.empty()
-    H, W = image.shape
-    n = 2 * half_size + 1
-    cu = np.rint(centres[:, 0]).astype(np.int64)
-    cv = np.rint(centres[:, 1]).astype(np.int64)
-    u0 = np.clip(cu - half_size, 0, W - n)
-    v0 = np.clip(cv - half_size, 0, H - n)
     out = np.full((k, N_ROW), np.nan)
     noise = -1.0 if background is None else float(background[1])
-    _measure_roi_windows(image, u0, v0, n, _params(cfg, _saturation(image, cfg), noise), out)
-    spots = _spots_from_rows(out)
-    spots.flags |= np.where((u0 != cu - half_size) | (v0 != cv - half_size), FLAG_TRUNCATED, 0)
-    return spots
+    _measure_roi_windows(image, centres, int(half_size), _params(cfg, _saturation(image, cfg), noise), out)
+    return _spots_from_rows(out)
 
 
 def blob_detector_centres(image: np.ndarray, min_area: float = 3.0, max_area: float = 300.0) -> np.ndarray:
