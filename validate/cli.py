@@ -119,8 +119,7 @@ def _cmd_track(args) -> int:
     if session.detections is None:
         raise InputError(args.session, "the session has no detections file", expected="detections.csv")
     out = Path(args.out) if args.out else None
-    if out is not None and out.exists() and not args.force:
-        print(f"rigval track: {out} exists (use --force to replace it)", file=sys.stderr)
+    if not args.force and _existing("track", out):
         return EXIT_INPUT
     cfg = TrackerConfig(motion_model="none" if args.no_prediction else args.model, ratio=args.ratio,
                         sigma_px=args.sigma_px, use_labels=args.use_labels)
@@ -141,6 +140,26 @@ def _cmd_track(args) -> int:
         print(f"{summary['frames']} frames: {summary['tracked']} with a pose, {summary['lost']} lost "
               f"(motion model: {cfg.motion_model})")
     return EXIT_OK
+
+
+def _existing(command: str, *paths) -> bool:
+    """True (after saying so) when an output exists: results and reports are replaced only with --force."""
+    for p in paths:
+        if p is not None and Path(p).exists():
+            print(f"rigval {command}: {p} exists (use --force to replace it)", file=sys.stderr)
+            return True
+    return False
+
+
+def _named_sessions(items, allowed, flag="--session") -> dict:
+    """``NAME=FOLDER`` options to {name: session(s)}; NAME must be one of ``allowed``."""
+    out = {}
+    for item in items or []:
+        name, _, path = item.partition("=")
+        if name not in allowed or not path:
+            raise InputError(item, "not NAME=FOLDER", field=flag, expected=f"one of {list(allowed)} = a session folder")
+        out[name] = _load_protocol_session(name, path)
+    return out
 
 
 def _outcome_exit(outcome: str) -> int:
@@ -194,8 +213,7 @@ def _cmd_run(args) -> int:
     from .protocols import load_spec, run_protocol
     spec = load_spec(args.protocol)
     out = Path(args.out) if args.out else None
-    if out is not None and out.exists() and not args.force:
-        print(f"rigval run: {out} exists (use --force to replace it)", file=sys.stderr)
+    if not args.force and _existing("run", out):
         return EXIT_INPUT
     session = _load_protocol_session(spec.name, args.session)
     from tqdm import tqdm
@@ -234,15 +252,8 @@ def _cmd_acceptance(args) -> int:
     from .io.errors import atomic_folder
     from .protocols.acceptance import load_plan, run_acceptance
     plan = load_plan(args.plan)
-    sessions = {}
-    for item in args.session or []:
-        name, _, path = item.partition("=")
-        if not path or name not in plan.protocols:
-            raise InputError(item, "not PROTOCOL=FOLDER", field="--session",
-                             expected=f"one of {plan.protocols} = a session folder")
-        sessions[name] = _load_protocol_session(name, path)
-    if args.out and Path(args.out).exists() and not args.force:
-        print(f"rigval acceptance: {args.out} exists (use --force to replace it)", file=sys.stderr)
+    sessions = _named_sessions(args.session, plan.protocols)
+    if not args.force and _existing("acceptance", args.out):
         return EXIT_INPUT
     now = dt.datetime.now(dt.timezone.utc).replace(microsecond=0)
     from tqdm import tqdm
@@ -250,8 +261,7 @@ def _cmd_acceptance(args) -> int:
         acc = run_acceptance(plan, sessions, progress=bar.update)
     report_id = _report_id(acc, now)
     out = Path(args.out) if args.out else Path("rigval-acceptance") / report_id
-    if out.exists() and not args.force:
-        print(f"rigval acceptance: {out} exists (use --force to replace it)", file=sys.stderr)
+    if not args.force and _existing("acceptance", out):
         return EXIT_INPUT
     acc.info = {"report_id": report_id, "test_date": now.date().isoformat(),
                 "command_line": "rigval " + " ".join(sys.argv[1:]), "raw_results": f"{out}/results/",
@@ -296,13 +306,7 @@ def _cmd_check(args) -> int:
     from .protocols import load_spec, run_protocol
     history = History(args.history)
     spec = load_spec(args.protocol)
-    sessions = {}
-    for item in args.session or []:
-        name, _, path = item.partition("=")
-        if name not in ("static_repeatability", "distance") or not path:
-            raise InputError(item, "not PART=FOLDER", field="--session",
-                             expected="static_repeatability=FOLDER or distance=FOLDER")
-        sessions[name] = _load_protocol_session(name, path)
+    sessions = _named_sessions(args.session, ("static_repeatability", "distance"))
     result = run_protocol(spec, sessions or None)
     rig = args.rig or result.provenance.get("session", {}).get("rig_serial", "")
     runs = history.runs(rig)
@@ -344,8 +348,7 @@ def _cmd_history(args) -> int:
     if args.action == "export":
         if not args.csv:
             raise InputError("--csv", "missing", expected="the CSV file to write")
-        if Path(args.csv).exists() and not args.force:
-            print(f"rigval history: {args.csv} exists (use --force to replace it)", file=sys.stderr)
+        if not args.force and _existing("history", args.csv):
             return EXIT_INPUT
         if args.force and Path(args.csv).exists():
             Path(args.csv).unlink()
@@ -369,10 +372,8 @@ def _cmd_trend(args) -> int:
     from .io.errors import atomic_write
     out = Path(args.out)
     html_path, pdf_path = out.with_suffix(".html"), out.with_suffix(".pdf")
-    for p in (html_path, pdf_path):
-        if p.exists() and not args.force:
-            print(f"rigval trend: {p} exists (use --force to replace it)", file=sys.stderr)
-            return EXIT_INPUT
+    if not args.force and _existing("trend", html_path, pdf_path):
+        return EXIT_INPUT
     issued = dt.datetime.now(dt.timezone.utc).replace(microsecond=0).isoformat()
     html, pdf = render_trend(History(args.history), args.rig, args.since, args.until, issued, args.alpha)
     with atomic_write(html_path, overwrite=args.force, encoding="utf-8") as fh:
@@ -388,10 +389,8 @@ def _cmd_report(args) -> int:
     run = Path(args.run)
     html = Path(args.html) if args.html else run / "report.html"
     pdf = Path(args.pdf) if args.pdf else run / "report.pdf"
-    for p in (html, pdf):
-        if p.exists() and not args.force:
-            print(f"rigval report: {p} exists (use --force to replace it)", file=sys.stderr)
-            return EXIT_INPUT
+    if not args.force and _existing("report", html, pdf):
+        return EXIT_INPUT
     issued = dt.datetime.now(dt.timezone.utc).replace(microsecond=0).isoformat()
     acc = _write_reports(run, html, pdf, issued, args.force)
     print(f"report {acc.info.get('report_id')}: {html}, {pdf}")
