@@ -154,5 +154,36 @@ def test_dynamic_protocol_without_a_6dof_reference_fits_the_rotary_table():
     axis = np.array(res.summary["motion_fit"]["axis"])
     assert abs(abs(axis[2]) - 1.0) < 1e-3                 # the table turns about the vertical
     s = res.tables["dof_errors"].set_index("quantity")["std"]
-    # the residuals are the rig's noise: of the order of the probe-referenced dynamic errors
-    assert 0.2 < s["x_mm"] < 1.5 and s["rz_deg"] < 1e-4    # rotation about the axis is absorbed by the fit
+    # the residuals are the rig's noise: of the order of the probe-referenced dynamic errors; with the
+    # table's encoder, the rotation about the axis is checked too
+    assert "encoder" in res.notes[0]
+    assert 0.2 < s["x_mm"] < 1.5 and 0.002 < s["rz_deg"] < 0.03, s.to_dict()
+
+
+def test_motion_fits_recover_the_mechanism_and_leave_the_noise():
+    from validate.geometry import perturb_pose, pose_difference
+    from validate.metrology.motion_fit import fit_linear_rail, fit_rotary_table
+    from validate.simulate.motion import LinearRail, RotaryTable
+    from validate.simulate.scene import default_pose
+    rng = np.random.default_rng(0)
+    T0 = default_pose()
+    table = RotaryTable(T0, omega_deg_s=20.0, axis_point_mm=(T0[0, 3] + 300.0, T0[1, 3], 0.0),
+                        acceleration_deg_s2=50.0)
+    t = np.arange(0.0, 8.0, 0.05)
+    noise = np.r_[0.01, 0.01, 0.01, 0.5, 0.5, 0.5]
+    noisy = np.stack([perturb_pose(T, np.r_[np.radians(rng.normal(0, noise[:3])), rng.normal(0, noise[3:])])
+                      for T in table(t)])
+    free, info = fit_rotary_table(noisy)
+    enc, _ = fit_rotary_table(noisy, table.angle_deg(t))
+    assert np.allclose(np.abs(info["axis"]), [0, 0, 1], atol=1e-3)
+    assert np.allclose(info["axis_point_mm"][:2], [T0[0, 3] + 300.0, T0[1, 3]], atol=1.0)
+    e_free, e_enc = pose_difference(noisy, free).std(0), pose_difference(noisy, enc).std(0)
+    assert e_free[2] < 1e-4 and abs(e_enc[2] / noise[2] - 1) < 0.2          # rz absorbed / checked
+    assert np.all(np.abs(e_enc[3:] / noise[3:] - 1) < 0.2)
+    rail = LinearRail(T0, speed_mm_s=150.0)
+    noisy = np.stack([perturb_pose(T, np.r_[np.radians(rng.normal(0, noise[:3])), rng.normal(0, noise[3:])])
+                      for T in rail(t)])
+    model, info = fit_linear_rail(noisy)
+    e = pose_difference(noisy, model).std(0)
+    assert np.allclose(np.abs(info["direction"]), [1, 0, 0], atol=1e-3) and e[3] < 0.01   # travel absorbed
+    assert np.all(np.abs(e[4:] / noise[4:] - 1) < 0.2)

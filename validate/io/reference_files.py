@@ -52,3 +52,15 @@ def write_reference_points(path, df: pd.DataFrame, overwrite: bool = False) -> N
     cols = [c.name for c in REFERENCE_POINT_COLUMNS if c.name in df.columns]
     with atomic_write(path, overwrite=overwrite, newline="") as fh:
         df[cols].to_csv(fh, index=False, float_format="%.6f")
+
+
+ENCODER_COLUMNS = [
+    Column("time_s", unit="s", description="reading time, on the rig's clock"),
+    Column("angle_deg", unit="deg", description="table angle"),
+]
+
+
+def read_encoder(path) -> pd.DataFrame:
+    """A rotary-table encoder stream (time_s, angle_deg)."""
+    from .tables import read_table
+    return read_table(path, ENCODER_COLUMNS)

@@ -9,7 +9,8 @@
     images/<camera>/<frame>.png   8- or 16-bit single-channel frames (optional)
     frames.csv                frame, time_s of the image frames (with images)
     reference/<name>.csv      reference instrument exports (laser_tracker.csv: station, x_mm, y_mm, z_mm;
-                              <name>_poses.csv: a pose stream in the pose format, e.g. a 6-DOF probe)
+                              <name>_poses.csv: a pose stream in the pose format, e.g. a 6-DOF probe;
+                              <name>_encoder.csv: time_s, angle_deg of a rotary table)
     ground_truth/             synthetic sessions only: poses.csv, detections.csv, rig.yaml, control_field.csv,
                               truth.yaml (true lever arm, instrument placement)
 
@@ -154,8 +155,11 @@ def read_session(folder, load_images: bool = True) -> Session:
     ref_root = folder / "reference"
     if ref_root.is_dir():
         from .reference_files import read_reference_points
+        from .reference_files import read_encoder
         for p in sorted(ref_root.glob("*.csv")):
-            references[p.stem] = read_poses(p) if p.stem.endswith("_poses") else read_reference_points(p)
+            reader = read_poses if p.stem.endswith("_poses") else read_encoder if p.stem.endswith("_encoder") \
+                else read_reference_points
+            references[p.stem] = reader(p)
     gt = None
     gt_root = folder / files["ground_truth"]
     if (gt_root / "poses.csv").is_file():
@@ -193,9 +197,9 @@ def write_session(folder, session: Session, overwrite: bool = False) -> Path:
         if session.references:
             from .reference_files import write_reference_points
             for name, df in session.references.items():
-                if name.endswith("_poses"):
+                if name.endswith("_poses") or name.endswith("_encoder"):
                     (tmp / "reference").mkdir(exist_ok=True)
-                    write_poses(tmp / "reference" / f"{name}.csv", df)
+                    df.to_csv(tmp / "reference" / f"{name}.csv", index=False, float_format="%.9g")
                 else:
                     write_reference_points(tmp / "reference" / f"{name}.csv", df)
         gt = session.ground_truth

@@ -15,8 +15,13 @@ import numpy as np
 from ..geometry.transforms import make_transform, matrix_to_rotvec, mean_pose, rotvec_to_matrix
 
 
-def fit_rotary_table(T_world_rig: np.ndarray):
-    """Fit ``T_i = Rot(n, theta_i) about point p, applied to T_0``; returns (model poses (n, 4, 4), info)."""
+def fit_rotary_table(T_world_rig: np.ndarray, encoder_deg: np.ndarray | None = None):
+    """Fit ``T_i = Rot(n, theta_i) about point p, applied to T_0``; returns (model poses (n, 4, 4), info).
+
+    Without an encoder each frame's table angle ``theta_i`` is fitted too, so the rotation
+    about the axis is absorbed; with the table's encoder angles (deg, at the rig's frame
+    times) ``theta_i`` is the encoder's, and that rotation is checked as well.
+    """
     R = T_world_rig[:, :3, :3]
     t = T_world_rig[:, :3, 3]
     rel = matrix_to_rotvec(R @ R[0].T)                            # rotations since the first frame
@@ -24,6 +29,10 @@ def fit_rotary_table(T_world_rig: np.ndarray):
     if n @ rel[np.argmax(np.linalg.norm(rel, axis=1))] < 0:
         n = -n
     theta = rel @ n
+    if encoder_deg is not None:
+        enc = np.radians(np.asarray(encoder_deg, float))
+        sign = 1.0 if np.dot(theta - theta.mean(), enc - enc.mean()) >= 0 else -1.0
+        theta = sign * (enc - enc[0])              # the encoder's angle, counted from the first frame
     Rn = rotvec_to_matrix(theta[:, None] * n)
     R0 = mean_pose(make_transform(np.swapaxes(Rn, 1, 2) @ R, t))[:3, :3]
     # t_i = (I - Rn_i) p + Rn_i t0: linear in (p, t0); p along n is not determined (min-norm)

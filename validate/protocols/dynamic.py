@@ -28,7 +28,7 @@ from ..metrology.motion_fit import FITS
 from ..metrology.statistics import POSE_ERROR_UNITS, describe_table, pose_errors
 from ..metrology.timesync import estimate_time_offset, interpolate_poses
 from ..simulate.motion import make_motion
-from ..simulate.reference import add_probe_stream
+from ..simulate.reference import add_encoder_stream, add_probe_stream
 from ..simulate.scene import default_pose
 from .base import ProtocolResult, ProtocolSpec, Schema, session_provenance
 from .paper import paper_table
@@ -48,10 +48,10 @@ SCHEMA = Schema(
 def synthetic_session(spec: ProtocolSpec):
     p = spec.parameters
     session = motion_session(spec.scenario, p["duration_s"])
-    if p["reference"] in FITS:                 # a mechanism's fitted motion is the reference: no probe
-        return session
     m = dict(spec.scenario.get("motion") or {"kind": "free_hand"})
     motion = make_motion(m.pop("kind", "free_hand"), default_pose(), **m)
+    if p["reference"] in FITS:                 # a mechanism's fitted motion is the reference: no probe
+        return add_encoder_stream(session, motion) if p["reference"] == "rotary_table" else session
     return add_probe_stream(session, motion, rate_hz=p["probe_rate_hz"], clock_offset_s=p["probe_clock_offset_s"])
 
 
@@ -101,10 +101,17 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
         t_ref = ref["time_s"].to_numpy()
         sync = estimate_time_offset(t, T_est[:, :3, 3], t_ref, T_ref_stream[:, :3, 3], p["max_offset_s"])
         T_ref = interpolate_poses(t_ref, T_ref_stream, t + sync.offset_s)
+    elif kind == "rotary_table" and "rotary_encoder" in session.references:
+        enc = session.references["rotary_encoder"]
+        angles = np.interp(t, enc["time_s"].to_numpy(), enc["angle_deg"].to_numpy())
+        T_ref, fit_info = FITS[kind](T_est, angles)
+        notes.append(f"Reference: the rotary table's axis fitted to the rig's poses, its angle from the table's "
+                     f"encoder ({fit_info}); the errors are residuals from that fit and flatter the rig slightly.")
     else:
         T_ref, fit_info = FITS[kind](T_est)
         notes.append(f"Reference: a {kind.replace('_', ' ')} motion fitted to the rig's own poses ({fit_info}); "
-                     "the errors are residuals from that fit and flatter the rig slightly.")
+                     "the errors are residuals from that fit and flatter the rig slightly; the motion along the "
+                     "mechanism's free direction is absorbed by the fit.")
     inside = np.isfinite(T_ref[:, 0, 0])
     errors = pose_errors(T_est[inside], T_ref[inside], "world").assign(time_s=t[inside])
     stats = describe_table(errors, POSE_ERROR_UNITS, p["confidence"])

@@ -75,3 +75,20 @@ def add_probe_stream(session: Session, motion, probe=None, rate_hz: float = 100.
                                             "file": "reference/probe_poses.csv"})
     session.ground_truth.extra = {**(session.ground_truth.extra or {}), "probe_clock_offset_s": clock_offset_s}
     return session
+
+
+def add_encoder_stream(session: Session, motion, encoder=None, rate_hz: float = 200.0, seed: int = 13) -> Session:
+    """A rotary table encoder's angle stream (``reference/rotary_encoder.csv``: time_s, angle_deg), on
+    the rig's clock, each reading off by an error drawn within the encoder's MPE."""
+    from ..metrology.instruments import RotaryEncoder
+    encoder = encoder or RotaryEncoder()
+    rng = np.random.default_rng(seed)
+    t_end = float(session.ground_truth.poses["time_s"].max())
+    t = np.arange(-0.05, t_end + 0.05, 1.0 / rate_hz)
+    angle = motion.angle_deg(np.clip(t, 0.0, None)) + rng.uniform(-encoder.mpe_deg, encoder.mpe_deg, t.size)
+    session.references = dict(getattr(session, "references", {}) or {})
+    session.references["rotary_encoder"] = pd.DataFrame({"time_s": t, "angle_deg": angle})
+    session.metadata.setdefault("instruments", [])
+    session.metadata["instruments"].append({**encoder.identity.to_dict(), "uncertainty": encoder.statement(),
+                                            "mpe_deg": encoder.mpe_deg, "file": "reference/rotary_encoder.csv"})
+    return session
