@@ -43,11 +43,12 @@ class Matches:
 
 @njit(cache=True)
 def _nearest_two(P, i, Q, qsel):
-    """Index (into qsel) of the point of Q[qsel] nearest to P[i], its distance, the second distance."""
+    """Index (into qsel) of the point of Q[qsel] nearest to P[i], its squared distance, the second's."""
     best, d1, d2 = -1, np.inf, np.inf
     for a in range(qsel.size):
         j = qsel[a]
-        d = np.hypot(P[i, 0] - Q[j, 0], P[i, 1] - Q[j, 1])
+        dx, dy = P[i, 0] - Q[j, 0], P[i, 1] - Q[j, 1]
+        d = dx * dx + dy * dy
         if d < d1:
             best, d1, d2 = a, d, d1
         elif d < d2:
@@ -61,7 +62,11 @@ def match_by_group(obs, obs_group, pred, pred_group, n_groups, ratio, gate):
 
     Returns (observed rows, predicted rows, distances) of the matched pairs, group by group.
     """
-    rows, cols, dist = [], [], []
+    out_r = np.empty(obs.shape[0], np.int64)
+    out_c = np.empty(obs.shape[0], np.int64)
+    out_d = np.empty(obs.shape[0])
+    k = 0
+    r2, gate2 = ratio * ratio, gate * gate              # squared distances: the same tests, no roots
     for g in range(n_groups):
         so = np.flatnonzero(obs_group == g)
         sp = np.flatnonzero(pred_group == g)
@@ -70,21 +75,15 @@ def match_by_group(obs, obs_group, pred, pred_group, n_groups, ratio, gate):
         for a in range(so.size):
             i = so[a]
             b, d1, d2 = _nearest_two(obs, i, pred, sp)          # real -> predicted
-            if not d1 < ratio * d2 or d1 > gate:
+            if not d1 < r2 * d2 or d1 > gate2:
                 continue
             j = sp[b]
             back, e1, e2 = _nearest_two(pred, j, obs, so)      # predicted -> real
-            if so[back] != i or not e1 < ratio * e2:
+            if so[back] != i or not e1 < r2 * e2:
                 continue
-            rows.append(i)
-            cols.append(j)
-            dist.append(d1)
-    out_r = np.empty(len(rows), np.int64)
-    out_c = np.empty(len(rows), np.int64)
-    out_d = np.empty(len(rows))
-    for k in range(len(rows)):
-        out_r[k], out_c[k], out_d[k] = rows[k], cols[k], dist[k]
-    return out_r, out_c, out_d
+            out_r[k], out_c[k], out_d[k] = i, j, np.sqrt(d1)
+            k += 1
+    return out_r[:k], out_c[:k], out_d[:k]
 
 
 def match_mutual_nearest(observed: np.ndarray, predicted: np.ndarray, ratio: float = DEFAULT_RATIO,

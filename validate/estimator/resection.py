@@ -24,7 +24,7 @@ from numba import njit
 
 from ..geometry.camera import project_point
 from ..geometry.rig import Rig
-from ..geometry.transforms import invert_transform, make_transform
+from ..geometry.transforms import invert_transform, make_transform, rodrigues
 
 #: Unit conversion from the internal (rad, mm) parameter order to the reported (deg, mm).
 TO_REPORTED = np.array([180.0 / np.pi] * 3 + [1.0] * 3)
@@ -157,15 +157,88 @@ def _rig_system(R_wr, t_wr, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale, r,
 
 
 @njit(cache=True)
-def _damped_step(N, g, lam):
-    """Solve (N + lam diag(N)) step = g; also return how far the step moves (mm, see resect)."""
-    A = N.copy()
-    for i in range(6):
-        A[i, i] += lam * N[i, i]
-    step = np.linalg.solve(A, g)
-    rot = np.sqrt(step[0] ** 2 + step[1] ** 2 + step[2] ** 2)
-    pos = np.sqrt(step[3] ** 2 + step[4] ** 2 + step[5] ** 2)
-    return step, rot * 1000.0 + pos
+def _solve6(A, b):
+    """Gaussian elimination with partial pivoting; returns (x, ok). ``ok`` is False when singular."""
+    n = A.shape[0]
+    M = A.copy()
+    x = b.copy()
+    scale = 0.0
+    for i in range(n):
+        scale = max(scale, abs(M[i, i]))
+    for k in range(n):
+        p = k
+        for i in range(k + 1, n):
+            if abs(M[i, k]) > abs(M[p, k]):
+                p = i
+        if abs(M[p, k]) <= 1e-300 + 1e-15 * scale:
+            return x, False
+        if p != k:
+            for j in range(n):
+                M[k, j], M[p, j] = M[p, j], M[k, j]
+            x[k], x[p] = x[p], x[k]
+        for i in range(k + 1, n):
+            f = M[i, k] / M[k, k]
+            for j in range(k, n):
+                M[i, j] -= f * M[k, j]
+            x[i] -= f * x[k]
+    for k in range(n - 1, -1, -1):
+        acc = x[k]
+        for j in range(k + 1, n):
+            acc -= M[k, j] * x[j]
+        x[k] = acc / M[k, k]
+    return x, True
+
+
+@njit(cache=True)
+def _levenberg_marquardt(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale, max_iterations, xtol_mm, r, J, w):
+    """Gauss-Newton while it works, Levenberg-Marquardt damping when a step fails.
+
+    Steps are left (world-frame) rotation-vector and translation updates; a step is accepted
+    when the loss does not grow. Converged when the undamped step moves a point at 1 m by
+    less than ``xtol_mm`` and the position by less than ``xtol_mm``. Returns
+    (R, t, cost, N, iterations, status) with status 0 converged, 1 iteration limit,
+    2 singular normal matrix, 3 a point behind its camera at the start; ``r``, ``J`` and ``w``
+    hold the residuals, Jacobian and weights at the returned pose.
+    """
+    N = np.empty((6, 6))
+    g = np.empty(6)
+    cost = _rig_system(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale, r, J, w, N, g)
+    if not np.isfinite(cost):
+        return R, t, cost, N, 0, 3
+    rt, Jt, wt = np.empty_like(r), np.empty_like(J), np.empty_like(w)
+    Nt, gt = np.empty((6, 6)), np.empty(6)
+    dR = np.empty((3, 3))
+    lam = 0.0
+    status = 1
+    it = 0
+    for it in range(1, max_iterations + 1):
+        step, ok = _solve6(N, g)                        # r = obs - proj, so J step = r
+        if not ok:
+            status = 2
+            break
+        moved = np.sqrt(step[0] ** 2 + step[1] ** 2 + step[2] ** 2) * 1000.0 + \
+            np.sqrt(step[3] ** 2 + step[4] ** 2 + step[5] ** 2)
+        if moved < xtol_mm:
+            status = 0
+            break
+        if lam > 0.0:
+            A = N.copy()
+            for i in range(6):
+                A[i, i] += lam * N[i, i]
+            step, ok = _solve6(A, g)
+        rodrigues(step[:3], dR)
+        R_new = dR @ R
+        t_new = t + step[3:]
+        cost_new = _rig_system(R_new, t_new, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale, rt, Jt, wt, Nt, gt)
+        if cost_new <= cost * (1.0 + 1e-12):
+            R, t, cost = R_new, t_new, cost_new
+            r[:], J[:], w[:], N[:], g[:] = rt, Jt, wt, Nt, gt
+            lam = 0.0 if lam < 1e-9 else lam / 10.0
+        else:
+            lam = max(1e-4, lam * 10.0)
+            if lam > 1e10:
+                break
+    return R, t, cost, N, it, status
 
 
 class _Problem:
@@ -320,35 +393,15 @@ def resect(rig: Rig, camera_index, uv, points_world, T_world_rig_prior=None, *,
     if loss not in LOSSES:
         raise ValueError(f"unknown loss {loss!r}; expected one of {sorted(LOSSES)}")
     loss_code = LOSSES[loss]
-    cost, N, g, w, r = problem.system(R, t, w0, loss_code, loss_scale)
-    if not np.isfinite(cost):
+    R, t, cost, N, it, code = _levenberg_marquardt(
+        np.ascontiguousarray(R), np.ascontiguousarray(t), problem.R_cr, problem.t_cr, problem.idx, problem.X,
+        problem.uv, problem.f, problem.c, problem.d, np.ascontiguousarray(w0, dtype=float), loss_code,
+        float(loss_scale), int(max_iterations), float(xtol_mm), problem.r, problem.J, problem.w)
+    if code == 3:
         return _failed(STATUS_DEGENERATE, "a control point lies behind its camera at the initial pose",
                        rig, m)
-
-    lam = 0.0                     # Gauss-Newton while it works, damped when a step fails
-    status = STATUS_MAX_ITERATIONS
-    it = 0
-    for it in range(1, max_iterations + 1):
-        try:
-            step, moved = _damped_step(N, g, 0.0)          # r = obs - proj, so J step = r
-        except np.linalg.LinAlgError:                      # singular normal matrix
-            break
-        if moved < xtol_mm:
-            status = STATUS_CONVERGED
-            break
-        if lam > 0.0:
-            step, _ = _damped_step(N, g, lam)
-        R_new = cv2.Rodrigues(step[:3])[0] @ R
-        t_new = t + step[3:]
-        trial = problem.system(R_new, t_new, w0, loss_code, loss_scale)
-        if trial[0] <= cost * (1.0 + 1e-12):
-            R, t = R_new, t_new
-            cost, N, g, w, r = trial
-            lam = 0.0 if lam < 1e-9 else lam / 10.0
-        else:
-            lam = max(1e-4, lam * 10.0)
-            if lam > 1e10:
-                break
+    status = STATUS_CONVERGED if code == 0 else STATUS_MAX_ITERATIONS
+    r, w = problem.r.copy(), problem.w.copy()
 
     scale = np.sqrt(np.diag(N))
     Ns = N / np.outer(scale, scale)

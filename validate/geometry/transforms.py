@@ -37,16 +37,40 @@ def skew(v: np.ndarray) -> np.ndarray:
     return S
 
 
+@njit(cache=True)
+def rodrigues(v, R):
+    """Rotation matrix of one rotation vector ``v`` (3,), rad, written into ``R`` (3, 3)."""
+    theta = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    if theta < 1e-8:
+        a, b = 1.0 - theta * theta / 6.0, 0.5 - theta * theta / 24.0
+    else:
+        a, b = np.sin(theta) / theta, (1.0 - np.cos(theta)) / (theta * theta)
+    x, y, z = v[0], v[1], v[2]
+    # I + a K + b K^2 with K = [v]x
+    R[0, 0] = 1.0 - b * (y * y + z * z)
+    R[0, 1] = -a * z + b * x * y
+    R[0, 2] = a * y + b * x * z
+    R[1, 0] = a * z + b * x * y
+    R[1, 1] = 1.0 - b * (x * x + z * z)
+    R[1, 2] = -a * x + b * y * z
+    R[2, 0] = -a * y + b * x * z
+    R[2, 1] = a * x + b * y * z
+    R[2, 2] = 1.0 - b * (x * x + y * y)
+
+
+@njit(cache=True)
+def _rodrigues_many(v, R):
+    for n in range(v.shape[0]):
+        rodrigues(v[n], R[n])
+
+
 def rotvec_to_matrix(rotvec: np.ndarray) -> np.ndarray:
     """Rodrigues' formula, (..., 3) rotation vectors (rad) to (..., 3, 3) matrices."""
     rotvec = np.asarray(rotvec, dtype=float)
-    theta = np.linalg.norm(rotvec, axis=-1)[..., None, None]
-    K = skew(rotvec)
-    small = theta < 1e-8
-    safe = np.where(small, 1.0, theta)
-    a = np.where(small, 1.0 - theta**2 / 6.0, np.sin(safe) / safe)
-    b = np.where(small, 0.5 - theta**2 / 24.0, (1.0 - np.cos(safe)) / safe**2)
-    return np.eye(3) + a * K + b * (K @ K)
+    v = np.ascontiguousarray(rotvec.reshape(-1, 3))
+    R = np.empty((v.shape[0], 3, 3))
+    _rodrigues_many(v, R)
+    return R.reshape(rotvec.shape[:-1] + (3, 3))
 
 
 def matrix_to_rotvec(R: np.ndarray) -> np.ndarray:
