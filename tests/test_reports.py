@@ -1,3 +1,4 @@
+import os
 import re
 import shlex
 import signal
@@ -22,7 +23,8 @@ def rigval(*args, cwd=None, **kw):
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     out = tmp_path_factory.mktemp("acc") / "run"
-    r = rigval("acceptance", "--out", out, "--operator", EVIL, "--lab", "Lab & Co <test>")
+    env = {**os.environ, "RIGVAL_HISTORY": str(out.parent / "history.sqlite")}   # never the working folder's
+    r = rigval("acceptance", "--out", out, "--operator", EVIL, "--lab", "Lab & Co <test>", env=env)
     assert r.returncode in (0, 1, 3), r.stderr
     return out
 
