@@ -122,11 +122,12 @@ class ControlField:
         return self.xyz.shape[0]
 
     def indices(self, ids) -> np.ndarray:
-        """Row indices of the given LED ids; KeyError naming the first unknown one."""
-        lookup = {k: i for i, k in enumerate(self.ids.tolist())}
-        out = np.empty(len(ids), dtype=int)
-        for n, k in enumerate(np.asarray(ids).astype(str).tolist()):
-            if k not in lookup:
-                raise KeyError(f"LED id {k!r} is not in the control field")
-            out[n] = lookup[k]
-        return out
+        """Row indices of the given LED ids (vectorized); KeyError naming the first unknown one."""
+        query = np.asarray(ids).astype(str)
+        order = np.argsort(self.ids)
+        sorted_ids = self.ids[order]
+        pos = np.clip(np.searchsorted(sorted_ids, query), 0, max(len(sorted_ids) - 1, 0))
+        found = sorted_ids[pos] == query if len(sorted_ids) else np.zeros(query.shape, bool)
+        if not np.all(found):
+            raise KeyError(f"LED id {str(query[np.flatnonzero(~found)[0]])!r} is not in the control field")
+        return order[pos]
