@@ -309,17 +309,15 @@ def _cmd_check(args) -> int:
     sessions = _named_sessions(args.session, ("static_repeatability", "distance"))
     result = run_protocol(spec, sessions or None)
     rig = args.rig or result.provenance.get("session", {}).get("rig_serial", "")
-    runs = history.runs(rig)
-    baselines = runs[runs["is_baseline"] == 1]
+    base = history.baseline(rig)              # looked up before this check is recorded
     when = args.date or dt.datetime.now(dt.timezone.utc).replace(microsecond=0).isoformat()
     run_id = record_results(history, [result], kind="check", protocol=spec.name, protocol_version=spec.version,
                             outcome=result.outcome, run_date=when, rig_serial=rig, operator=args.operator or "",
                             is_baseline=args.baseline)
     from .history.metrics import result_metrics
-    if baselines.empty:
+    if base is None:
         cmp, rec = None, WITHIN if not args.baseline else "baseline"
     else:
-        base = baselines.iloc[-1]
         cmp = compare_with_baseline(result_metrics(result), history.metrics([base["run_id"]]),
                                     spec.parameters["alpha"])
         rec = recommendation(cmp)
@@ -397,6 +395,14 @@ def _cmd_report(args) -> int:
     return EXIT_OK
 
 
+def _output_args(p, force_help: str, json_help: str | None = "print a JSON summary"):
+    """The options every command that writes or summarises shares: --force and --json."""
+    if force_help:
+        p.add_argument("--force", action="store_true", help=force_help)
+    if json_help:
+        p.add_argument("--json", action="store_true", help=json_help)
+
+
 def _history_args(p):
     p.add_argument("--history", default=None, metavar="DB",
                    help="run-history database (default $RIGVAL_HISTORY or ./rigval-history.sqlite)")
@@ -428,7 +434,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--omega", type=float, default=30.0, help="rotary table speed, deg/s (default 30)")
     s.add_argument("--rate", type=float, default=30.0, help="frame rate, Hz (default 30)")
     s.add_argument("--seed", type=int, default=2019, help="random seed (default 2019)")
-    s.add_argument("--force", action="store_true", help="replace an existing folder")
+    _output_args(s, "replace an existing folder", None)
     s.set_defaults(func=_cmd_simulate)
 
     r = sub.add_parser("resect", help="solve the rig pose of every frame of a session",
@@ -440,8 +446,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--sigma-px", type=float, default=None,
                    help="a-priori image sigma in px (default: unit weights, a-posteriori covariance)")
     r.add_argument("--out", help="write the poses as CSV")
-    r.add_argument("--force", action="store_true", help="replace an existing output file")
-    r.add_argument("--json", action="store_true", help="print a JSON summary")
+    _output_args(r, "replace an existing output file")
     r.set_defaults(func=_cmd_resect)
 
     t = sub.add_parser("track", help="track the rig through a session's frames",
@@ -458,8 +463,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--ratio", type=float, default=0.5, help="ratio-test threshold (default 0.5)")
     t.add_argument("--sigma-px", type=float, default=None, help="a-priori image sigma, px")
     t.add_argument("--use-labels", action="store_true", help="match by LED id where spots carry one")
-    t.add_argument("--force", action="store_true", help="replace an existing output file")
-    t.add_argument("--json", action="store_true", help="print a JSON summary")
+    _output_args(t, "replace an existing output file")
     t.set_defaults(func=_cmd_track)
 
     pl = sub.add_parser("protocols", help="list the protocol files that can be run",
@@ -477,8 +481,7 @@ def build_parser() -> argparse.ArgumentParser:
     rn.add_argument("protocol", help="protocol name (see 'rigval protocols') or a protocol file")
     rn.add_argument("--session", help="session folder (operating_speed: a folder of sessions, one per speed)")
     rn.add_argument("--out", help="save the result (result.json + CSV tables) in this folder")
-    rn.add_argument("--force", action="store_true", help="replace an existing result folder")
-    rn.add_argument("--json", action="store_true", help="print a JSON summary")
+    _output_args(rn, "replace an existing result folder")
     rn.set_defaults(func=_cmd_run)
 
     ac = sub.add_parser("acceptance", help="run the acceptance plan and write the HTML and PDF report",
@@ -497,8 +500,7 @@ def build_parser() -> argparse.ArgumentParser:
     ac.add_argument("--customer", help="customer name for the report")
     ac.add_argument("--operator", help="operator name for the report")
     ac.add_argument("--performed-by", help="who performed the test (signature field)")
-    ac.add_argument("--force", action="store_true", help="replace an existing output folder")
-    ac.add_argument("--json", action="store_true", help="print a JSON summary")
+    _output_args(ac, "replace an existing output folder")
     _history_args(ac)
     ac.add_argument("--no-history", action="store_true", help="do not record the run in the history")
     ac.add_argument("--not-baseline", action="store_true",
@@ -520,7 +522,7 @@ def build_parser() -> argparse.ArgumentParser:
     ck.add_argument("--date", help="date of the check (ISO), default now")
     ck.add_argument("--operator", help="operator name")
     ck.add_argument("--baseline", action="store_true", help="make this check the accepted baseline")
-    ck.add_argument("--json", action="store_true", help="print a JSON summary")
+    _output_args(ck, "")
     _history_args(ck)
     ck.set_defaults(func=_cmd_check)
 
@@ -534,8 +536,7 @@ def build_parser() -> argparse.ArgumentParser:
     hi.add_argument("--since", help="first date (ISO)")
     hi.add_argument("--until", help="last date (ISO)")
     hi.add_argument("--csv", help="export: the CSV file to write")
-    hi.add_argument("--force", action="store_true", help="export: replace an existing file")
-    hi.add_argument("--json", action="store_true", help="list: JSON records")
+    _output_args(hi, "export: replace an existing file", "list: JSON records")
     _history_args(hi)
     hi.set_defaults(func=_cmd_history)
 
@@ -549,7 +550,7 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--until", help="last date (ISO)")
     tr.add_argument("--alpha", type=float, default=0.01, help="family-wise significance level of a check")
     tr.add_argument("--out", default="trend-report", help="output name without suffix (default trend-report)")
-    tr.add_argument("--force", action="store_true", help="replace existing files")
+    _output_args(tr, "replace existing files", None)
     _history_args(tr)
     tr.set_defaults(func=_cmd_trend)
 
@@ -560,7 +561,7 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("run", help="folder written by 'rigval acceptance'")
     rp.add_argument("--html", help="HTML output (default RUN/report.html)")
     rp.add_argument("--pdf", help="PDF output (default RUN/report.pdf)")
-    rp.add_argument("--force", action="store_true", help="replace existing report files")
+    _output_args(rp, "replace existing report files", None)
     rp.set_defaults(func=_cmd_report)
 
     return p
