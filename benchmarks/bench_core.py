@@ -19,11 +19,11 @@ import timeit
 import cv2
 import numpy as np
 
-from validate.estimator.resection import resect
-from validate.estimator.spots import blob_detector_centres, extract_spots, extract_spots_roi
-from validate.geometry import perturb_pose
-from validate.simulate.render import RenderConfig, render_frame
-from validate.simulate.scene import SceneConfig, default_pose, make_scene, visible_leds
+from rigval.estimator.resection import resect
+from rigval.estimator.spots import blob_detector_centres, extract_spots, extract_spots_roi
+from rigval.geometry import perturb_pose
+from rigval.simulate.render import RenderConfig, render_frame
+from rigval.simulate.scene import SceneConfig, default_pose, make_scene, visible_leds
 
 
 def median_time(fn, repeat, number=1):

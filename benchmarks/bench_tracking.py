@@ -19,12 +19,12 @@ import time
 
 import numpy as np
 
-from validate.estimator.tracker import TrackerConfig, Tracker, frames_from_detections, group_frames
-from validate.geometry import invert_transform, matrix_to_quaternion
-from validate.io.point_files import frame_to_poses
-from validate.simulate.capture import CaptureConfig, simulate_motion
-from validate.simulate.motion import FreeHand
-from validate.simulate.scene import default_pose
+from rigval.estimator.tracker import TrackerConfig, Tracker, frames_from_detections, group_frames
+from rigval.geometry import invert_transform, matrix_to_quaternion
+from rigval.io.point_files import frame_to_poses
+from rigval.simulate.capture import CaptureConfig, simulate_motion
+from rigval.simulate.motion import FreeHand
+from rigval.simulate.scene import default_pose
 
 
 def poselib_inputs(session):

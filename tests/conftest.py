@@ -6,7 +6,7 @@ import time
 import numpy as np
 import pytest
 
-from validate.simulate.scene import default_pose, make_scene, visible_leds
+from rigval.simulate.scene import default_pose, make_scene, visible_leds
 
 
 @pytest.fixture(scope="session")

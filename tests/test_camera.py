@@ -2,8 +2,8 @@ import cv2
 import numpy as np
 import pytest
 
-from validate.geometry import Camera
-from validate.geometry.camera import pad_distortion
+from rigval.geometry import Camera
+from rigval.geometry.camera import pad_distortion
 
 FORMS = {
     4: [-0.21, 0.08, 0.0011, -0.0007],

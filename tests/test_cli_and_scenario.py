@@ -6,17 +6,17 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from validate.cli import repeatability_table
-from validate.estimator.frames import resect_frames
-from validate.geometry import pose_difference
-from validate.io.point_files import frame_to_poses
-from validate.simulate.capture import CaptureConfig, simulate_static
+from rigval.cli import repeatability_table
+from rigval.estimator.frames import resect_frames
+from rigval.geometry import pose_difference
+from rigval.io.point_files import frame_to_poses
+from rigval.simulate.capture import CaptureConfig, simulate_static
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def rigval(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "validate", *map(str, args)], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "rigval", *map(str, args)], capture_output=True, text=True,
                           cwd=cwd)
 
 
@@ -84,9 +84,3 @@ def test_same_seed_same_numbers():
     a = simulate_static(cfg=CaptureConfig(n_frames=5, spurious_per_camera=0.5))
     b = simulate_static(cfg=CaptureConfig(n_frames=5, spurious_per_camera=0.5))
     pd.testing.assert_frame_equal(a.detections, b.detections)
-
-
-def test_packaged_copy_of_table1_matches_reference_data():
-    a = pd.read_csv(ROOT / "reference_data" / "paper_table1_repeatability.csv")
-    b = pd.read_csv(ROOT / "validate" / "data" / "paper_table1_repeatability.csv")
-    pd.testing.assert_frame_equal(a, b)

@@ -1,15 +1,17 @@
+from pathlib import Path
+
 import numpy as np
 import pytest
 import yaml
 
-from validate.geometry import Camera, invert_transform
-from validate.io import InputError
-from validate.io.point_files import (frame_to_poses, poses_to_frame, read_control_field, read_detections,
+from rigval.geometry import Camera, invert_transform
+from rigval.io import InputError
+from rigval.io.point_files import (frame_to_poses, poses_to_frame, read_control_field, read_detections,
                                      read_poses, write_control_field, write_detections, write_poses)
-from validate.io.rig_file import (read_kalibr_camchain, read_opencv_camera, read_rig, write_opencv_camera,
+from rigval.io.rig_file import (read_kalibr_camchain, read_opencv_camera, read_rig, write_opencv_camera,
                                   write_rig)
-from validate.io.session import read_session, write_session
-from validate.simulate.capture import CaptureConfig, simulate_static
+from rigval.io.session import read_session, write_session
+from rigval.simulate.capture import CaptureConfig, simulate_static
 
 
 def test_rig_round_trip(tmp_path, scene):
@@ -154,11 +156,12 @@ def test_wrong_format_version_is_refused(tmp_path, scene):
 
 
 def test_bundled_sample_session_reads_resects_and_its_image_matches_its_detections():
-    from pathlib import Path
     from scipy.spatial import cKDTree
-    from validate.estimator.frames import resect_frames
-    from validate.estimator.spots import extract_spots
-    root = Path(__file__).resolve().parents[1] / "reference_data" / "sample_session"
+    from rigval.estimator.frames import resect_frames
+    from rigval.estimator.spots import extract_spots
+    from rigval.resources import sample_session_dir
+    root = sample_session_dir()
+    assert root == Path(__file__).resolve().parents[1] / "reference_data" / "sample_session"
     s = read_session(root)
     poses = resect_frames(s.rig, s.control_field, s.detections)
     assert (poses["status"] == "converged").all() and len(poses) == 10

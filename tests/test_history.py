@@ -9,14 +9,14 @@ import pandas as pd
 import pytest
 from conftest import open_in_browser
 
-from validate.history.metrics import result_metrics
-from validate.history.record import record_results
-from validate.history.store import History, RunRecord
-from validate.history.trend import WATCH, WITHIN, compare_with_baseline, drift, recommendation
-from validate.history.trend_report import render_trend
-from validate.io import InputError
-from validate.protocols import load_spec, run_protocol
-from validate.protocols.base import derive_spec
+from rigval.history.metrics import result_metrics
+from rigval.history.record import record_results
+from rigval.history.store import History, RunRecord
+from rigval.history.trend import WATCH, WITHIN, compare_with_baseline, drift, recommendation
+from rigval.history.trend_report import render_trend
+from rigval.io import InputError
+from rigval.protocols import load_spec, run_protocol
+from rigval.protocols.base import derive_spec
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -34,7 +34,7 @@ def test_history_survives_across_processes_and_is_append_only(tmp_path):
     code = textwrap.dedent(f"""
         import sys; sys.path.insert(0, {str(ROOT / 'tests')!r})
         from test_history import tiny_run
-        from validate.history.store import History
+        from rigval.history.store import History
         print(History({str(db)!r}).record(tiny_run(value=1.5)))
     """)
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
@@ -59,7 +59,7 @@ def test_two_processes_writing_at_once_both_land(tmp_path):
     code = textwrap.dedent(f"""
         import sys; sys.path.insert(0, {str(ROOT / 'tests')!r})
         from test_history import tiny_run
-        from validate.history.store import History
+        from rigval.history.store import History
         h = History({str(db)!r})
         for i in range(25):
             h.record(tiny_run(serial=sys.argv[1], value=float(i)))
@@ -84,7 +84,7 @@ def test_a_damaged_database_is_reported_and_left_as_it_is(tmp_path):
         History(db)
     assert "damaged or not an SQLite database" in str(e.value) and "h.sqlite" in str(e.value)
     assert db.read_bytes() == before
-    r = subprocess.run([sys.executable, "-m", "validate", "history", "list", "--history", str(db)],
+    r = subprocess.run([sys.executable, "-m", "rigval", "history", "list", "--history", str(db)],
                        capture_output=True, text=True)
     assert r.returncode == 2 and "Traceback" not in r.stderr and "damaged" in r.stderr
     assert db.read_bytes() == before

@@ -2,15 +2,15 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from validate.geometry import make_transform, perturb_pose, rotvec_to_matrix
-from validate.io import InputError
-from validate.io.reference_files import read_reference_points
-from validate.metrology.decision import CONFORMS, DOES_NOT_CONFORM, INCONCLUSIVE, decide, overall
-from validate.metrology.instruments import LaserTracker, smr_positions
-from validate.metrology.registration import register_lever_arm
-from validate.metrology.statistics import describe, mean_interval, pose_errors, std_interval
-from validate.metrology.timesync import estimate_time_offset, interpolate_positions, nearest_positions
-from validate.metrology.uncertainty import (Budget, monte_carlo, type_a, type_b_normal, type_b_rectangular)
+from rigval.geometry import make_transform, perturb_pose, rotvec_to_matrix
+from rigval.io import InputError
+from rigval.io.reference_files import read_reference_points
+from rigval.metrology.decision import CONFORMS, DOES_NOT_CONFORM, INCONCLUSIVE, decide, overall
+from rigval.metrology.instruments import LaserTracker, smr_positions
+from rigval.metrology.registration import register_lever_arm
+from rigval.metrology.statistics import describe, mean_interval, pose_errors, std_interval
+from rigval.metrology.timesync import estimate_time_offset, interpolate_positions, nearest_positions
+from rigval.metrology.uncertainty import (Budget, monte_carlo, type_a, type_b_normal, type_b_rectangular)
 
 
 def test_statistics_agree_with_scipy(rng):

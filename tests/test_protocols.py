@@ -8,10 +8,10 @@ import pandas as pd
 import pytest
 import yaml
 
-from validate.io import InputError
-from validate.metrology.decision import CONFORMS, DOES_NOT_CONFORM
-from validate.protocols import PROTOCOLS, SCHEMAS, ProtocolResult, find_protocol_file, load_spec, run_protocol
-from validate.protocols.base import validate_spec
+from rigval.io import InputError
+from rigval.metrology.decision import CONFORMS, DOES_NOT_CONFORM
+from rigval.protocols import PROTOCOLS, SCHEMAS, ProtocolResult, find_protocol_file, load_spec, run_protocol
+from rigval.protocols.base import validate_spec
 
 ROOT = Path(__file__).resolve().parents[1]
 QUICK = {  # smaller runs of the bundled files, for test time; the files themselves are not changed
@@ -135,7 +135,7 @@ def test_protocols_are_found_by_name_after_a_non_editable_install(tmp_path):
     whl = next(wheel_dir.glob("*.whl"))
     subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(target), str(whl)],
                    check=True, capture_output=True)
-    code = ("import validate.protocols as p; print(p.find_protocol_file('distance')); "
+    code = ("import rigval.protocols as p; print(p.find_protocol_file('distance')); "
             "print(p.load_spec('dynamic').version)")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path,
                        env={"PYTHONPATH": str(target), "PATH": "/usr/bin:/bin"})
@@ -161,10 +161,10 @@ def test_dynamic_protocol_without_a_6dof_reference_fits_the_rotary_table():
 
 
 def test_motion_fits_recover_the_mechanism_and_leave_the_noise():
-    from validate.geometry import perturb_pose, pose_difference
-    from validate.metrology.motion_fit import fit_linear_rail, fit_rotary_table
-    from validate.simulate.motion import LinearRail, RotaryTable
-    from validate.simulate.scene import default_pose
+    from rigval.geometry import perturb_pose, pose_difference
+    from rigval.metrology.motion_fit import fit_linear_rail, fit_rotary_table
+    from rigval.simulate.motion import LinearRail, RotaryTable
+    from rigval.simulate.scene import default_pose
     rng = np.random.default_rng(0)
     T0 = default_pose()
     table = RotaryTable(T0, omega_deg_s=20.0, axis_point_mm=(T0[0, 3] + 300.0, T0[1, 3], 0.0),

@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from validate.estimator.spots import (FLAG_ELONGATED, FLAG_TOO_LARGE, REJECTING, SpotConfig,
+from rigval.estimator.spots import (FLAG_ELONGATED, FLAG_TOO_LARGE, REJECTING, SpotConfig,
                                       blob_detector_centres, extract_spots, extract_spots_roi)
-from validate.simulate.render import (RenderConfig, add_spots, add_streak, background, expose,
+from rigval.simulate.render import (RenderConfig, add_spots, add_streak, background, expose,
                                       render_frame, spot_centre_crb)
 
 GRID = np.stack(np.meshgrid(np.arange(40.0, 480.0, 40.0), np.arange(40.0, 480.0, 40.0)), -1).reshape(-1, 2)

@@ -3,15 +3,15 @@ import tracemalloc
 import numpy as np
 import pytest
 
-from validate.estimator.correspondence import match_mutual_nearest
-from validate.estimator.prediction import predict_pose
-from validate.estimator.tracker import (STATUS_LOST, TrackerConfig, covariance_from_row, frames_from_detections,
+from rigval.estimator.correspondence import match_mutual_nearest
+from rigval.estimator.prediction import predict_pose
+from rigval.estimator.tracker import (STATUS_LOST, TrackerConfig, covariance_from_row, frames_from_detections,
                                         group_frames, track)
-from validate.geometry import pose_difference
-from validate.io.point_files import frame_to_poses, iter_detection_frames, write_detections
-from validate.simulate.capture import CaptureConfig, simulate_motion, simulate_static
-from validate.simulate.motion import FreeHand, RotaryTable
-from validate.simulate.scene import default_pose
+from rigval.geometry import pose_difference
+from rigval.io.point_files import frame_to_poses, iter_detection_frames, write_detections
+from rigval.simulate.capture import CaptureConfig, simulate_motion, simulate_static
+from rigval.simulate.motion import FreeHand, RotaryTable
+from rigval.simulate.scene import default_pose
 
 SPEED_SWEEP = dict(frame_rate_hz=5.0, pixel_sigma_px=0.3, time_jitter_s=0.001)
 
@@ -155,7 +155,7 @@ def test_memory_stays_bounded_when_streaming_a_long_detection_file(tmp_path):
         tracemalloc.stop()
         return p, res
 
-    from validate.simulate.scene import make_scene
+    from rigval.simulate.scene import make_scene
     scene = make_scene()
     rig, field = scene.rig, scene.control_field
     p1, r1 = peak(500)
@@ -167,8 +167,8 @@ def test_memory_stays_bounded_when_streaming_a_long_detection_file(tmp_path):
 
 
 def test_tracking_from_images_goes_through_roi_spot_extraction():
-    from validate.estimator.tracker import FrameInput
-    from validate.geometry import perturb_pose
+    from rigval.estimator.tracker import FrameInput
+    from rigval.geometry import perturb_pose
     motion = FreeHand(default_pose(), seed=4, amplitude_deg=3.0, amplitude_mm=80.0)
     cfg = CaptureConfig(frame_rate_hz=20.0, pixel_sigma_px=0.05, render_frames=6, exposure_s=0.004)
     session = simulate_motion(motion, 0.3, cfg=cfg)

@@ -20,7 +20,7 @@ def resect_frames(rig: Rig, field: ControlField, detections: pd.DataFrame, *, si
     rig, field : the session's (nominal) geometry.
     detections : DataFrame with ``frame, time_s, camera, u_px, v_px, led_id``; rows
         without an LED id are ignored.
-    sigma_px : image sigma for the weights (see :func:`validate.estimator.resection.resect`).
+    sigma_px : image sigma for the weights (see :func:`rigval.estimator.resection.resect`).
     camera : name of one camera for the single-camera mode, or None for the whole rig.
     prior : (4, 4) starting pose of the first frame; each next frame starts from the
         previous solution (a still rig), falling back to PnP after a failure.

@@ -3,7 +3,7 @@
 ::
 
     session.yaml              metadata (format: rigval-session, format_version: 1)
-    rig.yaml                  rig calibration (validate.io.rig_file)
+    rig.yaml                  rig calibration (rigval.io.rig_file)
     control_field.csv         LED control field
     detections.csv            spot detections (optional when images are given)
     images/<camera>/<frame>.png   8- or 16-bit single-channel frames (optional)
@@ -48,7 +48,7 @@ METADATA_KEYS = ("session_id", "rig_serial", "site", "operator", "customer", "da
 class GroundTruth:
     """What a synthetic session knows and a real one cannot: the true poses and geometry."""
 
-    poses: pd.DataFrame                       # validate.io.point_files.POSE_COLUMNS
+    poses: pd.DataFrame                       # rigval.io.point_files.POSE_COLUMNS
     detections: pd.DataFrame | None = None    # detections with true_u_px, true_v_px, true_led_id
     rig: Rig | None = None                    # true rig (differs from the session's when errors injected)
     control_field: ControlField | None = None

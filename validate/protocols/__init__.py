@@ -7,7 +7,7 @@ ProtocolResult``; with no session, ``run`` makes the synthetic session of the sp
 from __future__ import annotations
 
 from . import distance, dynamic, error_simulation, interim_check, operating_speed, static_repeatability
-from .base import ProtocolResult, ProtocolSpec, find_protocol_file, protocol_dirs, read_spec
+from .base import ProtocolResult, ProtocolSpec, find_protocol_file, protocol_dirs, read_spec, run_environment
 
 PROTOCOLS = {m.NAME: m for m in (static_repeatability, distance, operating_speed, dynamic, error_simulation,
                                  interim_check)}
@@ -24,7 +24,9 @@ def load_spec(name_or_path: str) -> ProtocolSpec:
 
 def run_protocol(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
     """Run the protocol a spec names (on its synthetic scenario when ``session`` is None)."""
-    return PROTOCOLS[spec.name].run(spec, session, progress)
+    result = PROTOCOLS[spec.name].run(spec, session, progress)
+    result.provenance.setdefault("software", run_environment())
+    return result
 
 
 def available() -> list[str]:

@@ -23,6 +23,7 @@ import pandas as pd
 from ..io.errors import InputError
 from ..io.rig_file import load_yaml
 from ..metrology.decision import RULES, Verdict
+from ..resources import protocol_dir
 
 RESULT_FORMAT = "rigval-result"
 RESULT_FORMAT_VERSION = 1
@@ -34,10 +35,12 @@ _TYPES = {"int": (int,), "float": (int, float), "str": (str,), "bool": (bool,), 
 
 @dataclass(frozen=True)
 class Schema:
-    """Keys a protocol file may hold: ``parameters`` name -> (type, default) and required limits."""
+    """Keys a protocol file may hold: ``parameters`` name -> (type, default) and the limits
+    (required, unless named in ``optional_limits``: those may be absent or null, and are then not judged)."""
 
     parameters: dict
     limits: dict                    # name -> (unit, description)
+    optional_limits: tuple = ()
     scenario_keys: tuple = ("scene", "capture", "render", "motion", "reference", "sweep")
 
 
@@ -107,11 +110,13 @@ def validate_spec(data: dict, schema: Schema, path) -> ProtocolSpec:
         if key not in schema.limits:
             raise InputError(path, f"unknown limit '{key}'", field=f"limits.{key}",
                              expected=f"one of {sorted(schema.limits)}")
+        if value is None and key in schema.optional_limits:
+            continue
         if not _type_ok(value, "float"):
             raise InputError(path, f"value {value!r} is not a number", field=f"limits.{key}",
                              expected=f"a number in {schema.limits[key][0]}")
     for key in schema.limits:
-        if key not in limits:
+        if key not in limits and key not in schema.optional_limits:
             raise InputError(path, "missing limit", field=f"limits.{key}",
                              expected=f"a number in {schema.limits[key][0]} ({schema.limits[key][1]})")
     rule = data.get("decision_rule", "guarded")
@@ -129,11 +134,10 @@ def validate_spec(data: dict, schema: Schema, path) -> ProtocolSpec:
 
 
 def protocol_dirs() -> list[Path]:
-    """Where protocol files are looked up: the working copy's ``protocols/`` (editable installs)
-    and the copy installed with the package."""
-    here = Path(__file__).resolve()
-    dirs = [here.parents[2] / "protocols", here.parents[1] / "protocol_files"]
-    return [d for d in dirs if d.is_dir()]
+    """Where protocol files are looked up: the folder installed with the package
+    (the working copy's ``protocols/`` in an editable install)."""
+    d = protocol_dir()
+    return [d] if d.is_dir() else []
 
 
 def find_protocol_file(name_or_path: str) -> Path:
@@ -258,6 +262,29 @@ def session_provenance(session) -> dict:
         if key in session.metadata:
             out[key] = session.metadata[key]
     return out
+
+
+def run_environment() -> dict:
+    """What a result was computed with: the suite's version (package metadata), its main libraries,
+    Python and the computer (a processing rate is a property of the computer as much as of the rig)."""
+    import platform
+    from importlib.metadata import PackageNotFoundError, version
+    from .. import __version__
+    libs = {}
+    for dist in ("numpy", "scipy", "numba", "opencv-python-headless", "pandas", "weasyprint"):
+        try:
+            libs[dist] = version(dist)
+        except PackageNotFoundError:
+            libs[dist] = "not installed"
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as fh:
+            cpu = next((ln.split(":", 1)[1].strip() for ln in fh if ln.startswith("model name")), cpu)
+    except OSError:
+        pass
+    import os
+    return {"rigval": __version__, "python": platform.python_version(), "libraries": libs,
+            "platform": platform.platform(), "computer": f"{platform.node()}: {cpu}, {os.cpu_count()} logical cores"}
 
 
 def derive_spec(spec: ProtocolSpec, parameters: dict | None = None, scenario: dict | None = None) -> ProtocolSpec:

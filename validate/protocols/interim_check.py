@@ -3,7 +3,7 @@
 Runs the static-repeatability and distance protocols with the check's shorter
 parameters, under their own limits (their protocol files). The comparison with the
 accepted baseline, and the recommendation, come from the run history
-(:mod:`validate.history.trend`), since they need earlier runs.
+(:mod:`rigval.history.trend`), since they need earlier runs.
 """
 
 from __future__ import annotations

@@ -1,8 +1,8 @@
 """Synthetic sessions from a protocol file's ``scenario`` mapping.
 
-``scene``, ``capture`` and ``render`` hold :class:`~validate.simulate.scene.SceneConfig`,
-:class:`~validate.simulate.capture.CaptureConfig` and
-:class:`~validate.simulate.render.RenderConfig` parameters; ``motion`` a motion kind and
+``scene``, ``capture`` and ``render`` hold :class:`~rigval.simulate.scene.SceneConfig`,
+:class:`~rigval.simulate.capture.CaptureConfig` and
+:class:`~rigval.simulate.render.RenderConfig` parameters; ``motion`` a motion kind and
 its parameters. Unknown parameters are refused by name.
 """
 

@@ -1,6 +1,6 @@
 """Figures of protocol results (matplotlib), made from the result objects alone.
 
-Every function takes a :class:`~validate.protocols.base.ProtocolResult` and returns a
+Every function takes a :class:`~rigval.protocols.base.ProtocolResult` and returns a
 ``matplotlib.figure.Figure``; :func:`figures_for` lists a result's figures with their
 captions, and :func:`png_bytes` renders one reproducibly (no timestamps or versions in
 the file, so a re-rendered report is byte-identical).

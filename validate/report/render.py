@@ -12,8 +12,6 @@ from __future__ import annotations
 
 import base64
 import json
-import platform
-from pathlib import Path
 
 import jinja2
 import numpy as np
@@ -21,6 +19,7 @@ import pandas as pd
 
 from .. import __version__
 from ..metrology.decision import RULE_TEXT
+from ..resources import template_dir
 from .figures import figures_for, png_bytes
 
 #: Display tables per protocol: (table, caption, columns or None for all).
@@ -49,15 +48,6 @@ DISPLAY = {
                          ("ranking", "Mean share of the pose variance, by source", None),
                          ("cramer_rao", "Cramér-Rao bound of image noise alone", None)],
 }
-
-
-def template_dir() -> Path:
-    """The report templates: the working copy's ``reports/``, or the copy installed with the package."""
-    here = Path(__file__).resolve()
-    for d in (here.parents[2] / "reports", here.parents[1] / "report_templates"):
-        if (d / "acceptance.html.j2").is_file():
-            return d
-    raise FileNotFoundError("report templates not found (reports/acceptance.html.j2)")
 
 
 def fmt(v) -> str:
@@ -100,7 +90,7 @@ def _first(results, key, default=""):
 
 
 def context(acc, issued: str) -> dict:
-    """Everything the template shows, from an :class:`~validate.protocols.acceptance.Acceptance`."""
+    """Everything the template shows, from an :class:`~rigval.protocols.acceptance.Acceptance`."""
     info, plan, results = acc.info, acc.plan, acc.results
     verdicts, sections, methods, inputs, instruments = [], [], [], [], []
     fig_no = 0
@@ -175,11 +165,19 @@ def context(acc, issued: str) -> dict:
         "deviations": deviations, "sections": sections,
         "sign": {**{"performed_by": "", "checked_by": "", "authorised_by": ""}, **(plan.get("report") or {}),
                  **(info.get("sign") or {})},
-        "software": f"rigval {__version__}; Python {platform.python_version()}; numpy {np.__version__}; "
-                    f"pandas {pd.__version__}",
+        "software": _software_text(results),
         "command_line": info.get("command_line", ""), "raw_results": info.get("raw_results", "results/"),
         "plan": plan, "inputs": inputs,
     }
+
+
+def _software_text(results) -> str:
+    """The software the results were computed with, as they recorded it (not the rendering environment's)."""
+    env = next((r.provenance["software"] for r in results if "software" in r.provenance), None)
+    if env is None:                         # results saved before 0.2.0 recorded nothing
+        return f"not recorded in the results (rendered with rigval {__version__})"
+    libs = "; ".join(f"{k} {v}" for k, v in env.get("libraries", {}).items())
+    return f"rigval {env['rigval']}; Python {env['python']}; {libs}; {env['platform']}; computer {env['computer']}"
 
 
 def render_template(name: str, ctx: dict) -> str:

@@ -88,7 +88,7 @@ def simulate_motion(motion, duration_s: float, scene: Scene | None = None, cfg: 
                     render: RenderConfig | None = None, metadata: dict | None = None) -> Session:
     """A dynamic capture of ``duration_s`` seconds at ``cfg.frame_rate_hz`` along ``motion``.
 
-    ``motion`` is a callable ``times -> (n, 4, 4) T_world_rig`` (``validate.simulate.motion``);
+    ``motion`` is a callable ``times -> (n, 4, 4) T_world_rig`` (``rigval.simulate.motion``);
     rendered spots are smeared over ``cfg.exposure_s`` around each frame time.
     """
     cfg = cfg or CaptureConfig()

@@ -1,0 +1,1 @@
+"""The lab-editable protocol files, installed as ``rigval.protocol_files`` (data only)."""
