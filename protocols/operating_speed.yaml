@@ -13,9 +13,12 @@ parameters:
   axis_offset_mm: 300.0         # rig origin 300 mm from the table axis
   ratio: 0.5                    # ratio-test threshold of the correspondence
   rated_speed_deg_s: 20.0       # the rig must track without mismatches up to this speed
+  timing_repeats: 5             # timed runs after a warm-up; the rate is their median
 limits:
   max_mismatched_frames: 0
-  min_frames_per_second: 100
+  # The processing rate depends on the computer as much as on the rig: it is reported (median and spread,
+  # with the computer named) and judged only when a lab sets a number here, e.g. 100 (frames/s).
+  min_frames_per_second: null
 decision_rule: guarded
 scenario:
   # 5 frames/s: the image motion per frame at 50 deg/s (about 350 px) is of the order of the spacing of

@@ -16,7 +16,7 @@ ISSUED = re.compile(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\d\+00:00")
 
 
 def rigval(*args, cwd=None, **kw):
-    return subprocess.run([sys.executable, "-m", "validate", *map(str, args)], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "rigval", *map(str, args)], capture_output=True, text=True,
                           cwd=cwd, **kw)
 
 
@@ -25,7 +25,7 @@ def run(tmp_path_factory):
     out = tmp_path_factory.mktemp("acc") / "run"
     env = {**os.environ, "RIGVAL_HISTORY": str(out.parent / "history.sqlite")}   # never the working folder's
     r = rigval("acceptance", "--out", out, "--operator", EVIL, "--lab", "Lab & Co <test>", env=env)
-    assert r.returncode in (0, 1, 3), r.stderr
+    assert r.returncode == 0 and "CONFORMS" in r.stdout, r.stdout + r.stderr
     return out
 
 
@@ -84,7 +84,7 @@ def test_existing_output_is_kept_and_an_interrupted_run_leaves_no_report(run, tm
     r = rigval("acceptance", "--out", run)
     assert r.returncode == 2 and "--force" in r.stderr and (run / "report.html").read_bytes() == before
     out = tmp_path / "killed"
-    p = subprocess.Popen([sys.executable, "-m", "validate", "acceptance", "--out", str(out)],
+    p = subprocess.Popen([sys.executable, "-m", "rigval", "acceptance", "--out", str(out)],
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     time.sleep(8.0)                              # well into the protocols, before the report is written
     p.send_signal(signal.SIGKILL)
@@ -98,8 +98,11 @@ def test_readme_main_command_produces_both_reports(tmp_path):
     main = lines[0].split("&&")[-1].strip()
     args = shlex.split(main)
     assert args[0] == "rigval"
-    r = rigval(*args[1:], cwd=tmp_path)
-    assert r.returncode in (0, 1, 3), r.stderr
+    # a first run on a new machine: nothing compiled yet
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "fresh-numba-cache")}
+    r = rigval(*args[1:], cwd=tmp_path, env=env)
+    assert r.returncode == 0 and "CONFORMS" in r.stdout and "NOT CONFORM" not in r.stdout, r.stdout + r.stderr
+    assert list((tmp_path / "fresh-numba-cache").rglob("*.nbi")), "the run did not compile into the fresh cache"
     pdfs = list(tmp_path.rglob("report.pdf"))
     htmls = list(tmp_path.rglob("report.html"))
     assert len(pdfs) == 1 and len(htmls) == 1

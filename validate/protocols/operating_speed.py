@@ -6,8 +6,11 @@ Reported per speed: frames with a wrong correspondence (the paper's count), fram
 accepted pose used a wrong pair, lost frames, and the tracker's processing rate on the
 same data, beside the paper's Table 3. Wrong correspondences are known only on synthetic
 data (its ground truth); on a captured sweep the table keeps lost frames and rates.
-Verdicts: mismatched frames with prediction up to the rated speed, and the processing
-rate (counts and rates carry no uncertainty here: U = 0).
+Verdicts: mismatched frames with prediction up to the rated speed (a count: U = 0), and the
+processing rate only where the protocol file sets its limit. A rate is a property of the
+computer as much as of the rig: it is measured after a warm-up run (so that compiling the
+kernels is not timed), as the median of repeated runs with their spread, and reported with
+the computer named.
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ from ..estimator.tracker import TrackerConfig, frames_from_detections, group_fra
 from ..metrology.decision import decide
 from ..simulate.motion import RotaryTable
 from ..simulate.scene import default_pose
-from .base import ProtocolResult, ProtocolSpec, Schema, session_provenance
+from .base import ProtocolResult, ProtocolSpec, Schema, run_environment, session_provenance
 from .paper import paper_table
 from .scenario import configs
 
@@ -30,10 +33,12 @@ SCHEMA = Schema(
     parameters={"angular_velocities_deg_s": ("list_of_float", [5.0, 10.0, 20.0, 30.0, 40.0, 50.0]),
                 "duration_s": ("float", 6.0), "acceleration_deg_s2": ("float", 100.0),
                 "axis_offset_mm": ("float", 300.0), "ratio": ("float", 0.5),
-                "rated_speed_deg_s": ("float", 20.0)},
+                "rated_speed_deg_s": ("float", 20.0), "timing_repeats": ("int", 5)},
     limits={"max_mismatched_frames": ("frames", "frames with a wrong correspondence, with prediction, "
                                                 "at speeds up to the rated speed"),
-            "min_frames_per_second": ("frames/s", "processing rate of the tracker")},
+            "min_frames_per_second": ("frames/s", "processing rate of the tracker (median of the repeats); "
+                                                  "null: reported, not judged")},
+    optional_limits=("min_frames_per_second",),
 )
 
 
@@ -65,14 +70,19 @@ def run(spec: ProtocolSpec, sessions=None, progress=None) -> ProtocolResult:
         frames = _frames(session)
         row = {"angular_velocity_deg_s": omega, "frames": len(frames)}
         for label, model in (("with_prediction", "constant_velocity"), ("without_prediction", "none")):
-            t0 = time.perf_counter()
-            res = track(session.rig, session.control_field, frames, TrackerConfig(model, ratio=p["ratio"]))
-            dt = time.perf_counter() - t0
+            config = TrackerConfig(model, ratio=p["ratio"])
+            res = track(session.rig, session.control_field, frames, config)     # also the warm-up
+            rates = []
+            for _ in range(p["timing_repeats"]):
+                t0 = time.perf_counter()
+                track(session.rig, session.control_field, frames, config)
+                rates.append(len(frames) / (time.perf_counter() - t0))
             has_truth = res.frames["n_wrong"].notna().all()
             row[f"mismatched_{label}"] = res.mismatched_frames if has_truth else np.nan
             row[f"wrong_pose_{label}"] = res.wrong_pose_frames if has_truth else np.nan
             row[f"lost_{label}"] = res.lost_frames
-            row[f"fps_{label}"] = len(frames) / dt
+            row[f"fps_{label}"] = float(np.median(rates))
+            row[f"fps_{label}_min"], row[f"fps_{label}_max"] = float(np.min(rates)), float(np.max(rates))
         rows.append(row)
         prov.append(session_provenance(session))
         if progress is not None:
@@ -92,9 +102,12 @@ def run(spec: ProtocolSpec, sessions=None, progress=None) -> ProtocolResult:
                                criterion=f"mismatched frames with prediction up to {p['rated_speed_deg_s']:g} deg/s "
                                          f"(worst at {worst['angular_velocity_deg_s']:g} deg/s)"))
     fps = float(table["fps_with_prediction"].min())
-    verdicts.append(decide(fps, 0.0, lower=spec.limits["min_frames_per_second"], rule=spec.decision_rule,
-                           unit="frames/s", criterion="tracker processing rate (slowest speed of the sweep)"))
+    if spec.limits.get("min_frames_per_second") is not None:
+        verdicts.append(decide(fps, 0.0, lower=spec.limits["min_frames_per_second"], rule=spec.decision_rule,
+                               unit="frames/s", criterion="tracker processing rate on this computer (median of "
+                                                          f"{p['timing_repeats']} runs, slowest speed of the sweep)"))
     summary = {"speeds": len(table), "frames_per_speed": int(table["frames"].max()),
-               "min_fps_with_prediction": fps}
+               "min_fps_with_prediction": fps, "timing_repeats": p["timing_repeats"],
+               "computer": run_environment()["computer"]}
     return ProtocolResult(NAME, spec.version, spec.title, spec.to_dict(), {"speed_sweep": table}, verdicts,
                           summary, {"sessions": prov})
