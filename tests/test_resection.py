@@ -1,9 +1,9 @@
 import cv2
 import numpy as np
 
-from validate.estimator.resection import (STATUS_CONVERGED, STATUS_DEGENERATE, STATUS_TOO_FEW_POINTS,
+from rigval.estimator.resection import (STATUS_CONVERGED, STATUS_DEGENERATE, STATUS_TOO_FEW_POINTS,
                                           cramer_rao_std, resect, resect_single_camera)
-from validate.geometry import invert_transform, make_transform, perturb_pose, pose_difference
+from rigval.geometry import invert_transform, make_transform, perturb_pose, pose_difference
 
 PRIOR_ERROR = np.r_[np.radians([1.5, -1.0, 2.0]), [60.0, -40.0, 30.0]]
 
@@ -44,6 +44,11 @@ def test_sigma0_estimates_the_image_noise(scene, frame, rng):
 
 
 def test_single_camera_mode_agrees_with_opencv_iterative(scene, frame, rng):
+    """Single camera: OpenCV's iterative PnP refined by solvePnPRefineLM, and a tight SciPy least squares
+    on OpenCV's projection, find the same minimum. The depth of one camera is weakly determined: poses that
+    differ by 1e-6 mm differ in cost by 1e-13 px^2 (floating-point noise), so the poses are compared to 1e-5
+    and the costs to 1e-11 px^2."""
+    from scipy.optimize import least_squares
     cam, X, uv, T = frame
     noisy = uv + rng.normal(0, 0.2, uv.shape)
     for k, camera in enumerate(scene.rig.cameras):
@@ -58,7 +63,17 @@ def test_single_camera_mode_agrees_with_opencv_iterative(scene, frame, rng):
                                       flags=cv2.SOLVEPNP_ITERATIVE)
         rvec, tvec = cv2.solvePnPRefineLM(X[sel], noisy[sel], camera.K, camera.dist8, rvec, tvec, crit)
         T_cv = invert_transform(scene.rig.T_rig_cam[k] @ make_transform(cv2.Rodrigues(rvec)[0], tvec.ravel()))
-        assert np.abs(pose_difference(res.T_world_rig, T_cv)).max() < 1e-6
+        assert np.abs(pose_difference(res.T_world_rig, T_cv)).max() < 1e-5
+
+        def residuals(x):
+            p, _ = cv2.projectPoints(X[sel], x[:3], x[3:], camera.K, camera.dist8)
+            return (p.reshape(-1, 2) - noisy[sel]).ravel()
+
+        tight = least_squares(residuals, np.r_[rvec0.ravel(), T_cam_world[:3, 3]], method="lm", xtol=1e-15,
+                              ftol=1e-15, gtol=1e-15)
+        ours = scene.rig.T_cam_rig[k] @ invert_transform(res.T_world_rig)
+        cost = 0.5 * np.sum(residuals(np.r_[cv2.Rodrigues(ours[:3, :3])[0].ravel(), ours[:3, 3]]) ** 2)
+        assert abs(cost - tight.cost) < 1e-11, (k, cost - tight.cost)
 
 
 def test_too_few_points_and_degenerate_geometry_are_reported(scene, frame):
