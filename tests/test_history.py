@@ -12,7 +12,7 @@ from conftest import open_in_browser
 from rigval.history.metrics import result_metrics
 from rigval.history.record import record_results
 from rigval.history.store import History, RunRecord
-from rigval.history.trend import WATCH, WITHIN, compare_with_baseline, drift, recommendation
+from rigval.history.trend import RECALIBRATE, WATCH, WITHIN, compare_with_baseline, drift, recommendation
 from rigval.history.trend_report import render_trend
 from rigval.io import InputError
 from rigval.protocols import load_spec, run_protocol
@@ -140,7 +140,9 @@ def test_slow_extrinsic_drift_is_flagged_when_it_becomes_significant(tmp_path):
         comparisons[k] = compare_with_baseline(result_metrics(res), h.metrics([base]), spec.parameters["alpha"])
     last = comparisons[max(months)]
     name = last.loc[last["z"].abs().idxmax(), "name"]
-    assert name.startswith("cam1 offset from the rig")
+    # the drifting camera's offset, or the lengths it now moves (with the SMR nest's stated calibration no
+    # fitted lever arm absorbs the drift any more)
+    assert name.startswith(("cam1 offset from the rig", "length ", "mean length error", "scale of the control")), name
     change = np.array([comparisons[k].set_index("name").loc[name, "change"] for k in comparisons])
     ks = np.array(list(comparisons))
     slope = np.sum(change * ks) / np.sum(ks**2)                   # change grows linearly from zero
@@ -156,7 +158,8 @@ def test_slow_extrinsic_drift_is_flagged_when_it_becomes_significant(tmp_path):
         if k < expected - 1:
             assert not comparisons[k]["significant"].any(), (k, comparisons[k][comparisons[k]["significant"]])
             assert recommendation(comparisons[k]) == WITHIN
-    assert recommendation(comparisons[flagged[0]]) == WATCH
+    # the drifted rig also fails the distance registration's consistency test from that month on
+    assert recommendation(comparisons[flagged[0]]) == RECALIBRATE
     # the trend report renders in the real browser and as PDF
     html, pdf = render_trend(h, "SIM-RIG-0001", issued="2027-12-01T00:00:00+00:00")
     (tmp_path / "trend.html").write_text(html)

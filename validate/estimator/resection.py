@@ -306,6 +306,25 @@ def cramer_rao_std(rig: Rig, camera_index, points_world, T_world_rig, sigma_px) 
     return np.sqrt(np.diag(cov)) * TO_REPORTED
 
 
+def control_field_pose_covariance(rig: Rig, camera_index, points_world, point_sigma_mm,
+                                  T_world_rig) -> np.ndarray:
+    """Pose covariance (6, 6) from the control points' survey uncertainty alone.
+
+    Reported units and order (rx, ry, rz in deg about world axes, x, y, z in mm). A still rig
+    sees the same LEDs in every frame, so this part of a station's pose error does not average
+    out over frames (the image-noise part does).
+
+    Parameters
+    ----------
+    camera_index : (m,) camera of each observation; points_world : (m, 3) mm;
+    point_sigma_mm : (m,) or (m, 3) standard uncertainty of each control point; T_world_rig : (4, 4).
+    """
+    problem = _Problem(rig, camera_index, np.zeros((len(camera_index), 2)), points_world)
+    sigma = observation_sigma(0.0, point_sigma_mm, problem, T_world_rig[:3, :3], T_world_rig[:3, 3])
+    cov = np.linalg.inv(pose_information(rig, camera_index, points_world, T_world_rig, sigma))
+    return cov * np.outer(TO_REPORTED, TO_REPORTED)
+
+
 def initial_pose_pnp(rig: Rig, camera_index, uv, points_world, method: int = cv2.SOLVEPNP_SQPNP):
     """Initial ``T_world_rig`` from single-camera PnP (OpenCV), best camera wins.
 

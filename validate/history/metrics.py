@@ -13,11 +13,21 @@ import pandas as pd
 COLUMNS = ["name", "value", "u", "unit", "n", "lower_limit", "upper_limit"]
 
 
+def _standard_uncertainty(v) -> float:
+    """u of a verdict's value: U / k; for an asymmetric interval (k NaN) half its width over 1.96; NaN for
+    a test statistic, which has no uncertainty of its own."""
+    if np.isfinite(v.k) and v.k > 0:
+        return v.U / v.k
+    if v.U_low is not None and v.U + v.U_low > 0:
+        return (v.U + v.U_low) / 2 / 1.96
+    return np.nan
+
+
 def result_metrics(result) -> pd.DataFrame:
     rows = []
     for v in result.verdicts:
         rows.append({"name": v.criterion, "value": v.value,
-                     "u": v.U / v.k if v.k else np.nan, "unit": v.unit, "n": np.nan,
+                     "u": _standard_uncertainty(v), "unit": v.unit, "n": np.nan,
                      "lower_limit": v.lower_limit, "upper_limit": v.upper_limit})
     t = result.tables
     if "camera_vs_rig" in t:

@@ -41,7 +41,7 @@ DEFAULT_FILES = {"rig": "rig.yaml", "control_field": "control_field.csv", "detec
 FRAME_COLUMNS = [Column("frame", "int", description="frame number"),
                  Column("time_s", unit="s", description="exposure mid-time")]
 METADATA_KEYS = ("session_id", "rig_serial", "site", "operator", "customer", "date", "description",
-                 "instruments", "environment", "synthetic", "prior_pose")
+                 "instruments", "environment", "synthetic", "prior_pose", "stations", "smr_nest")
 
 
 @dataclass

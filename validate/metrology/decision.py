@@ -4,7 +4,8 @@ Guarded acceptance (the default): guard band w = U. A result conforms only when 
 inside the limits by at least U; it does not conform only when it lies outside them by
 at least U; otherwise the statement is inconclusive. Simple acceptance (w = 0, "shared
 risk") only when the user declares it. Every verdict carries its rule, its guard band,
-its margin and the specific risk of a wrong decision under a normal model.
+its margin and the specific risk of the statement made, from both tails of the stated distribution
+(normal with u = U / k unless the caller gives another); an inconclusive statement has none.
 """
 
 from __future__ import annotations
@@ -22,9 +23,13 @@ RULES = ("guarded", "simple")
 RULE_TEXT = {
     "guarded": ("Guarded acceptance after ISO 14253-1 / ILAC-G8, guard band w = U: conformity is stated only "
                 "when the result is inside the limit by at least U; non-conformity only when it is outside by at "
-                "least U. The probability of a false acceptance is below 2.5 % (k = 2, normal model)."),
+                "least U; otherwise the result is inconclusive. A conforming result then lies outside the limits "
+                "with a probability of at most about 2.5 % when one limit is near (normal model, 95 % coverage), "
+                "at most about 5 % when both are; each verdict states its own specific risk. An inconclusive "
+                "result states no conformity and so carries no decision risk."),
     "simple": ("Simple acceptance (shared risk, w = 0), as declared by the customer: the result is compared with "
-               "the limit directly. Near the limit the probability of a false acceptance approaches 50 %."),
+               "the limit directly. Near the limit the probability of a false acceptance approaches 50 %; each "
+               "verdict states its own specific risk."),
 }
 
 
@@ -32,10 +37,14 @@ RULE_TEXT = {
 class Verdict:
     """A statement of conformity for one criterion.
 
-    value : the result; U : its expanded uncertainty (same unit); limits : (low, high),
-    either may be None; margin : distance from the result to the nearest limit (positive
-    inside); guard_band : w; risk : probability that the true value lies on the other
-    side of the nearest limit (normal, u = U / k).
+    value : the result; U : its expanded uncertainty above the result (same unit); U_low : below
+    it, where the interval is not symmetric (a standard deviation's chi-square bounds), else equal
+    to U; limits : (low, high), either may be None; margin : distance from the result to the
+    nearest limit (positive inside); guard_band : w (on the side of each limit, U or U_low);
+    risk : the specific risk of the statement made, the probability that the true value lies
+    outside the limits (for *conforms*) or inside them (for *does not conform*), from both tails
+    of the stated distribution; NaN for *inconclusive*, which states nothing; k : coverage factor;
+    uncertainty : what U is (how it was evaluated, its coverage, one- or two-sided).
     """
 
     criterion: str
@@ -50,6 +59,8 @@ class Verdict:
     outcome: str
     risk: float
     k: float = 2.0
+    U_low: float | None = None
+    uncertainty: str = ""
 
     @property
     def rule_text(self) -> str:
@@ -62,41 +73,59 @@ class Verdict:
 
 
 def decide(value: float, U: float, *, upper: float | None = None, lower: float | None = None,
-           rule: str = "guarded", criterion: str = "", unit: str = "", k: float = 2.0) -> Verdict:
-    """State conformity of ``value`` +- ``U`` with the limits ``[lower, upper]``.
+           rule: str = "guarded", criterion: str = "", unit: str = "", k: float = 2.0,
+           U_low: float | None = None, p_outside=None, uncertainty: str = "") -> Verdict:
+    """State conformity of ``value`` (interval ``[value - U_low, value + U]``) with ``[lower, upper]``.
+
+    Parameters
+    ----------
+    U, U_low : expanded uncertainty above and below the result (``U_low`` defaults to ``U``).
+    k : the coverage factor U was computed with; ``U / k`` is the standard uncertainty of the
+        normal model used for the risk (NaN where ``p_outside`` is given and U is no multiple of a u).
+    p_outside : optional probability that the true value lies outside the limits, from a
+        distribution other than the normal one (e.g. the chi-square of a standard deviation);
+        by default both tails of N(value, (U / k)^2) beyond the limits.
+    uncertainty : what U is, for the report.
 
     Raises
     ------
-    ValueError for an unknown rule, no limit, or a negative or non-finite U.
+    ValueError for an unknown rule, no limit, a negative or non-finite U, or k <= 0.
     """
     if rule not in RULES:
         raise ValueError(f"unknown decision rule {rule!r}; expected one of {RULES}")
     if upper is None and lower is None:
         raise ValueError("a decision needs at least one limit")
-    if not (np.isfinite(U) and U >= 0):
-        raise ValueError(f"expanded uncertainty must be a finite number >= 0, got {U}")
-    w = U if rule == "guarded" else 0.0
-    margins = []
+    U_low = U if U_low is None else U_low
+    for name, x in (("U", U), ("U_low", U_low)):
+        if not (np.isfinite(x) and x >= 0):
+            raise ValueError(f"expanded uncertainty {name} must be a finite number >= 0, got {x}")
+    if p_outside is None and not (np.isfinite(k) and k > 0):
+        raise ValueError(f"coverage factor must be a finite number > 0, got {k}")
+    guarded = rule == "guarded"
+    # per limit: how far the result is inside it, and the guard band on that side
+    sides = []
     if upper is not None:
-        margins.append(upper - value)
+        sides.append((upper - value, U if guarded else 0.0, U_low if guarded else 0.0))
     if lower is not None:
-        margins.append(value - lower)
-    margin = float(min(margins))
-    if margin >= w and (w > 0 or margin >= 0):
+        sides.append((value - lower, U_low if guarded else 0.0, U if guarded else 0.0))
+    margin = float(min(m for m, _, _ in sides))
+    w = float(max(w_in for _, w_in, _ in sides))
+    if all(m >= w_in and (w_in > 0 or m >= 0) for m, w_in, _ in sides):
         outcome = CONFORMS
-    elif margin <= -w and (w > 0 or margin < 0):
+    elif any(m <= -w_out and (w_out > 0 or m < 0) for m, _, w_out in sides):
         outcome = DOES_NOT_CONFORM
     else:
         outcome = INCONCLUSIVE
-    u = U / k if U > 0 else 0.0
-    if u > 0:
-        p_outside = float(stats.norm.sf(margin / u))   # true value beyond the nearest limit
-    else:
-        p_outside = 0.0 if margin > 0 else 1.0
-    risk = p_outside if outcome == CONFORMS else (1.0 - p_outside if outcome == DOES_NOT_CONFORM
-                                                  else min(p_outside, 1.0 - p_outside))
-    return Verdict(criterion, float(value), float(U), unit, lower, upper, rule, float(w), margin, outcome,
-                   risk, k)
+    if p_outside is None:
+        u = U / k
+        if u > 0:
+            p_outside = sum(float(stats.norm.sf(m / u)) for m, _, _ in sides)
+        else:                                    # an exact value: outside only when strictly beyond a limit
+            p_outside = 0.0 if all(m >= 0 for m, _, _ in sides) else 1.0
+    p_outside = float(min(max(p_outside, 0.0), 1.0))
+    risk = p_outside if outcome == CONFORMS else 1.0 - p_outside if outcome == DOES_NOT_CONFORM else float("nan")
+    return Verdict(criterion, float(value), float(U), unit, lower, upper, rule, w, margin, outcome, risk,
+                   float(k), float(U_low), uncertainty)
 
 
 def overall(verdicts) -> str:
@@ -109,3 +138,44 @@ def overall(verdicts) -> str:
     if all(o == CONFORMS for o in outcomes):
         return CONFORMS
     return INCONCLUSIVE
+
+
+def decide_std(s: float, n: int, *, upper: float, confidence: float = 0.95, rule: str = "guarded",
+               criterion: str = "", unit: str = "") -> Verdict:
+    """Conformity of a sample standard deviation ``s`` (``n`` samples of a normal population) with
+    an upper limit.
+
+    The uncertainty is the two-sided chi-square interval of the standard deviation at
+    ``confidence`` (U above = high - s, below = s - low), so guarded acceptance conforms when the
+    upper bound is inside the limit and does not conform when the lower bound is outside it. The
+    specific risk comes from the same distribution: P(sigma > limit) = F_chi2((n - 1) s^2 / limit^2; n - 1).
+    """
+    from .statistics import std_bounds
+    low, high = std_bounds(s, n, confidence)
+    p_out = float(stats.chi2.cdf((n - 1) * s**2 / upper**2, n - 1)) if upper > 0 else 1.0
+    return decide(s, high - s, U_low=s - low, upper=upper, rule=rule, criterion=criterion, unit=unit,
+                  k=float("nan"), p_outside=p_out,
+                  uncertainty=f"two-sided {confidence:.0%} chi-square interval of the std (n = {n}): "
+                              f"{low:.3g} to {high:.3g} {unit}")
+
+
+def decide_consistency(chi2: float, dof: int, *, alpha: float = 0.01, criterion: str = "") -> Verdict:
+    """A chi-square test of residuals against their stated uncertainties, as a verdict.
+
+    ``chi2`` is the sum of squared normalized residuals with ``dof`` degrees of freedom; the value
+    judged is the variance factor chi2 / dof against the upper critical value at ``alpha``.
+    *Does not conform* when the test rejects (risk: the p-value, the probability of a statistic at
+    least this large from consistent data); *conforms* when it does not (the chance of missing an
+    inconsistency depends on its size: no risk is stated); *inconclusive* when there are no
+    degrees of freedom to test with.
+    """
+    if not dof >= 1:
+        return Verdict(criterion, float("nan"), 0.0, "1", None, None, "guarded", 0.0, float("nan"), INCONCLUSIVE,
+                       float("nan"), float("nan"), 0.0, "no redundancy: the test needs more stations")
+    critical = float(stats.chi2.ppf(1 - alpha, dof) / dof)
+    factor = float(chi2 / dof)
+    p_value = float(stats.chi2.sf(chi2, dof))
+    rejects = factor > critical
+    return Verdict(criterion, factor, 0.0, "1", None, critical, "guarded", 0.0, critical - factor,
+                   DOES_NOT_CONFORM if rejects else CONFORMS, p_value if rejects else float("nan"), float("nan"),
+                   0.0, f"chi-square test, {dof} degrees of freedom, alpha = {alpha:g}: p = {p_value:.3g}")

@@ -63,6 +63,20 @@ class Registration:
         p = np.einsum("nij,j->ni", T_world_rig[:, :3, :3], self.lever_arm_rig) + T_world_rig[:, :3, 3]
         return transform_points(self.T_tracker_world, p)
 
+    def prediction_covariance(self, T_world_rig: np.ndarray) -> np.ndarray:
+        """Covariance (n, 3, 3) mm^2 of :meth:`predict` from the registration's own uncertainty, for
+        testing held-out stations (their residual covariance is theirs plus this)."""
+        T_world_rig = np.asarray(T_world_rig, float)
+        R = self.T_tracker_world[:3, :3]
+        p = np.einsum("nij,j->ni", T_world_rig[:, :3, :3], self.lever_arm_rig) + T_world_rig[:, :3, 3]
+        J = np.zeros((p.shape[0], 3, 9))
+        J[:, :, :3] = -skew(p @ R.T)
+        J[:, :, 3:6] = np.eye(3)
+        if self.lever_arm_estimated:
+            J[:, :, 6:9] = R @ T_world_rig[:, :3, :3]
+        C = self.covariance / np.outer(_TO_REPORTED, _TO_REPORTED)
+        return np.einsum("nij,jk,nlk->nil", J, C, J)
+
     def residuals(self, T_world_rig: np.ndarray, q_tracker: np.ndarray) -> np.ndarray:
         """Measured minus predicted (n, 3) mm, e.g. on held-out stations."""
         return np.asarray(q_tracker, float) - self.predict(T_world_rig)

@@ -1,8 +1,11 @@
 """Descriptive statistics with confidence intervals, and pose errors per axis.
 
 Every figure carries its sample count; standard deviations are sample (n - 1).
-Intervals: Student t for the mean, chi-square for the standard deviation, and a
-seeded percentile bootstrap where no closed form fits (RMS, max |e|, percentiles).
+Intervals, each with the coverage it states: Student t for the mean, chi-square for the
+standard deviation and for the RMS (zero-mean normal errors: n RMS^2 / sigma^2 ~ chi2(n)), and
+the distribution-free order-statistic interval for the 95th percentile of |e| (refused, as NaN
+with the reason in ``method``, when n is too small for the level). The sample maximum has no
+confidence interval without a model of the tail: none is given.
 """
 
 from __future__ import annotations
@@ -46,8 +49,9 @@ class Summary:
         out = {"quantity": self.name, "unit": self.unit, "n": self.n}
         for k in ("mean", "std", "rms", "max_abs", "p95_abs"):
             out[k] = getattr(self, k)
-            ci = getattr(self, f"{k}_ci")
-            out[f"{k}_low"], out[f"{k}_high"] = ci.low, ci.high
+            if k != "max_abs":                   # the sample maximum has no interval
+                ci = getattr(self, f"{k}_ci")
+                out[f"{k}_low"], out[f"{k}_high"] = ci.low, ci.high
         out["confidence"] = self.confidence
         return out
 
@@ -65,33 +69,60 @@ def mean_interval(x: np.ndarray, confidence: float = 0.95) -> Interval:
     return Interval(x.mean() - half, x.mean() + half, "t")
 
 
+def std_bounds(s: float, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Two-sided chi-square bounds of a normal population's standard deviation from a sample
+    standard deviation ``s`` of ``n`` values (n >= 2)."""
+    a = (1 - confidence) / 2
+    return (float(np.sqrt((n - 1) * s**2 / stats.chi2.ppf(1 - a, n - 1))),
+            float(np.sqrt((n - 1) * s**2 / stats.chi2.ppf(a, n - 1))))
+
+
 def std_interval(x: np.ndarray, confidence: float = 0.95) -> Interval:
     """Chi-square interval of the standard deviation of a normal population (n >= 2)."""
     x = np.asarray(x, float)
     n = x.size
     if n < 2:
         return Interval(np.nan, np.nan, "chi2")
-    s2 = x.var(ddof=1)
-    a = (1 - confidence) / 2
-    return Interval(np.sqrt((n - 1) * s2 / stats.chi2.ppf(1 - a, n - 1)),
-                    np.sqrt((n - 1) * s2 / stats.chi2.ppf(a, n - 1)), "chi2")
+    return Interval(*std_bounds(float(x.std(ddof=1)), n, confidence), "chi2")
 
 
-def bootstrap_interval(x: np.ndarray, statistic, confidence: float = 0.95, n_resamples: int = 2000,
-                       seed: int = 0) -> Interval:
-    """Percentile bootstrap interval of ``statistic(samples (b, n)) -> (b,)``, vectorized and seeded."""
+def rms_interval(x: np.ndarray, confidence: float = 0.95) -> Interval:
+    """Chi-square interval of the RMS of zero-mean normal errors: n RMS^2 / sigma^2 ~ chi2(n) (n >= 1)."""
     x = np.asarray(x, float)
-    if x.size < 2:
-        return Interval(np.nan, np.nan, "bootstrap")
-    rng = np.random.default_rng(seed)
-    idx = rng.integers(0, x.size, (n_resamples, x.size))
-    values = statistic(x[idx])
+    n = x.size
+    if n < 1:
+        return Interval(np.nan, np.nan, "chi2 (zero-mean normal)")
+    ss = float(np.sum(x**2))
     a = (1 - confidence) / 2
-    lo, hi = np.quantile(values, [a, 1 - a])
-    return Interval(float(lo), float(hi), "bootstrap")
+    return Interval(float(np.sqrt(ss / stats.chi2.ppf(1 - a, n))), float(np.sqrt(ss / stats.chi2.ppf(a, n))),
+                    "chi2 (zero-mean normal)")
 
 
-def describe(x, name: str = "", unit: str = "", confidence: float = 0.95, seed: int = 0) -> Summary:
+def quantile_interval(x: np.ndarray, q: float, confidence: float = 0.95) -> Interval:
+    """Distribution-free interval of the ``q`` quantile from order statistics.
+
+    The interval [x_(r), x_(s)] (1-based order statistics) covers the population quantile with
+    probability B(s - 1) - B(r - 1) >= ``confidence`` (B the binomial CDF of n trials at q), with
+    at most (1 - confidence) / 2 in each tail. When n is too small for either end (e.g. n < 72
+    for the 95th percentile at 95 %), the interval is refused: NaN, the reason in ``method``.
+    """
+    x = np.sort(np.asarray(x, float))
+    n = x.size
+    a = (1 - confidence) / 2
+    k = np.arange(n + 1)
+    cdf = stats.binom.cdf(k, n, q)                  # P(#below <= k)
+    # lower end x_(r): P(x_(r) > x_q) = P(#below <= r - 1) <= a; upper end x_(s): P(#below >= s) <= a
+    r_ok = np.flatnonzero(cdf[:n] <= a)             # r - 1 candidates
+    s_ok = np.flatnonzero(1.0 - cdf[:n] <= a)       # s - 1 candidates (P(#below >= s) = 1 - cdf[s - 1])
+    method = f"order statistics, distribution-free ({confidence:.0%})"
+    if r_ok.size == 0 or s_ok.size == 0:
+        return Interval(np.nan, np.nan, f"none: n = {n} is too small for a {confidence:.0%} interval of the "
+                                        f"{q:.0%} quantile")
+    r, s = int(r_ok.max()) + 1, int(s_ok.min()) + 1
+    return Interval(float(x[r - 1]), float(x[s - 1]), method)
+
+
+def describe(x, name: str = "", unit: str = "", confidence: float = 0.95) -> Summary:
     """n, mean, sample std, RMS, max |e| and 95th percentile of |e|, each with an interval."""
     x = np.asarray(x, float)
     x = x[np.isfinite(x)]
@@ -104,16 +135,15 @@ def describe(x, name: str = "", unit: str = "", confidence: float = 0.95, seed: 
         name, unit, n,
         float(x.mean()) if n else nan, mean_interval(x, confidence),
         float(x.std(ddof=1)) if n > 1 else nan, std_interval(x, confidence),
-        float(rms(x)) if n else nan, bootstrap_interval(x, rms, confidence, seed=seed),
-        float(mx(x)) if n else nan, bootstrap_interval(x, mx, confidence, seed=seed + 1),
-        float(p95(x)) if n else nan, bootstrap_interval(x, p95, confidence, seed=seed + 2),
+        float(rms(x)) if n else nan, rms_interval(x, confidence),
+        float(mx(x)) if n else nan, Interval(nan, nan, "none: the sample maximum has no interval without a tail model"),
+        float(p95(x)) if n else nan, quantile_interval(np.abs(x), 0.95, confidence),
         confidence)
 
 
-def describe_table(df: pd.DataFrame, units: dict, confidence: float = 0.95, seed: int = 0) -> pd.DataFrame:
+def describe_table(df: pd.DataFrame, units: dict, confidence: float = 0.95) -> pd.DataFrame:
     """:func:`describe` of each column named in ``units`` (column -> unit), as a tidy table."""
-    return pd.DataFrame([describe(df[c].to_numpy(), c, u, confidence, seed + 10 * i).row()
-                         for i, (c, u) in enumerate(units.items())])
+    return pd.DataFrame([describe(df[c].to_numpy(), c, u, confidence).row() for c, u in units.items()])
 
 
 def pose_errors(T_world_est: np.ndarray, T_world_ref: np.ndarray, axes: str = "world") -> pd.DataFrame:

@@ -11,7 +11,7 @@ adaptive number of trials and a probabilistically symmetric coverage interval.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from scipy import stats
@@ -33,6 +33,13 @@ class Component:
     kind: str = "B"
     note: str = ""
 
+    def __post_init__(self):
+        if not (np.isfinite(self.u) and self.u >= 0):
+            raise ValueError(f"uncertainty component {self.name!r}: u must be a finite number >= 0, got {self.u}")
+        if not (self.dof > 0):                 # also refuses NaN
+            raise ValueError(f"uncertainty component {self.name!r}: degrees of freedom must be > 0 "
+                             f"(np.inf for a Type B bound), got {self.dof}")
+
     @property
     def contribution(self) -> float:
         """|c_i| u_i, in the result's unit."""
@@ -43,6 +50,8 @@ def type_a(samples, name: str, sensitivity: float = 1.0, note: str = "") -> Comp
     """Type A evaluation of the mean of ``samples``: u = s / sqrt(n), n - 1 degrees of freedom."""
     x = np.asarray(samples, float)
     n = x.size
+    if n < 2:
+        raise ValueError(f"Type A evaluation of {name!r} needs at least 2 samples, got {n}")
     return Component(name, float(x.std(ddof=1) / np.sqrt(n)), sensitivity, n - 1, "A",
                      note or f"s / sqrt(n), n = {n}")
 
@@ -72,7 +81,6 @@ class Budget:
     confidence: float = 0.95
     unit: str = ""
     description: str = ""
-    _cache: dict = field(default_factory=dict, repr=False)
 
     @property
     def u_c(self) -> float:
@@ -83,7 +91,20 @@ class Budget:
 
     @property
     def dof_eff(self) -> float:
-        """Welch-Satterthwaite effective degrees of freedom (GUM G.2b)."""
+        """Welch-Satterthwaite effective degrees of freedom (GUM G.2b).
+
+        The formula holds for independent inputs only: a budget in which inputs with finite
+        degrees of freedom are correlated is refused (ValueError) rather than given a wrong
+        coverage factor; correlations among inputs with infinite dof are allowed.
+        """
+        if self.correlation is not None:
+            r = np.asarray(self.correlation, float)
+            finite = np.array([np.isfinite(c.dof) for c in self.components])
+            off = r - np.diag(np.diag(r))
+            if np.any(off[finite][:, :] != 0) or np.any(off[:, finite] != 0):
+                names = [c.name for c, f in zip(self.components, finite) if f]
+                raise ValueError("Welch-Satterthwaite does not apply to correlated inputs with finite degrees of "
+                                 f"freedom ({names}); state them with infinite dof or combine them first")
         uc = self.u_c
         denom = sum(c.contribution**4 / c.dof for c in self.components if np.isfinite(c.dof) and c.dof > 0)
         return float(uc**4 / denom) if denom > 0 else np.inf
@@ -99,6 +120,13 @@ class Budget:
     def U(self) -> float:
         """Expanded uncertainty k u_c."""
         return self.k * self.u_c
+
+    def statement(self) -> str:
+        """What U is, for a report: U = k u_c with k from the t-distribution at nu_eff, its coverage."""
+        nu = self.dof_eff
+        nu_text = "infinite" if not np.isfinite(nu) else f"{nu:.0f}"
+        return (f"U = k u_c, k = {self.k:.3g} (t-distribution, nu_eff = {nu_text}), {self.confidence:.0%} "
+                "two-sided coverage")
 
     def table(self):
         """The budget as rows (for reports), one per component, with the combined figures beside."""

@@ -226,7 +226,7 @@ class ProtocolResult:
         tables = {n: pd.read_csv(folder / f"{n}.csv") for n in doc["tables"]}
         verdicts = []
         for v in doc["verdicts"]:
-            v = {k: (np.nan if x is None and k in ("value", "U", "margin", "risk") else x)
+            v = {k: (np.nan if x is None and k in ("value", "U", "margin", "risk", "k", "U_low") else x)
                  for k, x in v.items() if k != "rule_text"}
             verdicts.append(Verdict(**v))
         return cls(doc["protocol"], doc["version"], doc["title"], doc["spec"], tables, verdicts, doc["summary"],

@@ -1,29 +1,40 @@
 """Distance against a laser tracker (paper 5.1.2, Table 2), after VDI/VDE 2634 Part 1.
 
 The rig is moved between pairs of stations (the paper: about 900 mm at 9 places spread
-over the volume) and stands still at each. The SMR on the rig is carried through the
-rig's mean pose at each station (p = T_world_rig l, with the lever arm l from the
-registration), giving the rig's test length; the tracker measures the same SMR. The
-length measurement error is E = L_rig - L_tracker. Its uncertainty budget: Type A, the
-rig's frame-to-frame scatter at both stations (s / sqrt(n)); Type B, the tracker's MPE
-for a length (rectangular), the lever arm from the registration's covariance, and the
-control-field scale uncertainty. Verdict per length: |E| against the MPE A + L/K by the
-decision rule. The registration's fit and held-out residuals are reported apart.
+over the volume) and stands still at each. The tracker measures an SMR in a nest on the rig
+whose position in the rig frame, the lever arm ``l``, is a stated calibration with its
+uncertainty (``smr_nest`` in session.yaml), determined apart from this test: the lengths never
+depend on a lever arm fitted to the same data, which would absorb a scale error of the field.
+At each station the SMR is carried through the rig's mean pose (p = T_world_rig l), giving the
+rig's test length; the length measurement error is E = L_rig - L_tracker. Its budget: Type A,
+the rig's frame-to-frame scatter at both stations (s / sqrt(n)); Type B, the tracker's MPE for
+a length (rectangular) and the SMR nest calibration (sensitivity (R_b - R_a)' e, so the same
+lever-arm error reaches every length, correlated, as the scale fit accounts for).
+
+Verdicts: each length's |E| against the MPE A + L/K; the scale of the field against the tracker
+(E = s L fitted by generalized least squares over all lengths, in ppm) against its limit; and
+the consistency of the registration of the rig's world frame to the tracker's with the stated
+lever arm: a chi-square test of its variance factor on the fitting stations and of the held-out
+stations' residuals against their stated uncertainties (tracker, rig scatter, control-field
+survey, nest calibration). A failed test makes the protocol *not conform*, with its reason.
 """
 
 from __future__ import annotations
 
 import numpy as np
 import pandas as pd
+from scipy import stats
 
 from ..estimator.frames import resect_frames
-from ..geometry.transforms import make_transform, mean_pose, rotvec_to_matrix
+from ..estimator.resection import TO_REPORTED, control_field_pose_covariance
+from ..geometry.transforms import make_transform, mean_pose, rotvec_to_matrix, skew
+from ..io.errors import InputError
 from ..io.point_files import frame_to_poses
-from ..metrology.decision import decide
+from ..metrology.decision import decide, decide_consistency
 from ..metrology.instruments import MPE, Identity, LaserTracker
-from ..metrology.registration import register_lever_arm
+from ..metrology.registration import register_lever_arm, rigid_fit
 from ..metrology.uncertainty import Budget, Component, type_b_normal
-from ..simulate.reference import add_laser_tracker_stations
+from ..simulate.reference import DEFAULT_LEVER_ARM_RIG, add_laser_tracker_stations
 from ..simulate.scene import default_pose
 from .base import ProtocolResult, ProtocolSpec, Schema, session_provenance
 from .paper import paper_table
@@ -33,9 +44,10 @@ NAME = "distance"
 SCHEMA = Schema(
     parameters={"n_lengths": ("int", 9), "length_mm": ("float", 900.0), "frames_per_station": ("int", 300),
                 "spread_mm": ("float", 1200.0), "seed": ("int", 7), "sigma_px": ("float_or_null", None),
-                "field_scale_u_ppm": ("float", 2.0), "fit_every": ("int", 2), "confidence": ("float", 0.95)},
+                "fit_every": ("int", 2), "confidence": ("float", 0.95), "consistency_alpha": ("float", 0.01)},
     limits={"mpe_a_mm": ("mm", "constant term A of the MPE A + L/K"),
-            "mpe_k": ("1", "K of the MPE A + L/K (the length term is L/K)")},
+            "mpe_k": ("1", "K of the MPE A + L/K (the length term is L/K)"),
+            "scale_ppm": ("ppm", "scale of the control field against the laser tracker, |s|")},
 )
 
 
@@ -63,7 +75,46 @@ def synthetic_session(spec: ProtocolSpec):
     names = [f"{'AB'[i % 2]}{i // 2 + 1}" for i in range(len(poses))]
     stations = pd.DataFrame({"station": names, "first_frame": np.arange(len(poses)) * n,
                              "last_frame": np.arange(len(poses)) * n + n - 1})
-    return add_laser_tracker_stations(session, stations, _tracker_from_scenario(spec.scenario))
+    session = add_laser_tracker_stations(session, stations, _tracker_from_scenario(spec.scenario))
+    session.metadata["smr_nest"] = _smr_nest_from_scenario(spec.scenario)
+    return session
+
+
+def _smr_nest_from_scenario(scenario: dict) -> dict:
+    """The stated SMR nest calibration of a synthetic rig: the true lever arm plus a calibration error
+    drawn with its stated u (seeded), plus any injected ``error_mm``."""
+    r = dict((scenario.get("reference") or {}).get("smr_nest") or {})
+    u = float(r.get("u_mm", 0.01))
+    rng = np.random.default_rng(int(r.get("seed", 5)))
+    stated = DEFAULT_LEVER_ARM_RIG + rng.normal(0.0, u, 3) + np.asarray(r.get("error_mm", [0.0, 0.0, 0.0]), float)
+    return {"lever_arm_rig_mm": [float(v) for v in stated], "u_mm": u,
+            "method": r.get("method", "simulated nest calibration")}
+
+
+def smr_nest_calibration(session) -> tuple[np.ndarray, np.ndarray, str]:
+    """The stated lever arm (3,) mm of the SMR nest in the rig frame, its covariance (3, 3) mm^2 and
+    how it was determined, from ``session.yaml``'s ``smr_nest``."""
+    where = (session.path / "session.yaml") if session.path is not None else "session"
+    nest = session.metadata.get("smr_nest")
+    expected = ("smr_nest: {lever_arm_rig_mm: [x, y, z], u_mm: <standard uncertainty per coordinate> "
+                "(or covariance_mm2: 3 x 3), method: <how it was calibrated>}")
+    if not isinstance(nest, dict):
+        raise InputError(where, "the distance protocol (2.0) needs the SMR nest's calibrated position in the "
+                         "rig frame; a lever arm fitted to the test's own stations would absorb a scale error",
+                         field="smr_nest", expected=expected)
+    try:
+        l = np.asarray(nest["lever_arm_rig_mm"], float).reshape(3)
+        if "covariance_mm2" in nest:
+            C = np.asarray(nest["covariance_mm2"], float).reshape(3, 3)
+        else:
+            C = np.eye(3) * float(nest["u_mm"]) ** 2
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputError(where, f"incomplete or not numeric ({exc})", field="smr_nest", expected=expected) from None
+    if not (np.all(np.isfinite(l)) and np.all(np.isfinite(C)) and np.allclose(C, C.T)
+            and np.all(np.linalg.eigvalsh(C) >= 0)):
+        raise InputError(where, "not finite, or the covariance is not symmetric positive semi-definite",
+                         field="smr_nest", expected=expected)
+    return l, C, str(nest.get("method", ""))
 
 
 def _tracker_from_scenario(scenario: dict) -> LaserTracker:
@@ -93,14 +144,35 @@ def _rms(x) -> float | None:
     return float(np.sqrt(np.mean(x**2))) if x.size else None
 
 
+def _smr_points(T_world_rig: np.ndarray, l: np.ndarray) -> np.ndarray:
+    """SMR centres (n, 3) in the world frame for rig poses (n, 4, 4)."""
+    return np.einsum("nij,j->ni", T_world_rig[:, :3, :3], l) + T_world_rig[:, :3, 3]
+
+
+def _station_covariance(session, frames_of_station, T_frames, T_mean, l) -> np.ndarray:
+    """Covariance (3, 3) mm^2 of a station's mean SMR position in the world frame: the frames' scatter
+    over n, plus the control-field survey's part, which the same LEDs in every frame do not average."""
+    P = _smr_points(T_frames, l)
+    C = np.cov(P.T, ddof=1) / P.shape[0]
+    det = session.detections
+    first = det[(det["frame"] == frames_of_station[0]) & det["led_id"].notna()]
+    cam = first["camera"].map({n: i for i, n in enumerate(session.rig.names)}).to_numpy()
+    idx = session.control_field.indices(first["led_id"].to_numpy())
+    C_pose = control_field_pose_covariance(session.rig, cam, session.control_field.xyz[idx],
+                                           session.control_field.sigma[idx], T_mean)
+    C_pose = C_pose / np.outer(TO_REPORTED, TO_REPORTED)             # rad, mm
+    J = np.hstack([-skew(T_mean[:3, :3] @ l), np.eye(3)])
+    return C + J @ C_pose @ J.T
+
+
 def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
     p = spec.parameters
     session = session if session is not None else synthetic_session(spec)
     if "laser_tracker" not in session.references or "stations" not in session.metadata:
-        from ..io.errors import InputError
         raise InputError(session.path or "session", "the distance protocol needs reference/laser_tracker.csv "
                          "and the stations in session.yaml", field="stations",
                          expected="station, first_frame, last_frame per station")
+    l, C_l, nest_method = smr_nest_calibration(session)
     tracker = _tracker_from_metadata(session)
     stations = pd.DataFrame(session.metadata["stations"])
     ref = session.references["laser_tracker"].set_index("station")
@@ -109,55 +181,64 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
     poses = poses[poses["status"] == "converged"]
     T_all = frame_to_poses(poses)
     frame_no = poses["frame"].to_numpy()
-    T_mean, T_frames = [], []
+    T_mean, T_frames, C_rig = [], [], []
     for _, st in stations.iterrows():
         sel = (frame_no >= st["first_frame"]) & (frame_no <= st["last_frame"])
         T_frames.append(T_all[sel])
         T_mean.append(mean_pose(T_all[sel]))
-    T_mean = np.stack(T_mean)
+        C_rig.append(_station_covariance(session, frame_no[sel], T_all[sel], T_mean[-1], l))
+    T_mean, C_rig = np.stack(T_mean), np.stack(C_rig)
+    R_st = T_mean[:, :3, :3]
+    C_rig = C_rig + np.einsum("nij,jk,nlk->nil", R_st, C_l, R_st)     # the nest calibration, station by station
     q = ref.loc[stations["station"], ["x_mm", "y_mm", "z_mm"]].to_numpy()
-    # rig pose scatter enters the registration weights as an isotropic point sigma
-    fit = np.arange(len(stations))[:: p["fit_every"]] if p["fit_every"] > 1 else np.arange(len(stations))
-    C = tracker.point_covariance(q) + np.eye(3) * 0.05**2
-    reg = register_lever_arm(T_mean, q, C, fit=fit)
-    held = np.setdiff1d(np.arange(len(stations)), fit)
+
+    # registration with the stated lever arm: a consistency check, never an input to the lengths
+    n_st = len(stations)
+    fit = np.arange(n_st)[:: p["fit_every"]] if p["fit_every"] > 1 else np.arange(n_st)
+    held = np.setdiff1d(np.arange(n_st), fit)
+    R_tw = rigid_fit(_smr_points(T_mean, l), q)[:3, :3]
+    C_q = tracker.point_covariance(q) + np.einsum("ij,njk,lk->nil", R_tw, C_rig, R_tw)
+    reg = register_lever_arm(T_mean, q, C_q, fit=fit, lever_arm_rig=l)
+    r_held = reg.residuals(T_mean[held], q[held])
+    C_held = C_q[held] + reg.prediction_covariance(T_mean[held])
+    chi2_held = float(np.einsum("ni,nij,nj->", r_held, np.linalg.inv(C_held), r_held)) if held.size else 0.0
+    dof_fit = 3 * fit.size - 6
     res_fit = pd.DataFrame(reg.fit_residuals_mm, columns=["dx_mm", "dy_mm", "dz_mm"]).assign(
         station=stations["station"].to_numpy()[fit], set="fit (flatters: these stations chose the transform)")
-    res_held = pd.DataFrame(reg.residuals(T_mean[held], q[held]), columns=["dx_mm", "dy_mm", "dz_mm"]).assign(
+    res_held = pd.DataFrame(r_held, columns=["dx_mm", "dy_mm", "dz_mm"]).assign(
         station=stations["station"].to_numpy()[held], set="held out")
     residuals = pd.concat([res_fit, res_held], ignore_index=True)
     residuals["d_mm"] = np.linalg.norm(residuals[["dx_mm", "dy_mm", "dz_mm"]].to_numpy(), axis=1)
 
-    l = reg.lever_arm_rig
-    cov_l = reg.covariance[6:9, 6:9]
-    rows, verdicts, budgets = [], [], []
+    rows, verdicts, budgets, g_rows, u_indep = [], [], [], [], []
     mpe = MPE(spec.limits["mpe_a_mm"] * 1000.0, 1e6 / spec.limits["mpe_k"])   # um and um/m
     paper = paper_table("table2")
-    for i in range(0, len(stations) - 1, 2):
+    for i in range(0, n_st - 1, 2):
         a, b = i, i + 1
-        pa = T_mean[a, :3, :3] @ l + T_mean[a, :3, 3]
-        pb = T_mean[b, :3, :3] @ l + T_mean[b, :3, 3]
+        pa, pb = _smr_points(T_mean[[a, b]], l)
         L_rig = float(np.linalg.norm(pb - pa))
         L_ref = float(np.linalg.norm(q[b] - q[a]))
         e = (pb - pa) / L_rig
-        along = [(Tf[:, :3, :3] @ l + Tf[:, :3, 3]) @ e for Tf in (T_frames[a], T_frames[b])]
+        along = [_smr_points(T_frames[k], l) @ e for k in (a, b)]
         u_a = np.sqrt(sum(x.var(ddof=1) / x.size for x in along))
         dof_a = min(x.size for x in along) - 1
-        g = e @ (T_mean[b, :3, :3] - T_mean[a, :3, :3])
+        g = e @ (R_st[b] - R_st[a])
+        u_tracker = float(tracker.length_uncertainty(q[a], q[b])[0])
         budget = Budget([
             Component("rig repeatability", float(u_a), 1.0, dof_a, "A", f"s / sqrt(n) at both stations, n = {dof_a + 1}"),
-            Component("laser tracker", float(tracker.length_uncertainty(q[a], q[b])[0]), -1.0, np.inf, "B",
-                      tracker.statement()),
-            type_b_normal(float(np.sqrt(g @ cov_l @ g)), "SMR lever arm (registration)", note="from the registration covariance"),
-            type_b_normal(L_ref * p["field_scale_u_ppm"] * 1e-6, "control field scale",
-                          note=f"{p['field_scale_u_ppm']:g} ppm of the length"),
+            Component("laser tracker", u_tracker, -1.0, np.inf, "B", tracker.statement()),
+            type_b_normal(float(np.sqrt(g @ C_l @ g)), "SMR nest calibration (lever arm)",
+                          note=f"stated calibration, sensitivity (R_b - R_a)' e; {nest_method}".rstrip("; ")),
         ], confidence=p["confidence"], unit="mm")
+        g_rows.append(g)
+        u_indep.append(np.hypot(u_a, u_tracker))
         err = L_rig - L_ref
         limit = float(mpe.at(L_ref))
         n = i // 2 + 1
         budgets.append(budget.table().assign(length=n))
         name = f"length {n} ({stations['station'].iloc[a]}-{stations['station'].iloc[b]})"
-        v = decide(err, budget.U, lower=-limit, upper=limit, rule=spec.decision_rule, criterion=name, unit="mm")
+        v = decide(err, budget.U, lower=-limit, upper=limit, rule=spec.decision_rule, criterion=name, unit="mm",
+                   k=budget.k, uncertainty=budget.statement())
         verdicts.append(v)
         prow = paper[paper["position"] == n]
         rows.append({"length": n, "from": stations["station"].iloc[a], "to": stations["station"].iloc[b],
@@ -167,11 +248,42 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
                      "paper_error_mm": float(prow["error_mm"].iloc[0]) if len(prow) else np.nan})
     lengths = pd.DataFrame(rows)
     budget_rows = pd.concat(budgets, ignore_index=True)
+
+    # the field's scale against the tracker: E = s L by generalized least squares; the nest calibration
+    # error is common to all lengths (covariance G C_l G')
+    G = np.asarray(g_rows)
+    V = np.diag(np.square(u_indep)) + G @ C_l @ G.T
+    L = lengths["L_tracker_mm"].to_numpy()
+    E = lengths["error_mm"].to_numpy()
+    Vi_L = np.linalg.solve(V, L)
+    u_s = 1.0 / np.sqrt(L @ Vi_L)
+    scale = float((Vi_L @ E) * u_s**2)
+    r_scale = E - scale * L
+    chi2_scale = float(r_scale @ np.linalg.solve(V, r_scale))
+    k_s = float(stats.norm.ppf(0.5 + p["confidence"] / 2))
+    scale_ppm, U_ppm = scale * 1e6, k_s * u_s * 1e6
+    verdicts.append(decide(scale_ppm, U_ppm, lower=-spec.limits["scale_ppm"], upper=spec.limits["scale_ppm"],
+                           rule=spec.decision_rule, unit="ppm", k=k_s,
+                           criterion="scale of the control field against the laser tracker",
+                           uncertainty=f"U = k u, k = {k_s:.3g} (normal), {p['confidence']:.0%} two-sided; "
+                                       f"generalized least squares over {len(L)} lengths"))
+    alpha = p["consistency_alpha"]
+    verdicts.append(decide_consistency(reg.sigma0**2 * dof_fit if dof_fit > 0 else np.nan, dof_fit, alpha=alpha,
+                                       criterion=f"registration with the stated lever arm: variance factor on "
+                                                 f"{fit.size} fitting stations"))
+    if held.size:
+        verdicts.append(decide_consistency(chi2_held, 3 * held.size, alpha=alpha,
+                                           criterion=f"registration: {held.size} held-out stations against their "
+                                                     "stated uncertainties"))
     summary = {"lengths": len(rows), "max_abs_error_mm": float(lengths["error_mm"].abs().max()),
                "rms_error_mm": float(np.sqrt(np.mean(lengths["error_mm"] ** 2))),
                "mpe": f"{spec.limits['mpe_a_mm']:g} mm + L/{spec.limits['mpe_k']:g}",
-               "lever_arm_rig_mm": l.tolist(), "lever_arm_std_mm": np.sqrt(np.diag(cov_l)).tolist(),
-               "registration_sigma0": reg.sigma0,
+               "scale_ppm": scale_ppm, "scale_U_ppm": U_ppm, "scale_fit_chi2": chi2_scale,
+               "scale_fit_dof": len(L) - 1,
+               "lever_arm_rig_mm": l.tolist(), "lever_arm_std_mm": np.sqrt(np.diag(C_l)).tolist(),
+               "lever_arm_method": nest_method or "stated calibration",
+               "registration_sigma0": reg.sigma0, "registration_dof": dof_fit,
+               "held_out_chi2": chi2_held, "held_out_dof": 3 * held.size,
                "held_out_rms_mm": _rms(residuals[residuals["set"] == "held out"]["d_mm"]),
                "fit_rms_mm": _rms(residuals[residuals["set"] != "held out"]["d_mm"])}
     if session.ground_truth is not None and session.ground_truth.extra:

@@ -23,7 +23,7 @@ from ..estimator.resection import POSE_PARAMETERS
 from ..geometry.transforms import invert_transform, matrix_to_rotvec
 from ..io.errors import InputError
 from ..io.point_files import frame_to_poses
-from ..metrology.decision import decide
+from ..metrology.decision import decide_std
 from ..metrology.motion_fit import FITS
 from ..metrology.statistics import POSE_ERROR_UNITS, describe_table, pose_errors
 from ..metrology.timesync import estimate_time_offset, interpolate_poses
@@ -70,9 +70,18 @@ def _reference_kind(spec, session) -> str:
 
 
 def relative_pose_errors(t: np.ndarray, T_est: np.ndarray, T_ref: np.ndarray, delta_s: float) -> pd.DataFrame:
-    """RPE between each frame and the first frame ``delta_s`` later: translation (mm) and angle (deg)."""
-    j = np.searchsorted(t, t + delta_s)
-    ok = j < t.size
+    """RPE between each frame and the frame ``delta_s`` later: translation (mm) and angle (deg).
+
+    A pair is made only where a frame lies within a quarter of the median frame interval of
+    ``t + delta_s`` (so round-off in the timestamps never picks the neighbour, and frames lost
+    in between leave no false partner). The error of a pair is ``inv(inv(Q_i) Q_j) inv(P_i) P_j``
+    (P estimated, Q reference), as evo's RPE computes it.
+    """
+    t = np.asarray(t, float)
+    tol = 0.25 * float(np.median(np.diff(t))) if t.size > 1 else 0.0
+    target = t + delta_s
+    j = np.clip(np.searchsorted(t, target - tol), 0, max(t.size - 1, 0))
+    ok = (np.abs(t[j] - target) <= tol) & (j > np.arange(t.size))
     i, j = np.flatnonzero(ok), j[ok]
     d_est = invert_transform(T_est[i]) @ T_est[j]
     d_ref = invert_transform(T_ref[i]) @ T_ref[j]
@@ -122,9 +131,9 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
     verdicts = []
     s = stats.set_index("quantity")
     for name in POSE_PARAMETERS:
-        verdicts.append(decide(float(s.loc[name, "std"]), float(s.loc[name, "std_high"] - s.loc[name, "std"]),
-                               upper=spec.limits[f"std_{name}"], rule=spec.decision_rule, unit=UNITS[name],
-                               criterion=f"dynamic error, std of {name}"))
+        verdicts.append(decide_std(float(s.loc[name, "std"]), int(s.loc[name, "n"]), upper=spec.limits[f"std_{name}"],
+                                   confidence=p["confidence"], rule=spec.decision_rule, unit=UNITS[name],
+                                   criterion=f"dynamic error, std of {name}"))
     summary = {"frames": len(res.frames), "lost_frames": res.lost_frames, "compared_frames": int(inside.sum()),
                "reference": kind, "clock_offset_s": sync.offset_s if sync else None,
                "sync_rms_mm": sync.rms_mm if sync else None, "motion_fit": fit_info,

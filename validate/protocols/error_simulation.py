@@ -16,7 +16,7 @@ import pandas as pd
 from ..estimator.resection import POSE_PARAMETERS, cramer_rao_std, resect
 from ..geometry.camera import Camera
 from ..geometry.transforms import make_transform, perturb_pose, pose_difference, rotvec_to_matrix
-from ..metrology.decision import decide
+from ..metrology.decision import decide_std
 from ..metrology.statistics import std_interval
 from ..simulate.scene import default_pose, visible_leds
 from .base import ProtocolResult, ProtocolSpec, Schema
@@ -109,9 +109,10 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
     for unit, key in (("deg", "total_std_rotation_deg"), ("mm", "total_std_position_mm")):
         sub = total[total["unit"] == unit]
         worst = sub["std"].idxmax()
-        verdicts.append(decide(float(sub.loc[worst, "std"]), float(sub.loc[worst, "std_high"] - sub.loc[worst, "std"]),
-                               upper=spec.limits[key], rule=spec.decision_rule, unit=unit,
-                               criterion=f"predicted std, all sources ({worst})"))
+        verdicts.append(decide_std(float(sub.loc[worst, "std"]), int(sub.loc[worst, "n"]), upper=spec.limits[key],
+                                   confidence=0.95, rule=spec.decision_rule, unit=unit,
+                                   criterion=f"prediction (Monte Carlo, not a measurement): std, all sources "
+                                             f"({worst})"))
     summary = {"trials": p["trials"], "points": int(len(cam)),
                "largest_source": f"{ranking['source'].iloc[0]} ({ranking['camera'].iloc[0]})"}
     return ProtocolResult(NAME, spec.version, spec.title, spec.to_dict(),

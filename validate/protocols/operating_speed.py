@@ -99,12 +99,14 @@ def run(spec: ProtocolSpec, sessions=None, progress=None) -> ProtocolResult:
         worst = rated.loc[rated["mismatched_with_prediction"].idxmax()]
         verdicts.append(decide(float(worst["mismatched_with_prediction"]), 0.0,
                                upper=spec.limits["max_mismatched_frames"], rule=spec.decision_rule, unit="frames",
+                               uncertainty="a count of frames: no uncertainty",
                                criterion=f"mismatched frames with prediction up to {p['rated_speed_deg_s']:g} deg/s "
                                          f"(worst at {worst['angular_velocity_deg_s']:g} deg/s)"))
     fps = float(table["fps_with_prediction"].min())
     if spec.limits.get("min_frames_per_second") is not None:
         verdicts.append(decide(fps, 0.0, lower=spec.limits["min_frames_per_second"], rule=spec.decision_rule,
-                               unit="frames/s", criterion="tracker processing rate on this computer (median of "
+                               unit="frames/s", uncertainty="not evaluated: the median of the timed runs",
+                               criterion="tracker processing rate on this computer (median of "
                                                           f"{p['timing_repeats']} runs, slowest speed of the sweep)"))
     summary = {"speeds": len(table), "frames_per_speed": int(table["frames"].max()),
                "min_fps_with_prediction": fps, "timing_repeats": p["timing_repeats"],

@@ -18,7 +18,7 @@ from ..estimator.frames import resect_frames
 from ..estimator.resection import POSE_PARAMETERS
 from ..geometry.transforms import mean_pose, pose_difference
 from ..io.point_files import frame_to_poses
-from ..metrology.decision import decide
+from ..metrology.decision import decide, decide_std
 from ..metrology.statistics import std_interval
 from .base import ProtocolResult, ProtocolSpec, Schema, session_provenance
 from .paper import paper_table
@@ -84,9 +84,10 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
     verdicts = []
     rig = table[table["mode"] == "rig"].set_index("dof")
     for name in POSE_PARAMETERS:
-        s, hi = rig.loc[name, "std"], rig.loc[name, "std_high"]
-        verdicts.append(decide(s, hi - s, upper=spec.limits[f"rig_std_{name}"], rule=spec.decision_rule,
-                               criterion=f"rig repeatability, std of {name}", unit=UNITS[name]))
+        verdicts.append(decide_std(float(rig.loc[name, "std"]), int(rig.loc[name, "n"]),
+                                   upper=spec.limits[f"rig_std_{name}"], confidence=p["confidence"],
+                                   rule=spec.decision_rule, criterion=f"rig repeatability, std of {name}",
+                                   unit=UNITS[name]))
     for cam in offsets["camera"].unique() if len(offsets) else []:
         o = offsets[offsets["camera"] == cam].set_index("dof")
         for unit, kind, limit in (("deg", "rotation", spec.limits["camera_offset_deg"]),
@@ -94,8 +95,10 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
             sub = o[o["unit"] == unit]
             k = int(np.argmax(np.abs(sub["offset"].to_numpy())))
             verdicts.append(decide(float(sub["offset"].iloc[k]), float(2 * sub["u"].iloc[k]), lower=-limit,
-                                   upper=limit, rule=spec.decision_rule, unit=unit,
-                                   criterion=f"{cam} against rig, largest {kind} offset"))
+                                   upper=limit, rule=spec.decision_rule, unit=unit, k=2.0,
+                                   criterion=f"{cam} against rig, largest {kind} offset",
+                                   uncertainty="U = 2 u, u from the two means' scatter (s / sqrt(n) each, "
+                                               "n large), about 95 % two-sided"))
     T_world_cam = Tr[None] @ session.rig.T_rig_cam
     layout_cams = pd.DataFrame({"camera": session.rig.names, "x_mm": T_world_cam[:, 0, 3],
                                 "y_mm": T_world_cam[:, 1, 3], "z_mm": T_world_cam[:, 2, 3],

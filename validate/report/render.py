@@ -97,7 +97,8 @@ def context(acc, issued: str) -> dict:
     for r in results:
         for v in r.verdicts:
             verdicts.append({"protocol": r.protocol, "criterion": v.criterion, "value": fmt(v.value), "unit": v.unit,
-                             "U": fmt(v.U), "limit": _limit_text(v), "outcome": v.outcome})
+                             "U": _uncertainty_text(v), "uncertainty": v.uncertainty, "limit": _limit_text(v),
+                             "outcome": v.outcome})
         figs = []
         for caption, fig in figures_for(r):
             fig_no += 1
@@ -169,6 +170,13 @@ def context(acc, issued: str) -> dict:
         "command_line": info.get("command_line", ""), "raw_results": info.get("raw_results", "results/"),
         "plan": plan, "inputs": inputs,
     }
+
+
+def _uncertainty_text(v) -> str:
+    """A verdict's uncertainty as stated: +U, or -U_low / +U where it is not symmetric, with its unit."""
+    if v.U_low is not None and np.isfinite(v.U_low) and not np.isclose(v.U_low, v.U):
+        return f"-{fmt(v.U_low)} / +{fmt(v.U)} {v.unit}"
+    return f"{fmt(v.U)} {v.unit}"
 
 
 def _software_text(results) -> str:
