@@ -36,8 +36,8 @@ def _spec(n_lengths, seed, **scenario):
 
 
 # Share of seeds whose fitted scale is within its U of the injected 500 ppm. The issue asks 90 %; the
-# 18-station design measured 17 of 20: its rig's effective length scale differs from the field's by a
-# geometric factor (the rigid rig), which U, an uncertainty of the measured scale, does not contain.
+# 18-station design gave 17 of 20 (the scale's spread over seeds is about 1.25 x its stated u here; over
+# 150 nominal lengths E / u_c has a std of 1.13: the length budgets look about 10 % small, not yet explained).
 WITHIN_U = {5: 0.9, 9: 0.85}
 
 
@@ -90,3 +90,73 @@ def test_a_session_without_the_nest_calibration_is_refused_by_name():
     del session.metadata["smr_nest"]
     with pytest.raises(InputError, match="smr_nest"):
         run_protocol(spec, session)
+
+
+def _opencv_session(seed: int, field_scale: float = 0.0):
+    """A distance session whose detections are made with cv2.projectPoints and whose tracker export is a
+    plain rigid transform plus normal noise, none of it by the suite's simulator. The rig and LED layout
+    are the default scenario's; 5 pairs of stations about 900 mm apart, 40 frames each at 0.3 px."""
+    import cv2
+    import pandas as pd
+    from rigval.io.session import Session
+    from rigval.simulate.scene import default_pose, make_scene
+    rng = np.random.default_rng(seed)
+    scene = make_scene()
+    rig, field = scene.rig, scene.control_field
+    base = default_pose()
+    poses, names = [], []
+    for i in range(5):
+        centre = base[:3, 3] + np.r_[rng.uniform(-500, 500, 2), rng.uniform(-200, 200)]
+        d = rng.uniform(0, 2 * np.pi)
+        for j, sign in enumerate((-1, 1)):
+            yaw = np.radians(rng.uniform(-25, 25))
+            R = cv2.Rodrigues(np.array([0.0, 0.0, yaw]))[0] @ base[:3, :3]
+            T = np.eye(4)
+            T[:3, :3], T[:3, 3] = R, centre + sign * 450.0 * np.array([np.cos(d), np.sin(d), 0.0])
+            poses.append(T)
+            names.append(f"{'AB'[j]}{i + 1}")
+    n_frames, rows, frame = 40, [], 0
+    for T_world_rig in poses:
+        for _ in range(n_frames):
+            for k, cam in enumerate(rig.cameras):
+                T_cam_world = rig.T_cam_rig[k] @ np.linalg.inv(T_world_rig)
+                Xc = field.xyz @ T_cam_world[:3, :3].T + T_cam_world[:3, 3]
+                front = Xc[:, 2] > 300.0
+                ray = Xc[front, :2] / Xc[front, 2:3]
+                front[front] = np.all(np.abs(ray) < 0.45, axis=1)          # well inside the field of view
+                uv, _ = cv2.projectPoints(field.xyz[front], cv2.Rodrigues(T_cam_world[:3, :3])[0],
+                                          T_cam_world[:3, 3], cam.K, cam.dist8)
+                uv = uv.reshape(-1, 2) + rng.normal(0.0, 0.3, (front.sum(), 2))
+                inside = (uv[:, 0] > 5) & (uv[:, 1] > 5) & (uv[:, 0] < cam.width - 5) & (uv[:, 1] < cam.height - 5)
+                for led, (u, v) in zip(field.ids[front][inside], uv[inside]):
+                    rows.append((frame, frame / 10.0, rig.names[k], u, v, led))
+            frame += 1
+    det = pd.DataFrame(rows, columns=["frame", "time_s", "camera", "u_px", "v_px", "led_id"])
+    lever = np.array([60.0, -35.0, 140.0])
+    R_tw = cv2.Rodrigues(np.radians([0.0, 0.0, 35.0]))[0]
+    t_tw = np.array([-2500.0, 1800.0, -900.0])
+    smr = np.stack([T[:3, :3] @ lever + T[:3, 3] for T in poses])
+    q = smr @ R_tw.T + t_tw + rng.normal(0.0, 0.005, smr.shape)
+    stations = pd.DataFrame({"station": names, "first_frame": np.arange(10) * n_frames,
+                             "last_frame": np.arange(10) * n_frames + n_frames - 1})
+    c = field.xyz.mean(axis=0)
+    believed = ControlField(field.ids, c + (field.xyz - c) * (1.0 + field_scale), field.sigma)
+    metadata = {"session_id": f"opencv-{seed}", "stations": stations.to_dict(orient="records"),
+                "smr_nest": {"lever_arm_rig_mm": (lever + rng.normal(0.0, 0.01, 3)).tolist(), "u_mm": 0.01},
+                "instruments": [{"role": "laser tracker", "certificate_u_mm": 0.005}]}
+    return Session(metadata, rig, believed, det,
+                   references={"laser_tracker": pd.DataFrame({"station": names, "x_mm": q[:, 0], "y_mm": q[:, 1],
+                                                              "z_mm": q[:, 2]})})
+
+
+def test_on_a_scene_made_with_opencv_alone_the_nominal_field_conforms_and_a_scaled_one_fails():
+    spec = load_spec("distance")
+    for seed in range(3):
+        good = run_protocol(spec, _opencv_session(seed))
+        assert good.outcome == CONFORMS, [(v.criterion, v.outcome, v.value, v.U) for v in good.verdicts]
+        assert abs(good.summary["scale_ppm"]) <= good.summary["scale_U_ppm"]
+        bad = run_protocol(spec, _opencv_session(seed, SCALE))
+        assert bad.outcome == DOES_NOT_CONFORM
+        scale = next(v for v in bad.verdicts if v.criterion.startswith("scale"))
+        assert scale.outcome == DOES_NOT_CONFORM and abs(scale.value - SCALE * 1e6) <= scale.U
+        assert all(v.outcome == DOES_NOT_CONFORM for v in bad.verdicts if v.criterion.startswith("length"))

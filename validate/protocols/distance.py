@@ -26,7 +26,7 @@ import pandas as pd
 from scipy import stats
 
 from ..estimator.frames import resect_frames
-from ..estimator.resection import TO_REPORTED, control_field_pose_covariance
+from ..estimator.resection import TO_REPORTED, control_field_pose_covariance, resect
 from ..geometry.transforms import make_transform, mean_pose, rotvec_to_matrix, skew
 from ..io.errors import InputError
 from ..io.point_files import frame_to_poses
@@ -144,25 +144,85 @@ def _rms(x) -> float | None:
     return float(np.sqrt(np.mean(x**2))) if x.size else None
 
 
+def check_stations(session) -> pd.DataFrame:
+    """The stations of ``session.yaml``, refused by ``stations[i]`` unless each names a still rig's frames
+    that exist, do not overlap another station's, and has the tracker's measurement; pairs of stations
+    (A, B) make the test lengths, so their number is even."""
+    where = (session.path / "session.yaml") if session.path is not None else "session"
+    raw = session.metadata["stations"]
+    expected = "station: <name>, first_frame <= last_frame (frames of the detections), one tracker row each"
+    if not isinstance(raw, list) or len(raw) < 2 or len(raw) % 2:
+        raise InputError(where, f"{len(raw) if isinstance(raw, list) else 'no'} stations", field="stations",
+                         expected="an even number (pairs A, B) of at least 2")
+    frames = np.unique(session.detections["frame"].to_numpy())
+    tracked = set(session.references["laser_tracker"]["station"].astype(str))
+    seen, rows = set(), []
+    for i, st in enumerate(raw):
+        try:
+            name, a, b = str(st["station"]), st["first_frame"], st["last_frame"]
+            if isinstance(a, bool) or isinstance(b, bool) or int(a) != a or int(b) != b:
+                raise ValueError
+            a, b = int(a), int(b)
+        except (KeyError, TypeError, ValueError):
+            raise InputError(where, "incomplete or not whole frame numbers", field=f"stations[{i}]",
+                             expected=expected) from None
+        n = int(np.count_nonzero((frames >= a) & (frames <= b)))
+        problem = ("first_frame is after last_frame" if a > b else
+                   f"station name {name!r} is used twice" if name in seen else
+                   f"frames {a}-{b} hold no detections" if n == 0 else
+                   f"last_frame {b} is beyond the detections' last frame {frames.max()}" if b > frames.max() else
+                   f"frames {a}-{b} overlap another station's" if any(a <= y and x <= b for x, y in rows) else
+                   f"station {name!r} is not in reference/laser_tracker.csv" if name not in tracked else None)
+        if problem:
+            raise InputError(where, problem, field=f"stations[{i}]", expected=expected)
+        seen.add(name)
+        rows.append((a, b))
+    return pd.DataFrame({"station": [str(st["station"]) for st in raw], "first_frame": [r[0] for r in rows],
+                         "last_frame": [r[1] for r in rows]})
+
+
 def _smr_points(T_world_rig: np.ndarray, l: np.ndarray) -> np.ndarray:
     """SMR centres (n, 3) in the world frame for rig poses (n, 4, 4)."""
     return np.einsum("nij,j->ni", T_world_rig[:, :3, :3], l) + T_world_rig[:, :3, 3]
 
 
-def _station_covariance(session, frames_of_station, T_frames, T_mean, l) -> np.ndarray:
+def _station_observations(session, frame: int):
+    """Camera index (m,), pixels (m, 2) and LED index (m,) of the labelled detections of one frame."""
+    det = session.detections
+    rows = det[(det["frame"] == frame) & det["led_id"].notna()]
+    cam = rows["camera"].map({n: i for i, n in enumerate(session.rig.names)}).to_numpy()
+    return cam, rows[["u_px", "v_px"]].to_numpy(float), session.control_field.indices(rows["led_id"].to_numpy())
+
+
+def _station_covariance(session, obs, T_frames, T_mean, l) -> np.ndarray:
     """Covariance (3, 3) mm^2 of a station's mean SMR position in the world frame: the frames' scatter
     over n, plus the control-field survey's part, which the same LEDs in every frame do not average."""
     P = _smr_points(T_frames, l)
     C = np.cov(P.T, ddof=1) / P.shape[0]
-    det = session.detections
-    first = det[(det["frame"] == frames_of_station[0]) & det["led_id"].notna()]
-    cam = first["camera"].map({n: i for i, n in enumerate(session.rig.names)}).to_numpy()
-    idx = session.control_field.indices(first["led_id"].to_numpy())
+    cam, _, idx = obs
     C_pose = control_field_pose_covariance(session.rig, cam, session.control_field.xyz[idx],
                                            session.control_field.sigma[idx], T_mean)
     C_pose = C_pose / np.outer(TO_REPORTED, TO_REPORTED)             # rad, mm
     J = np.hstack([-skew(T_mean[:3, :3] @ l), np.eye(3)])
     return C + J @ C_pose @ J.T
+
+
+SCALE_STEP = 1e-4          # field scale step for the sensitivity of the rig's SMR positions (100 ppm)
+
+
+def _scale_sensitivity(session, obs, T_mean, l) -> np.ndarray:
+    """d p / d s (3,) mm per unit scale: how the station's SMR position, as the rig resects it, moves when
+    the control field is scaled by (1 + s) about its centroid (a rigid rig in a scaled room does not
+    simply scale, so this is computed, not assumed to be s p)."""
+    cam, uv, idx = obs
+    X = session.control_field.xyz
+    c = X.mean(axis=0)
+    moved = []
+    for step in (-SCALE_STEP, SCALE_STEP):
+        Xs = c + (X[idx] - c) * (1.0 + step)
+        res = resect(session.rig, cam, uv, Xs, T_mean)
+        moved.append(_smr_points(res.T_world_rig[None], l)[0])
+    return (moved[1] - moved[0]) / (2 * SCALE_STEP)
 
 
 def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
@@ -174,19 +234,21 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
                          expected="station, first_frame, last_frame per station")
     l, C_l, nest_method = smr_nest_calibration(session)
     tracker = _tracker_from_metadata(session)
-    stations = pd.DataFrame(session.metadata["stations"])
+    stations = check_stations(session)
     ref = session.references["laser_tracker"].set_index("station")
     poses = resect_frames(session.rig, session.control_field, session.detections, sigma_px=p["sigma_px"],
                           progress=progress)
     poses = poses[poses["status"] == "converged"]
     T_all = frame_to_poses(poses)
     frame_no = poses["frame"].to_numpy()
-    T_mean, T_frames, C_rig = [], [], []
+    T_mean, T_frames, C_rig, dp_ds = [], [], [], []
     for _, st in stations.iterrows():
         sel = (frame_no >= st["first_frame"]) & (frame_no <= st["last_frame"])
         T_frames.append(T_all[sel])
         T_mean.append(mean_pose(T_all[sel]))
-        C_rig.append(_station_covariance(session, frame_no[sel], T_all[sel], T_mean[-1], l))
+        obs = _station_observations(session, int(frame_no[sel][0]))
+        C_rig.append(_station_covariance(session, obs, T_all[sel], T_mean[-1], l))
+        dp_ds.append(_scale_sensitivity(session, obs, T_mean[-1], l))
     T_mean, C_rig = np.stack(T_mean), np.stack(C_rig)
     R_st = T_mean[:, :3, :3]
     C_rig = C_rig + np.einsum("nij,jk,nlk->nil", R_st, C_l, R_st)     # the nest calibration, station by station
@@ -210,7 +272,7 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
     residuals = pd.concat([res_fit, res_held], ignore_index=True)
     residuals["d_mm"] = np.linalg.norm(residuals[["dx_mm", "dy_mm", "dz_mm"]].to_numpy(), axis=1)
 
-    rows, verdicts, budgets, g_rows, u_indep = [], [], [], [], []
+    rows, verdicts, budgets, g_rows, d_rows, u_indep = [], [], [], [], [], []
     mpe = MPE(spec.limits["mpe_a_mm"] * 1000.0, 1e6 / spec.limits["mpe_k"])   # um and um/m
     paper = paper_table("table2")
     for i in range(0, n_st - 1, 2):
@@ -231,6 +293,7 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
                           note=f"stated calibration, sensitivity (R_b - R_a)' e; {nest_method}".rstrip("; ")),
         ], confidence=p["confidence"], unit="mm")
         g_rows.append(g)
+        d_rows.append(float(e @ (dp_ds[b] - dp_ds[a])))
         u_indep.append(np.hypot(u_a, u_tracker))
         err = L_rig - L_ref
         limit = float(mpe.at(L_ref))
@@ -249,24 +312,26 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
     lengths = pd.DataFrame(rows)
     budget_rows = pd.concat(budgets, ignore_index=True)
 
-    # the field's scale against the tracker: E = s L by generalized least squares; the nest calibration
-    # error is common to all lengths (covariance G C_l G')
+    # the field's scale against the tracker: E = s D by generalized least squares, D the sensitivity of each
+    # rig length to the field's scale (about L, not exactly: the rig itself does not scale); the nest
+    # calibration error is common to all lengths (covariance G C_l G')
     G = np.asarray(g_rows)
     V = np.diag(np.square(u_indep)) + G @ C_l @ G.T
-    L = lengths["L_tracker_mm"].to_numpy()
+    D = np.asarray(d_rows)
     E = lengths["error_mm"].to_numpy()
-    Vi_L = np.linalg.solve(V, L)
-    u_s = 1.0 / np.sqrt(L @ Vi_L)
-    scale = float((Vi_L @ E) * u_s**2)
-    r_scale = E - scale * L
+    Vi_D = np.linalg.solve(V, D)
+    u_s = 1.0 / np.sqrt(D @ Vi_D)
+    scale = float((Vi_D @ E) * u_s**2)
+    r_scale = E - scale * D
     chi2_scale = float(r_scale @ np.linalg.solve(V, r_scale))
+    lengths["dL_ds_mm"] = D                      # mm per unit of scale
     k_s = float(stats.norm.ppf(0.5 + p["confidence"] / 2))
     scale_ppm, U_ppm = scale * 1e6, k_s * u_s * 1e6
     verdicts.append(decide(scale_ppm, U_ppm, lower=-spec.limits["scale_ppm"], upper=spec.limits["scale_ppm"],
                            rule=spec.decision_rule, unit="ppm", k=k_s,
                            criterion="scale of the control field against the laser tracker",
                            uncertainty=f"U = k u, k = {k_s:.3g} (normal), {p['confidence']:.0%} two-sided; "
-                                       f"generalized least squares over {len(L)} lengths"))
+                                       f"generalized least squares over {len(D)} lengths"))
     alpha = p["consistency_alpha"]
     verdicts.append(decide_consistency(reg.sigma0**2 * dof_fit if dof_fit > 0 else np.nan, dof_fit, alpha=alpha,
                                        criterion=f"registration with the stated lever arm: variance factor on "
@@ -279,7 +344,7 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
                "rms_error_mm": float(np.sqrt(np.mean(lengths["error_mm"] ** 2))),
                "mpe": f"{spec.limits['mpe_a_mm']:g} mm + L/{spec.limits['mpe_k']:g}",
                "scale_ppm": scale_ppm, "scale_U_ppm": U_ppm, "scale_fit_chi2": chi2_scale,
-               "scale_fit_dof": len(L) - 1,
+               "scale_fit_dof": len(D) - 1,
                "lever_arm_rig_mm": l.tolist(), "lever_arm_std_mm": np.sqrt(np.diag(C_l)).tolist(),
                "lever_arm_method": nest_method or "stated calibration",
                "registration_sigma0": reg.sigma0, "registration_dof": dof_fit,
