@@ -42,6 +42,22 @@ class InputError(Exception):
         super().__init__(msg)
 
 
+def check_keys(path, mapping: dict, allowed, where: str = "") -> None:
+    """Refuse a key of ``mapping`` that is not in ``allowed``, naming it and the closest known key.
+
+    ``where`` prefixes the field name (``cameras[0].``); a misspelt key never passes silently
+    (``distorsion`` for ``distortion`` would otherwise zero the distortion).
+    """
+    import difflib
+    allowed = sorted(allowed)
+    for key in mapping:
+        if key not in allowed:
+            close = difflib.get_close_matches(str(key), allowed, n=1, cutoff=0.6)
+            raise InputError(path, f"unknown key '{key}'", field=f"{where}{key}",
+                             expected=f"one of {allowed}",
+                             hint=f"Did you mean '{close[0]}'?" if close else None)
+
+
 @contextmanager
 def atomic_write(path, mode: str = "w", *, overwrite: bool = False, **kwargs):
     """Write ``path`` through a temporary file renamed into place only on success.

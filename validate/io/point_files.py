@@ -27,6 +27,9 @@ CONTROL_FIELD_COLUMNS = [
     Column("sigma_z_mm", required=False, unit="mm", description="standard uncertainty of Z"),
 ]
 
+#: The largest frame number accepted (a camera at 1 kHz for 11 days); larger ones are typing errors.
+MAX_FRAME = 1_000_000_000
+
 DETECTION_COLUMNS = [
     Column("frame", "int", description="frame number, increasing"),
     Column("time_s", unit="s", description="exposure mid-time"),
@@ -99,11 +102,53 @@ def _check_detections(df: pd.DataFrame, path, rig: Rig | None, field: ControlFie
             raise InputError(path, f"LED id {lab.iloc[i]!r} is not in the control field", line=first_line + i,
                              field="led_id", expected="an id of the control field file, or empty")
     f = df["frame"].to_numpy()
+    big = np.flatnonzero((f < 0) | (f > MAX_FRAME))
+    if big.size:
+        raise InputError(path, f"frame number {f[big[0]]} is implausible", line=first_line + big[0], field="frame",
+                         expected=f"a frame number from 0 to {MAX_FRAME}")
     back = np.flatnonzero(np.diff(f) < 0)
     if back.size:
         raise InputError(path, f"frame {f[back[0] + 1]} follows frame {f[back[0]]}",
                          line=first_line + back[0] + 1, field="frame",
                          expected="rows sorted by frame (sort the file by frame)")
+    t = df["time_s"].to_numpy(dtype=float)
+    new_frame = np.flatnonzero(np.diff(f) > 0) + 1           # first row of each later frame
+    same = np.flatnonzero((np.diff(f) == 0) & (np.diff(t) != 0)) + 1
+    if same.size:
+        raise InputError(path, f"frame {f[same[0]]} has two times, {t[same[0] - 1]} and {t[same[0]]} s",
+                         line=first_line + same[0], field="time_s", expected="one time per frame")
+    back_t = new_frame[t[new_frame] <= t[new_frame - 1]]
+    if back_t.size:
+        i = int(back_t[0])
+        raise InputError(path, f"time goes backwards or stands still: frame {f[i]} at {t[i]} s after frame "
+                         f"{f[i - 1]} at {t[i - 1]} s", line=first_line + i, field="time_s",
+                         expected="times increasing with the frame number")
+    if rig is not None:
+        cam_idx = df["camera"].map({n: i for i, n in enumerate(rig.names)}).to_numpy()
+        w = np.array([c.width for c in rig.cameras], float)[cam_idx]
+        h = np.array([c.height for c in rig.cameras], float)[cam_idx]
+        for col, size in (("u_px", w), ("v_px", h)):
+            x = df[col].to_numpy(dtype=float)
+            off = np.flatnonzero((x < -0.5) | (x > size - 0.5))
+            if off.size:
+                i = int(off[0])
+                raise InputError(path, f"spot at {col} = {x[i]:g} is outside camera {df['camera'].iloc[i]!r}'s "
+                                 f"image", line=first_line + i, field=col,
+                                 expected=f"-0.5 to {size[i] - 0.5:g} px (image size in the rig file)")
+    key = ["frame", "camera", "led_id"] if "led_id" in df else None
+    if key is not None:
+        labelled = df["led_id"].notna().to_numpy()
+        dup = np.flatnonzero(labelled & df.duplicated(key, keep="first").to_numpy())
+        if dup.size:
+            i = int(dup[0])
+            raise InputError(path, f"LED {df['led_id'].iloc[i]!r} is observed twice by {df['camera'].iloc[i]!r} in "
+                             f"frame {f[i]}", line=first_line + i, field="led_id",
+                             expected="each LED at most once per camera and frame (a duplicated row or frame block?)")
+    dup = np.flatnonzero(df.duplicated(["frame", "camera", "u_px", "v_px"], keep="first").to_numpy())
+    if dup.size:
+        i = int(dup[0])
+        raise InputError(path, f"the same spot appears twice in frame {f[i]} of {df['camera'].iloc[i]!r}",
+                         line=first_line + i, field="u_px", expected="each spot once (a duplicated row?)")
     return df
 
 

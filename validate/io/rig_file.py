@@ -17,10 +17,14 @@ import yaml
 from ..geometry.camera import Camera, pad_distortion
 from ..geometry.rig import Rig
 from ..geometry.transforms import invert_transform, is_rotation
-from .errors import InputError, atomic_write
+from .errors import InputError, atomic_write, check_keys
 
 RIG_FORMAT = "rigval-rig"
 RIG_FORMAT_VERSION = 1
+RIG_KEYS = {"format", "format_version", "serial", "calibration_id", "cameras", "description", "date",
+            "calibrated_by", "maker", "model", "notes"}
+CAMERA_KEYS = {"name", "image_size", "intrinsics", "distortion", "T_rig_cam", "opencv_file"}
+INTRINSICS_KEYS = {"fx", "fy", "cx", "cy"}
 
 
 def load_yaml(path) -> dict:
@@ -167,6 +171,7 @@ def read_rig(path) -> Rig:
     if version not in (1,):
         raise InputError(path, f"format_version {version!r} is not known", field="format_version",
                          expected="1", hint="a newer rigval may read it")
+    check_keys(path, data, RIG_KEYS)
     cams_raw = _get(path, data, "cameras", "")
     if not isinstance(cams_raw, list) or not cams_raw:
         raise InputError(path, "must be a non-empty list", field="cameras")
@@ -175,6 +180,7 @@ def read_rig(path) -> Rig:
         where = f"cameras[{i}]."
         if not isinstance(c, dict):
             raise InputError(path, "must be a mapping", field=f"cameras[{i}]")
+        check_keys(path, c, CAMERA_KEYS, where)
         name = str(_get(path, c, "name", where))
         if "opencv_file" in c:
             cam = read_opencv_camera(path.parent / str(c["opencv_file"]), name)
@@ -184,6 +190,7 @@ def read_rig(path) -> Rig:
             if not isinstance(intr, dict):
                 raise InputError(path, "must be a mapping", field=where + "intrinsics",
                                  expected="fx, fy, cx, cy in px")
+            check_keys(path, intr, INTRINSICS_KEYS, where + "intrinsics.")
             vals = [_matrix(path, _get(path, intr, k, where + "intrinsics."), (1,), where + "intrinsics." + k)[0]
                     for k in ("fx", "fy", "cx", "cy")]
             dist = np.asarray(c.get("distortion", []), dtype=float)

@@ -28,7 +28,7 @@ import pandas as pd
 import yaml
 
 from ..geometry.rig import ControlField, Rig
-from .errors import InputError, atomic_folder
+from .errors import InputError, atomic_folder, check_keys
 from .point_files import (read_control_field, read_detections, read_poses, write_control_field,
                           write_detections, write_poses)
 from .rig_file import load_yaml, read_rig, write_rig
@@ -42,6 +42,13 @@ FRAME_COLUMNS = [Column("frame", "int", description="frame number"),
                  Column("time_s", unit="s", description="exposure mid-time")]
 METADATA_KEYS = ("session_id", "rig_serial", "site", "operator", "customer", "date", "description",
                  "instruments", "environment", "synthetic", "prior_pose", "stations", "smr_nest")
+SESSION_KEYS = {"format", "format_version", "files", "allow_files_outside", "motion", *METADATA_KEYS}
+PRIOR_POSE_KEYS = {"x_mm", "y_mm", "z_mm", "qx", "qy", "qz", "qw", "tolerance_mm", "tolerance_deg"}
+STATION_KEYS = {"station", "first_frame", "last_frame"}
+SMR_NEST_KEYS = {"lever_arm_rig_mm", "u_mm", "covariance_mm2", "method"}
+INSTRUMENT_KEYS = {"role", "maker", "model", "serial", "certificate", "due_date", "uncertainty", "file",
+                   "ranging_mpe_um", "transverse_mpe_um", "certificate_u_mm", "u_position_mm", "u_rotation_deg",
+                   "mpe_deg"}
 
 
 @dataclass
@@ -68,6 +75,7 @@ class Session:
     ground_truth: GroundTruth | None = None
     path: Path | None = None
     references: dict = field(default_factory=dict)   # name -> DataFrame of reference/<name>.csv
+    files_read: dict = field(default_factory=dict)   # what was read: label -> Path (provenance hashes these)
 
 
 def prior_pose(session: Session):
@@ -131,17 +139,22 @@ def read_session(folder, load_images: bool = True) -> Session:
     if meta.get("format_version") not in (1,):
         raise InputError(meta_path, f"format_version {meta.get('format_version')!r} is not known",
                          field="format_version", expected="1")
-    files = dict(DEFAULT_FILES)
-    files.update(meta.get("files") or {})
-    rig = read_rig(folder / files["rig"])
-    field_ = read_control_field(folder / files["control_field"])
-    det_path = folder / files["detections"]
+    _check_metadata(meta_path, meta)
+    files = _session_files(folder, meta_path, meta)
+    read = {"session.yaml": meta_path}
+    rig = read_rig(files["rig"])
+    field_ = read_control_field(files["control_field"])
+    read.update(rig=files["rig"], control_field=files["control_field"])
+    det_path = files["detections"]
     detections = read_detections(det_path, rig, field_) if det_path.is_file() else None
+    if detections is not None:
+        read["detections"] = det_path
     frames = None
     images = {}
-    img_root = folder / files["images"]
+    img_root = files["images"]
     if img_root.is_dir():
-        frames = read_table(folder / files["frames"], FRAME_COLUMNS)
+        frames = read_table(files["frames"], FRAME_COLUMNS)
+        read["frames"] = files["frames"]
         if load_images:
             for fr in frames["frame"]:
                 for cam in rig.names:
@@ -160,8 +173,9 @@ def read_session(folder, load_images: bool = True) -> Session:
             reader = read_poses if p.stem.endswith("_poses") else read_encoder if p.stem.endswith("_encoder") \
                 else read_reference_points
             references[p.stem] = reader(p)
+            read[f"reference/{p.name}"] = p
     gt = None
-    gt_root = folder / files["ground_truth"]
+    gt_root = files["ground_truth"]
     if (gt_root / "poses.csv").is_file():
         gt_det = None
         if (gt_root / "detections.csv").is_file():
@@ -171,7 +185,53 @@ def read_session(folder, load_images: bool = True) -> Session:
                          read_control_field(gt_root / "control_field.csv")
                          if (gt_root / "control_field.csv").is_file() else None,
                          load_yaml(gt_root / "truth.yaml") if (gt_root / "truth.yaml").is_file() else {})
-    return Session(meta, rig, field_, detections, frames, images, gt, folder, references)
+    return Session(meta, rig, field_, detections, frames, images, gt, folder, references, read)
+
+
+def _check_metadata(meta_path: Path, meta: dict) -> None:
+    """Every key of session.yaml and of its structured entries is known (a misspelling is named)."""
+    check_keys(meta_path, meta, SESSION_KEYS)
+    for key, allowed in (("prior_pose", PRIOR_POSE_KEYS), ("smr_nest", SMR_NEST_KEYS),
+                         ("files", set(DEFAULT_FILES))):
+        value = meta.get(key)
+        if value is None:
+            continue
+        if not isinstance(value, dict):
+            raise InputError(meta_path, "must be a mapping", field=key, expected=f"keys from {sorted(allowed)}")
+        check_keys(meta_path, value, allowed, f"{key}.")
+    for key, allowed in (("stations", STATION_KEYS), ("instruments", INSTRUMENT_KEYS)):
+        value = meta.get(key)
+        if value is None:
+            continue
+        if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
+            raise InputError(meta_path, "must be a list of mappings", field=key,
+                             expected=f"entries with keys from {sorted(allowed)}")
+        for i, entry in enumerate(value):
+            check_keys(meta_path, entry, allowed, f"{key}[{i}].")
+
+
+def _session_files(folder: Path, meta_path: Path, meta: dict) -> dict:
+    """The session's files (defaults overridden by ``files``), refused outside the session folder unless
+    ``allow_files_outside: true`` says so."""
+    files = dict(DEFAULT_FILES)
+    files.update(meta.get("files") or {})
+    outside_ok = meta.get("allow_files_outside", False)
+    if not isinstance(outside_ok, bool):
+        raise InputError(meta_path, f"{outside_ok!r} is not true or false", field="allow_files_outside")
+    root = folder.resolve()
+    out = {}
+    for key, name in files.items():
+        if not isinstance(name, str) or not name.strip():
+            raise InputError(meta_path, f"{name!r} is not a file name", field=f"files.{key}",
+                             expected="a path relative to the session folder")
+        p = (folder / name)
+        if not outside_ok and not p.resolve().is_relative_to(root):
+            raise InputError(meta_path, f"{name!r} is outside the session folder", field=f"files.{key}",
+                             expected="a path inside the session folder",
+                             hint="Set 'allow_files_outside: true' in session.yaml to read it anyway; the "
+                                  "provenance records the file that was read")
+        out[key] = p
+    return out
 
 
 def write_session(folder, session: Session, overwrite: bool = False) -> Path:

@@ -213,6 +213,9 @@ class ProtocolResult:
             doc = {"format": RESULT_FORMAT, "format_version": RESULT_FORMAT_VERSION, "protocol": self.protocol,
                    "version": self.version, "title": self.title, "spec": self.spec,
                    "tables": sorted(self.tables), "verdicts": [v.to_dict() for v in self.verdicts],
+                   "text_columns": {n: [c for c in df.columns if df[c].dtype == object or
+                                        pd.api.types.is_string_dtype(df[c].dtype)]
+                                    for n, df in self.tables.items()},
                    "outcome": self.outcome, "summary": self.summary, "provenance": self.provenance,
                    "notes": self.notes}
             (tmp / "result.json").write_text(json.dumps(_jsonable(doc), indent=2, sort_keys=True))
@@ -223,7 +226,10 @@ class ProtocolResult:
         from ..io.errors import read_json_document
         folder = Path(folder)
         doc = read_json_document(folder / "result.json", RESULT_FORMAT, (RESULT_FORMAT_VERSION,))
-        tables = {n: pd.read_csv(folder / f"{n}.csv") for n in doc["tables"]}
+        # identifiers stay text ("007" is not 7, "NA" is a camera name); only empty cells are missing
+        text = doc.get("text_columns", {})
+        tables = {n: pd.read_csv(folder / f"{n}.csv", dtype={c: str for c in text.get(n, [])},
+                                 keep_default_na=False, na_values=[""]) for n in doc["tables"]}
         verdicts = []
         for v in doc["verdicts"]:
             v = {k: (np.nan if x is None and k in ("value", "U", "margin", "risk", "k", "U_low") else x)
@@ -251,11 +257,13 @@ def session_provenance(session) -> dict:
                                "detections.csv (generated)": hashlib.sha256(det).hexdigest()}
         out["seeds"] = {k: (session.metadata.get("synthetic", {}).get(k) or {}).get("seed")
                         for k in ("scene", "capture")}
-    else:
+    else:                                 # exactly the files that were read, under the names they were read by
         files = {}
-        for p in sorted(Path(session.path).rglob("*")):
-            if p.is_file() and p.suffix in (".yaml", ".csv") and "ground_truth" not in p.parts:
-                files[str(p.relative_to(session.path))] = hashlib.sha256(p.read_bytes()).hexdigest()
+        for label, p in session.files_read.items():
+            p = Path(p)
+            name = str(p.relative_to(session.path)) if p.resolve().is_relative_to(Path(session.path).resolve()) \
+                else f"{label} ({p.resolve()})"
+            files[name] = hashlib.sha256(p.read_bytes()).hexdigest()
         out["path"] = str(session.path)
         out["files_sha256"] = files
     for key in ("site", "operator", "customer", "date", "environment", "instruments"):
