@@ -255,6 +255,10 @@ def _cmd_acceptance(args) -> int:
     sessions = _named_sessions(args.session, plan.protocols)
     if not args.force and _existing("acceptance", args.out):
         return EXIT_INPUT
+    history = None
+    if not args.no_history:                   # every output is checked before the work
+        from .history.store import History
+        history = History(args.history)
     now = dt.datetime.now(dt.timezone.utc).replace(microsecond=0)
     from tqdm import tqdm
     with tqdm(desc="acceptance", unit="step", disable=not sys.stderr.isatty(), leave=False) as bar:
@@ -274,11 +278,10 @@ def _cmd_acceptance(args) -> int:
         acc.save(tmp)
         acc = _write_reports(tmp, tmp / "report.html", tmp / "report.pdf", issued, force=True)
     run_id = None
-    if not args.no_history:
+    if history is not None:
         from .history.record import record_results
-        from .history.store import History
         from .metrology.decision import CONFORMS
-        run_id = record_results(History(args.history), acc.results, kind="acceptance", protocol=plan.name,
+        run_id = record_results(history, acc.results, kind="acceptance", protocol=plan.name,
                                 protocol_version=plan.version, outcome=acc.outcome,
                                 run_date=args.date or now.isoformat(),
                                 rig_serial=acc.results[0].provenance.get("session", {}).get("rig_serial", ""),
@@ -341,16 +344,21 @@ def _cmd_check(args) -> int:
 
 def _cmd_history(args) -> int:
     from .history.store import History
-    history = History(args.history)
+    history = History(args.history, create=False)
     filters = {"rig_serial": args.rig, "protocol": args.protocol, "since": args.since, "until": args.until}
+    if args.action == "verify":
+        ok, what, last = history.verify()
+        if args.json:
+            print(json.dumps({"ok": ok, "message": what, "last_link_sha256": last}))
+        else:
+            print(f"{history.path}: {what}\nlast link: {last or '(none)'}")
+        return EXIT_OK if ok else EXIT_FAILED
     if args.action == "export":
         if not args.csv:
             raise InputError("--csv", "missing", expected="the CSV file to write")
         if not args.force and _existing("history", args.csv):
             return EXIT_INPUT
-        if args.force and Path(args.csv).exists():
-            Path(args.csv).unlink()
-        table = history.export_csv(args.csv, **filters)
+        table = history.export_csv(args.csv, overwrite=args.force, **filters)
         print(f"wrote {len(table)} rows to {args.csv}")
         return EXIT_OK
     runs = history.runs(**filters)
@@ -373,7 +381,7 @@ def _cmd_trend(args) -> int:
     if not args.force and _existing("trend", html_path, pdf_path):
         return EXIT_INPUT
     issued = dt.datetime.now(dt.timezone.utc).replace(microsecond=0).isoformat()
-    html, pdf = render_trend(History(args.history), args.rig, args.since, args.until, issued, args.alpha)
+    html, pdf = render_trend(History(args.history, create=False), args.rig, args.since, args.until, issued, args.alpha)
     with atomic_write(html_path, overwrite=args.force, encoding="utf-8") as fh:
         fh.write(html)
     with atomic_write(pdf_path, "wb", overwrite=args.force) as fh:
@@ -526,11 +534,12 @@ def build_parser() -> argparse.ArgumentParser:
     _history_args(ck)
     ck.set_defaults(func=_cmd_check)
 
-    hi = sub.add_parser("history", help="list or export the recorded runs",
-                        description="List the runs of the history (append-only), filtered, or export them with "
-                                    "their metrics as CSV.",
+    hi = sub.add_parser("history", help="list, export or verify the recorded runs",
+                        description="List the runs of the history (append-only), filtered, export them with "
+                                    "their metrics as CSV, or verify that no recorded run was changed (the chain "
+                                    "of SHA-256 links over every run; exit 1 when a link does not hold).",
                         epilog="Example: rigval history list --rig RIG-0001 --since 2027-01-01")
-    hi.add_argument("action", choices=["list", "export"])
+    hi.add_argument("action", choices=["list", "export", "verify"])
     hi.add_argument("--rig", help="rig serial")
     hi.add_argument("--protocol", help="protocol or plan name")
     hi.add_argument("--since", help="first date (ISO)")

@@ -3,10 +3,16 @@
 A run row holds the rig serial, the protocol and its version, dates, operator, the
 input files' SHA-256, the outcome and the report's path and hash; its metrics (value,
 standard uncertainty, unit, sample count, limits) and verdicts sit in their own
-tables. Triggers refuse any UPDATE or DELETE: a recorded run is never changed, a
-correction is a new run whose ``corrects`` names the old one. Writers take an
-immediate transaction with a busy timeout, so two processes writing at once both
-land. A damaged or foreign file is reported, never overwritten.
+tables. Triggers refuse any UPDATE or DELETE (also the delete hidden in ``INSERT OR
+REPLACE``: recursive triggers are on): a recorded run is never changed, a correction is a
+new run whose ``corrects`` names the old one. Each run is chained to the one before by a
+SHA-256 over its row, metrics and verdicts (table ``run_chain``), so a change made behind
+the suite's back, with another SQLite client, is found by :meth:`History.verify` (unless the
+forger recomputes every later link: keep the last link, which ``rigval history verify``
+prints, outside the database). Writers take an immediate transaction with a busy timeout, so
+two processes writing at once both land; a new database is built under a temporary name and
+linked into place, so simultaneous first uses all open the same whole file. A damaged or
+foreign file is inspected read-only, reported, and left byte for byte as it was.
 """
 
 from __future__ import annotations
@@ -56,12 +62,17 @@ CREATE TABLE IF NOT EXISTS verdicts (
     criterion TEXT NOT NULL, value REAL, U REAL, unit TEXT, lower_limit REAL, upper_limit REAL,
     rule TEXT, outcome TEXT
 );
+CREATE TABLE IF NOT EXISTS run_chain (
+    run_id INTEGER PRIMARY KEY REFERENCES runs(run_id),
+    sha256 TEXT NOT NULL
+);
 CREATE INDEX IF NOT EXISTS runs_by_rig ON runs (rig_serial, run_date);
 CREATE INDEX IF NOT EXISTS metrics_by_run ON metrics (run_id);
 """
 _TRIGGERS = [f"""CREATE TRIGGER IF NOT EXISTS {t}_no_{op.lower()} BEFORE {op} ON {t}
 BEGIN SELECT RAISE(ABORT, 'the run history is append-only: record a correcting run instead'); END;"""
-             for t in ("runs", "metrics", "verdicts") for op in ("UPDATE", "DELETE")]
+             for t in ("runs", "metrics", "verdicts", "run_chain") for op in ("UPDATE", "DELETE")]
+APPLICATION = "rigval run history"
 
 
 def default_path() -> Path:
@@ -92,45 +103,116 @@ class RunRecord:
 
 
 class History:
-    """A run history database. Opening checks that the file is one (or creates it)."""
+    """A run history database. Opening checks that the file is one; ``create`` makes a new one
+    when the file does not exist (otherwise a missing file is an input error)."""
 
-    def __init__(self, path=None, timeout_s: float = 30.0):
+    def __init__(self, path=None, timeout_s: float = 30.0, create: bool = True):
         self.path = Path(path) if path is not None else default_path()
         self.timeout_s = timeout_s
-        exists = self.path.exists()
-        if exists and self.path.is_dir():
+        if self.path.is_dir():
             raise InputError(self.path, "is a folder", expected="a run-history database file")
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        if not self.path.exists():
+            if not create:
+                raise InputError(self.path, "no such run history", expected="the path of an existing history",
+                                 hint="check the --history path (rigval acceptance and check create one)")
+            self._create()
+        self._inspect()
+        con = self._connect()
         try:
-            con = self._connect()
+            con.executescript(_SCHEMA + "\n".join(_TRIGGERS))       # an older history gains run_chain
+        finally:
+            con.close()
+
+    def _create(self) -> None:
+        """Build the database under a temporary name, then link it into place: of several processes
+        creating it at once, one link wins and every process opens that same whole file."""
+        import tempfile
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".partial", dir=self.path.parent)
+        os.close(fd)
+        try:
+            con = sqlite3.connect(tmp, isolation_level=None)
             try:
-                if exists:
-                    ok = con.execute("PRAGMA quick_check").fetchone()[0]
-                    if ok != "ok":
-                        raise sqlite3.DatabaseError(ok)
-                    tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type='table'")}
-                    if tables and "runs" not in tables:
-                        raise InputError(self.path, "is an SQLite database but not a rigval run history",
-                                         expected="a file created by rigval", hint="choose another --db path")
                 con.executescript(_SCHEMA + "\n".join(_TRIGGERS))
-                con.execute("INSERT OR IGNORE INTO meta VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),))
-                version = int(con.execute("SELECT value FROM meta WHERE key='schema_version'").fetchone()[0])
-                if version > SCHEMA_VERSION:
-                    raise InputError(self.path, f"schema version {version} is newer than this rigval knows",
-                                     field="meta.schema_version", expected=f"<= {SCHEMA_VERSION}")
+                con.execute("INSERT INTO meta VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),))
+                con.execute("INSERT INTO meta VALUES ('application', ?)", (APPLICATION,))
+            finally:
+                con.close()
+            try:
+                os.link(tmp, self.path)
+            except FileExistsError:
+                pass                                   # another process made it first: use theirs
+        finally:
+            os.unlink(tmp)
+
+    def _inspect(self) -> None:
+        """Look before writing: a read-only check that the file is a whole rigval history."""
+        try:
+            con = sqlite3.connect(f"{self.path.resolve().as_uri()}?mode=ro", uri=True, timeout=self.timeout_s)
+            try:
+                ok = con.execute("PRAGMA quick_check").fetchone()[0]
+                if ok != "ok":
+                    raise sqlite3.DatabaseError(ok)
+                tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+                meta = dict(con.execute("SELECT key, value FROM meta").fetchall()) if "meta" in tables else {}
             finally:
                 con.close()
         except sqlite3.DatabaseError as exc:
             raise InputError(self.path, f"is damaged or not an SQLite database ({exc})",
                              expected="a rigval run-history database",
-                             hint="nothing was written; restore it from a backup or choose another --db path") from None
+                             hint="nothing was written; restore it from a backup or choose another --history path") \
+                from None
+        if not {"meta", "runs", "metrics", "verdicts"} <= tables or "schema_version" not in meta or \
+                meta.get("application", APPLICATION) != APPLICATION:
+            raise InputError(self.path, "is an SQLite database but not a rigval run history",
+                             expected="a file created by rigval", hint="nothing was written; choose another --history path")
+        version = int(meta["schema_version"])
+        if version > SCHEMA_VERSION:
+            raise InputError(self.path, f"schema version {version} is newer than this rigval knows",
+                             field="meta.schema_version", expected=f"<= {SCHEMA_VERSION}")
 
     def _connect(self) -> sqlite3.Connection:
         con = sqlite3.connect(self.path, timeout=self.timeout_s, isolation_level=None)
         con.execute(f"PRAGMA busy_timeout = {int(self.timeout_s * 1000)}")
         con.execute("PRAGMA foreign_keys = ON")
+        con.execute("PRAGMA recursive_triggers = ON")   # REPLACE's implicit delete fires the delete trigger
         con.execute("PRAGMA journal_mode = WAL")
         return con
+
+    @staticmethod
+    def _link(con, run_id: int, previous: str) -> str:
+        """The chain link of one run: SHA-256 of the previous link, the run's row, metrics and verdicts."""
+        import hashlib
+        row = con.execute("SELECT * FROM runs WHERE run_id = ?", (run_id,)).fetchone()
+        metrics = con.execute("SELECT * FROM metrics WHERE run_id = ? ORDER BY rowid", (run_id,)).fetchall()
+        verdicts = con.execute("SELECT * FROM verdicts WHERE run_id = ? ORDER BY rowid", (run_id,)).fetchall()
+        doc = json.dumps([previous, row, metrics, verdicts], sort_keys=True, default=str)
+        return hashlib.sha256(doc.encode()).hexdigest()
+
+    def verify(self) -> tuple[bool, str, str]:
+        """Recompute the chain over every run: (all links hold, what was found, the last link)."""
+        con = sqlite3.connect(f"{self.path.resolve().as_uri()}?mode=ro", uri=True, timeout=self.timeout_s)
+        try:
+            links = dict(con.execute("SELECT run_id, sha256 FROM run_chain").fetchall())
+            previous, unchained = "", 0
+            for (run_id,) in con.execute("SELECT run_id FROM runs ORDER BY run_id").fetchall():
+                if run_id not in links:
+                    unchained += 1                     # recorded before the chain existed (schema 1 files)
+                    continue
+                expected = self._link(con, run_id, previous)
+                if expected != links[run_id]:
+                    return False, f"run {run_id} was changed after it was recorded (its chain link does not match)", \
+                        previous
+                previous = expected
+            orphans = set(links) - {r[0] for r in con.execute("SELECT run_id FROM runs")}
+            if orphans:
+                return False, f"chain links without their runs: {sorted(orphans)}", previous
+        finally:
+            con.close()
+        n = len(links)
+        note = f"{n} runs chained, all links hold" + (f"; {unchained} earlier runs were recorded unchained"
+                                                      if unchained else "")
+        return True, note, previous
 
     def record(self, run: RunRecord) -> int:
         """Append a run with its metrics and verdicts in one transaction; returns its run id."""
@@ -156,6 +238,8 @@ class History:
             con.executemany("INSERT INTO verdicts VALUES (?,?,?,?,?,?,?,?,?)",
                             [(run_id, r.criterion, _f(r.value), _f(r.U), r.unit, _f(r.lower_limit),
                               _f(r.upper_limit), r.rule, r.outcome) for r in v.itertuples(index=False)])
+            last = con.execute("SELECT sha256 FROM run_chain ORDER BY run_id DESC LIMIT 1").fetchone()
+            con.execute("INSERT INTO run_chain VALUES (?, ?)", (run_id, self._link(con, run_id, last[0] if last else "")))
             con.execute("COMMIT")
             return int(run_id)
         except BaseException:
@@ -197,12 +281,13 @@ class History:
         r = r[r["is_baseline"] == 1]
         return None if r.empty else r.iloc[-1]
 
-    def export_csv(self, path, **filters) -> pd.DataFrame:
-        """Runs with their metrics, one row per metric, as CSV."""
+    def export_csv(self, path, overwrite: bool = False, **filters) -> pd.DataFrame:
+        """Runs with their metrics, one row per metric, as CSV (an earlier export is replaced only
+        when the new one is complete)."""
         from ..io.errors import atomic_write
         runs = self.runs(**filters)
         table = runs.merge(self.metrics(runs["run_id"]), on="run_id", how="left")
-        with atomic_write(path, newline="") as fh:
+        with atomic_write(path, overwrite=overwrite, newline="") as fh:
             table.to_csv(fh, index=False, float_format="%.10g")
         return table
 

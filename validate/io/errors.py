@@ -99,12 +99,37 @@ def atomic_folder(path, *, overwrite: bool = False):
     try:
         yield tmp
         os.chmod(tmp, 0o777 & ~_umask())          # mkdtemp makes 0700
-        if path.exists():
-            shutil.rmtree(path)
-        tmp.rename(path)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+    if path.exists():
+        # swap in one step, so the final name always holds one whole result; the old one is then
+        # removed from under the temporary name (a kill during that leaves only a stale .partial)
+        _exchange(tmp, path)
+        shutil.rmtree(tmp, ignore_errors=True)
+    else:
+        tmp.rename(path)
+
+
+def _exchange(a: Path, b: Path) -> None:
+    """Swap two paths atomically (Linux renameat2 RENAME_EXCHANGE); elsewhere move the old one aside
+    first, which leaves the final name empty for the moment between two renames."""
+    import ctypes
+    import ctypes.util
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        renameat2 = libc.renameat2
+    except (OSError, AttributeError):
+        renameat2 = None
+    if renameat2 is not None:
+        AT_FDCWD, RENAME_EXCHANGE = -100, 2
+        if renameat2(AT_FDCWD, os.fsencode(a), AT_FDCWD, os.fsencode(b), RENAME_EXCHANGE) == 0:
+            return
+    aside = Path(tempfile.mkdtemp(prefix=f".{b.name}.", suffix=".old", dir=b.parent))
+    aside.rmdir()
+    b.rename(aside)
+    a.rename(b)
+    aside.rename(a)
 
 
 def read_json_document(path, fmt: str, versions=(1,)) -> dict:
