@@ -35,12 +35,6 @@ def _spec(n_lengths, seed, **scenario):
                        {"capture": {"seed": 200 + seed, "pixel_sigma_px": 0.3}, **scenario})
 
 
-# Share of seeds whose fitted scale is within its U of the injected 500 ppm. The issue asks 90 %; the
-# 18-station design gave 17 of 20 (the scale's spread over seeds is about 1.25 x its stated u here; over
-# 150 nominal lengths E / u_c has a std of 1.13: the length budgets look about 10 % small, not yet explained).
-WITHIN_U = {5: 0.9, 9: 0.85}
-
-
 @pytest.mark.parametrize("n_lengths", [5, 9])            # 10- and 18-station designs
 def test_scale_error_fails_every_length_beyond_mpe_plus_u_and_is_measured(n_lengths):
     within_u, nominal = 0, []
@@ -60,7 +54,7 @@ def test_scale_error_fails_every_length_beyond_mpe_plus_u_and_is_measured(n_leng
         assert consistency and all(v.outcome == DOES_NOT_CONFORM for v in consistency), seed
         if seed < 5:
             nominal.append(run_protocol(spec, session).outcome)
-    assert within_u >= WITHIN_U[n_lengths] * len(SEEDS), within_u
+    assert within_u >= 0.9 * len(SEEDS), within_u
     assert nominal == [CONFORMS] * len(nominal), nominal
 
 

@@ -75,17 +75,21 @@ def synthetic_session(spec: ProtocolSpec):
     names = [f"{'AB'[i % 2]}{i // 2 + 1}" for i in range(len(poses))]
     stations = pd.DataFrame({"station": names, "first_frame": np.arange(len(poses)) * n,
                              "last_frame": np.arange(len(poses)) * n + n - 1})
-    session = add_laser_tracker_stations(session, stations, _tracker_from_scenario(spec.scenario))
-    session.metadata["smr_nest"] = _smr_nest_from_scenario(spec.scenario)
+    # the tracker's errors and the nest's calibration error are drawn afresh for every capture seed and
+    # station layout (spawned seeds), so that sessions of different seeds are independent
+    capture_seed = int((spec.scenario.get("capture") or {}).get("seed", 2019))
+    tracker_seed, nest_seed = np.random.SeedSequence([capture_seed, p["seed"]]).spawn(2)
+    session = add_laser_tracker_stations(session, stations, _tracker_from_scenario(spec.scenario),
+                                         seed=np.random.default_rng(tracker_seed))
+    session.metadata["smr_nest"] = _smr_nest_from_scenario(spec.scenario, np.random.default_rng(nest_seed))
     return session
 
 
-def _smr_nest_from_scenario(scenario: dict) -> dict:
+def _smr_nest_from_scenario(scenario: dict, rng: np.random.Generator) -> dict:
     """The stated SMR nest calibration of a synthetic rig: the true lever arm plus a calibration error
-    drawn with its stated u (seeded), plus any injected ``error_mm``."""
+    drawn with its stated u, plus any injected ``error_mm``."""
     r = dict((scenario.get("reference") or {}).get("smr_nest") or {})
     u = float(r.get("u_mm", 0.01))
-    rng = np.random.default_rng(int(r.get("seed", 5)))
     stated = DEFAULT_LEVER_ARM_RIG + rng.normal(0.0, u, 3) + np.asarray(r.get("error_mm", [0.0, 0.0, 0.0]), float)
     return {"lever_arm_rig_mm": [float(v) for v in stated], "u_mm": u,
             "method": r.get("method", "simulated nest calibration")}

@@ -17,7 +17,7 @@ DEFAULT_LEVER_ARM_RIG = np.array([60.0, -35.0, 140.0])
 
 def add_laser_tracker_stations(session: Session, stations: pd.DataFrame, tracker: LaserTracker | None = None,
                                lever_arm_rig=DEFAULT_LEVER_ARM_RIG, T_tracker_world=DEFAULT_T_TRACKER_WORLD,
-                               seed: int = 11) -> Session:
+                               seed: int | np.random.Generator = 11) -> Session:
     """Measure the rig's SMR once per station with a simulated laser tracker.
 
     ``stations`` has columns ``station, first_frame, last_frame`` (frames of a still rig).
