@@ -96,3 +96,57 @@ def test_robust_loss_survives_gross_outliers(scene, frame, rng):
     robust = resect(scene.rig, cam, bad, X, T, loss="huber", sigma_px=0.1)
     assert np.abs(pose_difference(robust.T_world_rig, T)).max() < 0.1 * np.abs(
         pose_difference(plain.T_world_rig, T)).max()
+
+
+def test_no_false_max_iterations_over_a_thousand_rig_and_single_camera_frames(scene, frame):
+    """Noisy frames from perturbed priors: every solve ends converged (the floating-point floor is judged
+    relative to the problem), and agrees with a solve that ran 10x longer with tighter tolerances. At 0.05 and
+    0.01 px the old absolute 1e-10 mm rule reported 33 and 164 of 1250 such solves as max_iterations."""
+    from rigval.estimator.resection import STATUS_MAX_ITERATIONS
+    cam, X, uv, T = frame
+    rng = np.random.default_rng(11)
+    statuses = []
+    for i in range(250):
+        noisy = uv + rng.normal(0, (0.3, 0.05, 0.01)[i % 3], uv.shape)    # low noise: where 1e-10 mm was the floor
+        prior = perturb_pose(T, PRIOR_ERROR * rng.uniform(-1, 1, 6))
+        res = resect(scene.rig, cam, noisy, X, prior)
+        statuses.append(res.status)
+        if i % 25 == 0:
+            long = resect(scene.rig, cam, noisy, X, prior, max_iterations=500, xtol_mm=1e-13, ftol_rel=0.0)
+            assert np.abs(pose_difference(res.T_world_rig, long.T_world_rig)).max() < 1e-6
+        for k in range(scene.rig.n_cameras):
+            statuses.append(resect_single_camera(scene.rig, k, cam, noisy, X, perturb_pose(T, PRIOR_ERROR * 0.2)).status)
+    assert len(statuses) == 1250 and set(statuses) == {STATUS_CONVERGED}, {s: statuses.count(s) for s in set(statuses)}
+    short = resect(scene.rig, cam, uv, X, perturb_pose(T, PRIOR_ERROR), max_iterations=1)
+    assert short.status == STATUS_MAX_ITERATIONS and "1 iterations" in short.message
+
+
+def test_every_frame_of_a_still_session_is_used():
+    from rigval.protocols import load_spec, run_protocol
+    from rigval.protocols.base import derive_spec
+    spec = derive_spec(load_spec("static_repeatability"),
+                       scenario={"capture": {"n_frames": 300, "seed": 5, "pixel_sigma_px": 0.02}})
+    r = run_protocol(spec)
+    assert (r.tables["repeatability"]["n"] == 300).all(), r.tables["repeatability"][["mode", "n"]].drop_duplicates()
+
+
+def test_unusable_observations_are_dropped_and_reported_not_fatal(scene, frame):
+    """A NaN pixel and a label naming an LED behind its camera: both dropped, named in the message, the frame
+    solved from the rest (the old code aborted the whole frame as 'degenerate' / 'behind its camera')."""
+    cam, X, uv, T = frame
+    noisy = uv + np.random.default_rng(2).normal(0, 0.2, uv.shape)
+    bad_uv, bad_X = noisy.copy(), X.copy()
+    bad_uv[3] = np.nan
+    T_cam_world = scene.rig.T_cam_rig[cam[7]] @ invert_transform(T)
+    behind = np.flatnonzero((scene.control_field.xyz @ T_cam_world[:3, :3].T + T_cam_world[:3, 3])[:, 2] < -500)[0]
+    bad_X[7] = scene.control_field.xyz[behind]                      # a wrong label: that LED is behind cam[7]
+    prior = perturb_pose(T, PRIOR_ERROR * 0.3)
+    res = resect(scene.rig, cam, bad_uv, bad_X, prior)
+    keep = np.ones(len(cam), bool)
+    keep[[3, 7]] = False
+    ref = resect(scene.rig, cam[keep], noisy[keep], X[keep], prior)
+    assert res.status == STATUS_CONVERGED and res.dropped.tolist() == (~keep).tolist()
+    assert "1 not finite" in res.message and "1 behind their camera" in res.message
+    assert np.abs(pose_difference(res.T_world_rig, ref.T_world_rig)).max() < 1e-9
+    assert np.isnan(res.residuals_px[[3, 7]]).all() and (res.weights[[3, 7]] == 0).all()
+    assert res.n_per_camera.sum() == keep.sum()

@@ -182,3 +182,26 @@ def test_tracking_from_images_goes_through_roi_spot_extraction():
     std = res.frames[["std_rx_deg", "std_ry_deg", "std_rz_deg", "std_x_mm", "std_y_mm", "std_z_mm"]].to_numpy()
     assert np.all(np.abs(err) < 5 * std + 1e-3), (err, std)
     assert res.frames["n_matches"].min() > 50
+
+
+def test_track_command_counts_wrong_pairs_on_a_synthetic_session(tmp_path):
+    """rigval track fills n_wrong / n_wrong_accepted from the session's ground truth (the paper's count)."""
+    import json
+    import subprocess
+    import sys
+    import pandas as pd
+    run = lambda *a: subprocess.run([sys.executable, "-m", "rigval", *map(str, a)], capture_output=True, text=True)
+    s = tmp_path / "rot"
+    assert run("simulate", s, "--motion", "rotary_table", "--omega", 50, "--rate", 5, "--frames", 30,
+               "--unlabelled").returncode == 0
+    mismatched = []
+    for flag in ([], ["--no-prediction"]):
+        out = tmp_path / f"track{len(flag)}.csv"
+        r = run("track", s, "--out", out, "--json", *flag)
+        assert r.returncode == 0, r.stderr
+        summary = json.loads(r.stdout)
+        t = pd.read_csv(out)
+        assert t["n_wrong"].notna().all() and t["n_wrong_accepted"].notna().all()
+        assert summary["mismatched_frames"] == int((t["n_wrong"] > 0).sum())
+        mismatched.append(summary["mismatched_frames"])
+    assert mismatched[1] > mismatched[0] + 5, mismatched          # 50 deg/s at 5 Hz: the paper's Table 3 case

@@ -114,10 +114,14 @@ def _cmd_track(args) -> int:
     from .io.point_files import iter_detection_frames
     from .io.session import prior_pose, read_session
     session = read_session(args.session, load_images=False)
-    det_path = Path(args.session) / "detections.csv"
     prior = prior_pose(session)
     if session.detections is None:
         raise InputError(args.session, "the session has no detections file", expected="detections.csv")
+    det_path = session.files_read["detections"]
+    truth = None                                  # a synthetic session knows each spot's true LED
+    gt = session.ground_truth
+    if gt is not None and gt.detections is not None and len(gt.detections) == len(session.detections):
+        truth = gt.detections["true_led_id"].fillna("").astype(str).to_numpy()
     out = Path(args.out) if args.out else None
     if not args.force and _existing("track", out):
         return EXIT_INPUT
@@ -125,8 +129,10 @@ def _cmd_track(args) -> int:
                         sigma_px=args.sigma_px, use_labels=args.use_labels)
     n = int(session.detections["frame"].max() - session.detections["frame"].min() + 1)
     del session.detections                        # the tracker streams the file itself
-    frames = frames_from_detections(iter_detection_frames(det_path, session.rig, session.control_field),
-                                    session.rig)
+    stream = iter_detection_frames(det_path, session.rig, session.control_field)
+    if truth is not None:
+        stream = ((f, t, g.assign(true_led_id=truth[g.index.to_numpy()])) for f, t, g in stream)
+    frames = frames_from_detections(stream, session.rig)
     with _progress(n, "tracking") as bar:
         result = track(session.rig, session.control_field, frames, cfg, prior_pose=prior, progress=bar.update)
     if out is not None:
@@ -134,6 +140,8 @@ def _cmd_track(args) -> int:
             result.frames.to_csv(fh, index=False, float_format="%.9g")
     summary = {"frames": len(result.frames), "lost": result.lost_frames,
                "tracked": int((result.frames["status"] != "lost").sum()), "motion_model": cfg.motion_model}
+    if truth is not None:
+        summary.update(mismatched_frames=result.mismatched_frames, wrong_pose_frames=result.wrong_pose_frames)
     if args.json:
         print(json.dumps(summary))
     else:

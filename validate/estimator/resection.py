@@ -35,6 +35,8 @@ STATUS_MAX_ITERATIONS = "max_iterations"
 STATUS_TOO_FEW_POINTS = "too_few_points"
 STATUS_DEGENERATE = "degenerate"
 STATUS_NO_INITIAL_POSE = "no_initial_pose"
+STATUS_SINGULAR = "singular"              # the normal matrix could not be solved during the iterations
+STATUS_DAMPED_OUT = "damped_out"          # no damped step lowered the cost any more
 
 
 @dataclass
@@ -69,6 +71,7 @@ class ResectionResult:
     status: str
     message: str = ""
     information: np.ndarray = field(default=None, repr=False)
+    dropped: np.ndarray = field(default=None, repr=False)   # (m,) bool: observations that could not be used
 
     @property
     def ok(self) -> bool:
@@ -190,15 +193,19 @@ def _solve6(A, b):
 
 
 @njit(cache=True)
-def _levenberg_marquardt(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale, max_iterations, xtol_mm, r, J, w):
+def _levenberg_marquardt(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale, max_iterations, xtol_mm, ftol_rel,
+                         r, J, w):
     """Gauss-Newton while it works, Levenberg-Marquardt damping when a step fails.
 
     Steps are left (world-frame) rotation-vector and translation updates; a step is accepted
     when the loss does not grow. Converged when the undamped step moves a point at 1 m by
-    less than ``xtol_mm`` and the position by less than ``xtol_mm``. Returns
-    (R, t, cost, N, iterations, status) with status 0 converged, 1 iteration limit,
-    2 singular normal matrix, 3 a point behind its camera at the start; ``r``, ``J`` and ``w``
-    hold the residuals, Jacobian and weights at the returned pose.
+    less than ``xtol_mm`` and the position by less than ``xtol_mm``, or when the cost decrease
+    it predicts (g' step / 2) is below ``ftol_rel`` of the cost: then the pose is at the
+    minimum to floating-point precision even where one direction is weakly determined and its
+    steps jitter above ``xtol_mm``. Returns (R, t, cost, N, iterations, status) with status 0
+    converged, 1 iteration limit, 2 singular normal matrix, 3 a point behind its camera at the
+    start, 4 damping gave up (no step lowers the cost); ``r``, ``J`` and ``w`` hold the
+    residuals, Jacobian and weights at the returned pose.
     """
     N = np.empty((6, 6))
     g = np.empty(6)
@@ -218,7 +225,9 @@ def _levenberg_marquardt(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale,
             break
         moved = np.sqrt(step[0] ** 2 + step[1] ** 2 + step[2] ** 2) * 1000.0 + \
             np.sqrt(step[3] ** 2 + step[4] ** 2 + step[5] ** 2)
-        if moved < xtol_mm:
+        predicted = 0.5 * (g[0] * step[0] + g[1] * step[1] + g[2] * step[2] + g[3] * step[3] + g[4] * step[4]
+                           + g[5] * step[5])
+        if moved < xtol_mm or predicted <= ftol_rel * cost:
             status = 0
             break
         if lam > 0.0:
@@ -237,6 +246,7 @@ def _levenberg_marquardt(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale,
         else:
             lam = max(1e-4, lam * 10.0)
             if lam > 1e10:
+                status = 4
                 break
     return R, t, cost, N, it, status
 
@@ -364,7 +374,7 @@ def _failed(status, message, rig, m) -> ResectionResult:
 
 def resect(rig: Rig, camera_index, uv, points_world, T_world_rig_prior=None, *,
            sigma_px=None, point_sigma_mm=None, loss: str = "linear", loss_scale: float = 3.0,
-           min_points: int = 4, max_iterations: int = 50, xtol_mm: float = 1e-10,
+           min_points: int = 4, max_iterations: int = 50, xtol_mm: float = 1e-10, ftol_rel: float = 1e-12,
            max_condition: float = 1e12) -> ResectionResult:
     """Solve the rig pose from matched image points of all cameras jointly.
 
@@ -385,8 +395,10 @@ def resect(rig: Rig, camera_index, uv, points_world, T_world_rig_prior=None, *,
         Robust loss on the normalized residual length (IRLS), threshold ``loss_scale``.
     min_points : int
         Fewer observations give status ``too_few_points``.
-    max_iterations, xtol_mm : stopping rules: a step moves no point at 1 m by more
-        than ``xtol_mm`` (rotation) and no position by more than ``xtol_mm``.
+    max_iterations, xtol_mm, ftol_rel : stopping rules: a step moves no point at 1 m by more
+        than ``xtol_mm`` (rotation) and no position by more than ``xtol_mm``, or the cost decrease
+        it predicts is below ``ftol_rel`` of the cost (the floating-point floor, relative to the
+        problem).
     max_condition : float
         Normal matrices worse conditioned than this (after scaling) give ``degenerate``.
 
@@ -394,15 +406,50 @@ def resect(rig: Rig, camera_index, uv, points_world, T_world_rig_prior=None, *,
     -------
     ResectionResult
     """
-    idx = np.asarray(camera_index, dtype=int).ravel()
+    idx_all = np.asarray(camera_index, dtype=int).ravel()
+    uv_all = np.asarray(uv, dtype=float).reshape(-1, 2)
+    X_all = np.asarray(points_world, dtype=float).reshape(-1, 3)
+    m_all = idx_all.size
+    finite = np.all(np.isfinite(uv_all), axis=1) & np.all(np.isfinite(X_all), axis=1)
+    if T_world_rig_prior is None and finite.sum() >= min_points:
+        T_world_rig_prior = initial_pose_pnp(rig, idx_all[finite], uv_all[finite], X_all[finite])
+    # observations that cannot be used are dropped and reported, never fatal: a non-finite pixel or point,
+    # or a control point behind its camera at the starting pose (a wrong label)
+    behind = np.zeros(m_all, bool)
+    if T_world_rig_prior is not None and finite.any():
+        T_cam_world = rig.T_cam_rig[idx_all[finite]] @ np.linalg.inv(T_world_rig_prior)
+        depth = np.einsum("nj,nj->n", T_cam_world[:, 2, :3], X_all[finite]) + T_cam_world[:, 2, 3]
+        behind[np.flatnonzero(finite)] = ~(depth > 0)
+    keep = finite & ~behind
+    note = ", ".join(t for t in (f"{(~finite).sum()} not finite" if (~finite).any() else "",
+                                 f"{behind.sum()} behind their camera at the starting pose" if behind.any() else "")
+                     if t)
+    note = f"dropped {note}" if note else ""
+    sigma_kept = sigma_px if sigma_px is None or np.ndim(sigma_px) == 0 else np.asarray(sigma_px, float)[keep]
+    point_sigma_kept = None if point_sigma_mm is None else \
+        np.asarray(point_sigma_mm, float).reshape(m_all, -1)[keep]
+    res = _resect_kept(rig, idx_all[keep], uv_all[keep], X_all[keep], T_world_rig_prior, sigma_kept,
+                       point_sigma_kept, loss, loss_scale, min_points, max_iterations, xtol_mm, ftol_rel,
+                       max_condition)
+    if keep.all():
+        res.dropped = np.zeros(m_all, bool)
+        return res
+    r_full, w_full = np.full((m_all, 2), np.nan), np.zeros(m_all)
+    r_full[keep], w_full[keep] = res.residuals_px, res.weights
+    res.residuals_px, res.weights, res.dropped = r_full, w_full, ~keep
+    res.message = "; ".join(t for t in (note, res.message) if t)
+    return res
+
+
+def _resect_kept(rig, idx, uv, points_world, T_world_rig_prior, sigma_px, point_sigma_mm, loss, loss_scale,
+                 min_points, max_iterations, xtol_mm, ftol_rel, max_condition) -> ResectionResult:
+    """:func:`resect` on observations that can all be used."""
     m = idx.size
     if m < min_points:
-        return _failed(STATUS_TOO_FEW_POINTS, f"{m} observations, at least {min_points} needed", rig, m)
+        return _failed(STATUS_TOO_FEW_POINTS, f"{m} usable observations, at least {min_points} needed", rig, m)
     problem = _Problem(rig, idx, uv, points_world)
     if T_world_rig_prior is None:
-        T_world_rig_prior = initial_pose_pnp(rig, idx, problem.uv, problem.X)
-        if T_world_rig_prior is None:
-            return _failed(STATUS_NO_INITIAL_POSE, "no camera sees 4 or more points for PnP", rig, m)
+        return _failed(STATUS_NO_INITIAL_POSE, "no camera sees 4 or more points for PnP", rig, m)
     R = np.array(T_world_rig_prior[:3, :3], dtype=float)
     t = np.array(T_world_rig_prior[:3, 3], dtype=float)
 
@@ -415,11 +462,11 @@ def resect(rig: Rig, camera_index, uv, points_world, T_world_rig_prior=None, *,
     R, t, cost, N, it, code = _levenberg_marquardt(
         np.ascontiguousarray(R), np.ascontiguousarray(t), problem.R_cr, problem.t_cr, problem.idx, problem.X,
         problem.uv, problem.f, problem.c, problem.d, np.ascontiguousarray(w0, dtype=float), loss_code,
-        float(loss_scale), int(max_iterations), float(xtol_mm), problem.r, problem.J, problem.w)
+        float(loss_scale), int(max_iterations), float(xtol_mm), float(ftol_rel), problem.r, problem.J, problem.w)
     if code == 3:
         return _failed(STATUS_DEGENERATE, "a control point lies behind its camera at the initial pose",
                        rig, m)
-    status = STATUS_CONVERGED if code == 0 else STATUS_MAX_ITERATIONS
+    status = {0: STATUS_CONVERGED, 1: STATUS_MAX_ITERATIONS, 2: STATUS_SINGULAR, 4: STATUS_DAMPED_OUT}[code]
     r, w = problem.r.copy(), problem.w.copy()
 
     scale = np.sqrt(np.diag(N))
@@ -442,7 +489,9 @@ def resect(rig: Rig, camera_index, uv, points_world, T_world_rig_prior=None, *,
     sums = np.bincount(idx, weights=rlen2, minlength=rig.n_cameras)
     with np.errstate(invalid="ignore", divide="ignore"):
         rms = np.sqrt(sums / n_per)
-    message = "" if status == STATUS_CONVERGED else f"stopped after {it} iterations without converging"
+    message = {STATUS_CONVERGED: "", STATUS_MAX_ITERATIONS: f"stopped after {it} iterations without converging",
+               STATUS_SINGULAR: f"the normal matrix became singular at iteration {it}",
+               STATUS_DAMPED_OUT: f"no damped step lowered the cost after iteration {it}"}[status]
     return ResectionResult(make_transform(R, t), cov, sigma0, r, w, rms, n_per, it, status, message,
                            information=N)
 
