@@ -162,3 +162,49 @@ def test_distance_stations_are_checked_by_index():
     s.metadata["stations"] = good[:3]
     with pytest.raises(InputError, match="even number"):
         check_stations(s)
+
+
+@pytest.mark.parametrize("entry,field", [
+    ({"role": "laser tracker", "ranging_mpe_um": "abc", "transverse_mpe_um": [15, 6]}, "instruments[0].ranging_mpe_um"),
+    ({"role": "laser tracker", "ranging_mpe_um": [10], "transverse_mpe_um": [15, 6]}, "instruments[0].ranging_mpe_um"),
+    ({"role": "laser tracker", "certificate_u_mm": 0}, "instruments[0].certificate_u_mm"),
+    ({"role": "laser tracker", "maker": "Leica"}, "instruments[0]"),
+    ({"role": "6-DOF probe"}, "instruments"),
+])
+def test_the_tracker_accuracy_statement_is_required_and_checked(entry, field):
+    from rigval.protocols import load_spec
+    from rigval.protocols.base import derive_spec
+    from rigval.protocols.distance import _tracker_from_metadata, synthetic_session
+    s = synthetic_session(derive_spec(load_spec("distance"), {"n_lengths": 1, "frames_per_station": 3}))
+    s.metadata["instruments"] = [entry]
+    with pytest.raises(InputError) as exc:
+        _tracker_from_metadata(s)
+    assert exc.value.field == field
+
+
+def test_a_camera_that_sees_nothing_is_noted_not_a_crash(tmp_path):
+    from rigval.protocols import load_spec, run_protocol
+    from rigval.protocols.scenario import static_session
+    spec = load_spec("static_repeatability")
+    s = static_session(spec.scenario, n_frames=20)
+    s.detections = s.detections[s.detections["camera"] != "cam2"].reset_index(drop=True)
+    r = run_protocol(spec, s)
+    assert any("cam2" in n for n in r.notes)
+    assert "cam2" not in set(r.tables["camera_vs_rig"]["camera"])
+
+
+def test_a_camera_name_with_dollars_renders_as_text(tmp_path):
+    from rigval.report.figures import figures_for, png_bytes
+    from rigval.protocols import load_spec, run_protocol
+    from rigval.protocols.scenario import static_session
+    spec = load_spec("static_repeatability")
+    s = static_session(spec.scenario, n_frames=10)
+    names = {"cam0": "$x^$", "cam1": "$\\alpha", "cam2": "cam2", "cam3": "NA"}
+    from dataclasses import replace
+    from rigval.geometry.rig import Rig
+    s.rig = Rig([replace(c, name=names[c.name]) for c in s.rig.cameras], s.rig.T_rig_cam, s.rig.serial,
+                s.rig.calibration_id)
+    s.detections["camera"] = s.detections["camera"].map(names)
+    r = run_protocol(spec, s)
+    for _, fig in figures_for(r):
+        assert png_bytes(fig)[:4] == b"\x89PNG"

@@ -24,6 +24,30 @@ EXIT_OK, EXIT_FAILED, EXIT_INPUT, EXIT_INCONCLUSIVE, EXIT_INTERNAL = 0, 1, 2, 3,
 
 
 
+def _number(kind, low, high=None, low_open=False, high_open=False):
+    """An argparse type: a finite ``kind`` within [low, high] (open ends where said), named in the error."""
+    def parse(text):
+        try:
+            v = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a{'n integer' if kind is int else ' number'}") from None
+        ok = np.isfinite(v) and (v > low if low_open else v >= low) and \
+            (high is None or (v < high if high_open else v <= high))
+        if not ok:
+            span = f"{'>' if low_open else '>='} {low:g}" + (f" and {'<' if high_open else '<='} {high:g}"
+                                                              if high is not None else "")
+            raise argparse.ArgumentTypeError(f"{text} is out of range; expected a number {span}")
+        return v
+    return parse
+
+
+POSITIVE = _number(float, 0, low_open=True)
+NON_NEGATIVE = _number(float, 0)
+COUNT = _number(int, 1)
+NON_NEGATIVE_INT = _number(int, 0)
+RATIO = _number(float, 0, 1, low_open=True)
+
+
 def _progress(total: int, desc: str):
     from tqdm import tqdm
     return tqdm(total=total, desc=desc, unit="frame", disable=not sys.stderr.isatty(), leave=False)
@@ -89,14 +113,16 @@ def _cmd_resect(args) -> int:
         raise InputError(Path(args.session) / "detections.csv", "no labelled detections", field="led_id",
                          expected="LED ids on the spots (tracking of unlabelled spots comes with the tracker)")
     if args.camera is not None:
-        session.rig.index(args.camera)
+        if args.camera not in session.rig.names:
+            raise InputError("--camera", f"no camera named {args.camera!r}", expected=f"one of {session.rig.names}")
+        if not (session.detections["led_id"].notna() & (session.detections["camera"] == args.camera)).any():
+            raise InputError("--camera", f"camera {args.camera!r} has no labelled detections in this session",
+                             expected="a camera that saw LEDs")
+    if args.out and not args.force and _existing("resect", args.out):
+        return EXIT_INPUT
     poses = _resect_session(session, args.camera, args.sigma_px)
     if args.out:
-        try:
-            write_poses(args.out, poses, overwrite=args.force)
-        except FileExistsError as exc:
-            print(f"rigval resect: {exc} (use --force to replace it)", file=sys.stderr)
-            return EXIT_INPUT
+        write_poses(args.out, poses, overwrite=args.force)
     table = repeatability_table(poses)
     if args.json:
         print(json.dumps({"frames": int(len(poses)),
@@ -440,15 +466,15 @@ def build_parser() -> argparse.ArgumentParser:
                                    "on walls and ceiling) as a session folder, ground truth beside it.",
                        epilog="Example: rigval simulate out/rotary --motion rotary_table --omega 40 --frames 300")
     s.add_argument("out", help="session folder to create")
-    s.add_argument("--frames", type=int, default=100, help="frames (default 100)")
-    s.add_argument("--render", type=int, default=0, help="render images for the first N frames (default 0)")
-    s.add_argument("--spurious", type=float, default=0.0, help="mean false spots per camera and frame")
+    s.add_argument("--frames", type=COUNT, default=100, help="frames (default 100)")
+    s.add_argument("--render", type=NON_NEGATIVE_INT, default=0, help="render images for the first N frames (default 0)")
+    s.add_argument("--spurious", type=NON_NEGATIVE, default=0.0, help="mean false spots per camera and frame")
     s.add_argument("--unlabelled", action="store_true", help="write detections without LED ids")
     s.add_argument("--motion", default="static",
                    choices=["static", "rotary_table", "linear_rail", "free_hand", "vibration"],
                    help="rig motion (default static)")
     s.add_argument("--omega", type=float, default=30.0, help="rotary table speed, deg/s (default 30)")
-    s.add_argument("--rate", type=float, default=30.0, help="frame rate, Hz (default 30)")
+    s.add_argument("--rate", type=POSITIVE, default=30.0, help="frame rate, Hz (default 30)")
     s.add_argument("--seed", type=int, default=2019, help="random seed (default 2019)")
     _output_args(s, "replace an existing folder", None)
     s.set_defaults(func=_cmd_simulate)
@@ -459,7 +485,7 @@ def build_parser() -> argparse.ArgumentParser:
                        epilog="Example: rigval resect out/static --out poses.csv")
     r.add_argument("session", help="session folder")
     r.add_argument("--camera", help="use one camera only (single-camera mode)")
-    r.add_argument("--sigma-px", type=float, default=None,
+    r.add_argument("--sigma-px", type=POSITIVE, default=None,
                    help="a-priori image sigma in px (default: unit weights, a-posteriori covariance)")
     r.add_argument("--out", help="write the poses as CSV")
     _output_args(r, "replace an existing output file")
@@ -476,8 +502,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--model", default="constant_velocity",
                    choices=["none", "constant_velocity", "constant_acceleration"], help="motion model")
     t.add_argument("--no-prediction", action="store_true", help="the previous pose is the prediction")
-    t.add_argument("--ratio", type=float, default=0.5, help="ratio-test threshold (default 0.5)")
-    t.add_argument("--sigma-px", type=float, default=None, help="a-priori image sigma, px")
+    t.add_argument("--ratio", type=RATIO, default=0.5, help="ratio-test threshold, 0 < ratio <= 1 (default 0.5)")
+    t.add_argument("--sigma-px", type=POSITIVE, default=None, help="a-priori image sigma, px")
     t.add_argument("--use-labels", action="store_true", help="match by LED id where spots carry one")
     _output_args(t, "replace an existing output file")
     t.set_defaults(func=_cmd_track)
@@ -589,14 +615,18 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.func(args)
-    except InputError as exc:
+    except InputError as exc:                # every user mistake is one, naming its file and field
         print(f"rigval: error: {exc}", file=sys.stderr)
         return EXIT_INPUT
-    except KeyError as exc:
-        print(f"rigval: error: {exc.args[0]}", file=sys.stderr)
+    except FileExistsError as exc:
+        print(f"rigval: error: {exc} (use --force to replace it)", file=sys.stderr)
         return EXIT_INPUT
-    except ValueError as exc:               # parameter sets refuse unknown or bad values by name
-        print(f"rigval: error: {exc}", file=sys.stderr)
+    except OSError as exc:                   # an output that cannot be written (read-only, full disk, name)
+        if exc.filename is None and exc.errno is None:
+            raise
+        target = exc.filename or "an output file"
+        print(f"rigval: error: cannot write {target}: {exc.strerror or exc}; nothing was left under its name",
+              file=sys.stderr)
         return EXIT_INPUT
     except Exception:                        # a bug: keep the traceback for the report
         import traceback

@@ -27,6 +27,8 @@ CONTROL_FIELD_COLUMNS = [
     Column("sigma_z_mm", required=False, unit="mm", description="standard uncertainty of Z"),
 ]
 
+#: LED coordinates farther than this from the site origin (10 km) are typing errors.
+MAX_COORDINATE_MM = 1e7
 #: The largest frame number accepted (a camera at 1 kHz for 11 days); larger ones are typing errors.
 MAX_FRAME = 1_000_000_000
 
@@ -70,11 +72,21 @@ def read_control_field(path) -> ControlField:
     else:
         raise InputError(path, "no uncertainty columns", line=1, field="sigma_mm",
                          expected="'sigma_mm' or all of 'sigma_x_mm', 'sigma_y_mm', 'sigma_z_mm'")
-    if np.isnan(sigma).any() or (sigma < 0).any():
-        i = int(np.flatnonzero(np.isnan(sigma).any(1) | (sigma < 0).any(1))[0])
-        raise InputError(path, "uncertainty missing or negative", line=i + 2, field="sigma_mm",
+    cols = ["sigma_mm"] * 3 if "sigma_mm" in df else ["sigma_x_mm", "sigma_y_mm", "sigma_z_mm"]
+    bad = np.isnan(sigma) | (sigma < 0)
+    if bad.any():
+        i, j = (int(k[0]) for k in np.nonzero(bad))
+        raise InputError(path, "uncertainty missing or negative", line=i + 2, field=cols[j],
                          expected="a standard uncertainty >= 0 in mm")
-    return ControlField(ids, df[["x_mm", "y_mm", "z_mm"]].to_numpy(), sigma,
+    if not len(df):
+        raise InputError(path, "holds no LEDs", expected="one row per LED: led_id, x_mm, y_mm, z_mm, sigma")
+    xyz = df[["x_mm", "y_mm", "z_mm"]].to_numpy()
+    far = np.abs(xyz) > MAX_COORDINATE_MM
+    if far.any():
+        i, j = (int(k[0]) for k in np.nonzero(far))
+        raise InputError(path, f"coordinate {xyz[i, j]:g} mm is implausible", line=i + 2, field="xyz"[j] + "_mm",
+                         expected=f"within +-{MAX_COORDINATE_MM:g} mm of the site origin")
+    return ControlField(ids, xyz, sigma,
                         metadata={"source": str(path)})
 
 

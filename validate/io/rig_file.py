@@ -34,6 +34,9 @@ def load_yaml(path) -> dict:
     try:
         with open(path, encoding="utf-8") as fh:
             text = fh.read()
+    except UnicodeDecodeError as exc:
+        raise InputError(path, f"is not UTF-8 text (byte {exc.start})", expected="a YAML text file") from None
+    try:
         if text.startswith("%YAML:1.0"):          # OpenCV FileStorage header PyYAML rejects
             text = text.split("\n", 1)[1]
         data = yaml.safe_load(text.replace("!!opencv-matrix", ""))
@@ -83,8 +86,12 @@ def read_opencv_camera(path, name: str | None = None) -> Camera:
         raise InputError(path, "file not found")
     try:
         fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-    except cv2.error as exc:
-        raise InputError(path, f"OpenCV cannot read it ({exc.err})") from None
+    except (cv2.error, SystemError) as exc:
+        raise InputError(path, f"OpenCV cannot read it as a FileStorage file ({getattr(exc, 'err', exc)})",
+                         expected="a camera file written by OpenCV (YAML, XML or JSON)") from None
+    if not fs.isOpened():
+        raise InputError(path, "OpenCV cannot read it as a FileStorage file",
+                         expected="a camera file written by OpenCV (YAML, XML or JSON)")
     try:
         def mat(*keys):
             for k in keys:
@@ -168,7 +175,7 @@ def read_rig(path) -> Rig:
         raise InputError(path, f"format is {fmt!r}", field="format", expected=f"'{RIG_FORMAT}'",
                          hint="Kalibr camchains are read with the 'kalibr' importer")
     version = data.get("format_version")
-    if version not in (1,):
+    if type(version) is not int or version not in (1,):
         raise InputError(path, f"format_version {version!r} is not known", field="format_version",
                          expected="1", hint="a newer rigval may read it")
     check_keys(path, data, RIG_KEYS)
@@ -183,9 +190,16 @@ def read_rig(path) -> Rig:
         check_keys(path, c, CAMERA_KEYS, where)
         name = str(_get(path, c, "name", where))
         if "opencv_file" in c:
-            cam = read_opencv_camera(path.parent / str(c["opencv_file"]), name)
+            if not isinstance(c["opencv_file"], str) or not c["opencv_file"].strip():
+                raise InputError(path, f"{c['opencv_file']!r} is not a file name", field=where + "opencv_file",
+                                 expected="an OpenCV FileStorage file beside the rig file")
+            cam = read_opencv_camera(path.parent / c["opencv_file"], name)
         else:
-            w, h = _matrix(path, _get(path, c, "image_size", where), (2,), where + "image_size")
+            size = _matrix(path, _get(path, c, "image_size", where), (2,), where + "image_size")
+            if not np.all((size >= 1) & (size == np.round(size))):
+                raise InputError(path, f"{size.tolist()} is not an image size", field=where + "image_size",
+                                 expected="[width, height], whole numbers of px >= 1")
+            w, h = size
             intr = _get(path, c, "intrinsics", where)
             if not isinstance(intr, dict):
                 raise InputError(path, "must be a mapping", field=where + "intrinsics",
@@ -193,7 +207,17 @@ def read_rig(path) -> Rig:
             check_keys(path, intr, INTRINSICS_KEYS, where + "intrinsics.")
             vals = [_matrix(path, _get(path, intr, k, where + "intrinsics."), (1,), where + "intrinsics." + k)[0]
                     for k in ("fx", "fy", "cx", "cy")]
-            dist = np.asarray(c.get("distortion", []), dtype=float)
+            for k, v in zip(("fx", "fy"), vals):
+                if not v > 0:
+                    raise InputError(path, f"{v:g} is not a focal length", field=f"{where}intrinsics.{k}",
+                                     expected="a positive number of px")
+            raw = c.get("distortion", [])
+            if not isinstance(raw, list) or not all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                                                    for x in raw):
+                raise InputError(path, f"{raw!r} is not a list of numbers", field=where + "distortion",
+                                 expected="OpenCV's coefficients as a list: [k1, k2, p1, p2] with k3 (5) or "
+                                          "k3..k6 (8)")
+            dist = np.asarray(raw, dtype=float)
             try:
                 cam = Camera(name, int(w), int(h), *vals, dist)
             except ValueError as exc:

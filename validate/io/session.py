@@ -136,7 +136,7 @@ def read_session(folder, load_images: bool = True) -> Session:
     if meta.get("format") != SESSION_FORMAT:
         raise InputError(meta_path, f"format is {meta.get('format')!r}", field="format",
                          expected=f"'{SESSION_FORMAT}'")
-    if meta.get("format_version") not in (1,):
+    if type(meta.get("format_version")) is not int or meta.get("format_version") not in (1,):
         raise InputError(meta_path, f"format_version {meta.get('format_version')!r} is not known",
                          field="format_version", expected="1")
     _check_metadata(meta_path, meta)

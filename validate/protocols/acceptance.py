@@ -45,6 +45,10 @@ def load_plan(name_or_path: str = "acceptance_plan") -> Plan:
             raise InputError(path, f"unknown key '{key}'", field=key, expected=f"one of {sorted(PLAN_KEYS)}")
     if "plan" not in data:
         raise InputError(path, "not an acceptance plan", field="plan", expected="plan: <name>")
+    version = data.get("format_version", PLAN_FORMAT_VERSION)
+    if type(version) is not int or version != PLAN_FORMAT_VERSION:
+        raise InputError(path, f"format_version {version!r} is not known", field="format_version",
+                         expected=str(PLAN_FORMAT_VERSION), hint="a newer rigval may read it")
     protocols = data.get("protocols") or []
     if not isinstance(protocols, list) or not protocols:
         raise InputError(path, "must list the protocols to run", field="protocols")
@@ -52,6 +56,12 @@ def load_plan(name_or_path: str = "acceptance_plan") -> Plan:
         if name not in PROTOCOLS:
             raise InputError(path, f"unknown protocol {name!r}", field=f"protocols[{i}]",
                              expected=f"one of {sorted(PROTOCOLS)}")
+        if name in protocols[:i]:
+            raise InputError(path, f"protocol {name!r} is listed twice", field=f"protocols[{i}]",
+                             expected="each protocol once")
+    for key in ("laboratory", "customer", "report"):
+        if data.get(key) is not None and not isinstance(data[key], dict):
+            raise InputError(path, "must be a mapping", field=key, expected="name: ..., address: ...")
     return Plan(str(data["plan"]), str(data.get("version", "1")), str(data.get("title", "Acceptance test")),
                 list(protocols), dict(data.get("laboratory") or {}), dict(data.get("customer") or {}),
                 dict(data.get("report") or {}), str(path), hashlib.sha256(Path(path).read_bytes()).hexdigest())

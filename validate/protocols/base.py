@@ -41,6 +41,9 @@ class Schema:
     parameters: dict
     limits: dict                    # name -> (unit, description)
     optional_limits: tuple = ()
+    bounds: dict = field(default_factory=dict)      # parameter -> (lowest, highest), inclusive; None: open
+    choices: dict = field(default_factory=dict)     # text parameter -> allowed values
+    positive_limits: tuple = ()                     # limits that must be > 0 (all others >= 0)
     scenario_keys: tuple = ("scene", "capture", "render", "motion", "reference", "sweep")
 
 
@@ -89,7 +92,8 @@ def validate_spec(data: dict, schema: Schema, path) -> ProtocolSpec:
     for key in ("protocol", "version", "limits"):
         if key not in data:
             raise InputError(path, "missing", field=key)
-    if data.get("format_version", 1) != PROTOCOL_FORMAT_VERSION:
+    version = data.get("format_version", 1)
+    if type(version) is not int or version != PROTOCOL_FORMAT_VERSION:
         raise InputError(path, f"format_version {data.get('format_version')!r} is not known",
                          field="format_version", expected=str(PROTOCOL_FORMAT_VERSION))
     params = dict(data.get("parameters") or {})
@@ -101,6 +105,15 @@ def validate_spec(data: dict, schema: Schema, path) -> ProtocolSpec:
         if not _type_ok(value, kind):
             raise InputError(path, f"value {value!r} has the wrong type", field=f"parameters.{key}",
                              expected=f"a {kind.replace('_', ' ')}")
+        lo, hi = schema.bounds.get(key, (None, None))
+        values = value if isinstance(value, list) else [value]
+        if any(v is not None and ((lo is not None and v < lo) or (hi is not None and v > hi)) for v in values):
+            raise InputError(path, f"value {value!r} is out of range", field=f"parameters.{key}",
+                             expected=" and ".join(t for t in (f">= {lo:g}" if lo is not None else "",
+                                                               f"<= {hi:g}" if hi is not None else "") if t))
+        if key in schema.choices and value not in schema.choices[key]:
+            raise InputError(path, f"value {value!r} is not known", field=f"parameters.{key}",
+                             expected=f"one of {list(schema.choices[key])}")
     merged = {k: default for k, (_, default) in schema.parameters.items()}
     merged.update(params)
     limits = data.get("limits")
@@ -115,6 +128,10 @@ def validate_spec(data: dict, schema: Schema, path) -> ProtocolSpec:
         if not _type_ok(value, "float"):
             raise InputError(path, f"value {value!r} is not a number", field=f"limits.{key}",
                              expected=f"a number in {schema.limits[key][0]}")
+        if value < 0 or (key in schema.positive_limits and value == 0):
+            raise InputError(path, f"limit {value!r} is not possible", field=f"limits.{key}",
+                             expected=f"a number {'>' if key in schema.positive_limits else '>='} 0 in "
+                                      f"{schema.limits[key][0]}")
     for key in schema.limits:
         if key not in limits and key not in schema.optional_limits:
             raise InputError(path, "missing limit", field=f"limits.{key}",
@@ -127,10 +144,28 @@ def validate_spec(data: dict, schema: Schema, path) -> ProtocolSpec:
         if key not in schema.scenario_keys:
             raise InputError(path, f"unknown scenario key '{key}'", field=f"scenario.{key}",
                              expected=f"one of {sorted(schema.scenario_keys)}")
+    _check_scenario(path, scenario)
     text = Path(path).read_bytes() if Path(path).is_file() else json.dumps(data, sort_keys=True).encode()
     return ProtocolSpec(str(data["protocol"]), str(data["version"]), str(data.get("title", data["protocol"])),
                         str(data.get("description", "")), merged, dict(limits), rule, scenario, str(path),
                         hashlib.sha256(text).hexdigest(), text.decode("utf-8", "replace"))
+
+
+def _check_scenario(path, scenario: dict) -> None:
+    """The scenario's parameter sets are checked when the file is read, not when a run reaches them."""
+    from ..simulate.capture import CaptureConfig
+    from ..simulate.render import RenderConfig
+    from ..simulate.scene import SceneConfig
+    for key, cls in (("scene", SceneConfig), ("capture", CaptureConfig), ("render", RenderConfig)):
+        value = scenario.get(key)
+        if value is None:
+            continue
+        if not isinstance(value, dict):
+            raise InputError(path, "must be a mapping", field=f"scenario.{key}", expected=f"{cls.__name__} parameters")
+        try:
+            cls.from_dict(value)
+        except (ValueError, TypeError) as exc:
+            raise InputError(path, str(exc), field=f"scenario.{key}") from None
 
 
 def protocol_dirs() -> list[Path]:

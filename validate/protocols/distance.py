@@ -48,6 +48,10 @@ SCHEMA = Schema(
     limits={"mpe_a_mm": ("mm", "constant term A of the MPE A + L/K"),
             "mpe_k": ("1", "K of the MPE A + L/K (the length term is L/K)"),
             "scale_ppm": ("ppm", "scale of the control field against the laser tracker, |s|")},
+    bounds={"n_lengths": (1, None), "length_mm": (1e-9, None), "frames_per_station": (2, None), "spread_mm": (0, None),
+            "sigma_px": (1e-9, None), "fit_every": (1, None), "confidence": (0.5, 0.9999),
+            "consistency_alpha": (1e-6, 0.5)},
+    positive_limits=("mpe_k", "scale_ppm"),
 )
 
 
@@ -134,13 +138,29 @@ def _tracker_from_scenario(scenario: dict) -> LaserTracker:
 
 
 def _tracker_from_metadata(session) -> LaserTracker:
-    for inst in session.metadata.get("instruments", []):
+    where = (session.path / "session.yaml") if session.path is not None else "session"
+    for i, inst in enumerate(session.metadata.get("instruments", [])):
         if inst.get("role") == "laser tracker":
+            for key, shape in (("ranging_mpe_um", 2), ("transverse_mpe_um", 2), ("certificate_u_mm", 1)):
+                if key in inst and inst[key] is not None:
+                    v = np.atleast_1d(np.asarray(inst[key], dtype=object))
+                    if v.size != shape or not all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                                                  and np.isfinite(x) and x >= 0 for x in v) or \
+                            (key == "certificate_u_mm" and not float(v[0]) > 0):
+                        raise InputError(where, f"{inst[key]!r} is not an accuracy statement",
+                                         field=f"instruments[{i}].{key}",
+                                         expected="[A_um, B_um_per_m] (MPE A + B L), numbers >= 0" if shape == 2
+                                         else "a standard uncertainty > 0 in mm")
+            if inst.get("certificate_u_mm") is None and not ("ranging_mpe_um" in inst and "transverse_mpe_um" in inst):
+                raise InputError(where, "the laser tracker has no accuracy statement", field=f"instruments[{i}]",
+                                 expected="ranging_mpe_um and transverse_mpe_um ([A_um, B_um_per_m]) from its "
+                                          "specification, or certificate_u_mm from its calibration certificate")
             ident = Identity(**{k: str(inst.get(k, "")) for k in ("role", "maker", "model", "serial",
                                                                    "certificate", "due_date")})
             return LaserTracker(ident, MPE(*inst.get("ranging_mpe_um", (10.0, 0.3))),
                                 MPE(*inst.get("transverse_mpe_um", (15.0, 6.0))), inst.get("certificate_u_mm"))
-    return LaserTracker()
+    raise InputError(where, "no laser tracker among the instruments", field="instruments",
+                     expected="an entry with role: laser tracker and its accuracy statement")
 
 
 def _rms(x) -> float | None:

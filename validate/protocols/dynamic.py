@@ -42,6 +42,11 @@ SCHEMA = Schema(
                 "max_offset_s": ("float", 0.5), "probe_rate_hz": ("float", 100.0),
                 "probe_clock_offset_s": ("float", 0.02), "reference": ("str", "auto")},
     limits={f"std_{p}": (UNITS[p], f"maximum std of the {p[:2]} error in motion") for p in POSE_PARAMETERS},
+    bounds={"duration_s": (1e-9, None), "sigma_px": (1e-9, None), "rpe_delta_s": (1e-9, None),
+            "confidence": (0.5, 0.9999), "max_offset_s": (0, None), "probe_rate_hz": (1e-9, None)},
+    choices={"motion_model": ("constant_velocity", "constant_acceleration", "none"),
+             "reference": ("auto", "probe", "rotary_table", "linear_rail")},
+    positive_limits=tuple(f"std_{p}" for p in POSE_PARAMETERS),
 )
 
 

@@ -30,6 +30,10 @@ SCHEMA = Schema(
                 "focal_sigma_px": ("float", 0.5), "principal_point_sigma_px": ("float", 0.5), "seed": ("int", 4)},
     limits={"total_std_rotation_deg": ("deg", "largest predicted std of a rotation DOF, all sources"),
             "total_std_position_mm": ("mm", "largest predicted std of a position DOF, all sources")},
+    bounds={"trials": (2, None), "pixel_sigma_px": (0, None), "control_sigma_mm": (0, None),
+            "extrinsic_sigma_deg": (0, None), "extrinsic_sigma_mm": (0, None), "focal_sigma_px": (0, None),
+            "principal_point_sigma_px": (0, None)},
+    positive_limits=("total_std_rotation_deg", "total_std_position_mm"),
 )
 
 

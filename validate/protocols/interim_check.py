@@ -16,6 +16,8 @@ SCHEMA = Schema(
     parameters={"repeatability_frames": ("int", 100), "n_lengths": ("int", 3), "frames_per_station": ("int", 150),
                 "alpha": ("float", 0.01)},
     limits={},
+    bounds={"repeatability_frames": (2, None), "n_lengths": (1, None), "frames_per_station": (2, None),
+            "alpha": (1e-6, 0.5)},
 )
 
 

@@ -39,6 +39,8 @@ SCHEMA = Schema(
             "min_frames_per_second": ("frames/s", "processing rate of the tracker (median of the repeats); "
                                                   "null: reported, not judged")},
     optional_limits=("min_frames_per_second",),
+    bounds={"angular_velocities_deg_s": (0, None), "duration_s": (1e-9, None), "acceleration_deg_s2": (1e-9, None),
+            "ratio": (1e-9, 1.0), "rated_speed_deg_s": (0, None), "timing_repeats": (1, None)},
 )
 
 

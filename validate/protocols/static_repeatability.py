@@ -31,6 +31,8 @@ SCHEMA = Schema(
     limits={**{f"rig_std_{p}": (UNITS[p], f"maximum std of {p[:2]} for the whole rig") for p in POSE_PARAMETERS},
             "camera_offset_deg": ("deg", "maximum rotation offset of a single camera's pose from the rig's"),
             "camera_offset_mm": ("mm", "maximum position offset of a single camera's pose from the rig's")},
+    bounds={"sigma_px": (1e-9, None), "confidence": (0.5, 0.9999)},
+    positive_limits=tuple(f"rig_std_{p}" for p in POSE_PARAMETERS),
 )
 
 
@@ -45,7 +47,10 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
     """Run the protocol on ``session`` (a synthetic one from the spec's scenario when None)."""
     p = spec.parameters
     session = session if session is not None else static_session(spec.scenario)
-    modes = [("rig", None)] + ([(c, c) for c in session.rig.names] if p["single_camera"] else [])
+    labelled = session.detections.dropna(subset=["led_id"])
+    seen = labelled.groupby("camera").size().reindex(session.rig.names, fill_value=0)
+    blind = [c for c in session.rig.names if seen[c] < 4]
+    modes = [("rig", None)] + ([(c, c) for c in session.rig.names if c not in blind] if p["single_camera"] else [])
     rows, means, counts = [], {}, {}
     reprojection = None
     for mode, cam in modes:
@@ -115,4 +120,6 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
     return ProtocolResult(NAME, spec.version, spec.title, spec.to_dict(),
                           {"repeatability": table, "camera_vs_rig": offsets, "reprojection": reprojection,
                            "layout_cameras": layout_cams, "layout_leds": layout_leds}, verdicts, summary,
-                          {"session": session_provenance(session)})
+                          {"session": session_provenance(session)},
+                          [f"Camera {c} saw fewer than 4 labelled LEDs in the whole session: its single-camera "
+                           "pose and its offset from the rig could not be measured." for c in blind])

@@ -20,7 +20,8 @@ PAPER = "#b0b0b0"
 OURS = "#1f5fa8"
 OTHER = "#d9822b"
 plt.rcParams.update({"font.size": 9, "axes.grid": True, "grid.alpha": 0.3, "figure.dpi": 100,
-                     "svg.hashsalt": "rigval", "axes.spines.top": False, "axes.spines.right": False})
+                     "svg.hashsalt": "rigval", "axes.spines.top": False, "axes.spines.right": False,
+                     "text.parse_math": False})       # names from the data ('$cam$') are text, never mathtext
 
 
 def png_bytes(fig, dpi: int = 110) -> bytes:

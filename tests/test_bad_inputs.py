@@ -1,0 +1,397 @@
+"""A table of bad inputs through the command line: each is refused with exit 2, a message naming the file
+and the field (or line), no traceback, nothing written and no input changed."""
+
+import hashlib
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+import yaml
+
+from rigval.resources import protocol_dir, sample_session_dir
+
+
+def _yaml(name, change):
+    def edit(folder):
+        p = folder / name
+        d = yaml.safe_load(p.read_text())
+        change(d)
+        p.write_text(yaml.safe_dump(d, sort_keys=False))
+    return edit
+
+
+def _text(name, old, new):
+    def edit(folder):
+        p = folder / name
+        t = p.read_text()
+        assert old in t, (name, old)
+        p.write_text(t.replace(old, new, 1))
+    return edit
+
+
+def _csv(name, change):
+    def edit(folder):
+        p = folder / name
+        df = pd.read_csv(p, dtype=str, keep_default_na=False)
+        df = change(df)
+        df.to_csv(p, index=False)
+    return edit
+
+
+def _cell(name, row, col, value):
+    def change(df):
+        df.loc[row, col] = value
+        return df
+    return _csv(name, change)
+
+
+def _cam(i, key, value):
+    return _yaml("rig.yaml", lambda d: d["cameras"][i].__setitem__(key, value))
+
+
+def _intr(i, key, value):
+    return _yaml("rig.yaml", lambda d: d["cameras"][i]["intrinsics"].__setitem__(key, value))
+
+
+def _meta(key, value):
+    return _yaml("session.yaml", lambda d: d.__setitem__(key, value))
+
+
+def _drop(name, key):
+    return _yaml(name, lambda d: d.pop(key))
+
+
+S = "SESSION"
+RESECT = ["resect", S]
+# (case id, edit of the session folder, command, words the message must hold)
+SESSION_CASES = [
+    # rig.yaml
+    ("rig-typo-top", _meta_rig := _yaml("rig.yaml", lambda d: d.__setitem__("serail", "X")), RESECT,
+     ["rig.yaml", "serail", "serial"]),
+    ("rig-typo-camera", _yaml("rig.yaml", lambda d: d["cameras"][0].__setitem__("distorsion",
+                                                                                 d["cameras"][0].pop("distortion"))),
+     RESECT, ["rig.yaml", "cameras[0].distorsion"]),
+    ("rig-typo-intrinsics", _yaml("rig.yaml", lambda d: d["cameras"][2]["intrinsics"].__setitem__(
+        "cxx", d["cameras"][2]["intrinsics"].pop("cx"))), RESECT, ["rig.yaml", "cxx"]),
+    ("rig-no-cameras", _drop("rig.yaml", "cameras"), RESECT, ["rig.yaml", "cameras"]),
+    ("rig-cameras-empty", _yaml("rig.yaml", lambda d: d.__setitem__("cameras", [])), RESECT, ["rig.yaml", "cameras"]),
+    ("rig-cameras-text", _yaml("rig.yaml", lambda d: d.__setitem__("cameras", "cam0")), RESECT, ["rig.yaml", "cameras"]),
+    ("rig-camera-not-mapping", _yaml("rig.yaml", lambda d: d["cameras"].__setitem__(1, "cam1")), RESECT,
+     ["rig.yaml", "cameras[1]"]),
+    ("rig-format", _meta_rig2 := _yaml("rig.yaml", lambda d: d.__setitem__("format", "kalibr")), RESECT,
+     ["rig.yaml", "format"]),
+    ("rig-version-99", _yaml("rig.yaml", lambda d: d.__setitem__("format_version", 99)), RESECT,
+     ["rig.yaml", "format_version"]),
+    ("rig-version-true", _yaml("rig.yaml", lambda d: d.__setitem__("format_version", True)), RESECT,
+     ["rig.yaml", "format_version"]),
+    ("rig-no-name", _yaml("rig.yaml", lambda d: d["cameras"][0].pop("name")), RESECT, ["rig.yaml", "cameras[0].name"]),
+    ("rig-dup-name", _yaml("rig.yaml", lambda d: d["cameras"][1].__setitem__("name", "cam0")), RESECT,
+     ["rig.yaml", "name"]),
+    ("rig-image-size-text", _cam(0, "image_size", "big"), RESECT, ["rig.yaml", "cameras[0].image_size"]),
+    ("rig-image-size-3", _cam(0, "image_size", [1, 2, 3]), RESECT, ["rig.yaml", "cameras[0].image_size"]),
+    ("rig-image-size-neg", _cam(0, "image_size", [-2448, 2048]), RESECT, ["rig.yaml", "cameras[0].image_size"]),
+    ("rig-image-size-zero", _cam(0, "image_size", [0, 0]), RESECT, ["rig.yaml", "cameras[0].image_size"]),
+    ("rig-intrinsics-list", _cam(0, "intrinsics", [1, 2, 3, 4]), RESECT, ["rig.yaml", "cameras[0].intrinsics"]),
+    ("rig-fx-missing", _yaml("rig.yaml", lambda d: d["cameras"][0]["intrinsics"].pop("fx")), RESECT,
+     ["rig.yaml", "intrinsics.fx"]),
+    ("rig-fx-negative", _intr(0, "fx", -2000.0), RESECT, ["rig.yaml", "cameras[0].intrinsics.fx"]),
+    ("rig-fx-zero", _intr(0, "fx", 0.0), RESECT, ["rig.yaml", "cameras[0].intrinsics.fx"]),
+    ("rig-fx-text", _intr(0, "fx", "abc"), RESECT, ["rig.yaml", "cameras[0].intrinsics.fx"]),
+    ("rig-fx-inf", _intr(0, "fx", float("inf")), RESECT, ["rig.yaml", "cameras[0].intrinsics.fx"]),
+    ("rig-cx-nan", _intr(1, "cx", float("nan")), RESECT, ["rig.yaml", "cameras[1].intrinsics.cx"]),
+    ("rig-distortion-mapping", _cam(0, "distortion", {"k1": -0.08}), RESECT, ["rig.yaml", "cameras[0].distortion"]),
+    ("rig-distortion-3", _cam(0, "distortion", [0.1, 0.2, 0.3]), RESECT, ["rig.yaml", "cameras[0].distortion"]),
+    ("rig-distortion-12", _cam(0, "distortion", [0.0] * 12), RESECT, ["rig.yaml", "cameras[0].distortion"]),
+    ("rig-distortion-text", _cam(0, "distortion", ["a", "b", "c", "d"]), RESECT, ["rig.yaml", "cameras[0].distortion"]),
+    ("rig-distortion-nan", _cam(0, "distortion", [float("nan"), 0, 0, 0]), RESECT,
+     ["rig.yaml", "cameras[0].distortion"]),
+    ("rig-T-missing", _yaml("rig.yaml", lambda d: d["cameras"][3].pop("T_rig_cam")), RESECT,
+     ["rig.yaml", "cameras[3].T_rig_cam"]),
+    ("rig-T-3x3", _cam(0, "T_rig_cam", [[1, 0, 0], [0, 1, 0], [0, 0, 1]]), RESECT, ["rig.yaml", "cameras[0].T_rig_cam"]),
+    ("rig-T-scaled", _cam(0, "T_rig_cam", [[2, 0, 0, 0], [0, 2, 0, 0], [0, 0, 2, 0], [0, 0, 0, 1]]), RESECT,
+     ["rig.yaml", "cameras[0].T_rig_cam"]),
+    ("rig-T-mirror", _cam(0, "T_rig_cam", [[-1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]), RESECT,
+     ["rig.yaml", "cameras[0].T_rig_cam"]),
+    ("rig-T-text", _cam(0, "T_rig_cam", "identity"), RESECT, ["rig.yaml", "cameras[0].T_rig_cam"]),
+    ("rig-opencv-missing", _cam(0, "opencv_file", "nope.yml"), RESECT, ["nope.yml"]),
+    ("rig-opencv-passwd", _cam(0, "opencv_file", "/etc/passwd"), RESECT, ["passwd"]),
+    ("rig-opencv-number", _cam(0, "opencv_file", 123), RESECT, ["rig.yaml", "cameras[0].opencv_file"]),
+    ("rig-not-yaml", _text("rig.yaml", "cameras:", "cameras: [: :"), RESECT, ["rig.yaml"]),
+    ("rig-list", lambda f: (f / "rig.yaml").write_text("- 1\n- 2\n"), RESECT, ["rig.yaml"]),
+    ("rig-empty", lambda f: (f / "rig.yaml").write_text(""), RESECT, ["rig.yaml"]),
+    ("rig-binary", lambda f: (f / "rig.yaml").write_bytes(b"\xff\xfe\x00\x81garbage"), RESECT, ["rig.yaml"]),
+    ("rig-missing", lambda f: (f / "rig.yaml").unlink(), RESECT, ["rig.yaml"]),
+    # session.yaml
+    ("session-typo", _meta("opertor", "J"), RESECT, ["session.yaml", "opertor", "operator"]),
+    ("session-format", _meta("format", "other"), RESECT, ["session.yaml", "format"]),
+    ("session-version-2", _meta("format_version", 2), RESECT, ["session.yaml", "format_version"]),
+    ("session-version-true", _meta("format_version", True), RESECT, ["session.yaml", "format_version"]),
+    ("session-files-typo", _meta("files", {"detection": "detections.csv"}), RESECT, ["session.yaml", "files.detection"]),
+    ("session-files-number", _meta("files", {"rig": 123}), RESECT, ["session.yaml", "files.rig"]),
+    ("session-files-outside", _meta("files", {"rig": "../../etc/passwd"}), RESECT, ["session.yaml", "files.rig"]),
+    ("session-files-absolute", _meta("files", {"detections": "/etc/passwd"}), RESECT,
+     ["session.yaml", "files.detections"]),
+    ("session-files-text", _meta("files", "all"), RESECT, ["session.yaml", "files"]),
+    ("session-outside-flag-text", _meta("allow_files_outside", "yes"), RESECT, ["session.yaml", "allow_files_outside"]),
+    ("session-instruments-text", _meta("instruments", "a tracker"), RESECT, ["session.yaml", "instruments"]),
+    ("session-instrument-typo", _meta("instruments", [{"role": "laser tracker", "serail": "1"}]), RESECT,
+     ["session.yaml", "instruments[0].serail"]),
+    ("session-prior-typo", _meta("prior_pose", {"x_mm": 0, "y_mm": 0, "z_mm": 0, "qx": 0, "qy": 0, "qz": 0, "qw": 1,
+                                                "tol_deg": 3}), RESECT, ["session.yaml", "prior_pose.tol_deg"]),
+    ("session-prior-text", _meta("prior_pose", "near the door"), RESECT, ["session.yaml", "prior_pose"]),
+    ("session-nest-typo", _meta("smr_nest", {"lever_arm_mm": [0, 0, 0], "u_mm": 0.01}), RESECT,
+     ["session.yaml", "smr_nest.lever_arm_mm"]),
+    ("session-stations-typo", _meta("stations", [{"station": "A1", "first": 0, "last_frame": 4}]), RESECT,
+     ["session.yaml", "stations[0].first"]),
+    ("session-not-yaml", _text("session.yaml", "format_version", "format_version: [: "), RESECT, ["session.yaml"]),
+    ("session-missing", lambda f: (f / "session.yaml").unlink(), RESECT, ["session.yaml"]),
+    # control_field.csv
+    ("field-missing", lambda f: (f / "control_field.csv").unlink(), RESECT, ["control_field.csv"]),
+    ("field-x-text", _cell("control_field.csv", 3, "x_mm", "abc"), RESECT, ["control_field.csv", "line 5", "x_mm"]),
+    ("field-x-huge", _cell("control_field.csv", 3, "x_mm", "1e300"), RESECT, ["control_field.csv", "line 5", "x_mm"]),
+    ("field-x-nan", _cell("control_field.csv", 3, "x_mm", "nan"), RESECT, ["control_field.csv", "line 5", "x_mm"]),
+    ("field-x-empty", _cell("control_field.csv", 3, "x_mm", ""), RESECT, ["control_field.csv", "line 5", "x_mm"]),
+    ("field-sigma-negative", _cell("control_field.csv", 2, "sigma_x_mm", "-0.02"), RESECT,
+     ["control_field.csv", "line 4", "sigma_x_mm"]),
+    ("field-dup-id", _cell("control_field.csv", 2, "led_id", "L000"), RESECT, ["control_field.csv", "led_id"]),
+    ("field-empty-id", _cell("control_field.csv", 2, "led_id", ""), RESECT, ["control_field.csv", "line 4", "led_id"]),
+    ("field-no-column", _csv("control_field.csv", lambda df: df.drop(columns=["z_mm"])), RESECT,
+     ["control_field.csv", "z_mm"]),
+    ("field-header-only", _csv("control_field.csv", lambda df: df.iloc[:0]), RESECT, ["control_field.csv"]),
+    ("field-empty-file", lambda f: (f / "control_field.csv").write_text(""), RESECT, ["control_field.csv"]),
+    ("field-binary", lambda f: (f / "control_field.csv").write_bytes(b"\xff\xfe\x00\x81\x00"), RESECT,
+     ["control_field.csv"]),
+    # detections.csv
+    ("det-u-text", _cell("detections.csv", 3, "u_px", "abc"), RESECT, ["detections.csv", "line 5", "u_px"]),
+    ("det-u-negative", _cell("detections.csv", 3, "u_px", "-500"), RESECT, ["detections.csv", "line 5", "u_px"]),
+    ("det-u-huge", _cell("detections.csv", 3, "u_px", "1e12"), RESECT, ["detections.csv", "line 5", "u_px"]),
+    ("det-v-beyond", _cell("detections.csv", 3, "v_px", "2048"), RESECT, ["detections.csv", "line 5", "v_px"]),
+    ("det-u-nan", _cell("detections.csv", 3, "u_px", "nan"), RESECT, ["detections.csv", "line 5", "u_px"]),
+    ("det-u-inf", _cell("detections.csv", 3, "u_px", "inf"), RESECT, ["detections.csv", "line 5", "u_px"]),
+    ("det-u-empty", _cell("detections.csv", 3, "u_px", ""), RESECT, ["detections.csv", "line 5", "u_px"]),
+    ("det-frame-text", _cell("detections.csv", 3, "frame", "x"), RESECT, ["detections.csv", "line 5", "frame"]),
+    ("det-frame-float", _cell("detections.csv", 3, "frame", "0.5"), RESECT, ["detections.csv", "line 5", "frame"]),
+    ("det-frame-negative", _cell("detections.csv", 0, "frame", "-1"), RESECT, ["detections.csv", "line 2", "frame"]),
+    ("det-frame-1e20", _cell("detections.csv", 3, "frame", "100000000000000000000"), RESECT,
+     ["detections.csv", "frame"]),
+    ("det-frame-order", _csv("detections.csv", lambda df: df.iloc[::-1]), RESECT, ["detections.csv", "frame"]),
+    ("det-time-text", _cell("detections.csv", 3, "time_s", "noon"), RESECT, ["detections.csv", "line 5", "time_s"]),
+    ("det-two-times", _cell("detections.csv", 3, "time_s", "0.5"), RESECT, ["detections.csv", "line 5", "time_s"]),
+    ("det-camera-unknown", _cell("detections.csv", 3, "camera", "cam9"), RESECT, ["detections.csv", "line 5", "camera"]),
+    ("det-camera-empty", _cell("detections.csv", 3, "camera", ""), RESECT, ["detections.csv", "line 5", "camera"]),
+    ("det-led-unknown", _cell("detections.csv", 3, "led_id", "L999"), RESECT, ["detections.csv", "line 5", "led_id"]),
+    ("det-dup-row", _csv("detections.csv", lambda df: pd.concat([df.iloc[:4], df.iloc[3:]], ignore_index=True)), RESECT,
+     ["detections.csv", "line 6"]),
+    ("det-no-column", _csv("detections.csv", lambda df: df.drop(columns=["v_px"])), RESECT, ["detections.csv", "v_px"]),
+    ("det-empty-file", lambda f: (f / "detections.csv").write_text(""), RESECT, ["detections.csv"]),
+    ("det-binary", lambda f: (f / "detections.csv").write_bytes(b"\xff\xfe\x00\x81\x00"), RESECT, ["detections.csv"]),
+    ("det-ragged", _text("detections.csv", "0,0.0000,cam0,2039.9564,1732.4616,L049",
+                         "0,0.0000,cam0,2039.9564,1732.4616,L049,extra,more"), RESECT, ["detections.csv"]),
+    ("no-detections-no-images", lambda f: ((f / "detections.csv").unlink(), shutil.rmtree(f / "images")), RESECT,
+     ["neither a detections file nor images"]),
+]
+
+
+def _hashes(folder: Path) -> dict:
+    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def _run(args, cwd):
+    return subprocess.run([sys.executable, "-m", "rigval", *map(str, args)], capture_output=True, text=True, cwd=cwd)
+
+
+def _check_refused(r, words, before, after, out_dir):
+    assert r.returncode == 2, (r.returncode, r.stdout[-2000:], r.stderr[-2000:])
+    assert "Traceback" not in r.stderr, r.stderr[-3000:]
+    for w in words:
+        assert w in r.stderr, (w, r.stderr)
+    assert before == after, "an input file was changed"
+    assert not any(out_dir.iterdir()), f"something was written: {list(out_dir.iterdir())}"
+
+
+@pytest.mark.parametrize("case,edit,command,words", SESSION_CASES, ids=[c[0] for c in SESSION_CASES])
+def test_bad_session_input_is_refused_by_name(tmp_path, case, edit, command, words):
+    folder = tmp_path / "session"
+    shutil.copytree(sample_session_dir(), folder)
+    edit(folder)
+    before = _hashes(folder)
+    out_dir = tmp_path / "out"
+    out_dir.mkdir()
+    args = [str(folder) if a == S else a for a in command] + ["--out", out_dir / "poses.csv"]
+    r = _run(args, out_dir)
+    _check_refused(r, words, before, _hashes(folder), out_dir)
+
+
+def _proto(name, change):
+    """A copy of a shipped protocol file, edited."""
+    def make(tmp):
+        d = yaml.safe_load((protocol_dir() / f"{name}.yaml").read_text())
+        change(d)
+        p = tmp / f"edited_{name}.yaml"
+        p.write_text(yaml.safe_dump(d, sort_keys=False))
+        return p
+    return make
+
+
+def _set(section, key, value):
+    def change(d):
+        if section is None:
+            d[key] = value
+        else:
+            d.setdefault(section, {})[key] = value
+    return change
+
+
+def _pop(section, key):
+    return lambda d: d[section].pop(key)
+
+
+def _scen(part, key, value):
+    return lambda d: d.setdefault("scenario", {}).setdefault(part, {}).__setitem__(key, value)
+
+
+def _write(path, text):
+    path.write_text(text)
+    return path
+
+
+FILE_CASES = [
+    ("proto-unknown-key", _proto("distance", _set(None, "limitz", {})), ["limitz"]),
+    ("proto-param-typo", _proto("distance", _set("parameters", "fit_evry", 2)), ["parameters.fit_evry"]),
+    ("proto-param-type", _proto("distance", _set("parameters", "n_lengths", "nine")), ["parameters.n_lengths"]),
+    ("proto-param-bool", _proto("distance", _set("parameters", "n_lengths", True)), ["parameters.n_lengths"]),
+    ("proto-fit-every-0", _proto("distance", _set("parameters", "fit_every", 0)), ["parameters.fit_every", ">= 1"]),
+    ("proto-confidence-2", _proto("distance", _set("parameters", "confidence", 2.0)), ["parameters.confidence"]),
+    ("proto-frames-1", _proto("distance", _set("parameters", "frames_per_station", 1)),
+     ["parameters.frames_per_station"]),
+    ("proto-sigma-negative", _proto("static_repeatability", _set("parameters", "sigma_px", -1.0)),
+     ["parameters.sigma_px"]),
+    ("proto-limit-negative", _proto("distance", _set("limits", "mpe_a_mm", -0.1)), ["limits.mpe_a_mm"]),
+    ("proto-mpe-k-0", _proto("distance", _set("limits", "mpe_k", 0)), ["limits.mpe_k"]),
+    ("proto-limit-text", _proto("distance", _set("limits", "scale_ppm", "abc")), ["limits.scale_ppm"]),
+    ("proto-limit-missing", _proto("distance", _pop("limits", "scale_ppm")), ["limits.scale_ppm"]),
+    ("proto-limit-unknown", _proto("distance", _set("limits", "mpe_c", 1.0)), ["limits.mpe_c"]),
+    ("proto-std-limit-0", _proto("static_repeatability", _set("limits", "rig_std_x_mm", 0.0)),
+     ["limits.rig_std_x_mm"]),
+    ("proto-version-true", _proto("distance", _set(None, "format_version", True)), ["format_version"]),
+    ("proto-version-2", _proto("distance", _set(None, "format_version", 2)), ["format_version"]),
+    ("proto-rule", _proto("distance", _set(None, "decision_rule", "lenient")), ["decision_rule"]),
+    ("proto-name", _proto("distance", _set(None, "protocol", "distanse")), ["protocol"]),
+    ("proto-no-version", _proto("distance", lambda d: d.pop("version")), ["version"]),
+    ("proto-scenario-key", _proto("distance", _set("scenario", "scnee", {})), ["scenario.scnee"]),
+    ("proto-capture-key", _proto("distance", _scen("capture", "pixel_sigma", 0.3)), ["scenario.capture", "pixel_sigma"]),
+    ("proto-scene-key", _proto("static_repeatability", _scen("scene", "n_camera", 4)), ["scenario.scene", "n_camera"]),
+    ("proto-capture-text", _proto("distance", lambda d: d["scenario"].__setitem__("capture", "noisy")),
+     ["scenario.capture"]),
+    ("proto-motion-model", _proto("dynamic", _set("parameters", "motion_model", "fast")), ["parameters.motion_model"]),
+    ("proto-reference", _proto("dynamic", _set("parameters", "reference", "gps")), ["parameters.reference"]),
+    ("proto-ratio-2", _proto("operating_speed", _set("parameters", "ratio", 2.0)), ["parameters.ratio"]),
+    ("proto-speeds-empty", _proto("operating_speed", _set("parameters", "angular_velocities_deg_s", [])),
+     ["parameters.angular_velocities_deg_s"]),
+    ("proto-speeds-negative", _proto("operating_speed", _set("parameters", "angular_velocities_deg_s", [-5.0])),
+     ["parameters.angular_velocities_deg_s"]),
+    ("proto-trials-1", _proto("error_simulation", _set("parameters", "trials", 1)), ["parameters.trials"]),
+    ("proto-not-yaml", lambda tmp: _write(tmp / "bad.yaml", "protocol: [: :\n"), ["bad.yaml"]),
+    ("proto-list", lambda tmp: _write(tmp / "list.yaml", "- a\n"), ["list.yaml"]),
+]
+
+
+@pytest.mark.parametrize("case,make,words", FILE_CASES, ids=[c[0] for c in FILE_CASES])
+def test_bad_protocol_file_is_refused_by_name(tmp_path, case, make, words):
+    src = tmp_path / "src"
+    src.mkdir()
+    path = make(src)
+    before = _hashes(src)
+    out_dir = tmp_path / "out"
+    out_dir.mkdir()
+    r = _run(["run", path, "--out", out_dir / "result"], out_dir)
+    _check_refused(r, [path.name, *words], before, _hashes(src), out_dir)
+
+
+def _plan(change):
+    def make(tmp):
+        d = yaml.safe_load((protocol_dir() / "acceptance_plan.yaml").read_text())
+        change(d)
+        p = tmp / "plan.yaml"
+        p.write_text(yaml.safe_dump(d, sort_keys=False))
+        return p
+    return make
+
+
+PLAN_CASES = [
+    ("plan-twice", _plan(lambda d: d.__setitem__("protocols", ["distance", "static_repeatability", "distance"])),
+     ["protocols[2]", "twice"]),
+    ("plan-version-2", _plan(lambda d: d.__setitem__("format_version", 2)), ["format_version"]),
+    ("plan-version-true", _plan(lambda d: d.__setitem__("format_version", True)), ["format_version"]),
+    ("plan-unknown-protocol", _plan(lambda d: d["protocols"].append("speed")), ["protocols[5]"]),
+    ("plan-unknown-key", _plan(lambda d: d.__setitem__("labratory", {})), ["labratory"]),
+    ("plan-protocols-text", _plan(lambda d: d.__setitem__("protocols", "all")), ["protocols"]),
+    ("plan-lab-text", _plan(lambda d: d.__setitem__("laboratory", "ACME")), ["laboratory"]),
+]
+
+
+@pytest.mark.parametrize("case,make,words", PLAN_CASES, ids=[c[0] for c in PLAN_CASES])
+def test_bad_plan_is_refused_before_any_work(tmp_path, case, make, words):
+    src = tmp_path / "src"
+    src.mkdir()
+    path = make(src)
+    before = _hashes(src)
+    out_dir = tmp_path / "out"
+    out_dir.mkdir()
+    r = _run(["acceptance", "--plan", path, "--out", out_dir / "acc", "--history", out_dir / "h.sqlite"], out_dir)
+    _check_refused(r, ["plan.yaml", *words], before, _hashes(src), out_dir)
+
+
+ARG_CASES = [
+    ("simulate-rate-0", ["simulate", "OUT/s", "--rate", "0"], ["--rate"]),
+    ("simulate-rate-negative", ["simulate", "OUT/s", "--rate", "-30"], ["--rate"]),
+    ("simulate-frames-0", ["simulate", "OUT/s", "--frames", "0"], ["--frames"]),
+    ("simulate-spurious-negative", ["simulate", "OUT/s", "--spurious", "-1"], ["--spurious"]),
+    ("simulate-render-negative", ["simulate", "OUT/s", "--render", "-1"], ["--render"]),
+    ("resect-sigma-negative", ["resect", S, "--sigma-px", "-1"], ["--sigma-px"]),
+    ("resect-sigma-zero", ["resect", S, "--sigma-px", "0"], ["--sigma-px"]),
+    ("resect-camera-unknown", ["resect", S, "--camera", "cam9"], ["--camera", "cam9"]),
+    ("track-ratio-negative", ["track", S, "--ratio", "-1"], ["--ratio"]),
+    ("track-ratio-2", ["track", S, "--ratio", "2"], ["--ratio"]),
+    ("track-sigma-nan", ["track", S, "--sigma-px", "nan"], ["--sigma-px"]),
+    ("session-missing", ["resect", "OUT/none"], ["none"]),
+    ("session-is-file", ["resect", "OUT/file.txt"], ["file.txt"]),
+    ("run-unknown-protocol", ["run", "speed_test"], ["speed_test"]),
+    ("run-session-missing", ["run", "static_repeatability", "--session", "OUT/none"], ["none"]),
+    ("report-not-acceptance", ["report", "OUT"], ["acceptance.json"]),
+]
+
+
+@pytest.mark.parametrize("case,command,words", ARG_CASES, ids=[c[0] for c in ARG_CASES])
+def test_bad_arguments_are_refused_by_name(tmp_path, case, command, words):
+    folder = tmp_path / "session"
+    shutil.copytree(sample_session_dir(), folder)
+    out_dir = tmp_path / "out"
+    out_dir.mkdir()
+    (out_dir / "file.txt").write_text("x")
+    before = _hashes(folder)
+    args = [str(folder) if a == S else a.replace("OUT", str(out_dir)) for a in command]
+    r = _run(args, out_dir)
+    assert r.returncode == 2, (r.returncode, r.stdout[-1500:], r.stderr[-2500:])
+    assert "Traceback" not in r.stderr, r.stderr[-3000:]
+    for w in words:
+        assert w in r.stderr, (w, r.stderr)
+    assert _hashes(folder) == before
+    assert sorted(p.name for p in out_dir.iterdir()) == ["file.txt"], list(out_dir.iterdir())
+
+
+OUTPUT_CASES = [
+    ("out-under-a-file", ["resect", S, "--out", "OUT/file.txt/poses.csv"], ["file.txt"]),
+    ("out-name-too-long", ["resect", S, "--out", "OUT/" + "p" * 300 + ".csv"], ["cannot write"]),
+    ("run-out-under-a-file", ["run", "static_repeatability", "--session", S, "--out", "OUT/file.txt/r"], ["file.txt"]),
+    ("simulate-out-exists", ["simulate", "OUT/file.txt"], ["file.txt", "--force"]),
+]
+
+
+@pytest.mark.parametrize("case,command,words", OUTPUT_CASES, ids=[c[0] for c in OUTPUT_CASES])
+def test_an_output_that_cannot_be_written_is_an_input_error(tmp_path, case, command, words):
+    test_bad_arguments_are_refused_by_name(tmp_path, case, command, words)
