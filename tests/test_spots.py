@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from rigval.estimator.spots import (FLAG_ELONGATED, FLAG_TOO_LARGE, REJECTING, SpotConfig,
-                                      blob_detector_centres, extract_spots, extract_spots_roi)
+from rigval.estimator.spots import (FLAG_ELONGATED, FLAG_SATURATED, FLAG_TOO_LARGE, FLAG_TOO_SMALL, FLAG_TRUNCATED,
+                                    REJECTING, SpotConfig, blob_detector_centres, extract_spots, extract_spots_roi)
 from rigval.simulate.render import (RenderConfig, add_spots, add_streak, background, expose,
                                       render_frame, spot_centre_crb)
 
@@ -100,3 +100,49 @@ def test_sixteen_bit_frames():
 def test_spot_config_rejects_unknown_keys():
     with pytest.raises(ValueError, match="threshold_sgima"):
         SpotConfig.from_dict({"threshold_sgima": 3})
+
+
+def _reference_measure(img, bg, thr, margin):
+    """scipy.ndimage: 8-connected components above thr; the brightest one's centroid over the component grown
+    by margin (a square) without other components' pixels, weights pixel - bg."""
+    from scipy import ndimage
+    labels, n = ndimage.label(img > thr, structure=np.ones((3, 3)))
+    c = labels.flat[np.argmax(np.where(labels > 0, img, -np.inf))]
+    grown = ndimage.binary_dilation(labels == c, structure=np.ones((2 * margin + 1,) * 2)) & \
+        ((labels == 0) | (labels == c))
+    v, u = np.nonzero(grown)
+    w = img[v, u] - bg
+    return np.array([np.sum(w * u), np.sum(w * v)]) / w.sum(), int((labels == c).sum()), float(w.sum())
+
+
+def test_window_measurement_equals_a_scipy_ndimage_reference():
+    """Pixel-exact: a 17 x 17 window with a flat border (background 100, so threshold 108), an irregular
+    blob, a fainter neighbour and a single hot pixel; the kernel picks the brightest blob and measures it
+    exactly as the reference does."""
+    rng = np.random.default_rng(21)
+    for trial in range(20):
+        img = np.full((17, 17), 100.0)
+        yy, xx = np.mgrid[:17, :17]
+        c = rng.uniform(6.5, 9.5, 2)
+        img += 900 * np.exp(-((xx - c[0]) ** 2 / (2 * rng.uniform(0.8, 1.6) ** 2)
+                              + (yy - c[1]) ** 2 / (2 * rng.uniform(0.8, 1.6) ** 2)))
+        img[2, 13] = img[2, 14] = 400.0                             # a fainter second component
+        img[13, 3] = 300.0
+        img = np.round(img).astype(np.uint16)
+        img[0, :], img[-1, :], img[:, 0], img[:, -1] = 100, 100, 100, 100
+        s = extract_spots_roi(img, np.array([[8.0, 8.0]]), half_size=8)
+        ref_uv, ref_area, ref_intensity = _reference_measure(img.astype(float), 100.0, 108.0, SpotConfig().margin_px)
+        np.testing.assert_allclose(s.uv[0], ref_uv, atol=1e-12)
+        assert s.area[0] == ref_area and s.intensity[0] == pytest.approx(ref_intensity, rel=1e-12)
+
+
+@pytest.mark.parametrize("flag,make", [
+    (FLAG_SATURATED, lambda img: img.__setitem__((slice(6, 11), slice(6, 11)), 65535)),
+    (FLAG_TRUNCATED, lambda img: img.__setitem__((slice(7, 10), slice(14, 17)), 900)),
+    (FLAG_TOO_SMALL, lambda img: img.__setitem__((8, 8), 900)),
+])
+def test_each_rejecting_flag_on_its_own(flag, make):
+    img = np.full((17, 17), 100, np.uint16)
+    make(img)
+    s = extract_spots_roi(img, np.array([[8.0, 8.0]]), half_size=8)
+    assert s.flags[0] & REJECTING == flag, (s.flags[0], flag)
