@@ -226,15 +226,19 @@ def test_bad_session_input_is_refused_by_name(tmp_path, case, edit, command, wor
     _check_refused(r, words, before, _hashes(folder), out_dir)
 
 
-def _proto(name, change):
-    """A copy of a shipped protocol file, edited."""
+def _shipped(name, change, out_name):
+    """A copy of a shipped protocol or plan file, edited."""
     def make(tmp):
         d = yaml.safe_load((protocol_dir() / f"{name}.yaml").read_text())
         change(d)
-        p = tmp / f"edited_{name}.yaml"
+        p = tmp / out_name
         p.write_text(yaml.safe_dump(d, sort_keys=False))
         return p
     return make
+
+
+def _proto(name, change):
+    return _shipped(name, change, f"edited_{name}.yaml")
 
 
 def _set(section, key, value):
@@ -300,26 +304,25 @@ FILE_CASES = [
 ]
 
 
-@pytest.mark.parametrize("case,make,words", FILE_CASES, ids=[c[0] for c in FILE_CASES])
-def test_bad_protocol_file_is_refused_by_name(tmp_path, case, make, words):
+def _refused_file(tmp_path, make, command, words):
+    """Make a bad file in ``src/``, run ``command(path, out_dir)``, and check the refusal."""
     src = tmp_path / "src"
     src.mkdir()
     path = make(src)
     before = _hashes(src)
     out_dir = tmp_path / "out"
     out_dir.mkdir()
-    r = _run(["run", path, "--out", out_dir / "result"], out_dir)
+    r = _run(command(path, out_dir), out_dir)
     _check_refused(r, [path.name, *words], before, _hashes(src), out_dir)
 
 
+@pytest.mark.parametrize("case,make,words", FILE_CASES, ids=[c[0] for c in FILE_CASES])
+def test_bad_protocol_file_is_refused_by_name(tmp_path, case, make, words):
+    _refused_file(tmp_path, make, lambda path, out: ["run", path, "--out", out / "result"], words)
+
+
 def _plan(change):
-    def make(tmp):
-        d = yaml.safe_load((protocol_dir() / "acceptance_plan.yaml").read_text())
-        change(d)
-        p = tmp / "plan.yaml"
-        p.write_text(yaml.safe_dump(d, sort_keys=False))
-        return p
-    return make
+    return _shipped("acceptance_plan", change, "plan.yaml")
 
 
 PLAN_CASES = [
@@ -336,14 +339,8 @@ PLAN_CASES = [
 
 @pytest.mark.parametrize("case,make,words", PLAN_CASES, ids=[c[0] for c in PLAN_CASES])
 def test_bad_plan_is_refused_before_any_work(tmp_path, case, make, words):
-    src = tmp_path / "src"
-    src.mkdir()
-    path = make(src)
-    before = _hashes(src)
-    out_dir = tmp_path / "out"
-    out_dir.mkdir()
-    r = _run(["acceptance", "--plan", path, "--out", out_dir / "acc", "--history", out_dir / "h.sqlite"], out_dir)
-    _check_refused(r, ["plan.yaml", *words], before, _hashes(src), out_dir)
+    _refused_file(tmp_path, make, lambda path, out: ["acceptance", "--plan", path, "--out", out / "acc",
+                                                     "--history", out / "h.sqlite"], words)
 
 
 ARG_CASES = [

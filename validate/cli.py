@@ -13,8 +13,6 @@ import json
 import sys
 from pathlib import Path
 
-import pandas as pd
-
 import numpy as np
 
 from . import __version__
@@ -51,17 +49,6 @@ RATIO = _number(float, 0, 1, low_open=True)
 def _progress(total: int, desc: str):
     from tqdm import tqdm
     return tqdm(total=total, desc=desc, unit="frame", disable=not sys.stderr.isatty(), leave=False)
-
-
-def repeatability_table(poses: pd.DataFrame) -> pd.DataFrame:
-    """Sample std (n - 1) of each DOF over converged frames, rotations about world axes (deg)."""
-    from .geometry.transforms import mean_pose, pose_difference
-    from .io.point_files import frame_to_poses
-    ok = poses[poses["status"] == "converged"]
-    T = frame_to_poses(ok)
-    dev = pose_difference(T, mean_pose(T)[None])
-    names = ["rx_deg", "ry_deg", "rz_deg", "x_mm", "y_mm", "z_mm"]
-    return pd.DataFrame({"dof": names, "std": dev.std(axis=0, ddof=1), "n": len(ok)})
 
 
 def _cmd_simulate(args) -> int:
@@ -123,6 +110,7 @@ def _cmd_resect(args) -> int:
     poses = _resect_session(session, args.camera, args.sigma_px)
     if args.out:
         write_poses(args.out, poses, overwrite=args.force)
+    from .protocols.static_repeatability import repeatability_table
     table = repeatability_table(poses)
     if args.json:
         print(json.dumps({"frames": int(len(poses)),

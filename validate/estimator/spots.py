@@ -23,7 +23,6 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-import pandas as pd
 from numba import njit
 
 from ..config import ConfigMixin
@@ -35,8 +34,6 @@ FLAG_TOO_LARGE = 8        # area above max_area_px (reflection, flare)
 FLAG_TOO_SMALL = 16       # area below min_area_px (hot pixel, noise)
 FLAG_NOT_FOUND = 32       # ROI mode: nothing above threshold in the window
 REJECTING = FLAG_SATURATED | FLAG_TRUNCATED | FLAG_ELONGATED | FLAG_TOO_LARGE | FLAG_TOO_SMALL | FLAG_NOT_FOUND
-FLAG_NAMES = {FLAG_SATURATED: "saturated", FLAG_TRUNCATED: "truncated", FLAG_ELONGATED: "elongated",
-              FLAG_TOO_LARGE: "too_large", FLAG_TOO_SMALL: "too_small", FLAG_NOT_FOUND: "not_found"}
 
 
 @dataclass
@@ -86,12 +83,6 @@ class Spots:
     def select(self, mask) -> "Spots":
         return Spots(self.uv[mask], self.area[mask], self.peak[mask], self.intensity[mask],
                      self.elongation[mask], self.flags[mask])
-
-    def to_frame(self) -> pd.DataFrame:
-        return pd.DataFrame({"u_px": self.uv[:, 0], "v_px": self.uv[:, 1], "area_px": self.area,
-                             "peak": self.peak, "intensity": self.intensity,
-                             "elongation": self.elongation, "flags": self.flags,
-                             "accepted": self.accepted})
 
     @staticmethod
     def empty() -> "Spots":

@@ -13,9 +13,6 @@ PROTOCOLS = {m.NAME: m for m in (static_repeatability, distance, operating_speed
                                  interim_check)}
 SCHEMAS = {name: m.SCHEMA for name, m in PROTOCOLS.items()}
 
-#: The acceptance plan: what a newly built rig must pass, in this order.
-ACCEPTANCE_PLAN = ("static_repeatability", "distance", "operating_speed", "dynamic", "error_simulation")
-
 
 def load_spec(name_or_path: str) -> ProtocolSpec:
     """A validated protocol file, by name or path."""
@@ -34,5 +31,5 @@ def available() -> list[str]:
     return sorted({p.stem for d in protocol_dirs() for p in d.glob("*.yaml") if not p.stem.endswith("_plan")})
 
 
-__all__ = ["ACCEPTANCE_PLAN", "PROTOCOLS", "ProtocolResult", "ProtocolSpec", "available", "find_protocol_file",
+__all__ = ["PROTOCOLS", "ProtocolResult", "ProtocolSpec", "available", "find_protocol_file",
            "load_spec", "run_protocol"]

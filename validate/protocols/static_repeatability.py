@@ -36,7 +36,15 @@ SCHEMA = Schema(
 )
 
 
+def repeatability_table(poses: pd.DataFrame) -> pd.DataFrame:
+    """Sample std (n - 1) of each DOF over the converged frames of a pose table: rotations about world
+    axes (deg), positions (mm), with the frame count."""
+    T, _, dev = _deviations(poses)
+    return pd.DataFrame({"dof": list(POSE_PARAMETERS), "std": dev.std(axis=0, ddof=1), "n": len(T)})
+
+
 def _deviations(poses: pd.DataFrame):
+    """Converged poses (n, 4, 4), their mean pose and each pose's deviation from it (n, 6) in deg and mm."""
     ok = poses[poses["status"] == "converged"]
     T = frame_to_poses(ok)
     Tm = mean_pose(T)
