@@ -105,6 +105,16 @@ def test_an_implausible_frame_number_is_refused(session_dir, frame):
     _refused(session_dir, "detections.csv", "frame")
 
 
+def test_a_frame_number_far_ahead_of_its_time_is_refused(session_dir):
+    def jump(df):
+        last = df["frame"] == df["frame"].max()
+        df["frame"] = df["frame"].astype(object)
+        df.loc[last, "frame"] = 100_000                             # its time is still the next frame's
+        return df
+    _edit_detections(session_dir, jump)
+    _refused(session_dir, "detections.csv", "frame 100000", "jumps by")
+
+
 def test_time_going_backwards_is_refused(session_dir):
     def back(df):
         df.loc[df["frame"] == 5, "time_s"] = df.loc[df["frame"] == 3, "time_s"].iloc[0]

@@ -135,6 +135,17 @@ def _check_detections(df: pd.DataFrame, path, rig: Rig | None, field: ControlFie
         raise InputError(path, f"time goes backwards or stands still: frame {f[i]} at {t[i]} s after frame "
                          f"{f[i - 1]} at {t[i - 1]} s", line=first_line + i, field="time_s",
                          expected="times increasing with the frame number")
+    if new_frame.size >= 3:                  # a frame number that jumps far ahead of its time (a typing error)
+        starts = np.r_[0, new_frame]
+        df_frames, dt = np.diff(f[starts]), np.diff(t[starts])
+        rate = float(np.median(df_frames / dt))
+        jump = np.flatnonzero((df_frames >= 3) & (np.abs(df_frames / (dt * rate) - 1.0) > 0.5))
+        if jump.size:
+            i = int(starts[jump[0] + 1])
+            raise InputError(path, f"frame {f[i]} follows frame {f[starts[jump[0]]]}: the frame number jumps by "
+                             f"{df_frames[jump[0]]} while time advances {dt[jump[0]]:.6g} s (the file's rate is "
+                             f"{rate:.4g} frames/s)", line=first_line + i, field="frame",
+                             expected="frame numbers that advance with the time")
     if rig is not None:
         cam_idx = df["camera"].map({n: i for i, n in enumerate(rig.names)}).to_numpy()
         w = np.array([c.width for c in rig.cameras], float)[cam_idx]
