@@ -417,7 +417,7 @@ def resect(rig: Rig, camera_index, uv, points_world, T_world_rig_prior=None, *,
     # or a control point behind its camera at the starting pose (a wrong label)
     behind = np.zeros(m_all, bool)
     if T_world_rig_prior is not None and finite.any():
-        T_cam_world = rig.T_cam_rig[idx_all[finite]] @ np.linalg.inv(T_world_rig_prior)
+        T_cam_world = rig.T_cam_rig[idx_all[finite]] @ invert_transform(T_world_rig_prior)
         depth = np.einsum("nj,nj->n", T_cam_world[:, 2, :3], X_all[finite]) + T_cam_world[:, 2, 3]
         behind[np.flatnonzero(finite)] = ~(depth > 0)
     keep = finite & ~behind
