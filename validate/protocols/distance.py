@@ -226,8 +226,7 @@ def _station_covariance(session, obs, T_frames, T_mean, l) -> np.ndarray:
     cam, _, idx = obs
     C_pose = control_field_pose_covariance(session.rig, cam, session.control_field.xyz[idx],
                                            session.control_field.sigma[idx], T_mean)
-    C_pose = C_pose / np.outer(TO_REPORTED, TO_REPORTED)             # rad, mm
-    J = np.hstack([-skew(T_mean[:3, :3] @ l), np.eye(3)])
+    J = np.hstack([-skew(T_mean[:3, :3] @ l) / TO_REPORTED[:3], np.eye(3)])   # d p / d (rotation deg, t mm)
     return C + J @ C_pose @ J.T
 
 
