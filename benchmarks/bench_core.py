@@ -71,6 +71,11 @@ def main(argv=None):
     noisy = uv + rng.normal(0, 0.1, uv.shape)
     prior = perturb_pose(T, np.r_[np.radians([0.05, -0.05, 0.05]), [1.0, -1.0, 1.0]])
     t_res = median_time(lambda: resect(scene.rig, cam, noisy, X, prior, sigma_px=0.1), args.repeat, number=20)
+    t_lin = median_time(lambda: resect(scene.rig, cam, noisy, X, prior, sigma_px=0.1, loss="linear"), args.repeat,
+                        number=20)
+    t_nosig = median_time(lambda: resect(scene.rig, cam, noisy, X, prior), args.repeat, number=20)
+    t_nosig_lin = median_time(lambda: resect(scene.rig, cam, noisy, X, prior, loss="linear"), args.repeat,
+                              number=20)
     sel = [cam == k for k in range(scene.rig.n_cameras)]
     Ks = [c.K for c in scene.rig.cameras]
     Ds = [c.dist8 for c in scene.rig.cameras]
@@ -79,7 +84,8 @@ def main(argv=None):
     res = resect(scene.rig, cam, noisy, X, prior, sigma_px=0.1)
     out["resection"] = {"points": int(len(cam)), "cameras": scene.rig.n_cameras, "iterations": res.iterations,
                         "resect_ms": t_res * 1e3, "sqpnp_4_cameras_ms": t_pnp * 1e3,
-                        "resect_over_sqpnp": t_res / t_pnp}
+                        "resect_over_sqpnp": t_res / t_pnp, "linear_ms": t_lin * 1e3,
+                        "robust_over_linear": t_res / t_lin, "robust_over_linear_unit_weights": t_nosig / t_nosig_lin}
 
     if args.json:
         print(json.dumps(out, indent=2))
@@ -97,6 +103,8 @@ def main(argv=None):
     print(f"  cv2.solvePnP SQPnP x 4      {r['sqpnp_4_cameras_ms']:8.3f} ms   (baseline)")
     print(f"  rigval resect               {r['resect_ms']:8.3f} ms   {r['resect_over_sqpnp']:6.2f} x SQPnP"
           f"   (goal <= 2 x)")
+    print(f"  the same, loss='linear'     {r['linear_ms']:8.3f} ms   robust default {r['robust_over_linear']:5.2f} x"
+          f" linear, {r['robust_over_linear_unit_weights']:5.2f} x without sigma   (goal <= 1.5 x)")
 
 
 if __name__ == "__main__":

@@ -18,6 +18,7 @@ parameters:
   spread_mm: 1200.0         # stations spread over this width of the volume (synthetic scenario)
   seed: 7                   # placement of the synthetic stations
   sigma_px: null            # a-priori image sigma (null: unit weights)
+  loss: robust            # robust: data snooping removes and counts outliers; or linear, huber, cauchy
   fit_every: 2              # register on every 2nd station, hold the others out
   confidence: 0.95
   consistency_alpha: 0.01   # significance level of the registration's chi-square tests

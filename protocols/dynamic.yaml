@@ -10,6 +10,7 @@ parameters:
   duration_s: 20.0
   motion_model: constant_velocity
   sigma_px: null
+  loss: robust              # robust: data snooping removes and counts outliers; or linear, huber, cauchy
   rpe_delta_s: 1.0            # relative pose error over 1 s
   confidence: 0.95
   max_offset_s: 0.5           # clock offset search range

@@ -10,6 +10,7 @@ description: >
   with the rig's.
 parameters:
   sigma_px: null          # a-priori image sigma for the weights (null: unit weights)
+  loss: robust            # robust: data snooping removes and counts outliers; or linear, huber, cauchy
   confidence: 0.95        # confidence level of the intervals
   single_camera: true     # also resect each camera alone
 limits:                   # maximum standard deviation per DOF (deg, mm)

@@ -1,7 +1,8 @@
 import cv2
 import numpy as np
+import pytest
 
-from rigval.estimator.resection import (STATUS_CONVERGED, STATUS_DEGENERATE, STATUS_TOO_FEW_POINTS,
+from rigval.estimator.resection import (TO_REPORTED, STATUS_CONVERGED, STATUS_DEGENERATE, STATUS_TOO_FEW_POINTS,
                                           cramer_rao_std, resect, resect_single_camera)
 from rigval.geometry import invert_transform, make_transform, perturb_pose, pose_difference
 
@@ -24,13 +25,16 @@ def test_monte_carlo_precision_reaches_cramer_rao_and_covariance_is_consistent(s
     crb = cramer_rao_std(scene.rig, cam, X, T, sigma)
     rng = np.random.default_rng(7)
     n = 600
-    errs, nees = np.empty((n, 6)), np.empty(n)
+    errs, nees, ok = np.empty((n, 6)), np.empty(n), np.zeros(n, bool)
     for i in range(n):
         prior = perturb_pose(T, PRIOR_ERROR * rng.uniform(-1, 1, 6))
         res = resect(scene.rig, cam, uv + rng.normal(0, sigma, uv.shape), X, prior, sigma_px=sigma)
-        assert res.status == STATUS_CONVERGED
+        ok[i] = res.status == STATUS_CONVERGED
         errs[i] = pose_difference(res.T_world_rig, T)
         nees[i] = errs[i] @ np.linalg.solve(res.covariance, errs[i])
+    # the variance-factor test rejects clean frames at its false-alarm rate, 1e-3: more than 4 of 600 is a defect
+    assert (~ok).sum() <= 4, (~ok).sum()
+    errs, nees = errs[ok], nees[ok]
     ratio = errs.std(axis=0, ddof=1) / crb
     assert np.all(np.abs(ratio - 1.0) < 0.10), ratio
     assert abs(nees.mean() / 6.0 - 1.0) < 0.10, nees.mean()
@@ -92,10 +96,16 @@ def test_robust_loss_survives_gross_outliers(scene, frame, rng):
     cam, X, uv, T = frame
     bad = uv.copy()
     bad[::10] += 40.0
-    plain = resect(scene.rig, cam, bad, X, T)
-    robust = resect(scene.rig, cam, bad, X, T, loss="huber", sigma_px=0.1)
-    assert np.abs(pose_difference(robust.T_world_rig, T)).max() < 0.1 * np.abs(
+    plain = resect(scene.rig, cam, bad, X, T, loss="linear")
+    huber = resect(scene.rig, cam, bad, X, T, loss="huber", sigma_px=0.1)
+    default = resect(scene.rig, cam, bad, X, T)
+    assert np.abs(pose_difference(huber.T_world_rig, T)).max() < 0.1 * np.abs(
         pose_difference(plain.T_world_rig, T)).max()
+    # the robust default removes exactly the bad observations and is exact on the rest; the single-loss
+    # fits keep them, mark them, and are not 'converged' when the sigma is stated
+    assert default.ok and np.abs(pose_difference(default.T_world_rig, T)).max() < 1e-6
+    assert np.flatnonzero(default.outliers).tolist() == list(range(0, len(uv), 10))
+    assert huber.status == "inconsistent" and np.flatnonzero(huber.outliers).tolist() == list(range(0, len(uv), 10))
 
 
 def test_no_false_max_iterations_over_a_thousand_rig_and_single_camera_frames(scene, frame):
@@ -117,7 +127,7 @@ def test_no_false_max_iterations_over_a_thousand_rig_and_single_camera_frames(sc
         for k in range(scene.rig.n_cameras):
             statuses.append(resect_single_camera(scene.rig, k, cam, noisy, X, perturb_pose(T, PRIOR_ERROR * 0.2)).status)
     assert len(statuses) == 1250 and set(statuses) == {STATUS_CONVERGED}, {s: statuses.count(s) for s in set(statuses)}
-    short = resect(scene.rig, cam, uv, X, perturb_pose(T, PRIOR_ERROR), max_iterations=1)
+    short = resect(scene.rig, cam, uv, X, perturb_pose(T, PRIOR_ERROR), max_iterations=1, loss="linear")
     assert short.status == STATUS_MAX_ITERATIONS and "1 iterations" in short.message
 
 
@@ -150,3 +160,110 @@ def test_unusable_observations_are_dropped_and_reported_not_fatal(scene, frame):
     assert np.abs(pose_difference(res.T_world_rig, ref.T_world_rig)).max() < 1e-9
     assert np.isnan(res.residuals_px[[3, 7]]).all() and (res.weights[[3, 7]] == 0).all()
     assert res.n_per_camera.sum() == keep.sum()
+
+
+def _opencv_frame(scene, T):
+    """The default frame projected by OpenCV alone (cv2.projectPoints per camera), not by the suite."""
+    from rigval.simulate.scene import visible_leds
+    cam, led, _ = visible_leds(scene, T)
+    uv = np.empty((len(cam), 2))
+    for k, camera in enumerate(scene.rig.cameras):
+        T_cam_world = scene.rig.T_cam_rig[k] @ invert_transform(T)
+        sel = cam == k
+        p, _ = cv2.projectPoints(scene.control_field.xyz[led[sel]], cv2.Rodrigues(T_cam_world[:3, :3])[0],
+                                 T_cam_world[:3, 3], camera.K, camera.dist8)
+        uv[sel] = p.reshape(-1, 2)
+    return cam, led, uv
+
+
+def _wrong_labels(rng, cam, led, n_leds, fraction, within_camera):
+    """Labels with ``fraction`` of them wrong: swapped between LEDs of one camera, or any other LED of the field."""
+    labels, wrong = led.copy(), np.zeros(len(led), bool)
+    n_wrong = max(2, int(round(fraction * len(led))))
+    while wrong.sum() < n_wrong:
+        if within_camera:
+            free = np.flatnonzero((cam == rng.integers(cam.max() + 1)) & ~wrong)
+            if free.size < 2:
+                continue
+            a, b = rng.choice(free, 2, replace=False)
+            labels[a], labels[b] = labels[b], labels[a]
+            wrong[[a, b]] = True
+        else:
+            a = rng.choice(np.flatnonzero(~wrong))
+            labels[a] = (led[a] + rng.integers(1, n_leds)) % n_leds
+            wrong[a] = True
+    return labels, wrong
+
+
+@pytest.mark.parametrize("fraction", [0.05, 0.20])
+@pytest.mark.parametrize("within_camera", [True, False])
+@pytest.mark.parametrize("sigma_px", [None, 1.2])
+def test_wrong_labels_are_found_and_never_give_a_converged_wrong_pose(scene, fraction, within_camera, sigma_px):
+    """Labels swapped inside a camera or drawn from the whole field, on a scene projected by OpenCV: every
+    'converged' frame is within 5 of its reported std of the truth, the wrong observations are flagged
+    (removed or dropped; recall >= 95 %), good ones rarely (<= 1 %). Half the frames start from a perturbed
+    prior, half from no prior at all."""
+    from rigval.simulate.scene import default_pose
+    T = default_pose()
+    cam, led, uv = _opencv_frame(scene, T)
+    X_field = scene.control_field.xyz
+    rng = np.random.default_rng(int(fraction * 100) + 7 * within_camera + (sigma_px is None))
+    n, converged, far, hit, missed, false, good = 100, 0, 0, 0, 0, 0, 0
+    for i in range(n):
+        labels, wrong = _wrong_labels(rng, cam, led, len(X_field), fraction, within_camera)
+        noisy = uv + rng.normal(0, 1.2, uv.shape)
+        prior = perturb_pose(T, PRIOR_ERROR * rng.uniform(-1, 1, 6)) if i % 2 else None
+        res = resect(scene.rig, cam, noisy, X_field[labels], prior, sigma_px=sigma_px)
+        flagged = res.outliers | res.dropped
+        hit, missed = hit + (flagged & wrong).sum(), missed + (~flagged & wrong).sum()
+        false, good = false + (flagged & ~wrong).sum(), good + (~wrong).sum()
+        if res.ok:
+            converged += 1
+            far += np.any(np.abs(pose_difference(res.T_world_rig, T)) > 5 * res.std)
+    assert far == 0
+    assert converged >= 0.97 * n, converged
+    assert hit / (hit + missed) >= 0.95, (hit, missed)
+    assert false / good <= 0.01, (false, good)
+
+
+def test_robust_default_keeps_clean_frames_at_the_cramer_rao_bound(scene):
+    """Clean frames from OpenCV's projection, started from perturbed priors: the robust default's std over
+    2000 frames is within 5 % of the Cramer-Rao bound per DOF, the mean NEES inside its 99 % chi-square band,
+    and each solve agrees with SciPy's least squares started at the truth and run to its tightest tolerances
+    (convergence, not an early stop)."""
+    from scipy.optimize import least_squares
+    from scipy.stats import chi2
+    from rigval.simulate.scene import default_pose
+    T = default_pose()
+    cam, led, uv = _opencv_frame(scene, T)
+    X = scene.control_field.xyz[led]
+    sigma = 0.5
+    crb = cramer_rao_std(scene.rig, cam, X, T, sigma)
+    rng = np.random.default_rng(2024)
+    n = 2000
+    errs, nees = np.empty((n, 6)), np.empty(n)
+    for i in range(n):
+        noisy = uv + rng.normal(0, sigma, uv.shape)
+        res = resect(scene.rig, cam, noisy, X, perturb_pose(T, PRIOR_ERROR * rng.uniform(-1, 1, 6)), sigma_px=sigma)
+        errs[i] = pose_difference(res.T_world_rig, T)
+        nees[i] = errs[i] @ np.linalg.solve(res.covariance, errs[i])
+        if i < 10:
+            used = ~res.outliers                    # data snooping may remove a good observation (alpha 1e-3)
+
+            def residuals(x):
+                Tx = perturb_pose(T, x)
+                out = []
+                for k, camera in enumerate(scene.rig.cameras):
+                    sel = (cam == k) & used
+                    Tcw = scene.rig.T_cam_rig[k] @ invert_transform(Tx)
+                    p, _ = cv2.projectPoints(X[sel], cv2.Rodrigues(Tcw[:3, :3])[0], Tcw[:3, 3], camera.K, camera.dist8)
+                    out.append((p.reshape(-1, 2) - noisy[sel]).ravel())
+                return np.concatenate(out)
+            tight = least_squares(residuals, np.zeros(6), method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
+            ours = 0.5 * np.sum(residuals(pose_difference(res.T_world_rig, T) / TO_REPORTED) ** 2)
+            assert ours <= tight.cost + 1e-9, (ours, tight.cost)
+            assert np.abs(pose_difference(res.T_world_rig, perturb_pose(T, tight.x))).max() < 1e-4
+    ratio = errs.std(axis=0, ddof=1) / crb
+    assert np.all(np.abs(ratio - 1.0) < 0.05), ratio
+    lo, hi = chi2.ppf([0.005, 0.995], 6 * n) / n
+    assert lo < nees.mean() < hi, (lo, nees.mean(), hi)

@@ -1,4 +1,5 @@
 import tracemalloc
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -205,3 +206,89 @@ def test_track_command_counts_wrong_pairs_on_a_synthetic_session(tmp_path):
         assert summary["mismatched_frames"] == int((t["n_wrong"] > 0).sum())
         mismatched.append(summary["mismatched_frames"])
     assert mismatched[1] > mismatched[0] + 5, mismatched          # 50 deg/s at 5 Hz: the paper's Table 3 case
+
+
+def _within(rng, tol_deg, tol_mm):
+    """A left perturbation drawn uniformly inside the ball of tol_deg and the ball of tol_mm."""
+    def ball(radius):
+        d = rng.normal(size=3)
+        return d / np.linalg.norm(d) * radius * rng.uniform() ** (1 / 3)
+    return np.r_[ball(np.radians(tol_deg)), ball(tol_mm)]
+
+
+def test_acquisition_from_priors_within_the_documented_tolerance_never_accepts_a_wrong_pose():
+    """1000 unlabelled frames (spurious spots, dropouts), each acquired from a prior drawn inside the documented
+    tolerance (5 deg, 100 mm; docs/formats.md): >= 99 % acquire, none with a wrong pair or an error beyond 5 of its
+    reported std. Labelled frames acquire with no prior at all."""
+    from rigval.estimator.tracker import STATUS_INITIALIZED, STATUSES, Tracker
+    from rigval.geometry import perturb_pose
+    session = simulate_static(cfg=CaptureConfig(n_frames=1000, spurious_per_camera=1.5, pixel_sigma_px=1.2, seed=8))
+    frames = truth_frames(session)
+    truth = frame_to_poses(session.ground_truth.poses)
+    rng = np.random.default_rng(9)
+    acquired, wrong = 0, 0
+    std_cols = [f"std_{p}" for p in ("rx_deg", "ry_deg", "rz_deg", "x_mm", "y_mm", "z_mm")]
+    for i, fi in enumerate(frames):
+        labels, fi.led_id = fi.led_id, None
+        tracker = Tracker(session.rig, session.control_field, TrackerConfig(),
+                          prior_pose=perturb_pose(truth[i], _within(rng, 5.0, 100.0)))
+        rec = tracker.step(fi)
+        if STATUSES[rec["status"]] == STATUS_LOST:
+            continue
+        acquired += 1
+        err = pose_difference(tracker.poses[-1], truth[i])
+        wrong += rec["n_wrong_accepted"] > 0 or np.any(np.abs(err) > 5 * np.array([rec[c] for c in std_cols]))
+        if i < 20:                              # the same frame with its labels and no prior
+            fi.led_id = labels
+            rec = Tracker(session.rig, session.control_field, TrackerConfig()).step(fi)
+            assert STATUSES[rec["status"]] == STATUS_INITIALIZED and rec["n_wrong_accepted"] == 0
+    assert wrong == 0
+    assert acquired >= 990, acquired
+
+
+@dataclass
+class _ChangingTable(RotaryTable):
+    """A rotary table at constant speed from t = 0 that keeps on, stops or turns back at ``change_s``."""
+    change_s: float = 1e9
+    after: str = "steady"
+
+    def angle_deg(self, t):
+        t = np.asarray(t, float)
+        a, a_change = self.omega_deg_s * t, self.omega_deg_s * self.change_s
+        if self.after == "stop":
+            return np.where(t < self.change_s, a, a_change)
+        if self.after == "reverse":
+            return np.where(t < self.change_s, a, 2 * a_change - a)
+        return a
+
+
+@pytest.mark.parametrize("omega", [20.0, 50.0])
+@pytest.mark.parametrize("after", ["steady", "stop", "reverse"])
+def test_reacquisition_after_dark_frames_at_the_operating_speeds(omega, after):
+    """The table turns at 20 or 50 deg/s from the first frame, at the operating-speed protocol's 5 Hz, and all
+    cameras go dark for 2, 5 or 10 frames (the table keeps on, stops, or turns back half-way through). Spots are
+    unlabelled after frame 0. Steady motion is reacquired within 3 frames of the light returning; a stop or a
+    reversal is reacquired or reported lost; no frame ever gets a wrong pose."""
+    for dark in (2, 5, 10):
+        first = 15
+        centre = (default_pose()[0, 3] + 300.0, default_pose()[1, 3], 0.0)
+        motion = _ChangingTable(default_pose(), omega_deg_s=omega, acceleration_deg_s2=0.0, axis_point_mm=centre,
+                                change_s=(first + dark / 2) / 5.0, after=after)
+        cfg = CaptureConfig(frame_rate_hz=5.0, pixel_sigma_px=0.3, time_jitter_s=0.001, seed=int(omega) + dark,
+                            occlusions=[{"camera": "all", "first_frame": first, "n_frames": dark}])
+        session = simulate_motion(motion, 8.0, cfg=cfg)
+        frames = truth_frames(session)
+        for fi in frames[1:]:
+            fi.led_id = None
+        res = track(session.rig, session.control_field, frames, TrackerConfig())
+        status = res.frames["status"].astype(str).to_numpy()
+        assert res.wrong_pose_frames == 0, (dark, res.wrong_pose_frames)
+        assert np.all(status[first:first + dark] == STATUS_LOST)
+        ok = res.frames[res.frames["status"] != STATUS_LOST]
+        err = pose_difference(frame_to_poses(ok), frame_to_poses(session.ground_truth.poses.iloc[ok.index]))
+        std = ok[[f"std_{p}" for p in ("rx_deg", "ry_deg", "rz_deg", "x_mm", "y_mm", "z_mm")]].to_numpy()
+        assert np.all(np.abs(err) <= 5 * std), dark
+        if after == "steady":
+            back = status[first + dark:]
+            assert "lost" not in back[3:].tolist() and (back[:3] != STATUS_LOST).any(), (dark, back)
+            assert np.all(status[:first] != STATUS_LOST), status[:first]

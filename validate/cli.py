@@ -82,12 +82,20 @@ def _cmd_simulate(args) -> int:
     return EXIT_OK
 
 
-def _resect_session(session, camera, sigma_px):
+def _loss_arg(parser):
+    from .estimator.resection import LOSS_CHOICES
+    parser.add_argument("--loss", choices=LOSS_CHOICES, default=LOSS_CHOICES[0],
+                        help="robust (default): least squares with data snooping; every observation is tested, "
+                             "outliers are removed and counted (n_outliers). linear, huber, cauchy: one fit with "
+                             "that loss; outliers are only marked")
+
+
+def _resect_session(session, camera, sigma_px, loss):
     from .estimator.frames import resect_frames
     n = session.detections["frame"].nunique()
     with _progress(n, "resection") as bar:
         return resect_frames(session.rig, session.control_field, session.detections, sigma_px=sigma_px,
-                             camera=camera, progress=bar.update)
+                             camera=camera, progress=bar.update, loss=loss)
 
 
 def _cmd_resect(args) -> int:
@@ -107,7 +115,7 @@ def _cmd_resect(args) -> int:
                              expected="a camera that saw LEDs")
     if args.out and not args.force and _existing("resect", args.out):
         return EXIT_INPUT
-    poses = _resect_session(session, args.camera, args.sigma_px)
+    poses = _resect_session(session, args.camera, args.sigma_px, args.loss)
     if args.out:
         write_poses(args.out, poses, overwrite=args.force)
     from .protocols.static_repeatability import repeatability_table
@@ -115,9 +123,14 @@ def _cmd_resect(args) -> int:
     if args.json:
         print(json.dumps({"frames": int(len(poses)),
                           "converged": int((poses['status'] == 'converged').sum()),
+                          "outliers": int(poses["n_outliers"].sum()), "dropped": int(poses["n_dropped"].sum()),
                           "std": dict(zip(table["dof"], table["std"].round(6)))}))
     else:
-        print(f"{len(poses)} frames, {(poses['status'] == 'converged').sum()} converged")
+        others = poses.loc[poses["status"] != "converged", "status"].value_counts()
+        print(f"{len(poses)} frames, {(poses['status'] == 'converged').sum()} converged"
+              + "".join(f", {n} {status}" for status, n in others.items())
+              + f"; {poses['n_outliers'].sum()} observations removed as outliers, {poses['n_dropped'].sum()} "
+                "not usable")
         print(table.to_string(index=False, float_format=lambda v: f"{v:.4f}"))
     return EXIT_OK
 
@@ -126,7 +139,7 @@ def _cmd_track(args) -> int:
     from .estimator.tracker import TrackerConfig, frames_from_detections, track
     from .io.errors import atomic_write
     from .io.point_files import iter_detection_frames
-    from .io.session import prior_pose, read_session
+    from .io.session import prior_pose, prior_tolerance, read_session
     session = read_session(args.session, load_images=False)
     prior = prior_pose(session)
     if session.detections is None:
@@ -139,8 +152,10 @@ def _cmd_track(args) -> int:
     out = Path(args.out) if args.out else None
     if not args.force and _existing("track", out):
         return EXIT_INPUT
+    tol_deg, tol_mm = prior_tolerance(session)
     cfg = TrackerConfig(motion_model="none" if args.no_prediction else args.model, ratio=args.ratio,
-                        sigma_px=args.sigma_px, use_labels=args.use_labels)
+                        sigma_px=args.sigma_px, use_labels=args.use_labels, loss=args.loss,
+                        acquire_tolerance_deg=tol_deg, acquire_tolerance_mm=tol_mm)
     n = int(session.detections["frame"].max() - session.detections["frame"].min() + 1)
     del session.detections                        # the tracker streams the file itself
     stream = iter_detection_frames(det_path, session.rig, session.control_field)
@@ -474,7 +489,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("session", help="session folder")
     r.add_argument("--camera", help="use one camera only (single-camera mode)")
     r.add_argument("--sigma-px", type=POSITIVE, default=None,
-                   help="a-priori image sigma in px (default: unit weights, a-posteriori covariance)")
+                   help="a-priori image sigma in px (default: unit weights, a-posteriori covariance); "
+                        "given, each frame's variance factor is tested against it")
+    _loss_arg(r)
     r.add_argument("--out", help="write the poses as CSV")
     _output_args(r, "replace an existing output file")
     r.set_defaults(func=_cmd_resect)
@@ -492,6 +509,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--no-prediction", action="store_true", help="the previous pose is the prediction")
     t.add_argument("--ratio", type=RATIO, default=0.5, help="ratio-test threshold, 0 < ratio <= 1 (default 0.5)")
     t.add_argument("--sigma-px", type=POSITIVE, default=None, help="a-priori image sigma, px")
+    _loss_arg(t)
     t.add_argument("--use-labels", action="store_true", help="match by LED id where spots carry one")
     _output_args(t, "replace an existing output file")
     t.set_defaults(func=_cmd_track)

@@ -23,14 +23,16 @@ def resect_frames(rig: Rig, field: ControlField, detections: pd.DataFrame, *, si
     sigma_px : image sigma for the weights (see :func:`rigval.estimator.resection.resect`).
     camera : name of one camera for the single-camera mode, or None for the whole rig.
     prior : (4, 4) starting pose of the first frame; each next frame starts from the
-        previous solution (a still rig), falling back to PnP after a failure.
+        previous solution (a still rig). A frame that the warm start does not solve (the rig was
+        moved to a far station) is solved again from the data alone (PnP, then consensus).
     progress : optional callable ``progress(n)`` called after each frame.
 
     Returns
     -------
     DataFrame, one row per frame: ``frame, time_s, x_mm .. z_mm, qx .. qw`` (as the pose
     files), ``status, iterations, sigma0, n_points`` and the standard deviations
-    ``std_rx_deg .. std_z_mm`` from the pose covariance.
+    ``std_rx_deg .. std_z_mm`` from the pose covariance, ``n_outliers`` (observations removed by
+    their test) and ``n_dropped`` (not usable: not finite, or behind their camera).
     """
     det = detections.dropna(subset=["led_id"])
     if camera is not None:
@@ -47,6 +49,9 @@ def resect_frames(rig: Rig, field: ControlField, detections: pd.DataFrame, *, si
         ci, li = cam_idx_all[a:b], led_idx_all[a:b]
         res = resect(rig, ci, uv_all[a:b], field.xyz[li], T_prev, sigma_px=sigma_px,
                      point_sigma_mm=None, **resect_kwargs)
+        if not res.ok and T_prev is not None:
+            res = resect(rig, ci, uv_all[a:b], field.xyz[li], None, sigma_px=sigma_px, point_sigma_mm=None,
+                         **resect_kwargs)
         if res.ok:
             T_prev = res.T_world_rig
         else:
@@ -55,7 +60,8 @@ def resect_frames(rig: Rig, field: ControlField, detections: pd.DataFrame, *, si
         q = matrix_to_quaternion(T[:3, :3]) if res.ok else np.full(4, np.nan)
         row = {"frame": int(frames[a]), "time_s": float(times[a]), "x_mm": T[0, 3], "y_mm": T[1, 3],
                "z_mm": T[2, 3], "qx": q[0], "qy": q[1], "qz": q[2], "qw": q[3], "status": res.status,
-               "iterations": res.iterations, "sigma0": res.sigma0, "n_points": int(b - a)}
+               "iterations": res.iterations, "sigma0": res.sigma0, "n_points": int(b - a),
+               "n_outliers": res.n_outliers, "n_dropped": int(res.dropped.sum())}
         row.update({f"std_{p}": s for p, s in zip(POSE_PARAMETERS, res.std)})
         row.update({f"rms_{name}_px": r for name, r in zip(rig.names, res.rms_per_camera_px)})
         out.append(row)

@@ -17,14 +17,17 @@ where ``t`` is the rig origin in the world.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import cv2
 import numpy as np
 from numba import njit
+from scipy.special import chdtri
 
 from ..geometry.camera import project_point
 from ..geometry.rig import Rig
 from ..geometry.transforms import invert_transform, make_transform, rodrigues
+from .absolute_pose import consensus_pose, reprojection_errors, single_camera_pose
 
 #: Unit conversion from the internal (rad, mm) parameter order to the reported (deg, mm).
 TO_REPORTED = np.array([180.0 / np.pi] * 3 + [1.0] * 3)
@@ -37,6 +40,7 @@ STATUS_DEGENERATE = "degenerate"
 STATUS_NO_INITIAL_POSE = "no_initial_pose"
 STATUS_SINGULAR = "singular"              # the normal matrix could not be solved during the iterations
 STATUS_DAMPED_OUT = "damped_out"          # no damped step lowered the cost any more
+STATUS_INCONSISTENT = "inconsistent"      # the variance-factor test failed, or no consistent majority
 
 
 @dataclass
@@ -72,6 +76,11 @@ class ResectionResult:
     message: str = ""
     information: np.ndarray = field(default=None, repr=False)
     dropped: np.ndarray = field(default=None, repr=False)   # (m,) bool: observations that could not be used
+    outliers: np.ndarray = field(default=None, repr=False)  # (m,) bool: observations that failed their test
+
+    @property
+    def n_outliers(self) -> int:
+        return 0 if self.outliers is None else int(self.outliers.sum())
 
     @property
     def ok(self) -> bool:
@@ -84,6 +93,64 @@ class ResectionResult:
 
 
 LOSSES = {"linear": 0, "huber": 1, "cauchy": 2}
+ROBUST = "robust"
+#: Values of ``resect(loss=...)``: the robust default, or one fit with one loss.
+LOSS_CHOICES = (ROBUST,) + tuple(LOSSES)
+
+
+@njit(cache=True)
+def _camera_from_world(R_wr, t_wr, R_cr, t_cr):
+    """(C, 3, 3), (C, 3): every camera's ``T_cam_world`` from the rig pose and the extrinsics."""
+    C = R_cr.shape[0]
+    R_cw = np.empty((C, 3, 3))
+    t_cw = np.empty((C, 3))
+    for k in range(C):
+        for i in range(3):
+            for j in range(3):
+                R_cw[k, i, j] = R_cr[k, i, 0] * R_wr[j, 0] + R_cr[k, i, 1] * R_wr[j, 1] + R_cr[k, i, 2] * R_wr[j, 2]
+        for i in range(3):
+            t_cw[k, i] = t_cr[k, i] - (R_cw[k, i, 0] * t_wr[0] + R_cw[k, i, 1] * t_wr[1] + R_cw[k, i, 2] * t_wr[2])
+    return R_cw, t_cw
+
+
+@njit(cache=True)
+def _point_rows(n, k, R_cw, t_cw, t_wr, X, uv, f, c, d, r, J):
+    """Residual ``r[n]`` (observed - projected) and Jacobian ``J[n]`` (d projected / d pose, left
+    world-frame rotation then position) of observation ``n`` by camera ``k``; False behind the camera."""
+    P0 = R_cw[k, 0, 0] * X[n, 0] + R_cw[k, 0, 1] * X[n, 1] + R_cw[k, 0, 2] * X[n, 2] + t_cw[k, 0]
+    P1 = R_cw[k, 1, 0] * X[n, 0] + R_cw[k, 1, 1] * X[n, 1] + R_cw[k, 1, 2] * X[n, 2] + t_cw[k, 1]
+    P2 = R_cw[k, 2, 0] * X[n, 0] + R_cw[k, 2, 1] * X[n, 1] + R_cw[k, 2, 2] * X[n, 2] + t_cw[k, 2]
+    if not P2 > 0.0:
+        return False
+    u, v, a0, a1, a2, b0, b1, b2 = project_point(P0, P1, P2, f[k, 0], f[k, 1], c[k, 0], c[k, 1], d[k])
+    r[n, 0] = uv[n, 0] - u
+    r[n, 1] = uv[n, 1] - v
+    vx, vy, vz = X[n, 0] - t_wr[0], X[n, 1] - t_wr[1], X[n, 2] - t_wr[2]
+    for row in range(2):
+        p0, p1, p2 = (a0, a1, a2) if row == 0 else (b0, b1, b2)
+        # d uv / d X_world = Jp @ R_cw
+        A0 = p0 * R_cw[k, 0, 0] + p1 * R_cw[k, 1, 0] + p2 * R_cw[k, 2, 0]
+        A1 = p0 * R_cw[k, 0, 1] + p1 * R_cw[k, 1, 1] + p2 * R_cw[k, 2, 1]
+        A2 = p0 * R_cw[k, 0, 2] + p1 * R_cw[k, 1, 2] + p2 * R_cw[k, 2, 2]
+        J[n, row, 0] = A1 * vz - A2 * vy          # A x v: left rotation about world axes
+        J[n, row, 1] = A2 * vx - A0 * vz
+        J[n, row, 2] = A0 * vy - A1 * vx
+        J[n, row, 3] = -A0
+        J[n, row, 4] = -A1
+        J[n, row, 5] = -A2
+    return True
+
+
+@njit(cache=True)
+def _all_rows(R_wr, t_wr, R_cr, t_cr, idx, X, uv, f, c, d, r, J, front):
+    """Residuals and Jacobians of every observation; ``front[n]`` False (and ``r[n]`` NaN) behind its camera."""
+    R_cw, t_cw = _camera_from_world(R_wr, t_wr, R_cr, t_cr)
+    for n in range(X.shape[0]):
+        front[n] = _point_rows(n, idx[n], R_cw, t_cw, t_wr, X, uv, f, c, d, r, J)
+        if not front[n]:
+            r[n, 0] = np.nan
+            r[n, 1] = np.nan
+            J[n, :, :] = 0.0
 
 
 @njit(cache=True)
@@ -96,41 +163,13 @@ def _rig_system(R_wr, t_wr, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale, r,
     Returns the cost sum(rho(w0 |r|^2)) of the loss (the plain weighted sum of squares for
     ``loss`` 0), or inf when a point is behind its camera.
     """
-    C = R_cr.shape[0]
-    R_cw = np.empty((C, 3, 3))
-    t_cw = np.empty((C, 3))
-    for k in range(C):
-        for i in range(3):
-            for j in range(3):
-                R_cw[k, i, j] = R_cr[k, i, 0] * R_wr[j, 0] + R_cr[k, i, 1] * R_wr[j, 1] + R_cr[k, i, 2] * R_wr[j, 2]
-        for i in range(3):
-            t_cw[k, i] = t_cr[k, i] - (R_cw[k, i, 0] * t_wr[0] + R_cw[k, i, 1] * t_wr[1] + R_cw[k, i, 2] * t_wr[2])
+    R_cw, t_cw = _camera_from_world(R_wr, t_wr, R_cr, t_cr)
     N[:, :] = 0.0
     g[:] = 0.0
     cost = 0.0
     for n in range(X.shape[0]):
-        k = idx[n]
-        P = np.empty(3)
-        for i in range(3):
-            P[i] = R_cw[k, i, 0] * X[n, 0] + R_cw[k, i, 1] * X[n, 1] + R_cw[k, i, 2] * X[n, 2] + t_cw[k, i]
-        u, v, a0, a1, a2, b0, b1, b2 = project_point(P[0], P[1], P[2], f[k, 0], f[k, 1], c[k, 0], c[k, 1], d[k])
-        if not P[2] > 0.0:
+        if not _point_rows(n, idx[n], R_cw, t_cw, t_wr, X, uv, f, c, d, r, J):
             return np.inf
-        r[n, 0] = uv[n, 0] - u
-        r[n, 1] = uv[n, 1] - v
-        vx, vy, vz = X[n, 0] - t_wr[0], X[n, 1] - t_wr[1], X[n, 2] - t_wr[2]
-        for row in range(2):
-            p0, p1, p2 = (a0, a1, a2) if row == 0 else (b0, b1, b2)
-            # d uv / d X_world = Jp @ R_cw
-            A0 = p0 * R_cw[k, 0, 0] + p1 * R_cw[k, 1, 0] + p2 * R_cw[k, 2, 0]
-            A1 = p0 * R_cw[k, 0, 1] + p1 * R_cw[k, 1, 1] + p2 * R_cw[k, 2, 1]
-            A2 = p0 * R_cw[k, 0, 2] + p1 * R_cw[k, 1, 2] + p2 * R_cw[k, 2, 2]
-            J[n, row, 0] = A1 * vz - A2 * vy          # A x v: left rotation about world axes
-            J[n, row, 1] = A2 * vx - A0 * vz
-            J[n, row, 2] = A0 * vy - A1 * vx
-            J[n, row, 3] = -A0
-            J[n, row, 4] = -A1
-            J[n, row, 5] = -A2
         r2 = r[n, 0] * r[n, 0] + r[n, 1] * r[n, 1]
         s2 = r2 * w0[n]                                # squared normalized residual length
         wn = w0[n]
@@ -267,20 +306,21 @@ class _Problem:
         self.J = np.empty((m, 2, 6))
         self.w = np.empty(m)
 
-    def system(self, R_wr, t_wr, w0, loss: int = 0, scale: float = 3.0):
-        """Weighted cost, normal matrix (6, 6), gradient (6,), weights (m,) and residuals (m, 2)."""
-        N, g = np.empty((6, 6)), np.empty(6)
-        cost = _rig_system(np.ascontiguousarray(R_wr), np.ascontiguousarray(t_wr), self.R_cr, self.t_cr,
-                           self.idx, self.X, self.uv, self.f, self.c, self.d, w0, loss, scale,
-                           self.r, self.J, self.w, N, g)
-        return cost, N, g, self.w.copy(), self.r.copy()
-
     def evaluate(self, R_wr, t_wr):
-        """Residuals (m, 2) = observed - projected and the (m, 2, 6) Jacobian; NaN behind a camera."""
-        cost, *_ = self.system(R_wr, t_wr, np.ones(self.X.shape[0]))
-        if not np.isfinite(cost):
-            return np.full(self.r.shape, np.nan), np.full(self.J.shape, np.nan)
-        return self.r.copy(), self.J.copy()
+        """Residuals (m, 2) = observed - projected, the (m, 2, 6) Jacobian and (m,) bool in front of
+        the camera; NaN residuals (and zero Jacobian rows) behind it."""
+        front = np.empty(self.X.shape[0], np.bool_)
+        _all_rows(np.ascontiguousarray(R_wr, dtype=float), np.ascontiguousarray(t_wr, dtype=float), self.R_cr,
+                  self.t_cr, self.idx, self.X, self.uv, self.f, self.c, self.d, self.r, self.J, front)
+        return self.r.copy(), self.J.copy(), front
+
+    def subset(self, keep) -> "_Problem":
+        sub = object.__new__(_Problem)
+        sub.idx, sub.uv, sub.X = (np.ascontiguousarray(a[keep]) for a in (self.idx, self.uv, self.X))
+        sub.f, sub.c, sub.d, sub.R_cr, sub.t_cr = self.f, self.c, self.d, self.R_cr, self.t_cr
+        m = sub.X.shape[0]
+        sub.r, sub.J, sub.w = np.empty((m, 2)), np.empty((m, 2, 6)), np.empty(m)
+        return sub
 
 
 def observation_sigma(sigma_px, point_sigma_mm, problem: _Problem, R_wr, t_wr) -> np.ndarray:
@@ -289,7 +329,7 @@ def observation_sigma(sigma_px, point_sigma_mm, problem: _Problem, R_wr, t_wr) -
     m = problem.X.shape[0]
     s = np.broadcast_to(np.asarray(1.0 if sigma_px is None else sigma_px, dtype=float), (m,)).copy()
     if point_sigma_mm is not None:
-        _, J = problem.evaluate(R_wr, t_wr)
+        _, J, _ = problem.evaluate(R_wr, t_wr)
         A = -J[:, :, 3:]                                  # d uv / d X_world
         ps = np.broadcast_to(np.asarray(point_sigma_mm, dtype=float).reshape(m, -1), (m, 3))
         var = np.einsum("nij,nj->ni", A**2, ps**2).mean(axis=1)
@@ -304,7 +344,8 @@ def pose_information(rig: Rig, camera_index, points_world, T_world_rig, sigma_px
     Cramér-Rao bound of any unbiased pose estimator from these observations.
     """
     problem = _Problem(rig, camera_index, np.zeros((len(camera_index), 2)), points_world)
-    _, J = problem.evaluate(T_world_rig[:3, :3], T_world_rig[:3, 3])
+    _, J, front = problem.evaluate(T_world_rig[:3, :3], T_world_rig[:3, 3])
+    J[~front] = np.nan
     w = 1.0 / np.broadcast_to(np.asarray(sigma_px, dtype=float), (J.shape[0],)) ** 2
     Jf = J.reshape(-1, 6)
     return Jf.T @ (np.repeat(w, 2)[:, None] * Jf)
@@ -335,31 +376,25 @@ def control_field_pose_covariance(rig: Rig, camera_index, points_world, point_si
     return cov * np.outer(TO_REPORTED, TO_REPORTED)
 
 
-def initial_pose_pnp(rig: Rig, camera_index, uv, points_world, method: int = cv2.SOLVEPNP_SQPNP):
-    """Initial ``T_world_rig`` from single-camera PnP (OpenCV), best camera wins.
+def initial_pose_pnp(rig: Rig, camera_index, uv, points_world):
+    """Initial ``T_world_rig`` from single-camera PnP (OpenCV SQPnP), best camera wins.
 
     Each camera with at least 4 points is solved alone; the candidate pose with the
     smallest median reprojection error over *all* observations is returned, or
-    None when no camera has enough points.
+    None when no camera gives a pose.
     """
     idx = np.asarray(camera_index, dtype=int)
     uv = np.asarray(uv, dtype=float).reshape(-1, 2)
     X = np.asarray(points_world, dtype=float).reshape(-1, 3)
-    problem = _Problem(rig, idx, uv, X)
     best, best_err = None, np.inf
-    for k, cam in enumerate(rig.cameras):
+    for k in range(rig.n_cameras):
         sel = idx == k
         if sel.sum() < 4:
             continue
-        ok, rvec, tvec = cv2.solvePnP(X[sel], uv[sel], cam.K, cam.dist8, flags=method)
-        if not ok:
+        T_world_rig = single_camera_pose(rig, k, uv[sel], X[sel])
+        if T_world_rig is None:
             continue
-        T_cam_world = make_transform(cv2.Rodrigues(rvec)[0], tvec.ravel())
-        T_world_rig = invert_transform(rig.T_rig_cam[k] @ T_cam_world)
-        r, _ = problem.evaluate(T_world_rig[:3, :3], T_world_rig[:3, 3])
-        err = np.nanmedian(np.linalg.norm(r, axis=1)) if np.isfinite(r).any() else np.inf
-        if np.isnan(r).any():
-            err = max(err, 1e6)
+        err = np.median(reprojection_errors(rig, idx, uv, X, T_world_rig))
         if err < best_err:
             best, best_err = T_world_rig, err
     return best
@@ -369,13 +404,148 @@ def _failed(status, message, rig, m) -> ResectionResult:
     nan6 = np.full((6, 6), np.nan)
     return ResectionResult(np.full((4, 4), np.nan), nan6, np.nan, np.full((m, 2), np.nan),
                            np.zeros(m), np.full(rig.n_cameras, np.nan), np.zeros(rig.n_cameras, int),
-                           0, status, message)
+                           0, status, message, dropped=np.zeros(m, bool), outliers=np.zeros(m, bool))
+
+
+@lru_cache(maxsize=4096)
+def _chi2_limit(alpha: float, dof: int) -> float:
+    return float(chdtri(dof, alpha))      # the chi-square quantile at 1 - alpha (scipy.stats is slow to import)
+
+
+@njit(cache=True)
+def observation_test(r, J, used, w0, Q, s2=1.0):
+    """Data snooping: each observation's test statistic, chi-square with 2 dof when it is good.
+
+    Parameters
+    ----------
+    r : (m, 2) residuals, px; J : (m, 2, 6) Jacobian (internal units); used : (m,) bool, the
+    observations of the fit; w0 : (m,) a-priori weights 1/sigma^2; Q : (6, 6) inverse of the fit's
+    normal matrix; s2 : variance factor (1 when the sigmas are stated, else its estimate).
+
+    Returns
+    -------
+    (m,) ``r' C^-1 r / s2`` with ``C = I/w0 -+ J Q J'`` the covariance of the residual of a used
+    observation (minus) or of the prediction error of an unused one (plus); 0 where a used
+    observation has almost no redundancy (it cannot be tested); inf where an unused one's
+    prediction is less certain than the observation itself (a label naming an LED near the image
+    plane would pass any test on its prediction), or where ``r`` is not finite.
+    """
+    m = r.shape[0]
+    out = np.empty(m)
+    JQ = np.empty((2, 6))
+    for n in range(m):
+        if not (np.isfinite(r[n, 0]) and np.isfinite(r[n, 1])):
+            out[n] = np.inf
+            continue
+        for a in range(2):
+            for j in range(6):
+                acc = 0.0
+                for i in range(6):
+                    acc += J[n, a, i] * Q[i, j]
+                JQ[a, j] = acc
+        h00, h01, h11 = 0.0, 0.0, 0.0
+        for j in range(6):
+            h00 += JQ[0, j] * J[n, 0, j]
+            h01 += JQ[0, j] * J[n, 1, j]
+            h11 += JQ[1, j] * J[n, 1, j]
+        sign = -1.0 if used[n] else 1.0
+        c00, c01, c11 = 1.0 / w0[n] + sign * h00, sign * h01, 1.0 / w0[n] + sign * h11
+        det = c00 * c11 - c01 * c01
+        if used[n]:
+            if not det > (0.01 / w0[n]) ** 2:          # redundancy below about 0.1: cannot be tested
+                out[n] = 0.0
+                continue
+        elif not (h00 + h11) * w0[n] < 1.0:
+            out[n] = np.inf
+            continue
+        out[n] = (r[n, 0] ** 2 * c11 - 2.0 * r[n, 0] * r[n, 1] * c01 + r[n, 1] ** 2 * c00) / det / s2
+    return out
+
+
+@dataclass
+class _Fit:
+    """One robust attempt: the pose, the observations it used and how it ended."""
+    R: np.ndarray
+    t: np.ndarray
+    used: np.ndarray            # (m,) bool, observations of the final least-squares fit
+    outliers: np.ndarray        # (m,) bool, rejected by their test
+    front: np.ndarray           # (m,) bool, in front of their camera at the pose
+    r: np.ndarray
+    w: np.ndarray
+    N: np.ndarray
+    cost: float
+    iterations: int
+    code: int                   # the LM's status code
+    stat: np.ndarray
+    Q: np.ndarray               # inverse of N
+
+    def accepted(self, n_usable: int, min_points: int, variance_limit) -> bool:
+        n = int(self.used.sum())
+        return (self.code == 0 and n >= max(min_points, 0.5 * n_usable)
+                and (variance_limit is None or self.cost <= variance_limit(2 * n - 6)))
+
+
+def _attempt(problem: _Problem, R, t, w0, first_loss: int, loss_scale, snoop: bool, sigma_known: bool,
+             q_obs: float, min_points: int, max_iterations, xtol_mm, ftol_rel, used=None) -> _Fit | None:
+    """Fit from (R, t); with ``snoop``, remove the observations whose test fails and refit (least
+    squares), re-admitting any that pass again, until the set is stable.
+
+    The first fit uses ``used`` (default: the observations in front of their cameras, and with
+    ``snoop`` only those whose residual at the start is below ten times the median or 50 px: a
+    gross error, e.g. a label naming an LED near a camera's image plane, would dominate the first
+    fit; its test may re-admit it later).
+    """
+    r, J, front = problem.evaluate(R, t)
+    if used is None:
+        used = front
+        e2 = np.einsum("ni,ni->n", r, r)
+        if snoop and front.any() and e2[front].max() > 2500.0:
+            used = front & (e2 <= max(2500.0, 100.0 * np.median(e2[front])))
+    used = used & front
+    loss, total = first_loss, 0
+    fit = None
+    for _ in range(10):
+        if used.sum() < min_points:
+            return fit
+        sub = problem if used.all() else problem.subset(used)
+        R, t, cost, N, it, code = _levenberg_marquardt(
+            np.ascontiguousarray(R), np.ascontiguousarray(t), sub.R_cr, sub.t_cr, sub.idx, sub.X, sub.uv, sub.f,
+            sub.c, sub.d, np.ascontiguousarray(w0[used]), loss, float(loss_scale), int(max_iterations),
+            float(xtol_mm), float(ftol_rel), sub.r, sub.J, sub.w)
+        total += it
+        w = np.zeros(used.size)
+        w[used] = sub.w
+        r, J, front = problem.evaluate(R, t)
+        try:
+            Q = np.linalg.inv(N)
+        except np.linalg.LinAlgError:
+            Q = np.full((6, 6), np.nan)
+        dof = 2 * int(used.sum()) - 6
+        unit = observation_test(r, J, used, w0, Q)
+        if sigma_known:
+            stat = unit
+        else:                                   # the statistic scales with 1 / s2
+            if fit is None or dof <= 0:         # robust scale: the median of chi2(2) is 2 ln 2
+                s2 = max(float(np.median(unit[used])) / (2 * np.log(2)), 1e-300)
+            else:
+                s2 = max(float(np.sum(w0[used] * np.einsum("ni,ni->n", r[used], r[used]))) / dof, 1e-300)
+            stat = unit / s2
+        outliers = front & (stat > q_obs)
+        fit = _Fit(R, t, used.copy(), outliers, front, r, w, N, float(cost), total, int(code), stat, Q)
+        if code != 0 or not snoop:
+            return fit
+        new_used = front & ~outliers
+        if loss == 0 and np.array_equal(new_used, used):
+            return fit
+        used, loss = new_used, 0
+    return fit
 
 
 def resect(rig: Rig, camera_index, uv, points_world, T_world_rig_prior=None, *,
-           sigma_px=None, point_sigma_mm=None, loss: str = "linear", loss_scale: float = 3.0,
+           sigma_px=None, point_sigma_mm=None, loss: str = ROBUST, loss_scale: float = 3.0,
+           outlier_alpha: float = 1e-3, variance_alpha: float = 1e-3,
            min_points: int = 4, max_iterations: int = 50, xtol_mm: float = 1e-10, ftol_rel: float = 1e-12,
-           max_condition: float = 1e12) -> ResectionResult:
+           max_condition: float = 1e12, seed: int = 0) -> ResectionResult:
     """Solve the rig pose from matched image points of all cameras jointly.
 
     Parameters
@@ -385,14 +555,27 @@ def resect(rig: Rig, camera_index, uv, points_world, T_world_rig_prior=None, *,
     uv : (m, 2) array, observed image points, px (distorted, as measured).
     points_world : (m, 3) array, matched control points, world frame, mm.
     T_world_rig_prior : (4, 4) array, optional
-        Starting pose. Without it, the start comes from :func:`initial_pose_pnp`.
+        Starting pose. Without it, the start comes from :func:`initial_pose_pnp`, and from a
+        consensus of generalized-pose samples (:func:`.absolute_pose.consensus_pose`) when that
+        start does not lead to an accepted pose.
     sigma_px : float or (m,) array, optional
-        Image standard deviation. Given: weights 1/sigma^2 and an a-priori
-        covariance. Omitted: unit weights, covariance scaled by ``sigma0**2``.
+        Image standard deviation. Given: weights 1/sigma^2, an a-priori covariance and the
+        chi-square test of the variance factor. Omitted: unit weights, covariance scaled by
+        ``sigma0**2``, outliers tested against the variance factor estimated from the data.
     point_sigma_mm : (m,) or (m, 3) array, optional
         Control-point standard uncertainty, propagated into the weights.
-    loss : {'linear', 'huber', 'cauchy'}
-        Robust loss on the normalized residual length (IRLS), threshold ``loss_scale``.
+    loss : {'robust', 'linear', 'huber', 'cauchy'}
+        ``'robust'`` (the default): least squares with data snooping. Every observation is tested
+        (its residual against its own covariance, chi-square with 2 dof at ``outlier_alpha``);
+        the ones that fail are removed and the rest refitted, until the set is stable. When
+        anything is flagged the same is done from a Cauchy fit, and from a consensus start when
+        no attempt is accepted; the attempt with most observations that passes wins. The other
+        losses fit once (IRLS for Huber and Cauchy, threshold ``loss_scale`` sigmas) and only
+        *mark* the observations that fail their test.
+    outlier_alpha : false-alarm probability of each observation's test.
+    variance_alpha : false-alarm probability of the chi-square test of the variance factor
+        (sigmas stated); a frame that fails it, or has more than half its observations flagged,
+        is ``inconsistent``, never ``converged``.
     min_points : int
         Fewer observations give status ``too_few_points``.
     max_iterations, xtol_mm, ftol_rel : stopping rules: a step moves no point at 1 m by more
@@ -401,99 +584,143 @@ def resect(rig: Rig, camera_index, uv, points_world, T_world_rig_prior=None, *,
         problem).
     max_condition : float
         Normal matrices worse conditioned than this (after scaling) give ``degenerate``.
+    seed : seed of the consensus sampler.
 
     Returns
     -------
     ResectionResult
+        ``outliers`` marks the observations that failed their test, ``dropped`` the ones that
+        could not be used (not finite, or behind their camera at the pose).
     """
+    if loss not in LOSS_CHOICES:
+        raise ValueError(f"unknown loss {loss!r}; expected one of {list(LOSS_CHOICES)}")
     idx_all = np.asarray(camera_index, dtype=int).ravel()
     uv_all = np.asarray(uv, dtype=float).reshape(-1, 2)
     X_all = np.asarray(points_world, dtype=float).reshape(-1, 3)
     m_all = idx_all.size
     finite = np.all(np.isfinite(uv_all), axis=1) & np.all(np.isfinite(X_all), axis=1)
-    if T_world_rig_prior is None and finite.sum() >= min_points:
-        T_world_rig_prior = initial_pose_pnp(rig, idx_all[finite], uv_all[finite], X_all[finite])
-    # observations that cannot be used are dropped and reported, never fatal: a non-finite pixel or point,
-    # or a control point behind its camera at the starting pose (a wrong label)
-    behind = np.zeros(m_all, bool)
-    if T_world_rig_prior is not None and finite.any():
-        T_cam_world = rig.T_cam_rig[idx_all[finite]] @ invert_transform(T_world_rig_prior)
-        depth = np.einsum("nj,nj->n", T_cam_world[:, 2, :3], X_all[finite]) + T_cam_world[:, 2, 3]
-        behind[np.flatnonzero(finite)] = ~(depth > 0)
-    keep = finite & ~behind
-    note = ", ".join(t for t in (f"{(~finite).sum()} not finite" if (~finite).any() else "",
-                                 f"{behind.sum()} behind their camera at the starting pose" if behind.any() else "")
-                     if t)
-    note = f"dropped {note}" if note else ""
-    sigma_kept = sigma_px if sigma_px is None or np.ndim(sigma_px) == 0 else np.asarray(sigma_px, float)[keep]
-    point_sigma_kept = None if point_sigma_mm is None else \
-        np.asarray(point_sigma_mm, float).reshape(m_all, -1)[keep]
-    res = _resect_kept(rig, idx_all[keep], uv_all[keep], X_all[keep], T_world_rig_prior, sigma_kept,
-                       point_sigma_kept, loss, loss_scale, min_points, max_iterations, xtol_mm, ftol_rel,
-                       max_condition)
-    if keep.all():
-        res.dropped = np.zeros(m_all, bool)
-        return res
-    r_full, w_full = np.full((m_all, 2), np.nan), np.zeros(m_all)
-    r_full[keep], w_full[keep] = res.residuals_px, res.weights
-    res.residuals_px, res.weights, res.dropped = r_full, w_full, ~keep
-    res.message = "; ".join(t for t in (note, res.message) if t)
-    return res
-
-
-def _resect_kept(rig, idx, uv, points_world, T_world_rig_prior, sigma_px, point_sigma_mm, loss, loss_scale,
-                 min_points, max_iterations, xtol_mm, ftol_rel, max_condition) -> ResectionResult:
-    """:func:`resect` on observations that can all be used."""
-    m = idx.size
+    sig_all = None if sigma_px is None else np.broadcast_to(np.asarray(sigma_px, float), (m_all,))
+    finite &= True if sig_all is None else np.isfinite(sig_all) & (sig_all > 0)
+    keep = np.flatnonzero(finite)
+    m = keep.size
     if m < min_points:
-        return _failed(STATUS_TOO_FEW_POINTS, f"{m} usable observations, at least {min_points} needed", rig, m)
-    problem = _Problem(rig, idx, uv, points_world)
-    if T_world_rig_prior is None:
-        return _failed(STATUS_NO_INITIAL_POSE, "no camera sees 4 or more points for PnP", rig, m)
-    R = np.array(T_world_rig_prior[:3, :3], dtype=float)
-    t = np.array(T_world_rig_prior[:3, 3], dtype=float)
+        res = _failed(STATUS_TOO_FEW_POINTS, f"{m} usable observations, at least {min_points} needed", rig, m_all)
+        res.dropped = ~finite
+        return res
+    problem = _Problem(rig, idx_all[keep], uv_all[keep], X_all[keep])
+    start = T_world_rig_prior
+    if start is None:
+        start = initial_pose_pnp(rig, problem.idx, problem.uv, problem.X)
+    psig = None if point_sigma_mm is None else np.asarray(point_sigma_mm, float).reshape(m_all, -1)[keep]
+    sigma_known = sigma_px is not None
+    q_obs = _chi2_limit(float(outlier_alpha), 2)
+    limit = (lambda dof: _chi2_limit(float(variance_alpha), dof) if dof > 0 else np.inf) if sigma_known else None
 
-    sigma = observation_sigma(sigma_px, point_sigma_mm, problem, R, t)
-    w0 = 1.0 / sigma**2
+    def weights(R, t):
+        return 1.0 / observation_sigma(None if sig_all is None else sig_all[keep], psig, problem, R, t) ** 2
 
-    if loss not in LOSSES:
-        raise ValueError(f"unknown loss {loss!r}; expected one of {sorted(LOSSES)}")
-    loss_code = LOSSES[loss]
-    R, t, cost, N, it, code = _levenberg_marquardt(
-        np.ascontiguousarray(R), np.ascontiguousarray(t), problem.R_cr, problem.t_cr, problem.idx, problem.X,
-        problem.uv, problem.f, problem.c, problem.d, np.ascontiguousarray(w0, dtype=float), loss_code,
-        float(loss_scale), int(max_iterations), float(xtol_mm), float(ftol_rel), problem.r, problem.J, problem.w)
-    if code == 3:
-        return _failed(STATUS_DEGENERATE, "a control point lies behind its camera at the initial pose",
-                       rig, m)
-    status = {0: STATUS_CONVERGED, 1: STATUS_MAX_ITERATIONS, 2: STATUS_SINGULAR, 4: STATUS_DAMPED_OUT}[code]
-    r, w = problem.r.copy(), problem.w.copy()
+    def run(T, first_loss, snoop, used=None):
+        R, t = np.array(T[:3, :3], float), np.array(T[:3, 3], float)
+        return _attempt(problem, R, t, weights(R, t), first_loss, loss_scale, snoop, sigma_known, q_obs,
+                        min_points, max_iterations, xtol_mm, ftol_rel, used)
 
-    scale = np.sqrt(np.diag(N))
-    Ns = N / np.outer(scale, scale)
-    cond = np.linalg.cond(Ns) if np.all(scale > 0) else np.inf
+    def better(a, b):
+        if b is None:
+            return a
+        if a is None:
+            return b
+        ka, kb = a.accepted(m, min_points, limit), b.accepted(m, min_points, limit)
+        if ka != kb:
+            return a if ka else b
+        return a if (a.used.sum(), -a.cost) >= (b.used.sum(), -b.cost) else b
+
+    fit = None
+    if loss != ROBUST:
+        if start is not None:
+            fit = run(start, LOSSES[loss], snoop=False)
+    else:
+        if start is not None:
+            fit = run(start, 0, snoop=True)
+            if fit is None or fit.outliers.any() or not fit.accepted(m, min_points, limit):
+                fit = better(fit, run(start, LOSSES["cauchy"], snoop=True))
+        if fit is None or not fit.accepted(m, min_points, limit):
+            def refine(T, inliers):
+                f = _attempt(problem.subset(inliers), T[:3, :3].copy(), T[:3, 3].copy(),
+                             np.ones(int(inliers.sum())), 0, loss_scale, False, False, np.inf, min_points,
+                             max_iterations, xtol_mm, ftol_rel)
+                return None if f is None or f.code != 0 else make_transform(f.R, f.t)
+            T_cons, inliers = consensus_pose(rig, problem.idx, problem.uv, problem.X, seed=seed, refine=refine)
+            if T_cons is not None:
+                fit = better(fit, run(T_cons, 0, snoop=True, used=inliers))
+    if fit is None:
+        status = STATUS_NO_INITIAL_POSE if start is None else STATUS_DEGENERATE
+        message = "no start: no camera sees 4 or more points for PnP and no consensus was found" \
+            if start is None else "no start pose keeps enough observations in front of their cameras"
+        res = _failed(status, message, rig, m_all)
+        res.dropped = ~finite
+        return res
+    return _result(rig, problem, fit, keep, finite, m_all, sigma_known, limit, min_points, max_condition,
+                   robust=loss == ROBUST)
+
+
+def _result(rig, problem, fit: _Fit, keep, finite, m_all, sigma_known, limit, min_points, max_condition,
+            robust) -> ResectionResult:
+    """The :class:`ResectionResult` of the chosen attempt, observations in the caller's order."""
+    used, m = fit.used, fit.used.size
+    scale = np.sqrt(np.diag(fit.N))
+    if np.all(scale > 0):
+        ev = np.linalg.eigvalsh(fit.N / np.outer(scale, scale))      # symmetric: cond = largest / smallest
+        cond = ev[-1] / ev[0] if ev[0] > 0 else np.inf
+    else:
+        cond = np.inf
     if not np.isfinite(cond) or cond > max_condition:
         res = _failed(STATUS_DEGENERATE, f"normal matrix condition number {cond:.3g} (geometry too weak)",
-                      rig, m)
-        res.iterations = it
+                      rig, m_all)
+        res.iterations, res.dropped = fit.iterations, ~finite
         return res
-
-    dof = 2 * m - 6
-    sigma0 = float(np.sqrt(cost / dof)) if dof > 0 else np.nan
-    Q = np.linalg.inv(N)
-    cov_internal = Q if sigma_px is not None else Q * (sigma0**2 if dof > 0 else np.nan)
+    n_used = int(used.sum())
+    dof = 2 * n_used - 6
+    sigma0 = float(np.sqrt(fit.cost / dof)) if dof > 0 else np.nan
+    Q = fit.Q
+    cov_internal = Q if sigma_known else Q * (sigma0**2 if dof > 0 else np.nan)
     cov = cov_internal * np.outer(TO_REPORTED, TO_REPORTED)
+    status = {0: STATUS_CONVERGED, 1: STATUS_MAX_ITERATIONS, 2: STATUS_SINGULAR, 4: STATUS_DAMPED_OUT}[fit.code]
+    it = fit.iterations
+    message = {STATUS_CONVERGED: "", STATUS_MAX_ITERATIONS: f"stopped after {it} iterations without converging",
+               STATUS_SINGULAR: f"the normal matrix became singular at iteration {it}",
+               STATUS_DAMPED_OUT: f"no damped step lowered the cost after iteration {it}"}[status]
+    n_out = int(fit.outliers.sum())
+    if status == STATUS_CONVERGED:
+        if limit is not None and dof > 0 and fit.cost > limit(dof):
+            status = STATUS_INCONSISTENT
+            message = (f"variance factor {fit.cost / dof:.3g} fails its chi-square test (limit {limit(dof) / dof:.3g}, "
+                       f"{dof} dof): the residuals are larger than the stated image sigma")
+        elif robust and n_used < max(min_points, 0.5 * m):
+            status = STATUS_INCONSISTENT
+            message = f"{m - n_used} of {m} usable observations failed their test: no consistent majority"
+    notes = []
+    if (~finite).any():
+        notes.append(f"dropped {(~finite).sum()} not finite")
+    behind = ~fit.front
+    if behind.any():
+        notes.append(f"dropped {behind.sum()} behind their camera at the pose (wrong labels?)")
+    if n_out:
+        notes.append(f"{n_out} outlier{'s' if n_out > 1 else ''} {'removed' if robust else 'marked'} by data snooping")
+    message = "; ".join(t for t in [message] + notes if t)
 
-    rlen2 = np.einsum("ni,ni->n", r, r)
+    r_full, w_full = np.full((m_all, 2), np.nan), np.zeros(m_all)
+    r_full[keep], w_full[keep] = fit.r, fit.w
+    out_full, drop_full = np.zeros(m_all, bool), ~finite
+    out_full[keep] = fit.outliers
+    drop_full[keep] = behind
+    idx = problem.idx[used]
+    rlen2 = np.einsum("ni,ni->n", fit.r[used], fit.r[used])
     n_per = np.bincount(idx, minlength=rig.n_cameras)
     sums = np.bincount(idx, weights=rlen2, minlength=rig.n_cameras)
     with np.errstate(invalid="ignore", divide="ignore"):
         rms = np.sqrt(sums / n_per)
-    message = {STATUS_CONVERGED: "", STATUS_MAX_ITERATIONS: f"stopped after {it} iterations without converging",
-               STATUS_SINGULAR: f"the normal matrix became singular at iteration {it}",
-               STATUS_DAMPED_OUT: f"no damped step lowered the cost after iteration {it}"}[status]
-    return ResectionResult(make_transform(R, t), cov, sigma0, r, w, rms, n_per, it, status, message,
-                           information=N)
+    return ResectionResult(make_transform(fit.R, fit.t), cov, sigma0, r_full, w_full, rms, n_per, it, status,
+                           message, information=fit.N, dropped=drop_full, outliers=out_full)
 
 
 def resect_single_camera(rig: Rig, camera: int, camera_index, uv, points_world,

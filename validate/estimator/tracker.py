@@ -3,8 +3,15 @@
 Each frame: predict the pose from the previous ones (:mod:`.prediction`), project the
 LEDs with it (the predicted image), match real spots to predicted points by the
 mutual ratio test (:mod:`.correspondence`), and resect with the matches. The first
-frame, and any frame after a loss, is acquired instead: from labelled spots, or from
-a coarse prior pose with a matching gate that widens until the match is consistent.
+frame, and any frame after a loss, is acquired instead: from labelled spots (the resection
+then needs no prior), or from a coarse prior pose with a matching gate that widens until the
+match is consistent, and, when that fails, by a search over rotation hypotheses within the
+prior's tolerance. After a loss the prior is the motion seen before it, extrapolated to the
+frame's time; the search also covers the rig having stopped or turned back, over an angle that
+grows with the time lost. Every acquired or tracked pose verifies itself before it is accepted:
+a converged robust resection, matches in two cameras or more, and most of the LEDs the pose
+predicts in the images matched (``min_coverage``); a frame that fails is reported lost, never
+given a wrong pose.
 
 The tracker streams: it takes frames one at a time from any iterable and keeps only
 the few previous poses, so memory does not grow with the length of the input; the
@@ -20,10 +27,10 @@ import pandas as pd
 
 from ..config import ConfigMixin
 from ..geometry.rig import ControlField, Rig
-from ..geometry.transforms import matrix_to_quaternion
+from ..geometry.transforms import invert_transform, matrix_to_quaternion, rotvec_to_matrix, se3_exp, se3_log
 from .correspondence import DEFAULT_RATIO, match_by_group, predicted_image
 from .prediction import MODELS, predict_pose
-from .resection import POSE_PARAMETERS, ResectionResult, resect
+from .resection import LOSS_CHOICES, POSE_PARAMETERS, ResectionResult, resect
 from .spots import extract_spots, extract_spots_roi
 
 STATUS_TRACKED = "tracked"
@@ -41,8 +48,14 @@ class TrackerConfig(ConfigMixin):
     ratio: float = DEFAULT_RATIO
     gate_px: float | None = None          # optional distance gate while tracking (paper: none)
     acquire_gates_px: tuple = (30.0, 60.0, 120.0, 240.0, 480.0)
+    acquire_tolerance_deg: float = 5.0     # how far from the prior the first acquisition searches
+    acquire_tolerance_mm: float = 100.0
+    search_step_deg: float = 2.5           # finest spacing of the search's rotation hypotheses
+    max_rate_deg_s: float = 60.0           # fastest turn while unseen, when no motion was seen before a loss
+    max_search_deg: float = 30.0           # widest search radius
+    min_coverage: float = 0.5              # an accepted pose matches at least this share of the LEDs it predicts
     sigma_px: float | None = None          # image sigma for the weights; None: unit weights
-    loss: str = "huber"
+    loss: str = "robust"                   # see rigval.estimator.resection.resect
     loss_scale: float = 3.0
     outlier_px: float = 6.0                # pairs with a larger residual after resection are dropped
     min_matches: int = 6
@@ -54,6 +67,8 @@ class TrackerConfig(ConfigMixin):
     def __post_init__(self):
         if self.motion_model not in MODELS:
             raise ValueError(f"motion_model {self.motion_model!r}; expected one of {MODELS}")
+        if self.loss not in LOSS_CHOICES:
+            raise ValueError(f"loss {self.loss!r}; expected one of {list(LOSS_CHOICES)}")
 
 
 
@@ -167,7 +182,8 @@ class Tracker:
     ----------
     rig, field : nominal geometry.
     config : TrackerConfig
-    prior_pose : (4, 4) coarse ``T_world_rig`` for the first acquisition, optional.
+    prior_pose : (4, 4) coarse ``T_world_rig`` for the first acquisition, optional; the rig is
+        within ``config.acquire_tolerance_deg`` / ``_mm`` of it.
     """
 
     def __init__(self, rig: Rig, field: ControlField, config: TrackerConfig | None = None,
@@ -175,10 +191,11 @@ class Tracker:
         self.rig, self.field = rig, field
         self.cfg = config or TrackerConfig()
         self.prior_pose = prior_pose
-        self.times: list = []
+        self.times: list = []            # the last tracked poses and their times (kept through a loss)
         self.poses: list = []
+        self.lost = False
+        self.last_after_loss = False     # the last pose was acquired after a loss
         self.ever_tracked = False
-        self.last_good = prior_pose
         self.records = _Records(rig.n_cameras)
         self._id_lookup = {k: i for i, k in enumerate(field.ids.tolist())}
         self._pairs = None
@@ -188,20 +205,28 @@ class Tracker:
         """Visible LED projections: camera index (q,), LED index (q,), uv (q, 2)."""
         return predicted_image(self.rig, self.field.xyz, T_world_rig, margin_px)
 
-    def _match(self, T_pred, cam_idx, uv, gate):
+    def _match(self, T_pred, cam_idx, uv, gate, ratio=None, remember=True):
         """Matches of all cameras: (spot rows, LED indices). The first matching of a frame is
         remembered as its correspondence result (the paper's mismatch count looks at it)."""
         pc, pl, puv = self.predicted_image(T_pred)
         rows, cols, _ = match_by_group(np.ascontiguousarray(uv, dtype=float), np.asarray(cam_idx, np.int64), puv, pc,
-                                       self.rig.n_cameras, float(self.cfg.ratio),
+                                       self.rig.n_cameras, float(self.cfg.ratio if ratio is None else ratio),
                                        np.inf if gate is None else float(gate))
         rows, leds = rows.astype(int), pl[cols].astype(int)
-        if self._pairs is None:
+        if remember and self._pairs is None:
             self._pairs = (rows, leds)
         return rows, leds
 
-    def _solve(self, prior, cam_idx, uv, rows, leds):
-        """Resect with the pairs, drop pairs with large residuals, re-solve; check consistency."""
+    def _verified(self, res: ResectionResult, cam_idx, rows) -> bool:
+        """A pose verifies itself: matches in two cameras or more (where two see LEDs) and at least
+        ``min_coverage`` of the LEDs it predicts well inside the images matched."""
+        pc, _, _ = self.predicted_image(res.T_world_rig, margin_px=10.0)
+        seen = np.unique(pc).size
+        matched = np.unique(cam_idx[rows]).size
+        return matched >= min(2, seen) and rows.size >= self.cfg.min_coverage * pc.size
+
+    def _solve(self, prior, cam_idx, uv, rows, leds, verify: bool = True):
+        """Resect with the pairs, drop pairs with large residuals, re-solve; verify (see :meth:`_verified`)."""
         cfg = self.cfg
         for _ in range(3):
             if rows.size < cfg.min_matches:
@@ -210,7 +235,7 @@ class Tracker:
                          sigma_px=cfg.sigma_px, loss=cfg.loss, loss_scale=cfg.loss_scale)
             if not res.ok:
                 return None, rows, leds
-            bad = np.linalg.norm(res.residuals_px, axis=1) > cfg.outlier_px
+            bad = ~(np.linalg.norm(res.residuals_px, axis=1) <= cfg.outlier_px)   # NaN: not usable
             if not bad.any():
                 break
             rows, leds, prior = rows[~bad], leds[~bad], res.T_world_rig
@@ -219,7 +244,7 @@ class Tracker:
         if rows.size < cfg.min_matches:
             return None, rows, leds
         rms = float(np.sqrt(np.mean(np.sum(res.residuals_px**2, axis=1))))
-        if rms > cfg.max_rms_px:
+        if rms > cfg.max_rms_px or (verify and not self._verified(res, cam_idx, rows)):
             return None, rows, leds
         return res, rows, leds
 
@@ -238,17 +263,82 @@ class Tracker:
         """Widening-gate search from a coarse prior until the match is consistent."""
         for gate in self.cfg.acquire_gates_px:
             rows, leds = self._match(prior, cam_idx, uv, gate)
-            res, rows, leds = self._solve(prior, cam_idx, uv, rows, leds)
+            res, rows, leds = self._solve(prior, cam_idx, uv, rows, leds, verify=False)
             if res is None:
                 continue
-            # consistency: matching again from the solved pose must reproduce a solvable set
+            # consistency: matching again from the solved pose must give a pose that verifies itself
             rows2, leds2 = self._match(res.T_world_rig, cam_idx, uv, self.cfg.acquire_gates_px[0])
             res2, rows2, leds2 = self._solve(res.T_world_rig, cam_idx, uv, rows2, leds2)
-            if res2 is not None and rows2.size >= rows.size:
-                return res2, rows2, leds2
             if res2 is not None:
+                return res2, rows2, leds2
+        return None, np.zeros(0, int), np.zeros(0, int)
+
+    def _support(self, T, cam_idx, uv, gate_px: float) -> int:
+        """How many spots have a predicted LED within ``gate_px`` (mutual nearest): a cheap score."""
+        rows, _ = self._match(T, cam_idx, uv, gate_px, ratio=1.0, remember=False)
+        return rows.size
+
+    @staticmethod
+    def _ball(radius_deg: float, radius_mm: float, step_deg: float):
+        """Offsets (rotation vector rad, translation mm) on a grid filling the tolerance ball."""
+        n = int(np.floor(radius_deg / step_deg))
+        g = np.arange(-n, n + 1) * step_deg
+        rot = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+        rot = np.radians(rot[np.linalg.norm(rot, axis=1) <= radius_deg + 1e-9])
+        # the widening gate covers about 100 mm; a wider tolerance adds translation hypotheses
+        m = int(np.floor(radius_mm / 100.0))
+        h = np.arange(-m, m + 1) * 100.0
+        tra = np.stack(np.meshgrid(h, h, h, indexing="ij"), -1).reshape(-1, 3)
+        tra = tra[np.linalg.norm(tra, axis=1) <= radius_mm + 1e-9]
+        return [(r, t) for t in tra for r in rot]
+
+    def _search(self, centres, radius_deg, radius_mm, cam_idx, uv, keep: int = 3):
+        """Acquisition from the first centre poses, then from the best-supported hypotheses of a grid
+        filling the ball of ``radius_deg`` around the best centres; the first pose that verifies
+        itself wins. The grid is at most 13 steps across (about 1000 rotations), its support gate as
+        wide as the image motion of half a step."""
+        for T in centres[:2]:
+            res, rows, leds = self._acquire(T, cam_idx, uv)
+            if res is not None:
+                return res, rows, leds
+        step = max(self.cfg.search_step_deg, radius_deg / 6.0)
+        focal = max(max(c.fx, c.fy) for c in self.rig.cameras)
+        gate = max(30.0, 0.75 * focal * np.radians(step))
+        scored = sorted(((self._support(T, cam_idx, uv, gate), i) for i, T in enumerate(centres)), reverse=True)
+        hyps = []
+        for _, i in scored[:keep]:
+            for rvec, dt in self._ball(radius_deg, radius_mm, step):
+                T = centres[i].copy()
+                T[:3, :3] = rotvec_to_matrix(rvec) @ T[:3, :3]
+                T[:3, 3] = T[:3, 3] + dt
+                hyps.append(T)
+        scored = sorted(((self._support(T, cam_idx, uv, gate), i) for i, T in enumerate(hyps)), reverse=True)
+        for support, i in scored[:keep]:
+            if support < self.cfg.min_matches:
+                break
+            res, rows, leds = self._acquire(hyps[i], cam_idx, uv)
+            if res is not None:
                 return res, rows, leds
         return None, np.zeros(0, int), np.zeros(0, int)
+
+    def _recovery(self, t: float):
+        """Where the rig may be at time ``t`` after a loss, as (centre poses, search radius deg).
+
+        With the motion seen before the loss: that motion continued, stopped or turned back,
+        sampled so that neighbours differ by at most the search step, each within the acquisition
+        tolerance. With one pose only: that pose, within a radius that grows at ``max_rate_deg_s``
+        with the time lost (up to ``max_search_deg``).
+        """
+        cfg = self.cfg
+        T_last, lost_s = self.poses[-1], t - self.times[-1]
+        if len(self.poses) < 2 or cfg.motion_model == "none" or not self.times[-1] > self.times[-2] or \
+                self.last_after_loss:     # the motion across a loss is not the motion now (a stop, a reversal)
+            return [T_last], min(cfg.max_search_deg, cfg.acquire_tolerance_deg + cfg.max_rate_deg_s * lost_s)
+        twist = se3_log(T_last @ invert_transform(self.poses[-2])) / (self.times[-1] - self.times[-2])
+        angle = np.degrees(np.linalg.norm(twist[:3])) * lost_s
+        n = int(min(200, np.ceil(angle / cfg.search_step_deg)))
+        alphas = [1.0, 0.0] + [a for a in np.linspace(-1.0, 1.0, 2 * n + 1) if a not in (0.0, 1.0)]
+        return [se3_exp(twist * lost_s * a) @ T_last for a in alphas], cfg.acquire_tolerance_deg
 
     # -- the frame loop ---------------------------------------------------------------
     def _spots(self, fi: FrameInput, T_pred):
@@ -272,33 +362,34 @@ class Tracker:
     def step(self, fi: FrameInput) -> dict:
         """Process one frame; returns its record (also kept for :meth:`result`)."""
         cfg = self.cfg
-        T_pred = None
-        if self.poses:
-            T_pred = predict_pose(self.times, self.poses, fi.time_s, cfg.motion_model)
-        elif self.last_good is not None:
-            T_pred = self.last_good
+        T_pred = predict_pose(self.times, self.poses, fi.time_s, cfg.motion_model) if self.poses else None
         # images: ROI extraction around the predicted spots once the prediction knows the motion,
         # full frames to acquire
-        informed = len(self.poses) >= (1 if cfg.motion_model == "none" else 2)
+        informed = not self.lost and len(self.poses) >= (1 if cfg.motion_model == "none" else 2)
         cam_idx, uv, led_id, truth = self._spots(fi, T_pred if informed else None)
         self._pairs = None
-        res, rows, leds, status = None, np.zeros(0, int), np.zeros(0, int), STATUS_LOST
+        res, rows, leds = None, np.zeros(0, int), np.zeros(0, int)
+        tracking = self.poses and not self.lost
         if cfg.use_labels and led_id is not None:
             res, rows, leds = self._labelled(cam_idx, uv, led_id) or (None, rows, leds)
-            if res is not None:
-                status = STATUS_TRACKED if self.poses else (
-                    STATUS_REINITIALIZED if self.ever_tracked else STATUS_INITIALIZED)
-        if res is None and self.poses:
+        if res is None and tracking:
             rows, leds = self._match(T_pred, cam_idx, uv, cfg.gate_px)
             res, rows, leds = self._solve(T_pred, cam_idx, uv, rows, leds)
-            status = STATUS_TRACKED if res is not None else STATUS_LOST
-        if res is None and not self.poses:
-            if T_pred is not None:
-                res, rows, leds = self._acquire(T_pred, cam_idx, uv)
-            if res is None and led_id is not None:
+        if res is not None:
+            status = STATUS_TRACKED if tracking else (STATUS_REINITIALIZED if self.ever_tracked else STATUS_INITIALIZED)
+        elif cam_idx.size >= cfg.min_matches:
+            if led_id is not None and not cfg.use_labels:
                 res, rows, leds = self._labelled(cam_idx, uv, led_id) or (None, rows, leds)
-            if res is not None:
-                status = STATUS_REINITIALIZED if self.ever_tracked else STATUS_INITIALIZED
+            if res is None and self.poses:
+                centres, radius = self._recovery(fi.time_s)
+                res, rows, leds = self._search(centres, radius, cfg.acquire_tolerance_mm, cam_idx, uv)
+            elif res is None and self.prior_pose is not None:
+                res, rows, leds = self._search([self.prior_pose], cfg.acquire_tolerance_deg,
+                                               cfg.acquire_tolerance_mm, cam_idx, uv)
+            status = STATUS_LOST if res is None else (STATUS_REINITIALIZED if self.ever_tracked
+                                                      else STATUS_INITIALIZED)
+        else:
+            status = STATUS_LOST
         return self._record(fi, res, rows, leds, status, cam_idx, truth)
 
     def _record(self, fi, res: ResectionResult | None, rows, leds, status, cam_idx, truth) -> dict:
@@ -329,12 +420,10 @@ class Tracker:
             self.poses.append(T)
             del self.times[:-self.cfg.history], self.poses[:-self.cfg.history]
             self.ever_tracked = True
-            self.last_good = T
+            self.last_after_loss = self.lost
+            self.lost = False
         else:
-            if self.poses:       # lost: restart acquisition from the last pose, moved on by prediction
-                self.last_good = predict_pose(self.times, self.poses, fi.time_s, self.cfg.motion_model)
-            self.times.clear()
-            self.poses.clear()
+            self.lost = True        # the poses before the loss stay: the recovery extrapolates them
         self.records.add(rec)
         return rec
 

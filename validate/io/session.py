@@ -82,7 +82,7 @@ def prior_pose(session: Session):
     """The coarse prior ``T_world_rig`` of ``session.yaml``'s ``prior_pose`` (or None).
 
     ``prior_pose: {x_mm, y_mm, z_mm, qx, qy, qz, qw, tolerance_mm, tolerance_deg}``; the
-    tolerances are informative (the tracker's acquisition widens its gate as needed).
+    tolerances (:func:`prior_tolerance`) set how far the tracker's first acquisition searches.
     """
     from ..geometry.transforms import make_transform, quaternion_to_matrix
     p = session.metadata.get("prior_pose")
@@ -99,6 +99,24 @@ def prior_pose(session: Session):
         raise InputError(where, "quaternion is not of unit length", field="prior_pose",
                          expected="a unit quaternion (qx, qy, qz, qw)")
     return make_transform(quaternion_to_matrix(q), t)
+
+
+def prior_tolerance(session: Session) -> tuple[float, float]:
+    """``(tolerance_deg, tolerance_mm)`` of ``session.yaml``'s ``prior_pose``: how far the rig may
+    be from the prior (the tracker's first acquisition searches that far). Defaults 5 deg, 100 mm."""
+    p = session.metadata.get("prior_pose") or {}
+    where = (session.path or Path(".")) / "session.yaml"
+    out = []
+    for key, default in (("tolerance_deg", 5.0), ("tolerance_mm", 100.0)):
+        try:
+            value = float(p.get(key, default))
+        except (TypeError, ValueError):
+            value = np.nan
+        if not (np.isfinite(value) and value > 0):
+            raise InputError(where, f"{key} {p.get(key)!r} is not a positive number", field=f"prior_pose.{key}",
+                             expected="a positive number (deg or mm)")
+        out.append(value)
+    return out[0], out[1]
 
 
 def image_path(root: Path, camera: str, frame: int) -> Path:

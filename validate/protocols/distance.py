@@ -26,7 +26,7 @@ import pandas as pd
 from scipy import stats
 
 from ..estimator.frames import resect_frames
-from ..estimator.resection import TO_REPORTED, control_field_pose_covariance, resect
+from ..estimator.resection import LOSS_CHOICES, TO_REPORTED, control_field_pose_covariance, resect
 from ..geometry.transforms import make_transform, mean_pose, rotvec_to_matrix, skew
 from ..io.errors import InputError
 from ..io.point_files import frame_to_poses
@@ -44,13 +44,14 @@ NAME = "distance"
 SCHEMA = Schema(
     parameters={"n_lengths": ("int", 9), "length_mm": ("float", 900.0), "frames_per_station": ("int", 300),
                 "spread_mm": ("float", 1200.0), "seed": ("int", 7), "sigma_px": ("float_or_null", None),
-                "fit_every": ("int", 2), "confidence": ("float", 0.95), "consistency_alpha": ("float", 0.01)},
+                "loss": ("str", "robust"),                "fit_every": ("int", 2), "confidence": ("float", 0.95), "consistency_alpha": ("float", 0.01)},
     limits={"mpe_a_mm": ("mm", "constant term A of the MPE A + L/K"),
             "mpe_k": ("1", "K of the MPE A + L/K (the length term is L/K)"),
             "scale_ppm": ("ppm", "scale of the control field against the laser tracker, |s|")},
     bounds={"n_lengths": (1, None), "length_mm": (1e-9, None), "frames_per_station": (2, None), "spread_mm": (0, None),
             "sigma_px": (1e-9, None), "fit_every": (1, None), "confidence": (0.5, 0.9999),
             "consistency_alpha": (1e-6, 0.5)},
+    choices={"loss": LOSS_CHOICES},
     positive_limits=("mpe_k", "scale_ppm"),
 )
 
@@ -260,7 +261,7 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
     stations = check_stations(session)
     ref = session.references["laser_tracker"].set_index("station")
     poses = resect_frames(session.rig, session.control_field, session.detections, sigma_px=p["sigma_px"],
-                          progress=progress)
+                          progress=progress, loss=p["loss"])
     poses = poses[poses["status"] == "converged"]
     T_all = frame_to_poses(poses)
     frame_no = poses["frame"].to_numpy()

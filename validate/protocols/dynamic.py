@@ -19,7 +19,7 @@ import numpy as np
 import pandas as pd
 
 from ..estimator.tracker import STATUS_LOST, TrackerConfig, frames_from_detections, group_frames, track
-from ..estimator.resection import POSE_PARAMETERS
+from ..estimator.resection import LOSS_CHOICES, POSE_PARAMETERS
 from ..geometry.transforms import invert_transform, matrix_to_rotvec
 from ..io.errors import InputError
 from ..io.point_files import frame_to_poses
@@ -38,13 +38,14 @@ NAME = "dynamic"
 UNITS = {p: ("deg" if p.endswith("deg") else "mm") for p in POSE_PARAMETERS}
 SCHEMA = Schema(
     parameters={"duration_s": ("float", 20.0), "motion_model": ("str", "constant_velocity"),
-                "sigma_px": ("float_or_null", None), "rpe_delta_s": ("float", 1.0), "confidence": ("float", 0.95),
+                "sigma_px": ("float_or_null", None), "loss": ("str", "robust"), "rpe_delta_s": ("float", 1.0),
+                "confidence": ("float", 0.95),
                 "max_offset_s": ("float", 0.5), "probe_rate_hz": ("float", 100.0),
                 "probe_clock_offset_s": ("float", 0.02), "reference": ("str", "auto")},
     limits={f"std_{p}": (UNITS[p], f"maximum std of the {p[:2]} error in motion") for p in POSE_PARAMETERS},
     bounds={"duration_s": (1e-9, None), "sigma_px": (1e-9, None), "rpe_delta_s": (1e-9, None),
             "confidence": (0.5, 0.9999), "max_offset_s": (0, None), "probe_rate_hz": (1e-9, None)},
-    choices={"motion_model": ("constant_velocity", "constant_acceleration", "none"),
+    choices={"loss": LOSS_CHOICES, "motion_model": ("constant_velocity", "constant_acceleration", "none"),
              "reference": ("auto", "probe", "rotary_table", "linear_rail")},
     positive_limits=tuple(f"std_{p}" for p in POSE_PARAMETERS),
 )
@@ -103,8 +104,8 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
     frames = list(frames_from_detections(group_frames(det), session.rig))
     for fi in frames[1:]:
         fi.led_id = None                       # labels, if any, only start the track
-    res = track(session.rig, session.control_field, frames, TrackerConfig(p["motion_model"], sigma_px=p["sigma_px"]),
-                progress=progress)
+    cfg = TrackerConfig(p["motion_model"], sigma_px=p["sigma_px"], loss=p["loss"])
+    res = track(session.rig, session.control_field, frames, cfg, progress=progress)
     tracked = res.frames[res.frames["status"] != STATUS_LOST].reset_index(drop=True)
     T_est = frame_to_poses(tracked)
     t = tracked["time_s"].to_numpy()

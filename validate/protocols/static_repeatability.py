@@ -15,7 +15,7 @@ import numpy as np
 import pandas as pd
 
 from ..estimator.frames import resect_frames
-from ..estimator.resection import POSE_PARAMETERS
+from ..estimator.resection import LOSS_CHOICES, POSE_PARAMETERS
 from ..geometry.transforms import mean_pose, pose_difference
 from ..io.point_files import frame_to_poses
 from ..metrology.decision import decide, decide_std
@@ -27,11 +27,13 @@ from .scenario import static_session
 NAME = "static_repeatability"
 UNITS = {p: ("deg" if p.endswith("deg") else "mm") for p in POSE_PARAMETERS}
 SCHEMA = Schema(
-    parameters={"sigma_px": ("float_or_null", None), "confidence": ("float", 0.95), "single_camera": ("bool", True)},
+    parameters={"sigma_px": ("float_or_null", None), "loss": ("str", "robust"), "confidence": ("float", 0.95),
+                "single_camera": ("bool", True)},
     limits={**{f"rig_std_{p}": (UNITS[p], f"maximum std of {p[:2]} for the whole rig") for p in POSE_PARAMETERS},
             "camera_offset_deg": ("deg", "maximum rotation offset of a single camera's pose from the rig's"),
             "camera_offset_mm": ("mm", "maximum position offset of a single camera's pose from the rig's")},
     bounds={"sigma_px": (1e-9, None), "confidence": (0.5, 0.9999)},
+    choices={"loss": LOSS_CHOICES},
     positive_limits=tuple(f"rig_std_{p}" for p in POSE_PARAMETERS),
 )
 
@@ -63,7 +65,7 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
     reprojection = None
     for mode, cam in modes:
         poses = resect_frames(session.rig, session.control_field, session.detections, sigma_px=p["sigma_px"],
-                              camera=cam, progress=progress)
+                              camera=cam, progress=progress, loss=p["loss"])
         if cam is None:
             rms = poses[[f"rms_{n}_px" for n in session.rig.names]]
             reprojection = pd.DataFrame({"camera": session.rig.names, "n": rms.notna().sum().to_numpy(),
