@@ -20,7 +20,7 @@ import cv2
 import numpy as np
 
 from rigval.estimator.resection import resect
-from rigval.estimator.spots import blob_detector_centres, extract_spots, extract_spots_roi
+from rigval.estimator.spots import SpotConfig, blob_detector_centres, extract_spots, extract_spots_roi
 from rigval.geometry import perturb_pose
 from rigval.simulate.render import RenderConfig, render_frame
 from rigval.simulate.scene import SceneConfig, default_pose, make_scene, visible_leds
@@ -55,10 +55,15 @@ def main(argv=None):
     t_blob = median_time(lambda: [blob_detector_centres(f) for f in frames], max(3, args.repeat // 3))
     t_roi = median_time(lambda: [extract_spots_roi(f, p) for f, p in zip(frames, predicted)], args.repeat,
                         number=20)
+    no_fit = SpotConfig(fit=False)
+    t_roi_moments = median_time(lambda: [extract_spots_roi(f, p, cfg=no_fit) for f, p in zip(frames, predicted)],
+                                args.repeat, number=20)
+    n_spots = sum(len(c) for c in centres)
     out["spots"] = {
         "frames": 4, "spots_per_frame": 15,
         "numpy_max_ms": t_read * 1e3, "full_frame_ms": t_full * 1e3, "blob_detector_ms": t_blob * 1e3,
-        "roi_ms": t_roi * 1e3,
+        "roi_ms": t_roi * 1e3, "roi_moments_only_ms": t_roi_moments * 1e3,
+        "fit_us_per_spot": (t_roi - t_roi_moments) / n_spots * 1e6,
         "full_frame_over_read": t_full / t_read, "blob_over_read": t_blob / t_read,
         "blob_over_full_frame": t_blob / t_full,
     }
@@ -92,6 +97,8 @@ def main(argv=None):
     print(f"  cv2.SimpleBlobDetector      {s['blob_detector_ms']:8.2f} ms   {s['blob_over_read']:6.1f} x read"
           f"   {s['blob_over_full_frame']:5.1f} x ours")
     print(f"  ROI mode, 60 windows        {s['roi_ms']:8.3f} ms   (goal <= 0.1 ms)")
+    print(f"  the same without the fit    {s['roi_moments_only_ms']:8.3f} ms   PSF fit {s['fit_us_per_spot']:5.1f} us"
+          f" per spot   (goal <= 20 us; photutils' centroid_2dg 3-9 ms)")
     print(f"resection from a prior with covariance, {r['points']} points, {r['cameras']} cameras, "
           f"{r['iterations']} iterations")
     print(f"  cv2.solvePnP SQPnP x 4      {r['sqpnp_4_cameras_ms']:8.3f} ms   (baseline)")

@@ -19,6 +19,7 @@ Pixel coordinates follow OpenCV: (0, 0) is the centre of the top-left pixel.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -33,7 +34,12 @@ FLAG_ELONGATED = 4        # principal-axis ratio above max_elongation (reflectio
 FLAG_TOO_LARGE = 8        # area above max_area_px (reflection, flare)
 FLAG_TOO_SMALL = 16       # area below min_area_px (hot pixel, noise)
 FLAG_NOT_FOUND = 32       # ROI mode: nothing above threshold in the window
-REJECTING = FLAG_SATURATED | FLAG_TRUNCATED | FLAG_ELONGATED | FLAG_TOO_LARGE | FLAG_TOO_SMALL | FLAG_NOT_FOUND
+FLAG_BLENDED = 64         # two maxima in one blob (two LEDs a few px apart): no single centre is right
+FLAG_FIT_FAILED = 128     # the PSF fit did not converge; the centre is the moment centroid (not rejecting)
+FLAG_NOT_PREDICTED = 256  # ROI mode: the blob nearest the prediction is nearer another window's prediction
+FLAG_CLIPPED = 512        # a few pixels at the saturation level, left out of the fit (not rejecting)
+REJECTING = (FLAG_SATURATED | FLAG_TRUNCATED | FLAG_ELONGATED | FLAG_TOO_LARGE | FLAG_TOO_SMALL | FLAG_NOT_FOUND
+             | FLAG_BLENDED | FLAG_NOT_PREDICTED)
 
 
 @dataclass
@@ -48,7 +54,22 @@ class SpotConfig(ConfigMixin):
     max_elongation: float = 2.5      # ratio of principal standard deviations
     max_saturated_px: int = 6
     tile_px: int = 16                # coarse search tile (full-frame mode)
-    saturation_dn: float | None = None   # default: the dtype's maximum
+    saturation_dn: float | None = None   # default: 2**bit_depth - 1, else the dtype's maximum
+    bit_depth: int | None = None     # significant bits of the sensor (12-bit data in 16-bit images: 12)
+    gain_e_per_dn: float | None = None   # sensor gain; None: the weights ignore shot noise
+    read_noise_dn: float | None = None   # None: the background noise estimated from the image
+    fit: bool = True                 # refine each centroid by a weighted fit of a pixel-integrated Gaussian
+    fit_half_px: int = 7             # the fit box: the centroid pixel +- this many px (3.5 sigma of a 2 px spot)
+    max_dip_sigma: float = 3.0       # a second maximum this many noise sigmas above its saddle: a close pair
+    close_pair_px: float = 5.0       # another blob's pixel this near a spot's centroid: a close pair
+
+    def __post_init__(self):
+        if self.bit_depth is not None and not 1 <= int(self.bit_depth) <= 32:
+            raise ValueError(f"bit_depth {self.bit_depth!r}; expected 1 to 32")
+        for key in ("gain_e_per_dn", "read_noise_dn", "saturation_dn"):
+            v = getattr(self, key)
+            if v is not None and not (np.isfinite(v) and v > 0):
+                raise ValueError(f"{key} {v!r}; expected a positive number")
 
 
 
@@ -64,6 +85,8 @@ class Spots:
     intensity : (n,) DN, background-removed sum over the centroid support.
     elongation : (n,) ratio of principal standard deviations (>= 1).
     flags : (n,) int, bitwise ``FLAG_*``; a spot is accepted when no rejecting flag is set.
+    uv_sigma : (n, 2) px, standard uncertainty of each centre coordinate (from the PSF fit, or
+        the pixel noise propagated through the moment centroid).
     """
 
     uv: np.ndarray
@@ -72,6 +95,11 @@ class Spots:
     intensity: np.ndarray
     elongation: np.ndarray
     flags: np.ndarray
+    uv_sigma: np.ndarray = None
+
+    def __post_init__(self):
+        if self.uv_sigma is None:
+            self.uv_sigma = np.full(self.uv.shape, np.nan)
 
     @property
     def accepted(self) -> np.ndarray:
@@ -82,7 +110,7 @@ class Spots:
 
     def select(self, mask) -> "Spots":
         return Spots(self.uv[mask], self.area[mask], self.peak[mask], self.intensity[mask],
-                     self.elongation[mask], self.flags[mask])
+                     self.elongation[mask], self.flags[mask], self.uv_sigma[mask])
 
     @staticmethod
     def empty() -> "Spots":
@@ -91,25 +119,34 @@ class Spots:
 
 
 def estimate_background(image: np.ndarray, step: int = 16) -> tuple[float, float]:
-    """Background level and noise (DN) from a sparse pixel sample: median and 1.4826 * MAD.
+    """Background level and noise (DN) from a sparse pixel sample.
 
-    Robust to the few bright spots: they are a tiny fraction of the sampled pixels. For
-    integer images both medians come from the sample's histogram (the lower median), which
-    is several times faster than sorting.
+    The level is the sample's median; the noise is the standard deviation of the sample clipped
+    at 3 sigma about it (twice, starting from 1.4826 * MAD), corrected for the clipping. Unlike a
+    MAD of integer data it is not quantised (for a noise of 1-3 DN a MAD is 0, 1 or 2 DN), and the
+    few bright spots are a tiny fraction of the sampled pixels. Integer images are reduced to
+    their sample's histogram, which is several times faster than sorting.
     """
     sample = image[::step, ::step]
     if np.issubdtype(image.dtype, np.integer) and image.dtype.itemsize <= 2:
-        hist = np.bincount(sample.ravel(), minlength=2 ** (8 * image.dtype.itemsize))
-        cum = np.cumsum(hist)
-        level = int(np.searchsorted(cum, (cum[-1] + 1) // 2))
-        dev = np.bincount(np.abs(np.arange(hist.size) - level), weights=hist)
-        cdev = np.cumsum(dev)
-        mad = float(np.searchsorted(cdev, (cdev[-1] + 1) // 2))
-        return float(level), max(1.4826 * mad, 0.5)
-    sample = sample.astype(np.float32).ravel()
-    level = float(np.median(sample))
-    noise = 1.4826 * float(np.median(np.abs(sample - level)))
-    return level, max(noise, 0.5)
+        hist = np.bincount(sample.ravel(), minlength=2 ** (8 * image.dtype.itemsize)).astype(float)
+        values = np.arange(hist.size, dtype=float)
+    else:
+        values, hist = np.unique(sample.astype(np.float64).ravel(), return_counts=True)
+        hist = hist.astype(float)
+    cum = np.cumsum(hist)
+    level = float(values[np.searchsorted(cum, cum[-1] / 2.0)])
+    dev = np.abs(values - level)
+    order = np.argsort(dev, kind="stable")
+    mad = float(dev[order][np.searchsorted(np.cumsum(hist[order]), cum[-1] / 2.0)])
+    noise = max(1.4826 * mad, 0.5)
+    for _ in range(2):
+        inside = dev <= 3.0 * noise + 0.5
+        wsum = hist[inside].sum()
+        mean = float(np.sum(hist[inside] * values[inside]) / wsum)
+        var = float(np.sum(hist[inside] * (values[inside] - mean) ** 2) / max(wsum - 1.0, 1.0))
+        noise = max(np.sqrt(var) / 0.9866, 0.5)      # std of a normal clipped at +-3 sigma: 0.9866 sigma
+    return level, noise
 
 
 def _threshold(level, noise, cfg: SpotConfig):
@@ -117,20 +154,220 @@ def _threshold(level, noise, cfg: SpotConfig):
 
 
 def _saturation(image: np.ndarray, cfg: SpotConfig) -> float:
+    """The level at which a pixel is clipped: stated, else the sensor's bit depth, else the dtype's maximum."""
     if cfg.saturation_dn is not None:
         return cfg.saturation_dn
+    if cfg.bit_depth is not None:
+        return float(2 ** int(cfg.bit_depth) - 1)
     return float(np.iinfo(image.dtype).max) if np.issubdtype(image.dtype, np.integer) else np.inf
 
 
 # Columns of the kernel's output rows.
-ROW_U, ROW_V, ROW_AREA, ROW_PEAK, ROW_INTENSITY, ROW_ELONGATION, ROW_FLAGS, ROW_BG = range(8)
-N_ROW = 8
+ROW_U, ROW_V, ROW_AREA, ROW_PEAK, ROW_INTENSITY, ROW_ELONGATION, ROW_FLAGS, ROW_BG, ROW_SU, ROW_SV = range(10)
+N_ROW = 10
 
 
 def _params(cfg: "SpotConfig", sat: float, noise: float) -> np.ndarray:
     """The kernel's parameter vector (one array keeps the compiled signature short)."""
+    read_var = -1.0 if cfg.read_noise_dn is None else cfg.read_noise_dn ** 2
     return np.array([cfg.threshold_sigma, cfg.min_threshold_dn, noise, cfg.margin_px, sat,
-                     cfg.max_saturated_px, cfg.min_area_px, cfg.max_area_px, cfg.max_elongation], float)
+                     cfg.max_saturated_px, cfg.min_area_px, cfg.max_area_px, cfg.max_elongation,
+                     0.0 if cfg.gain_e_per_dn is None else cfg.gain_e_per_dn, read_var, float(cfg.fit),
+                     cfg.fit_half_px, cfg.max_dip_sigma, cfg.close_pair_px], float)
+
+
+SQRT2 = np.sqrt(2.0)
+INV_SQRT2PI = 1.0 / np.sqrt(2.0 * np.pi)
+
+
+@njit(cache=True)
+def _pixel_profile(x, u, s, E, dEu, dEs):
+    """Pixel-integrated unit Gaussian along one axis: E[i] = integral over pixel x[i] (+-0.5) of the
+    normal density of mean u and std s, with its derivatives by u and s."""
+    for i in range(x.size):
+        zp, zm = (x[i] + 0.5 - u) / s, (x[i] - 0.5 - u) / s
+        pp, pm = np.exp(-0.5 * zp * zp) * INV_SQRT2PI, np.exp(-0.5 * zm * zm) * INV_SQRT2PI
+        E[i] = 0.5 * (math.erf(zp / SQRT2) - math.erf(zm / SQRT2))
+        dEu[i] = (pm - pp) / s
+        dEs[i] = (zm * pm - zp * pp) / s
+
+
+@njit(cache=True, fastmath=True)
+def _fit_system(q, win, use, xa, ya, xs, ys, x0, y0, gain, rvar, N, g, buf):
+    """Normal matrix (7, 7), gradient and weighted cost of the spot model at ``q``, each pixel
+    weighted by the inverse of its variance under the model at ``q`` (Fisher scoring)."""
+    nx, ny = xs.size, ys.size
+    Ex, dxu, dxs, Ey, dyv, dys = buf[0, :nx], buf[1, :nx], buf[2, :nx], buf[3, :ny], buf[4, :ny], buf[5, :ny]
+    _pixel_profile(xs, q[0], q[2], Ex, dxu, dxs)
+    _pixel_profile(ys, q[1], q[2], Ey, dyv, dys)
+    N[:, :] = 0.0
+    g[:] = 0.0
+    cost = 0.0
+    A = q[3]
+    for j in range(ny):
+        ey, dv, dsy, dyj = Ey[j], dyv[j], dys[j], ys[j] - y0
+        for i in range(nx):
+            if not use[j, i]:
+                continue
+            sig = A * Ex[i] * ey
+            wgt = 1.0 / (rvar + (sig / gain if gain > 0 and sig > 0 else 0.0))
+            r = win[ya + j, xa + i] - (sig + q[4] + q[5] * (xs[i] - x0) + q[6] * dyj)
+            j0 = A * dxu[i] * ey
+            j1 = A * Ex[i] * dv
+            j2 = A * (dxs[i] * ey + Ex[i] * dsy)
+            j3 = Ex[i] * ey
+            j5 = xs[i] - x0
+            cost += wgt * r * r
+            w0, w1, w2, w3, w5, w6 = wgt * j0, wgt * j1, wgt * j2, wgt * j3, wgt * j5, wgt * dyj
+            g[0] += w0 * r
+            g[1] += w1 * r
+            g[2] += w2 * r
+            g[3] += w3 * r
+            g[4] += wgt * r
+            g[5] += w5 * r
+            g[6] += w6 * r
+            N[0, 0] += w0 * j0
+            N[0, 1] += w0 * j1
+            N[0, 2] += w0 * j2
+            N[0, 3] += w0 * j3
+            N[0, 4] += w0
+            N[0, 5] += w0 * j5
+            N[0, 6] += w0 * dyj
+            N[1, 1] += w1 * j1
+            N[1, 2] += w1 * j2
+            N[1, 3] += w1 * j3
+            N[1, 4] += w1
+            N[1, 5] += w1 * j5
+            N[1, 6] += w1 * dyj
+            N[2, 2] += w2 * j2
+            N[2, 3] += w2 * j3
+            N[2, 4] += w2
+            N[2, 5] += w2 * j5
+            N[2, 6] += w2 * dyj
+            N[3, 3] += w3 * j3
+            N[3, 4] += w3
+            N[3, 5] += w3 * j5
+            N[3, 6] += w3 * dyj
+            N[4, 4] += wgt
+            N[4, 5] += wgt * j5
+            N[4, 6] += wgt * dyj
+            N[5, 5] += w5 * j5
+            N[5, 6] += w5 * dyj
+            N[6, 6] += w6 * dyj
+    for a in range(7):
+        for b in range(a):
+            N[a, b] = N[b, a]
+    return cost
+
+
+@njit(cache=True)
+def _cholesky_solve(N, g, lam, x, L):
+    """Solve (N + lam diag(N)) x = g by Cholesky (N symmetric positive definite); False if it is not."""
+    n = N.shape[0]
+    for i in range(n):
+        for j in range(i + 1):
+            acc = N[i, j] + (lam * N[i, i] if i == j else 0.0)
+            for k in range(j):
+                acc -= L[i, k] * L[j, k]
+            if i == j:
+                if not acc > 0.0:
+                    return False
+                L[i, i] = np.sqrt(acc)
+            else:
+                L[i, j] = acc / L[j, j]
+    for i in range(n):
+        acc = g[i]
+        for k in range(i):
+            acc -= L[i, k] * x[k]
+        x[i] = acc / L[i, i]
+    for i in range(n - 1, -1, -1):
+        acc = x[i]
+        for k in range(i + 1, n):
+            acc -= L[k, i] * x[k]
+        x[i] = acc / L[i, i]
+    return True
+
+
+@njit(cache=True)
+def _fit_gaussian(win, labels, c, u0, v0, s0, A0, bg, noise, gain, read_var, sat, half, close2, out):
+    """Maximum-likelihood fit of a pixel-integrated circular Gaussian on a plane background.
+
+    Model ``A Ex(u, s) Ey(v, s) + b0 + bx (x - x0) + by (y - y0)`` over the box of ``half`` px around
+    the start's pixel, without clipped (>= ``sat``) pixels. Pixel variance ``read_var + signal /
+    gain + 1/12`` (DN^2) under the current model (without a gain the read noise alone); Fisher
+    scoring (Gauss-Newton with the weights of the current model) from the moment centroid, steps
+    damped only when they leave the box or make the width or flux non-positive. Writes
+    ``out = (u, v, std_u, std_v, reduced chi2)`` (window px) and returns 1 on convergence, 0 when
+    it fails, -1 when another blob comes within ``sqrt(close2)`` px of the start (a close pair). Other
+    blobs further away are left out of the fit with a 1 px ring around them.
+    """
+    h, w = win.shape
+    x0, y0 = int(np.rint(u0)), int(np.rint(v0))
+    xa, xb, ya, yb = max(x0 - half, 0), min(x0 + half + 1, w), max(y0 - half, 0), min(y0 + half + 1, h)
+    nx, ny = xb - xa, yb - ya
+    if nx < 3 or ny < 3:
+        return 0
+    xs = np.arange(xa, xb).astype(np.float64)
+    ys = np.arange(ya, yb).astype(np.float64)
+    use = np.zeros((ny, nx), np.bool_)
+    n_use = 0
+    for j in range(ny):
+        for i in range(nx):
+            if win[ya + j, xa + i] >= sat:
+                continue
+            other = False                # another blob's pixels, and the pixels next to them, are left out
+            for dy in range(-1, 2):
+                for dx in range(-1, 2):
+                    yy, xx = ya + j + dy, xa + i + dx
+                    if 0 <= yy < h and 0 <= xx < w:
+                        lab = labels[yy, xx]
+                        if lab != 0 and lab != c:
+                            other = True
+                            if (yy - v0) ** 2 + (xx - u0) ** 2 < close2:
+                                return -1         # a close pair: no single-spot model is right
+            if not other:
+                use[j, i] = True
+                n_use += 1
+    if n_use < 12:
+        return 0
+    rvar = (read_var if read_var > 0 else noise * noise) + 1.0 / 12.0
+    q = np.array([u0, v0, max(s0, 0.4), max(A0, 1e-6), bg, 0.0, 0.0])
+    N, g, step, L = np.empty((7, 7)), np.empty(7), np.empty(7), np.empty((7, 7))
+    buf = np.empty((6, max(nx, ny)))
+    lam = 0.0
+    converged = False
+    cost = 0.0
+    for it in range(30):
+        cost = _fit_system(q, win, use, xa, ya, xs, ys, x0, y0, gain, rvar, N, g, buf)
+        while True:
+            if not _cholesky_solve(N, g, lam, step, L):
+                return 0
+            if (q[2] + step[2] >= 0.25 and q[3] + step[3] > 0.0 and abs(q[0] + step[0] - u0) <= half
+                    and abs(q[1] + step[1] - v0) <= half):
+                break
+            lam = max(10.0 * lam, 1e-2)
+            if lam > 1e6:
+                return 0
+        for a in range(7):
+            q[a] += step[a]
+        if lam == 0.0 and abs(step[0]) < 1e-5 and abs(step[1]) < 1e-5 and abs(step[2]) < 1e-4:
+            converged = True
+            break
+        lam = 0.0
+    if not converged:
+        return 0
+    cost = _fit_system(q, win, use, xa, ya, xs, ys, x0, y0, gain, rvar, N, g, buf)
+    # the covariance is the inverse of the Fisher information N (unit vectors through the Cholesky factor)
+    e = np.zeros(7)
+    for k in range(2):
+        e[:] = 0.0
+        e[k] = 1.0
+        if not _cholesky_solve(N, e, 0.0, step, L):
+            return 0
+        out[2 + k] = np.sqrt(max(step[k], 0.0))
+    out[0], out[1] = q[0], q[1]
+    out[4] = cost / max(n_use - 7, 1)
+    return 1
 
 
 @njit(cache=True)
@@ -140,15 +377,18 @@ def _scratch(n):
 
 
 @njit(cache=True)
-def _measure_window(image, u0, v0, w, h, p, brightest_only, out, n_out, scratch):
+def _measure_window(image, u0, v0, w, h, p, pu, pv, out, n_out, scratch):
     """Find and measure the spots of one window ``image[v0:v0+h, u0:u0+w]``; the one kernel
     behind both entry points.
 
     Background and noise come from the window's border ring (median and 1.4826 * MAD;
     ``noise`` > 0 overrides the noise). Pixels above ``bg + max(thr_sigma * noise, min_thr)``
-    form 8-connected components; with ``brightest_only`` only the component of the
-    brightest pixel is measured. Each component's centroid weighs ``pixel - bg`` over
-    the component grown by ``margin`` px (without other components' pixels).
+    form 8-connected components; with a predicted position ``(pu, pv)`` (window px; negative:
+    none) only the component nearest to it is measured. Each component's centroid weighs
+    ``pixel - bg`` over the component grown by ``margin`` px (without other components' pixels),
+    and is then refined by the weighted PSF fit :func:`_fit_gaussian` (``p[11]``), which also gives
+    its standard uncertainty; a component with two maxima separated by a dip deeper than
+    ``p[13]`` noise sigmas is a close pair (``FLAG_BLENDED``).
     Appends rows (columns ``ROW_*``, flags ``FLAG_*``) to ``out`` from row ``n_out`` on and
     returns the new row count. ``p`` is :func:`_params`; ``scratch`` is :func:`_scratch`
     of at least ``w * h`` pixels, reused between windows.
@@ -208,13 +448,16 @@ def _measure_window(image, u0, v0, w, h, p, brightest_only, out, n_out, scratch)
     if n_comp == 0:
         return n_out
     keep = -1
-    if brightest_only:
-        best = -np.inf
+    if pu >= 0.0:
+        best = np.inf
         for i in range(n_members):
-            val = win[members[i, 0], members[i, 1]]
-            if val > best:
-                best = val
+            d = (members[i, 1] - pu) ** 2 + (members[i, 0] - pv) ** 2
+            if d < best:
+                best = d
                 keep = labels[members[i, 0], members[i, 1]]
+    gain, read_var, half, dip, close2 = p[9], p[10], int(p[12]), p[13], p[14] ** 2
+    rvar = read_var if read_var > 0 else noise * noise
+    fit_out = np.empty(5)
     # near[y, x] = the component whose grown support holds the pixel
     for c in range(1, n_comp + 1):
         if keep > 0 and c != keep:
@@ -274,6 +517,57 @@ def _measure_window(image, u0, v0, w, h, p, brightest_only, out, n_out, scratch)
         suu /= wsum
         svv /= wsum
         suv /= wsum
+        # the moment centroid's standard uncertainty (pixel noise propagated), the fallback
+        vu, vv = 0.0, 0.0
+        for y in range(max(y_lo, 0), min(y_hi + 1, h)):
+            for x in range(max(x_lo, 0), min(x_hi + 1, w)):
+                if near[y, x] == c:
+                    var = rvar + (max(win[y, x] - bg, 0.0) / gain if gain > 0 else 0.0)
+                    vu += var * (x - cu) ** 2
+                    vv += var * (y - cv) ** 2
+        su, sv = np.sqrt(vu) / m0, np.sqrt(vv) / m0
+        # a close pair: another local maximum with a dip towards the brightest pixel
+        blended = False
+        yb, xb = members[a, 0], members[a, 1]
+        for i in range(a, b):
+            if win[members[i, 0], members[i, 1]] > win[yb, xb]:
+                yb, xb = members[i, 0], members[i, 1]
+        for i in range(a, b):
+            y, x = members[i, 0], members[i, 1]
+            val = win[y, x]
+            if (y == yb and x == xb) or val >= sat:      # a clipped top is flat, not two maxima
+                continue
+            is_max = True
+            for dy in range(-1, 2):
+                for dx in range(-1, 2):
+                    ny, nx = y + dy, x + dx
+                    if (dy != 0 or dx != 0) and 0 <= ny < h and 0 <= nx < w and win[ny, nx] > val:
+                        is_max = False
+            if not is_max:
+                continue
+            n_steps = 2 * max(abs(y - yb), abs(x - xb))
+            saddle = val
+            for k in range(1, n_steps):
+                t = k / n_steps
+                saddle = min(saddle, win[int(np.rint(y + t * (yb - y))), int(np.rint(x + t * (xb - x)))])
+            sigma_pix = np.sqrt(rvar + (max(val - bg, 0.0) / gain if gain > 0 else 0.0))
+            if val - saddle > dip * sigma_pix:
+                blended = True
+                break
+        fitted = False
+        if p[11] > 0.0 and not blended:
+            s0 = np.sqrt(max(0.5 * (suu + svv), 0.16))
+            code = _fit_gaussian(win, labels, c, cu, cv, s0, m0, bg, noise, gain, read_var, sat, half, close2,
+                                 fit_out)
+            # the box is centred on the pixel of the fitted centre, whichever mode and start found it
+            if code == 1 and (np.rint(fit_out[0]) != np.rint(cu) or np.rint(fit_out[1]) != np.rint(cv)):
+                code = _fit_gaussian(win, labels, c, fit_out[0], fit_out[1], s0, m0, bg, noise, gain, read_var,
+                                     sat, half, close2, fit_out)
+            blended = code == -1
+            fitted = code == 1
+            if fitted:
+                inflate = np.sqrt(max(fit_out[4], 1.0))     # a PSF the Gaussian does not describe
+                cu, cv, su, sv = fit_out[0], fit_out[1], fit_out[2] * inflate, fit_out[3] * inflate
         tr = suu + svv
         disc = np.sqrt(max(tr * tr / 4.0 - (suu * svv - suv * suv), 0.0))
         l2 = max(tr / 2.0 - disc, 1e-12)
@@ -282,6 +576,8 @@ def _measure_window(image, u0, v0, w, h, p, brightest_only, out, n_out, scratch)
         flags = 0
         if nsat > p[5]:
             flags |= FLAG_SATURATED
+        elif nsat > 0:
+            flags |= FLAG_CLIPPED
         if area < p[6]:
             flags |= FLAG_TOO_SMALL
         if area > p[7]:
@@ -290,6 +586,12 @@ def _measure_window(image, u0, v0, w, h, p, brightest_only, out, n_out, scratch)
             flags |= FLAG_ELONGATED
         if edge:
             flags |= FLAG_TRUNCATED
+        if blended:
+            flags |= FLAG_BLENDED
+        if p[11] > 0.0 and not fitted and not blended:
+            flags |= FLAG_FIT_FAILED
+        out[n_out, ROW_SU] = su
+        out[n_out, ROW_SV] = sv
         out[n_out, ROW_U] = u0 + cu
         out[n_out, ROW_V] = v0 + cv
         out[n_out, ROW_AREA] = area
@@ -304,8 +606,9 @@ def _measure_window(image, u0, v0, w, h, p, brightest_only, out, n_out, scratch)
 
 @njit(cache=True)
 def _measure_roi_windows(image, centres, half, p, out):
-    """The brightest spot of the (2 half + 1)-px window around each centre into ``out[i]``;
-    windows pushed inside the image by its border are flagged truncated."""
+    """The spot nearest each centre in the (2 half + 1)-px window around it into ``out[i]``; a
+    window at the image border is moved inside, so a whole spot there is measured as in a full
+    frame (a spot cut by the image border touches the window's border: truncated)."""
     n = 2 * half + 1
     H, W = image.shape
     scratch = _scratch(n * n)
@@ -314,17 +617,17 @@ def _measure_roi_windows(image, centres, half, p, out):
         cv = int(np.rint(centres[i, 1])) - half
         u0 = min(max(cu, 0), W - n)
         v0 = min(max(cv, 0), H - n)
-        if _measure_window(image, u0, v0, n, n, p, True, out[i:i + 1], 0, scratch) == 0:
+        pu = min(max(centres[i, 0] - u0, 0.0), n - 1.0)
+        pv = min(max(centres[i, 1] - v0, 0.0), n - 1.0)
+        if _measure_window(image, u0, v0, n, n, p, pu, pv, out[i:i + 1], 0, scratch) == 0:
             out[i, ROW_AREA] = 0.0
             out[i, ROW_FLAGS] = FLAG_NOT_FOUND
-        if u0 != cu or v0 != cv:
-            out[i, ROW_FLAGS] = int(out[i, ROW_FLAGS]) | FLAG_TRUNCATED
 
 
 def _spots_from_rows(rows: np.ndarray) -> Spots:
     """Spots viewing the kernel's rows (no copies)."""
     return Spots(rows[:, ROW_U:ROW_V + 1], rows[:, ROW_AREA], rows[:, ROW_PEAK], rows[:, ROW_INTENSITY],
-                 rows[:, ROW_ELONGATION], rows[:, ROW_FLAGS].astype(np.int64))
+                 rows[:, ROW_ELONGATION], rows[:, ROW_FLAGS].astype(np.int64), rows[:, ROW_SU:ROW_SV + 1])
 
 
 def extract_spots(image: np.ndarray, cfg: SpotConfig | None = None,
@@ -358,7 +661,7 @@ def extract_spots(image: np.ndarray, cfg: SpotConfig | None = None,
     hot = np.zeros(((H + T - 1) // T, (W + T - 1) // T), np.uint8)
     hot[pts[:, 1] // T, pts[:, 0] // T] = 1
     n_groups, _, stats, _ = cv2.connectedComponentsWithStats(hot, connectivity=8)
-    pad = cfg.margin_px + 3
+    pad = max(cfg.margin_px + 3, 10)            # room for the fit box around the spot
     p = _params(cfg, _saturation(image, cfg), float(noise))
     out = np.full((len(pts) + 1, N_ROW), np.nan)
     n = 0
@@ -366,7 +669,15 @@ def extract_spots(image: np.ndarray, cfg: SpotConfig | None = None,
         tx, ty, tw, th = (int(v) for v in stats[g, :4])
         u0, v0 = max(tx * T - pad, 0), max(ty * T - pad, 0)
         u1, v1 = min((tx + tw) * T + pad, W), min((ty + th) * T + pad, H)
-        n = _measure_window(image, u0, v0, u1 - u0, v1 - v0, p, False, out, n, _scratch((u1 - u0) * (v1 - v0)))
+        n_before = n
+        n = _measure_window(image, u0, v0, u1 - u0, v1 - v0, p, -1.0, -1.0, out, n, _scratch((u1 - u0) * (v1 - v0)))
+        # the padding holds the fit box; a spot centred there belongs to the next group of tiles
+        rows = out[n_before:n]
+        own = ((rows[:, ROW_U] >= tx * T - 0.5) & (rows[:, ROW_U] < (tx + tw) * T - 0.5)
+               & (rows[:, ROW_V] >= ty * T - 0.5) & (rows[:, ROW_V] < (ty + th) * T - 0.5))
+        if not own.all():
+            out[n_before:n_before + own.sum()] = rows[own]
+            n = n_before + int(own.sum())
     return _spots_from_rows(out[:n])
 
 
@@ -386,9 +697,10 @@ def extract_spots_roi(image: np.ndarray, centres: np.ndarray, half_size: int = 8
 
     Returns
     -------
-    Spots with one row per window, in the order of ``centres``; the brightest blob of
-    each window is measured. Windows with nothing above threshold carry
-    ``FLAG_NOT_FOUND`` and NaN centres, windows cut by the image border ``FLAG_TRUNCATED``.
+    Spots with one row per window, in the order of ``centres``; the blob nearest the window's
+    prediction is measured, with the same fit as in a full frame. Windows with nothing above
+    threshold carry ``FLAG_NOT_FOUND`` and NaN centres; a spot cut by the image border
+    ``FLAG_TRUNCATED``; a spot nearer another window's prediction ``FLAG_NOT_PREDICTED``.
     """
     cfg = cfg or SpotConfig()
     centres = np.asarray(centres, dtype=float).reshape(-1, 2)
@@ -398,6 +710,11 @@ def extract_spots_roi(image: np.ndarray, centres: np.ndarray, half_size: int = 8
     out = np.full((k, N_ROW), np.nan)
     noise = -1.0 if background is None else float(background[1])
     _measure_roi_windows(image, centres, int(half_size), _params(cfg, _saturation(image, cfg), noise), out)
+    if k > 1:        # a spot nearer another window's prediction than its own is that LED's, not this one's
+        d2 = np.sum((out[:, None, ROW_U:ROW_V + 1] - centres[None]) ** 2, axis=-1)
+        found = np.isfinite(d2[np.arange(k), np.arange(k)])
+        other = found & (np.nanargmin(np.where(np.isfinite(d2), d2, np.inf), axis=1) != np.arange(k))
+        out[other, ROW_FLAGS] = out[other, ROW_FLAGS].astype(int) | FLAG_NOT_PREDICTED
     return _spots_from_rows(out)
 
 

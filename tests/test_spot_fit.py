@@ -1,0 +1,111 @@
+"""Spot centres on images from a renderer written for the tests (``independent_spots``), not by the suite."""
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from independent_spots import centre_crb, pixel_gaussian, render
+from rigval.estimator.spots import (FLAG_BLENDED, FLAG_CLIPPED, FLAG_SATURATED, REJECTING, SpotConfig, estimate_background,
+                                    extract_spots, extract_spots_roi)
+
+GAIN, READ = 12.0, 2.5
+SENSOR = SpotConfig(gain_e_per_dn=GAIN, read_noise_dn=READ, bit_depth=12)
+GRID = np.stack(np.meshgrid(np.arange(20.0, 300.0, 25.0), np.arange(20.0, 300.0, 25.0)), -1).reshape(-1, 2)
+
+
+def flux_for(snr, sigma):
+    """Flux (DN) whose centred pixel peak is ``snr`` times the read noise."""
+    return snr * READ / pixel_gaussian(21, 10.0, sigma).max() ** 2
+
+
+@pytest.mark.parametrize("sigma", [0.8, 1.3, 2.0])
+@pytest.mark.parametrize("snr", [20, 50, 200])
+def test_centres_reach_the_cramer_rao_bound_in_both_modes_with_honest_uncertainty(sigma, snr):
+    """12-bit data in 16-bit images, Poisson + read noise, a background gradient; 8 images of 144 spots at
+    random sub-pixel positions: |bias| <= 0.01 px and std <= 1.15 x the model's CRLB in full-frame and ROI mode,
+    the two modes give the same centre, and each spot's stated uncertainty is within 15 % of the actual spread."""
+    rng = np.random.default_rng(int(10 * sigma) + snr)
+    flux = flux_for(snr, sigma)
+    crb = centre_crb(flux, sigma, gain=GAIN, read_dn=READ)
+    full, roi, stated, diff = [], [], [], []
+    for _ in range(8):
+        truth = GRID + rng.uniform(-0.5, 0.5, GRID.shape)
+        img = render((320, 320), truth, flux, sigma, rng, gain=GAIN, read_dn=READ)
+        s = extract_spots(img, SENSOR)
+        d, i = cKDTree(s.uv).query(truth)
+        ok = (d < 1.0) & s.accepted[i]
+        full.append((s.uv[i] - truth)[ok])
+        stated.append(s.uv_sigma[i][ok])
+        r = extract_spots_roi(img, truth + rng.uniform(-1.5, 1.5, truth.shape), 10, SENSOR)
+        roi.append((r.uv - truth)[r.accepted])
+        both = ok & r.accepted
+        diff.append(np.abs(r.uv[both] - s.uv[i][both]))
+    full, roi, stated, diff = map(np.concatenate, (full, roi, stated, diff))
+    # the detector needs 3 px above 8 noise sigmas: a 0.8 px spot at a peak SNR of 20 often has fewer
+    share = 0.2 if (sigma < 1.0 and snr < 50) else 0.9
+    assert len(full) > share * 8 * len(GRID) and len(roi) > share * 8 * len(GRID), (len(full), len(roi))
+    for errs in (full, roi):
+        assert np.all(np.abs(errs.mean(axis=0)) <= 0.01), errs.mean(axis=0)
+        assert np.all(errs.std(axis=0, ddof=1) <= 1.15 * crb), errs.std(axis=0, ddof=1) / crb
+    # the same fit on the same pixels: almost every spot agrees to the fit's tolerance (a few, whose blob
+    # the two thresholds cut differently, by up to a few hundredths of a px)
+    assert np.quantile(diff, 0.99) < 1e-3 and diff.max() < 0.1, (np.quantile(diff, 0.99), diff.max())
+    ratio = stated.mean(axis=0) / full.std(axis=0, ddof=1)
+    assert np.all(np.abs(ratio - 1.0) <= 0.15), ratio
+
+
+def test_close_pairs_are_never_one_accepted_centre():
+    """Two LEDs 4 px apart (spot sigma 0.8 and 1.3 px, SNR 30): no accepted spot sits between them."""
+    rng = np.random.default_rng(4)
+    for sigma in (0.8, 1.3):
+        first = GRID + rng.uniform(-0.5, 0.5, GRID.shape)
+        angle = rng.uniform(0, 2 * np.pi, len(GRID))
+        centres = np.concatenate([first, first + 4.0 * np.column_stack([np.cos(angle), np.sin(angle)])])
+        img = render((320, 320), centres, flux_for(30, sigma), sigma, rng, gain=GAIN, read_dn=READ)
+        for spots in (extract_spots(img, SENSOR), extract_spots_roi(img, centres, 8, SENSOR)):
+            acc = spots.select(spots.accepted)
+            d, _ = cKDTree(centres).query(acc.uv)
+            assert np.all(d < 1.0), (sigma, np.sort(d)[-5:])          # every accepted centre is one LED's
+        assert np.any(extract_spots(img, SENSOR).flags & FLAG_BLENDED) or sigma < 1.0
+
+
+def test_twelve_bit_saturation_is_flagged_at_its_level():
+    """12-bit data in 16-bit images: spots clipped at 4095 are flagged saturated (rejected) when more than
+    max_saturated_px pixels clip, clipped (kept, the clipped pixels left out of the fit) when fewer; the fit
+    on a lightly clipped spot stays within 0.01 px."""
+    rng = np.random.default_rng(5)
+    truth = GRID + rng.uniform(-0.5, 0.5, GRID.shape)
+    heavy = render((320, 320), truth, 300000.0, 1.3, rng, gain=GAIN, read_dn=READ)
+    assert heavy.max() == 4095
+    assert np.all(extract_spots(heavy, SENSOR).flags & FLAG_SATURATED)
+    # told nothing about the bit depth, the dtype's 65535 is never reached: the old, silent failure
+    assert not np.any(extract_spots(heavy).flags & (FLAG_SATURATED | FLAG_CLIPPED))
+    light = render((320, 320), truth, 55000.0, 1.3, rng, gain=GAIN, read_dn=READ)
+    s = extract_spots(light, SENSOR)
+    clipped = (s.flags & FLAG_CLIPPED) > 0
+    assert clipped.sum() > 50 and s.accepted[clipped].all()
+    d, i = cKDTree(truth).query(s.uv[clipped])
+    assert d.max() < 0.01, d.max()
+
+
+def test_noise_estimate_is_not_quantised():
+    """Gaussian noise of 1.0-3.0 DN on integer data: the estimate is within 5 % (a MAD of integers is off by
+    up to -33 % / +42 %)."""
+    rng = np.random.default_rng(6)
+    for true in (1.0, 1.3, 1.7, 2.2, 3.0):
+        img = np.round(100 + rng.normal(0, true, (1024, 1024))).astype(np.uint16)
+        level, noise = estimate_background(img)
+        expected = np.sqrt(true**2 + 1 / 12)                  # the quantisation adds its own variance
+        assert abs(noise / expected - 1) < 0.05, (true, noise)
+
+
+def test_whole_spots_near_the_border_are_measured_in_roi_mode():
+    rng = np.random.default_rng(7)
+    centres = np.array([[5.0, 160.0], [160.0, 4.0], [314.0, 100.0], [100.0, 315.0]]) + rng.uniform(-0.3, 0.3, (4, 2))
+    img = render((320, 320), centres, flux_for(50, 1.0), 1.0, rng, gain=GAIN, read_dn=READ)
+    r = extract_spots_roi(img, centres + 1.0, 8, SENSOR)
+    s = extract_spots(img, SENSOR)
+    assert r.accepted.all(), r.flags
+    d, i = cKDTree(s.uv).query(r.uv)
+    assert np.all(d < 1e-6)
+    assert (r.flags & REJECTING == 0).all()
