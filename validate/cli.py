@@ -82,6 +82,53 @@ def _cmd_simulate(args) -> int:
     return EXIT_OK
 
 
+def _session_args(parser, source: bool = True):
+    """Options of commands that read a session: which data to trust, and where image work runs."""
+    if source:
+        parser.add_argument("--source", choices=("auto", "detections", "images"), default="auto",
+                            help="auto (default): the detection file when there is one, else the images; "
+                                 "images: extract the spots from the images even when a detection file exists")
+    parser.add_argument("--workers", type=_number(int, 1), default=None,
+                        help="local processes for image work (default: one per core; 1: in this process)")
+    parser.add_argument("--scheduler", metavar="tcp://HOST:PORT", default=None,
+                        help="run image work on a Dask cluster (see README, 'Parallel and distributed')")
+    parser.add_argument("--bit-depth", type=_number(int, 1, 16), default=None,
+                        help="significant bits of the camera data (12-bit data in 16-bit files: 12); sets the "
+                             "saturation level")
+    parser.add_argument("--gain", type=POSITIVE, default=None, help="sensor gain, e-/DN (weights of the spot fit)")
+    parser.add_argument("--read-noise", type=POSITIVE, default=None, help="read noise, DN (default: measured)")
+
+
+def _spot_config(args):
+    from .estimator.spots import SpotConfig
+    return SpotConfig(bit_depth=getattr(args, "bit_depth", None), gain_e_per_dn=getattr(args, "gain", None),
+                      read_noise_dn=getattr(args, "read_noise", None))
+
+
+def _open_session(path, args, label: bool = True, stream: bool = False):
+    """Read a session for a command. Without a detection file (or with ``--source images``) its spots
+    come from its images (labelled by tracking from its prior pose when ``label``); with ``stream``
+    nothing is extracted or read in full here: the command streams the detection file or the images."""
+    from .estimator.detection import session_detections
+    from .io.session import read_session
+    session = read_session(path, load_images=False, load_detections=not stream)
+    source = getattr(args, "source", "auto")
+    has_file = "detections" in session.files_read
+    if source == "detections" and not has_file:
+        raise InputError(path, "the session has no detections file", expected="detections.csv (or --source images)")
+    if source == "images" or not has_file:
+        if session.image_sequence is None:
+            raise InputError(path, "the session has no images", expected="images/ and frames.csv")
+        session.detections = None
+        session.files_read.pop("detections", None)
+        if not stream:
+            with _progress(len(session.image_sequence), "spots") as bar:
+                session_detections(session, label=label, cfg=_spot_config(args),
+                                   workers=getattr(args, "workers", None), scheduler=getattr(args, "scheduler", None),
+                                   progress=bar.update)
+    return session
+
+
 def _loss_arg(parser):
     from .estimator.resection import LOSS_CHOICES
     parser.add_argument("--loss", choices=LOSS_CHOICES, default=LOSS_CHOICES[0],
@@ -98,15 +145,47 @@ def _resect_session(session, camera, sigma_px, loss):
                              camera=camera, progress=bar.update, loss=loss)
 
 
+def _cmd_detect(args) -> int:
+    from .estimator.detection import session_detections
+    from .io.errors import atomic_write
+    from .io.point_files import write_detections
+    from .io.session import read_session
+    session = read_session(args.session, load_images=False, load_detections=False)
+    if session.image_sequence is None:
+        raise InputError(args.session, "the session has no images", expected="images/ and frames.csv")
+    folder = Path(args.session)
+    out, sidecar = folder / "detections.csv", folder / "detections.json"
+    if not args.force and _existing("detect", out, sidecar):
+        return EXIT_INPUT
+    session.detections = None
+    with _progress(len(session.image_sequence), "spots") as bar:
+        info = session_detections(session, label=args.label, cfg=_spot_config(args), workers=args.workers,
+                                  scheduler=args.scheduler, progress=bar.update)
+    from .protocols.base import run_environment
+    info = {"format": "rigval-detections", "format_version": 1, **info, "software": run_environment()}
+    write_detections(out, session.detections, overwrite=args.force)
+    with atomic_write(sidecar, overwrite=args.force) as fh:
+        json.dump(info, fh, indent=1)
+    n = len(session.detections)
+    labelled = int(session.detections["led_id"].notna().sum()) if "led_id" in session.detections else 0
+    summary = {"frames": info["frames"], "spots": n, "labelled": labelled, "executor": info["executor"]}
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(f"{summary['frames']} frames, {n} spots ({labelled} labelled) -> {out}")
+        import pandas as pd
+        q = pd.DataFrame(info["quality"])
+        print(q.to_string(index=False, float_format=lambda v: f"{v:.1f}"))
+    return EXIT_OK
+
+
 def _cmd_resect(args) -> int:
     from .io.point_files import write_poses
-    from .io.session import read_session
-    session = read_session(args.session, load_images=False)
-    if session.detections is None:
-        raise InputError(args.session, "the session has no detections file", expected="detections.csv")
+    session = _open_session(args.session, args)
     if session.detections["led_id"].isna().all() if "led_id" in session.detections else True:
         raise InputError(Path(args.session) / "detections.csv", "no labelled detections", field="led_id",
-                         expected="LED ids on the spots (tracking of unlabelled spots comes with the tracker)")
+                         expected="LED ids on the spots ('rigval detect SESSION --label --force' labels spots "
+                                  "by tracking them from the session's prior pose)")
     if args.camera is not None:
         if args.camera not in session.rig.names:
             raise InputError("--camera", f"no camera named {args.camera!r}", expected=f"one of {session.rig.names}")
@@ -136,19 +215,23 @@ def _cmd_resect(args) -> int:
 
 
 def _cmd_track(args) -> int:
-    from .estimator.tracker import TrackerConfig, frames_from_detections, track
+    from contextlib import ExitStack
+    from .estimator.detection import detect_sequence
+    from .estimator.tracker import FrameInput, TrackerConfig, frames_from_detections, track
     from .io.errors import atomic_write
     from .io.point_files import iter_detection_frames
-    from .io.session import prior_pose, prior_tolerance, read_session
-    session = read_session(args.session, load_images=False)
+    from .io.session import prior_pose, prior_tolerance
+    from .parallel import executor
+    session = _open_session(args.session, args, stream=True)
     prior = prior_pose(session)
-    if session.detections is None:
-        raise InputError(args.session, "the session has no detections file", expected="detections.csv")
-    det_path = session.files_read["detections"]
+    det_path = session.files_read.get("detections")
     truth = None                                  # a synthetic session knows each spot's true LED
     gt = session.ground_truth
-    if gt is not None and gt.detections is not None and len(gt.detections) == len(session.detections):
-        truth = gt.detections["true_led_id"].fillna("").astype(str).to_numpy()
+    if det_path is not None and gt is not None and gt.detections is not None:
+        with open(det_path, "rb") as fh:          # the truth is row-aligned with the detection file
+            n_rows = sum(1 for _ in fh) - 1
+        if n_rows == len(gt.detections):
+            truth = gt.detections["true_led_id"].fillna("").astype(str).to_numpy()
     out = Path(args.out) if args.out else None
     if not args.force and _existing("track", out):
         return EXIT_INPUT
@@ -156,13 +239,19 @@ def _cmd_track(args) -> int:
     cfg = TrackerConfig(motion_model="none" if args.no_prediction else args.model, ratio=args.ratio,
                         sigma_px=args.sigma_px, use_labels=args.use_labels, loss=args.loss,
                         acquire_tolerance_deg=tol_deg, acquire_tolerance_mm=tol_mm)
-    n = int(session.detections["frame"].max() - session.detections["frame"].min() + 1)
-    del session.detections                        # the tracker streams the file itself
-    stream = iter_detection_frames(det_path, session.rig, session.control_field)
-    if truth is not None:
-        stream = ((f, t, g.assign(true_led_id=truth[g.index.to_numpy()])) for f, t, g in stream)
-    frames = frames_from_detections(stream, session.rig)
-    with _progress(n, "tracking") as bar:
+    with ExitStack() as stack:                    # the detections or the images are streamed: memory stays flat
+        if det_path is not None:
+            n = None
+            stream = iter_detection_frames(det_path, session.rig, session.control_field)
+            if truth is not None:
+                stream = ((f, t, g.assign(true_led_id=truth[g.index.to_numpy()])) for f, t, g in stream)
+            frames = frames_from_detections(stream, session.rig)
+        else:                                     # spots extracted in parallel, tracked in order
+            n = len(session.image_sequence)
+            ex, _ = stack.enter_context(executor(args.workers, args.scheduler))
+            frames = (FrameInput(r.frame, r.time_s, r.camera_index, r.uv)
+                      for r in detect_sequence(session.image_sequence, _spot_config(args), ex))
+        bar = stack.enter_context(_progress(n, "tracking"))
         result = track(session.rig, session.control_field, frames, cfg, prior_pose=prior, progress=bar.update)
     if out is not None:
         with atomic_write(out, overwrite=args.force, newline="") as fh:
@@ -188,14 +277,14 @@ def _existing(command: str, *paths) -> bool:
     return False
 
 
-def _named_sessions(items, allowed, flag="--session") -> dict:
+def _named_sessions(items, allowed, flag="--session", args=None) -> dict:
     """``NAME=FOLDER`` options to {name: session(s)}; NAME must be one of ``allowed``."""
     out = {}
     for item in items or []:
         name, _, path = item.partition("=")
         if name not in allowed or not path:
             raise InputError(item, "not NAME=FOLDER", field=flag, expected=f"one of {list(allowed)} = a session folder")
-        out[name] = _load_protocol_session(name, path)
+        out[name] = _load_protocol_session(name, path, args)
     return out
 
 
@@ -204,20 +293,19 @@ def _outcome_exit(outcome: str) -> int:
     return EXIT_OK if outcome == CONFORMS else EXIT_FAILED if outcome == DOES_NOT_CONFORM else EXIT_INCONCLUSIVE
 
 
-def _load_protocol_session(name: str, path):
+def _load_protocol_session(name: str, path, args=None):
     """The session(s) a protocol runs on: None (synthetic), one session, or for the operating-speed
     sweep a folder of sessions, one per angular velocity."""
-    from .io.session import read_session
     if path is None:
         return None
     if name != "operating_speed":
-        return read_session(path, load_images=False)
+        return _open_session(path, args)
     folders = sorted(p.parent for p in Path(path).glob("*/session.yaml"))
     if not folders:
         raise InputError(path, "no session folders inside", expected="one session folder per angular velocity")
     out = []
     for f in folders:
-        s = read_session(f, load_images=False)
+        s = _open_session(f, args)
         omega = (s.metadata.get("motion") or {}).get("omega_deg_s", s.metadata.get("angular_velocity_deg_s"))
         if omega is None:
             raise InputError(f / "session.yaml", "missing", field="angular_velocity_deg_s",
@@ -252,11 +340,14 @@ def _cmd_run(args) -> int:
     out = Path(args.out) if args.out else None
     if not args.force and _existing("run", out):
         return EXIT_INPUT
-    session = _load_protocol_session(spec.name, args.session)
+    session = _load_protocol_session(spec.name, args.session, args)
     from tqdm import tqdm
-    with tqdm(desc=spec.name, unit="step", disable=not sys.stderr.isatty(), leave=False) as bar:
-        result = run_protocol(spec, session, progress=bar.update)
+    from .parallel import executor
+    with tqdm(desc=spec.name, unit="step", disable=not sys.stderr.isatty(), leave=False) as bar, \
+            executor(args.workers, args.scheduler) as (ex, info):
+        result = run_protocol(spec, session, progress=bar.update, executor=ex)
     result.provenance["command_line"] = "rigval " + " ".join(sys.argv[1:]) if sys.argv else ""
+    result.provenance["executor"] = info.to_dict()
     if out is not None:
         result.save(out, overwrite=args.force)
     _print_result(result, args.json)
@@ -289,7 +380,7 @@ def _cmd_acceptance(args) -> int:
     from .io.errors import atomic_folder
     from .protocols.acceptance import load_plan, run_acceptance
     plan = load_plan(args.plan)
-    sessions = _named_sessions(args.session, plan.protocols)
+    sessions = _named_sessions(args.session, plan.protocols, args=args)
     if not args.force and _existing("acceptance", args.out):
         return EXIT_INPUT
     history = None
@@ -346,7 +437,7 @@ def _cmd_check(args) -> int:
     from .protocols import load_spec, run_protocol
     history = History(args.history)
     spec = load_spec(args.protocol)
-    sessions = _named_sessions(args.session, ("static_repeatability", "distance"))
+    sessions = _named_sessions(args.session, ("static_repeatability", "distance"), args=args)
     result = run_protocol(spec, sessions or None)
     rig = args.rig or result.provenance.get("session", {}).get("rig_serial", "")
     base = history.baseline(rig)              # looked up before this check is recorded
@@ -482,6 +573,20 @@ def build_parser() -> argparse.ArgumentParser:
     _output_args(s, "replace an existing folder", None)
     s.set_defaults(func=_cmd_simulate)
 
+    d = sub.add_parser("detect", help="extract the LED spots of a session's images into detections.csv",
+                       description="Spot extraction of every image of a session (PNG or TIFF files per frame, or "
+                                   "a multi-page TIFF per camera), in parallel over frames, into the session's "
+                                   "detections.csv; detections.json beside it records the extraction "
+                                   "parameters, the executor, per-camera quality figures and the SHA-256 of "
+                                   "every image. With --label the spots get LED ids by tracking from the "
+                                   "session's prior pose, so that every later stage runs without the images.",
+                       epilog="Example: rigval detect captures/static --label --workers 2")
+    d.add_argument("session", help="session folder with images/ and frames.csv")
+    d.add_argument("--label", action="store_true", help="label the spots by tracking from the prior pose")
+    _output_args(d, "replace an existing detections.csv")
+    _session_args(d, source=False)
+    d.set_defaults(func=_cmd_detect)
+
     r = sub.add_parser("resect", help="solve the rig pose of every frame of a session",
                        description="Multi-camera space resection of each frame of a session's labelled "
                                    "detections; prints the per-DOF sample standard deviation.",
@@ -494,6 +599,7 @@ def build_parser() -> argparse.ArgumentParser:
     _loss_arg(r)
     r.add_argument("--out", help="write the poses as CSV")
     _output_args(r, "replace an existing output file")
+    _session_args(r)
     r.set_defaults(func=_cmd_resect)
 
     t = sub.add_parser("track", help="track the rig through a session's frames",
@@ -512,6 +618,7 @@ def build_parser() -> argparse.ArgumentParser:
     _loss_arg(t)
     t.add_argument("--use-labels", action="store_true", help="match by LED id where spots carry one")
     _output_args(t, "replace an existing output file")
+    _session_args(t)
     t.set_defaults(func=_cmd_track)
 
     pl = sub.add_parser("protocols", help="list the protocol files that can be run",
@@ -530,6 +637,7 @@ def build_parser() -> argparse.ArgumentParser:
     rn.add_argument("--session", help="session folder (operating_speed: a folder of sessions, one per speed)")
     rn.add_argument("--out", help="save the result (result.json + CSV tables) in this folder")
     _output_args(rn, "replace an existing result folder")
+    _session_args(rn)
     rn.set_defaults(func=_cmd_run)
 
     ac = sub.add_parser("acceptance", help="run the acceptance plan and write the HTML and PDF report",
@@ -554,6 +662,7 @@ def build_parser() -> argparse.ArgumentParser:
     ac.add_argument("--not-baseline", action="store_true",
                     help="do not make a conforming run the rig's accepted baseline")
     ac.add_argument("--date", help="date of the test (ISO), default now")
+    _session_args(ac)
     ac.set_defaults(func=_cmd_acceptance)
 
     ck = sub.add_parser("check", help="interim check against the accepted baseline, recorded in the history",
@@ -572,6 +681,7 @@ def build_parser() -> argparse.ArgumentParser:
     ck.add_argument("--baseline", action="store_true", help="make this check the accepted baseline")
     _output_args(ck, "")
     _history_args(ck)
+    _session_args(ck)
     ck.set_defaults(func=_cmd_check)
 
     hi = sub.add_parser("history", help="list, export or verify the recorded runs",

@@ -199,6 +199,7 @@ class Tracker:
         self.records = _Records(rig.n_cameras)
         self._id_lookup = {k: i for i, k in enumerate(field.ids.tolist())}
         self._pairs = None
+        self.accepted_pairs = (np.zeros(0, int), np.zeros(0, int))
 
     # -- geometry helpers -------------------------------------------------------------
     def predicted_image(self, T_world_rig: np.ndarray, margin_px: float = -20.0):
@@ -396,6 +397,7 @@ class Tracker:
         n_cam = self.rig.n_cameras
         if res is None:                         # nothing was accepted in a lost frame
             rows, leds = np.zeros(0, int), np.zeros(0, int)
+        self.accepted_pairs = (rows, leds)      # spot rows of the frame and their LEDs, as accepted
         rec = {"frame": fi.frame, "time_s": fi.time_s, "status": STATUSES.index(status),
                "n_spots": int(cam_idx.size), "n_matches": int(rows.size)}
         spots_per_cam = np.bincount(cam_idx, minlength=n_cam)

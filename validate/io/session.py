@@ -6,7 +6,8 @@
     rig.yaml                  rig calibration (rigval.io.rig_file)
     control_field.csv         LED control field
     detections.csv            spot detections (optional when images are given)
-    images/<camera>/<frame>.png   8- or 16-bit single-channel frames (optional)
+    images/<camera>/<frame>.png   8- or 16-bit single-channel frames (optional; or .tif, or one
+                              multi-page TIFF stack per camera, images/<camera>.tif: rigval.io.images)
     frames.csv                frame, time_s of the image frames (with images)
     reference/<name>.csv      reference instrument exports (laser_tracker.csv: station, x_mm, y_mm, z_mm;
                               <name>_poses.csv: a pose stream in the pose format, e.g. a 6-DOF probe;
@@ -29,6 +30,7 @@ import yaml
 
 from ..geometry.rig import ControlField, Rig
 from .errors import InputError, atomic_folder, check_keys
+from .images import ImageSequence, frame_file, read_frame_images
 from .point_files import (read_control_field, read_detections, read_poses, write_control_field,
                           write_detections, write_poses)
 from .rig_file import load_yaml, read_rig, write_rig
@@ -76,6 +78,8 @@ class Session:
     path: Path | None = None
     references: dict = field(default_factory=dict)   # name -> DataFrame of reference/<name>.csv
     files_read: dict = field(default_factory=dict)   # what was read: label -> Path (provenance hashes these)
+    image_sequence: object = None                    # rigval.io.images.ImageSequence of images/ (read lazily)
+    derived: dict = field(default_factory=dict)      # what was computed from the files (e.g. detections)
 
 
 def prior_pose(session: Session):
@@ -119,24 +123,6 @@ def prior_tolerance(session: Session) -> tuple[float, float]:
     return out[0], out[1]
 
 
-def image_path(root: Path, camera: str, frame: int) -> Path:
-    return root / camera / f"{frame:06d}.png"
-
-
-def read_image(path) -> np.ndarray:
-    """A single-channel 8- or 16-bit PNG/TIFF as a 2-D array."""
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(path, "image file not found")
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if img is None:
-        raise InputError(path, "not a readable image", expected="an 8- or 16-bit PNG or TIFF")
-    if img.ndim != 2 or img.dtype not in (np.uint8, np.uint16):
-        raise InputError(path, f"image is {img.dtype} with shape {img.shape}",
-                         expected="a single-channel (grey) 8- or 16-bit image")
-    return img
-
-
 def write_image(path, img: np.ndarray) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -144,8 +130,13 @@ def write_image(path, img: np.ndarray) -> None:
         raise OSError(f"could not write {path}")
 
 
-def read_session(folder, load_images: bool = True) -> Session:
-    """Read a session folder; every problem is an :class:`InputError` naming its file."""
+def read_session(folder, load_images: bool = True, load_detections: bool = True) -> Session:
+    """Read a session folder; every problem is an :class:`InputError` naming its file.
+
+    ``load_images=False`` leaves the images on disk (``session.image_sequence`` reads them frame by
+    frame); ``load_detections=False`` leaves the detection file on disk for a streamed reader
+    (``session.files_read["detections"]`` names it).
+    """
     folder = Path(folder)
     meta_path = folder / "session.yaml"
     if not folder.is_dir():
@@ -164,22 +155,22 @@ def read_session(folder, load_images: bool = True) -> Session:
     field_ = read_control_field(files["control_field"])
     read.update(rig=files["rig"], control_field=files["control_field"])
     det_path = files["detections"]
-    detections = read_detections(det_path, rig, field_) if det_path.is_file() else None
-    if detections is not None:
+    detections = read_detections(det_path, rig, field_) if det_path.is_file() and load_detections else None
+    if det_path.is_file():
         read["detections"] = det_path
     frames = None
     images = {}
+    sequence = None
     img_root = files["images"]
     if img_root.is_dir():
         frames = read_table(files["frames"], FRAME_COLUMNS)
         read["frames"] = files["frames"]
+        sequence = ImageSequence(img_root, frames, rig.names)
         if load_images:
-            for fr in frames["frame"]:
-                for cam in rig.names:
-                    p = image_path(img_root, cam, int(fr))
-                    if p.is_file():
-                        images[(int(fr), cam)] = read_image(p)
-    if detections is None and not images:
+            for frame, _, where in sequence.tasks():
+                for k, img in read_frame_images(where).items():
+                    images[(frame, rig.names[k])] = img
+    if "detections" not in read and sequence is None:
         raise InputError(folder, "the session has neither a detections file nor images",
                          expected=f"{files['detections']} or an {files['images']}/ folder")
     references = {}
@@ -203,7 +194,7 @@ def read_session(folder, load_images: bool = True) -> Session:
                          read_control_field(gt_root / "control_field.csv")
                          if (gt_root / "control_field.csv").is_file() else None,
                          load_yaml(gt_root / "truth.yaml") if (gt_root / "truth.yaml").is_file() else {})
-    return Session(meta, rig, field_, detections, frames, images, gt, folder, references, read)
+    return Session(meta, rig, field_, detections, frames, images, gt, folder, references, read, sequence)
 
 
 def _check_metadata(meta_path: Path, meta: dict) -> None:
@@ -270,7 +261,7 @@ def write_session(folder, session: Session, overwrite: bool = False) -> Path:
             write_detections(tmp / "detections.csv", session.detections)
         if session.images:
             for (fr, cam), img in session.images.items():
-                write_image(image_path(tmp / "images", cam, fr), img)
+                write_image(frame_file(tmp / "images", cam, fr), img)
             session.frames.to_csv(tmp / "frames.csv", index=False, float_format="%.6f")
         if session.references:
             from .reference_files import write_reference_points

@@ -19,9 +19,14 @@ def load_spec(name_or_path: str) -> ProtocolSpec:
     return read_spec(name_or_path, SCHEMAS)
 
 
-def run_protocol(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
-    """Run the protocol a spec names (on its synthetic scenario when ``session`` is None)."""
-    result = PROTOCOLS[spec.name].run(spec, session, progress)
+def run_protocol(spec: ProtocolSpec, session=None, progress=None, executor=None) -> ProtocolResult:
+    """Run the protocol a spec names (on its synthetic scenario when ``session`` is None). Protocols
+    with independent trials spread them over ``executor`` (``concurrent.futures`` style; see
+    :mod:`rigval.parallel`); their results do not depend on it."""
+    import inspect
+    run = PROTOCOLS[spec.name].run
+    kwargs = {"executor": executor} if "executor" in inspect.signature(run).parameters else {}
+    result = run(spec, session, progress, **kwargs)
     result.provenance.setdefault("software", run_environment())
     return result
 

@@ -304,6 +304,8 @@ def session_provenance(session) -> dict:
     for key in ("site", "operator", "customer", "date", "environment", "instruments"):
         if key in session.metadata:
             out[key] = session.metadata[key]
+    if getattr(session, "derived", None):       # e.g. detections extracted from the images: how, and from what
+        out["derived"] = session.derived
     return out
 
 
@@ -326,8 +328,10 @@ def run_environment() -> dict:
     except OSError:
         pass
     import os
+    import sys
     return {"rigval": __version__, "python": platform.python_version(), "libraries": libs,
-            "platform": platform.platform(), "computer": f"{platform.node()}: {cpu}, {os.cpu_count()} logical cores"}
+            "platform": platform.platform(), "computer": f"{platform.node()}: {cpu}, {os.cpu_count()} logical cores",
+            "command_line": [Path(sys.argv[0]).name] + sys.argv[1:] if sys.argv else []}
 
 
 def derive_spec(spec: ProtocolSpec, parameters: dict | None = None, scenario: dict | None = None) -> ProtocolSpec:

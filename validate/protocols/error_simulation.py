@@ -55,15 +55,44 @@ def _perturbed_rig(rig, rng, p, cams, extrinsic: bool, intrinsic: bool):
     return Rig(cameras, T, rig.serial, rig.calibration_id)
 
 
-def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
-    """``session`` is not used: the simulation works on the scenario's geometry."""
+def _source_trials(task):
+    """The pose errors (trials, 6) of one error source; its own seed, so any executor gives the same."""
+    rig, cam, X, uv, T, p, what, seed = task
+    rng = np.random.default_rng(seed)
+    n_cam = rig.n_cameras
+    errs = np.empty((p["trials"], 6))
+    for i in range(p["trials"]):
+        true_rig = rig
+        if what.get("ext") or what.get("intr"):
+            # the truth differs from the calibration the estimator uses
+            true_rig = _perturbed_rig(rig, rng, p, what.get("ext", []) or what.get("intr", []),
+                                      bool(what.get("ext")), bool(what.get("intr")))
+        Tc = true_rig.T_cam_rig @ np.linalg.inv(T)
+        obs = np.empty_like(uv)
+        Xt = X + (rng.normal(0, p["control_sigma_mm"], X.shape) if what.get("ctl") else 0.0)
+        for k in range(n_cam):
+            s = cam == k
+            Xc = Xt[s] @ Tc[k, :3, :3].T + Tc[k, :3, 3]
+            obs[s] = true_rig.cameras[k].project(Xc)
+        if what.get("img"):
+            obs = obs + rng.normal(0, p["pixel_sigma_px"], obs.shape)
+        prior = perturb_pose(T, np.r_[np.radians(rng.normal(0, 0.2, 3)), rng.normal(0, 5.0, 3)])
+        res = resect(rig, cam, obs, X, prior)
+        errs[i] = pose_difference(res.T_world_rig, T) if res.ok else np.nan
+    return errs
+
+
+def run(spec: ProtocolSpec, session=None, progress=None, executor=None) -> ProtocolResult:
+    """``session`` is not used: the simulation works on the scenario's geometry. Each error source is
+    one task for ``executor`` (a ``concurrent.futures`` executor, see :mod:`rigval.parallel`; default:
+    this process), seeded by its own child of ``SeedSequence(seed)``."""
+    from ..parallel import SerialExecutor, ordered_map
     p = spec.parameters
     scene, _, _ = configs(spec.scenario)
     rig, field = scene.rig, scene.control_field
     T = default_pose()
     cam, led, uv = visible_leds(scene, T)
     X = field.xyz[led]
-    rng = np.random.default_rng(p["seed"])
     n_cam = rig.n_cameras
     sources = [("image noise", "all", dict(img=True))]
     sources.append(("control points", "all", dict(ctl=True)))
@@ -72,27 +101,10 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
     for k, c in enumerate(rig.cameras):
         sources.append(("intrinsics", c.name, dict(intr=[k])))
     sources.append(("all sources", "all", dict(img=True, ctl=True, ext=list(range(n_cam)), intr=list(range(n_cam)))))
+    seeds = np.random.SeedSequence(p["seed"]).spawn(len(sources))
+    tasks = [(rig, cam, X, uv, T, dict(p), what, seed) for (_, _, what), seed in zip(sources, seeds)]
     rows = []
-    for name, camera, what in sources:
-        errs = np.empty((p["trials"], 6))
-        for i in range(p["trials"]):
-            true_rig = rig
-            if what.get("ext") or what.get("intr"):
-                # the truth differs from the calibration the estimator uses
-                true_rig = _perturbed_rig(rig, rng, p, what.get("ext", []) or what.get("intr", []),
-                                          bool(what.get("ext")), bool(what.get("intr")))
-            Tc = true_rig.T_cam_rig @ np.linalg.inv(T)
-            obs = np.empty_like(uv)
-            Xt = X + (rng.normal(0, p["control_sigma_mm"], X.shape) if what.get("ctl") else 0.0)
-            for k in range(n_cam):
-                s = cam == k
-                Xc = Xt[s] @ Tc[k, :3, :3].T + Tc[k, :3, 3]
-                obs[s] = true_rig.cameras[k].project(Xc)
-            if what.get("img"):
-                obs = obs + rng.normal(0, p["pixel_sigma_px"], obs.shape)
-            prior = perturb_pose(T, np.r_[np.radians(rng.normal(0, 0.2, 3)), rng.normal(0, 5.0, 3)])
-            res = resect(rig, cam, obs, X, prior)
-            errs[i] = pose_difference(res.T_world_rig, T) if res.ok else np.nan
+    for (name, camera, _), errs in zip(sources, ordered_map(executor or SerialExecutor(), _source_trials, tasks)):
         for k, dof in enumerate(POSE_PARAMETERS):
             e = errs[np.isfinite(errs[:, k]), k]
             ci = std_interval(e)
@@ -121,4 +133,5 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
                "largest_source": f"{ranking['source'].iloc[0]} ({ranking['camera'].iloc[0]})"}
     return ProtocolResult(NAME, spec.version, spec.title, spec.to_dict(),
                           {"sources": table, "ranking": ranking, "cramer_rao": crb_table}, verdicts, summary,
-                          {"scenario": spec.scenario})
+                          {"scenario": spec.scenario,
+                           "seeds": {"seed": p["seed"], "spawned": [list(sq.spawn_key) for sq in seeds]}})

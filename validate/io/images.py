@@ -1,0 +1,142 @@
+"""Image files of a session, read lazily: one frame's images at a time, never the whole sequence.
+
+A session holds its frames either as one file per camera and frame,
+``images/<camera>/<frame:06d>.png`` (or ``.tif`` / ``.tiff``), or as one multi-page TIFF stack per
+camera, ``images/<camera>.tif``, whose page ``i`` is the ``i``-th row of ``frames.csv``. The pixel
+data must be single-channel, 8- or 16-bit (12-bit sensors write 16-bit files).
+
+A camera vendor's format is one reader function: ``register_reader(".raw", my_reader)`` with
+``my_reader(path) -> (H, W) uint8 or uint16 array``; it raises :class:`~rigval.io.errors.InputError`
+for a file it cannot read. Frames are decoded by OpenCV (PNG, TIFF files) and tifffile (TIFF
+stacks), the fastest well-kept decoders measured for each (``benchmarks/bench_images.py``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pandas as pd
+
+from .errors import InputError
+
+SUFFIXES = (".png", ".tif", ".tiff")
+
+
+def _check(path, img):
+    if img is None:
+        raise InputError(path, "not a readable image", expected="an 8- or 16-bit PNG or TIFF")
+    if img.ndim != 2 or img.dtype not in (np.uint8, np.uint16):
+        raise InputError(path, f"image is {img.dtype} with shape {img.shape}",
+                         expected="a single-channel (grey) 8- or 16-bit image")
+    return img
+
+
+def read_opencv(path) -> np.ndarray:
+    """A single-channel 8- or 16-bit image file, decoded by OpenCV."""
+    return _check(path, cv2.imread(str(path), cv2.IMREAD_UNCHANGED))
+
+
+READERS = {".png": read_opencv, ".tif": read_opencv, ".tiff": read_opencv}
+
+
+def register_reader(suffix: str, reader) -> None:
+    """Read files ending in ``suffix`` (e.g. ``".raw"``) with ``reader(path) -> 2-D uint8/uint16 array``."""
+    READERS[suffix.lower()] = reader
+
+
+def read_image(path) -> np.ndarray:
+    """One image file as a 2-D array, by the reader of its suffix."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(path, "image file not found")
+    reader = READERS.get(path.suffix.lower())
+    if reader is None:
+        raise InputError(path, f"no reader for {path.suffix!r} files",
+                         expected=f"one of {sorted(READERS)} (or register_reader for a vendor format)")
+    return _check(path, reader(path))
+
+
+def frame_file(root: Path, camera: str, frame: int, suffix: str = ".png") -> Path:
+    return Path(root) / camera / f"{frame:06d}{suffix}"
+
+
+@dataclass
+class ImageSequence:
+    """The image frames of a session (lazy).
+
+    Attributes
+    ----------
+    root : the ``images`` folder.
+    frames : DataFrame ``frame, time_s`` (``frames.csv``).
+    cameras : camera names, rig order.
+    """
+
+    root: Path
+    frames: pd.DataFrame
+    cameras: list
+
+    def __post_init__(self):
+        self.root = Path(self.root)
+        self._stacks = {}
+        self._files = {}
+        for cam in self.cameras:
+            stack = next((self.root / f"{cam}{s}" for s in (".tif", ".tiff") if (self.root / f"{cam}{s}").is_file()),
+                         None)
+            if stack is not None:
+                self._stacks[cam] = stack
+                continue
+            folder = self.root / cam
+            if folder.is_dir():
+                self._files[cam] = {int(p.stem): p for p in folder.iterdir()
+                                    if p.suffix.lower() in READERS and p.stem.isdigit()}
+        if not self._stacks and not any(self._files.values()):
+            raise InputError(self.root, "no image files for any camera",
+                             expected=f"images/<camera>/<frame>.png or images/<camera>.tif for {self.cameras}")
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    def paths(self) -> list:
+        """Every image file of the sequence (for provenance hashes)."""
+        return sorted(list(self._stacks.values()) + [p for d in self._files.values() for p in d.values()])
+
+    def tasks(self):
+        """``(frame, time_s, {camera index: (path, page)})`` per frame: what a worker needs to read it."""
+        for row, (frame, t) in enumerate(zip(self.frames["frame"].to_numpy(), self.frames["time_s"].to_numpy())):
+            where = {}
+            for k, cam in enumerate(self.cameras):
+                if cam in self._stacks:
+                    where[k] = (str(self._stacks[cam]), row)
+                elif int(frame) in self._files.get(cam, {}):
+                    where[k] = (str(self._files[cam][int(frame)]), -1)
+            yield int(frame), float(t), where
+
+
+def read_frame_images(where: dict, hashes: dict | None = None) -> dict:
+    """``{camera index: image}`` from a :meth:`ImageSequence.tasks` entry (run by workers); with
+    ``hashes``, the SHA-256 of each single-frame file read is added to it (path -> hex digest)."""
+    out = {}
+    for k, (path, page) in where.items():
+        if page < 0 and hashes is not None and READERS.get(Path(path).suffix.lower()) is read_opencv:
+            try:                                 # one read of the bytes serves the hash and the decoder
+                data = Path(path).read_bytes()
+            except OSError:
+                raise InputError(path, "image file not found") from None
+            hashes[path] = hashlib.sha256(data).hexdigest()
+            out[k] = _check(path, cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED))
+        elif page < 0:
+            out[k] = read_image(path)
+            if hashes is not None:
+                hashes[path] = hashlib.sha256(Path(path).read_bytes()).hexdigest()
+        else:
+            import tifffile
+            try:
+                out[k] = _check(path, tifffile.imread(path, key=page))
+            except IndexError:
+                raise InputError(path, f"the stack has no page {page}",
+                                 expected="one page per row of frames.csv") from None
+    return out

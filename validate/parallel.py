@@ -1,0 +1,87 @@
+"""One executor seam for the suite's parallel work (image extraction, Monte Carlo trials, batches).
+
+:func:`executor` gives a ``concurrent.futures``-style executor: in-process for one worker, local
+processes sized to the machine by default, or a Dask ``distributed`` cluster when a scheduler
+address is given (``tcp://HOST:PORT``; start one with ``dask scheduler`` and, on each machine,
+``dask worker tcp://HOST:PORT``). :func:`ordered_map` streams work through it with a bounded
+number of tasks in flight and yields results in input order, so a sequential stage (tracking)
+can consume a parallel one (detection) with flat memory. Results never depend on the executor:
+every task gets its inputs (and its own seed, spawned with ``numpy.random.SeedSequence.spawn``)
+from the caller, never from shared state.
+"""
+
+from __future__ import annotations
+
+import os
+from collections import deque
+from concurrent.futures import Executor, Future, ProcessPoolExecutor
+from contextlib import contextmanager
+from dataclasses import dataclass
+
+
+class SerialExecutor(Executor):
+    """Runs each task at once in this process (one worker; also the reference for the others)."""
+
+    def submit(self, fn, /, *args, **kwargs):
+        f = Future()
+        try:
+            f.set_result(fn(*args, **kwargs))
+        except BaseException as exc:          # the caller sees it when it asks for the result
+            f.set_exception(exc)
+        return f
+
+
+@dataclass
+class ExecutorInfo:
+    """What ran the work: recorded in the provenance of results."""
+    kind: str            # serial, processes or dask
+    workers: int
+    address: str = ""
+
+    def to_dict(self) -> dict:
+        return {"kind": self.kind, "workers": self.workers, **({"address": self.address} if self.address else {})}
+
+
+def default_workers() -> int:
+    return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
+
+
+@contextmanager
+def executor(workers: int | None = None, scheduler: str | None = None):
+    """Yield ``(executor, ExecutorInfo)``.
+
+    Parameters
+    ----------
+    workers : local worker processes (default: the machine's cores); 1 runs in this process.
+    scheduler : address of a Dask scheduler; the work then runs on its cluster.
+    """
+    if scheduler:
+        try:
+            from distributed import Client
+        except ImportError:
+            raise RuntimeError("--scheduler needs Dask's distributed package (pip install 'rigval[dask]')") \
+                from None
+        client = Client(scheduler)
+        try:
+            n = sum(w.get("nthreads", 1) for w in client.scheduler_info()["workers"].values())
+            yield client.get_executor(pure=False), ExecutorInfo("dask", n, str(scheduler))
+        finally:
+            client.close()
+        return
+    n = default_workers() if workers is None else int(workers)
+    if n <= 1:
+        yield SerialExecutor(), ExecutorInfo("serial", 1)
+        return
+    with ProcessPoolExecutor(max_workers=n) as ex:
+        yield ex, ExecutorInfo("processes", n)
+
+
+def ordered_map(ex: Executor, fn, items, window: int = 8):
+    """``fn(item)`` for each item, through ``ex``, in input order, at most ``window`` tasks in flight."""
+    pending = deque()
+    for item in items:
+        pending.append(ex.submit(fn, item))
+        if len(pending) >= window:
+            yield pending.popleft().result()
+    while pending:
+        yield pending.popleft().result()
