@@ -84,3 +84,15 @@ def test_same_seed_same_numbers():
     a = simulate_static(cfg=CaptureConfig(n_frames=5, spurious_per_camera=0.5))
     b = simulate_static(cfg=CaptureConfig(n_frames=5, spurious_per_camera=0.5))
     pd.testing.assert_frame_equal(a.detections, b.detections)
+
+
+def test_output_piped_into_a_reader_that_stops_early_is_not_an_error():
+    """rigval ... | head: the reader has closed the pipe; the command exits 0 without a message (it used to say
+    'cannot write an output file: Broken pipe' and exit 2)."""
+    import subprocess
+    import sys
+    p = subprocess.Popen([sys.executable, "-m", "rigval", "protocols"], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE)
+    p.stdout.close()                              # nobody reads: every write meets a closed pipe
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 0 and err == b"", (p.returncode, err)

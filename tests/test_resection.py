@@ -267,3 +267,36 @@ def test_robust_default_keeps_clean_frames_at_the_cramer_rao_bound(scene):
     assert np.all(np.abs(ratio - 1.0) < 0.05), ratio
     lo, hi = chi2.ppf([0.005, 0.995], 6 * n) / n
     assert lo < nees.mean() < hi, (lo, nees.mean(), hi)
+
+
+def test_each_spots_own_uncertainty_weighs_it_and_the_covariance_stays_honest(scene):
+    """Detections with sigma_u_px / sigma_v_px (as rigval detect writes them): half the spots 0.2 px, half 2 px.
+    Weighted by their own sigma, the poses scatter less than with unit weights, and the covariance (scaled by
+    the a-posteriori sigma0, the sigmas being relative) still matches the scatter: mean squared normalized
+    error per DOF 1 +- 10 %."""
+    import pandas as pd
+    from rigval.estimator.frames import resect_frames
+    from rigval.simulate.scene import default_pose
+    from rigval.io.point_files import frame_to_poses
+    T = default_pose()
+    cam, led, uv = _opencv_frame(scene, T)
+    rng = np.random.default_rng(31)
+    sigma = np.where(np.arange(len(cam)) % 2 == 0, 0.2, 2.0)
+    rows = []
+    for f in range(400):
+        noisy = uv + rng.normal(0, 1, uv.shape) * sigma[:, None]
+        rows.append(pd.DataFrame({"frame": f, "time_s": f / 30, "camera": np.asarray(scene.rig.names)[cam],
+                                  "u_px": noisy[:, 0], "v_px": noisy[:, 1], "led_id": scene.control_field.ids[led],
+                                  "sigma_u_px": sigma, "sigma_v_px": sigma}))
+    det = pd.concat(rows, ignore_index=True)
+    weighted = resect_frames(scene.rig, scene.control_field, det)
+    unit = resect_frames(scene.rig, scene.control_field, det.drop(columns=["sigma_u_px", "sigma_v_px"]))
+    assert (weighted["status"] == "converged").mean() > 0.99
+    err_w = pose_difference(frame_to_poses(weighted), T[None])
+    err_u = pose_difference(frame_to_poses(unit), T[None])
+    assert np.all(err_w.std(axis=0) < 0.6 * err_u.std(axis=0)), err_w.std(axis=0) / err_u.std(axis=0)
+    cov = np.stack([np.diag(r[[f"std_{p}" for p in ("rx_deg", "ry_deg", "rz_deg", "x_mm", "y_mm", "z_mm")]]
+                            .to_numpy(float) ** 2) for _, r in weighted.iterrows()])
+    # per-DOF normalized errors (the frame table keeps the std, not the full covariance)
+    z2 = err_w**2 / np.einsum("nii->ni", cov)
+    assert abs(z2.mean() - 1.0) < 0.1, z2.mean(axis=0)

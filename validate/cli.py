@@ -730,13 +730,19 @@ def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return args.func(args)
+        code = args.func(args)
+        sys.stdout.flush()                   # a closed pipe shows here, not in the interpreter's exit
+        return code
     except InputError as exc:                # every user mistake is one, naming its file and field
         print(f"rigval: error: {exc}", file=sys.stderr)
         return EXIT_INPUT
     except FileExistsError as exc:
         print(f"rigval: error: {exc} (use --force to replace it)", file=sys.stderr)
         return EXIT_INPUT
+    except BrokenPipeError:                  # the reader went away (e.g. piped into head): not an error
+        import os
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_OK
     except OSError as exc:                   # an output that cannot be written (read-only, full disk, name)
         if exc.filename is None and exc.errno is None:
             raise

@@ -20,7 +20,9 @@ def resect_frames(rig: Rig, field: ControlField, detections: pd.DataFrame, *, si
     rig, field : the session's (nominal) geometry.
     detections : DataFrame with ``frame, time_s, camera, u_px, v_px, led_id``; rows
         without an LED id are ignored.
-    sigma_px : image sigma for the weights (see :func:`rigval.estimator.resection.resect`).
+    sigma_px : image sigma for the weights (see :func:`rigval.estimator.resection.resect`). Omitted, and
+        the detections carry ``sigma_u_px, sigma_v_px`` (``rigval detect``), each spot is weighted by its
+        own uncertainty, relative: the covariance is still scaled by the a-posteriori ``sigma0**2``.
     camera : name of one camera for the single-camera mode, or None for the whole rig.
     prior : (4, 4) starting pose of the first frame; each next frame starts from the
         previous solution (a still rig). A frame that the warm start does not solve (the rig was
@@ -40,6 +42,11 @@ def resect_frames(rig: Rig, field: ControlField, detections: pd.DataFrame, *, si
     cam_idx_all = det["camera"].map({n: i for i, n in enumerate(rig.names)}).to_numpy()
     led_idx_all = field.indices(det["led_id"].to_numpy())
     uv_all = det[["u_px", "v_px"]].to_numpy(dtype=float)
+    spot_sigma = None
+    if sigma_px is None and {"sigma_u_px", "sigma_v_px"} <= set(det.columns):
+        spot_sigma = np.sqrt(0.5 * (det["sigma_u_px"].to_numpy(float) ** 2 + det["sigma_v_px"].to_numpy(float) ** 2))
+        if not np.all(np.isfinite(spot_sigma) & (spot_sigma > 0)):
+            spot_sigma = None
     frames = det["frame"].to_numpy()
     times = det["time_s"].to_numpy()
     bounds = np.flatnonzero(np.r_[True, frames[1:] != frames[:-1], True])
@@ -47,11 +54,11 @@ def resect_frames(rig: Rig, field: ControlField, detections: pd.DataFrame, *, si
     T_prev = prior
     for a, b in zip(bounds[:-1], bounds[1:]):
         ci, li = cam_idx_all[a:b], led_idx_all[a:b]
-        res = resect(rig, ci, uv_all[a:b], field.xyz[li], T_prev, sigma_px=sigma_px,
-                     point_sigma_mm=None, **resect_kwargs)
+        weights = dict(sigma_px=sigma_px) if spot_sigma is None else \
+            dict(sigma_px=spot_sigma[a:b], variance_known=False)
+        res = resect(rig, ci, uv_all[a:b], field.xyz[li], T_prev, point_sigma_mm=None, **weights, **resect_kwargs)
         if not res.ok and T_prev is not None:
-            res = resect(rig, ci, uv_all[a:b], field.xyz[li], None, sigma_px=sigma_px, point_sigma_mm=None,
-                         **resect_kwargs)
+            res = resect(rig, ci, uv_all[a:b], field.xyz[li], None, point_sigma_mm=None, **weights, **resect_kwargs)
         if res.ok:
             T_prev = res.T_world_rig
         else:

@@ -545,7 +545,7 @@ def resect(rig: Rig, camera_index, uv, points_world, T_world_rig_prior=None, *,
            sigma_px=None, point_sigma_mm=None, loss: str = ROBUST, loss_scale: float = 3.0,
            outlier_alpha: float = 1e-3, variance_alpha: float = 1e-3,
            min_points: int = 4, max_iterations: int = 50, xtol_mm: float = 1e-10, ftol_rel: float = 1e-12,
-           max_condition: float = 1e12, seed: int = 0) -> ResectionResult:
+           max_condition: float = 1e12, seed: int = 0, variance_known: bool | None = None) -> ResectionResult:
     """Solve the rig pose from matched image points of all cameras jointly.
 
     Parameters
@@ -585,6 +585,10 @@ def resect(rig: Rig, camera_index, uv, points_world, T_world_rig_prior=None, *,
     max_condition : float
         Normal matrices worse conditioned than this (after scaling) give ``degenerate``.
     seed : seed of the consensus sampler.
+    variance_known : False: ``sigma_px`` are relative (each spot's own uncertainty from the spot fit,
+        whose overall scale is not trusted): weights 1/sigma^2, but the covariance is scaled by
+        ``sigma0**2`` and the variance factor is estimated, not tested. Default: True when
+        ``sigma_px`` is given.
 
     Returns
     -------
@@ -612,7 +616,7 @@ def resect(rig: Rig, camera_index, uv, points_world, T_world_rig_prior=None, *,
     if start is None:
         start = initial_pose_pnp(rig, problem.idx, problem.uv, problem.X)
     psig = None if point_sigma_mm is None else np.asarray(point_sigma_mm, float).reshape(m_all, -1)[keep]
-    sigma_known = sigma_px is not None
+    sigma_known = sigma_px is not None and (variance_known is None or bool(variance_known))
     q_obs = _chi2_limit(float(outlier_alpha), 2)
     limit = (lambda dof: _chi2_limit(float(variance_alpha), dof) if dof > 0 else np.inf) if sigma_known else None
 
