@@ -297,7 +297,7 @@ def _fit_gaussian(win, labels, c, u0, v0, s0, A0, bg, noise, gain, read_var, sat
     gain + 1/12`` (DN^2) under the current model (without a gain the read noise alone); Fisher
     scoring (Gauss-Newton with the weights of the current model) from the moment centroid, steps
     damped only when they leave the box or make the width or flux non-positive. Writes
-    ``out = (u, v, std_u, std_v, reduced chi2)`` (window px) and returns 1 on convergence, 0 when
+    ``out = (u, v, std_u, std_v, reduced chi2, sigma)`` (window px) and returns 1 on convergence, 0 when
     it fails, -1 when another blob comes within ``sqrt(close2)`` px of the start (a close pair). Other
     blobs further away are left out of the fit with a 1 px ring around them.
     """
@@ -367,6 +367,7 @@ def _fit_gaussian(win, labels, c, u0, v0, s0, A0, bg, noise, gain, read_var, sat
         out[2 + k] = np.sqrt(max(step[k], 0.0))
     out[0], out[1] = q[0], q[1]
     out[4] = cost / max(n_use - 7, 1)
+    out[5] = q[2]
     return 1
 
 
@@ -457,7 +458,7 @@ def _measure_window(image, u0, v0, w, h, p, pu, pv, out, n_out, scratch):
                 keep = labels[members[i, 0], members[i, 1]]
     gain, read_var, half, dip, close2 = p[9], p[10], int(p[12]), p[13], p[14] ** 2
     rvar = read_var if read_var > 0 else noise * noise
-    fit_out = np.empty(5)
+    fit_out = np.empty(6)
     # near[y, x] = the component whose grown support holds the pixel
     for c in range(1, n_comp + 1):
         if keep > 0 and c != keep:
@@ -557,12 +558,21 @@ def _measure_window(image, u0, v0, w, h, p, pu, pv, out, n_out, scratch):
         fitted = False
         if p[11] > 0.0 and not blended:
             s0 = np.sqrt(max(0.5 * (suu + svv), 0.16))
-            code = _fit_gaussian(win, labels, c, cu, cv, s0, m0, bg, noise, gain, read_var, sat, half, close2,
-                                 fit_out)
-            # the box is centred on the pixel of the fitted centre, whichever mode and start found it
-            if code == 1 and (np.rint(fit_out[0]) != np.rint(cu) or np.rint(fit_out[1]) != np.rint(cv)):
-                code = _fit_gaussian(win, labels, c, fit_out[0], fit_out[1], s0, m0, bg, noise, gain, read_var,
-                                     sat, half, close2, fit_out)
+            # the box reaches 3.5 sigma of the spot (at least 3, at most ``half`` px) around the pixel of its
+            # centre; it is set again from the fitted centre and sigma until they agree, so that whichever
+            # mode and start found the spot, the same pixels give the same centre
+            box = min(max(3, int(np.ceil(3.5 * 1.3 * s0))), half)
+            su0, sv0 = cu, cv
+            code = 0
+            for _ in range(3):
+                code = _fit_gaussian(win, labels, c, su0, sv0, s0, m0, bg, noise, gain, read_var, sat, box, close2,
+                                     fit_out)
+                if code != 1:
+                    break
+                new_box = min(max(3, int(np.ceil(3.5 * fit_out[5]))), half)
+                if new_box == box and np.rint(fit_out[0]) == np.rint(su0) and np.rint(fit_out[1]) == np.rint(sv0):
+                    break
+                box, su0, sv0, s0 = new_box, fit_out[0], fit_out[1], fit_out[5]
             blended = code == -1
             fitted = code == 1
             if fitted:
