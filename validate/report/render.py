@@ -92,7 +92,7 @@ def _first(results, key, default=""):
 def context(acc, issued: str) -> dict:
     """Everything the template shows, from an :class:`~rigval.protocols.acceptance.Acceptance`."""
     info, plan, results = acc.info, acc.plan, acc.results
-    verdicts, sections, methods, inputs, instruments = [], [], [], [], []
+    verdicts, sections, methods, inputs, instruments, spot_stages = [], [], [], [], [], []
     fig_no = 0
     for r in results:
         for v in r.verdicts:
@@ -123,6 +123,9 @@ def context(acc, issued: str) -> dict:
         for s in sessions:
             for name, h in sorted((s.get("files_sha256") or {}).items()):
                 inputs.append({"protocol": r.protocol, "name": f"{s.get('session_id', '')}: {name}", "sha256": h})
+            stage = (s.get("derived") or {}).get("detections")
+            if stage:
+                spot_stages.append(_spot_stage(r.protocol, s.get("session_id", ""), stage))
             for inst in s.get("instruments", []) or []:
                 if inst not in instruments:
                     instruments.append(inst)
@@ -168,8 +171,24 @@ def context(acc, issued: str) -> dict:
                  **(info.get("sign") or {})},
         "software": _software_text(results),
         "command_line": info.get("command_line", ""), "raw_results": info.get("raw_results", "results/"),
-        "plan": plan, "inputs": inputs,
+        "plan": plan, "inputs": inputs, "spot_stages": spot_stages,
     }
+
+
+def _spot_stage(protocol: str, session_id: str, stage: dict) -> dict:
+    """The spot-extraction stage of an image session, for the report: what ran and per-camera quality."""
+    q = pd.DataFrame(stage.get("quality") or {})
+    first = [c for c in ("camera", "frames", "spots_per_frame", "min_spots", "clipped_spots") if c in q]
+    q = q[first + sorted(c for c in q.columns if c not in first)]
+    columns = [c.replace("rejected_", "rejected: ").replace("_", " ") for c in q.columns]
+    rows = [[fmt(v) if isinstance(v, float) else v for v in row] for row in q.itertuples(index=False)]
+    ex = stage.get("executor") or {}
+    params = stage.get("spot_extraction") or {}
+    return {"protocol": protocol, "session": session_id, "frames": stage.get("frames", ""),
+            "images": len(stage.get("images_sha256") or {}),
+            "executor": f"{ex.get('kind', '?')} x {ex.get('workers', '?')}" + (f" at {ex['address']}"
+                                                                              if ex.get("address") else ""),
+            "parameters": ", ".join(f"{k} = {v}" for k, v in params.items()), "columns": columns, "rows": rows}
 
 
 def _uncertainty_text(v) -> str:
