@@ -91,7 +91,8 @@ def _session_args(parser, source: bool = True):
     parser.add_argument("--workers", type=_number(int, 1), default=None,
                         help="local processes for image work (default: one per core; 1: in this process)")
     parser.add_argument("--scheduler", metavar="tcp://HOST:PORT", default=None,
-                        help="run image work on a Dask cluster (see README, 'Parallel and distributed')")
+                        help="run image work on a Dask cluster (see README, 'Image sessions, parallel and "
+                             "distributed')")
     parser.add_argument("--bit-depth", type=_number(int, 1, 16), default=None,
                         help="significant bits of the camera data (12-bit data in 16-bit files: 12); sets the "
                              "saturation level")

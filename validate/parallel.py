@@ -61,7 +61,12 @@ def executor(workers: int | None = None, scheduler: str | None = None):
         except ImportError:
             raise RuntimeError("--scheduler needs Dask's distributed package (pip install 'rigval[dask]')") \
                 from None
-        client = Client(scheduler)
+        try:
+            client = Client(scheduler, timeout="20s")
+        except (OSError, TimeoutError, ValueError) as exc:
+            from .io.errors import InputError
+            raise InputError("--scheduler", f"cannot reach a Dask scheduler at {scheduler!r} ({exc})",
+                             expected="the address 'dask scheduler' printed, e.g. tcp://10.0.0.5:8786") from None
         try:
             n = sum(w.get("nthreads", 1) for w in client.scheduler_info()["workers"].values())
             yield client.get_executor(pure=False), ExecutorInfo("dask", n, str(scheduler))
