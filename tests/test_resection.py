@@ -271,7 +271,7 @@ def test_robust_default_keeps_clean_frames_at_the_cramer_rao_bound(scene):
 
 def test_each_spots_own_uncertainty_weighs_it_and_the_covariance_stays_honest(scene):
     """Detections with sigma_u_px / sigma_v_px (as rigval detect writes them): half the spots 0.2 px, half 2 px.
-    Weighted by their own sigma, the poses scatter less than with unit weights, and the covariance (scaled by
+    Weighted by their own sigma (spot_weights=True), the poses scatter less than with unit weights, and the covariance (scaled by
     the a-posteriori sigma0, the sigmas being relative) still matches the scatter: mean squared normalized
     error per DOF 1 +- 10 %."""
     import pandas as pd
@@ -289,7 +289,7 @@ def test_each_spots_own_uncertainty_weighs_it_and_the_covariance_stays_honest(sc
                                   "u_px": noisy[:, 0], "v_px": noisy[:, 1], "led_id": scene.control_field.ids[led],
                                   "sigma_u_px": sigma, "sigma_v_px": sigma}))
     det = pd.concat(rows, ignore_index=True)
-    weighted = resect_frames(scene.rig, scene.control_field, det)
+    weighted = resect_frames(scene.rig, scene.control_field, det, spot_weights=True)
     unit = resect_frames(scene.rig, scene.control_field, det.drop(columns=["sigma_u_px", "sigma_v_px"]))
     assert (weighted["status"] == "converged").mean() > 0.99
     err_w = pose_difference(frame_to_poses(weighted), T[None])

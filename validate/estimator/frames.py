@@ -12,7 +12,7 @@ from .resection import POSE_PARAMETERS, resect
 
 def resect_frames(rig: Rig, field: ControlField, detections: pd.DataFrame, *, sigma_px=None,
                   camera: str | None = None, prior: np.ndarray | None = None, progress=None,
-                  **resect_kwargs) -> pd.DataFrame:
+                  spot_weights: bool = False, **resect_kwargs) -> pd.DataFrame:
     """Solve ``T_world_rig`` for each frame of labelled detections.
 
     Parameters
@@ -20,9 +20,11 @@ def resect_frames(rig: Rig, field: ControlField, detections: pd.DataFrame, *, si
     rig, field : the session's (nominal) geometry.
     detections : DataFrame with ``frame, time_s, camera, u_px, v_px, led_id``; rows
         without an LED id are ignored.
-    sigma_px : image sigma for the weights (see :func:`rigval.estimator.resection.resect`). Omitted, and
-        the detections carry ``sigma_u_px, sigma_v_px`` (``rigval detect``), each spot is weighted by its
-        own uncertainty, relative: the covariance is still scaled by the a-posteriori ``sigma0**2``.
+    sigma_px : image sigma for the weights (see :func:`rigval.estimator.resection.resect`).
+    spot_weights : with no ``sigma_px``, weigh each spot by its own uncertainty ``sigma_u_px, sigma_v_px``
+        (``rigval detect``), relatively: the covariance is still scaled by the a-posteriori ``sigma0**2``.
+        Off by default: the fit's uncertainty is the image noise only, and where other errors dominate
+        (calibration residuals; the simulator's spot jitter) it would over-weigh bright spots.
     camera : name of one camera for the single-camera mode, or None for the whole rig.
     prior : (4, 4) starting pose of the first frame; each next frame starts from the
         previous solution (a still rig). A frame that the warm start does not solve (the rig was
@@ -43,7 +45,7 @@ def resect_frames(rig: Rig, field: ControlField, detections: pd.DataFrame, *, si
     led_idx_all = field.indices(det["led_id"].to_numpy())
     uv_all = det[["u_px", "v_px"]].to_numpy(dtype=float)
     spot_sigma = None
-    if sigma_px is None and {"sigma_u_px", "sigma_v_px"} <= set(det.columns):
+    if spot_weights and sigma_px is None and {"sigma_u_px", "sigma_v_px"} <= set(det.columns):
         spot_sigma = np.sqrt(0.5 * (det["sigma_u_px"].to_numpy(float) ** 2 + det["sigma_v_px"].to_numpy(float) ** 2))
         if not np.all(np.isfinite(spot_sigma) & (spot_sigma > 0)):
             spot_sigma = None
