@@ -77,14 +77,21 @@ def test_an_image_session_resects_like_the_detections_it_was_rendered_from(sessi
     assert np.all(np.abs(err) <= 5 * std), np.abs(err) / std
 
 
-def test_protocols_give_the_same_verdicts_from_images_as_from_detections(sessions):
-    for protocol, name in (("static_repeatability", "static"), ("dynamic", "rotary")):
-        outcome = {}
-        for kind in ("images", "labelled"):
-            r = rigval("run", protocol, "--session", sessions[name][kind], "--json", "--workers", 1)
-            assert r.returncode in (0, 1, 3), r.stderr
-            outcome[kind] = [(v["criterion"], v["outcome"]) for v in json.loads(r.stdout)["verdicts"]]
-        assert outcome["images"] == outcome["labelled"], (protocol, outcome)
+@pytest.mark.parametrize("protocol,name,expected,exit_code", [
+    # 10 still frames: two position std limits cannot be decided either way; the whole run is inconclusive
+    ("static_repeatability", "static", "inconclusive", 3),
+    ("dynamic", "rotary", "conforms", 0),
+])
+def test_protocols_give_the_same_verdicts_from_images_as_from_detections(sessions, protocol, name, expected,
+                                                                       exit_code):
+    outcome = {}
+    for kind in ("images", "labelled"):
+        r = rigval("run", protocol, "--session", sessions[name][kind], "--json", "--workers", 1)
+        assert r.returncode == exit_code, (kind, r.returncode, r.stderr)
+        result = json.loads(r.stdout)
+        assert result["outcome"] == expected, (kind, result["outcome"])
+        outcome[kind] = [(v["criterion"], v["outcome"]) for v in result["verdicts"]]
+    assert outcome["images"] == outcome["labelled"], (protocol, outcome)
 
 
 def test_tracking_an_image_session_streams_its_images(sessions, tmp_path):
