@@ -107,9 +107,9 @@ def single_camera_pose(rig: Rig, camera: int, uv, points_world) -> np.ndarray | 
 def reprojection_errors(rig: Rig, camera_index, uv, points_world, T_world_rig) -> np.ndarray:
     """(m,) reprojection error length, px, of each observation at ``T_world_rig``; inf behind its camera."""
     idx = np.asarray(camera_index, dtype=int)
-    X_cam = np.einsum("nij,nj->ni", (rig.T_cam_rig @ invert_transform(T_world_rig))[idx, :3, :3],
-                      np.asarray(points_world, float)) \
-        + (rig.T_cam_rig @ invert_transform(T_world_rig))[idx, :3, 3]
+    T_cam_world = rig.T_cam_rig @ invert_transform(T_world_rig)             # (C, 4, 4), once per pose
+    X_cam = np.einsum("nij,nj->ni", T_cam_world[idx, :3, :3], np.asarray(points_world, float)) \
+        + T_cam_world[idx, :3, 3]
     err = np.full(idx.size, np.inf)
     front = X_cam[:, 2] > 0
     for k in np.unique(idx[front]):
