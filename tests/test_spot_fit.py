@@ -107,5 +107,5 @@ def test_whole_spots_near_the_border_are_measured_in_roi_mode():
     s = extract_spots(img, SENSOR)
     assert r.accepted.all(), r.flags
     d, i = cKDTree(s.uv).query(r.uv)
-    assert np.all(d < 1e-6)
+    assert np.all(d < 0.01 * r.uv_sigma.max(axis=1))       # the fit converges to 0.01 standard uncertainties
     assert (r.flags & REJECTING == 0).all()

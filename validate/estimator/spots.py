@@ -183,81 +183,92 @@ INV_SQRT2PI = 1.0 / np.sqrt(2.0 * np.pi)
 @njit(cache=True)
 def _pixel_profile(x, u, s, E, dEu, dEs):
     """Pixel-integrated unit Gaussian along one axis: E[i] = integral over pixel x[i] (+-0.5) of the
-    normal density of mean u and std s, with its derivatives by u and s."""
+    normal density of mean u and std s, with its derivatives by u and s. ``x`` holds consecutive
+    pixels, so each pixel edge (one erf, one exp) is computed once."""
+    zm = (x[0] - 0.5 - u) / s
+    pm, fm = np.exp(-0.5 * zm * zm) * INV_SQRT2PI, math.erf(zm / SQRT2)
     for i in range(x.size):
-        zp, zm = (x[i] + 0.5 - u) / s, (x[i] - 0.5 - u) / s
-        pp, pm = np.exp(-0.5 * zp * zp) * INV_SQRT2PI, np.exp(-0.5 * zm * zm) * INV_SQRT2PI
-        E[i] = 0.5 * (math.erf(zp / SQRT2) - math.erf(zm / SQRT2))
+        zp = (x[i] + 0.5 - u) / s
+        pp, fp = np.exp(-0.5 * zp * zp) * INV_SQRT2PI, math.erf(zp / SQRT2)
+        E[i] = 0.5 * (fp - fm)
         dEu[i] = (pm - pp) / s
         dEs[i] = (zm * pm - zp * pp) / s
+        zm, pm, fm = zp, pp, fp
+
+
+# The model's Jacobian by (u, v, s, A, b0, bx, by) is a sum of 8 separable terms, column
+# _TERM_COL[k] += (A if _TERM_FLUX[k] else 1) fx[_TERM_P[k]](x) fy[_TERM_Q[k]](y), with the x and y
+# functions fx = (Ex, dEx/du, dEx/ds, 1, x - x0) and fy = (Ey, dEy/dv, dEy/ds, 1, y - y0).
+_TERM_COL = np.array([0, 1, 2, 2, 3, 4, 5, 6])
+_TERM_P = np.array([1, 0, 2, 0, 0, 3, 4, 3])
+_TERM_Q = np.array([0, 1, 0, 2, 0, 3, 3, 4])
+_TERM_FLUX = np.array([1, 1, 1, 1, 0, 0, 0, 0])
+# the 15 products fx[p] fx[p'] (p <= p') by their index _PAIR[p, p']
+_PAIR = np.array([[0, 1, 2, 3, 4], [1, 5, 6, 7, 8], [2, 6, 9, 10, 11], [3, 7, 10, 12, 13], [4, 8, 11, 13, 14]])
+_PAIR_P = np.array([0, 0, 0, 0, 0, 1, 1, 1, 1, 2, 2, 2, 3, 3, 4])
+_PAIR_PP = np.array([0, 1, 2, 3, 4, 1, 2, 3, 4, 2, 3, 4, 3, 4, 4])
 
 
 @njit(cache=True, fastmath=True)
-def _fit_system(q, win, use, xa, ya, xs, ys, x0, y0, gain, rvar, N, g, buf):
+def _fit_system(q, win, use, xa, ya, xs, ys, x0, y0, gain, rvar, N, g, fxy, prod, acc):
     """Normal matrix (7, 7), gradient and weighted cost of the spot model at ``q``, each pixel
-    weighted by the inverse of its variance under the model at ``q`` (Fisher scoring)."""
+    weighted by the inverse of its variance under the model at ``q`` (Fisher scoring).
+
+    The Jacobian is separable (``_TERM_*``), so each sum over the box is a sum over rows of
+    row sums of the weights times products of x functions: 20 multiply-adds per pixel. Scratch:
+    ``fxy`` (10, n), ``prod`` (n, 20), ``acc`` (n, 20) with n >= the box's side.
+    """
     nx, ny = xs.size, ys.size
-    Ex, dxu, dxs, Ey, dyv, dys = buf[0, :nx], buf[1, :nx], buf[2, :nx], buf[3, :ny], buf[4, :ny], buf[5, :ny]
-    _pixel_profile(xs, q[0], q[2], Ex, dxu, dxs)
-    _pixel_profile(ys, q[1], q[2], Ey, dyv, dys)
+    fx, fy, wgt, wr = fxy[0:5], fxy[5:10], fxy[10], fxy[11]
+    _pixel_profile(xs, q[0], q[2], fx[0], fx[1], fx[2])
+    _pixel_profile(ys, q[1], q[2], fy[0], fy[1], fy[2])
+    for i in range(nx):
+        fx[3, i] = 1.0
+        fx[4, i] = xs[i] - x0
+        for k in range(15):
+            prod[k, i] = fx[_PAIR_P[k], i] * fx[_PAIR_PP[k], i]
+        for k in range(5):
+            prod[15 + k, i] = fx[k, i]
+    for j in range(ny):
+        fy[3, j] = 1.0
+        fy[4, j] = ys[j] - y0
+    A = q[3]
+    inv_gain = 1.0 / gain if gain > 0 else 0.0
+    cost = 0.0
+    for j in range(ny):
+        a_ey, b_j = A * fy[0, j], q[4] + q[6] * fy[4, j]
+        for i in range(nx):
+            sig = a_ey * fx[0, i]
+            wgt[i] = use[j, i] / (rvar + max(sig, 0.0) * inv_gain)
+            r = win[ya + j, xa + i] - (sig + b_j + q[5] * fx[4, i])
+            wr[i] = wgt[i] * r
+            cost += wr[i] * r
+        # row sums into local accumulators (arrays would be reloaded each pixel: they might alias)
+        for k in range(20):
+            wk = wgt if k < 15 else wr
+            sk = 0.0
+            for i in range(nx):
+                sk += wk[i] * prod[k, i]
+            acc[j, k] = sk
     N[:, :] = 0.0
     g[:] = 0.0
-    cost = 0.0
-    A = q[3]
-    for j in range(ny):
-        ey, dv, dsy, dyj = Ey[j], dyv[j], dys[j], ys[j] - y0
-        for i in range(nx):
-            if not use[j, i]:
-                continue
-            sig = A * Ex[i] * ey
-            wgt = 1.0 / (rvar + (sig / gain if gain > 0 and sig > 0 else 0.0))
-            r = win[ya + j, xa + i] - (sig + q[4] + q[5] * (xs[i] - x0) + q[6] * dyj)
-            j0 = A * dxu[i] * ey
-            j1 = A * Ex[i] * dv
-            j2 = A * (dxs[i] * ey + Ex[i] * dsy)
-            j3 = Ex[i] * ey
-            j5 = xs[i] - x0
-            cost += wgt * r * r
-            # the 7 + 28 sums written out: about 10 % faster than loops over a Jacobian row (numba)
-            w0, w1, w2, w3, w5, w6 = wgt * j0, wgt * j1, wgt * j2, wgt * j3, wgt * j5, wgt * dyj
-            g[0] += w0 * r
-            g[1] += w1 * r
-            g[2] += w2 * r
-            g[3] += w3 * r
-            g[4] += wgt * r
-            g[5] += w5 * r
-            g[6] += w6 * r
-            N[0, 0] += w0 * j0
-            N[0, 1] += w0 * j1
-            N[0, 2] += w0 * j2
-            N[0, 3] += w0 * j3
-            N[0, 4] += w0
-            N[0, 5] += w0 * j5
-            N[0, 6] += w0 * dyj
-            N[1, 1] += w1 * j1
-            N[1, 2] += w1 * j2
-            N[1, 3] += w1 * j3
-            N[1, 4] += w1
-            N[1, 5] += w1 * j5
-            N[1, 6] += w1 * dyj
-            N[2, 2] += w2 * j2
-            N[2, 3] += w2 * j3
-            N[2, 4] += w2
-            N[2, 5] += w2 * j5
-            N[2, 6] += w2 * dyj
-            N[3, 3] += w3 * j3
-            N[3, 4] += w3
-            N[3, 5] += w3 * j5
-            N[3, 6] += w3 * dyj
-            N[4, 4] += wgt
-            N[4, 5] += wgt * j5
-            N[4, 6] += wgt * dyj
-            N[5, 5] += w5 * j5
-            N[5, 6] += w5 * dyj
-            N[6, 6] += w6 * dyj
-    for a in range(7):
-        for b in range(a):
-            N[a, b] = N[b, a]
+    for s in range(8):
+        cs = A if _TERM_FLUX[s] else 1.0
+        ps, qs = _TERM_P[s], _TERM_Q[s]
+        gs = 0.0
+        for j in range(ny):
+            gs += fy[qs, j] * acc[j, 15 + ps]
+        g[_TERM_COL[s]] += cs * gs
+        for t in range(s, 8):
+            pt, qt = _TERM_P[t], _TERM_Q[t]
+            k = _PAIR[ps, pt]
+            m = 0.0
+            for j in range(ny):
+                m += fy[qs, j] * fy[qt, j] * acc[j, k]
+            v = cs * (A if _TERM_FLUX[t] else 1.0) * m
+            N[_TERM_COL[s], _TERM_COL[t]] += v
+            if t != s:
+                N[_TERM_COL[t], _TERM_COL[s]] += v
     return cost
 
 
@@ -290,11 +301,11 @@ def _cholesky_solve(N, g, lam, x, L):
 
 
 @njit(cache=True)
-def _fit_gaussian(win, labels, c, u0, v0, s0, A0, bg, noise, gain, read_var, sat, half, close2, out):
+def _fit_gaussian(win, labels, c, u0, v0, x0, y0, s0, A0, bg, noise, gain, read_var, sat, half, close2, out):
     """Maximum-likelihood fit of a pixel-integrated circular Gaussian on a plane background.
 
     Model ``A Ex(u, s) Ey(v, s) + b0 + bx (x - x0) + by (y - y0)`` over the box of ``half`` px around
-    the start's pixel, without clipped (>= ``sat``) pixels. Pixel variance ``read_var + signal /
+    the pixel ``(x0, y0)``, started at ``(u0, v0)``, without clipped (>= ``sat``) pixels. Pixel variance ``read_var + signal /
     gain + 1/12`` (DN^2) under the current model (without a gain the read noise alone); Fisher
     scoring (Gauss-Newton with the weights of the current model) from the moment centroid, steps
     damped only when they leave the box or make the width or flux non-positive. Writes
@@ -303,43 +314,44 @@ def _fit_gaussian(win, labels, c, u0, v0, s0, A0, bg, noise, gain, read_var, sat
     blobs further away are left out of the fit with a 1 px ring around them.
     """
     h, w = win.shape
-    x0, y0 = int(np.rint(u0)), int(np.rint(v0))
     xa, xb, ya, yb = max(x0 - half, 0), min(x0 + half + 1, w), max(y0 - half, 0), min(y0 + half + 1, h)
     nx, ny = xb - xa, yb - ya
     if nx < 3 or ny < 3:
         return 0
     xs = np.arange(xa, xb).astype(np.float64)
     ys = np.arange(ya, yb).astype(np.float64)
-    use = np.zeros((ny, nx), np.bool_)
+    use = np.zeros((ny, nx))
+    for j in range(ny):
+        for i in range(nx):
+            if win[ya + j, xa + i] < sat:
+                use[j, i] = 1.0
+    # another blob's pixels, and the pixels next to them, are left out
+    for yy in range(max(ya - 1, 0), min(yb + 1, h)):
+        for xx in range(max(xa - 1, 0), min(xb + 1, w)):
+            lab = labels[yy, xx]
+            if lab == 0 or lab == c:
+                continue
+            if (yy - v0) ** 2 + (xx - u0) ** 2 < close2:
+                return -1         # a close pair: no single-spot model is right
+            for j in range(max(yy - 1 - ya, 0), min(yy + 2 - ya, ny)):
+                for i in range(max(xx - 1 - xa, 0), min(xx + 2 - xa, nx)):
+                    use[j, i] = 0.0
     n_use = 0
     for j in range(ny):
         for i in range(nx):
-            if win[ya + j, xa + i] >= sat:
-                continue
-            other = False                # another blob's pixels, and the pixels next to them, are left out
-            for dy in range(-1, 2):
-                for dx in range(-1, 2):
-                    yy, xx = ya + j + dy, xa + i + dx
-                    if 0 <= yy < h and 0 <= xx < w:
-                        lab = labels[yy, xx]
-                        if lab != 0 and lab != c:
-                            other = True
-                            if (yy - v0) ** 2 + (xx - u0) ** 2 < close2:
-                                return -1         # a close pair: no single-spot model is right
-            if not other:
-                use[j, i] = True
-                n_use += 1
+            n_use += use[j, i] > 0.0
     if n_use < 12:
         return 0
     rvar = (read_var if read_var > 0 else noise * noise) + 1.0 / 12.0
     q = np.array([u0, v0, max(s0, 0.4), max(A0, 1e-6), bg, 0.0, 0.0])
     N, g, step, L = np.empty((7, 7)), np.empty(7), np.empty(7), np.empty((7, 7))
-    buf = np.empty((6, max(nx, ny)))
+    side = max(nx, ny)
+    fxy, prod, acc = np.empty((12, side)), np.empty((20, side)), np.empty((side, 20))
     lam = 0.0
     converged = False
     cost = 0.0
     for it in range(30):
-        cost = _fit_system(q, win, use, xa, ya, xs, ys, x0, y0, gain, rvar, N, g, buf)
+        cost = _fit_system(q, win, use, xa, ya, xs, ys, x0, y0, gain, rvar, N, g, fxy, prod, acc)
         while True:
             if not _cholesky_solve(N, g, lam, step, L):
                 return 0
@@ -351,13 +363,14 @@ def _fit_gaussian(win, labels, c, u0, v0, s0, A0, bg, noise, gain, read_var, sat
                 return 0
         for a in range(7):
             q[a] += step[a]
-        if lam == 0.0 and abs(step[0]) < 1e-5 and abs(step[1]) < 1e-5 and abs(step[2]) < 1e-4:
+        # the step's length in the metric of the parameters' covariance (g' step = step' N step): below
+        # 0.01 standard uncertainties the fit has converged, and N at the previous point is its information
+        if lam == 0.0 and np.dot(g, step) < 1e-4:
             converged = True
             break
         lam = 0.0
     if not converged:
         return 0
-    cost = _fit_system(q, win, use, xa, ya, xs, ys, x0, y0, gain, rvar, N, g, buf)
     # the covariance is the inverse of the Fisher information N (unit vectors through the Cholesky factor)
     e = np.zeros(7)
     for k in range(2):
@@ -558,22 +571,34 @@ def _measure_window(image, u0, v0, w, h, p, pu, pv, out, n_out, scratch):
                 break
         fitted = False
         if p[11] > 0.0 and not blended:
-            s0 = np.sqrt(max(0.5 * (suu + svv), 0.16))
+            # the start's width: the support's second moments underestimate it (the support ends at the
+            # threshold); a Gaussian's peak pixel holds about flux / (2 pi sigma^2) of it
+            s0 = np.sqrt(max(0.5 * (suu + svv), m0 / (2.0 * np.pi * max(peak - bg, 1e-9)), 0.16))
             # the box reaches 3.5 sigma of the spot (at least 3, at most ``half`` px) around the pixel of its
-            # centre; it is set again from the fitted centre and sigma until they agree, so that whichever
-            # mode and start found the spot, the same pixels give the same centre
-            box = min(max(3, int(np.ceil(3.5 * 1.3 * s0))), half)
+            # centre; box and pixel are set again from the fitted centre and sigma until they agree, so that
+            # whichever mode and start found the spot, the same pixels give the same centre
+            box, px, py = min(max(3, int(np.ceil(3.5 * s0))), half), int(np.rint(cu)), int(np.rint(cv))
             su0, sv0 = cu, cv
             code = 0
-            for _ in range(3):
-                code = _fit_gaussian(win, labels, c, su0, sv0, s0, m0, bg, noise, gain, read_var, sat, box, close2,
-                                     fit_out)
-                if code != 1:
+            last_box, last_px, last_py = -1, -1, -1
+            final = False
+            for n_pass in range(4):
+                code = _fit_gaussian(win, labels, c, su0, sv0, px, py, s0, m0, bg, noise, gain, read_var, sat, box,
+                                     close2, fit_out)
+                if code != 1 or final or n_pass == 3:
                     break
                 new_box = min(max(3, int(np.ceil(3.5 * fit_out[5]))), half)
-                if new_box == box and np.rint(fit_out[0]) == np.rint(su0) and np.rint(fit_out[1]) == np.rint(sv0):
+                new_px, new_py = int(np.rint(fit_out[0])), int(np.rint(fit_out[1]))
+                if new_box == box and new_px == px and new_py == py:
                     break
-                box, su0, sv0, s0 = new_box, fit_out[0], fit_out[1], fit_out[5]
+                if new_box == last_box and new_px == last_px and new_py == last_py:
+                    # a centre or width on the edge between two boxes: the same one decides from any start
+                    new_box, new_px, new_py = max(box, new_box), min(px, new_px), min(py, new_py)
+                    if new_box == box and new_px == px and new_py == py:
+                        break
+                    final = True
+                last_box, last_px, last_py = box, px, py
+                box, px, py, su0, sv0, s0 = new_box, new_px, new_py, fit_out[0], fit_out[1], fit_out[5]
             blended = code == -1
             fitted = code == 1
             if fitted:
