@@ -641,6 +641,34 @@ def _measure_window(image, u0, v0, w, h, p, pu, pv, out, n_out, scratch):
 
 
 @njit(cache=True)
+def _measure_tile_groups(image, groups, T, pad, p, out):
+    """The spots of each group of hot tiles ``groups[g] = (x, y, w, h)`` (tiles of ``T`` px), in a
+    window padded by ``pad`` px, into ``out``; returns the row count. The padding holds the fit box:
+    a spot centred there belongs to the next group and is left to it."""
+    H, W = image.shape
+    side = 0
+    for g in range(groups.shape[0]):
+        side = max(side, (groups[g, 2] * T + 2 * pad) * (groups[g, 3] * T + 2 * pad))
+    scratch = _scratch(side)
+    n = 0
+    for g in range(groups.shape[0]):
+        tx, ty, tw, th = groups[g, 0], groups[g, 1], groups[g, 2], groups[g, 3]
+        u0, v0 = max(tx * T - pad, 0), max(ty * T - pad, 0)
+        u1, v1 = min((tx + tw) * T + pad, W), min((ty + th) * T + pad, H)
+        n_before = n
+        n = _measure_window(image, u0, v0, u1 - u0, v1 - v0, p, -1.0, -1.0, out, n, scratch)
+        k = n_before
+        for r in range(n_before, n):
+            u, v = out[r, ROW_U], out[r, ROW_V]
+            if tx * T - 0.5 <= u < (tx + tw) * T - 0.5 and ty * T - 0.5 <= v < (ty + th) * T - 0.5:
+                if k != r:
+                    out[k, :] = out[r, :]
+                k += 1
+        n = k
+    return n
+
+
+@njit(cache=True)
 def _measure_roi_windows(image, centres, half, p, out):
     """The spot nearest each centre in the (2 half + 1)-px window around it into ``out[i]``; a
     window at the image border is moved inside, so a whole spot there is measured as in a full
@@ -698,22 +726,9 @@ def extract_spots(image: np.ndarray, cfg: SpotConfig | None = None,
     hot[pts[:, 1] // T, pts[:, 0] // T] = 1
     n_groups, _, stats, _ = cv2.connectedComponentsWithStats(hot, connectivity=8)
     pad = max(cfg.margin_px + 3, 10)            # room for the fit box around the spot
-    p = _params(cfg, _saturation(image, cfg), float(noise))
     out = np.full((len(pts) + 1, N_ROW), np.nan)
-    n = 0
-    for g in range(1, n_groups):
-        tx, ty, tw, th = (int(v) for v in stats[g, :4])
-        u0, v0 = max(tx * T - pad, 0), max(ty * T - pad, 0)
-        u1, v1 = min((tx + tw) * T + pad, W), min((ty + th) * T + pad, H)
-        n_before = n
-        n = _measure_window(image, u0, v0, u1 - u0, v1 - v0, p, -1.0, -1.0, out, n, _scratch((u1 - u0) * (v1 - v0)))
-        # the padding holds the fit box; a spot centred there belongs to the next group of tiles
-        rows = out[n_before:n]
-        own = ((rows[:, ROW_U] >= tx * T - 0.5) & (rows[:, ROW_U] < (tx + tw) * T - 0.5)
-               & (rows[:, ROW_V] >= ty * T - 0.5) & (rows[:, ROW_V] < (ty + th) * T - 0.5))
-        if not own.all():
-            out[n_before:n_before + own.sum()] = rows[own]
-            n = n_before + int(own.sum())
+    n = _measure_tile_groups(image, stats[1:, :4].astype(np.int64), T, pad,
+                             _params(cfg, _saturation(image, cfg), float(noise)), out)
     return _spots_from_rows(out[:n])
 
 

@@ -27,6 +27,10 @@ CAMERA_KEYS = {"name", "image_size", "intrinsics", "distortion", "T_rig_cam", "o
 INTRINSICS_KEYS = {"fx", "fy", "cx", "cy"}
 
 
+# libyaml's safe loader when PyYAML was built with it (about 10 x faster), else the pure-Python one
+_SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
 def load_yaml(path) -> dict:
     path = Path(path)
     if not path.is_file():
@@ -39,7 +43,7 @@ def load_yaml(path) -> dict:
     try:
         if text.startswith("%YAML:1.0"):          # OpenCV FileStorage header PyYAML rejects
             text = text.split("\n", 1)[1]
-        data = yaml.safe_load(text.replace("!!opencv-matrix", ""))
+        data = yaml.load(text.replace("!!opencv-matrix", ""), Loader=_SAFE_LOADER)
     except yaml.YAMLError as exc:
         line = getattr(getattr(exc, "problem_mark", None), "line", None)
         raise InputError(path, f"not valid YAML ({getattr(exc, 'problem', exc)})",
