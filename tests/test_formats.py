@@ -135,6 +135,9 @@ def test_bad_detections_name_the_unknown_camera(tmp_path, scene):
     (lambda c: c.update(T_rig_cam=(2 * np.eye(4)).tolist()), "cameras[0].T_rig_cam"),  # not rigid
     (lambda c: c.update(distortion=[0.1, 0.2, 0.3]), "cameras[0].distortion"),          # 3 coefficients
     (lambda c: c.pop("intrinsics"), "cameras[0].intrinsics"),                          # missing
+    (lambda c: c.update(sensor={"gain_e_per_dn": -2.0}), "cameras[0].sensor.gain_e_per_dn"),
+    (lambda c: c.update(sensor={"bit_depth": 12.5}), "cameras[0].sensor.bit_depth"),
+    (lambda c: c.update(sensor={"gain": 12.0}), "cameras[0].sensor.gain"),             # misspelled key
 ])
 def test_bad_rig_file_names_the_field(tmp_path, scene, mutate, field):
     write_rig(tmp_path / "rig.yaml", scene.rig)
@@ -144,6 +147,31 @@ def test_bad_rig_file_names_the_field(tmp_path, scene, mutate, field):
     with pytest.raises(InputError) as e:
         read_rig(tmp_path / "rig.yaml")
     assert e.value.field == field
+
+
+def test_camera_sensor_model_round_trips_and_sets_each_cameras_spot_extraction(tmp_path, scene):
+    """A camera's ``sensor`` mapping in the rig file survives a write and read, and spot extraction of that
+    camera uses it (its 12-bit saturation level): the same 12-bit clipped image is flagged saturated for it and
+    not for a camera with no sensor model; settings given on the command line win."""
+    import dataclasses
+    from independent_spots import render
+    from rigval.estimator.detection import REASONS, detect_images
+    from rigval.estimator.spots import SpotConfig, camera_spot_configs
+    sensor = {"gain_e_per_dn": 12.0, "read_noise_dn": 2.5, "bit_depth": 12, "black_level_dn": 10.0}
+    cams = (dataclasses.replace(scene.rig.cameras[0], sensor=sensor),) + scene.rig.cameras[1:]
+    write_rig(tmp_path / "rig.yaml", dataclasses.replace(scene.rig, cameras=cams))
+    rig = read_rig(tmp_path / "rig.yaml")
+    assert rig.cameras[0].sensor == sensor and rig.cameras[1].sensor == {}
+    configs = camera_spot_configs(rig)
+    assert configs[0].bit_depth == 12 and configs[0].black_level_dn == 10.0 and configs[1].bit_depth is None
+    assert camera_spot_configs(rig, SpotConfig(bit_depth=16))[0].bit_depth == 16
+    rng = np.random.default_rng(12)
+    img = render((200, 200), np.array([[60.3, 80.6], [140.2, 120.9]]), 300000.0, 1.3, rng)
+    assert img.max() == 4095
+    spots = detect_images(0, 0.0, {0: img, 1: img}, rig.n_cameras, configs)
+    k = list(REASONS).index("saturated")
+    assert spots.rejected[0, k] == 2 and spots.rejected[1, k] == 0
+    assert set(spots.camera_index.tolist()) == {1}
 
 
 def test_wrong_format_version_is_refused(tmp_path, scene):

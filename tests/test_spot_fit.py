@@ -10,46 +10,59 @@ from rigval.estimator.spots import (FLAG_BLENDED, FLAG_CLIPPED, FLAG_SATURATED, 
 
 GAIN, READ = 12.0, 2.5
 SENSOR = SpotConfig(gain_e_per_dn=GAIN, read_noise_dn=READ, bit_depth=12)
+# (gain e-/DN, read noise DN) of the 12-bit sensor above and of an 8-bit one; the renderer's background is 40 DN
+SENSORS = {12: (GAIN, READ), 8: (4.0, 1.0)}
+BACKGROUND_DN = 40.0
 GRID = np.stack(np.meshgrid(np.arange(20.0, 300.0, 25.0), np.arange(20.0, 300.0, 25.0)), -1).reshape(-1, 2)
 
 
-def flux_for(snr, sigma):
-    """Flux (DN) whose centred pixel peak is ``snr`` times the read noise."""
-    return snr * READ / pixel_gaussian(21, 10.0, sigma).max() ** 2
+def flux_for(snr, sigma, gain=GAIN, read=READ):
+    """Flux (DN) whose centred pixel peak is ``snr`` times the background's noise (read and shot noise)."""
+    return snr * np.sqrt(read**2 + BACKGROUND_DN / gain) / pixel_gaussian(21, 10.0, sigma).max() ** 2
 
 
-@pytest.mark.parametrize("sigma", [0.8, 1.3, 2.0])
-@pytest.mark.parametrize("snr", [20, 50, 200])
-def test_centres_reach_the_cramer_rao_bound_in_both_modes_with_honest_uncertainty(sigma, snr):
-    """12-bit data in 16-bit images, Poisson + read noise, a background gradient; 8 images of 144 spots at
+CASES = ([(12, snr, sigma) for snr in (10, 20, 50, 200) for sigma in (0.8, 1.3, 2.0) if (snr, sigma) != (10, 0.8)]
+         + [(8, snr, sigma) for snr in (10, 50) for sigma in (1.3, 2.0)])
+
+
+@pytest.mark.parametrize("bits, snr, sigma", CASES)
+def test_centres_reach_the_cramer_rao_bound_in_both_modes_with_honest_uncertainty(bits, snr, sigma):
+    """8- and 12-bit data in 16-bit images, Poisson + read noise, a background gradient; 8 images of 144 spots at
     random sub-pixel positions: |bias| <= 0.01 px and std <= 1.15 x the model's CRLB in full-frame and ROI mode,
-    the two modes give the same centre, and each spot's stated uncertainty is within 15 % of the actual spread."""
-    rng = np.random.default_rng(int(10 * sigma) + snr)
-    flux = flux_for(snr, sigma)
-    crb = centre_crb(flux, sigma, gain=GAIN, read_dn=READ)
+    the two modes give the same centre, and each spot's stated uncertainty is within 15 % of the actual spread.
+    Faint spots (SNR 10) are found with a 5-sigma threshold; a 0.8 px spot at SNR 10 has one or two pixels above
+    it, too few for a spot (``min_area_px``)."""
+    rng = np.random.default_rng(int(10 * sigma) + snr + bits)
+    gain, read = SENSORS[bits]
+    cfg = SpotConfig(gain_e_per_dn=gain, read_noise_dn=read, bit_depth=bits,
+                     **({"threshold_sigma": 5.0, "min_threshold_dn": 1.0} if snr <= 10 else {}))
+    flux = flux_for(snr, sigma, gain, read)
+    crb = centre_crb(flux, sigma, gain=gain, read_dn=read)
     full, roi, stated, diff = [], [], [], []
     for _ in range(8):
         truth = GRID + rng.uniform(-0.5, 0.5, GRID.shape)
-        img = render((320, 320), truth, flux, sigma, rng, gain=GAIN, read_dn=READ)
-        s = extract_spots(img, SENSOR)
+        img = render((320, 320), truth, flux, sigma, rng, gain=gain, read_dn=read, bits=bits)
+        s = extract_spots(img, cfg)
         d, i = cKDTree(s.uv).query(truth)
         ok = (d < 1.0) & s.accepted[i]
         full.append((s.uv[i] - truth)[ok])
         stated.append(s.uv_sigma[i][ok])
-        r = extract_spots_roi(img, truth + rng.uniform(-1.5, 1.5, truth.shape), 10, SENSOR)
+        r = extract_spots_roi(img, truth + rng.uniform(-1.5, 1.5, truth.shape), 10, cfg)
         roi.append((r.uv - truth)[r.accepted])
         both = ok & r.accepted
         diff.append(np.abs(r.uv[both] - s.uv[i][both]))
     full, roi, stated, diff = map(np.concatenate, (full, roi, stated, diff))
-    # the detector needs 3 px above 8 noise sigmas: a 0.8 px spot at a peak SNR of 20 often has fewer
-    share = 0.2 if (sigma < 1.0 and snr < 50) else 0.9
+    # the detector needs 3 px above 8 (faint: 5) noise sigmas: a 0.8 px spot at a peak SNR of 20 often has fewer,
+    # and so has a spot at SNR 10
+    share = 0.4 if snr <= 10 else 0.2 if (sigma < 1.0 and snr < 50) else 0.9
     assert len(full) > share * 8 * len(GRID) and len(roi) > share * 8 * len(GRID), (len(full), len(roi))
     for errs in (full, roi):
         assert np.all(np.abs(errs.mean(axis=0)) <= 0.01), errs.mean(axis=0)
         assert np.all(errs.std(axis=0, ddof=1) <= 1.15 * crb), errs.std(axis=0, ddof=1) / crb
-    # the same fit on the same pixels: almost every spot agrees to the fit's tolerance (a few, whose blob
-    # the two thresholds cut differently, by up to a few hundredths of a px)
-    assert np.quantile(diff, 0.99) < 1e-3 and diff.max() < 0.1, (np.quantile(diff, 0.99), diff.max())
+    # the same fit on the same pixels: 99 % of the spots agree within 1 % of the bound (faint ones: 15 %; a centre on
+    # a pixel edge can settle with its fit box on either side), none by as much as the bound
+    q99, worst = np.quantile(diff, 0.99) / crb.max(), diff.max() / crb.max()
+    assert q99 < (0.01 if snr >= 20 else 0.15) and worst < 1.0, (q99, worst)
     ratio = stated.mean(axis=0) / full.std(axis=0, ddof=1)
     assert np.all(np.abs(ratio - 1.0) <= 0.15), ratio
 

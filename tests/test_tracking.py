@@ -292,3 +292,30 @@ def test_reacquisition_after_dark_frames_at_the_operating_speeds(omega, after):
             back = status[first + dark:]
             assert "lost" not in back[3:].tolist() and (back[:3] != STATUS_LOST).any(), (dark, back)
             assert np.all(status[:first] != STATUS_LOST), status[:first]
+
+
+def test_spot_weights_carry_each_spots_uncertainty_into_the_pose():
+    """Spots of two qualities (0.05 and 0.8 px, stated per spot, as the spot fit states them) on noise-free
+    detections: weighing each spot by its stated uncertainty (``spot_weights``) gives a position error well
+    below unit weights, and its reported std matches the actual error spread (within 30 %, 60 frames)."""
+    from rigval.estimator.tracker import FrameInput
+    session = simulate_static(cfg=CaptureConfig(n_frames=60, pixel_sigma_px=1e-6, seed=13))
+    truth = frame_to_poses(session.ground_truth.poses)
+    rng = np.random.default_rng(14)
+    frames = []
+    for fi in truth_frames(session):
+        sig = np.where(rng.random(len(fi.uv)) < 0.5, 0.05, 0.8)
+        frames.append(FrameInput(fi.frame, fi.time_s, fi.camera_index, fi.uv + rng.normal(size=fi.uv.shape)
+                                 * sig[:, None], fi.led_id, fi.true_led_id, uv_sigma=sig))
+    errors, stds = {}, {}
+    for weights in (False, True):
+        res = track(session.rig, session.control_field, frames,
+                    TrackerConfig(spot_weights=weights, use_labels=True, loss="linear"))
+        ok = res.frames["status"] != STATUS_LOST
+        assert ok.all()
+        errors[weights] = pose_difference(frame_to_poses(res.frames), truth)[:, 3:]
+        stds[weights] = res.frames[["std_x_mm", "std_y_mm", "std_z_mm"]].to_numpy()
+    rms = {w: np.sqrt(np.mean(e ** 2, axis=0)) for w, e in errors.items()}
+    assert np.all(rms[True] < 0.6 * rms[False]), (rms[True], rms[False])
+    ratio = np.sqrt(np.mean(stds[True] ** 2, axis=0)) / rms[True]
+    assert np.all(np.abs(ratio - 1.0) < 0.3), ratio

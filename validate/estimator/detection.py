@@ -20,7 +20,8 @@ import pandas as pd
 from ..io.images import ImageSequence, read_frame_images
 from ..parallel import ordered_map
 from .spots import (FLAG_BLENDED, FLAG_CLIPPED, FLAG_ELONGATED, FLAG_NOT_FOUND, FLAG_SATURATED, FLAG_TOO_LARGE,
-                    FLAG_TOO_SMALL, FLAG_TRUNCATED, SpotConfig, extract_spots)
+                    FLAG_TOO_SMALL, FLAG_TRUNCATED, SpotConfig, camera_spot_configs,
+                    extract_spots)
 
 #: Rejection reasons counted per camera in the quality figures.
 REASONS = {"saturated": FLAG_SATURATED, "truncated": FLAG_TRUNCATED, "elongated": FLAG_ELONGATED,
@@ -44,11 +45,12 @@ class FrameSpots:
     hashes: dict = None           # SHA-256 of the image files read for the frame
 
 
-def detect_images(frame: int, time_s: float, images: dict, n_cameras: int, cfg: SpotConfig) -> FrameSpots:
-    """Spots of one frame's images ``{camera index: (H, W) array}``."""
+def detect_images(frame: int, time_s: float, images: dict, n_cameras: int, cfg) -> FrameSpots:
+    """Spots of one frame's images ``{camera index: (H, W) array}``; ``cfg`` is one
+    :class:`SpotConfig` or a list of them, one per camera (:func:`camera_spot_configs`)."""
     parts, rejected, found = [], np.zeros((n_cameras, len(REASONS)), int), np.zeros(n_cameras, bool)
     for k in sorted(images):
-        s = extract_spots(images[k], cfg)
+        s = extract_spots(images[k], cfg[k] if isinstance(cfg, (list, tuple)) else cfg)
         found[k] = True
         bad = s.flags[~s.accepted]
         rejected[k] = [int(np.count_nonzero(bad & f)) for f in REASONS.values()]
@@ -72,8 +74,9 @@ def _detect_task(task):
     return out
 
 
-def detect_sequence(sequence: ImageSequence, cfg: SpotConfig, ex, window: int = 16):
-    """:class:`FrameSpots` of every frame of ``sequence``, in order, extracted through executor ``ex``."""
+def detect_sequence(sequence: ImageSequence, cfg, ex, window: int = 16):
+    """:class:`FrameSpots` of every frame of ``sequence``, in order, extracted through executor ``ex``
+    (``cfg``: as for :func:`detect_images`)."""
     n = len(sequence.cameras)
     tasks = ((frame, t, where, n, cfg) for frame, t, where in sequence.tasks())
     return ordered_map(ex, _detect_task, tasks, window)
@@ -149,8 +152,9 @@ def session_detections(session, *, label: bool = True, cfg: SpotConfig | None = 
     if session.detections is not None or session.image_sequence is None:
         return {}
     cfg = cfg or SpotConfig()
+    configs = camera_spot_configs(session.rig, cfg)
     with executor(workers, scheduler) as (ex, info):
-        results = detect_sequence(session.image_sequence, cfg, ex)
+        results = detect_sequence(session.image_sequence, configs, ex)
         if progress is not None:
             results = (progress(1) or r for r in results)
         det, quality, hashes = detections_table(results, session.rig.names)
@@ -168,7 +172,9 @@ def session_detections(session, *, label: bool = True, cfg: SpotConfig | None = 
         if str(stack) not in hashes:
             hashes[str(stack)] = hashlib.sha256(Path(stack).read_bytes()).hexdigest()
     session.derived["detections"] = {
-        "from": "images", "spot_extraction": cfg.to_dict(), "executor": info.to_dict(),
+        "from": "images", "spot_extraction": cfg.to_dict(),
+        "spot_extraction_by_camera": {name: c.to_dict() for name, c in zip(session.rig.names, configs)},
+        "executor": info.to_dict(),
         "frames": len(session.image_sequence), "labelled_by_tracking": bool(label),
         "quality": quality.to_dict(orient="list"),
         "images_sha256": {str(Path(p).relative_to(root)) if Path(p).is_relative_to(root) else p: h

@@ -20,6 +20,7 @@ Pixel coordinates follow OpenCV: (0, 0) is the centre of the top-left pixel.
 from __future__ import annotations
 
 import math
+import dataclasses
 from dataclasses import dataclass
 
 import cv2
@@ -58,6 +59,7 @@ class SpotConfig(ConfigMixin):
     bit_depth: int | None = None     # significant bits of the sensor (12-bit data in 16-bit images: 12)
     gain_e_per_dn: float | None = None   # sensor gain; None: the weights ignore shot noise
     read_noise_dn: float | None = None   # None: the background noise estimated from the image
+    black_level_dn: float | None = None  # dark offset (None: 0): with gain and read noise, the light is above it
     fit: bool = True                 # refine each centroid by a weighted fit of a pixel-integrated Gaussian
     fit_half_px: int = 7             # the fit box: the centroid pixel +- this many px (3.5 sigma of a 2 px spot)
     max_dip_sigma: float = 3.0       # a second maximum this many noise sigmas above its saddle: a close pair
@@ -70,6 +72,13 @@ class SpotConfig(ConfigMixin):
             v = getattr(self, key)
             if v is not None and not (np.isfinite(v) and v > 0):
                 raise ValueError(f"{key} {v!r}; expected a positive number")
+        if self.black_level_dn is not None and not (np.isfinite(self.black_level_dn) and self.black_level_dn >= 0):
+            raise ValueError(f"black_level_dn {self.black_level_dn!r}; expected a number >= 0")
+
+    def with_sensor(self, sensor: dict) -> "SpotConfig":
+        """This configuration with a camera's sensor model (:attr:`Camera.sensor`) where it sets nothing."""
+        unset = {k: v for k, v in sensor.items() if getattr(self, k) is None}
+        return dataclasses.replace(self, **unset) if unset else self
 
 
 
@@ -173,7 +182,7 @@ def _params(cfg: "SpotConfig", sat: float, noise: float) -> np.ndarray:
     return np.array([cfg.threshold_sigma, cfg.min_threshold_dn, noise, cfg.margin_px, sat,
                      cfg.max_saturated_px, cfg.min_area_px, cfg.max_area_px, cfg.max_elongation,
                      0.0 if cfg.gain_e_per_dn is None else cfg.gain_e_per_dn, read_var, float(cfg.fit),
-                     cfg.fit_half_px, cfg.max_dip_sigma, cfg.close_pair_px], float)
+                     cfg.fit_half_px, cfg.max_dip_sigma, cfg.close_pair_px, cfg.black_level_dn or 0.0], float)
 
 
 SQRT2 = np.sqrt(2.0)
@@ -210,9 +219,10 @@ _PAIR_PP = np.array([0, 1, 2, 3, 4, 1, 2, 3, 4, 2, 3, 4, 3, 4, 4])
 
 
 @njit(cache=True, fastmath=True)
-def _fit_system(q, win, use, xa, ya, xs, ys, x0, y0, gain, rvar, N, g, fxy, prod, acc):
+def _fit_system(q, win, use, xa, ya, xs, ys, x0, y0, gain, var0, floor, N, g, fxy, prod, acc):
     """Normal matrix (7, 7), gradient and weighted cost of the spot model at ``q``, each pixel
-    weighted by the inverse of its variance under the model at ``q`` (Fisher scoring).
+    weighted by the inverse of its variance under the model at ``q`` (Fisher scoring):
+    ``var0 + max(model - floor, 0) / gain`` DN^2 (``gain`` 0: ``var0``).
 
     The Jacobian is separable (``_TERM_*``), so each sum over the box is a sum over rows of
     row sums of the weights times products of x functions: 20 multiply-adds per pixel. Scratch:
@@ -238,9 +248,9 @@ def _fit_system(q, win, use, xa, ya, xs, ys, x0, y0, gain, rvar, N, g, fxy, prod
     for j in range(ny):
         a_ey, b_j = A * fy[0, j], q[4] + q[6] * fy[4, j]
         for i in range(nx):
-            sig = a_ey * fx[0, i]
-            wgt[i] = use[j, i] / (rvar + max(sig, 0.0) * inv_gain)
-            r = win[ya + j, xa + i] - (sig + b_j + q[5] * fx[4, i])
+            model = a_ey * fx[0, i] + b_j + q[5] * fx[4, i]
+            wgt[i] = use[j, i] / (var0 + max(model - floor, 0.0) * inv_gain)
+            r = win[ya + j, xa + i] - model
             wr[i] = wgt[i] * r
             cost += wr[i] * r
         # row sums into local accumulators (arrays would be reloaded each pixel: they might alias)
@@ -301,17 +311,20 @@ def _cholesky_solve(N, g, lam, x, L):
 
 
 @njit(cache=True)
-def _fit_gaussian(win, labels, c, u0, v0, x0, y0, s0, A0, bg, noise, gain, read_var, sat, half, close2, out):
+def _fit_gaussian(win, labels, sizes, c, u0, v0, x0, y0, s0, A0, bg, noise, gain, read_var, black, sat, half, close2,
+                  min_area, out):
     """Maximum-likelihood fit of a pixel-integrated circular Gaussian on a plane background.
 
     Model ``A Ex(u, s) Ey(v, s) + b0 + bx (x - x0) + by (y - y0)`` over the box of ``half`` px around
-    the pixel ``(x0, y0)``, started at ``(u0, v0)``, without clipped (>= ``sat``) pixels. Pixel variance ``read_var + signal /
-    gain + 1/12`` (DN^2) under the current model (without a gain the read noise alone); Fisher
+    the pixel ``(x0, y0)``, started at ``(u0, v0)``, without clipped (>= ``sat``) pixels. Pixel variance
+    ``read_var + 1/12 + (model - black) / gain`` (DN^2) under the current model (without a read noise
+    ``noise^2 + 1/12 + (model - bg) / gain``; without a gain the constant term alone); Fisher
     scoring (Gauss-Newton with the weights of the current model) from the moment centroid, steps
     damped only when they leave the box or make the width or flux non-positive. Writes
     ``out = (u, v, std_u, std_v, reduced chi2, sigma)`` (window px) and returns 1 on convergence, 0 when
     it fails, -1 when another blob comes within ``sqrt(close2)`` px of the start (a close pair). Other
-    blobs further away are left out of the fit with a 1 px ring around them.
+    blobs further away are left out of the fit with a 1 px ring around them. Blobs smaller than
+    ``min_area`` px (``sizes[label - 1]``) are noise, not spots: they are fitted as pixels like any other.
     """
     h, w = win.shape
     xa, xb, ya, yb = max(x0 - half, 0), min(x0 + half + 1, w), max(y0 - half, 0), min(y0 + half + 1, h)
@@ -329,7 +342,7 @@ def _fit_gaussian(win, labels, c, u0, v0, x0, y0, s0, A0, bg, noise, gain, read_
     for yy in range(max(ya - 1, 0), min(yb + 1, h)):
         for xx in range(max(xa - 1, 0), min(xb + 1, w)):
             lab = labels[yy, xx]
-            if lab == 0 or lab == c:
+            if lab == 0 or lab == c or sizes[lab - 1] < min_area:
                 continue
             if (yy - v0) ** 2 + (xx - u0) ** 2 < close2:
                 return -1         # a close pair: no single-spot model is right
@@ -342,7 +355,11 @@ def _fit_gaussian(win, labels, c, u0, v0, x0, y0, s0, A0, bg, noise, gain, read_
             n_use += use[j, i] > 0.0
     if n_use < 12:
         return 0
-    rvar = (read_var if read_var > 0 else noise * noise) + 1.0 / 12.0
+    # pixel variance (DN^2): the read noise, quantisation and the shot noise of the light above the dark
+    # offset ``black`` (EMVA 1288); without a read noise the measured background noise stands for the first
+    # two and the background's shot noise, and only the spot's light adds to it
+    var0 = (read_var if read_var > 0 else noise * noise) + 1.0 / 12.0
+    floor = black if read_var > 0 else bg
     q = np.array([u0, v0, max(s0, 0.4), max(A0, 1e-6), bg, 0.0, 0.0])
     N, g, step, L = np.empty((7, 7)), np.empty(7), np.empty(7), np.empty((7, 7))
     side = max(nx, ny)
@@ -351,7 +368,7 @@ def _fit_gaussian(win, labels, c, u0, v0, x0, y0, s0, A0, bg, noise, gain, read_
     converged = False
     cost = 0.0
     for it in range(30):
-        cost = _fit_system(q, win, use, xa, ya, xs, ys, x0, y0, gain, rvar, N, g, fxy, prod, acc)
+        cost = _fit_system(q, win, use, xa, ya, xs, ys, x0, y0, gain, var0, floor, N, g, fxy, prod, acc)
         while True:
             if not _cholesky_solve(N, g, lam, step, L):
                 return 0
@@ -470,9 +487,14 @@ def _measure_window(image, u0, v0, w, h, p, pu, pv, out, n_out, scratch):
             if d < best:
                 best = d
                 keep = labels[members[i, 0], members[i, 1]]
-    gain, read_var, half, dip, close2 = p[9], p[10], int(p[12]), p[13], p[14] ** 2
-    rvar = read_var if read_var > 0 else noise * noise
+    gain, read_var, half, dip, close2, black = p[9], p[10], int(p[12]), p[13], p[14] ** 2, p[15]
+    # a background pixel's variance, as in the fit (:func:`_fit_gaussian`)
+    rvar = read_var + max(bg - black, 0.0) / gain if (read_var > 0 and gain > 0) else (
+        read_var if read_var > 0 else noise * noise)
     fit_out = np.empty(6)
+    sizes = np.empty(n_comp, np.int64)
+    for k in range(n_comp):
+        sizes[k] = starts[k + 1] - starts[k]
     # near[y, x] = the component whose grown support holds the pixel
     for c in range(1, n_comp + 1):
         if keep > 0 and c != keep:
@@ -583,8 +605,8 @@ def _measure_window(image, u0, v0, w, h, p, pu, pv, out, n_out, scratch):
             last_box, last_px, last_py = -1, -1, -1
             final = False
             for n_pass in range(4):
-                code = _fit_gaussian(win, labels, c, su0, sv0, px, py, s0, m0, bg, noise, gain, read_var, sat, box,
-                                     close2, fit_out)
+                code = _fit_gaussian(win, labels, sizes, c, su0, sv0, px, py, s0, m0, bg, noise, gain, read_var,
+                                     black, sat, box, close2, p[6], fit_out)
                 if code != 1 or final or n_pass == 3:
                     break
                 new_box = min(max(3, int(np.ceil(3.5 * fit_out[5]))), half)
@@ -686,6 +708,13 @@ def _measure_roi_windows(image, centres, half, p, out):
         if _measure_window(image, u0, v0, n, n, p, pu, pv, out[i:i + 1], 0, scratch) == 0:
             out[i, ROW_AREA] = 0.0
             out[i, ROW_FLAGS] = FLAG_NOT_FOUND
+
+
+def camera_spot_configs(rig, cfg: SpotConfig | None = None) -> list[SpotConfig]:
+    """One :class:`SpotConfig` per camera of ``rig``: ``cfg`` (the command line's settings win) with
+    what it leaves unset taken from each camera's sensor model in the rig file (``Camera.sensor``)."""
+    cfg = cfg or SpotConfig()
+    return [cfg.with_sensor(cam.sensor) for cam in rig.cameras]
 
 
 def _spots_from_rows(rows: np.ndarray) -> Spots:

@@ -31,7 +31,7 @@ from ..geometry.transforms import invert_transform, matrix_to_quaternion, rotvec
 from .correspondence import DEFAULT_RATIO, match_by_group, predicted_image
 from .prediction import MODELS, predict_pose
 from .resection import LOSS_CHOICES, POSE_PARAMETERS, ResectionResult, resect
-from .spots import extract_spots, extract_spots_roi
+from .spots import camera_spot_configs, extract_spots, extract_spots_roi
 
 STATUS_TRACKED = "tracked"
 STATUS_INITIALIZED = "initialized"
@@ -55,6 +55,7 @@ class TrackerConfig(ConfigMixin):
     max_search_deg: float = 30.0           # widest search radius
     min_coverage: float = 0.5              # an accepted pose matches at least this share of the LEDs it predicts
     sigma_px: float | None = None          # image sigma for the weights; None: unit weights
+    spot_weights: bool = False             # with no sigma_px: each spot's own uncertainty, as relative weights
     loss: str = "robust"                   # see rigval.estimator.resection.resect
     loss_scale: float = 3.0
     outlier_px: float = 6.0                # pairs with a larger residual after resection are dropped
@@ -87,6 +88,7 @@ class FrameInput:
     led_id: np.ndarray | None = None
     true_led_id: np.ndarray | None = None
     images: dict | None = None             # camera index -> 2-D image
+    uv_sigma: np.ndarray | None = None     # (n,) px, each spot's standard uncertainty (spot fit), optional
 
 
 def frames_from_detections(chunks, rig: Rig):
@@ -106,8 +108,10 @@ def frames_from_detections(chunks, rig: Rig):
         last = (frame, t)
         led = df["led_id"].fillna("").astype(str).to_numpy() if "led_id" in df else None
         truth = df["true_led_id"].fillna("").astype(str).to_numpy() if "true_led_id" in df else None
+        sig = (np.sqrt(0.5 * (df["sigma_u_px"].to_numpy(float) ** 2 + df["sigma_v_px"].to_numpy(float) ** 2))
+               if {"sigma_u_px", "sigma_v_px"} <= set(df.columns) else None)
         yield FrameInput(frame, t, df["camera"].map(lookup).to_numpy(dtype=int),
-                         df[["u_px", "v_px"]].to_numpy(dtype=float), led, truth)
+                         df[["u_px", "v_px"]].to_numpy(dtype=float), led, truth, uv_sigma=sig)
 
 
 def group_frames(df: pd.DataFrame):
@@ -199,6 +203,8 @@ class Tracker:
         self.records = _Records(rig.n_cameras)
         self._id_lookup = {k: i for i, k in enumerate(field.ids.tolist())}
         self._pairs = None
+        self._spot_configs = camera_spot_configs(rig)
+        self._uv_sigma = None            # the current frame's spot uncertainties, when weighed by them
         self.accepted_pairs = (np.zeros(0, int), np.zeros(0, int))
 
     # -- geometry helpers -------------------------------------------------------------
@@ -232,8 +238,11 @@ class Tracker:
         for _ in range(3):
             if rows.size < cfg.min_matches:
                 return None, rows, leds
+            sig, known = cfg.sigma_px, None
+            if sig is None and self._uv_sigma is not None:
+                sig, known = self._uv_sigma[rows], False
             res = resect(self.rig, cam_idx[rows], uv[rows], self.field.xyz[leds], prior,
-                         sigma_px=cfg.sigma_px, loss=cfg.loss, loss_scale=cfg.loss_scale)
+                         sigma_px=sig, variance_known=known, loss=cfg.loss, loss_scale=cfg.loss_scale)
             if not res.ok:
                 return None, rows, leds
             bad = ~(np.linalg.norm(res.residuals_px, axis=1) <= cfg.outlier_px)   # NaN: not usable
@@ -343,22 +352,26 @@ class Tracker:
 
     # -- the frame loop ---------------------------------------------------------------
     def _spots(self, fi: FrameInput, T_pred):
-        """(camera index, uv, led_id, true_led_id) of a frame; images go through spot extraction."""
+        """(camera index, uv, led_id, true_led_id, uv_sigma) of a frame; images go through spot extraction
+        (each camera with its sensor model, :func:`camera_spot_configs`)."""
         if fi.images is None:
-            return fi.camera_index, fi.uv, fi.led_id, fi.true_led_id
-        cams, uvs = [], []
+            return fi.camera_index, fi.uv, fi.led_id, fi.true_led_id, fi.uv_sigma
+        cams, uvs, sigs = [], [], []
         if T_pred is not None:
             pc, _, puv = self.predicted_image(T_pred)
         for k, img in fi.images.items():
             if T_pred is None:
-                s = extract_spots(img)
+                s = extract_spots(img, self._spot_configs[k])
             else:
-                s = extract_spots_roi(img, puv[pc == k], self.cfg.roi_half_size)
+                s = extract_spots_roi(img, puv[pc == k], self.cfg.roi_half_size, self._spot_configs[k])
             s = s.select(s.accepted)
-            uv = np.unique(np.round(s.uv, 3), axis=0)        # overlapping windows find a spot twice
-            cams.append(np.full(uv.shape[0], k))
-            uvs.append(uv)
-        return np.concatenate(cams).astype(int), np.concatenate(uvs).reshape(-1, 2), None, None
+            # overlapping windows find a spot twice
+            _, first = np.unique(np.round(s.uv, 3), axis=0, return_index=True)
+            cams.append(np.full(first.size, k))
+            uvs.append(s.uv[first])
+            sigs.append(np.sqrt(0.5 * np.sum(s.uv_sigma[first] ** 2, axis=1)))
+        return (np.concatenate(cams).astype(int), np.concatenate(uvs).reshape(-1, 2), None, None,
+                np.concatenate(sigs))
 
     def step(self, fi: FrameInput) -> dict:
         """Process one frame; returns its record (also kept for :meth:`result`)."""
@@ -367,7 +380,9 @@ class Tracker:
         # images: ROI extraction around the predicted spots once the prediction knows the motion,
         # full frames to acquire
         informed = not self.lost and len(self.poses) >= (1 if cfg.motion_model == "none" else 2)
-        cam_idx, uv, led_id, truth = self._spots(fi, T_pred if informed else None)
+        cam_idx, uv, led_id, truth, uv_sigma = self._spots(fi, T_pred if informed else None)
+        self._uv_sigma = uv_sigma if (cfg.spot_weights and uv_sigma is not None
+                                      and np.all(np.isfinite(uv_sigma) & (uv_sigma > 0))) else None
         self._pairs = None
         res, rows, leds = None, np.zeros(0, int), np.zeros(0, int)
         tracking = self.poses and not self.lost

@@ -174,6 +174,9 @@ class Camera:
     fx, fy, cx, cy : float, px.
     distortion : (n,) array, OpenCV order, n in (0, 4, 5, 8); kept as given so
         that files round-trip with the same number of coefficients.
+    sensor : dict, the camera's sensor model for spot extraction, any of ``gain_e_per_dn``,
+        ``read_noise_dn``, ``bit_depth``, ``black_level_dn``, ``saturation_dn`` (names of
+        :class:`rigval.estimator.spots.SpotConfig`); empty: estimated from the images.
     """
 
     name: str
@@ -184,6 +187,7 @@ class Camera:
     cx: float
     cy: float
     distortion: np.ndarray = field(default_factory=lambda: np.zeros(5))
+    sensor: dict = field(default_factory=dict, compare=False)
 
     def __post_init__(self):
         object.__setattr__(self, "distortion", np.asarray(self.distortion, dtype=float).ravel())

@@ -8,6 +8,7 @@ intrinsics (``opencv_file: cam0.yml``) and carry only ``T_rig_cam``.
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import cv2
@@ -23,7 +24,8 @@ RIG_FORMAT = "rigval-rig"
 RIG_FORMAT_VERSION = 1
 RIG_KEYS = {"format", "format_version", "serial", "calibration_id", "cameras", "description", "date",
             "calibrated_by", "maker", "model", "notes"}
-CAMERA_KEYS = {"name", "image_size", "intrinsics", "distortion", "T_rig_cam", "opencv_file"}
+CAMERA_KEYS = {"name", "image_size", "intrinsics", "distortion", "T_rig_cam", "opencv_file", "sensor"}
+SENSOR_KEYS = {"gain_e_per_dn", "read_noise_dn", "bit_depth", "black_level_dn", "saturation_dn"}
 INTRINSICS_KEYS = {"fx", "fy", "cx", "cy"}
 
 
@@ -226,6 +228,8 @@ def read_rig(path) -> Rig:
                 cam = Camera(name, int(w), int(h), *vals, dist)
             except ValueError as exc:
                 raise InputError(path, str(exc), field=where + "distortion") from None
+        if "sensor" in c:
+            cam = dataclasses.replace(cam, sensor=_sensor(path, c["sensor"], where + "sensor"))
         cams.append(cam)
         T.append(_transform(path, _get(path, c, "T_rig_cam", where), where + "T_rig_cam"))
     names = [c.name for c in cams]
@@ -238,6 +242,24 @@ def read_rig(path) -> Rig:
                calibration_id=str(data.get("calibration_id", "")), metadata=meta)
 
 
+def _sensor(path, raw, where: str) -> dict:
+    """A camera's ``sensor`` mapping (the names of spot extraction's sensor settings), checked."""
+    if not isinstance(raw, dict):
+        raise InputError(path, "must be a mapping", field=where, expected=", ".join(sorted(SENSOR_KEYS)))
+    check_keys(path, raw, SENSOR_KEYS, where + ".")
+    for k, v in raw.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
+            raise InputError(path, f"{v!r} is not a number", field=f"{where}.{k}")
+        if k == "bit_depth" and not (float(v).is_integer() and 1 <= v <= 16):
+            raise InputError(path, f"{v!r} is not a bit depth", field=f"{where}.{k}",
+                             expected="a whole number of bits, 1 to 16 (12-bit data in 16-bit files: 12)")
+        if k == "black_level_dn" and v < 0:
+            raise InputError(path, f"{v!r} is negative", field=f"{where}.{k}", expected="the dark offset, DN >= 0")
+        if k not in ("bit_depth", "black_level_dn") and not v > 0:
+            raise InputError(path, f"{v!r} is not positive", field=f"{where}.{k}", expected="a positive number")
+    return {k: (int(v) if k == "bit_depth" else float(v)) for k, v in raw.items()}
+
+
 def rig_to_dict(rig: Rig) -> dict:
     cams = []
     for cam, T in zip(rig.cameras, rig.T_rig_cam):
@@ -247,6 +269,7 @@ def rig_to_dict(rig: Rig) -> dict:
             "intrinsics": {"fx": float(cam.fx), "fy": float(cam.fy), "cx": float(cam.cx), "cy": float(cam.cy)},
             "distortion": [float(x) for x in cam.distortion],
             "T_rig_cam": [[float(x) for x in row] for row in T],
+            **({"sensor": dict(cam.sensor)} if cam.sensor else {}),
         })
     out = {"format": RIG_FORMAT, "format_version": RIG_FORMAT_VERSION, "serial": rig.serial,
            "calibration_id": rig.calibration_id}
