@@ -6,7 +6,8 @@ from rigval.geometry import make_transform, perturb_pose, rotvec_to_matrix
 from rigval.io import InputError
 from rigval.io.reference_files import read_reference_points
 from rigval.metrology.decision import CONFORMS, DOES_NOT_CONFORM, INCONCLUSIVE, decide, overall
-from rigval.metrology.instruments import LaserTracker, smr_positions
+from rigval.metrology.instruments import LaserTracker
+from rigval.simulate.reference import laser_tracker_measure, smr_positions
 from rigval.metrology.registration import register_lever_arm
 from rigval.metrology.statistics import describe, mean_interval, pose_errors, std_interval
 from rigval.metrology.timesync import estimate_time_offset, interpolate_positions, nearest_positions
@@ -189,7 +190,7 @@ def test_laser_tracker_simulation_stays_within_its_mpe():
     tr = LaserTracker()
     rng = np.random.default_rng(8)
     p = np.tile([[3000.0, 1000.0, 500.0]], (20000, 1))
-    m = tr.measure(p, rng)
+    m = laser_tracker_measure(tr, p, rng)
     d = p[0] / np.linalg.norm(p[0])
     err = m - p
     along = err @ d

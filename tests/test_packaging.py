@@ -100,3 +100,30 @@ def test_configobj_installed_before_wheel(lab):
     assert "converged" in run(lab["bin"] / "rigval", "resect", sample.strip(), "--json").stdout
     assert "No broken requirements" in run(lab["bin"] / "pip", "check").stdout
     _acceptance_conforms(lab, lab["workdir"] / "acceptance-rw", read_only=False)
+
+
+LAYERS = ["geometry", "io", "estimator", "simulate", "metrology", "protocols", "report", "history"]
+
+
+def test_imports_point_one_way_as_the_readme_states():
+    """Every import inside a layer's package (geometry <- io <- estimator <- simulate <- metrology <- protocols
+    <- report <- history) reaches only its own layer or those below it, also those inside functions."""
+    import ast
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[1] / "validate"
+    wrong = []
+    for level, layer in enumerate(LAYERS):
+        for path in sorted((root / layer).rglob("*.py")):
+            package = path.relative_to(root).with_suffix("").parts[:-1]
+            for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+                if isinstance(node, ast.ImportFrom) and node.level:
+                    target = (package[:len(package) - node.level + 1] + tuple((node.module or "").split(".")))
+                    target = [t for t in target if t]
+                elif isinstance(node, (ast.Import, ast.ImportFrom)):
+                    names = [node.module] if isinstance(node, ast.ImportFrom) else [a.name for a in node.names]
+                    target = next((n.split(".")[1:] for n in names if n and n.startswith("rigval.")), [])
+                else:
+                    continue
+                if target and target[0] in LAYERS and LAYERS.index(target[0]) > level:
+                    wrong.append(f"{path.relative_to(root)}:{node.lineno} imports {'.'.join(target)}")
+    assert not wrong, wrong

@@ -1,4 +1,4 @@
-"""Reference instruments: identity, uncertainty statement, and their simulation.
+"""Reference instruments: identity and uncertainty statement (their simulation: ``rigval.simulate.reference``).
 
 A laser tracker measures a spherically mounted retroreflector (SMR) on the rig. Its
 accuracy statement has the form of ISO 10360-10 / ASME B89.4.19 MPEs, A + L/K written
@@ -13,7 +13,6 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from ..geometry.transforms import transform_points
 
 
 @dataclass
@@ -86,21 +85,6 @@ class LaserTracker:
         C = self.point_covariance(p1) + self.point_covariance(p2)
         return np.sqrt(np.einsum("ni,nij,nj->n", e, C, e))
 
-    def measure(self, points_tracker: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """Simulated measurements: each error drawn uniformly within its MPE (or normal with the
-        certificate's u), along and across the beam."""
-        p = np.atleast_2d(np.asarray(points_tracker, float))
-        if self.certificate_u_mm is not None:
-            return p + rng.normal(0.0, self.certificate_u_mm, p.shape)
-        L = np.linalg.norm(p, axis=1)
-        d = p / L[:, None]
-        a = np.cross(d, [0.0, 0.0, 1.0])
-        a /= np.linalg.norm(a, axis=1, keepdims=True)
-        b = np.cross(d, a)
-        er = rng.uniform(-1, 1, L.size) * self.ranging.at(L)
-        et = rng.uniform(-1, 1, (L.size, 2)) * self.transverse.at(L)[:, None]
-        return p + er[:, None] * d + et[:, :1] * a + et[:, 1:] * b
-
 
 @dataclass
 class SixDofProbe:
@@ -125,10 +109,3 @@ class RotaryEncoder:
 
     def statement(self) -> str:
         return f"MPE {self.mpe_deg:g} deg (u = MPE / sqrt(3))"
-
-
-def smr_positions(T_world_rig: np.ndarray, lever_arm_rig: np.ndarray, T_tracker_world: np.ndarray) -> np.ndarray:
-    """True SMR centres (n, 3) in the tracker frame for rig poses (n, 4, 4) and the SMR at
-    ``lever_arm_rig`` (3,) mm in the rig frame."""
-    p_world = np.einsum("nij,j->ni", T_world_rig[:, :3, :3], lever_arm_rig) + T_world_rig[:, :3, 3]
-    return transform_points(T_tracker_world, p_world)

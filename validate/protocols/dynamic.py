@@ -24,6 +24,7 @@ from ..geometry.transforms import invert_transform, matrix_to_rotvec
 from ..io.errors import InputError
 from ..io.point_files import frame_to_poses
 from ..metrology.decision import decide_std
+from ..metrology.instruments import RotaryEncoder, SixDofProbe
 from ..metrology.motion_fit import FITS
 from ..metrology.statistics import POSE_ERROR_UNITS, describe_table, pose_errors
 from ..metrology.timesync import estimate_time_offset, interpolate_poses
@@ -57,8 +58,9 @@ def synthetic_session(spec: ProtocolSpec):
     m = dict(spec.scenario.get("motion") or {"kind": "free_hand"})
     motion = make_motion(m.pop("kind", "free_hand"), default_pose(), **m)
     if p["reference"] in FITS:                 # a mechanism's fitted motion is the reference: no probe
-        return add_encoder_stream(session, motion) if p["reference"] == "rotary_table" else session
-    return add_probe_stream(session, motion, rate_hz=p["probe_rate_hz"], clock_offset_s=p["probe_clock_offset_s"])
+        return add_encoder_stream(session, motion, RotaryEncoder()) if p["reference"] == "rotary_table" else session
+    return add_probe_stream(session, motion, SixDofProbe(), rate_hz=p["probe_rate_hz"],
+                            clock_offset_s=p["probe_clock_offset_s"])
 
 
 def _reference_kind(spec, session) -> str:

@@ -1,21 +1,48 @@
-"""Simulated reference instruments beside a synthetic capture: what their exports would hold."""
+"""Simulated reference instruments beside a synthetic capture: what their exports would hold.
+
+The instruments are described by :mod:`rigval.metrology.instruments` (identity, uncertainty
+statement); the protocols pass them in, so simulation does not depend on the metrology layer.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 import pandas as pd
 
-from ..geometry.transforms import make_transform, rotvec_to_matrix
-from ..io.point_files import frame_to_poses
+from ..geometry.transforms import make_transform, rotvec_to_matrix, transform_points
+from ..io.point_files import frame_to_poses, poses_to_frame
 from ..io.session import Session
-from ..metrology.instruments import LaserTracker, smr_positions
 
 #: The default tracker placement: 3.5 m from the room centre, turned, below the rig.
 DEFAULT_T_TRACKER_WORLD = make_transform(rotvec_to_matrix(np.radians([0.0, 0.0, 35.0])), [-2500.0, 1800.0, -900.0])
 DEFAULT_LEVER_ARM_RIG = np.array([60.0, -35.0, 140.0])
 
 
-def add_laser_tracker_stations(session: Session, stations: pd.DataFrame, tracker: LaserTracker | None = None,
+def smr_positions(T_world_rig: np.ndarray, lever_arm_rig: np.ndarray, T_tracker_world: np.ndarray) -> np.ndarray:
+    """True SMR centres (n, 3) in the tracker frame for rig poses (n, 4, 4) and the SMR at
+    ``lever_arm_rig`` (3,) mm in the rig frame."""
+    p_world = np.einsum("nij,j->ni", T_world_rig[:, :3, :3], lever_arm_rig) + T_world_rig[:, :3, 3]
+    return transform_points(T_tracker_world, p_world)
+
+
+def laser_tracker_measure(tracker, points_tracker: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Simulated measurements (n, 3) mm of points in the tracker frame by ``tracker`` (a
+    :class:`rigval.metrology.instruments.LaserTracker`): each error drawn uniformly within its MPE
+    (or normal with the certificate's u), along and across the beam."""
+    p = np.atleast_2d(np.asarray(points_tracker, float))
+    if tracker.certificate_u_mm is not None:
+        return p + rng.normal(0.0, tracker.certificate_u_mm, p.shape)
+    L = np.linalg.norm(p, axis=1)
+    d = p / L[:, None]
+    a = np.cross(d, [0.0, 0.0, 1.0])
+    a /= np.linalg.norm(a, axis=1, keepdims=True)
+    b = np.cross(d, a)
+    er = rng.uniform(-1, 1, L.size) * tracker.ranging.at(L)
+    et = rng.uniform(-1, 1, (L.size, 2)) * tracker.transverse.at(L)[:, None]
+    return p + er[:, None] * d + et[:, :1] * a + et[:, 1:] * b
+
+
+def add_laser_tracker_stations(session: Session, stations: pd.DataFrame, tracker,
                                lever_arm_rig=DEFAULT_LEVER_ARM_RIG, T_tracker_world=DEFAULT_T_TRACKER_WORLD,
                                seed: int | np.random.Generator = 11) -> Session:
     """Measure the rig's SMR once per station with a simulated laser tracker.
@@ -25,13 +52,12 @@ def add_laser_tracker_stations(session: Session, stations: pd.DataFrame, tracker
     tracker frame), the instrument to the metadata, and the true lever arm and tracker
     placement to the ground truth.
     """
-    tracker = tracker or LaserTracker()
     rng = np.random.default_rng(seed)
     T = frame_to_poses(session.ground_truth.poses)
     frames = session.ground_truth.poses["frame"].to_numpy()
     poses = np.stack([T[np.flatnonzero(frames == f)[0]] for f in stations["first_frame"]])
     q_true = smr_positions(poses, np.asarray(lever_arm_rig, float), T_tracker_world)
-    q = tracker.measure(q_true, rng)
+    q = laser_tracker_measure(tracker, q_true, rng)
     session.references = dict(getattr(session, "references", {}) or {})
     session.references["laser_tracker"] = pd.DataFrame({"station": stations["station"].astype(str).to_numpy(),
                                                         "x_mm": q[:, 0], "y_mm": q[:, 1], "z_mm": q[:, 2]})
@@ -48,18 +74,15 @@ def add_laser_tracker_stations(session: Session, stations: pd.DataFrame, tracker
     return session
 
 
-def add_probe_stream(session: Session, motion, probe=None, rate_hz: float = 100.0, clock_offset_s: float = 0.02,
+def add_probe_stream(session: Session, motion, probe, rate_hz: float = 100.0, clock_offset_s: float = 0.02,
                      seed: int = 12) -> Session:
     """A 6-DOF probe's pose stream of the true motion, at its own rate and on its own clock.
 
     The stream (``session.references['probe_poses']``, pose format, world frame) samples
     ``motion`` at ``t_probe - clock_offset_s``, with normal errors of the probe's stated
-    uncertainties; the true offset goes to the ground truth.
+    uncertainties (``probe``: a :class:`rigval.metrology.instruments.SixDofProbe`); the true offset
+    goes to the ground truth.
     """
-    from ..geometry.transforms import make_transform, rotvec_to_matrix
-    from ..io.point_files import poses_to_frame
-    from ..metrology.instruments import SixDofProbe
-    probe = probe or SixDofProbe()
     rng = np.random.default_rng(seed)
     t_end = float(session.ground_truth.poses["time_s"].max())
     t_probe = np.arange(-0.1, t_end + 0.1, 1.0 / rate_hz) + clock_offset_s
@@ -77,11 +100,10 @@ def add_probe_stream(session: Session, motion, probe=None, rate_hz: float = 100.
     return session
 
 
-def add_encoder_stream(session: Session, motion, encoder=None, rate_hz: float = 200.0, seed: int = 13) -> Session:
+def add_encoder_stream(session: Session, motion, encoder, rate_hz: float = 200.0, seed: int = 13) -> Session:
     """A rotary table encoder's angle stream (``reference/rotary_encoder.csv``: time_s, angle_deg), on
-    the rig's clock, each reading off by an error drawn within the encoder's MPE."""
-    from ..metrology.instruments import RotaryEncoder
-    encoder = encoder or RotaryEncoder()
+    the rig's clock, each reading off by an error drawn within the MPE of ``encoder`` (a
+    :class:`rigval.metrology.instruments.RotaryEncoder`)."""
     rng = np.random.default_rng(seed)
     t_end = float(session.ground_truth.poses["time_s"].max())
     t = np.arange(-0.05, t_end + 0.05, 1.0 / rate_hz)
