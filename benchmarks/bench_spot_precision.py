@@ -6,7 +6,7 @@ A still rig (the default scene, 4 cameras of 2448 x 2048 px) is rendered ``--fra
 the spots at their true projections (no detection jitter), so the pose scatter is the spot
 extraction's alone. Each frame's spots are extracted from the images, labelled by their nearest
 true projection (within 1 px), and resected; the repeatability is the sample std (n - 1) of each
-degree of freedom over the frames (``rigval.protocols.static_repeatability.repeatability_table``).
+degree of freedom over the frames (``rigval.metrology.statistics.repeatability_table``).
 ``--peak-dn`` sets the spots' mean peak (the simulator's default, 160 DN over a noise of about 2 DN,
 is bright: there moment centroids are nearly efficient). Beside each other, in the same run, on
 the same images:
@@ -28,7 +28,7 @@ from scipy.spatial import cKDTree
 
 from rigval.estimator.frames import resect_frames
 from rigval.estimator.spots import SpotConfig, extract_spots
-from rigval.protocols.static_repeatability import repeatability_table
+from rigval.metrology.statistics import repeatability_table
 from rigval.simulate.capture import CaptureConfig, simulate_static
 from rigval.simulate.render import RenderConfig
 

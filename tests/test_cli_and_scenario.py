@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from rigval.protocols.static_repeatability import repeatability_table
+from rigval.metrology.statistics import repeatability_table
 from rigval.estimator.frames import resect_frames
 from rigval.geometry import pose_difference
 from rigval.io.point_files import frame_to_poses

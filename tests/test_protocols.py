@@ -10,7 +10,7 @@ import yaml
 
 from rigval.io import InputError
 from rigval.metrology.decision import CONFORMS, DOES_NOT_CONFORM
-from rigval.protocols import PROTOCOLS, SCHEMAS, ProtocolResult, find_protocol_file, load_spec, run_protocol
+from rigval.protocols import ProtocolResult, find_protocol_file, load_spec, registry, run_protocol, schemas
 from rigval.protocols.base import validate_spec
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -33,12 +33,12 @@ def spec_of(name, parameters=None, scenario=None, limits=None):
             for k, v in new.items():
                 merged[k] = {**merged.get(k, {}), **v} if isinstance(v, dict) and isinstance(merged.get(k), dict) else v
             data[key] = merged
-    return validate_spec(data, SCHEMAS[data["protocol"]], path)
+    return validate_spec(data, schemas()[data["protocol"]], path)
 
 
 @pytest.fixture(scope="module")
 def results():
-    return {name: run_protocol(spec_of(name, **QUICK[name])) for name in PROTOCOLS}
+    return {name: run_protocol(spec_of(name, **QUICK[name])) for name in registry()}
 
 
 def test_every_protocol_runs_end_to_end_with_all_tables_and_no_missing_numbers(results, tmp_path):
@@ -187,3 +187,18 @@ def test_motion_fits_recover_the_mechanism_and_leave_the_noise():
     e = pose_difference(noisy, model).std(0)
     assert np.allclose(np.abs(info["direction"]), [1, 0, 0], atol=1e-3) and e[3] < 0.01   # travel absorbed
     assert np.all(np.abs(e[4:] / noise[4:] - 1) < 0.2)
+
+
+def test_no_protocol_is_known_by_name_outside_its_module_and_file():
+    """The command line, the report (code and templates) and the history use the Protocol interface only: no
+    registered protocol's name appears in them, as a word or a string."""
+    import re
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[1]
+    files = [root / "validate" / "cli.py", *sorted((root / "validate" / "report").glob("*.py")),
+             *sorted((root / "validate" / "history").glob("*.py")), *sorted((root / "reports").glob("*.*"))]
+    names = sorted(registry())
+    assert len(names) >= 6 and len(files) >= 8
+    found = [f"{f.relative_to(root)}: {name}" for f in files for name in names
+             if re.search(rf"\b{name}\b", f.read_text(encoding="utf-8"))]
+    assert not found, found

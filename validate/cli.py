@@ -198,7 +198,7 @@ def _cmd_resect(args) -> int:
     poses = _resect_session(session, args.camera, args.sigma_px, args.loss)
     if args.out:
         write_poses(args.out, poses, overwrite=args.force)
-    from .protocols.static_repeatability import repeatability_table
+    from .metrology.statistics import repeatability_table
     table = repeatability_table(poses)
     if args.json:
         print(json.dumps({"frames": int(len(poses)),
@@ -295,24 +295,12 @@ def _outcome_exit(outcome: str) -> int:
 
 
 def _load_protocol_session(name: str, path, args=None):
-    """The session(s) a protocol runs on: None (synthetic), one session, or for the operating-speed
-    sweep a folder of sessions, one per angular velocity."""
+    """The session(s) protocol ``name`` runs on: None (its synthetic scenario), else what the protocol
+    loads from the folder ``path`` (``Protocol.load_session``)."""
     if path is None:
         return None
-    if name != "operating_speed":
-        return _open_session(path, args)
-    folders = sorted(p.parent for p in Path(path).glob("*/session.yaml"))
-    if not folders:
-        raise InputError(path, "no session folders inside", expected="one session folder per angular velocity")
-    out = []
-    for f in folders:
-        s = _open_session(f, args)
-        omega = (s.metadata.get("motion") or {}).get("omega_deg_s", s.metadata.get("angular_velocity_deg_s"))
-        if omega is None:
-            raise InputError(f / "session.yaml", "missing", field="angular_velocity_deg_s",
-                             expected="the table's angular velocity in deg/s")
-        out.append((float(omega), s))
-    return sorted(out, key=lambda x: x[0])
+    from .protocols import protocol_for
+    return protocol_for(name).load_session(path, lambda folder: _open_session(folder, args))
 
 
 def _print_result(result, as_json: bool):
@@ -435,10 +423,10 @@ def _cmd_check(args) -> int:
     from .history.record import record_results
     from .history.store import History
     from .history.trend import RECALIBRATE, WITHIN, compare_with_baseline, recommendation
-    from .protocols import load_spec, run_protocol
+    from .protocols import DEFAULT_CHECK, load_spec, protocol_for, run_protocol
     history = History(args.history)
-    spec = load_spec(args.protocol)
-    sessions = _named_sessions(args.session, ("static_repeatability", "distance"), args=args)
+    spec = load_spec(args.protocol or DEFAULT_CHECK)
+    sessions = _named_sessions(args.session, protocol_for(spec.name).session_parts, args=args)
     result = run_protocol(spec, sessions or None)
     rig = args.rig or result.provenance.get("session", {}).get("rig_serial", "")
     base = history.baseline(rig)              # looked up before this check is recorded
@@ -633,9 +621,10 @@ def build_parser() -> argparse.ArgumentParser:
                                     "makes the synthetic session of its scenario. Prints each criterion's verdict; "
                                     "the exit code is the overall outcome (0 conforms, 1 does not conform, "
                                     "3 inconclusive).",
-                        epilog="Example: rigval run distance --out results/distance")
+                        epilog="Example: rigval run <protocol> --out results/<protocol> (the names: rigval protocols)")
     rn.add_argument("protocol", help="protocol name (see 'rigval protocols') or a protocol file")
-    rn.add_argument("--session", help="session folder (operating_speed: a folder of sessions, one per speed)")
+    rn.add_argument("--session", help="the captured session: a session folder, or what the protocol's file says "
+                                      "(a sweep: a folder of session folders)")
     rn.add_argument("--out", help="save the result (result.json + CSV tables) in this folder")
     _output_args(rn, "replace an existing result folder")
     _session_args(rn)
@@ -648,7 +637,7 @@ def build_parser() -> argparse.ArgumentParser:
                                     "protocol runs on its bundled synthetic scenario. The exit code is the "
                                     "overall outcome (0 conforms, 1 does not conform, 3 inconclusive).",
                         epilog="Example: rigval acceptance --out acceptance/RIG-0001 "
-                               "--session static_repeatability=captures/static")
+                               "--session <protocol>=captures/static")
     ac.add_argument("--plan", default="acceptance_plan", help="acceptance plan file or name")
     ac.add_argument("--session", action="append", metavar="PROTOCOL=FOLDER",
                     help="a captured session for one protocol (repeatable)")
@@ -671,11 +660,11 @@ def build_parser() -> argparse.ArgumentParser:
                                     "it, and compare every metric with the rig's accepted baseline: the change, its "
                                     "uncertainty and significance, and a recommendation (within limits / watch / "
                                     "recalibrate). Exit code 0 within limits, 3 watch, 1 recalibrate.",
-                        epilog="Example: rigval check --session static_repeatability=captures/2027-01/static "
-                               "--session distance=captures/2027-01/distance")
-    ck.add_argument("--protocol", default="interim_check", help="the check's protocol file or name")
+                        epilog="Example: rigval check --session <part>=captures/2027-01/static "
+                               "--session <part>=captures/2027-01/lengths (the parts: the check protocol's file)")
+    ck.add_argument("--protocol", default=None, help="the check's protocol file or name (default: the interim check)")
     ck.add_argument("--session", action="append", metavar="PART=FOLDER",
-                    help="captured session for static_repeatability or distance (repeatable)")
+                    help="a captured session for one part of the check (repeatable)")
     ck.add_argument("--rig", help="rig serial (default: from the session)")
     ck.add_argument("--date", help="date of the check (ISO), default now")
     ck.add_argument("--operator", help="operator name")

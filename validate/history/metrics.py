@@ -1,14 +1,16 @@
 """The metrics of a protocol result that the history keeps and the trends follow.
 
 Every verdict becomes a metric (its value, the standard uncertainty U / k, its limits);
-some protocols add metrics that have no verdict of their own but show drift early
-(each camera's offset from the rig on every DOF; the mean length error).
+a protocol may add metrics that have no verdict of their own but show drift early
+(``Protocol.metrics``).
 """
 
 from __future__ import annotations
 
 import numpy as np
 import pandas as pd
+
+from ..protocols import protocol_for
 
 COLUMNS = ["name", "value", "u", "unit", "n", "lower_limit", "upper_limit"]
 
@@ -29,18 +31,9 @@ def result_metrics(result) -> pd.DataFrame:
         rows.append({"name": v.criterion, "value": v.value,
                      "u": _standard_uncertainty(v), "unit": v.unit, "n": np.nan,
                      "lower_limit": v.lower_limit, "upper_limit": v.upper_limit})
-    t = result.tables
-    if "camera_vs_rig" in t:
-        limits = result.spec["limits"]
-        for r in t["camera_vs_rig"].itertuples(index=False):
-            lim = limits["camera_offset_deg"] if r.unit == "deg" else limits["camera_offset_mm"]
-            rows.append({"name": f"{r.camera} offset from the rig, {r.dof}", "value": r.offset, "u": r.u,
-                         "unit": r.unit, "n": np.nan, "lower_limit": -lim, "upper_limit": lim})
-    if "lengths" in t:
-        e = t["lengths"]
-        rows.append({"name": "mean length error", "value": float(e["error_mm"].mean()),
-                     "u": float(np.sqrt(np.sum(e["u_c_mm"] ** 2)) / len(e)), "unit": "mm", "n": len(e),
-                     "lower_limit": np.nan, "upper_limit": np.nan})
+    protocol = protocol_for(result.protocol)
+    if protocol is not None:
+        rows += protocol.metrics(result)
     return pd.DataFrame(rows, columns=COLUMNS)
 
 

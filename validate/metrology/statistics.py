@@ -16,7 +16,9 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from ..geometry.transforms import matrix_to_rotvec
+from ..estimator.resection import POSE_PARAMETERS
+from ..geometry.transforms import matrix_to_rotvec, mean_pose, pose_difference
+from ..io.point_files import frame_to_poses
 
 
 @dataclass
@@ -171,3 +173,18 @@ def pose_errors(T_world_est: np.ndarray, T_world_ref: np.ndarray, axes: str = "w
 
 POSE_ERROR_UNITS = {"rx_deg": "deg", "ry_deg": "deg", "rz_deg": "deg", "angle_deg": "deg", "x_mm": "mm",
                     "y_mm": "mm", "z_mm": "mm", "position_mm": "mm"}
+
+
+def repeatability_table(poses: pd.DataFrame) -> pd.DataFrame:
+    """Sample std (n - 1) of each DOF over the converged frames of a pose table: rotations about world
+    axes (deg), positions (mm), with the frame count."""
+    T, _, dev = pose_deviations(poses)
+    return pd.DataFrame({"dof": list(POSE_PARAMETERS), "std": dev.std(axis=0, ddof=1), "n": len(T)})
+
+
+def pose_deviations(poses: pd.DataFrame):
+    """Converged poses (n, 4, 4), their mean pose and each pose's deviation from it (n, 6) in deg and mm."""
+    ok = poses[poses["status"] == "converged"]
+    T = frame_to_poses(ok)
+    Tm = mean_pose(T)
+    return T, Tm, pose_difference(T, Tm[None])

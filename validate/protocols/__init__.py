@@ -1,40 +1,85 @@
-"""The protocols: one module per protocol over the common interface of :mod:`.base`.
+"""The protocols and their registry.
 
-Each module has ``NAME``, ``SCHEMA`` and ``run(spec, session=None, progress=None) ->
-ProtocolResult``; with no session, ``run`` makes the synthetic session of the spec's scenario.
+Each protocol is a :class:`~.base.Protocol` (name, schema, session loading, ``run``, its report
+tables and figures, its history metrics). The built-in ones are the modules of this package; a
+lab's own ship in their own distributions and register under the entry-point group
+``rigval.protocols`` (see ``docs/plugins.md``). Nothing outside a protocol's module and its file
+knows a protocol by name: the command line, the report and the history go through
+:func:`protocol_for`.
 """
 
 from __future__ import annotations
 
-from . import distance, dynamic, error_simulation, interim_check, operating_speed, static_repeatability
-from .base import ProtocolResult, ProtocolSpec, find_protocol_file, protocol_dirs, read_spec, run_environment
+import functools
+import warnings
+from importlib.metadata import entry_points
+from pathlib import Path
 
-PROTOCOLS = {m.NAME: m for m in (static_repeatability, distance, operating_speed, dynamic, error_simulation,
-                                 interim_check)}
-SCHEMAS = {name: m.SCHEMA for name, m in PROTOCOLS.items()}
+from . import distance, dynamic, error_simulation, interim_check, operating_speed, static_repeatability
+from .base import (Protocol, ProtocolResult, ProtocolSpec, add_protocol_dir, find_protocol_file, protocol_dirs,
+                   read_spec, run_environment)
+
+ENTRY_POINT_GROUP = "rigval.protocols"
+BUILT_IN = (static_repeatability.PROTOCOL, distance.PROTOCOL, operating_speed.PROTOCOL, dynamic.PROTOCOL,
+            error_simulation.PROTOCOL, interim_check.PROTOCOL)
+#: The protocol ``rigval check`` runs by default.
+DEFAULT_CHECK = interim_check.NAME
+
+
+@functools.lru_cache(maxsize=1)
+def registry() -> dict:
+    """``{name: Protocol}``: the built-in protocols, then those of installed plug-ins (a plug-in may not
+    replace a built-in one). A plug-in's protocol file folder joins the protocol file search."""
+    found = {p.name: p for p in BUILT_IN}
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        try:
+            obj = ep.load()
+            obj = obj() if isinstance(obj, type) else obj
+        except Exception as exc:          # a broken plug-in must not take the suite down with it
+            warnings.warn(f"protocol plug-in {ep.name!r} ({ep.value}) failed to load: {exc}", stacklevel=2)
+            continue
+        if not isinstance(obj, Protocol) or not obj.name or obj.schema is None:
+            warnings.warn(f"protocol plug-in {ep.name!r} ({ep.value}) is not a rigval Protocol with a name and a "
+                          "schema; left out", stacklevel=2)
+            continue
+        if obj.name in found:
+            warnings.warn(f"protocol plug-in {ep.name!r} names {obj.name!r}, which exists; left out", stacklevel=2)
+            continue
+        found[obj.name] = obj
+        if obj.protocol_file is not None:
+            add_protocol_dir(Path(obj.protocol_file).parent)
+    return found
+
+
+def protocol_for(name: str) -> Protocol | None:
+    """The protocol of that name, or None when it is not installed (an old result of a removed plug-in)."""
+    return registry().get(name)
+
+
+def schemas() -> dict:
+    return {name: p.schema for name, p in registry().items()}
 
 
 def load_spec(name_or_path: str) -> ProtocolSpec:
     """A validated protocol file, by name or path."""
-    return read_spec(name_or_path, SCHEMAS)
+    registry()                                   # plug-ins' protocol files are found too
+    return read_spec(name_or_path, schemas())
 
 
 def run_protocol(spec: ProtocolSpec, session=None, progress=None, executor=None) -> ProtocolResult:
     """Run the protocol a spec names (on its synthetic scenario when ``session`` is None). Protocols
     with independent trials spread them over ``executor`` (``concurrent.futures`` style; see
     :mod:`rigval.parallel`); their results do not depend on it."""
-    import inspect
-    run = PROTOCOLS[spec.name].run
-    kwargs = {"executor": executor} if "executor" in inspect.signature(run).parameters else {}
-    result = run(spec, session, progress, **kwargs)
+    result = registry()[spec.name].run(spec, session, progress, executor=executor)
     result.provenance.setdefault("software", run_environment())
     return result
 
 
 def available() -> list[str]:
     """Names of the protocol files that can be found (plan files are not protocols)."""
+    registry()
     return sorted({p.stem for d in protocol_dirs() for p in d.glob("*.yaml") if not p.stem.endswith("_plan")})
 
 
-__all__ = ["PROTOCOLS", "ProtocolResult", "ProtocolSpec", "available", "find_protocol_file",
-           "load_spec", "run_protocol"]
+__all__ = ["DEFAULT_CHECK", "ENTRY_POINT_GROUP", "Protocol", "ProtocolResult", "ProtocolSpec", "available",
+           "find_protocol_file", "load_spec", "protocol_for", "registry", "run_protocol", "schemas"]

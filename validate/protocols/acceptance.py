@@ -18,7 +18,7 @@ from ..io.errors import InputError
 from ..io.rig_file import load_yaml
 from ..metrology.decision import overall
 from .base import ProtocolResult, _jsonable, find_protocol_file
-from . import PROTOCOLS, load_spec, run_protocol
+from . import load_spec, registry, run_protocol
 
 PLAN_FORMAT_VERSION = 1
 PLAN_KEYS = {"plan", "format_version", "version", "title", "protocols", "laboratory", "customer", "report"}
@@ -53,9 +53,9 @@ def load_plan(name_or_path: str = "acceptance_plan") -> Plan:
     if not isinstance(protocols, list) or not protocols:
         raise InputError(path, "must list the protocols to run", field="protocols")
     for i, name in enumerate(protocols):
-        if name not in PROTOCOLS:
+        if name not in registry():
             raise InputError(path, f"unknown protocol {name!r}", field=f"protocols[{i}]",
-                             expected=f"one of {sorted(PROTOCOLS)}")
+                             expected=f"one of {sorted(registry())}")
         if name in protocols[:i]:
             raise InputError(path, f"protocol {name!r} is listed twice", field=f"protocols[{i}]",
                              expected="each protocol once")

@@ -1,4 +1,7 @@
-"""What every protocol shares: its declarative file, its result object, the registry.
+"""What every protocol shares: its declared interface, its declarative file, its result object.
+
+:class:`Protocol` is the interface the command line, the report and the history use; a protocol
+(built in, or a lab's own in its own distribution, see ``docs/plugins.md``) subclasses it.
 
 A protocol file (YAML, ``protocols/<name>.yaml``) says which protocol it is, its version,
 its parameters, its acceptance limits, the decision rule and the synthetic scenario used
@@ -11,6 +14,7 @@ without rerunning anything.
 
 from __future__ import annotations
 
+import abc
 import hashlib
 import json
 import math
@@ -168,11 +172,21 @@ def _check_scenario(path, scenario: dict) -> None:
             raise InputError(path, str(exc), field=f"scenario.{key}") from None
 
 
+_EXTRA_DIRS: list[Path] = []
+
+
+def add_protocol_dir(folder) -> None:
+    """Look up protocol files in ``folder`` too (the registry adds each plug-in's)."""
+    folder = Path(folder)
+    if folder.is_dir() and folder not in _EXTRA_DIRS:
+        _EXTRA_DIRS.append(folder)
+
+
 def protocol_dirs() -> list[Path]:
-    """Where protocol files are looked up: the folder installed with the package
-    (the working copy's ``protocols/`` in an editable install)."""
+    """Where protocol files are looked up: the folder installed with the package (the working
+    copy's ``protocols/`` in an editable install), then the folders of plug-ins' protocol files."""
     d = protocol_dir()
-    return [d] if d.is_dir() else []
+    return ([d] if d.is_dir() else []) + [p for p in _EXTRA_DIRS if p != d]
 
 
 def find_protocol_file(name_or_path: str) -> Path:
@@ -343,3 +357,45 @@ def derive_spec(spec: ProtocolSpec, parameters: dict | None = None, scenario: di
     for k, v in (scenario or {}).items():
         scen[k] = {**scen.get(k, {}), **v} if isinstance(v, dict) and isinstance(scen.get(k), dict) else v
     return replace(spec, parameters=params, scenario=scen)
+
+
+class Protocol(abc.ABC):
+    """The declared interface of a protocol: all that the command line, the report and the history
+    know of it.
+
+    Built-in protocols and plug-ins subclass it and set the class attributes; a plug-in registers
+    its class (or an instance) under the entry-point group ``rigval.protocols``.
+
+    Attributes
+    ----------
+    name : the ``protocol:`` value of its files.
+    schema : the keys its files may hold (:class:`Schema`).
+    protocol_file : its default protocol file; a plug-in's folder is searched for protocol files.
+    session_help : what ``--session`` takes, for ``--help``.
+    session_parts : a protocol made of others (the interim check): the names ``--session PART=FOLDER`` takes.
+    tables : ``(table, caption, columns or None)`` of the result shown in the report, in order.
+    figures : ``(caption, function(result) -> matplotlib Figure)`` for the report.
+    """
+
+    name: str = ""
+    schema: Schema = None
+    protocol_file: Path | None = None
+    session_help: str = "a session folder"
+    session_parts: tuple = ()
+    tables: tuple = ()
+    figures: tuple = ()
+
+    def load_session(self, path, open_session):
+        """The session(s) the protocol runs on, from the folder ``path``; ``open_session(folder)``
+        reads one session folder as the command line was asked to (detections or images)."""
+        return open_session(path)
+
+    @abc.abstractmethod
+    def run(self, spec: ProtocolSpec, session=None, progress=None, executor=None) -> ProtocolResult:
+        """Run on ``session`` (None: the synthetic session of the spec's scenario). Independent trials
+        may spread over ``executor`` (``concurrent.futures`` style); results never depend on it."""
+
+    def metrics(self, result: ProtocolResult) -> list[dict]:
+        """Metrics beyond the verdicts that the history keeps and the trends follow: dicts with
+        ``name, value, u, unit, n, lower_limit, upper_limit``."""
+        return []

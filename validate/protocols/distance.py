@@ -36,7 +36,7 @@ from ..metrology.registration import register_lever_arm, rigid_fit
 from ..metrology.uncertainty import Budget, Component, type_b_normal
 from ..simulate.reference import DEFAULT_LEVER_ARM_RIG, add_laser_tracker_stations
 from ..simulate.scene import default_pose
-from .base import ProtocolResult, ProtocolSpec, Schema, session_provenance
+from .base import Protocol, ProtocolResult, ProtocolSpec, Schema, session_provenance
 from .paper import paper_table
 from .scenario import static_session
 
@@ -382,3 +382,52 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
                           verdicts, summary,
                           {"session": session_provenance(session), "reference": tracker.identity.to_dict(),
                            "reference_statement": tracker.statement()})
+
+
+def figure_length_errors(result):
+    from .figures import OURS, PAPER, plt
+    t = result.tables["lengths"]
+    fig, ax = plt.subplots(figsize=(8, 3.4))
+    x = t["length"].to_numpy()
+    ax.fill_between(x, -t["mpe_mm"], t["mpe_mm"], color="#e8f1e8", label="MPE envelope A + L/K", step="mid")
+    ax.errorbar(x - 0.1, t["error_mm"], yerr=t["U_mm"], fmt="o", color=OURS, capsize=3,
+                label="rig - tracker, with U (95 %)")
+    ax.scatter(x + 0.1, t["paper_error_mm"], marker="s", color=PAPER, label="paper Table 2")
+    ax.axhline(0, color="k", lw=0.6)
+    ax.set_xticks(x)
+    ax.set_xlabel("test length")
+    ax.set_ylabel("length error (mm)")
+    ax.set_title(f"Length measurement error, L about {t['L_tracker_mm'].mean():.0f} mm")
+    ax.legend(fontsize=7, ncol=3, loc="lower center")
+    return fig
+
+
+class Distance(Protocol):
+    """Length measurement error against a laser tracker (paper 5.1.2, Table 2)."""
+
+    name = NAME
+    schema = SCHEMA
+    tables = (
+        ("lengths", "Length measurement error E = L_rig - L_tracker with its uncertainty and the MPE, "
+                    "beside the paper's Table 2", None),
+        ("budgets", "Uncertainty budget of each length (GUM)",
+         ["length", "component", "kind", "u", "sensitivity", "dof", "u_c", "dof_eff", "k", "U", "note"]),
+        ("registration_residuals", "Registration residuals, mm: fitting stations (these flatter the fit) and "
+                                   "held-out stations", None))
+    figures = (("Length errors with their expanded uncertainty, against the MPE envelope and the paper's Table 2",
+                figure_length_errors),)
+
+    def run(self, spec, session=None, progress=None, executor=None):
+        return run(spec, session, progress)
+
+    def metrics(self, result):
+        """The mean length error: a scale drift shows in it before any length leaves the MPE."""
+        if "lengths" not in result.tables:
+            return []
+        e = result.tables["lengths"]
+        return [{"name": "mean length error", "value": float(e["error_mm"].mean()),
+                 "u": float(np.sqrt(np.sum(e["u_c_mm"] ** 2)) / len(e)), "unit": "mm", "n": len(e),
+                 "lower_limit": np.nan, "upper_limit": np.nan}]
+
+
+PROTOCOL = Distance()

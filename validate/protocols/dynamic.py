@@ -31,7 +31,7 @@ from ..metrology.timesync import estimate_time_offset, interpolate_poses
 from ..simulate.motion import make_motion
 from ..simulate.reference import add_encoder_stream, add_probe_stream
 from ..simulate.scene import default_pose
-from .base import ProtocolResult, ProtocolSpec, Schema, session_provenance
+from .base import Protocol, ProtocolResult, ProtocolSpec, Schema, session_provenance
 from .paper import paper_table
 from .scenario import motion_session
 
@@ -154,3 +154,51 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
     return ProtocolResult(NAME, spec.version, spec.title, spec.to_dict(),
                           {"dof_errors": stats, "rpe": rpe_stats, "errors": errors, "track": track_table},
                           verdicts, summary, {"session": session_provenance(session)}, notes)
+
+
+def figure_error_series(result):
+    from .figures import OURS, plt
+    e = result.tables["errors"]
+    fig, axes = plt.subplots(2, 3, figsize=(10, 4.4), sharex=True)
+    for ax, dof in zip(axes.ravel(), ("rx_deg", "ry_deg", "rz_deg", "x_mm", "y_mm", "z_mm")):
+        ax.plot(e["time_s"], e[dof], lw=0.7, color=OURS)
+        lim = 3 * result.spec["limits"][f"std_{dof}"]
+        ax.axhline(lim, color="#b22222", lw=0.8, ls="--")
+        ax.axhline(-lim, color="#b22222", lw=0.8, ls="--")
+        ax.set_title(dof, fontsize=8)
+    for ax in axes[1]:
+        ax.set_xlabel("time (s)")
+    fig.suptitle("Dynamic errors against the reference (dashed: 3 x the std limit)")
+    return fig
+
+
+def figure_error_histograms(result):
+    from .figures import OURS, plt
+    e = result.tables["errors"]
+    s = result.tables["dof_errors"].set_index("quantity")
+    fig, axes = plt.subplots(2, 3, figsize=(10, 4.2))
+    for ax, dof in zip(axes.ravel(), ("rx_deg", "ry_deg", "rz_deg", "x_mm", "y_mm", "z_mm")):
+        ax.hist(e[dof], bins=30, color=OURS, alpha=0.8)
+        ax.set_title(f"{dof}: s = {s.loc[dof, 'std']:.3g} (paper {s.loc[dof, 'paper_std']:.3g})", fontsize=8)
+    fig.suptitle(f"Error histograms, n = {len(e)} frames")
+    fig.tight_layout()
+    return fig
+
+
+class Dynamic(Protocol):
+    """Dynamic 6-DOF measurement against a synchronized reference (paper 5.2.2, Table 4)."""
+
+    name = NAME
+    schema = SCHEMA
+    tables = (("dof_errors", "Errors in motion per DOF (world axes) with 95 % intervals, with the paper's Table 4",
+               ["quantity", "unit", "n", "mean", "mean_low", "mean_high", "std", "std_low", "std_high", "rms",
+                "max_abs", "p95_abs", "paper_std"]),
+              ("rpe", "Relative pose error", ["quantity", "unit", "n", "mean", "std", "rms", "max_abs", "p95_abs"]))
+    figures = (("Per-DOF errors in motion over time", figure_error_series),
+               ("Error histograms per DOF, with the paper's Table 4 std", figure_error_histograms))
+
+    def run(self, spec, session=None, progress=None, executor=None):
+        return run(spec, session, progress)
+
+
+PROTOCOL = Dynamic()

@@ -19,7 +19,7 @@ from ..geometry.transforms import make_transform, perturb_pose, pose_difference,
 from ..metrology.decision import decide_std
 from ..metrology.statistics import std_interval
 from ..simulate.scene import default_pose, visible_leds
-from .base import ProtocolResult, ProtocolSpec, Schema
+from .base import Protocol, ProtocolResult, ProtocolSpec, Schema
 from .scenario import configs
 
 NAME = "error_simulation"
@@ -135,3 +135,41 @@ def run(spec: ProtocolSpec, session=None, progress=None, executor=None) -> Proto
                           {"sources": table, "ranking": ranking, "cramer_rao": crb_table}, verdicts, summary,
                           {"scenario": spec.scenario,
                            "seeds": {"seed": p["seed"], "spawned": [list(sq.spawn_key) for sq in seeds]}})
+
+
+def figure_error_sources(result):
+    from .figures import plt
+    t = result.tables["sources"]
+    t = t[t["source"] != "all sources"]
+    labels = [f"{s}\n{c}" if c != "all" else s for s, c in t[["source", "camera"]].drop_duplicates().to_numpy()]
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.4))
+    for ax, unit in zip(axes, ("deg", "mm")):
+        sub = t[t["unit"] == unit]
+        piv = sub.pivot_table(index=["source", "camera"], columns="dof", values="std", sort=False)
+        bottom = np.zeros(len(piv))
+        for dof in piv.columns:
+            ax.bar(np.arange(len(piv)), piv[dof] ** 2, bottom=bottom, label=dof)
+            bottom += piv[dof].to_numpy() ** 2
+        ax.set_xticks(np.arange(len(piv)), labels, rotation=60, fontsize=6)
+        ax.set_ylabel(f"variance ({unit}^2)")
+        ax.legend(fontsize=7)
+    fig.suptitle("Pose variance by error source")
+    return fig
+
+
+class ErrorSimulation(Protocol):
+    """Measurement error simulation: Monte Carlo over the error sources, ranked."""
+
+    name = NAME
+    schema = SCHEMA
+    tables = (("sources", "Pose spread from each error source (Monte Carlo)",
+               ["source", "camera", "dof", "unit", "n", "std", "std_low", "std_high"]),
+              ("ranking", "Mean share of the pose variance, by source", None),
+              ("cramer_rao", "Cramér-Rao bound of image noise alone", None))
+    figures = (("Pose variance contributed by each error source", figure_error_sources),)
+
+    def run(self, spec, session=None, progress=None, executor=None):
+        return run(spec, session, progress, executor=executor)
+
+
+PROTOCOL = ErrorSimulation()

@@ -9,7 +9,7 @@ accepted baseline, and the recommendation, come from the run history
 from __future__ import annotations
 
 from . import distance, static_repeatability
-from .base import ProtocolResult, ProtocolSpec, Schema, derive_spec, read_spec
+from .base import Protocol, ProtocolResult, ProtocolSpec, Schema, derive_spec, read_spec
 
 NAME = "interim_check"
 SCHEMA = Schema(
@@ -47,3 +47,21 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
     spec_doc["parts"] = {r.protocol: r.spec for r in parts}
     return ProtocolResult(NAME, spec.version, spec.title, spec_doc, tables, verdicts, summary,
                           {"session": provenance["static_repeatability"].get("session", {}), "parts": provenance})
+
+
+class InterimCheck(Protocol):
+    """Interim check: a short repeatability burst and a few lengths, compared with the baseline."""
+
+    name = NAME
+    schema = SCHEMA
+    session_help = "PART=FOLDER, a captured session for each part"
+    session_parts = (static_repeatability.NAME, distance.NAME)
+
+    def run(self, spec, session=None, progress=None, executor=None):
+        return run(spec, session, progress)
+
+    def metrics(self, result):
+        return static_repeatability.PROTOCOL.metrics(result) + distance.PROTOCOL.metrics(result)
+
+
+PROTOCOL = InterimCheck()

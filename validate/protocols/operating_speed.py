@@ -16,15 +16,17 @@ the computer named.
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from ..estimator.tracker import TrackerConfig, frames_from_detections, group_frames, track
+from ..io.errors import InputError
 from ..metrology.decision import decide
 from ..simulate.motion import RotaryTable
 from ..simulate.scene import default_pose
-from .base import ProtocolResult, ProtocolSpec, Schema, run_environment, session_provenance
+from .base import Protocol, ProtocolResult, ProtocolSpec, Schema, run_environment, session_provenance
 from .paper import paper_table
 from .scenario import configs
 
@@ -115,3 +117,53 @@ def run(spec: ProtocolSpec, sessions=None, progress=None) -> ProtocolResult:
                "computer": run_environment()["computer"]}
     return ProtocolResult(NAME, spec.version, spec.title, spec.to_dict(), {"speed_sweep": table}, verdicts,
                           summary, {"sessions": prov})
+
+
+def figure_mismatches(result):
+    from .figures import OTHER, OURS, plt
+    t = result.tables["speed_sweep"]
+    fig, ax = plt.subplots(figsize=(7, 3.2))
+    w = t["angular_velocity_deg_s"]
+    ax.plot(w, t["mismatched_without_prediction"], "o-", color=OTHER, label="without prediction")
+    ax.plot(w, t["mismatched_with_prediction"], "o-", color=OURS, label="with prediction")
+    ax.plot(w, t["paper_mismatched_without_prediction"], "s--", color=OTHER, alpha=0.5,
+            label="paper, without prediction")
+    ax.plot(w, t["paper_mismatched_with_prediction"], "s--", color=OURS, alpha=0.5, label="paper, with prediction")
+    ax.set_xlabel("angular velocity (deg/s)")
+    ax.set_ylabel(f"mismatched frames (of {int(t['frames'].max())})")
+    ax.set_title("Feature correspondence at speed")
+    ax.legend(fontsize=7)
+    return fig
+
+
+class OperatingSpeed(Protocol):
+    """Operating speed (paper 5.2.1, Table 3): correspondence errors against the table's angular velocity."""
+
+    name = NAME
+    schema = SCHEMA
+    session_help = "a folder of session folders, one per angular velocity"
+    tables = (("speed_sweep", "Frames with a wrong correspondence, lost frames and processing rate per "
+                              "angular velocity, with the paper's Table 3", None),)
+    figures = (("Mismatched frames against angular velocity, with and without motion prediction, "
+                "beside the paper's Table 3", figure_mismatches),)
+
+    def load_session(self, path, open_session):
+        """``(angular velocity deg/s, Session)`` pairs, one per session folder inside ``path``, by speed."""
+        folders = sorted(p.parent for p in Path(path).glob("*/session.yaml"))
+        if not folders:
+            raise InputError(path, "no session folders inside", expected="one session folder per angular velocity")
+        out = []
+        for f in folders:
+            s = open_session(f)
+            omega = (s.metadata.get("motion") or {}).get("omega_deg_s", s.metadata.get("angular_velocity_deg_s"))
+            if omega is None:
+                raise InputError(f / "session.yaml", "missing", field="angular_velocity_deg_s",
+                                 expected="the table's angular velocity in deg/s")
+            out.append((float(omega), s))
+        return sorted(out, key=lambda x: x[0])
+
+    def run(self, spec, session=None, progress=None, executor=None):
+        return run(spec, session, progress)
+
+
+PROTOCOL = OperatingSpeed()

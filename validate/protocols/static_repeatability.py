@@ -16,11 +16,11 @@ import pandas as pd
 
 from ..estimator.frames import resect_frames
 from ..estimator.resection import LOSS_CHOICES, POSE_PARAMETERS
-from ..geometry.transforms import mean_pose, pose_difference
+from ..geometry.transforms import pose_difference
 from ..io.point_files import frame_to_poses
 from ..metrology.decision import decide, decide_std
-from ..metrology.statistics import std_interval
-from .base import ProtocolResult, ProtocolSpec, Schema, session_provenance
+from ..metrology.statistics import pose_deviations, std_interval
+from .base import Protocol, ProtocolResult, ProtocolSpec, Schema, session_provenance
 from .paper import paper_table
 from .scenario import static_session
 
@@ -36,21 +36,6 @@ SCHEMA = Schema(
     choices={"loss": LOSS_CHOICES},
     positive_limits=tuple(f"rig_std_{p}" for p in POSE_PARAMETERS),
 )
-
-
-def repeatability_table(poses: pd.DataFrame) -> pd.DataFrame:
-    """Sample std (n - 1) of each DOF over the converged frames of a pose table: rotations about world
-    axes (deg), positions (mm), with the frame count."""
-    T, _, dev = _deviations(poses)
-    return pd.DataFrame({"dof": list(POSE_PARAMETERS), "std": dev.std(axis=0, ddof=1), "n": len(T)})
-
-
-def _deviations(poses: pd.DataFrame):
-    """Converged poses (n, 4, 4), their mean pose and each pose's deviation from it (n, 6) in deg and mm."""
-    ok = poses[poses["status"] == "converged"]
-    T = frame_to_poses(ok)
-    Tm = mean_pose(T)
-    return T, Tm, pose_difference(T, Tm[None])
 
 
 def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
@@ -72,7 +57,7 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
                                          "mean_rms_px": rms.mean().to_numpy(),
                                          "p95_rms_px": rms.quantile(0.95).to_numpy(),
                                          "max_rms_px": rms.max().to_numpy()})
-        T, Tm, dev = _deviations(poses)
+        T, Tm, dev = pose_deviations(poses)
         means[mode] = (Tm, dev)
         counts[mode] = (len(poses), len(T))
         for k, name in enumerate(POSE_PARAMETERS):
@@ -133,3 +118,108 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
                           {"session": session_provenance(session)},
                           [f"Camera {c} saw fewer than 4 labelled LEDs in the whole session: its single-camera "
                            "pose and its offset from the rig could not be measured." for c in blind])
+
+
+def figure_std_per_dof(result):
+    from .figures import OURS, PAPER, plt
+    t = result.tables["repeatability"]
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.2))
+    for ax, unit in zip(axes, ("deg", "mm")):
+        rig = t[(t["mode"] == "rig") & (t["unit"] == unit)]
+        x = np.arange(len(rig))
+        err = np.vstack([rig["std"] - rig["std_low"], rig["std_high"] - rig["std"]])
+        ax.bar(x - 0.2, rig["std"], 0.4, yerr=err, color=OURS, label="rig (95 % interval)", capsize=3)
+        ax.bar(x + 0.2, rig["paper_rig"], 0.4, color=PAPER, label="paper Table 1, rig")
+        limits = [result.spec["limits"][f"rig_std_{d}"] for d in rig["dof"]]
+        ax.scatter(x, limits, marker="_", s=400, color="#b22222", label="limit", zorder=3)
+        ax.set_xticks(x, rig["dof"])
+        ax.set_ylabel(f"standard deviation ({unit})")
+        ax.legend(fontsize=7)
+    fig.suptitle(f"Static repeatability, n = {int(t['n'].iloc[0])} frames")
+    return fig
+
+
+def figure_camera_vs_rig(result):
+    from .figures import plt
+    t = result.tables["repeatability"]
+    cams = [m for m in t["mode"].unique() if m != "rig"]
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.2))
+    for ax, unit in zip(axes, ("deg", "mm")):
+        sub = t[t["unit"] == unit]
+        dofs = list(sub["dof"].unique())
+        x = np.arange(len(dofs))
+        w = 0.8 / (len(cams) + 1)
+        for i, mode in enumerate(["rig"] + cams):
+            s = sub[sub["mode"] == mode].set_index("dof").loc[dofs]
+            ax.bar(x + (i - len(cams) / 2) * w, s["std"], w, label=mode, color="#1b1f24" if mode == "rig" else None)
+        ax.set_xticks(x, dofs)
+        ax.set_yscale("log")
+        ax.set_ylabel(f"standard deviation ({unit})")
+    axes[0].legend(fontsize=7)
+    fig.suptitle("Whole rig against each camera alone")
+    return fig
+
+
+def figure_reprojection(result):
+    from .figures import OTHER, OURS, plt
+    t = result.tables["reprojection"]
+    fig, ax = plt.subplots(figsize=(5, 2.8))
+    ax.bar(t["camera"], t["mean_rms_px"], color=OURS, label="mean")
+    ax.scatter(t["camera"], t["p95_rms_px"], color=OTHER, label="95th percentile", zorder=3)
+    ax.set_ylabel("residual RMS per frame (px)")
+    ax.set_title("Reprojection residuals per camera")
+    ax.legend(fontsize=7)
+    return fig
+
+
+def figure_layout(result):
+    from .figures import OURS, PAPER, plt
+    leds, cams = result.tables["layout_leds"], result.tables["layout_cameras"]
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.6))
+    for ax, (a, b) in zip(axes, (("x_mm", "y_mm"), ("x_mm", "z_mm"))):
+        ax.scatter(leds[a] / 1000, leds[b] / 1000, s=6, color=PAPER, label="LEDs")
+        for _, c in cams.iterrows():
+            ax.annotate("", (c[a] / 1000 + 0.8 * c[f"axis_{a[0]}"], c[b] / 1000 + 0.8 * c[f"axis_{b[0]}"]),
+                        (c[a] / 1000, c[b] / 1000), arrowprops={"arrowstyle": "->", "color": OURS})
+            ax.text(c[a] / 1000 + 0.9 * c[f"axis_{a[0]}"], c[b] / 1000 + 0.9 * c[f"axis_{b[0]}"], c["camera"],
+                    fontsize=7, color=OURS)
+        ax.set_xlabel(f"{a[0]} (m)")
+        ax.set_ylabel(f"{b[0]} (m)")
+        ax.set_aspect("equal")
+    axes[0].set_title("top view")
+    axes[1].set_title("side view")
+    fig.suptitle(f"Rig and LED control field ({len(leds)} LEDs)")
+    return fig
+
+
+class StaticRepeatability(Protocol):
+    """Static repeatability (paper 5.1, Table 1): the still rig's pose scatter, the rig against each camera."""
+
+    name = NAME
+    schema = SCHEMA
+    tables = (
+        ("repeatability", "Standard deviation per DOF (sample std, 95 % chi-square interval), with the paper's Table 1",
+         ["mode", "dof", "unit", "n", "std", "std_low", "std_high", "paper_rig", "paper_single_camera"]),
+        ("camera_vs_rig", "Mean pose of each camera alone against the rig's (u: standard uncertainty of the "
+                          "difference; significant: |offset| > 3 u)", None),
+        ("reprojection", "Reprojection residual RMS per frame, px", None))
+    figures = (("Standard deviation of each DOF, rig against the paper's Table 1 and the limits", figure_std_per_dof),
+               ("The whole rig against each camera alone", figure_camera_vs_rig),
+               ("Reprojection residuals per camera", figure_reprojection),
+               ("Rig and LED field layout", figure_layout))
+
+    def run(self, spec, session=None, progress=None, executor=None):
+        return run(spec, session, progress)
+
+    def metrics(self, result):
+        """Each camera's offset from the rig on every DOF: drift shows there before any limit is reached."""
+        if "camera_vs_rig" not in result.tables:
+            return []
+        limits = result.spec["limits"]
+        return [{"name": f"{r.camera} offset from the rig, {r.dof}", "value": r.offset, "u": r.u, "unit": r.unit,
+                 "n": np.nan, "lower_limit": -lim, "upper_limit": lim}
+                for r in result.tables["camera_vs_rig"].itertuples(index=False)
+                for lim in [limits["camera_offset_deg"] if r.unit == "deg" else limits["camera_offset_mm"]]]
+
+
+PROTOCOL = StaticRepeatability()

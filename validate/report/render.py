@@ -20,35 +20,8 @@ import pandas as pd
 from .. import __version__
 from ..metrology.decision import RULE_TEXT
 from ..resources import template_dir
+from ..protocols import protocol_for
 from .figures import figures_for, png_bytes
-
-#: Display tables per protocol: (table, caption, columns or None for all).
-DISPLAY = {
-    "static_repeatability": [
-        ("repeatability", "Standard deviation per DOF (sample std, 95 % chi-square interval), with the paper's Table 1",
-         ["mode", "dof", "unit", "n", "std", "std_low", "std_high", "paper_rig", "paper_single_camera"]),
-        ("camera_vs_rig", "Mean pose of each camera alone against the rig's (u: standard uncertainty of the "
-                          "difference; significant: |offset| > 3 u)", None),
-        ("reprojection", "Reprojection residual RMS per frame, px", None)],
-    "distance": [
-        ("lengths", "Length measurement error E = L_rig - L_tracker with its uncertainty and the MPE, "
-                    "beside the paper's Table 2", None),
-        ("budgets", "Uncertainty budget of each length (GUM)",
-         ["length", "component", "kind", "u", "sensitivity", "dof", "u_c", "dof_eff", "k", "U", "note"]),
-        ("registration_residuals", "Registration residuals, mm: fitting stations (these flatter the fit) and "
-                                   "held-out stations", None)],
-    "operating_speed": [("speed_sweep", "Frames with a wrong correspondence, lost frames and processing rate per "
-                                        "angular velocity, with the paper's Table 3", None)],
-    "dynamic": [("dof_errors", "Errors in motion per DOF (world axes) with 95 % intervals, with the paper's Table 4",
-                 ["quantity", "unit", "n", "mean", "mean_low", "mean_high", "std", "std_low", "std_high", "rms",
-                  "max_abs", "p95_abs", "paper_std"]),
-                ("rpe", "Relative pose error", ["quantity", "unit", "n", "mean", "std", "rms", "max_abs", "p95_abs"])],
-    "error_simulation": [("sources", "Pose spread from each error source (Monte Carlo)",
-                          ["source", "camera", "dof", "unit", "n", "std", "std_low", "std_high"]),
-                         ("ranking", "Mean share of the pose variance, by source", None),
-                         ("cramer_rao", "Cramér-Rao bound of image noise alone", None)],
-}
-
 
 def fmt(v) -> str:
     """A table cell: 4 significant digits for floats, as is otherwise."""
@@ -103,9 +76,10 @@ def context(acc, issued: str) -> dict:
         for caption, fig in figures_for(r):
             fig_no += 1
             figs.append({"number": fig_no, "caption": caption, "data": base64.b64encode(png_bytes(fig)).decode()})
+        protocol = protocol_for(r.protocol)
         sections.append({"name": r.protocol, "version": r.version, "title": r.title, "outcome": r.outcome,
                          "figures": figs, "notes": list(r.notes),
-                         "tables": [_table(r.tables[t], c, cols) for t, c, cols in DISPLAY.get(r.protocol, [])
+                         "tables": [_table(r.tables[t], c, cols) for t, c, cols in (protocol.tables if protocol else ())
                                     if t in r.tables]})
         spec = r.spec
         seeds = {}
@@ -130,11 +104,12 @@ def context(acc, issued: str) -> dict:
                 if inst not in instruments:
                     instruments.append(inst)
     rules = sorted({v.rule for r in results for v in r.verdicts})
-    static = next((r for r in results if r.protocol == "static_repeatability"), None)
-    files = ((static.provenance.get("session") or {}).get("files_sha256") or {}) if static else {}
+    # the rig and field are described by the result that holds their layout (and the session's file hashes)
+    layout = next((r for r in results if "layout_cameras" in r.tables), None)
+    files = ((layout.provenance.get("session") or {}).get("files_sha256") or {}) if layout else {}
     rig_file = next((k for k in files if k.startswith("rig.yaml")), "")
     field_file = next((k for k in files if k.startswith("control_field")), "")
-    leds = static.tables.get("layout_leds") if static else None
+    leds = layout.tables.get("layout_leds") if layout else None
     synthetic = any((r.provenance.get("session") or {}).get("synthetic") for r in results) or \
         any(s.get("synthetic") for r in results for s in r.provenance.get("sessions", []))
     deviations = list(info.get("deviations", []))
@@ -153,7 +128,7 @@ def context(acc, issued: str) -> dict:
         "customer": info.get("customer") or plan.get("customer", {}),
         "rig": {"serial": info.get("rig_serial") or _first(results, "rig_serial"),
                 "calibration_id": _first(results, "calibration_id"),
-                "cameras": len(static.tables["layout_cameras"]) if static is not None else "",
+                "cameras": len(layout.tables["layout_cameras"]) if layout is not None else "",
                 "calibration_file": rig_file, "calibration_sha256": files.get(rig_file, "")},
         "field": {"n": len(leds) if leds is not None else "", "file": field_file,
                   "sha256": files.get(field_file, ""),
