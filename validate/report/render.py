@@ -124,8 +124,9 @@ def context(acc, issued: str) -> dict:
         "title": plan.get("title", "Acceptance test"), "report_id": info["report_id"], "issued": issued,
         "outcome": acc.outcome,
         "verdicts": verdicts, "rule_text": " ".join(RULE_TEXT[r] for r in rules),
-        "lab": info.get("laboratory") or plan.get("laboratory", {}),
-        "customer": info.get("customer") or plan.get("customer", {}),
+        # a plan may leave them out: the report says so rather than fail
+        "lab": {"name": "not stated", "address": "", **(info.get("laboratory") or plan.get("laboratory") or {})},
+        "customer": {"name": "not stated", "address": "", **(info.get("customer") or plan.get("customer") or {})},
         "rig": {"serial": info.get("rig_serial") or _first(results, "rig_serial"),
                 "calibration_id": _first(results, "calibration_id"),
                 "cameras": len(layout.tables["layout_cameras"]) if layout is not None else "",
