@@ -38,7 +38,7 @@ def spec_of(name, parameters=None, scenario=None, limits=None):
 
 @pytest.fixture(scope="module")
 def results():
-    return {name: run_protocol(spec_of(name, **QUICK[name])) for name in registry()}
+    return {name: run_protocol(spec_of(name, **QUICK.get(name, {}))) for name in registry()}
 
 
 def test_every_protocol_runs_end_to_end_with_all_tables_and_no_missing_numbers(results, tmp_path):

@@ -1,8 +1,9 @@
 """The protocols and their registry.
 
 Each protocol is a :class:`~.base.Protocol` (name, schema, session loading, ``run``, its report
-tables and figures, its history metrics). The built-in ones are the modules of this package; a
-lab's own ship in their own distributions and register under the entry-point group
+tables and figures, its history metrics). The built-in ones are the modules of this package that
+define ``PROTOCOL`` (found by walking the package: a new one is its module and its file, nothing
+else); a lab's own ship in their own distributions and register under the entry-point group
 ``rigval.protocols`` (see ``docs/plugins.md``). Nothing outside a protocol's module and its file
 knows a protocol by name: the command line, the report and the history go through
 :func:`protocol_for`.
@@ -11,17 +12,17 @@ knows a protocol by name: the command line, the report and the history go throug
 from __future__ import annotations
 
 import functools
+import importlib
+import pkgutil
 import warnings
 from importlib.metadata import entry_points
 from pathlib import Path
 
-from . import distance, dynamic, error_simulation, interim_check, operating_speed, static_repeatability
+from . import interim_check
 from .base import (Protocol, ProtocolResult, ProtocolSpec, add_protocol_dir, find_protocol_file, protocol_dirs,
                    read_spec, run_environment)
 
 ENTRY_POINT_GROUP = "rigval.protocols"
-BUILT_IN = (static_repeatability.PROTOCOL, distance.PROTOCOL, operating_speed.PROTOCOL, dynamic.PROTOCOL,
-            error_simulation.PROTOCOL, interim_check.PROTOCOL)
 #: The protocol ``rigval check`` runs by default.
 DEFAULT_CHECK = interim_check.NAME
 
@@ -30,7 +31,11 @@ DEFAULT_CHECK = interim_check.NAME
 def registry() -> dict:
     """``{name: Protocol}``: the built-in protocols, then those of installed plug-ins (a plug-in may not
     replace a built-in one). A plug-in's protocol file folder joins the protocol file search."""
-    found = {p.name: p for p in BUILT_IN}
+    found = {}
+    for info in sorted(pkgutil.iter_modules(__path__), key=lambda m: m.name):
+        protocol = getattr(importlib.import_module(f"{__name__}.{info.name}"), "PROTOCOL", None)
+        if isinstance(protocol, Protocol):
+            found[protocol.name] = protocol
     for ep in entry_points(group=ENTRY_POINT_GROUP):
         try:
             obj = ep.load()
