@@ -6,8 +6,8 @@ import numpy as np
 import pandas as pd
 
 from ..geometry.rig import ControlField, Rig
-from ..geometry.transforms import matrix_to_quaternion
-from .resection import POSE_PARAMETERS, resect
+from ..io.point_files import pose_fields, uncertainty_fields
+from .resection import resect
 
 
 def resect_frames(rig: Rig, field: ControlField, detections: pd.DataFrame, *, sigma_px=None,
@@ -65,13 +65,9 @@ def resect_frames(rig: Rig, field: ControlField, detections: pd.DataFrame, *, si
             T_prev = res.T_world_rig
         else:
             T_prev = None
-        T = res.T_world_rig
-        q = matrix_to_quaternion(T[:3, :3]) if res.ok else np.full(4, np.nan)
-        row = {"frame": int(frames[a]), "time_s": float(times[a]), "x_mm": T[0, 3], "y_mm": T[1, 3],
-               "z_mm": T[2, 3], "qx": q[0], "qy": q[1], "qz": q[2], "qw": q[3], "status": res.status,
-               "iterations": res.iterations, "sigma0": res.sigma0, "n_points": int(b - a),
-               "n_outliers": res.n_outliers, "n_dropped": int(res.dropped.sum())}
-        row.update({f"std_{p}": s for p, s in zip(POSE_PARAMETERS, res.std)})
+        row = {"frame": int(frames[a]), "time_s": float(times[a]), **pose_fields(res.T_world_rig if res.ok else None),
+               "status": res.status, "iterations": res.iterations, "sigma0": res.sigma0, "n_points": int(b - a),
+               "n_outliers": res.n_outliers, "n_dropped": int(res.dropped.sum()), **uncertainty_fields(res.std)}
         row.update({f"rms_{name}_px": r for name, r in zip(rig.names, res.rms_per_camera_px)})
         out.append(row)
         if progress is not None:

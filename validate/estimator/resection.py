@@ -19,19 +19,17 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from functools import lru_cache
 
-import cv2
 import numpy as np
 from numba import njit
 from scipy.special import chdtri
 
 from ..geometry.camera import project_point
 from ..geometry.rig import Rig
-from ..geometry.transforms import invert_transform, make_transform, rodrigues
+from ..geometry.transforms import make_transform, rodrigues
 from .absolute_pose import consensus_pose, reprojection_errors, single_camera_pose
 
 #: Unit conversion from the internal (rad, mm) parameter order to the reported (deg, mm).
 TO_REPORTED = np.array([180.0 / np.pi] * 3 + [1.0] * 3)
-POSE_PARAMETERS = ("rx_deg", "ry_deg", "rz_deg", "x_mm", "y_mm", "z_mm")
 
 STATUS_CONVERGED = "converged"
 STATUS_MAX_ITERATIONS = "max_iterations"

@@ -27,10 +27,11 @@ import pandas as pd
 
 from ..config import ConfigMixin
 from ..geometry.rig import ControlField, Rig
-from ..geometry.transforms import invert_transform, matrix_to_quaternion, rotvec_to_matrix, se3_exp, se3_log
+from ..geometry.transforms import invert_transform, rotvec_to_matrix, se3_exp, se3_log
+from ..io.point_files import POSE_COV_COLUMNS, POSE_ROW, POSE_STD_COLUMNS, pose_fields, uncertainty_fields
 from .correspondence import DEFAULT_RATIO, match_by_group, predicted_image
 from .prediction import MODELS, predict_pose
-from .resection import LOSS_CHOICES, POSE_PARAMETERS, ResectionResult, resect
+from .resection import LOSS_CHOICES, ResectionResult, resect
 from .spots import camera_spot_configs, extract_spots, extract_spots_roi
 
 STATUS_TRACKED = "tracked"
@@ -124,11 +125,9 @@ class _Records:
     """Per-frame numeric records in fixed-size blocks (bounded overhead per frame)."""
 
     def __init__(self, n_cameras: int, block: int = 4096):
-        self.cols = (["frame", "time_s", "x_mm", "y_mm", "z_mm", "qx", "qy", "qz", "qw", "status",
-                      "n_matches", "n_spots", "rms_px", "sigma0", "n_pairs", "n_wrong", "n_wrong_accepted",
-                      "iterations"]
-                     + [f"std_{p}" for p in POSE_PARAMETERS]
-                     + [f"cov_{i}{j}" for i in range(6) for j in range(i, 6)]
+        self.cols = (POSE_ROW + ["status", "n_matches", "n_spots", "rms_px", "sigma0", "n_pairs", "n_wrong",
+                                 "n_wrong_accepted", "iterations"]
+                     + POSE_STD_COLUMNS + POSE_COV_COLUMNS
                      + [f"n_matches_cam{k}" for k in range(n_cameras)]
                      + [f"n_rejected_cam{k}" for k in range(n_cameras)])
         self.index = {c: i for i, c in enumerate(self.cols)}
@@ -427,12 +426,9 @@ class Tracker:
             rec["n_wrong_accepted"] = int(np.sum(truth[rows] != self.field.ids[leds]))
         if res is not None:
             T = res.T_world_rig
-            q = matrix_to_quaternion(T[:3, :3])
-            rec.update({"x_mm": T[0, 3], "y_mm": T[1, 3], "z_mm": T[2, 3], "qx": q[0], "qy": q[1],
-                        "qz": q[2], "qw": q[3], "sigma0": res.sigma0, "iterations": res.iterations,
-                        "rms_px": float(np.sqrt(np.mean(np.sum(res.residuals_px**2, axis=1))))})
-            rec.update({f"std_{p}": s for p, s in zip(POSE_PARAMETERS, res.std)})
-            rec.update({f"cov_{i}{j}": res.covariance[i, j] for i in range(6) for j in range(i, 6)})
+            rec.update({**pose_fields(T), "sigma0": res.sigma0, "iterations": res.iterations,
+                        "rms_px": float(np.sqrt(np.mean(np.sum(res.residuals_px**2, axis=1)))),
+                        **uncertainty_fields(res.std, res.covariance)})
             self.times.append(fi.time_s)
             self.poses.append(T)
             del self.times[:-self.cfg.history], self.poses[:-self.cfg.history]

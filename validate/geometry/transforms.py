@@ -184,6 +184,12 @@ def is_rotation(R: np.ndarray, tol: float = 1e-6) -> bool:
     return bool(np.allclose(R.T @ R, np.eye(3), atol=tol) and abs(np.linalg.det(R) - 1.0) < tol)
 
 
+#: The six pose parameters in the suite's order (covariances, errors, tables): rotations about the
+#: world axes in degrees, then positions in mm; and the unit of each, the one units table.
+POSE_PARAMETERS = ("rx_deg", "ry_deg", "rz_deg", "x_mm", "y_mm", "z_mm")
+POSE_UNITS = {p: p.rsplit("_", 1)[1] for p in POSE_PARAMETERS}
+
+
 def pose_difference(T_world_est: np.ndarray, T_world_true: np.ndarray) -> np.ndarray:
     """Pose errors as (..., 6): rotation vector (deg) then position (mm), world axes.
 

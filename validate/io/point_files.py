@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 
 from ..geometry.rig import ControlField, Rig
-from ..geometry.transforms import make_transform, matrix_to_quaternion, quaternion_to_matrix
+from ..geometry.transforms import POSE_PARAMETERS, make_transform, matrix_to_quaternion, quaternion_to_matrix
 from .errors import InputError, atomic_write
 from .tables import Column, iter_table, read_table
 
@@ -57,6 +57,29 @@ POSE_COLUMNS = [
     Column("qz", description="quaternion z"),
     Column("qw", description="quaternion w (scalar)"),
 ]
+# One pose row for every pose table the suite writes (resection, tracking, references): the columns
+# above, then what a table adds (status, ...), the standard uncertainties and the upper triangle of the
+# covariance in the order of POSE_PARAMETERS (deg, mm).
+POSE_ROW = [c.name for c in POSE_COLUMNS]
+POSE_STD_COLUMNS = [f"std_{p}" for p in POSE_PARAMETERS]
+POSE_COV_COLUMNS = [f"cov_{i}{j}" for i in range(6) for j in range(i, 6)]
+
+
+def pose_fields(T_world_rig: np.ndarray | None) -> dict:
+    """``x_mm .. qw`` of one pose row (NaN for a pose that was not solved)."""
+    if T_world_rig is None:
+        return {k: np.nan for k in POSE_ROW[2:]}
+    q = matrix_to_quaternion(T_world_rig[:3, :3])
+    t = T_world_rig[:3, 3]
+    return {"x_mm": t[0], "y_mm": t[1], "z_mm": t[2], "qx": q[0], "qy": q[1], "qz": q[2], "qw": q[3]}
+
+
+def uncertainty_fields(std: np.ndarray, covariance: np.ndarray | None = None) -> dict:
+    """``std_*`` (and ``cov_ij``) of one pose row from a pose's std (6,) and covariance (6, 6)."""
+    out = dict(zip(POSE_STD_COLUMNS, std))
+    if covariance is not None:
+        out.update({f"cov_{i}{j}": covariance[i, j] for i in range(6) for j in range(i, 6)})
+    return out
 
 
 def read_control_field(path) -> ControlField:

@@ -16,8 +16,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from ..estimator.resection import POSE_PARAMETERS
-from ..geometry.transforms import matrix_to_rotvec, mean_pose, pose_difference
+from ..geometry.transforms import POSE_PARAMETERS, POSE_UNITS, matrix_to_rotvec, mean_pose, pose_difference
 from ..io.point_files import frame_to_poses
 
 
@@ -171,8 +170,7 @@ def pose_errors(T_world_est: np.ndarray, T_world_ref: np.ndarray, axes: str = "w
                          "z_mm": dt[:, 2], "position_mm": np.linalg.norm(dt, axis=1)})
 
 
-POSE_ERROR_UNITS = {"rx_deg": "deg", "ry_deg": "deg", "rz_deg": "deg", "angle_deg": "deg", "x_mm": "mm",
-                    "y_mm": "mm", "z_mm": "mm", "position_mm": "mm"}
+POSE_ERROR_UNITS = {**POSE_UNITS, "angle_deg": "deg", "position_mm": "mm"}
 
 
 def repeatability_table(poses: pd.DataFrame) -> pd.DataFrame:

@@ -19,8 +19,8 @@ import numpy as np
 import pandas as pd
 
 from ..estimator.tracker import STATUS_LOST, TrackerConfig, frames_from_detections, group_frames, track
-from ..estimator.resection import LOSS_CHOICES, POSE_PARAMETERS
-from ..geometry.transforms import invert_transform, matrix_to_rotvec
+from ..estimator.resection import LOSS_CHOICES
+from ..geometry.transforms import POSE_PARAMETERS, POSE_UNITS, invert_transform, matrix_to_rotvec
 from ..io.errors import InputError
 from ..io.point_files import frame_to_poses
 from ..metrology.decision import decide_std
@@ -36,14 +36,13 @@ from .paper import paper_table
 from .scenario import motion_session
 
 NAME = "dynamic"
-UNITS = {p: ("deg" if p.endswith("deg") else "mm") for p in POSE_PARAMETERS}
 SCHEMA = Schema(
     parameters={"duration_s": ("float", 20.0), "motion_model": ("str", "constant_velocity"),
                 "sigma_px": ("float_or_null", None), "loss": ("str", "robust"), "rpe_delta_s": ("float", 1.0),
                 "confidence": ("float", 0.95),
                 "max_offset_s": ("float", 0.5), "probe_rate_hz": ("float", 100.0),
                 "probe_clock_offset_s": ("float", 0.02), "reference": ("str", "auto")},
-    limits={f"std_{p}": (UNITS[p], f"maximum std of the {p[:2]} error in motion") for p in POSE_PARAMETERS},
+    limits={f"std_{p}": (POSE_UNITS[p], f"maximum std of the {p[:2]} error in motion") for p in POSE_PARAMETERS},
     bounds={"duration_s": (1e-9, None), "sigma_px": (1e-9, None), "rpe_delta_s": (1e-9, None),
             "confidence": (0.5, 0.9999), "max_offset_s": (0, None), "probe_rate_hz": (1e-9, None)},
     choices={"loss": LOSS_CHOICES, "motion_model": ("constant_velocity", "constant_acceleration", "none"),
@@ -140,7 +139,7 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
     s = stats.set_index("quantity")
     for name in POSE_PARAMETERS:
         verdicts.append(decide_std(float(s.loc[name, "std"]), int(s.loc[name, "n"]), upper=spec.limits[f"std_{name}"],
-                                   confidence=p["confidence"], rule=spec.decision_rule, unit=UNITS[name],
+                                   confidence=p["confidence"], rule=spec.decision_rule, unit=POSE_UNITS[name],
                                    criterion=f"dynamic error, std of {name}"))
     summary = {"frames": len(res.frames), "lost_frames": res.lost_frames, "compared_frames": int(inside.sum()),
                "reference": kind, "clock_offset_s": sync.offset_s if sync else None,

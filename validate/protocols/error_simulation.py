@@ -13,9 +13,10 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from ..estimator.resection import POSE_PARAMETERS, cramer_rao_std, resect
+from ..estimator.resection import cramer_rao_std, resect
 from ..geometry.camera import Camera
-from ..geometry.transforms import make_transform, perturb_pose, pose_difference, rotvec_to_matrix
+from ..geometry.transforms import (POSE_PARAMETERS, POSE_UNITS, make_transform, perturb_pose, pose_difference,
+                                   rotvec_to_matrix)
 from ..metrology.decision import decide_std
 from ..metrology.statistics import std_interval
 from ..simulate.scene import default_pose, visible_leds
@@ -23,7 +24,6 @@ from .base import Protocol, ProtocolResult, ProtocolSpec, Schema
 from .scenario import configs
 
 NAME = "error_simulation"
-UNITS = {p: ("deg" if p.endswith("deg") else "mm") for p in POSE_PARAMETERS}
 SCHEMA = Schema(
     parameters={"trials": ("int", 400), "pixel_sigma_px": ("float", 1.2), "control_sigma_mm": ("float", 0.05),
                 "extrinsic_sigma_deg": ("float", 0.005), "extrinsic_sigma_mm": ("float", 0.1),
@@ -108,13 +108,13 @@ def run(spec: ProtocolSpec, session=None, progress=None, executor=None) -> Proto
         for k, dof in enumerate(POSE_PARAMETERS):
             e = errs[np.isfinite(errs[:, k]), k]
             ci = std_interval(e)
-            rows.append({"source": name, "camera": camera, "dof": dof, "unit": UNITS[dof], "n": e.size,
+            rows.append({"source": name, "camera": camera, "dof": dof, "unit": POSE_UNITS[dof], "n": e.size,
                          "std": e.std(ddof=1), "std_low": ci.low, "std_high": ci.high, "bias": e.mean()})
         if progress is not None:
             progress(1)
     table = pd.DataFrame(rows)
     crb = cramer_rao_std(rig, cam, X, T, p["pixel_sigma_px"])
-    crb_table = pd.DataFrame({"dof": list(POSE_PARAMETERS), "unit": [UNITS[d] for d in POSE_PARAMETERS],
+    crb_table = pd.DataFrame({"dof": list(POSE_PARAMETERS), "unit": [POSE_UNITS[d] for d in POSE_PARAMETERS],
                               "cramer_rao_std": crb})
     contrib = table[table["source"] != "all sources"].copy()
     contrib["variance_share"] = contrib["std"] ** 2 / contrib.groupby("dof")["std"].transform(lambda s: (s**2).sum())

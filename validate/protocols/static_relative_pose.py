@@ -28,8 +28,8 @@ import numpy as np
 import pandas as pd
 
 from ..estimator.frames import resect_frames
-from ..estimator.resection import LOSS_CHOICES, POSE_PARAMETERS
-from ..geometry.transforms import (invert_transform, make_transform, matrix_to_rotvec, mean_pose, pose_difference,
+from ..estimator.resection import LOSS_CHOICES
+from ..geometry.transforms import (POSE_PARAMETERS, invert_transform, make_transform, matrix_to_rotvec, mean_pose, pose_difference,
                                    rotvec_to_matrix)
 from ..io.errors import InputError
 from ..io.point_files import frame_to_poses, poses_to_frame

@@ -15,8 +15,8 @@ import numpy as np
 import pandas as pd
 
 from ..estimator.frames import resect_frames
-from ..estimator.resection import LOSS_CHOICES, POSE_PARAMETERS
-from ..geometry.transforms import pose_difference
+from ..estimator.resection import LOSS_CHOICES
+from ..geometry.transforms import POSE_PARAMETERS, POSE_UNITS, pose_difference
 from ..io.point_files import frame_to_poses
 from ..metrology.decision import decide, decide_std
 from ..metrology.statistics import pose_deviations, std_interval
@@ -25,11 +25,10 @@ from .paper import paper_table
 from .scenario import static_session
 
 NAME = "static_repeatability"
-UNITS = {p: ("deg" if p.endswith("deg") else "mm") for p in POSE_PARAMETERS}
 SCHEMA = Schema(
     parameters={"sigma_px": ("float_or_null", None), "loss": ("str", "robust"), "confidence": ("float", 0.95),
                 "single_camera": ("bool", True)},
-    limits={**{f"rig_std_{p}": (UNITS[p], f"maximum std of {p[:2]} for the whole rig") for p in POSE_PARAMETERS},
+    limits={**{f"rig_std_{p}": (POSE_UNITS[p], f"maximum std of {p[:2]} for the whole rig") for p in POSE_PARAMETERS},
             "camera_offset_deg": ("deg", "maximum rotation offset of a single camera's pose from the rig's"),
             "camera_offset_mm": ("mm", "maximum position offset of a single camera's pose from the rig's")},
     bounds={"sigma_px": (1e-9, None), "confidence": (0.5, 0.9999)},
@@ -62,7 +61,7 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
         counts[mode] = (len(poses), len(T))
         for k, name in enumerate(POSE_PARAMETERS):
             ci = std_interval(dev[:, k], p["confidence"])
-            rows.append({"mode": mode, "dof": name, "unit": UNITS[name], "n": len(T),
+            rows.append({"mode": mode, "dof": name, "unit": POSE_UNITS[name], "n": len(T),
                          "std": dev[:, k].std(ddof=1), "std_low": ci.low, "std_high": ci.high})
     table = pd.DataFrame(rows)
     paper = paper_table("table1").set_index("dof")
@@ -77,7 +76,7 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
         off = pose_difference(Tc, Tr)
         u = np.sqrt(dev_c.var(axis=0, ddof=1) / dev_c.shape[0] + dev_r.var(axis=0, ddof=1) / n_r)
         for k, name in enumerate(POSE_PARAMETERS):
-            offsets.append({"camera": cam, "dof": name, "unit": UNITS[name], "offset": off[k], "u": u[k],
+            offsets.append({"camera": cam, "dof": name, "unit": POSE_UNITS[name], "offset": off[k], "u": u[k],
                             "z": off[k] / u[k], "significant": bool(abs(off[k]) > 3 * u[k])})
     offsets = pd.DataFrame(offsets, columns=["camera", "dof", "unit", "offset", "u", "z", "significant"])
 
@@ -87,7 +86,7 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
         verdicts.append(decide_std(float(rig.loc[name, "std"]), int(rig.loc[name, "n"]),
                                    upper=spec.limits[f"rig_std_{name}"], confidence=p["confidence"],
                                    rule=spec.decision_rule, criterion=f"rig repeatability, std of {name}",
-                                   unit=UNITS[name]))
+                                   unit=POSE_UNITS[name]))
     for cam in offsets["camera"].unique() if len(offsets) else []:
         o = offsets[offsets["camera"] == cam].set_index("dof")
         for unit, kind, limit in (("deg", "rotation", spec.limits["camera_offset_deg"]),
