@@ -9,6 +9,22 @@ import pytest
 from rigval.simulate.scene import default_pose, make_scene, visible_leds
 
 
+def pytest_addoption(parser):
+    parser.addoption("--slow", action="store_true",
+                     help="also run the tests marked slow (the README's test command and CI do)")
+
+
+def pytest_collection_modifyitems(config, items):
+    """The default run leaves out the tests marked slow (a quick loop while developing); ``--slow`` runs
+    everything, as the README's test command and CI do, so no check is dropped from CI."""
+    if config.getoption("--slow"):
+        return
+    skip = pytest.mark.skip(reason="slow: run with --slow (the README's test command does)")
+    for item in items:
+        if "slow" in item.keywords:
+            item.add_marker(skip)
+
+
 @pytest.fixture(scope="session")
 def scene():
     return make_scene()

@@ -200,3 +200,13 @@ def test_bundled_sample_session_reads_resects_and_its_image_matches_its_detectio
     real = det.dropna(subset=["led_id"])[["u_px", "v_px"]].to_numpy()
     d, _ = cKDTree(found).query(real)
     assert len(found) == len(real) and d.max() < 0.2           # rendered at the detections' centres
+
+
+def test_the_formats_document_shows_the_columns_the_readers_check():
+    """docs/formats.md holds each table format's columns exactly as the readers define and check them."""
+    from pathlib import Path
+    from rigval.io import point_files
+    from rigval.io.tables import describe_columns
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "formats.md").read_text(encoding="utf-8")
+    for name in ("CONTROL_FIELD_COLUMNS", "DETECTION_COLUMNS", "POSE_COLUMNS"):
+        assert describe_columns(getattr(point_files, name)) in doc, name

@@ -41,9 +41,11 @@ DETECTION_COLUMNS = [
     Column("led_id", "str", required=False, description="LED id when the spot is labelled"),
     Column("intensity", required=False, unit="DN", description="background-removed integrated intensity"),
     Column("area_px", required=False, unit="px", description="spot area"),
-    Column("sigma_u_px", required=False, unit="px", description="standard uncertainty of u_px (rigval detect)"),
-    Column("sigma_v_px", required=False, unit="px", description="standard uncertainty of v_px"),
-    Column("flags", "int", required=False, description="informational spot flags (512: a few clipped pixels)"),
+    Column("sigma_u_px", required=False, unit="px",
+           description="standard uncertainty of `u_px` (`rigval detect`: from the spot fit)"),
+    Column("sigma_v_px", required=False, unit="px", description="standard uncertainty of `v_px`"),
+    Column("flags", "int", required=False,
+           description="informational spot flags (512: a few clipped pixels, left out of the fit)"),
 ]
 
 POSE_COLUMNS = [
