@@ -107,3 +107,39 @@ def test_readme_main_command_produces_both_reports(tmp_path):
     htmls = list(tmp_path.rglob("report.html"))
     assert len(pdfs) == 1 and len(htmls) == 1
     assert pdfs[0].read_bytes()[:5] == b"%PDF-" and "<!DOCTYPE html>" in htmls[0].read_text()
+
+
+def test_pdf_is_pdf_a_3b_with_the_raw_results_attached_byte_identical(run):
+    """The one PDF is the whole record: PDF/A-3b identification (XMP pdfaid part 3, conformance B), an sRGB
+    OutputIntent with its ICC profile, and every result file and protocol file attached as an associated file
+    (/AF, AFRelationship Data or Source) whose bytes equal the saved files (checked with pypdf, not WeasyPrint)."""
+    import json
+    from pypdf import PdfReader
+    reader = PdfReader(str(run / "report.pdf"))
+    xmp = reader.xmp_metadata.stream.get_data().decode("utf-8")
+    assert 'pdfaid:part="3"' in xmp and 'pdfaid:conformance="B"' in xmp
+    root = reader.trailer["/Root"]
+    intents = root["/OutputIntents"]
+    assert intents[0]["/S"] == "/GTS_PDFA1" and len(intents[0]["/DestOutputProfile"].get_object().get_data()) > 1000
+    attached = reader.attachments
+    saved = {p.relative_to(run).as_posix(): p.read_bytes() for p in run.rglob("*") if p.suffix in (".json", ".csv")}
+    assert saved and set(saved) <= set(attached)
+    for name, data in saved.items():
+        assert attached[name] == [data], name
+    for p in run.glob("results/*/result.json"):
+        spec = json.loads(p.read_text(encoding="utf-8"))["spec"]
+        assert attached[f"protocols/{spec['protocol']}.yaml"] == [spec["text"].encode("utf-8")]
+    associated = {fs.get_object()["/F"]: fs.get_object()["/AFRelationship"] for fs in root["/AF"]}
+    assert set(associated) == set(attached) and set(associated.values()) == {"/Data", "/Source"}
+
+
+def test_a_report_of_synthetic_data_says_so_on_every_page_and_page_one_names_lab_item_data_and_verdict(run):
+    from pypdf import PdfReader
+    pages = [p.extract_text() for p in PdfReader(str(run / "report.pdf")).pages]
+    assert len(pages) > 3
+    for i, text in enumerate(pages):
+        assert "SYNTHETIC DATA" in text, f"page {i + 1} does not say the data are synthetic"
+    first = pages[0].replace("\n", " ")
+    for needed in ("Lab & Co <test>", "Example customer", "serial SIM-RIG-0001", "synthetic sessions (simulator)",
+                   "Overall statement of conformity: CONFORMS"):
+        assert needed in first, needed

@@ -353,10 +353,10 @@ def _write_reports(acc_folder: Path, html_path: Path, pdf_path: Path, issued: st
     """Render the report of a saved acceptance folder to HTML and PDF (each written atomically)."""
     from .io.errors import atomic_write
     from .protocols.acceptance import Acceptance
-    from .report.render import render_html, render_pdf
+    from .report.render import record_attachments, render_html, render_pdf
     acc = Acceptance.load(acc_folder)
     html = render_html(acc, issued)
-    pdf = render_pdf(html)
+    pdf = render_pdf(html, record_attachments(acc_folder))
     with atomic_write(html_path, overwrite=force, encoding="utf-8") as fh:
         fh.write(html)
     with atomic_write(pdf_path, "wb", overwrite=force) as fh:

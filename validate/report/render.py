@@ -22,6 +22,7 @@ from ..metrology.decision import RULE_TEXT
 from ..resources import template_dir
 from ..protocols import protocol_for
 from .figures import figures_for, png_bytes
+from .numbers import with_uncertainty
 
 def fmt(v) -> str:
     """A table cell: 4 significant digits for floats, as is otherwise."""
@@ -69,7 +70,7 @@ def context(acc, issued: str) -> dict:
     fig_no = 0
     for r in results:
         for v in r.verdicts:
-            verdicts.append({"protocol": r.protocol, "criterion": v.criterion, "value": fmt(v.value), "unit": v.unit,
+            verdicts.append({"protocol": r.protocol, "criterion": v.criterion, "value": _value_text(v), "unit": v.unit,
                              "U": _uncertainty_text(v), "uncertainty": v.uncertainty, "limit": _limit_text(v),
                              "outcome": v.outcome})
         figs = []
@@ -138,7 +139,7 @@ def context(acc, issued: str) -> dict:
         "site": info.get("site") or _first(results, "site"),
         "operator": info.get("operator") or _first(results, "operator"),
         "test_date": info.get("test_date", ""),
-        "data_kind": "synthetic sessions (simulator)" if synthetic else "captured sessions",
+        "data_kind": "synthetic sessions (simulator)" if synthetic else "captured sessions", "synthetic": synthetic,
         "methods": methods, "environment": sorted((str(k), fmt(v)) for k, v in env.items()),
         "instruments": instruments or [{"role": "none", "maker": "", "model": "", "serial": "", "certificate": "",
                                         "due_date": "", "uncertainty": ""}],
@@ -167,11 +168,20 @@ def _spot_stage(protocol: str, session_id: str, stage: dict) -> dict:
             "parameters": ", ".join(f"{k} = {v}" for k, v in params.items()), "columns": columns, "rows": rows}
 
 
+def _value_text(v) -> str:
+    """A verdict's result rounded to the decimal place of its uncertainty (GUM 7.2.6)."""
+    return with_uncertainty(v.value, v.U, _asymmetric_low(v))[0]
+
+
+def _asymmetric_low(v):
+    return v.U_low if v.U_low is not None and np.isfinite(v.U_low) and not np.isclose(v.U_low, v.U) else None
+
+
 def _uncertainty_text(v) -> str:
-    """A verdict's uncertainty as stated: +U, or -U_low / +U where it is not symmetric, with its unit."""
-    if v.U_low is not None and np.isfinite(v.U_low) and not np.isclose(v.U_low, v.U):
-        return f"-{fmt(v.U_low)} / +{fmt(v.U)} {v.unit}"
-    return f"{fmt(v.U)} {v.unit}"
+    """A verdict's uncertainty as stated: U, or -U_low / +U where it is not symmetric, at most two significant
+    digits (rounded up), with its unit."""
+    _, U, U_low = with_uncertainty(v.value, v.U, _asymmetric_low(v))
+    return f"-{U_low} / +{U} {v.unit}" if U_low is not None else f"{U} {v.unit}"
 
 
 def _software_text(results) -> str:
@@ -196,7 +206,27 @@ def render_html(acc, issued: str) -> str:
     return render_template("acceptance.html.j2", context(acc, issued))
 
 
-def render_pdf(html: str) -> bytes:
-    """The PDF of a report's HTML (WeasyPrint, print stylesheet)."""
+def render_pdf(html: str, attachments=()) -> bytes:
+    """The PDF/A-3b of a report's HTML (WeasyPrint, print stylesheet), with ``attachments`` embedded as
+    associated files: ``(name, bytes, relationship)`` triples, relationship ``Data`` (the raw results) or
+    ``Source`` (the protocol files), so that the one file is the whole record."""
     import weasyprint
-    return weasyprint.HTML(string=html, base_url=str(template_dir())).write_pdf()
+    files = [weasyprint.Attachment(string=data, name=name, relationship=rel, description=f"{rel.lower()}: {name}")
+             for name, data, rel in attachments]
+    return weasyprint.HTML(string=html, base_url=str(template_dir())).write_pdf(
+        pdf_variant="pdf/a-3b", attachments=files)
+
+
+def record_attachments(folder) -> list:
+    """The files of a saved run (``acceptance.json``, each result's ``result.json`` and CSV tables) as
+    ``Data`` and each protocol file as it was run (from the results) as ``Source``, for :func:`render_pdf`."""
+    import json
+    from pathlib import Path
+    folder = Path(folder)
+    out = [(p.relative_to(folder).as_posix(), p.read_bytes(), "Data") for p in sorted(folder.rglob("*"))
+           if p.is_file() and p.suffix in (".json", ".csv")]
+    for p in sorted(folder.glob("results/*/result.json")):
+        spec = json.loads(p.read_text(encoding="utf-8")).get("spec", {})
+        if spec.get("text"):
+            out.append((f"protocols/{spec.get('protocol', p.parent.name)}.yaml", spec["text"].encode("utf-8"), "Source"))
+    return out
