@@ -213,6 +213,7 @@ def _check_refused(r, words, before, after, out_dir):
     assert not any(out_dir.iterdir()), f"something was written: {list(out_dir.iterdir())}"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case,edit,command,words", SESSION_CASES, ids=[c[0] for c in SESSION_CASES])
 def test_bad_session_input_is_refused_by_name(tmp_path, case, edit, command, words):
     folder = tmp_path / "session"
@@ -316,6 +317,7 @@ def _refused_file(tmp_path, make, command, words):
     _check_refused(r, [path.name, *words], before, _hashes(src), out_dir)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case,make,words", FILE_CASES, ids=[c[0] for c in FILE_CASES])
 def test_bad_protocol_file_is_refused_by_name(tmp_path, case, make, words):
     _refused_file(tmp_path, make, lambda path, out: ["run", path, "--out", out / "result"], words)
@@ -337,6 +339,7 @@ PLAN_CASES = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case,make,words", PLAN_CASES, ids=[c[0] for c in PLAN_CASES])
 def test_bad_plan_is_refused_before_any_work(tmp_path, case, make, words):
     _refused_file(tmp_path, make, lambda path, out: ["acceptance", "--plan", path, "--out", out / "acc",
@@ -363,6 +366,7 @@ ARG_CASES = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case,command,words", ARG_CASES, ids=[c[0] for c in ARG_CASES])
 def test_bad_arguments_are_refused_by_name(tmp_path, case, command, words):
     folder = tmp_path / "session"
@@ -389,6 +393,7 @@ OUTPUT_CASES = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case,command,words", OUTPUT_CASES, ids=[c[0] for c in OUTPUT_CASES])
 def test_an_output_that_cannot_be_written_is_an_input_error(tmp_path, case, command, words):
     test_bad_arguments_are_refused_by_name(tmp_path, case, command, words)

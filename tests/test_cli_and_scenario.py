@@ -4,6 +4,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 import pandas as pd
 
 from rigval.metrology.statistics import repeatability_table
@@ -20,6 +21,7 @@ def rigval(*args, cwd=None):
                           cwd=cwd)
 
 
+@pytest.mark.slow
 def test_simulate_then_resect_from_the_command_line(tmp_path):
     r = rigval("simulate", tmp_path / "s", "--frames", 20)
     assert r.returncode == 0, r.stderr
@@ -36,6 +38,7 @@ def test_simulate_then_resect_from_the_command_line(tmp_path):
     assert r.returncode == 2 and "--force" in r.stderr
 
 
+@pytest.mark.slow
 def test_bad_input_gives_a_message_and_exit_2_without_traceback(tmp_path):
     r = rigval("simulate", tmp_path / "s", "--frames", 2)
     assert r.returncode == 0
@@ -52,6 +55,7 @@ def test_bad_input_gives_a_message_and_exit_2_without_traceback(tmp_path):
     assert r.returncode == 2 and "not found" in r.stderr
 
 
+@pytest.mark.slow
 def test_help_explains_each_command():
     for cmd in ("simulate", "resect", "track", "run", "acceptance", "report", "protocols"):
         r = rigval(cmd, "--help")
@@ -86,6 +90,7 @@ def test_same_seed_same_numbers():
     pd.testing.assert_frame_equal(a.detections, b.detections)
 
 
+@pytest.mark.slow
 def test_output_piped_into_a_reader_that_stops_early_is_not_an_error():
     """rigval ... | head: the reader has closed the pipe; the command exits 0 without a message (it used to say
     'cannot write an output file: Broken pipe' and exit 2)."""

@@ -35,6 +35,7 @@ def _spec(n_lengths, seed, **scenario):
                        {"capture": {"seed": 200 + seed, "pixel_sigma_px": 0.3}, **scenario})
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("n_lengths", [5, 9])            # 10- and 18-station designs
 def test_scale_error_fails_every_length_beyond_mpe_plus_u_and_is_measured(n_lengths):
     within_u, nominal = 0, []
@@ -58,6 +59,7 @@ def test_scale_error_fails_every_length_beyond_mpe_plus_u_and_is_measured(n_leng
     assert nominal == [CONFORMS] * len(nominal), nominal
 
 
+@pytest.mark.slow
 def test_lever_arm_error_in_the_stated_calibration_fails_the_consistency_test():
     base = _spec(5, 0)
     ref = dict(base.scenario["reference"])
@@ -68,6 +70,7 @@ def test_lever_arm_error_in_the_stated_calibration_fails_the_consistency_test():
     assert result.outcome == DOES_NOT_CONFORM
 
 
+@pytest.mark.slow
 def test_distance_verdicts_carry_the_budget_coverage_factor():
     result = run_protocol(_spec(5, 1))
     lengths = result.tables["lengths"]
@@ -143,6 +146,7 @@ def _opencv_session(seed: int, field_scale: float = 0.0):
                                                               "z_mm": q[:, 2]})})
 
 
+@pytest.mark.slow
 def test_on_a_scene_made_with_opencv_alone_the_nominal_field_conforms_and_a_scaled_one_fails():
     spec = load_spec("distance")
     for seed in range(3):

@@ -149,6 +149,7 @@ def test_bad_rig_file_names_the_field(tmp_path, scene, mutate, field):
     assert e.value.field == field
 
 
+@pytest.mark.slow
 def test_camera_sensor_model_round_trips_and_sets_each_cameras_spot_extraction(tmp_path, scene):
     """A camera's ``sensor`` mapping in the rig file survives a write and read, and spot extraction of that
     camera uses it (its 12-bit saturation level): the same 12-bit clipped image is flagged saturated for it and
@@ -183,6 +184,7 @@ def test_wrong_format_version_is_refused(tmp_path, scene):
         read_rig(tmp_path / "rig.yaml")
 
 
+@pytest.mark.slow
 def test_bundled_sample_session_reads_resects_and_its_image_matches_its_detections():
     from scipy.spatial import cKDTree
     from rigval.estimator.frames import resect_frames

@@ -53,6 +53,7 @@ CELL = st.one_of(st.text(max_size=12), st.floats(allow_nan=True, allow_infinity=
 @SETTINGS
 @given(row=st.integers(0, 60), column=st.sampled_from(["frame", "time_s", "camera", "u_px", "v_px", "led_id"]),
        text=CELL)
+@pytest.mark.slow
 def test_one_changed_detection_cell_is_read_as_written_or_refused(sample, tmp_path_factory, row, column, text):
     d = tmp_path_factory.mktemp("cell") / "session"
     shutil.copytree(sample, d)
@@ -84,6 +85,7 @@ VALUES = st.recursive(st.one_of(st.none(), st.booleans(), st.integers(-10**6, 10
 @SETTINGS
 @given(target=st.sampled_from(["rig.yaml", "session.yaml"]), key=KEYS, value=VALUES,
        camera=st.integers(0, 3), where=st.sampled_from(["top", "camera"]))
+@pytest.mark.slow
 def test_an_added_or_changed_yaml_entry_is_used_as_written_or_refused(sample, tmp_path_factory, target, key, value,
                                                                       camera, where):
     d = tmp_path_factory.mktemp("yaml") / "session"

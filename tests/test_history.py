@@ -29,6 +29,7 @@ def tiny_run(serial="RIG-1", value=1.0, date="2027-01-01", **kw):
     return RunRecord(serial, "check", "interim_check", "1.0", date, "conforms", m, v, **kw)
 
 
+@pytest.mark.slow
 def test_history_survives_across_processes_and_is_append_only(tmp_path):
     db = tmp_path / "h.sqlite"
     code = textwrap.dedent(f"""
@@ -53,6 +54,7 @@ def test_history_survives_across_processes_and_is_append_only(tmp_path):
     assert len(runs) == 2 and runs.set_index("run_id").loc[fix, "corrects"] == runs["run_id"].iloc[0]
 
 
+@pytest.mark.slow
 def test_two_processes_writing_at_once_both_land(tmp_path):
     db = tmp_path / "h.sqlite"
     History(db)
@@ -117,6 +119,7 @@ def test_comparison_significance_drift_and_forecast():
     assert d.slope_per_30d == pytest.approx(0.1) and d.crossing == (dates[0] + pd.Timedelta(days=300)).date().isoformat()
 
 
+@pytest.mark.slow
 def test_slow_extrinsic_drift_is_flagged_when_it_becomes_significant(tmp_path):
     """One camera's extrinsics creep by a known rotation every month; monthly interim checks are compared
     with the baseline. The drifting camera's metric is flagged at the month its change crosses the critical

@@ -45,6 +45,7 @@ def sessions(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_detect_writes_labelled_detections_with_provenance(sessions, tmp_path):
     folder = tmp_path / "s"
     shutil.copytree(sessions["static"]["images"], folder)
@@ -63,6 +64,7 @@ def test_detect_writes_labelled_detections_with_provenance(sessions, tmp_path):
     assert again.returncode == 2 and "exists" in again.stderr
 
 
+@pytest.mark.slow
 def test_an_image_session_resects_like_the_detections_it_was_rendered_from(sessions, tmp_path):
     """Poses from the images alone (spots extracted, labelled by tracking from the prior pose) agree with the
     poses from the simulator's labelled detections of the same frames within 5 of their reported std."""
@@ -82,6 +84,7 @@ def test_an_image_session_resects_like_the_detections_it_was_rendered_from(sessi
     ("static_repeatability", "static", "inconclusive", 3),
     ("dynamic", "rotary", "conforms", 0),
 ])
+@pytest.mark.slow
 def test_protocols_give_the_same_verdicts_from_images_as_from_detections(sessions, protocol, name, expected,
                                                                        exit_code):
     outcome = {}
@@ -94,6 +97,7 @@ def test_protocols_give_the_same_verdicts_from_images_as_from_detections(session
     assert outcome["images"] == outcome["labelled"], (protocol, outcome)
 
 
+@pytest.mark.slow
 def test_tracking_an_image_session_streams_its_images(sessions, tmp_path):
     out = tmp_path / "track.csv"
     r = rigval("track", sessions["rotary"]["images"], "--out", out, "--json", "--workers", 2)
@@ -105,6 +109,7 @@ def test_tracking_an_image_session_streams_its_images(sessions, tmp_path):
     assert np.all(np.abs(err) <= 5 * tr[STD].to_numpy() + 1e-9)
 
 
+@pytest.mark.slow
 def test_a_multipage_tiff_stack_per_camera_gives_the_same_spots_as_png_files(sessions, tmp_path):
     import cv2
     import tifffile
@@ -126,6 +131,7 @@ def test_a_multipage_tiff_stack_per_camera_gives_the_same_spots_as_png_files(ses
     pd.testing.assert_frame_equal(spots(sessions["static"]["images"]), spots(stack), check_exact=True)
 
 
+@pytest.mark.slow
 def test_a_dask_local_cluster_gives_bit_identical_results(sessions):
     """A real distributed.LocalCluster with 2 workers: spot extraction of an image session and the
     error-simulation Monte Carlo give exactly the single-process results."""
@@ -150,6 +156,7 @@ def test_a_dask_local_cluster_gives_bit_identical_results(sessions):
     pd.testing.assert_frame_equal(serial_mc, dask_mc, check_exact=True)
 
 
+@pytest.mark.slow
 def test_a_session_with_neither_detections_nor_images_is_refused(tmp_path):
     folder = tmp_path / "empty"
     assert rigval("simulate", folder, "--frames", 3).returncode == 0

@@ -42,6 +42,7 @@ def test_interval_coverage_of_mean_and_std_over_10000_experiments():
     assert 0.94 <= cover_mean <= 0.96 and 0.94 <= cover_std <= 0.96, (cover_mean, cover_std)
 
 
+@pytest.mark.slow
 def test_coverage_of_a_distance_error_with_a_type_b_reference_term():
     """Each experiment: 9 rig-minus-tracker length errors sharing one tracker bias drawn within
     its MPE. The budget combines Type A (s/sqrt(n)) and Type B (MPE/sqrt(3)) with the

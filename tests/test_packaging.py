@@ -71,6 +71,7 @@ def _acceptance_conforms(lab, out: Path, read_only: bool):
     assert (out / "report.pdf").read_bytes()[:5] == b"%PDF-" and (out / "report.html").is_file()
 
 
+@pytest.mark.slow
 def test_wheel_installed_before_configobj_runs_read_only_from_elsewhere(lab):
     run = lab["run"]
     run(lab["bin"] / "python", "-c", IMPORTS)
@@ -88,6 +89,7 @@ def test_wheel_installed_before_configobj_runs_read_only_from_elsewhere(lab):
     assert result["provenance"]["software"]["rigval"] == version.strip()
 
 
+@pytest.mark.slow
 def test_configobj_installed_before_wheel(lab):
     run = lab["run"]
     run(lab["bin"] / "pip", "uninstall", "-q", "-y", "rigval", "configobj")

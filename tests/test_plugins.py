@@ -34,6 +34,7 @@ def rigval(python, *args, cwd):
     return subprocess.run([python, "-m", "rigval", *args], capture_output=True, text=True, cwd=cwd, env=env)
 
 
+@pytest.mark.slow
 def test_example_plugin_is_listed_run_reported_and_trended(plugin_python, tmp_path):
     listed = rigval(plugin_python, "protocols", cwd=tmp_path)
     assert listed.returncode == 0, listed.stderr

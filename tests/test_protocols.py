@@ -41,6 +41,7 @@ def results():
     return {name: run_protocol(spec_of(name, **QUICK.get(name, {}))) for name in registry()}
 
 
+@pytest.mark.slow
 def test_every_protocol_runs_end_to_end_with_all_tables_and_no_missing_numbers(results, tmp_path):
     for name, res in results.items():
         assert res.verdicts and res.tables, name
@@ -55,6 +56,7 @@ def test_every_protocol_runs_end_to_end_with_all_tables_and_no_missing_numbers(r
                                           check_categorical=False)
 
 
+@pytest.mark.slow
 def test_default_scenario_is_of_the_order_of_the_papers_tables_1_and_4(results):
     rep = results["static_repeatability"].tables["repeatability"]
     rig = rep[rep["mode"] == "rig"]
@@ -67,6 +69,7 @@ def test_default_scenario_is_of_the_order_of_the_papers_tables_1_and_4(results):
     assert abs(results["dynamic"].summary["clock_offset_s"] - 0.02) < 1e-3
 
 
+@pytest.mark.slow
 def test_distance_protocol_passes_and_a_0_05_percent_scale_error_fails_it(results):
     base = results["distance"]
     assert base.outcome == CONFORMS, base.tables["lengths"][["error_mm", "U_mm", "mpe_mm", "outcome"]]
@@ -93,6 +96,7 @@ def test_an_extrinsic_error_of_one_camera_shows_in_the_single_camera_comparison(
     assert cam1[0].outcome == DOES_NOT_CONFORM
 
 
+@pytest.mark.slow
 def test_removing_motion_prediction_raises_mismatches_at_high_speed(results):
     t = results["operating_speed"].tables["speed_sweep"].set_index("angular_velocity_deg_s")
     assert t.loc[50.0, "mismatched_without_prediction"] > t.loc[50.0, "mismatched_with_prediction"]
@@ -100,6 +104,7 @@ def test_removing_motion_prediction_raises_mismatches_at_high_speed(results):
     assert "paper_mismatched_without_prediction" in t
 
 
+@pytest.mark.slow
 def test_error_simulation_ranks_sources_and_image_noise_matches_the_cramer_rao_bound(results):
     res = results["error_simulation"]
     src = res.tables["sources"]
@@ -128,6 +133,7 @@ def test_bad_protocol_file_is_rejected_naming_the_key(tmp_path, mutate, field):
     assert e.value.field == field and "bad.yaml" in str(e.value)
 
 
+@pytest.mark.slow
 def test_protocols_are_found_by_name_after_a_non_editable_install(tmp_path):
     wheel_dir, target = tmp_path / "wheel", tmp_path / "site"
     subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(wheel_dir), str(ROOT)],

@@ -29,12 +29,14 @@ def run(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_html_renders_in_a_real_headless_browser_without_errors(run, tmp_path):
     page = open_in_browser(run / "report.html", tmp_path)
     assert page["images"] >= 8 and page["broken"] == 0 and page["errors"] == [], page
     assert page["scripts"] == 0 and page["screen_std"] > 0.05, "the first screen is blank"
 
 
+@pytest.mark.slow
 def test_pdf_has_id_and_page_numbers_on_every_page_verdicts_first_and_every_figure(run):
     from pypdf import PdfReader
     html = (run / "report.html").read_text()
@@ -60,12 +62,14 @@ def test_pdf_has_id_and_page_numbers_on_every_page_verdicts_first_and_every_figu
     assert n_figures >= 8 and images == n_figures
 
 
+@pytest.mark.slow
 def test_user_text_is_escaped(run):
     html = (run / "report.html").read_text()
     assert "&lt;script&gt;alert(1)&lt;/script&gt;" in html
     assert "<script" not in html and "Lab &amp; Co &lt;test&gt;" in html
 
 
+@pytest.mark.slow
 def test_report_command_reproduces_the_html_from_saved_results(run, tmp_path):
     r = rigval("report", run, "--html", tmp_path / "again.html", "--pdf", tmp_path / "again.pdf")
     assert r.returncode == 0, r.stderr
@@ -79,6 +83,7 @@ def test_report_command_reproduces_the_html_from_saved_results(run, tmp_path):
     assert r.returncode == 2 and "--force" in r.stderr and (run / "report.html").read_bytes() == before
 
 
+@pytest.mark.slow
 def test_existing_output_is_kept_and_an_interrupted_run_leaves_no_report(run, tmp_path):
     before = (run / "report.html").read_bytes()
     r = rigval("acceptance", "--out", run)
@@ -92,6 +97,7 @@ def test_existing_output_is_kept_and_an_interrupted_run_leaves_no_report(run, tm
     assert not out.exists() and not (out / "report.html").exists()
 
 
+@pytest.mark.slow
 def test_readme_main_command_produces_both_reports(tmp_path):
     block = (ROOT / "README.md").read_text().split("```")[1]
     lines = [l for l in block.strip().splitlines() if l.strip()]
@@ -109,6 +115,7 @@ def test_readme_main_command_produces_both_reports(tmp_path):
     assert pdfs[0].read_bytes()[:5] == b"%PDF-" and "<!DOCTYPE html>" in htmls[0].read_text()
 
 
+@pytest.mark.slow
 def test_pdf_is_pdf_a_3b_with_the_raw_results_attached_byte_identical(run):
     """The one PDF is the whole record: PDF/A-3b identification (XMP pdfaid part 3, conformance B), an sRGB
     OutputIntent with its ICC profile, and every result file and protocol file attached as an associated file
@@ -133,6 +140,7 @@ def test_pdf_is_pdf_a_3b_with_the_raw_results_attached_byte_identical(run):
     assert set(associated) == set(attached) and set(associated.values()) == {"/Data", "/Source"}
 
 
+@pytest.mark.slow
 def test_a_report_of_synthetic_data_says_so_on_every_page_and_page_one_names_lab_item_data_and_verdict(run):
     from pypdf import PdfReader
     pages = [p.extract_text() for p in PdfReader(str(run / "report.pdf")).pages]

@@ -131,6 +131,7 @@ def test_no_false_max_iterations_over_a_thousand_rig_and_single_camera_frames(sc
     assert short.status == STATUS_MAX_ITERATIONS and "1 iterations" in short.message
 
 
+@pytest.mark.slow
 def test_every_frame_of_a_still_session_is_used():
     from rigval.protocols import load_spec, run_protocol
     from rigval.protocols.base import derive_spec
@@ -226,6 +227,7 @@ def test_wrong_labels_are_found_and_never_give_a_converged_wrong_pose(scene, fra
     assert false / good <= 0.01, (false, good)
 
 
+@pytest.mark.slow
 def test_robust_default_keeps_clean_frames_at_the_cramer_rao_bound(scene):
     """Clean frames from OpenCV's projection, started from perturbed priors: the robust default's std over
     2000 frames is within 5 % of the Cramer-Rao bound per DOF, the mean NEES inside its 99 % chi-square band,

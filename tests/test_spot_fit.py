@@ -25,6 +25,7 @@ CASES = ([(12, snr, sigma) for snr in (10, 20, 50, 200) for sigma in (0.8, 1.3, 
          + [(8, snr, sigma) for snr in (10, 50) for sigma in (1.3, 2.0)])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("bits, snr, sigma", CASES)
 def test_centres_reach_the_cramer_rao_bound_in_both_modes_with_honest_uncertainty(bits, snr, sigma):
     """8- and 12-bit data in 16-bit images, Poisson + read noise, a background gradient; 8 images of 144 spots at

@@ -40,6 +40,7 @@ def test_full_frame_centroid_is_unbiased_and_near_the_cramer_rao_bound():
     assert np.all(std >= 0.95 * crb)       # a bound is a bound: below it means the test is broken
 
 
+@pytest.mark.slow
 def test_roi_mode_matches_full_frame_precision():
     def roi(img, truth, rng):
         s = extract_spots_roi(img, truth + rng.uniform(-2, 2, truth.shape), half_size=8)

@@ -37,6 +37,7 @@ def test_pair_error_is_the_reference_relative_pose_against_the_rigs():
     ({"extrinsic_error": {"cam0": [0.02, 0.0, 0.0, 0.0, 0.0, 0.0]}}, DOES_NOT_CONFORM),   # a 0.02 deg rig calibration error
     ({"control_field_scale_ppm": 500.0}, DOES_NOT_CONFORM),                       # a 0.05 % field scale error
 ])
+@pytest.mark.slow
 def test_verdicts_find_a_rig_calibration_rotation_and_a_field_scale_error(capture, outcome):
     spec = load_spec("static_relative_pose")
     spec = derive_spec(spec, scenario={**spec.scenario, "capture": {**spec.scenario["capture"], **capture}})

@@ -45,6 +45,7 @@ def test_an_interrupted_removal_of_the_old_result_leaves_the_new_one_whole(tmp_p
     assert sorted(p.read_text() for p in out.iterdir()) == ["new"] * 5
 
 
+@pytest.mark.slow
 def test_sigkill_during_a_forced_replacement_never_leaves_a_partial_result(tmp_path):
     script = textwrap.dedent("""
         import sys
@@ -102,6 +103,7 @@ def _open(path):
     return True
 
 
+@pytest.mark.slow
 def test_simultaneous_first_use_of_a_new_history_opens_one_whole_file(tmp_path):
     db = tmp_path / "new.sqlite"
     with multiprocessing.get_context("spawn").Pool(8) as pool:
@@ -128,12 +130,14 @@ def test_another_programs_database_is_left_byte_for_byte(tmp_path):
 
 @pytest.mark.parametrize("action", [["history", "list"], ["history", "export", "--csv", "x.csv"],
                                     ["trend", "--rig", "R"]])
+@pytest.mark.slow
 def test_a_mistyped_history_path_is_not_created(tmp_path, action):
     db = tmp_path / "typo.sqlite"
     r = _rigval(*action, "--history", db, cwd=tmp_path)
     assert r.returncode == 2 and "no such run history" in r.stderr and not db.exists()
 
 
+@pytest.mark.slow
 def test_acceptance_checks_a_damaged_history_before_the_work(tmp_path):
     db = tmp_path / "damaged.sqlite"
     db.write_bytes(b"SQLite format 3\x00" + os.urandom(3000))

@@ -93,6 +93,7 @@ def test_prediction_reduces_mismatches_at_high_speed(omega):
     assert with_pred.wrong_pose_frames == 0
 
 
+@pytest.mark.slow
 def test_tracked_poses_agree_with_truth_within_their_covariance():
     motion = FreeHand(default_pose(), seed=3)
     session = simulate_motion(motion, 20.0, cfg=CaptureConfig(frame_rate_hz=20.0, pixel_sigma_px=0.5))
@@ -139,6 +140,7 @@ def test_labelled_mode_uses_the_ids():
     assert res.lost_frames == 0 and res.mismatched_frames == 0
 
 
+@pytest.mark.slow
 def test_memory_stays_bounded_when_streaming_a_long_detection_file(tmp_path):
     motion = FreeHand(default_pose(), seed=1, amplitude_deg=4.0, amplitude_mm=100.0)
     session = simulate_motion(motion, 125.0, cfg=CaptureConfig(frame_rate_hz=20.0, pixel_sigma_px=0.3))
@@ -167,6 +169,7 @@ def test_memory_stays_bounded_when_streaming_a_long_detection_file(tmp_path):
     assert p5 < 40e6, p5
 
 
+@pytest.mark.slow
 def test_tracking_from_images_goes_through_roi_spot_extraction():
     from rigval.estimator.tracker import FrameInput
     from rigval.geometry import perturb_pose
@@ -185,6 +188,7 @@ def test_tracking_from_images_goes_through_roi_spot_extraction():
     assert res.frames["n_matches"].min() > 50
 
 
+@pytest.mark.slow
 def test_track_command_counts_wrong_pairs_on_a_synthetic_session(tmp_path):
     """rigval track fills n_wrong / n_wrong_accepted from the session's ground truth (the paper's count)."""
     import json
@@ -216,6 +220,7 @@ def _within(rng, tol_deg, tol_mm):
     return np.r_[ball(np.radians(tol_deg)), ball(tol_mm)]
 
 
+@pytest.mark.slow
 def test_acquisition_from_priors_within_the_documented_tolerance_never_accepts_a_wrong_pose():
     """1000 unlabelled frames (spurious spots, dropouts), each acquired from a prior drawn inside the documented
     tolerance (5 deg, 100 mm; docs/formats.md): >= 99 % acquire, none with a wrong pair or an error beyond 5 of its
@@ -262,6 +267,7 @@ class _ChangingTable(RotaryTable):
         return a
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("omega", [20.0, 50.0])
 @pytest.mark.parametrize("after", ["steady", "stop", "reverse"])
 def test_reacquisition_after_dark_frames_at_the_operating_speeds(omega, after):

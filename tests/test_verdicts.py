@@ -83,6 +83,7 @@ def test_zero_dof_and_single_sample_type_a_are_refused():
 
 # --- intervals cover what they claim ----------------------------------------------------------------------
 
+@pytest.mark.slow
 @pytest.mark.parametrize("n", [5, 10, 30, 600])
 def test_rms_interval_covers_95_percent(n):
     rng = np.random.default_rng(n)
