@@ -23,6 +23,8 @@ from .base import (Protocol, ProtocolResult, ProtocolSpec, add_protocol_dir, fin
                    read_spec, run_environment)
 
 ENTRY_POINT_GROUP = "rigval.protocols"
+# modules of this package that are not protocols (not imported by the walk: figures imports matplotlib)
+_INFRASTRUCTURE = {"acceptance", "base", "figures", "paper", "scenario"}
 #: The protocol ``rigval check`` runs by default.
 DEFAULT_CHECK = interim_check.NAME
 
@@ -33,6 +35,8 @@ def registry() -> dict:
     replace a built-in one). A plug-in's protocol file folder joins the protocol file search."""
     found = {}
     for info in sorted(pkgutil.iter_modules(__path__), key=lambda m: m.name):
+        if info.name in _INFRASTRUCTURE:
+            continue
         protocol = getattr(importlib.import_module(f"{__name__}.{info.name}"), "PROTOCOL", None)
         if isinstance(protocol, Protocol):
             found[protocol.name] = protocol
