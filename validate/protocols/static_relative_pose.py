@@ -29,8 +29,8 @@ import pandas as pd
 
 from ..estimator.frames import resect_frames
 from ..estimator.resection import LOSS_CHOICES
-from ..geometry.transforms import (POSE_PARAMETERS, invert_transform, make_transform, matrix_to_rotvec, mean_pose, pose_difference,
-                                   rotvec_to_matrix)
+from ..geometry.transforms import (POSE_PARAMETERS, invert_transform, make_transform, matrix_to_rotvec, mean_pose,
+                                   perturb_pose, pose_difference, rotvec_to_matrix)
 from ..io.errors import InputError
 from ..io.point_files import frame_to_poses, poses_to_frame
 from ..metrology.decision import CONFORMS, DOES_NOT_CONFORM, decide
@@ -64,7 +64,7 @@ def station_poses(p: dict) -> np.ndarray:
     n = p["n_stations"]
     shift = rng.uniform(-0.5, 0.5, (n, 3)) * p["spread_mm"] * np.array([1.0, 1.0, 0.3])
     turn = np.radians(rng.uniform(-0.5, 0.5, (n, 3)) * p["spread_deg"] * np.array([1 / 3, 1 / 3, 1.0]))
-    return np.stack([make_transform(rotvec_to_matrix(r) @ T0[:3, :3], T0[:3, 3] + s) for r, s in zip(turn, shift)])
+    return np.stack([perturb_pose(T0, np.r_[r, s]) for r, s in zip(turn, shift)])
 
 
 def synthetic_session(spec: ProtocolSpec):
@@ -118,11 +118,6 @@ def _inputs(session):
     return stations, T_probe, T_rig_probe, np.array([inst["u_rotation_deg"]] * 3 + [inst["u_position_mm"]] * 3)
 
 
-def _perturb(T, d):
-    """``T`` moved by ``d`` = (rotation vector deg, translation mm), world axes (left)."""
-    return make_transform(rotvec_to_matrix(np.radians(d[:3])) @ T[:3, :3], T[:3, 3] + d[3:])
-
-
 def pair_error(Ti, Tj, Pi, Pj, T_rig_probe) -> np.ndarray:
     """(6,) error of the rig's relative pose against the reference's: rotation vector (deg), translation (mm)."""
     rig = invert_transform(Ti) @ Tj
@@ -143,7 +138,8 @@ def _pair_covariance(Ti, Tj, Pi, Pj, T_rig_probe, Ci, Cj, u_probe) -> np.ndarray
             d = np.zeros(6)
             d[a] = h
             plus, minus = list(poses), list(poses)
-            plus[k], minus[k] = _perturb(T, d), _perturb(T, -d)
+            step = np.r_[np.radians(d[:3]), d[3:]]         # perturb_pose takes rad, mm
+            plus[k], minus[k] = perturb_pose(T, step), perturb_pose(T, -step)
             J[:, a] = (pair_error(*plus, T_rig_probe) - pair_error(*minus, T_rig_probe)) / (2 * h)
         C += J @ Ck @ J.T
     return C
