@@ -1,0 +1,41 @@
+"""How units are written for a reader: the code names of columns and quantities (``x_mm``,
+``rx_deg``, ``angular_velocity_deg_s``) end in a unit suffix; :func:`split_unit` parts them,
+:func:`unit_text` gives the symbol (° for deg, µm for um) and :func:`units_in_text` does the same
+inside a sentence.
+"""
+
+from __future__ import annotations
+
+import re
+
+UNITS = {"deg_s": "°/s", "mm_s": "mm/s", "mm": "mm", "um": "µm", "deg": "°", "px": "px", "ms": "ms", "s": "s",
+         "hz": "Hz", "pct": "%", "m": "m"}
+# longest first, so that "_deg_s" is not read as "_s"
+_SUFFIXES = sorted(UNITS, key=len, reverse=True)
+
+
+def unit_text(unit) -> str:
+    """A unit as printed (``deg`` -> °, ``um`` -> µm; dimensionless ``1`` -> nothing)."""
+    return "" if str(unit) in ("1", "") else UNITS.get(str(unit), str(unit))
+
+
+def split_unit(name: str) -> tuple[str, str | None]:
+    """``(stem, unit)`` of a code name: ``angular_velocity_deg_s`` -> ``("angular_velocity", "°/s")``."""
+    for suffix in _SUFFIXES:
+        if name.endswith("_" + suffix) and len(name) > len(suffix) + 1:
+            return name[: -len(suffix) - 1], UNITS[suffix]
+    return name, None
+
+
+def quantity_label(name: str) -> str:
+    """A quantity's code name as an axis label: ``rx_deg`` -> "rx (°)"."""
+    stem, unit = split_unit(name)
+    return f"{stem.replace('_', ' ')} ({unit})" if unit else stem.replace("_", " ")
+
+
+def units_in_text(text: str) -> str:
+    """ASCII unit spellings in a sentence as symbols: ``10 um``, ``0.5 deg``, ``20 deg/s``."""
+    text = re.sub(r"\bdeg/s\b", "°/s", str(text))
+    text = re.sub(r"(?<=[\d)\s])deg\b", "°", text)
+    text = re.sub(r"\bdeg\b", "°", text)
+    return re.sub(r"\bum\b", "µm", text)
