@@ -8,11 +8,21 @@ protocols: [static_repeatability, distance, operating_speed, dynamic, error_simu
 laboratory:
   name: Example Metrology Laboratory
   address: 1 Calibration Road, Metrology Park
-  accreditation: "none stated"
+  # the accreditation body, number and scope, or "not accredited"
+  accreditation: "not accredited"
 customer:
   name: Example customer
-  address: ""
+  address: 2 Assembly Hall, Factory Lane
+# the item as received: description, maker, model (the serial and cameras come from the rig file)
+item:
+  description: multi-camera 6-DOF measurement rig
+  maker: ""
+  model: ""
+  received: ""          # date of receipt (ISO); --received on the command line
+  condition: ""         # condition on receipt
+sampling: "not applicable: the whole rig is the item tested; no sample was drawn"
+# the signatories (a name, or {name: ..., function: ...}); --performed-by / --checked-by / --authorised-by
 report:
-  performed_by: ""
-  checked_by: ""
-  authorised_by: ""
+  performed_by: {name: "", function: "test engineer"}
+  checked_by: {name: "", function: "reviewer"}
+  authorised_by: {name: "", function: "head of laboratory"}

@@ -1,3 +1,4 @@
+import contextlib
 import io
 import os
 import shutil
@@ -56,8 +57,9 @@ def _chromium():
     return None
 
 
-def open_in_browser(html_path, tmp_path):
-    """Open a file in real headless Chromium: images, broken images, console errors, scripts, screenshot spread."""
+@contextlib.contextmanager
+def chromium(tmp_path):
+    """A real headless Chromium (selenium WebDriver), closed afterwards."""
     if _chromium() is None or shutil.which("chromedriver") is None:
         if os.environ.get("CI"):
             pytest.fail("CI must install chromium and chromium-driver (see .ci/run)")
@@ -73,6 +75,14 @@ def open_in_browser(html_path, tmp_path):
     opts.set_capability("goog:loggingPrefs", {"browser": "ALL"})
     driver = webdriver.Chrome(service=Service(shutil.which("chromedriver")), options=opts)
     try:
+        yield driver
+    finally:
+        driver.quit()
+
+
+def open_in_browser(html_path, tmp_path):
+    """Open a file in real headless Chromium: images, broken images, console errors, scripts, screenshot spread."""
+    with chromium(tmp_path) as driver:
         driver.get(html_path.resolve().as_uri())
         time.sleep(0.5)
         out = {"images": driver.execute_script("return document.images.length"),
@@ -81,8 +91,54 @@ def open_in_browser(html_path, tmp_path):
                "errors": [e for e in driver.get_log("browser") if e["level"] == "SEVERE"],
                "scripts": driver.execute_script("return document.scripts.length")}
         png = driver.get_screenshot_as_png()
-    finally:
-        driver.quit()
     import matplotlib.image as mpimg
     out["screen_std"] = float(mpimg.imread(io.BytesIO(png), format="png").std())
     return out
+
+
+def signing_identity(folder, common_name="C. Head", passphrase: bytes | None = None):
+    """A laboratory's signing key and self-signed certificate (RSA 2048, SHA-256), written as PEM files."""
+    import datetime as dt
+    from cryptography import x509
+    from cryptography.hazmat.primitives import hashes, serialization
+    from cryptography.hazmat.primitives.asymmetric import rsa
+    from cryptography.x509.oid import NameOID
+    key = rsa.generate_private_key(public_exponent=65537, key_size=2048)
+    name = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, common_name),
+                      x509.NameAttribute(NameOID.ORGANIZATION_NAME, "Example Metrology Laboratory")])
+    start = dt.datetime(2026, 1, 1, tzinfo=dt.timezone.utc)
+    cert = (x509.CertificateBuilder().subject_name(name).issuer_name(name).public_key(key.public_key())
+            .serial_number(x509.random_serial_number()).not_valid_before(start)
+            .not_valid_after(start + dt.timedelta(days=3650))
+            .add_extension(x509.KeyUsage(True, True, False, False, False, False, False, False, False), critical=True)
+            .sign(key, hashes.SHA256()))
+    enc = serialization.BestAvailableEncryption(passphrase) if passphrase else serialization.NoEncryption()
+    key_path, cert_path = folder / "signer.key.pem", folder / "signer.cert.pem"
+    key_path.write_bytes(key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8, enc))
+    cert_path.write_bytes(cert.public_bytes(serialization.Encoding.PEM))
+    return key_path, cert_path
+
+
+def openssl_verifies(pdf: bytes, field: str, cert_path, folder) -> bool:
+    """Check one signature of a PDF with OpenSSL alone (not pyHanko): the CMS over the bytes its /ByteRange
+    names, against the signer's certificate. The bytes it leaves out, within its revision of the file, must be
+    exactly its /Contents (a later signature's revision follows it)."""
+    import subprocess
+    from pypdf import PdfReader
+    if shutil.which("openssl") is None:
+        if os.environ.get("CI"):
+            pytest.fail("CI must install openssl (see .ci/run)")
+        pytest.skip("no openssl on this machine")
+    sig = PdfReader(io.BytesIO(pdf)).get_fields()[field]["/V"]
+    a, l1, c, l2 = (int(x) for x in sig["/ByteRange"])
+    contents = bytes(sig["/Contents"])
+    assert a == 0 and c + l2 <= len(pdf) and pdf[l1:l1 + 1] == b"<" and pdf[c - 1:c] == b">"
+    assert bytes.fromhex(pdf[l1 + 1:c - 1].decode()) == contents
+    n = contents[1]
+    der = contents[:2 + n] if not n & 0x80 else contents[:2 + (n & 0x7F) + int.from_bytes(contents[2:2 + (n & 0x7F)], "big")]
+    (folder / "sig.der").write_bytes(der)
+    (folder / "signed.bin").write_bytes(pdf[a:a + l1] + pdf[c:c + l2])
+    r = subprocess.run(["openssl", "cms", "-verify", "-binary", "-inform", "DER", "-in", str(folder / "sig.der"),
+                        "-content", str(folder / "signed.bin"), "-CAfile", str(cert_path), "-purpose", "any",
+                        "-out", str(folder / "content.out")], capture_output=True, text=True)
+    return r.returncode == 0 and "Verification successful" in r.stderr

@@ -173,3 +173,94 @@ def test_slow_extrinsic_drift_is_flagged_when_it_becomes_significant(tmp_path):
     reader = PdfReader(io.BytesIO(pdf))
     assert all(f"Page {i} of {len(reader.pages)}" in p.extract_text() for i, p in enumerate(reader.pages, 1))
     assert name in html and "watch" in html
+
+
+def test_dates_are_stored_in_utc_whatever_form_they_were_given_in_and_a_future_date_is_refused():
+    import datetime as dt
+    from rigval.io.dates import as_utc, parse_when
+    assert parse_when("2026-01-15", "--date").isoformat() == "2026-01-15T00:00:00+00:00"
+    assert parse_when("2026-01-15T09:30:00+01:00", "--date").isoformat() == "2026-01-15T08:30:00+00:00"
+    assert parse_when("2026-01-15 09:30", "--date").isoformat() == "2026-01-15T09:30:00+00:00"
+    with pytest.raises(InputError, match="not a date") as exc:
+        parse_when("15/01/2026", "--date")
+    assert exc.value.path == "--date" or "--date" in str(exc.value)
+    with pytest.raises(InputError, match="after"):
+        parse_when("2026-01-16", "--date", latest=dt.datetime(2026, 1, 15, tzinfo=dt.timezone.utc))
+    # what older histories hold, mixed: read as the same instants
+    t = as_utc(["2026-01-15", "2026-01-15T01:00:00+01:00", "2026-01-15T00:00:00"])
+    assert (t == t.iloc[0]).all()
+
+
+def test_a_check_dated_in_the_future_or_not_a_date_is_refused_before_anything_runs(tmp_path):
+    for bad, says in (("2999-01-01", "after"), ("next monday", "not a date")):
+        r = subprocess.run([sys.executable, "-m", "rigval", "check", "--date", bad, "--history",
+                            str(tmp_path / "h.sqlite")], capture_output=True, text=True)
+        assert r.returncode == 2 and says in r.stderr and "--date" in r.stderr, r.stderr
+        assert "Traceback" not in r.stderr and not (tmp_path / "h.sqlite").exists()
+
+
+def _mixed_history(tmp_path):
+    """A baseline, then checks recorded with a date alone (as older versions stored --date), with an offset
+    and in UTC, and one dated after the report is issued."""
+    h = History(tmp_path / "h.sqlite")
+    base = h.record(tiny_run(value=1.0, date="2026-06-01T10:00:00+00:00", is_baseline=True))
+    ids = [h.record(tiny_run(value=v, date=d)) for v, d in ((1.05, "2026-07-15"), (1.02, "2026-08-15T09:00:00+02:00"),
+                                                           (1.08, "2026-09-15T12:00:00+00:00"),
+                                                           (1.9, "2026-12-20T12:00:00+00:00"))]
+    return h, base, ids
+
+
+def test_trend_compares_with_the_accepted_baseline_also_when_it_lies_before_the_period(tmp_path):
+    from rigval.history.trend_report import trend_context
+    h, base, ids = _mixed_history(tmp_path)
+    ctx = trend_context(h, "RIG-1", since="2026-07-01", until=None, issued="2026-12-01T00:00:00+00:00")
+    assert ctx["baseline"]["run_id"] == base
+    recommendation = {r["run"]: r["recommendation"] for r in ctx["run_rows"]}
+    assert recommendation[base] == "accepted baseline (before the period)"
+    assert all(recommendation[i] != "accepted baseline" and "baseline" not in recommendation[i] for i in ids[:3])
+    # without any baseline the runs are listed, not compared, and nothing is called the baseline
+    h2 = History(tmp_path / "h2.sqlite")
+    h2.record(tiny_run(value=1.0, date="2026-07-15"))
+    h2.record(tiny_run(value=1.1, date="2026-08-15"))
+    ctx2 = trend_context(h2, "RIG-1", since=None, until=None, issued="2026-12-01T00:00:00+00:00")
+    assert ctx2["baseline"] is None and ctx2["recommendation"] == "no accepted baseline"
+
+
+def test_runs_dated_after_the_issue_are_left_out_and_named(tmp_path):
+    from rigval.history.trend_report import trend_context
+    h, base, ids = _mixed_history(tmp_path)
+    ctx = trend_context(h, "RIG-1", since=None, until=None, issued="2026-12-01T00:00:00+00:00")
+    shown = {r["run"] for r in ctx["run_rows"]}
+    assert shown == {base, *ids[:3]} and ctx["after_issue"] == [f"run {ids[3]} dated 2026-12-20T12:00:00+00:00"]
+    # the history's own filter treats a date alone as its whole day
+    assert set(h.runs("RIG-1", until="2026-07-15")["run_id"]) == {base, ids[0]}
+    assert set(h.runs("RIG-1", since="2026-08-15", until="2026-08-15")["run_id"]) == {ids[1]}
+
+
+def test_a_drift_that_cannot_be_told_from_zero_forecasts_nothing():
+    """0.028 +- 0.018 mm per 30 days (t = 1.6 on 2 degrees of freedom) heads towards the limit but says nothing:
+    no crossing date. The same line with a tenth of the scatter does."""
+    dates = pd.date_range("2026-01-01", periods=4, freq="30D")
+    noise = np.array([0.0, 0.02, -0.02, 0.0])
+    d = drift("m", dates, 1.0 + 0.028 * np.arange(4) + noise, np.full(4, 0.015), "mm", upper=1.3)
+    t = d.slope_per_30d / d.u_slope_per_30d
+    from scipy import stats
+    assert abs(t) < stats.t.ppf(0.975, 2) and not d.significant and d.crossing is None, (d, t)
+    sharp = drift("m", dates, 1.0 + 0.028 * np.arange(4) + noise / 10, np.full(4, 0.0015), "mm", upper=1.3)
+    assert sharp.significant and sharp.crossing is not None
+
+
+def test_the_trend_report_names_the_laboratory_marks_synthetic_runs_and_has_a_signature_block(tmp_path):
+    from rigval.history.trend_report import render_trend
+    h, _, _ = _mixed_history(tmp_path)
+    h.record(tiny_run(value=1.04, date="2026-10-01T00:00:00+00:00", data_kind="synthetic"))
+    html, pdf = render_trend(h, "RIG-1", issued="2026-12-01T00:00:00+00:00",
+                             laboratory={"name": "Lab & Co", "address": "1 Road"},
+                             signatories={"authorised_by": "C. Head"})
+    from pypdf import PdfReader
+    import io
+    pages = [p.extract_text() for p in PdfReader(io.BytesIO(pdf)).pages]
+    assert all("Lab & Co, 1 Road" in p and "SYNTHETIC DATA" in p and "DRAFT" in p for p in pages)
+    text = " ".join(pages)
+    assert "Authorised by" in text and "C. Head" in text and "End of report" in pages[-1]
+    assert "no significant drift" in " ".join(text.split()) or "not within 10 years" in text

@@ -49,8 +49,8 @@ def test_example_plugin_is_listed_run_reported_and_trended(plugin_python, tmp_pa
     (tmp_path / "plan.yaml").write_text("plan: acceptance\nformat_version: 1\nversion: '1.0'\n"
                                         "title: Acceptance with a lab's own protocol\n"
                                         "protocols: [reprojection_check]\n")
-    for out, date, extra in (("acc", "2027-01-10T09:00:00+00:00", []),
-                             ("acc2", "2027-02-10T09:00:00+00:00", ["--not-baseline"])):
+    for out, date, extra in (("acc", "2026-10-10T09:00:00+00:00", []),
+                             ("acc2", "2026-11-10T09:00:00+00:00", ["--not-baseline"])):
         acc = rigval(plugin_python, "acceptance", "--plan", str(tmp_path / "plan.yaml"), "--out", out,
                      "--history", "h.sqlite", "--date", date, *extra, cwd=tmp_path)
         assert acc.returncode == 0, acc.stdout + acc.stderr

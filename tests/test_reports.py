@@ -8,11 +8,11 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import open_in_browser
+from conftest import chromium, open_in_browser
 
 ROOT = Path(__file__).resolve().parents[1]
 EVIL = "<script>alert(1)</script>"
-ISSUED = re.compile(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\d\+00:00")
+TEST_DATE = "2026-12-01T09:30:00+01:00"
 
 
 def rigval(*args, cwd=None, **kw):
@@ -24,7 +24,8 @@ def rigval(*args, cwd=None, **kw):
 def run(tmp_path_factory):
     out = tmp_path_factory.mktemp("acc") / "run"
     env = {**os.environ, "RIGVAL_HISTORY": str(out.parent / "history.sqlite")}   # never the working folder's
-    r = rigval("acceptance", "--out", out, "--operator", EVIL, "--lab", "Lab & Co <test>", env=env)
+    r = rigval("acceptance", "--out", out, "--operator", EVIL, "--lab", "Lab & Co <test>", "--date", TEST_DATE,
+               "--received", "2026-11-20", "--checked-by", "B. Reviewer", "--authorised-by", "C. Head", env=env)
     assert r.returncode == 0 and "CONFORMS" in r.stdout, r.stdout + r.stderr
     return out
 
@@ -36,30 +37,143 @@ def test_html_renders_in_a_real_headless_browser_without_errors(run, tmp_path):
     assert page["scripts"] == 0 and page["screen_std"] > 0.05, "the first screen is blank"
 
 
+def _report_id(html: str) -> str:
+    return re.search(r"Report <strong>([^<]+)</strong>", html).group(1)
+
+
 @pytest.mark.slow
-def test_pdf_has_id_and_page_numbers_on_every_page_verdicts_first_and_every_figure(run):
+def test_pdf_has_id_and_page_numbers_on_every_page_verdicts_first_and_vector_figures(run):
+    """Every page carries the report id and "Page i of n"; page 1 states the verdicts; every figure is SVG in
+    the HTML and vector graphics in the PDF: no page draws a raster image."""
     from pypdf import PdfReader
     html = (run / "report.html").read_text()
-    report_id = re.search(r'class="report-id">([^<]+)<', html).group(1)
-    n_figures = html.count("data:image/png;base64,")
+    report_id = _report_id(html)
+    n_figures = html.count("data:image/svg+xml;base64,")
+    assert "data:image/png" not in html
     reader = PdfReader(str(run / "report.pdf"))
     n = len(reader.pages)
-    drawn = set()
+    text = ""
     for i, page in enumerate(reader.pages, start=1):
-        text = page.extract_text()
-        assert report_id in text, i
-        assert f"Page {i} of {n}" in text, i
-        # WeasyPrint shares one resource dictionary between pages: count the images a page really draws
+        page_text = page.extract_text()
+        assert report_id in page_text, i
+        assert f"Page {i} of {n}" in page_text, i
         xobjects = page["/Resources"].get("/XObject", {})
-        names = {k for k, v in xobjects.items() if v.get_object().get("/Subtype") == "/Image"}
         content = page.get_contents().get_data().decode("latin-1")
-        drawn |= {(k, xobjects[k].get_object().get("/Width"), xobjects[k].get_object().get("/Height"))
-                  for k in names if re.search(re.escape(k) + r"\s+Do", content)}
-    images = len(drawn)
+        rasters = [k for k, v in xobjects.items() if v.get_object().get("/Subtype") == "/Image"
+                   and re.search(re.escape(k) + r"\s+Do", content)]
+        assert rasters == [], f"page {i} draws raster images {rasters}"
+        text += page_text
     first = reader.pages[0].extract_text()
     assert "Overall statement of conformity" in first and "Criterion" in first and "Statement" in first
     assert re.search(r"CONFORMS|DOES NOT CONFORM|INCONCLUSIVE", first)
-    assert n_figures >= 8 and images == n_figures
+    assert n_figures >= 8
+    for k in range(1, n_figures + 1):
+        assert f"Figure {k}." in text, k
+
+
+def _squeezed(text: str) -> str:
+    return re.sub(r"\s+", "", text)
+
+
+def _table_headers(html: str) -> list[list[str]]:
+    """The header cells of every table with a header row, in document order, as text."""
+    import html as h
+    out = []
+    for thead in re.findall(r"<thead>(.*?)</thead>", html, flags=re.S):
+        out.append([h.unescape(re.sub(r"<[^>]+>", "", c)) for c in re.findall(r"<th>(.*?)</th>", thead, flags=re.S)])
+    return out
+
+
+@pytest.mark.slow
+def test_every_column_header_of_every_table_is_in_the_pdf_text_and_readable(run):
+    from pypdf import PdfReader
+    html = (run / "report.html").read_text()
+    text = _squeezed("".join(p.extract_text() for p in PdfReader(str(run / "report.pdf")).pages))
+    headers = _table_headers(html)
+    assert len(headers) >= 20
+    for cells in headers:
+        for c in cells:
+            assert _squeezed(c) in text, c
+            # readable names, not code names: no snake_case identifiers, no ASCII unit spellings
+            assert not re.search(r"[a-z]_[a-z]{2,}", c) and not re.search(r"\b(um|deg)\b", c), c
+
+
+@pytest.mark.slow
+def test_every_table_header_repeats_on_each_pdf_page_the_table_spans(run):
+    """The pages each table spans come from WeasyPrint's layout of the report's HTML; the header text is then
+    looked for in the text pypdf extracts from those pages of the saved PDF."""
+    import weasyprint
+    from pypdf import PdfReader
+    from rigval.resources import template_dir
+    html = (run / "report.html").read_text()
+    doc = weasyprint.HTML(string=html, base_url=str(template_dir())).render()
+    pages = [_squeezed(p.extract_text()) for p in PdfReader(str(run / "report.pdf")).pages]
+    assert len(doc.pages) == len(pages)
+    spans: dict = {}
+    for number, page in enumerate(doc.pages):
+        for box in page._page_box.descendants():
+            if type(box).__name__ == "TableBox" and any(type(g).__name__ == "TableRowGroupBox" and not g.is_header
+                                                        and g.children for g in box.children):
+                spans.setdefault(id(box.element), (box.element, set()))[1].add(number)
+    multi = [(el, sorted(pp)) for el, pp in spans.values() if len(pp) > 1 and el.find("thead") is not None]
+    assert len(multi) >= 3, "the report should have tables that run over pages"
+    for table, on_pages in multi:
+        header = ["".join(th.itertext()) for th in table.find("thead").iter("th")]
+        for number in on_pages:
+            for cell in header:
+                assert _squeezed(cell) in pages[number], (cell, number + 1)
+
+
+# a table (or any element) wider than the page's content box, and the document's horizontal overflow
+_OVERFLOW = """
+const body = document.body, style = getComputedStyle(body), box = body.getBoundingClientRect();
+const right = box.right - parseFloat(style.paddingRight) + 1;
+const wide = Array.from(body.querySelectorAll('*')).filter(e => e.getBoundingClientRect().right > right)
+    .map(e => e.tagName + ' ' + (e.textContent || '').slice(0, 50));
+const tables = Array.from(document.querySelectorAll('table')).filter(t => t.scrollWidth > t.clientWidth)
+    .map(t => 'table ' + (t.caption ? t.caption.textContent : t.textContent).slice(0, 50));
+const doc = document.documentElement;
+return wide.concat(tables).concat(doc.scrollWidth > doc.clientWidth ? ['document ' + doc.scrollWidth] : []);
+"""
+
+
+@pytest.mark.slow
+def test_no_table_is_wider_than_its_page_in_chromium_on_screen_and_in_print(run, tmp_path):
+    """At a 1280 px viewport, and in print emulation at the width of an A4 page inside its margins
+    (182 mm = 688 CSS px), no element is wider than the page and every table fits its own box. Chromium's
+    own print (Page.printToPDF) then keeps the text at its size (no shrink-to-fit) and the report id on
+    every page."""
+    import base64
+    import io
+    from pypdf import PdfReader
+    html = run / "report.html"
+    with chromium(tmp_path) as driver:
+        driver.get(html.resolve().as_uri())
+        assert driver.execute_script("return window.innerWidth") == 1280
+        assert driver.execute_script(_OVERFLOW) == []
+        driver.execute_cdp_cmd("Emulation.setEmulatedMedia", {"media": "print"})
+        driver.execute_cdp_cmd("Emulation.setDeviceMetricsOverride",
+                               {"width": 688, "height": 1000, "deviceScaleFactor": 1, "mobile": False})
+        assert driver.execute_script("return matchMedia('print').matches")
+        assert driver.execute_script(_OVERFLOW) == []
+        driver.execute_cdp_cmd("Emulation.clearDeviceMetricsOverride", {})
+        driver.execute_cdp_cmd("Emulation.setEmulatedMedia", {"media": ""})
+        pdf = base64.b64decode(driver.execute_cdp_cmd("Page.printToPDF", {"preferCSSPageSize": True,
+                                                                         "printBackground": True})["data"])
+    reader = PdfReader(io.BytesIO(pdf))
+    report_id = _report_id(html.read_text())
+    sizes = []
+
+    def visit(text, cm, tm, font, size):
+        a, b, c, d = (tm[0] * cm[0] + tm[1] * cm[2], tm[0] * cm[1] + tm[1] * cm[3],
+                      tm[2] * cm[0] + tm[3] * cm[2], tm[2] * cm[1] + tm[3] * cm[3])
+        if text.strip():
+            sizes.extend([size * abs(a * d - b * c) ** 0.5] * len(text.strip()))
+
+    for i, page in enumerate(reader.pages, start=1):
+        assert report_id in page.extract_text(visitor_text=visit), f"Chromium's print lost the id on page {i}"
+    import numpy as np
+    assert np.median(sizes) >= 7.9, f"Chromium printed the text at {np.median(sizes):.1f} pt"
 
 
 @pytest.mark.slow
@@ -73,9 +187,8 @@ def test_user_text_is_escaped(run):
 def test_report_command_reproduces_the_html_from_saved_results(run, tmp_path):
     r = rigval("report", run, "--html", tmp_path / "again.html", "--pdf", tmp_path / "again.pdf")
     assert r.returncode == 0, r.stderr
-    a = ISSUED.sub("ISSUED", (run / "report.html").read_text())
-    b = ISSUED.sub("ISSUED", (tmp_path / "again.html").read_text())
-    assert a == b
+    # the issue date and revision are the run's: a copy is the same HTML, byte for byte
+    assert (tmp_path / "again.html").read_text() == (run / "report.html").read_text()
     assert (tmp_path / "again.pdf").read_bytes()[:5] == b"%PDF-"
     # an existing report is kept unless --force
     before = (run / "report.html").read_bytes()
@@ -142,12 +255,110 @@ def test_pdf_is_pdf_a_3b_with_the_raw_results_attached_byte_identical(run):
 
 @pytest.mark.slow
 def test_a_report_of_synthetic_data_says_so_on_every_page_and_page_one_names_lab_item_data_and_verdict(run):
+    """ISO/IEC 17025 7.8.2.1 on page 1: laboratory with address and accreditation, customer with address, the
+    item, its receipt, sampling, the date of test given on the command line (not today), the data kind and the
+    verdict; every page says SYNTHETIC DATA and DRAFT; the report ends with its end marker."""
     from pypdf import PdfReader
     pages = [p.extract_text() for p in PdfReader(str(run / "report.pdf")).pages]
     assert len(pages) > 3
     for i, text in enumerate(pages):
         assert "SYNTHETIC DATA" in text, f"page {i + 1} does not say the data are synthetic"
-    first = pages[0].replace("\n", " ")
-    for needed in ("Lab & Co <test>", "Example customer", "serial SIM-RIG-0001", "synthetic sessions (simulator)",
-                   "Overall statement of conformity: CONFORMS"):
-        assert needed in first, needed
+        assert "DRAFT" in text, f"page {i + 1} of an unsigned report does not say DRAFT"
+    first = _squeezed(pages[0])                  # a line may break anywhere, also inside a serial
+    for needed in ("Lab & Co <test>, 1 Calibration Road", "accreditation: not accredited",
+                   "Example customer, 2 Assembly Hall", "serial SIM-RIG-0001", "4 cameras (cam0, cam1, cam2, cam3)",
+                   "Item received 2026-11-20", "Sampling not applicable", "Date of test 2026-12-01",
+                   "synthetic sessions (simulator)", "Overall statement of conformity: CONFORMS",
+                   "The results relate only to the item tested", "PREDICTED, NOT MEASURED"):
+        assert _squeezed(needed) in first, needed
+    report_id = _report_id((run / "report.html").read_text())
+    assert f"End of report {report_id} revision 1" in re.sub(r"\s+", " ", pages[-1])
+    # the signatories: the operator performed, the others from the command line; not signed
+    two = _squeezed(pages[0] + pages[1])
+    assert _squeezed("Checked by B. Reviewer reviewer DRAFT: not signed") in two and _squeezed("Authorised by C. Head") in two
+    # the environment and the instruments are marked simulated; no install path is printed
+    text = _squeezed(" ".join(pages))
+    assert _squeezed("laser tracker (simulated)") in text and _squeezed("simulated (scenario default)") in text
+    assert "site-packages" not in text and _squeezed(str(ROOT)) not in text
+
+
+def _copy_run(run, tmp_path):
+    import shutil
+    copy = tmp_path / "run"
+    shutil.copytree(run, copy)
+    return copy
+
+
+@pytest.mark.slow
+def test_signing_removes_the_draft_and_each_signature_verifies_with_openssl(run, tmp_path):
+    """rigval sign renders the issue for signing (no DRAFT, signatories named, one field each) and signs it;
+    a second signatory's signature is added incrementally; OpenSSL verifies both; the signed file is recorded
+    in the history with its hash."""
+    import hashlib
+    from pypdf import PdfReader
+    from conftest import openssl_verifies, signing_identity
+    from rigval.history.store import History
+    from rigval.report.signing import field_names
+    copy = _copy_run(run, tmp_path)
+    key, cert = signing_identity(tmp_path, "C. Head", passphrase=b"lab secret")
+    history = run.parent / "history.sqlite"
+    env = {**os.environ, "RIGVAL_HISTORY": str(history), "SIGNER_PASSPHRASE": "lab secret"}
+    r = rigval("sign", copy, "--role", "authorised_by", "--key", key, "--cert", cert, "--passphrase-env",
+               "SIGNER_PASSPHRASE", env=env)
+    assert r.returncode == 0, r.stderr
+    signed = copy / "report-signed.pdf"
+    pdf = signed.read_bytes()
+    pages = [p.extract_text() for p in PdfReader(str(signed)).pages]
+    assert not any("DRAFT" in t for t in pages) and all("SYNTHETIC DATA" in t for t in pages)
+    assert field_names(pdf) == {"Performed by": False, "Checked by": False, "Authorised by": True}
+    assert openssl_verifies(pdf, "Authorised by", cert, tmp_path)
+    key2, cert2 = signing_identity(tmp_path / "..", "B. Reviewer")
+    r = rigval("sign", copy, "--role", "checked_by", "--key", key2, "--cert", cert2, env=env)
+    assert r.returncode == 0, r.stderr
+    both = signed.read_bytes()
+    assert both.startswith(pdf) and openssl_verifies(both, "Checked by", cert2, tmp_path)
+    assert openssl_verifies(both, "Authorised by", cert, tmp_path)
+    r = rigval("sign", copy, "--role", "checked_by", "--key", key2, "--cert", cert2, env=env)
+    assert r.returncode == 2 and "signed already" in r.stderr and "Traceback" not in r.stderr
+    assert signed.read_bytes() == both
+    rows = History(history).reports()
+    mine = rows[rows["path"] == str(signed)]
+    assert hashlib.sha256(both).hexdigest() in set(mine["sha256"]) and set(mine["state"]) == {"signed"}
+    # the draft is untouched and the archive parts survive the signatures
+    assert (copy / "report.pdf").read_bytes() == (run / "report.pdf").read_bytes()
+    reader = PdfReader(str(signed))
+    assert 'pdfaid:part="3"' in reader.xmp_metadata.stream.get_data().decode() and reader.attachments
+
+
+@pytest.mark.slow
+def test_a_reissue_is_a_new_revision_that_names_what_it_supersedes(run, tmp_path):
+    import hashlib
+    import json
+    from pypdf import PdfReader
+    from rigval.history.store import History
+    copy = _copy_run(run, tmp_path)
+    history = run.parent / "history.sqlite"
+    env = {**os.environ, "RIGVAL_HISTORY": str(history)}
+    r = rigval("report", copy, "--force", env=env)
+    assert r.returncode == 2 and "--reason" in r.stderr and "Traceback" not in r.stderr
+    first_pdf = (copy / "report.pdf").read_bytes()
+    r = rigval("report", copy, "--force", "--reason", "customer address corrected", env=env)
+    assert r.returncode == 0, r.stderr
+    assert (copy / "revisions" / "rev1" / "report.pdf").read_bytes() == first_pdf
+    info = json.loads((copy / "acceptance.json").read_text())["info"]
+    assert info["revision"] == 2 and info["revisions"][-1]["supersedes"] == 1
+    first = re.sub(r"\s+", " ", PdfReader(str(copy / "report.pdf")).pages[0].extract_text())
+    assert "revision 2" in first and "supersedes revision 1: customer address corrected" in first
+    rows = History(history).reports(info["report_id"])
+    rev2 = rows[rows["revision"] == 2].iloc[0]
+    assert rev2["supersedes"] == 1 and rev2["reason"] == "customer address corrected"
+    assert rev2["sha256"] == hashlib.sha256((copy / "report.pdf").read_bytes()).hexdigest()
+    # a copy elsewhere is the current revision, with its issue date: the same HTML byte for byte
+    r = rigval("report", copy, "--html", tmp_path / "copy.html", "--pdf", tmp_path / "copy.pdf", env=env)
+    assert r.returncode == 0 and (tmp_path / "copy.html").read_text() == (copy / "report.html").read_text()
+    # a report file replaced behind the history's back is found
+    r = rigval("history", "verify", env=env)
+    assert r.returncode == 0, r.stdout + r.stderr
+    (copy / "report.pdf").write_bytes(b"%PDF-1.7 not the issued report")
+    r = rigval("history", "verify", env=env)
+    assert r.returncode == 1 and f"changed report: {copy / 'report.pdf'}" in r.stdout, r.stdout

@@ -204,7 +204,8 @@ def test_a_camera_that_sees_nothing_is_noted_not_a_crash(tmp_path):
 
 
 def test_a_camera_name_with_dollars_renders_as_text(tmp_path):
-    from rigval.report.figures import figures_for, png_bytes
+    import base64
+    from rigval.report.figures import figures_for, svg_text
     from rigval.protocols import load_spec, run_protocol
     from rigval.protocols.scenario import static_session
     spec = load_spec("static_repeatability")
@@ -217,4 +218,4 @@ def test_a_camera_name_with_dollars_renders_as_text(tmp_path):
     s.detections["camera"] = s.detections["camera"].map(names)
     r = run_protocol(spec, s)
     for _, fig in figures_for(r):
-        assert png_bytes(fig)[:4] == b"\x89PNG"
+        assert base64.b64decode(svg_text(fig)).lstrip().startswith(b"<?xml")

@@ -349,34 +349,50 @@ def _report_id(acc, when) -> str:
     return f"RV-{when:%Y%m%d-%H%M%S}-{digest.hexdigest()[:6].upper()}"
 
 
-def _write_reports(acc_folder: Path, html_path: Path, pdf_path: Path, issued: str, force: bool):
-    """Render the report of a saved acceptance folder to HTML and PDF (each written atomically)."""
+def _write_reports(acc_folder: Path, html_path: Path, pdf_path: Path, force: bool, final: bool = False,
+                   acc=None):
+    """Render the report of a saved acceptance folder to HTML and PDF (each written atomically), as issued
+    (the issue date and revision recorded in ``acceptance.json``)."""
     from .io.errors import atomic_write
     from .protocols.acceptance import Acceptance
     from .report.render import record_attachments, render_html, render_pdf
-    acc = Acceptance.load(acc_folder)
-    html = render_html(acc, issued)
-    pdf = render_pdf(html, record_attachments(acc_folder))
-    with atomic_write(html_path, overwrite=force, encoding="utf-8") as fh:
-        fh.write(html)
+    from .io.dates import now_utc
+    acc = acc or Acceptance.load(acc_folder)
+    # runs saved before 0.3.0 recorded no issue date: a copy of one is issued when it is rendered
+    html = render_html(acc, acc.info.get("issued") or now_utc().isoformat(), final=final)
+    pdf = render_pdf(html, record_attachments(acc_folder), signature_fields=final)
+    if html_path is not None:
+        with atomic_write(html_path, overwrite=force, encoding="utf-8") as fh:
+            fh.write(html)
     with atomic_write(pdf_path, "wb", overwrite=force) as fh:
         fh.write(pdf)
     return acc
 
 
+def _signatories(args) -> dict:
+    """The signatories named on the command line (the operator performs, unless --performed-by says otherwise)."""
+    names = {"performed_by": args.performed_by or getattr(args, "operator", None), "checked_by": args.checked_by,
+             "authorised_by": args.authorised_by}
+    return {k: v for k, v in names.items() if v}
+
+
+def _open_history(args, create: bool = True):
+    from .history.store import History
+    return History(args.history, create=create)
+
+
 def _cmd_acceptance(args) -> int:
-    import datetime as dt
+    from .io.dates import now_utc, parse_when
     from .io.errors import atomic_folder
     from .protocols.acceptance import load_plan, run_acceptance
+    now = now_utc()
+    when = parse_when(args.date, "--date", latest=now) if args.date else now
+    received = parse_when(args.received, "--received", latest=now).date().isoformat() if args.received else None
     plan = load_plan(args.plan)
     sessions = _named_sessions(args.session, plan.protocols, args=args)
     if not args.force and _existing("acceptance", args.out):
         return EXIT_INPUT
-    history = None
-    if not args.no_history:                   # every output is checked before the work
-        from .history.store import History
-        history = History(args.history)
-    now = dt.datetime.now(dt.timezone.utc).replace(microsecond=0)
+    history = None if args.no_history else _open_history(args)    # every output is checked before the work
     from tqdm import tqdm
     with tqdm(desc="acceptance", unit="step", disable=not sys.stderr.isatty(), leave=False) as bar:
         acc = run_acceptance(plan, sessions, progress=bar.update)
@@ -384,26 +400,26 @@ def _cmd_acceptance(args) -> int:
     out = Path(args.out) if args.out else Path("rigval-acceptance") / report_id
     if not args.force and _existing("acceptance", out):
         return EXIT_INPUT
-    acc.info = {"report_id": report_id, "test_date": now.date().isoformat(),
-                "command_line": "rigval " + " ".join(sys.argv[1:]), "raw_results": f"{out}/results/",
+    acc.info = {"report_id": report_id, "revision": 1, "issued": now.isoformat(), "test_date": when.date().isoformat(),
+                "command_line": "rigval " + " ".join(sys.argv[1:]), "raw_results": f"{out.name}/results/",
                 "laboratory": {**plan.laboratory, **({"name": args.lab} if args.lab else {})},
                 "customer": {**plan.customer, **({"name": args.customer} if args.customer else {})},
+                "item": {**plan.item, **({"received": received} if received else {})},
                 **({"operator": args.operator} if args.operator else {}),
-                "sign": {k: v for k, v in (("performed_by", args.performed_by),) if v}}
-    issued = now.isoformat()
+                "sign": _signatories(args)}
     with atomic_folder(out, overwrite=args.force) as tmp:
         acc.save(tmp)
-        acc = _write_reports(tmp, tmp / "report.html", tmp / "report.pdf", issued, force=True)
+        acc = _write_reports(tmp, tmp / "report.html", tmp / "report.pdf", force=True)
     run_id = None
     if history is not None:
         from .history.record import record_results
         from .metrology.decision import CONFORMS
         run_id = record_results(history, acc.results, kind="acceptance", protocol=plan.name,
-                                protocol_version=plan.version, outcome=acc.outcome,
-                                run_date=args.date or now.isoformat(),
+                                protocol_version=plan.version, outcome=acc.outcome, run_date=when.isoformat(),
                                 rig_serial=acc.results[0].provenance.get("session", {}).get("rig_serial", ""),
                                 operator=args.operator or "", report_path=out / "report.pdf",
                                 is_baseline=acc.outcome == CONFORMS and not args.not_baseline)
+        history.record_report(report_id, 1, "draft", out / "report.pdf", now.isoformat(), run_id=run_id)
     summary = {"report_id": report_id, "outcome": acc.outcome, "history_run_id": run_id,
                "html": str(out / "report.html"),
                "pdf": str(out / "report.pdf"), "results": str(out / "results"),
@@ -414,23 +430,22 @@ def _cmd_acceptance(args) -> int:
         print(f"acceptance {report_id}: {acc.outcome.upper()}")
         for r in acc.results:
             print(f"  {r.outcome:17s} {r.title} ({r.protocol} {r.version})")
-        print(f"report: {summary['html']}\n        {summary['pdf']}")
+        print(f"report (draft until signed with 'rigval sign'): {summary['html']}\n        {summary['pdf']}")
     return _outcome_exit(acc.outcome)
 
 
 def _cmd_check(args) -> int:
-    import datetime as dt
     from .history.record import record_results
-    from .history.store import History
     from .history.trend import RECALIBRATE, WITHIN, compare_with_baseline, recommendation
+    from .io.dates import now_utc, parse_when
     from .protocols import DEFAULT_CHECK, load_spec, protocol_for, run_protocol
-    history = History(args.history)
+    when = (parse_when(args.date, "--date", latest=now_utc()) if args.date else now_utc()).isoformat()
+    history = _open_history(args)
     spec = load_spec(args.protocol or DEFAULT_CHECK)
     sessions = _named_sessions(args.session, protocol_for(spec.name).session_parts, args=args)
     result = run_protocol(spec, sessions or None)
     rig = args.rig or result.provenance.get("session", {}).get("rig_serial", "")
     base = history.baseline(rig)              # looked up before this check is recorded
-    when = args.date or dt.datetime.now(dt.timezone.utc).replace(microsecond=0).isoformat()
     run_id = record_results(history, [result], kind="check", protocol=spec.name, protocol_version=spec.version,
                             outcome=result.outcome, run_date=when, rig_serial=rig, operator=args.operator or "",
                             is_baseline=args.baseline)
@@ -462,14 +477,27 @@ def _cmd_check(args) -> int:
 def _cmd_history(args) -> int:
     from .history.store import History
     history = History(args.history, create=False)
+    _check_period(args)
     filters = {"rig_serial": args.rig, "protocol": args.protocol, "since": args.since, "until": args.until}
     if args.action == "verify":
         ok, what, last = history.verify()
+        changed = history.changed_reports()
         if args.json:
-            print(json.dumps({"ok": ok, "message": what, "last_link_sha256": last}))
+            print(json.dumps({"ok": ok and not changed, "message": what, "last_link_sha256": last,
+                              "changed_reports": changed}))
         else:
             print(f"{history.path}: {what}\nlast link: {last or '(none)'}")
-        return EXIT_OK if ok else EXIT_FAILED
+            for c in changed:
+                print(f"changed report: {c}")
+        return EXIT_OK if ok and not changed else EXIT_FAILED
+    if args.action == "reports":
+        rows = history.reports()
+        if args.json:
+            print(rows.to_json(orient="records"))
+        else:
+            print(rows[["report_id", "revision", "state", "issued", "reason", "supersedes", "path"]].to_string(index=False)
+                  if len(rows) else "no reports recorded")
+        return EXIT_OK
     if args.action == "export":
         if not args.csv:
             raise InputError("--csv", "missing", expected="the CSV file to write")
@@ -488,17 +516,26 @@ def _cmd_history(args) -> int:
     return EXIT_OK
 
 
+def _check_period(args) -> None:
+    from .io.dates import parse_when
+    for option in ("since", "until"):
+        if getattr(args, option):
+            parse_when(getattr(args, option), f"--{option}")
+
+
 def _cmd_trend(args) -> int:
-    import datetime as dt
-    from .history.store import History
     from .history.trend_report import render_trend
+    from .io.dates import now_utc
     from .io.errors import atomic_write
+    _check_period(args)
     out = Path(args.out)
     html_path, pdf_path = out.with_suffix(".html"), out.with_suffix(".pdf")
     if not args.force and _existing("trend", html_path, pdf_path):
         return EXIT_INPUT
-    issued = dt.datetime.now(dt.timezone.utc).replace(microsecond=0).isoformat()
-    html, pdf = render_trend(History(args.history, create=False), args.rig, args.since, args.until, issued, args.alpha)
+    html, pdf = render_trend(_open_history(args, create=False), args.rig, args.since, args.until,
+                             issued=now_utc().isoformat(), alpha=args.alpha,
+                             laboratory={"name": args.lab, "address": args.lab_address},
+                             signatories=_signatories(args))
     with atomic_write(html_path, overwrite=args.force, encoding="utf-8") as fh:
         fh.write(html)
     with atomic_write(pdf_path, "wb", overwrite=args.force) as fh:
@@ -508,15 +545,93 @@ def _cmd_trend(args) -> int:
 
 
 def _cmd_report(args) -> int:
-    import datetime as dt
+    """Render a saved run's report again: to other files, the same revision; over the run's own report, a
+    new revision (``--force --reason``), the superseded files kept under ``revisions/``."""
+    import os
+    from .io.dates import now_utc
+    from .io.errors import InputError, atomic_write
+    from .protocols.acceptance import Acceptance
     run = Path(args.run)
-    html = Path(args.html) if args.html else run / "report.html"
-    pdf = Path(args.pdf) if args.pdf else run / "report.pdf"
+    own_html, own_pdf = run / "report.html", run / "report.pdf"
+    html = Path(args.html) if args.html else own_html
+    pdf = Path(args.pdf) if args.pdf else own_pdf
     if not args.force and _existing("report", html, pdf):
         return EXIT_INPUT
-    issued = dt.datetime.now(dt.timezone.utc).replace(microsecond=0).isoformat()
-    acc = _write_reports(run, html, pdf, issued, args.force)
-    print(f"report {acc.info.get('report_id')}: {html}, {pdf}")
+    acc = Acceptance.load(run)
+    reissue = any(p.resolve() == q.resolve() and q.exists() for p, q in ((html, own_html), (pdf, own_pdf)))
+    if not reissue:
+        _write_reports(run, html, pdf, args.force, acc=acc)
+        print(f"report {acc.info.get('report_id')} revision {acc.info.get('revision', 1)}: {html}, {pdf}")
+        return EXIT_OK
+    if not args.reason:
+        raise InputError(own_pdf, "is the run's issued report", field="--reason",
+                         expected="the reason of the reissue: a reissue is a new revision that names the one it "
+                                  "supersedes", hint="or render a copy elsewhere with --html and --pdf")
+    old = int(acc.info.get("revision", 1))
+    now = now_utc().isoformat()
+    acc.info = {**acc.info, "revision": old + 1, "issued": now,
+                "revisions": [*acc.info.get("revisions", []), {"revision": old + 1, "issued": now,
+                                                              "reason": args.reason, "supersedes": old}]}
+    kept = run / "revisions" / f"rev{old}"
+    kept.mkdir(parents=True, exist_ok=True)
+    for f in (own_html, own_pdf, run / "report-signed.pdf"):
+        if f.exists():
+            os.replace(f, kept / f.name)
+    with atomic_write(run / "acceptance.json", overwrite=True, encoding="utf-8") as fh:
+        fh.write(acc.document())
+    _write_reports(run, html, pdf, True, acc=acc)
+    history = _recording_history(args)
+    if history is not None:
+        history.record_report(acc.info["report_id"], old + 1, "draft", pdf, now, reason=args.reason, supersedes=old)
+    print(f"report {acc.info['report_id']} revision {old + 1} (supersedes revision {old}, kept in {kept}): "
+          f"{html}, {pdf}")
+    return EXIT_OK
+
+
+def _recording_history(args):
+    """The history a report is recorded in: the one named or the default, when it exists (none is created)."""
+    from .history.store import History, default_path
+    path = Path(args.history) if args.history else default_path()
+    if not path.exists():
+        print(f"note: no run history at {path}; the report is not recorded in one", file=sys.stderr)
+        return None
+    return History(path, create=False)
+
+
+def _cmd_sign(args) -> int:
+    """Sign a saved run's report: the first signature renders the issue for signing (no DRAFT mark, one
+    signature field per signatory) into RUN/report-signed.pdf; later ones add theirs to that file."""
+    import os
+    from .io.errors import InputError, atomic_write
+    from .protocols.acceptance import Acceptance
+    from .report.render import signatories
+    from .report.signing import sign
+    run = Path(args.run)
+    acc = Acceptance.load(run)
+    out = Path(args.out) if args.out else run / "report-signed.pdf"
+    passphrase = None
+    if args.passphrase_env:
+        if args.passphrase_env not in os.environ:
+            raise InputError(args.passphrase_env, "is not set", field="--passphrase-env",
+                             expected="the name of an environment variable holding the key's passphrase")
+        passphrase = os.environ[args.passphrase_env].encode()
+    if out.exists():
+        unsigned = out.read_bytes()
+    else:
+        tmp = out.with_name(out.name + ".unsigned")
+        _write_reports(run, None, tmp, True, final=True, acc=acc)
+        unsigned = tmp.read_bytes()
+        tmp.unlink()
+    names = {s["key"]: s["name"] for s in signatories(acc.plan, acc.info)}
+    signed = sign(unsigned, args.role, args.key, args.cert, args.chain or (), passphrase,
+                  name=args.name or names.get(args.role, ""), location=args.location or "", where=out)
+    with atomic_write(out, "wb", overwrite=True) as fh:
+        fh.write(signed)
+    history = None if args.no_history else _recording_history(args)
+    if history is not None:
+        history.record_report(acc.info["report_id"], int(acc.info.get("revision", 1)), "signed", out,
+                              acc.info.get("issued", ""))
+    print(f"report {acc.info['report_id']} revision {acc.info.get('revision', 1)} signed ({args.role}): {out}")
     return EXIT_OK
 
 
@@ -526,6 +641,12 @@ def _output_args(p, force_help: str, json_help: str | None = "print a JSON summa
         p.add_argument("--force", action="store_true", help=force_help)
     if json_help:
         p.add_argument("--json", action="store_true", help=json_help)
+
+
+def _signatory_args(p):
+    p.add_argument("--performed-by", help="who performed the test (signature block)")
+    p.add_argument("--checked-by", help="who checked the results (signature block)")
+    p.add_argument("--authorised-by", help="who authorises the report (signature block)")
 
 
 def _history_args(p):
@@ -644,14 +765,17 @@ def build_parser() -> argparse.ArgumentParser:
     ac.add_argument("--out", help="output folder (default rigval-acceptance/<report id>)")
     ac.add_argument("--lab", help="laboratory name for the report")
     ac.add_argument("--customer", help="customer name for the report")
-    ac.add_argument("--operator", help="operator name for the report")
-    ac.add_argument("--performed-by", help="who performed the test (signature field)")
+    ac.add_argument("--operator", help="operator name for the report (who performed the test, unless "
+                                       "--performed-by says otherwise)")
+    _signatory_args(ac)
+    ac.add_argument("--received", metavar="DATE", help="date the item was received (ISO)")
     _output_args(ac, "replace an existing output folder")
     _history_args(ac)
     ac.add_argument("--no-history", action="store_true", help="do not record the run in the history")
     ac.add_argument("--not-baseline", action="store_true",
                     help="do not make a conforming run the rig's accepted baseline")
-    ac.add_argument("--date", help="date of the test (ISO), default now")
+    ac.add_argument("--date", help="date of the test (ISO date or date-time, UTC unless an offset is given; "
+                                   "not in the future), default now")
     _session_args(ac)
     ac.set_defaults(func=_cmd_acceptance)
 
@@ -666,7 +790,8 @@ def build_parser() -> argparse.ArgumentParser:
     ck.add_argument("--session", action="append", metavar="PART=FOLDER",
                     help="a captured session for one part of the check (repeatable)")
     ck.add_argument("--rig", help="rig serial (default: from the session)")
-    ck.add_argument("--date", help="date of the check (ISO), default now")
+    ck.add_argument("--date", help="date of the check (ISO date or date-time, UTC unless an offset is given; "
+                                   "not in the future), default now")
     ck.add_argument("--operator", help="operator name")
     ck.add_argument("--baseline", action="store_true", help="make this check the accepted baseline")
     _output_args(ck, "")
@@ -674,12 +799,14 @@ def build_parser() -> argparse.ArgumentParser:
     _session_args(ck)
     ck.set_defaults(func=_cmd_check)
 
-    hi = sub.add_parser("history", help="list, export or verify the recorded runs",
+    hi = sub.add_parser("history", help="list, export or verify the recorded runs; list the reports issued",
                         description="List the runs of the history (append-only), filtered, export them with "
-                                    "their metrics as CSV, or verify that no recorded run was changed (the chain "
-                                    "of SHA-256 links over every run; exit 1 when a link does not hold).",
+                                    "their metrics as CSV, list the report files issued (every revision, draft "
+                                    "and signed, with its hash), or verify that no recorded run was changed (the "
+                                    "chain of SHA-256 links over every run) and that each report file is still the "
+                                    "one last recorded at its path; exit 1 when either does not hold.",
                         epilog="Example: rigval history list --rig RIG-0001 --since 2027-01-01")
-    hi.add_argument("action", choices=["list", "export", "verify"])
+    hi.add_argument("action", choices=["list", "export", "verify", "reports"])
     hi.add_argument("--rig", help="rig serial")
     hi.add_argument("--protocol", help="protocol or plan name")
     hi.add_argument("--since", help="first date (ISO)")
@@ -699,19 +826,51 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--until", help="last date (ISO)")
     tr.add_argument("--alpha", type=float, default=0.01, help="family-wise significance level of a check")
     tr.add_argument("--out", default="trend-report", help="output name without suffix (default trend-report)")
+    tr.add_argument("--lab", help="laboratory name for the report")
+    tr.add_argument("--lab-address", help="laboratory address for the report")
+    _signatory_args(tr)
     _output_args(tr, "replace existing files", None)
     _history_args(tr)
     tr.set_defaults(func=_cmd_trend)
 
-    rp = sub.add_parser("report", help="render the report again from saved results (no recomputation)",
-                        description="Render report.html and report.pdf of a saved acceptance run from its "
-                                    "results. The output equals the original apart from the issue timestamp.",
-                        epilog="Example: rigval report rigval-acceptance/RV-20261212-101500-1A2B3C --force")
+    rp = sub.add_parser("report", help="render the report again from saved results, or reissue it as a new revision",
+                        description="Render report.html and report.pdf of a saved acceptance run from its results "
+                                    "(no recomputation). To other files (--html, --pdf) it is a copy of the current "
+                                    "revision, byte for byte the same HTML. Over the run's own report it is a "
+                                    "reissue: a new revision with its date and --reason, naming the revision it "
+                                    "supersedes (kept under RUN/revisions/) and recorded in the run history.",
+                        epilog="Example: rigval report rigval-acceptance/RV-20261212-101500-1A2B3C --force "
+                               "--reason 'customer address corrected'")
     rp.add_argument("run", help="folder written by 'rigval acceptance'")
     rp.add_argument("--html", help="HTML output (default RUN/report.html)")
     rp.add_argument("--pdf", help="PDF output (default RUN/report.pdf)")
+    rp.add_argument("--reason", help="reissue: why the report is amended (required to replace the run's own report)")
     _output_args(rp, "replace existing report files", None)
+    _history_args(rp)
     rp.set_defaults(func=_cmd_report)
+
+    sg = sub.add_parser("sign", help="sign a saved run's report digitally (PAdES) with the laboratory's certificate",
+                        description="Sign the report of a saved acceptance run for one signatory (performed, "
+                                    "checked or authorised). The first signature renders the issue to be signed, "
+                                    "without its DRAFT marks and with a visible signature field per signatory, "
+                                    "into RUN/report-signed.pdf; each later signature is added to that file as an "
+                                    "incremental update, so earlier signatures stay valid. The key and certificate "
+                                    "are the laboratory's (PEM or DER); the signature is PAdES baseline B (SHA-256).",
+                        epilog="Example: rigval sign rigval-acceptance/RV-20261212-101500-1A2B3C --role authorised_by "
+                               "--key signer.key.pem --cert signer.cert.pem --passphrase-env SIGNER_PASSPHRASE")
+    sg.add_argument("run", help="folder written by 'rigval acceptance'")
+    sg.add_argument("--role", required=True, choices=["performed_by", "checked_by", "authorised_by"],
+                    help="which signatory signs")
+    sg.add_argument("--key", required=True, help="the signer's private key (PEM or DER)")
+    sg.add_argument("--cert", required=True, help="the signer's X.509 certificate (PEM or DER)")
+    sg.add_argument("--chain", action="append", metavar="CERT", help="an intermediate certificate (repeatable)")
+    sg.add_argument("--passphrase-env", metavar="VAR", help="environment variable holding the key's passphrase")
+    sg.add_argument("--name", help="the signer's name in the signature (default: the report's signatory)")
+    sg.add_argument("--location", help="where the report was signed")
+    sg.add_argument("--out", help="signed PDF (default RUN/report-signed.pdf)")
+    sg.add_argument("--no-history", action="store_true", help="do not record the signed report in the history")
+    _history_args(sg)
+    sg.set_defaults(func=_cmd_sign)
 
     return p
 

@@ -21,6 +21,12 @@ def _inputs(results) -> dict:
     return out
 
 
+def data_kind(results) -> str:
+    """'synthetic' when any session of the results was simulated, else 'captured'."""
+    sessions = [s for r in results for s in [r.provenance.get("session") or {}] + list(r.provenance.get("sessions", []))]
+    return "synthetic" if any(s.get("synthetic") for s in sessions) else "captured"
+
+
 def record_results(history: History, results, *, kind: str, protocol: str, protocol_version: str, outcome: str,
                    run_date: str, rig_serial: str, operator: str = "", report_path: str | None = None,
                    is_baseline: bool = False, corrects: int | None = None, note: str = "") -> int:
@@ -32,4 +38,4 @@ def record_results(history: History, results, *, kind: str, protocol: str, proto
         report_sha = hashlib.sha256(Path(report_path).read_bytes()).hexdigest()
     return history.record(RunRecord(rig_serial, kind, protocol, protocol_version, run_date, outcome, metrics,
                                     verdicts, operator, is_baseline, corrects, _inputs(results),
-                                    str(report_path or ""), report_sha, note=note))
+                                    str(report_path or ""), report_sha, note=note, data_kind=data_kind(results)))

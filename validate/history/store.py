@@ -13,6 +13,12 @@ prints, outside the database). Writers take an immediate transaction with a busy
 two processes writing at once both land; a new database is built under a temporary name and
 linked into place, so simultaneous first uses all open the same whole file. A damaged or
 foreign file is inspected read-only, reported, and left byte for byte as it was.
+
+Two later tables join older files when they are opened (the schema stays 1: nothing is changed,
+only added): ``run_data`` says whether a run's sessions were synthetic or captured (it joins the
+run's chain link where recorded), and ``reports`` lists every report file issued, by report id,
+revision and state (draft or signed), with its SHA-256, the date, the reason of a reissue and the
+revision it supersedes.
 """
 
 from __future__ import annotations
@@ -66,12 +72,29 @@ CREATE TABLE IF NOT EXISTS run_chain (
     run_id INTEGER PRIMARY KEY REFERENCES runs(run_id),
     sha256 TEXT NOT NULL
 );
+CREATE TABLE IF NOT EXISTS run_data (
+    run_id INTEGER PRIMARY KEY REFERENCES runs(run_id),
+    data_kind TEXT NOT NULL
+);
+CREATE TABLE IF NOT EXISTS reports (
+    report_id TEXT NOT NULL,
+    revision INTEGER NOT NULL,
+    state TEXT NOT NULL,
+    run_id INTEGER REFERENCES runs(run_id),
+    issued TEXT NOT NULL,
+    recorded_at TEXT NOT NULL,
+    path TEXT NOT NULL,
+    sha256 TEXT NOT NULL,
+    reason TEXT,
+    supersedes INTEGER,
+    PRIMARY KEY (report_id, revision, state, sha256)
+);
 CREATE INDEX IF NOT EXISTS runs_by_rig ON runs (rig_serial, run_date);
 CREATE INDEX IF NOT EXISTS metrics_by_run ON metrics (run_id);
 """
 _TRIGGERS = [f"""CREATE TRIGGER IF NOT EXISTS {t}_no_{op.lower()} BEFORE {op} ON {t}
 BEGIN SELECT RAISE(ABORT, 'the run history is append-only: record a correcting run instead'); END;"""
-             for t in ("runs", "metrics", "verdicts", "run_chain") for op in ("UPDATE", "DELETE")]
+             for t in ("runs", "metrics", "verdicts", "run_chain", "run_data", "reports") for op in ("UPDATE", "DELETE")]
 APPLICATION = "rigval run history"
 
 
@@ -100,6 +123,7 @@ class RunRecord:
     report_sha256: str = ""
     software_version: str = ""
     note: str = ""
+    data_kind: str = ""            # 'synthetic' (simulated sessions) or 'captured'; '' for runs before 0.3
 
 
 class History:
@@ -186,7 +210,9 @@ class History:
         row = con.execute("SELECT * FROM runs WHERE run_id = ?", (run_id,)).fetchone()
         metrics = con.execute("SELECT * FROM metrics WHERE run_id = ? ORDER BY rowid", (run_id,)).fetchall()
         verdicts = con.execute("SELECT * FROM verdicts WHERE run_id = ? ORDER BY rowid", (run_id,)).fetchall()
-        doc = json.dumps([previous, row, metrics, verdicts], sort_keys=True, default=str)
+        kind = con.execute("SELECT data_kind FROM run_data WHERE run_id = ?", (run_id,)).fetchone()
+        # a run recorded before run_data existed keeps its link: the kind joins the link only where recorded
+        doc = json.dumps([previous, row, metrics, verdicts] + ([kind[0]] if kind else []), sort_keys=True, default=str)
         return hashlib.sha256(doc.encode()).hexdigest()
 
     def verify(self) -> tuple[bool, str, str]:
@@ -238,6 +264,8 @@ class History:
             con.executemany("INSERT INTO verdicts VALUES (?,?,?,?,?,?,?,?,?)",
                             [(run_id, r.criterion, _f(r.value), _f(r.U), r.unit, _f(r.lower_limit),
                               _f(r.upper_limit), r.rule, r.outcome) for r in v.itertuples(index=False)])
+            if run.data_kind:
+                con.execute("INSERT INTO run_data VALUES (?, ?)", (run_id, run.data_kind))
             last = con.execute("SELECT sha256 FROM run_chain ORDER BY run_id DESC LIMIT 1").fetchone()
             con.execute("INSERT INTO run_chain VALUES (?, ?)", (run_id, self._link(con, run_id, last[0] if last else "")))
             con.execute("COMMIT")
@@ -251,16 +279,66 @@ class History:
 
     def runs(self, rig_serial: str | None = None, protocol: str | None = None, since: str | None = None,
              until: str | None = None, kind: str | None = None) -> pd.DataFrame:
-        """Runs matching the filters, oldest first."""
-        q, args = "SELECT * FROM runs WHERE 1=1", []
-        for col, val, op in (("rig_serial", rig_serial, "="), ("protocol", protocol, "="), ("kind", kind, "="),
-                             ("run_date", since, ">="), ("run_date", until, "<=")):
+        """Runs matching the filters, oldest first (dates compared as times: a date alone as ``until``
+        includes its whole day)."""
+        from ..io.dates import in_period
+        q, args = ("SELECT runs.*, COALESCE(run_data.data_kind, '') AS data_kind FROM runs "
+                   "LEFT JOIN run_data USING (run_id) WHERE 1=1"), []
+        for col, val in (("rig_serial", rig_serial), ("protocol", protocol), ("kind", kind)):
             if val is not None:
-                q += f" AND {col} {op} ?"
+                q += f" AND {col} = ?"
                 args.append(val)
         con = self._connect()
         try:
-            return pd.read_sql_query(q + " ORDER BY run_date, run_id", con, params=args)
+            runs = pd.read_sql_query(q, con, params=args)
+        finally:
+            con.close()
+        if runs.empty:
+            return runs
+        from ..io.dates import as_utc
+        runs = runs[in_period(runs["run_date"], since, until).to_numpy()]
+        order = as_utc(runs["run_date"]).to_numpy()
+        return runs.iloc[np.lexsort((runs["run_id"].to_numpy(), order))].reset_index(drop=True)
+
+    def record_report(self, report_id: str, revision: int, state: str, path, issued: str, run_id: int | None = None,
+                      reason: str = "", supersedes: int | None = None) -> str:
+        """Record an issued report file (``state``: 'draft' or 'signed') with its SHA-256; returns the hash.
+        A reissue is a new revision naming the one it supersedes and why; nothing recorded is changed."""
+        import datetime as dt
+        import hashlib
+        sha = hashlib.sha256(Path(path).read_bytes()).hexdigest()
+        con = self._connect()
+        try:
+            con.execute("INSERT OR IGNORE INTO reports VALUES (?,?,?,?,?,?,?,?,?,?)",
+                        (report_id, int(revision), state, run_id, issued,
+                         dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"), str(path), sha, reason,
+                         supersedes))
+        finally:
+            con.close()
+        return sha
+
+    def changed_reports(self) -> list[str]:
+        """Report files whose bytes are not the latest ones recorded at their path (replaced behind the
+        history's back); a file that is no longer there is not a change."""
+        import hashlib
+        rows = self.reports()
+        out = []
+        for path, group in rows.groupby("path", sort=True):
+            last = group.sort_values("recorded_at").iloc[-1]
+            f = Path(path)
+            if f.is_file() and hashlib.sha256(f.read_bytes()).hexdigest() != last["sha256"]:
+                out.append(f"{path} is not report {last['report_id']} revision {int(last['revision'])} "
+                           f"({last['state']}) as recorded")
+        return out
+
+    def reports(self, report_id: str | None = None) -> pd.DataFrame:
+        """The recorded report files, oldest first."""
+        q, args = "SELECT * FROM reports", []
+        if report_id is not None:
+            q, args = q + " WHERE report_id = ?", [report_id]
+        con = self._connect()
+        try:
+            return pd.read_sql_query(q + " ORDER BY report_id, revision, recorded_at", con, params=args)
         finally:
             con.close()
 

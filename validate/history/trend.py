@@ -9,8 +9,10 @@ of a metric: *recalibrate* when it is outside its limit, *watch* when its change
 significant, else *within limits*; a check's recommendation is its worst metric's.
 
 Drift: a weighted straight line through a metric's values over time (weights 1/u^2),
-its slope per 30 days with a standard uncertainty, and the date at which the line
-reaches a limit (if it heads towards one).
+its slope per 30 days with a standard uncertainty, whether the slope differs from zero
+(two-sided, 95 %: Student's t with n - 2 degrees of freedom, the normal for two runs), and,
+only for a significant slope, the date at which the line reaches a limit it heads towards.
+A slope that cannot be told from zero forecasts nothing.
 """
 
 from __future__ import annotations
@@ -20,6 +22,8 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 from scipy import stats
+
+from ..io.dates import as_utc
 
 WITHIN, WATCH, RECALIBRATE = "within limits", "watch", "recalibrate"
 ORDER = {WITHIN: 0, WATCH: 1, RECALIBRATE: 2}
@@ -72,13 +76,15 @@ class Drift:
     t0: str
     crossing: str | None
     limit: float | None
+    significant: bool = False
 
 
 def drift(name: str, dates, values, u, unit: str = "", lower=None, upper=None,
-          horizon_days: float = 3650.0) -> Drift:
+          horizon_days: float = 3650.0, confidence: float = 0.95) -> Drift:
     """Weighted least-squares line value = a + b (t - t0), t in days; forecast of a limit crossing
-    within ``horizon_days`` after the last run (none beyond: the line says nothing that far)."""
-    t = pd.to_datetime(pd.Series(dates), utc=True)
+    within ``horizon_days`` after the last run (none beyond: the line says nothing that far), when
+    the slope is significant at ``confidence``."""
+    t = as_utc(dates)
     t0 = t.min()
     days = ((t - t0).dt.total_seconds() / 86400.0).to_numpy()
     y = np.asarray(values, float)
@@ -95,13 +101,15 @@ def drift(name: str, dates, values, u, unit: str = "", lower=None, upper=None,
         chi2 = float(r @ (w * r)) / (len(y) - 2)
         cov = cov * max(chi2, 1.0)
     a, b = coef
+    u_b = float(np.sqrt(cov[1, 1]))
+    q = stats.t.ppf(0.5 + confidence / 2, len(y) - 2) if len(y) > 2 else stats.norm.ppf(0.5 + confidence / 2)
+    significant = bool(abs(b) > q * u_b)
     crossing, limit = None, None
     for lim in (upper, lower):
-        if lim is None or not np.isfinite(lim) or b == 0:
+        if lim is None or not np.isfinite(lim) or b == 0 or not significant:
             continue
         t_cross = (lim - a) / b
         if days.max() < t_cross < days.max() + horizon_days and ((lim > a and b > 0) or (lim < a and b < 0)):
             crossing = (t0 + pd.Timedelta(days=float(t_cross))).date().isoformat()
             limit = float(lim)
-    return Drift(name, unit, len(y), 30.0 * b, 30.0 * float(np.sqrt(cov[1, 1])), float(a), t0.isoformat(), crossing,
-                 limit)
+    return Drift(name, unit, len(y), 30.0 * b, 30.0 * u_b, float(a), t0.isoformat(), crossing, limit, significant)

@@ -1,43 +1,68 @@
-"""The trend report of one rig over a date range (HTML and PDF), from the run history alone."""
+"""The trend report of one rig over a date range (HTML and PDF), from the run history alone.
+
+The accepted baseline is the latest baseline run of the rig up to the end of the range, also
+when it lies before the range's start: every check is compared with it. Runs dated after the
+report's issue are left out (and said so). A drift line forecasts a limit crossing only where its
+slope is significant.
+"""
 
 from __future__ import annotations
-
-import base64
 
 import numpy as np
 import pandas as pd
 
 from .. import __version__
-from ..report.figures import control_chart, png_bytes
-from ..report.render import fmt, render_pdf, render_template
+from ..io.dates import as_utc, in_period
+from ..io.errors import InputError
+from ..report.figures import control_chart, svg_text
+from ..report.render import render_pdf, render_template
+from ..report.tables import presented
 from .store import History
 from .trend import compare_with_baseline, drift, recommendation
 
+NO_BASELINE = "no accepted baseline"
+
+
+def _date_text(value: str) -> str:
+    """A run date as printed: the day alone when only a day was recorded, else the UTC time to the minute."""
+    t = as_utc([value]).iloc[0]
+    return t.strftime("%Y-%m-%d") if len(str(value).strip()) == 10 else t.strftime("%Y-%m-%d %H:%M UTC")
+
 
 def trend_context(history: History, rig_serial: str, since: str | None, until: str | None, issued: str,
-                  alpha: float = 0.01, max_charts: int = 12) -> dict:
-    runs = history.runs(rig_serial, since=since, until=until)
+                  alpha: float = 0.01, max_charts: int = 12, laboratory: dict | None = None,
+                  signatories: dict | None = None) -> dict:
+    everything = history.runs(rig_serial)
+    after_issue = everything[~in_period(everything["run_date"], until=issued).to_numpy()] if len(everything) \
+        else everything
+    known = everything.drop(after_issue.index)
+    upto = known[in_period(known["run_date"], until=until).to_numpy()] if len(known) else known
+    runs = upto[in_period(upto["run_date"], since=since).to_numpy()] if len(upto) else upto
     if runs.empty:
-        from ..io.errors import InputError
-        raise InputError(history.path, f"no runs of rig {rig_serial!r} in the range", field="rig_serial",
-                         expected="a rig serial with recorded runs (see 'rigval history list')")
-    metrics = history.metrics(runs["run_id"]).merge(runs[["run_id", "run_date", "kind"]], on="run_id")
-    base_runs = runs[runs["is_baseline"] == 1]
-    base = base_runs.iloc[-1] if len(base_runs) else runs.iloc[0]
-    base_m = metrics[metrics["run_id"] == base["run_id"]]
+        later = f" ({len(after_issue)} dated after the issue, {issued}, are left out)" if len(after_issue) else ""
+        raise InputError(history.path, f"no runs of rig {rig_serial!r} in the range{later}", field="rig_serial",
+                         expected="a rig serial with runs recorded in the range (see 'rigval history list')")
+    base_runs = upto[upto["is_baseline"] == 1]
+    base = base_runs.iloc[-1] if len(base_runs) else None
+    shown = runs if base is None or base["run_id"] in set(runs["run_id"]) else \
+        pd.concat([upto[upto["run_id"] == base["run_id"]], runs])
+    metrics = history.metrics(shown["run_id"]).merge(shown[["run_id", "run_date", "kind"]], on="run_id")
+    base_m = metrics[metrics["run_id"] == base["run_id"]] if base is not None else metrics.iloc[0:0]
     rows, last_cmp = [], pd.DataFrame()
-    for _, r in runs.iterrows():
+    for _, r in shown.iterrows():
         m = metrics[metrics["run_id"] == r["run_id"]]
-        cmp = compare_with_baseline(m, base_m, alpha) if r["run_id"] != base["run_id"] else pd.DataFrame()
-        rec = "baseline" if r["run_id"] == base["run_id"] else recommendation(cmp)
-        rows.append({"run_id": int(r["run_id"]), "date": r["run_date"], "kind": r["kind"], "protocol": r["protocol"],
-                     "version": r["protocol_version"], "outcome": r["outcome"], "recommendation": rec,
-                     "significant": int(cmp["significant"].sum()) if len(cmp) else 0})
+        is_base = base is not None and r["run_id"] == base["run_id"]
+        cmp = compare_with_baseline(m, base_m, alpha) if base is not None and not is_base else pd.DataFrame()
+        rec = ("accepted baseline" + (" (before the period)" if r["run_id"] not in set(runs["run_id"]) else "")
+               if is_base else recommendation(cmp) if base is not None else NO_BASELINE)
+        rows.append({"run": int(r["run_id"]), "date": _date_text(r["run_date"]), "kind": r["kind"],
+                     "protocol": f"{r['protocol']} {r['protocol_version']}", "data": r.get("data_kind") or "not recorded",
+                     "outcome": r["outcome"], "significant_changes": int(cmp["significant"].sum()) if len(cmp) else 0,
+                     "recommendation": rec})
         if len(cmp):
             last_cmp = cmp
-    drifts, charts = [], []
-    names = list(dict.fromkeys(metrics["name"]))
-    for name in names:
+    drifts = []
+    for name in dict.fromkeys(metrics["name"]):
         m = metrics[metrics["name"] == name].sort_values("run_date")
         if len(m) < 2 or not np.isfinite(m["u"]).all():
             continue
@@ -47,24 +72,45 @@ def trend_context(history: History, rig_serial: str, since: str | None, until: s
         z = float(last_cmp.set_index("name").loc[name, "z"]) if len(last_cmp) and name in set(last_cmp["name"]) else 0.0
         drifts.append((abs(z), d, m, lo, hi, z))
     drifts.sort(key=lambda x: -x[0])
-    drift_rows = [{"name": d.name, "unit": d.unit, "n": d.n, "slope": fmt(d.slope_per_30d),
-                   "u_slope": fmt(d.u_slope_per_30d), "z_last": fmt(z), "crossing": d.crossing or "-",
-                   "limit": fmt(d.limit) if d.limit is not None else "-"} for _, d, _, _, _, z in drifts]
+    drift_table = pd.DataFrame([{
+        "metric": d.name, "unit": d.unit, "runs": d.n, "drift_per_30_days": d.slope_per_30d,
+        "u": d.u_slope_per_30d, "significant": d.significant, "z_of_the_last_check": z,
+        "limit_reached_on": d.crossing or ("no significant drift" if not d.significant else "not within 10 years"),
+        "limit": d.limit if d.limit is not None else np.nan} for _, d, _, _, _, z in drifts],
+        columns=["metric", "unit", "runs", "drift_per_30_days", "u", "significant", "z_of_the_last_check",
+                 "limit_reached_on", "limit"])
+    charts = []
     for i, (_, d, m, lo, hi, _) in enumerate(drifts[:max_charts]):
-        fig = control_chart(d.name, d.unit, m["run_date"], m["value"], m["u"],
-                            float(base_m.set_index("name")["value"].get(d.name, np.nan)), lo, hi, d)
-        charts.append({"number": i + 1, "caption": f"{d.name}: runs with 2 u bars, baseline, limits (dashed) and drift",
-                       "data": base64.b64encode(png_bytes(fig)).decode()})
-    report_id = f"RT-{rig_serial}-{runs['run_date'].min()[:10]}-{runs['run_date'].max()[:10]}"
-    return {"title": f"Trend report of rig {rig_serial}", "report_id": report_id, "issued": issued,
-            "rig_serial": rig_serial, "since": since or runs["run_date"].min(), "until": until or runs["run_date"].max(),
-            "baseline": {"run_id": int(base["run_id"]), "date": base["run_date"], "protocol": base["protocol"]},
-            "runs": rows, "drifts": drift_rows, "charts": charts, "alpha": alpha,
+        baseline = float(base_m.set_index("name")["value"].get(d.name, np.nan)) if len(base_m) else None
+        fig = control_chart(d.name, d.unit, m["run_date"], m["value"], m["u"], baseline, lo, hi, d)
+        charts.append({"number": i + 1, "caption": f"{d.name}: runs with 2 u bars, baseline, limits (dashed) and "
+                                                   f"the drift line{'' if d.significant else ' (not significant)'}",
+                       "svg": svg_text(fig)})
+    synthetic = any(r["data"] == "synthetic" for r in rows)
+    first, last = str(shown["run_date"].min())[:10], str(shown["run_date"].max())[:10]
+    lab = {"name": "not stated", "address": "not stated", **{k: v for k, v in (laboratory or {}).items() if v}}
+    sign = signatories or {}
+    return {"title": f"Trend report of rig {rig_serial}", "report_id": f"RT-{rig_serial}-{first}-{last}",
+            "issued": issued, "revision": 1, "rig_serial": rig_serial, "lab": lab, "synthetic": synthetic,
+            "since": since or str(runs["run_date"].min()), "until": until or issued,
+            "baseline": None if base is None else {"run_id": int(base["run_id"]), "date": base["run_date"],
+                                                   "protocol": base["protocol"]},
+            "run_rows": rows, "drift_table": drift_table,
+            "runs": presented(pd.DataFrame(rows), "Runs of the rig, compared with the accepted baseline"),
+            "drifts": presented(drift_table, "Drift of each metric per 30 days (weighted straight line) and the "
+                                             "forecast limit crossing"),
+            "charts": charts, "alpha": alpha,
+            "after_issue": [f"run {int(r['run_id'])} dated {r['run_date']}" for _, r in after_issue.iterrows()],
             "recommendation": rows[-1]["recommendation"], "software": f"rigval {__version__}",
-            "database": str(history.path)}
+            "database": history.path.name,
+            "signatories": [{"key": key, "role": role, "name": (sign.get(key) or ""), "function": ""}
+                            for key, role in (("performed_by", "Performed by"), ("checked_by", "Checked by"),
+                                              ("authorised_by", "Authorised by"))]}
 
 
-def render_trend(history: History, rig_serial: str, since=None, until=None, issued: str = "", alpha: float = 0.01):
+def render_trend(history: History, rig_serial: str, since=None, until=None, *, issued: str, alpha: float = 0.01,
+                 laboratory: dict | None = None, signatories: dict | None = None):
     """(html, pdf bytes) of the trend report."""
-    html = render_template("trend.html.j2", trend_context(history, rig_serial, since, until, issued, alpha))
+    html = render_template("trend.html.j2", trend_context(history, rig_serial, since, until, issued, alpha,
+                                                         laboratory=laboratory, signatories=signatories))
     return html, render_pdf(html)

@@ -25,9 +25,22 @@ class Identity:
     serial: str = ""
     certificate: str = ""
     due_date: str = ""
+    # traceability (ISO/IEC 17025 7.8.4.1 a): who calibrated it, when, under which accreditation, and the
+    # chain of calibrations to the SI
+    calibration_date: str = ""
+    calibrated_by: str = ""
+    calibration_accreditation: str = ""
+    traceability: str = ""
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+def example_identity(role: str, model: str, serial: str, certificate: str) -> Identity:
+    """The identity of a simulated instrument: example maker, calibration and chain, never a real one."""
+    return Identity(role, "Example", model, serial, certificate, "2027-12-31", calibration_date="2026-06-30",
+                    calibrated_by="Example Calibration Laboratory", calibration_accreditation="example accreditation",
+                    traceability="SI metre and radian through the calibrating laboratory's national standards")
 
 
 @dataclass
@@ -53,8 +66,7 @@ class LaserTracker:
     certificate) replaces the MPE-derived uncertainty when given.
     """
 
-    identity: Identity = field(default_factory=lambda: Identity("laser tracker", "Example", "LT-1", "LT0001",
-                                                                "CAL-LT-0001", "2027-12-31"))
+    identity: Identity = field(default_factory=lambda: example_identity("laser tracker", "LT-1", "LT0001", "CAL-LT-0001"))
     ranging: MPE = field(default_factory=lambda: MPE(10.0, 0.3))
     transverse: MPE = field(default_factory=lambda: MPE(15.0, 6.0))
     certificate_u_mm: float | None = None
@@ -90,8 +102,7 @@ class LaserTracker:
 class SixDofProbe:
     """A 6-DOF tracker probe: pose reference with standard uncertainties per axis."""
 
-    identity: Identity = field(default_factory=lambda: Identity("6-DOF probe", "Example", "P-6", "P0001",
-                                                                "CAL-P-0001", "2027-12-31"))
+    identity: Identity = field(default_factory=lambda: example_identity("6-DOF probe", "P-6", "P0001", "CAL-P-0001"))
     u_position_mm: float = 0.03
     u_rotation_deg: float = 0.003
 
@@ -103,8 +114,7 @@ class SixDofProbe:
 class RotaryEncoder:
     """A rotary table's angle encoder: angle reference with a stated MPE (deg)."""
 
-    identity: Identity = field(default_factory=lambda: Identity("rotary table", "Example", "RT-1", "RT0001",
-                                                                "CAL-RT-0001", "2027-12-31"))
+    identity: Identity = field(default_factory=lambda: example_identity("rotary table", "RT-1", "RT0001", "CAL-RT-0001"))
     mpe_deg: float = 0.002
 
     def statement(self) -> str:

@@ -21,7 +21,10 @@ from .base import ProtocolResult, _jsonable, find_protocol_file
 from . import load_spec, registry, run_protocol
 
 PLAN_FORMAT_VERSION = 1
-PLAN_KEYS = {"plan", "format_version", "version", "title", "protocols", "laboratory", "customer", "report"}
+PLAN_KEYS = {"plan", "format_version", "version", "title", "protocols", "laboratory", "customer", "item", "sampling",
+             "report"}
+# the report's signatories: the plan's ``report:`` names each (a name, or {name, function})
+SIGNATORIES = ("performed_by", "checked_by", "authorised_by")
 
 
 @dataclass
@@ -35,6 +38,8 @@ class Plan:
     report: dict
     path: str
     sha256: str
+    item: dict = field(default_factory=dict)
+    sampling: str = ""
 
 
 def load_plan(name_or_path: str = "acceptance_plan") -> Plan:
@@ -59,12 +64,21 @@ def load_plan(name_or_path: str = "acceptance_plan") -> Plan:
         if name in protocols[:i]:
             raise InputError(path, f"protocol {name!r} is listed twice", field=f"protocols[{i}]",
                              expected="each protocol once")
-    for key in ("laboratory", "customer", "report"):
+    for key in ("laboratory", "customer", "item", "report"):
         if data.get(key) is not None and not isinstance(data[key], dict):
             raise InputError(path, "must be a mapping", field=key, expected="name: ..., address: ...")
+    for key, value in (data.get("report") or {}).items():
+        if key not in SIGNATORIES:
+            raise InputError(path, f"unknown key '{key}'", field=f"report.{key}", expected=f"one of {list(SIGNATORIES)}")
+        if not (isinstance(value, str) or (isinstance(value, dict) and set(value) <= {"name", "function"})):
+            raise InputError(path, f"{value!r} is not a signatory", field=f"report.{key}",
+                             expected="a name, or a mapping {name: ..., function: ...}")
+    if data.get("sampling") is not None and not isinstance(data["sampling"], str):
+        raise InputError(path, "must be a text", field="sampling", expected='e.g. "not applicable: ..."')
     return Plan(str(data["plan"]), str(data.get("version", "1")), str(data.get("title", "Acceptance test")),
                 list(protocols), dict(data.get("laboratory") or {}), dict(data.get("customer") or {}),
-                dict(data.get("report") or {}), str(path), hashlib.sha256(Path(path).read_bytes()).hexdigest())
+                dict(data.get("report") or {}), str(path), hashlib.sha256(Path(path).read_bytes()).hexdigest(),
+                dict(data.get("item") or {}), str(data.get("sampling") or ""))
 
 
 @dataclass
@@ -84,10 +98,15 @@ class Acceptance:
         folder = Path(folder)
         for r in self.results:
             r.save(folder / "results" / r.protocol)
+        (folder / "acceptance.json").write_text(self.document())
+        return folder
+
+    def document(self) -> str:
+        """``acceptance.json``: the plan, the run's identification (``info``: report id, revision, dates,
+        laboratory, ...) and the protocols whose results sit in ``results/``."""
         doc = {"format": "rigval-acceptance", "format_version": 1, "plan": self.plan, "info": self.info,
                "protocols": [r.protocol for r in self.results], "outcome": self.outcome}
-        (folder / "acceptance.json").write_text(json.dumps(_jsonable(doc), indent=2, sort_keys=True))
-        return folder
+        return json.dumps(_jsonable(doc), indent=2, sort_keys=True)
 
     @classmethod
     def load(cls, folder) -> "Acceptance":
@@ -106,6 +125,7 @@ def run_acceptance(plan: Plan, sessions: dict | None = None, progress=None) -> A
         spec = load_spec(name)
         results.append(run_protocol(spec, sessions.get(name), progress))
     plan_doc = {"name": plan.name, "version": plan.version, "title": plan.title, "protocols": plan.protocols,
-                "laboratory": plan.laboratory, "customer": plan.customer, "report": plan.report,
+                "laboratory": plan.laboratory, "customer": plan.customer, "item": plan.item,
+                "sampling": plan.sampling, "report": plan.report,
                 "path": plan.path, "sha256": plan.sha256}
     return Acceptance(plan_doc, results)

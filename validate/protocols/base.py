@@ -318,6 +318,9 @@ def session_provenance(session) -> dict:
     for key in ("site", "operator", "customer", "date", "environment", "instruments"):
         if key in session.metadata:
             out[key] = session.metadata[key]
+    times = session.frames if getattr(session, "frames", None) is not None else session.detections
+    if times is not None and "time_s" in times and len(times):
+        out["capture_span_s"] = float(times["time_s"].max() - times["time_s"].min())
     if getattr(session, "derived", None):       # e.g. detections extracted from the images: how, and from what
         out["derived"] = session.derived
     return out
@@ -373,7 +376,10 @@ class Protocol(abc.ABC):
     protocol_file : its default protocol file; a plug-in's folder is searched for protocol files.
     session_help : what ``--session`` takes, for ``--help``.
     session_parts : a protocol made of others (the interim check): the names ``--session PART=FOLDER`` takes.
-    tables : ``(table, caption, columns or None)`` of the result shown in the report, in order.
+    tables : ``(table, caption, columns or None)`` of the result shown in the report, in order
+        (what :meth:`report_tables` prints unless a protocol overrides it).
+    prediction : its verdicts predict conformity (a simulation) rather than state a measured one;
+        the report labels them as predictions.
     figures : ``(caption, function(result) -> matplotlib Figure)`` for the report.
     """
 
@@ -384,6 +390,7 @@ class Protocol(abc.ABC):
     session_parts: tuple = ()
     tables: tuple = ()
     figures: tuple = ()
+    prediction: bool = False
 
     def load_session(self, path, open_session):
         """The session(s) the protocol runs on, from the folder ``path``; ``open_session(folder)``
@@ -394,6 +401,16 @@ class Protocol(abc.ABC):
     def run(self, spec: ProtocolSpec, session=None, progress=None, executor=None) -> ProtocolResult:
         """Run on ``session`` (None: the synthetic session of the spec's scenario). Independent trials
         may spread over ``executor`` (``concurrent.futures`` style); results never depend on it."""
+
+    def report_tables(self, result: ProtocolResult) -> list[tuple[str, pd.DataFrame, list]]:
+        """``(caption, table, notes)`` the report prints, in order: by default the declared :attr:`tables`
+        with their columns, as saved (the report gives them readable headers and rounds them)."""
+        out = []
+        for name, caption, columns in self.tables:
+            if name in result.tables:
+                t = result.tables[name]
+                out.append((caption, t[[c for c in columns if c in t]] if columns else t, []))
+        return out
 
     def metrics(self, result: ProtocolResult) -> list[dict]:
         """Metrics beyond the verdicts that the history keeps and the trends follow: dicts with

@@ -21,6 +21,8 @@ survey, nest calibration). A failed test makes the protocol *not conform*, with 
 
 from __future__ import annotations
 
+from dataclasses import fields
+
 import numpy as np
 import pandas as pd
 from scipy import stats
@@ -156,8 +158,7 @@ def _tracker_from_metadata(session) -> LaserTracker:
                 raise InputError(where, "the laser tracker has no accuracy statement", field=f"instruments[{i}]",
                                  expected="ranging_mpe_um and transverse_mpe_um ([A_um, B_um_per_m]) from its "
                                           "specification, or certificate_u_mm from its calibration certificate")
-            ident = Identity(**{k: str(inst.get(k, "")) for k in ("role", "maker", "model", "serial",
-                                                                   "certificate", "due_date")})
+            ident = Identity(**{f.name: str(inst.get(f.name, "")) for f in fields(Identity)})
             return LaserTracker(ident, MPE(*inst.get("ranging_mpe_um", (10.0, 0.3))),
                                 MPE(*inst.get("transverse_mpe_um", (15.0, 6.0))), inst.get("certificate_u_mm"))
     raise InputError(where, "no laser tracker among the instruments", field="instruments",
@@ -385,21 +386,42 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
 
 
 def figure_length_errors(result):
-    from .figures import OURS, PAPER, plt
+    from .figures import OURS, PAPER, legend_below, plt
     t = result.tables["lengths"]
     fig, ax = plt.subplots(figsize=(8, 3.4))
     x = t["length"].to_numpy()
     ax.fill_between(x, -t["mpe_mm"], t["mpe_mm"], color="#e8f1e8", label="MPE envelope A + L/K", step="mid")
     ax.errorbar(x - 0.1, t["error_mm"], yerr=t["U_mm"], fmt="o", color=OURS, capsize=3,
-                label="rig - tracker, with U (95 %)")
+                label="rig − tracker, with U (95 %)")
     ax.scatter(x + 0.1, t["paper_error_mm"], marker="s", color=PAPER, label="paper Table 2")
     ax.axhline(0, color="k", lw=0.6)
     ax.set_xticks(x)
-    ax.set_xlabel("test length")
+    ax.set_xlabel("test length (number)")
     ax.set_ylabel("length error (mm)")
     ax.set_title(f"Length measurement error, L about {t['L_tracker_mm'].mean():.0f} mm")
-    ax.legend(fontsize=7, ncol=3, loc="lower center")
+    legend_below(fig, ncol=3)
     return fig
+
+
+def paper_comparison(lengths: pd.DataFrame) -> tuple[str, pd.DataFrame, list]:
+    """The paper's Table 2 beside this run: each length's normalized error E_n = (E - E_paper) / U and
+    whether the paper's error is within this plan's MPE, with what follows from them."""
+    e, U, paper, mpe = (lengths[c].to_numpy(float) for c in ("error_mm", "U_mm", "paper_error_mm", "mpe_mm"))
+    known = np.isfinite(paper)
+    en = (e - paper) / U
+    table = pd.DataFrame({"length": lengths["length"], "error_mm": e, "U_mm": U, "paper_error_mm": paper,
+                          "mpe_mm": mpe, "E_n": en, "paper_within_mpe": np.abs(paper) <= mpe})[known]
+    n, over, differ = int(known.sum()), int((np.abs(paper[known]) > mpe[known]).sum()), int((np.abs(en[known]) > 1).sum())
+    notes = [f"The paper states no uncertainty for its Table 2, so E_n here uses this run's U alone: |E_n| > 1 "
+             f"means the two errors differ by more than this run's uncertainty ({differ} of {n} lengths), and with the "
+             f"paper's uncertainty added |E_n| would be smaller.",
+             f"{over} of the paper's {n} length errors exceed this plan's MPE: a rig that performs as the paper's "
+             f"did would not conform to this plan at those lengths." if over else
+             f"All {n} of the paper's length errors are within this plan's MPE.",
+             "Agreement or disagreement with the paper does not change this run's statements of conformity, "
+             "which rest on the tracker comparison alone."]
+    return ("Comparison with the paper's Table 2 (normalized error E_n against this run's expanded uncertainty)",
+            table, notes)
 
 
 class Distance(Protocol):
@@ -408,17 +430,38 @@ class Distance(Protocol):
     name = NAME
     schema = SCHEMA
     tables = (
-        ("lengths", "Length measurement error E = L_rig - L_tracker with its uncertainty and the MPE, "
-                    "beside the paper's Table 2", None),
-        ("budgets", "Uncertainty budget of each length (GUM)",
-         ["length", "component", "kind", "u", "sensitivity", "dof", "u_c", "dof_eff", "k", "U", "note"]),
-        ("registration_residuals", "Registration residuals, mm: fitting stations (these flatter the fit) and "
+        ("lengths", "Length measurement error E = L_rig - L_tracker with its uncertainty and the MPE",
+         ["length", "from", "to", "L_rig_mm", "L_tracker_mm", "error_mm", "u_c_mm", "dof_eff", "k", "U_mm", "mpe_mm",
+          "outcome"]),
+        ("registration_residuals", "Registration residuals: fitting stations (these flatter the fit) and "
                                    "held-out stations", None))
     figures = (("Length errors with their expanded uncertainty, against the MPE envelope and the paper's Table 2",
                 figure_length_errors),)
 
     def run(self, spec, session=None, progress=None, executor=None):
         return run(spec, session, progress)
+
+    def report_tables(self, result):
+        """The lengths, the budget in two compact tables (each component once; per length its contributions
+        and the combination) and the comparison with the paper's Table 2, interpreted."""
+        out = super().report_tables(result)
+        t = result.tables
+        if "budgets" in t:
+            b = t["budgets"]
+            first = b[b["length"] == b["length"].min()]
+            out.insert(1, ("Uncertainty components of every length (GUM): type, degrees of freedom and basis",
+                           first[["component", "kind", "dof", "note"]].rename(columns={"dof": "degrees_of_freedom"}),
+                           []))
+            per = b.pivot_table(index="length", columns="component", values="contribution", sort=False)
+            per.columns = [f"{c}_mm" for c in per.columns]
+            comb = b.groupby("length")[["u_c", "dof_eff", "k", "U"]].first()
+            per = per.join(comb.rename(columns={"u_c": "u_c_mm", "U": "U_mm"})).reset_index()
+            out.insert(2, ("Uncertainty budget per length: contribution |c| u of each component, combined standard "
+                           "uncertainty, effective degrees of freedom, coverage factor and expanded uncertainty",
+                           per, []))
+        if "lengths" in t and "paper_error_mm" in t["lengths"]:
+            out.insert(3, paper_comparison(t["lengths"]))
+        return out
 
     def metrics(self, result):
         """The mean length error: a scale drift shows in it before any length leaves the MPE."""

@@ -31,6 +31,7 @@ from ..metrology.timesync import estimate_time_offset, interpolate_poses
 from ..simulate.motion import make_motion
 from ..simulate.reference import add_encoder_stream, add_probe_stream
 from ..simulate.scene import default_pose
+from ..io.units import split_unit
 from .base import Protocol, ProtocolResult, ProtocolSpec, Schema, session_provenance
 from .paper import paper_table
 from .scenario import motion_session
@@ -164,10 +165,12 @@ def figure_error_series(result):
         lim = 3 * result.spec["limits"][f"std_{dof}"]
         ax.axhline(lim, color="#b22222", lw=0.8, ls="--")
         ax.axhline(-lim, color="#b22222", lw=0.8, ls="--")
-        ax.set_title(dof, fontsize=8)
+        ax.set_title(split_unit(dof)[0], fontsize=8)
+        ax.set_ylabel(f"error ({split_unit(dof)[1]})", fontsize=8)
     for ax in axes[1]:
         ax.set_xlabel("time (s)")
-    fig.suptitle("Dynamic errors against the reference (dashed: 3 x the std limit)")
+    fig.suptitle("Dynamic errors against the reference (dashed: 3 × the std limit)")
+    fig.tight_layout()
     return fig
 
 
@@ -178,7 +181,11 @@ def figure_error_histograms(result):
     fig, axes = plt.subplots(2, 3, figsize=(10, 4.2))
     for ax, dof in zip(axes.ravel(), ("rx_deg", "ry_deg", "rz_deg", "x_mm", "y_mm", "z_mm")):
         ax.hist(e[dof], bins=30, color=OURS, alpha=0.8)
-        ax.set_title(f"{dof}: s = {s.loc[dof, 'std']:.3g} (paper {s.loc[dof, 'paper_std']:.3g})", fontsize=8)
+        stem, unit = split_unit(dof)
+        ax.set_title(f"{stem}: s = {s.loc[dof, 'std']:.3g} {unit} (paper {s.loc[dof, 'paper_std']:.3g} {unit})",
+                     fontsize=8)
+        ax.set_xlabel(f"error ({unit})", fontsize=8)
+        ax.set_ylabel("frames", fontsize=8)
     fig.suptitle(f"Error histograms, n = {len(e)} frames")
     fig.tight_layout()
     return fig

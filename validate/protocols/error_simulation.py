@@ -20,6 +20,7 @@ from ..geometry.transforms import (POSE_PARAMETERS, POSE_UNITS, make_transform, 
 from ..metrology.decision import decide_std
 from ..metrology.statistics import std_interval
 from ..simulate.scene import default_pose, visible_leds
+from ..io.units import unit_text
 from .base import Protocol, ProtocolResult, ProtocolSpec, Schema
 from .scenario import configs
 
@@ -138,7 +139,7 @@ def run(spec: ProtocolSpec, session=None, progress=None, executor=None) -> Proto
 
 
 def figure_error_sources(result):
-    from .figures import plt
+    from .figures import legend_below, plt
     t = result.tables["sources"]
     t = t[t["source"] != "all sources"]
     labels = [f"{s}\n{c}" if c != "all" else s for s, c in t[["source", "camera"]].drop_duplicates().to_numpy()]
@@ -147,13 +148,13 @@ def figure_error_sources(result):
         sub = t[t["unit"] == unit]
         piv = sub.pivot_table(index=["source", "camera"], columns="dof", values="std", sort=False)
         bottom = np.zeros(len(piv))
-        for dof in piv.columns:
-            ax.bar(np.arange(len(piv)), piv[dof] ** 2, bottom=bottom, label=dof)
+        for k, dof in enumerate(piv.columns):          # the same colour for a rotation and its translation
+            ax.bar(np.arange(len(piv)), piv[dof] ** 2, bottom=bottom, label=("rx / x", "ry / y", "rz / z")[k % 3])
             bottom += piv[dof].to_numpy() ** 2
         ax.set_xticks(np.arange(len(piv)), labels, rotation=60, fontsize=6)
-        ax.set_ylabel(f"variance ({unit}^2)")
-        ax.legend(fontsize=7)
-    fig.suptitle("Pose variance by error source")
+        ax.set_ylabel(f"variance ({unit_text(unit)}²)")
+    legend_below(fig, ncol=6)
+    fig.suptitle("Pose variance by error source (Monte Carlo prediction)")
     return fig
 
 
@@ -161,6 +162,7 @@ class ErrorSimulation(Protocol):
     """Measurement error simulation: Monte Carlo over the error sources, ranked."""
 
     name = NAME
+    prediction = True
     schema = SCHEMA
     tables = (("sources", "Pose spread from each error source (Monte Carlo)",
                ["source", "camera", "dof", "unit", "n", "std", "std_low", "std_high"]),

@@ -18,3 +18,27 @@ OTHER = "#d9822b"
 plt.rcParams.update({"font.size": 9, "axes.grid": True, "grid.alpha": 0.3, "figure.dpi": 100,
                      "svg.hashsalt": "rigval", "axes.spines.top": False, "axes.spines.right": False,
                      "text.parse_math": False})       # names from the data ('$cam$') are text, never mathtext
+
+
+def legend_below(fig, ncol: int = 4) -> None:
+    """One legend for the whole figure, under its axes: a legend never hides data. Entries of all axes,
+    each label once."""
+    seen = {}
+    for ax in fig.axes:
+        for h, label in zip(*ax.get_legend_handles_labels()):
+            seen.setdefault(label, h)
+    if seen:
+        # under the lowest tick label or axis label of any axes (rotated labels reach below the figure)
+        renderer = fig.canvas.get_renderer()
+        bottom = min([0.0] + [ax.get_tightbbox(renderer).transformed(fig.transFigure.inverted()).y0
+                              for ax in fig.axes])
+        fig.legend(list(seen.values()), list(seen), loc="upper center", bbox_to_anchor=(0.5, bottom - 0.01),
+                   ncol=ncol, fontsize=7, frameon=False)
+
+
+def plain_log_axis(ax) -> None:
+    """Tick labels of a log y axis as plain numbers (mathtext is off: data names are never parsed)."""
+    from matplotlib import ticker
+    ax.yaxis.set_major_locator(ticker.LogLocator(subs=(1.0, 2.0, 5.0)))
+    ax.yaxis.set_major_formatter(ticker.FuncFormatter(lambda v, _: f"{v:g}"))
+    ax.yaxis.set_minor_formatter(ticker.NullFormatter())

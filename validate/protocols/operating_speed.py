@@ -120,7 +120,7 @@ def run(spec: ProtocolSpec, sessions=None, progress=None) -> ProtocolResult:
 
 
 def figure_mismatches(result):
-    from .figures import OTHER, OURS, plt
+    from .figures import OTHER, OURS, legend_below, plt
     t = result.tables["speed_sweep"]
     fig, ax = plt.subplots(figsize=(7, 3.2))
     w = t["angular_velocity_deg_s"]
@@ -129,10 +129,10 @@ def figure_mismatches(result):
     ax.plot(w, t["paper_mismatched_without_prediction"], "s--", color=OTHER, alpha=0.5,
             label="paper, without prediction")
     ax.plot(w, t["paper_mismatched_with_prediction"], "s--", color=OURS, alpha=0.5, label="paper, with prediction")
-    ax.set_xlabel("angular velocity (deg/s)")
+    ax.set_xlabel("angular velocity (°/s)")
     ax.set_ylabel(f"mismatched frames (of {int(t['frames'].max())})")
     ax.set_title("Feature correspondence at speed")
-    ax.legend(fontsize=7)
+    legend_below(fig)
     return fig
 
 

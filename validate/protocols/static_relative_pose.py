@@ -36,6 +36,7 @@ from ..io.point_files import frame_to_poses, poses_to_frame
 from ..metrology.decision import CONFORMS, DOES_NOT_CONFORM, decide
 from ..metrology.instruments import SixDofProbe
 from ..simulate.scene import default_pose
+from ..io.units import unit_text
 from .base import Protocol, ProtocolResult, ProtocolSpec, Schema, session_provenance
 from .scenario import static_session
 
@@ -193,7 +194,7 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
 
 
 def figure_pair_errors(result):
-    from .figures import OURS, plt
+    from .figures import OURS, legend_below, plt
     t = result.tables["pair_errors"]
     fig, axes = plt.subplots(1, 2, figsize=(9, 3))
     for ax, dofs, unit, key in ((axes[0], ERROR_DOF[3:], "mm", "max_translation_error_mm"),
@@ -205,8 +206,8 @@ def figure_pair_errors(result):
         for s in (-1, 1):
             ax.axhline(s * lim, color="#b22222", ls="--", lw=0.9)
         ax.set_xlabel("station distance (mm)")
-        ax.set_ylabel(f"error ({unit})")
-        ax.legend(fontsize=7)
+        ax.set_ylabel(f"error ({unit_text(unit)})")
+    legend_below(fig, ncol=6)
     fig.suptitle("Relative pose error of each station pair (k = 2), against the limits")
     return fig
 

@@ -19,6 +19,7 @@ from ..estimator.resection import LOSS_CHOICES
 from ..geometry.transforms import POSE_PARAMETERS, POSE_UNITS, pose_difference
 from ..io.point_files import frame_to_poses
 from ..metrology.decision import decide, decide_std
+from ..io.units import split_unit, unit_text
 from ..metrology.statistics import pose_deviations, std_interval
 from .base import Protocol, ProtocolResult, ProtocolSpec, Schema, session_provenance
 from .paper import paper_table
@@ -120,7 +121,7 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
 
 
 def figure_std_per_dof(result):
-    from .figures import OURS, PAPER, plt
+    from .figures import OURS, PAPER, legend_below, plt
     t = result.tables["repeatability"]
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.2))
     for ax, unit in zip(axes, ("deg", "mm")):
@@ -131,15 +132,15 @@ def figure_std_per_dof(result):
         ax.bar(x + 0.2, rig["paper_rig"], 0.4, color=PAPER, label="paper Table 1, rig")
         limits = [result.spec["limits"][f"rig_std_{d}"] for d in rig["dof"]]
         ax.scatter(x, limits, marker="_", s=400, color="#b22222", label="limit", zorder=3)
-        ax.set_xticks(x, rig["dof"])
-        ax.set_ylabel(f"standard deviation ({unit})")
-        ax.legend(fontsize=7)
+        ax.set_xticks(x, [split_unit(d)[0] for d in rig["dof"]])
+        ax.set_ylabel(f"standard deviation ({unit_text(unit)})")
+    legend_below(fig, ncol=3)
     fig.suptitle(f"Static repeatability, n = {int(t['n'].iloc[0])} frames")
     return fig
 
 
 def figure_camera_vs_rig(result):
-    from .figures import plt
+    from .figures import legend_below, plain_log_axis, plt
     t = result.tables["repeatability"]
     cams = [m for m in t["mode"].unique() if m != "rig"]
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.2))
@@ -151,42 +152,55 @@ def figure_camera_vs_rig(result):
         for i, mode in enumerate(["rig"] + cams):
             s = sub[sub["mode"] == mode].set_index("dof").loc[dofs]
             ax.bar(x + (i - len(cams) / 2) * w, s["std"], w, label=mode, color="#1b1f24" if mode == "rig" else None)
-        ax.set_xticks(x, dofs)
+        ax.set_xticks(x, [split_unit(d)[0] for d in dofs])
         ax.set_yscale("log")
-        ax.set_ylabel(f"standard deviation ({unit})")
-    axes[0].legend(fontsize=7)
+        plain_log_axis(ax)
+        ax.set_ylabel(f"standard deviation ({unit_text(unit)}, log scale)")
+    legend_below(fig, ncol=len(cams) + 1)
     fig.suptitle("Whole rig against each camera alone")
     return fig
 
 
 def figure_reprojection(result):
-    from .figures import OTHER, OURS, plt
+    from .figures import OTHER, OURS, legend_below, plt
     t = result.tables["reprojection"]
     fig, ax = plt.subplots(figsize=(5, 2.8))
     ax.bar(t["camera"], t["mean_rms_px"], color=OURS, label="mean")
     ax.scatter(t["camera"], t["p95_rms_px"], color=OTHER, label="95th percentile", zorder=3)
     ax.set_ylabel("residual RMS per frame (px)")
     ax.set_title("Reprojection residuals per camera")
-    ax.legend(fontsize=7)
+    legend_below(fig)
     return fig
 
 
 def figure_layout(result):
     from .figures import OURS, PAPER, plt
     leds, cams = result.tables["layout_leds"], result.tables["layout_cameras"]
-    fig, axes = plt.subplots(1, 2, figsize=(9, 3.6))
-    for ax, (a, b) in zip(axes, (("x_mm", "y_mm"), ("x_mm", "z_mm"))):
+    fig, axes = plt.subplots(1, 3, figsize=(10, 3.4), gridspec_kw={"width_ratios": [1.2, 1.2, 0.8]})
+    for ax, (a, b) in zip(axes[:2], (("x_mm", "y_mm"), ("x_mm", "z_mm"))):
         ax.scatter(leds[a] / 1000, leds[b] / 1000, s=6, color=PAPER, label="LEDs")
-        for _, c in cams.iterrows():
-            ax.annotate("", (c[a] / 1000 + 0.8 * c[f"axis_{a[0]}"], c[b] / 1000 + 0.8 * c[f"axis_{b[0]}"]),
-                        (c[a] / 1000, c[b] / 1000), arrowprops={"arrowstyle": "->", "color": OURS})
-            ax.text(c[a] / 1000 + 0.9 * c[f"axis_{a[0]}"], c[b] / 1000 + 0.9 * c[f"axis_{b[0]}"], c["camera"],
-                    fontsize=7, color=OURS)
+        ax.scatter(cams[a] / 1000, cams[b] / 1000, s=12, color=OURS, marker="s")
         ax.set_xlabel(f"{a[0]} (m)")
         ax.set_ylabel(f"{b[0]} (m)")
         ax.set_aspect("equal")
+    # the rig enlarged, top view: each camera and its optical axis, labelled at the arrow's tip
+    ax = axes[2]
+    centre = cams[["x_mm", "y_mm"]].mean()
+    reach = max(float(np.abs(cams[["x_mm", "y_mm"]] - centre).to_numpy().max()), 100.0) * 2.2
+    for _, c in cams.iterrows():
+        x0, y0 = c["x_mm"] - centre["x_mm"], c["y_mm"] - centre["y_mm"]
+        tip = np.array([x0, y0]) + 0.45 * reach * np.array([c["axis_x"], c["axis_y"]])
+        ax.annotate("", tuple(tip), (x0, y0), arrowprops={"arrowstyle": "->", "color": OURS})
+        ax.text(*(tip + 0.08 * reach * np.array([c["axis_x"], c["axis_y"]])), c["camera"], fontsize=7, color=OURS,
+                ha="center", va="center")
+    ax.set_xlim(-reach, reach)
+    ax.set_ylim(-reach, reach)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x from the rig's centre (mm)")
+    ax.set_ylabel("y from the rig's centre (mm)")
     axes[0].set_title("top view")
     axes[1].set_title("side view")
+    axes[2].set_title("rig, enlarged (top view)")
     fig.suptitle(f"Rig and LED control field ({len(leds)} LEDs)")
     return fig
 

@@ -1,7 +1,8 @@
 """Figures of the report: each protocol's (``Protocol.figures``) and the trend control charts.
 
-:func:`figures_for` lists a result's figures with their captions, and :func:`png_bytes` renders
-one reproducibly (no timestamps or versions in the file, so a re-rendered report is byte-identical).
+:func:`figures_for` lists a result's figures with their captions, and :func:`svg_text` renders one
+as vector graphics, reproducibly (no date in the file, fixed element ids), so that the PDF stays
+sharp at any zoom and a re-rendered report is byte-identical.
 """
 
 from __future__ import annotations
@@ -14,11 +15,14 @@ from ..protocols import protocol_for
 from ..protocols.figures import OTHER, OURS, plt
 
 
-def png_bytes(fig, dpi: int = 110) -> bytes:
+def svg_text(fig) -> str:
+    """The figure as SVG, base64-encoded for a data URI."""
+    import base64
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight", metadata={"Software": None})
+    with plt.rc_context({"svg.hashsalt": "rigval", "svg.fonttype": "path"}):
+        fig.savefig(buf, format="svg", bbox_inches="tight", metadata={"Date": None, "Creator": None})
     plt.close(fig)
-    return buf.getvalue()
+    return base64.b64encode(buf.getvalue()).decode()
 
 
 def figures_for(result) -> list:
@@ -32,9 +36,10 @@ def control_chart(name: str, unit: str, dates, values, u, baseline: float | None
     """A metric across runs: each value with its expanded uncertainty bar (k u), the baseline,
     the limits and the fitted drift line."""
     import pandas as pd
-    t = pd.to_datetime(pd.Series(dates), utc=True).dt.tz_localize(None)
+    from ..io.dates import as_utc
+    t = as_utc(dates).dt.tz_localize(None)
     fig, ax = plt.subplots(figsize=(8, 2.6))
-    ax.errorbar(t, values, yerr=k * np.asarray(u, float), fmt="o", color=OURS, capsize=3, label=f"run, +- {k:g} u")
+    ax.errorbar(t, values, yerr=k * np.asarray(u, float), fmt="o", color=OURS, capsize=3, label=f"run, ± {k:g} u")
     if baseline is not None and np.isfinite(baseline):
         ax.axhline(baseline, color="k", lw=0.8, label="baseline")
     for lim in (lower, upper):
@@ -47,9 +52,13 @@ def control_chart(name: str, unit: str, dates, values, u, baseline: float | None
         xs = pd.date_range(t0, end, periods=20)
         days = (xs - t0).total_seconds() / 86400.0
         ax.plot(xs, drift.intercept + drift.slope_per_30d / 30.0 * days, color=OTHER, lw=1,
-                label=f"drift {drift.slope_per_30d:.3g} {unit}/30 d")
+                ls="-" if drift.significant else ":",
+                label=f"drift {drift.slope_per_30d:.2g} ± {drift.u_slope_per_30d:.2g} {unit}/30 d"
+                      + ("" if drift.significant else " (not significant)"))
     ax.set_title(name, fontsize=9)
-    ax.set_ylabel(unit)
-    ax.legend(fontsize=7, loc="best")
+    ax.set_ylabel(f"{name} ({unit})" if unit else name, fontsize=8)
+    ax.set_xlabel("date of the run", fontsize=8)
+    # outside the axes: a legend never hides a run
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
     fig.autofmt_xdate()
     return fig

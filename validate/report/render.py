@@ -10,10 +10,10 @@ User-supplied text (metadata, file names) is escaped by the template engine.
 
 from __future__ import annotations
 
-import base64
 import json
 
 import jinja2
+import markupsafe
 import numpy as np
 import pandas as pd
 
@@ -21,8 +21,10 @@ from .. import __version__
 from ..metrology.decision import RULE_TEXT
 from ..resources import template_dir
 from ..protocols import protocol_for
-from .figures import figures_for, png_bytes
+from .figures import figures_for, svg_text
 from .numbers import with_uncertainty
+from ..io.units import unit_text, units_in_text
+from .tables import presented, readable_text
 
 def fmt(v) -> str:
     """A table cell: 4 significant digits for floats, as is otherwise."""
@@ -39,71 +41,157 @@ def fmt(v) -> str:
     return "" if v is None else str(v)
 
 
-def _table(df: pd.DataFrame, caption: str, columns):
-    cols = [c for c in (columns or list(df.columns)) if c in df.columns]
-    rows = [[{"text": fmt(v), "cls": "num" if isinstance(v, (int, float, np.number)) and not isinstance(v, bool)
-              else ""} for v in rec] for rec in df[cols].itertuples(index=False)]
-    return {"caption": caption, "columns": cols, "rows": rows}
-
-
 def _limit_text(v) -> str:
     parts = [fmt(x) for x in (v.lower_limit, v.upper_limit) if x is not None]
-    return (" .. ".join(parts) if len(parts) == 2 else ("<= " if v.upper_limit is not None else ">= ") + parts[0]) \
-        + f" {v.unit}"
+    return _with_unit(" .. ".join(parts) if len(parts) == 2 else ("≤ " if v.upper_limit is not None else "≥ ") + parts[0],
+                      v.unit)
+
+
+def _nearest_limit(verdicts):
+    """The verdict whose result lies relatively closest to its limit (the worst outcome first)."""
+    order = {"does not conform": 0, "inconclusive": 1}
+    def key(v):
+        scale = max((abs(x) for x in (v.lower_limit, v.upper_limit) if x is not None), default=1.0) or 1.0
+        margin = v.margin / scale if v.margin is not None and np.isfinite(v.margin) else np.inf
+        return order.get(v.outcome, 2), margin
+    return min(verdicts, key=key) if verdicts else None
+
+
+def _protocol_summary(r, predicted: bool) -> dict:
+    v = _nearest_limit(r.verdicts)
+    counts = {o: sum(x.outcome == o for x in r.verdicts) for o in ("conforms", "inconclusive", "does not conform")}
+    return {"protocol": r.protocol, "title": r.title, "outcome": r.outcome, "predicted": predicted,
+            "criteria": len(r.verdicts), "counts": ", ".join(f"{n} {o}" for o, n in counts.items() if n),
+            "nearest": "" if v is None else f"{readable_text(v.criterion)}: {_with_unit(_value_text(v), v.unit)}, "
+                                            f"U = {_uncertainty_text(v)}, limit {_limit_text(v)}"}
+
+
+def _with_unit(text: str, unit: str) -> str:
+    unit = unit_text(unit)
+    return f"{text} {unit}" if unit else text
+
+
+def _sessions(result) -> list[dict]:
+    return [result.provenance["session"]] if "session" in result.provenance else \
+        list(result.provenance.get("sessions", []))
 
 
 def _first(results, key, default=""):
     for r in results:
-        s = r.provenance.get("session") or {}
-        if s.get(key):
-            return s[key]
-        for s in r.provenance.get("sessions", []):
+        for s in _sessions(r):
             if s.get(key):
                 return s[key]
     return default
 
 
-def context(acc, issued: str) -> dict:
-    """Everything the template shows, from an :class:`~rigval.protocols.acceptance.Acceptance`."""
-    info, plan, results = acc.info, acc.plan, acc.results
-    verdicts, sections, methods, inputs, instruments, spot_stages = [], [], [], [], [], []
-    fig_no = 0
+def _merged(default: dict, *sources) -> dict:
+    """``default`` updated by each source's non-empty values, in order."""
+    out = dict(default)
+    for src in sources:
+        out.update({k: v for k, v in (src or {}).items() if v})
+    return out
+
+
+def signatories(plan: dict, info: dict) -> list[dict]:
+    """Who performed, checked and authorised, with their functions: the plan's, then the command line's."""
+    out = []
+    for key, role in (("performed_by", "Performed by"), ("checked_by", "Checked by"),
+                      ("authorised_by", "Authorised by")):
+        entry = {"name": "", "function": ""}
+        for source in ((plan.get("report") or {}).get(key), (info.get("sign") or {}).get(key)):
+            if isinstance(source, str) and source:
+                entry["name"] = source
+            elif isinstance(source, dict):
+                entry.update({k: v for k, v in source.items() if v})
+        out.append({"key": key, "role": role, **entry})
+    return out
+
+
+def _environment(results) -> list[dict]:
+    """One row per protocol session: the conditions it recorded, when, and how long the capture took."""
+    rows = []
     for r in results:
-        for v in r.verdicts:
-            verdicts.append({"protocol": r.protocol, "criterion": v.criterion, "value": _value_text(v), "unit": v.unit,
-                             "U": _uncertainty_text(v), "uncertainty": v.uncertainty, "limit": _limit_text(v),
-                             "outcome": v.outcome})
-        figs = []
-        for caption, fig in figures_for(r):
-            fig_no += 1
-            figs.append({"number": fig_no, "caption": caption, "data": base64.b64encode(png_bytes(fig)).decode()})
+        for s in _sessions(r):
+            env = dict(s.get("environment") or {})
+            span = s.get("capture_span_s")
+            rows.append({"protocol": r.protocol, "session": s.get("session_id", ""),
+                         "temperature": _env_value(env.pop("temperature_C", None), "°C"),
+                         "humidity": _env_value(env.pop("humidity_percent", None), "%"),
+                         "pressure": _env_value(env.pop("pressure_hPa", None), "hPa"),
+                         "date": s.get("date") or "not recorded",
+                         "span": f"{span:.1f} s" if span is not None else "not recorded",
+                         "other": ", ".join(f"{k} = {v}" for k, v in sorted(env.items())),
+                         "source": "simulated (scenario default)" if s.get("synthetic") else "recorded with the session"})
+    return [r for i, r in enumerate(rows) if r not in rows[:i]]
+
+
+def _env_value(v, unit: str) -> str:
+    return "not recorded" if v is None else f"{v:g} {unit}"
+
+
+def _file_name(path: str) -> str:
+    """Where a protocol or plan file came from, without the machine's install path."""
+    from pathlib import Path
+    from ..resources import protocol_dir
+    if not path:
+        return ""
+    inside = Path(path).resolve().is_relative_to(protocol_dir().resolve())
+    return f"{Path(path).name} (built in)" if inside else Path(path).name
+
+
+def _section(r, protocol, annex: str, fig_no: int) -> dict:
+    figs = [{"number": fig_no + i + 1, "caption": caption, "svg": svg_text(fig)}
+            for i, (caption, fig) in enumerate(figures_for(r))]
+    tables = [{"parts": presented(df, caption), "notes": [readable_text(n) for n in notes]}
+              for caption, df, notes in (protocol.report_tables(r) if protocol else ())]
+    return {"name": r.protocol, "version": r.version, "title": r.title, "outcome": r.outcome,
+            "predicted": bool(protocol and protocol.prediction), "annex": annex, "figures": figs,
+            "notes": [readable_text(n) for n in r.notes], "tables": tables}
+
+
+def _method(r) -> dict:
+    spec = r.spec
+    seeds = {k: v["seed"] for k, v in (spec.get("scenario") or {}).items() if isinstance(v, dict) and "seed" in v}
+    if "seed" in spec.get("parameters", {}):
+        seeds["parameters"] = spec["parameters"]["seed"]
+    return {"name": r.protocol, "version": r.version, "title": r.title, "file": _file_name(spec.get("path", "")),
+            "sha256": spec.get("sha256", ""), "text": spec.get("text", ""),
+            "parameters": ", ".join(f"{k} = {fmt(v) if not isinstance(v, list) else v}"
+                                    for k, v in spec.get("parameters", {}).items()),
+            "seeds": json.dumps(seeds, sort_keys=True) if seeds else "none"}
+
+
+INSTRUMENT_FIELDS = ("role", "maker", "model", "serial", "certificate", "due_date", "calibration_date",
+                     "calibrated_by", "calibration_accreditation", "traceability", "uncertainty")
+
+
+def context(acc, issued: str, final: bool = False) -> dict:
+    """Everything the template shows, from an :class:`~rigval.protocols.acceptance.Acceptance`;
+    ``final``: the issue to be signed (no DRAFT mark)."""
+    info, plan, results = acc.info, acc.plan, acc.results
+    verdicts, sections, summary, inputs, instruments, spot_stages = [], [], [], [], [], []
+    synthetic = any(s.get("synthetic") for r in results for s in _sessions(r))
+    for i, r in enumerate(results):
         protocol = protocol_for(r.protocol)
-        sections.append({"name": r.protocol, "version": r.version, "title": r.title, "outcome": r.outcome,
-                         "figures": figs, "notes": list(r.notes),
-                         "tables": [_table(r.tables[t], c, cols) for t, c, cols in (protocol.tables if protocol else ())
-                                    if t in r.tables]})
-        spec = r.spec
-        seeds = {}
-        for k, v in (spec.get("scenario") or {}).items():
-            if isinstance(v, dict) and "seed" in v:
-                seeds[k] = v["seed"]
-        if "seed" in spec.get("parameters", {}):
-            seeds["parameters"] = spec["parameters"]["seed"]
-        methods.append({"name": r.protocol, "version": r.version, "title": r.title, "path": spec.get("path", ""),
-                        "sha256": spec.get("sha256", ""), "text": spec.get("text", ""),
-                        "parameters": ", ".join(f"{k} = {fmt(v) if not isinstance(v, list) else v}"
-                                                for k, v in spec.get("parameters", {}).items()),
-                        "seeds": json.dumps(seeds, sort_keys=True) if seeds else "none"})
-        sessions = [r.provenance["session"]] if "session" in r.provenance else r.provenance.get("sessions", [])
-        for s in sessions:
+        section = _section(r, protocol, f"A{i + 3}", sum(len(s["figures"]) for s in sections))
+        sections.append(section)
+        summary.append(_protocol_summary(r, section["predicted"]))
+        for v in r.verdicts:
+            verdicts.append({"protocol": r.protocol, "criterion": readable_text(v.criterion),
+                             "value": _with_unit(_value_text(v), v.unit),
+                             "unit": unit_text(v.unit), "U": _uncertainty_text(v), "uncertainty": readable_text(v.uncertainty),
+                             "limit": _limit_text(v), "outcome": v.outcome, "predicted": section["predicted"]})
+        for s in _sessions(r):
             for name, h in sorted((s.get("files_sha256") or {}).items()):
                 inputs.append({"protocol": r.protocol, "name": f"{s.get('session_id', '')}: {name}", "sha256": h})
             stage = (s.get("derived") or {}).get("detections")
             if stage:
                 spot_stages.append(_spot_stage(r.protocol, s.get("session_id", ""), stage))
             for inst in s.get("instruments", []) or []:
-                if inst not in instruments:
-                    instruments.append(inst)
+                entry = {**{k: units_in_text(inst.get(k, "") or "not stated") for k in INSTRUMENT_FIELDS},
+                         "simulated": bool(s.get("synthetic"))}
+                if entry not in instruments:
+                    instruments.append(entry)
     rules = sorted({v.rule for r in results for v in r.verdicts})
     # the rig and field are described by the result that holds their layout (and the session's file hashes)
     layout = next((r for r in results if "layout_cameras" in r.tables), None)
@@ -111,44 +199,44 @@ def context(acc, issued: str) -> dict:
     rig_file = next((k for k in files if k.startswith("rig.yaml")), "")
     field_file = next((k for k in files if k.startswith("control_field")), "")
     leds = layout.tables.get("layout_leds") if layout else None
-    synthetic = any((r.provenance.get("session") or {}).get("synthetic") for r in results) or \
-        any(s.get("synthetic") for r in results for s in r.provenance.get("sessions", []))
+    cameras = list(layout.tables["layout_cameras"]["camera"]) if layout is not None else []
     deviations = list(info.get("deviations", []))
     if synthetic:
         deviations.insert(0, "Synthetic data: the sessions were generated by the suite's simulator from each "
                              "protocol's scenario (seeded); no physical measurement was made. The reference "
-                             "instruments listed are simulated.")
-    if not deviations:
-        deviations = ["none"]
-    env = info.get("environment") or _first(results, "environment", {}) or {}
+                             "instruments and the environmental conditions listed are simulated.")
     return {
         "title": plan.get("title", "Acceptance test"), "report_id": info["report_id"], "issued": issued,
-        "outcome": acc.outcome,
-        "verdicts": verdicts, "rule_text": " ".join(RULE_TEXT[r] for r in rules),
+        "revision": int(info.get("revision", 1)), "revisions": list(info.get("revisions", [])), "final": final,
+        "outcome": acc.outcome, "predicted_any": any(v["predicted"] for v in verdicts),
+        "verdicts": verdicts, "summary": summary, "rule_text": " ".join(RULE_TEXT[r] for r in rules),
         # a plan may leave them out: the report says so rather than fail
-        "lab": {"name": "not stated", "address": "", **(info.get("laboratory") or plan.get("laboratory") or {})},
-        "customer": {"name": "not stated", "address": "", **(info.get("customer") or plan.get("customer") or {})},
+        "lab": _merged({"name": "not stated", "address": "not stated", "accreditation": "not stated"},
+                       plan.get("laboratory"), info.get("laboratory")),
+        "customer": _merged({"name": "not stated", "address": "not stated"}, plan.get("customer"),
+                            info.get("customer")),
+        "item": _merged({"description": "multi-camera 6-DOF measurement rig", "maker": "not stated",
+                         "model": "not stated", "received": "not stated", "condition": "not stated"},
+                        plan.get("item"), info.get("item")),
+        "sampling": plan.get("sampling") or "not applicable: the whole rig is the item tested",
         "rig": {"serial": info.get("rig_serial") or _first(results, "rig_serial"),
-                "calibration_id": _first(results, "calibration_id"),
-                "cameras": len(layout.tables["layout_cameras"]) if layout is not None else "",
+                "calibration_id": _first(results, "calibration_id"), "cameras": len(cameras),
+                "camera_names": ", ".join(cameras),
                 "calibration_file": rig_file, "calibration_sha256": files.get(rig_file, "")},
         "field": {"n": len(leds) if leds is not None else "", "file": field_file,
                   "sha256": files.get(field_file, ""),
                   "survey": (f"standard uncertainty up to {leds['sigma_mm'].max():.3g} mm per coordinate"
                              if leds is not None else "")},
-        "site": info.get("site") or _first(results, "site"),
+        "site": info.get("site") or _first(results, "site") or "not stated",
         "operator": info.get("operator") or _first(results, "operator"),
         "test_date": info.get("test_date", ""),
         "data_kind": "synthetic sessions (simulator)" if synthetic else "captured sessions", "synthetic": synthetic,
-        "methods": methods, "environment": sorted((str(k), fmt(v)) for k, v in env.items()),
-        "instruments": instruments or [{"role": "none", "maker": "", "model": "", "serial": "", "certificate": "",
-                                        "due_date": "", "uncertainty": ""}],
-        "deviations": deviations, "sections": sections,
-        "sign": {**{"performed_by": "", "checked_by": "", "authorised_by": ""}, **(plan.get("report") or {}),
-                 **(info.get("sign") or {})},
-        "software": _software_text(results),
+        "methods": [_method(r) for r in results], "environment": _environment(results),
+        "instruments": instruments, "deviations": deviations or ["none"], "sections": sections,
+        "signatories": signatories(plan, info), "software": _software_text(results),
         "command_line": info.get("command_line", ""), "raw_results": info.get("raw_results", "results/"),
-        "plan": plan, "inputs": inputs, "spot_stages": spot_stages,
+        "plan": {**plan, "file": _file_name(plan.get("path", ""))}, "inputs": inputs, "spot_stages": spot_stages,
+        "last_annex": f"A{len(results) + 3}",
     }
 
 
@@ -157,15 +245,15 @@ def _spot_stage(protocol: str, session_id: str, stage: dict) -> dict:
     q = pd.DataFrame(stage.get("quality") or {})
     first = [c for c in ("camera", "frames", "spots_per_frame", "min_spots", "clipped_spots") if c in q]
     q = q[first + sorted(c for c in q.columns if c not in first)]
-    columns = [c.replace("rejected_", "rejected: ").replace("_", " ") for c in q.columns]
-    rows = [[fmt(v) if isinstance(v, float) else v for v in row] for row in q.itertuples(index=False)]
     ex = stage.get("executor") or {}
     params = stage.get("spot_extraction") or {}
     return {"protocol": protocol, "session": session_id, "frames": stage.get("frames", ""),
             "images": len(stage.get("images_sha256") or {}),
             "executor": f"{ex.get('kind', '?')} x {ex.get('workers', '?')}" + (f" at {ex['address']}"
                                                                               if ex.get("address") else ""),
-            "parameters": ", ".join(f"{k} = {v}" for k, v in params.items()), "columns": columns, "rows": rows}
+            "parameters": ", ".join(f"{k} = {v}" for k, v in params.items()),
+            "table": presented(q.rename(columns=lambda c: c.replace("rejected_", "rejected: ")),
+                               f"Spot extraction quality per camera, session {session_id}")}
 
 
 def _value_text(v) -> str:
@@ -181,7 +269,7 @@ def _uncertainty_text(v) -> str:
     """A verdict's uncertainty as stated: U, or -U_low / +U where it is not symmetric, at most two significant
     digits (rounded up), with its unit."""
     _, U, U_low = with_uncertainty(v.value, v.U, _asymmetric_low(v))
-    return f"-{U_low} / +{U} {v.unit}" if U_low is not None else f"{U} {v.unit}"
+    return _with_unit(f"−{U_low} / +{U}" if U_low is not None else U, v.unit)
 
 
 def _software_text(results) -> str:
@@ -193,28 +281,57 @@ def _software_text(results) -> str:
     return f"rigval {env['rigval']}; Python {env['python']}; {libs}; {env['platform']}; computer {env['computer']}"
 
 
+def css_string(text) -> markupsafe.Markup:
+    """User text inside a CSS string of the page's running header: quotes, backslashes, line breaks and
+    markup escaped as CSS escapes, so that nothing ends the string or the style element."""
+    out = "".join(f"\\{ord(ch):x} " if ch in '"\\<>&\n\r' or ord(ch) < 32 else ch for ch in str(text))
+    return markupsafe.Markup(out)
+
+
 def render_template(name: str, ctx: dict) -> str:
     """Render a template of ``reports/`` with autoescaping (user text never becomes markup)."""
     env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(template_dir())),
                              autoescape=jinja2.select_autoescape(["html", "j2"], default=True),
                              undefined=jinja2.StrictUndefined, keep_trailing_newline=True)
     env.filters["css"] = lambda s: str(s).replace(" ", "-")
+    env.filters["css_string"] = css_string
     return env.get_template(name).render(css=(template_dir() / "report.css").read_text(), **ctx)
 
 
-def render_html(acc, issued: str) -> str:
-    return render_template("acceptance.html.j2", context(acc, issued))
+def render_html(acc, issued: str, final: bool = False) -> str:
+    return render_template("acceptance.html.j2", context(acc, issued, final))
 
 
-def render_pdf(html: str, attachments=()) -> bytes:
+def render_pdf(html: str, attachments=(), signature_fields: bool = False) -> bytes:
     """The PDF/A-3b of a report's HTML (WeasyPrint, print stylesheet), with ``attachments`` embedded as
     associated files: ``(name, bytes, relationship)`` triples, relationship ``Data`` (the raw results) or
-    ``Source`` (the protocol files), so that the one file is the whole record."""
+    ``Source`` (the protocol files), so that the one file is the whole record. ``signature_fields``: a
+    visible, empty signature field over each cell ``id="sig-<signatory>"`` (a report rendered for signing)."""
     import weasyprint
     files = [weasyprint.Attachment(string=data, name=name, relationship=rel, description=f"{rel.lower()}: {name}")
              for name, data, rel in attachments]
-    return weasyprint.HTML(string=html, base_url=str(template_dir())).write_pdf(
-        pdf_variant="pdf/a-3b", attachments=files)
+    options = {"pdf_variant": "pdf/a-3b", "attachments": files}
+    doc = weasyprint.HTML(string=html, base_url=str(template_dir())).render(**options)
+    pdf = doc.write_pdf(**options)
+    if signature_fields:
+        from .signing import add_fields
+        pdf = add_fields(pdf, _signature_boxes(doc))
+    return pdf
+
+
+def _signature_boxes(doc) -> dict:
+    """Where each signature cell was laid out: signatory -> (page index, (x1, y1, x2, y2)) in PDF points."""
+    px = 0.75                                      # PDF points per CSS px
+    out = {}
+    for number, page in enumerate(doc.pages):
+        for box in page._page_box.descendants():
+            ident = box.element.get("id", "") if box.element is not None else ""
+            if ident.startswith("sig-") and type(box).__name__ == "TableCellBox" and ident[4:] not in out:
+                x, y = box.border_box_x(), box.border_box_y()
+                w, h = box.border_width(), box.border_height()
+                out[ident[4:]] = (number, tuple(round(v) for v in (x * px, (page.height - y - h) * px,
+                                                                    (x + w) * px, (page.height - y) * px)))
+    return out
 
 
 def record_attachments(folder) -> list:

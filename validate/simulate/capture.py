@@ -175,7 +175,7 @@ def simulate_sequence(scene: Scene | None, times: np.ndarray, poses: np.ndarray,
         "operator": "simulator",
         "description": "synthetic capture",
         "instruments": [],
-        "environment": {"temperature_C": 20.0, "humidity_percent": 45.0},
+        "environment": {"temperature_C": 20.0, "humidity_percent": 45.0, "pressure_hPa": 1013.25},
         "synthetic": {"scene": scene.config.to_dict(), "capture": cfg.to_dict(), "render": render.to_dict()},
     }
     meta.update(metadata or {})

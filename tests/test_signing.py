@@ -1,0 +1,69 @@
+"""Digital signatures of reports: PAdES signatures made with pyHanko, checked with OpenSSL."""
+
+import io
+
+import pytest
+from conftest import openssl_verifies, signing_identity
+
+from rigval.io import InputError
+from rigval.report.render import render_pdf
+from rigval.report.signing import FIELDS, field_names, sign, signatures
+
+PAGE = """<!DOCTYPE html><html lang="en"><head><meta charset="utf-8"><title>t</title></head><body>
+<h1>Report T-1</h1><table><tr><th>Authorised by</th><td id="sig-authorised_by" style="height: 3em; width: 60%">x</td></tr>
+<tr><th>Checked by</th><td id="sig-checked_by" style="height: 3em; width: 60%">x</td></tr></table></body></html>"""
+
+
+@pytest.fixture(scope="module")
+def unsigned():
+    return render_pdf(PAGE, [("result.json", b'{"a": 1}', "Data")], signature_fields=True)
+
+
+def test_a_report_for_signing_carries_a_visible_field_per_signature_cell(unsigned):
+    from pypdf import PdfReader
+    assert field_names(unsigned) == {"Authorised by": False, "Checked by": False}
+    reader = PdfReader(io.BytesIO(unsigned))
+    widgets = [a.get_object() for a in reader.pages[0]["/Annots"]]
+    boxes = {w["/T"]: [float(x) for x in w["/Rect"]] for w in widgets}
+    width, height = (float(x) for x in reader.pages[0].mediabox[2:])
+    for name, (x1, y1, x2, y2) in boxes.items():
+        assert 0 < x1 < x2 <= width and 0 < y1 < y2 <= height and y2 - y1 > 10, (name, boxes[name])
+    # the authorised-by cell is above the checked-by cell on the page
+    assert boxes["Authorised by"][1] > boxes["Checked by"][1]
+    assert 'pdfaid:part="3"' in reader.xmp_metadata.stream.get_data().decode()
+
+
+def test_two_signatures_each_verify_with_openssl_and_a_changed_byte_breaks_them(unsigned, tmp_path):
+    key, cert = signing_identity(tmp_path, "C. Head", passphrase=b"secret")
+    once = sign(unsigned, "authorised_by", key, cert, passphrase=b"secret", name="C. Head")
+    key2, cert2 = signing_identity(tmp_path / "..", "B. Reviewer")
+    twice = sign(once, "checked_by", key2, cert2)
+    assert twice.startswith(once), "the second signature must be an incremental update"
+    assert field_names(twice) == {"Authorised by": True, "Checked by": True}
+    found = {s["field"]: s for s in signatures(twice)}
+    assert found["Authorised by"]["intact"] and found["Checked by"]["intact"]
+    assert "C. Head" in found["Authorised by"]["signer"] and found["Checked by"]["coverage"] == "ENTIRE_FILE"
+    assert openssl_verifies(twice, "Authorised by", cert, tmp_path)
+    assert openssl_verifies(twice, "Checked by", cert2, tmp_path)
+    assert not openssl_verifies(twice, "Checked by", cert, tmp_path), "the wrong certificate must not verify"
+    i = twice.index(b"Report T-1") if b"Report T-1" in twice else len(once) // 2
+    tampered = twice[:i] + bytes([twice[i] ^ 1]) + twice[i + 1:]
+    assert not openssl_verifies(tampered, "Authorised by", cert, tmp_path)
+
+
+def test_a_signed_field_a_missing_field_and_a_wrong_key_are_clear_errors(unsigned, tmp_path):
+    key, cert = signing_identity(tmp_path)
+    once = sign(unsigned, "authorised_by", key, cert)
+    with pytest.raises(InputError, match="signed already"):
+        sign(once, "authorised_by", key, cert)
+    with pytest.raises(InputError, match="no signature field 'Performed by'"):
+        sign(once, "performed_by", key, cert)
+    (tmp_path / "junk.pem").write_text("not a key")
+    with pytest.raises(InputError, match="could not be loaded") as exc:
+        sign(unsigned, "checked_by", tmp_path / "junk.pem", cert)
+    assert exc.value.field == "--key / --cert"
+    with pytest.raises(InputError, match="no such file"):
+        sign(unsigned, "checked_by", tmp_path / "missing.pem", cert)
+    with pytest.raises(InputError, match="not a readable PDF"):
+        sign(b"%PDF-1.7 truncated", "checked_by", key, cert, where="x.pdf")
+    assert set(FIELDS.values()) >= set(field_names(unsigned))
