@@ -21,6 +21,8 @@ def test_rig_round_trip(tmp_path, scene):
     assert np.allclose(back.T_rig_cam, scene.rig.T_rig_cam, atol=1e-12)
     for a, b in zip(back.cameras, scene.rig.cameras):
         assert a.K.tolist() == b.K.tolist() and a.distortion.tolist() == b.distortion.tolist()
+        assert a.serial == b.serial != ""                  # the camera serials the report names
+    assert back.metadata["maker"] == scene.rig.metadata["maker"]
 
 
 def test_existing_file_is_not_overwritten(tmp_path, scene):
@@ -138,6 +140,8 @@ def test_bad_detections_name_the_unknown_camera(tmp_path, scene):
     (lambda c: c.update(sensor={"gain_e_per_dn": -2.0}), "cameras[0].sensor.gain_e_per_dn"),
     (lambda c: c.update(sensor={"bit_depth": 12.5}), "cameras[0].sensor.bit_depth"),
     (lambda c: c.update(sensor={"gain": 12.0}), "cameras[0].sensor.gain"),             # misspelled key
+    (lambda c: c.update(serial=["A", 1]), "cameras[0].serial"),                        # not a serial number
+    (lambda c: c.update(serial=" "), "cameras[0].serial"),
 ])
 def test_bad_rig_file_names_the_field(tmp_path, scene, mutate, field):
     write_rig(tmp_path / "rig.yaml", scene.rig)

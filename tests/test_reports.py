@@ -266,7 +266,8 @@ def test_a_report_of_synthetic_data_says_so_on_every_page_and_page_one_names_lab
         assert "DRAFT" in text, f"page {i + 1} of an unsigned report does not say DRAFT"
     first = _squeezed(pages[0])                  # a line may break anywhere, also inside a serial
     for needed in ("Lab & Co <test>, 1 Calibration Road", "accreditation: not accredited",
-                   "Example customer, 2 Assembly Hall", "serial SIM-RIG-0001", "4 cameras (cam0, cam1, cam2, cam3)",
+                   "Example customer, 2 Assembly Hall", "maker rigval simulator, model synthetic 4-camera rig",
+                   "serial SIM-RIG-0001", "4 cameras (cam0 (serial SIM-CAM-0), cam1 (serial SIM-CAM-1),",
                    "Item received 2026-11-20", "Sampling not applicable", "Date of test 2026-12-01",
                    "synthetic sessions (simulator)", "Overall statement of conformity: CONFORMS",
                    "The results relate only to the item tested", "PREDICTED, NOT MEASURED"):

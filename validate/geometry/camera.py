@@ -177,6 +177,7 @@ class Camera:
     sensor : dict, the camera's sensor model for spot extraction, any of ``gain_e_per_dn``,
         ``read_noise_dn``, ``bit_depth``, ``black_level_dn``, ``saturation_dn`` (names of
         :class:`rigval.estimator.spots.SpotConfig`); empty: estimated from the images.
+    serial : str, the camera's serial number ('' when not stated), for the report's item description.
     """
 
     name: str
@@ -188,6 +189,7 @@ class Camera:
     cy: float
     distortion: np.ndarray = field(default_factory=lambda: np.zeros(5))
     sensor: dict = field(default_factory=dict, compare=False)
+    serial: str = field(default="", compare=False)
 
     def __post_init__(self):
         object.__setattr__(self, "distortion", np.asarray(self.distortion, dtype=float).ravel())

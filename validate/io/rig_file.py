@@ -24,7 +24,7 @@ RIG_FORMAT = "rigval-rig"
 RIG_FORMAT_VERSION = 1
 RIG_KEYS = {"format", "format_version", "serial", "calibration_id", "cameras", "description", "date",
             "calibrated_by", "maker", "model", "notes"}
-CAMERA_KEYS = {"name", "image_size", "intrinsics", "distortion", "T_rig_cam", "opencv_file", "sensor"}
+CAMERA_KEYS = {"name", "serial", "image_size", "intrinsics", "distortion", "T_rig_cam", "opencv_file", "sensor"}
 SENSOR_KEYS = {"gain_e_per_dn", "read_noise_dn", "bit_depth", "black_level_dn", "saturation_dn"}
 INTRINSICS_KEYS = {"fx", "fy", "cx", "cy"}
 
@@ -230,6 +230,11 @@ def read_rig(path) -> Rig:
                 raise InputError(path, str(exc), field=where + "distortion") from None
         if "sensor" in c:
             cam = dataclasses.replace(cam, sensor=_sensor(path, c["sensor"], where + "sensor"))
+        if c.get("serial") is not None:
+            if not isinstance(c["serial"], (str, int)) or isinstance(c["serial"], bool) or not str(c["serial"]).strip():
+                raise InputError(path, f"{c['serial']!r} is not a serial number", field=where + "serial",
+                                 expected="the camera's serial number as text")
+            cam = dataclasses.replace(cam, serial=str(c["serial"]))
         cams.append(cam)
         T.append(_transform(path, _get(path, c, "T_rig_cam", where), where + "T_rig_cam"))
     names = [c.name for c in cams]
@@ -265,6 +270,7 @@ def rig_to_dict(rig: Rig) -> dict:
     for cam, T in zip(rig.cameras, rig.T_rig_cam):
         cams.append({
             "name": cam.name,
+            **({"serial": cam.serial} if cam.serial else {}),
             "image_size": [cam.width, cam.height],
             "intrinsics": {"fx": float(cam.fx), "fy": float(cam.fy), "cx": float(cam.cx), "cy": float(cam.cy)},
             "distortion": [float(x) for x in cam.distortion],

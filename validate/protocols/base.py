@@ -291,7 +291,11 @@ class ProtocolResult:
 def session_provenance(session) -> dict:
     """Identification of a session for the report: id, rig serial, files and their SHA-256."""
     out = {"session_id": session.metadata.get("session_id", ""), "rig_serial": session.rig.serial,
-           "calibration_id": session.rig.calibration_id, "synthetic": "synthetic" in session.metadata}
+           "calibration_id": session.rig.calibration_id, "synthetic": "synthetic" in session.metadata,
+           # the item as its calibration file describes it, for the report
+           "rig": {**{k: str(session.rig.metadata[k]) for k in ("maker", "model", "description")
+                      if session.rig.metadata.get(k)},
+                   "cameras": {c.name: c.serial for c in session.rig.cameras}}}
     if session.path is None:              # an in-memory (synthetic) session: hash what was generated
         det = session.detections.to_csv(index=False, float_format="%.6f").encode() if session.detections is not None \
             else b""

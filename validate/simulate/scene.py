@@ -60,8 +60,9 @@ def default_rig(cfg: SceneConfig) -> Rig:
         centre = cfg.rig_radius_mm * np.array([np.cos(az), np.sin(az), 0.0])
         T.append(make_transform(R_rig_cam, centre))
         cams.append(Camera(f"cam{i}", w, h, cfg.focal_px, cfg.focal_px, (w - 1) / 2.0 + 3.1,
-                           (h - 1) / 2.0 - 2.3, np.array(cfg.distortion)))
-    return Rig(cams, np.stack(T), serial="SIM-RIG-0001", calibration_id="synthetic")
+                           (h - 1) / 2.0 - 2.3, np.array(cfg.distortion), serial=f"SIM-CAM-{i}"))
+    return Rig(cams, np.stack(T), serial="SIM-RIG-0001", calibration_id="synthetic",
+               metadata={"maker": "rigval simulator", "model": f"synthetic {cfg.n_cameras}-camera rig"})
 
 
 def led_field(cfg: SceneConfig, rng: np.random.Generator):
