@@ -14,8 +14,7 @@ from .store import History, RunRecord
 def _inputs(results) -> dict:
     out = {}
     for r in results:
-        sessions = [r.provenance.get("session", {})] + list(r.provenance.get("sessions", []))
-        for s in sessions:
+        for s in r.sessions:
             for name, h in (s or {}).get("files_sha256", {}).items():
                 out[f"{r.protocol}/{s.get('session_id', '')}/{name}"] = h
     return out
@@ -23,8 +22,7 @@ def _inputs(results) -> dict:
 
 def data_kind(results) -> str:
     """'synthetic' when any session of the results was simulated, else 'captured'."""
-    sessions = [s for r in results for s in [r.provenance.get("session") or {}] + list(r.provenance.get("sessions", []))]
-    return "synthetic" if any(s.get("synthetic") for s in sessions) else "captured"
+    return "synthetic" if any(s.get("synthetic") for r in results for s in r.sessions) else "captured"
 
 
 def record_results(history: History, results, *, kind: str, protocol: str, protocol_version: str, outcome: str,

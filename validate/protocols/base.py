@@ -248,6 +248,12 @@ class ProtocolResult:
     notes: list = field(default_factory=list)
 
     @property
+    def sessions(self) -> list[dict]:
+        """The provenance of each session the result was run on (one, or a composite protocol's several)."""
+        p = self.provenance
+        return [p["session"]] if p.get("session") else list(p.get("sessions", []))
+
+    @property
     def outcome(self) -> str:
         from ..metrology.decision import overall
         return overall(self.verdicts)

@@ -71,14 +71,9 @@ def _with_unit(text: str, unit: str) -> str:
     return f"{text} {unit}" if unit else text
 
 
-def _sessions(result) -> list[dict]:
-    return [result.provenance["session"]] if "session" in result.provenance else \
-        list(result.provenance.get("sessions", []))
-
-
 def _first(results, key, default=""):
     for r in results:
-        for s in _sessions(r):
+        for s in r.sessions:
             if s.get(key):
                 return s[key]
     return default
@@ -111,7 +106,7 @@ def _environment(results) -> list[dict]:
     """One row per protocol session: the conditions it recorded, when, and how long the capture took."""
     rows = []
     for r in results:
-        for s in _sessions(r):
+        for s in r.sessions:
             env = dict(s.get("environment") or {})
             span = s.get("capture_span_s")
             rows.append({"protocol": r.protocol, "session": s.get("session_id", ""),
@@ -170,7 +165,7 @@ def context(acc, issued: str, final: bool = False) -> dict:
     ``final``: the issue to be signed (no DRAFT mark)."""
     info, plan, results = acc.info, acc.plan, acc.results
     verdicts, sections, summary, inputs, instruments, spot_stages = [], [], [], [], [], []
-    synthetic = any(s.get("synthetic") for r in results for s in _sessions(r))
+    synthetic = any(s.get("synthetic") for r in results for s in r.sessions)
     for i, r in enumerate(results):
         protocol = protocol_for(r.protocol)
         section = _section(r, protocol, f"A{i + 3}", sum(len(s["figures"]) for s in sections))
@@ -181,7 +176,7 @@ def context(acc, issued: str, final: bool = False) -> dict:
                              "value": _with_unit(_value_text(v), v.unit),
                              "unit": unit_text(v.unit), "U": _uncertainty_text(v), "uncertainty": readable_text(v.uncertainty),
                              "limit": _limit_text(v), "outcome": v.outcome, "predicted": section["predicted"]})
-        for s in _sessions(r):
+        for s in r.sessions:
             for name, h in sorted((s.get("files_sha256") or {}).items()):
                 inputs.append({"protocol": r.protocol, "name": f"{s.get('session_id', '')}: {name}", "sha256": h})
             stage = (s.get("derived") or {}).get("detections")
