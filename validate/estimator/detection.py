@@ -4,8 +4,8 @@ Each frame is an independent task (read its images, extract the spots of every c
 frames run through any executor of :mod:`rigval.parallel` in a bounded window and come back in
 order. :func:`detect_sequence` yields one result per frame; :func:`detections_table` gathers them
 into the detection table (``docs/formats.md``) with per-camera quality figures; :func:`label_spots`
-gives spots their LED ids by tracking them from the session's prior pose, so that image sessions
-feed everything that needs labelled detections.
+gives spots their LED ids by tracking them, each station on its own, acquired from a prior pose or
+from the control field alone, so that image sessions feed everything that needs labelled detections.
 """
 
 from __future__ import annotations
@@ -82,6 +82,14 @@ def detect_sequence(sequence: ImageSequence, cfg, ex, window: int = 16):
     return ordered_map(ex, _detect_task, tasks, window)
 
 
+def _counted(results, progress):
+    """``results`` unchanged, calling ``progress(1)`` after each (whatever it returns: tqdm's
+    ``update`` returns True when it draws)."""
+    for r in results:
+        progress(1)
+        yield r
+
+
 def detections_table(results, camera_names) -> tuple[pd.DataFrame, pd.DataFrame, dict]:
     """The detection table (accepted spots, sorted by frame), the per-camera quality figures and the
     SHA-256 of every single-frame image file read.
@@ -117,22 +125,61 @@ def detections_table(results, camera_names) -> tuple[pd.DataFrame, pd.DataFrame,
     return det, quality, hashes
 
 
-def label_spots(rig, field, detections: pd.DataFrame, prior_pose, tracker_config=None) -> pd.DataFrame:
-    """The detections with ``led_id`` filled by tracking them from ``prior_pose`` (frame by frame;
-    spots the tracker did not match, and every spot of a lost frame, stay unlabelled)."""
-    from .tracker import Tracker, frames_from_detections, group_frames
-    tracker = Tracker(rig, field, tracker_config, prior_pose)
-    det = detections.reset_index(drop=True)
+def label_spots(rig, field, detections: pd.DataFrame, prior_pose=None, tracker_config=None, segments=None,
+                acquisition=None) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The detections with ``led_id`` filled by tracking them, and how much each segment identified.
+
+    Parameters
+    ----------
+    rig, field : the session's geometry.
+    detections : DataFrame of spots (``frame, time_s, camera, u_px, v_px``, ...), any ``led_id`` ignored.
+    prior_pose : (4, 4) coarse ``T_world_rig`` that narrows the first acquisition, or None.
+    tracker_config : :class:`rigval.estimator.tracker.TrackerConfig`.
+    segments : list of ``{"segment", "first_frame", "last_frame", "prior", "tolerance_deg",
+        "tolerance_mm"}`` (:func:`rigval.io.session.segments`): each is acquired on its own (a still rig's
+        stations), from its own prior or from the control field alone. None: the whole table, one segment.
+    acquisition : :class:`rigval.estimator.acquisition.AcquisitionConfig` for acquisition with no prior.
+
+    Returns
+    -------
+    labelled : the detections with ``led_id`` (NaN where the tracker matched no LED; every spot of a
+        frame it could not identify stays unlabelled: never a guessed label).
+    report : one row per segment: ``segment, first_frame, last_frame, frames, frames_identified,
+        spots, spots_labelled``.
+    """
+    from dataclasses import replace
+    from .tracker import Tracker, TrackerConfig, frames_from_detections, group_frames
+    det = detections.drop(columns=["led_id"], errors="ignore").reset_index(drop=True)
+    base = tracker_config or TrackerConfig()
+    if segments is None:
+        segments = [{"segment": "session", "first_frame": None, "last_frame": None, "prior": prior_pose,
+                     "tolerance_deg": base.acquire_tolerance_deg, "tolerance_mm": base.acquire_tolerance_mm}]
     labels = np.full(len(det), None, object)
-    index = {f: g.index.to_numpy() for f, g in det.groupby("frame", sort=True)}
-    for fi in frames_from_detections(group_frames(det.drop(columns=["led_id"], errors="ignore")), rig):
-        tracker.step(fi)
-        rows, leds = tracker.accepted_pairs
-        if fi.frame in index and rows.size:
-            labels[index[fi.frame][rows]] = field.ids[leds]
+    frame_of = det["frame"].to_numpy()
+    rows_report = []
+    for seg in segments:
+        lo = -np.inf if seg["first_frame"] is None else seg["first_frame"]
+        hi = np.inf if seg["last_frame"] is None else seg["last_frame"]
+        part = det[(frame_of >= lo) & (frame_of <= hi)]
+        cfg = replace(base, acquire_tolerance_deg=seg["tolerance_deg"], acquire_tolerance_mm=seg["tolerance_mm"])
+        tracker = Tracker(rig, field, cfg, seg["prior"], acquisition)
+        index = {f: g.index.to_numpy() for f, g in part.groupby("frame", sort=True)}
+        identified = 0
+        for fi in frames_from_detections(group_frames(part), rig):
+            tracker.step(fi)
+            rows, leds = tracker.accepted_pairs
+            if fi.frame in index and rows.size:
+                labels[index[fi.frame][rows]] = field.ids[leds]
+                identified += 1
+        n_frames = (int(hi - lo + 1) if np.isfinite(lo) and np.isfinite(hi)
+                    else int(part["frame"].nunique()))
+        rows_report.append({"segment": seg["segment"], "first_frame": seg["first_frame"],
+                            "last_frame": seg["last_frame"], "frames": n_frames, "frames_with_spots": len(index),
+                            "frames_identified": identified, "spots": len(part),
+                            "spots_labelled": int(pd.notna(labels[part.index.to_numpy()]).sum())})
     out = det.copy()
     out["led_id"] = pd.Series(labels, dtype=object).where(pd.notna(labels), np.nan)
-    return out
+    return out, pd.DataFrame(rows_report)
 
 
 def session_detections(session, *, label: bool = True, cfg: SpotConfig | None = None, workers: int | None = None,
@@ -140,13 +187,14 @@ def session_detections(session, *, label: bool = True, cfg: SpotConfig | None = 
     """Give an image session its detections: ``session.detections`` from its images when it has none.
 
     Spots are extracted through :func:`rigval.parallel.executor` (``workers`` local processes, or a
-    Dask cluster at ``scheduler``) and, with ``label``, labelled by tracking from the session's
-    ``prior_pose`` (see :func:`label_spots`). Returns what was done, for the provenance of results:
-    ``{}`` when the session already had detections, else the extraction parameters, the executor,
-    the frame count and the per-camera quality figures.
+    Dask cluster at ``scheduler``) and, with ``label``, labelled by tracking, each station on its own
+    (:func:`rigval.io.session.segments`), acquired from its ``prior_pose`` where session.yaml gives one,
+    else from the control field alone (see :func:`label_spots`); ``derived["detections"]["labelling"]``
+    says how many frames and spots of each station were identified. Returns what was done, for the
+    provenance of results: ``{}`` when the session already had detections, else the extraction
+    parameters, the executor, the frame count, the per-camera quality figures and the labelling.
     """
-    from ..io.errors import InputError
-    from ..io.session import prior_pose, prior_tolerance
+    from ..io.session import segments
     from ..parallel import executor
     from .tracker import TrackerConfig
     if session.detections is not None or session.image_sequence is None:
@@ -156,16 +204,12 @@ def session_detections(session, *, label: bool = True, cfg: SpotConfig | None = 
     with executor(workers, scheduler) as (ex, info):
         results = detect_sequence(session.image_sequence, configs, ex)
         if progress is not None:
-            results = (progress(1) or r for r in results)
+            results = _counted(results, progress)
         det, quality, hashes = detections_table(results, session.rig.names)
+    labelling = None
     if label:
-        prior = prior_pose(session)
-        if prior is None:
-            raise InputError((session.path or ".") / "session.yaml", "an image session needs a prior pose to label "
-                             "its spots", field="prior_pose", expected="x_mm .. qw, tolerance_mm, tolerance_deg")
-        tol_deg, tol_mm = prior_tolerance(session)
-        det = label_spots(session.rig, session.control_field, det, prior,
-                          TrackerConfig(acquire_tolerance_deg=tol_deg, acquire_tolerance_mm=tol_mm))
+        det, labelling = label_spots(session.rig, session.control_field, det, tracker_config=TrackerConfig(),
+                                     segments=segments(session))
     session.detections = det
     root = session.image_sequence.root
     for stack in session.image_sequence.paths():             # TIFF stacks: one hash per file
@@ -176,6 +220,7 @@ def session_detections(session, *, label: bool = True, cfg: SpotConfig | None = 
         "spot_extraction_by_camera": {name: c.to_dict() for name, c in zip(session.rig.names, configs)},
         "executor": info.to_dict(),
         "frames": len(session.image_sequence), "labelled_by_tracking": bool(label),
+        **({"labelling": labelling.to_dict(orient="list")} if labelling is not None else {}),
         "quality": quality.to_dict(orient="list"),
         "images_sha256": {str(Path(p).relative_to(root)) if Path(p).is_relative_to(root) else p: h
                           for p, h in sorted(hashes.items())}}

@@ -29,6 +29,7 @@ from ..config import ConfigMixin
 from ..geometry.rig import ControlField, Rig
 from ..geometry.transforms import invert_transform, rotvec_to_matrix, se3_exp, se3_log
 from ..io.point_files import POSE_COV_COLUMNS, POSE_ROW, POSE_STD_COLUMNS, pose_fields, uncertainty_fields
+from .acquisition import AcquisitionConfig, base_hypotheses, bases, false_acceptance, field_index
 from .correspondence import DEFAULT_RATIO, match_by_group, predicted_image
 from .prediction import MODELS, predict_pose
 from .resection import LOSS_CHOICES, ResectionResult, resect
@@ -65,6 +66,7 @@ class TrackerConfig(ConfigMixin):
     use_labels: bool = False               # labelled mode: match by LED id when spots carry one
     history: int = 3                       # previous poses kept for prediction
     roi_half_size: int = 12                # ROI windows around predicted spots (image input)
+    acquire_unaided: bool = True           # with no pose to start from: hypotheses from the field alone
 
     def __post_init__(self):
         if self.motion_model not in MODELS:
@@ -186,13 +188,18 @@ class Tracker:
     rig, field : nominal geometry.
     config : TrackerConfig
     prior_pose : (4, 4) coarse ``T_world_rig`` for the first acquisition, optional; the rig is
-        within ``config.acquire_tolerance_deg`` / ``_mm`` of it.
+        within ``config.acquire_tolerance_deg`` / ``_mm`` of it. It only narrows the search: where
+        the search around it (or around the last pose, after a loss) finds nothing, the frame is
+        acquired from the control field's geometry alone (:mod:`.acquisition`, when
+        ``config.acquire_unaided``).
+    acquisition : parameters of that unaided acquisition (work volume, ranges, bases).
     """
 
     def __init__(self, rig: Rig, field: ControlField, config: TrackerConfig | None = None,
-                 prior_pose: np.ndarray | None = None):
+                 prior_pose: np.ndarray | None = None, acquisition: AcquisitionConfig | None = None):
         self.rig, self.field = rig, field
         self.cfg = config or TrackerConfig()
+        self.acquisition = acquisition or AcquisitionConfig()
         self.prior_pose = prior_pose
         self.times: list = []            # the last tracked poses and their times (kept through a loss)
         self.poses: list = []
@@ -330,6 +337,26 @@ class Tracker:
                 return res, rows, leds
         return None, np.zeros(0, int), np.zeros(0, int)
 
+    def _acquire_unaided(self, cam_idx, uv):
+        """Acquisition from the control field's geometry alone (:mod:`.acquisition`): base hypotheses,
+        each verified by :meth:`_acquire`, then accepted only below the false-acceptance bound."""
+        acq = self.acquisition
+        index = field_index(self.field, acq)
+        tried = 0
+        for k, base, check in bases(self.rig, cam_idx, uv, acq):
+            hyps, n = base_hypotheses(self.rig, self.field, k, uv[base], uv[check], acq, index)
+            tried += n
+            for T in hyps:
+                res, rows, leds = self._acquire(T, cam_idx, uv)
+                if res is None:
+                    continue
+                pc, _, _ = self.predicted_image(res.T_world_rig, margin_px=10.0)
+                bound = false_acceptance(self.rig, cam_idx, max(pc.size, rows.size), rows.size, self.cfg.outlier_px,
+                                         tried)
+                if bound <= acq.max_false_acceptance:
+                    return res, rows, leds
+        return None, np.zeros(0, int), np.zeros(0, int)
+
     def _recovery(self, t: float):
         """Where the rig may be at time ``t`` after a loss, as (centre poses, search radius deg).
 
@@ -401,6 +428,8 @@ class Tracker:
             elif res is None and self.prior_pose is not None:
                 res, rows, leds = self._search([self.prior_pose], cfg.acquire_tolerance_deg,
                                                cfg.acquire_tolerance_mm, cam_idx, uv)
+            if res is None and cfg.acquire_unaided:
+                res, rows, leds = self._acquire_unaided(cam_idx, uv)
             status = STATUS_LOST if res is None else (STATUS_REINITIALIZED if self.ever_tracked
                                                       else STATUS_INITIALIZED)
         else:

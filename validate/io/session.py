@@ -43,11 +43,12 @@ DEFAULT_FILES = {"rig": "rig.yaml", "control_field": "control_field.csv", "detec
 FRAME_COLUMNS = [Column("frame", "int", description="frame number"),
                  Column("time_s", unit="s", description="exposure mid-time")]
 METADATA_KEYS = ("session_id", "rig_serial", "site", "operator", "customer", "date", "description",
-                 "instruments", "environment", "synthetic", "prior_pose", "stations", "smr_nest")
+                 "instruments", "environment", "synthetic", "prior_pose", "stations", "smr_nest", "probe_mount")
 SESSION_KEYS = {"format", "format_version", "files", "allow_files_outside", "motion", *METADATA_KEYS}
 PRIOR_POSE_KEYS = {"x_mm", "y_mm", "z_mm", "qx", "qy", "qz", "qw", "tolerance_mm", "tolerance_deg"}
-STATION_KEYS = {"station", "first_frame", "last_frame"}
+STATION_KEYS = {"station", "first_frame", "last_frame", "prior_pose"}
 SMR_NEST_KEYS = {"lever_arm_rig_mm", "u_mm", "covariance_mm2", "method"}
+PROBE_MOUNT_KEYS = {"T_rig_probe", "u_position_mm", "u_rotation_deg", "method"}
 INSTRUMENT_KEYS = {"role", "maker", "model", "serial", "certificate", "due_date", "calibration_date", "calibrated_by",
                    "calibration_accreditation", "traceability", "uncertainty", "file",
                    "ranging_mpe_um", "transverse_mpe_um", "certificate_u_mm", "u_position_mm", "u_rotation_deg",
@@ -83,45 +84,74 @@ class Session:
     derived: dict = field(default_factory=dict)      # what was computed from the files (e.g. detections)
 
 
-def prior_pose(session: Session):
-    """The coarse prior ``T_world_rig`` of ``session.yaml``'s ``prior_pose`` (or None).
-
-    ``prior_pose: {x_mm, y_mm, z_mm, qx, qy, qz, qw, tolerance_mm, tolerance_deg}``; the
-    tolerances (:func:`prior_tolerance`) set how far the tracker's first acquisition searches.
-    """
+def read_prior(p, where, field: str = "prior_pose"):
+    """``(T_world_rig or None, tolerance_deg, tolerance_mm)`` of a ``prior_pose`` mapping
+    ``{x_mm, y_mm, z_mm, qx, qy, qz, qw, tolerance_mm, tolerance_deg}`` (None or empty: no prior;
+    tolerances default to 5 deg and 100 mm). ``where`` and ``field`` name it in errors."""
     from ..geometry.transforms import make_transform, quaternion_to_matrix
-    p = session.metadata.get("prior_pose")
-    if not p:
-        return None
-    where = (session.path or Path(".")) / "session.yaml"
-    try:
-        q = np.array([float(p[k]) for k in ("qx", "qy", "qz", "qw")])
-        t = np.array([float(p[k]) for k in ("x_mm", "y_mm", "z_mm")])
-    except (KeyError, TypeError, ValueError):
-        raise InputError(where, "incomplete or not numeric", field="prior_pose",
-                         expected="x_mm, y_mm, z_mm, qx, qy, qz, qw") from None
-    if not np.all(np.isfinite(np.r_[q, t])) or abs(np.linalg.norm(q) - 1.0) > 1e-3:
-        raise InputError(where, "quaternion is not of unit length", field="prior_pose",
-                         expected="a unit quaternion (qx, qy, qz, qw)")
-    return make_transform(quaternion_to_matrix(q), t)
-
-
-def prior_tolerance(session: Session) -> tuple[float, float]:
-    """``(tolerance_deg, tolerance_mm)`` of ``session.yaml``'s ``prior_pose``: how far the rig may
-    be from the prior (the tracker's first acquisition searches that far). Defaults 5 deg, 100 mm."""
-    p = session.metadata.get("prior_pose") or {}
-    where = (session.path or Path(".")) / "session.yaml"
-    out = []
+    p = p or {}
+    if not isinstance(p, dict):
+        raise InputError(where, "must be a mapping", field=field, expected=f"keys from {sorted(PRIOR_POSE_KEYS)}")
+    tolerances = []
     for key, default in (("tolerance_deg", 5.0), ("tolerance_mm", 100.0)):
         try:
             value = float(p.get(key, default))
         except (TypeError, ValueError):
             value = np.nan
         if not (np.isfinite(value) and value > 0):
-            raise InputError(where, f"{key} {p.get(key)!r} is not a positive number", field=f"prior_pose.{key}",
+            raise InputError(where, f"{key} {p.get(key)!r} is not a positive number", field=f"{field}.{key}",
                              expected="a positive number (deg or mm)")
-        out.append(value)
-    return out[0], out[1]
+        tolerances.append(value)
+    if not set(p) - {"tolerance_deg", "tolerance_mm"}:
+        return None, tolerances[0], tolerances[1]
+    try:
+        q = np.array([float(p[k]) for k in ("qx", "qy", "qz", "qw")])
+        t = np.array([float(p[k]) for k in ("x_mm", "y_mm", "z_mm")])
+    except (KeyError, TypeError, ValueError):
+        raise InputError(where, "incomplete or not numeric", field=field,
+                         expected="x_mm, y_mm, z_mm, qx, qy, qz, qw") from None
+    if not np.all(np.isfinite(np.r_[q, t])) or abs(np.linalg.norm(q) - 1.0) > 1e-3:
+        raise InputError(where, "quaternion is not of unit length", field=field,
+                         expected="a unit quaternion (qx, qy, qz, qw)")
+    return make_transform(quaternion_to_matrix(q), t), tolerances[0], tolerances[1]
+
+
+def prior_pose(session: Session):
+    """The coarse prior ``T_world_rig`` of ``session.yaml``'s ``prior_pose`` (or None); see :func:`read_prior`."""
+    return read_prior(session.metadata.get("prior_pose"), (session.path or Path(".")) / "session.yaml")[0]
+
+
+def prior_tolerance(session: Session) -> tuple[float, float]:
+    """``(tolerance_deg, tolerance_mm)`` of ``session.yaml``'s ``prior_pose``: how far the rig may
+    be from the prior (the tracker's first acquisition searches that far). Defaults 5 deg, 100 mm."""
+    return read_prior(session.metadata.get("prior_pose"), (session.path or Path(".")) / "session.yaml")[1:]
+
+
+def segments(session: Session) -> list[dict]:
+    """The parts of a session that are acquired each on its own: its stations (``stations`` in
+    session.yaml, a still rig at each), else the whole session.
+
+    Each: ``{"segment": name, "first_frame", "last_frame", "prior": T_world_rig or None, "tolerance_deg",
+    "tolerance_mm"}``; a station's own ``prior_pose`` wins over the session's. Frame ranges are read
+    as whole numbers here; :func:`rigval.protocols.distance.check_stations` checks them further."""
+    where = (session.path or Path(".")) / "session.yaml"
+    default = read_prior(session.metadata.get("prior_pose"), where)
+    stations = session.metadata.get("stations")
+    if not stations:
+        return [{"segment": "session", "first_frame": None, "last_frame": None, "prior": default[0],
+                 "tolerance_deg": default[1], "tolerance_mm": default[2]}]
+    out = []
+    for i, st in enumerate(stations):
+        try:
+            first, last = int(st["first_frame"]), int(st["last_frame"])
+        except (KeyError, TypeError, ValueError):
+            raise InputError(where, "incomplete or not whole frame numbers", field=f"stations[{i}]",
+                             expected="station, first_frame, last_frame") from None
+        own = read_prior(st.get("prior_pose"), where, f"stations[{i}].prior_pose") if st.get("prior_pose") \
+            else default
+        out.append({"segment": str(st.get("station", i)), "first_frame": first, "last_frame": last,
+                    "prior": own[0], "tolerance_deg": own[1], "tolerance_mm": own[2]})
+    return out
 
 
 def write_image(path, img: np.ndarray) -> None:
@@ -202,7 +232,7 @@ def _check_metadata(meta_path: Path, meta: dict) -> None:
     """Every key of session.yaml and of its structured entries is known (a misspelling is named)."""
     check_keys(meta_path, meta, SESSION_KEYS)
     for key, allowed in (("prior_pose", PRIOR_POSE_KEYS), ("smr_nest", SMR_NEST_KEYS),
-                         ("files", set(DEFAULT_FILES))):
+                         ("probe_mount", PROBE_MOUNT_KEYS), ("files", set(DEFAULT_FILES))):
         value = meta.get(key)
         if value is None:
             continue
@@ -218,6 +248,11 @@ def _check_metadata(meta_path: Path, meta: dict) -> None:
                              expected=f"entries with keys from {sorted(allowed)}")
         for i, entry in enumerate(value):
             check_keys(meta_path, entry, allowed, f"{key}[{i}].")
+            if key == "stations" and entry.get("prior_pose") is not None:
+                if not isinstance(entry["prior_pose"], dict):
+                    raise InputError(meta_path, "must be a mapping", field=f"stations[{i}].prior_pose",
+                                     expected=f"keys from {sorted(PRIOR_POSE_KEYS)}")
+                check_keys(meta_path, entry["prior_pose"], PRIOR_POSE_KEYS, f"stations[{i}].prior_pose.")
 
 
 def _session_files(folder: Path, meta_path: Path, meta: dict) -> dict:

@@ -1,0 +1,108 @@
+"""Acquisition with no prior, on a lab the suite's simulator did not make (tests/independent_lab.py)."""
+
+import cv2
+import numpy as np
+import pandas as pd
+import pytest
+from scipy.spatial.transform import Rotation
+
+from independent_lab import as_rigval, lab_field, lab_rig, random_rig_pose, spots
+from rigval.estimator.detection import label_spots
+from rigval.estimator.p3p import WORK_SIZE, p3p
+from rigval.estimator.tracker import STATUS_LOST, STATUSES, FrameInput, Tracker
+
+
+@pytest.fixture(scope="module")
+def lab():
+    cams = lab_rig()
+    ids, xyz, normals = lab_field()
+    rig, field = as_rigval(cams, ids, xyz)
+    return cams, xyz, normals, rig, field
+
+
+def test_p3p_finds_the_true_pose_and_opencvs_solutions():
+    """Every true pose is among the solutions (to 1e-9), and every solution OpenCV's solveP3P (Kneip) finds
+    with positive depths is one of ours."""
+    rng = np.random.default_rng(4)
+    R_out, t_out, work = np.empty((4, 3, 3)), np.empty((4, 3)), np.empty(WORK_SIZE)
+    K = np.array([[1000.0, 0, 0], [0, 1000.0, 0], [0, 0, 1]])
+    n_cv = 0
+    for trial in range(300):
+        R = Rotation.random(random_state=trial).as_matrix()
+        t = rng.normal(0, 500, 3)
+        X_cam = np.column_stack([rng.uniform(-1, 1, (3, 2)) * rng.uniform(300, 3000, (3, 1)),
+                                 rng.uniform(500, 9000, 3)])
+        X = (X_cam - t) @ R                           # world points: X_cam = R X + t
+        rays = X_cam / np.linalg.norm(X_cam, axis=1, keepdims=True)
+        n = p3p(rays, X, R_out, t_out, work)
+        err = [np.abs(R_out[i] - R).max() + np.abs(t_out[i] - t).max() / 1e3 for i in range(n)]
+        assert n >= 1 and min(err) < 1e-9, trial
+        uv = X_cam[:, :2] / X_cam[:, 2:] * 1000.0
+        _, rvecs, tvecs = cv2.solveP3P(X.reshape(-1, 1, 3), uv.reshape(-1, 1, 2), K, None, cv2.SOLVEPNP_P3P)
+        for rv, tv in zip(rvecs, tvecs):
+            Rc = cv2.Rodrigues(rv)[0]
+            if np.all((X @ Rc.T + tv.ravel())[:, 2] > 0):
+                n_cv += 1
+                assert min(np.abs(R_out[i] - Rc).max() for i in range(n)) < 1e-5, trial
+    assert n_cv >= 300
+
+
+@pytest.mark.slow
+def test_every_frame_is_identified_from_anywhere_with_no_prior_and_no_label_is_wrong(lab):
+    """200 random rig poses over the hall (any heading, tilted up to 20 deg), 5 % dropouts, a spurious
+    spot per camera: at least 99 % identified, every accepted label right."""
+    cams, xyz, normals, rig, field = lab
+    rng = np.random.default_rng(2027)
+    identified, wrong = 0, 0
+    for i in range(200):
+        T = random_rig_pose(rng)
+        ci, uv, truth = spots(cams, xyz, normals, T, rng)
+        tracker = Tracker(rig, field)
+        rec = tracker.step(FrameInput(0, 0.0, ci, uv))
+        rows, leds = tracker.accepted_pairs
+        if STATUSES[rec["status"]] == STATUS_LOST:
+            continue
+        identified += 1
+        wrong += int(np.sum(truth[rows] != leds))
+        assert rows.size >= 0.8 * np.sum(truth >= 0), i       # most of the frame's LEDs are labelled
+    assert wrong == 0
+    assert identified >= 198
+
+
+def test_spots_that_are_no_leds_are_never_identified(lab):
+    """Frames of spots scattered at random (as many as a real frame has): every one reported lost."""
+    cams, xyz, normals, rig, field = lab
+    rng = np.random.default_rng(5)
+    for i in range(6):
+        n = rng.integers(8, 20, len(cams))
+        ci = np.repeat(np.arange(len(cams)), n)
+        uv = np.vstack([rng.uniform([0, 0], c.size, (k, 2)) for c, k in zip(cams, n)])
+        tracker = Tracker(rig, field)
+        assert STATUSES[tracker.step(FrameInput(0, 0.0, ci, uv))["status"]] == STATUS_LOST
+
+
+def _station_table(cams, xyz, normals, poses, frames_per_station, rng):
+    rows, frame = [], 0
+    names = [c.name for c in cams]
+    for T in poses:
+        for _ in range(frames_per_station):
+            ci, uv, truth = spots(cams, xyz, normals, T, rng, spurious=0)
+            rows.append(pd.DataFrame({"frame": frame, "time_s": frame / 10.0, "camera": np.array(names)[ci],
+                                      "u_px": uv[:, 0], "v_px": uv[:, 1], "truth": truth}))
+            frame += 1
+    return pd.concat(rows, ignore_index=True)
+
+
+def test_every_station_of_a_still_rig_is_labelled_with_no_prior(lab):
+    """Four stations far apart, five frames each, no prior anywhere: every station identified in every
+    frame and every spot labelled with its own LED."""
+    cams, xyz, normals, rig, field = lab
+    rng = np.random.default_rng(8)
+    poses = [random_rig_pose(rng) for _ in range(4)]
+    det = _station_table(cams, xyz, normals, poses, 5, rng)
+    segs = [{"segment": f"S{i}", "first_frame": 5 * i, "last_frame": 5 * i + 4, "prior": None,
+             "tolerance_deg": 5.0, "tolerance_mm": 100.0} for i in range(4)]
+    labelled, report = label_spots(rig, field, det.drop(columns="truth"), segments=segs)
+    assert report["frames_identified"].tolist() == [5, 5, 5, 5]
+    assert report["spots_labelled"].sum() == len(det)
+    assert (labelled["led_id"].to_numpy() == field.ids[det["truth"].to_numpy()]).all()
