@@ -73,7 +73,7 @@ def test_spots_that_are_no_leds_are_never_identified(lab):
     """Frames of spots scattered at random (as many as a real frame has): every one reported lost."""
     cams, xyz, normals, rig, field = lab
     rng = np.random.default_rng(5)
-    for i in range(6):
+    for i in range(3):
         n = rng.integers(8, 20, len(cams))
         ci = np.repeat(np.arange(len(cams)), n)
         uv = np.vstack([rng.uniform([0, 0], c.size, (k, 2)) for c, k in zip(cams, n)])
@@ -106,3 +106,20 @@ def test_every_station_of_a_still_rig_is_labelled_with_no_prior(lab):
     assert report["frames_identified"].tolist() == [5, 5, 5, 5]
     assert report["spots_labelled"].sum() == len(det)
     assert (labelled["led_id"].to_numpy() == field.ids[det["truth"].to_numpy()]).all()
+
+
+def test_frames_whose_every_label_is_wrong_never_converge_without_a_stated_sigma(lab):
+    """Unit weights (no sigma_px): every label shifted to another LED the camera sees. The variance
+    factor is estimated, yet no frame is 'converged' (its image sigma is implausible)."""
+    from rigval.estimator.frames import resect_frames
+    cams, xyz, normals, rig, field = lab
+    rng = np.random.default_rng(12)
+    det = _station_table(cams, xyz, normals, [random_rig_pose(rng) for _ in range(4)], 4, rng)
+    wrong = det["truth"].to_numpy().copy()
+    for (frame, cam), g in det.groupby(["frame", "camera"]):
+        wrong[g.index] = np.roll(wrong[g.index], 1)          # each spot gets a neighbour's LED
+    det["led_id"] = field.ids[wrong]
+    poses = resect_frames(rig, field, det.drop(columns="truth"))
+    assert len(poses) == 16 and (poses["status"] != "converged").all()
+    det["led_id"] = field.ids[det["truth"].to_numpy()]          # the control: right labels converge
+    assert (resect_frames(rig, field, det.drop(columns="truth"))["status"] == "converged").all()

@@ -108,7 +108,7 @@ def _spot_config(args):
 
 def _open_session(path, args, label: bool = True, stream: bool = False):
     """Read a session for a command. Without a detection file (or with ``--source images``) its spots
-    come from its images (labelled by tracking from its prior pose when ``label``); with ``stream``
+    come from its images (labelled by tracking when ``label``, station by station); with ``stream``
     nothing is extracted or read in full here: the command streams the detection file or the images."""
     from .estimator.detection import session_detections
     from .io.session import read_session
@@ -170,14 +170,28 @@ def _cmd_detect(args) -> int:
     n = len(session.detections)
     labelled = int(session.detections["led_id"].notna().sum()) if "led_id" in session.detections else 0
     summary = {"frames": info["frames"], "spots": n, "labelled": labelled, "executor": info["executor"]}
+    import pandas as pd
+    short = []
+    if "labelling" in info:
+        lab = pd.DataFrame(info["labelling"])
+        summary["labelling"] = info["labelling"]
+        short = [f"{r.segment}: {r.frames - r.frames_identified} of {r.frames} frames not identified"
+                 for r in lab.itertuples() if r.frames_identified < r.frames]
     if args.json:
-        print(json.dumps(summary))
+        print(json.dumps(summary, default=_json_default))
     else:
         print(f"{summary['frames']} frames, {n} spots ({labelled} labelled) -> {out}")
-        import pandas as pd
-        q = pd.DataFrame(info["quality"])
-        print(q.to_string(index=False, float_format=lambda v: f"{v:.1f}"))
+        print(pd.DataFrame(info["quality"]).to_string(index=False, float_format=lambda v: f"{v:.1f}"))
+        if "labelling" in info:
+            print(lab.to_string(index=False))
+    for line in short:                 # never silently partial: every unidentified frame is counted
+        print(f"rigval detect: warning: {line} (their spots stay unlabelled)", file=sys.stderr)
     return EXIT_OK
+
+
+def _json_default(value):
+    """NumPy scalars in JSON output."""
+    return value.item() if hasattr(value, "item") else str(value)
 
 
 def _cmd_resect(args) -> int:
@@ -186,7 +200,7 @@ def _cmd_resect(args) -> int:
     if session.detections["led_id"].isna().all() if "led_id" in session.detections else True:
         raise InputError(Path(args.session) / "detections.csv", "no labelled detections", field="led_id",
                          expected="LED ids on the spots ('rigval detect SESSION --label --force' labels spots "
-                                  "by tracking them from the session's prior pose)")
+                                  "by tracking them)")
     if args.camera is not None:
         if args.camera not in session.rig.names:
             raise InputError("--camera", f"no camera named {args.camera!r}", expected=f"one of {session.rig.names}")
@@ -196,12 +210,15 @@ def _cmd_resect(args) -> int:
     if args.out and not args.force and _existing("resect", args.out):
         return EXIT_INPUT
     poses = _resect_session(session, args.camera, args.sigma_px, args.loss)
+    det = session.detections if args.camera is None else \
+        session.detections[session.detections["camera"] == args.camera]
+    unlabelled = int(det["frame"].nunique() - det.dropna(subset=["led_id"])["frame"].nunique())
     if args.out:
         write_poses(args.out, poses, overwrite=args.force)
     from .metrology.statistics import repeatability_table
     table = repeatability_table(poses)
     if args.json:
-        print(json.dumps({"frames": int(len(poses)),
+        print(json.dumps({"frames": int(len(poses)), "frames_without_labels": unlabelled,
                           "converged": int((poses['status'] == 'converged').sum()),
                           "outliers": int(poses["n_outliers"].sum()), "dropped": int(poses["n_dropped"].sum()),
                           "std": dict(zip(table["dof"], table["std"].round(6)))}))
@@ -212,6 +229,9 @@ def _cmd_resect(args) -> int:
               + f"; {poses['n_outliers'].sum()} observations removed as outliers, {poses['n_dropped'].sum()} "
                 "not usable")
         print(table.to_string(index=False, float_format=lambda v: f"{v:.4f}"))
+    if unlabelled:
+        print(f"rigval resect: warning: {unlabelled} frames with spots but no labelled spot were not resected "
+              "(not identified: see 'rigval detect --label')", file=sys.stderr)
     return EXIT_OK
 
 
@@ -395,7 +415,7 @@ def _cmd_acceptance(args) -> int:
     history = None if args.no_history else _open_history(args)    # every output is checked before the work
     from tqdm import tqdm
     with tqdm(desc="acceptance", unit="step", disable=not sys.stderr.isatty(), leave=False) as bar:
-        acc = run_acceptance(plan, sessions, progress=bar.update)
+        acc = run_acceptance(plan, sessions, progress=bar.update, simulate=args.simulate)
     report_id = _report_id(acc, now)
     out = Path(args.out) if args.out else Path("rigval-acceptance") / report_id
     if not args.force and _existing("acceptance", out):
@@ -414,22 +434,31 @@ def _cmd_acceptance(args) -> int:
     if history is not None:
         from .history.record import record_results
         from .metrology.decision import CONFORMS
-        run_id = record_results(history, acc.results, kind="acceptance", protocol=plan.name,
+        measured = [r for r in acc.results if r.protocol not in acc.simulated]    # never a simulation's figures
+        run_id = record_results(history, measured, kind="acceptance", protocol=plan.name,
                                 protocol_version=plan.version, outcome=acc.outcome, run_date=when.isoformat(),
-                                rig_serial=acc.results[0].provenance.get("session", {}).get("rig_serial", ""),
+                                rig_serial=measured[0].provenance.get("session", {}).get("rig_serial", "")
+                                if measured else "",
                                 operator=args.operator or "", report_path=out / "report.pdf",
-                                is_baseline=acc.outcome == CONFORMS and not args.not_baseline)
+                                is_baseline=acc.outcome == CONFORMS and acc.complete and not args.not_baseline)
         history.record_report(report_id, 1, "draft", out / "report.pdf", now.isoformat(), run_id=run_id)
     summary = {"report_id": report_id, "outcome": acc.outcome, "history_run_id": run_id,
                "html": str(out / "report.html"),
                "pdf": str(out / "report.pdf"), "results": str(out / "results"),
-               "protocols": {r.protocol: r.outcome for r in acc.results}}
+               "protocols": {r.protocol: r.outcome for r in acc.results},
+               "not_performed": [p["protocol"] for p in acc.not_performed], "simulated": acc.simulated,
+               "baseline": bool(run_id is not None and acc.outcome == "conforms" and acc.complete
+                                and not args.not_baseline)}
     if args.json:
         print(json.dumps(summary))
     else:
-        print(f"acceptance {report_id}: {acc.outcome.upper()}")
+        print(f"acceptance {report_id}: {acc.outcome.upper()}"
+              + (" (of the protocols performed; the plan is incomplete)" if acc.not_performed else ""))
         for r in acc.results:
-            print(f"  {r.outcome:17s} {r.title} ({r.protocol} {r.version})")
+            mark = " [simulated: not part of the statement]" if r.protocol in acc.simulated else ""
+            print(f"  {r.outcome:17s} {r.title} ({r.protocol} {r.version}){mark}")
+        for p in acc.not_performed:
+            print(f"  {'not performed':17s} {p['protocol']}: {p['reason']}")
         print(f"report (draft until signed with 'rigval sign'): {summary['html']}\n        {summary['pdf']}")
     return _outcome_exit(acc.outcome)
 
@@ -688,11 +717,15 @@ def build_parser() -> argparse.ArgumentParser:
                                    "a multi-page TIFF per camera), in parallel over frames, into the session's "
                                    "detections.csv; detections.json beside it records the extraction "
                                    "parameters, the executor, per-camera quality figures and the SHA-256 of "
-                                   "every image. With --label the spots get LED ids by tracking from the "
-                                   "session's prior pose, so that every later stage runs without the images.",
+                                   "every image. With --label the spots get LED ids by tracking, each station "
+                                   "of session.yaml on its own, acquired from its prior_pose where one is given "
+                                   "and from the control field's geometry alone where none is; it prints how "
+                                   "many frames and spots of each station were identified and warns of every "
+                                   "frame that was not. Every later stage then runs without the images.",
                        epilog="Example: rigval detect captures/static --label --workers 2")
     d.add_argument("session", help="session folder with images/ and frames.csv")
-    d.add_argument("--label", action="store_true", help="label the spots by tracking from the prior pose")
+    d.add_argument("--label", action="store_true",
+                   help="label the spots (no prior pose needed; a prior only narrows the search)")
     _output_args(d, "replace an existing detections.csv")
     _session_args(d, source=False)
     d.set_defaults(func=_cmd_detect)
@@ -715,7 +748,8 @@ def build_parser() -> argparse.ArgumentParser:
     t = sub.add_parser("track", help="track the rig through a session's frames",
                        description="Track the rig frame by frame: motion prediction, predicted image, "
                                    "mutual nearest-neighbour matching with the ratio test, resection. The "
-                                   "first frame is acquired from labelled spots or the session's prior pose. "
+                                   "first frame is acquired from labelled spots, the session's prior pose, or "
+                                   "the control field's geometry alone. "
                                    "The detection file is streamed (bounded memory).",
                        epilog="Example: rigval track out/rotary --out track.csv --no-prediction")
     t.add_argument("session", help="session folder")
@@ -755,13 +789,20 @@ def build_parser() -> argparse.ArgumentParser:
                         description="Run every protocol of the acceptance plan (protocols/acceptance_plan.yaml) and "
                                     "write one report, HTML and PDF, with the results, their uncertainty, the "
                                     "decision rule and the statements of conformity. Without --session every "
-                                    "protocol runs on its bundled synthetic scenario. The exit code is the "
-                                    "overall outcome (0 conforms, 1 does not conform, 3 inconclusive).",
+                                    "protocol runs on its bundled synthetic scenario (a demonstration). With "
+                                    "--session, only the protocols given a captured session are performed; the "
+                                    "rest are listed as not performed (or simulated where --simulate names them, "
+                                    "marked and left out of the statement), and such a run is never the rig's "
+                                    "baseline. The exit code is the overall outcome of what was performed "
+                                    "(0 conforms, 1 does not conform, 3 inconclusive).",
                         epilog="Example: rigval acceptance --out acceptance/RIG-0001 "
                                "--session <protocol>=captures/static")
     ac.add_argument("--plan", default="acceptance_plan", help="acceptance plan file or name")
     ac.add_argument("--session", action="append", metavar="PROTOCOL=FOLDER",
                     help="a captured session for one protocol (repeatable)")
+    ac.add_argument("--simulate", action="append", metavar="PROTOCOL", default=[],
+                    help="with --session: run this protocol of the plan on its synthetic scenario (repeatable); "
+                         "marked as a simulation, not part of the statement")
     ac.add_argument("--out", help="output folder (default rigval-acceptance/<report id>)")
     ac.add_argument("--lab", help="laboratory name for the report")
     ac.add_argument("--customer", help="customer name for the report")

@@ -52,7 +52,7 @@ class AcquisitionConfig(ConfigMixin):
     check_gate_px: float = 12.0            # a check spot supports a hypothesis within this of a projected LED
     min_check_support: int = 2             # check spots a hypothesis must explain
     early_support: int = 6                 # a hypothesis explaining this many ends the base's search
-    max_bases: int = 12                    # bases tried per frame, over all cameras
+    max_bases: int = 6                     # bases tried per frame, over all cameras
     keep: int = 8                          # best-supported hypotheses of a base handed to verification
     max_false_acceptance: float = 1e-6     # bound on the chance that an accepted pose is wrong
 

@@ -543,7 +543,8 @@ def resect(rig: Rig, camera_index, uv, points_world, T_world_rig_prior=None, *,
            sigma_px=None, point_sigma_mm=None, loss: str = ROBUST, loss_scale: float = 3.0,
            outlier_alpha: float = 1e-3, variance_alpha: float = 1e-3,
            min_points: int = 4, max_iterations: int = 50, xtol_mm: float = 1e-10, ftol_rel: float = 1e-12,
-           max_condition: float = 1e12, seed: int = 0, variance_known: bool | None = None) -> ResectionResult:
+           max_condition: float = 1e12, seed: int = 0, variance_known: bool | None = None,
+           max_sigma0_px: float = 3.0, consensus: bool = True) -> ResectionResult:
     """Solve the rig pose from matched image points of all cameras jointly.
 
     Parameters
@@ -587,6 +588,14 @@ def resect(rig: Rig, camera_index, uv, points_world, T_world_rig_prior=None, *,
         whose overall scale is not trusted): weights 1/sigma^2, but the covariance is scaled by
         ``sigma0**2`` and the variance factor is estimated, not tested. Default: True when
         ``sigma_px`` is given.
+    consensus : with the robust loss, fall back to a consensus start (RANSAC) when no attempt from
+        the start is accepted. False: a caller that already chose the pairs (the tracker) gets the
+        rejection at once.
+    max_sigma0_px : where the variance factor is estimated (no ``sigma_px``, or relative ones), the
+        largest plausible a-posteriori image sigma, px (``sigma0`` itself with unit weights, ``sigma0``
+        times the RMS of the relative sigmas otherwise). A frame above it is ``inconsistent``, never
+        ``converged``: residuals of several px RMS are not a calibrated rig seeing its LEDs (wrong
+        labels, a wrong rig file), and a covariance scaled by them would hide that.
 
     Returns
     -------
@@ -616,7 +625,16 @@ def resect(rig: Rig, camera_index, uv, points_world, T_world_rig_prior=None, *,
     psig = None if point_sigma_mm is None else np.asarray(point_sigma_mm, float).reshape(m_all, -1)[keep]
     sigma_known = sigma_px is not None and (variance_known is None or bool(variance_known))
     q_obs = _chi2_limit(float(outlier_alpha), 2)
-    limit = (lambda dof: _chi2_limit(float(variance_alpha), dof) if dof > 0 else np.inf) if sigma_known else None
+    if sigma_known:
+        def limit(dof):
+            return _chi2_limit(float(variance_alpha), dof) if dof > 0 else np.inf
+    else:                       # estimated variance factor: plausible only up to max_sigma0_px
+        ref_px = 1.0 if sig_all is None else float(np.sqrt(np.mean(sig_all[keep] ** 2)))
+        s2_max = (float(max_sigma0_px) / ref_px) ** 2
+
+        def limit(dof):
+            return s2_max * dof if dof > 0 else np.inf
+        limit.ref_px = ref_px
 
     def weights(R, t):
         return 1.0 / observation_sigma(None if sig_all is None else sig_all[keep], psig, problem, R, t) ** 2
@@ -645,7 +663,7 @@ def resect(rig: Rig, camera_index, uv, points_world, T_world_rig_prior=None, *,
             fit = run(start, 0, snoop=True)
             if fit is None or fit.outliers.any() or not fit.accepted(m, min_points, limit):
                 fit = better(fit, run(start, LOSSES["cauchy"], snoop=True))
-        if fit is None or not fit.accepted(m, min_points, limit):
+        if consensus and (fit is None or not fit.accepted(m, min_points, limit)):
             def refine(T, inliers):
                 f = _attempt(problem.subset(inliers), T[:3, :3].copy(), T[:3, 3].copy(),
                              np.ones(int(inliers.sum())), 0, loss_scale, False, False, np.inf, min_points,
@@ -695,8 +713,12 @@ def _result(rig, problem, fit: _Fit, keep, finite, m_all, sigma_known, limit, mi
     if status == STATUS_CONVERGED:
         if limit is not None and dof > 0 and fit.cost > limit(dof):
             status = STATUS_INCONSISTENT
-            message = (f"variance factor {fit.cost / dof:.3g} fails its chi-square test (limit {limit(dof) / dof:.3g}, "
-                       f"{dof} dof): the residuals are larger than the stated image sigma")
+            if sigma_known:
+                message = (f"variance factor {fit.cost / dof:.3g} fails its chi-square test (limit "
+                           f"{limit(dof) / dof:.3g}, {dof} dof): the residuals are larger than the stated image sigma")
+            else:
+                message = (f"a-posteriori image sigma {sigma0 * limit.ref_px:.3g} px exceeds the plausible "
+                           f"{np.sqrt(limit(dof) / dof) * limit.ref_px:.3g} px: wrong labels or a wrong rig file?")
         elif robust and n_used < max(min_points, 0.5 * m):
             status = STATUS_INCONSISTENT
             message = f"{m - n_used} of {m} usable observations failed their test: no consistent majority"

@@ -67,6 +67,8 @@ class TrackerConfig(ConfigMixin):
     history: int = 3                       # previous poses kept for prediction
     roi_half_size: int = 12                # ROI windows around predicted spots (image input)
     acquire_unaided: bool = True           # with no pose to start from: hypotheses from the field alone
+    unaided_every: int = 10                # while lost after tracking: tried on every 10th lost frame (it costs
+                                           # about a second a frame that cannot be identified)
 
     def __post_init__(self):
         if self.motion_model not in MODELS:
@@ -206,6 +208,7 @@ class Tracker:
         self.lost = False
         self.last_after_loss = False     # the last pose was acquired after a loss
         self.ever_tracked = False
+        self.frames_lost = 0             # frames lost since the last accepted pose
         self.records = _Records(rig.n_cameras)
         self._id_lookup = {k: i for i, k in enumerate(field.ids.tolist())}
         self._pairs = None
@@ -248,7 +251,8 @@ class Tracker:
             if sig is None and self._uv_sigma is not None:
                 sig, known = self._uv_sigma[rows], False
             res = resect(self.rig, cam_idx[rows], uv[rows], self.field.xyz[leds], prior,
-                         sigma_px=sig, variance_known=known, loss=cfg.loss, loss_scale=cfg.loss_scale)
+                         sigma_px=sig, variance_known=known, loss=cfg.loss, loss_scale=cfg.loss_scale,
+                         consensus=prior is None)
             if not res.ok:
                 return None, rows, leds
             bad = ~(np.linalg.norm(res.residuals_px, axis=1) <= cfg.outlier_px)   # NaN: not usable
@@ -428,7 +432,8 @@ class Tracker:
             elif res is None and self.prior_pose is not None:
                 res, rows, leds = self._search([self.prior_pose], cfg.acquire_tolerance_deg,
                                                cfg.acquire_tolerance_mm, cam_idx, uv)
-            if res is None and cfg.acquire_unaided:
+            due = not self.poses or self.frames_lost % cfg.unaided_every == 0
+            if res is None and cfg.acquire_unaided and due:
                 res, rows, leds = self._acquire_unaided(cam_idx, uv)
             status = STATUS_LOST if res is None else (STATUS_REINITIALIZED if self.ever_tracked
                                                       else STATUS_INITIALIZED)
@@ -464,8 +469,10 @@ class Tracker:
             self.ever_tracked = True
             self.last_after_loss = self.lost
             self.lost = False
+            self.frames_lost = 0
         else:
             self.lost = True        # the poses before the loss stay: the recovery extrapolates them
+            self.frames_lost += 1
         self.records.add(rec)
         return rec
 

@@ -127,6 +127,10 @@ def write_control_field(path, field: ControlField, overwrite: bool = False) -> N
 
 
 def _check_detections(df: pd.DataFrame, path, rig: Rig | None, field: ControlField | None, first_line=2):
+    """``df`` checked against the rig and field (an error names the line); an empty ``led_id`` (an
+    unlabelled spot, as ``rigval detect`` writes it) becomes NaN."""
+    if "led_id" in df:
+        df["led_id"] = df["led_id"].replace("", np.nan)
     if rig is not None:
         known = set(rig.names)
         bad = ~df["camera"].isin(known).to_numpy()
@@ -205,10 +209,7 @@ def _check_detections(df: pd.DataFrame, path, rig: Rig | None, field: ControlFie
 
 def read_detections(path, rig: Rig | None = None, field: ControlField | None = None) -> pd.DataFrame:
     """All detections as a DataFrame with the columns of :data:`DETECTION_COLUMNS`."""
-    df = read_table(path, DETECTION_COLUMNS)
-    if "led_id" in df:
-        df["led_id"] = df["led_id"].replace("", np.nan)
-    return _check_detections(df, path, rig, field)
+    return _check_detections(read_table(path, DETECTION_COLUMNS), path, rig, field)
 
 
 def iter_detection_frames(path, rig: Rig | None = None, field: ControlField | None = None,

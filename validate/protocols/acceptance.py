@@ -83,15 +83,29 @@ def load_plan(name_or_path: str = "acceptance_plan") -> Plan:
 
 @dataclass
 class Acceptance:
-    """Every protocol result of one acceptance run, with the run's identification."""
+    """Every protocol result of one acceptance run, with the run's identification.
+
+    ``not_performed`` lists the plan's protocols that were not run, each ``{"protocol", "reason"}``
+    (a plan with captured sessions runs only those, and the simulations the lab asks for by name);
+    ``simulated`` names the protocols run on synthetic data in a run that also measured a rig."""
 
     plan: dict
     results: list
     info: dict = field(default_factory=dict)     # report id, dates, lab, customer, rig, command line, ...
+    not_performed: list = field(default_factory=list)
+    simulated: list = field(default_factory=list)
 
     @property
     def outcome(self) -> str:
-        return overall([v for r in self.results for v in r.verdicts])
+        """The statement over the protocols performed: conforms only when every one conforms; one that
+        does not conform makes it not conform; otherwise (one inconclusive) inconclusive."""
+        measured = [r for r in self.results if r.protocol not in self.simulated]
+        return overall(measured)
+
+    @property
+    def complete(self) -> bool:
+        """Every protocol of the plan was measured on the one item (a run that can be its baseline)."""
+        return not self.not_performed and not self.simulated
 
     def save(self, folder) -> Path:
         """Write ``acceptance.json`` and ``results/<protocol>/`` into an existing (temporary) folder."""
@@ -105,7 +119,8 @@ class Acceptance:
         """``acceptance.json``: the plan, the run's identification (``info``: report id, revision, dates,
         laboratory, ...) and the protocols whose results sit in ``results/``."""
         doc = {"format": "rigval-acceptance", "format_version": 1, "plan": self.plan, "info": self.info,
-               "protocols": [r.protocol for r in self.results], "outcome": self.outcome}
+               "protocols": [r.protocol for r in self.results], "outcome": self.outcome,
+               "not_performed": self.not_performed, "simulated": self.simulated}
         return json.dumps(_jsonable(doc), indent=2, sort_keys=True)
 
     @classmethod
@@ -114,18 +129,42 @@ class Acceptance:
         folder = Path(folder)
         doc = read_json_document(folder / "acceptance.json", "rigval-acceptance")
         results = [ProtocolResult.load(folder / "results" / name) for name in doc["protocols"]]
-        return cls(doc["plan"], results, doc["info"])
+        return cls(doc["plan"], results, doc["info"], list(doc.get("not_performed", [])),
+                   list(doc.get("simulated", [])))
 
 
-def run_acceptance(plan: Plan, sessions: dict | None = None, progress=None) -> Acceptance:
-    """Run every protocol of the plan; ``sessions`` maps protocol names to sessions (synthetic otherwise)."""
+def run_acceptance(plan: Plan, sessions: dict | None = None, progress=None, simulate=None) -> Acceptance:
+    """Run the plan's protocols.
+
+    Parameters
+    ----------
+    sessions : protocol name -> session (or what the protocol loads). None or empty: every protocol
+        runs on the synthetic session of its scenario (a demonstration or planning run).
+    simulate : protocol names to run on their synthetic scenario although other protocols have captured
+        sessions; the rest of the plan without a session is *not performed*. Simulated protocols are
+        marked, and the overall statement covers only what was measured.
+    """
     sessions = sessions or {}
-    results = []
+    simulate = list(simulate or [])
+    for name in simulate:
+        if name not in plan.protocols:
+            raise InputError("--simulate", f"{name!r} is not a protocol of the plan", field="--simulate",
+                             expected=f"one of {plan.protocols}")
+        if name in sessions:
+            raise InputError("--simulate", f"{name!r} has a captured session", field="--simulate",
+                             expected="a protocol of the plan without --session")
+    captured = bool(sessions)
+    results, not_performed = [], []
     for name in plan.protocols:
+        if captured and name not in sessions and name not in simulate:
+            not_performed.append({"protocol": name, "title": load_spec(name).title,
+                                  "reason": "no captured session was given "
+                                  f"(--session {name}=FOLDER), and no simulation was asked for"})
+            continue
         spec = load_spec(name)
         results.append(run_protocol(spec, sessions.get(name), progress))
     plan_doc = {"name": plan.name, "version": plan.version, "title": plan.title, "protocols": plan.protocols,
                 "laboratory": plan.laboratory, "customer": plan.customer, "item": plan.item,
                 "sampling": plan.sampling, "report": plan.report,
                 "path": plan.path, "sha256": plan.sha256}
-    return Acceptance(plan_doc, results)
+    return Acceptance(plan_doc, results, not_performed=not_performed, simulated=simulate if captured else [])

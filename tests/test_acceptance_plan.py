@@ -1,0 +1,64 @@
+"""A plan with captured sessions is honest: what was not measured is not stated, not recorded, not a baseline."""
+
+import json
+
+import pytest
+
+from rigval.cli import main
+from rigval.history.store import History
+from rigval.metrology.decision import CONFORMS, DOES_NOT_CONFORM, INCONCLUSIVE, Verdict
+from rigval.protocols.acceptance import Acceptance
+from rigval.protocols.base import ProtocolResult
+
+
+def _result(name, *outcomes):
+    verdicts = [Verdict(f"c{i}", 1.0, 0.1, "mm", None, 2.0, "guarded", 0.1, 1.0, o, 0.0)
+                for i, o in enumerate(outcomes)]
+    return ProtocolResult(name, "1", name, {}, verdicts=verdicts)
+
+
+@pytest.mark.parametrize("outcomes, expected", [
+    ([(CONFORMS,), (CONFORMS, CONFORMS)], CONFORMS),
+    ([(CONFORMS,), ()], INCONCLUSIVE),                       # a protocol that judged nothing is not a pass
+    ([(CONFORMS,), (CONFORMS, INCONCLUSIVE)], INCONCLUSIVE),
+    ([(INCONCLUSIVE,), (DOES_NOT_CONFORM,)], DOES_NOT_CONFORM),
+])
+def test_the_overall_statement_is_over_protocols_performed(outcomes, expected):
+    acc = Acceptance({}, [_result(f"p{i}", *o) for i, o in enumerate(outcomes)])
+    assert acc.outcome == expected
+    # a simulated protocol is left out of the statement, whatever it says
+    acc = Acceptance({}, [_result("p0", CONFORMS), _result("sim", DOES_NOT_CONFORM)], simulated=["sim"])
+    assert acc.outcome == CONFORMS and not acc.complete
+
+
+@pytest.mark.slow
+def test_a_mixed_plan_performs_only_its_captured_protocols_and_records_no_baseline(tmp_path, capsys):
+    static = tmp_path / "static"
+    assert main(["simulate", str(static), "--frames", "30", "--seed", "3"]) == 0
+    db = tmp_path / "h.sqlite"
+    capsys.readouterr()
+    code = main(["acceptance", "--session", f"static_repeatability={static}", "--out", str(tmp_path / "acc"),
+                 "--history", str(db), "--json"])
+    summary = json.loads(capsys.readouterr().out)
+    assert list(summary["protocols"]) == ["static_repeatability"]
+    # the statement is the performed protocol's, not a pass borrowed from simulations of the rest
+    assert summary["outcome"] == summary["protocols"]["static_repeatability"]
+    assert code == {CONFORMS: 0, DOES_NOT_CONFORM: 1, INCONCLUSIVE: 3}[summary["outcome"]]
+    assert summary["not_performed"] == ["distance", "operating_speed", "dynamic", "error_simulation"]
+    assert summary["baseline"] is False
+    runs = History(db, create=False).runs()
+    assert len(runs) == 1 and not runs["is_baseline"].any()
+    acc = Acceptance.load(tmp_path / "acc")
+    assert [p["protocol"] for p in acc.not_performed] == summary["not_performed"]
+    html = (tmp_path / "acc" / "report.html").read_text()
+    assert html.count("not performed") >= 4
+    # a simulation asked for by name runs, is marked, and does not make the run complete either
+    code = main(["acceptance", "--session", f"static_repeatability={static}", "--simulate", "error_simulation",
+                 "--out", str(tmp_path / "acc2"), "--history", str(db), "--json"])
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["simulated"] == ["error_simulation"] and "error_simulation" in summary["protocols"]
+    assert summary["baseline"] is False and "error_simulation" not in summary["not_performed"]
+    # a name outside the plan is refused
+    assert main(["acceptance", "--session", f"static_repeatability={static}", "--simulate", "nonsense",
+                 "--out", str(tmp_path / "acc3"), "--history", str(db)]) == 2
+    assert not (tmp_path / "acc3").exists()
