@@ -73,11 +73,17 @@ class ImageSequence:
     root : the ``images`` folder.
     frames : DataFrame ``frame, time_s`` (``frames.csv``).
     cameras : camera names, rig order.
+    sizes : ``(width, height)`` px of each camera (the rig file's), or None; every image read is
+        checked against its camera's size.
+
+    Checked at the door: an image file of a frame that ``frames.csv`` does not list is refused by
+    name (it would be ignored silently otherwise).
     """
 
     root: Path
     frames: pd.DataFrame
     cameras: list
+    sizes: list | None = None
 
     def __post_init__(self):
         self.root = Path(self.root)
@@ -96,6 +102,14 @@ class ImageSequence:
         if not self._stacks and not any(self._files.values()):
             raise InputError(self.root, "no image files for any camera",
                              expected=f"images/<camera>/<frame>.png or images/<camera>.tif for {self.cameras}")
+        listed = set(self.frames["frame"].astype(int).tolist())
+        for cam, files in self._files.items():
+            extra = sorted(set(files) - listed)
+            if extra:
+                raise InputError(files[extra[0]], f"frame {extra[0]} is not listed in frames.csv "
+                                 f"({len(extra)} image file{'s' if len(extra) > 1 else ''} of {cam!r} are not)",
+                                 expected="a row in frames.csv (frame, time_s) for every image file, or the file "
+                                          "moved out of images/")
 
     def __len__(self) -> int:
         return len(self.frames)
@@ -105,14 +119,16 @@ class ImageSequence:
         return sorted(list(self._stacks.values()) + [p for d in self._files.values() for p in d.values()])
 
     def tasks(self):
-        """``(frame, time_s, {camera index: (path, page)})`` per frame: what a worker needs to read it."""
+        """``(frame, time_s, {camera index: (path, page, (height, width) or None)})`` per frame: what a
+        worker needs to read it (page -1 for a single-frame file)."""
         for row, (frame, t) in enumerate(zip(self.frames["frame"].to_numpy(), self.frames["time_s"].to_numpy())):
             where = {}
             for k, cam in enumerate(self.cameras):
+                shape = None if self.sizes is None else (int(self.sizes[k][1]), int(self.sizes[k][0]))
                 if cam in self._stacks:
-                    where[k] = (str(self._stacks[cam]), row)
+                    where[k] = (str(self._stacks[cam]), row, shape)
                 elif int(frame) in self._files.get(cam, {}):
-                    where[k] = (str(self._files[cam][int(frame)]), -1)
+                    where[k] = (str(self._files[cam][int(frame)]), -1, shape)
             yield int(frame), float(t), where
 
 
@@ -120,7 +136,7 @@ def read_frame_images(where: dict, hashes: dict | None = None) -> dict:
     """``{camera index: image}`` from a :meth:`ImageSequence.tasks` entry (run by workers); with
     ``hashes``, the SHA-256 of each single-frame file read is added to it (path -> hex digest)."""
     out = {}
-    for k, (path, page) in where.items():
+    for k, (path, page, *shape) in where.items():
         if page < 0 and hashes is not None and READERS.get(Path(path).suffix.lower()) is read_opencv:
             try:                                 # one read of the bytes serves the hash and the decoder
                 data = Path(path).read_bytes()
@@ -139,4 +155,10 @@ def read_frame_images(where: dict, hashes: dict | None = None) -> dict:
             except IndexError:
                 raise InputError(path, f"the stack has no page {page}",
                                  expected="one page per row of frames.csv") from None
+        expected = shape[0] if shape else None
+        if expected is not None and out[k].shape != tuple(expected):
+            where_page = f" (page {page})" if page >= 0 else ""
+            raise InputError(path, f"image{where_page} is {out[k].shape[1]} x {out[k].shape[0]} px",
+                             expected=f"{expected[1]} x {expected[0]} px, the camera's image_size in the rig file "
+                                      "(width x height; swapped?)")
     return out

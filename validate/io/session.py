@@ -48,7 +48,7 @@ SESSION_KEYS = {"format", "format_version", "files", "allow_files_outside", "mot
 PRIOR_POSE_KEYS = {"x_mm", "y_mm", "z_mm", "qx", "qy", "qz", "qw", "tolerance_mm", "tolerance_deg"}
 STATION_KEYS = {"station", "first_frame", "last_frame", "prior_pose"}
 SMR_NEST_KEYS = {"lever_arm_rig_mm", "u_mm", "covariance_mm2", "method"}
-PROBE_MOUNT_KEYS = {"T_rig_probe", "u_position_mm", "u_rotation_deg", "method"}
+PROBE_MOUNT_KEYS = {"T_rig_probe", "method"}
 INSTRUMENT_KEYS = {"role", "maker", "model", "serial", "certificate", "due_date", "calibration_date", "calibrated_by",
                    "calibration_accreditation", "traceability", "uncertainty", "file",
                    "ranging_mpe_um", "transverse_mpe_um", "certificate_u_mm", "u_position_mm", "u_rotation_deg",
@@ -196,7 +196,7 @@ def read_session(folder, load_images: bool = True, load_detections: bool = True)
     if img_root.is_dir():
         frames = read_table(files["frames"], FRAME_COLUMNS)
         read["frames"] = files["frames"]
-        sequence = ImageSequence(img_root, frames, rig.names)
+        sequence = ImageSequence(img_root, frames, rig.names, [(c.width, c.height) for c in rig.cameras])
         if load_images:
             for frame, _, where in sequence.tasks():
                 for k, img in read_frame_images(where).items():

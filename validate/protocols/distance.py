@@ -41,6 +41,7 @@ from ..simulate.scene import default_pose
 from .base import Protocol, ProtocolResult, ProtocolSpec, Schema, session_provenance
 from .paper import paper_table
 from .scenario import static_session
+from .stations import station_frames
 
 NAME = "distance"
 SCHEMA = Schema(
@@ -263,16 +264,15 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
     ref = session.references["laser_tracker"].set_index("station")
     poses = resect_frames(session.rig, session.control_field, session.detections, sigma_px=p["sigma_px"],
                           progress=progress, loss=p["loss"])
-    poses = poses[poses["status"] == "converged"]
-    T_all = frame_to_poses(poses)
-    frame_no = poses["frame"].to_numpy()
+    where = (session.path / "session.yaml") if session.path is not None else "session"
     T_mean, T_frames, C_rig, dp_ds = [], [], [], []
     for _, st in stations.iterrows():
-        sel = (frame_no >= st["first_frame"]) & (frame_no <= st["last_frame"])
-        T_frames.append(T_all[sel])
-        T_mean.append(mean_pose(T_all[sel]))
-        obs = _station_observations(session, int(frame_no[sel][0]))
-        C_rig.append(_station_covariance(session, obs, T_all[sel], T_mean[-1], l))
+        sel = station_frames(poses, st["station"], st["first_frame"], st["last_frame"], where)
+        T_sel = frame_to_poses(sel)
+        T_frames.append(T_sel)
+        T_mean.append(mean_pose(T_sel))
+        obs = _station_observations(session, int(sel["frame"].iloc[0]))
+        C_rig.append(_station_covariance(session, obs, T_sel, T_mean[-1], l))
         dp_ds.append(_scale_sensitivity(session, obs, T_mean[-1], l))
     T_mean, C_rig = np.stack(T_mean), np.stack(C_rig)
     R_st = T_mean[:, :3, :3]

@@ -39,6 +39,7 @@ from ..simulate.scene import default_pose
 from ..io.units import unit_text
 from .base import Protocol, ProtocolResult, ProtocolSpec, Schema, session_provenance
 from .scenario import static_session
+from .stations import station_frames
 
 NAME = "static_relative_pose"
 ROLE = "6-DOF probe"
@@ -155,11 +156,8 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
                           progress=progress, loss=p["loss"])
     means, covs, rows = [], [], []
     for st in stations:
-        sel = poses[(poses["frame"] >= st["first_frame"]) & (poses["frame"] <= st["last_frame"])
-                    & (poses["status"] == "converged")]
-        if len(sel) < 2:
-            raise InputError(st["station"], "fewer than 2 converged frames at this station", field="stations",
-                             expected="frames of a still rig that see the LED field")
+        sel = station_frames(poses, st["station"], st["first_frame"], st["last_frame"],
+                             (session.path / "session.yaml") if session.path is not None else "session")
         T = frame_to_poses(sel)
         Tm = mean_pose(T)
         dev = pose_difference(T, Tm[None])

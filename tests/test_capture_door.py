@@ -1,0 +1,73 @@
+"""Captured sessions checked at the door: what the images say must agree with frames.csv and the rig file."""
+
+import shutil
+
+import cv2
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+
+from rigval.cli import main
+
+
+@pytest.fixture(scope="module")
+def still(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("door") / "still"
+    assert main(["simulate", str(folder), "--frames", "3", "--render", "3", "--seed", "2"]) == 0
+    (folder / "detections.csv").unlink()
+    return folder
+
+
+def test_an_image_of_a_frame_frames_csv_does_not_list_is_refused_by_name(still, tmp_path, capsys):
+    folder = tmp_path / "s"
+    shutil.copytree(still, folder)
+    shutil.copy(folder / "images" / "cam1" / "000002.png", folder / "images" / "cam1" / "000007.png")
+    assert main(["detect", str(folder)]) == 2
+    err = capsys.readouterr().err
+    assert "000007.png" in err and "frame 7 is not listed in frames.csv" in err
+    assert not (folder / "detections.csv").exists()
+
+
+def test_an_image_whose_size_is_not_the_rig_files_is_refused_by_detect(still, tmp_path, capsys):
+    folder = tmp_path / "s"
+    shutil.copytree(still, folder)
+    path = folder / "images" / "cam2" / "000001.png"
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    cv2.imwrite(str(path), np.ascontiguousarray(img.T))            # width and height swapped
+    assert main(["detect", str(folder), "--workers", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "000001.png" in err and f"{img.shape[0]} x {img.shape[1]} px" in err and "swapped" in err
+    assert not (folder / "detections.csv").exists()
+
+
+@pytest.fixture(scope="module")
+def relative_pose_session(tmp_path_factory):
+    from rigval.io.session import write_session
+    from rigval.protocols import load_spec
+    from rigval.protocols.static_relative_pose import synthetic_session
+    folder = tmp_path_factory.mktemp("srp") / "s"
+    write_session(folder, synthetic_session(load_spec("static_relative_pose")))
+    return folder
+
+
+def test_a_relative_pose_session_on_disk_with_its_probe_mount_runs(relative_pose_session, capsys):
+    """session.yaml's probe_mount (as docs/formats.md asks for it) is read, not refused as unknown."""
+    assert "probe_mount" in (relative_pose_session / "session.yaml").read_text()
+    assert main(["run", "static_relative_pose", "--session", str(relative_pose_session)]) in (0, 1, 3)
+    assert "unknown key" not in capsys.readouterr().err
+
+
+def test_a_station_without_resected_frames_is_refused_by_name(relative_pose_session, tmp_path, capsys):
+    folder = tmp_path / "s"
+    shutil.copytree(relative_pose_session, folder)
+    det = pd.read_csv(folder / "detections.csv", dtype={"led_id": str})
+    meta = yaml.safe_load((folder / "session.yaml").read_text())
+    st = meta["stations"][2]
+    inside = det["frame"].between(st["first_frame"], st["last_frame"])
+    det.loc[inside, "led_id"] = ""                                # the station was not identified
+    det.to_csv(folder / "detections.csv", index=False)
+    assert main(["run", "static_relative_pose", "--session", str(folder)]) == 2
+    err = capsys.readouterr().err
+    n = st["last_frame"] - st["first_frame"] + 1
+    assert f"station {st['station']}: 0 of {n} frames converged" in err and "not identified" in err

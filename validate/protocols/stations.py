@@ -1,0 +1,29 @@
+"""Stations of a still rig: the frames of each that a protocol can use, or an error naming the station."""
+
+from __future__ import annotations
+
+import pandas as pd
+
+from ..io.errors import InputError
+
+MIN_FRAMES = 2       # a station's mean and its scatter (n - 1) need two converged frames
+
+
+def station_frames(poses: pd.DataFrame, station: str, first: int, last: int, where,
+                   minimum: int = MIN_FRAMES) -> pd.DataFrame:
+    """The converged poses (rows of :func:`rigval.estimator.frames.resect_frames`) of frames ``first``
+    to ``last``; fewer than ``minimum`` is an :class:`InputError` naming the station and what became of
+    its frames (never a station dropped or averaged from nothing)."""
+    rows = poses[(poses["frame"] >= first) & (poses["frame"] <= last)]
+    ok = rows[rows["status"] == "converged"]
+    if len(ok) < minimum:
+        n_frames = int(last - first + 1)
+        others = rows.loc[rows["status"] != "converged", "status"].value_counts()
+        fate = ", ".join(f"{n} {s}" for s, n in others.items())
+        missing = n_frames - len(rows)
+        parts = [f"{len(ok)} of {n_frames} frames converged"] + ([fate] if fate else []) + \
+            ([f"{missing} without a labelled spot (not identified)"] if missing else [])
+        raise InputError(where, f"station {station}: " + "; ".join(parts), field="stations",
+                         expected=f"at least {minimum} frames of the still rig resected (labels from "
+                                  "'rigval detect SESSION --label', which reports each station)")
+    return ok
