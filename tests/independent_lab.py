@@ -127,3 +127,161 @@ def as_rigval(cams, ids, xyz, sigma_mm=0.02):
     rig = Rig(tuple(Camera(c.name, c.size[0], c.size[1], c.K[0, 0], c.K[1, 1], c.K[0, 2], c.K[1, 2], c.dist)
                     for c in cams), np.stack([c.T_rig_cam for c in cams]), serial="LAB-RIG-0007")
     return rig, ControlField(ids, xyz, np.full(xyz.shape, sigma_mm))
+
+
+# -- sessions as a lab delivers them: images only, written here from the documented formats ------------------
+
+SENSOR = {"gain_e_per_dn": 12.0, "read_noise_dn": 2.5, "bit_depth": 12, "black_level_dn": 0.0}
+BACKGROUND_DN = 40.0
+
+
+def _pixel_gaussian(lo, n, centre, sigma):
+    from scipy.special import erf
+    x = np.arange(lo, lo + n)
+    s = np.sqrt(2.0) * sigma
+    return 0.5 * (erf((x + 0.5 - centre) / s) - erf((x - 0.5 - centre) / s))
+
+
+def render(size, uv, flux_dn, rng, sigma_px=1.2):
+    """A 12-bit image in a uint16 array (H, W): erf-integrated Gaussian spots of ``flux_dn`` at ``uv`` (n, 2)
+    on a background with a gradient; shot noise at SENSOR's gain (normal with the Poisson variance: at the
+    background's 480 electrons and above the two agree to well below the read noise), Gaussian read noise,
+    quantised and clipped at 12 bits."""
+    w, h = size
+    mean = (BACKGROUND_DN + 0.004 * (np.arange(w) - w / 2))[None, :] - 0.003 * (np.arange(h) - h / 2)[:, None]
+    r = int(np.ceil(6 * sigma_px))
+    for (u, v), f in zip(uv, flux_dn):
+        x0, y0 = max(int(np.floor(u)) - r, 0), max(int(np.floor(v)) - r, 0)
+        x1, y1 = min(int(np.floor(u)) + r + 1, w), min(int(np.floor(v)) + r + 1, h)
+        mean[y0:y1, x0:x1] += f * np.outer(_pixel_gaussian(y0, y1 - y0, v, sigma_px),
+                                           _pixel_gaussian(x0, x1 - x0, u, sigma_px))
+    sd = np.sqrt(np.maximum(mean, 0) / SENSOR["gain_e_per_dn"] + SENSOR["read_noise_dn"] ** 2)
+    dn = np.round(mean + sd * rng.standard_normal(mean.shape))
+    return np.clip(dn, 0, 2 ** SENSOR["bit_depth"] - 1).astype(np.uint16)
+
+
+def _yaml(path, data):
+    import yaml
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+
+
+def write_rig_file(path, cams, serial="LAB-RIG-0007"):
+    _yaml(path, {"format": "rigval-rig", "format_version": 1, "serial": serial, "calibration_id": "LAB7-CAL-2026-11",
+                 "maker": "Lab Seven", "model": "3-camera tracker",
+                 "cameras": [{"name": c.name, "serial": f"SN{100 + k}", "image_size": list(c.size),
+                              "intrinsics": {"fx": float(c.K[0, 0]), "fy": float(c.K[1, 1]),
+                                             "cx": float(c.K[0, 2]), "cy": float(c.K[1, 2])},
+                              "distortion": [float(x) for x in c.dist], "T_rig_cam": c.T_rig_cam.tolist(),
+                              "sensor": dict(SENSOR)} for k, c in enumerate(cams)]})
+
+
+def write_session(folder, poses, *, cams_nominal, ids, xyz_nominal, normals, cams_true=None, xyz_true=None,
+                  rate_hz=10.0, seed=0, extra_yaml=None, references=None, session_id="LAB7"):
+    """A session folder of images only: ``poses`` (n, 4, 4) true ``T_world_rig`` per frame, rendered from the
+    true cameras and field (``cams_true``, ``xyz_true``; default the nominal ones), while ``rig.yaml`` and
+    ``control_field.csv`` hold the nominal ones. ``references``: {name: DataFrame} under reference/."""
+    from pathlib import Path
+    import cv2 as _cv2
+    import pandas as pd
+    folder = Path(folder)
+    (folder / "images").mkdir(parents=True)
+    cams_true = cams_true or cams_nominal
+    xyz_true = xyz_nominal if xyz_true is None else xyz_true
+    rng = np.random.default_rng(seed)
+    flux = rng.uniform(2500.0, 5000.0, len(ids))              # each LED's brightness, DN summed over its spot
+    times = np.arange(len(poses)) / rate_hz
+    for f, T in enumerate(poses):
+        for k, leds, uv in observe(cams_true, xyz_true, normals, T):
+            cam_dir = folder / "images" / cams_nominal[k].name
+            cam_dir.mkdir(exist_ok=True)
+            _cv2.imwrite(str(cam_dir / f"{f:06d}.png"), render(cams_true[k].size, uv, flux[leds], rng))
+    pd.DataFrame({"frame": np.arange(len(poses)), "time_s": times}).to_csv(folder / "frames.csv", index=False)
+    write_rig_file(folder / "rig.yaml", cams_nominal)
+    pd.DataFrame({"led_id": ids, "x_mm": xyz_nominal[:, 0], "y_mm": xyz_nominal[:, 1], "z_mm": xyz_nominal[:, 2],
+                  "sigma_mm": 0.02}).to_csv(folder / "control_field.csv", index=False, float_format="%.4f")
+    meta = {"format": "rigval-session", "format_version": 1, "session_id": session_id,
+            "rig_serial": "LAB-RIG-0007", "site": "Lab Seven, hall B", "operator": "A. Tester", "date": "2026-12-10",
+            "description": "captured by the lab", "instruments": [],
+            "environment": {"temperature_C": 20.3, "humidity_percent": 44}}
+    meta.update(extra_yaml or {})
+    _yaml(folder / "session.yaml", meta)
+    for name, df in (references or {}).items():
+        (folder / "reference").mkdir(exist_ok=True)
+        df.to_csv(folder / "reference" / f"{name}.csv", index=False, float_format="%.5f")
+    return folder
+
+
+def station_pairs(rng, n_pairs=5, length_mm=900.0):
+    """Still stations in pairs (A_i, B_i) about ``length_mm`` apart, spread over the hall."""
+    out = []
+    for _ in range(n_pairs):
+        A = random_rig_pose(rng)
+        d = rng.normal(0, 1, 3) * [1, 1, 0.3]
+        B = A.copy()
+        B[:3, 3] = A[:3, 3] + length_mm * d / np.linalg.norm(d)
+        B[:3, :3] = Rotation.from_euler("z", rng.uniform(-10, 10), degrees=True).as_matrix() @ A[:3, :3]
+        out += [A, B]
+    return out
+
+
+def laser_tracker_rows(names, smr_world, rng, ranging_um=(10.0, 0.3), transverse_um=(15.0, 6.0)):
+    """The tracker's export: each SMR position in the tracker's own frame, off by errors inside its MPE."""
+    import pandas as pd
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_euler("z", 33.0, degrees=True).as_matrix()
+    T[:3, 3] = [4200.0, -3100.0, 150.0]                        # tracker <- world
+    p = smr_world @ T[:3, :3].T + T[:3, 3]
+    r = np.linalg.norm(p, axis=1, keepdims=True)
+    radial = p / r
+    a, b = np.array(ranging_um) / 1000.0, np.array(transverse_um) / 1000.0
+    mpe_r = a[0] + a[1] * r / 1000.0
+    mpe_t = b[0] + b[1] * r / 1000.0
+    noise = rng.uniform(-1, 1, p.shape) * mpe_t
+    noise -= np.sum(noise * radial, axis=1, keepdims=True) * radial
+    noise += radial * rng.uniform(-1, 1, (len(p), 1)) * mpe_r
+    q = p + noise
+    return pd.DataFrame({"station": names, "x_mm": q[:, 0], "y_mm": q[:, 1], "z_mm": q[:, 2]})
+
+
+TRACKER = {"role": "laser tracker", "maker": "Lab Seven Metrology", "model": "LT-9", "serial": "LT-77",
+           "certificate": "CAL-LT-77-2026", "due_date": "2027-09-30", "calibration_date": "2026-09-30",
+           "ranging_mpe_um": [10.0, 0.3], "transverse_mpe_um": [15.0, 6.0],
+           "uncertainty": "MPE per the maker's data sheet"}
+LEVER_ARM_RIG_MM = np.array([55.0, -40.0, 130.0])
+
+
+def write_lab(root, *, field_scale_ppm=0.0, turned_camera=None, turn_deg=0.0, seed=11,
+              static_frames=12, frames_per_station=3, n_pairs=5):
+    """A lab's static repeatability and distance sessions, images only: ``{protocol: folder}``.
+    ``field_scale_ppm``: the LEDs really stand scaled about their centroid (the survey file is nominal);
+    ``turned_camera``: that camera really turned by ``turn_deg`` about its optical axis' normal (the rig file
+    is nominal)."""
+    from pathlib import Path
+    root = Path(root)
+    rng = np.random.default_rng(seed)
+    cams = lab_rig()
+    ids, xyz, normals = lab_field()
+    c = xyz.mean(axis=0)
+    xyz_true = c + (xyz - c) * (1.0 + field_scale_ppm * 1e-6)
+    cams_true = [LabCamera(cam.name, cam.K, cam.dist, cam.size, cam.T_rig_cam.copy()) for cam in cams]
+    if turned_camera is not None:
+        k = [cam.name for cam in cams].index(turned_camera)
+        dR = Rotation.from_rotvec(np.radians(turn_deg) * np.array([1.0, 0.0, 0.0])).as_matrix()
+        cams_true[k].T_rig_cam[:3, :3] = cams_true[k].T_rig_cam[:3, :3] @ dR
+    common = dict(cams_nominal=cams, ids=ids, xyz_nominal=xyz, normals=normals, cams_true=cams_true, xyz_true=xyz_true)
+    out = {}
+    T_static = random_rig_pose(rng)
+    out["static_repeatability"] = write_session(root / "static", np.repeat(T_static[None], static_frames, 0),
+                                                seed=seed + 1, session_id="LAB7-STATIC", **common)
+    stations = station_pairs(rng, n_pairs)
+    names = [f"{'AB'[i % 2]}{i // 2 + 1}" for i in range(len(stations))]
+    poses = np.repeat(np.stack(stations), frames_per_station, 0)
+    smr = np.stack([T[:3, :3] @ LEVER_ARM_RIG_MM + T[:3, 3] for T in stations])
+    meta = {"instruments": [TRACKER],
+            "stations": [{"station": n, "first_frame": i * frames_per_station,
+                          "last_frame": (i + 1) * frames_per_station - 1} for i, n in enumerate(names)],
+            "smr_nest": {"lever_arm_rig_mm": LEVER_ARM_RIG_MM.tolist(), "u_mm": 0.01,
+                         "method": "rotation of the rig about the SMR, 2026-12-01"}}
+    out["distance"] = write_session(root / "distance", poses, seed=seed + 2, extra_yaml=meta, session_id="LAB7-DIST",
+                                    references={"laser_tracker": laser_tracker_rows(names, smr, rng)}, **common)
+    return out

@@ -7,7 +7,12 @@ accepted pose used a wrong pair, lost frames, and the tracker's processing rate 
 same data, beside the paper's Table 3. Wrong correspondences are known only on synthetic
 data (its ground truth); on a captured sweep the table keeps lost frames and rates.
 Verdicts: mismatched frames with prediction up to the rated speed (a count: U = 0), and the
-processing rate only where the protocol file sets its limit. A rate is a property of the
+processing rate only where the protocol file sets its limit. On a captured sweep, whose wrong
+correspondences nobody knows, the count is of *wrong poses*: frames with prediction whose pose
+departs from the rotary table's motion (its axis fitted to the tracked poses, its angle from the
+table's encoder, ``reference/rotary_encoder.csv``, where the session has one) by more than
+``wrong_pose_deg`` or ``wrong_pose_mm``; a wrong correspondence moves a pose by far more than that,
+the rig's noise by far less. Lost frames are counted beside it. A rate is a property of the
 computer as much as of the rig: it is measured after a warm-up run (so that compiling the
 kernels is not timed), as the median of repeated runs with their spread, and reported with
 the computer named.
@@ -35,14 +40,16 @@ SCHEMA = Schema(
     parameters={"angular_velocities_deg_s": ("list_of_float", [5.0, 10.0, 20.0, 30.0, 40.0, 50.0]),
                 "duration_s": ("float", 6.0), "acceleration_deg_s2": ("float", 100.0),
                 "axis_offset_mm": ("float", 300.0), "ratio": ("float", 0.5),
-                "rated_speed_deg_s": ("float", 20.0), "timing_repeats": ("int", 5)},
+                "rated_speed_deg_s": ("float", 20.0), "timing_repeats": ("int", 5),
+                "wrong_pose_deg": ("float", 0.5), "wrong_pose_mm": ("float", 10.0)},
     limits={"max_mismatched_frames": ("frames", "frames with a wrong correspondence, with prediction, "
                                                 "at speeds up to the rated speed"),
             "min_frames_per_second": ("frames/s", "processing rate of the tracker (median of the repeats); "
                                                   "null: reported, not judged")},
     optional_limits=("min_frames_per_second",),
     bounds={"angular_velocities_deg_s": (0, None), "duration_s": (1e-9, None), "acceleration_deg_s2": (1e-9, None),
-            "ratio": (1e-9, 1.0), "rated_speed_deg_s": (0, None), "timing_repeats": (1, None)},
+            "ratio": (1e-9, 1.0), "rated_speed_deg_s": (0, None), "timing_repeats": (1, None),
+            "wrong_pose_deg": (1e-9, None), "wrong_pose_mm": (1e-9, None)},
 )
 
 
@@ -65,6 +72,26 @@ def _frames(session):
     return list(frames_from_detections(group_frames(det), session.rig))
 
 
+def off_table_frames(frames: pd.DataFrame, session, max_deg: float, max_mm: float) -> float:
+    """Tracked frames (rows of a track) whose pose departs from the rotary table's motion fitted to them by
+    more than ``max_deg`` or ``max_mm`` (the table's angle from its encoder where the session has one); NaN
+    with fewer than 10 tracked frames (no motion to fit)."""
+    from ..geometry.transforms import pose_difference
+    from ..io.point_files import frame_to_poses
+    from ..metrology.motion_fit import fit_rotary_table
+    tracked = frames[frames["status"] != "lost"]
+    if len(tracked) < 10:
+        return np.nan
+    T = frame_to_poses(tracked)
+    enc = (session.references or {}).get("rotary_encoder")
+    angles = None if enc is None else np.interp(tracked["time_s"].to_numpy(), enc["time_s"].to_numpy(),
+                                                  enc["angle_deg"].to_numpy())
+    model, _ = fit_rotary_table(T, angles)
+    d = pose_difference(T, model)
+    off = (np.linalg.norm(d[:, :3], axis=1) > max_deg) | (np.linalg.norm(d[:, 3:], axis=1) > max_mm)
+    return float(off.sum())
+
+
 def run(spec: ProtocolSpec, sessions=None, progress=None) -> ProtocolResult:
     """``sessions``: iterable of (angular velocity deg/s, Session); synthetic when None."""
     p = spec.parameters
@@ -84,6 +111,8 @@ def run(spec: ProtocolSpec, sessions=None, progress=None) -> ProtocolResult:
             has_truth = res.frames["n_wrong"].notna().all()
             row[f"mismatched_{label}"] = res.mismatched_frames if has_truth else np.nan
             row[f"wrong_pose_{label}"] = res.wrong_pose_frames if has_truth else np.nan
+            row[f"off_table_{label}"] = off_table_frames(res.frames, session, p["wrong_pose_deg"],
+                                                         p["wrong_pose_mm"])
             row[f"lost_{label}"] = res.lost_frames
             row[f"fps_{label}"] = float(np.median(rates))
             row[f"fps_{label}_min"], row[f"fps_{label}_max"] = float(np.min(rates)), float(np.max(rates))
@@ -99,13 +128,23 @@ def run(spec: ProtocolSpec, sessions=None, progress=None) -> ProtocolResult:
         paper["mismatched_without_prediction"])
     verdicts = []
     rated = table[table["angular_velocity_deg_s"] <= p["rated_speed_deg_s"]]
+    up_to = f"up to {p['rated_speed_deg_s']:g} deg/s"
     if rated["mismatched_with_prediction"].notna().all() and len(rated):
         worst = rated.loc[rated["mismatched_with_prediction"].idxmax()]
         verdicts.append(decide(float(worst["mismatched_with_prediction"]), 0.0,
                                upper=spec.limits["max_mismatched_frames"], rule=spec.decision_rule, unit="frames",
                                uncertainty="a count of frames: no uncertainty",
-                               criterion=f"mismatched frames with prediction up to {p['rated_speed_deg_s']:g} deg/s "
+                               criterion=f"mismatched frames with prediction {up_to} "
                                          f"(worst at {worst['angular_velocity_deg_s']:g} deg/s)"))
+    elif len(rated) and rated["off_table_with_prediction"].notna().all():     # a captured sweep
+        worst = rated.loc[rated["off_table_with_prediction"].idxmax()]
+        verdicts.append(decide(float(worst["off_table_with_prediction"]), 0.0,
+                               upper=spec.limits["max_mismatched_frames"], rule=spec.decision_rule, unit="frames",
+                               uncertainty="a count of frames: no uncertainty",
+                               criterion=f"frames with prediction whose pose departs from the rotary table's motion "
+                                         f"by more than {p['wrong_pose_deg']:g} deg or {p['wrong_pose_mm']:g} mm "
+                                         f"(wrong correspondences), {up_to} (worst at "
+                                         f"{worst['angular_velocity_deg_s']:g} deg/s)"))
     fps = float(table["fps_with_prediction"].min())
     if spec.limits.get("min_frames_per_second") is not None:
         verdicts.append(decide(fps, 0.0, lower=spec.limits["min_frames_per_second"], rule=spec.decision_rule,
