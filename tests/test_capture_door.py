@@ -71,3 +71,17 @@ def test_a_station_without_resected_frames_is_refused_by_name(relative_pose_sess
     err = capsys.readouterr().err
     n = st["last_frame"] - st["first_frame"] + 1
     assert f"station {st['station']}: 0 of {n} frames converged" in err and "not identified" in err
+
+
+def test_track_reads_the_file_detect_wrote(still, tmp_path, capsys):
+    """Unlabelled spots are written with an empty led_id; track streams that file as it is."""
+    folder = tmp_path / "s"
+    shutil.copytree(still, folder)
+    assert main(["detect", str(folder), "--label", "--workers", "1"]) == 0
+    det = pd.read_csv(folder / "detections.csv", dtype={"led_id": str}, keep_default_na=False)
+    if not (det["led_id"] == "").sum() >= 2:                      # as detect writes an unlabelled spot
+        det.loc[det.index[:2], "led_id"] = ""
+        det.to_csv(folder / "detections.csv", index=False)
+    capsys.readouterr()
+    assert main(["track", str(folder), "--json"]) == 0
+    assert '"lost": 0' in capsys.readouterr().out

@@ -527,7 +527,8 @@ def _attempt(problem: _Problem, R, t, w0, first_loss: int, loss_scale, snoop: bo
                 s2 = max(float(np.median(unit[used])) / (2 * np.log(2)), 1e-300)
             else:
                 s2 = max(float(np.sum(w0[used] * np.einsum("ni,ni->n", r[used], r[used]))) / dof, 1e-300)
-            stat = unit / s2
+            with np.errstate(over="ignore"):        # an exact fit (s2 at its floor): every test fails
+                stat = unit / s2
         outliers = front & (stat > q_obs)
         fit = _Fit(R, t, used.copy(), outliers, front, r, w, N, float(cost), total, int(code), stat, Q)
         if code != 0 or not snoop:
