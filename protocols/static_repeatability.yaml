@@ -22,6 +22,7 @@ limits:                   # maximum standard deviation per DOF (deg, mm)
   rig_std_z_mm: 1.0
   camera_offset_deg: 0.05     # largest rotation offset of one camera's mean pose from the rig's
   camera_offset_mm: 5.0       # largest position offset
+  camera_outliers_percent: 5.0  # largest share of one camera's observations rejected by the outlier test
 decision_rule: guarded
 scenario:                 # the synthetic session used when no session is given
   capture: {n_frames: 200, seed: 2019}

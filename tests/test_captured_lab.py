@@ -44,3 +44,18 @@ def test_a_lab_whose_field_is_500_ppm_larger_than_surveyed_fails_distance(tmp_pa
     code, summary = _accept(lab, tmp_path / "acc", tmp_path / "h.sqlite", capsys)
     assert code == 1 and summary["outcome"] == DOES_NOT_CONFORM
     assert summary["protocols"] == {"static_repeatability": CONFORMS, "distance": DOES_NOT_CONFORM}
+
+
+@pytest.mark.slow
+def test_a_lab_with_one_camera_turned_off_its_calibration_does_not_conform(tmp_path, capsys):
+    """The 'left' camera really turned 0.05 deg (the rig file nominal). The single-camera offsets share the
+    error out below their 0.05 deg limit; the rig's resection rejects one camera's observations as outliers,
+    which the static protocol judges: not conforming."""
+    lab = write_lab(tmp_path / "lab", turned_camera="left", turn_deg=0.05)
+    code, summary = _accept(lab, tmp_path / "acc", tmp_path / "h.sqlite", capsys)
+    assert code == 1 and summary["outcome"] == DOES_NOT_CONFORM
+    assert summary["protocols"]["static_repeatability"] == DOES_NOT_CONFORM
+    acc = Acceptance.load(tmp_path / "acc")
+    static = next(r for r in acc.results if r.protocol == "static_repeatability")
+    failed = [v.criterion for v in static.verdicts if v.outcome == DOES_NOT_CONFORM]
+    assert failed and all("rejects as outliers" in c for c in failed)

@@ -36,7 +36,8 @@ def resect_frames(rig: Rig, field: ControlField, detections: pd.DataFrame, *, si
     DataFrame, one row per frame: ``frame, time_s, x_mm .. z_mm, qx .. qw`` (as the pose
     files), ``status, iterations, sigma0, n_points`` and the standard deviations
     ``std_rx_deg .. std_z_mm`` from the pose covariance, ``n_outliers`` (observations removed by
-    their test) and ``n_dropped`` (not usable: not finite, or behind their camera).
+    their test) and ``n_dropped`` (not usable: not finite, or behind their camera); per camera
+    ``rms_<camera>_px``, ``n_<camera>`` (its labelled observations) and ``n_outliers_<camera>``.
     """
     det = detections.dropna(subset=["led_id"])
     if camera is not None:
@@ -69,6 +70,11 @@ def resect_frames(rig: Rig, field: ControlField, detections: pd.DataFrame, *, si
                "status": res.status, "iterations": res.iterations, "sigma0": res.sigma0, "n_points": int(b - a),
                "n_outliers": res.n_outliers, "n_dropped": int(res.dropped.sum()), **uncertainty_fields(res.std)}
         row.update({f"rms_{name}_px": r for name, r in zip(rig.names, res.rms_per_camera_px)})
+        out_cam = np.bincount(ci[res.outliers], minlength=rig.n_cameras) if res.outliers is not None else \
+            np.zeros(rig.n_cameras, int)
+        seen = np.bincount(ci, minlength=rig.n_cameras)
+        row.update({f"n_{name}": int(n) for name, n in zip(rig.names, seen)})
+        row.update({f"n_outliers_{name}": int(n) for name, n in zip(rig.names, out_cam)})
         out.append(row)
         if progress is not None:
             progress(1)

@@ -157,9 +157,11 @@ def run_acceptance(plan: Plan, sessions: dict | None = None, progress=None, simu
     results, not_performed = [], []
     for name in plan.protocols:
         if captured and name not in sessions and name not in simulate:
-            not_performed.append({"protocol": name, "title": load_spec(name).title,
-                                  "reason": "no captured session was given "
-                                  f"(--session {name}=FOLDER), and no simulation was asked for"})
+            protocol = registry()[name]
+            reason = (f"a prediction by simulation from the rig's design, not asked for (--simulate {name})"
+                      if getattr(protocol, "prediction", False) else
+                      f"no captured session was given (--session {name}=FOLDER), and no simulation was asked for")
+            not_performed.append({"protocol": name, "title": load_spec(name).title, "reason": reason})
             continue
         spec = load_spec(name)
         results.append(run_protocol(spec, sessions.get(name), progress))

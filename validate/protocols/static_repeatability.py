@@ -31,7 +31,10 @@ SCHEMA = Schema(
                 "single_camera": ("bool", True)},
     limits={**{f"rig_std_{p}": (POSE_UNITS[p], f"maximum std of {p[:2]} for the whole rig") for p in POSE_PARAMETERS},
             "camera_offset_deg": ("deg", "maximum rotation offset of a single camera's pose from the rig's"),
-            "camera_offset_mm": ("mm", "maximum position offset of a single camera's pose from the rig's")},
+            "camera_offset_mm": ("mm", "maximum position offset of a single camera's pose from the rig's"),
+            "camera_outliers_percent": ("%", "largest share of a camera's observations that the rig's resection "
+                                             "rejects as outliers (a camera off its calibration); null: not judged")},
+    optional_limits=("camera_outliers_percent",),
     bounds={"sigma_px": (1e-9, None), "confidence": (0.5, 0.9999)},
     choices={"loss": LOSS_CHOICES},
     positive_limits=tuple(f"rig_std_{p}" for p in POSE_PARAMETERS),
@@ -52,6 +55,7 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
         poses = resect_frames(session.rig, session.control_field, session.detections, sigma_px=p["sigma_px"],
                               camera=cam, progress=progress, loss=p["loss"])
         if cam is None:
+            rig_poses = poses
             rms = poses[[f"rms_{n}_px" for n in session.rig.names]]
             reprojection = pd.DataFrame({"camera": session.rig.names, "n": rms.notna().sum().to_numpy(),
                                          "mean_rms_px": rms.mean().to_numpy(),
@@ -99,6 +103,21 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
                                    criterion=f"{cam} against rig, largest {kind} offset",
                                    uncertainty="U = 2 u, u from the two means' scatter (s / sqrt(n) each, "
                                                "n large), about 95 % two-sided"))
+    ok = rig_poses[rig_poses["status"] == "converged"]
+    n_obs = np.array([ok[f"n_{c}"].sum() for c in session.rig.names])
+    n_out = np.array([ok[f"n_outliers_{c}"].sum() for c in session.rig.names])
+    reprojection["observations"], reprojection["outliers"] = n_obs, n_out
+    with np.errstate(invalid="ignore", divide="ignore"):
+        reprojection["outliers_percent"] = 100.0 * n_out / n_obs
+    if spec.limits.get("camera_outliers_percent") is not None:
+        for c, n, share in zip(session.rig.names, n_obs, reprojection["outliers_percent"]):
+            if n:
+                verdicts.append(decide(float(share), 0.0, upper=spec.limits["camera_outliers_percent"],
+                                       rule=spec.decision_rule, unit="%",
+                                       criterion=f"{c}: observations the rig's resection rejects as outliers "
+                                                 f"({int(n)} observations in {len(ok)} frames)",
+                                       uncertainty="a count of observations: no uncertainty; under a calibration "
+                                                   "that fits, the test at alpha 0.001 rejects about 0.1 %"))
     T_world_cam = Tr[None] @ session.rig.T_rig_cam
     layout_cams = pd.DataFrame({"camera": session.rig.names, "x_mm": T_world_cam[:, 0, 3],
                                 "y_mm": T_world_cam[:, 1, 3], "z_mm": T_world_cam[:, 2, 3],
