@@ -114,10 +114,10 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
             if n:
                 verdicts.append(decide(float(share), 0.0, upper=spec.limits["camera_outliers_percent"],
                                        rule=spec.decision_rule, unit="%",
-                                       criterion=f"{c}: observations the rig's resection rejects as outliers "
-                                                 f"({int(n)} observations in {len(ok)} frames)",
-                                       uncertainty="a count of observations: no uncertainty; under a calibration "
-                                                   "that fits, the test at alpha 0.001 rejects about 0.1 %"))
+                                       criterion=f"{c}: observations the rig's resection rejects as outliers",
+                                       uncertainty=f"a count ({int(n)} observations in {len(ok)} frames): no "
+                                                   "uncertainty; under a calibration that fits, the test at alpha "
+                                                   "0.001 rejects about 0.1 %"))
     T_world_cam = Tr[None] @ session.rig.T_rig_cam
     layout_cams = pd.DataFrame({"camera": session.rig.names, "x_mm": T_world_cam[:, 0, 3],
                                 "y_mm": T_world_cam[:, 1, 3], "z_mm": T_world_cam[:, 2, 3],
@@ -234,7 +234,8 @@ class StaticRepeatability(Protocol):
          ["mode", "dof", "unit", "n", "std", "std_low", "std_high", "paper_rig", "paper_single_camera"]),
         ("camera_vs_rig", "Mean pose of each camera alone against the rig's (u: standard uncertainty of the "
                           "difference; significant: |offset| > 3 u)", None),
-        ("reprojection", "Reprojection residual RMS per frame, px", None))
+        ("reprojection", "Reprojection residual RMS per frame (px), and the observations the rig's resection "
+                         "rejected as outliers, per camera", None))
     figures = (("Standard deviation of each DOF, rig against the paper's Table 1 and the limits", figure_std_per_dof),
                ("The whole rig against each camera alone", figure_camera_vs_rig),
                ("Reprojection residuals per camera", figure_reprojection),
