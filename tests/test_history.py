@@ -264,3 +264,20 @@ def test_the_trend_report_names_the_laboratory_marks_synthetic_runs_and_has_a_si
     text = " ".join(pages)
     assert "Authorised by" in text and "C. Head" in text and "End of report" in pages[-1]
     assert "no significant drift" in " ".join(text.split()) or "not within 10 years" in text
+
+
+def test_a_count_without_uncertainty_is_judged_on_its_limit_not_by_a_significance_test():
+    """A count stated with u = 0 (outliers of a camera, mismatched frames) that changes from its baseline is
+    not 'infinitely significant'; outside its limit it still asks for recalibration."""
+    import pandas as pd
+    from rigval.history.trend import RECALIBRATE, WITHIN, compare_with_baseline
+    cols = ["name", "value", "u", "unit", "n", "lower_limit", "upper_limit"]
+    base = pd.DataFrame([["outliers", 0.1, 0.0, "%", 1, None, 5.0], ["std", 0.50, 0.02, "mm", 1, None, 1.0]],
+                        columns=cols)
+    now = pd.DataFrame([["outliers", 0.4, 0.0, "%", 1, None, 5.0], ["std", 0.51, 0.02, "mm", 1, None, 1.0]],
+                       columns=cols)
+    cmp = compare_with_baseline(now, base).set_index("name")
+    assert not cmp.loc["outliers", "significant"] and cmp.loc["outliers", "recommendation"] == WITHIN
+    assert np.isnan(cmp.loc["outliers", "z"]) and np.isfinite(cmp.loc["std", "z"])
+    now.loc[0, "value"] = 7.0
+    assert compare_with_baseline(now, base).set_index("name").loc["outliers", "recommendation"] == RECALIBRATE

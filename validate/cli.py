@@ -499,7 +499,8 @@ def _cmd_check(args) -> int:
             sig = cmp[cmp["significant"] | cmp["outside_limits"]]
             for r in sig.itertuples():
                 print(f"  {r.recommendation:13s} {r.name}: {r.value:.4g} {r.unit} (baseline {r.baseline:.4g}, "
-                      f"change {r.change:+.3g} +- {r.u_change:.2g}, z = {r.z:.1f})")
+                      f"change {r.change:+.3g} +- {r.u_change:.2g}"
+                      + (f", z = {r.z:.1f})" if np.isfinite(r.z) else ", a count: judged on its limit)"))
     return {WITHIN: EXIT_OK, "baseline": EXIT_OK, RECALIBRATE: EXIT_FAILED}.get(rec, EXIT_INCONCLUSIVE)
 
 

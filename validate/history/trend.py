@@ -39,16 +39,19 @@ def compare_with_baseline(current: pd.DataFrame, baseline: pd.DataFrame, alpha: 
     cur = current.drop_duplicates("name").set_index("name")
     base = baseline.drop_duplicates("name").set_index("name")
     names = [n for n in cur.index if n in base.index and np.isfinite(cur.loc[n, "u"]) and np.isfinite(base.loc[n, "u"])]
-    zc = critical_z(alpha, len(names))
+    # a count stated without uncertainty (u = 0 in both runs) is judged against its limits only: no
+    # significance test can be made of it, and it takes no share of the family-wise alpha
+    tested = [n for n in names if np.hypot(cur.loc[n, "u"], base.loc[n, "u"]) > 0]
+    zc = critical_z(alpha, len(tested))
     rows = []
     for n in names:
         c, b = cur.loc[n], base.loc[n]
         change = c["value"] - b["value"]
         u = float(np.hypot(c["u"], b["u"]))
-        z = change / u if u > 0 else np.inf * np.sign(change)
+        z = change / u if u > 0 else np.nan
         lo, hi = c.get("lower_limit"), c.get("upper_limit")
         outside = (pd.notna(hi) and c["value"] > hi) or (pd.notna(lo) and c["value"] < lo)
-        significant = bool(abs(z) > zc)
+        significant = bool(np.isfinite(z) and abs(z) > zc)
         rec = RECALIBRATE if outside else WATCH if significant else WITHIN
         rows.append({"name": n, "unit": c["unit"], "value": c["value"], "u": c["u"], "baseline": b["value"],
                      "u_baseline": b["u"], "change": change, "u_change": u, "z": z, "z_critical": zc,

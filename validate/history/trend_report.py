@@ -70,7 +70,7 @@ def trend_context(history: History, rig_serial: str, since: str | None, until: s
         hi = m["upper_limit"].dropna().iloc[-1] if m["upper_limit"].notna().any() else None
         d = drift(name, m["run_date"], m["value"], m["u"], m["unit"].iloc[-1], lo, hi)
         z = float(last_cmp.set_index("name").loc[name, "z"]) if len(last_cmp) and name in set(last_cmp["name"]) else 0.0
-        drifts.append((abs(z), d, m, lo, hi, z))
+        drifts.append((abs(z) if np.isfinite(z) else 0.0, d, m, lo, hi, z))     # NaN: a count, not tested
     drifts.sort(key=lambda x: -x[0])
     drift_table = pd.DataFrame([{
         "metric": d.name, "unit": d.unit, "runs": d.n, "drift_per_30_days": d.slope_per_30d,
