@@ -54,7 +54,7 @@ def relative_pose_session(tmp_path_factory):
 def test_a_relative_pose_session_on_disk_with_its_probe_mount_runs(relative_pose_session, capsys):
     """session.yaml's probe_mount (as docs/formats.md asks for it) is read, not refused as unknown."""
     assert "probe_mount" in (relative_pose_session / "session.yaml").read_text()
-    assert main(["run", "static_relative_pose", "--session", str(relative_pose_session)]) in (0, 1, 3)
+    assert main(["run", "static_relative_pose", "--session", str(relative_pose_session)]) == 0     # conforms
     assert "unknown key" not in capsys.readouterr().err
 
 

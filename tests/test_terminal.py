@@ -58,12 +58,14 @@ def test_image_commands_draw_progress_on_a_terminal_and_succeed(image_session, t
     assert code == 0, screen
     assert "spots:" in screen and ("frame/s" in screen or "s/frame" in screen), screen      # tqdm's bar
     assert (folder / "detections.csv").is_file()
-    for args, bar in ((["resect", folder, "--out", tmp_path / "poses.csv"], "resection"),
-                      (["resect", image_session, "--source", "images", "--workers", 1], "spots"),
-                      (["track", folder, "--out", tmp_path / "track.csv"], "tracking"),
-                      (["run", "static_repeatability", "--session", image_session, "--workers", 1], "spots")):
+    # 6 still frames cannot decide every std limit either way: the protocol is inconclusive (exit 3)
+    for args, bar, expected in ((["resect", folder, "--out", tmp_path / "poses.csv"], "resection", 0),
+                                (["resect", image_session, "--source", "images", "--workers", 1], "spots", 0),
+                                (["track", folder, "--out", tmp_path / "track.csv"], "tracking", 0),
+                                (["run", "static_repeatability", "--session", image_session, "--workers", 1], "spots",
+                                 3)):
         code, screen = in_terminal(*args, cwd=tmp_path)
-        assert code in (0, 3), (args, screen)          # a verdict, never an internal error
+        assert code == expected, (args, screen)
         assert "Traceback" not in screen and f"{bar}:" in screen, (args, screen)
 
 
