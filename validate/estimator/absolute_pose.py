@@ -42,10 +42,15 @@ def rig_rays(rig: Rig, camera_index, uv) -> tuple[np.ndarray, np.ndarray]:
     directions = np.empty((idx.size, 3))
     for k in np.unique(idx):
         sel = idx == k
-        xy = rig.cameras[k].undistort_points(uv[sel])
-        b = np.column_stack([xy, np.ones(sel.sum())])
-        directions[sel] = (b / np.linalg.norm(b, axis=1, keepdims=True)) @ rig.T_rig_cam[k, :3, :3].T
+        directions[sel] = camera_rays(rig.cameras[k], uv[sel]) @ rig.T_rig_cam[k, :3, :3].T
     return rig.T_rig_cam[idx, :3, 3], directions
+
+
+def camera_rays(camera, uv) -> np.ndarray:
+    """(m, 3) unit viewing rays, camera frame, of distorted pixel coordinates ``uv`` (m, 2) of ``camera``."""
+    xy = camera.undistort_points(np.asarray(uv, float).reshape(-1, 2))
+    b = np.column_stack([xy, np.ones(len(xy))])
+    return b / np.linalg.norm(b, axis=1, keepdims=True)
 
 
 def generalized_pose_linear(centres, directions, points_world) -> np.ndarray | None:

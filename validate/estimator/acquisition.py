@@ -33,6 +33,7 @@ from scipy.stats import binom
 
 from ..config import ConfigMixin
 from ..geometry.rig import ControlField, Rig
+from .absolute_pose import camera_rays
 from .p3p import WORK_SIZE, p3p
 
 
@@ -228,12 +229,6 @@ def _hypotheses(base_rays, check_rays, X, indptr, nb, angle_low, angle_high, low
     return R_all[:h], t_all[:h], sup[:h], calls
 
 
-def _unit_rays(cam, uv) -> np.ndarray:
-    xy = cam.undistort_points(np.asarray(uv, float).reshape(-1, 2))
-    b = np.column_stack([xy, np.ones(len(xy))])
-    return b / np.linalg.norm(b, axis=1, keepdims=True)
-
-
 def bases(rig: Rig, camera_index, uv, cfg: AcquisitionConfig):
     """The bases of a frame, most promising first: ``(camera, base rows (3,), check rows)``.
 
@@ -247,7 +242,7 @@ def bases(rig: Rig, camera_index, uv, cfg: AcquisitionConfig):
         if rows.size < 3 + min(1, cfg.min_check_support):
             continue
         cam = rig.cameras[k]
-        rays = _unit_rays(cam, uv[rows])
+        rays = camera_rays(cam, uv[rows])
         ang = np.arccos(np.clip(rays @ rays.T, -1.0, 1.0))
         np.fill_diagonal(ang, np.inf)
         centre = np.hypot(uv[rows, 0] - cam.cx, uv[rows, 1] - cam.cy)
@@ -294,8 +289,8 @@ def base_hypotheses(rig: Rig, field: ControlField, camera: int, uv_base, uv_chec
     """
     index = index or field_index(field, cfg)
     cam = rig.cameras[camera]
-    base_rays = _unit_rays(cam, uv_base)
-    check_rays = _unit_rays(cam, uv_check) if len(uv_check) else np.zeros((0, 3))
+    base_rays = camera_rays(cam, uv_base)
+    check_rays = camera_rays(cam, uv_check) if len(uv_check) else np.zeros((0, 3))
     gate = cfg.check_gate_px / max(cam.fx, cam.fy)
     R, t, support, calls = _hypotheses(np.ascontiguousarray(base_rays), np.ascontiguousarray(check_rays),
                                        field.xyz, index.indptr, index.nb, index.angle_low, index.angle_high,
