@@ -250,13 +250,77 @@ TRACKER = {"role": "laser tracker", "maker": "Lab Seven Metrology", "model": "LT
 LEVER_ARM_RIG_MM = np.array([55.0, -40.0, 130.0])
 
 
+def _quaternion_rows(T):
+    q = Rotation.from_matrix(T[:, :3, :3]).as_quat()
+    return {"x_mm": T[:, 0, 3], "y_mm": T[:, 1, 3], "z_mm": T[:, 2, 3],
+            "qx": q[:, 0], "qy": q[:, 1], "qz": q[:, 2], "qw": q[:, 3]}
+
+
+def rotary_table_poses(T0, times_s, omega_deg_s, acceleration_deg_s2=100.0, axis_offset_mm=300.0):
+    """The rig on a table turning about a vertical axis ``axis_offset_mm`` from the rig's origin, from rest:
+    ``T_world_rig`` (n, 4, 4) and the table angle (n,) deg."""
+    t_up = omega_deg_s / acceleration_deg_s2
+    t = np.asarray(times_s, float)
+    theta = np.where(t < t_up, 0.5 * acceleration_deg_s2 * t ** 2, omega_deg_s * (t - 0.5 * t_up))
+    axis = T0[:3, 3] + [axis_offset_mm, 0.0, 0.0]
+    Rz = Rotation.from_euler("z", theta[:, None], degrees=True).as_matrix()
+    T = np.repeat(T0[None], len(t), 0)
+    T[:, :3, :3] = Rz @ T0[:3, :3]
+    T[:, :3, 3] = axis + np.einsum("nij,j->ni", Rz, T0[:3, 3] - axis)
+    return T, theta
+
+
+def free_hand_poses(T0, times_s, amplitude_deg=8.0, amplitude_mm=250.0, seed=0):
+    """A rig carried by hand: sums of slow sinusoids (periods 3-9 s) about ``T0`` in every DOF."""
+    rng = np.random.default_rng(seed)
+    t = np.asarray(times_s, float)[:, None]
+    period, phase = rng.uniform(3.0, 9.0, (2, 6)), rng.uniform(0, 2 * np.pi, (2, 6))
+    wave = 0.5 * np.sum(np.sin(2 * np.pi * t[None] / period[:, None] + phase[:, None]), axis=0)    # (n, 6)
+    T = np.repeat(T0[None], len(t), 0)
+    T[:, :3, :3] = T0[:3, :3] @ Rotation.from_rotvec(np.radians(amplitude_deg) * wave[:, :3]).as_matrix()
+    T[:, :3, 3] = T0[:3, 3] + amplitude_mm * wave[:, 3:]
+    return T
+
+
+def probe_stream(T, times_s, rng, *, rate_hz=100.0, clock_offset_s=0.02, sigma_mm=0.01, sigma_deg=0.001):
+    """The 6-DOF probe's export: the rig's pose at ``rate_hz`` on the probe's clock (ahead of the rig's by
+    ``clock_offset_s``), interpolated from the motion ``T`` at ``times_s`` with the probe's noise."""
+    import pandas as pd
+    from scipy.spatial.transform import Slerp
+    t = np.arange(times_s[0], times_s[-1], 1.0 / rate_hz)
+    R = Slerp(times_s, Rotation.from_matrix(T[:, :3, :3]))(t) * \
+        Rotation.from_rotvec(rng.normal(0, np.radians(sigma_deg), (len(t), 3)))
+    out = np.repeat(np.eye(4)[None], len(t), 0)
+    out[:, :3, :3] = R.as_matrix()
+    out[:, :3, 3] = np.stack([np.interp(t, times_s, T[:, k, 3]) for k in range(3)], 1) + \
+        rng.normal(0, sigma_mm, (len(t), 3))
+    return pd.DataFrame({"frame": np.arange(len(t)), "time_s": t + clock_offset_s, **_quaternion_rows(out)})
+
+
+PROBE = {"role": "6-DOF probe", "maker": "Lab Seven Metrology", "model": "6P-2", "serial": "6P-21",
+         "certificate": "CAL-6P-21-2026", "due_date": "2027-08-31", "calibration_date": "2026-08-31",
+         "uncertainty": "0.01 mm, 0.001 deg (k = 1), the maker's data sheet"}
+ALL_PROTOCOLS = ("static_repeatability", "distance", "operating_speed", "dynamic")
+
+
+ENCODER = {"role": "rotary table encoder", "maker": "Lab Seven Metrology", "model": "RT-300", "serial": "RT-3",
+           "certificate": "CAL-RT-3-2026", "due_date": "2027-06-30", "calibration_date": "2026-06-30",
+           "uncertainty": "0.001 deg (k = 1)"}
+
+
 def write_lab(root, *, field_scale_ppm=0.0, turned_camera=None, turn_deg=0.0, seed=11,
-              static_frames=12, frames_per_station=3, n_pairs=5):
-    """A lab's static repeatability and distance sessions, images only: ``{protocol: folder}``.
+              static_frames=12, frames_per_station=3, n_pairs=5, protocols=ALL_PROTOCOLS,
+              speeds_deg_s=(10.0, 20.0), sweep_s=2.4, dynamic_s=4.0, rate_hz=10.0):
+    """A lab's sessions, images only, one per protocol of ``protocols``: ``{protocol: folder}``. Static
+    repeatability (``static_frames`` of one still pose), distance (``n_pairs`` station pairs with the laser
+    tracker's export), operating speed (a folder of one session per table speed in ``speeds_deg_s``, each
+    ``sweep_s`` long from rest, with the table's encoder export), dynamic (``dynamic_s`` carried by hand,
+    with the 6-DOF probe's stream), all at ``rate_hz``.
     ``field_scale_ppm``: the LEDs really stand scaled about their centroid (the survey file is nominal);
     ``turned_camera``: that camera really turned by ``turn_deg`` about its optical axis' normal (the rig file
     is nominal)."""
     from pathlib import Path
+    import pandas as pd
     root = Path(root)
     rng = np.random.default_rng(seed)
     cams = lab_rig()
@@ -271,8 +335,9 @@ def write_lab(root, *, field_scale_ppm=0.0, turned_camera=None, turn_deg=0.0, se
     common = dict(cams_nominal=cams, ids=ids, xyz_nominal=xyz, normals=normals, cams_true=cams_true, xyz_true=xyz_true)
     out = {}
     T_static = random_rig_pose(rng)
-    out["static_repeatability"] = write_session(root / "static", np.repeat(T_static[None], static_frames, 0),
-                                                seed=seed + 1, session_id="LAB7-STATIC", **common)
+    if "static_repeatability" in protocols:
+        out["static_repeatability"] = write_session(root / "static", np.repeat(T_static[None], static_frames, 0),
+                                                    seed=seed + 1, session_id="LAB7-STATIC", **common)
     stations = station_pairs(rng, n_pairs)
     names = [f"{'AB'[i % 2]}{i // 2 + 1}" for i in range(len(stations))]
     poses = np.repeat(np.stack(stations), frames_per_station, 0)
@@ -282,6 +347,26 @@ def write_lab(root, *, field_scale_ppm=0.0, turned_camera=None, turn_deg=0.0, se
                           "last_frame": (i + 1) * frames_per_station - 1} for i, n in enumerate(names)],
             "smr_nest": {"lever_arm_rig_mm": LEVER_ARM_RIG_MM.tolist(), "u_mm": 0.01,
                          "method": "rotation of the rig about the SMR, 2026-12-01"}}
-    out["distance"] = write_session(root / "distance", poses, seed=seed + 2, extra_yaml=meta, session_id="LAB7-DIST",
-                                    references={"laser_tracker": laser_tracker_rows(names, smr, rng)}, **common)
-    return out
+    if "distance" in protocols:
+        out["distance"] = write_session(root / "distance", poses, seed=seed + 2, extra_yaml=meta,
+                                        session_id="LAB7-DIST",
+                                        references={"laser_tracker": laser_tracker_rows(names, smr, rng)}, **common)
+    if "operating_speed" in protocols:
+        T0 = random_rig_pose(rng)
+        times = np.arange(int(round(sweep_s * rate_hz))) / rate_hz
+        encoder_t = np.arange(0.0, times[-1] + 1e-9, 0.01)
+        for k, omega in enumerate(speeds_deg_s):
+            T, _ = rotary_table_poses(T0, times, omega)
+            _, angle = rotary_table_poses(T0, encoder_t, omega)
+            encoder = pd.DataFrame({"time_s": encoder_t, "angle_deg": angle + rng.normal(0, 0.001, angle.size)})
+            write_session(root / "speed" / f"w{omega:g}", T, seed=seed + 10 + k, rate_hz=rate_hz,
+                          extra_yaml={"angular_velocity_deg_s": float(omega), "instruments": [ENCODER]},
+                          session_id=f"LAB7-SPEED-{omega:g}", references={"rotary_encoder": encoder}, **common)
+        out["operating_speed"] = root / "speed"
+    if "dynamic" in protocols:
+        times = np.arange(int(round(dynamic_s * rate_hz))) / rate_hz
+        T = free_hand_poses(random_rig_pose(rng), times, seed=seed + 20)
+        out["dynamic"] = write_session(root / "dynamic", T, seed=seed + 21, rate_hz=rate_hz,
+                                       extra_yaml={"instruments": [PROBE]}, session_id="LAB7-DYN",
+                                       references={"probe_poses": probe_stream(T, times, rng)}, **common)
+    return {name: out[name] for name in protocols}

@@ -40,23 +40,27 @@ def test_a_mixed_plan_performs_only_its_captured_protocols_and_records_no_baseli
     code = main(["acceptance", "--session", f"static_repeatability={static}", "--out", str(tmp_path / "acc"),
                  "--history", str(db), "--json"])
     summary = json.loads(capsys.readouterr().out)
-    assert list(summary["protocols"]) == ["static_repeatability"]
-    # the statement is the performed protocol's, not a pass borrowed from simulations of the rest
+    # the error simulation is a prediction made for the captured rig (its rig file, field and station)
+    assert list(summary["protocols"]) == ["static_repeatability", "error_simulation"]
+    # the statement is the performed protocols', not a pass borrowed from simulations of the rest
+    assert summary["protocols"]["error_simulation"] == CONFORMS
     assert summary["outcome"] == summary["protocols"]["static_repeatability"]
     assert code == {CONFORMS: 0, DOES_NOT_CONFORM: 1, INCONCLUSIVE: 3}[summary["outcome"]]
-    assert summary["not_performed"] == ["distance", "operating_speed", "dynamic", "error_simulation"]
+    assert summary["not_performed"] == ["distance", "operating_speed", "dynamic"]
     assert summary["baseline"] is False
     runs = History(db, create=False).runs()
     assert len(runs) == 1 and not runs["is_baseline"].any()
     acc = Acceptance.load(tmp_path / "acc")
     assert [p["protocol"] for p in acc.not_performed] == summary["not_performed"]
     html = (tmp_path / "acc" / "report.html").read_text()
-    assert html.count("not performed") >= 4
+    assert html.count("not performed") >= 3
     # a simulation asked for by name runs, is marked, and does not make the run complete either
     code = main(["acceptance", "--session", f"static_repeatability={static}", "--simulate", "error_simulation",
                  "--out", str(tmp_path / "acc2"), "--history", str(db), "--json"])
     summary = json.loads(capsys.readouterr().out)
     assert summary["simulated"] == ["error_simulation"] and "error_simulation" in summary["protocols"]
+    simulated = Acceptance.load(tmp_path / "acc2").results[-1].provenance
+    assert "scenario" in simulated and "session" not in simulated
     assert summary["baseline"] is False and "error_simulation" not in summary["not_performed"]
     # a name outside the plan is refused
     assert main(["acceptance", "--session", f"static_repeatability={static}", "--simulate", "nonsense",

@@ -1,5 +1,6 @@
-"""A lab's own captures, images only, written without the suite's simulator (tests/independent_lab.py):
-a still session and a distance session of ten stations, no prior pose anywhere, accepted end to end."""
+"""A lab's own captures, images only, written without the suite's simulator (tests/independent_lab.py): one
+session per protocol (a still rig; ten stations with a laser tracker; a rotary-table sweep with its encoder; a
+hand-carried rig with a 6-DOF probe), no prior pose anywhere, accepted end to end, then checked."""
 
 import json
 
@@ -11,31 +12,53 @@ from rigval.history.store import History
 from rigval.metrology.decision import CONFORMS, DOES_NOT_CONFORM
 from rigval.protocols.acceptance import Acceptance
 
-NOT_CAPTURED = ["operating_speed", "dynamic", "error_simulation"]
+PROTOCOLS = ["static_repeatability", "distance", "operating_speed", "dynamic", "error_simulation"]
+
+
+def _sessions(lab):
+    return [a for name, folder in lab.items() for a in ("--session", f"{name}={folder}")]
 
 
 def _accept(lab, out, db, capsys):
     capsys.readouterr()
-    code = main(["acceptance", "--session", f"static_repeatability={lab['static_repeatability']}",
-                 "--session", f"distance={lab['distance']}", "--out", str(out), "--history", str(db), "--json"])
+    code = main(["acceptance", *_sessions(lab), "--out", str(out), "--history", str(db), "--json"])
     return code, json.loads(capsys.readouterr().out)
 
 
 @pytest.mark.slow
-def test_the_nominal_lab_conforms_with_every_station_identified(tmp_path, capsys):
+def test_the_nominal_lab_conforms_becomes_the_baseline_and_passes_its_next_check(tmp_path, capsys):
     lab = write_lab(tmp_path / "lab")
-    code, summary = _accept(lab, tmp_path / "acc", tmp_path / "h.sqlite", capsys)
+    db = tmp_path / "h.sqlite"
+    code, summary = _accept(lab, tmp_path / "acc", db, capsys)
     assert code == 0 and summary["outcome"] == CONFORMS
-    assert summary["protocols"] == {"static_repeatability": CONFORMS, "distance": CONFORMS}
-    assert summary["not_performed"] == NOT_CAPTURED and summary["baseline"] is False
-    assert not History(tmp_path / "h.sqlite", create=False).runs()["is_baseline"].any()
+    assert summary["protocols"] == {name: CONFORMS for name in PROTOCOLS}
+    # every protocol measured on the lab's rig (the error simulation a prediction for its own files): a baseline
+    assert summary["not_performed"] == [] and summary["simulated"] == [] and summary["baseline"] is True
     acc = Acceptance.load(tmp_path / "acc")
+    assert all(r.provenance["session"]["rig_serial"] == "LAB-RIG-0007" for r in acc.results
+               if "session" in r.provenance)
     distance = next(r for r in acc.results if r.protocol == "distance")
     labelling = distance.provenance["session"]["derived"]["detections"]["labelling"]
     assert len(labelling["segment"]) == 10                              # every station, each on its own
     assert labelling["frames_identified"] == labelling["frames"]
     assert labelling["spots_labelled"] == labelling["spots"]
-    assert all(r.provenance["session"]["rig_serial"] == "LAB-RIG-0007" for r in acc.results)
+    prediction = next(r for r in acc.results if r.protocol == "error_simulation")
+    assert prediction.provenance["session"]["session_id"] == "LAB7-STATIC"
+    speed = next(r for r in acc.results if r.protocol == "operating_speed").tables["speed_sweep"]
+    assert speed["lost_with_prediction"].tolist() == [0, 0] and speed["off_table_with_prediction"].tolist() == [0, 0]
+    dynamic = next(r for r in acc.results if r.protocol == "dynamic")
+    assert abs(dynamic.summary["clock_offset_s"] - 0.02) < 0.005       # the probe's clock, found
+
+    # a month later: a new capture of the same rig, checked against that baseline
+    later = write_lab(tmp_path / "later", seed=23, protocols=("static_repeatability", "distance"))
+    capsys.readouterr()
+    code = main(["check", *_sessions(later), "--history", str(db), "--json"])
+    check = json.loads(capsys.readouterr().out)
+    assert (code, check["outcome"], check["recommendation"]) == (0, CONFORMS, "within limits")
+    # a captured check with a part missing is refused, never completed by a simulation
+    assert main(["check", "--session", f"static_repeatability={later['static_repeatability']}",
+                 "--history", str(db)]) == 2
+    assert len(History(db, create=False).runs()) == 2
 
 
 @pytest.mark.slow
@@ -43,7 +66,8 @@ def test_a_lab_whose_field_is_500_ppm_larger_than_surveyed_fails_distance(tmp_pa
     lab = write_lab(tmp_path / "lab", field_scale_ppm=500.0)
     code, summary = _accept(lab, tmp_path / "acc", tmp_path / "h.sqlite", capsys)
     assert code == 1 and summary["outcome"] == DOES_NOT_CONFORM
-    assert summary["protocols"] == {"static_repeatability": CONFORMS, "distance": DOES_NOT_CONFORM}
+    assert summary["protocols"]["distance"] == DOES_NOT_CONFORM
+    assert summary["protocols"]["static_repeatability"] == CONFORMS and summary["baseline"] is False
 
 
 @pytest.mark.slow
@@ -54,7 +78,7 @@ def test_a_lab_with_one_camera_turned_off_its_calibration_does_not_conform(tmp_p
     lab = write_lab(tmp_path / "lab", turned_camera="left", turn_deg=0.05)
     code, summary = _accept(lab, tmp_path / "acc", tmp_path / "h.sqlite", capsys)
     assert code == 1 and summary["outcome"] == DOES_NOT_CONFORM
-    assert summary["protocols"]["static_repeatability"] == DOES_NOT_CONFORM
+    assert summary["protocols"]["static_repeatability"] == DOES_NOT_CONFORM and summary["baseline"] is False
     acc = Acceptance.load(tmp_path / "acc")
     static = next(r for r in acc.results if r.protocol == "static_repeatability")
     failed = [v.criterion for v in static.verdicts if v.outcome == DOES_NOT_CONFORM]

@@ -258,14 +258,19 @@ def frame_to_poses(df: pd.DataFrame) -> np.ndarray:
     return make_transform(R, df[["x_mm", "y_mm", "z_mm"]].to_numpy(dtype=float))
 
 
+QUATERNION_NORM_TOLERANCE = 1e-4
+
+
 def read_poses(path) -> pd.DataFrame:
     df = read_table(path, POSE_COLUMNS)
-    q = df[["qx", "qy", "qz", "qw"]].to_numpy()
+    q = df[["qx", "qy", "qz", "qw"]].to_numpy(dtype=float)
     n = np.linalg.norm(q, axis=1)
-    bad = np.flatnonzero(np.abs(n - 1.0) > 1e-6)
+    bad = np.flatnonzero(~(np.abs(n - 1.0) <= QUATERNION_NORM_TOLERANCE))
     if bad.size:
-        raise InputError(path, f"quaternion has norm {n[bad[0]]:.6g}", line=int(bad[0]) + 2, field="qx..qw",
-                         expected="a unit quaternion (norm 1 within 1e-6)")
+        raise InputError(path, f"quaternion has norm {n[bad[0]]:.8f}", line=int(bad[0]) + 2, field="qx..qw",
+                         expected=f"a unit quaternion (norm 1 within {QUATERNION_NORM_TOLERANCE:g}, what "
+                                  "4 written decimals give)")
+    df[["qx", "qy", "qz", "qw"]] = q / n[:, None]          # the rounding of the written decimals removed
     return df
 
 

@@ -43,7 +43,8 @@ DEFAULT_FILES = {"rig": "rig.yaml", "control_field": "control_field.csv", "detec
 FRAME_COLUMNS = [Column("frame", "int", description="frame number"),
                  Column("time_s", unit="s", description="exposure mid-time")]
 METADATA_KEYS = ("session_id", "rig_serial", "site", "operator", "customer", "date", "description",
-                 "instruments", "environment", "synthetic", "prior_pose", "stations", "smr_nest", "probe_mount")
+                 "instruments", "environment", "synthetic", "prior_pose", "stations", "smr_nest", "probe_mount",
+                 "angular_velocity_deg_s")
 SESSION_KEYS = {"format", "format_version", "files", "allow_files_outside", "motion", *METADATA_KEYS}
 PRIOR_POSE_KEYS = {"x_mm", "y_mm", "z_mm", "qx", "qy", "qz", "qw", "tolerance_mm", "tolerance_deg"}
 STATION_KEYS = {"station", "first_frame", "last_frame", "prior_pose"}

@@ -133,6 +133,19 @@ class Acceptance:
                    list(doc.get("simulated", [])))
 
 
+def design_session(sessions: dict):
+    """The captured session a prediction protocol (error simulation) is made for: the static repeatability
+    session, else the first captured one; None when nothing was captured. Its rig file, control field and
+    first station are the lab's, so the prediction is for the rig under test."""
+    ordered = [sessions[k] for k in ("static_repeatability",) if k in sessions] + list(sessions.values())
+    for s in ordered:
+        for candidate in (s if isinstance(s, (list, tuple)) else [s]):
+            candidate = candidate[1] if isinstance(candidate, tuple) else candidate
+            if getattr(candidate, "rig", None) is not None and getattr(candidate, "detections", None) is not None:
+                return candidate
+    return None
+
+
 def run_acceptance(plan: Plan, sessions: dict | None = None, progress=None, simulate=None) -> Acceptance:
     """Run the plan's protocols.
 
@@ -141,7 +154,8 @@ def run_acceptance(plan: Plan, sessions: dict | None = None, progress=None, simu
     sessions : protocol name -> session (or what the protocol loads). None or empty: every protocol
         runs on the synthetic session of its scenario (a demonstration or planning run).
     simulate : protocol names to run on their synthetic scenario although other protocols have captured
-        sessions; the rest of the plan without a session is *not performed*. Simulated protocols are
+        sessions; the rest of the plan without a session is *not performed*, except a prediction
+        (error simulation), which is made for the captured rig (:func:`design_session`). Simulated protocols are
         marked, and the overall statement covers only what was measured.
     """
     sessions = sessions or {}
@@ -154,17 +168,19 @@ def run_acceptance(plan: Plan, sessions: dict | None = None, progress=None, simu
             raise InputError("--simulate", f"{name!r} has a captured session", field="--simulate",
                              expected="a protocol of the plan without --session")
     captured = bool(sessions)
+    design = design_session(sessions)
     results, not_performed = [], []
     for name in plan.protocols:
-        if captured and name not in sessions and name not in simulate:
-            protocol = registry()[name]
-            reason = (f"a prediction by simulation from the rig's design, not asked for (--simulate {name})"
-                      if getattr(protocol, "prediction", False) else
-                      f"no captured session was given (--session {name}=FOLDER), and no simulation was asked for")
-            not_performed.append({"protocol": name, "title": load_spec(name).title, "reason": reason})
-            continue
-        spec = load_spec(name)
-        results.append(run_protocol(spec, sessions.get(name), progress))
+        session = sessions.get(name)
+        if captured and session is None and name not in simulate:
+            if getattr(registry()[name], "prediction", False) and design is not None:
+                session = design                 # a prediction for the lab's rig, from its own files
+            else:
+                not_performed.append({"protocol": name, "title": load_spec(name).title, "reason":
+                                      f"no captured session was given (--session {name}=FOLDER), and no "
+                                      "simulation was asked for"})
+                continue
+        results.append(run_protocol(load_spec(name), session, progress))
     plan_doc = {"name": plan.name, "version": plan.version, "title": plan.title, "protocols": plan.protocols,
                 "laboratory": plan.laboratory, "customer": plan.customer, "item": plan.item,
                 "sampling": plan.sampling, "report": plan.report,

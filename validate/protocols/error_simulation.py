@@ -1,6 +1,7 @@
 """Measurement error simulation (paper section 4): which error source costs how much.
 
-Monte Carlo at the scenario's pose: the observations are perturbed by one error source
+Monte Carlo at one station: the scenario's pose, or, for a lab's rig, the first station of one of its
+captured sessions (its rig file, control field and the LEDs it saw there). The observations are perturbed by one error source
 at a time (image noise; control-point survey uncertainty; each camera's extrinsic
 calibration uncertainty; each camera's intrinsic uncertainty), the pose is resected from
 a perturbed prior each trial, and the spread of each DOF is the source's contribution.
@@ -21,7 +22,7 @@ from ..metrology.decision import decide_std
 from ..metrology.statistics import std_interval
 from ..simulate.scene import default_pose, visible_leds
 from ..io.units import unit_text
-from .base import Protocol, ProtocolResult, ProtocolSpec, Schema
+from .base import Protocol, ProtocolResult, ProtocolSpec, Schema, session_provenance
 from .scenario import configs
 
 NAME = "error_simulation"
@@ -83,17 +84,49 @@ def _source_trials(task):
     return errs
 
 
+def design_station(spec: ProtocolSpec, session=None):
+    """The station the prediction is made at: ``(rig, camera_index (k,), points_world (k, 3) mm,
+    uv (k, 2) px noise-free, T_world_rig (4, 4), frame)``.
+
+    Without a session, the scenario's rig and field at its default pose. With a captured session, the
+    session's own rig and control field at its first frame that resects: the LEDs labelled there, each
+    projected noise-free from that pose; ``frame`` is that frame's number (None without a session).
+    """
+    if session is None:
+        scene, _, _ = configs(spec.scenario)
+        T = default_pose()
+        cam, led, uv = visible_leds(scene, T)
+        return scene.rig, cam, scene.control_field.xyz[led], uv, T, None
+    from ..estimator.frames import resect_frames
+    from ..io.errors import InputError
+    from ..io.point_files import frame_to_poses
+    det = session.detections
+    labelled = det.dropna(subset=["led_id"]) if det is not None else None
+    for frame in ([] if labelled is None else labelled["frame"].unique()[:20]):
+        rows = labelled[labelled["frame"] == frame]
+        res = resect_frames(session.rig, session.control_field, rows)
+        if len(res) and res["status"].iloc[0] == "converged":
+            T = frame_to_poses(res)[0]
+            ci = rows["camera"].map({n: i for i, n in enumerate(session.rig.names)}).to_numpy()
+            X = session.control_field.xyz[session.control_field.indices(rows["led_id"].to_numpy())]
+            Tc = session.rig.T_cam_rig @ np.linalg.inv(T)
+            uv = np.empty((len(X), 2))
+            for k in np.unique(ci):
+                s = ci == k
+                uv[s] = session.rig.cameras[k].project(X[s] @ Tc[k, :3, :3].T + Tc[k, :3, 3])
+            return session.rig, ci, X, uv, T, int(frame)
+    raise InputError(session.path or "session", "no frame of its first 20 labelled frames could be resected",
+                     field="detections", expected="a station whose LEDs are identified, to predict the rig's errors at")
+
+
 def run(spec: ProtocolSpec, session=None, progress=None, executor=None) -> ProtocolResult:
-    """``session`` is not used: the simulation works on the scenario's geometry. Each error source is
-    one task for ``executor`` (a ``concurrent.futures`` executor, see :mod:`rigval.parallel`; default:
-    this process), seeded by its own child of ``SeedSequence(seed)``."""
+    """``session``: a captured session whose rig, field and first station the prediction is made for (see
+    :func:`design_station`); None: the scenario's. Each error source is one task for ``executor`` (a
+    ``concurrent.futures`` executor, see :mod:`rigval.parallel`; default: this process), seeded by its own
+    child of ``SeedSequence(seed)``."""
     from ..parallel import SerialExecutor, ordered_map
     p = spec.parameters
-    scene, _, _ = configs(spec.scenario)
-    rig, field = scene.rig, scene.control_field
-    T = default_pose()
-    cam, led, uv = visible_leds(scene, T)
-    X = field.xyz[led]
+    rig, cam, X, uv, T, station_frame = design_station(spec, session)
     n_cam = rig.n_cameras
     sources = [("image noise", "all", dict(img=True))]
     sources.append(("control points", "all", dict(ctl=True)))
@@ -134,7 +167,9 @@ def run(spec: ProtocolSpec, session=None, progress=None, executor=None) -> Proto
                "largest_source": f"{ranking['source'].iloc[0]} ({ranking['camera'].iloc[0]})"}
     return ProtocolResult(NAME, spec.version, spec.title, spec.to_dict(),
                           {"sources": table, "ranking": ranking, "cramer_rao": crb_table}, verdicts, summary,
-                          {"scenario": spec.scenario,
+                          {**({"scenario": spec.scenario} if session is None else
+                              {"session": session_provenance(session),
+                               "station": {"frame": station_frame, "T_world_rig": T.tolist()}}),
                            "seeds": {"seed": p["seed"], "spawned": [list(sq.spawn_key) for sq in seeds]}})
 
 

@@ -9,9 +9,11 @@ accepted baseline, and the recommendation, come from the run history
 from __future__ import annotations
 
 from . import distance, static_repeatability
+from ..io.errors import InputError
 from .base import Protocol, ProtocolResult, ProtocolSpec, Schema, derive_spec, read_spec
 
 NAME = "interim_check"
+PARTS = (static_repeatability.NAME, distance.NAME)
 SCHEMA = Schema(
     parameters={"repeatability_frames": ("int", 100), "n_lengths": ("int", 3), "frames_per_station": ("int", 150),
                 "alpha": ("float", 0.01)},
@@ -22,9 +24,15 @@ SCHEMA = Schema(
 
 
 def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
-    """``session``: None (synthetic), or a dict with 'static_repeatability' and/or 'distance' sessions."""
+    """``session``: None (synthetic), or a dict with the captured 'static_repeatability' and 'distance'
+    sessions; a captured check with a part missing is refused (a part is never simulated beside a capture)."""
     p = spec.parameters
     sessions = session or {}
+    missing = [name for name in PARTS if sessions and name not in sessions]
+    if missing:
+        raise InputError("--session", f"the captured check has no session for {', '.join(missing)}",
+                         field="--session", expected=f"a captured session for every part: {', '.join(PARTS)}",
+                         hint=" ".join(f"--session {name}=FOLDER" for name in missing))
     schemas = {static_repeatability.NAME: static_repeatability.SCHEMA, distance.NAME: distance.SCHEMA}
     rep_spec = derive_spec(read_spec(static_repeatability.NAME, schemas),
                            scenario={**spec.scenario, "capture": {**spec.scenario.get("capture", {}),
@@ -55,7 +63,7 @@ class InterimCheck(Protocol):
     name = NAME
     schema = SCHEMA
     session_help = "PART=FOLDER, a captured session for each part"
-    session_parts = (static_repeatability.NAME, distance.NAME)
+    session_parts = PARTS
 
     def run(self, spec, session=None, progress=None, executor=None):
         return run(spec, session, progress)
