@@ -96,24 +96,30 @@ def open_in_browser(html_path, tmp_path):
     return out
 
 
-def signing_identity(folder, common_name="C. Head", passphrase: bytes | None = None):
-    """A laboratory's signing key and self-signed certificate (RSA 2048, SHA-256), written as PEM files."""
+def signing_identity(folder, common_name="C. Head", passphrase: bytes | None = None, *, kind="rsa",
+                     valid_from=(2026, 1, 1), days=3650, signing_usage=True, prefix="signer"):
+    """A laboratory's signing key and self-signed certificate (RSA 2048 or EC P-256, SHA-256), written as PEM
+    files ``<prefix>.key.pem`` and ``<prefix>.cert.pem``; ``signing_usage=False`` gives a certificate whose key
+    usage is key encipherment only."""
     import datetime as dt
     from cryptography import x509
     from cryptography.hazmat.primitives import hashes, serialization
-    from cryptography.hazmat.primitives.asymmetric import rsa
+    from cryptography.hazmat.primitives.asymmetric import ec, rsa
     from cryptography.x509.oid import NameOID
-    key = rsa.generate_private_key(public_exponent=65537, key_size=2048)
+    key = rsa.generate_private_key(public_exponent=65537, key_size=2048) if kind == "rsa" else \
+        ec.generate_private_key(ec.SECP256R1())
     name = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, common_name),
                       x509.NameAttribute(NameOID.ORGANIZATION_NAME, "Example Metrology Laboratory")])
-    start = dt.datetime(2026, 1, 1, tzinfo=dt.timezone.utc)
+    start = dt.datetime(*valid_from, tzinfo=dt.timezone.utc)
+    usage = (True, True) if signing_usage else (False, False)
     cert = (x509.CertificateBuilder().subject_name(name).issuer_name(name).public_key(key.public_key())
             .serial_number(x509.random_serial_number()).not_valid_before(start)
-            .not_valid_after(start + dt.timedelta(days=3650))
-            .add_extension(x509.KeyUsage(True, True, False, False, False, False, False, False, False), critical=True)
+            .not_valid_after(start + dt.timedelta(days=days))
+            .add_extension(x509.KeyUsage(*usage, not signing_usage, False, False, False, False, False, False),
+                           critical=True)
             .sign(key, hashes.SHA256()))
     enc = serialization.BestAvailableEncryption(passphrase) if passphrase else serialization.NoEncryption()
-    key_path, cert_path = folder / "signer.key.pem", folder / "signer.cert.pem"
+    key_path, cert_path = folder / f"{prefix}.key.pem", folder / f"{prefix}.cert.pem"
     key_path.write_bytes(key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8, enc))
     cert_path.write_bytes(cert.public_bytes(serialization.Encoding.PEM))
     return key_path, cert_path

@@ -293,40 +293,59 @@ def _copy_run(run, tmp_path):
 @pytest.mark.slow
 def test_signing_removes_the_draft_and_each_signature_verifies_with_openssl(run, tmp_path):
     """rigval sign renders the issue for signing (no DRAFT, signatories named, one field each) and signs it;
-    a second signatory's signature is added incrementally; OpenSSL verifies both; the signed file is recorded
-    in the history with its hash."""
+    the signatories sign in the plan's order, each with a certificate in the name the report prints, each
+    later signature added incrementally; OpenSSL verifies them; the signed file is recorded in the history
+    with its hash."""
     import hashlib
     from pypdf import PdfReader
     from conftest import openssl_verifies, signing_identity
     from rigval.history.store import History
     from rigval.report.signing import field_names
+    import shutil
     copy = _copy_run(run, tmp_path)
-    key, cert = signing_identity(tmp_path, "C. Head", passphrase=b"lab secret")
-    history = run.parent / "history.sqlite"
+    history = shutil.copy(run.parent / "history.sqlite", tmp_path / "history.sqlite")   # this test's reissue
     env = {**os.environ, "RIGVAL_HISTORY": str(history), "SIGNER_PASSPHRASE": "lab secret"}
+    # the run names its operator with an injection test string: a reissue names who performed the test
+    r = rigval("report", copy, "--force", "--reason", "performed-by name corrected", "--performed-by", "A. Tester",
+               env=env)
+    assert r.returncode == 0, r.stderr
+    draft = (copy / "report.pdf").read_bytes()
+    first = " ".join(PdfReader(str(copy / "report.pdf")).pages[0].extract_text().split())
+    assert "performed-by name corrected (changed: performed by from" in first and "to “A. Tester”" in first
+    key1, cert1 = signing_identity(tmp_path, "A. Tester", prefix="tester")
+    key, cert = signing_identity(tmp_path, "C. Head", passphrase=b"lab secret", prefix="head")
+    key2, cert2 = signing_identity(tmp_path, "B. Reviewer", prefix="reviewer")
+    signed = copy / "report-signed.pdf"
+    # the authoriser signs last; a certificate in another name than the printed one is refused
     r = rigval("sign", copy, "--role", "authorised_by", "--key", key, "--cert", cert, "--passphrase-env",
                "SIGNER_PASSPHRASE", env=env)
-    assert r.returncode == 0, r.stderr
-    signed = copy / "report-signed.pdf"
+    assert r.returncode == 2 and "signs after 'Performed by', 'Checked by'" in r.stderr and not signed.exists()
+    r = rigval("sign", copy, "--role", "performed_by", "--key", key2, "--cert", cert2, env=env)
+    assert r.returncode == 2 and "'B. Reviewer''s, while the report names 'A. Tester'" in r.stderr
+    assert not signed.exists() and "Traceback" not in r.stderr
+    assert rigval("sign", copy, "--role", "performed_by", "--key", key1, "--cert", cert1, env=env).returncode == 0
     pdf = signed.read_bytes()
     pages = [p.extract_text() for p in PdfReader(str(signed)).pages]
     assert not any("DRAFT" in t for t in pages) and all("SYNTHETIC DATA" in t for t in pages)
-    assert field_names(pdf) == {"Performed by": False, "Checked by": False, "Authorised by": True}
-    assert openssl_verifies(pdf, "Authorised by", cert, tmp_path)
-    key2, cert2 = signing_identity(tmp_path / "..", "B. Reviewer")
-    r = rigval("sign", copy, "--role", "checked_by", "--key", key2, "--cert", cert2, env=env)
+    assert field_names(pdf) == {"Performed by": True, "Checked by": False, "Authorised by": False}
+    assert openssl_verifies(pdf, "Performed by", cert1, tmp_path)
+    assert rigval("sign", copy, "--role", "checked_by", "--key", key2, "--cert", cert2, env=env).returncode == 0
+    r = rigval("sign", copy, "--role", "authorised_by", "--key", key, "--cert", cert, "--passphrase-env",
+               "SIGNER_PASSPHRASE", env=env)
     assert r.returncode == 0, r.stderr
     both = signed.read_bytes()
     assert both.startswith(pdf) and openssl_verifies(both, "Checked by", cert2, tmp_path)
-    assert openssl_verifies(both, "Authorised by", cert, tmp_path)
+    assert openssl_verifies(both, "Authorised by", cert, tmp_path) and openssl_verifies(both, "Performed by", cert1,
+                                                                                            tmp_path)
     r = rigval("sign", copy, "--role", "checked_by", "--key", key2, "--cert", cert2, env=env)
     assert r.returncode == 2 and "signed already" in r.stderr and "Traceback" not in r.stderr
     assert signed.read_bytes() == both
     rows = History(history).reports()
     mine = rows[rows["path"] == str(signed)]
     assert hashlib.sha256(both).hexdigest() in set(mine["sha256"]) and set(mine["state"]) == {"signed"}
-    # the draft is untouched and the archive parts survive the signatures
-    assert (copy / "report.pdf").read_bytes() == (run / "report.pdf").read_bytes()
+    # the drafts are untouched and the archive parts survive the signatures
+    assert (copy / "report.pdf").read_bytes() == draft
+    assert (copy / "revisions" / "rev1" / "report.pdf").read_bytes() == (run / "report.pdf").read_bytes()
     reader = PdfReader(str(signed))
     assert 'pdfaid:part="3"' in reader.xmp_metadata.stream.get_data().decode() and reader.attachments
 
@@ -343,13 +362,21 @@ def test_a_reissue_is_a_new_revision_that_names_what_it_supersedes(run, tmp_path
     r = rigval("report", copy, "--force", env=env)
     assert r.returncode == 2 and "--reason" in r.stderr and "Traceback" not in r.stderr
     first_pdf = (copy / "report.pdf").read_bytes()
-    r = rigval("report", copy, "--force", "--reason", "customer address corrected", env=env)
+    r = rigval("report", copy, "--force", "--reason", "customer name corrected", "--customer", "ACME Robotics",
+               "--html", tmp_path / "elsewhere.html", "--pdf", tmp_path / "elsewhere.pdf", env=env)
+    assert r.returncode == 2 and "only a reissue may" in r.stderr and not (tmp_path / "elsewhere.pdf").exists()
+    r = rigval("report", copy, "--force", "--reason", "customer address corrected", "--customer", "ACME Robotics",
+               env=env)
     assert r.returncode == 0, r.stderr
     assert (copy / "revisions" / "rev1" / "report.pdf").read_bytes() == first_pdf
     info = json.loads((copy / "acceptance.json").read_text())["info"]
     assert info["revision"] == 2 and info["revisions"][-1]["supersedes"] == 1
     first = re.sub(r"\s+", " ", PdfReader(str(copy / "report.pdf")).pages[0].extract_text())
-    assert "revision 2" in first and "supersedes revision 1: customer address corrected" in first
+    assert "revision 2" in first and "supersedes revision 1: customer address corrected (changed: customer name" \
+        in first and "ACME Robotics" in first
+    assert info["customer"]["name"] == "ACME Robotics"
+    assert info["revisions"][-1]["changes"] == [{"field": "customer.name", "label": "customer name",
+                                                 "old": "Example customer", "new": "ACME Robotics"}]
     rows = History(history).reports(info["report_id"])
     rev2 = rows[rows["revision"] == 2].iloc[0]
     assert rev2["supersedes"] == 1 and rev2["reason"] == "customer address corrected"

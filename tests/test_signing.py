@@ -59,11 +59,55 @@ def test_a_signed_field_a_missing_field_and_a_wrong_key_are_clear_errors(unsigne
     with pytest.raises(InputError, match="no signature field 'Performed by'"):
         sign(once, "performed_by", key, cert)
     (tmp_path / "junk.pem").write_text("not a key")
-    with pytest.raises(InputError, match="could not be loaded") as exc:
+    with pytest.raises(InputError, match="is not a readable private key") as exc:
         sign(unsigned, "checked_by", tmp_path / "junk.pem", cert)
-    assert exc.value.field == "--key / --cert"
+    assert exc.value.field == "--key"
     with pytest.raises(InputError, match="no such file"):
         sign(unsigned, "checked_by", tmp_path / "missing.pem", cert)
     with pytest.raises(InputError, match="not a readable PDF"):
         sign(b"%PDF-1.7 truncated", "checked_by", key, cert, where="x.pdf")
     assert set(FIELDS.values()) >= set(field_names(unsigned))
+
+
+@pytest.mark.parametrize("case, match", [
+    ("another key", "is not the private key of the certificate"),
+    ("rsa key, ec certificate", "(key: RSA 2048; certificate: EC secp256r1)"),
+    ("expired", "the certificate expired on 2026-03-02"),
+    ("not yet valid", "the certificate not valid before 2099-01-01"),
+    ("encipherment only", "does not allow digital signatures"),
+    ("someone else's", "the certificate is 'D. Other''s, while the report names 'C. Head'"),
+])
+def test_credentials_that_cannot_make_a_valid_signature_are_refused_before_signing(unsigned, tmp_path, case, match):
+    """Each would have given an invalid signature (or one a verifier rejects): refused by name, before pyHanko
+    is asked to sign, naming the file."""
+    key, cert = signing_identity(tmp_path, prefix="good")
+    if case == "another key":
+        key, _ = signing_identity(tmp_path, prefix="other")
+    elif case == "rsa key, ec certificate":
+        _, cert = signing_identity(tmp_path, kind="ec", prefix="ec")
+    elif case == "expired":
+        key, cert = signing_identity(tmp_path, valid_from=(2026, 1, 1), days=60, prefix="old")
+    elif case == "not yet valid":
+        key, cert = signing_identity(tmp_path, valid_from=(2099, 1, 1), prefix="future")
+    elif case == "encipherment only":
+        key, cert = signing_identity(tmp_path, signing_usage=False, prefix="enc")
+    elif case == "someone else's":
+        key, cert = signing_identity(tmp_path, "D. Other", prefix="else")
+    with pytest.raises(InputError, match=match.replace("(", r"\(").replace(")", r"\)")) as exc:
+        sign(unsigned, "authorised_by", key, cert, name="C. Head")
+    assert exc.value.field in ("--key", "--cert")
+
+
+def test_an_ec_key_with_its_certificate_signs_and_verifies(unsigned, tmp_path):
+    key, cert = signing_identity(tmp_path, kind="ec")
+    signed = sign(unsigned, "authorised_by", key, cert, name="c.  head")      # the name up to case and spaces
+    assert signatures(signed)[0]["intact"] and openssl_verifies(signed, "Authorised by", cert, tmp_path)
+
+
+def test_signatories_sign_in_the_plans_order(unsigned, tmp_path):
+    key, cert = signing_identity(tmp_path)
+    with pytest.raises(InputError, match="'Authorised by' signs after 'Checked by'"):
+        sign(unsigned, "authorised_by", key, cert, order=("checked_by", "authorised_by"))
+    once = sign(unsigned, "checked_by", key, cert, order=("checked_by", "authorised_by"))
+    assert field_names(sign(once, "authorised_by", key, cert, order=("checked_by", "authorised_by"))) == \
+        {"Authorised by": True, "Checked by": True}

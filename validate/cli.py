@@ -580,7 +580,7 @@ def _cmd_report(args) -> int:
     import os
     from .io.dates import now_utc
     from .io.errors import InputError, atomic_write
-    from .protocols.acceptance import Acceptance
+    from .protocols.acceptance import Acceptance, amended_info
     run = Path(args.run)
     own_html, own_pdf = run / "report.html", run / "report.pdf"
     html = Path(args.html) if args.html else own_html
@@ -590,6 +590,10 @@ def _cmd_report(args) -> int:
     acc = Acceptance.load(run)
     reissue = any(p.resolve() == q.resolve() and q.exists() for p, q in ((html, own_html), (pdf, own_pdf)))
     if not reissue:
+        if _amendments(args):
+            raise InputError(" ".join(f"--{k.replace('_', '-')}" for k in _amendments(args)),
+                             "changes the report, which only a reissue may do", field="--reason",
+                             expected="a reissue over the run's own report (--force --reason ...), not a copy")
         _write_reports(run, html, pdf, args.force, acc=acc)
         print(f"report {acc.info.get('report_id')} revision {acc.info.get('revision', 1)}: {html}, {pdf}")
         return EXIT_OK
@@ -599,9 +603,11 @@ def _cmd_report(args) -> int:
                                   "supersedes", hint="or render a copy elsewhere with --html and --pdf")
     old = int(acc.info.get("revision", 1))
     now = now_utc().isoformat()
-    acc.info = {**acc.info, "revision": old + 1, "issued": now,
+    info, changes = amended_info(acc.info, _amendments(args))
+    acc.info = {**info, "revision": old + 1, "issued": now,
                 "revisions": [*acc.info.get("revisions", []), {"revision": old + 1, "issued": now,
-                                                              "reason": args.reason, "supersedes": old}]}
+                                                              "reason": args.reason, "supersedes": old,
+                                                              "changes": changes}]}
     kept = run / "revisions" / f"rev{old}"
     kept.mkdir(parents=True, exist_ok=True)
     for f in (own_html, own_pdf, run / "report-signed.pdf"):
@@ -616,6 +622,13 @@ def _cmd_report(args) -> int:
     print(f"report {acc.info['report_id']} revision {old + 1} (supersedes revision {old}, kept in {kept}): "
           f"{html}, {pdf}")
     return EXIT_OK
+
+
+def _amendments(args) -> dict:
+    """The report fields a reissue corrects, from the command line: ``{field: new value}``."""
+    fields = {"lab": "laboratory.name", "customer": "customer.name", "performed_by": "sign.performed_by",
+              "checked_by": "sign.checked_by", "authorised_by": "sign.authorised_by"}
+    return {path: getattr(args, key) for key, path in fields.items() if getattr(args, key, None)}
 
 
 def _recording_history(args):
@@ -635,7 +648,7 @@ def _cmd_sign(args) -> int:
     from .io.errors import InputError, atomic_write
     from .protocols.acceptance import Acceptance
     from .report.render import signatories
-    from .report.signing import sign
+    from .report.signing import FIELDS, check_credentials, sign
     run = Path(args.run)
     acc = Acceptance.load(run)
     out = Path(args.out) if args.out else run / "report-signed.pdf"
@@ -645,16 +658,30 @@ def _cmd_sign(args) -> int:
             raise InputError(args.passphrase_env, "is not set", field="--passphrase-env",
                              expected="the name of an environment variable holding the key's passphrase")
         passphrase = os.environ[args.passphrase_env].encode()
+    people = signatories(acc.plan, acc.info)
+    names = {s["key"]: s["name"] for s in people}
+    for label, path in (("--key", args.key), ("--cert", args.cert)):
+        if not Path(path).is_file():
+            raise InputError(path, "no such file", field=label, expected="a PEM or DER file")
+    subject = check_credentials(args.key, args.cert, passphrase, name=args.name or names.get(args.role, ""))
     if out.exists():
         unsigned = out.read_bytes()
+        if not (args.name or names.get(args.role)):
+            raise InputError(out, f"prints no name for {FIELDS[args.role]!r}, while the signature would read "
+                             f"{subject!r}", field=args.role, expected="a signatory named in the report",
+                             hint=f"reissue the report naming the signatory (rigval report {run} --force --reason "
+                                  f"... --{args.role.replace('_', '-')} NAME), then sign it")
     else:
+        if not names.get(args.role):                 # the first signatory's name is the certificate's
+            acc.info = {**acc.info, "sign": {**(acc.info.get("sign") or {}), args.role: args.name or subject}}
         tmp = out.with_name(out.name + ".unsigned")
         _write_reports(run, None, tmp, True, final=True, acc=acc)
         unsigned = tmp.read_bytes()
         tmp.unlink()
-    names = {s["key"]: s["name"] for s in signatories(acc.plan, acc.info)}
+        names = {s["key"]: s["name"] for s in signatories(acc.plan, acc.info)}
     signed = sign(unsigned, args.role, args.key, args.cert, args.chain or (), passphrase,
-                  name=args.name or names.get(args.role, ""), location=args.location or "", where=out)
+                  name=args.name or names.get(args.role, ""), location=args.location or "", where=out,
+                  order=[s["key"] for s in people])
     with atomic_write(out, "wb", overwrite=True) as fh:
         fh.write(signed)
     history = None if args.no_history else _recording_history(args)
@@ -882,11 +909,16 @@ def build_parser() -> argparse.ArgumentParser:
                                     "reissue: a new revision with its date and --reason, naming the revision it "
                                     "supersedes (kept under RUN/revisions/) and recorded in the run history.",
                         epilog="Example: rigval report rigval-acceptance/RV-20261212-101500-1A2B3C --force "
-                               "--reason 'customer address corrected'")
+                               "--reason 'customer name corrected' --customer 'ACME Robotics GmbH' (the fields a "
+                               "reissue may correct: --lab, --customer and the signatories; the report lists "
+                               "each change)")
     rp.add_argument("run", help="folder written by 'rigval acceptance'")
     rp.add_argument("--html", help="HTML output (default RUN/report.html)")
     rp.add_argument("--pdf", help="PDF output (default RUN/report.pdf)")
     rp.add_argument("--reason", help="reissue: why the report is amended (required to replace the run's own report)")
+    rp.add_argument("--lab", help="reissue: the laboratory's name, corrected")
+    rp.add_argument("--customer", help="reissue: the customer's name, corrected")
+    _signatory_args(rp)
     _output_args(rp, "replace existing report files", None)
     _history_args(rp)
     rp.set_defaults(func=_cmd_report)

@@ -133,6 +133,22 @@ class Acceptance:
                    list(doc.get("simulated", [])))
 
 
+def amended_info(info: dict, amendments: dict) -> tuple[dict, list]:
+    """``info`` (an acceptance's report information) with the fields of ``amendments`` (``{"customer.name":
+    value, ...}``, dotted paths) replaced, and the list of changes ``[{field, old, new}]`` a reissue records."""
+    out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in info.items()}
+    changes = []
+    for path, value in amendments.items():
+        section, key = path.split(".")
+        before = (out.get(section) or {}).get(key, "")
+        if before != value:
+            out[section] = {**(out.get(section) or {}), key: value}
+            label = {"laboratory": "laboratory", "customer": "customer"}.get(section) or key.replace("_", " ")
+            changes.append({"field": path, "label": label if section == "sign" else f"{label} {key}",
+                            "old": before, "new": value})
+    return out, changes
+
+
 def design_session(sessions: dict):
     """The captured session a prediction protocol (error simulation) is made for: the static repeatability
     session, else the first captured one; None when nothing was captured. Its rig file, control field and

@@ -48,10 +48,78 @@ def field_names(pdf: bytes) -> dict:
     return {name: value is not None for name, value, _ in fields.enumerate_sig_fields(PdfFileReader(io.BytesIO(pdf)))}
 
 
+def _load_pem_or_der(path, load_pem, load_der, what: str, field: str, **kwargs):
+    data = Path(path).read_bytes()
+    for load in (load_pem, load_der):
+        try:
+            return load(data, **kwargs)
+        except TypeError as exc:                          # an encrypted key without its passphrase, or v.v.
+            raise InputError(path, f"the {what} could not be read ({exc})", field=field,
+                             expected="--passphrase-env naming the key's passphrase when the key is encrypted, "
+                                      "and only then") from None
+        except ValueError:
+            continue
+    raise InputError(path, f"is not a readable {what}", field=field, expected=f"a {what} in PEM or DER")
+
+
+def _key_kind(key) -> str:
+    """'RSA 2048', 'EC secp256r1', 'Ed25519', ... of a private or public key."""
+    curve = getattr(key, "curve", None)
+    if curve is not None:
+        return f"EC {curve.name}"
+    size = getattr(key, "key_size", None)
+    kind = type(key).__name__.lstrip("_").replace("PrivateKey", "").replace("PublicKey", "")
+    return f"{kind} {size}" if size else kind
+
+
+def check_credentials(key_file, cert_file, passphrase: bytes | None = None, *, when=None, name: str = ""):
+    """Refuse a key and certificate that cannot make a valid signature, before anything is signed: the key
+    must be the certificate's (its public key the certificate's, which also catches an RSA key with an EC
+    certificate), the certificate valid at ``when`` (default now, UTC) and, where it states its key usage,
+    allowed for digital signatures (or non-repudiation). ``name``: the signatory's printed name, which must be
+    the certificate subject's common name where both are given. Returns the subject's common name."""
+    import datetime as dt
+    from cryptography import x509
+    from cryptography.hazmat.primitives import serialization
+    cert = _load_pem_or_der(cert_file, x509.load_pem_x509_certificate, x509.load_der_x509_certificate,
+                            "X.509 certificate", "--cert")
+    key = _load_pem_or_der(key_file, serialization.load_pem_private_key, serialization.load_der_private_key,
+                           "private key", "--key", password=passphrase)
+    spki = serialization.Encoding.DER, serialization.PublicFormat.SubjectPublicKeyInfo
+    if key.public_key().public_bytes(*spki) != cert.public_key().public_bytes(*spki):
+        raise InputError(key_file, f"is not the private key of the certificate {Path(cert_file).name} (key: "
+                         f"{_key_kind(key)}; certificate: {_key_kind(cert.public_key())})", field="--key",
+                         expected="the private key the certificate was issued for",
+                         hint="a signature with another key would not verify")
+    when = when or dt.datetime.now(dt.timezone.utc)
+    start, end = cert.not_valid_before_utc, cert.not_valid_after_utc
+    if not start <= when <= end:
+        state = "expired on" if when > end else "not valid before"
+        raise InputError(cert_file, f"the certificate {state} {(end if when > end else start):%Y-%m-%d %H:%M} UTC",
+                         field="--cert", expected=f"a certificate valid at the signing time ({when:%Y-%m-%d %H:%M} "
+                                                  "UTC)", hint="renew the certificate with the laboratory's CA")
+    try:
+        usage = cert.extensions.get_extension_for_class(x509.KeyUsage).value
+    except x509.ExtensionNotFound:
+        usage = None
+    if usage is not None and not (usage.digital_signature or usage.content_commitment):
+        raise InputError(cert_file, "the certificate's key usage does not allow digital signatures",
+                         field="--cert", expected="keyUsage digitalSignature (or nonRepudiation)")
+    cn = cert.subject.get_attributes_for_oid(x509.oid.NameOID.COMMON_NAME)
+    subject = str(cn[0].value) if cn else cert.subject.rfc4514_string()
+    if name and " ".join(name.split()).casefold() != " ".join(subject.split()).casefold():
+        raise InputError(cert_file, f"the certificate is {subject!r}'s, while the report names {name!r}",
+                         field="--cert", expected=f"the certificate of {name!r}, the signatory the report prints",
+                         hint="sign with that person's certificate, or correct the name in a reissue")
+    return subject
+
+
 def sign(pdf: bytes, role: str, key_file, cert_file, chain_files=(), passphrase: bytes | None = None,
-         name: str = "", location: str = "", reason: str = "", where="report PDF") -> bytes:
+         name: str = "", location: str = "", reason: str = "", where="report PDF", order=()) -> bytes:
     """Sign the field of ``role`` (a key of :data:`FIELDS`) of ``pdf`` (named ``where`` in errors); returns the
-    signed PDF."""
+    signed PDF. ``order``: the signatories' roles in the order they sign (the plan's); a role is refused
+    while a field of an earlier one is unsigned. The credentials are checked first
+    (:func:`check_credentials`); ``name`` is the printed name, checked against the certificate."""
     writer_cls, fields, signers = _pyhanko()
     try:
         present = field_names(pdf)
@@ -65,9 +133,16 @@ def sign(pdf: bytes, role: str, key_file, cert_file, chain_files=(), passphrase:
     if present[field]:
         raise InputError(where, f"{field!r} is signed already", field=role,
                          expected=f"an unsigned field: {sorted(k for k, v in present.items() if not v) or 'none left'}")
+    if role in order:
+        waiting = [FIELDS[r] for r in order[:list(order).index(role)] if present.get(FIELDS[r]) is False]
+        if waiting:
+            raise InputError(where, f"{field!r} signs after {', '.join(map(repr, waiting))}", field=role,
+                             expected=f"the signatories in the plan's order: {', '.join(FIELDS[r] for r in order)}",
+                             hint=f"sign {waiting[0]!r} first")
     for label, path in (("--key", key_file), ("--cert", cert_file), *(("--chain", c) for c in chain_files)):
         if not Path(path).is_file():
             raise InputError(path, "no such file", field=label, expected="a PEM or DER file")
+    subject = check_credentials(key_file, cert_file, passphrase, name=name)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
@@ -82,7 +157,7 @@ def sign(pdf: bytes, role: str, key_file, cert_file, chain_files=(), passphrase:
                          expected="a private key (PEM or DER) and its X.509 certificate; --passphrase-env for an "
                                   "encrypted key")
     meta = signers.PdfSignatureMetadata(field_name=field, md_algorithm="sha256",
-                                        subfilter=fields.SigSeedSubFilter.PADES, name=name or None,
+                                        subfilter=fields.SigSeedSubFilter.PADES, name=name or subject,
                                         location=location or None, reason=reason or f"{field} (ISO/IEC 17025 7.8.2.1 o)")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
