@@ -384,9 +384,27 @@ def test_a_reissue_is_a_new_revision_that_names_what_it_supersedes(run, tmp_path
     # a copy elsewhere is the current revision, with its issue date: the same HTML byte for byte
     r = rigval("report", copy, "--html", tmp_path / "copy.html", "--pdf", tmp_path / "copy.pdf", env=env)
     assert r.returncode == 0 and (tmp_path / "copy.html").read_text() == (copy / "report.html").read_text()
-    # a report file replaced behind the history's back is found
+    # a second reissue named by its absolute path, and one by a relative path from the run's parent: the
+    # history verifies from any working folder, the superseded revisions included
+    r = rigval("report", copy.resolve(), "--force", "--reason", "absolute path", env=env)
+    assert r.returncode == 0, r.stderr
+    r = rigval("report", copy.name, "--force", "--reason", "relative path", env=env, cwd=copy.parent)
+    assert r.returncode == 0, r.stderr
+    for cwd in (tmp_path, "/"):
+        r = rigval("history", "verify", env=env, cwd=cwd)
+        assert r.returncode == 0, r.stdout + r.stderr
+    # a result edited by hand is refused by a reissue, and found by verify
+    result = copy / "results" / "distance" / "result.json"
+    sealed = result.read_text()
+    result.write_text(sealed.replace('"outcome"', '"outcome" ', 1))
+    r = rigval("report", copy, "--force", "--reason", "numbers corrected", env=env)
+    assert r.returncode == 2 and "changed since the run" in r.stderr and "a changed result needs a new run" in r.stderr
+    assert json.loads((copy / "acceptance.json").read_text())["info"]["revision"] == 4
+    result.write_text(sealed)
+    # a report file replaced behind the history's back is found, and so is a superseded revision
+    (copy / "revisions" / "rev2" / "report.pdf").unlink()
     r = rigval("history", "verify", env=env)
-    assert r.returncode == 0, r.stdout + r.stderr
+    assert r.returncode == 1 and f"{copy / 'revisions' / 'rev2' / 'report.pdf'} could not be found" in r.stdout
     (copy / "report.pdf").write_bytes(b"%PDF-1.7 not the issued report")
     r = rigval("history", "verify", env=env)
-    assert r.returncode == 1 and f"changed report: {copy / 'report.pdf'}" in r.stdout, r.stdout
+    assert r.returncode == 1 and f"{copy / 'report.pdf'} is not the file recorded" in r.stdout, r.stdout

@@ -80,7 +80,7 @@ def test_insert_or_replace_is_refused_or_found(tmp_path):
     h = History(db)
     _record(h)
     _record(h)
-    assert h.verify()[0]
+    assert h.verify().ok
     forge = ("INSERT OR REPLACE INTO runs (run_id, uuid, recorded_at, run_date, rig_serial, kind, protocol, "
              "protocol_version, operator, outcome, is_baseline) SELECT run_id, uuid, recorded_at, run_date, "
              "rig_serial, kind, protocol, protocol_version, 'forger', 'does not conform', 0 FROM runs WHERE run_id=1")
@@ -92,8 +92,8 @@ def test_insert_or_replace_is_refused_or_found(tmp_path):
     con.execute(forge)
     con.commit()
     con.close()
-    ok, what, _ = History(db).verify()
-    assert not ok and "run 1" in what
+    check = History(db).verify()
+    assert not check.ok and any("run 1" in p for p in check.problems)
     r = _rigval("history", "verify", "--history", db)
     assert r.returncode == 1 and "run 1 was changed" in r.stdout
 
@@ -110,7 +110,7 @@ def test_simultaneous_first_use_of_a_new_history_opens_one_whole_file(tmp_path):
         assert all(pool.map(_open, [db] * 40))
     h = History(db)
     _record(h)
-    assert len(h.runs()) == 1 and h.verify()[0]
+    assert len(h.runs()) == 1 and h.verify().ok
 
 
 def test_another_programs_database_is_left_byte_for_byte(tmp_path):

@@ -427,6 +427,9 @@ def _cmd_acceptance(args) -> int:
                 "item": {**plan.item, **({"received": received} if received else {})},
                 **({"operator": args.operator} if args.operator else {}),
                 "sign": _signatories(args)}
+    if history is not None:                       # the chain's head at issue: a copy is checked against it
+        head_run, head = history.head()
+        acc.info["history_head"] = {"run_id": head_run, "sha256": head, "history": str(history.path.resolve())}
     with atomic_folder(out, overwrite=args.force) as tmp:
         acc.save(tmp)
         acc = _write_reports(tmp, tmp / "report.html", tmp / "report.pdf", force=True)
@@ -434,15 +437,18 @@ def _cmd_acceptance(args) -> int:
     if history is not None:
         from .history.record import record_results
         from .metrology.decision import CONFORMS
+        from .protocols.acceptance import seal
         measured = [r for r in acc.results if r.protocol not in acc.simulated]    # never a simulation's figures
         run_id = record_results(history, measured, kind="acceptance", protocol=plan.name,
                                 protocol_version=plan.version, outcome=acc.outcome, run_date=when.isoformat(),
                                 rig_serial=measured[0].provenance.get("session", {}).get("rig_serial", "")
                                 if measured else "",
                                 operator=args.operator or "", report_path=out / "report.pdf",
-                                is_baseline=acc.outcome == CONFORMS and acc.complete and not args.not_baseline)
+                                is_baseline=acc.outcome == CONFORMS and acc.complete and not args.not_baseline,
+                                files=seal(out))
         history.record_report(report_id, 1, "draft", out / "report.pdf", now.isoformat(), run_id=run_id)
     summary = {"report_id": report_id, "outcome": acc.outcome, "history_run_id": run_id,
+               "history_head": history.head()[1] if run_id is not None else None,
                "html": str(out / "report.html"),
                "pdf": str(out / "report.pdf"), "results": str(out / "results"),
                "protocols": {r.protocol: r.outcome for r in acc.results},
@@ -460,6 +466,8 @@ def _cmd_acceptance(args) -> int:
         for p in acc.not_performed:
             print(f"  {'not performed':17s} {p['protocol']}: {p['reason']}")
         print(f"report (draft until signed with 'rigval sign'): {summary['html']}\n        {summary['pdf']}")
+        if run_id is not None:
+            print(f"recorded as run {run_id}; history head (keep it outside the history): {history.head()[1]}")
     return _outcome_exit(acc.outcome)
 
 
@@ -492,6 +500,7 @@ def _cmd_check(args) -> int:
                           "significant": [] if cmp is None else cmp[cmp["significant"]]["name"].tolist()}))
     else:
         print(f"interim check of rig {rig} recorded as run {run_id}: {result.outcome}; recommendation: {rec}")
+        print(f"  history head (keep it outside the history): {history.head()[1]}")
         if cmp is None:
             print("  no accepted baseline in the history yet" + (" (this run is now the baseline)" if args.baseline
                                                                 else ""))
@@ -510,16 +519,19 @@ def _cmd_history(args) -> int:
     _check_period(args)
     filters = {"rig_serial": args.rig, "protocol": args.protocol, "since": args.since, "until": args.until}
     if args.action == "verify":
-        ok, what, last = history.verify()
-        changed = history.changed_reports()
+        check = history.verify(head=_head_argument(args.head))
         if args.json:
-            print(json.dumps({"ok": ok and not changed, "message": what, "last_link_sha256": last,
-                              "changed_reports": changed}))
+            print(json.dumps({"ok": check.ok, "problems": check.problems, "notes": check.notes,
+                              "last_link_sha256": check.head, "last_run_id": check.head_run_id}))
         else:
-            print(f"{history.path}: {what}\nlast link: {last or '(none)'}")
-            for c in changed:
-                print(f"changed report: {c}")
-        return EXIT_OK if ok and not changed else EXIT_FAILED
+            print(f"{history.path}: " + ("every row and recorded file holds" if check.ok else
+                                         f"{len(check.problems)} problems found"))
+            for line in check.problems:
+                print(f"  problem: {line}")
+            for line in check.notes:
+                print(f"  note: {line}")
+            print(f"last link (run {check.head_run_id}): {check.head or '(none)'}")
+        return EXIT_OK if check.ok else EXIT_FAILED
     if args.action == "reports":
         rows = history.reports()
         if args.json:
@@ -601,6 +613,8 @@ def _cmd_report(args) -> int:
         raise InputError(own_pdf, "is the run's issued report", field="--reason",
                          expected="the reason of the reissue: a reissue is a new revision that names the one it "
                                   "supersedes", hint="or render a copy elsewhere with --html and --pdf")
+    history = _recording_history(args)
+    _check_sealed_results(run, acc, history)
     old = int(acc.info.get("revision", 1))
     now = now_utc().isoformat()
     info, changes = amended_info(acc.info, _amendments(args))
@@ -616,12 +630,53 @@ def _cmd_report(args) -> int:
     with atomic_write(run / "acceptance.json", overwrite=True, encoding="utf-8") as fh:
         fh.write(acc.document())
     _write_reports(run, html, pdf, True, acc=acc)
-    history = _recording_history(args)
     if history is not None:
         history.record_report(acc.info["report_id"], old + 1, "draft", pdf, now, reason=args.reason, supersedes=old)
     print(f"report {acc.info['report_id']} revision {old + 1} (supersedes revision {old}, kept in {kept}): "
           f"{html}, {pdf}")
     return EXIT_OK
+
+
+def _check_sealed_results(run: Path, acc, history) -> None:
+    """Refuse to reissue a run whose results differ from those sealed in the history at the run."""
+    from .io.errors import InputError
+    from .protocols.acceptance import changed_since_seal
+    if history is None:
+        print("note: no run history: the results cannot be checked against their seal", file=sys.stderr)
+        return
+    rows = history.reports(acc.info.get("report_id"))
+    run_ids = rows["run_id"].dropna().astype(int).unique() if len(rows) else []
+    sealed = history.run_files(run_ids[0]) if len(run_ids) else {}
+    if not sealed:
+        print(f"note: the history holds no seal of report {acc.info.get('report_id')}'s results (recorded before "
+              "0.4.0, or elsewhere): not checked", file=sys.stderr)
+        return
+    changed = changed_since_seal(run, sealed)
+    if changed:
+        raise InputError(run / changed[0].split(":")[0], changed[0].split(": ", 1)[1], field="results",
+                         expected=f"the results sealed at run {run_ids[0]} ({len(changed)} files differ: "
+                                  f"{'; '.join(changed[:5])})",
+                         hint="a reissue renders the results as measured; a changed result needs a new run")
+
+
+def _head_argument(value):
+    """``--head``: a link (64 hex digits) or an acceptance run folder, whose report states the head at its issue."""
+    import re
+    from .io.errors import InputError
+    if value is None:
+        return None
+    if re.fullmatch(r"[0-9a-fA-F]{64}", value.strip()):
+        return value.strip()
+    folder = Path(value)
+    if (folder / "acceptance.json").is_file():
+        from .protocols.acceptance import Acceptance
+        stated = Acceptance.load(folder).info.get("history_head")
+        if stated is not None:
+            return stated.get("sha256") or ""          # "": the history was empty at the issue
+        raise InputError(folder / "acceptance.json", "states no history head (issued before 0.4.0, or with no "
+                         "history)", field="info.history_head", expected="a run issued with a history")
+    raise InputError(value, "is neither a chain link nor an acceptance run folder", field="--head",
+                     expected="the 64 hex digits of a link (rigval history verify prints the last), or a run folder")
 
 
 def _amendments(args) -> dict:
@@ -881,6 +936,9 @@ def build_parser() -> argparse.ArgumentParser:
     hi.add_argument("--since", help="first date (ISO)")
     hi.add_argument("--until", help="last date (ISO)")
     hi.add_argument("--csv", help="export: the CSV file to write")
+    hi.add_argument("--head", help="verify: a chain link kept outside the history (64 hex digits), or an acceptance "
+                                   "run folder whose report states the head at its issue; it must still be on the "
+                                   "chain (a truncated or recomputed history fails)")
     _output_args(hi, "export: replace an existing file", "list: JSON records")
     _history_args(hi)
     hi.set_defaults(func=_cmd_history)

@@ -27,8 +27,10 @@ def data_kind(results) -> str:
 
 def record_results(history: History, results, *, kind: str, protocol: str, protocol_version: str, outcome: str,
                    run_date: str, rig_serial: str, operator: str = "", report_path: str | None = None,
-                   is_baseline: bool = False, corrects: int | None = None, note: str = "") -> int:
-    """Append one run made of one or more protocol results; returns the run id."""
+                   is_baseline: bool = False, corrects: int | None = None, note: str = "",
+                   files: dict | None = None) -> int:
+    """Append one run made of one or more protocol results; returns the run id. ``files``: the run folder's
+    sealed files (:func:`rigval.protocols.acceptance.seal`), chained with the run."""
     metrics = pd.concat([result_metrics(r) for r in results], ignore_index=True)
     verdicts = pd.concat([result_verdicts(r) for r in results], ignore_index=True)
     report_sha = ""
@@ -36,4 +38,5 @@ def record_results(history: History, results, *, kind: str, protocol: str, proto
         report_sha = hashlib.sha256(Path(report_path).read_bytes()).hexdigest()
     return history.record(RunRecord(rig_serial, kind, protocol, protocol_version, run_date, outcome, metrics,
                                     verdicts, operator, is_baseline, corrects, _inputs(results),
-                                    str(report_path or ""), report_sha, note=note, data_kind=data_kind(results)))
+                                    str(report_path or ""), report_sha, note=note, data_kind=data_kind(results),
+                                    files=files))

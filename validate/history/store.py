@@ -14,7 +14,13 @@ two processes writing at once both land; a new database is built under a tempora
 linked into place, so simultaneous first uses all open the same whole file. A damaged or
 foreign file is inspected read-only, reported, and left byte for byte as it was.
 
-Two later tables join older files when they are opened (the schema stays 1: nothing is changed,
+Every row is on a chain from the history's first (``meta.chain_from``; rows recorded by versions before the
+chain are counted as such): a run inserted without its link, a link removed, rows of a run never recorded,
+all are problems :meth:`History.verify` names, as is a run folder's sealed file (``run_files``: results and
+plan, hashed at the run) or a recorded report file (any revision) that changed. ``report_chain`` chains the
+report rows the same way.
+
+Later tables join older files when they are opened (the schema stays 1: nothing is changed,
 only added): ``run_data`` says whether a run's sessions were synthetic or captured (it joins the
 run's chain link where recorded), and ``reports`` lists every report file issued, by report id,
 revision and state (draft or signed), with its SHA-256, the date, the reason of a reissue and the
@@ -89,12 +95,23 @@ CREATE TABLE IF NOT EXISTS reports (
     supersedes INTEGER,
     PRIMARY KEY (report_id, revision, state, sha256)
 );
+CREATE TABLE IF NOT EXISTS run_files (
+    run_id INTEGER NOT NULL REFERENCES runs(run_id),
+    path TEXT NOT NULL,
+    sha256 TEXT NOT NULL
+);
+CREATE TABLE IF NOT EXISTS report_chain (
+    seq INTEGER PRIMARY KEY,
+    report_id TEXT NOT NULL, revision INTEGER NOT NULL, state TEXT NOT NULL, file_sha256 TEXT NOT NULL,
+    sha256 TEXT NOT NULL
+);
 CREATE INDEX IF NOT EXISTS runs_by_rig ON runs (rig_serial, run_date);
 CREATE INDEX IF NOT EXISTS metrics_by_run ON metrics (run_id);
 """
 _TRIGGERS = [f"""CREATE TRIGGER IF NOT EXISTS {t}_no_{op.lower()} BEFORE {op} ON {t}
 BEGIN SELECT RAISE(ABORT, 'the run history is append-only: record a correcting run instead'); END;"""
-             for t in ("runs", "metrics", "verdicts", "run_chain", "run_data", "reports") for op in ("UPDATE", "DELETE")]
+             for t in ("runs", "metrics", "verdicts", "run_chain", "run_data", "reports", "run_files", "report_chain",
+                       "meta") for op in ("UPDATE", "DELETE")]
 APPLICATION = "rigval run history"
 
 
@@ -124,6 +141,18 @@ class RunRecord:
     software_version: str = ""
     note: str = ""
     data_kind: str = ""            # 'synthetic' (simulated sessions) or 'captured'; '' for runs before 0.3
+    files: dict | None = None      # the run folder's sealed files: {path relative to the folder: SHA-256}
+
+
+@dataclass
+class Verification:
+    """What :meth:`History.verify` found: ``ok`` when nothing is wrong; each problem names the row or file."""
+
+    ok: bool
+    problems: list
+    notes: list
+    head: str                      # the last run link (keep it outside the database)
+    head_run_id: int | None
 
 
 class History:
@@ -143,9 +172,26 @@ class History:
         self._inspect()
         con = self._connect()
         try:
-            con.executescript(_SCHEMA + "\n".join(_TRIGGERS))       # an older history gains run_chain
+            con.executescript(_SCHEMA + "\n".join(_TRIGGERS))       # an older history gains the later tables
+            self._mark_chain_start(con)
         finally:
             con.close()
+
+    @staticmethod
+    def _mark_chain_start(con) -> None:
+        """Record, once, from which run on every run must be on the chain, and how many report rows were
+        recorded before the report chain existed: rows before were recorded by a version without it. A
+        history made by this version chains from its first row."""
+        meta = dict(con.execute("SELECT key, value FROM meta").fetchall())
+        if "chain_from" not in meta:
+            chained = [r[0] for r in con.execute("SELECT run_id FROM run_chain")]
+            recorded = [r[0] for r in con.execute("SELECT run_id FROM runs")]
+            start = min(chained) if chained else (max(recorded) + 1 if recorded else 1)
+            con.execute("INSERT OR IGNORE INTO meta VALUES ('chain_from', ?)", (str(start),))
+        if "unchained_reports" not in meta:
+            n = con.execute("SELECT COUNT(*) FROM reports").fetchone()[0] - \
+                con.execute("SELECT COUNT(*) FROM report_chain").fetchone()[0]
+            con.execute("INSERT OR IGNORE INTO meta VALUES ('unchained_reports', ?)", (str(n),))
 
     def _create(self) -> None:
         """Build the database under a temporary name, then link it into place: of several processes
@@ -160,6 +206,8 @@ class History:
                 con.executescript(_SCHEMA + "\n".join(_TRIGGERS))
                 con.execute("INSERT INTO meta VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),))
                 con.execute("INSERT INTO meta VALUES ('application', ?)", (APPLICATION,))
+                con.execute("INSERT INTO meta VALUES ('chain_from', '1')")
+                con.execute("INSERT INTO meta VALUES ('unchained_reports', '0')")
             finally:
                 con.close()
             try:
@@ -211,34 +259,159 @@ class History:
         metrics = con.execute("SELECT * FROM metrics WHERE run_id = ? ORDER BY rowid", (run_id,)).fetchall()
         verdicts = con.execute("SELECT * FROM verdicts WHERE run_id = ? ORDER BY rowid", (run_id,)).fetchall()
         kind = con.execute("SELECT data_kind FROM run_data WHERE run_id = ?", (run_id,)).fetchone()
-        # a run recorded before run_data existed keeps its link: the kind joins the link only where recorded
-        doc = json.dumps([previous, row, metrics, verdicts] + ([kind[0]] if kind else []), sort_keys=True, default=str)
+        files = con.execute("SELECT path, sha256 FROM run_files WHERE run_id = ? ORDER BY path, rowid",
+                            (run_id,)).fetchall()
+        # a run recorded before run_data or run_files existed keeps its link: they join it only where recorded
+        doc = json.dumps([previous, row, metrics, verdicts] + ([kind[0]] if kind else []) + ([files] if files else []),
+                         sort_keys=True, default=str)
         return hashlib.sha256(doc.encode()).hexdigest()
 
-    def verify(self) -> tuple[bool, str, str]:
-        """Recompute the chain over every run: (all links hold, what was found, the last link)."""
+    @staticmethod
+    def _report_link(con, key: tuple, previous: str) -> str:
+        """The chain link of one recorded report file (``key``: report id, revision, state, file SHA-256):
+        SHA-256 of the previous report link and the file's row."""
+        import hashlib
+        row = con.execute("SELECT * FROM reports WHERE report_id = ? AND revision = ? AND state = ? AND sha256 = ?",
+                          key).fetchone()
+        return hashlib.sha256(json.dumps([previous, row], default=str).encode()).hexdigest()
+
+    def verify(self, head: str | None = None) -> Verification:
+        """Check every row and every recorded file; ``head``: a run link kept outside the database (a report
+        prints the one at its issue), which must still be on the chain.
+
+        Found as problems: a run changed after it was recorded, a run (from the chain's start on) or a report
+        row not on its chain (inserted, or its link removed), a link without its row, metrics, verdicts, data
+        kinds, sealed files or reports of a run that is not recorded, a run folder's sealed file changed or
+        missing, a recorded report file (any revision, draft or signed) changed or missing, and a ``head`` that
+        the chain no longer holds (the history truncated, or its chain recomputed)."""
+        problems, notes = [], []
         con = sqlite3.connect(f"{self.path.resolve().as_uri()}?mode=ro", uri=True, timeout=self.timeout_s)
         try:
+            meta = dict(con.execute("SELECT key, value FROM meta").fetchall())
+            tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+            chain_from = int(meta.get("chain_from", 1))
             links = dict(con.execute("SELECT run_id, sha256 FROM run_chain").fetchall())
-            previous, unchained = "", 0
-            for (run_id,) in con.execute("SELECT run_id FROM runs ORDER BY run_id").fetchall():
+            run_ids = [r[0] for r in con.execute("SELECT run_id FROM runs ORDER BY run_id")]
+            previous, legacy, last_id, seen = "", 0, None, {}
+            first_link = min(links) if links else None
+            for run_id in run_ids:
                 if run_id not in links:
-                    unchained += 1                     # recorded before the chain existed (schema 1 files)
+                    if run_id < chain_from and (first_link is None or run_id < first_link):
+                        legacy += 1                    # recorded before the chain existed (0.1 files)
+                    else:
+                        problems.append(f"run {run_id} is not on the chain: inserted, or its link removed, "
+                                        "behind the history's back")
                     continue
-                expected = self._link(con, run_id, previous)
-                if expected != links[run_id]:
-                    return False, f"run {run_id} was changed after it was recorded (its chain link does not match)", \
-                        previous
-                previous = expected
-            orphans = set(links) - {r[0] for r in con.execute("SELECT run_id FROM runs")}
-            if orphans:
-                return False, f"chain links without their runs: {sorted(orphans)}", previous
+                if self._link(con, run_id, previous) != links[run_id]:
+                    problems.append(f"run {run_id} was changed after it was recorded, or a run before it removed "
+                                    "(its chain link does not match)")
+                previous, last_id = links[run_id], run_id
+                seen[links[run_id]] = run_id
+            for orphan in sorted(set(links) - set(run_ids)):
+                problems.append(f"run {orphan}'s chain link has no run: the run was deleted")
+            for table in ("metrics", "verdicts", "run_data", "run_files", "reports"):
+                if table in tables:
+                    ids = sorted({r[0] for r in con.execute(f"SELECT run_id FROM {table} WHERE run_id IS NOT NULL")}
+                                 - set(run_ids))
+                    if ids:
+                        problems.append(f"{table} rows of runs {ids} that are not recorded")
+            problems += self._verify_reports(con, int(meta.get("unchained_reports", 0)))
+            problems += self._verify_run_files(con)
+            if legacy:
+                notes.append(f"{legacy} runs recorded before the chain existed (before 0.2.0) are not chained")
         finally:
             con.close()
-        n = len(links)
-        note = f"{n} runs chained, all links hold" + (f"; {unchained} earlier runs were recorded unchained"
-                                                      if unchained else "")
-        return True, note, previous
+        if head == "":
+            notes.append("the head stated was that of an empty history: nothing before it to check")
+        elif head is not None:
+            head = head.strip().lower()
+            if head in seen:
+                later = sum(1 for r in run_ids if r > seen[head])
+                notes.append(f"the head {head[:16]}... is run {seen[head]}'s link; {later} runs recorded since")
+            else:
+                problems.append(f"the head {head[:16]}... is not on this history's chain: runs after it were "
+                                "removed, or the chain was recomputed")
+        notes.insert(0, f"{len(links)} runs chained" + ("" if problems else ", all links hold"))
+        return Verification(not problems, problems, notes, previous, last_id)
+
+    def _verify_reports(self, con, unchained_allowed: int) -> list:
+        """The report rows' chain, and each recorded report file against the bytes recorded for it."""
+        import hashlib
+        problems = []
+        rows = con.execute("SELECT rowid, report_id, revision, state, path, sha256 FROM reports ORDER BY rowid").fetchall()
+        keys = {(r[1], int(r[2]), r[3], r[5]) for r in rows}
+        previous, chained = "", set()
+        for seq, *key, link in con.execute("SELECT seq, report_id, revision, state, file_sha256, sha256 "
+                                           "FROM report_chain ORDER BY seq"):
+            key = (key[0], int(key[1]), key[2], key[3])
+            what = f"report {key[0]} revision {key[1]} ({key[2]})"
+            if key not in keys:
+                problems.append(f"{what}: its chain link {seq} has no row: the row was deleted")
+            elif self._report_link(con, key, previous) != link:
+                problems.append(f"{what} was changed after it was recorded (report link {seq} does not match)")
+            previous = link
+            chained.add(key)
+        loose = [r for r in rows if (r[1], int(r[2]), r[3], r[5]) not in chained]
+        if len(loose) > unchained_allowed:
+            for r in loose[unchained_allowed:]:
+                problems.append(f"report {r[1]} revision {r[2]} ({r[3]}), row {r[0]}, is not on the chain: "
+                                "inserted, or its link removed")
+        # the latest bytes recorded for a file are the ones it must hold; a superseded revision's files are
+        # kept under revisions/rev<N>/ beside it
+        latest = {}
+        for rowid, report_id, revision, state, path, sha in rows:
+            latest[(report_id, int(revision), state, self._resolve(path))] = sha
+        current = {}                                   # per run folder (a copy of one may be reissued too)
+        for (report_id, revision, _, path) in latest:
+            current[report_id, path.parent] = max(current.get((report_id, path.parent), 0), revision)
+        for (report_id, revision, state, path), sha in sorted(latest.items(), key=lambda x: (*x[0][:3], str(x[0][3]))):
+            here = path if revision == current[report_id, path.parent] else \
+                path.parent / "revisions" / f"rev{revision}" / path.name
+            what = f"report {report_id} revision {revision} ({state})"
+            if not here.is_file():
+                problems.append(f"{what}: {here} could not be found")
+            elif hashlib.sha256(here.read_bytes()).hexdigest() != sha:
+                problems.append(f"{what}: {here} is not the file recorded")
+        return problems
+
+    def _verify_run_files(self, con) -> list:
+        """Each run's sealed files (results and plan) in its folder, the folder of its recorded report."""
+        import hashlib
+        from ..protocols.acceptance import changed_since_seal
+        problems = []
+        runs = dict(con.execute("SELECT run_id, report_path FROM runs").fetchall())
+        sealed = {}
+        for run_id, path, sha in con.execute("SELECT run_id, path, sha256 FROM run_files"):
+            sealed.setdefault(run_id, {})[path] = sha
+        for run_id, files in sorted(sealed.items()):
+            folder = self._resolve(runs.get(run_id) or "").parent
+            if not (folder / "acceptance.json").is_file():
+                problems.append(f"run {run_id}: its folder {folder} could not be found")
+                continue
+            problems += [f"run {run_id}: {folder / line}" for line in changed_since_seal(folder, files)]
+        return problems
+
+    def _resolve(self, path) -> Path:
+        """A recorded path: absolute from 0.4.0 on; an earlier relative one is taken from the history's folder."""
+        p = Path(path)
+        return p if p.is_absolute() else (self.path.resolve().parent / p)
+
+    def head(self) -> tuple[int | None, str]:
+        """``(run id, link)`` of the last run on the chain (``(None, "")`` for an empty history)."""
+        con = self._connect()
+        try:
+            last = con.execute("SELECT run_id, sha256 FROM run_chain ORDER BY run_id DESC LIMIT 1").fetchone()
+        finally:
+            con.close()
+        return (int(last[0]), last[1]) if last else (None, "")
+
+    def run_files(self, run_id: int) -> dict:
+        """The files sealed at a run: ``{path relative to its folder: SHA-256}``."""
+        con = self._connect()
+        try:
+            return dict(con.execute("SELECT path, sha256 FROM run_files WHERE run_id = ?", (int(run_id),)).fetchall())
+        finally:
+            con.close()
 
     def record(self, run: RunRecord) -> int:
         """Append a run with its metrics and verdicts in one transaction; returns its run id."""
@@ -254,7 +427,8 @@ class History:
                 (str(uuid.uuid4()), dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"), run.run_date,
                  run.rig_serial, run.kind, run.protocol, run.protocol_version, run.operator, run.outcome,
                  int(run.is_baseline), run.corrects, json.dumps(run.inputs_sha256 or {}, sort_keys=True),
-                 run.report_path, run.report_sha256, run.software_version or __version__, run.note))
+                 str(Path(run.report_path).resolve()) if run.report_path else "", run.report_sha256,
+                 run.software_version or __version__, run.note))
             run_id = cur.lastrowid
             m = run.metrics
             con.executemany("INSERT INTO metrics VALUES (?,?,?,?,?,?,?,?)",
@@ -266,6 +440,8 @@ class History:
                               _f(r.upper_limit), r.rule, r.outcome) for r in v.itertuples(index=False)])
             if run.data_kind:
                 con.execute("INSERT INTO run_data VALUES (?, ?)", (run_id, run.data_kind))
+            con.executemany("INSERT INTO run_files VALUES (?, ?, ?)",
+                            [(run_id, path, sha) for path, sha in sorted((run.files or {}).items())])
             last = con.execute("SELECT sha256 FROM run_chain ORDER BY run_id DESC LIMIT 1").fetchone()
             con.execute("INSERT INTO run_chain VALUES (?, ?)", (run_id, self._link(con, run_id, last[0] if last else "")))
             con.execute("COMMIT")
@@ -309,27 +485,24 @@ class History:
         sha = hashlib.sha256(Path(path).read_bytes()).hexdigest()
         con = self._connect()
         try:
-            con.execute("INSERT OR IGNORE INTO reports VALUES (?,?,?,?,?,?,?,?,?,?)",
-                        (report_id, int(revision), state, run_id, issued,
-                         dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"), str(path), sha, reason,
-                         supersedes))
+            con.execute("BEGIN IMMEDIATE")
+            cur = con.execute("INSERT OR IGNORE INTO reports VALUES (?,?,?,?,?,?,?,?,?,?)",
+                              (report_id, int(revision), state, run_id, issued,
+                               dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+                               str(Path(path).resolve()), sha, reason, supersedes))
+            if cur.rowcount:
+                key = (report_id, int(revision), state, sha)
+                last = con.execute("SELECT sha256 FROM report_chain ORDER BY seq DESC LIMIT 1").fetchone()
+                con.execute("INSERT INTO report_chain (report_id, revision, state, file_sha256, sha256) "
+                            "VALUES (?, ?, ?, ?, ?)", (*key, self._report_link(con, key, last[0] if last else "")))
+            con.execute("COMMIT")
+        except BaseException:
+            if con.in_transaction:
+                con.execute("ROLLBACK")
+            raise
         finally:
             con.close()
         return sha
-
-    def changed_reports(self) -> list[str]:
-        """Report files whose bytes are not the latest ones recorded at their path (replaced behind the
-        history's back); a file that is no longer there is not a change."""
-        import hashlib
-        rows = self.reports()
-        out = []
-        for path, group in rows.groupby("path", sort=True):
-            last = group.sort_values("recorded_at").iloc[-1]
-            f = Path(path)
-            if f.is_file() and hashlib.sha256(f.read_bytes()).hexdigest() != last["sha256"]:
-                out.append(f"{path} is not report {last['report_id']} revision {int(last['revision'])} "
-                           f"({last['state']}) as recorded")
-        return out
 
     def reports(self, report_id: str | None = None) -> pd.DataFrame:
         """The recorded report files, oldest first."""

@@ -81,6 +81,35 @@ def load_plan(name_or_path: str = "acceptance_plan") -> Plan:
                 dict(data.get("item") or {}), str(data.get("sampling") or ""))
 
 
+SEALED_PLAN = "acceptance.json (plan and outcome, without the report information)"
+
+
+def sealed_plan_sha256(folder) -> str:
+    """SHA-256 of a run's ``acceptance.json`` without its ``info`` (which a reissue amends): the plan, the
+    protocols, the outcome and what was not performed or simulated, as they were at the run."""
+    doc = json.loads((Path(folder) / "acceptance.json").read_text(encoding="utf-8"))
+    doc.pop("info", None)
+    return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
+
+
+def seal(folder) -> dict:
+    """What a run's results are sealed by in the history: ``{path relative to the run folder: SHA-256}`` for
+    every file under ``results/``, and :data:`SEALED_PLAN` for ``acceptance.json`` without its ``info``."""
+    folder = Path(folder)
+    files = {f.relative_to(folder).as_posix(): hashlib.sha256(f.read_bytes()).hexdigest()
+             for f in sorted((folder / "results").rglob("*")) if f.is_file()}
+    return {**files, SEALED_PLAN: sealed_plan_sha256(folder)}
+
+
+def changed_since_seal(folder, sealed: dict) -> list[str]:
+    """The sealed files of a run folder that are missing or differ from ``sealed``, and files added under
+    ``results/`` since: one line each."""
+    now = seal(folder)
+    out = [f"{path}: {'missing' if path not in now else 'changed since the run'}"
+           for path, sha in sorted(sealed.items()) if now.get(path) != sha]
+    return out + [f"{path}: added since the run" for path in sorted(set(now) - set(sealed))]
+
+
 @dataclass
 class Acceptance:
     """Every protocol result of one acceptance run, with the run's identification.

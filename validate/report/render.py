@@ -215,6 +215,7 @@ def context(acc, issued: str, final: bool = False) -> dict:
     return {
         "title": plan.get("title", "Acceptance test"), "report_id": info["report_id"], "issued": issued,
         "revision": int(info.get("revision", 1)), "revisions": list(info.get("revisions", [])), "final": final,
+        "history_head": info.get("history_head"),
         "outcome": acc.outcome, "predicted_any": any(v["predicted"] for v in verdicts),
         "verdicts": verdicts, "summary": summary, "rule_text": " ".join(RULE_TEXT[r] for r in rules),
         # a plan may leave them out: the report says so rather than fail
