@@ -159,3 +159,44 @@ def test_a_forced_export_replaces_the_earlier_one_only_when_complete(tmp_path, m
     with pytest.raises(OSError):
         h.export_csv(csv, overwrite=True)
     assert csv.read_text() == "earlier export\n"
+
+
+def _look_alike(db, *, wal=False, version="1", rigval_tables=False):
+    con = sqlite3.connect(db)
+    if wal:
+        con.execute("PRAGMA journal_mode = WAL")
+    con.execute("CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT)")
+    con.execute("INSERT INTO meta VALUES ('schema_version', ?)", (version,))
+    if rigval_tables:                                   # a rigval history of a later schema
+        con.execute("INSERT INTO meta VALUES ('application', 'rigval run history')")
+        con.execute("CREATE TABLE runs (run_id INTEGER PRIMARY KEY, uuid, recorded_at, run_date, rig_serial, kind, "
+                    "protocol, outcome, is_baseline)")
+        con.execute("CREATE TABLE metrics (run_id, name, value, u, unit, n)")
+        con.execute("CREATE TABLE verdicts (run_id, criterion, value, U, outcome)")
+    else:
+        for t in ("runs", "metrics", "verdicts"):
+            con.execute(f"CREATE TABLE {t} (id INTEGER, name TEXT)")
+    con.commit()
+    con.close()
+
+
+@pytest.mark.parametrize("kind, match", [
+    ("look-alike tables", "not a rigval run history"),
+    ("look-alike in WAL mode", "not a rigval run history"),
+    ("schema version not a number", "is not a number"),
+    ("a newer schema", "schema version 2 is newer"),
+])
+def test_a_file_that_is_not_a_history_this_rigval_can_write_is_refused_untouched(tmp_path, kind, match, capsys):
+    """Refused by name with exit 2, byte for byte as it was, and no -wal, -shm or journal file beside it."""
+    from rigval.cli import main
+    db = tmp_path / "other.sqlite"
+    _look_alike(db, wal="WAL" in kind, version={"schema version not a number": "one",
+                                                "a newer schema": "2"}.get(kind, "1"),
+                rigval_tables=kind in ("a newer schema", "schema version not a number"))
+    before = db.read_bytes()
+    with pytest.raises(InputError, match=match):
+        History(db)
+    assert main(["history", "list", "--history", str(db)]) == 2
+    assert main(["history", "verify", "--history", str(db)]) == 2
+    assert match in capsys.readouterr().err
+    assert db.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["other.sqlite"]

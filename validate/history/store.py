@@ -113,6 +113,12 @@ BEGIN SELECT RAISE(ABORT, 'the run history is append-only: record a correcting r
              for t in ("runs", "metrics", "verdicts", "run_chain", "run_data", "reports", "run_files", "report_chain",
                        "meta") for op in ("UPDATE", "DELETE")]
 APPLICATION = "rigval run history"
+# the columns each table of a rigval history has had since schema 1 (a look-alike without them is foreign)
+_COLUMNS = {"meta": {"key", "value"},
+            "runs": {"run_id", "uuid", "recorded_at", "run_date", "rig_serial", "kind", "protocol", "outcome",
+                     "is_baseline"},
+            "metrics": {"run_id", "name", "value", "u", "unit", "n"},
+            "verdicts": {"run_id", "criterion", "value", "U", "outcome"}}
 
 
 def default_path() -> Path:
@@ -219,14 +225,19 @@ class History:
 
     def _inspect(self) -> None:
         """Look before writing: a read-only check that the file is a whole rigval history."""
+        # a WAL-mode file nobody has open would get -wal and -shm files beside it even read-only: read it as
+        # immutable then (a writer in WAL mode always has its -wal file there)
+        quiet = not any(self.path.with_name(self.path.name + x).exists() for x in ("-wal", "-shm", "-journal"))
+        uri = f"{self.path.resolve().as_uri()}?mode=ro" + ("&immutable=1" if quiet else "")
         try:
-            con = sqlite3.connect(f"{self.path.resolve().as_uri()}?mode=ro", uri=True, timeout=self.timeout_s)
+            con = sqlite3.connect(uri, uri=True, timeout=self.timeout_s)
             try:
                 ok = con.execute("PRAGMA quick_check").fetchone()[0]
                 if ok != "ok":
                     raise sqlite3.DatabaseError(ok)
                 tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type='table'")}
                 meta = dict(con.execute("SELECT key, value FROM meta").fetchall()) if "meta" in tables else {}
+                columns = {t: {r[1] for r in con.execute(f"PRAGMA table_info({t})")} for t in _COLUMNS if t in tables}
             finally:
                 con.close()
         except sqlite3.DatabaseError as exc:
@@ -235,10 +246,16 @@ class History:
                              hint="nothing was written; restore it from a backup or choose another --history path") \
                 from None
         if not {"meta", "runs", "metrics", "verdicts"} <= tables or "schema_version" not in meta or \
-                meta.get("application", APPLICATION) != APPLICATION:
+                meta.get("application", APPLICATION) != APPLICATION or \
+                any(not need <= columns.get(t, set()) for t, need in _COLUMNS.items() if t in tables):
             raise InputError(self.path, "is an SQLite database but not a rigval run history",
                              expected="a file created by rigval", hint="nothing was written; choose another --history path")
-        version = int(meta["schema_version"])
+        try:
+            version = int(meta["schema_version"])
+        except (TypeError, ValueError):
+            raise InputError(self.path, f"schema version {str(meta['schema_version'])[:40]!r} is not a number",
+                             field="meta.schema_version", expected=f"an integer <= {SCHEMA_VERSION}",
+                             hint="nothing was written; choose another --history path") from None
         if version > SCHEMA_VERSION:
             raise InputError(self.path, f"schema version {version} is newer than this rigval knows",
                              field="meta.schema_version", expected=f"<= {SCHEMA_VERSION}")
