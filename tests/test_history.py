@@ -250,6 +250,25 @@ def test_a_drift_that_cannot_be_told_from_zero_forecasts_nothing():
     assert sharp.significant and sharp.crossing is not None
 
 
+def test_runs_minutes_apart_or_too_few_forecast_nothing_and_an_inconclusive_check_is_not_within_limits():
+    """A steep, significant line through runs 10 minutes apart (the seen case: 433 mm per 30 days) and one
+    through three monthly runs: no crossing date, and the reason stated."""
+    from rigval.history.trend import FORECAST_MIN_RUNS, FORECAST_MIN_SPAN_DAYS, INCONCLUSIVE
+    minutes = pd.date_range("2027-01-01 10:00", periods=6, freq="10min")
+    d = drift("m", minutes, 1.0 + 0.1 * np.arange(6), np.full(6, 0.001), "mm", upper=2.0)
+    assert d.significant and d.crossing is None and "a forecast needs" in d.forecast_note
+    months = pd.date_range("2027-01-01", periods=FORECAST_MIN_RUNS - 1, freq="30D")
+    d = drift("m", months, 1.0 + 0.1 * np.arange(len(months)), np.full(len(months), 0.001), "mm", upper=2.0)
+    assert d.significant and d.crossing is None and f"over {FORECAST_MIN_SPAN_DAYS:g} days" in d.forecast_note
+    months = pd.date_range("2027-01-01", periods=FORECAST_MIN_RUNS, freq="30D")
+    d = drift("m", months, 1.0 + 0.1 * np.arange(len(months)), np.full(len(months), 0.001), "mm", upper=2.0)
+    assert d.crossing is not None and not d.forecast_note
+    same = compare_with_baseline(*[pd.DataFrame({"name": ["a"], "value": [1.0], "u": [0.1], "unit": ["mm"],
+                                                 "lower_limit": [None], "upper_limit": [2.0]})] * 2)
+    assert recommendation(same) == WITHIN and recommendation(same, "inconclusive") == INCONCLUSIVE
+    assert recommendation(same, "does not conform") == RECALIBRATE
+
+
 def test_the_trend_report_names_the_laboratory_marks_synthetic_runs_and_has_a_signature_block(tmp_path):
     from rigval.history.trend_report import render_trend
     h, _, _ = _mixed_history(tmp_path)
@@ -264,6 +283,11 @@ def test_the_trend_report_names_the_laboratory_marks_synthetic_runs_and_has_a_si
     text = " ".join(pages)
     assert "Authorised by" in text and "C. Head" in text and "End of report" in pages[-1]
     assert "no significant drift" in " ".join(text.split()) or "not within 10 years" in text
+    # a laboratory named without its address: its name on every page, no "not stated" in the running header
+    html, pdf = render_trend(h, "RIG-1", issued="2026-12-01T00:00:00+00:00", laboratory={"name": "Lab Only"})
+    pages = [p.extract_text() for p in PdfReader(io.BytesIO(pdf)).pages]
+    assert all("Lab Only" in p for p in pages)
+    assert '<span class="lab-mark">Lab Only</span>' in html and 'content: "Lab Only";' in html
 
 
 def test_a_count_without_uncertainty_is_judged_on_its_limit_not_by_a_significance_test():

@@ -488,13 +488,12 @@ def _cmd_check(args) -> int:
                             is_baseline=args.baseline)
     from .history.metrics import result_metrics
     if base is None:
-        cmp, rec = None, WITHIN if not args.baseline else "baseline"
+        import pandas as pd
+        cmp, rec = None, "baseline" if args.baseline else recommendation(pd.DataFrame(), result.outcome)
     else:
         cmp = compare_with_baseline(result_metrics(result), history.metrics([base["run_id"]]),
                                     spec.parameters["alpha"])
-        rec = recommendation(cmp)
-        if result.outcome == "does not conform":
-            rec = RECALIBRATE
+        rec = recommendation(cmp, result.outcome)
     if args.json:
         print(json.dumps({"run_id": run_id, "rig_serial": rig, "outcome": result.outcome, "recommendation": rec,
                           "significant": [] if cmp is None else cmp[cmp["significant"]]["name"].tolist()}))
@@ -568,6 +567,7 @@ def _check_period(args) -> None:
 def _cmd_trend(args) -> int:
     from .history.trend_report import render_trend
     from .io.dates import now_utc
+    from .protocols.acceptance import load_plan
     from .io.errors import atomic_write
     _check_period(args)
     out = Path(args.out)
@@ -576,7 +576,8 @@ def _cmd_trend(args) -> int:
         return EXIT_INPUT
     html, pdf = render_trend(_open_history(args, create=False), args.rig, args.since, args.until,
                              issued=now_utc().isoformat(), alpha=args.alpha,
-                             laboratory={"name": args.lab, "address": args.lab_address},
+                             laboratory={**load_plan().laboratory,
+                                         **{k: v for k, v in (("name", args.lab), ("address", args.lab_address)) if v}},
                              signatories=_signatories(args))
     with atomic_write(html_path, overwrite=args.force, encoding="utf-8") as fh:
         fh.write(html)

@@ -12,7 +12,10 @@ Drift: a weighted straight line through a metric's values over time (weights 1/u
 its slope per 30 days with a standard uncertainty, whether the slope differs from zero
 (two-sided, 95 %: Student's t with n - 2 degrees of freedom, the normal for two runs), and,
 only for a significant slope, the date at which the line reaches a limit it heads towards.
-A slope that cannot be told from zero forecasts nothing.
+A slope that cannot be told from zero forecasts nothing, and neither do fewer than
+:data:`FORECAST_MIN_RUNS` runs or runs spanning less than :data:`FORECAST_MIN_SPAN_DAYS` days (a slope
+from runs minutes apart extrapolates noise). A check whose own outcome is inconclusive is
+*inconclusive*, never *within limits*.
 """
 
 from __future__ import annotations
@@ -25,8 +28,10 @@ from scipy import stats
 
 from ..io.dates import as_utc
 
-WITHIN, WATCH, RECALIBRATE = "within limits", "watch", "recalibrate"
-ORDER = {WITHIN: 0, WATCH: 1, RECALIBRATE: 2}
+WITHIN, INCONCLUSIVE, WATCH, RECALIBRATE = "within limits", "inconclusive", "watch", "recalibrate"
+ORDER = {WITHIN: 0, INCONCLUSIVE: 1, WATCH: 2, RECALIBRATE: 3}
+FORECAST_MIN_RUNS = 4
+FORECAST_MIN_SPAN_DAYS = 30.0
 
 
 def critical_z(alpha: float, m: int) -> float:
@@ -60,10 +65,15 @@ def compare_with_baseline(current: pd.DataFrame, baseline: pd.DataFrame, alpha: 
                                        "z", "z_critical", "significant", "outside_limits", "recommendation"])
 
 
-def recommendation(comparison: pd.DataFrame) -> str:
-    if comparison.empty:
-        return WITHIN
-    return max(comparison["recommendation"], key=ORDER.get)
+def recommendation(comparison: pd.DataFrame, outcome: str | None = None) -> str:
+    """A check's recommendation: its worst metric's; *recalibrate* when the check does not conform, at
+    least *inconclusive* when it is inconclusive (``outcome``, the check's own statement)."""
+    rec = WITHIN if comparison.empty else max(comparison["recommendation"], key=ORDER.get)
+    if outcome == "does not conform":
+        return RECALIBRATE
+    if outcome == "inconclusive":
+        return max(rec, INCONCLUSIVE, key=ORDER.get)
+    return rec
 
 
 @dataclass
@@ -80,6 +90,7 @@ class Drift:
     crossing: str | None
     limit: float | None
     significant: bool = False
+    forecast_note: str = ""        # why no forecast is made, where none is
 
 
 def drift(name: str, dates, values, u, unit: str = "", lower=None, upper=None,
@@ -107,12 +118,17 @@ def drift(name: str, dates, values, u, unit: str = "", lower=None, upper=None,
     u_b = float(np.sqrt(cov[1, 1]))
     q = stats.t.ppf(0.5 + confidence / 2, len(y) - 2) if len(y) > 2 else stats.norm.ppf(0.5 + confidence / 2)
     significant = bool(abs(b) > q * u_b)
-    crossing, limit = None, None
+    crossing, limit, note = None, None, ""
+    span = float(np.ptp(days))
+    if len(y) < FORECAST_MIN_RUNS or span < FORECAST_MIN_SPAN_DAYS:
+        note = (f"no forecast: {len(y)} runs over {span:.3g} days (a forecast needs {FORECAST_MIN_RUNS} runs "
+                f"over {FORECAST_MIN_SPAN_DAYS:g} days)")
     for lim in (upper, lower):
-        if lim is None or not np.isfinite(lim) or b == 0 or not significant:
+        if lim is None or not np.isfinite(lim) or b == 0 or not significant or note:
             continue
         t_cross = (lim - a) / b
         if days.max() < t_cross < days.max() + horizon_days and ((lim > a and b > 0) or (lim < a and b < 0)):
             crossing = (t0 + pd.Timedelta(days=float(t_cross))).date().isoformat()
             limit = float(lim)
-    return Drift(name, unit, len(y), 30.0 * b, 30.0 * u_b, float(a), t0.isoformat(), crossing, limit, significant)
+    return Drift(name, unit, len(y), 30.0 * b, 30.0 * u_b, float(a), t0.isoformat(), crossing, limit, significant,
+                 note)

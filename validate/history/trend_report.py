@@ -18,7 +18,7 @@ from ..report.figures import control_chart, svg_text
 from ..report.render import render_pdf, render_template
 from ..report.tables import presented
 from .store import History
-from .trend import compare_with_baseline, drift, recommendation
+from .trend import FORECAST_MIN_RUNS, FORECAST_MIN_SPAN_DAYS, compare_with_baseline, drift, recommendation
 
 NO_BASELINE = "no accepted baseline"
 
@@ -54,7 +54,7 @@ def trend_context(history: History, rig_serial: str, since: str | None, until: s
         is_base = base is not None and r["run_id"] == base["run_id"]
         cmp = compare_with_baseline(m, base_m, alpha) if base is not None and not is_base else pd.DataFrame()
         rec = ("accepted baseline" + (" (before the period)" if r["run_id"] not in set(runs["run_id"]) else "")
-               if is_base else recommendation(cmp) if base is not None else NO_BASELINE)
+               if is_base else recommendation(cmp, r["outcome"]) if base is not None else NO_BASELINE)
         rows.append({"run": int(r["run_id"]), "date": _date_text(r["run_date"]), "kind": r["kind"],
                      "protocol": f"{r['protocol']} {r['protocol_version']}", "data": r.get("data_kind") or "not recorded",
                      "outcome": r["outcome"], "significant_changes": int(cmp["significant"].sum()) if len(cmp) else 0,
@@ -75,7 +75,8 @@ def trend_context(history: History, rig_serial: str, since: str | None, until: s
     drift_table = pd.DataFrame([{
         "metric": d.name, "unit": d.unit, "runs": d.n, "drift_per_30_days": d.slope_per_30d,
         "u": d.u_slope_per_30d, "significant": d.significant, "z_of_the_last_check": z,
-        "limit_reached_on": d.crossing or ("no significant drift" if not d.significant else "not within 10 years"),
+        "limit_reached_on": d.crossing or d.forecast_note or ("no significant drift" if not d.significant
+                                                              else "not within 10 years"),
         "limit": d.limit if d.limit is not None else np.nan} for _, d, _, _, _, z in drifts],
         columns=["metric", "unit", "runs", "drift_per_30_days", "u", "significant", "z_of_the_last_check",
                  "limit_reached_on", "limit"])
@@ -99,7 +100,8 @@ def trend_context(history: History, rig_serial: str, since: str | None, until: s
             "runs": presented(pd.DataFrame(rows), "Runs of the rig, compared with the accepted baseline"),
             "drifts": presented(drift_table, "Drift of each metric per 30 days (weighted straight line) and the "
                                              "forecast limit crossing"),
-            "charts": charts, "alpha": alpha,
+            "charts": charts, "alpha": alpha, "forecast_min_runs": FORECAST_MIN_RUNS,
+            "forecast_min_days": f"{FORECAST_MIN_SPAN_DAYS:g}",
             "after_issue": [f"run {int(r['run_id'])} dated {r['run_date']}" for _, r in after_issue.iterrows()],
             "recommendation": rows[-1]["recommendation"], "software": f"rigval {__version__}",
             "database": history.path.name,
