@@ -408,3 +408,39 @@ def test_a_reissue_is_a_new_revision_that_names_what_it_supersedes(run, tmp_path
     (copy / "report.pdf").write_bytes(b"%PDF-1.7 not the issued report")
     r = rigval("history", "verify", env=env)
     assert r.returncode == 1 and f"{copy / 'report.pdf'} is not the file recorded" in r.stdout, r.stdout
+
+
+@pytest.mark.slow
+def test_every_statement_prints_its_specific_risk_and_a_test_is_shown_as_a_test(run):
+    """Annex A1: each conforming or non-conforming verdict of a decision rule prints its risk as a percentage
+    (recomputed here from result.json's risk); a consistency test prints no U and, where it passes, says why
+    no risk is stated."""
+    import html as html_lib
+    import json
+    page = (run / "report.html").read_text()
+    table = page[page.index('id="verdict-table"'):]
+    table = table[:table.index("</table>")]
+    rows = [[html_lib.unescape(re.sub(r"<[^>]+>", " ", c)).split() for c in re.findall(r"<td[^>]*>(.*?)</td>", r, re.S)]
+            for r in re.findall(r"<tr>(.*?)</tr>", table, re.S)]
+    rows = [[" ".join(c) for c in r] for r in rows if r]
+    order = json.loads((run / "acceptance.json").read_text())["protocols"]
+    verdicts = [v for name in order for v in json.loads((run / "results" / name / "result.json").read_text())["verdicts"]]
+    assert len(rows) == len(verdicts) > 10
+    tests = 0
+    for cells, v in zip(rows, verdicts):
+        U, statement, risk = cells[3], cells[5], cells[6]
+        assert statement.startswith(v["outcome"])
+        if v["rule"] == "test":
+            tests += 1
+            assert U.startswith("none: a test") and "chi-square test" in U and "alpha" in U
+            assert risk.startswith("not stated" if v["outcome"] == "conforms" else "p = ")
+        elif v["outcome"] == "inconclusive":
+            assert risk == "none: no statement made"
+        elif v["U"] == 0 and v["risk"] == 0:
+            assert risk == "0 (an exact value)"
+        else:
+            assert risk.endswith("(true value outside the limits)" if v["outcome"] == "conforms"
+                                 else "(true value inside the limits)")
+            percent = float(risk.split()[0].lstrip("<")) if not risk.startswith("<") else 0.0
+            assert percent == pytest.approx(100 * v["risk"], rel=0.05, abs=1e-4) or risk.startswith("<")
+    assert tests >= 2

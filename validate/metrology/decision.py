@@ -27,6 +27,11 @@ RULE_TEXT = {
                 "with a probability of at most about 2.5 % when one limit is near (normal model, 95 % coverage), "
                 "at most about 5 % when both are; each verdict states its own specific risk. An inconclusive "
                 "result states no conformity and so carries no decision risk."),
+    "test": ("A consistency test (chi-square of residuals against their stated uncertainties, at its stated "
+             "alpha): 'does not conform' when the test rejects, its risk the probability of a statistic at least "
+             "that large from consistent data (the p-value); 'conforms' when it does not reject, with no risk "
+             "stated: the chance of missing an inconsistency depends on its size. A test has no expanded "
+             "uncertainty; its statistic, degrees of freedom and alpha are stated instead."),
     "simple": ("Simple acceptance (shared risk, w = 0), as declared by the customer: the result is compared with "
                "the limit directly. Near the limit the probability of a false acceptance approaches 50 %; each "
                "verdict states its own specific risk."),
@@ -170,12 +175,12 @@ def decide_consistency(chi2: float, dof: int, *, alpha: float = 0.01, criterion:
     degrees of freedom to test with.
     """
     if not dof >= 1:
-        return Verdict(criterion, float("nan"), 0.0, "1", None, None, "guarded", 0.0, float("nan"), INCONCLUSIVE,
+        return Verdict(criterion, float("nan"), 0.0, "1", None, None, "test", 0.0, float("nan"), INCONCLUSIVE,
                        float("nan"), float("nan"), 0.0, "no redundancy: the test needs more stations")
     critical = float(stats.chi2.ppf(1 - alpha, dof) / dof)
     factor = float(chi2 / dof)
     p_value = float(stats.chi2.sf(chi2, dof))
     rejects = factor > critical
-    return Verdict(criterion, factor, 0.0, "1", None, critical, "guarded", 0.0, critical - factor,
+    return Verdict(criterion, factor, 0.0, "1", None, critical, "test", 0.0, critical - factor,
                    DOES_NOT_CONFORM if rejects else CONFORMS, p_value if rejects else float("nan"), float("nan"),
                    0.0, f"chi-square test, {dof} degrees of freedom, alpha = {alpha:g}: p = {p_value:.3g}")

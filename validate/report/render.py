@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 
 from .. import __version__
-from ..metrology.decision import RULE_TEXT
+from ..metrology.decision import CONFORMS, DOES_NOT_CONFORM, INCONCLUSIVE, RULE_TEXT
 from ..resources import template_dir
 from ..protocols import protocol_for
 from .figures import figures_for, svg_text
@@ -177,7 +177,8 @@ def context(acc, issued: str, final: bool = False) -> dict:
             verdicts.append({"protocol": r.protocol, "criterion": readable_text(v.criterion),
                              "value": _with_unit(_value_text(v), v.unit),
                              "unit": unit_text(v.unit), "U": _uncertainty_text(v), "uncertainty": readable_text(v.uncertainty),
-                             "limit": _limit_text(v), "outcome": v.outcome, "predicted": section["predicted"]})
+                             "limit": _limit_text(v), "outcome": v.outcome, "predicted": section["predicted"],
+                             "risk": _risk_text(v)})
         for s in r.sessions:
             for name, h in sorted((s.get("files_sha256") or {}).items()):
                 inputs.append({"protocol": r.protocol, "name": f"{s.get('session_id', '')}: {name}", "sha256": h})
@@ -273,9 +274,31 @@ def _asymmetric_low(v):
     return v.U_low if v.U_low is not None and np.isfinite(v.U_low) and not np.isclose(v.U_low, v.U) else None
 
 
+def _is_test(v) -> bool:
+    """A consistency test's verdict (results before 0.4.0 recorded it under the guarded rule)."""
+    return v.rule == "test" or (v.U == 0 and v.uncertainty.startswith("chi-square test"))
+
+
+def _risk_text(v) -> str:
+    """The specific risk of a verdict's statement, as the rule promises it."""
+    if v.outcome == INCONCLUSIVE:
+        return "none: no statement made"
+    if _is_test(v):
+        return (f"p = {v.risk:.2g}: the chance of a statistic this large from consistent data"
+                if v.outcome == DOES_NOT_CONFORM else "not stated: a test's power depends on the inconsistency")
+    if not np.isfinite(v.risk):
+        return "not evaluated"
+    side = "outside the limits" if v.outcome == CONFORMS else "inside the limits"
+    if v.risk == 0 and v.U == 0:
+        return "0 (an exact value)"
+    return f"{100 * v.risk:.2g} % (true value {side})" if v.risk >= 1e-6 else f"< 0.0001 % (true value {side})"
+
+
 def _uncertainty_text(v) -> str:
     """A verdict's uncertainty as stated: U, or -U_low / +U where it is not symmetric, at most two significant
-    digits (rounded up), with its unit."""
+    digits (rounded up), with its unit; a consistency test has none."""
+    if _is_test(v):
+        return "none: a test"
     _, U, U_low = with_uncertainty(v.value, v.U, _asymmetric_low(v))
     return _with_unit(f"−{U_low} / +{U}" if U_low is not None else U, v.unit)
 
