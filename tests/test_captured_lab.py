@@ -42,6 +42,11 @@ def test_the_nominal_lab_conforms_becomes_the_baseline_and_passes_its_next_check
     assert len(labelling["segment"]) == 10                              # every station, each on its own
     assert labelling["frames_identified"] == labelling["frames"]
     assert labelling["spots_labelled"] == labelling["spots"]
+    # ISO/IEC 17025 7.8.2.2: what the customer supplied is named; one date of test, the capture's
+    from pypdf import PdfReader
+    first = " ".join(PdfReader(str(tmp_path / "acc" / "report.pdf")).pages[0].extract_text().split())
+    assert "Supplied by the customer the rig's calibration (rig.yaml, calibration LAB7-CAL-2026-11)" in first
+    assert "Date of test 2026-12-10 (the date of the capture)" in first and acc.info["test_date"] == "2026-12-10"
     prediction = next(r for r in acc.results if r.protocol == "error_simulation")
     assert prediction.provenance["session"]["session_id"] == "LAB7-STATIC"
     speed = next(r for r in acc.results if r.protocol == "operating_speed").tables["speed_sweep"]

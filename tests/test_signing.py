@@ -111,3 +111,45 @@ def test_signatories_sign_in_the_plans_order(unsigned, tmp_path):
     once = sign(unsigned, "checked_by", key, cert, order=("checked_by", "authorised_by"))
     assert field_names(sign(once, "authorised_by", key, cert, order=("checked_by", "authorised_by"))) == \
         {"Authorised by": True, "Checked by": True}
+
+
+def _fonts_without_a_font_file(pdf: bytes) -> set:
+    """Every font dictionary reachable from the catalogue and the pages (appearance streams included) whose
+    glyphs are not embedded (pikepdf, independently of the PDF engine and the signing library)."""
+    import pikepdf
+    doc = pikepdf.open(io.BytesIO(pdf))
+    seen, bad = set(), set()
+
+    def walk(o, depth=0):
+        if depth > 40:
+            return
+        if isinstance(o, (pikepdf.Dictionary, pikepdf.Stream)):
+            if o.is_indirect:
+                if o.objgen in seen:
+                    return
+                seen.add(o.objgen)
+            if "/BaseFont" in o and o.get("/Subtype") != "/Type3":
+                fd = o.DescendantFonts[0].get("/FontDescriptor") if o.get("/Subtype") == "/Type0" else \
+                    o.get("/FontDescriptor")
+                if fd is None or not any(k in fd for k in ("/FontFile", "/FontFile2", "/FontFile3")):
+                    bad.add(str(o.BaseFont))
+            for k in list(o.keys()):
+                if k not in ("/Parent", "/P"):
+                    walk(o[k], depth + 1)
+        elif isinstance(o, pikepdf.Array):
+            for x in o:
+                walk(x, depth + 1)
+    walk(doc.Root)
+    return bad
+
+
+def test_a_signed_report_stays_pdf_a_with_its_fonts_embedded_and_one_producer(unsigned, tmp_path):
+    import pikepdf
+    key, cert = signing_identity(tmp_path)
+    key2, cert2 = signing_identity(tmp_path, "B. Reviewer", prefix="second")
+    signed = sign(sign(unsigned, "authorised_by", key, cert), "checked_by", key2, cert2)
+    assert _fonts_without_a_font_file(signed) == set()
+    doc = pikepdf.open(io.BytesIO(signed))
+    with doc.open_metadata() as xmp:
+        assert xmp.get("pdf:Producer") == str(doc.docinfo["/Producer"]) and xmp.get("pdfaid:part") == "3"
+    assert all(openssl_verifies(signed, f, c, tmp_path) for f, c in (("Authorised by", cert), ("Checked by", cert2)))

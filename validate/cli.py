@@ -404,7 +404,7 @@ def _open_history(args, create: bool = True):
 def _cmd_acceptance(args) -> int:
     from .io.dates import now_utc, parse_when
     from .io.errors import atomic_folder
-    from .protocols.acceptance import load_plan, run_acceptance
+    from .protocols.acceptance import load_plan, run_acceptance, session_dates
     now = now_utc()
     when = parse_when(args.date, "--date", latest=now) if args.date else now
     received = parse_when(args.received, "--received", latest=now).date().isoformat() if args.received else None
@@ -420,7 +420,10 @@ def _cmd_acceptance(args) -> int:
     out = Path(args.out) if args.out else Path("rigval-acceptance") / report_id
     if not args.force and _existing("acceptance", out):
         return EXIT_INPUT
-    acc.info = {"report_id": report_id, "revision": 1, "issued": now.isoformat(), "test_date": when.date().isoformat(),
+    captured_on = session_dates([r for r in acc.results if r.protocol not in acc.simulated])
+    test_date = when.date().isoformat() if args.date or not captured_on else captured_on
+    acc.info = {"report_id": report_id, "revision": 1, "issued": now.isoformat(), "test_date": test_date,
+                **({"sessions_dated": captured_on} if captured_on else {}),
                 "command_line": "rigval " + " ".join(sys.argv[1:]), "raw_results": f"{out.name}/results/",
                 "laboratory": {**plan.laboratory, **({"name": args.lab} if args.lab else {})},
                 "customer": {**plan.customer, **({"name": args.customer} if args.customer else {})},

@@ -178,6 +178,15 @@ def amended_info(info: dict, amendments: dict) -> tuple[dict, list]:
     return out, changes
 
 
+def session_dates(results) -> str | None:
+    """The date (or 'first to last' dates) the captured sessions of ``results`` record in their session.yaml;
+    None when none records one (synthetic sessions)."""
+    dates = sorted({str(s["date"])[:10] for r in results for s in r.sessions if s.get("date")})
+    if not dates:
+        return None
+    return dates[0] if len(dates) == 1 else f"{dates[0]} to {dates[-1]}"
+
+
 def design_session(sessions: dict):
     """The captured session a prediction protocol (error simulation) is made for: the static repeatability
     session, else the first captured one; None when nothing was captured. Its rig file, control field and

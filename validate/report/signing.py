@@ -32,7 +32,14 @@ def add_fields(pdf: bytes, boxes: dict) -> bytes:
     """``pdf`` with an empty signature field for each ``key: (page, (x1, y1, x2, y2))`` of ``boxes``
     (PDF points, origin bottom left); field names from :data:`FIELDS`."""
     writer_cls, fields, _ = _pyhanko()
+    from pyhanko.pdf_utils import generic
+    from pyhanko.pdf_utils.metadata.model import VENDOR
     w = writer_cls(io.BytesIO(pdf))
+    # pyHanko writes its own name as the XMP producer of every update and appends it to the Info one: one
+    # producer in both, as PDF/A asks, from this update on
+    info = generic.DictionaryObject(dict(w.trailer["/Info"].get_object()) if "/Info" in w.trailer else {})
+    info[generic.NameObject("/Producer")] = generic.TextStringObject(VENDOR)
+    w.set_info(info)
     for key, (page, box) in boxes.items():
         fields.append_signature_field(w, fields.SigFieldSpec(FIELDS[key], on_page=page, box=tuple(box),
                                                             empty_field_appearance=True))
@@ -161,8 +168,23 @@ def sign(pdf: bytes, role: str, key_file, cert_file, chain_files=(), passphrase:
                                         location=location or None, reason=reason or f"{field} (ISO/IEC 17025 7.8.2.1 o)")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        out = signers.sign_pdf(writer_cls(io.BytesIO(pdf)), meta, signer=signer)
+        out = signers.PdfSigner(meta, signer=signer, stamp_style=_stamp_style()).sign_pdf(writer_cls(io.BytesIO(pdf)))
     return out.getvalue()
+
+
+def _stamp_style():
+    """The visible signature: who signed and when by the signer's own clock (no timestamp authority is
+    used, so none is claimed), in an embedded font (the file stays PDF/A), with no artwork over the text."""
+    import matplotlib
+    from pyhanko import stamp
+    from pyhanko.pdf_utils.font.opentype import GlyphAccumulatorFactory
+    from pyhanko.pdf_utils.text import TextBoxStyle
+    # shipped with matplotlib; 1000 units per em, the glyph space pyHanko writes its widths in
+    font = Path(matplotlib.get_data_path()) / "fonts" / "ttf" / "STIXGeneral.ttf"
+    return stamp.TextStampStyle(stamp_text="Signed by %(signer)s\nsigned at %(ts)s (signer's clock)",
+                                text_box_style=TextBoxStyle(font=GlyphAccumulatorFactory(str(font), font_size=8),
+                                                            font_size=8),
+                                background=None, border_width=1, timestamp_format="%Y-%m-%d %H:%M:%S %Z")
 
 
 def signatures(pdf: bytes) -> list[dict]:
