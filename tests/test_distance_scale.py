@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from rigval.geometry.rig import ControlField
-from rigval.metrology.decision import CONFORMS, DOES_NOT_CONFORM
+from rigval.metrology.decision import CONFORMS, DOES_NOT_CONFORM, INCONCLUSIVE
 from rigval.protocols import load_spec, run_protocol
 from rigval.protocols.base import derive_spec
 from rigval.protocols.distance import synthetic_session
@@ -38,11 +38,20 @@ def _spec(n_lengths, seed, **scenario):
 @pytest.mark.slow
 @pytest.mark.parametrize("n_lengths", [5, 9])            # 10- and 18-station designs
 def test_scale_error_fails_every_length_beyond_mpe_plus_u_and_is_measured(n_lengths):
-    within_u, nominal = 0, []
+    """The registration fits the scale too, so its consistency tests do not reject a scaled field (their
+    false alarms stay at their alpha); the scale and the lengths judge it."""
+    within_u, nominal, tests, alarms = 0, [], 0, 0
     for seed in SEEDS:
         spec = _spec(n_lengths, seed)
         session = synthetic_session(spec)
         bad = run_protocol(spec, _scaled(session, SCALE))
+        consistency = [v for v in bad.verdicts if v.criterion.startswith("registration")]
+        tests += len(consistency)
+        alarms += sum(v.outcome != CONFORMS for v in consistency)
+        if any(v.outcome != CONFORMS for v in consistency):      # a false alarm: every statement withheld
+            assert all(v.outcome == INCONCLUSIVE for v in bad.verdicts if v.outcome != CONFORMS or
+                       not v.criterion.startswith("registration")), seed
+            continue
         lengths = bad.tables["lengths"]
         for (_, row), v in zip(lengths.iterrows(), bad.verdicts):
             if 0.9 * SCALE * row["L_tracker_mm"] > row["mpe_mm"] + row["U_mm"]:
@@ -51,11 +60,13 @@ def test_scale_error_fails_every_length_beyond_mpe_plus_u_and_is_measured(n_leng
         scale = next(v for v in bad.verdicts if v.criterion.startswith("scale"))
         assert scale.outcome == DOES_NOT_CONFORM
         within_u += abs(scale.value - SCALE * 1e6) <= scale.U
-        consistency = [v for v in bad.verdicts if v.criterion.startswith("registration")]
-        assert consistency and all(v.outcome == DOES_NOT_CONFORM for v in consistency), seed
         if seed < 5:
             nominal.append(run_protocol(spec, session).outcome)
-    assert within_u >= 0.9 * len(SEEDS), within_u
+    # alpha = 1 % per test: more than 4 alarms in 40 tests has probability 0.0008
+    assert alarms <= 4, (alarms, tests)
+    from scipy import stats
+    judged = len(SEEDS) - alarms             # 95 % intervals: fewer than the binomial's 1 % quantile fails
+    assert within_u >= stats.binom.ppf(0.01, judged, 0.95), (within_u, judged)
     assert nominal == [CONFORMS] * len(nominal), nominal
 
 
@@ -66,8 +77,9 @@ def test_lever_arm_error_in_the_stated_calibration_fails_the_consistency_test():
     ref["smr_nest"] = {"u_mm": 0.01, "error_mm": [1.0, 0.0, 0.0]}
     result = run_protocol(derive_spec(base, scenario={"reference": ref}))
     consistency = [v for v in result.verdicts if v.criterion.startswith("registration")]
-    assert consistency and all(v.outcome == DOES_NOT_CONFORM for v in consistency)
-    assert result.outcome == DOES_NOT_CONFORM
+    assert consistency and all("withheld (does not conform as computed)" in v.uncertainty for v in consistency)
+    # the model is rejected: no statement about the rig, neither a pass nor a fail
+    assert all(v.outcome == INCONCLUSIVE for v in result.verdicts) and result.outcome == INCONCLUSIVE
 
 
 @pytest.mark.slow
@@ -89,10 +101,11 @@ def test_a_session_without_the_nest_calibration_is_refused_by_name():
         run_protocol(spec, session)
 
 
-def _opencv_session(seed: int, field_scale: float = 0.0):
+def _opencv_session(seed: int, field_scale: float = 0.0, n_pairs: int = 5, n_frames: int = 40):
     """A distance session whose detections are made with cv2.projectPoints and whose tracker export is a
     plain rigid transform plus normal noise, none of it by the suite's simulator. The rig and LED layout
-    are the default scenario's; 5 pairs of stations about 900 mm apart, 40 frames each at 0.3 px."""
+    are the default scenario's; ``n_pairs`` pairs of stations about 900 mm apart, ``n_frames`` frames each
+    at 0.3 px."""
     import cv2
     import pandas as pd
     from rigval.io.session import Session
@@ -102,7 +115,7 @@ def _opencv_session(seed: int, field_scale: float = 0.0):
     rig, field = scene.rig, scene.control_field
     base = default_pose()
     poses, names = [], []
-    for i in range(5):
+    for i in range(n_pairs):
         centre = base[:3, 3] + np.r_[rng.uniform(-500, 500, 2), rng.uniform(-200, 200)]
         d = rng.uniform(0, 2 * np.pi)
         for j, sign in enumerate((-1, 1)):
@@ -112,7 +125,7 @@ def _opencv_session(seed: int, field_scale: float = 0.0):
             T[:3, :3], T[:3, 3] = R, centre + sign * 450.0 * np.array([np.cos(d), np.sin(d), 0.0])
             poses.append(T)
             names.append(f"{'AB'[j]}{i + 1}")
-    n_frames, rows, frame = 40, [], 0
+    rows, frame = [], 0
     for T_world_rig in poses:
         for _ in range(n_frames):
             for k, cam in enumerate(rig.cameras):
@@ -134,8 +147,8 @@ def _opencv_session(seed: int, field_scale: float = 0.0):
     t_tw = np.array([-2500.0, 1800.0, -900.0])
     smr = np.stack([T[:3, :3] @ lever + T[:3, 3] for T in poses])
     q = smr @ R_tw.T + t_tw + rng.normal(0.0, 0.005, smr.shape)
-    stations = pd.DataFrame({"station": names, "first_frame": np.arange(10) * n_frames,
-                             "last_frame": np.arange(10) * n_frames + n_frames - 1})
+    stations = pd.DataFrame({"station": names, "first_frame": np.arange(len(poses)) * n_frames,
+                             "last_frame": np.arange(len(poses)) * n_frames + n_frames - 1})
     c = field.xyz.mean(axis=0)
     believed = ControlField(field.ids, c + (field.xyz - c) * (1.0 + field_scale), field.sigma)
     metadata = {"session_id": f"opencv-{seed}", "stations": stations.to_dict(orient="records"),
@@ -158,3 +171,32 @@ def test_on_a_scene_made_with_opencv_alone_the_nominal_field_conforms_and_a_scal
         scale = next(v for v in bad.verdicts if v.criterion.startswith("scale"))
         assert scale.outcome == DOES_NOT_CONFORM and abs(scale.value - SCALE * 1e6) <= scale.U
         assert all(v.outcome == DOES_NOT_CONFORM for v in bad.verdicts if v.criterion.startswith("length"))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("ppm", [50.0, 100.0])
+@pytest.mark.parametrize("n_pairs", [5, 9])                 # 10- and 18-station designs
+def test_a_field_scale_inside_its_limit_is_no_failure_on_a_scene_made_with_opencv_alone(ppm, n_pairs):
+    """+50 and +100 ppm against a 150 ppm limit, 20 seeds. The scale is in the registration's model, so its
+    consistency tests alarm at their alpha only (1 % per test); no verdict ever states 'does not conform';
+    every length conforms; the scale conforms unless its interval reaches the limit (the guard band's
+    inconclusive); at +50 ppm the rig conforms in at least 18 of 20 seeds."""
+    from scipy import stats
+    spec = load_spec("distance")
+    limit = spec.limits["scale_ppm"]
+    outcomes, alarms, tests = [], 0, 0
+    for seed in range(20):
+        r = run_protocol(spec, _opencv_session(1000 + seed, ppm * 1e-6, n_pairs=n_pairs))
+        assert DOES_NOT_CONFORM not in {v.outcome for v in r.verdicts}, [(v.criterion, v.outcome) for v in r.verdicts]
+        consistency = [v for v in r.verdicts if v.criterion.startswith("registration")]
+        tests += len(consistency)
+        alarms += sum(v.outcome != CONFORMS for v in consistency)
+        outcomes.append(r.outcome)
+        if any(v.outcome != CONFORMS for v in consistency):
+            continue
+        assert all(v.outcome == CONFORMS for v in r.verdicts if v.criterion.startswith("length"))
+        scale = next(v for v in r.verdicts if v.criterion.startswith("scale"))
+        assert scale.outcome == CONFORMS or abs(scale.value) + scale.U > limit, scale
+    assert alarms <= stats.binom.isf(0.001, tests, 0.01), (alarms, tests)
+    if ppm == 50.0:
+        assert outcomes.count(CONFORMS) >= 18, outcomes

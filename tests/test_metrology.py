@@ -131,6 +131,30 @@ def test_registration_recovers_transform_and_lever_arm_within_stated_uncertainty
     assert abs(np.mean(nees) / 9.0 - 1.0) < 0.15, np.mean(nees)
 
 
+def test_registration_with_a_fitted_scale_recovers_it_within_its_stated_uncertainty():
+    """World coordinates 120 ppm too small for the tracker: the scale is recovered, the 10-parameter NEES is
+    10 on average, and the variance factor stays 1 (the scale is no misfit)."""
+    rng = np.random.default_rng(8)
+    T_tw = make_transform(rotvec_to_matrix([0.1, 0.2, -1.0]), [2500.0, 800.0, -400.0])
+    lever = np.array([60.0, 20.0, 120.0])
+    tracker = LaserTracker()
+    nees, s0 = [], []
+    for _ in range(200):
+        T = stations(rng)
+        p = np.einsum("nij,j->ni", T[:, :3, :3], lever) + T[:, :3, 3]
+        q_true = (1 + 120e-6) * p @ T_tw[:3, :3].T + T_tw[:3, 3]
+        C = tracker.point_covariance(q_true)
+        q = np.stack([rng.multivariate_normal(qq, c) for qq, c in zip(q_true, C)])
+        reg = register_lever_arm(T, q, C, scale=True)
+        dR = reg.T_tracker_world[:3, :3] @ T_tw[:3, :3].T
+        e = np.r_[np.degrees([dR[2, 1] - dR[1, 2], dR[0, 2] - dR[2, 0], dR[1, 0] - dR[0, 1]]) / 2,
+                  reg.T_tracker_world[:3, 3] - T_tw[:3, 3], reg.lever_arm_rig - lever, (reg.scale - 120e-6) * 1e6]
+        nees.append(e @ np.linalg.solve(reg.covariance, e))
+        s0.append(reg.sigma0 ** 2)
+    assert abs(np.mean(nees) / 10.0 - 1.0) < 0.15, np.mean(nees)
+    assert abs(np.mean(s0) - 1.0) < 0.1, np.mean(s0)
+
+
 def test_held_out_residuals_are_larger_than_fit_residuals_on_average():
     rng = np.random.default_rng(6)
     T_tw = make_transform(np.eye(3), [2000.0, 0.0, 0.0])

@@ -323,6 +323,15 @@ def test_signing_removes_the_draft_and_each_signature_verifies_with_openssl(run,
     r = rigval("sign", copy, "--role", "performed_by", "--key", key2, "--cert", cert2, env=env)
     assert r.returncode == 2 and "'B. Reviewer''s, while the report names 'A. Tester'" in r.stderr
     assert not signed.exists() and "Traceback" not in r.stderr
+    # a key that is not the certificate's, an EC certificate for an RSA key, an expired certificate: each exit 2
+    key_ec, cert_ec = signing_identity(tmp_path, "A. Tester", kind="ec", prefix="tester-ec")
+    key_old, cert_old = signing_identity(tmp_path, "A. Tester", valid_from=(2025, 1, 1), days=30, prefix="old")
+    for k, c, words in ((key2, cert1, "is not the private key of the certificate"),
+                        (key1, cert_ec, "(key: RSA 2048; certificate: EC secp256r1)"),
+                        (key_old, cert_old, "the certificate expired on 2025-01-31")):
+        r = rigval("sign", copy, "--role", "performed_by", "--key", k, "--cert", c, env=env)
+        assert r.returncode == 2 and words in r.stderr and "Traceback" not in r.stderr, r.stderr
+        assert not signed.exists() and not list(copy.glob("*.unsigned"))
     assert rigval("sign", copy, "--role", "performed_by", "--key", key1, "--cert", cert1, env=env).returncode == 0
     pdf = signed.read_bytes()
     pages = [p.extract_text() for p in PdfReader(str(signed)).pages]

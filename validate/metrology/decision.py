@@ -5,7 +5,9 @@ inside the limits by at least U; it does not conform only when it lies outside t
 at least U; otherwise the statement is inconclusive. Simple acceptance (w = 0, "shared
 risk") only when the user declares it. Every verdict carries its rule, its guard band,
 its margin and the specific risk of the statement made, from both tails of the stated distribution
-(normal with u = U / k unless the caller gives another); an inconclusive statement has none.
+(normal, or Student's t where k came from one, with u = U / k, unless the caller gives another); an
+inconclusive statement has none. A verdict whose model a consistency test rejects is withheld
+(:func:`withheld`): inconclusive, with the reason.
 """
 
 from __future__ import annotations
@@ -79,7 +81,7 @@ class Verdict:
 
 def decide(value: float, U: float, *, upper: float | None = None, lower: float | None = None,
            rule: str = "guarded", criterion: str = "", unit: str = "", k: float = 2.0,
-           U_low: float | None = None, p_outside=None, uncertainty: str = "") -> Verdict:
+           U_low: float | None = None, p_outside=None, uncertainty: str = "", dof: float = np.inf) -> Verdict:
     """State conformity of ``value`` (interval ``[value - U_low, value + U]``) with ``[lower, upper]``.
 
     Parameters
@@ -91,6 +93,8 @@ def decide(value: float, U: float, *, upper: float | None = None, lower: float |
         distribution other than the normal one (e.g. the chi-square of a standard deviation);
         by default both tails of N(value, (U / k)^2) beyond the limits.
     uncertainty : what U is, for the report.
+    dof : the degrees of freedom ``k`` was taken from (Student's t; the effective ones of a budget): the
+        risk is then from the same t distribution scaled by ``U / k``; infinite (default): the normal.
 
     Raises
     ------
@@ -124,13 +128,21 @@ def decide(value: float, U: float, *, upper: float | None = None, lower: float |
     if p_outside is None:
         u = U / k
         if u > 0:
-            p_outside = sum(float(stats.norm.sf(m / u)) for m, _, _ in sides)
+            tail = stats.norm.sf if not np.isfinite(dof) else (lambda z: stats.t.sf(z, dof))
+            p_outside = sum(float(tail(m / u)) for m, _, _ in sides)
         else:                                    # an exact value: outside only when strictly beyond a limit
             p_outside = 0.0 if all(m >= 0 for m, _, _ in sides) else 1.0
     p_outside = float(min(max(p_outside, 0.0), 1.0))
     risk = p_outside if outcome == CONFORMS else 1.0 - p_outside if outcome == DOES_NOT_CONFORM else float("nan")
     return Verdict(criterion, float(value), float(U), unit, lower, upper, rule, w, margin, outcome, risk,
                    float(k), float(U_low), uncertainty)
+
+
+def withheld(v: Verdict, reason: str) -> Verdict:
+    """``v`` made inconclusive (no risk) because the model it was computed from is rejected: ``reason``."""
+    from dataclasses import replace
+    return replace(v, outcome=INCONCLUSIVE, risk=float("nan"),
+                   uncertainty=f"{v.uncertainty}; withheld ({v.outcome} as computed): {reason}".lstrip("; "))
 
 
 def overall(verdicts) -> str:

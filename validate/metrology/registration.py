@@ -3,10 +3,11 @@
 The laser tracker sees an SMR fixed on the rig at an unknown lever arm ``l`` (rig frame).
 At station i the rig reports ``T_world_rig_i`` and the tracker measures ``q_i``:
 
-    q_i = R_tw (R_i l + t_i) + t_tw,        T_tracker_world = [R_tw, t_tw]
+    q_i = (1 + s) R_tw (R_i l + t_i) + t_tw,        T_tracker_world = [R_tw, t_tw]
 
-The 9 unknowns (T_tracker_world, l) are solved by weighted Gauss-Newton over the
-stations chosen for fitting; residuals of held-out stations are reported apart, since
+The unknowns (T_tracker_world, and l unless it is stated, and the scale s between the world frame and
+the tracker's where asked: a field surveyed at the wrong scale is then measured, not a misfit) are
+solved by weighted Gauss-Newton over the stations chosen for fitting; residuals of held-out stations are reported apart, since
 residuals on the fitting stations flatter the result (they are labelled as such).
 """
 
@@ -18,8 +19,8 @@ import numpy as np
 
 from ..geometry.transforms import make_transform, rotvec_to_matrix, skew, transform_points
 
-PARAMETERS = ("rx_deg", "ry_deg", "rz_deg", "tx_mm", "ty_mm", "tz_mm", "lx_mm", "ly_mm", "lz_mm")
-_TO_REPORTED = np.array([180.0 / np.pi] * 3 + [1.0] * 6)
+PARAMETERS = ("rx_deg", "ry_deg", "rz_deg", "tx_mm", "ty_mm", "tz_mm", "lx_mm", "ly_mm", "lz_mm", "scale_ppm")
+_TO_REPORTED = np.array([180.0 / np.pi] * 3 + [1.0] * 6 + [1e6])
 
 
 def rigid_fit(A: np.ndarray, B: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
@@ -39,8 +40,9 @@ def rigid_fit(A: np.ndarray, B: np.ndarray, weights: np.ndarray | None = None) -
 class Registration:
     """Result of :func:`register_lever_arm`.
 
-    T_tracker_world : (4, 4); lever_arm_rig : (3,) mm; covariance : (9, 9) in the order
-    of :data:`PARAMETERS` (deg for the rotation about tracker axes, mm otherwise);
+    T_tracker_world : (4, 4); lever_arm_rig : (3,) mm; scale : s (0 unless fitted); covariance :
+    (9, 9), or (10, 10) with the scale fitted, in the order of :data:`PARAMETERS` (deg for the rotation
+    about tracker axes, ppm for the scale, mm otherwise);
     fit_residuals_mm : (n_fit, 3) on the fitting stations (these flatter: the fit chose them);
     sigma0 : a-posteriori sigma of unit weight; fit_stations : indices used.
     """
@@ -53,6 +55,8 @@ class Registration:
     fit_stations: np.ndarray
     iterations: int
     lever_arm_estimated: bool
+    scale: float = 0.0
+    scale_estimated: bool = False
 
     @property
     def std(self) -> np.ndarray:
@@ -61,20 +65,34 @@ class Registration:
     def predict(self, T_world_rig: np.ndarray) -> np.ndarray:
         """SMR positions (n, 3) in the tracker frame predicted from rig poses (n, 4, 4)."""
         p = np.einsum("nij,j->ni", T_world_rig[:, :3, :3], self.lever_arm_rig) + T_world_rig[:, :3, 3]
-        return transform_points(self.T_tracker_world, p)
+        return (1.0 + self.scale) * p @ self.T_tracker_world[:3, :3].T + self.T_tracker_world[:3, 3]
 
-    def prediction_covariance(self, T_world_rig: np.ndarray) -> np.ndarray:
-        """Covariance (n, 3, 3) mm^2 of :meth:`predict` from the registration's own uncertainty, for
-        testing held-out stations (their residual covariance is theirs plus this)."""
+    def prediction_jacobian(self, T_world_rig: np.ndarray) -> np.ndarray:
+        """(n, 3, P) derivative of :meth:`predict` with respect to the parameters (internal units:
+        radians, mm, and the scale as a ratio), P the size of :attr:`covariance`."""
         T_world_rig = np.asarray(T_world_rig, float)
-        R = self.T_tracker_world[:3, :3]
+        R = (1.0 + self.scale) * self.T_tracker_world[:3, :3]
         p = np.einsum("nij,j->ni", T_world_rig[:, :3, :3], self.lever_arm_rig) + T_world_rig[:, :3, 3]
-        J = np.zeros((p.shape[0], 3, 9))
+        J = np.zeros((p.shape[0], 3, self.covariance.shape[0]))
         J[:, :, :3] = -skew(p @ R.T)
         J[:, :, 3:6] = np.eye(3)
         if self.lever_arm_estimated:
             J[:, :, 6:9] = R @ T_world_rig[:, :3, :3]
-        C = self.covariance / np.outer(_TO_REPORTED, _TO_REPORTED)
+        if self.scale_estimated:
+            J[:, :, 9] = p @ self.T_tracker_world[:3, :3].T
+        return J
+
+    def prediction_covariance(self, T_world_rig: np.ndarray, joint: bool = False) -> np.ndarray:
+        """Covariance mm^2 of :meth:`predict` from the registration's own uncertainty, for testing held-out
+        stations (their residual covariance is theirs plus this): (n, 3, 3) per station, or with
+        ``joint`` (3n, 3n) with the correlation between stations the shared parameters make."""
+        J = self.prediction_jacobian(T_world_rig)
+        n = J.shape[0]
+        scale = _TO_REPORTED[:J.shape[2]]
+        C = self.covariance / np.outer(scale, scale)
+        if joint:
+            Jf = J.reshape(3 * n, -1)
+            return Jf @ C @ Jf.T
         return np.einsum("nij,jk,nlk->nil", J, C, J)
 
     def residuals(self, T_world_rig: np.ndarray, q_tracker: np.ndarray) -> np.ndarray:
@@ -84,7 +102,7 @@ class Registration:
 
 def register_lever_arm(T_world_rig: np.ndarray, q_tracker: np.ndarray, point_cov: np.ndarray | None = None,
                        fit: np.ndarray | None = None, lever_arm_rig: np.ndarray | None = None,
-                       max_iterations: int = 50) -> Registration:
+                       max_iterations: int = 50, scale: bool = False) -> Registration:
     """Fit ``T_tracker_world`` and the SMR lever arm from stations.
 
     Parameters
@@ -96,6 +114,7 @@ def register_lever_arm(T_world_rig: np.ndarray, q_tracker: np.ndarray, point_cov
     fit : indices or boolean mask of the stations used for fitting (default: all).
     lever_arm_rig : (3,) mm, a known lever arm (not estimated); None estimates it, which
         needs stations at different orientations.
+    scale : also fit the scale s between the world frame and the tracker's.
 
     Returns
     -------
@@ -113,37 +132,44 @@ def register_lever_arm(T_world_rig: np.ndarray, q_tracker: np.ndarray, point_cov
     l = np.zeros(3) if estimate_l else np.asarray(lever_arm_rig, float)
     p = np.einsum("nij,j->ni", Ti[:, :3, :3], l) + Ti[:, :3, 3]
     T = rigid_fit(p, qi)
-    R, t = T[:3, :3], T[:3, 3]
-    n_par = 9 if estimate_l else 6
+    R, t, s = T[:3, :3], T[:3, 3], 0.0
+    # parameter columns: rotation, translation, lever arm (where estimated), scale (where fitted)
+    cols = list(range(6)) + (list(range(6, 9)) if estimate_l else []) + ([9] if scale else [])
+    size = 10 if scale else 9
     it = 0
     for it in range(1, max_iterations + 1):
         p = np.einsum("nij,j->ni", Ti[:, :3, :3], l) + Ti[:, :3, 3]
         Rp = p @ R.T
-        r = qi - (Rp + t)
-        J = np.zeros((sel.size, 3, n_par))
-        J[:, :, :3] = -skew(Rp)
+        r = qi - ((1.0 + s) * Rp + t)
+        J = np.zeros((sel.size, 3, size))
+        J[:, :, :3] = -skew((1.0 + s) * Rp)
         J[:, :, 3:6] = np.eye(3)
         if estimate_l:
-            J[:, :, 6:9] = R @ Ti[:, :3, :3]
+            J[:, :, 6:9] = (1.0 + s) * R @ Ti[:, :3, :3]
+        if scale:
+            J[:, :, 9] = Rp
+        J = J[:, :, cols]
         JW = np.einsum("nki,nkj->nij", J, W)
         N = np.einsum("nij,njk->ik", JW, J)
         g = np.einsum("nij,nj->i", JW, r)
-        step = np.linalg.solve(N, g)
+        step = np.zeros(size)
+        step[cols] = np.linalg.solve(N, g)
         R = rotvec_to_matrix(step[:3]) @ R
         t = t + step[3:6]
-        if estimate_l:
-            l = l + step[6:9]
-        if np.linalg.norm(step[:3]) * 1e4 + np.linalg.norm(step[3:]) < 1e-10:
+        l = l + step[6:9]
+        ds = step[9] if scale else 0.0
+        s = s + ds
+        if np.linalg.norm(step[:3]) * 1e4 + np.linalg.norm(step[3:9]) + abs(ds) * 1e4 < 1e-10:
             break
     p = np.einsum("nij,j->ni", Ti[:, :3, :3], l) + Ti[:, :3, 3]
-    r = qi - (p @ R.T + t)
-    dof = 3 * sel.size - n_par
+    r = qi - ((1.0 + s) * p @ R.T + t)
+    dof = 3 * sel.size - len(cols)
     chi2 = float(np.einsum("ni,nij,nj->", r, W, r))
     sigma0 = np.sqrt(chi2 / dof) if dof > 0 else np.nan
     Q = np.linalg.inv(N)
     if point_cov is None:
         Q = Q * sigma0**2
-    cov = np.zeros((9, 9))
-    cov[:n_par, :n_par] = Q
-    cov *= np.outer(_TO_REPORTED, _TO_REPORTED)
-    return Registration(make_transform(R, t), l, cov, r, float(sigma0), sel, it, estimate_l)
+    cov = np.zeros((size, size))
+    cov[np.ix_(cols, cols)] = Q
+    cov *= np.outer(_TO_REPORTED[:size], _TO_REPORTED[:size])
+    return Registration(make_transform(R, t), l, cov, r, float(sigma0), sel, it, estimate_l, float(s), bool(scale))

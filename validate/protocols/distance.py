@@ -32,7 +32,7 @@ from ..estimator.resection import LOSS_CHOICES, TO_REPORTED, control_field_pose_
 from ..geometry.transforms import make_transform, mean_pose, rotvec_to_matrix, skew
 from ..io.errors import InputError
 from ..io.point_files import frame_to_poses
-from ..metrology.decision import decide, decide_consistency
+from ..metrology.decision import DOES_NOT_CONFORM, decide, decide_consistency, withheld
 from ..metrology.instruments import MPE, Identity, LaserTracker
 from ..metrology.registration import register_lever_arm, rigid_fit
 from ..metrology.uncertainty import Budget, Component, type_b_normal
@@ -251,6 +251,21 @@ def _scale_sensitivity(session, obs, T_mean, l) -> np.ndarray:
     return (moved[1] - moved[0]) / (2 * SCALE_STEP)
 
 
+def _held_out_chi2(r, C_points, C_prediction, R_smr, C_lever) -> float:
+    """The held-out stations' residuals ``r`` (m, 3) tested jointly: chi-square with the full (3m, 3m)
+    covariance, the stations' own (``C_points``, (m, 3, 3), each with its share of the stated nest
+    calibration), the registration's prediction (``C_prediction``, (3m, 3m)), and the nest calibration's
+    error common to all stations (``R_smr`` (m, 3, 3) the SMR's rotation into the tracker frame per station,
+    ``C_lever`` (3, 3)), which correlates them."""
+    m = r.shape[0]
+    A = np.concatenate(list(R_smr), axis=0)                      # (3m, 3)
+    C = A @ C_lever @ A.T + C_prediction
+    for i in range(m):                            # the diagonal blocks hold the nest term already
+        C[3 * i:3 * i + 3, 3 * i:3 * i + 3] = C_points[i] + C_prediction[3 * i:3 * i + 3, 3 * i:3 * i + 3]
+    v = r.reshape(-1)
+    return float(v @ np.linalg.solve(C, v))
+
+
 def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
     p = spec.parameters
     session = session if session is not None else synthetic_session(spec)
@@ -285,11 +300,13 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
     held = np.setdiff1d(np.arange(n_st), fit)
     R_tw = rigid_fit(_smr_points(T_mean, l), q)[:3, :3]
     C_q = tracker.point_covariance(q) + np.einsum("ij,njk,lk->nil", R_tw, C_rig, R_tw)
-    reg = register_lever_arm(T_mean, q, C_q, fit=fit, lever_arm_rig=l)
+    # the scale between the field and the tracker is a parameter of the model (its own verdict judges it), so
+    # a scale inside its limit is no inconsistency
+    reg = register_lever_arm(T_mean, q, C_q, fit=fit, lever_arm_rig=l, scale=True)
     r_held = reg.residuals(T_mean[held], q[held])
-    C_held = C_q[held] + reg.prediction_covariance(T_mean[held])
-    chi2_held = float(np.einsum("ni,nij,nj->", r_held, np.linalg.inv(C_held), r_held)) if held.size else 0.0
-    dof_fit = 3 * fit.size - 6
+    chi2_held = _held_out_chi2(r_held, C_q[held], reg.prediction_covariance(T_mean[held], joint=True),
+                               R_tw @ R_st[held], C_l) if held.size else 0.0
+    dof_fit = 3 * fit.size - 7
     res_fit = pd.DataFrame(reg.fit_residuals_mm, columns=["dx_mm", "dy_mm", "dz_mm"]).assign(
         station=stations["station"].to_numpy()[fit], set="fit (flatters: these stations chose the transform)")
     res_held = pd.DataFrame(r_held, columns=["dx_mm", "dy_mm", "dz_mm"]).assign(
@@ -326,7 +343,7 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
         budgets.append(budget.table().assign(length=n))
         name = f"length {n} ({stations['station'].iloc[a]}-{stations['station'].iloc[b]})"
         v = decide(err, budget.U, lower=-limit, upper=limit, rule=spec.decision_rule, criterion=name, unit="mm",
-                   k=budget.k, uncertainty=budget.statement())
+                   k=budget.k, uncertainty=budget.statement(), dof=budget.dof_eff)
         verdicts.append(v)
         prow = paper[paper["position"] == n]
         rows.append({"length": n, "from": stations["station"].iloc[a], "to": stations["station"].iloc[b],
@@ -358,13 +375,22 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
                            uncertainty=f"U = k u, k = {k_s:.3g} (normal), {p['confidence']:.0%} two-sided; "
                                        f"generalized least squares over {len(D)} lengths"))
     alpha = p["consistency_alpha"]
-    verdicts.append(decide_consistency(reg.sigma0**2 * dof_fit if dof_fit > 0 else np.nan, dof_fit, alpha=alpha,
-                                       criterion=f"registration with the stated lever arm: variance factor on "
-                                                 f"{fit.size} fitting stations"))
+    tests = [decide_consistency(reg.sigma0**2 * dof_fit if dof_fit > 0 else np.nan, dof_fit, alpha=alpha,
+                                criterion=f"registration with the stated lever arm and a fitted scale: variance "
+                                          f"factor on {fit.size} fitting stations")]
     if held.size:
-        verdicts.append(decide_consistency(chi2_held, 3 * held.size, alpha=alpha,
-                                           criterion=f"registration: {held.size} held-out stations against their "
-                                                     "stated uncertainties"))
+        tests.append(decide_consistency(chi2_held, 3 * held.size, alpha=alpha,
+                                        criterion=f"registration: {held.size} held-out stations against their "
+                                                  "stated uncertainties (joint, with their correlation)"))
+    rejected = [t.criterion for t in tests if t.outcome == DOES_NOT_CONFORM]
+    if rejected:
+        # the lengths and the scale rest on the model the data reject (the stated lever arm, the stations'
+        # uncertainties): no statement about the rig is made from it, neither pass nor fail
+        reason = f"the consistency test rejects the model it was computed from ({'; '.join(rejected)})"
+        verdicts = [withheld(v, reason) for v in verdicts]
+        tests = [withheld(t, "the data reject the model: check the SMR nest calibration and the stated "
+                             "uncertainties") if t.outcome == DOES_NOT_CONFORM else t for t in tests]
+    verdicts += tests
     summary = {"lengths": len(rows), "max_abs_error_mm": float(lengths["error_mm"].abs().max()),
                "rms_error_mm": float(np.sqrt(np.mean(lengths["error_mm"] ** 2))),
                "mpe": f"{spec.limits['mpe_a_mm']:g} mm + L/{spec.limits['mpe_k']:g}",
