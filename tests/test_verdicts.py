@@ -142,3 +142,16 @@ def test_rpe_pairs_on_an_exact_30_hz_clock_and_agrees_with_evo():
     keep[100] = False
     gap = relative_pose_errors(t[keep], T_est[keep], T_ref[keep], delta / 30.0)
     assert len(gap) == n - delta - 2
+
+
+def test_the_risk_comes_from_the_t_distribution_that_gave_k():
+    """nu = 5: k = t(0.975; 5) = 2.571; the risk of a result 0.3 U inside the limit is the t tail, not the
+    normal one (the seen case: 0.10 % printed against 1.37 %)."""
+    from scipy import stats
+    from rigval.metrology.decision import decide
+    k = float(stats.t.ppf(0.975, 5))
+    U = 0.1
+    v = decide(0.85, U, upper=1.0, k=k, dof=5)
+    assert v.outcome == "conforms"
+    assert abs(v.risk - stats.t.sf((1.0 - 0.85) / (U / k), 5)) < 1e-6
+    assert abs(decide(0.85, U, upper=1.0, k=k).risk - stats.norm.sf((1.0 - 0.85) / (U / k))) < 1e-6
