@@ -45,7 +45,8 @@ def test_the_nominal_lab_conforms_becomes_the_baseline_and_passes_its_next_check
     # ISO/IEC 17025 7.8.2.2: what the customer supplied is named; one date of test, the capture's
     from pypdf import PdfReader
     first = " ".join(PdfReader(str(tmp_path / "acc" / "report.pdf")).pages[0].extract_text().split())
-    assert "Supplied by the customer the rig's calibration (rig.yaml, calibration LAB7-CAL-2026-11)" in first
+    assert "rig calibration LAB7-CAL-2026-11; supplied by the customer (ISO/IEC 17025 7.8.2.2): the rig " \
+           "calibration (rig.yaml) and the control field survey (control_field.csv)" in first
     assert "Date of test 2026-12-10 (the date of the capture)" in first and acc.info["test_date"] == "2026-12-10"
     prediction = next(r for r in acc.results if r.protocol == "error_simulation")
     assert prediction.provenance["session"]["session_id"] == "LAB7-STATIC"

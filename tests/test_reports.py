@@ -437,19 +437,19 @@ def test_every_statement_prints_its_specific_risk_and_a_test_is_shown_as_a_test(
     assert len(rows) == len(verdicts) > 10
     tests = 0
     for cells, v in zip(rows, verdicts):
-        U, statement, risk = cells[3], cells[5], cells[6]
-        assert statement.startswith(v["outcome"])
+        U, statement = cells[3], cells[5]
+        assert statement.startswith(v["outcome"]) and "risk" in statement
+        risk = statement[statement.index("risk"):]
         if v["rule"] == "test":
             tests += 1
             assert U.startswith("none: a test") and "chi-square test" in U and "alpha" in U
-            assert risk.startswith("not stated" if v["outcome"] == "conforms" else "p = ")
+            assert risk.startswith("risk not stated (a test)" if v["outcome"] == "conforms" else "risk p = ")
         elif v["outcome"] == "inconclusive":
-            assert risk == "none: no statement made"
+            assert statement.endswith("no risk: no statement made")
         elif v["U"] == 0 and v["risk"] == 0:
-            assert risk == "0 (an exact value)"
+            assert risk == "risk 0 (an exact value)"
+        elif risk == "risk < 0.0001 %":
+            assert v["risk"] < 1e-6
         else:
-            assert risk.endswith("(true value outside the limits)" if v["outcome"] == "conforms"
-                                 else "(true value inside the limits)")
-            percent = float(risk.split()[0].lstrip("<")) if not risk.startswith("<") else 0.0
-            assert percent == pytest.approx(100 * v["risk"], rel=0.05, abs=1e-4) or risk.startswith("<")
+            assert float(risk.split()[1]) == pytest.approx(100 * v["risk"], rel=0.05), (risk, v["risk"])
     assert tests >= 2

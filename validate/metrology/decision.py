@@ -22,6 +22,11 @@ DOES_NOT_CONFORM = "does not conform"
 INCONCLUSIVE = "inconclusive"
 RULES = ("guarded", "simple")
 
+# what a verdict's specific risk is, printed beside every criterion (Annex A1 of the report)
+RISK_TEXT = ("The specific risk of a conforming result is the probability that the true value lies outside the "
+             "limits; of a non-conforming one, that it lies inside; both from the distribution the coverage "
+             "factor came from (normal, or Student's t with the budget's effective degrees of freedom).")
+
 RULE_TEXT = {
     "guarded": ("Guarded acceptance after ISO 14253-1 / ILAC-G8, guard band w = U: conformity is stated only "
                 "when the result is inside the limit by at least U; non-conformity only when it is outside by at "

@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 
 from .. import __version__
-from ..metrology.decision import CONFORMS, DOES_NOT_CONFORM, INCONCLUSIVE, RULE_TEXT
+from ..metrology.decision import DOES_NOT_CONFORM, INCONCLUSIVE, RISK_TEXT, RULE_TEXT
 from ..resources import template_dir
 from ..protocols import protocol_for
 from .figures import figures_for, svg_text
@@ -221,7 +221,9 @@ def context(acc, issued: str, final: bool = False) -> dict:
         "revision": int(info.get("revision", 1)), "revisions": list(info.get("revisions", [])), "final": final,
         "history_head": info.get("history_head"),
         "outcome": acc.outcome, "predicted_any": any(v["predicted"] for v in verdicts),
-        "verdicts": verdicts, "summary": summary, "rule_text": " ".join(RULE_TEXT[r] for r in rules),
+        "verdicts": verdicts, "summary": summary,
+        "rule_text": " ".join(RULE_TEXT[r] for r in rules if r != "test"),
+        "annex_rule_text": " ".join([RULE_TEXT[r] for r in rules] + [RISK_TEXT]),
         # a plan may leave them out: the report says so rather than fail
         "lab": _merged({"name": "not stated", "address": "not stated", "accreditation": "not stated"},
                        plan.get("laboratory"), info.get("laboratory")),
@@ -284,18 +286,17 @@ def _is_test(v) -> bool:
 
 
 def _risk_text(v) -> str:
-    """The specific risk of a verdict's statement, as the rule promises it."""
+    """The specific risk of a verdict's statement, as the rule promises it (the rule text says what it is)."""
     if v.outcome == INCONCLUSIVE:
-        return "none: no statement made"
+        return "no risk: no statement made"
     if _is_test(v):
-        return (f"p = {v.risk:.2g}: the chance of a statistic this large from consistent data"
-                if v.outcome == DOES_NOT_CONFORM else "not stated: a test's power depends on the inconsistency")
+        return f"risk p = {v.risk:.2g} (the test's p-value)" if v.outcome == DOES_NOT_CONFORM else \
+            "risk not stated (a test)"
     if not np.isfinite(v.risk):
-        return "not evaluated"
-    side = "outside the limits" if v.outcome == CONFORMS else "inside the limits"
+        return "risk not evaluated"
     if v.risk == 0 and v.U == 0:
-        return "0 (an exact value)"
-    return f"{100 * v.risk:.2g} % (true value {side})" if v.risk >= 1e-6 else f"< 0.0001 % (true value {side})"
+        return "risk 0 (an exact value)"
+    return f"risk {100 * v.risk:.2g} %" if v.risk >= 1e-6 else "risk < 0.0001 %"
 
 
 def _uncertainty_text(v) -> str:
