@@ -719,9 +719,6 @@ def _cmd_sign(args) -> int:
         passphrase = os.environ[args.passphrase_env].encode()
     people = signatories(acc.plan, acc.info)
     names = {s["key"]: s["name"] for s in people}
-    for label, path in (("--key", args.key), ("--cert", args.cert)):
-        if not Path(path).is_file():
-            raise InputError(path, "no such file", field=label, expected="a PEM or DER file")
     subject = check_credentials(args.key, args.cert, passphrase, name=args.name or names.get(args.role, ""))
     if out.exists():
         unsigned = out.read_bytes()

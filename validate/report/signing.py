@@ -88,6 +88,9 @@ def check_credentials(key_file, cert_file, passphrase: bytes | None = None, *, w
     import datetime as dt
     from cryptography import x509
     from cryptography.hazmat.primitives import serialization
+    for label, path in (("--key", key_file), ("--cert", cert_file)):
+        if not Path(path).is_file():
+            raise InputError(path, "no such file", field=label, expected="a PEM or DER file")
     cert = _load_pem_or_der(cert_file, x509.load_pem_x509_certificate, x509.load_der_x509_certificate,
                             "X.509 certificate", "--cert")
     key = _load_pem_or_der(key_file, serialization.load_pem_private_key, serialization.load_der_private_key,
@@ -146,9 +149,9 @@ def sign(pdf: bytes, role: str, key_file, cert_file, chain_files=(), passphrase:
             raise InputError(where, f"{field!r} signs after {', '.join(map(repr, waiting))}", field=role,
                              expected=f"the signatories in the plan's order: {', '.join(FIELDS[r] for r in order)}",
                              hint=f"sign {waiting[0]!r} first")
-    for label, path in (("--key", key_file), ("--cert", cert_file), *(("--chain", c) for c in chain_files)):
+    for path in chain_files:
         if not Path(path).is_file():
-            raise InputError(path, "no such file", field=label, expected="a PEM or DER file")
+            raise InputError(path, "no such file", field="--chain", expected="a PEM or DER file")
     subject = check_credentials(key_file, cert_file, passphrase, name=name)
     try:
         with warnings.catch_warnings():
