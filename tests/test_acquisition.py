@@ -6,7 +6,7 @@ import pandas as pd
 import pytest
 from scipy.spatial.transform import Rotation
 
-from independent_lab import as_rigval, lab_field, lab_rig, random_rig_pose, spots
+from independent_lab import as_rigval, lab_field, lab_rig, observe, random_rig_pose, spots
 from rigval.estimator.detection import label_spots
 from rigval.estimator.p3p import WORK_SIZE, p3p
 from rigval.estimator.tracker import STATUS_LOST, STATUSES, FrameInput, Tracker
@@ -106,6 +106,55 @@ def test_every_station_of_a_still_rig_is_labelled_with_no_prior(lab):
     assert report["frames_identified"].tolist() == [5, 5, 5, 5]
     assert report["spots_labelled"].sum() == len(det)
     assert (labelled["led_id"].to_numpy() == field.ids[det["truth"].to_numpy()]).all()
+
+
+def _spots_with_their_sigma(cams, xyz, normals, field, poses, frames_per_station, model_px, rng):
+    """Labelled detections whose spots carry their own sigma (0.05 to 0.4 px, as a spot fit states it), each
+    displaced by that noise plus a camera-model residual of ``model_px`` that the spot fit cannot know."""
+    rows, frame = [], 0
+    names = np.array([c.name for c in cams])
+    for T in poses:
+        for _ in range(frames_per_station):
+            for k, leds, uv in observe(cams, xyz, normals, T):
+                s = rng.uniform(0.05, 0.4, leds.size)
+                noisy = uv + rng.normal(0, 1, uv.shape) * np.hypot(s, model_px)[:, None]
+                rows.append(pd.DataFrame({"frame": frame, "time_s": frame / 10.0, "camera": names[k],
+                                          "u_px": noisy[:, 0], "v_px": noisy[:, 1], "sigma_u_px": s,
+                                          "sigma_v_px": s, "led_id": field.ids[leds]}))
+            frame += 1
+    return pd.concat(rows, ignore_index=True)
+
+
+def test_a_rig_file_with_its_model_sigma_makes_every_frames_variance_tested(lab):
+    """Rig file stating each camera's model_sigma_px (the calibration's residual beyond spot noise): each
+    spot's sigma becomes absolute, sqrt(spot**2 + model**2), so the variance factor is tested. Right labels:
+    every frame converges, mean variance factor within 10 % of 1 (the stated sigmas are the true ones). The
+    test can fail: spots stating half their sigma with the model residual left out (0 px, truth 0.15 px)
+    make >= 90 % of the frames not converge, and every label wrong makes none converge. Without the rig's
+    statement, unit weights as before."""
+    import dataclasses
+    from rigval.estimator.frames import resect_frames
+    from rigval.geometry.rig import Rig
+    cams, xyz, normals, rig, field = lab
+    rng = np.random.default_rng(31)
+    det = _spots_with_their_sigma(cams, xyz, normals, field, [random_rig_pose(rng) for _ in range(8)], 5, 0.15, rng)
+
+    def stating(model_px):
+        return Rig(tuple(dataclasses.replace(c, model_sigma_px=model_px) for c in rig.cameras), rig.T_rig_cam,
+                   serial=rig.serial)
+    right = resect_frames(stating(0.15), field, det)
+    assert (right["status"] == "converged").all(), right["status"].value_counts()
+    assert abs(np.mean(right["sigma0"] ** 2) - 1.0) < 0.1, np.mean(right["sigma0"] ** 2)
+    half = det.assign(sigma_u_px=det["sigma_u_px"] / 2, sigma_v_px=det["sigma_v_px"] / 2)
+    understated = resect_frames(stating(0.0), field, half)
+    assert (understated["status"] != "converged").mean() >= 0.9, understated["status"].value_counts()
+    wrong = det.copy()
+    for _, g in wrong.groupby(["frame", "camera"]):
+        wrong.loc[g.index, "led_id"] = np.roll(g["led_id"].to_numpy(), 1)
+    assert (resect_frames(stating(0.15), field, wrong)["status"] != "converged").all()
+    unit = resect_frames(rig, field, det)                    # no model sigma stated: unit weights
+    assert np.allclose(unit["sigma0"], resect_frames(rig, field, det.drop(columns=["sigma_u_px", "sigma_v_px"]))
+                       ["sigma0"])
 
 
 def test_frames_whose_every_label_is_wrong_never_converge_without_a_stated_sigma(lab):

@@ -142,6 +142,9 @@ def test_bad_detections_name_the_unknown_camera(tmp_path, scene):
     (lambda c: c.update(sensor={"gain": 12.0}), "cameras[0].sensor.gain"),             # misspelled key
     (lambda c: c.update(serial=["A", 1]), "cameras[0].serial"),                        # not a serial number
     (lambda c: c.update(serial=" "), "cameras[0].serial"),
+    (lambda c: c.update(model_sigma_px=-0.1), "cameras[0].model_sigma_px"),           # negative
+    (lambda c: c.update(model_sigma_px="0.1 px"), "cameras[0].model_sigma_px"),       # text
+    (lambda c: c.update(model_sigma=0.1), "cameras[0].model_sigma"),                   # misspelled key
 ])
 def test_bad_rig_file_names_the_field(tmp_path, scene, mutate, field):
     write_rig(tmp_path / "rig.yaml", scene.rig)
@@ -177,6 +180,14 @@ def test_camera_sensor_model_round_trips_and_sets_each_cameras_spot_extraction(t
     k = list(REASONS).index("saturated")
     assert spots.rejected[0, k] == 2 and spots.rejected[1, k] == 0
     assert set(spots.camera_index.tolist()) == {1}
+
+
+def test_a_cameras_model_sigma_round_trips(tmp_path, scene):
+    import dataclasses
+    cams = (dataclasses.replace(scene.rig.cameras[0], model_sigma_px=0.12),) + scene.rig.cameras[1:]
+    write_rig(tmp_path / "rig.yaml", dataclasses.replace(scene.rig, cameras=cams))
+    rig = read_rig(tmp_path / "rig.yaml")
+    assert rig.cameras[0].model_sigma_px == 0.12 and rig.cameras[1].model_sigma_px is None
 
 
 def test_wrong_format_version_is_refused(tmp_path, scene):

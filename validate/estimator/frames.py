@@ -7,12 +7,12 @@ import pandas as pd
 
 from ..geometry.rig import ControlField, Rig
 from ..io.point_files import pose_fields, uncertainty_fields
-from .resection import resect
+from .resection import resect, spot_observation_sigma
 
 
 def resect_frames(rig: Rig, field: ControlField, detections: pd.DataFrame, *, sigma_px=None,
                   camera: str | None = None, prior: np.ndarray | None = None, progress=None,
-                  spot_weights: bool = False, **resect_kwargs) -> pd.DataFrame:
+                  spot_weights: bool | None = None, **resect_kwargs) -> pd.DataFrame:
     """Solve ``T_world_rig`` for each frame of labelled detections.
 
     Parameters
@@ -21,10 +21,13 @@ def resect_frames(rig: Rig, field: ControlField, detections: pd.DataFrame, *, si
     detections : DataFrame with ``frame, time_s, camera, u_px, v_px, led_id``; rows
         without an LED id are ignored.
     sigma_px : image sigma for the weights (see :func:`rigval.estimator.resection.resect`).
-    spot_weights : with no ``sigma_px``, weigh each spot by its own uncertainty ``sigma_u_px, sigma_v_px``
-        (``rigval detect``), relatively: the covariance is still scaled by the a-posteriori ``sigma0**2``.
-        Off by default: the fit's uncertainty is the image noise only, and where other errors dominate
-        (calibration residuals; the simulator's spot jitter) it would over-weigh bright spots.
+    spot_weights : with no ``sigma_px``, how each spot's own uncertainty ``sigma_u_px, sigma_v_px``
+        (``rigval detect``) is used (:func:`rigval.estimator.resection.spot_observation_sigma`). By default
+        (None) only where the rig file states every camera's ``model_sigma_px``: the fit's uncertainty is
+        the image noise alone, and where other errors dominate (calibration residuals; the simulator's
+        spot jitter) it would over-weigh bright spots. Then the sigma is absolute and each frame's
+        variance factor is tested. True: relative weights without it (covariance scaled by
+        ``sigma0**2``); False: unit weights.
     camera : name of one camera for the single-camera mode, or None for the whole rig.
     prior : (4, 4) starting pose of the first frame; each next frame starts from the
         previous solution (a still rig). A frame that the warm start does not solve (the rig was
@@ -45,11 +48,12 @@ def resect_frames(rig: Rig, field: ControlField, detections: pd.DataFrame, *, si
     cam_idx_all = det["camera"].map({n: i for i, n in enumerate(rig.names)}).to_numpy()
     led_idx_all = field.indices(det["led_id"].to_numpy())
     uv_all = det[["u_px", "v_px"]].to_numpy(dtype=float)
-    spot_sigma = None
-    if spot_weights and sigma_px is None and {"sigma_u_px", "sigma_v_px"} <= set(det.columns):
-        spot_sigma = np.sqrt(0.5 * (det["sigma_u_px"].to_numpy(float) ** 2 + det["sigma_v_px"].to_numpy(float) ** 2))
-        if not np.all(np.isfinite(spot_sigma) & (spot_sigma > 0)):
-            spot_sigma = None
+    spot_sigma, known = None, None
+    if sigma_px is None and {"sigma_u_px", "sigma_v_px"} <= set(det.columns):
+        spot_sigma, known = spot_observation_sigma(
+            rig, cam_idx_all,
+            np.sqrt(0.5 * (det["sigma_u_px"].to_numpy(float) ** 2 + det["sigma_v_px"].to_numpy(float) ** 2)),
+            spot_weights)
     frames = det["frame"].to_numpy()
     times = det["time_s"].to_numpy()
     bounds = np.flatnonzero(np.r_[True, frames[1:] != frames[:-1], True])
@@ -58,7 +62,7 @@ def resect_frames(rig: Rig, field: ControlField, detections: pd.DataFrame, *, si
     for a, b in zip(bounds[:-1], bounds[1:]):
         ci, li = cam_idx_all[a:b], led_idx_all[a:b]
         weights = dict(sigma_px=sigma_px) if spot_sigma is None else \
-            dict(sigma_px=spot_sigma[a:b], variance_known=False)
+            dict(sigma_px=spot_sigma[a:b], variance_known=known)
         res = resect(rig, ci, uv_all[a:b], field.xyz[li], T_prev, point_sigma_mm=None, **weights, **resect_kwargs)
         if not res.ok and T_prev is not None:
             res = resect(rig, ci, uv_all[a:b], field.xyz[li], None, point_sigma_mm=None, **weights, **resect_kwargs)

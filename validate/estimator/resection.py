@@ -335,6 +335,36 @@ def observation_sigma(sigma_px, point_sigma_mm, problem: _Problem, R_wr, t_wr) -
     return s
 
 
+def spot_observation_sigma(rig: Rig, camera_index, spot_sigma_px, spot_weights: bool | None = None):
+    """``(sigma_px, variance_known)`` for :func:`resect` from spots that carry their fitted uncertainty.
+
+    Parameters
+    ----------
+    rig : Rig; its cameras' ``model_sigma_px`` (the calibration's residual beyond spot noise), px.
+    camera_index : (m,) int array, camera of each spot.
+    spot_sigma_px : (m,) array or None, each spot's fitted standard uncertainty, px.
+    spot_weights : None (the default): the spots' sigmas are used where the rig states every camera's
+        model sigma; True: also without it, as relative weights; False: never.
+
+    Returns
+    -------
+    sigma_px : (m,) array or None. With every ``model_sigma_px`` stated,
+        ``sqrt(spot_sigma**2 + model_sigma**2)`` and ``variance_known`` True, so the frame's variance
+        factor is tested; without, the spots' own sigmas as relative weights (``variance_known``
+        False); None (unit weights) when the spots carry no usable sigma or ``spot_weights`` is False.
+    variance_known : bool or None.
+    """
+    if spot_weights is False or spot_sigma_px is None:
+        return None, None
+    s = np.asarray(spot_sigma_px, dtype=float)
+    if not np.all(np.isfinite(s) & (s > 0)):
+        return None, None
+    model = [c.model_sigma_px for c in rig.cameras]
+    if all(v is not None for v in model):
+        return np.hypot(s, np.asarray(model, float)[np.asarray(camera_index, int)]), True
+    return (s, False) if spot_weights else (None, None)
+
+
 def pose_information(rig: Rig, camera_index, points_world, T_world_rig, sigma_px) -> np.ndarray:
     """Fisher information (6, 6) of the pose, internal units (rad, mm).
 

@@ -32,7 +32,7 @@ from ..io.point_files import POSE_COV_COLUMNS, POSE_ROW, POSE_STD_COLUMNS, pose_
 from .acquisition import AcquisitionConfig, base_hypotheses, bases, false_acceptance, field_index
 from .correspondence import DEFAULT_RATIO, match_by_group, predicted_image
 from .prediction import MODELS, predict_pose
-from .resection import LOSS_CHOICES, ResectionResult, resect
+from .resection import LOSS_CHOICES, ResectionResult, resect, spot_observation_sigma
 from .spots import camera_spot_configs, extract_spots, extract_spots_roi
 
 STATUS_TRACKED = "tracked"
@@ -57,7 +57,7 @@ class TrackerConfig(ConfigMixin):
     max_search_deg: float = 30.0           # widest search radius
     min_coverage: float = 0.5              # an accepted pose matches at least this share of the LEDs it predicts
     sigma_px: float | None = None          # image sigma for the weights; None: unit weights
-    spot_weights: bool = False             # with no sigma_px: each spot's own uncertainty, as relative weights
+    spot_weights: bool | None = None       # with no sigma_px: each spot's own uncertainty (spot_observation_sigma)
     loss: str = "robust"                   # see rigval.estimator.resection.resect
     loss_scale: float = 3.0
     outlier_px: float = 6.0                # pairs with a larger residual after resection are dropped
@@ -213,7 +213,7 @@ class Tracker:
         self._id_lookup = {k: i for i, k in enumerate(field.ids.tolist())}
         self._pairs = None
         self._spot_configs = camera_spot_configs(rig)
-        self._uv_sigma = None            # the current frame's spot uncertainties, when weighed by them
+        self._uv_sigma, self._uv_known = None, None   # the current frame's spot sigmas, when weighed by them
         self.accepted_pairs = (np.zeros(0, int), np.zeros(0, int))
 
     # -- geometry helpers -------------------------------------------------------------
@@ -249,7 +249,7 @@ class Tracker:
                 return None, rows, leds
             sig, known = cfg.sigma_px, None
             if sig is None and self._uv_sigma is not None:
-                sig, known = self._uv_sigma[rows], False
+                sig, known = self._uv_sigma[rows], self._uv_known
             res = resect(self.rig, cam_idx[rows], uv[rows], self.field.xyz[leds], prior,
                          sigma_px=sig, variance_known=known, loss=cfg.loss, loss_scale=cfg.loss_scale,
                          consensus=prior is None)
@@ -411,8 +411,7 @@ class Tracker:
         # full frames to acquire
         informed = not self.lost and len(self.poses) >= (1 if cfg.motion_model == "none" else 2)
         cam_idx, uv, led_id, truth, uv_sigma = self._spots(fi, T_pred if informed else None)
-        self._uv_sigma = uv_sigma if (cfg.spot_weights and uv_sigma is not None
-                                      and np.all(np.isfinite(uv_sigma) & (uv_sigma > 0))) else None
+        self._uv_sigma, self._uv_known = spot_observation_sigma(self.rig, cam_idx, uv_sigma, cfg.spot_weights)
         self._pairs = None
         res, rows, leds = None, np.zeros(0, int), np.zeros(0, int)
         tracking = self.poses and not self.lost

@@ -178,6 +178,10 @@ class Camera:
         ``read_noise_dn``, ``bit_depth``, ``black_level_dn``, ``saturation_dn`` (names of
         :class:`rigval.estimator.spots.SpotConfig`); empty: estimated from the images.
     serial : str, the camera's serial number ('' when not stated), for the report's item description.
+    model_sigma_px : float or None, px, the image standard deviation the camera model leaves unexplained
+        (its calibration's residual beyond spot noise). Stated for every camera of a rig, it makes each
+        spot's fitted uncertainty an absolute observation sigma (``sqrt(spot**2 + model**2)``), so the
+        resection tests its variance factor; None: the spots' sigmas are relative weights.
     """
 
     name: str
@@ -190,6 +194,7 @@ class Camera:
     distortion: np.ndarray = field(default_factory=lambda: np.zeros(5))
     sensor: dict = field(default_factory=dict, compare=False)
     serial: str = field(default="", compare=False)
+    model_sigma_px: float | None = field(default=None, compare=False)
 
     def __post_init__(self):
         object.__setattr__(self, "distortion", np.asarray(self.distortion, dtype=float).ravel())

@@ -24,7 +24,8 @@ RIG_FORMAT = "rigval-rig"
 RIG_FORMAT_VERSION = 1
 RIG_KEYS = {"format", "format_version", "serial", "calibration_id", "cameras", "description", "date",
             "calibrated_by", "maker", "model", "notes"}
-CAMERA_KEYS = {"name", "serial", "image_size", "intrinsics", "distortion", "T_rig_cam", "opencv_file", "sensor"}
+CAMERA_KEYS = {"name", "serial", "image_size", "intrinsics", "distortion", "T_rig_cam", "opencv_file", "sensor",
+               "model_sigma_px"}
 SENSOR_KEYS = {"gain_e_per_dn", "read_noise_dn", "bit_depth", "black_level_dn", "saturation_dn"}
 INTRINSICS_KEYS = {"fx", "fy", "cx", "cy"}
 
@@ -235,6 +236,13 @@ def read_rig(path) -> Rig:
                 raise InputError(path, f"{c['serial']!r} is not a serial number", field=where + "serial",
                                  expected="the camera's serial number as text")
             cam = dataclasses.replace(cam, serial=str(c["serial"]))
+        if c.get("model_sigma_px") is not None:
+            v = c["model_sigma_px"]
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (np.isfinite(v) and 0 <= v <= 100):
+                raise InputError(path, f"{v!r} is not an image standard deviation", field=where + "model_sigma_px",
+                                 expected="px, 0 to 100: the calibration's residual beyond spot noise "
+                                          "(its RMS reprojection error is an upper bound)")
+            cam = dataclasses.replace(cam, model_sigma_px=float(v))
         cams.append(cam)
         T.append(_transform(path, _get(path, c, "T_rig_cam", where), where + "T_rig_cam"))
     names = [c.name for c in cams]
@@ -276,6 +284,7 @@ def rig_to_dict(rig: Rig) -> dict:
             "distortion": [float(x) for x in cam.distortion],
             "T_rig_cam": [[float(x) for x in row] for row in T],
             **({"sensor": dict(cam.sensor)} if cam.sensor else {}),
+            **({"model_sigma_px": cam.model_sigma_px} if cam.model_sigma_px is not None else {}),
         })
     out = {"format": RIG_FORMAT, "format_version": RIG_FORMAT_VERSION, "serial": rig.serial,
            "calibration_id": rig.calibration_id}
