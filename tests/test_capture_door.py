@@ -85,3 +85,25 @@ def test_track_reads_the_file_detect_wrote(still, tmp_path, capsys):
     capsys.readouterr()
     assert main(["track", str(folder), "--json"]) == 0
     assert '"lost": 0' in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("mount_u, code, text", [
+    ({"u_rotation_deg": -0.1, "u_position_mm": 0.02}, 2, "probe_mount.u_rotation_deg"),   # negative
+    ({"u_position_mm": 0.02}, 2, "probe_mount.u_rotation_deg"),                           # one of the two
+    (None, 0, "the mounting's u not stated: taken as 0"),                                 # neither: said so
+])
+def test_the_probe_mountings_uncertainty_is_read_or_refused_by_name(relative_pose_session, tmp_path, capsys,
+                                                                     mount_u, code, text):
+    import json
+    folder = tmp_path / "s"
+    shutil.copytree(relative_pose_session, folder)
+    meta = yaml.safe_load((folder / "session.yaml").read_text())
+    meta["probe_mount"] = {"T_rig_probe": meta["probe_mount"]["T_rig_probe"], **(mount_u or {})}
+    (folder / "session.yaml").write_text(yaml.safe_dump(meta))
+    out = tmp_path / "out"
+    assert main(["run", "static_relative_pose", "--session", str(folder), "--out", str(out)]) == code
+    if code:
+        assert text in capsys.readouterr().err
+    else:
+        result = json.loads((out / "result.json").read_text())
+        assert all(v["uncertainty"].endswith(text) for v in result["verdicts"])

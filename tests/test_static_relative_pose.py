@@ -48,3 +48,30 @@ def test_verdicts_find_a_rig_calibration_rotation_and_a_field_scale_error(captur
     if outcome == CONFORMS:      # the errors are consistent with their stated uncertainty (90 correlated values)
         z = np.concatenate([t[f"e_{d}"] / t[f"u_{d}"] for d in ("x_mm", "y_mm", "z_mm")])
         assert 0.5 < np.sqrt(np.mean(z ** 2)) < 1.6, np.sqrt(np.mean(z ** 2))
+
+
+def test_the_mountings_stated_u_enters_each_pair_as_a_monte_carlo_of_the_mounting_shows():
+    """The budget's mounting term against an independent Monte Carlo (SciPy rotations): the true mounting is
+    the stated one turned by N(0, u_rot) about each rig axis and shifted by N(0, u_pos); rig and probe poses
+    are exact. The std of 4000 pair errors agrees with the first-order u per DOF within 6 %; one error common
+    to both stations is not averaged away, and without the stated u the budget has no such term."""
+    from rigval.protocols.static_relative_pose import _pair_covariance
+    rng = np.random.default_rng(17)
+    Ti, Tj = _T([2.0, -1.0, 5.0], [100.0, 200.0, 0.0]), _T([-3.0, 4.0, 40.0], [1600.0, -700.0, 300.0])
+    mount, tracker = _T([0.0, 0.0, 30.0], [0.0, 0.0, 180.0]), _T([0.0, 0.0, -40.0], [3000.0, -2000.0, -900.0])
+    u_rot, u_pos = 0.01, 0.05
+    errors = []
+    for _ in range(4000):
+        true_mount = np.eye(4)
+        true_mount[:3, :3] = Rotation.from_rotvec(rng.normal(0, u_rot, 3), degrees=True).as_matrix() @ mount[:3, :3]
+        true_mount[:3, 3] = mount[:3, 3] + rng.normal(0, u_pos, 3)
+        errors.append(pair_error(Ti, Tj, tracker @ Ti @ true_mount, tracker @ Tj @ true_mount, mount))
+    mc = np.std(errors, axis=0, ddof=1)
+    zero = np.zeros((6, 6))
+    u_mount = np.array([u_rot] * 3 + [u_pos] * 3)
+    budget = np.sqrt(np.diag(_pair_covariance(Ti, Tj, tracker @ Ti @ mount, tracker @ Tj @ mount, mount, zero, zero,
+                                              np.zeros(6), u_mount)))
+    assert np.allclose(budget, mc, rtol=0.06), (budget, mc)
+    assert mc[3:].max() > 0.1 * u_pos
+    assert np.allclose(_pair_covariance(Ti, Tj, tracker @ Ti @ mount, tracker @ Tj @ mount, mount, zero, zero,
+                                        np.zeros(6)), 0.0)

@@ -49,7 +49,7 @@ SESSION_KEYS = {"format", "format_version", "files", "allow_files_outside", "mot
 PRIOR_POSE_KEYS = {"x_mm", "y_mm", "z_mm", "qx", "qy", "qz", "qw", "tolerance_mm", "tolerance_deg"}
 STATION_KEYS = {"station", "first_frame", "last_frame", "prior_pose"}
 SMR_NEST_KEYS = {"lever_arm_rig_mm", "u_mm", "covariance_mm2", "method"}
-PROBE_MOUNT_KEYS = {"T_rig_probe", "method"}
+PROBE_MOUNT_KEYS = {"T_rig_probe", "method", "u_rotation_deg", "u_position_mm"}
 INSTRUMENT_KEYS = {"role", "maker", "model", "serial", "certificate", "due_date", "calibration_date", "calibrated_by",
                    "calibration_accreditation", "traceability", "uncertainty", "file",
                    "ranging_mpe_um", "transverse_mpe_um", "certificate_u_mm", "u_position_mm", "u_rotation_deg",

@@ -10,13 +10,16 @@ of the rig at station i. Neither the tracker's placement nor the field's frame e
 calibration or field scale error shows, a registration cannot absorb it.
 
 Uncertainty of each pair's error, first order (GUM): the rig's mean pose at each station (the
-scatter of its frames over sqrt(n)) and the probe's stated standard uncertainties (per axis),
-through the numerical Jacobian of the error. Verdicts: per DOF, every pair's error within
+scatter of its frames over sqrt(n)), the probe's stated standard uncertainties (per axis) and the
+mounting calibration's (``probe_mount.u_rotation_deg``, ``u_position_mm``: one error common to every
+station, so it enters through the conjugation and grows with the pair's rotation), through the
+numerical Jacobian of the error. A mounting stated without its uncertainty is taken as exact, and
+the verdicts' uncertainty statement says so. Verdicts: per DOF, every pair's error within
 +-limit under the file's decision rule; the deciding pair is reported.
 
 Session (captured): ``stations`` in ``session.yaml`` (station, first_frame, last_frame), the
 probe's poses in ``reference/probe_station_poses.csv`` (pose format, ``frame`` = the station's
-index in ``stations``), ``probe_mount.T_rig_probe`` and the probe in ``instruments`` (role
+index in ``stations``), ``probe_mount.T_rig_probe`` (with ``u_rotation_deg``, ``u_position_mm``) and the probe in ``instruments`` (role
 ``6-DOF probe``, ``u_position_mm``, ``u_rotation_deg``).
 """
 
@@ -88,7 +91,8 @@ def synthetic_session(spec: ProtocolSpec):
                           REFERENCE: poses_to_frame(np.arange(len(T)), np.arange(len(T)) * k / 10.0, T)}
     session.metadata["stations"] = [{"station": f"S{i + 1}", "first_frame": i * k, "last_frame": (i + 1) * k - 1}
                                     for i in range(len(T))]
-    session.metadata["probe_mount"] = {"T_rig_probe": T_rig_probe.tolist()}
+    session.metadata["probe_mount"] = {"T_rig_probe": T_rig_probe.tolist(), "u_rotation_deg": 0.0005,
+                                       "u_position_mm": 0.01, "method": "simulated: the true mounting"}
     session.metadata.setdefault("instruments", []).append(
         {**probe.identity.to_dict(), "role": ROLE, "uncertainty": probe.statement(),
          "u_position_mm": probe.u_position_mm, "u_rotation_deg": probe.u_rotation_deg,
@@ -97,7 +101,8 @@ def synthetic_session(spec: ProtocolSpec):
 
 
 def _inputs(session):
-    """Stations, ``T_tracker_probe`` per station (n, 4, 4), the mounting and the probe's u (rot deg, pos mm)."""
+    """Stations, ``T_tracker_probe`` per station (n, 4, 4), the mounting, the probe's u and the mounting's u
+    (each (6,): rotation deg, position mm; the mounting's None when not stated)."""
     where = (session.path / "session.yaml") if session.path is not None else "session"
     stations = session.metadata.get("stations")
     if not isinstance(stations, list) or len(stations) < 2:
@@ -116,8 +121,19 @@ def _inputs(session):
     if inst is None or not {"u_position_mm", "u_rotation_deg"} <= set(inst):
         raise InputError(where, f"no {ROLE!r} instrument with its uncertainty", field="instruments",
                          expected="role: 6-DOF probe, u_position_mm, u_rotation_deg")
+    mount = session.metadata["probe_mount"]
+    u_mount = None
+    if "u_rotation_deg" in mount or "u_position_mm" in mount:
+        vals = [mount.get(k) for k in ("u_rotation_deg", "u_position_mm")]
+        if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) and v >= 0
+                   for v in vals):
+            raise InputError(where, f"{vals!r} are not standard uncertainties",
+                             field="probe_mount.u_rotation_deg, probe_mount.u_position_mm",
+                             expected="both, numbers >= 0: the mounting calibration's u per axis, deg and mm")
+        u_mount = np.array([vals[0]] * 3 + [vals[1]] * 3, float)
     T_probe = frame_to_poses(ref.sort_values("frame"))
-    return stations, T_probe, T_rig_probe, np.array([inst["u_rotation_deg"]] * 3 + [inst["u_position_mm"]] * 3)
+    return (stations, T_probe, T_rig_probe, np.array([inst["u_rotation_deg"]] * 3 + [inst["u_position_mm"]] * 3),
+            u_mount)
 
 
 def pair_error(Ti, Tj, Pi, Pj, T_rig_probe) -> np.ndarray:
@@ -128,10 +144,12 @@ def pair_error(Ti, Tj, Pi, Pj, T_rig_probe) -> np.ndarray:
     return np.r_[np.degrees(matrix_to_rotvec(E[:3, :3])), E[:3, 3]]
 
 
-def _pair_covariance(Ti, Tj, Pi, Pj, T_rig_probe, Ci, Cj, u_probe) -> np.ndarray:
+def _pair_covariance(Ti, Tj, Pi, Pj, T_rig_probe, Ci, Cj, u_probe, u_mount=None) -> np.ndarray:
     """(6, 6) covariance of :func:`pair_error`: the Jacobian by central differences (steps of 1e-4 deg / mm)
-    over the four poses' left perturbations, with their covariances (deg, mm)."""
-    poses, covs = [Ti, Tj, Pi, Pj], [Ci, Cj, np.diag(u_probe ** 2), np.diag(u_probe ** 2)]
+    over the four poses' and the mounting's left perturbations, with their covariances (deg, mm)."""
+    poses = [Ti, Tj, Pi, Pj, T_rig_probe]
+    covs = [Ci, Cj, np.diag(u_probe ** 2), np.diag(u_probe ** 2),
+            np.diag((np.zeros(6) if u_mount is None else u_mount) ** 2)]
     C = np.zeros((6, 6))
     h = 1e-4
     for k, (T, Ck) in enumerate(zip(poses, covs)):
@@ -142,7 +160,7 @@ def _pair_covariance(Ti, Tj, Pi, Pj, T_rig_probe, Ci, Cj, u_probe) -> np.ndarray
             plus, minus = list(poses), list(poses)
             step = np.r_[np.radians(d[:3]), d[3:]]         # perturb_pose takes rad, mm
             plus[k], minus[k] = perturb_pose(T, step), perturb_pose(T, -step)
-            J[:, a] = (pair_error(*plus, T_rig_probe) - pair_error(*minus, T_rig_probe)) / (2 * h)
+            J[:, a] = (pair_error(*plus) - pair_error(*minus)) / (2 * h)
         C += J @ Ck @ J.T
     return C
 
@@ -151,7 +169,7 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
     """Run on ``session`` (the scenario's synthetic stations when None)."""
     p = spec.parameters
     session = session if session is not None else synthetic_session(spec)
-    stations, T_probe, T_rig_probe, u_probe = _inputs(session)
+    stations, T_probe, T_rig_probe, u_probe, u_mount = _inputs(session)
     poses = resect_frames(session.rig, session.control_field, session.detections, sigma_px=p["sigma_px"],
                           progress=progress, loss=p["loss"])
     means, covs, rows = [], [], []
@@ -169,18 +187,21 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
     for i, j in combinations(range(len(stations)), 2):
         e = pair_error(means[i], means[j], T_probe[i], T_probe[j], T_rig_probe)
         u = np.sqrt(np.diag(_pair_covariance(means[i], means[j], T_probe[i], T_probe[j], T_rig_probe,
-                                             covs[i], covs[j], u_probe)))
+                                             covs[i], covs[j], u_probe, u_mount)))
         dist = float(np.linalg.norm((invert_transform(means[i]) @ means[j])[:3, 3]))
         pairs.append({"pair": f"{stations[i]['station']}-{stations[j]['station']}", "distance_mm": dist,
                       **{f"e_{d}": v for d, v in zip(ERROR_DOF, e)}, **{f"u_{d}": v for d, v in zip(ERROR_DOF, u)}})
     table = pd.DataFrame(pairs)
     severity = {DOES_NOT_CONFORM: 2, CONFORMS: 0}
+    budget = ("k = 2: station means' scatter, the probe's stated u and the mounting's stated u (GUM)"
+              if u_mount is not None else
+              "k = 2: station means' scatter and the probe's stated u (GUM); the mounting's u not stated: taken as 0")
     for d in ERROR_DOF:
         unit = d.rsplit("_", 1)[1]
         limit = spec.limits["max_rotation_error_deg" if unit == "deg" else "max_translation_error_mm"]
         cands = [decide(r[f"e_{d}"], 2.0 * r[f"u_{d}"], lower=-limit, upper=limit, rule=spec.decision_rule,
                         criterion=f"relative pose error {d.split('_')[0]}, worst station pair ({r['pair']})",
-                        unit=unit, uncertainty="k = 2: station means' scatter and the probe's stated u (GUM)")
+                        unit=unit, uncertainty=budget)
                  for _, r in table.iterrows()]
         verdicts.append(max(cands, key=lambda v: (severity.get(v.outcome, 1), abs(v.value) + v.U)))
     summary = {"pairs": len(table), "largest_translation_error_mm": float(table[[f"e_{d}" for d in ERROR_DOF[3:]]]
