@@ -3,8 +3,6 @@ and the field (or line), no traceback, nothing written and no input changed."""
 
 import hashlib
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import pandas as pd
@@ -190,6 +188,12 @@ SESSION_CASES = [
     ("det-binary", lambda f: (f / "detections.csv").write_bytes(b"\xff\xfe\x00\x81\x00"), RESECT, ["detections.csv"]),
     ("det-ragged", _text("detections.csv", "0,0.0000,cam0,2039.9564,1732.4616,L049",
                          "0,0.0000,cam0,2039.9564,1732.4616,L049,extra,more"), RESECT, ["detections.csv"]),
+    ("det-header-only", _csv("detections.csv", lambda df: df.iloc[:0]), RESECT, ["detections.csv", "no rows"]),
+    ("det-header-only-track", _csv("detections.csv", lambda df: df.iloc[:0]), ["track", S],
+     ["detections.csv", "no rows"]),
+    ("det-empty-file-track", lambda f: (f / "detections.csv").write_text(""), ["track", S], ["detections.csv"]),
+    ("det-symlink-loop", lambda f: ((f / "detections.csv").unlink(), (f / "detections.csv").symlink_to(
+        f / "detections.csv")), RESECT, ["detections.csv", "symbolic link"]),
     ("no-detections-no-images", lambda f: ((f / "detections.csv").unlink(), shutil.rmtree(f / "images")), RESECT,
      ["neither a detections file nor images"]),
 ]
@@ -201,7 +205,24 @@ def _hashes(folder: Path) -> dict:
 
 
 def _run(args, cwd):
-    return subprocess.run([sys.executable, "-m", "rigval", *map(str, args)], capture_output=True, text=True, cwd=cwd)
+    """The command line in this process (``cli.main`` returns the exit code), run from ``cwd``:
+    what ``python -m rigval ARGS`` would print and return."""
+    import contextlib
+    import io
+    import os
+    from types import SimpleNamespace
+    from rigval.cli import main
+    out, err, here = io.StringIO(), io.StringIO(), os.getcwd()
+    os.chdir(cwd)
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                code = main([str(a) for a in args])
+            except SystemExit as exc:                 # argparse's refusals
+                code = exc.code if isinstance(exc.code, int) else 2
+    finally:
+        os.chdir(here)
+    return SimpleNamespace(returncode=code, stdout=out.getvalue(), stderr=err.getvalue())
 
 
 def _check_refused(r, words, before, after, out_dir):
@@ -300,6 +321,29 @@ FILE_CASES = [
     ("proto-speeds-negative", _proto("operating_speed", _set("parameters", "angular_velocities_deg_s", [-5.0])),
      ["parameters.angular_velocities_deg_s"]),
     ("proto-trials-1", _proto("error_simulation", _set("parameters", "trials", 1)), ["parameters.trials"]),
+    ("proto-parameters-text", _proto("distance", lambda d: d.__setitem__("parameters", "fast")), ["parameters"]),
+    ("proto-scenario-list", _proto("distance", lambda d: d.__setitem__("scenario", [1])), ["scenario"]),
+    ("proto-limits-list", _proto("distance", lambda d: d.__setitem__("limits", [0.1])), ["limits"]),
+    ("proto-n-frames-text", _proto("static_repeatability", _scen("capture", "n_frames", "abc")),
+     ["scenario.capture.n_frames", "whole number"]),
+    ("proto-n-cameras-0", _proto("static_repeatability", _scen("scene", "n_cameras", 0)),
+     ["scenario.scene.n_cameras", ">= 1"]),
+    ("proto-limit-1e300", _proto("static_repeatability", _set("limits", "rig_std_x_mm", 1e300)),
+     ["limits.rig_std_x_mm", "plausible"]),
+    ("proto-srp-sigma-negative", _proto("static_relative_pose", _set("parameters", "sigma_px", -1.0)),
+     ["parameters.sigma_px", "> 0"]),
+    ("proto-param-did-you-mean", _proto("distance", _set("parameters", "fit_evry", 2)), ["Did you mean 'fit_every'"]),
+    ("proto-rule-did-you-mean", _proto("distance", _set(None, "decision_rule", "guardded")),
+     ["decision_rule", "Did you mean 'guarded'"]),
+    ("proto-n-frames-1", _proto("static_repeatability", _scen("capture", "n_frames", 1)),
+     ["1 of 1 frames", "at least 2"]),
+    ("proto-sigma-too-small", _proto("static_repeatability", _set("parameters", "sigma_px", 1e-4)),
+     ["parameters.sigma_px", "inconsistent"]),
+    ("proto-alias-bomb", lambda tmp: _write(tmp / "bomb.yaml", (protocol_dir() / "distance.yaml").read_text().replace(
+        "description: >", "a: &a [x, x, x, x, x, x, x, x, x, x]\nb: &b [*a, *a, *a, *a, *a, *a, *a, *a, *a, *a]\n"
+        "c: &c [*b, *b, *b, *b, *b, *b, *b, *b, *b, *b]\nd: &d [*c, *c, *c, *c, *c, *c, *c, *c, *c, *c]\n"
+        "e: &e [*d, *d, *d, *d, *d, *d, *d, *d, *d, *d]\nf: &f [*e, *e, *e, *e, *e, *e, *e, *e, *e, *e]\n"
+        "g: &g [*f, *f, *f, *f, *f, *f, *f, *f, *f, *f]\ndescription: >", 1)), ["aliases expand"]),
     ("proto-not-yaml", lambda tmp: _write(tmp / "bad.yaml", "protocol: [: :\n"), ["bad.yaml"]),
     ("proto-list", lambda tmp: _write(tmp / "list.yaml", "- a\n"), ["list.yaml"]),
 ]

@@ -227,3 +227,20 @@ def test_the_formats_document_shows_the_columns_the_readers_check():
     doc = (Path(__file__).resolve().parents[1] / "docs" / "formats.md").read_text(encoding="utf-8")
     for name in ("CONTROL_FIELD_COLUMNS", "DETECTION_COLUMNS", "POSE_COLUMNS"):
         assert describe_columns(getattr(point_files, name)) in doc, name
+
+
+def test_the_formats_document_shows_the_protocol_keys_the_reader_checks():
+    """docs/formats.md holds the protocol file's keys, the shared parameters and the scenario's parameter sets
+    exactly as their one declaration (rigval.io.schema) prints them."""
+    from pathlib import Path
+    from rigval.io.schema import schema_table
+    from rigval.protocols.parameters import CONFIDENCE, RESECTION
+    from rigval.protocols.spec import FILE_FIELDS
+    from rigval.simulate.capture import CaptureConfig
+    from rigval.simulate.render import RenderConfig
+    from rigval.simulate.scene import SceneConfig
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "formats.md").read_text(encoding="utf-8")
+    assert schema_table(FILE_FIELDS) in doc
+    assert schema_table({**RESECTION, "confidence": CONFIDENCE}, "parameters.") in doc
+    for part, cls in (("scene", SceneConfig), ("capture", CaptureConfig), ("render", RenderConfig)):
+        assert schema_table(cls.schema(), f"scenario.{part}.") in doc, part

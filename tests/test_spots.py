@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
+from rigval.io.errors import InputError
 from rigval.estimator.spots import (FLAG_ELONGATED, FLAG_SATURATED, FLAG_TOO_LARGE, FLAG_TOO_SMALL, FLAG_TRUNCATED,
                                     REJECTING, SpotConfig, blob_detector_centres, extract_spots, extract_spots_roi)
 from rigval.simulate.render import (RenderConfig, add_spots, add_streak, background, expose,
@@ -99,7 +100,7 @@ def test_sixteen_bit_frames():
 
 
 def test_spot_config_rejects_unknown_keys():
-    with pytest.raises(ValueError, match="threshold_sgima"):
+    with pytest.raises(InputError, match="threshold_sgima"):
         SpotConfig.from_dict({"threshold_sgima": 3})
 
 

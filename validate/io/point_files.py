@@ -129,6 +129,9 @@ def write_control_field(path, field: ControlField, overwrite: bool = False) -> N
 def _check_detections(df: pd.DataFrame, path, rig: Rig | None, field: ControlField | None, first_line=2):
     """``df`` checked against the rig and field (an error names the line); an empty ``led_id`` (an
     unlabelled spot, as ``rigval detect`` writes it) becomes NaN."""
+    if not len(df):
+        raise InputError(path, "has no rows", line=first_line,
+                         expected="one row per spot: frame, time_s, camera, u_px, v_px (see docs/formats.md)")
     if "led_id" in df:
         df["led_id"] = df["led_id"].replace("", np.nan)
     if rig is not None:
@@ -215,27 +218,21 @@ def read_detections(path, rig: Rig | None = None, field: ControlField | None = N
 def iter_detection_frames(path, rig: Rig | None = None, field: ControlField | None = None,
                           chunksize: int = 50_000):
     """Yield ``(frame, time_s, DataFrame)`` one frame at a time, reading in chunks (bounded memory)."""
-    pending = None
-    line = 2
-    last_frame = None
+    pending, line = None, 2
     for chunk in iter_table(path, DETECTION_COLUMNS, chunksize):
-        _check_detections(chunk, path, rig, field, first_line=line)
-        if last_frame is not None and len(chunk) and chunk["frame"].iloc[0] < last_frame:
-            raise InputError(path, "frames out of order", line=line, field="frame",
-                             expected="rows sorted by frame")
-        line += len(chunk)
-        if pending is not None:
+        if pending is not None:            # the last frame of the chunk before: checked with what follows it
             chunk = pd.concat([pending, chunk])
+        _check_detections(chunk, path, rig, field, first_line=line - (0 if pending is None else len(pending)))
+        line += len(chunk) - (0 if pending is None else len(pending))
         frames = chunk["frame"].to_numpy()
-        if frames.size == 0:
-            continue
-        last_frame = frames[-1]
-        keep = frames == last_frame
+        keep = frames == frames[-1]
         for fr, g in chunk[~keep].groupby("frame", sort=False):
             yield int(fr), float(g["time_s"].iloc[0]), g
         pending = chunk[keep]
-    if pending is not None and len(pending):
-        yield int(pending["frame"].iloc[0]), float(pending["time_s"].iloc[0]), pending
+    if pending is None:
+        raise InputError(path, "has no rows", line=2,
+                         expected="one row per spot: frame, time_s, camera, u_px, v_px (see docs/formats.md)")
+    yield int(pending["frame"].iloc[0]), float(pending["time_s"].iloc[0]), pending
 
 
 def write_detections(path, df: pd.DataFrame, overwrite: bool = False) -> None:

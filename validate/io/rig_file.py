@@ -53,7 +53,26 @@ def load_yaml(path) -> dict:
                          line=None if line is None else line + 1) from None
     if not isinstance(data, dict):
         raise InputError(path, "the file holds no mapping", expected="'key: value' entries")
+    if _expanded_size(data, {}) > MAX_YAML_VALUES:
+        raise InputError(path, f"its aliases expand to more than {MAX_YAML_VALUES} values",
+                         expected="a file whose anchors and aliases (&a, *a) are not nested into an alias bomb")
     return data
+
+
+MAX_YAML_VALUES = 1_000_000    # values a YAML file may hold once its aliases are expanded
+
+
+def _expanded_size(value, seen: dict) -> int:
+    """How many values ``value`` holds with every alias expanded (a shared list counts each time it
+    appears), computed once per distinct object, so an alias bomb is measured without expanding it."""
+    if not isinstance(value, (dict, list)):
+        return 1
+    key = id(value)
+    if key not in seen:
+        seen[key] = 0                                  # a recursive alias counts as nothing more
+        items = value.values() if isinstance(value, dict) else value
+        seen[key] = 1 + sum(_expanded_size(v, seen) for v in items)
+    return seen[key]
 
 
 def _matrix(path, value, shape, field):

@@ -271,7 +271,12 @@ def _session_files(folder: Path, meta_path: Path, meta: dict) -> dict:
             raise InputError(meta_path, f"{name!r} is not a file name", field=f"files.{key}",
                              expected="a path relative to the session folder")
         p = (folder / name)
-        if not outside_ok and not p.resolve().is_relative_to(root):
+        try:
+            target = p.resolve()
+        except (RuntimeError, OSError):          # Python < 3.13 raises RuntimeError for a symlink loop
+            raise InputError(p, "is a symbolic link that loops (it points to itself, directly or not)",
+                             field=f"files.{key}", expected="a file, or a link to one") from None
+        if not outside_ok and not target.is_relative_to(root):
             raise InputError(meta_path, f"{name!r} is outside the session folder", field=f"files.{key}",
                              expected="a path inside the session folder",
                              hint="Set 'allow_files_outside: true' in session.yaml to read it anyway; the "

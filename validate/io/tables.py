@@ -83,8 +83,14 @@ def read_table(path, columns: list[Column]) -> pd.DataFrame:
     except (pd.errors.ParserError, UnicodeDecodeError, pd.errors.EmptyDataError) as exc:
         raise InputError(path, f"not a readable CSV table ({exc})") from None
     df.columns = [str(c).strip() for c in df.columns]
-    df = df.replace("", np.nan)
+    df = _without_trailing_blank_rows(df.replace("", np.nan))
     return check_table(df, path, columns)
+
+
+def _without_trailing_blank_rows(df: pd.DataFrame) -> pd.DataFrame:
+    """``df`` without the empty rows at its end (blank lines an editor leaves after the last row)."""
+    filled = np.flatnonzero(df.notna().any(axis=1).to_numpy())
+    return df.iloc[:filled[-1] + 1 if filled.size else 0]
 
 
 def iter_table(path, columns: list[Column], chunksize: int = 50_000):
@@ -98,10 +104,11 @@ def iter_table(path, columns: list[Column], chunksize: int = 50_000):
                              skipinitialspace=True, chunksize=chunksize)
         for df in reader:
             df.columns = [str(c).strip() for c in df.columns]
-            df = df.replace("", np.nan)
+            n = len(df)
+            df = _without_trailing_blank_rows(df.replace("", np.nan))
             yield check_table(df, path, columns, first_line=line)
-            line += len(df)
-    except (pd.errors.ParserError, UnicodeDecodeError) as exc:
+            line += n
+    except (pd.errors.ParserError, UnicodeDecodeError, pd.errors.EmptyDataError) as exc:
         raise InputError(path, f"not a readable CSV table ({exc})") from None
 
 

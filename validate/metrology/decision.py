@@ -174,7 +174,7 @@ def decide_std(s: float, n: int, *, upper: float, confidence: float = 0.95, rule
     """
     from .statistics import std_bounds
     low, high = std_bounds(s, n, confidence)
-    p_out = float(stats.chi2.cdf((n - 1) * s**2 / upper**2, n - 1)) if upper > 0 else 1.0
+    p_out = float(stats.chi2.cdf((n - 1) * (s / upper) ** 2, n - 1)) if upper > 0 else 1.0
     return decide(s, high - s, U_low=s - low, upper=upper, rule=rule, criterion=criterion, unit=unit,
                   k=float("nan"), p_outside=p_out,
                   uncertainty=f"two-sided {confidence:.0%} chi-square interval of the std (n = {n}): "

@@ -28,7 +28,7 @@ import pandas as pd
 from scipy import stats
 
 from ..estimator.frames import resect_frames
-from ..estimator.resection import LOSS_CHOICES, TO_REPORTED, control_field_pose_covariance, resect
+from ..estimator.resection import TO_REPORTED, control_field_pose_covariance, resect
 from ..geometry.transforms import make_transform, mean_pose, rotvec_to_matrix, skew
 from ..io.errors import InputError
 from ..io.point_files import frame_to_poses
@@ -38,6 +38,7 @@ from ..metrology.registration import register_lever_arm, rigid_fit
 from ..metrology.uncertainty import Budget, Component, type_b_normal
 from ..simulate.reference import DEFAULT_LEVER_ARM_RIG, add_laser_tracker_stations
 from ..simulate.scene import default_pose
+from .parameters import CONFIDENCE, RESECTION, seed
 from .base import Protocol, ProtocolResult, ProtocolSpec, Schema, session_provenance
 from .paper import paper_table
 from .scenario import static_session
@@ -46,15 +47,14 @@ from .stations import station_frames
 NAME = "distance"
 SCHEMA = Schema(
     parameters={"n_lengths": ("int", 9), "length_mm": ("float", 900.0), "frames_per_station": ("int", 300),
-                "spread_mm": ("float", 1200.0), "seed": ("int", 7), "sigma_px": ("float_or_null", None),
-                "loss": ("str", "robust"),                "fit_every": ("int", 2), "confidence": ("float", 0.95), "consistency_alpha": ("float", 0.01)},
+                "spread_mm": ("float", 1200.0), "seed": seed(7), **RESECTION,
+                "fit_every": ("int", 2), "confidence": CONFIDENCE, "consistency_alpha": ("float", 0.01)},
     limits={"mpe_a_mm": ("mm", "constant term A of the MPE A + L/K"),
             "mpe_k": ("1", "K of the MPE A + L/K (the length term is L/K)"),
             "scale_ppm": ("ppm", "scale of the control field against the laser tracker, |s|")},
     bounds={"n_lengths": (1, None), "length_mm": (1e-9, None), "frames_per_station": (2, None), "spread_mm": (0, None),
-            "sigma_px": (1e-9, None), "fit_every": (1, None), "confidence": (0.5, 0.9999),
+            "fit_every": (1, None),
             "consistency_alpha": (1e-6, 0.5)},
-    choices={"loss": LOSS_CHOICES},
     positive_limits=("mpe_k", "scale_ppm"),
 )
 

@@ -19,7 +19,6 @@ import numpy as np
 import pandas as pd
 
 from ..estimator.tracker import STATUS_LOST, TrackerConfig, frames_from_detections, group_frames, track
-from ..estimator.resection import LOSS_CHOICES
 from ..geometry.transforms import POSE_PARAMETERS, POSE_UNITS, invert_transform, matrix_to_rotvec
 from ..io.errors import InputError
 from ..io.point_files import frame_to_poses
@@ -32,6 +31,7 @@ from ..simulate.motion import make_motion
 from ..simulate.reference import add_encoder_stream, add_probe_stream
 from ..simulate.scene import default_pose
 from ..io.units import split_unit
+from .parameters import CONFIDENCE, RESECTION
 from .base import Protocol, ProtocolResult, ProtocolSpec, Schema, session_provenance
 from .paper import paper_table
 from .scenario import motion_session
@@ -39,14 +39,14 @@ from .scenario import motion_session
 NAME = "dynamic"
 SCHEMA = Schema(
     parameters={"duration_s": ("float", 20.0), "motion_model": ("str", "constant_velocity"),
-                "sigma_px": ("float_or_null", None), "loss": ("str", "robust"), "rpe_delta_s": ("float", 1.0),
-                "confidence": ("float", 0.95),
+                **RESECTION, "rpe_delta_s": ("float", 1.0),
+                "confidence": CONFIDENCE,
                 "max_offset_s": ("float", 0.5), "probe_rate_hz": ("float", 100.0),
                 "probe_clock_offset_s": ("float", 0.02), "reference": ("str", "auto")},
     limits={f"std_{p}": (POSE_UNITS[p], f"maximum std of the {p[:2]} error in motion") for p in POSE_PARAMETERS},
-    bounds={"duration_s": (1e-9, None), "sigma_px": (1e-9, None), "rpe_delta_s": (1e-9, None),
-            "confidence": (0.5, 0.9999), "max_offset_s": (0, None), "probe_rate_hz": (1e-9, None)},
-    choices={"loss": LOSS_CHOICES, "motion_model": ("constant_velocity", "constant_acceleration", "none"),
+    bounds={"duration_s": (1e-9, None), "rpe_delta_s": (1e-9, None),
+            "max_offset_s": (0, None), "probe_rate_hz": (1e-9, None)},
+    choices={"motion_model": ("constant_velocity", "constant_acceleration", "none"),
              "reference": ("auto", "probe", "rotary_table", "linear_rail")},
     positive_limits=tuple(f"std_{p}" for p in POSE_PARAMETERS),
 )

@@ -31,7 +31,6 @@ import numpy as np
 import pandas as pd
 
 from ..estimator.frames import resect_frames
-from ..estimator.resection import LOSS_CHOICES
 from ..geometry.transforms import (POSE_PARAMETERS, invert_transform, make_transform, matrix_to_rotvec, mean_pose,
                                    perturb_pose, pose_difference, rotvec_to_matrix)
 from ..io.errors import InputError
@@ -40,6 +39,7 @@ from ..metrology.decision import CONFORMS, DOES_NOT_CONFORM, decide
 from ..metrology.instruments import SixDofProbe
 from ..simulate.scene import default_pose
 from ..io.units import unit_text
+from .parameters import RESECTION, seed
 from .base import Protocol, ProtocolResult, ProtocolSpec, Schema, session_provenance
 from .scenario import static_session
 from .stations import station_frames
@@ -50,13 +50,11 @@ REFERENCE = "probe_station_poses"
 ERROR_DOF = ("rx_deg", "ry_deg", "rz_deg", "x_mm", "y_mm", "z_mm")
 SCHEMA = Schema(
     parameters={"n_stations": ("int", 6), "frames_per_station": ("int", 40), "spread_mm": ("float", 1500.0),
-                "spread_deg": ("float", 25.0), "seed": ("int", 5), "sigma_px": ("float_or_null", None),
-                "loss": ("str", "robust")},
+                "spread_deg": ("float", 25.0), "seed": seed(5), **RESECTION},
     limits={"max_rotation_error_deg": ("deg", "largest |rotation error| of a station pair, per axis"),
             "max_translation_error_mm": ("mm", "largest |translation error| of a station pair, per axis")},
     bounds={"n_stations": (2, None), "frames_per_station": (2, None), "spread_mm": (0.0, None),
             "spread_deg": (0.0, 90.0)},
-    choices={"loss": tuple(LOSS_CHOICES)},
     positive_limits=("max_rotation_error_deg", "max_translation_error_mm"),
 )
 

@@ -11,23 +11,26 @@ requires the upper bound to be within the limit); each camera's offset against i
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 
 from ..estimator.frames import resect_frames
-from ..estimator.resection import LOSS_CHOICES
 from ..geometry.transforms import POSE_PARAMETERS, POSE_UNITS, pose_difference
 from ..io.point_files import frame_to_poses
 from ..metrology.decision import decide, decide_std
 from ..io.units import split_unit, unit_text
 from ..metrology.statistics import pose_deviations, std_interval
+from .parameters import CONFIDENCE, RESECTION
 from .base import Protocol, ProtocolResult, ProtocolSpec, Schema, session_provenance
 from .paper import paper_table
+from .stations import converged_frames
 from .scenario import static_session
 
 NAME = "static_repeatability"
 SCHEMA = Schema(
-    parameters={"sigma_px": ("float_or_null", None), "loss": ("str", "robust"), "confidence": ("float", 0.95),
+    parameters={**RESECTION, "confidence": CONFIDENCE,
                 "single_camera": ("bool", True)},
     limits={**{f"rig_std_{p}": (POSE_UNITS[p], f"maximum std of {p[:2]} for the whole rig") for p in POSE_PARAMETERS},
             "camera_offset_deg": ("deg", "maximum rotation offset of a single camera's pose from the rig's"),
@@ -35,10 +38,21 @@ SCHEMA = Schema(
             "camera_outliers_percent": ("%", "largest share of a camera's observations that the rig's resection "
                                              "rejects as outliers (a camera off its calibration); null: not judged")},
     optional_limits=("camera_outliers_percent",),
-    bounds={"sigma_px": (1e-9, None), "confidence": (0.5, 0.9999)},
-    choices={"loss": LOSS_CHOICES},
     positive_limits=tuple(f"rig_std_{p}" for p in POSE_PARAMETERS),
 )
+
+
+def _enough_frames(spec: ProtocolSpec, session, poses) -> None:
+    """At least two frames of the whole rig converged, or an error naming what decides it: the stated
+    ``sigma_px``, the synthetic scenario's frame count, or the session's detections."""
+    sigma = spec.parameters["sigma_px"]
+    captured = session.path is not None
+    where = Path(session.path) / "session.yaml" if captured else spec.path
+    field = "parameters.sigma_px" if sigma is not None else ("detections" if captured else "scenario.capture.n_frames")
+    hint = (f"parameters.sigma_px states {sigma:g} px for every spot: a frame whose spots scatter more is "
+            "inconsistent (null weighs each spot by its own sigma)" if sigma is not None else None)
+    first, last = (int(poses["frame"].min()), int(poses["frame"].max())) if len(poses) else (0, -1)
+    converged_frames(poses, first, last, where, what="the still rig", field=field, hint=hint)
 
 
 def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
@@ -56,6 +70,7 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
                               camera=cam, progress=progress, loss=p["loss"])
         if cam is None:
             rig_poses = poses
+            _enough_frames(spec, session, poses)
             rms = poses[[f"rms_{n}_px" for n in session.rig.names]]
             reprojection = pd.DataFrame({"camera": session.rig.names, "n": rms.notna().sum().to_numpy(),
                                          "mean_rms_px": rms.mean().to_numpy(),

@@ -14,6 +14,13 @@ def station_frames(poses: pd.DataFrame, station: str, first: int, last: int, whe
     """The converged poses (rows of :func:`rigval.estimator.frames.resect_frames`) of frames ``first``
     to ``last``; fewer than ``minimum`` is an :class:`InputError` naming the station and what became of
     its frames (never a station dropped or averaged from nothing)."""
+    return converged_frames(poses, first, last, where, what=f"station {station}", minimum=minimum)
+
+
+def converged_frames(poses: pd.DataFrame, first: int, last: int, where, *, what: str, field: str = "stations",
+                     minimum: int = MIN_FRAMES, hint: str | None = None) -> pd.DataFrame:
+    """The converged poses of frames ``first`` to ``last`` of ``what`` (a station, the session); fewer than
+    ``minimum`` is an :class:`InputError` on ``where`` and ``field`` counting what became of each frame."""
     rows = poses[(poses["frame"] >= first) & (poses["frame"] <= last)]
     ok = rows[rows["status"] == "converged"]
     if len(ok) < minimum:
@@ -23,7 +30,7 @@ def station_frames(poses: pd.DataFrame, station: str, first: int, last: int, whe
         missing = n_frames - len(rows)
         parts = [f"{len(ok)} of {n_frames} frames converged"] + ([fate] if fate else []) + \
             ([f"{missing} without a labelled spot (not identified)"] if missing else [])
-        raise InputError(where, f"station {station}: " + "; ".join(parts), field="stations",
+        raise InputError(where, f"{what}: " + "; ".join(parts), field=field,
                          expected=f"at least {minimum} frames of the still rig resected (labels from "
-                                  "'rigval detect SESSION --label', which reports each station)")
+                                  "'rigval detect SESSION --label', which reports each station)", hint=hint)
     return ok

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from ..config import ConfigMixin
+from ..config import POSITIVE, ConfigMixin
 from ..geometry.rig import ControlField
 from ..geometry.transforms import make_transform, rotvec_to_matrix
 from ..io.point_files import poses_to_frame
@@ -25,6 +25,11 @@ from .scene import Scene, SceneConfig, default_pose, make_scene, visible_leds
 @dataclass
 class CaptureConfig(ConfigMixin):
     """What the synthetic capture contains, and its noise and injected errors."""
+
+    BOUNDS = {"n_frames": (1, 10_000_000), "frame_rate_hz": POSITIVE, "pixel_sigma_px": (0.0, 100.0),
+              "dropout_probability": (0.0, 0.99), "spurious_per_camera": (0.0, 1000.0), "render_frames": (0, None),
+              "control_field_scale_ppm": (-1e5, 1e5), "control_field_error_mm": (0.0, None), "exposure_s": (0.0, 1.0),
+              "time_jitter_s": (0.0, None), "seed": (0, None)}
 
     n_frames: int = 100                 # repeated frames per static pose
     frame_rate_hz: float = 30.0

@@ -13,11 +13,15 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import erf
 
-from ..config import ConfigMixin
+from ..config import POSITIVE, ConfigMixin
 
 
 @dataclass
 class RenderConfig(ConfigMixin):
+    BOUNDS = {"bit_depth": (1, 16), "background_dn": (0.0, None), "background_gradient_dn": (0.0, None),
+              "read_noise_dn": (0.0, None), "gain_e_per_dn": POSITIVE, "spot_sigma_px": (0.3, 50.0),
+              "spot_peak_dn": POSITIVE, "spot_peak_spread": (0.0, 1.0), "motion_samples": (1, 1000)}
+
     bit_depth: int = 8
     background_dn: float = 12.0
     background_gradient_dn: float = 6.0     # peak-to-peak across the frame

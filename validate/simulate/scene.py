@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..config import ConfigMixin
+from ..config import POSITIVE, ConfigMixin
 from ..geometry.camera import Camera
 from ..geometry.rig import ControlField, Rig
 from ..geometry.transforms import look_at_rotation, make_transform, rotvec_to_matrix
@@ -20,6 +20,11 @@ from ..geometry.transforms import look_at_rotation, make_transform, rotvec_to_ma
 @dataclass
 class SceneConfig(ConfigMixin):
     """Geometry of a synthetic site and rig. Lengths in mm, angles in degrees."""
+
+    BOUNDS = {"room_mm": (1.0, 1e6), "led_spacing_mm": POSITIVE, "led_jitter_mm": (0.0, None),
+              "led_wall_heights_mm": (0.0, None), "led_max_view_angle_deg": (1.0, 90.0), "led_sigma_mm": (0.0, None),
+              "n_cameras": (1, 64), "image_size": (16, 100000), "focal_px": POSITIVE, "camera_tilt_deg": (-90.0, 90.0),
+              "rig_radius_mm": (0.0, None), "max_range_mm": POSITIVE, "seed": (0, None)}
 
     room_mm: tuple = (10000.0, 8000.0, 4000.0)      # x, y, z extent; floor at z = 0, centred in x, y
     led_spacing_mm: float = 1300.0                  # grid pitch on walls and ceiling

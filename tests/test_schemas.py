@@ -1,0 +1,109 @@
+"""Generated from the declarations themselves: every key of every shipped protocol file removed (where it is
+required), given a value of the wrong type, or one out of its range. Each mutation is refused with an
+InputError naming the file and the key (never a traceback, never accepted); each unmutated file loads."""
+
+import copy
+import math
+
+import pytest
+
+from rigval.io.errors import InputError
+from rigval.io.rig_file import load_yaml
+from rigval.io.schema import MAX_MAGNITUDE, Field
+from rigval.protocols import find_protocol_file, registry
+from rigval.protocols.spec import FILE_FIELDS, validate_spec
+
+NOT_A_NUMBER = ("abc", True, [1.0], float("nan"), float("inf"))
+
+
+def _wrong_values(f: Field) -> list:
+    """Values of the wrong type, and out of range, for the field ``f``."""
+    if f.kind == "any":
+        return [[1], {"a": 1}] if f.required else []
+    if f.kind in ("int", "float"):
+        out = list(NOT_A_NUMBER) + ([0.5] if f.kind == "int" else []) + [10 * MAX_MAGNITUDE]
+        if f.lo is not None:
+            out.append(f.lo if f.lo_open else f.lo - (1 if f.kind == "int" else 1e-3 * max(1.0, abs(f.lo))))
+        if f.hi is not None:
+            out.append(f.hi + (1 if f.kind == "int" else 1e-3 * max(1.0, abs(f.hi))))
+        if f.choices:
+            out.append(max(f.choices) + 1)
+    elif f.kind == "list_of_float":
+        out = ["abc", [], ["a"], [float("nan")]]
+        if f.length:
+            out.append([1.0] * (f.length + 1))
+        if f.lo is not None:
+            out.append([f.lo - 1.0] * max(1, f.length))
+    elif f.kind == "str":
+        out = [7, ["a"]] + (["no-such-choice"] if f.choices else [])
+    elif f.kind == "bool":
+        out = ["yes", 1]
+    elif f.kind == "mapping":
+        out = ["text", [1, 2]]
+    else:
+        out = [7]
+    return out + ([] if f.nullable else [None])
+
+
+def _cases():
+    out = []
+    for name, proto in sorted(registry().items()):
+        path = proto.protocol_file or find_protocol_file(name)
+        schema = proto.schema
+        sections = [("", FILE_FIELDS), ("parameters.", schema.parameter_fields()), ("limits.", schema.limit_fields())]
+        from rigval.simulate.capture import CaptureConfig
+        from rigval.simulate.render import RenderConfig
+        from rigval.simulate.scene import SceneConfig
+        for part, cls in (("scene", SceneConfig), ("capture", CaptureConfig), ("render", RenderConfig)):
+            if part in schema.scenario_keys:
+                sections.append((f"scenario.{part}.", cls.schema()))
+        for where, fields in sections:
+            for key, f in fields.items():
+                if f.required:
+                    out.append((name, path, where, key, "removed"))
+                for i, value in enumerate(_wrong_values(f)):
+                    out.append((name, path, where, key, value))
+    return out
+
+
+CASES = _cases()
+
+
+def _set(data: dict, where: str, key: str, value):
+    d = data
+    for part in [p for p in where.split(".") if p]:
+        if not isinstance(d.get(part), dict):
+            d[part] = {}
+        d = d[part]
+    if isinstance(value, str) and value == "removed":
+        d.pop(key, None)
+    else:
+        d[key] = value
+
+
+def test_every_shipped_protocol_file_loads_as_it_is():
+    for name, proto in registry().items():
+        path = proto.protocol_file or find_protocol_file(name)
+        validate_spec(load_yaml(path), proto.schema, path)
+
+
+def test_the_generated_cases_cover_every_protocol_and_section():
+    protocols = {c[0] for c in CASES}
+    assert protocols == set(registry()), protocols
+    assert {c[2] for c in CASES} >= {"", "parameters.", "limits.", "scenario.capture."}
+    assert len(CASES) > 500, len(CASES)
+
+
+@pytest.mark.parametrize("name, path, where, key, value", CASES,
+                         ids=[f"{c[0]}-{c[2]}{c[3]}-{c[4]!r}"[:90] for c in CASES])
+def test_a_wrong_value_of_any_declared_key_is_refused_by_name(name, path, where, key, value):
+    data = copy.deepcopy(load_yaml(path))
+    _set(data, where, key, value)
+    with pytest.raises(InputError) as exc:
+        validate_spec(data, registry()[name].schema, path)
+    assert exc.value.path == str(path)
+    assert exc.value.field is not None and exc.value.field.startswith(f"{where}{key}".rstrip(".")), \
+        (exc.value.field, str(exc.value))
+    assert len(str(exc.value)) < 2000
+    if isinstance(value, float) and not math.isfinite(value):
+        assert "finite" in str(exc.value) or "whole number" in str(exc.value), str(exc.value)
