@@ -58,6 +58,43 @@ def _meta(key, value):
     return _yaml("session.yaml", lambda d: d.__setitem__(key, value))
 
 
+def _with_spot_sigma(row, value):
+    """detections.csv given spot sigmas (0.1 px), one of them ``value``."""
+    def change(df):
+        df = df.assign(sigma_u_px="0.1", sigma_v_px="0.1")
+        df.loc[row, "sigma_u_px"] = value
+        return df
+    return _csv("detections.csv", change)
+
+
+def _opencv_camera(fx):
+    """cam0's intrinsics from an OpenCV FileStorage file beside the rig file, with focal length ``fx``."""
+    def edit(folder):
+        import cv2
+        import numpy as np
+        fs = cv2.FileStorage(str(folder / "cam0.yml"), cv2.FILE_STORAGE_WRITE)
+        fs.write("image_width", 2448)
+        fs.write("image_height", 2048)
+        fs.write("camera_matrix", np.array([[fx, 0, 1224.0], [0, 2000.0, 1024.0], [0, 0, 1]]))
+        fs.write("distortion_coefficients", np.zeros((1, 5)))
+        fs.release()
+        _yaml("rig.yaml", lambda d: (d["cameras"][0].clear() or d["cameras"][0].update(
+            name="cam0", opencv_file="cam0.yml", T_rig_cam=d["cameras"][1]["T_rig_cam"])))(folder)
+    return edit
+
+
+def _outside(name, link):
+    """``name`` in the session a symbolic link to a copy of the file outside the session folder."""
+    def edit(folder):
+        target = folder.parent / f"outside-{Path(name).name}"
+        shutil.copy(folder / ("control_field.csv" if link == "copy-field" else name), target)
+        (folder / name).parent.mkdir(exist_ok=True)
+        if (folder / name).exists():
+            (folder / name).unlink()
+        (folder / name).symlink_to(target)
+    return edit
+
+
 def _drop(name, key):
     return _yaml(name, lambda d: d.pop(key))
 
@@ -144,6 +181,37 @@ SESSION_CASES = [
      ["session.yaml", "smr_nest.lever_arm_mm"]),
     ("session-stations-typo", _meta("stations", [{"station": "A1", "first": 0, "last_frame": 4}]), RESECT,
      ["session.yaml", "stations[0].first"]),
+    ("session-dup-key", _text("session.yaml", "operator: simulator\n", "operator: simulator\noperator: J. Doe\n"),
+     RESECT, ["session.yaml", "'operator' is given twice", "line 7"]),
+    ("session-date-invalid", _meta("date", "2026-13-45"), RESECT, ["session.yaml", "field 'date'", "not a date"]),
+    ("session-due-date-invalid", _meta("instruments", [{"role": "laser tracker", "due_date": "2026-02-30"}]), RESECT,
+     ["session.yaml", "instruments[0].due_date", "not a date"]),
+    ("session-rig-serial-other", _meta("rig_serial", "LAB-RIG-0099"), RESECT,
+     ["session.yaml", "rig_serial", "LAB-RIG-0099", "SIM-RIG-0001"]),
+    ("session-station-no-last", _meta("stations", [{"station": "A1", "first_frame": 0}]), RESECT,
+     ["session.yaml", "stations[0].last_frame", "missing"]),
+    ("session-station-reversed", _meta("stations", [{"station": "A1", "first_frame": 5, "last_frame": 2}]), RESECT,
+     ["session.yaml", "stations[0].last_frame", "before first_frame"]),
+    ("session-station-frame-text", _meta("stations", [{"station": "A1", "first_frame": "zero", "last_frame": 2}]),
+     RESECT, ["session.yaml", "stations[0].first_frame", "whole number"]),
+    ("session-prior-tolerance-wide", _meta("prior_pose", {"x_mm": 0, "y_mm": 0, "z_mm": 0, "qx": 0, "qy": 0,
+                                                          "qz": 0.7071068, "qw": 0.7071068, "tolerance_deg": 180,
+                                                          "tolerance_mm": 5000}),
+     ["track", S], ["session.yaml", "prior_pose.tolerance_deg", "at most 30"]),
+    ("session-long-key", _meta("k" * 1_000_000, 1), RESECT, ["session.yaml", "(1000000 characters)"]),
+    ("ref-symlink-outside", _outside("reference/laser_tracker.csv", "copy-field"), RESECT,
+     ["session.yaml", "reference/laser_tracker.csv", "outside the session folder"]),
+    ("det-symlink-outside", _outside("detections.csv", "detections"), RESECT,
+     ["session.yaml", "files.detections", "outside the session folder"]),
+    ("rig-dup-key", _text("rig.yaml", "serial: SIM-RIG-0001\n", "serial: SIM-RIG-0001\nserial: SIM-RIG-0002\n"),
+     RESECT, ["rig.yaml", "'serial' is given twice"]),
+    ("rig-T-rounded-2-decimals", _yaml("rig.yaml", lambda d: d["cameras"][0].__setitem__(
+        "T_rig_cam", [[round(x, 2) for x in row] for row in d["cameras"][0]["T_rig_cam"]])), RESECT,
+     ["rig.yaml", "cameras[0].T_rig_cam", "orthonormal within 0.0001"]),
+    ("rig-opencv-fx-negative", _opencv_camera(-2000.0), RESECT, ["cam0.yml", "camera_matrix", "fx"]),
+    ("det-sigma-negative", _with_spot_sigma(3, "-0.1"), RESECT, ["detections.csv", "line 5", "sigma_u_px", "> 0"]),
+    ("det-sigma-zero", _with_spot_sigma(3, "0"), RESECT, ["detections.csv", "line 5", "sigma_u_px", "> 0"]),
+    ("det-sigma-blank", _with_spot_sigma(3, ""), RESECT, ["detections.csv", "line 5", "sigma_u_px"]),
     ("session-not-yaml", _text("session.yaml", "format_version", "format_version: [: "), RESECT, ["session.yaml"]),
     ("session-missing", lambda f: (f / "session.yaml").unlink(), RESECT, ["session.yaml"]),
     # control_field.csv
@@ -158,6 +226,9 @@ SESSION_CASES = [
     ("field-empty-id", _cell("control_field.csv", 2, "led_id", ""), RESECT, ["control_field.csv", "line 4", "led_id"]),
     ("field-no-column", _csv("control_field.csv", lambda df: df.drop(columns=["z_mm"])), RESECT,
      ["control_field.csv", "z_mm"]),
+    ("field-in-metres", _csv("control_field.csv", lambda df: df.assign(
+        **{c: (df[c].astype(float) / 1000).map(str) for c in ("x_mm", "y_mm", "z_mm")})), RESECT,
+     ["control_field.csv", "span only", "metres"]),
     ("field-header-only", _csv("control_field.csv", lambda df: df.iloc[:0]), RESECT, ["control_field.csv"]),
     ("field-empty-file", lambda f: (f / "control_field.csv").write_text(""), RESECT, ["control_field.csv"]),
     ("field-binary", lambda f: (f / "control_field.csv").write_bytes(b"\xff\xfe\x00\x81\x00"), RESECT,
@@ -228,6 +299,7 @@ def _run(args, cwd):
 def _check_refused(r, words, before, after, out_dir):
     assert r.returncode == 2, (r.returncode, r.stdout[-2000:], r.stderr[-2000:])
     assert "Traceback" not in r.stderr, r.stderr[-3000:]
+    assert len(r.stderr) < 5000, f"{len(r.stderr)} characters on stderr"      # no input echoed whole
     for w in words:
         assert w in r.stderr, (w, r.stderr)
     assert before == after, "an input file was changed"
@@ -441,3 +513,52 @@ OUTPUT_CASES = [
 @pytest.mark.parametrize("case,command,words", OUTPUT_CASES, ids=[c[0] for c in OUTPUT_CASES])
 def test_an_output_that_cannot_be_written_is_an_input_error(tmp_path, case, command, words):
     test_bad_arguments_are_refused_by_name(tmp_path, case, command, words)
+
+
+VALID_CASES = [
+    ("det-two-trailing-blank-lines", lambda f: (f / "detections.csv").write_text(
+        (f / "detections.csv").read_text() + "\n\n"), RESECT),
+    ("rig-T-4-decimals", _yaml("rig.yaml", lambda d: d["cameras"][0].__setitem__(
+        "T_rig_cam", [[round(x, 4) for x in row] for row in d["cameras"][0]["T_rig_cam"]])), RESECT),
+    ("out-name-249-characters", lambda f: None, ["resect", S, "--out", "OUT/" + "p" * 245 + ".csv"]),
+]
+
+
+@pytest.mark.parametrize("case,edit,command", VALID_CASES, ids=[c[0] for c in VALID_CASES])
+def test_valid_input_that_looks_odd_is_read(tmp_path, case, edit, command):
+    """What people write and editors leave is read, not refused: trailing blank lines, a rotation written with
+    4 decimals (re-orthonormalised, and recorded), an output name of 249 characters."""
+    folder = tmp_path / "session"
+    shutil.copytree(sample_session_dir(), folder)
+    edit(folder)
+    out_dir = tmp_path / "out"
+    out_dir.mkdir()
+    args = [str(folder) if a == S else a.replace("OUT", str(out_dir)) for a in command]
+    if "--out" not in args:
+        args += ["--out", str(out_dir / "poses.csv")]
+    r = _run(args, out_dir)
+    assert r.returncode == 0, (r.returncode, r.stderr[-2000:])
+    assert len(list(out_dir.iterdir())) == 1
+
+
+def test_a_rotation_written_with_4_decimals_is_made_orthonormal_and_recorded(tmp_path):
+    """docs/formats.md's own T_rig_cam example (4 decimals, |R'R - I| about 3e-5) is read: the nearest rotation
+    (SVD), within 1e-9 of orthonormal, off the written matrix by no more than the rounding, and the rig's
+    metadata records how far it was; 1e-3 off is refused."""
+    import numpy as np
+    from rigval.io.errors import InputError
+    from rigval.io.rig_file import read_rig
+    folder = tmp_path / "s"
+    shutil.copytree(sample_session_dir(), folder)
+    written = [[0.0, -0.4226, 0.9063, 120.0], [1.0, 0.0, 0.0, 0.0], [0.0, 0.9063, 0.4226, 0.0], [0.0, 0.0, 0.0, 1.0]]
+    _yaml("rig.yaml", lambda d: d["cameras"][0].__setitem__("T_rig_cam", written))(folder)
+    rig = read_rig(folder / "rig.yaml")
+    R = rig.T_rig_cam[0][:3, :3]
+    assert np.abs(R.T @ R - np.eye(3)).max() < 1e-9 and np.abs(R - np.array(written)[:3, :3]).max() < 1e-4
+    off = rig.metadata["orthonormalised"]["cameras[0].T_rig_cam"]
+    W = np.array(written)[:3, :3]
+    assert off == pytest.approx(np.abs(W.T @ W - np.eye(3)).max()) and 1e-5 < off < 1e-4
+    written[0][1] = -0.4236
+    _yaml("rig.yaml", lambda d: d["cameras"][0].__setitem__("T_rig_cam", written))(folder)
+    with pytest.raises(InputError, match="orthonormal within"):
+        read_rig(folder / "rig.yaml")

@@ -107,3 +107,32 @@ def test_the_probe_mountings_uncertainty_is_read_or_refused_by_name(relative_pos
     else:
         result = json.loads((out / "result.json").read_text())
         assert all(v["uncertainty"].endswith(text) for v in result["verdicts"])
+
+
+@pytest.fixture(scope="module")
+def distance_session(tmp_path_factory):
+    from rigval.io.session import write_session
+    from rigval.protocols import load_spec
+    from rigval.protocols.distance import synthetic_session
+    folder = tmp_path_factory.mktemp("dist") / "s"
+    write_session(folder, synthetic_session(load_spec("distance")))
+    return folder
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("edit, words", [
+    (lambda t: pd.concat([t.iloc[:3], t.iloc[2:]], ignore_index=True), ["laser_tracker.csv", "line 5", "given twice"]),
+    (lambda t: t.assign(**{c: t[c] / 1000.0 for c in ("x_mm", "y_mm", "z_mm")}),
+     ["laser_tracker.csv", "0.001 times the rig's", "looks like metres"]),
+])
+def test_a_tracker_export_that_cannot_be_right_is_refused_by_name(distance_session, tmp_path, capsys, edit, words):
+    """A station given twice, or the export in metres: refused naming the file and the cause, exit 2 (not a
+    crash, not a rig that 'does not conform')."""
+    folder = tmp_path / "s"
+    shutil.copytree(distance_session, folder)
+    path = folder / "reference" / "laser_tracker.csv"
+    edit(pd.read_csv(path, dtype={"station": str})).to_csv(path, index=False)
+    assert main(["run", "distance", "--session", str(folder), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert all(w in err for w in words), err
+    assert not (tmp_path / "out").exists()

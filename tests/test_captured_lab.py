@@ -69,11 +69,21 @@ def test_the_nominal_lab_conforms_becomes_the_baseline_and_passes_its_next_check
 
 @pytest.mark.slow
 def test_a_lab_whose_field_is_500_ppm_larger_than_surveyed_fails_distance(tmp_path, capsys):
+    """The field really 500 ppm larger: distance does not conform. The lab's tracker was also due for
+    calibration before the capture: the report states it as a deviation."""
+    import yaml
     lab = write_lab(tmp_path / "lab", field_scale_ppm=500.0)
+    meta_path = lab["distance"] / "session.yaml"
+    meta = yaml.safe_load(meta_path.read_text())
+    meta["instruments"][0]["due_date"] = "2020-06-30"
+    meta_path.write_text(yaml.safe_dump(meta, sort_keys=False))
     code, summary = _accept(lab, tmp_path / "acc", tmp_path / "h.sqlite", capsys)
     assert code == 1 and summary["outcome"] == DOES_NOT_CONFORM
     assert summary["protocols"]["distance"] == DOES_NOT_CONFORM
     assert summary["protocols"]["static_repeatability"] == CONFORMS and summary["baseline"] is False
+    html = " ".join((tmp_path / "acc" / "report.html").read_text().split())
+    assert ("was due on 2020-06-30, before the date of test 2026-12-10: its results rest on an instrument whose "
+            "calibration had expired") in html
 
 
 @pytest.mark.slow

@@ -52,10 +52,17 @@ def check_keys(path, mapping: dict, allowed, where: str = "") -> None:
     allowed = sorted(allowed)
     for key in mapping:
         if key not in allowed:
-            close = difflib.get_close_matches(str(key), allowed, n=1, cutoff=0.6)
-            raise InputError(path, f"unknown key '{key}'", field=f"{where}{key}",
+            close = difflib.get_close_matches(str(key)[:200], allowed, n=1, cutoff=0.6)
+            shown = str(key) if len(str(key)) <= 80 else f"{str(key)[:60]}... ({len(str(key))} characters)"
+            raise InputError(path, f"unknown key '{shown}'", field=f"{where}{shown}",
                              expected=f"one of {allowed}",
                              hint=f"Did you mean '{close[0]}'?" if close else None)
+
+
+def _stem(path: Path) -> str:
+    """The start of ``path``'s name for a temporary name beside it: short enough that the temporary
+    name (with its random part and suffix) fits where the final name fits."""
+    return path.name[:180]
 
 
 @contextmanager
@@ -69,7 +76,7 @@ def atomic_write(path, mode: str = "w", *, overwrite: bool = False, **kwargs):
     if path.exists() and not overwrite:
         raise FileExistsError(f"{path} exists; refusing to overwrite it")
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{_stem(path)}.", suffix=".partial", dir=path.parent)
     try:
         with os.fdopen(fd, mode, **kwargs) as fh:
             yield fh
@@ -95,7 +102,7 @@ def atomic_folder(path, *, overwrite: bool = False):
     if path.exists() and not overwrite:
         raise FileExistsError(f"{path} exists; refusing to overwrite it")
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent))
+    tmp = Path(tempfile.mkdtemp(prefix=f".{_stem(path)}.", suffix=".partial", dir=path.parent))
     try:
         yield tmp
         os.chmod(tmp, 0o777 & ~_umask())          # mkdtemp makes 0700

@@ -29,6 +29,7 @@ CONTROL_FIELD_COLUMNS = [
 
 #: LED coordinates farther than this from the site origin (10 km) are typing errors.
 MAX_COORDINATE_MM = 1e7
+MIN_FIELD_EXTENT_MM = 100.0    # a field smaller than this is no work site's (coordinates in metres?)
 #: The largest frame number accepted (a camera at 1 kHz for 11 days); larger ones are typing errors.
 MAX_FRAME = 1_000_000_000
 
@@ -41,9 +42,10 @@ DETECTION_COLUMNS = [
     Column("led_id", "str", required=False, description="LED id when the spot is labelled"),
     Column("intensity", required=False, unit="DN", description="background-removed integrated intensity"),
     Column("area_px", required=False, unit="px", description="spot area"),
-    Column("sigma_u_px", required=False, unit="px",
+    Column("sigma_u_px", required=False, unit="px", positive=True, complete=True,
            description="standard uncertainty of `u_px` (`rigval detect`: from the spot fit)"),
-    Column("sigma_v_px", required=False, unit="px", description="standard uncertainty of `v_px`"),
+    Column("sigma_v_px", required=False, unit="px", positive=True, complete=True,
+           description="standard uncertainty of `v_px`"),
     Column("flags", "int", required=False,
            description="informational spot flags (512: a few clipped pixels, left out of the fit)"),
 ]
@@ -114,6 +116,11 @@ def read_control_field(path) -> ControlField:
         i, j = (int(k[0]) for k in np.nonzero(far))
         raise InputError(path, f"coordinate {xyz[i, j]:g} mm is implausible", line=i + 2, field="xyz"[j] + "_mm",
                          expected=f"within +-{MAX_COORDINATE_MM:g} mm of the site origin")
+    extent = float(np.ptp(xyz, axis=0).max()) if len(xyz) > 1 else np.inf
+    if extent < MIN_FIELD_EXTENT_MM:
+        raise InputError(path, f"the LEDs span only {extent:.4g} mm", field="x_mm, y_mm, z_mm",
+                         expected=f"a field around a work site, at least {MIN_FIELD_EXTENT_MM:g} mm across, in mm",
+                         hint="Coordinates in metres? control_field.csv is in mm: multiply them by 1000")
     return ControlField(ids, xyz, sigma,
                         metadata={"source": str(path)})
 

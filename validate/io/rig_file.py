@@ -31,7 +31,27 @@ INTRINSICS_KEYS = {"fx", "fy", "cx", "cy"}
 
 
 # libyaml's safe loader when PyYAML was built with it (about 10 x faster), else the pure-Python one
-_SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+_BASE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
+class _SAFE_LOADER(_BASE_LOADER):
+    """The safe loader, refusing a key given twice in one mapping (YAML keeps the last silently)."""
+
+    def construct_mapping(self, node, deep=False):
+        seen = set()
+        for key_node, _ in node.value:
+            if key_node.tag == "tag:yaml.org,2002:merge":
+                continue
+            key = self.construct_object(key_node, deep=deep)
+            try:
+                twice = key in seen
+            except TypeError:                # an unhashable key: SafeConstructor refuses it
+                break
+            if twice:
+                raise yaml.constructor.ConstructorError(None, None, f"the key {key!r} is given twice",
+                                                        key_node.start_mark)
+            seen.add(key)
+        return super().construct_mapping(node, deep)
 
 
 def load_yaml(path) -> dict:
@@ -89,11 +109,26 @@ def _matrix(path, value, shape, field):
     return a
 
 
-def _transform(path, value, field):
+ORTHONORMAL_TOLERANCE = 1e-4   # |R'R - I| that written decimals leave (4 decimals: about 5e-5)
+
+
+def _transform(path, value, field, record: dict | None = None):
+    """A rigid transform: its rotation re-orthonormalised (the nearest rotation, by SVD) when it is within
+    :data:`ORTHONORMAL_TOLERANCE` of one, refused beyond; ``record[field]`` = how far it was."""
     T = _matrix(path, value, (4, 4), field)
-    if not is_rotation(T[:3, :3], 1e-6) or not np.allclose(T[3], [0, 0, 0, 1]):
-        raise InputError(path, "is not a rigid transform", field=field,
-                         expected="a 4x4 matrix [[R, t], [0 0 0 1]] with R orthonormal, det +1")
+    R = T[:3, :3]
+    off = float(np.abs(R.T @ R - np.eye(3)).max())
+    if off > ORTHONORMAL_TOLERANCE or np.linalg.det(R) <= 0 or not np.allclose(T[3], [0, 0, 0, 1]):
+        raise InputError(path, "is not a rigid transform" + (f" (|R'R - I| = {off:.2g})" if off > 0 else ""),
+                         field=field, expected="a 4x4 matrix [[R, t], [0 0 0 1]] with R orthonormal within "
+                                               f"{ORTHONORMAL_TOLERANCE:g}, det +1")
+    if off > 0:
+        if record is not None:
+            record[field] = off
+        U, _, Vt = np.linalg.svd(R)
+        T = T.copy()
+        T[:3, :3] = U @ Vt
+        T[3] = [0.0, 0.0, 0.0, 1.0]
     return T
 
 
@@ -144,7 +179,10 @@ def read_opencv_camera(path, name: str | None = None) -> Camera:
                              expected="the image size in px")
     finally:
         fs.release()
-    return Camera(name or path.stem, int(w), int(h), K[0, 0], K[1, 1], K[0, 2], K[1, 2], D)
+    try:
+        return Camera(name or path.stem, int(w), int(h), K[0, 0], K[1, 1], K[0, 2], K[1, 2], D)
+    except ValueError as exc:
+        raise InputError(path, str(exc), field=kname, expected="fx, fy > 0 px, as OpenCV's calibration gives") from None
 
 
 def write_opencv_camera(path, camera: Camera) -> None:
@@ -208,7 +246,7 @@ def read_rig(path) -> Rig:
     cams_raw = _get(path, data, "cameras", "")
     if not isinstance(cams_raw, list) or not cams_raw:
         raise InputError(path, "must be a non-empty list", field="cameras")
-    cams, T = [], []
+    cams, T, orthonormalised, opencv_files = [], [], {}, {}
     for i, c in enumerate(cams_raw):
         where = f"cameras[{i}]."
         if not isinstance(c, dict):
@@ -220,6 +258,7 @@ def read_rig(path) -> Rig:
                 raise InputError(path, f"{c['opencv_file']!r} is not a file name", field=where + "opencv_file",
                                  expected="an OpenCV FileStorage file beside the rig file")
             cam = read_opencv_camera(path.parent / c["opencv_file"], name)
+            opencv_files[name] = str(path.parent / c["opencv_file"])
         else:
             size = _matrix(path, _get(path, c, "image_size", where), (2,), where + "image_size")
             if not np.all((size >= 1) & (size == np.round(size))):
@@ -263,13 +302,17 @@ def read_rig(path) -> Rig:
                                           "(its RMS reprojection error is an upper bound)")
             cam = dataclasses.replace(cam, model_sigma_px=float(v))
         cams.append(cam)
-        T.append(_transform(path, _get(path, c, "T_rig_cam", where), where + "T_rig_cam"))
+        T.append(_transform(path, _get(path, c, "T_rig_cam", where), where + "T_rig_cam", orthonormalised))
     names = [c.name for c in cams]
     dupes = sorted({n for n in names if names.count(n) > 1})
     if dupes:
         raise InputError(path, f"camera name(s) {dupes} appear more than once", field="cameras[].name",
                          expected="unique camera names")
     meta = {k: v for k, v in data.items() if k not in ("format", "format_version", "cameras")}
+    if orthonormalised:         # recorded: the report's provenance says which rotations were rounded
+        meta["orthonormalised"] = orthonormalised
+    if opencv_files:            # read too: the session hashes them with the rig file
+        meta["opencv_files"] = opencv_files
     return Rig(cams, np.stack(T), serial=str(data.get("serial", "")),
                calibration_id=str(data.get("calibration_id", "")), metadata=meta)
 

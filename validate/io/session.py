@@ -34,6 +34,7 @@ from .images import ImageSequence, frame_file, read_frame_images
 from .point_files import (read_control_field, read_detections, read_poses, write_control_field,
                           write_detections, write_poses)
 from .rig_file import load_yaml, read_rig, write_rig
+from .schema import Field, check_mapping
 from .tables import Column, read_table
 
 SESSION_FORMAT = "rigval-session"
@@ -85,6 +86,10 @@ class Session:
     derived: dict = field(default_factory=dict)      # what was computed from the files (e.g. detections)
 
 
+PRIOR_MAX_DEG = 30.0     # widest tolerances of a prior pose: the search it bounds stays small
+PRIOR_MAX_MM = 2000.0
+
+
 def read_prior(p, where, field: str = "prior_pose"):
     """``(T_world_rig or None, tolerance_deg, tolerance_mm)`` of a ``prior_pose`` mapping
     ``{x_mm, y_mm, z_mm, qx, qy, qz, qw, tolerance_mm, tolerance_deg}`` (None or empty: no prior;
@@ -94,7 +99,7 @@ def read_prior(p, where, field: str = "prior_pose"):
     if not isinstance(p, dict):
         raise InputError(where, "must be a mapping", field=field, expected=f"keys from {sorted(PRIOR_POSE_KEYS)}")
     tolerances = []
-    for key, default in (("tolerance_deg", 5.0), ("tolerance_mm", 100.0)):
+    for key, default, most in (("tolerance_deg", 5.0, PRIOR_MAX_DEG), ("tolerance_mm", 100.0, PRIOR_MAX_MM)):
         try:
             value = float(p.get(key, default))
         except (TypeError, ValueError):
@@ -102,6 +107,10 @@ def read_prior(p, where, field: str = "prior_pose"):
         if not (np.isfinite(value) and value > 0):
             raise InputError(where, f"{key} {p.get(key)!r} is not a positive number", field=f"{field}.{key}",
                              expected="a positive number (deg or mm)")
+        if value > most:       # the search around a prior grows with its tolerance; beyond, it is no prior
+            raise InputError(where, f"{key} {value:g} is wider than a prior can narrow the search", field=f"{field}.{key}",
+                             expected=f"at most {most:g} {key.rsplit('_', 1)[1]}",
+                             hint="Leave prior_pose out: the rig is then found from the control field alone")
         tolerances.append(value)
     if not set(p) - {"tolerance_deg", "tolerance_mm"}:
         return None, tolerances[0], tolerances[1]
@@ -186,6 +195,9 @@ def read_session(folder, load_images: bool = True, load_detections: bool = True)
     rig = read_rig(files["rig"])
     field_ = read_control_field(files["control_field"])
     read.update(rig=files["rig"], control_field=files["control_field"])
+    for cam, p in (rig.metadata.get("opencv_files") or {}).items():
+        read[f"rig: {cam}'s OpenCV file"] = _inside(folder, meta_path, meta, Path(p), f"rig.yaml, camera {cam}")
+    _check_rig_serial(meta_path, meta, rig)
     det_path = files["detections"]
     detections = read_detections(det_path, rig, field_) if det_path.is_file() and load_detections else None
     if det_path.is_file():
@@ -211,6 +223,7 @@ def read_session(folder, load_images: bool = True, load_detections: bool = True)
         from .reference_files import read_reference_points
         from .reference_files import read_encoder
         for p in sorted(ref_root.glob("*.csv")):
+            _inside(folder, meta_path, meta, p, f"reference/{p.name}")
             reader = read_poses if p.stem.endswith("_poses") else read_encoder if p.stem.endswith("_encoder") \
                 else read_reference_points
             references[p.stem] = reader(p)
@@ -229,9 +242,41 @@ def read_session(folder, load_images: bool = True, load_detections: bool = True)
     return Session(meta, rig, field_, detections, frames, images, gt, folder, references, read, sequence)
 
 
+DATE_KEYS = {"due_date", "calibration_date"}
+STATION_FIELDS = {"station": Field("any", required=True, doc="the station's name"),
+                  "first_frame": Field("int", required=True, lo=0, doc="its first frame"),
+                  "last_frame": Field("int", required=True, lo=0, doc="its last frame"),
+                  "prior_pose": Field("mapping", None, nullable=True, doc="a pose near the station's")}
+
+
+def _check_station(meta_path: Path, entry: dict, i: int) -> None:
+    st = check_mapping(meta_path, entry, STATION_FIELDS, f"stations[{i}].")
+    if isinstance(st["station"], (dict, list)) or not str(st["station"]).strip():
+        raise InputError(meta_path, f"{st['station']!r} is not a station name", field=f"stations[{i}].station",
+                         expected="a name, e.g. A1")
+    if st["last_frame"] < st["first_frame"]:
+        raise InputError(meta_path, f"last_frame {st['last_frame']} is before first_frame {st['first_frame']}",
+                         field=f"stations[{i}].last_frame", expected="first_frame <= last_frame")
+
+
+def _check_date(meta_path: Path, value, field: str) -> None:
+    """A date in session.yaml: a YAML date or an ISO text that is one (2026-13-45 is not)."""
+    import datetime as dt
+    if isinstance(value, (dt.date, dt.datetime)):
+        return
+    from .dates import parse_when
+    try:
+        parse_when(str(value), meta_path)
+    except InputError:
+        raise InputError(meta_path, f"{value!r} is not a date", field=field,
+                         expected="an ISO date, e.g. 2027-01-15") from None
+
+
 def _check_metadata(meta_path: Path, meta: dict) -> None:
     """Every key of session.yaml and of its structured entries is known (a misspelling is named)."""
     check_keys(meta_path, meta, SESSION_KEYS)
+    if meta.get("date") is not None:
+        _check_date(meta_path, meta["date"], "date")
     for key, allowed in (("prior_pose", PRIOR_POSE_KEYS), ("smr_nest", SMR_NEST_KEYS),
                          ("probe_mount", PROBE_MOUNT_KEYS), ("files", set(DEFAULT_FILES))):
         value = meta.get(key)
@@ -249,11 +294,42 @@ def _check_metadata(meta_path: Path, meta: dict) -> None:
                              expected=f"entries with keys from {sorted(allowed)}")
         for i, entry in enumerate(value):
             check_keys(meta_path, entry, allowed, f"{key}[{i}].")
+            if key == "stations":
+                _check_station(meta_path, entry, i)
+            else:
+                for k in DATE_KEYS & set(entry):
+                    _check_date(meta_path, entry[k], f"instruments[{i}].{k}")
             if key == "stations" and entry.get("prior_pose") is not None:
                 if not isinstance(entry["prior_pose"], dict):
                     raise InputError(meta_path, "must be a mapping", field=f"stations[{i}].prior_pose",
                                      expected=f"keys from {sorted(PRIOR_POSE_KEYS)}")
                 check_keys(meta_path, entry["prior_pose"], PRIOR_POSE_KEYS, f"stations[{i}].prior_pose.")
+
+
+def _inside(folder: Path, meta_path: Path, meta: dict, p: Path, what: str) -> Path:
+    """``p``, when it (a link: its target) is inside the session folder or session.yaml allows files
+    outside; an :class:`InputError` naming ``what`` otherwise."""
+    try:
+        target = p.resolve()
+    except (RuntimeError, OSError):          # Python < 3.13 raises RuntimeError for a symlink loop
+        raise InputError(p, "is a symbolic link that loops (it points to itself, directly or not)",
+                         field=what, expected="a file, or a link to one") from None
+    if meta.get("allow_files_outside", False) is not True and not target.is_relative_to(folder.resolve()):
+        raise InputError(meta_path, f"{what} is read from {target}, outside the session folder", field=what,
+                         expected="a file inside the session folder",
+                         hint="Set 'allow_files_outside: true' in session.yaml to read it anyway; the "
+                              "provenance records the file that was read")
+    return p
+
+
+def _check_rig_serial(meta_path: Path, meta: dict, rig) -> None:
+    """session.yaml's ``rig_serial``, where stated, is the rig file's (a session measured with another
+    rig's calibration gives that rig's verdicts)."""
+    stated = meta.get("rig_serial")
+    if stated not in (None, "") and rig.serial and str(stated) != rig.serial:
+        raise InputError(meta_path, f"rig_serial {str(stated)!r} is not the rig file's serial {rig.serial!r}",
+                         field="rig_serial", expected="the serial of the rig whose calibration the session uses",
+                         hint="Check that rig.yaml is the calibration of the rig that was measured")
 
 
 def _session_files(folder: Path, meta_path: Path, meta: dict) -> dict:
@@ -264,24 +340,12 @@ def _session_files(folder: Path, meta_path: Path, meta: dict) -> dict:
     outside_ok = meta.get("allow_files_outside", False)
     if not isinstance(outside_ok, bool):
         raise InputError(meta_path, f"{outside_ok!r} is not true or false", field="allow_files_outside")
-    root = folder.resolve()
     out = {}
     for key, name in files.items():
         if not isinstance(name, str) or not name.strip():
             raise InputError(meta_path, f"{name!r} is not a file name", field=f"files.{key}",
                              expected="a path relative to the session folder")
-        p = (folder / name)
-        try:
-            target = p.resolve()
-        except (RuntimeError, OSError):          # Python < 3.13 raises RuntimeError for a symlink loop
-            raise InputError(p, "is a symbolic link that loops (it points to itself, directly or not)",
-                             field=f"files.{key}", expected="a file, or a link to one") from None
-        if not outside_ok and not target.is_relative_to(root):
-            raise InputError(meta_path, f"{name!r} is outside the session folder", field=f"files.{key}",
-                             expected="a path inside the session folder",
-                             hint="Set 'allow_files_outside: true' in session.yaml to read it anyway; the "
-                                  "provenance records the file that was read")
-        out[key] = p
+        out[key] = _inside(folder, meta_path, meta, folder / name, f"files.{key}")
     return out
 
 

@@ -15,7 +15,9 @@ from .errors import InputError
 class Column:
     """One column of a table format.
 
-    ``kind`` is 'float' (finite number), 'int' (integer) or 'str' (non-empty text).
+    ``kind`` is 'float' (finite number), 'int' (integer) or 'str' (non-empty text). ``positive``:
+    a number > 0. ``complete``: an optional column that, once present, has a value on every row (a
+    blank would silently change what the row means, e.g. a spot's weight).
     """
 
     name: str
@@ -23,6 +25,8 @@ class Column:
     required: bool = True
     unit: str = ""
     description: str = ""
+    positive: bool = False
+    complete: bool = False
 
 
 def check_table(df: pd.DataFrame, path, columns: list[Column], first_line: int = 2) -> pd.DataFrame:
@@ -53,12 +57,18 @@ def check_table(df: pd.DataFrame, path, columns: list[Column], first_line: int =
         num = pd.to_numeric(raw, errors="coerce")
         blank = raw.isna() | (raw.astype(str).str.strip() == "")
         bad = ~np.isfinite(num.to_numpy(dtype=float))
-        if not c.required:
+        if not (c.required or c.complete):
             bad &= ~blank.to_numpy()
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
             raise InputError(path, f"value {raw.iloc[i]!r} is not a finite number", line=first_line + i,
                              field=c.name, expected=f"a number{' in ' + c.unit if c.unit else ''}")
+        if c.positive:
+            low = np.flatnonzero(~blank.to_numpy() & ~(num.to_numpy(dtype=float) > 0))
+            if low.size:
+                i = int(low[0])
+                raise InputError(path, f"value {raw.iloc[i]!r} is not positive", line=first_line + i,
+                                 field=c.name, expected=f"a number > 0{' in ' + c.unit if c.unit else ''}")
         if c.kind == "int":
             v = num.to_numpy(dtype=float)
             frac = np.isfinite(v) & (v != np.round(v))
@@ -116,6 +126,7 @@ def describe_columns(columns: list[Column]) -> str:
     """Markdown table of a format's columns (for the format documentation)."""
     rows = ["| column | type | unit | required | meaning |", "|---|---|---|---|---|"]
     for c in columns:
-        rows.append(f"| `{c.name}` | {c.kind} | {c.unit or '-'} | {'yes' if c.required else 'no'} | "
-                    f"{c.description} |")
+        kind = c.kind + (" > 0" if c.positive else "")
+        need = "yes" if c.required else ("no (on every row when present)" if c.complete else "no")
+        rows.append(f"| `{c.name}` | {kind} | {c.unit or '-'} | {need} | {c.description} |")
     return "\n".join(rows)

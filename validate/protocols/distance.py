@@ -266,6 +266,25 @@ def _held_out_chi2(r, C_points, C_prediction, R_smr, C_lever) -> float:
     return float(v @ np.linalg.solve(C, v))
 
 
+def _check_units(session, stations, T_mean, q, lever_arm) -> None:
+    """The tracker's distances between stations against the rig's: a ratio near 1000 or 1/1000 (or 25.4) is
+    a file in other units, named as such rather than judged as a length error of the rig."""
+    p = _smr_points(T_mean, lever_arm)
+    i, j = np.triu_indices(len(q), 1)
+    d_rig, d_ref = np.linalg.norm(p[i] - p[j], axis=1), np.linalg.norm(q[i] - q[j], axis=1)
+    keep = d_rig > 100.0
+    if not keep.any():
+        return
+    ratio = float(np.median(d_ref[keep] / d_rig[keep]))
+    for factor, unit in ((1e-3, "metres"), (1 / 25.4, "inches"), (1e3, "micrometres")):
+        if abs(ratio / factor - 1.0) < 0.05:
+            where = (session.path / "reference" / "laser_tracker.csv") if session.path is not None else "session"
+            raise InputError(where, f"the tracker's distances between stations are {ratio:.4g} times the rig's",
+                             field="x_mm, y_mm, z_mm", expected="the SMR centres in mm",
+                             hint=f"The export looks like {unit}: convert it to mm (docs/formats.md, reference "
+                                  "exports: a length_unit)")
+
+
 def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
     p = spec.parameters
     session = session if session is not None else synthetic_session(spec)
@@ -276,7 +295,14 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
     l, C_l, nest_method = smr_nest_calibration(session)
     tracker = _tracker_from_metadata(session)
     stations = check_stations(session)
-    ref = session.references["laser_tracker"].set_index("station")
+    ref = session.references["laser_tracker"]
+    dup = ref["station"].astype(str).duplicated().to_numpy()
+    if dup.any():
+        i = int(dup.argmax())
+        raise InputError((session.path / "reference" / "laser_tracker.csv") if session.path is not None else "session",
+                         f"station {ref['station'].iloc[i]!r} is given twice", line=i + 2, field="station",
+                         expected="one tracker point per station (a duplicated row?)")
+    ref = ref.set_index("station")
     poses = resect_frames(session.rig, session.control_field, session.detections, sigma_px=p["sigma_px"],
                           progress=progress, loss=p["loss"])
     where = (session.path / "session.yaml") if session.path is not None else "session"
@@ -290,6 +316,7 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
         C_rig.append(_station_covariance(session, obs, T_sel, T_mean[-1], l))
         dp_ds.append(_scale_sensitivity(session, obs, T_mean[-1], l))
     T_mean, C_rig = np.stack(T_mean), np.stack(C_rig)
+    _check_units(session, stations, T_mean, ref.loc[stations["station"], ["x_mm", "y_mm", "z_mm"]].to_numpy(), l)
     R_st = T_mean[:, :3, :3]
     C_rig = C_rig + np.einsum("nij,jk,nlk->nil", R_st, C_l, R_st)     # the nest calibration, station by station
     q = ref.loc[stations["station"], ["x_mm", "y_mm", "z_mm"]].to_numpy()

@@ -160,6 +160,24 @@ INSTRUMENT_FIELDS = ("role", "maker", "model", "serial", "certificate", "due_dat
                      "calibrated_by", "calibration_accreditation", "traceability", "uncertainty")
 
 
+def _expired(instrument: dict, test_date) -> str | None:
+    """The deviation to state when ``instrument``'s calibration was due before the date of test."""
+    import datetime as dt
+    due, when = instrument.get("due_date"), test_date
+    if not due or not when:
+        return None
+    try:
+        due_d = dt.date.fromisoformat(str(due)[:10])
+        when_d = dt.date.fromisoformat(str(when)[:10])
+    except ValueError:
+        return None
+    if due_d >= when_d:
+        return None
+    name = instrument.get("role", "instrument") + (f" (serial {instrument['serial']})" if instrument.get("serial") else "")
+    return (f"The calibration of the {name} was due on {due_d.isoformat()}, before the date of test "
+            f"{when_d.isoformat()}: its results rest on an instrument whose calibration had expired.")
+
+
 def context(acc, issued: str, final: bool = False) -> dict:
     """Everything the template shows, from an :class:`~rigval.protocols.acceptance.Acceptance`;
     ``final``: the issue to be signed (no DRAFT mark)."""
@@ -167,6 +185,7 @@ def context(acc, issued: str, final: bool = False) -> dict:
     simulated = set(getattr(acc, "simulated", []))
     measured = [r for r in results if r.protocol not in simulated] or results    # what describes the item
     verdicts, sections, summary, inputs, instruments, spot_stages = [], [], [], [], [], []
+    deviations_found = []
     synthetic = any(s.get("synthetic") for r in results for s in r.sessions)
     for i, r in enumerate(results):
         protocol = protocol_for(r.protocol)
@@ -190,6 +209,9 @@ def context(acc, issued: str, final: bool = False) -> dict:
                          "simulated": bool(s.get("synthetic"))}
                 if entry not in instruments:
                     instruments.append(entry)
+                    expired = _expired(inst, s.get("date") or info.get("test_date"))
+                    if expired:
+                        deviations_found.append(expired)
     rules = sorted({v.rule for r in results for v in r.verdicts})
     # the rig and field are described by the result that holds their layout (and the session's file hashes)
     layout = next((r for r in measured if "layout_cameras" in r.tables), None)
@@ -199,7 +221,7 @@ def context(acc, issued: str, final: bool = False) -> dict:
     leds = layout.tables.get("layout_leds") if layout else None
     cameras = list(layout.tables["layout_cameras"]["camera"]) if layout is not None else []
     serials = (_first(measured, "rig", {}) or {}).get("cameras") or {}
-    deviations = list(info.get("deviations", []))
+    deviations = list(info.get("deviations", [])) + deviations_found
     for p in getattr(acc, "not_performed", []):
         summary.append({"protocol": p["protocol"], "title": p.get("title", p["protocol"]), "outcome": "not performed",
                         "predicted": False, "criteria": 0, "counts": "", "nearest": p["reason"]})
