@@ -61,6 +61,10 @@ def test_the_nominal_lab_conforms_becomes_the_baseline_and_passes_its_next_check
     code = main(["check", *_sessions(later), "--history", str(db), "--json"])
     check = json.loads(capsys.readouterr().out)
     assert (code, check["outcome"], check["recommendation"]) == (0, CONFORMS, "within limits")
+    # the check's record hashes both parts' sessions (each under its part), not only the first
+    inputs = json.loads(History(db, create=False).runs(kind="check").iloc[-1]["inputs_sha256"])
+    for part, session_id in (("static_repeatability", "LAB7-STATIC"), ("distance", "LAB7-DIST")):
+        assert any(k.startswith(f"interim_check/{part}/{session_id}/rig.yaml") for k in inputs), (part, inputs)
     # a captured check with a part missing is refused, never completed by a simulation
     assert main(["check", "--session", f"static_repeatability={later['static_repeatability']}",
                  "--history", str(db)]) == 2

@@ -363,32 +363,6 @@ def _cmd_run(args) -> int:
     return _outcome_exit(result.outcome)
 
 
-def _report_id(acc, when) -> str:
-    import hashlib
-    digest = hashlib.sha256(json.dumps([r.summary for r in acc.results], sort_keys=True, default=str).encode())
-    return f"RV-{when:%Y%m%d-%H%M%S}-{digest.hexdigest()[:6].upper()}"
-
-
-def _write_reports(acc_folder: Path, html_path: Path, pdf_path: Path, force: bool, final: bool = False,
-                   acc=None):
-    """Render the report of a saved acceptance folder to HTML and PDF (each written atomically), as issued
-    (the issue date and revision recorded in ``acceptance.json``)."""
-    from .io.errors import atomic_write
-    from .protocols.acceptance import Acceptance
-    from .report.render import record_attachments, render_html, render_pdf
-    from .io.dates import now_utc
-    acc = acc or Acceptance.load(acc_folder)
-    # runs saved before 0.3.0 recorded no issue date: a copy of one is issued when it is rendered
-    html = render_html(acc, acc.info.get("issued") or now_utc().isoformat(), final=final)
-    pdf = render_pdf(html, record_attachments(acc_folder), signature_fields=final)
-    if html_path is not None:
-        with atomic_write(html_path, overwrite=force, encoding="utf-8") as fh:
-            fh.write(html)
-    with atomic_write(pdf_path, "wb", overwrite=force) as fh:
-        fh.write(pdf)
-    return acc
-
-
 def _signatories(args) -> dict:
     """The signatories named on the command line (the operator performs, unless --performed-by says otherwise)."""
     names = {"performed_by": args.performed_by or getattr(args, "operator", None), "checked_by": args.checked_by,
@@ -405,6 +379,7 @@ def _cmd_acceptance(args) -> int:
     from .io.dates import now_utc, parse_when
     from .io.errors import atomic_folder
     from .protocols.acceptance import load_plan, run_acceptance, session_dates
+    from .report import issue
     now = now_utc()
     when = parse_when(args.date, "--date", latest=now) if args.date else now
     received = parse_when(args.received, "--received", latest=now).date().isoformat() if args.received else None
@@ -416,7 +391,7 @@ def _cmd_acceptance(args) -> int:
     from tqdm import tqdm
     with tqdm(desc="acceptance", unit="step", disable=not sys.stderr.isatty(), leave=False) as bar:
         acc = run_acceptance(plan, sessions, progress=bar.update, simulate=args.simulate)
-    report_id = _report_id(acc, now)
+    report_id = issue.report_id(acc, now)
     out = Path(args.out) if args.out else Path("rigval-acceptance") / report_id
     if not args.force and _existing("acceptance", out):
         return EXIT_INPUT
@@ -435,7 +410,7 @@ def _cmd_acceptance(args) -> int:
         acc.info["history_head"] = {"run_id": head_run, "sha256": head, "history": str(history.path.resolve())}
     with atomic_folder(out, overwrite=args.force) as tmp:
         acc.save(tmp)
-        acc = _write_reports(tmp, tmp / "report.html", tmp / "report.pdf", force=True)
+        acc = issue.write_reports(tmp, tmp / "report.html", tmp / "report.pdf", force=True)
     run_id = None
     if history is not None:
         from .history.record import record_results
@@ -484,7 +459,7 @@ def _cmd_check(args) -> int:
     spec = load_spec(args.protocol or DEFAULT_CHECK)
     sessions = _named_sessions(args.session, protocol_for(spec.name).session_parts, args=args)
     result = run_protocol(spec, sessions or None)
-    rig = args.rig or result.provenance.get("session", {}).get("rig_serial", "")
+    rig = args.rig or next((s.get("rig_serial", "") for s in result.sessions), "")
     base = history.baseline(rig)              # looked up before this check is recorded
     run_id = record_results(history, [result], kind="check", protocol=spec.name, protocol_version=spec.version,
                             outcome=result.outcome, run_date=when, rig_serial=rig, operator=args.operator or "",
@@ -593,10 +568,9 @@ def _cmd_trend(args) -> int:
 def _cmd_report(args) -> int:
     """Render a saved run's report again: to other files, the same revision; over the run's own report, a
     new revision (``--force --reason``), the superseded files kept under ``revisions/``."""
-    import os
-    from .io.dates import now_utc
-    from .io.errors import InputError, atomic_write
-    from .protocols.acceptance import Acceptance, amended_info
+    from .io.errors import InputError
+    from .protocols.acceptance import Acceptance
+    from .report.issue import reissue, write_reports
     run = Path(args.run)
     own_html, own_pdf = run / "report.html", run / "report.pdf"
     html = Path(args.html) if args.html else own_html
@@ -604,63 +578,26 @@ def _cmd_report(args) -> int:
     if not args.force and _existing("report", html, pdf):
         return EXIT_INPUT
     acc = Acceptance.load(run)
-    reissue = any(p.resolve() == q.resolve() and q.exists() for p, q in ((html, own_html), (pdf, own_pdf)))
-    if not reissue:
+    over_own = any(p.resolve() == q.resolve() and q.exists() for p, q in ((html, own_html), (pdf, own_pdf)))
+    if not over_own:
         if _amendments(args):
             raise InputError(" ".join(f"--{k.replace('_', '-')}" for k in _amendments(args)),
                              "changes the report, which only a reissue may do", field="--reason",
                              expected="a reissue over the run's own report (--force --reason ...), not a copy")
-        _write_reports(run, html, pdf, args.force, acc=acc)
+        write_reports(run, html, pdf, args.force, acc=acc)
         print(f"report {acc.info.get('report_id')} revision {acc.info.get('revision', 1)}: {html}, {pdf}")
         return EXIT_OK
     if not args.reason:
         raise InputError(own_pdf, "is the run's issued report", field="--reason",
                          expected="the reason of the reissue: a reissue is a new revision that names the one it "
                                   "supersedes", hint="or render a copy elsewhere with --html and --pdf")
-    history = _recording_history(args)
-    _check_sealed_results(run, acc, history)
-    old = int(acc.info.get("revision", 1))
-    now = now_utc().isoformat()
-    info, changes = amended_info(acc.info, _amendments(args))
-    acc.info = {**info, "revision": old + 1, "issued": now,
-                "revisions": [*acc.info.get("revisions", []), {"revision": old + 1, "issued": now,
-                                                              "reason": args.reason, "supersedes": old,
-                                                              "changes": changes}]}
-    kept = run / "revisions" / f"rev{old}"
-    kept.mkdir(parents=True, exist_ok=True)
-    for f in (own_html, own_pdf, run / "report-signed.pdf"):
-        if f.exists():
-            os.replace(f, kept / f.name)
-    with atomic_write(run / "acceptance.json", overwrite=True, encoding="utf-8") as fh:
-        fh.write(acc.document())
-    _write_reports(run, html, pdf, True, acc=acc)
-    if history is not None:
-        history.record_report(acc.info["report_id"], old + 1, "draft", pdf, now, reason=args.reason, supersedes=old)
-    print(f"report {acc.info['report_id']} revision {old + 1} (supersedes revision {old}, kept in {kept}): "
+    done = reissue(run, args.reason, _amendments(args), _recording_history(args), html, pdf)
+    for note in done.notes:
+        print(f"note: {note}", file=sys.stderr)
+    old, kept = done.superseded, done.kept
+    print(f"report {done.report_id} revision {done.revision} (supersedes revision {old}, kept in {kept}): "
           f"{html}, {pdf}")
     return EXIT_OK
-
-
-def _check_sealed_results(run: Path, acc, history) -> None:
-    """Refuse to reissue a run whose results differ from those sealed in the history at the run."""
-    from .io.errors import InputError
-    from .protocols.acceptance import changed_since_seal
-    if history is None:
-        print("note: no run history: the results cannot be checked against their seal", file=sys.stderr)
-        return
-    rows = history.reports(acc.info.get("report_id"))
-    run_ids = rows["run_id"].dropna().astype(int).unique() if len(rows) else []
-    sealed = history.run_files(run_ids[0]) if len(run_ids) else {}
-    if not sealed:
-        print(f"note: the history holds no seal of report {acc.info.get('report_id')}'s results (recorded before "
-              "0.4.0, or elsewhere): not checked", file=sys.stderr)
-        return
-    changed = changed_since_seal(run, sealed)
-    if changed:
-        raise InputError(run / changed[0].split(":")[0], changed[0].split(": ", 1)[1], field="results",
-                         expected=f"the results sealed at run {run_ids[0]} ({len(changed)} files differ: "
-                                  f"{'; '.join(changed[:5])})",
-                         hint="a reissue renders the results as measured; a changed result needs a new run")
 
 
 def _head_argument(value):
@@ -685,9 +622,8 @@ def _head_argument(value):
 
 def _amendments(args) -> dict:
     """The report fields a reissue corrects, from the command line: ``{field: new value}``."""
-    fields = {"lab": "laboratory.name", "customer": "customer.name", "performed_by": "sign.performed_by",
-              "checked_by": "sign.checked_by", "authorised_by": "sign.authorised_by"}
-    return {path: getattr(args, key) for key, path in fields.items() if getattr(args, key, None)}
+    from .report.issue import AMENDABLE
+    return {path: getattr(args, key) for key, path in AMENDABLE.items() if getattr(args, key, None)}
 
 
 def _recording_history(args):
@@ -707,6 +643,7 @@ def _cmd_sign(args) -> int:
     from .io.errors import InputError, atomic_write
     from .protocols.acceptance import Acceptance
     from .report.render import signatories
+    from .report.issue import write_reports
     from .report.signing import FIELDS, check_credentials, sign
     run = Path(args.run)
     acc = Acceptance.load(run)
@@ -731,7 +668,7 @@ def _cmd_sign(args) -> int:
         if not names.get(args.role):                 # the first signatory's name is the certificate's
             acc.info = {**acc.info, "sign": {**(acc.info.get("sign") or {}), args.role: args.name or subject}}
         tmp = out.with_name(out.name + ".unsigned")
-        _write_reports(run, None, tmp, True, final=True, acc=acc)
+        write_reports(run, None, tmp, True, final=True, acc=acc)
         unsigned = tmp.read_bytes()
         tmp.unlink()
         names = {s["key"]: s["name"] for s in signatories(acc.plan, acc.info)}

@@ -15,8 +15,9 @@ def _inputs(results) -> dict:
     out = {}
     for r in results:
         for s in r.sessions:
+            part = f"{s['part']}/" if s.get("part") else ""          # a composite protocol's part
             for name, h in (s or {}).get("files_sha256", {}).items():
-                out[f"{r.protocol}/{s.get('session_id', '')}/{name}"] = h
+                out[f"{r.protocol}/{part}{s.get('session_id', '')}/{name}"] = h
     return out
 
 

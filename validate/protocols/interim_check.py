@@ -33,7 +33,9 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
         raise InputError("--session", f"the captured check has no session for {', '.join(missing)}",
                          field="--session", expected=f"a captured session for every part: {', '.join(PARTS)}",
                          hint=" ".join(f"--session {name}=FOLDER" for name in missing))
-    schemas = {static_repeatability.NAME: static_repeatability.SCHEMA, distance.NAME: distance.SCHEMA}
+    protocols = {name: part for name, part in ((static_repeatability.NAME, static_repeatability.PROTOCOL),
+                                                (distance.NAME, distance.PROTOCOL))}
+    schemas = {name: part.schema for name, part in protocols.items()}
     rep_spec = derive_spec(read_spec(static_repeatability.NAME, schemas),
                            scenario={**spec.scenario, "capture": {**spec.scenario.get("capture", {}),
                                                                   "n_frames": p["repeatability_frames"]}})
@@ -41,8 +43,8 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
                             parameters={"n_lengths": p["n_lengths"], "frames_per_station": p["frames_per_station"],
                                         "fit_every": 1},
                             scenario=spec.scenario)
-    parts = [static_repeatability.run(rep_spec, sessions.get("static_repeatability"), progress),
-             distance.run(dist_spec, sessions.get("distance"), progress)]
+    parts = [protocols[name].run(part_spec, sessions.get(name), progress)        # through the interface
+             for name, part_spec in ((static_repeatability.NAME, rep_spec), (distance.NAME, dist_spec))]
     tables, verdicts, summary, provenance, limits = {}, [], {}, {}, {}
     for r in parts:
         tables.update(r.tables)
@@ -53,8 +55,14 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
     spec_doc = spec.to_dict()
     spec_doc["limits"] = limits
     spec_doc["parts"] = {r.protocol: r.spec for r in parts}
+    # both parts' sessions, each marked with its part: the history hashes and the report lists both
+    both = [{**r.provenance["session"], "part": r.protocol} for r in parts if r.provenance.get("session")]
+    serials = {s.get("rig_serial") for s in both}
+    if len(serials) > 1:
+        raise InputError("--session", f"the parts were measured on different rigs: {sorted(map(str, serials))}",
+                         field="--session", expected="one rig's sessions for every part of the check")
     return ProtocolResult(NAME, spec.version, spec.title, spec_doc, tables, verdicts, summary,
-                          {"session": provenance["static_repeatability"].get("session", {}), "parts": provenance})
+                          {"sessions": both, "parts": provenance})
 
 
 class InterimCheck(Protocol):
