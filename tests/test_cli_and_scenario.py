@@ -101,3 +101,23 @@ def test_output_piped_into_a_reader_that_stops_early_is_not_an_error():
     p.stdout.close()                              # nobody reads: every write meets a closed pipe
     _, err = p.communicate(timeout=120)
     assert p.returncode == 0 and err == b"", (p.returncode, err)
+
+
+def test_the_command_line_starts_without_the_numerical_libraries(tmp_path):
+    """``rigval --help`` and ``rigval protocols`` import neither numba, scipy, numpy nor any protocol module (the
+    start-up a user waits for; benchmarks/bench_cli.py times it), and the listing equals the registry's."""
+    import subprocess
+    import sys
+    probe = ("import sys, contextlib, io\nfrom rigval.cli import main\nout = io.StringIO()\n"
+             "with contextlib.redirect_stdout(out):\n"
+             "    try:\n        main(sys.argv[1:])\n    except SystemExit:\n        pass\n"
+             "heavy = sorted(m for m in ('numba', 'scipy', 'numpy', 'rigval.protocols.distance') if m in sys.modules)\n"
+             "print(repr(heavy))\nprint(out.getvalue())\n")
+    for args in (["--help"], ["protocols"]):
+        r = subprocess.run([sys.executable, "-c", probe, *args], capture_output=True, text=True, check=True)
+        heavy, _, listing = r.stdout.partition("\n")
+        assert heavy == "[]", (args, heavy)
+    from rigval.protocols import available, find_protocol_file, load_spec
+    expected = "".join(f"{n:22s} {(s := load_spec(n)).version:6s} {s.title}   [{find_protocol_file(n)}]\n"
+                       for n in available())
+    assert listing.strip() == expected.strip()

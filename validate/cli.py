@@ -10,10 +10,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
-
-import numpy as np
 
 from . import __version__
 from .io.errors import InputError
@@ -29,7 +28,7 @@ def _number(kind, low, high=None, low_open=False, high_open=False):
             v = kind(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{text!r} is not a{'n integer' if kind is int else ' number'}") from None
-        ok = np.isfinite(v) and (v > low if low_open else v >= low) and \
+        ok = math.isfinite(v) and (v > low if low_open else v >= low) and \
             (high is None or (v < high if high_open else v <= high))
         if not ok:
             span = f"{'>' if low_open else '>='} {low:g}" + (f" and {'<' if high_open else '<='} {high:g}"
@@ -66,6 +65,7 @@ def _cmd_simulate(args) -> int:
         session = simulate_motion(make_motion(args.motion, default_pose(), **params), args.frames / args.rate,
                                   cfg=cfg)
     if args.unlabelled:                     # a coarse prior pose, as an operator would give it
+        import numpy as np
         from .geometry.transforms import matrix_to_quaternion, perturb_pose
         T = perturb_pose(default_pose(), np.r_[np.radians([1.0, -1.0, 2.0]), [40.0, -30.0, 20.0]])
         q = matrix_to_quaternion(T[:3, :3])
@@ -131,7 +131,7 @@ def _open_session(path, args, label: bool = True, stream: bool = False):
 
 
 def _loss_arg(parser):
-    from .estimator.resection import LOSS_CHOICES
+    from .estimator.losses import LOSS_CHOICES
     parser.add_argument("--loss", choices=LOSS_CHOICES, default=LOSS_CHOICES[0],
                         help="robust (default): least squares with data snooping; every observation is tested, "
                              "outliers are removed and counted (n_outliers). linear, huber, cauchy: one fit with "
@@ -336,10 +336,14 @@ def _print_result(result, as_json: bool):
 
 
 def _cmd_protocols(args) -> int:
-    from .protocols import available, find_protocol_file, load_spec
-    for name in available():
-        spec = load_spec(name)
-        print(f"{name:22s} {spec.version:6s} {spec.title}   [{find_protocol_file(name)}]")
+    from .resources import shipped_protocol_files
+    listed = shipped_protocol_files()            # without importing a protocol, when no plug-in is installed
+    if listed is None:
+        from .protocols import available, find_protocol_file, load_spec
+        listed = [(name, (spec := load_spec(name)).version, spec.title, find_protocol_file(name))
+                  for name in available()]
+    for name, version, title, path in listed:
+        print(f"{name:22s} {version:6s} {title}   [{path}]")
     return EXIT_OK
 
 
@@ -486,7 +490,7 @@ def _cmd_check(args) -> int:
             for r in sig.itertuples():
                 print(f"  {r.recommendation:13s} {r.name}: {r.value:.4g} {r.unit} (baseline {r.baseline:.4g}, "
                       f"change {r.change:+.3g} +- {r.u_change:.2g}"
-                      + (f", z = {r.z:.1f})" if np.isfinite(r.z) else ", a count: judged on its limit)"))
+                      + (f", z = {r.z:.1f})" if math.isfinite(r.z) else ", a count: judged on its limit)"))
     return {WITHIN: EXIT_OK, "baseline": EXIT_OK, RECALIBRATE: EXIT_FAILED}.get(rec, EXIT_INCONCLUSIVE)
 
 

@@ -34,3 +34,30 @@ def reference_data_dir() -> Path:
 def sample_session_dir() -> Path:
     """The bundled sample session folder (``reference_data/sample_session``)."""
     return reference_data_dir() / "sample_session"
+
+
+#: The entry-point group under which plug-ins register their protocols (docs/plugins.md).
+PROTOCOL_ENTRY_POINTS = "rigval.protocols"
+
+
+def shipped_protocol_files() -> list[tuple[str, str, str, Path]] | None:
+    """``(name, version, title, path)`` of each protocol file shipped with the package, read without
+    importing any protocol (for ``rigval protocols``), sorted by name; None when plug-ins are installed
+    (their files are known only once they are loaded: ask the registry)."""
+    from importlib.metadata import entry_points
+    if entry_points(group=PROTOCOL_ENTRY_POINTS):
+        return None
+    import yaml
+    loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+    out = []
+    for path in sorted(protocol_dir().glob("*.yaml")):
+        if path.stem.endswith("_plan"):
+            continue
+        try:
+            data = yaml.load(path.read_text(encoding="utf-8"), Loader=loader)
+        except (yaml.YAMLError, UnicodeDecodeError):
+            return None                     # a file that is not right: the registry names the problem
+        if not isinstance(data, dict):
+            return None
+        out.append((path.stem, str(data.get("version", "")), str(data.get("title") or data.get("protocol")), path))
+    return out

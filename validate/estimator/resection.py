@@ -90,10 +90,7 @@ class ResectionResult:
         return np.sqrt(np.diag(self.covariance))
 
 
-LOSSES = {"linear": 0, "huber": 1, "cauchy": 2}
-ROBUST = "robust"
-#: Values of ``resect(loss=...)``: the robust default, or one fit with one loss.
-LOSS_CHOICES = (ROBUST,) + tuple(LOSSES)
+from .losses import LOSS_CHOICES, LOSSES, ROBUST  # noqa: E402  (the names, light enough for the command line)
 
 
 @njit(cache=True)

@@ -22,9 +22,9 @@ from . import interim_check
 from .base import (Protocol, ProtocolResult, ProtocolSpec, add_protocol_dir, find_protocol_file, protocol_dirs,
                    read_spec, run_environment)
 
-ENTRY_POINT_GROUP = "rigval.protocols"
+from ..resources import PROTOCOL_ENTRY_POINTS as ENTRY_POINT_GROUP
 # modules of this package that are not protocols (not imported by the walk: figures imports matplotlib)
-_INFRASTRUCTURE = {"acceptance", "base", "figures", "paper", "scenario"}
+_INFRASTRUCTURE = {"acceptance", "base", "figures", "paper", "parameters", "result", "scenario", "spec", "stations"}
 #: The protocol ``rigval check`` runs by default.
 DEFAULT_CHECK = interim_check.NAME
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ..estimator.resection import LOSS_CHOICES
+from ..estimator.losses import LOSS_CHOICES
 from ..io.schema import Field
 
 SIGMA_PX = Field("float", None, "px", lo=0.0, lo_open=True, nullable=True,
