@@ -301,6 +301,12 @@ PROBE = {"role": "6-DOF probe", "maker": "Lab Seven Metrology", "model": "6P-2",
          "certificate": "CAL-6P-21-2026", "due_date": "2027-08-31", "calibration_date": "2026-08-31",
          "uncertainty": "0.01 mm, 0.001 deg (k = 1), the maker's data sheet"}
 ALL_PROTOCOLS = ("static_repeatability", "distance", "operating_speed", "dynamic")
+# the 6-DOF probe as the static relative pose protocol states it, and its calibrated mounting on the rig
+PROBE_STATIC = {**PROBE, "u_position_mm": 0.01, "u_rotation_deg": 0.001}
+T_RIG_PROBE = np.array([[0.8660254, -0.5, 0.0, 20.0], [0.5, 0.8660254, 0.0, -15.0], [0.0, 0.0, 1.0, 175.0],
+                        [0.0, 0.0, 0.0, 1.0]])
+T_TRACKER_WORLD = np.array([[0.7660444, 0.6427876, 0.0, 2500.0], [-0.6427876, 0.7660444, 0.0, -1800.0],
+                            [0.0, 0.0, 1.0, -900.0], [0.0, 0.0, 0.0, 1.0]])
 
 
 ENCODER = {"role": "rotary table encoder", "maker": "Lab Seven Metrology", "model": "RT-300", "serial": "RT-3",
@@ -310,12 +316,13 @@ ENCODER = {"role": "rotary table encoder", "maker": "Lab Seven Metrology", "mode
 
 def write_lab(root, *, field_scale_ppm=0.0, turned_camera=None, turn_deg=0.0, seed=11,
               static_frames=12, frames_per_station=3, n_pairs=5, protocols=ALL_PROTOCOLS,
-              speeds_deg_s=(10.0, 20.0), sweep_s=2.4, dynamic_s=4.0, rate_hz=10.0):
+              speeds_deg_s=(10.0, 20.0), sweep_s=2.4, dynamic_s=4.0, rate_hz=10.0, relative_pose_stations=5):
     """A lab's sessions, images only, one per protocol of ``protocols``: ``{protocol: folder}``. Static
     repeatability (``static_frames`` of one still pose), distance (``n_pairs`` station pairs with the laser
     tracker's export), operating speed (a folder of one session per table speed in ``speeds_deg_s``, each
     ``sweep_s`` long from rest, with the table's encoder export), dynamic (``dynamic_s`` carried by hand,
-    with the 6-DOF probe's stream), all at ``rate_hz``.
+    with the 6-DOF probe's stream), all at ``rate_hz``; on request, static relative pose
+    (``relative_pose_stations`` still stations with the probe's pose at each, its mounting in session.yaml).
     ``field_scale_ppm``: the LEDs really stand scaled about their centroid (the survey file is nominal);
     ``turned_camera``: that camera really turned by ``turn_deg`` about its optical axis' normal (the rig file
     is nominal)."""
@@ -363,6 +370,30 @@ def write_lab(root, *, field_scale_ppm=0.0, turned_camera=None, turn_deg=0.0, se
                           extra_yaml={"angular_velocity_deg_s": float(omega), "instruments": [ENCODER]},
                           session_id=f"LAB7-SPEED-{omega:g}", references={"rotary_encoder": encoder}, **common)
         out["operating_speed"] = root / "speed"
+    if "static_relative_pose" in protocols:
+        import pandas as pd
+        centre = random_rig_pose(rng)      # stations within 1.5 m and 25 deg of each other, as a fixture holds them
+        poses_srp = []
+        for _ in range(relative_pose_stations):
+            T = centre.copy()
+            T[:3, :3] = Rotation.from_euler("z", rng.uniform(-12.5, 12.5), degrees=True).as_matrix() @ T[:3, :3]
+            T[:3, 3] += rng.uniform(-750, 750, 3) * [1.0, 1.0, 0.3]
+            poses_srp.append(T)
+        probe = np.stack([T_TRACKER_WORLD @ T @ T_RIG_PROBE for T in poses_srp])
+        noise = Rotation.from_rotvec(rng.normal(0, np.radians(PROBE_STATIC["u_rotation_deg"]), (len(probe), 3)))
+        probe[:, :3, :3] = noise.as_matrix() @ probe[:, :3, :3]
+        probe[:, :3, 3] += rng.normal(0, PROBE_STATIC["u_position_mm"], (len(probe), 3))
+        k = frames_per_station
+        meta_srp = {"instruments": [PROBE_STATIC],
+                    "stations": [{"station": f"S{i + 1}", "first_frame": i * k, "last_frame": (i + 1) * k - 1}
+                                 for i in range(len(poses_srp))],
+                    "probe_mount": {"T_rig_probe": T_RIG_PROBE.tolist(), "u_rotation_deg": 0.0002,
+                                    "u_position_mm": 0.005, "method": "calibrated on the rig's fixture, 2026-12-01"}}
+        out["static_relative_pose"] = write_session(
+            root / "relative", np.repeat(np.stack(poses_srp), k, 0), seed=seed + 30, extra_yaml=meta_srp,
+            session_id="LAB7-REL", references={"probe_station_poses": pd.DataFrame(
+                {"frame": np.arange(len(probe)), "time_s": np.arange(len(probe)) * k / rate_hz,
+                 **_quaternion_rows(probe)})}, **common)
     if "dynamic" in protocols:
         times = np.arange(int(round(dynamic_s * rate_hz))) / rate_hz
         T = free_hand_poses(random_rig_pose(rng), times, seed=seed + 20)

@@ -1,6 +1,7 @@
 """A lab's own captures, images only, written without the suite's simulator (tests/independent_lab.py): one
 session per protocol (a still rig; ten stations with a laser tracker; a rotary-table sweep with its encoder; a
-hand-carried rig with a 6-DOF probe), no prior pose anywhere, accepted end to end, then checked."""
+hand-carried rig with a 6-DOF probe; five still stations with the probe and its mounting), no prior pose
+anywhere, accepted end to end, then checked."""
 
 import json
 
@@ -103,3 +104,22 @@ def test_a_lab_with_one_camera_turned_off_its_calibration_does_not_conform(tmp_p
     static = next(r for r in acc.results if r.protocol == "static_repeatability")
     failed = [v.criterion for v in static.verdicts if v.outcome == DOES_NOT_CONFORM]
     assert failed and all("rejects as outliers" in c for c in failed)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("field_scale_ppm, code", [(0.0, 0), (500.0, 1)])
+def test_static_relative_pose_from_the_labs_images(tmp_path, capsys, field_scale_ppm, code):
+    """Five still stations across the hall, images only, with the 6-DOF probe's pose at each and the probe's
+    calibrated mounting: every station labelled with no prior; the nominal lab conforms, a field really
+    500 ppm larger than surveyed (metres between stations) does not."""
+    lab = write_lab(tmp_path / "lab", protocols=("static_relative_pose",), field_scale_ppm=field_scale_ppm)
+    capsys.readouterr()
+    out = tmp_path / "result"
+    assert main(["run", "static_relative_pose", "--session", str(lab["static_relative_pose"]),
+                 "--out", str(out), "--json"]) == code, capsys.readouterr().err[-2000:]
+    result = json.loads((out / "result.json").read_text())
+    labelling = result["provenance"]["session"]["derived"]["detections"]["labelling"]
+    assert len(labelling["segment"]) == 5 and labelling["frames_identified"] == labelling["frames"]
+    assert labelling["spots_labelled"] == labelling["spots"]
+    assert result["outcome"] == (CONFORMS if code == 0 else DOES_NOT_CONFORM)
+    assert all("mounting's stated u" in v["uncertainty"] for v in result["verdicts"])
