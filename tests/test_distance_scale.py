@@ -200,3 +200,81 @@ def test_a_field_scale_inside_its_limit_is_no_failure_on_a_scene_made_with_openc
     assert alarms <= stats.binom.isf(0.001, tests, 0.01), (alarms, tests)
     if ppm == 50.0:
         assert outcomes.count(CONFORMS) >= 18, outcomes
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("offset_mm", [[1.0, 0.0, 0.0], [3.0, 0.0, 0.0], [0.0, 0.0, 0.3]])
+def test_a_wrong_nest_calibration_is_found_or_stated_as_untestable_never_judged(offset_mm):
+    """The stated SMR nest off by 1 or 3 mm in x, or 0.3 mm in z, on a scene made with OpenCV alone (the rig and
+    field perfect). No length or scale verdict says 'does not conform' (the rig's true errors are zero).
+    Either the consistency test rejects the model and every length and scale verdict is withheld, or the
+    nest error is one the report states could pass: each of its components below twice the detectable
+    error of its direction, or along a direction the design cannot test and that moves no length. With
+    stations differing by rotations about the vertical, that direction is the rig's world-vertical axis."""
+    spec = load_spec("distance")
+    for seed in (50, 51):
+        session = _opencv_session(seed)
+        nest = session.metadata["smr_nest"]
+        nest["lever_arm_rig_mm"] = (np.asarray(nest["lever_arm_rig_mm"]) + offset_mm).tolist()
+        r = run_protocol(spec, session)
+        judged = [v for v in r.verdicts if v.criterion.startswith(("length", "scale"))]
+        assert DOES_NOT_CONFORM not in {v.outcome for v in judged}, [(v.criterion, v.outcome) for v in judged]
+        obs = r.tables["nest_observability"]
+        directions = np.array([[float(x) for x in d.strip("[]").split(",")] for d in obs["direction_rig"]])
+        untestable = ~np.isfinite(obs["detectable_mm"].to_numpy())
+        vertical_in_rig = default_pose_rotation()[2]
+        assert untestable.sum() == 1 and abs(directions[untestable][0] @ vertical_in_rig) > 0.99
+        assert obs["largest_undetected_length_error_mm"].to_numpy()[untestable][0] == 0.0
+        rejected = any(v.outcome != CONFORMS for v in r.verdicts if v.criterion.startswith("registration"))
+        if rejected:
+            assert all(v.outcome == INCONCLUSIVE for v in judged)
+        else:
+            along = np.abs(directions @ np.asarray(offset_mm))
+            passes = (along <= 2 * obs["detectable_mm"].to_numpy()) | untestable
+            assert passes.all(), (along, obs)
+        assert len(r.notes) >= 3 and any("cannot be tested" in n and "moves no test length" in n for n in r.notes)
+        if offset_mm[0] >= 1.0:
+            assert rejected                 # 1 mm across the vertical is several times the detectable error
+
+
+def default_pose_rotation():
+    from rigval.simulate.scene import default_pose
+    return default_pose()[:3, :3]
+
+
+def test_the_consistency_tests_false_alarms_are_at_their_alpha_over_2000_nominal_repetitions():
+    """The registration's two tests (the fitting stations' variance factor, the held-out stations jointly), the
+    same functions the protocol runs, on 2000 repetitions of data drawn from the stated model of the default
+    18-station design: each station's tracker and rig noise independent, the nest calibration's error common to
+    all. The held-out test's false-alarm rate at alpha = 1 % lies within the binomial's 99.9 % limits. The
+    fitting stations' test weighs each station's share of the common error as its own, so it is conservative:
+    never above its alpha (here 0 alarms: a loss of power that a joint form of the test would remove)."""
+    from scipy import stats
+    from rigval.metrology.registration import register_lever_arm
+    from rigval.protocols.distance import _held_out_chi2, station_poses
+    T = station_poses(9, 900.0, 1200.0, 7)
+    n, alpha, reps = len(T), 0.01, 2000
+    R_st = T[:, :3, :3]
+    lever = np.array([60.0, -35.0, 140.0])
+    C_l = np.eye(3) * 0.01 ** 2
+    R_tw = np.array([[0.8191520, -0.5735764, 0.0], [0.5735764, 0.8191520, 0.0], [0.0, 0.0, 1.0]])
+    t_tw = np.array([-2500.0, 1800.0, -900.0])
+    C_own = np.eye(3) * (0.01 ** 2 + 0.005 ** 2)                    # tracker and rig, per station, independent
+    C_q = C_own + np.einsum("ij,njk,kl,nml,pm->nip", R_tw, R_st, C_l, R_st, R_tw)
+    fit, held = np.arange(0, n, 2), np.arange(1, n, 2)
+    crit_fit = stats.chi2.isf(alpha, 3 * fit.size - 7)
+    crit_held = stats.chi2.isf(alpha, 3 * held.size)
+    rng = np.random.default_rng(2025)
+    alarms_fit = alarms_held = 0
+    for _ in range(reps):
+        true_lever = lever + rng.multivariate_normal(np.zeros(3), C_l)
+        p = np.einsum("nij,j->ni", R_st, true_lever) + T[:, :3, 3]
+        q = p @ R_tw.T + t_tw + rng.multivariate_normal(np.zeros(3), C_own, n)
+        reg = register_lever_arm(T, q, C_q, fit=fit, lever_arm_rig=lever, scale=True)
+        alarms_fit += reg.sigma0 ** 2 * (3 * fit.size - 7) > crit_fit
+        chi2_held = _held_out_chi2(reg.residuals(T[held], q[held]), C_q[held],
+                                   reg.prediction_covariance(T[held], joint=True), R_tw @ R_st[held], C_l)
+        alarms_held += chi2_held > crit_held
+    low, high = stats.binom.ppf(0.0005, reps, alpha), stats.binom.isf(0.0005, reps, alpha)
+    assert alarms_fit <= high, (alarms_fit, low, high)
+    assert low <= alarms_held <= high, (alarms_held, low, high)

@@ -173,3 +173,86 @@ def register_lever_arm(T_world_rig: np.ndarray, q_tracker: np.ndarray, point_cov
     cov[np.ix_(cols, cols)] = Q
     cov *= np.outer(_TO_REPORTED[:size], _TO_REPORTED[:size])
     return Registration(make_transform(R, t), l, cov, r, float(sigma0), sel, it, estimate_l, float(s), bool(scale))
+
+
+NO_LENGTH_EFFECT = 1e-3      # mm of length per mm of lever-arm error: below it, a direction moves no length
+
+
+@dataclass
+class LeverArmObservability:
+    """How well a station design tests the stated SMR lever arm (:func:`lever_arm_observability`).
+
+    directions_rig : (3, 3), rows the principal directions of a lever-arm error in the rig's axes, best
+        tested first; detectable_mm : (3,) the error along each that the test finds with the stated power
+        (inf: the design cannot test it); length_effect_mm_per_mm : (3,) the largest change of a test length
+        per mm of error along each direction (below :data:`NO_LENGTH_EFFECT`: it moves no length).
+    """
+
+    directions_rig: np.ndarray
+    detectable_mm: np.ndarray
+    length_effect_mm_per_mm: np.ndarray
+    alpha: float
+    power: float
+    dof: int
+
+    def undetected_length_error_mm(self) -> np.ndarray:
+        """(3,) the largest length error an error just below :attr:`detectable_mm` along each direction
+        could cause (inf where the design cannot test a direction that moves lengths)."""
+        with np.errstate(invalid="ignore"):
+            e = self.detectable_mm * self.length_effect_mm_per_mm
+        return np.where(self.length_effect_mm_per_mm < NO_LENGTH_EFFECT, 0.0, e)
+
+
+def lever_arm_observability(reg: Registration, T_world_rig: np.ndarray, point_cov: np.ndarray,
+                            pairs: np.ndarray, alpha: float, power: float = 0.5,
+                            tested: np.ndarray | None = None) -> LeverArmObservability:
+    """Which components of a lever-arm error the registration's chi-square test (on the stations ``tested``,
+    default all, the registration's own parameters fitted) can find, and what each does to the lengths.
+
+    An error ``d`` (rig axes) of the stated lever arm moves station i's predicted SMR point by
+    ``(1 + s) R_tracker_world R_i d``; the part the registration's parameters absorb is removed (a weighted
+    projection), and the rest raises the test statistic by the noncentrality ``d' M d``. Along each
+    eigenvector of ``M`` the detectable error is the one whose noncentrality gives the test ``power`` at
+    ``alpha`` (non-central chi-square, dof ``3 n - p``). A length between stations a and b moves by
+    ``u_ab . (R_b - R_a) d``.
+
+    Parameters
+    ----------
+    reg : the registration (lever arm stated, not estimated).
+    T_world_rig : (n, 4, 4) the stations' rig poses.
+    point_cov : (n, 3, 3) mm^2 the covariance of each station's residual.
+    pairs : (m, 2) station indices of each test length.
+    alpha, power : the test's false-alarm probability and the detection probability asked for.
+    tested : indices of the stations the test is computed on (the registration's fitting stations).
+    """
+    from scipy import optimize, stats
+    T_all = np.asarray(T_world_rig, float)
+    tested = np.arange(T_all.shape[0]) if tested is None else np.asarray(tested, int)
+    T, point_cov = T_all[tested], np.asarray(point_cov)[tested]
+    n = T.shape[0]
+    Jg = reg.prediction_jacobian(T)
+    keep = np.abs(Jg).reshape(-1, Jg.shape[2]).max(axis=0) > 0          # the parameters the fit has
+    Jg = Jg[:, :, keep].reshape(3 * n, -1)
+    Jl = ((1.0 + reg.scale) * reg.T_tracker_world[:3, :3] @ T[:, :3, :3]).reshape(3 * n, 3)
+    W = np.zeros((3 * n, 3 * n))
+    for i, Ci in enumerate(np.linalg.inv(point_cov)):
+        W[3 * i:3 * i + 3, 3 * i:3 * i + 3] = Ci
+    WJg = W @ Jg
+    P = WJg @ np.linalg.solve(Jg.T @ WJg, WJg.T)
+    M = Jl.T @ (W - P) @ Jl
+    lam, vec = np.linalg.eigh(0.5 * (M + M.T))
+    order = np.argsort(lam)[::-1]
+    lam, vec = lam[order], vec[:, order].T
+    dof = 3 * n - Jg.shape[1]
+    crit = stats.chi2.isf(alpha, dof)
+    nc = optimize.brentq(lambda x: stats.ncx2.sf(crit, dof, x) - power, 1e-9, 1e6)
+    scale_of_M = max(float(lam.max()), 1e-300)
+    # a direction 1000 times harder to find than the best one is one the design does not test
+    detectable = np.where(lam > 1e-6 * scale_of_M, np.sqrt(nc / np.maximum(lam, 1e-300)), np.inf)
+    p = np.einsum("nij,j->ni", T_all[:, :3, :3], reg.lever_arm_rig) + T_all[:, :3, 3]
+    a, b = np.asarray(pairs, int).T
+    u = p[b] - p[a]
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    dR = T_all[b, :3, :3] - T_all[a, :3, :3]                             # (m, 3, 3)
+    effect = np.abs(np.einsum("mi,mij,kj->mk", u, dR, vec)).max(axis=0)
+    return LeverArmObservability(vec, detectable, effect, float(alpha), float(power), int(dof))

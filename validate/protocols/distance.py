@@ -14,9 +14,13 @@ lever-arm error reaches every length, correlated, as the scale fit accounts for)
 Verdicts: each length's |E| against the MPE A + L/K; the scale of the field against the tracker
 (E = s L fitted by generalized least squares over all lengths, in ppm) against its limit; and
 the consistency of the registration of the rig's world frame to the tracker's with the stated
-lever arm: a chi-square test of its variance factor on the fitting stations and of the held-out
-stations' residuals against their stated uncertainties (tracker, rig scatter, control-field
-survey, nest calibration). A failed test makes the protocol *not conform*, with its reason.
+lever arm and a fitted scale: chi-square tests of the fitting stations' variance factor and of
+the held-out stations' residuals against their stated uncertainties (tracker, rig scatter,
+control-field survey, nest calibration; the held-out test with the full covariance, the nest
+calibration's error common to the stations). A failed test withholds every length and scale verdict (inconclusive, the reason
+stated): no verdict is drawn from a model the data reject. What the station design can find of an
+error in the stated nest calibration, per direction, and the largest length error one it misses
+could cause, is tabled (``nest_observability``) and stated in the notes.
 """
 
 from __future__ import annotations
@@ -34,7 +38,7 @@ from ..io.errors import InputError
 from ..io.point_files import frame_to_poses
 from ..metrology.decision import DOES_NOT_CONFORM, decide, decide_consistency, withheld
 from ..metrology.instruments import MPE, Identity, LaserTracker
-from ..metrology.registration import register_lever_arm, rigid_fit
+from ..metrology.registration import NO_LENGTH_EFFECT, lever_arm_observability, register_lever_arm, rigid_fit
 from ..metrology.uncertainty import Budget, Component, type_b_normal
 from ..simulate.reference import DEFAULT_LEVER_ARM_RIG, add_laser_tracker_stations
 from ..simulate.scene import default_pose
@@ -251,19 +255,49 @@ def _scale_sensitivity(session, obs, T_mean, l) -> np.ndarray:
     return (moved[1] - moved[0]) / (2 * SCALE_STEP)
 
 
-def _held_out_chi2(r, C_points, C_prediction, R_smr, C_lever) -> float:
-    """The held-out stations' residuals ``r`` (m, 3) tested jointly: chi-square with the full (3m, 3m)
-    covariance, the stations' own (``C_points``, (m, 3, 3), each with its share of the stated nest
-    calibration), the registration's prediction (``C_prediction``, (3m, 3m)), and the nest calibration's
-    error common to all stations (``R_smr`` (m, 3, 3) the SMR's rotation into the tracker frame per station,
-    ``C_lever`` (3, 3)), which correlates them."""
-    m = r.shape[0]
+def _joint_covariance(C_points, R_smr, C_lever) -> np.ndarray:
+    """(3m, 3m) covariance of m stations' residuals: each station's own (``C_points``, (m, 3, 3), each with its
+    share of the stated nest calibration) and the nest calibration's error common to all (``R_smr`` (m, 3, 3)
+    the SMR's rotation into the tracker frame per station, ``C_lever`` (3, 3)), which correlates them."""
     A = np.concatenate(list(R_smr), axis=0)                      # (3m, 3)
-    C = A @ C_lever @ A.T + C_prediction
-    for i in range(m):                            # the diagonal blocks hold the nest term already
-        C[3 * i:3 * i + 3, 3 * i:3 * i + 3] = C_points[i] + C_prediction[3 * i:3 * i + 3, 3 * i:3 * i + 3]
+    C = A @ C_lever @ A.T
+    for i in range(len(C_points)):                # the diagonal blocks hold the nest term already
+        C[3 * i:3 * i + 3, 3 * i:3 * i + 3] = C_points[i]
+    return C
+
+
+def _held_out_chi2(r, C_points, C_prediction, R_smr, C_lever) -> float:
+    """The held-out stations' residuals ``r`` (m, 3) tested jointly: chi-square with the full covariance,
+    the stations' (:func:`_joint_covariance`) plus the registration's prediction (``C_prediction``, (3m, 3m))."""
     v = r.reshape(-1)
-    return float(v @ np.linalg.solve(C, v))
+    return float(v @ np.linalg.solve(_joint_covariance(C_points, R_smr, C_lever) + C_prediction, v))
+
+
+def _nest_observability(reg, T_mean, C_q, n_st, alpha, fit) -> tuple[pd.DataFrame, list[str]]:
+    """What the station design lets the registration's test on its fitting stations ``fit`` find of an error
+    in the stated SMR nest calibration, per principal direction (rig axes), and what an error it misses does
+    to the lengths (the held-out test adds to it: these bounds are the conservative side)."""
+    pairs = np.array([(i, i + 1) for i in range(0, n_st - 1, 2)])
+    obs = lever_arm_observability(reg, T_mean, C_q, pairs, alpha, tested=fit)
+    missed = obs.undetected_length_error_mm()
+    table = pd.DataFrame({"direction_rig": [f"[{d[0]:+.2f}, {d[1]:+.2f}, {d[2]:+.2f}]" for d in obs.directions_rig],
+                          "detectable_mm": obs.detectable_mm, "length_mm_per_mm": obs.length_effect_mm_per_mm,
+                          "largest_undetected_length_error_mm": missed})
+    notes = []
+    for row in table.itertuples():
+        if not np.isfinite(row.detectable_mm):
+            notes.append(f"An error of the SMR nest calibration along {row.direction_rig} (rig axes) cannot be tested "
+                         "by this station design: " + ("it moves no test length (a shift common to every station)."
+                                                       if row.length_mm_per_mm < NO_LENGTH_EFFECT else
+                                                       f"it moves a test length by up to {row.length_mm_per_mm:.2g} mm "
+                                                       "per mm; add stations turned about another axis."))
+        else:
+            notes.append(f"An error of the SMR nest calibration along {row.direction_rig} (rig axes) below "
+                         f"{row.detectable_mm:.2g} mm may pass the registration's test on its fitting stations "
+                         f"(found with {obs.power:.0%} "
+                         f"probability at alpha = {obs.alpha:g}); it would move a test length by at most "
+                         f"{row.largest_undetected_length_error_mm:.2g} mm.")
+    return table, notes
 
 
 def _check_units(session, stations, T_mean, q, lever_arm) -> None:
@@ -418,6 +452,7 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
         tests = [withheld(t, "the data reject the model: check the SMR nest calibration and the stated "
                              "uncertainties") if t.outcome == DOES_NOT_CONFORM else t for t in tests]
     verdicts += tests
+    nest, nest_notes = _nest_observability(reg, T_mean, C_q, n_st, alpha, fit)
     summary = {"lengths": len(rows), "max_abs_error_mm": float(lengths["error_mm"].abs().max()),
                "rms_error_mm": float(np.sqrt(np.mean(lengths["error_mm"] ** 2))),
                "mpe": f"{spec.limits['mpe_a_mm']:g} mm + L/{spec.limits['mpe_k']:g}",
@@ -432,10 +467,11 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
     if session.ground_truth is not None and session.ground_truth.extra:
         summary["true_lever_arm_rig_mm"] = session.ground_truth.extra.get("lever_arm_rig_mm")
     return ProtocolResult(NAME, spec.version, spec.title, spec.to_dict(),
-                          {"lengths": lengths, "registration_residuals": residuals, "budgets": budget_rows},
+                          {"lengths": lengths, "registration_residuals": residuals, "budgets": budget_rows,
+                           "nest_observability": nest},
                           verdicts, summary,
                           {"session": session_provenance(session), "reference": tracker.identity.to_dict(),
-                           "reference_statement": tracker.statement()})
+                           "reference_statement": tracker.statement()}, nest_notes)
 
 
 def figure_length_errors(result):
@@ -487,7 +523,10 @@ class Distance(Protocol):
          ["length", "from", "to", "L_rig_mm", "L_tracker_mm", "error_mm", "u_c_mm", "dof_eff", "k", "U_mm", "mpe_mm",
           "outcome"]),
         ("registration_residuals", "Registration residuals: fitting stations (these flatter the fit) and "
-                                   "held-out stations", None))
+                                   "held-out stations", None),
+        ("nest_observability", "What the station design lets the registration's test find of an error in the stated "
+                               "SMR nest calibration, per direction (rig axes), and the largest length error one "
+                               "it misses could cause", None))
     figures = (("Length errors with their expanded uncertainty, against the MPE envelope and the paper's Table 2",
                 figure_length_errors),)
 
