@@ -32,6 +32,7 @@ MAX_COORDINATE_MM = 1e7
 MIN_FIELD_EXTENT_MM = 100.0    # a field smaller than this is no work site's (coordinates in metres?)
 #: The largest frame number accepted (a camera at 1 kHz for 11 days); larger ones are typing errors.
 MAX_FRAME = 1_000_000_000
+MAX_FRAME_INTERVAL_S = 10.0  # consecutive frames further apart (median) are times in ms, not s
 
 DETECTION_COLUMNS = [
     Column("frame", "int", description="frame number, increasing"),
@@ -133,6 +134,53 @@ def write_control_field(path, field: ControlField, overwrite: bool = False) -> N
         df.to_csv(fh, index=False, float_format="%.6f")
 
 
+def check_frame_times(path, f: np.ndarray, t: np.ndarray, first_line: int = 2) -> None:
+    """Frame numbers ``f`` and times ``t`` (s), one per row (several rows may share a frame), checked:
+    sorted, one time per frame, times increasing, frame numbers advancing with the time, and a camera
+    rate (consecutive frames at most :data:`MAX_FRAME_INTERVAL_S` apart, median) that is not times
+    written in milliseconds. An error names the file and the line (``first_line`` is the first row's)."""
+    big = np.flatnonzero((f < 0) | (f > MAX_FRAME))
+    if big.size:
+        raise InputError(path, f"frame number {f[big[0]]} is implausible", line=first_line + big[0], field="frame",
+                         expected=f"a frame number from 0 to {MAX_FRAME}")
+    back = np.flatnonzero(np.diff(f) < 0)
+    if back.size:
+        raise InputError(path, f"frame {f[back[0] + 1]} follows frame {f[back[0]]}",
+                         line=first_line + back[0] + 1, field="frame",
+                         expected="rows sorted by frame (sort the file by frame)")
+    new_frame = np.flatnonzero(np.diff(f) > 0) + 1           # first row of each later frame
+    same = np.flatnonzero((np.diff(f) == 0) & (np.diff(t) != 0)) + 1
+    if same.size:
+        raise InputError(path, f"frame {f[same[0]]} has two times, {t[same[0] - 1]} and {t[same[0]]} s",
+                         line=first_line + same[0], field="time_s", expected="one time per frame")
+    back_t = new_frame[t[new_frame] <= t[new_frame - 1]]
+    if back_t.size:
+        i = int(back_t[0])
+        raise InputError(path, f"time goes backwards or stands still: frame {f[i]} at {t[i]} s after frame "
+                         f"{f[i - 1]} at {t[i - 1]} s", line=first_line + i, field="time_s",
+                         expected="times increasing with the frame number")
+    if new_frame.size >= 3:                  # a frame number that jumps far ahead of its time (a typing error)
+        starts = np.r_[0, new_frame]
+        df_frames, dt = np.diff(f[starts]), np.diff(t[starts])
+        rate = float(np.median(df_frames / dt))
+        jump = np.flatnonzero((df_frames >= 3) & (np.abs(df_frames / (dt * rate) - 1.0) > 0.5))
+        if jump.size:
+            i = int(starts[jump[0] + 1])
+            raise InputError(path, f"frame {f[i]} follows frame {f[starts[jump[0]]]}: the frame number jumps by "
+                             f"{df_frames[jump[0]]} while time advances {dt[jump[0]]:.6g} s (the file's rate is "
+                             f"{rate:.4g} frames/s)", line=first_line + i, field="frame",
+                             expected="frame numbers that advance with the time")
+    consecutive = new_frame[f[new_frame] - f[new_frame - 1] == 1]
+    if consecutive.size >= 2:
+        dt = float(np.median(t[consecutive] - t[consecutive - 1]))
+        if dt > MAX_FRAME_INTERVAL_S:
+            raise InputError(path, f"consecutive frames are {dt:.6g} s apart (median of {consecutive.size})",
+                             line=first_line + int(consecutive[0]), field="time_s",
+                             expected=f"times in seconds: a camera's frames at most {MAX_FRAME_INTERVAL_S:g} s "
+                                      "apart",
+                             hint="Times in milliseconds? time_s is in seconds: divide them by 1000")
+
+
 def _check_detections(df: pd.DataFrame, path, rig: Rig | None, field: ControlField | None, first_line=2):
     """``df`` checked against the rig and field (an error names the line); an empty ``led_id`` (an
     unlabelled spot, as ``rigval detect`` writes it) becomes NaN."""
@@ -156,38 +204,7 @@ def _check_detections(df: pd.DataFrame, path, rig: Rig | None, field: ControlFie
             raise InputError(path, f"LED id {lab.iloc[i]!r} is not in the control field", line=first_line + i,
                              field="led_id", expected="an id of the control field file, or empty")
     f = df["frame"].to_numpy()
-    big = np.flatnonzero((f < 0) | (f > MAX_FRAME))
-    if big.size:
-        raise InputError(path, f"frame number {f[big[0]]} is implausible", line=first_line + big[0], field="frame",
-                         expected=f"a frame number from 0 to {MAX_FRAME}")
-    back = np.flatnonzero(np.diff(f) < 0)
-    if back.size:
-        raise InputError(path, f"frame {f[back[0] + 1]} follows frame {f[back[0]]}",
-                         line=first_line + back[0] + 1, field="frame",
-                         expected="rows sorted by frame (sort the file by frame)")
-    t = df["time_s"].to_numpy(dtype=float)
-    new_frame = np.flatnonzero(np.diff(f) > 0) + 1           # first row of each later frame
-    same = np.flatnonzero((np.diff(f) == 0) & (np.diff(t) != 0)) + 1
-    if same.size:
-        raise InputError(path, f"frame {f[same[0]]} has two times, {t[same[0] - 1]} and {t[same[0]]} s",
-                         line=first_line + same[0], field="time_s", expected="one time per frame")
-    back_t = new_frame[t[new_frame] <= t[new_frame - 1]]
-    if back_t.size:
-        i = int(back_t[0])
-        raise InputError(path, f"time goes backwards or stands still: frame {f[i]} at {t[i]} s after frame "
-                         f"{f[i - 1]} at {t[i - 1]} s", line=first_line + i, field="time_s",
-                         expected="times increasing with the frame number")
-    if new_frame.size >= 3:                  # a frame number that jumps far ahead of its time (a typing error)
-        starts = np.r_[0, new_frame]
-        df_frames, dt = np.diff(f[starts]), np.diff(t[starts])
-        rate = float(np.median(df_frames / dt))
-        jump = np.flatnonzero((df_frames >= 3) & (np.abs(df_frames / (dt * rate) - 1.0) > 0.5))
-        if jump.size:
-            i = int(starts[jump[0] + 1])
-            raise InputError(path, f"frame {f[i]} follows frame {f[starts[jump[0]]]}: the frame number jumps by "
-                             f"{df_frames[jump[0]]} while time advances {dt[jump[0]]:.6g} s (the file's rate is "
-                             f"{rate:.4g} frames/s)", line=first_line + i, field="frame",
-                             expected="frame numbers that advance with the time")
+    check_frame_times(path, f, df["time_s"].to_numpy(dtype=float), first_line)
     if rig is not None:
         cam_idx = df["camera"].map({n: i for i, n in enumerate(rig.names)}).to_numpy()
         w = np.array([c.width for c in rig.cameras], float)[cam_idx]

@@ -31,8 +31,8 @@ import yaml
 from ..geometry.rig import ControlField, Rig
 from .errors import InputError, atomic_folder, check_keys
 from .images import ImageSequence, frame_file, read_frame_images
-from .point_files import (read_control_field, read_detections, read_poses, write_control_field,
-                          write_detections, write_poses)
+from .point_files import (check_frame_times, read_control_field, read_detections, read_poses,
+                          write_control_field, write_detections, write_poses)
 from .rig_file import load_yaml, read_rig, write_rig
 from .schema import Field, check_mapping
 from .tables import Column, read_table
@@ -208,6 +208,12 @@ def read_session(folder, load_images: bool = True, load_detections: bool = True)
     img_root = files["images"]
     if img_root.is_dir():
         frames = read_table(files["frames"], FRAME_COLUMNS)
+        f = frames["frame"].to_numpy()
+        twice = np.flatnonzero(np.diff(f) == 0)
+        if twice.size:
+            raise InputError(files["frames"], f"frame {f[twice[0]]} is listed twice", line=int(twice[0]) + 3,
+                             field="frame", expected="one row per frame")
+        check_frame_times(files["frames"], f, frames["time_s"].to_numpy(dtype=float))
         read["frames"] = files["frames"]
         sequence = ImageSequence(img_root, frames, rig.names, [(c.width, c.height) for c in rig.cameras])
         if load_images:
