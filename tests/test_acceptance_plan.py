@@ -66,3 +66,46 @@ def test_a_mixed_plan_performs_only_its_captured_protocols_and_records_no_baseli
     assert main(["acceptance", "--session", f"static_repeatability={static}", "--simulate", "nonsense",
                  "--out", str(tmp_path / "acc3"), "--history", str(db)]) == 2
     assert not (tmp_path / "acc3").exists()
+
+
+def _plan_with(tmp_path, laboratory_change):
+    import yaml
+    from rigval.resources import protocol_dir
+    plan = yaml.safe_load((protocol_dir() / "acceptance_plan.yaml").read_text())
+    laboratory_change(plan.setdefault("laboratory", {}))
+    path = tmp_path / "plan.yaml"
+    path.write_text(yaml.safe_dump(plan, sort_keys=False))
+    return path
+
+
+def test_a_lab_that_refuses_expired_instruments_gets_no_run_on_one(tmp_path, capsys):
+    """Under the plan's laboratory.expired_instruments: refuse, a session whose tracker was due before its
+    date is refused by name (exit 2) before any work, and nothing is written; an unknown policy is refused too."""
+    import shutil
+    import yaml
+    from rigval.resources import sample_session_dir
+    session = tmp_path / "static"
+    shutil.copytree(sample_session_dir(), session)
+    meta = yaml.safe_load((session / "session.yaml").read_text())
+    meta["date"] = "2026-12-10"
+    meta["instruments"] = [{"role": "laser tracker", "serial": "LT-9", "due_date": "2026-11-30"}]
+    (session / "session.yaml").write_text(yaml.safe_dump(meta, sort_keys=False))
+    plan = _plan_with(tmp_path, lambda lab: lab.__setitem__("expired_instruments", "refuse"))
+    out = tmp_path / "acc"
+    capsys.readouterr()
+    code = main(["acceptance", "--plan", str(plan), "--session", f"static_repeatability={session}",
+                 "--out", str(out), "--history", str(tmp_path / "h.sqlite")])
+    err = capsys.readouterr().err
+    assert code == 2 and not out.exists() and not (tmp_path / "h.sqlite").exists()
+    for words in ("session.yaml", "instruments[0].due_date", "laser tracker (serial LT-9)", "2026-11-30",
+                  "before the date of test 2026-12-10", "expired_instruments: refuse"):
+        assert words in err, (words, err)
+    # in calibration on the day: the same plan accepts the session (checked without running it)
+    from rigval.io.session import read_session
+    from rigval.protocols.acceptance import load_plan, refuse_expired_instruments
+    meta["instruments"][0]["due_date"] = "2026-12-10"
+    (session / "session.yaml").write_text(yaml.safe_dump(meta, sort_keys=False))
+    refuse_expired_instruments(load_plan(str(plan)), {"static_repeatability": read_session(session)})
+    bad = _plan_with(tmp_path, lambda lab: lab.__setitem__("expired_instruments", "warn"))
+    assert main(["acceptance", "--plan", str(bad), "--out", str(out)]) == 2
+    assert "laboratory.expired_instruments" in capsys.readouterr().err and not out.exists()

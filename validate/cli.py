@@ -382,13 +382,14 @@ def _open_history(args, create: bool = True):
 def _cmd_acceptance(args) -> int:
     from .io.dates import now_utc, parse_when
     from .io.errors import atomic_folder
-    from .protocols.acceptance import load_plan, run_acceptance, session_dates
+    from .protocols.acceptance import load_plan, refuse_expired_instruments, run_acceptance, session_dates
     from .report import issue
     now = now_utc()
     when = parse_when(args.date, "--date", latest=now) if args.date else now
     received = parse_when(args.received, "--received", latest=now).date().isoformat() if args.received else None
     plan = load_plan(args.plan)
     sessions = _named_sessions(args.session, plan.protocols, args=args)
+    refuse_expired_instruments(plan, sessions)
     if not args.force and _existing("acceptance", args.out):
         return EXIT_INPUT
     history = None if args.no_history else _open_history(args)    # every output is checked before the work

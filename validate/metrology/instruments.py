@@ -36,6 +36,27 @@ class Identity:
         return asdict(self)
 
 
+def expired_on(instrument: dict, test_date):
+    """The date (``datetime.date``) an instrument's calibration was due when that is before ``test_date``
+    (ISO dates, or text starting with one), else None: also None when either date is not stated."""
+    import datetime as dt
+    due, when = instrument.get("due_date"), test_date
+    if not due or not when:
+        return None
+    try:
+        due_d = dt.date.fromisoformat(str(due)[:10])
+        when_d = dt.date.fromisoformat(str(when)[:10])
+    except ValueError:
+        return None
+    return due_d if due_d < when_d else None
+
+
+def instrument_name(instrument: dict) -> str:
+    """``"laser tracker (serial LT-1)"``: the instrument's role and serial, for a message."""
+    return instrument.get("role", "instrument") + (f" (serial {instrument['serial']})"
+                                                   if instrument.get("serial") else "")
+
+
 def example_identity(role: str, model: str, serial: str, certificate: str) -> Identity:
     """The identity of a simulated instrument: example maker, calibration and chain, never a real one."""
     return Identity(role, "Example", model, serial, certificate, "2027-12-31", calibration_date="2026-06-30",

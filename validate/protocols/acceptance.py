@@ -9,6 +9,7 @@ the report can be rendered again without rerunning anything.
 
 from __future__ import annotations
 
+import datetime as dt
 import hashlib
 import json
 from dataclasses import dataclass, field
@@ -17,6 +18,7 @@ from pathlib import Path
 from ..io.errors import InputError
 from ..io.rig_file import load_yaml
 from ..metrology.decision import overall
+from ..metrology.instruments import expired_on, instrument_name
 from .base import ProtocolResult, _jsonable, find_protocol_file
 from . import load_spec, registry, run_protocol
 
@@ -73,6 +75,11 @@ def load_plan(name_or_path: str = "acceptance_plan") -> Plan:
         if not (isinstance(value, str) or (isinstance(value, dict) and set(value) <= {"name", "function"})):
             raise InputError(path, f"{value!r} is not a signatory", field=f"report.{key}",
                              expected="a name, or a mapping {name: ..., function: ...}")
+    policy = (data.get("laboratory") or {}).get("expired_instruments", "report")
+    if policy not in EXPIRED_INSTRUMENTS:
+        raise InputError(path, f"{policy!r} is not a policy", field="laboratory.expired_instruments",
+                         expected=f"one of {list(EXPIRED_INSTRUMENTS)} (an instrument whose calibration had "
+                                  "expired at the test: state it in the report, or refuse the run)")
     if data.get("sampling") is not None and not isinstance(data["sampling"], str):
         raise InputError(path, "must be a text", field="sampling", expected='e.g. "not applicable: ..."')
     return Plan(str(data["plan"]), str(data.get("version", "1")), str(data.get("title", "Acceptance test")),
@@ -191,13 +198,44 @@ def design_session(sessions: dict):
     """The captured session a prediction protocol (error simulation) is made for: the static repeatability
     session, else the first captured one; None when nothing was captured. Its rig file, control field and
     first station are the lab's, so the prediction is for the rig under test."""
-    ordered = [sessions[k] for k in ("static_repeatability",) if k in sessions] + list(sessions.values())
-    for s in ordered:
-        for candidate in (s if isinstance(s, (list, tuple)) else [s]):
-            candidate = candidate[1] if isinstance(candidate, tuple) else candidate
-            if getattr(candidate, "rig", None) is not None and getattr(candidate, "detections", None) is not None:
-                return candidate
+    ordered = {k: sessions[k] for k in ("static_repeatability",) if k in sessions} | sessions
+    for candidate in captured_sessions(ordered):
+        if getattr(candidate, "rig", None) is not None and getattr(candidate, "detections", None) is not None:
+            return candidate
     return None
+
+
+def captured_sessions(sessions: dict):
+    """Every session object of ``sessions`` (protocol name -> a session, a list of them, or of
+    ``(part, session)`` pairs), in order."""
+    for s in sessions.values():
+        for candidate in (s if isinstance(s, list) else [s]):
+            yield candidate[1] if isinstance(candidate, tuple) else candidate
+
+
+EXPIRED_INSTRUMENTS = ("report", "refuse")     # the plan's laboratory.expired_instruments
+
+
+def refuse_expired_instruments(plan: Plan, sessions: dict) -> None:
+    """Under the plan's ``laboratory.expired_instruments: refuse``, an :class:`InputError` naming the first
+    instrument of a captured session whose calibration was due before the session's date (today's when the
+    session states none). The default, ``report``, runs and states the deviation in the report."""
+    if plan.laboratory.get("expired_instruments", "report") != "refuse":
+        return
+    today = dt.date.today().isoformat()
+    for s in captured_sessions(sessions):
+        meta = getattr(s, "metadata", None) or {}
+        when = str(meta.get("date") or today)[:10]
+        for i, inst in enumerate(meta.get("instruments") or []):
+            due = expired_on(inst, when)
+            if due is not None:
+                raise InputError(Path(s.path or ".") / "session.yaml",
+                                 f"the calibration of the {instrument_name(inst)} was due on {due.isoformat()}, "
+                                 f"before the date of test {when}", field=f"instruments[{i}].due_date",
+                                 expected="instruments in calibration on the date of test (the plan "
+                                          f"{Path(plan.path).name} sets laboratory.expired_instruments: refuse)",
+                                 hint="recalibrate the instrument and measure again, or set "
+                                      "laboratory.expired_instruments: report to state the deviation in the report")
 
 
 def run_acceptance(plan: Plan, sessions: dict | None = None, progress=None, simulate=None) -> Acceptance:
@@ -221,6 +259,7 @@ def run_acceptance(plan: Plan, sessions: dict | None = None, progress=None, simu
         if name in sessions:
             raise InputError("--simulate", f"{name!r} has a captured session", field="--simulate",
                              expected="a protocol of the plan without --session")
+    refuse_expired_instruments(plan, sessions)
     captured = bool(sessions)
     design = design_session(sessions)
     results, not_performed = [], []

@@ -19,6 +19,7 @@ import pandas as pd
 
 from .. import __version__
 from ..metrology.decision import DOES_NOT_CONFORM, INCONCLUSIVE, RISK_TEXT, RULE_TEXT
+from ..metrology.instruments import expired_on, instrument_name
 from ..resources import template_dir
 from ..protocols import protocol_for
 from .figures import figures_for, svg_text
@@ -162,20 +163,11 @@ INSTRUMENT_FIELDS = ("role", "maker", "model", "serial", "certificate", "due_dat
 
 def _expired(instrument: dict, test_date) -> str | None:
     """The deviation to state when ``instrument``'s calibration was due before the date of test."""
-    import datetime as dt
-    due, when = instrument.get("due_date"), test_date
-    if not due or not when:
+    due = expired_on(instrument, test_date)
+    if due is None:
         return None
-    try:
-        due_d = dt.date.fromisoformat(str(due)[:10])
-        when_d = dt.date.fromisoformat(str(when)[:10])
-    except ValueError:
-        return None
-    if due_d >= when_d:
-        return None
-    name = instrument.get("role", "instrument") + (f" (serial {instrument['serial']})" if instrument.get("serial") else "")
-    return (f"The calibration of the {name} was due on {due_d.isoformat()}, before the date of test "
-            f"{when_d.isoformat()}: its results rest on an instrument whose calibration had expired.")
+    return (f"The calibration of the {instrument_name(instrument)} was due on {due.isoformat()}, before the date "
+            f"of test {str(test_date)[:10]}: its results rest on an instrument whose calibration had expired.")
 
 
 def context(acc, issued: str, final: bool = False) -> dict:
