@@ -320,6 +320,9 @@ def test_signing_removes_the_draft_and_each_signature_verifies_with_openssl(run,
     r = rigval("sign", copy, "--role", "authorised_by", "--key", key, "--cert", cert, "--passphrase-env",
                "SIGNER_PASSPHRASE", env=env)
     assert r.returncode == 2 and "signs after 'Performed by', 'Checked by'" in r.stderr and not signed.exists()
+    # the order is checked first, before the credentials and before the report is rendered for signing
+    r = rigval("sign", copy, "--role", "checked_by", "--key", key2, "--cert", cert1, env=env)
+    assert r.returncode == 2 and "signs after 'Performed by'" in r.stderr and not signed.exists()
     r = rigval("sign", copy, "--role", "performed_by", "--key", key2, "--cert", cert2, env=env)
     assert r.returncode == 2 and "'B. Reviewer''s, while the report names 'A. Tester'" in r.stderr
     assert not signed.exists() and "Traceback" not in r.stderr

@@ -649,7 +649,7 @@ def _cmd_sign(args) -> int:
     from .protocols.acceptance import Acceptance
     from .report.render import signatories
     from .report.issue import write_reports
-    from .report.signing import FIELDS, check_credentials, sign
+    from .report.signing import FIELDS, check_credentials, check_order, sign
     run = Path(args.run)
     acc = Acceptance.load(run)
     out = Path(args.out) if args.out else run / "report-signed.pdf"
@@ -661,6 +661,9 @@ def _cmd_sign(args) -> int:
         passphrase = os.environ[args.passphrase_env].encode()
     people = signatories(acc.plan, acc.info)
     names = {s["key"]: s["name"] for s in people}
+    order = [s["key"] for s in people]
+    if not out.exists():                             # nobody has signed: only the first may, before any rendering
+        check_order(args.role, order, {FIELDS[r]: False for r in order}, out)
     subject = check_credentials(args.key, args.cert, passphrase, name=args.name or names.get(args.role, ""))
     if out.exists():
         unsigned = out.read_bytes()
@@ -679,7 +682,7 @@ def _cmd_sign(args) -> int:
         names = {s["key"]: s["name"] for s in signatories(acc.plan, acc.info)}
     signed = sign(unsigned, args.role, args.key, args.cert, args.chain or (), passphrase,
                   name=args.name or names.get(args.role, ""), location=args.location or "", where=out,
-                  order=[s["key"] for s in people])
+                  order=order)
     with atomic_write(out, "wb", overwrite=True) as fh:
         fh.write(signed)
     history = None if args.no_history else _recording_history(args)

@@ -124,6 +124,18 @@ def check_credentials(key_file, cert_file, passphrase: bytes | None = None, *, w
     return subject
 
 
+def check_order(role: str, order, present: dict, where="report PDF") -> None:
+    """Refuse ``role`` while the field of a signatory before it in ``order`` is unsigned; ``present``: field
+    name -> signed (bool), as :func:`field_names` gives it (every field unsigned for a report not yet rendered)."""
+    if role not in order:
+        return
+    waiting = [FIELDS[r] for r in order[:list(order).index(role)] if present.get(FIELDS[r]) is False]
+    if waiting:
+        raise InputError(where, f"{FIELDS[role]!r} signs after {', '.join(map(repr, waiting))}", field=role,
+                         expected=f"the signatories in the plan's order: {', '.join(FIELDS[r] for r in order)}",
+                         hint=f"sign {waiting[0]!r} first")
+
+
 def sign(pdf: bytes, role: str, key_file, cert_file, chain_files=(), passphrase: bytes | None = None,
          name: str = "", location: str = "", reason: str = "", where="report PDF", order=()) -> bytes:
     """Sign the field of ``role`` (a key of :data:`FIELDS`) of ``pdf`` (named ``where`` in errors); returns the
@@ -143,12 +155,7 @@ def sign(pdf: bytes, role: str, key_file, cert_file, chain_files=(), passphrase:
     if present[field]:
         raise InputError(where, f"{field!r} is signed already", field=role,
                          expected=f"an unsigned field: {sorted(k for k, v in present.items() if not v) or 'none left'}")
-    if role in order:
-        waiting = [FIELDS[r] for r in order[:list(order).index(role)] if present.get(FIELDS[r]) is False]
-        if waiting:
-            raise InputError(where, f"{field!r} signs after {', '.join(map(repr, waiting))}", field=role,
-                             expected=f"the signatories in the plan's order: {', '.join(FIELDS[r] for r in order)}",
-                             hint=f"sign {waiting[0]!r} first")
+    check_order(role, order, present, where)
     for path in chain_files:
         if not Path(path).is_file():
             raise InputError(path, "no such file", field="--chain", expected="a PEM or DER file")
