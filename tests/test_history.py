@@ -283,6 +283,12 @@ def test_the_trend_report_names_the_laboratory_marks_synthetic_runs_and_has_a_si
     text = " ".join(pages)
     assert "Authorised by" in text and "C. Head" in text and "End of report" in pages[-1]
     assert "no significant drift" in " ".join(text.split()) or "not within 10 years" in text
+    # the history's head at the issue, printed whole, is the one `history verify --head` accepts
+    import re
+    from rigval.cli import main
+    printed = re.search(r'id="history-head">[^<]*<code>([0-9a-f]{64})</code> \(the link of run (\d+)\)', html)
+    assert printed and (int(printed.group(2)), printed.group(1)) == h.head()
+    assert main(["history", "verify", "--history", str(h.path), "--head", printed.group(1)]) == 0
     # a laboratory named without its address: its name on every page, no "not stated" in the running header
     html, pdf = render_trend(h, "RIG-1", issued="2026-12-01T00:00:00+00:00", laboratory={"name": "Lab Only"})
     pages = [p.extract_text() for p in PdfReader(io.BytesIO(pdf)).pages]

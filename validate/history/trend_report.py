@@ -105,6 +105,7 @@ def trend_context(history: History, rig_serial: str, since: str | None, until: s
             "after_issue": [f"run {int(r['run_id'])} dated {r['run_date']}" for _, r in after_issue.iterrows()],
             "recommendation": rows[-1]["recommendation"], "software": f"rigval {__version__}",
             "database": history.path.name,
+            "history_head": dict(zip(("run_id", "sha256"), history.head())),
             "signatories": [{"key": key, "role": role, "name": (sign.get(key) or ""), "function": ""}
                             for key, role in (("performed_by", "Performed by"), ("checked_by", "Checked by"),
                                               ("authorised_by", "Authorised by"))]}
