@@ -3,6 +3,7 @@ import io
 import os
 import shutil
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -148,3 +149,77 @@ def openssl_verifies(pdf: bytes, field: str, cert_path, folder) -> bool:
                         "-content", str(folder / "signed.bin"), "-CAfile", str(cert_path), "-purpose", "any",
                         "-out", str(folder / "content.out")], capture_output=True, text=True)
     return r.returncode == 0 and "Verification successful" in r.stderr
+
+
+@contextlib.contextmanager
+def openssl_tsa(folder):
+    """A time-stamping authority on 127.0.0.1 (RFC 3161 over HTTP) whose tokens OpenSSL's ``ts -reply`` makes,
+    with its own self-signed certificate (extended key usage timeStamping); yields ``(url, tsa certificate
+    path)``."""
+    import datetime as dt
+    import subprocess
+    import threading
+    from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+    from cryptography import x509
+    from cryptography.hazmat.primitives import hashes, serialization
+    from cryptography.hazmat.primitives.asymmetric import rsa
+    from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
+    if shutil.which("openssl") is None:
+        pytest.skip("no openssl on this machine")
+    folder = Path(folder) / "tsa"
+    folder.mkdir()
+    key = rsa.generate_private_key(public_exponent=65537, key_size=2048)
+    name = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, "Example Time-Stamping Authority")])
+    start = dt.datetime(2026, 1, 1, tzinfo=dt.timezone.utc)
+    cert = (x509.CertificateBuilder().subject_name(name).issuer_name(name).public_key(key.public_key())
+            .serial_number(x509.random_serial_number()).not_valid_before(start)
+            .not_valid_after(start + dt.timedelta(days=3650))
+            .add_extension(x509.KeyUsage(True, True, False, False, False, False, False, False, False), critical=True)
+            .add_extension(x509.ExtendedKeyUsage([ExtendedKeyUsageOID.TIME_STAMPING]), critical=True)
+            .sign(key, hashes.SHA256()))
+    (folder / "tsa.key").write_bytes(key.private_bytes(serialization.Encoding.PEM,
+                                                       serialization.PrivateFormat.PKCS8,
+                                                       serialization.NoEncryption()))
+    (folder / "tsa.crt").write_bytes(cert.public_bytes(serialization.Encoding.PEM))
+    (folder / "serial").write_text("01\n")
+    (folder / "ts.cnf").write_text(f"""[ tsa ]
+default_tsa = this_tsa
+[ this_tsa ]
+dir = {folder}
+serial = $dir/serial
+signer_cert = $dir/tsa.crt
+signer_key = $dir/tsa.key
+signer_digest = sha256
+default_policy = 1.3.6.1.4.1.99999.1
+digests = sha256
+accuracy = secs:1
+ess_cert_id_alg = sha256
+""")
+    lock = threading.Lock()
+
+    class Handler(BaseHTTPRequestHandler):
+        def do_POST(self):
+            query = self.rfile.read(int(self.headers["Content-Length"]))
+            with lock:
+                (folder / "query.tsq").write_bytes(query)
+                subprocess.run(["openssl", "ts", "-reply", "-config", str(folder / "ts.cnf"), "-queryfile",
+                                str(folder / "query.tsq"), "-out", str(folder / "reply.tsr")], check=True,
+                               capture_output=True)
+                reply = (folder / "reply.tsr").read_bytes()
+            self.send_response(200)
+            self.send_header("Content-Type", "application/timestamp-reply")
+            self.send_header("Content-Length", str(len(reply)))
+            self.end_headers()
+            self.wfile.write(reply)
+
+        def log_message(self, *args):
+            pass
+
+    server = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread.start()
+    try:
+        yield f"http://127.0.0.1:{server.server_address[1]}/tsa", folder / "tsa.crt"
+    finally:
+        server.shutdown()
+        server.server_close()

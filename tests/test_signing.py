@@ -1,6 +1,7 @@
 """Digital signatures of reports: PAdES signatures made with pyHanko, checked with OpenSSL."""
 
 import io
+from pathlib import Path
 
 import pytest
 from conftest import openssl_verifies, signing_identity
@@ -153,3 +154,57 @@ def test_a_signed_report_stays_pdf_a_with_its_fonts_embedded_and_one_producer(un
     with doc.open_metadata() as xmp:
         assert xmp.get("pdf:Producer") == str(doc.docinfo["/Producer"]) and xmp.get("pdfaid:part") == "3"
     assert all(openssl_verifies(signed, f, c, tmp_path) for f, c in (("Authorised by", cert), ("Checked by", cert2)))
+
+
+def test_a_signature_time_stamped_by_an_authority_carries_its_token(unsigned, tmp_path):
+    """With --tsa, the signature embeds an RFC 3161 token that OpenSSL's time-stamping authority made (PAdES
+    B-T): pyHanko finds it and validates it against the authority's certificate, OpenSSL still verifies the
+    signature, and the appearance names the authority. An authority that does not answer is a clear error."""
+    import datetime as dt
+    import warnings
+    from conftest import openssl_tsa
+    key, cert = signing_identity(tmp_path)
+    with openssl_tsa(tmp_path) as (url, tsa_cert):
+        stamped = sign(unsigned, "authorised_by", key, cert, tsa_url=url)
+    found = {s["field"]: s for s in signatures(stamped)}["Authorised by"]
+    assert found["intact"] and found["time_stamped_at"]
+    token_time = dt.datetime.fromisoformat(found["time_stamped_at"])
+    assert abs((token_time - dt.datetime.now(dt.timezone.utc)).total_seconds()) < 600
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        from asn1crypto import pem, x509
+        from pyhanko.pdf_utils.reader import PdfFileReader
+        from pyhanko.sign.validation import validate_pdf_signature
+        from pyhanko_certvalidator import ValidationContext
+        roots = [x509.Certificate.load(pem.unarmor(Path(p).read_bytes())[2]) for p in (cert, tsa_cert)]
+        sig = PdfFileReader(io.BytesIO(stamped)).embedded_signatures[0]
+        status = validate_pdf_signature(sig, ValidationContext(trust_roots=roots),
+                                        ts_validation_context=ValidationContext(trust_roots=roots))
+    assert status.intact and status.timestamp_validity is not None and status.timestamp_validity.valid
+    assert status.timestamp_validity.intact and "Time-Stamping Authority" in \
+        status.timestamp_validity.signing_cert.subject.human_friendly
+    assert openssl_verifies(stamped, "Authorised by", cert, tmp_path)
+    assert f"(time-stamped by {url})" in _appearance_text(stamped)
+    plain = sign(unsigned, "authorised_by", key, cert)
+    assert "(signer's clock)" in _appearance_text(plain) and signatures(plain)[0]["time_stamped_at"] == ""
+    with pytest.raises(InputError, match="no time-stamp token from the time-stamping authority") as err:
+        sign(unsigned, "authorised_by", key, cert, tsa_url=url)          # the authority has stopped
+    assert err.value.field == "--tsa"
+
+
+def _appearance_text(pdf: bytes) -> str:
+    """The text the signature appearances show: the /ActualText of their form XObjects' spans (a PDF
+    string, its octal escapes decoded), one line each."""
+    import re
+    from pypdf import PdfReader
+    out = []
+    for annot in PdfReader(io.BytesIO(pdf)).pages[0].get("/Annots", []):
+        ap = annot.get_object().get("/AP")
+        stack = [ap["/N"].get_object()] if ap is not None else []
+        while stack:
+            x = stack.pop()
+            for text in re.findall(rb"/ActualText \((.*?)\)\s*>>", x.get_data(), re.S):
+                out.append(re.sub(rb"\\([0-7]{3})", lambda m: bytes([int(m.group(1), 8)]), text).decode("latin-1"))
+            for res in (x.get("/Resources", {}).get("/XObject", {}) or {}).values():
+                stack.append(res.get_object())
+    return "\n".join(out)

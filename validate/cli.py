@@ -682,7 +682,7 @@ def _cmd_sign(args) -> int:
         names = {s["key"]: s["name"] for s in signatories(acc.plan, acc.info)}
     signed = sign(unsigned, args.role, args.key, args.cert, args.chain or (), passphrase,
                   name=args.name or names.get(args.role, ""), location=args.location or "", where=out,
-                  order=order)
+                  order=order, tsa_url=args.tsa)
     with atomic_write(out, "wb", overwrite=True) as fh:
         fh.write(signed)
     history = None if args.no_history else _recording_history(args)
@@ -945,6 +945,8 @@ def build_parser() -> argparse.ArgumentParser:
     sg.add_argument("--passphrase-env", metavar="VAR", help="environment variable holding the key's passphrase")
     sg.add_argument("--name", help="the signer's name in the signature (default: the report's signatory)")
     sg.add_argument("--location", help="where the report was signed")
+    sg.add_argument("--tsa", metavar="URL", help="an RFC 3161 time-stamping authority (HTTP): its token over the "
+                    "signature is embedded (PAdES B-T); without it the signing time is the signer's clock")
     sg.add_argument("--out", help="signed PDF (default RUN/report-signed.pdf)")
     sg.add_argument("--no-history", action="store_true", help="do not record the signed report in the history")
     _history_args(sg)

@@ -137,11 +137,14 @@ def check_order(role: str, order, present: dict, where="report PDF") -> None:
 
 
 def sign(pdf: bytes, role: str, key_file, cert_file, chain_files=(), passphrase: bytes | None = None,
-         name: str = "", location: str = "", reason: str = "", where="report PDF", order=()) -> bytes:
+         name: str = "", location: str = "", reason: str = "", where="report PDF", order=(),
+         tsa_url: str | None = None) -> bytes:
     """Sign the field of ``role`` (a key of :data:`FIELDS`) of ``pdf`` (named ``where`` in errors); returns the
     signed PDF. ``order``: the signatories' roles in the order they sign (the plan's); a role is refused
     while a field of an earlier one is unsigned. The credentials are checked first
-    (:func:`check_credentials`); ``name`` is the printed name, checked against the certificate."""
+    (:func:`check_credentials`); ``name`` is the printed name, checked against the certificate.
+    ``tsa_url``: an RFC 3161 time-stamping authority (HTTP) whose token over the signature is embedded in it
+    (PAdES B-T); without one the signing time is the signer's clock, and the appearance says so."""
     writer_cls, fields, signers = _pyhanko()
     try:
         present = field_names(pdf)
@@ -176,22 +179,36 @@ def sign(pdf: bytes, role: str, key_file, cert_file, chain_files=(), passphrase:
     meta = signers.PdfSignatureMetadata(field_name=field, md_algorithm="sha256",
                                         subfilter=fields.SigSeedSubFilter.PADES, name=name or subject,
                                         location=location or None, reason=reason or f"{field} (ISO/IEC 17025 7.8.2.1 o)")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        out = signers.PdfSigner(meta, signer=signer, stamp_style=_stamp_style()).sign_pdf(writer_cls(io.BytesIO(pdf)))
+    timestamper = None
+    if tsa_url:
+        from pyhanko.sign import timestamps
+        timestamper = timestamps.HTTPTimeStamper(tsa_url, timeout=30)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            out = signers.PdfSigner(meta, signer=signer, stamp_style=_stamp_style(tsa_url), timestamper=timestamper
+                                    ).sign_pdf(writer_cls(io.BytesIO(pdf)))
+    except Exception as exc:
+        if timestamper is None:
+            raise
+        raise InputError(tsa_url, f"no time-stamp token from the time-stamping authority ({exc})", field="--tsa",
+                         expected="the HTTP address of an RFC 3161 time-stamping authority that answers",
+                         hint="check the address and the network, or sign without --tsa (the signer's clock)") from None
     return out.getvalue()
 
 
-def _stamp_style():
-    """The visible signature: who signed and when by the signer's own clock (no timestamp authority is
-    used, so none is claimed), in an embedded font (the file stays PDF/A), with no artwork over the text."""
+def _stamp_style(tsa_url: str | None = None):
+    """The visible signature: who signed and when, in an embedded font (the file stays PDF/A), with no
+    artwork over the text. The time is the signer's clock; with a time-stamping authority the appearance
+    names it (its token, embedded in the signature, holds the authority's time)."""
     import matplotlib
     from pyhanko import stamp
     from pyhanko.pdf_utils.font.opentype import GlyphAccumulatorFactory
     from pyhanko.pdf_utils.text import TextBoxStyle
     # shipped with matplotlib; 1000 units per em, the glyph space pyHanko writes its widths in
     font = Path(matplotlib.get_data_path()) / "fonts" / "ttf" / "STIXGeneral.ttf"
-    return stamp.TextStampStyle(stamp_text="Signed by %(signer)s\nsigned at %(ts)s (signer's clock)",
+    when = f"time-stamped by {tsa_url}".replace("%", "%%") if tsa_url else "signer's clock"
+    return stamp.TextStampStyle(stamp_text=f"Signed by %(signer)s\nsigned at %(ts)s ({when})",
                                 text_box_style=TextBoxStyle(font=GlyphAccumulatorFactory(str(font), font_size=8),
                                                             font_size=8),
                                 background=None, border_width=1, timestamp_format="%Y-%m-%d %H:%M:%S %Z")
@@ -212,5 +229,15 @@ def signatures(pdf: bytes) -> list[dict]:
             status = validate_pdf_signature(sig, ValidationContext(trust_roots=[cert]))
             out.append({"field": sig.field_name, "signer": cert.subject.human_friendly, "intact": status.intact,
                         "valid": status.valid, "coverage": status.coverage.name,
-                        "signed_at": str(sig.self_reported_timestamp or "")})
+                        "signed_at": str(sig.self_reported_timestamp or ""), "time_stamped_at": _token_time(sig)})
     return out
+
+
+def _token_time(sig) -> str:
+    """The time an RFC 3161 token embedded in the signature states (the authority's clock), or ""."""
+    unsigned = sig.signer_info["unsigned_attrs"]
+    for attr in (unsigned if unsigned.native is not None else []):
+        if attr["type"].native == "signature_time_stamp_token":
+            token = attr["values"][0]["content"]
+            return str(token["encap_content_info"]["content"].parsed["gen_time"].native)
+    return ""
