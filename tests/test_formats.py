@@ -244,3 +244,7 @@ def test_the_formats_document_shows_the_protocol_keys_the_reader_checks():
     assert schema_table({**RESECTION, "confidence": CONFIDENCE}, "parameters.") in doc
     for part, cls in (("scene", SceneConfig), ("capture", CaptureConfig), ("render", RenderConfig)):
         assert schema_table(cls.schema(), f"scenario.{part}.") in doc, part
+    from rigval.io.rig_file import CAMERA_FIELDS, INTRINSICS_FIELDS, RIG_FIELDS, SENSOR_FIELDS
+    for fields, where in ((RIG_FIELDS, ""), (CAMERA_FIELDS, "cameras[]."), (INTRINSICS_FIELDS, "cameras[].intrinsics."),
+                          (SENSOR_FIELDS, "cameras[].sensor.")):
+        assert schema_table(fields, where) in doc, where

@@ -19,8 +19,10 @@ NOT_A_NUMBER = ("abc", True, [1.0], float("nan"), float("inf"))
 def _wrong_values(f: Field) -> list:
     """Values of the wrong type, and out of range, for the field ``f``."""
     if f.kind == "any":
-        return [[1], {"a": 1}] if f.required else []
-    if f.kind in ("int", "float"):
+        return []
+    if f.kind == "name":
+        out = [[1], {"a": 1}, True, "  "]
+    elif f.kind in ("int", "float"):
         out = list(NOT_A_NUMBER) + ([0.5] if f.kind == "int" else []) + [10 * MAX_MAGNITUDE]
         if f.lo is not None:
             out.append(f.lo if f.lo_open else f.lo - (1 if f.kind == "int" else 1e-3 * max(1.0, abs(f.lo))))
@@ -107,3 +109,63 @@ def test_a_wrong_value_of_any_declared_key_is_refused_by_name(name, path, where,
     assert len(str(exc.value)) < 2000
     if isinstance(value, float) and not math.isfinite(value):
         assert "finite" in str(exc.value) or "whole number" in str(exc.value), str(exc.value)
+
+
+# the rig file: every declared key of the file, of a camera, its intrinsics and its sensor, through read_rig
+def _rig_cases():
+    from rigval.io.rig_file import CAMERA_FIELDS, INTRINSICS_FIELDS, RIG_FIELDS, SENSOR_FIELDS
+    out = []
+    for where, fields in (("", RIG_FIELDS), ("cameras.0.", CAMERA_FIELDS), ("cameras.0.intrinsics.", INTRINSICS_FIELDS),
+                          ("cameras.0.sensor.", SENSOR_FIELDS)):
+        for key, f in fields.items():
+            if f.required:
+                out.append((where, key, "removed"))
+            out += [(where, key, value) for value in _wrong_values(f)]
+    return out
+
+
+RIG_CASES = _rig_cases()
+
+
+def _rig_with_sensor(tmp_path):
+    """The sample session's rig file, its first camera given a sensor: (path, data)."""
+    import yaml
+    from rigval.resources import sample_session_dir
+    data = load_yaml(sample_session_dir() / "rig.yaml")
+    data["cameras"][0]["sensor"] = {"gain_e_per_dn": 0.5, "read_noise_dn": 2.0, "bit_depth": 12, "black_level_dn": 64,
+                                    "saturation_dn": 4000}
+    path = tmp_path / "rig.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path, data
+
+
+def _set_path(data, where: str, key: str, value):
+    d = data
+    for part in [p for p in where.split(".") if p]:
+        d = d[int(part)] if isinstance(d, list) else d[part]
+    if isinstance(value, str) and value == "removed":
+        d.pop(key, None)
+    else:
+        d[key] = value
+
+
+def test_the_rig_file_with_every_declared_key_loads(tmp_path):
+    from rigval.io.rig_file import read_rig
+    path, _ = _rig_with_sensor(tmp_path)
+    rig = read_rig(path)
+    assert rig.cameras[0].sensor["bit_depth"] == 12 and len(RIG_CASES) > 60
+
+
+@pytest.mark.parametrize("where, key, value", RIG_CASES, ids=[f"rig-{c[0]}{c[1]}-{c[2]!r}"[:90] for c in RIG_CASES])
+def test_a_wrong_value_of_any_declared_rig_key_is_refused_by_name(tmp_path, where, key, value):
+    import yaml
+    from rigval.io.rig_file import read_rig
+    path, data = _rig_with_sensor(tmp_path)
+    _set_path(data, where, key, value)
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    with pytest.raises(InputError) as exc:
+        read_rig(path)
+    named = f"{where}{key}".replace(".0.", "[0].")
+    assert exc.value.path == str(path) and exc.value.field is not None
+    assert exc.value.field.startswith(named) or exc.value.field == "format", (exc.value.field, named, str(exc.value))
+    assert len(str(exc.value)) < 2000

@@ -18,16 +18,45 @@ import yaml
 from ..geometry.camera import Camera, pad_distortion
 from ..geometry.rig import Rig
 from ..geometry.transforms import invert_transform, is_rotation
-from .errors import InputError, atomic_write, check_keys
+from .errors import InputError, atomic_write
+from .schema import Field, check_mapping
 
 RIG_FORMAT = "rigval-rig"
 RIG_FORMAT_VERSION = 1
-RIG_KEYS = {"format", "format_version", "serial", "calibration_id", "cameras", "description", "date",
-            "calibrated_by", "maker", "model", "notes"}
-CAMERA_KEYS = {"name", "serial", "image_size", "intrinsics", "distortion", "T_rig_cam", "opencv_file", "sensor",
-               "model_sigma_px"}
-SENSOR_KEYS = {"gain_e_per_dn", "read_noise_dn", "bit_depth", "black_level_dn", "saturation_dn"}
-INTRINSICS_KEYS = {"fx", "fy", "cx", "cy"}
+_TEXT = dict(kind="any", nullable=True)
+RIG_FIELDS = {
+    "format": Field("str", required=True, choices=(RIG_FORMAT,), doc="the file's format"),
+    "format_version": Field("int", required=True, choices=(1,), doc="the format's version"),
+    "serial": Field("name", nullable=True, doc="the rig's serial number"),
+    "calibration_id": Field(**_TEXT, doc="the calibration's identifier"),
+    "cameras": Field("list", required=True, doc="one mapping per camera (below)"),
+    **{k: Field(**_TEXT, doc=d) for k, d in (("description", "free text"), ("date", "the calibration's date"),
+                                             ("calibrated_by", "who calibrated the rig"), ("maker", "the rig's maker"),
+                                             ("model", "the rig's model"), ("notes", "free text"))}}
+CAMERA_FIELDS = {
+    "name": Field("name", required=True, doc="the camera's name, unique in the rig"),
+    "serial": Field("name", nullable=True, doc="the camera's serial number"),
+    "image_size": Field("list_of_float", lo=1, length=2, unit="px", doc="[width, height], whole numbers"),
+    "intrinsics": Field("mapping", doc="fx, fy, cx, cy (below)"),
+    "distortion": Field("list", [], doc="OpenCV's coefficients: [k1, k2, p1, p2], with k3 (5) or k3..k6 (8)"),
+    "T_rig_cam": Field("list", required=True, unit="mm", doc="4 x 4 rig_from_camera transform"),
+    "opencv_file": Field("str", doc="an OpenCV FileStorage file beside the rig file, instead of the "
+                                    "intrinsics, distortion and image_size"),
+    "sensor": Field("mapping", doc="the sensor's noise model (below)"),
+    "model_sigma_px": Field("float", lo=0.0, hi=100.0, unit="px", nullable=True,
+                            doc="the calibration's image residual beyond spot noise (its RMS reprojection "
+                                "error is an upper bound)"),
+}
+INTRINSICS_FIELDS = {"fx": Field("float", required=True, lo=0.0, lo_open=True, unit="px", doc="focal length"),
+                     "fy": Field("float", required=True, lo=0.0, lo_open=True, unit="px", doc="focal length"),
+                     "cx": Field("float", required=True, unit="px", doc="principal point"),
+                     "cy": Field("float", required=True, unit="px", doc="principal point")}
+SENSOR_FIELDS = {"gain_e_per_dn": Field("float", lo=0.0, lo_open=True, unit="e-/DN", nullable=True),
+                 "read_noise_dn": Field("float", lo=0.0, lo_open=True, unit="DN", nullable=True),
+                 "bit_depth": Field("int", lo=1, hi=16, nullable=True,
+                                    doc="bits of the data (12-bit data in 16-bit files: 12)"),
+                 "black_level_dn": Field("float", lo=0.0, unit="DN", nullable=True, doc="the dark offset"),
+                 "saturation_dn": Field("float", lo=0.0, lo_open=True, unit="DN", nullable=True)}
 
 
 # libyaml's safe loader when PyYAML was built with it (about 10 x faster), else the pure-Python one
@@ -242,43 +271,36 @@ def read_rig(path) -> Rig:
     if type(version) is not int or version not in (1,):
         raise InputError(path, f"format_version {version!r} is not known", field="format_version",
                          expected="1", hint="a newer rigval may read it")
-    check_keys(path, data, RIG_KEYS)
-    cams_raw = _get(path, data, "cameras", "")
-    if not isinstance(cams_raw, list) or not cams_raw:
-        raise InputError(path, "must be a non-empty list", field="cameras")
+    data = check_mapping(path, data, RIG_FIELDS)
+    cams_raw = data["cameras"]
+    if not cams_raw:
+        raise InputError(path, "must be a non-empty list", field="cameras", expected="one mapping per camera")
     cams, T, orthonormalised, opencv_files = [], [], {}, {}
-    for i, c in enumerate(cams_raw):
+    for i, raw_camera in enumerate(cams_raw):
         where = f"cameras[{i}]."
-        if not isinstance(c, dict):
-            raise InputError(path, "must be a mapping", field=f"cameras[{i}]")
-        check_keys(path, c, CAMERA_KEYS, where)
-        name = str(_get(path, c, "name", where))
-        if "opencv_file" in c:
-            if not isinstance(c["opencv_file"], str) or not c["opencv_file"].strip():
+        c = check_mapping(path, raw_camera, CAMERA_FIELDS, where)
+        name = str(c["name"])
+        if c["opencv_file"] is not None:
+            if not c["opencv_file"].strip():
                 raise InputError(path, f"{c['opencv_file']!r} is not a file name", field=where + "opencv_file",
                                  expected="an OpenCV FileStorage file beside the rig file")
             cam = read_opencv_camera(path.parent / c["opencv_file"], name)
             opencv_files[name] = str(path.parent / c["opencv_file"])
         else:
-            size = _matrix(path, _get(path, c, "image_size", where), (2,), where + "image_size")
-            if not np.all((size >= 1) & (size == np.round(size))):
+            for key in ("image_size", "intrinsics"):
+                if c[key] is None:
+                    raise InputError(path, "missing", field=where + key,
+                                     expected=CAMERA_FIELDS[key].expected() + f" ({CAMERA_FIELDS[key].doc}), "
+                                              "or an opencv_file")
+            size = np.asarray(c["image_size"], float)
+            if not np.all(size == np.round(size)):
                 raise InputError(path, f"{size.tolist()} is not an image size", field=where + "image_size",
                                  expected="[width, height], whole numbers of px >= 1")
             w, h = size
-            intr = _get(path, c, "intrinsics", where)
-            if not isinstance(intr, dict):
-                raise InputError(path, "must be a mapping", field=where + "intrinsics",
-                                 expected="fx, fy, cx, cy in px")
-            check_keys(path, intr, INTRINSICS_KEYS, where + "intrinsics.")
-            vals = [_matrix(path, _get(path, intr, k, where + "intrinsics."), (1,), where + "intrinsics." + k)[0]
-                    for k in ("fx", "fy", "cx", "cy")]
-            for k, v in zip(("fx", "fy"), vals):
-                if not v > 0:
-                    raise InputError(path, f"{v:g} is not a focal length", field=f"{where}intrinsics.{k}",
-                                     expected="a positive number of px")
-            raw = c.get("distortion", [])
-            if not isinstance(raw, list) or not all(isinstance(x, (int, float)) and not isinstance(x, bool)
-                                                    for x in raw):
+            intr = check_mapping(path, c["intrinsics"], INTRINSICS_FIELDS, where + "intrinsics.")
+            vals = [float(intr[k]) for k in ("fx", "fy", "cx", "cy")]
+            raw = c["distortion"]
+            if not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in raw):
                 raise InputError(path, f"{raw!r} is not a list of numbers", field=where + "distortion",
                                  expected="OpenCV's coefficients as a list: [k1, k2, p1, p2] with k3 (5) or "
                                           "k3..k6 (8)")
@@ -287,28 +309,20 @@ def read_rig(path) -> Rig:
                 cam = Camera(name, int(w), int(h), *vals, dist)
             except ValueError as exc:
                 raise InputError(path, str(exc), field=where + "distortion") from None
-        if "sensor" in c:
+        if c["sensor"] is not None:
             cam = dataclasses.replace(cam, sensor=_sensor(path, c["sensor"], where + "sensor"))
-        if c.get("serial") is not None:
-            if not isinstance(c["serial"], (str, int)) or isinstance(c["serial"], bool) or not str(c["serial"]).strip():
-                raise InputError(path, f"{c['serial']!r} is not a serial number", field=where + "serial",
-                                 expected="the camera's serial number as text")
-            cam = dataclasses.replace(cam, serial=str(c["serial"]))
-        if c.get("model_sigma_px") is not None:
-            v = c["model_sigma_px"]
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (np.isfinite(v) and 0 <= v <= 100):
-                raise InputError(path, f"{v!r} is not an image standard deviation", field=where + "model_sigma_px",
-                                 expected="px, 0 to 100: the calibration's residual beyond spot noise "
-                                          "(its RMS reprojection error is an upper bound)")
-            cam = dataclasses.replace(cam, model_sigma_px=float(v))
+        if c["serial"] is not None:
+            cam = dataclasses.replace(cam, serial=c["serial"])
+        if c["model_sigma_px"] is not None:
+            cam = dataclasses.replace(cam, model_sigma_px=float(c["model_sigma_px"]))
         cams.append(cam)
-        T.append(_transform(path, _get(path, c, "T_rig_cam", where), where + "T_rig_cam", orthonormalised))
+        T.append(_transform(path, c["T_rig_cam"], where + "T_rig_cam", orthonormalised))
     names = [c.name for c in cams]
     dupes = sorted({n for n in names if names.count(n) > 1})
     if dupes:
         raise InputError(path, f"camera name(s) {dupes} appear more than once", field="cameras[].name",
                          expected="unique camera names")
-    meta = {k: v for k, v in data.items() if k not in ("format", "format_version", "cameras")}
+    meta = {k: v for k, v in data.items() if k not in ("format", "format_version", "cameras") and v is not None}
     if orthonormalised:         # recorded: the report's provenance says which rotations were rounded
         meta["orthonormalised"] = orthonormalised
     if opencv_files:            # read too: the session hashes them with the rig file
@@ -319,20 +333,8 @@ def read_rig(path) -> Rig:
 
 def _sensor(path, raw, where: str) -> dict:
     """A camera's ``sensor`` mapping (the names of spot extraction's sensor settings), checked."""
-    if not isinstance(raw, dict):
-        raise InputError(path, "must be a mapping", field=where, expected=", ".join(sorted(SENSOR_KEYS)))
-    check_keys(path, raw, SENSOR_KEYS, where + ".")
-    for k, v in raw.items():
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
-            raise InputError(path, f"{v!r} is not a number", field=f"{where}.{k}")
-        if k == "bit_depth" and not (float(v).is_integer() and 1 <= v <= 16):
-            raise InputError(path, f"{v!r} is not a bit depth", field=f"{where}.{k}",
-                             expected="a whole number of bits, 1 to 16 (12-bit data in 16-bit files: 12)")
-        if k == "black_level_dn" and v < 0:
-            raise InputError(path, f"{v!r} is negative", field=f"{where}.{k}", expected="the dark offset, DN >= 0")
-        if k not in ("bit_depth", "black_level_dn") and not v > 0:
-            raise InputError(path, f"{v!r} is not positive", field=f"{where}.{k}", expected="a positive number")
-    return {k: (int(v) if k == "bit_depth" else float(v)) for k, v in raw.items()}
+    given = check_mapping(path, raw, SENSOR_FIELDS, where + ".")
+    return {k: (int(v) if k == "bit_depth" else float(v)) for k, v in given.items() if k in raw and v is not None}
 
 
 def rig_to_dict(rig: Rig) -> dict:

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 from .errors import InputError, check_keys
 
-KINDS = ("int", "float", "str", "bool", "list_of_float", "list", "mapping", "any")
+KINDS = ("int", "float", "str", "bool", "list_of_float", "list", "mapping", "name", "any")
 
 # the largest magnitude a number in an input file may have: beyond it squares overflow, and no
 # length in mm, angle in deg or count in a rig's files comes near it
@@ -30,7 +30,8 @@ class Field:
 
     Attributes
     ----------
-    kind : one of :data:`KINDS`. ``float`` takes ints too; ``list_of_float`` a non-empty list of numbers.
+    kind : one of :data:`KINDS`. ``float`` takes ints too; ``list_of_float`` a non-empty list of numbers;
+        ``name`` a non-empty text or a number written bare (a serial, a station ``12``), read as text.
     default : the value when the key is absent (ignored when ``required``).
     unit : for the messages and docs (``px``, ``mm``, ``deg``, ``s``).
     lo, hi : inclusive bounds of a number (each element of a list); None: open.
@@ -62,7 +63,7 @@ class Field:
         """What a right value looks like, in words."""
         what = {"int": "a whole number", "float": "a number", "str": "a text", "bool": "true or false",
                 "list_of_float": f"a list of {self.length or 'one or more'} numbers", "list": "a list",
-                "mapping": "a mapping", "any": "a value"}[self.kind]
+                "mapping": "a mapping", "name": "a name (text)", "any": "a value"}[self.kind]
         if self.choices:
             what = f"one of {list(self.choices)}"
         rng = []
@@ -93,6 +94,10 @@ def check_value(path, name: str, value, f: Field):
         refuse("null is not allowed")
     if f.kind == "any":
         return value
+    if f.kind == "name":
+        if isinstance(value, (bool, list, dict)) or not str(value).strip():
+            refuse(f"{_short(value)} is not a name")
+        return str(value)
     if f.kind in ("int", "float", "list_of_float"):
         values = value if f.kind == "list_of_float" else [value]
         if f.kind == "list_of_float":

@@ -249,7 +249,7 @@ def read_session(folder, load_images: bool = True, load_detections: bool = True)
 
 
 DATE_KEYS = {"due_date", "calibration_date"}
-STATION_FIELDS = {"station": Field("any", required=True, doc="the station's name"),
+STATION_FIELDS = {"station": Field("name", required=True, doc="the station's name, e.g. A1"),
                   "first_frame": Field("int", required=True, lo=0, doc="its first frame"),
                   "last_frame": Field("int", required=True, lo=0, doc="its last frame"),
                   "prior_pose": Field("mapping", None, nullable=True, doc="a pose near the station's")}
@@ -257,9 +257,6 @@ STATION_FIELDS = {"station": Field("any", required=True, doc="the station's name
 
 def _check_station(meta_path: Path, entry: dict, i: int) -> None:
     st = check_mapping(meta_path, entry, STATION_FIELDS, f"stations[{i}].")
-    if isinstance(st["station"], (dict, list)) or not str(st["station"]).strip():
-        raise InputError(meta_path, f"{st['station']!r} is not a station name", field=f"stations[{i}].station",
-                         expected="a name, e.g. A1")
     if st["last_frame"] < st["first_frame"]:
         raise InputError(meta_path, f"last_frame {st['last_frame']} is before first_frame {st['first_frame']}",
                          field=f"stations[{i}].last_frame", expected="first_frame <= last_frame")
