@@ -197,7 +197,7 @@ SESSION_CASES = [
     ("session-prior-tolerance-wide", _meta("prior_pose", {"x_mm": 0, "y_mm": 0, "z_mm": 0, "qx": 0, "qy": 0,
                                                           "qz": 0.7071068, "qw": 0.7071068, "tolerance_deg": 180,
                                                           "tolerance_mm": 5000}),
-     ["track", S], ["session.yaml", "prior_pose.tolerance_deg", "at most 30"]),
+     ["track", S], ["session.yaml", "prior_pose.tolerance_deg", "<= 30 (deg)", "leave prior_pose out"]),
     ("session-long-key", _meta("k" * 1_000_000, 1), RESECT, ["session.yaml", "(1000000 characters)"]),
     ("ref-symlink-outside", _outside("reference/laser_tracker.csv", "copy-field"), RESECT,
      ["session.yaml", "reference/laser_tracker.csv", "outside the session folder"]),

@@ -248,3 +248,6 @@ def test_the_formats_document_shows_the_protocol_keys_the_reader_checks():
     for fields, where in ((RIG_FIELDS, ""), (CAMERA_FIELDS, "cameras[]."), (INTRINSICS_FIELDS, "cameras[].intrinsics."),
                           (SENSOR_FIELDS, "cameras[].sensor.")):
         assert schema_table(fields, where) in doc, where
+    from rigval.io.session import SESSION_SECTIONS
+    for fields, where in SESSION_SECTIONS:
+        assert schema_table(fields, where) in doc, where

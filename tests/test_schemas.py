@@ -112,16 +112,22 @@ def test_a_wrong_value_of_any_declared_key_is_refused_by_name(name, path, where,
 
 
 # the rig file: every declared key of the file, of a camera, its intrinsics and its sensor, through read_rig
-def _rig_cases():
-    from rigval.io.rig_file import CAMERA_FIELDS, INTRINSICS_FIELDS, RIG_FIELDS, SENSOR_FIELDS
+def _field_cases(sections) -> list:
+    """``(where, key, value)`` for every declared key of ``sections`` (``(where, fields)`` pairs): removed where
+    it is required, and each wrong value of its declaration."""
     out = []
-    for where, fields in (("", RIG_FIELDS), ("cameras.0.", CAMERA_FIELDS), ("cameras.0.intrinsics.", INTRINSICS_FIELDS),
-                          ("cameras.0.sensor.", SENSOR_FIELDS)):
+    for where, fields in sections:
         for key, f in fields.items():
             if f.required:
                 out.append((where, key, "removed"))
             out += [(where, key, value) for value in _wrong_values(f)]
     return out
+
+
+def _rig_cases():
+    from rigval.io.rig_file import CAMERA_FIELDS, INTRINSICS_FIELDS, RIG_FIELDS, SENSOR_FIELDS
+    return _field_cases((("", RIG_FIELDS), ("cameras.0.", CAMERA_FIELDS), ("cameras.0.intrinsics.", INTRINSICS_FIELDS),
+                         ("cameras.0.sensor.", SENSOR_FIELDS)))
 
 
 RIG_CASES = _rig_cases()
@@ -167,5 +173,66 @@ def test_a_wrong_value_of_any_declared_rig_key_is_refused_by_name(tmp_path, wher
         read_rig(path)
     named = f"{where}{key}".replace(".0.", "[0].")
     assert exc.value.path == str(path) and exc.value.field is not None
+    assert exc.value.field.startswith(named) or exc.value.field == "format", (exc.value.field, named, str(exc.value))
+    assert len(str(exc.value)) < 2000
+
+
+# session.yaml: every declared key of the file and of its structured entries, through read_session
+def _session_cases():
+    from rigval.io.session import SESSION_SECTIONS
+    return _field_cases((where.replace("[].", ".0."), fields) for fields, where in SESSION_SECTIONS)
+
+
+SESSION_CASES = _session_cases()
+
+
+def _full_session(tmp_path):
+    """The sample session (detections only), its session.yaml given every structured entry: (folder, data)."""
+    import shutil
+    import yaml
+    from rigval.resources import sample_session_dir
+    folder = tmp_path / "session"
+    shutil.copytree(sample_session_dir(), folder, ignore=shutil.ignore_patterns("images", "frames.csv"))
+    data = load_yaml(folder / "session.yaml")
+    data.update({
+        "date": "2026-12-01", "environment": {"temperature_C": 20.1},
+        "files": {"rig": "rig.yaml", "detections": "detections.csv"},
+        "prior_pose": {"x_mm": 0.0, "y_mm": 0.0, "z_mm": 1500.0, "qx": 0.0, "qy": 0.0, "qz": 0.0, "qw": 1.0,
+                       "tolerance_deg": 10.0, "tolerance_mm": 200.0},
+        "smr_nest": {"lever_arm_rig_mm": [60.0, -35.0, 140.0], "u_mm": 0.01, "method": "CMM"},
+        "probe_mount": {"T_rig_probe": [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]], "method": "fixture",
+                        "u_rotation_deg": 0.001, "u_position_mm": 0.01},
+        "instruments": [{"role": "laser tracker", "maker": "Example", "model": "LT-1", "serial": "LT-9",
+                         "certificate": "C-1", "due_date": "2027-06-30", "calibration_date": "2026-06-30",
+                         "calibrated_by": "Example Lab", "calibration_accreditation": "DAkkS D-K-0000",
+                         "traceability": "SI metre", "uncertainty": "see certificate", "file": "reference/x.csv",
+                         "ranging_mpe_um": [10.0, 0.3], "transverse_mpe_um": [15.0, 6.0], "certificate_u_mm": 0.005,
+                         "u_position_mm": 0.01, "u_rotation_deg": 0.001, "mpe_deg": 0.001}],
+        "stations": [{"station": "A1", "first_frame": 0, "last_frame": 0,
+                      "prior_pose": {"tolerance_deg": 5.0, "tolerance_mm": 100.0}}],
+        "angular_velocity_deg_s": 10.0})
+    return folder, data
+
+
+def test_a_session_with_every_declared_key_loads(tmp_path):
+    import yaml
+    from rigval.io.session import read_session
+    folder, data = _full_session(tmp_path)
+    (folder / "session.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
+    assert read_session(folder).metadata["smr_nest"]["u_mm"] == 0.01 and len(SESSION_CASES) > 150
+
+
+@pytest.mark.parametrize("where, key, value", SESSION_CASES,
+                         ids=[f"session-{c[0]}{c[1]}-{c[2]!r}"[:90] for c in SESSION_CASES])
+def test_a_wrong_value_of_any_declared_session_key_is_refused_by_name(tmp_path, where, key, value):
+    import yaml
+    from rigval.io.session import read_session
+    folder, data = _full_session(tmp_path)
+    _set_path(data, where, key, value)
+    (folder / "session.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
+    with pytest.raises(InputError) as exc:
+        read_session(folder)
+    named = f"{where}{key}".replace(".0.", "[0].")
+    assert exc.value.path == str(folder / "session.yaml") and exc.value.field is not None
     assert exc.value.field.startswith(named) or exc.value.field == "format", (exc.value.field, named, str(exc.value))
     assert len(str(exc.value)) < 2000

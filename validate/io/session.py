@@ -43,18 +43,64 @@ DEFAULT_FILES = {"rig": "rig.yaml", "control_field": "control_field.csv", "detec
                  "images": "images", "frames": "frames.csv", "ground_truth": "ground_truth"}
 FRAME_COLUMNS = [Column("frame", "int", description="frame number"),
                  Column("time_s", unit="s", description="exposure mid-time")]
-METADATA_KEYS = ("session_id", "rig_serial", "site", "operator", "customer", "date", "description",
-                 "instruments", "environment", "synthetic", "prior_pose", "stations", "smr_nest", "probe_mount",
-                 "angular_velocity_deg_s")
-SESSION_KEYS = {"format", "format_version", "files", "allow_files_outside", "motion", *METADATA_KEYS}
-PRIOR_POSE_KEYS = {"x_mm", "y_mm", "z_mm", "qx", "qy", "qz", "qw", "tolerance_mm", "tolerance_deg"}
-STATION_KEYS = {"station", "first_frame", "last_frame", "prior_pose"}
-SMR_NEST_KEYS = {"lever_arm_rig_mm", "u_mm", "covariance_mm2", "method"}
-PROBE_MOUNT_KEYS = {"T_rig_probe", "method", "u_rotation_deg", "u_position_mm"}
-INSTRUMENT_KEYS = {"role", "maker", "model", "serial", "certificate", "due_date", "calibration_date", "calibrated_by",
-                   "calibration_accreditation", "traceability", "uncertainty", "file",
-                   "ranging_mpe_um", "transverse_mpe_um", "certificate_u_mm", "u_position_mm", "u_rotation_deg",
-                   "mpe_deg"}
+_TEXT = Field("any", nullable=True)
+_U = dict(kind="float", lo=0.0, nullable=True)
+PRIOR_MAX_DEG = 30.0     # widest tolerances of a prior pose: the search it bounds stays small
+PRIOR_MAX_MM = 2000.0
+PRIOR_POSE_FIELDS = {
+    **{k: Field("float", unit="mm", nullable=True, doc="the rig's position in the world frame")
+       for k in ("x_mm", "y_mm", "z_mm")},
+    **{k: Field("float", lo=-1.0, hi=1.0, nullable=True, doc="its orientation, a unit quaternion")
+       for k in ("qx", "qy", "qz", "qw")},
+    "tolerance_deg": Field("float", 5.0, lo=0.0, lo_open=True, hi=PRIOR_MAX_DEG, unit="deg",
+                           doc="how far the rig may be turned from it; wider is no prior: leave prior_pose out"),
+    "tolerance_mm": Field("float", 100.0, lo=0.0, lo_open=True, hi=PRIOR_MAX_MM, unit="mm",
+                          doc="how far the rig may be from it; wider is no prior: leave prior_pose out")}
+SMR_NEST_FIELDS = {
+    "lever_arm_rig_mm": Field("list_of_float", length=3, unit="mm", doc="the SMR centre in the rig frame"),
+    "u_mm": Field(**_U, unit="mm", doc="standard uncertainty per coordinate"),
+    "covariance_mm2": Field("list", nullable=True, unit="mm^2", doc="3 x 3, instead of u_mm"),
+    "method": Field("any", nullable=True, doc="how the nest was calibrated")}
+PROBE_MOUNT_FIELDS = {
+    "T_rig_probe": Field("list", nullable=True, unit="mm", doc="4 x 4 rig_from_probe transform"),
+    "method": Field("any", nullable=True, doc="how the mounting was calibrated"),
+    "u_rotation_deg": Field(**_U, unit="deg", doc="standard uncertainty per axis"),
+    "u_position_mm": Field(**_U, unit="mm", doc="standard uncertainty per axis")}
+INSTRUMENT_FIELDS = {
+    **{k: _TEXT for k in ("role", "maker", "model", "serial", "certificate", "due_date", "calibration_date",
+                          "calibrated_by", "calibration_accreditation", "traceability", "uncertainty", "file")},
+    "ranging_mpe_um": Field("list_of_float", length=2, lo=0.0, nullable=True, doc="[A um, B um/m]: A + B L"),
+    "transverse_mpe_um": Field("list_of_float", length=2, lo=0.0, nullable=True, doc="[A um, B um/m]: A + B L"),
+    "certificate_u_mm": Field("float", lo=0.0, lo_open=True, unit="mm", nullable=True,
+                              doc="a certificate's standard uncertainty per coordinate, instead of the MPEs"),
+    "u_position_mm": Field(**_U, unit="mm", doc="a probe's standard uncertainty per axis"),
+    "u_rotation_deg": Field(**_U, unit="deg", doc="a probe's standard uncertainty per axis"),
+    "mpe_deg": Field("float", lo=0.0, lo_open=True, unit="deg", nullable=True, doc="an encoder's MPE")}
+FILES_FIELDS = {k: Field("str", nullable=True, doc=f"default {v}") for k, v in DEFAULT_FILES.items()}
+SESSION_FIELDS = {
+    "format": Field("str", required=True, choices=(SESSION_FORMAT,), doc="the folder's format"),
+    "format_version": Field("int", required=True, choices=(1,), doc="the format's version"),
+    "files": Field("mapping", nullable=True, doc="file names other than the defaults (below)"),
+    "allow_files_outside": Field("bool", False, doc="read files from outside the session folder"),
+    "session_id": Field("name", nullable=True, doc="the session's identifier"),
+    "rig_serial": Field("name", nullable=True, doc="the serial of the rig measured: the rig file's"),
+    **{k: Field("any", nullable=True, doc=d) for k, d in (
+        ("site", "where it was captured"), ("operator", "who captured it"), ("customer", "for whom"),
+        ("date", "the date of capture (ISO)"), ("description", "free text"),
+        ("synthetic", "what the simulator made it from (synthetic sessions)"),
+        ("motion", "the motion simulated (synthetic sessions)"))},
+    "instruments": Field("list", nullable=True, doc="the reference instruments (below)"),
+    "environment": Field("mapping", nullable=True, doc="e.g. temperature_C, humidity_percent"),
+    "prior_pose": Field("mapping", nullable=True, doc="a pose near the rig's (below)"),
+    "stations": Field("list", nullable=True, doc="the still stations (below)"),
+    "smr_nest": Field("mapping", nullable=True, doc="the SMR nest's calibration (distance protocol)"),
+    "probe_mount": Field("mapping", nullable=True, doc="the 6-DOF probe's mounting (static relative pose)"),
+    "angular_velocity_deg_s": Field("float", nullable=True, unit="deg/s", doc="a rotary table's rate")}
+METADATA_KEYS = tuple(k for k in SESSION_FIELDS if k not in ("format", "format_version", "files",
+                                                             "allow_files_outside", "motion"))
+SESSION_KEYS = set(SESSION_FIELDS)
+PRIOR_POSE_KEYS, STATION_KEYS = set(PRIOR_POSE_FIELDS), {"station", "first_frame", "last_frame", "prior_pose"}
+SMR_NEST_KEYS, PROBE_MOUNT_KEYS, INSTRUMENT_KEYS = set(SMR_NEST_FIELDS), set(PROBE_MOUNT_FIELDS), set(INSTRUMENT_FIELDS)
 
 
 @dataclass
@@ -85,9 +131,6 @@ class Session:
     image_sequence: object = None                    # rigval.io.images.ImageSequence of images/ (read lazily)
     derived: dict = field(default_factory=dict)      # what was computed from the files (e.g. detections)
 
-
-PRIOR_MAX_DEG = 30.0     # widest tolerances of a prior pose: the search it bounds stays small
-PRIOR_MAX_MM = 2000.0
 
 
 def read_prior(p, where, field: str = "prior_pose"):
@@ -253,6 +296,10 @@ STATION_FIELDS = {"station": Field("name", required=True, doc="the station's nam
                   "first_frame": Field("int", required=True, lo=0, doc="its first frame"),
                   "last_frame": Field("int", required=True, lo=0, doc="its last frame"),
                   "prior_pose": Field("mapping", None, nullable=True, doc="a pose near the station's")}
+# session.yaml's declared sections, as the docs print them: (fields, the key prefix)
+SESSION_SECTIONS = ((SESSION_FIELDS, ""), (PRIOR_POSE_FIELDS, "prior_pose."), (STATION_FIELDS, "stations[]."),
+                    (INSTRUMENT_FIELDS, "instruments[]."), (SMR_NEST_FIELDS, "smr_nest."),
+                    (PROBE_MOUNT_FIELDS, "probe_mount."), (FILES_FIELDS, "files."))
 
 
 def _check_station(meta_path: Path, entry: dict, i: int) -> None:
@@ -276,37 +323,29 @@ def _check_date(meta_path: Path, value, field: str) -> None:
 
 
 def _check_metadata(meta_path: Path, meta: dict) -> None:
-    """Every key of session.yaml and of its structured entries is known (a misspelling is named)."""
-    check_keys(meta_path, meta, SESSION_KEYS)
+    """Every key of session.yaml and of its structured entries is declared and its value of its declared
+    type and range (a misspelling is named, with "Did you mean"); dates are dates."""
+    check_mapping(meta_path, meta, SESSION_FIELDS)
     if meta.get("date") is not None:
         _check_date(meta_path, meta["date"], "date")
-    for key, allowed in (("prior_pose", PRIOR_POSE_KEYS), ("smr_nest", SMR_NEST_KEYS),
-                         ("probe_mount", PROBE_MOUNT_KEYS), ("files", set(DEFAULT_FILES))):
-        value = meta.get(key)
-        if value is None:
-            continue
-        if not isinstance(value, dict):
-            raise InputError(meta_path, "must be a mapping", field=key, expected=f"keys from {sorted(allowed)}")
-        check_keys(meta_path, value, allowed, f"{key}.")
-    for key, allowed in (("stations", STATION_KEYS), ("instruments", INSTRUMENT_KEYS)):
-        value = meta.get(key)
-        if value is None:
-            continue
-        if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
-            raise InputError(meta_path, "must be a list of mappings", field=key,
-                             expected=f"entries with keys from {sorted(allowed)}")
-        for i, entry in enumerate(value):
-            check_keys(meta_path, entry, allowed, f"{key}[{i}].")
+    for key, fields in (("prior_pose", PRIOR_POSE_FIELDS), ("smr_nest", SMR_NEST_FIELDS),
+                        ("probe_mount", PROBE_MOUNT_FIELDS), ("files", FILES_FIELDS)):
+        if meta.get(key) is not None:
+            check_mapping(meta_path, meta[key], fields, f"{key}.")
+    for key, fields in (("stations", STATION_FIELDS), ("instruments", INSTRUMENT_FIELDS)):
+        for i, entry in enumerate(meta.get(key) or []):
+            if not isinstance(entry, dict):
+                raise InputError(meta_path, "must be a mapping", field=f"{key}[{i}]",
+                                 expected=f"keys from {sorted(fields)}")
             if key == "stations":
                 _check_station(meta_path, entry, i)
+                if entry.get("prior_pose") is not None:
+                    check_mapping(meta_path, entry["prior_pose"], PRIOR_POSE_FIELDS, f"stations[{i}].prior_pose.")
             else:
+                check_mapping(meta_path, entry, fields, f"{key}[{i}].")
                 for k in DATE_KEYS & set(entry):
-                    _check_date(meta_path, entry[k], f"instruments[{i}].{k}")
-            if key == "stations" and entry.get("prior_pose") is not None:
-                if not isinstance(entry["prior_pose"], dict):
-                    raise InputError(meta_path, "must be a mapping", field=f"stations[{i}].prior_pose",
-                                     expected=f"keys from {sorted(PRIOR_POSE_KEYS)}")
-                check_keys(meta_path, entry["prior_pose"], PRIOR_POSE_KEYS, f"stations[{i}].prior_pose.")
+                    if entry[k] is not None:
+                        _check_date(meta_path, entry[k], f"instruments[{i}].{k}")
 
 
 def _inside(folder: Path, meta_path: Path, meta: dict, p: Path, what: str) -> Path:
