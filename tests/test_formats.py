@@ -249,5 +249,6 @@ def test_the_formats_document_shows_the_protocol_keys_the_reader_checks():
                           (SENSOR_FIELDS, "cameras[].sensor.")):
         assert schema_table(fields, where) in doc, where
     from rigval.io.session import SESSION_SECTIONS
-    for fields, where in SESSION_SECTIONS:
+    from rigval.protocols.acceptance import PLAN_SECTIONS
+    for fields, where in SESSION_SECTIONS + PLAN_SECTIONS:
         assert schema_table(fields, where) in doc, where

@@ -124,27 +124,6 @@ def _field_cases(sections) -> list:
     return out
 
 
-def _rig_cases():
-    from rigval.io.rig_file import CAMERA_FIELDS, INTRINSICS_FIELDS, RIG_FIELDS, SENSOR_FIELDS
-    return _field_cases((("", RIG_FIELDS), ("cameras.0.", CAMERA_FIELDS), ("cameras.0.intrinsics.", INTRINSICS_FIELDS),
-                         ("cameras.0.sensor.", SENSOR_FIELDS)))
-
-
-RIG_CASES = _rig_cases()
-
-
-def _rig_with_sensor(tmp_path):
-    """The sample session's rig file, its first camera given a sensor: (path, data)."""
-    import yaml
-    from rigval.resources import sample_session_dir
-    data = load_yaml(sample_session_dir() / "rig.yaml")
-    data["cameras"][0]["sensor"] = {"gain_e_per_dn": 0.5, "read_noise_dn": 2.0, "bit_depth": 12, "black_level_dn": 64,
-                                    "saturation_dn": 4000}
-    path = tmp_path / "rig.yaml"
-    path.write_text(yaml.safe_dump(data, sort_keys=False))
-    return path, data
-
-
 def _set_path(data, where: str, key: str, value):
     d = data
     for part in [p for p in where.split(".") if p]:
@@ -155,41 +134,20 @@ def _set_path(data, where: str, key: str, value):
         d[key] = value
 
 
-def test_the_rig_file_with_every_declared_key_loads(tmp_path):
+def _full_rig(tmp_path):
+    """The sample session's rig file, its first camera given a sensor: (file to write, data, reader)."""
     from rigval.io.rig_file import read_rig
-    path, _ = _rig_with_sensor(tmp_path)
-    rig = read_rig(path)
-    assert rig.cameras[0].sensor["bit_depth"] == 12 and len(RIG_CASES) > 60
-
-
-@pytest.mark.parametrize("where, key, value", RIG_CASES, ids=[f"rig-{c[0]}{c[1]}-{c[2]!r}"[:90] for c in RIG_CASES])
-def test_a_wrong_value_of_any_declared_rig_key_is_refused_by_name(tmp_path, where, key, value):
-    import yaml
-    from rigval.io.rig_file import read_rig
-    path, data = _rig_with_sensor(tmp_path)
-    _set_path(data, where, key, value)
-    path.write_text(yaml.safe_dump(data, sort_keys=False))
-    with pytest.raises(InputError) as exc:
-        read_rig(path)
-    named = f"{where}{key}".replace(".0.", "[0].")
-    assert exc.value.path == str(path) and exc.value.field is not None
-    assert exc.value.field.startswith(named) or exc.value.field == "format", (exc.value.field, named, str(exc.value))
-    assert len(str(exc.value)) < 2000
-
-
-# session.yaml: every declared key of the file and of its structured entries, through read_session
-def _session_cases():
-    from rigval.io.session import SESSION_SECTIONS
-    return _field_cases((where.replace("[].", ".0."), fields) for fields, where in SESSION_SECTIONS)
-
-
-SESSION_CASES = _session_cases()
+    from rigval.resources import sample_session_dir
+    data = load_yaml(sample_session_dir() / "rig.yaml")
+    data["cameras"][0]["sensor"] = {"gain_e_per_dn": 0.5, "read_noise_dn": 2.0, "bit_depth": 12, "black_level_dn": 64,
+                                    "saturation_dn": 4000}
+    return tmp_path / "rig.yaml", data, read_rig
 
 
 def _full_session(tmp_path):
-    """The sample session (detections only), its session.yaml given every structured entry: (folder, data)."""
+    """The sample session (detections only), its session.yaml given every structured entry."""
     import shutil
-    import yaml
+    from rigval.io.session import read_session
     from rigval.resources import sample_session_dir
     folder = tmp_path / "session"
     shutil.copytree(sample_session_dir(), folder, ignore=shutil.ignore_patterns("images", "frames.csv"))
@@ -211,28 +169,66 @@ def _full_session(tmp_path):
         "stations": [{"station": "A1", "first_frame": 0, "last_frame": 0,
                       "prior_pose": {"tolerance_deg": 5.0, "tolerance_mm": 100.0}}],
         "angular_velocity_deg_s": 10.0})
-    return folder, data
+    return folder / "session.yaml", data, lambda path: read_session(path.parent)
 
 
-def test_a_session_with_every_declared_key_loads(tmp_path):
+def _full_plan(tmp_path):
+    """The shipped acceptance plan with every section filled."""
+    from rigval.protocols.acceptance import load_plan
+    from rigval.resources import protocol_dir
+    data = load_yaml(protocol_dir() / "acceptance_plan.yaml")
+    data.update({"laboratory": {"name": "Lab", "address": "1 Road", "accreditation": "none",
+                                "expired_instruments": "refuse"},
+                 "customer": {"name": "C", "address": "2 Road"}, "sampling": "not applicable",
+                 "item": {"description": "rig", "maker": "M", "model": "X", "serial": "S", "received": "2026-12-01",
+                          "condition": "new"},
+                 "report": {"performed_by": "A", "checked_by": {"name": "B", "function": "reviewer"},
+                            "authorised_by": {"name": "C"}}})
+    return tmp_path / "plan.yaml", data, lambda path: load_plan(str(path))
+
+
+def _sections(fmt: str):
+    """The declared sections of a file format, as ``(where, fields)`` with list entries at index 0."""
+    from rigval.io.rig_file import CAMERA_FIELDS, INTRINSICS_FIELDS, RIG_FIELDS, SENSOR_FIELDS
+    from rigval.io.session import SESSION_SECTIONS
+    from rigval.protocols.acceptance import PLAN_SECTIONS
+    if fmt == "rig":
+        return (("", RIG_FIELDS), ("cameras.0.", CAMERA_FIELDS), ("cameras.0.intrinsics.", INTRINSICS_FIELDS),
+                ("cameras.0.sensor.", SENSOR_FIELDS))
+    return tuple((where.replace("[].", ".0."), fields)
+                 for fields, where in {"session": SESSION_SECTIONS, "plan": PLAN_SECTIONS}[fmt])
+
+
+FILE_FORMATS = {"rig": _full_rig, "session": _full_session, "plan": _full_plan}
+FORMAT_CASES = [(fmt, *case) for fmt in FILE_FORMATS for case in _field_cases(_sections(fmt))]
+
+
+def _write(path, data):
     import yaml
-    from rigval.io.session import read_session
-    folder, data = _full_session(tmp_path)
-    (folder / "session.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
-    assert read_session(folder).metadata["smr_nest"]["u_mm"] == 0.01 and len(SESSION_CASES) > 150
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
 
 
-@pytest.mark.parametrize("where, key, value", SESSION_CASES,
-                         ids=[f"session-{c[0]}{c[1]}-{c[2]!r}"[:90] for c in SESSION_CASES])
-def test_a_wrong_value_of_any_declared_session_key_is_refused_by_name(tmp_path, where, key, value):
-    import yaml
-    from rigval.io.session import read_session
-    folder, data = _full_session(tmp_path)
+@pytest.mark.parametrize("fmt", FILE_FORMATS)
+def test_a_file_with_every_declared_key_loads_and_every_key_has_cases(tmp_path, fmt):
+    path, data, reader = FILE_FORMATS[fmt](tmp_path)
+    _write(path, data)
+    reader(path)
+    covered = {(where, key) for f, where, key, _ in FORMAT_CASES if f == fmt}
+    declared = {(where, key) for where, fields in _sections(fmt) for key, fld in fields.items()
+                if fld.required or _wrong_values(fld)}
+    assert covered == declared and len(covered) > 5, declared - covered
+
+
+@pytest.mark.parametrize("fmt, where, key, value", FORMAT_CASES,
+                         ids=[f"{c[0]}-{c[1]}{c[2]}-{c[3]!r}"[:90] for c in FORMAT_CASES])
+def test_a_wrong_value_of_any_declared_key_of_a_rig_session_or_plan_file_is_refused_by_name(tmp_path, fmt, where,
+                                                                                            key, value):
+    path, data, reader = FILE_FORMATS[fmt](tmp_path)
     _set_path(data, where, key, value)
-    (folder / "session.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
+    _write(path, data)
     with pytest.raises(InputError) as exc:
-        read_session(folder)
+        reader(path)
     named = f"{where}{key}".replace(".0.", "[0].")
-    assert exc.value.path == str(folder / "session.yaml") and exc.value.field is not None
+    assert exc.value.path == str(path) and exc.value.field is not None
     assert exc.value.field.startswith(named) or exc.value.field == "format", (exc.value.field, named, str(exc.value))
     assert len(str(exc.value)) < 2000

@@ -17,16 +17,40 @@ from pathlib import Path
 
 from ..io.errors import InputError
 from ..io.rig_file import load_yaml
+from ..io.schema import Field, check_mapping
 from ..metrology.decision import overall
 from ..metrology.instruments import expired_on, instrument_name
 from .base import ProtocolResult, _jsonable, find_protocol_file
 from . import load_spec, registry, run_protocol
 
 PLAN_FORMAT_VERSION = 1
-PLAN_KEYS = {"plan", "format_version", "version", "title", "protocols", "laboratory", "customer", "item", "sampling",
-             "report"}
 # the report's signatories: the plan's ``report:`` names each (a name, or {name, function})
 SIGNATORIES = ("performed_by", "checked_by", "authorised_by")
+EXPIRED_INSTRUMENTS = ("report", "refuse")     # the plan's laboratory.expired_instruments
+_TEXT = Field("any", nullable=True)
+PLAN_FIELDS = {
+    "plan": Field("name", required=True, doc="the plan's name"),
+    "format_version": Field("int", PLAN_FORMAT_VERSION, choices=(PLAN_FORMAT_VERSION,), doc="the format's version"),
+    "version": Field("any", "1", doc="the plan's own version"),
+    "title": Field("any", "Acceptance test", doc="the report's title"),
+    "protocols": Field("list", required=True, doc="the protocols to run, in order, each once"),
+    "laboratory": Field("mapping", nullable=True, doc="the testing laboratory (below)"),
+    "customer": Field("mapping", nullable=True, doc="the customer (below)"),
+    "item": Field("mapping", nullable=True, doc="the item tested (below)"),
+    "sampling": Field("str", nullable=True, doc='e.g. "not applicable: the whole rig is the item tested"'),
+    "report": Field("mapping", nullable=True, doc="the signatories: a name, or {name, function} each (below)")}
+LABORATORY_FIELDS = {
+    "name": _TEXT, "address": _TEXT, "accreditation": _TEXT,
+    "expired_instruments": Field("str", "report", choices=EXPIRED_INSTRUMENTS,
+                                 doc="an instrument whose calibration had expired at the test: state it in the "
+                                     "report, or refuse the run")}
+CUSTOMER_FIELDS = {"name": _TEXT, "address": _TEXT}
+ITEM_FIELDS = {k: _TEXT for k in ("description", "maker", "model", "serial", "received", "condition")}
+REPORT_FIELDS = {k: Field("any", nullable=True, doc="a name, or {name, function}") for k in SIGNATORIES}
+SIGNATORY_FIELDS = {"name": _TEXT, "function": _TEXT}
+# the plan's declared sections, as the docs print them: (fields, the key prefix)
+PLAN_SECTIONS = ((PLAN_FIELDS, ""), (LABORATORY_FIELDS, "laboratory."), (CUSTOMER_FIELDS, "customer."),
+                 (ITEM_FIELDS, "item."), (REPORT_FIELDS, "report."))
 
 
 @dataclass
@@ -47,41 +71,33 @@ class Plan:
 def load_plan(name_or_path: str = "acceptance_plan") -> Plan:
     path = find_protocol_file(name_or_path)
     data = load_yaml(path)
-    for key in data:
-        if key not in PLAN_KEYS:
-            raise InputError(path, f"unknown key '{key}'", field=key, expected=f"one of {sorted(PLAN_KEYS)}")
     if "plan" not in data:
         raise InputError(path, "not an acceptance plan", field="plan", expected="plan: <name>")
     version = data.get("format_version", PLAN_FORMAT_VERSION)
     if type(version) is not int or version != PLAN_FORMAT_VERSION:
         raise InputError(path, f"format_version {version!r} is not known", field="format_version",
                          expected=str(PLAN_FORMAT_VERSION), hint="a newer rigval may read it")
-    protocols = data.get("protocols") or []
-    if not isinstance(protocols, list) or not protocols:
-        raise InputError(path, "must list the protocols to run", field="protocols")
+    checked = check_mapping(path, data, PLAN_FIELDS)
+    for fields, where in PLAN_SECTIONS[1:]:
+        if checked[where.rstrip(".")] is not None:
+            check_mapping(path, data[where.rstrip(".")], fields, where)
+    protocols = data["protocols"]
+    if not protocols:
+        raise InputError(path, "must list the protocols to run", field="protocols",
+                         expected=f"names among {sorted(registry())}")
     for i, name in enumerate(protocols):
-        if name not in registry():
+        if not isinstance(name, str) or name not in registry():
             raise InputError(path, f"unknown protocol {name!r}", field=f"protocols[{i}]",
                              expected=f"one of {sorted(registry())}")
         if name in protocols[:i]:
             raise InputError(path, f"protocol {name!r} is listed twice", field=f"protocols[{i}]",
                              expected="each protocol once")
-    for key in ("laboratory", "customer", "item", "report"):
-        if data.get(key) is not None and not isinstance(data[key], dict):
-            raise InputError(path, "must be a mapping", field=key, expected="name: ..., address: ...")
     for key, value in (data.get("report") or {}).items():
-        if key not in SIGNATORIES:
-            raise InputError(path, f"unknown key '{key}'", field=f"report.{key}", expected=f"one of {list(SIGNATORIES)}")
-        if not (isinstance(value, str) or (isinstance(value, dict) and set(value) <= {"name", "function"})):
+        if isinstance(value, dict):
+            check_mapping(path, value, SIGNATORY_FIELDS, f"report.{key}.")
+        elif value is not None and not isinstance(value, str):
             raise InputError(path, f"{value!r} is not a signatory", field=f"report.{key}",
                              expected="a name, or a mapping {name: ..., function: ...}")
-    policy = (data.get("laboratory") or {}).get("expired_instruments", "report")
-    if policy not in EXPIRED_INSTRUMENTS:
-        raise InputError(path, f"{policy!r} is not a policy", field="laboratory.expired_instruments",
-                         expected=f"one of {list(EXPIRED_INSTRUMENTS)} (an instrument whose calibration had "
-                                  "expired at the test: state it in the report, or refuse the run)")
-    if data.get("sampling") is not None and not isinstance(data["sampling"], str):
-        raise InputError(path, "must be a text", field="sampling", expected='e.g. "not applicable: ..."')
     return Plan(str(data["plan"]), str(data.get("version", "1")), str(data.get("title", "Acceptance test")),
                 list(protocols), dict(data.get("laboratory") or {}), dict(data.get("customer") or {}),
                 dict(data.get("report") or {}), str(path), hashlib.sha256(Path(path).read_bytes()).hexdigest(),
@@ -211,9 +227,6 @@ def captured_sessions(sessions: dict):
     for s in sessions.values():
         for candidate in (s if isinstance(s, list) else [s]):
             yield candidate[1] if isinstance(candidate, tuple) else candidate
-
-
-EXPIRED_INSTRUMENTS = ("report", "refuse")     # the plan's laboratory.expired_instruments
 
 
 def refuse_expired_instruments(plan: Plan, sessions: dict) -> None:
