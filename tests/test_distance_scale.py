@@ -246,12 +246,12 @@ def test_the_consistency_tests_false_alarms_are_at_their_alpha_over_2000_nominal
     """The registration's two tests (the fitting stations' variance factor, the held-out stations jointly), the
     same functions the protocol runs, on 2000 repetitions of data drawn from the stated model of the default
     18-station design: each station's tracker and rig noise independent, the nest calibration's error common to
-    all. The held-out test's false-alarm rate at alpha = 1 % lies within the binomial's 99.9 % limits. The
-    fitting stations' test weighs each station's share of the common error as its own, so it is conservative:
-    never above its alpha (here 0 alarms: a loss of power that a joint form of the test would remove)."""
+    all. Both tests take the stations' correlation into account; each false-alarm rate at alpha = 1 % lies within
+    the binomial's 99.9 % limits (the fitting stations' variance factor alone, ignoring the correlation, alarms
+    almost never: a test without power against a wrong nest)."""
     from scipy import stats
-    from rigval.metrology.registration import register_lever_arm
-    from rigval.protocols.distance import _held_out_chi2, station_poses
+    from rigval.metrology.registration import fit_residual_chi2, register_lever_arm
+    from rigval.protocols.distance import _held_out_chi2, _joint_covariance, station_poses
     T = station_poses(9, 900.0, 1200.0, 7)
     n, alpha, reps = len(T), 0.01, 2000
     R_st = T[:, :3, :3]
@@ -265,16 +265,19 @@ def test_the_consistency_tests_false_alarms_are_at_their_alpha_over_2000_nominal
     crit_fit = stats.chi2.isf(alpha, 3 * fit.size - 7)
     crit_held = stats.chi2.isf(alpha, 3 * held.size)
     rng = np.random.default_rng(2025)
-    alarms_fit = alarms_held = 0
+    alarms_fit = alarms_held = alarms_blockwise = 0
     for _ in range(reps):
         true_lever = lever + rng.multivariate_normal(np.zeros(3), C_l)
         p = np.einsum("nij,j->ni", R_st, true_lever) + T[:, :3, 3]
         q = p @ R_tw.T + t_tw + rng.multivariate_normal(np.zeros(3), C_own, n)
         reg = register_lever_arm(T, q, C_q, fit=fit, lever_arm_rig=lever, scale=True)
-        alarms_fit += reg.sigma0 ** 2 * (3 * fit.size - 7) > crit_fit
+        chi2_fit, dof_fit = fit_residual_chi2(reg, T, C_q, _joint_covariance(C_q[fit], R_tw @ R_st[fit], C_l))
+        alarms_fit += chi2_fit > crit_fit
+        alarms_blockwise += reg.sigma0 ** 2 * dof_fit > crit_fit
         chi2_held = _held_out_chi2(reg.residuals(T[held], q[held]), C_q[held],
                                    reg.prediction_covariance(T[held], joint=True), R_tw @ R_st[held], C_l)
         alarms_held += chi2_held > crit_held
     low, high = stats.binom.ppf(0.0005, reps, alpha), stats.binom.isf(0.0005, reps, alpha)
-    assert alarms_fit <= high, (alarms_fit, low, high)
+    assert low <= alarms_fit <= high, (alarms_fit, low, high)
+    assert alarms_blockwise < low, alarms_blockwise
     assert low <= alarms_held <= high, (alarms_held, low, high)

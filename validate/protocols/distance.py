@@ -38,7 +38,8 @@ from ..io.errors import InputError
 from ..io.point_files import frame_to_poses
 from ..metrology.decision import DOES_NOT_CONFORM, decide, decide_consistency, withheld
 from ..metrology.instruments import MPE, Identity, LaserTracker
-from ..metrology.registration import NO_LENGTH_EFFECT, lever_arm_observability, register_lever_arm, rigid_fit
+from ..metrology.registration import (NO_LENGTH_EFFECT, fit_residual_chi2, lever_arm_observability,
+                                      register_lever_arm, rigid_fit)
 from ..metrology.uncertainty import Budget, Component, type_b_normal
 from ..simulate.reference import DEFAULT_LEVER_ARM_RIG, add_laser_tracker_stations
 from ..simulate.scene import default_pose
@@ -273,12 +274,12 @@ def _held_out_chi2(r, C_points, C_prediction, R_smr, C_lever) -> float:
     return float(v @ np.linalg.solve(_joint_covariance(C_points, R_smr, C_lever) + C_prediction, v))
 
 
-def _nest_observability(reg, T_mean, C_q, n_st, alpha, fit) -> tuple[pd.DataFrame, list[str]]:
+def _nest_observability(reg, T_mean, C_q, n_st, alpha, fit, dp_ds) -> tuple[pd.DataFrame, list[str]]:
     """What the station design lets the registration's test on its fitting stations ``fit`` find of an error
     in the stated SMR nest calibration, per principal direction (rig axes), and what an error it misses does
     to the lengths (the held-out test adds to it: these bounds are the conservative side)."""
     pairs = np.array([(i, i + 1) for i in range(0, n_st - 1, 2)])
-    obs = lever_arm_observability(reg, T_mean, C_q, pairs, alpha, tested=fit)
+    obs = lever_arm_observability(reg, T_mean, C_q, pairs, alpha, tested=fit, scale_sensitivity=dp_ds)
     missed = obs.undetected_length_error_mm()
     table = pd.DataFrame({"direction_rig": [f"[{d[0]:+.2f}, {d[1]:+.2f}, {d[2]:+.2f}]" for d in obs.directions_rig],
                           "detectable_mm": obs.detectable_mm, "length_mm_per_mm": obs.length_effect_mm_per_mm,
@@ -349,7 +350,7 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
         obs = _station_observations(session, int(sel["frame"].iloc[0]))
         C_rig.append(_station_covariance(session, obs, T_sel, T_mean[-1], l))
         dp_ds.append(_scale_sensitivity(session, obs, T_mean[-1], l))
-    T_mean, C_rig = np.stack(T_mean), np.stack(C_rig)
+    T_mean, C_rig, dp_ds = np.stack(T_mean), np.stack(C_rig), np.stack(dp_ds)
     _check_units(session, stations, T_mean, ref.loc[stations["station"], ["x_mm", "y_mm", "z_mm"]].to_numpy(), l)
     R_st = T_mean[:, :3, :3]
     C_rig = C_rig + np.einsum("nij,jk,nlk->nil", R_st, C_l, R_st)     # the nest calibration, station by station
@@ -362,12 +363,13 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
     R_tw = rigid_fit(_smr_points(T_mean, l), q)[:3, :3]
     C_q = tracker.point_covariance(q) + np.einsum("ij,njk,lk->nil", R_tw, C_rig, R_tw)
     # the scale between the field and the tracker is a parameter of the model (its own verdict judges it), so
-    # a scale inside its limit is no inconsistency
-    reg = register_lever_arm(T_mean, q, C_q, fit=fit, lever_arm_rig=l, scale=True)
-    r_held = reg.residuals(T_mean[held], q[held])
-    chi2_held = _held_out_chi2(r_held, C_q[held], reg.prediction_covariance(T_mean[held], joint=True),
+    # a scale inside its limit is no inconsistency; it moves each station's SMR point as the resection does
+    reg = register_lever_arm(T_mean, q, C_q, fit=fit, lever_arm_rig=l, scale=True, scale_sensitivity=dp_ds)
+    r_held = reg.residuals(T_mean[held], q[held], dp_ds[held])
+    chi2_held = _held_out_chi2(r_held, C_q[held], reg.prediction_covariance(T_mean[held], True, dp_ds[held]),
                                R_tw @ R_st[held], C_l) if held.size else 0.0
-    dof_fit = 3 * fit.size - 7
+    chi2_fit, dof_fit = fit_residual_chi2(reg, T_mean, C_q, _joint_covariance(C_q[fit], R_tw @ R_st[fit], C_l),
+                                          dp_ds) if 3 * fit.size > 7 else (np.nan, 3 * fit.size - 7)
     res_fit = pd.DataFrame(reg.fit_residuals_mm, columns=["dx_mm", "dy_mm", "dz_mm"]).assign(
         station=stations["station"].to_numpy()[fit], set="fit (flatters: these stations chose the transform)")
     res_held = pd.DataFrame(r_held, columns=["dx_mm", "dy_mm", "dz_mm"]).assign(
@@ -436,9 +438,9 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
                            uncertainty=f"U = k u, k = {k_s:.3g} (normal), {p['confidence']:.0%} two-sided; "
                                        f"generalized least squares over {len(D)} lengths"))
     alpha = p["consistency_alpha"]
-    tests = [decide_consistency(reg.sigma0**2 * dof_fit if dof_fit > 0 else np.nan, dof_fit, alpha=alpha,
+    tests = [decide_consistency(chi2_fit, dof_fit, alpha=alpha,
                                 criterion=f"registration with the stated lever arm and a fitted scale: variance "
-                                          f"factor on {fit.size} fitting stations")]
+                                          f"factor on {fit.size} fitting stations (joint, with their correlation)")]
     if held.size:
         tests.append(decide_consistency(chi2_held, 3 * held.size, alpha=alpha,
                                         criterion=f"registration: {held.size} held-out stations against their "
@@ -452,7 +454,7 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
         tests = [withheld(t, "the data reject the model: check the SMR nest calibration and the stated "
                              "uncertainties") if t.outcome == DOES_NOT_CONFORM else t for t in tests]
     verdicts += tests
-    nest, nest_notes = _nest_observability(reg, T_mean, C_q, n_st, alpha, fit)
+    nest, nest_notes = _nest_observability(reg, T_mean, C_q, n_st, alpha, fit, dp_ds)
     summary = {"lengths": len(rows), "max_abs_error_mm": float(lengths["error_mm"].abs().max()),
                "rms_error_mm": float(np.sqrt(np.mean(lengths["error_mm"] ** 2))),
                "mpe": f"{spec.limits['mpe_a_mm']:g} mm + L/{spec.limits['mpe_k']:g}",
@@ -460,7 +462,7 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
                "scale_fit_dof": len(D) - 1,
                "lever_arm_rig_mm": l.tolist(), "lever_arm_std_mm": np.sqrt(np.diag(C_l)).tolist(),
                "lever_arm_method": nest_method or "stated calibration",
-               "registration_sigma0": reg.sigma0, "registration_dof": dof_fit,
+               "registration_sigma0": reg.sigma0, "registration_dof": dof_fit, "registration_chi2": chi2_fit,
                "held_out_chi2": chi2_held, "held_out_dof": 3 * held.size,
                "held_out_rms_mm": _rms(residuals[residuals["set"] == "held out"]["d_mm"]),
                "fit_rms_mm": _rms(residuals[residuals["set"] != "held out"]["d_mm"])}
