@@ -109,3 +109,23 @@ def test_a_lab_that_refuses_expired_instruments_gets_no_run_on_one(tmp_path, cap
     bad = _plan_with(tmp_path, lambda lab: lab.__setitem__("expired_instruments", "warn"))
     assert main(["acceptance", "--plan", str(bad), "--out", str(out)]) == 2
     assert "laboratory.expired_instruments" in capsys.readouterr().err and not out.exists()
+
+
+@pytest.mark.slow
+def test_the_acceptance_spreads_its_monte_carlo_over_the_workers_with_the_same_results(tmp_path):
+    """--workers reaches the main job: a plan of the error simulation alone, with 2 worker processes and in
+    this process, gives the same Monte Carlo table to the last bit; each result records what ran it."""
+    import pandas as pd
+    import yaml
+    plan = _plan_with(tmp_path, lambda lab: None)
+    plan.write_text(yaml.safe_dump({**yaml.safe_load(plan.read_text()), "protocols": ["error_simulation"]}))
+    tables = {}
+    for workers in (1, 2):
+        out = tmp_path / f"acc{workers}"
+        assert main(["acceptance", "--plan", str(plan), "--workers", str(workers), "--out", str(out),
+                     "--no-history"]) == 0
+        result = Acceptance.load(out).results[0]
+        assert result.provenance["executor"] == ({"kind": "serial", "workers": 1} if workers == 1 else
+                                                 {"kind": "processes", "workers": 2})
+        tables[workers] = result.tables["sources"]
+    pd.testing.assert_frame_equal(tables[1], tables[2], check_exact=True)

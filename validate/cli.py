@@ -89,7 +89,8 @@ def _session_args(parser, source: bool = True):
                             help="auto (default): the detection file when there is one, else the images; "
                                  "images: extract the spots from the images even when a detection file exists")
     parser.add_argument("--workers", type=_number(int, 1), default=None,
-                        help="local processes for image work (default: one per core; 1: in this process)")
+                        help="local processes for image work and Monte Carlo trials (default: one per core; 1: in "
+                             "this process)")
     parser.add_argument("--scheduler", metavar="tcp://HOST:PORT", default=None,
                         help="run image work on a Dask cluster (see README, 'Image sessions, parallel and "
                              "distributed')")
@@ -394,8 +395,12 @@ def _cmd_acceptance(args) -> int:
         return EXIT_INPUT
     history = None if args.no_history else _open_history(args)    # every output is checked before the work
     from tqdm import tqdm
-    with tqdm(desc="acceptance", unit="step", disable=not sys.stderr.isatty(), leave=False) as bar:
-        acc = run_acceptance(plan, sessions, progress=bar.update, simulate=args.simulate)
+    from .parallel import executor
+    with tqdm(desc="acceptance", unit="step", disable=not sys.stderr.isatty(), leave=False) as bar, \
+            executor(args.workers, args.scheduler) as (ex, ex_info):
+        acc = run_acceptance(plan, sessions, progress=bar.update, simulate=args.simulate, executor=ex)
+    for r in acc.results:
+        r.provenance["executor"] = ex_info.to_dict()
     report_id = issue.report_id(acc, now)
     out = Path(args.out) if args.out else Path("rigval-acceptance") / report_id
     if not args.force and _existing("acceptance", out):

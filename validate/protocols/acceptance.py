@@ -251,7 +251,8 @@ def refuse_expired_instruments(plan: Plan, sessions: dict) -> None:
                                       "laboratory.expired_instruments: report to state the deviation in the report")
 
 
-def run_acceptance(plan: Plan, sessions: dict | None = None, progress=None, simulate=None) -> Acceptance:
+def run_acceptance(plan: Plan, sessions: dict | None = None, progress=None, simulate=None,
+                   executor=None) -> Acceptance:
     """Run the plan's protocols.
 
     Parameters
@@ -262,6 +263,8 @@ def run_acceptance(plan: Plan, sessions: dict | None = None, progress=None, simu
         sessions; the rest of the plan without a session is *not performed*, except a prediction
         (error simulation), which is made for the captured rig (:func:`design_session`). Simulated protocols are
         marked, and the overall statement covers only what was measured.
+    executor : where protocols with independent trials (the error simulation's Monte Carlo) spread them
+        (``concurrent.futures`` style, :mod:`rigval.parallel`); None: this process. Results never depend on it.
     """
     sessions = sessions or {}
     simulate = list(simulate or [])
@@ -286,7 +289,7 @@ def run_acceptance(plan: Plan, sessions: dict | None = None, progress=None, simu
                                       f"no captured session was given (--session {name}=FOLDER), and no "
                                       "simulation was asked for"})
                 continue
-        results.append(run_protocol(load_spec(name), session, progress))
+        results.append(run_protocol(load_spec(name), session, progress, executor=executor))
     plan_doc = {"name": plan.name, "version": plan.version, "title": plan.title, "protocols": plan.protocols,
                 "laboratory": plan.laboratory, "customer": plan.customer, "item": plan.item,
                 "sampling": plan.sampling, "report": plan.report,
