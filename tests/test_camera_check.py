@@ -1,0 +1,148 @@
+"""Which camera moved, on scenes projected with OpenCV alone (cv2.projectPoints of the default rig and LED
+layout, normal spot noise): the extrinsic adjustment against the truth and the per-camera test's verdicts."""
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy import stats
+
+from rigval.estimator.extrinsics import adjust_extrinsics, apply_changes, station_observations
+from rigval.estimator.resection import resect
+from rigval.metrology.camera_check import CONSISTENT, MOVED, NOT_CHECKED, check_cameras
+
+TURNED = {1: [0.05, 0.0, 0.0, 0.0, 0.0, 0.0]}          # cam1 turned 0.05 deg about the rig's x axis
+SHIFTED = {3: [0.0, 0.0, 0.0, 0.5, 0.0, 0.0]}          # cam3's centre moved 0.5 mm along x
+
+
+def opencv_capture(seed, changes, n_stations=8, n_frames=10, sigma_px=0.3):
+    """Detections of ``n_stations`` still stations (yaw +-40 deg, tilt +-8 deg, +-600 mm), ``n_frames``
+    each, projected by cv2.projectPoints with the cameras really changed by ``changes`` ({camera: (rx, ry, rz
+    deg, dx, dy, dz mm)}, rig axes), while the rig returned is the stated one. Returns (rig, field,
+    detections, stations, true changes (C, 6))."""
+    import cv2
+    from rigval.simulate.scene import default_pose, make_scene
+    rng = np.random.default_rng(seed)
+    scene = make_scene()
+    rig, field = scene.rig, scene.control_field
+    delta = np.zeros((rig.n_cameras, 6))
+    for k, d in changes.items():
+        delta[k] = d
+    T_true = apply_changes(rig.T_rig_cam, delta)
+    base = default_pose()
+    rows, stations, frame = [], [], 0
+    for s in range(n_stations):
+        T = np.eye(4)
+        yaw, tx, ty = np.radians(rng.uniform(-40, 40)), *np.radians(rng.uniform(-8, 8, 2))
+        T[:3, :3] = cv2.Rodrigues(np.array([tx, ty, yaw]))[0] @ base[:3, :3]
+        T[:3, 3] = base[:3, 3] + np.r_[rng.uniform(-600, 600, 2), rng.uniform(-200, 200)]
+        stations.append({"station": f"S{s + 1}", "first_frame": frame, "last_frame": frame + n_frames - 1})
+        for _ in range(n_frames):
+            for k, cam in enumerate(rig.cameras):
+                T_cam_world = np.linalg.inv(T_true[k]) @ np.linalg.inv(T)
+                Xc = field.xyz @ T_cam_world[:3, :3].T + T_cam_world[:3, 3]
+                front = Xc[:, 2] > 300.0
+                front[front] = np.all(np.abs(Xc[front, :2] / Xc[front, 2:3]) < 0.45, axis=1)
+                if not front.any():
+                    continue
+                uv, _ = cv2.projectPoints(field.xyz[front], cv2.Rodrigues(T_cam_world[:3, :3])[0], T_cam_world[:3, 3],
+                                          cam.K, cam.dist8)
+                uv = uv.reshape(-1, 2) + rng.normal(0.0, sigma_px, (int(front.sum()), 2))
+                rows += [(frame, frame / 10.0, rig.names[k], u, v, led) for led, (u, v) in zip(field.ids[front], uv)]
+            frame += 1
+    det = pd.DataFrame(rows, columns=["frame", "time_s", "camera", "u_px", "v_px", "led_id"])
+    return rig, field, det, pd.DataFrame(stations), delta
+
+
+def _observed(rig, field, det, stations):
+    """The stations' mean spots and each station resected with the rig as stated (the start values)."""
+    obs = station_observations(det, rig, field, stations)
+    T0 = np.stack([resect(rig, obs.camera[obs.station == s], obs.uv[obs.station == s],
+                          field.xyz[obs.led[obs.station == s]]).T_world_rig for s in range(len(stations))])
+    return obs, T0
+
+
+def test_a_turned_and_a_shifted_camera_are_named_and_no_other_and_a_nominal_rig_names_none():
+    """cam1 really turned 0.05 deg and cam3 moved 0.5 mm (the rig file nominal): over 10 seeds the check names
+    exactly those two, with the changes' U covering the truth at its 95 %; a nominal rig names no camera in at
+    least 9 of 10 seeds (1 % family-wise per round)."""
+    outside = checked = 0
+    nominal_alarms = 0
+    for seed in range(10):
+        rig, field, det, stations, truth = opencv_capture(300 + seed, {**TURNED, **SHIFTED})
+        check = check_cameras(rig, field, *_observed(rig, field, det, stations))
+        assert sorted(check.moved) == ["cam1", "cam3"], (seed, check.table)
+        table = check.table.set_index("camera")
+        assert list(table["outcome"]) == [CONSISTENT, MOVED, CONSISTENT, MOVED]
+        for name, col in (("cam1", "rx_deg"), ("cam3", "dx_mm")):
+            k = int(name[-1])
+            for j, c in enumerate(("rx_deg", "ry_deg", "rz_deg", "dx_mm", "dy_mm", "dz_mm")):
+                checked += 1
+                outside += abs(table.loc[name, c] - truth[k, j]) > table.loc[name, f"U_{c}"]
+            assert table.loc[name, col] == pytest.approx(truth[k, 0 if col == "rx_deg" else 3],
+                                                         abs=table.loc[name, f"U_{col}"] * 1.5)
+        rig, field, det, stations, _ = opencv_capture(500 + seed, {})
+        nominal_alarms += bool(check_cameras(rig, field, *_observed(rig, field, det, stations)).moved)
+    assert outside <= stats.binom.isf(0.001, checked, 0.05), (outside, checked)
+    assert nominal_alarms <= 1, nominal_alarms
+
+
+@pytest.mark.slow
+def test_the_changes_covariance_is_right_over_50_seeds():
+    """The adjustment with the two changed cameras freed, on 50 seeds of 5 frames per station: the 95 %
+    intervals of the 12 changed parameters cover the truth at 95 % within the binomial's 99.9 % limits, and
+    the NEES summed over the seeds lies in its chi-square band (99 %): the covariance is neither optimistic
+    nor pessimistic."""
+    nees, covered, n = 0.0, 0, 0
+    for seed in range(50):
+        rig, field, det, stations, truth = opencv_capture(100 + seed, {**TURNED, **SHIFTED}, n_frames=5)
+        obs, T0 = _observed(rig, field, det, stations)
+        adj = adjust_extrinsics(rig, field, obs, T0, free=[1, 3])
+        assert adj.converged
+        k = stats.t.ppf(0.975, adj.dof)
+        for c in (1, 3):
+            e = adj.delta[c] - truth[c]
+            Q = adj.camera_covariance(c)
+            nees += float(e @ np.linalg.solve(Q, e))
+            covered += int(np.sum(np.abs(e) <= k * np.sqrt(np.diag(Q))))
+            n += 6
+    lo, hi = stats.binom.ppf(0.0005, n, 0.95), stats.binom.isf(0.0005, n, 0.95)
+    assert lo <= covered <= hi, (covered, n, lo, hi)
+    band = stats.chi2.ppf([0.005, 0.995], n)
+    assert band[0] <= nees <= band[1], (nees, band)
+
+
+def test_the_adjustment_starts_away_from_the_truth_and_converges_to_the_cameras_own_resection():
+    """One station, every camera but cam0 held: cam0's estimated extrinsic equals what its own
+    single-camera view gives (OpenCV's solvePnP, refined with LM, composed with the station pose that
+    cam1..cam3 alone resect), to 1e-3 deg and 0.05 mm; the start was the stated extrinsic, 0.2 deg off."""
+    import cv2
+    from rigval.geometry.transforms import invert_transform, matrix_to_rotvec
+    changed = {0: [0.2, -0.1, 0.05, 1.0, -2.0, 0.5]}
+    rig, field, det, stations, truth = opencv_capture(7, changed, n_stations=1, n_frames=20, sigma_px=0.05)
+    obs, T0 = _observed(rig, field, det, stations)
+    adj = adjust_extrinsics(rig, field, obs, T0, free=[0], sigma_known=False)
+    others = obs.camera != 0
+    T_world_rig = resect(rig, obs.camera[others], obs.uv[others], field.xyz[obs.led[others]]).T_world_rig
+    mine = obs.camera == 0
+    cam = rig.cameras[0]
+    ok, rvec, tvec = cv2.solvePnP(field.xyz[obs.led[mine]], obs.uv[mine], cam.K, cam.dist8,
+                                  flags=cv2.SOLVEPNP_ITERATIVE)
+    rvec, tvec = cv2.solvePnPRefineLM(field.xyz[obs.led[mine]], obs.uv[mine], cam.K, cam.dist8, rvec, tvec)
+    T_cam_world = np.eye(4)
+    T_cam_world[:3, :3], T_cam_world[:3, 3] = cv2.Rodrigues(rvec)[0], tvec.ravel()
+    T_rig_cam_pnp = invert_transform(T_world_rig) @ invert_transform(T_cam_world)
+    T_adj = adj.T_rig_cam(rig)[0]
+    assert np.degrees(np.linalg.norm(matrix_to_rotvec(T_adj[:3, :3] @ T_rig_cam_pnp[:3, :3].T))) < 1e-3
+    assert np.linalg.norm(T_adj[:3, 3] - T_rig_cam_pnp[:3, 3]) < 0.05
+    assert np.abs(adj.delta[0] - truth[0]).max() < 0.5            # it moved from the stated towards the truth
+
+
+def test_a_camera_with_too_few_spots_is_not_checked():
+    """A camera that saw 5 spot centres over the capture (fewer than 8) is stated as not checked, never as
+    consistent or moved."""
+    rig, field, det, stations, _ = opencv_capture(9, {}, n_frames=1)
+    cam2 = np.flatnonzero((det["camera"] == "cam2").to_numpy())
+    det = det.drop(index=det.index[cam2[5:]])
+    check = check_cameras(rig, field, *_observed(rig, field, det, stations))
+    assert check.table.set_index("camera").loc["cam2", "outcome"] == NOT_CHECKED
+    assert "cam2" not in check.moved and set(check.table["outcome"]) <= {CONSISTENT, NOT_CHECKED}

@@ -1,0 +1,109 @@
+"""Which camera moved: each camera's extrinsics tested against the rig frame its steady companions define.
+
+A periodic check that finds a rig out of its limits must say which camera to recalibrate. From any capture
+of the control field at still stations, :func:`check_cameras` frees one camera at a time
+(:func:`rigval.estimator.extrinsics.adjust_extrinsics`: station poses and that camera's extrinsics
+adjusted, the others held) and tests its change against zero: ``T = delta' Q^-1 delta``, chi-square with
+6 dof when the spot sigmas are absolute, else ``T / 6`` against F(6, redundancy) with the variance factor
+estimated. The camera least consistent, when significant at the round's family-wise level (Sidak over the
+cameras tested), is freed for good and the others are tested again against the rig frame the remaining
+ones define: iterative data snooping, as deformation analysis localises the points of a geodetic network
+that moved. It stops when no held camera is significant, or one is left to hold the frame.
+
+A change is reported as the rotation (deg: magnitude, axis and components about the rig's axes) and the
+shift of the camera's centre (mm, rig axes), each component with its expanded uncertainty U (95 %: k from
+the normal distribution, or Student's t with the adjustment's redundancy when the variance is estimated).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+from scipy import stats
+
+from ..estimator.extrinsics import adjust_extrinsics
+
+CONSISTENT = "consistent with the calibration"
+MOVED = "not consistent with the calibration"
+NOT_CHECKED = "not checked"
+MIN_SPOTS = 8          # spot centres a camera needs over all stations to be tested (6 parameters, redundancy)
+CONFIDENCE = 0.95      # of the changes' U: k from the normal (sigmas known) or Student's t (variance estimated)
+
+
+@dataclass
+class CameraCheck:
+    """Result of :func:`check_cameras`: ``table`` one row per camera (changes, U, test, outcome),
+    ``moved`` the names of the cameras not consistent with the calibration (most significant first),
+    ``adjustment`` the final adjustment (the moved cameras freed), ``alpha`` the family-wise level."""
+
+    table: pd.DataFrame
+    moved: list
+    adjustment: object
+    alpha: float
+
+
+def _test(adj, camera: int):
+    d = adj.delta[camera]
+    Q = adj.camera_covariance(camera)
+    T = float(d @ np.linalg.solve(Q, d))
+    p = stats.chi2.sf(T, 6) if adj.sigma_known else stats.f.sf(T / 6.0, 6, adj.dof)
+    return T, float(p), d, Q, adj.dof
+
+
+def check_cameras(rig, field, obs, T_world_rig0: np.ndarray, alpha: float = 0.01,
+                  sigma_known: bool = False) -> CameraCheck:
+    """Test every camera's extrinsics on a capture of the control field.
+
+    Parameters
+    ----------
+    rig, field : the rig as calibrated and the control field (world frame, mm).
+    obs : the stations' mean spot centres (:func:`rigval.estimator.extrinsics.station_observations`).
+    T_world_rig0 : (S, 4, 4) the stations' poses resected with the rig as calibrated (start values).
+    alpha : family-wise false-alarm probability of one round of tests.
+    sigma_known : the spot sigmas are absolute (the rig file states each camera's model residual).
+    """
+    counts = np.bincount(obs.camera, minlength=rig.n_cameras)
+    testable = [c for c in range(rig.n_cameras) if counts[c] >= MIN_SPOTS]
+    free, last = [], {}
+    while True:
+        held = [c for c in testable if c not in free]
+        if len(held) < 2 or len(held) + len(free) < 2:
+            break
+        level = 1.0 - (1.0 - alpha) ** (1.0 / len(held))
+        round_ = {c: (_test(adj, c), level) for c in held
+                  for adj in [adjust_extrinsics(rig, field, obs, T_world_rig0, free + [c], sigma_known)]}
+        last.update(round_)
+        worst = min(round_, key=lambda c: round_[c][0][1])
+        if round_[worst][0][1] >= level:
+            break
+        free.append(worst)
+    final = adjust_extrinsics(rig, field, obs, T_world_rig0, free, sigma_known) if free else None
+    rows = []
+    for c, name in enumerate(rig.names):
+        if c not in testable:
+            rows.append({"camera": name, "spots": int(counts[c]), "outcome": NOT_CHECKED})
+            continue
+        if c in free:
+            (T, p, d, Q, dof), level = _test(final, c), last[c][1]
+        elif c in last:
+            (T, p, d, Q, dof), level = last[c]
+        else:                                   # the only camera left to hold the rig frame: nothing to test
+            rows.append({"camera": name, "spots": int(counts[c]), "outcome": NOT_CHECKED})
+            continue
+        k = stats.norm.ppf(0.5 + CONFIDENCE / 2) if sigma_known else stats.t.ppf(0.5 + CONFIDENCE / 2, dof)
+        U = k * np.sqrt(np.diag(Q))
+        angle = float(np.linalg.norm(d[:3]))
+        axis = d[:3] / angle if angle > 0 else np.zeros(3)
+        rows.append({"camera": name, "spots": int(counts[c]), "rotation_deg": angle,
+                     "axis_rig": f"[{axis[0]:+.2f}, {axis[1]:+.2f}, {axis[2]:+.2f}]",
+                     **{f"r{a}_deg": float(d[i]) for i, a in enumerate("xyz")},
+                     **{f"U_r{a}_deg": float(U[i]) for i, a in enumerate("xyz")},
+                     "shift_mm": float(np.linalg.norm(d[3:])),
+                     **{f"d{a}_mm": float(d[3 + i]) for i, a in enumerate("xyz")},
+                     **{f"U_d{a}_mm": float(U[3 + i]) for i, a in enumerate("xyz")},
+                     "statistic": T, "test": "chi-square, 6 dof" if sigma_known else "F(6, redundancy)",
+                     "p_value": p, "level": level,
+                     "outcome": MOVED if c in free else CONSISTENT})
+    return CameraCheck(pd.DataFrame(rows), [rig.names[c] for c in free], final, float(alpha))
