@@ -62,6 +62,7 @@ def test_the_nominal_lab_conforms_becomes_the_baseline_and_passes_its_next_check
     code = main(["check", *_sessions(later), "--history", str(db), "--json"])
     check = json.loads(capsys.readouterr().out)
     assert (code, check["outcome"], check["recommendation"]) == (0, CONFORMS, "within limits")
+    assert check["cameras_to_recalibrate"] == []
     # the check's record hashes both parts' sessions (each under its part), not only the first
     inputs = json.loads(History(db, create=False).runs(kind="check").iloc[-1]["inputs_sha256"])
     for part, session_id in (("static_repeatability", "LAB7-STATIC"), ("distance", "LAB7-DIST")):
@@ -95,7 +96,8 @@ def test_a_lab_whose_field_is_500_ppm_larger_than_surveyed_fails_distance(tmp_pa
 def test_a_lab_with_one_camera_turned_off_its_calibration_does_not_conform(tmp_path, capsys):
     """The 'left' camera really turned 0.05 deg (the rig file nominal). The single-camera offsets share the
     error out below their 0.05 deg limit; the rig's resection rejects one camera's observations as outliers,
-    which the static protocol judges: not conforming."""
+    which the static protocol judges: not conforming. The camera check of the distance stations names 'left'
+    alone, turned 0.05 deg within its U."""
     lab = write_lab(tmp_path / "lab", turned_camera="left", turn_deg=0.05)
     code, summary = _accept(lab, tmp_path / "acc", tmp_path / "h.sqlite", capsys)
     assert code == 1 and summary["outcome"] == DOES_NOT_CONFORM
@@ -104,6 +106,11 @@ def test_a_lab_with_one_camera_turned_off_its_calibration_does_not_conform(tmp_p
     static = next(r for r in acc.results if r.protocol == "static_repeatability")
     failed = [v.criterion for v in static.verdicts if v.outcome == DOES_NOT_CONFORM]
     assert failed and all("rejects as outliers" in c for c in failed)
+    # the camera check on the lengths' stations names the camera that moved, and no other, with its turn
+    distance = next(r for r in acc.results if r.protocol == "distance")
+    assert distance.summary["cameras_not_consistent"] == ["left"]
+    left = distance.tables["camera_check"].set_index("camera").loc["left"]
+    assert abs(left["rotation_deg"] - 0.05) <= left["U_rotation_deg"] and left["shift_mm"] <= 3 * left["U_shift_mm"]
 
 
 @pytest.mark.slow

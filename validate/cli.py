@@ -482,11 +482,16 @@ def _cmd_check(args) -> int:
         cmp = compare_with_baseline(result_metrics(result), history.metrics([base["run_id"]]),
                                     spec.parameters["alpha"])
         rec = recommendation(cmp, result.outcome)
+    cameras = list(result.summary.get("distance.cameras_not_consistent") or [])
     if args.json:
         print(json.dumps({"run_id": run_id, "rig_serial": rig, "outcome": result.outcome, "recommendation": rec,
-                          "significant": [] if cmp is None else cmp[cmp["significant"]]["name"].tolist()}))
+                          "significant": [] if cmp is None else cmp[cmp["significant"]]["name"].tolist(),
+                          "cameras_to_recalibrate": cameras}))
     else:
         print(f"interim check of rig {rig} recorded as run {run_id}: {result.outcome}; recommendation: {rec}")
+        if cameras:
+            print(f"  recalibrate {', '.join(cameras)}: not consistent with the rig file's calibration "
+                  "(the camera check of the lengths' stations)")
         print(f"  history head (keep it outside the history): {history.head()[1]}")
         if cmp is None:
             print("  no accepted baseline in the history yet" + (" (this run is now the baseline)" if args.baseline

@@ -11,7 +11,8 @@ ones define: iterative data snooping, as deformation analysis localises the poin
 that moved. It stops when no held camera is significant, or one is left to hold the frame.
 
 A change is reported as the rotation (deg: magnitude, axis and components about the rig's axes) and the
-shift of the camera's centre (mm, rig axes), each component with its expanded uncertainty U (95 %: k from
+shift of the camera's centre (mm, rig axes), each component with its expanded uncertainty U (``U_rotation_deg``
+and ``U_shift_mm``: the largest of the three components'; 95 %: k from
 the normal distribution, or Student's t with the adjustment's redundancy when the variance is estimated).
 """
 
@@ -103,7 +104,29 @@ def check_cameras(rig, field, obs, T_world_rig0: np.ndarray, alpha: float = 0.01
                      "shift_mm": float(np.linalg.norm(d[3:])),
                      **{f"d{a}_mm": float(d[3 + i]) for i, a in enumerate("xyz")},
                      **{f"U_d{a}_mm": float(U[3 + i]) for i, a in enumerate("xyz")},
+                     "U_rotation_deg": float(U[:3].max()), "U_shift_mm": float(U[3:].max()),
                      "statistic": T, "test": "chi-square, 6 dof" if sigma_known else "F(6, redundancy)",
                      "p_value": p, "level": level,
                      "outcome": MOVED if c in free else CONSISTENT})
     return CameraCheck(pd.DataFrame(rows), [rig.names[c] for c in free], final, float(alpha))
+
+
+def check_notes(check: CameraCheck) -> list[str]:
+    """What the camera check found, in words for the report and the command line."""
+    moved = check.table[check.table["outcome"] == MOVED]
+    skipped = check.table[check.table["outcome"] == NOT_CHECKED]["camera"].tolist()
+    test = (f"each camera's change against zero, chi-square or F with 6 dof, family-wise alpha = {check.alpha:g} per "
+            "round (Sidak), the cameras not consistent freed in turn")
+    out = []
+    if len(moved):
+        what = "; ".join(f"{r.camera} turned {r.rotation_deg:.3g} deg about {r.axis_rig} (rig axes, U "
+                         f"{r.U_rotation_deg:.2g}) and moved {r.shift_mm:.3g} mm (U {r.U_shift_mm:.2g})"
+                         for r in moved.itertuples())
+        out.append(f"Not consistent with the rig file's calibration: {what}. Recalibrate "
+                   f"{', '.join(moved['camera'])} ({test}).")
+    else:
+        out.append(f"Every camera checked is consistent with the rig file's calibration ({test}).")
+    if skipped:
+        out.append(f"Not checked (fewer than {MIN_SPOTS} spots over the capture, or the only camera left to hold "
+                   f"the rig frame): {', '.join(skipped)}.")
+    return out

@@ -31,11 +31,13 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
+from ..estimator.extrinsics import station_observations
 from ..estimator.frames import resect_frames
 from ..estimator.resection import TO_REPORTED, control_field_pose_covariance, resect
 from ..geometry.transforms import make_transform, mean_pose, rotvec_to_matrix, skew
 from ..io.errors import InputError
 from ..io.point_files import frame_to_poses
+from ..metrology.camera_check import check_cameras, check_notes
 from ..metrology.decision import DOES_NOT_CONFORM, decide, decide_consistency, withheld
 from ..metrology.instruments import MPE, Identity, LaserTracker
 from ..metrology.registration import (NO_LENGTH_EFFECT, fit_residual_chi2, lever_arm_observability,
@@ -455,6 +457,9 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
                              "uncertainties") if t.outcome == DOES_NOT_CONFORM else t for t in tests]
     verdicts += tests
     nest, nest_notes = _nest_observability(reg, T_mean, C_q, n_st, alpha, fit, dp_ds)
+    cameras = check_cameras(session.rig, session.control_field,
+                            station_observations(session.detections, session.rig, session.control_field, stations),
+                            T_mean, alpha=alpha, sigma_known=all(c.model_sigma_px for c in session.rig.cameras))
     summary = {"lengths": len(rows), "max_abs_error_mm": float(lengths["error_mm"].abs().max()),
                "rms_error_mm": float(np.sqrt(np.mean(lengths["error_mm"] ** 2))),
                "mpe": f"{spec.limits['mpe_a_mm']:g} mm + L/{spec.limits['mpe_k']:g}",
@@ -465,15 +470,16 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
                "registration_sigma0": reg.sigma0, "registration_dof": dof_fit, "registration_chi2": chi2_fit,
                "held_out_chi2": chi2_held, "held_out_dof": 3 * held.size,
                "held_out_rms_mm": _rms(residuals[residuals["set"] == "held out"]["d_mm"]),
-               "fit_rms_mm": _rms(residuals[residuals["set"] != "held out"]["d_mm"])}
+               "fit_rms_mm": _rms(residuals[residuals["set"] != "held out"]["d_mm"]),
+               "cameras_not_consistent": cameras.moved}
     if session.ground_truth is not None and session.ground_truth.extra:
         summary["true_lever_arm_rig_mm"] = session.ground_truth.extra.get("lever_arm_rig_mm")
     return ProtocolResult(NAME, spec.version, spec.title, spec.to_dict(),
                           {"lengths": lengths, "registration_residuals": residuals, "budgets": budget_rows,
-                           "nest_observability": nest},
+                           "nest_observability": nest, "camera_check": cameras.table},
                           verdicts, summary,
                           {"session": session_provenance(session), "reference": tracker.identity.to_dict(),
-                           "reference_statement": tracker.statement()}, nest_notes)
+                           "reference_statement": tracker.statement()}, nest_notes + check_notes(cameras))
 
 
 def figure_length_errors(result):
@@ -528,7 +534,12 @@ class Distance(Protocol):
                                    "held-out stations", None),
         ("nest_observability", "What the station design lets the registration's test find of an error in the stated "
                                "SMR nest calibration, per direction (rig axes), and the largest length error one "
-                               "it misses could cause", None))
+                               "it misses could cause", None),
+        ("camera_check", "Each camera's extrinsics tested on the stations against the rig frame its steady "
+                         "companions define: rotation (deg, axis in rig axes) and shift of its centre (mm), with U "
+                         "(95 %, the largest component's)",
+         ["camera", "spots", "rotation_deg", "axis_rig", "U_rotation_deg", "shift_mm", "U_shift_mm", "p_value",
+          "outcome"]))
     figures = (("Length errors with their expanded uncertainty, against the MPE envelope and the paper's Table 2",
                 figure_length_errors),)
 
