@@ -146,3 +146,7 @@ def test_a_camera_with_too_few_spots_is_not_checked():
     check = check_cameras(rig, field, *_observed(rig, field, det, stations))
     assert check.table.set_index("camera").loc["cam2", "outcome"] == NOT_CHECKED
     assert "cam2" not in check.moved and set(check.table["outcome"]) <= {CONSISTENT, NOT_CHECKED}
+    # a capture without labels gives nothing to adjust: every camera is not checked, nothing raised
+    unlabelled = check_cameras(rig, field, station_observations(det.drop(columns=["led_id"]), rig, field, stations),
+                               np.tile(np.eye(4), (len(stations), 1, 1)))
+    assert set(unlabelled.table["outcome"]) == {NOT_CHECKED} and unlabelled.moved == []

@@ -120,7 +120,7 @@ def test_comparison_significance_drift_and_forecast():
 
 
 @pytest.mark.slow
-def test_slow_extrinsic_drift_is_flagged_when_it_becomes_significant(tmp_path):
+def test_slow_extrinsic_drift_is_flagged_when_it_becomes_significant(tmp_path, capsys):
     """One camera's extrinsics creep by a known rotation every month; monthly interim checks are compared
     with the baseline. The drifting camera's metric is flagged at the month its change crosses the critical
     value (estimated from the series' own slope), not before and not much later, and nothing else is."""
@@ -128,12 +128,12 @@ def test_slow_extrinsic_drift_is_flagged_when_it_becomes_significant(tmp_path):
     spec = load_spec("interim_check")
     rate = 0.004                                              # deg per month about cam1's y axis
     months = range(0, 11)
-    comparisons = {}
+    comparisons, results = {}, {}
     base = None
     for k in months:
         s = derive_spec(spec, scenario={"capture": {"seed": 500 + k,
                                                     "extrinsic_error": {"cam1": [0.0, rate * k, 0.0, 0, 0, 0]}}})
-        res = run_protocol(s)
+        res = results[k] = run_protocol(s)
         date = (pd.Timestamp("2027-01-01") + pd.DateOffset(months=k)).date().isoformat()
         rid = record_results(h, [res], kind="check", protocol="interim_check", protocol_version="1.0",
                              outcome=res.outcome, run_date=date, rig_serial="SIM-RIG-0001", is_baseline=k == 0)
@@ -163,6 +163,19 @@ def test_slow_extrinsic_drift_is_flagged_when_it_becomes_significant(tmp_path):
             assert recommendation(comparisons[k]) == WITHIN
     # the drifted rig also fails the distance registration's consistency test from that month on
     assert recommendation(comparisons[flagged[0]]) == RECALIBRATE
+    # the camera check of the lengths' stations names cam1 once it has turned far enough, and rigval check says so
+    assert results[0].summary["distance.cameras_not_consistent"] == []
+    assert results[max(months)].summary["distance.cameras_not_consistent"] == ["cam1"]
+    import json
+    import yaml
+    from rigval.cli import main
+    from rigval.resources import protocol_dir
+    doc = yaml.safe_load((protocol_dir() / "interim_check.yaml").read_text())
+    doc["scenario"]["capture"].update(seed=600, extrinsic_error={"cam1": [0.0, rate * 10, 0.0, 0, 0, 0]})
+    (tmp_path / "drifted.yaml").write_text(yaml.safe_dump(doc, sort_keys=False))
+    capsys.readouterr()
+    main(["check", "--protocol", str(tmp_path / "drifted.yaml"), "--history", str(tmp_path / "h.sqlite"), "--json"])
+    assert json.loads(capsys.readouterr().out)["cameras_to_recalibrate"] == ["cam1"]
     # the trend report renders in the real browser and as PDF
     html, pdf = render_trend(h, "SIM-RIG-0001", issued="2027-12-01T00:00:00+00:00")
     (tmp_path / "trend.html").write_text(html)

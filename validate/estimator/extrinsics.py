@@ -55,6 +55,8 @@ def station_observations(detections: pd.DataFrame, rig: Rig, field: ControlField
     residual (``model_sigma_px`` of the rig file, not averaged by more frames) added in quadrature; with one
     frame per station, ``sigma_px`` (or 1 px, the variance factor then estimated) stands for the scatter.
     """
+    if "led_id" not in detections:
+        detections = detections.assign(led_id=np.nan)
     det = detections[detections["led_id"].notna()]
     frame = det["frame"].to_numpy()
     which = np.full(len(det), -1)
@@ -62,6 +64,10 @@ def station_observations(detections: pd.DataFrame, rig: Rig, field: ControlField
         which[(frame >= st.first_frame) & (frame <= st.last_frame)] = i
     det = det.assign(station=which, cam=det["camera"].map({n: k for k, n in enumerate(rig.names)}),
                      led=field.indices(det["led_id"].to_numpy()))[which >= 0]
+    if det.empty:                                        # nothing labelled at a station: nothing to adjust
+        none = np.zeros(0, int)
+        return StationObservations(none, none, none, np.zeros((0, 2)), np.zeros(0), none,
+                                   list(stations["station"].astype(str)), np.full(rig.n_cameras, np.nan))
     g = det.groupby(["station", "cam", "led"], sort=True)
     mean = g[["u_px", "v_px"]].mean()
     n = g.size().to_numpy()

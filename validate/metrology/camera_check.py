@@ -73,8 +73,15 @@ def check_cameras(rig, field, obs, T_world_rig0: np.ndarray, alpha: float = 0.01
         if len(held) < 2 or len(held) + len(free) < 2:
             break
         level = 1.0 - (1.0 - alpha) ** (1.0 / len(held))
-        round_ = {c: (_test(adj, c), level) for c in held
-                  for adj in [adjust_extrinsics(rig, field, obs, T_world_rig0, free + [c], sigma_known)]}
+        round_ = {}
+        for c in held:
+            try:
+                round_[c] = (_test(adjust_extrinsics(rig, field, obs, T_world_rig0, free + [c], sigma_known), c),
+                             level)
+            except np.linalg.LinAlgError:          # the capture does not determine this camera's extrinsics
+                testable.remove(c)
+        if not round_:
+            break
         last.update(round_)
         worst = min(round_, key=lambda c: round_[c][0][1])
         if round_[worst][0][1] >= level:
