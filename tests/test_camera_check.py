@@ -150,3 +150,56 @@ def test_a_camera_with_too_few_spots_is_not_checked():
     unlabelled = check_cameras(rig, field, station_observations(det.drop(columns=["led_id"]), rig, field, stations),
                                np.tile(np.eye(4), (len(stations), 1, 1)))
     assert set(unlabelled.table["outcome"]) == {NOT_CHECKED} and unlabelled.moved == []
+
+
+def _session_folder(folder, rig, field, det, stations, session_id):
+    from rigval.io.session import Session, write_session
+    meta = {"session_id": session_id, "stations": stations.to_dict(orient="records")}
+    return write_session(folder, Session(meta, rig, field, det))
+
+
+def test_recalibrate_recovers_the_moved_cameras_and_the_new_rig_file_holds_on_a_capture_it_was_not_computed_from(
+        tmp_path, capsys):
+    """rigval recalibrate on an OpenCV-projected capture (cam1 turned 0.05 deg, cam3 moved 0.5 mm, the rig file
+    nominal) finds both by the camera check, recovers each change within its U and writes a new rig file (new
+    calibration_id, its parent, the method, the covariance of both). On a held-out capture of the same rig
+    (another seed and stations) the camera check with the new file finds every camera consistent, while with the
+    old file it names cam1 and cam3. A nominal capture writes nothing; a camera named that does not exist,
+    and one that saw too few spots, are refused by name."""
+    from rigval.cli import main
+    from rigval.io.rig_file import read_rig
+    rig, field, det, stations, truth = opencv_capture(41, {**TURNED, **SHIFTED})
+    folder = _session_folder(tmp_path / "capture", rig, field, det, stations, "RECAL-1")
+    out = tmp_path / "rig-new.yaml"
+    assert main(["recalibrate", str(folder), "--out", str(out)]) == 0
+    assert "cam1: turned" in capsys.readouterr().out
+    new = read_rig(out)
+    assert new.metadata["parent_calibration_id"] == rig.calibration_id and new.calibration_id != rig.calibration_id
+    assert "recalibrate" in new.metadata["method"] and sorted(new.metadata["extrinsic_covariance"]) == ["cam1", "cam3"]
+    from rigval.estimator.extrinsics import apply_changes
+    T_true = apply_changes(rig.T_rig_cam, truth)
+    from rigval.geometry.transforms import matrix_to_rotvec
+    for k in (1, 3):
+        Q = np.asarray(new.metadata["extrinsic_covariance"][rig.names[k]])
+        U = 1.96 * np.sqrt(np.diag(Q))
+        rot = np.degrees(matrix_to_rotvec(new.T_rig_cam[k][:3, :3] @ T_true[k][:3, :3].T))
+        shift = new.T_rig_cam[k][:3, 3] - T_true[k][:3, 3]
+        assert np.all(np.abs(rot) <= 1.5 * U[:3]) and np.all(np.abs(shift) <= 1.5 * U[3:]), (k, rot, shift, U)
+    for k in (0, 2):                                                 # the held cameras: untouched
+        assert np.allclose(new.T_rig_cam[k], rig.T_rig_cam[k], rtol=0, atol=1e-12)
+    # judged on a capture it was not computed from
+    _, _, det2, stations2, _ = opencv_capture(42, {**TURNED, **SHIFTED})
+    assert check_cameras(new, field, *_observed(new, field, det2, stations2)).moved == []
+    assert sorted(check_cameras(rig, field, *_observed(rig, field, det2, stations2)).moved) == ["cam1", "cam3"]
+    # a nominal capture: nothing to recalibrate, nothing written
+    _, _, det3, stations3, _ = opencv_capture(43, {})
+    nominal = _session_folder(tmp_path / "nominal", rig, field, det3, stations3, "RECAL-0")
+    assert main(["recalibrate", str(nominal), "--out", str(tmp_path / "none.yaml")]) == 0
+    assert not (tmp_path / "none.yaml").exists() and "nothing to recalibrate" in capsys.readouterr().out
+    assert main(["recalibrate", str(nominal), "--out", str(tmp_path / "x.yaml"), "--free", "cam9"]) == 2
+    assert "unknown camera 'cam9'" in capsys.readouterr().err and not (tmp_path / "x.yaml").exists()
+    few = det3[~((det3["camera"] == "cam2") & (det3.groupby("camera").cumcount() >= 5))]
+    sparse = _session_folder(tmp_path / "sparse", rig, field, few, stations3, "RECAL-2")
+    assert main(["recalibrate", str(sparse), "--out", str(tmp_path / "y.yaml"), "--free", "cam2"]) == 2
+    err = capsys.readouterr().err
+    assert "camera 'cam2' saw 5 spot centres" in err and not (tmp_path / "y.yaml").exists()

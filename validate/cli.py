@@ -505,6 +505,91 @@ def _cmd_check(args) -> int:
     return {WITHIN: EXIT_OK, "baseline": EXIT_OK, RECALIBRATE: EXIT_FAILED}.get(rec, EXIT_INCONCLUSIVE)
 
 
+NOT_DETERMINED = (1.0, 10.0)     # deg, mm: a change known worse than this the capture does not determine
+
+
+def _cmd_recalibrate(args) -> int:
+    """Recalibrate the extrinsics of the cameras that moved (or those named) from a capture at still stations,
+    holding the others (they define the rig frame), and write a new rig file."""
+    import numpy as np
+    import pandas as pd
+    from .estimator.extrinsics import adjust_extrinsics, recalibrated, station_observations
+    from .estimator.resection import resect
+    from .io.dates import now_utc
+    from .io.errors import InputError
+    from .io.rig_file import write_rig
+    from .metrology.camera_check import MIN_SPOTS, check_cameras
+    out = Path(args.out)
+    if not args.force and _existing("recalibrate", out):
+        return EXIT_INPUT
+    session = _open_session(args.session, args)
+    where = Path(args.session) / "session.yaml"
+    if not session.metadata.get("stations"):
+        raise InputError(where, "no stations", field="stations",
+                         expected="the still stations of the capture: station, first_frame, last_frame each")
+    stations = pd.DataFrame(session.metadata["stations"])[["station", "first_frame", "last_frame"]]
+    rig, field = session.rig, session.control_field
+    obs = station_observations(session.detections, rig, field, stations)
+    T0 = []
+    for i, name in enumerate(stations["station"].astype(str)):
+        sel = obs.station == i
+        res = resect(rig, obs.camera[sel], obs.uv[sel], field.xyz[obs.led[sel]]) if sel.sum() >= 4 else None
+        if res is None or not np.all(np.isfinite(res.T_world_rig)):
+            raise InputError(where, f"station {name!r} could not be resected with the rig as calibrated",
+                             field=f"stations[{i}]", expected="a still station whose spots are labelled")
+        T0.append(res.T_world_rig)
+    T0 = np.stack(T0)
+    sigma_known = all(c.model_sigma_px for c in rig.cameras)
+    if args.free:
+        unknown = [c for c in args.free if c not in rig.names]
+        if unknown:
+            raise InputError("--free", f"unknown camera {unknown[0]!r}", field="--free",
+                             expected=f"one of the rig's cameras {rig.names}")
+        free = list(dict.fromkeys(args.free))
+    else:
+        free = check_cameras(rig, field, obs, T0, alpha=args.alpha, sigma_known=sigma_known).moved
+    if not free:
+        print(f"every camera of rig {rig.serial or '(no serial)'} is consistent with calibration "
+              f"{rig.calibration_id!r}: nothing to recalibrate, no rig file written")
+        return EXIT_OK
+    if len(free) >= rig.n_cameras:
+        raise InputError("--free", "every camera would be freed", field="--free",
+                         expected="at least one camera held: the held cameras define the rig frame")
+    counts = np.bincount(obs.camera, minlength=rig.n_cameras)
+    idx = [rig.index(c) for c in free]
+    for c in idx:
+        if counts[c] < MIN_SPOTS:
+            raise InputError(where, f"camera {rig.names[c]!r} saw {counts[c]} spot centres over the stations",
+                             field=f"--free {rig.names[c]}",
+                             expected=f"at least {MIN_SPOTS} to determine its extrinsics")
+    try:
+        adj = adjust_extrinsics(rig, field, obs, T0, idx, sigma_known)
+    except np.linalg.LinAlgError:
+        raise InputError(where, f"the stations do not determine the extrinsics of {', '.join(free)}",
+                         field="--free", expected="stations that show each freed camera the field") from None
+    names = ("rx_deg", "ry_deg", "rz_deg", "dx_mm", "dy_mm", "dz_mm")
+    for c in idx:
+        sd = np.sqrt(np.diag(adj.camera_covariance(c)))
+        bad = [n for n, v, lim in zip(names, sd, np.repeat(NOT_DETERMINED, 3)) if not v <= lim]
+        if bad:
+            raise InputError(where, f"the capture does not determine {rig.names[c]}'s {', '.join(bad)} "
+                             f"(standard uncertainty {', '.join(f'{v:.3g}' for v in sd)})",
+                             field=f"--free {rig.names[c]}",
+                             expected="stations at different orientations that show the camera the field")
+    date = now_utc().date().isoformat()
+    new_id = args.id or f"{rig.calibration_id or 'calibration'}-R{date.replace('-', '')}"
+    method = (f"rigval {__version__} recalibrate: extrinsics of {', '.join(free)} adjusted on "
+              f"{len(stations)} stations of session {session.metadata.get('session_id', Path(args.session).name)}, "
+              f"the other cameras held (the rig frame); control field as surveyed")
+    write_rig(out, recalibrated(rig, adj, new_id, method, date), overwrite=args.force)
+    for c in idx:
+        d, U = adj.delta[c], 1.96 * np.sqrt(np.diag(adj.camera_covariance(c)))
+        print(f"{rig.names[c]}: turned {np.linalg.norm(d[:3]):.3g} deg, moved {np.linalg.norm(d[3:]):.3g} mm "
+              f"(U {U[:3].max():.2g} deg, {U[3:].max():.2g} mm)")
+    print(f"rig calibration {new_id} (parent {rig.calibration_id!r}) written: {out}")
+    return EXIT_OK
+
+
 def _cmd_history(args) -> int:
     from .history.store import History
     history = History(args.history, create=False)
@@ -878,6 +963,27 @@ def build_parser() -> argparse.ArgumentParser:
     _history_args(ck)
     _session_args(ck)
     ck.set_defaults(func=_cmd_check)
+
+    rc = sub.add_parser("recalibrate", help="recalibrate the cameras that moved and write a new rig file",
+                        description="From a capture of the control field at still stations (session.yaml stations), "
+                                    "find the cameras whose extrinsics are not consistent with the rig file (the "
+                                    "camera check) or take those named with --free, adjust their extrinsics with "
+                                    "the station poses while the other cameras hold the rig frame, and write a new "
+                                    "rig file: a new calibration_id, its parent, the method, the date and the "
+                                    "covariance of each recalibrated extrinsic. A capture that does not determine a "
+                                    "camera's extrinsics is refused, naming the parameters.",
+                        epilog="Example: rigval recalibrate captures/2027-03/stations --out rig-2027-03.yaml; then "
+                               "judge it on a capture it was not computed from")
+    rc.add_argument("session", help="session folder with still stations")
+    rc.add_argument("--out", required=True, help="the new rig file")
+    rc.add_argument("--free", action="append", metavar="CAMERA", help="recalibrate this camera (repeatable; default: "
+                                                                       "the cameras the check finds moved)")
+    rc.add_argument("--alpha", type=_number(float, 1e-9, 0.5), default=0.01,
+                    help="family-wise false-alarm probability of the camera check (default 0.01)")
+    rc.add_argument("--id", help="the new calibration_id (default: the old one with -R<date>)")
+    _output_args(rc, "replace an existing rig file", None)
+    _session_args(rc)
+    rc.set_defaults(func=_cmd_recalibrate)
 
     hi = sub.add_parser("history", help="list, export or verify the recorded runs; list the reports issued",
                         description="List the runs of the history (append-only), filtered, export them with "

@@ -210,3 +210,13 @@ def adjust_extrinsics(rig: Rig, field: ControlField, obs: StationObservations, T
     Q_cam = Q[6 * S:, 6 * S:] * (1.0 if sigma_known else s2)           # the changes' parameters: deg, mm
     return ExtrinsicAdjustment(T, delta, Q_cam, free, chi2, int(dof), float(s2), bool(sigma_known), res,
                                converged)
+
+
+def recalibrated(rig: Rig, adjustment: ExtrinsicAdjustment, calibration_id: str, method: str, date: str) -> Rig:
+    """The rig with ``adjustment``'s changes applied: a new calibration (``calibration_id``, ``date``,
+    ``method``) whose parent is ``rig``'s, with the freed cameras' extrinsic covariance (deg, mm) recorded."""
+    meta = {k: v for k, v in rig.metadata.items() if k not in ("orthonormalised", "opencv_files")}
+    meta.update(parent_calibration_id=rig.calibration_id or None, method=method, date=date,
+                extrinsic_covariance={rig.names[c]: [[float(x) for x in row] for row in adjustment.camera_covariance(c)]
+                                      for c in adjustment.free})
+    return Rig(rig.cameras, adjustment.T_rig_cam(rig), rig.serial, calibration_id, meta)

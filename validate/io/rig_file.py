@@ -30,6 +30,11 @@ RIG_FIELDS = {
     "serial": Field("name", nullable=True, doc="the rig's serial number"),
     "calibration_id": Field(**_TEXT, doc="the calibration's identifier"),
     "cameras": Field("list", required=True, doc="one mapping per camera (below)"),
+    "parent_calibration_id": Field("name", nullable=True, doc="the calibration this one corrects (a recalibration)"),
+    "method": Field("any", nullable=True, doc="how the calibration was made"),
+    "extrinsic_covariance": Field("mapping", nullable=True, unit="deg, mm",
+                                  doc="camera -> 6 x 6 covariance of its recalibrated extrinsics (rotation deg, "
+                                      "centre mm, rig axes)"),
     **{k: Field(**_TEXT, doc=d) for k, d in (("description", "free text"), ("date", "the calibration's date"),
                                              ("calibrated_by", "who calibrated the rig"), ("maker", "the rig's maker"),
                                              ("model", "the rig's model"), ("notes", "free text"))}}
@@ -327,8 +332,8 @@ def read_rig(path) -> Rig:
         meta["orthonormalised"] = orthonormalised
     if opencv_files:            # read too: the session hashes them with the rig file
         meta["opencv_files"] = opencv_files
-    return Rig(cams, np.stack(T), serial=str(data.get("serial", "")),
-               calibration_id=str(data.get("calibration_id", "")), metadata=meta)
+    return Rig(cams, np.stack(T), serial=data["serial"] or "",
+               calibration_id="" if data["calibration_id"] is None else str(data["calibration_id"]), metadata=meta)
 
 
 def _sensor(path, raw, where: str) -> dict:
@@ -350,7 +355,7 @@ def rig_to_dict(rig: Rig) -> dict:
             **({"sensor": dict(cam.sensor)} if cam.sensor else {}),
             **({"model_sigma_px": cam.model_sigma_px} if cam.model_sigma_px is not None else {}),
         })
-    out = {"format": RIG_FORMAT, "format_version": RIG_FORMAT_VERSION, "serial": rig.serial,
+    out = {"format": RIG_FORMAT, "format_version": RIG_FORMAT_VERSION, "serial": rig.serial or None,
            "calibration_id": rig.calibration_id}
     out.update({k: v for k, v in rig.metadata.items() if k not in out})
     out["cameras"] = cams
