@@ -95,6 +95,13 @@ def _outside(name, link):
     return edit
 
 
+def _halve(path):
+    """The image file at ``path`` rewritten at half its width and height."""
+    import cv2
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    cv2.imwrite(str(path), cv2.resize(img, (img.shape[1] // 2, img.shape[0] // 2)))
+
+
 def _drop(name, key):
     return _yaml(name, lambda d: d.pop(key))
 
@@ -271,6 +278,8 @@ SESSION_CASES = [
     ("det-empty-file-track", lambda f: (f / "detections.csv").write_text(""), ["track", S], ["detections.csv"]),
     ("det-symlink-loop", lambda f: ((f / "detections.csv").unlink(), (f / "detections.csv").symlink_to(
         f / "detections.csv")), RESECT, ["detections.csv", "symbolic link"]),
+    ("image-half-size", lambda f: _halve(f / "images" / "cam0" / "000000.png"), ["resect", S, "--source", "images"],
+     ["000000.png", "1224 x 1024 px", "2448 x 2048 px", "image_size"]),
     ("no-detections-no-images", lambda f: ((f / "detections.csv").unlink(), shutil.rmtree(f / "images")), RESECT,
      ["neither a detections file nor images"]),
 ]
@@ -568,3 +577,23 @@ def test_a_rotation_written_with_4_decimals_is_made_orthonormal_and_recorded(tmp
     _yaml("rig.yaml", lambda d: d["cameras"][0].__setitem__("T_rig_cam", written))(folder)
     with pytest.raises(InputError, match="orthonormal within"):
         read_rig(folder / "rig.yaml")
+
+
+def test_an_input_error_raised_in_a_worker_process_reaches_the_user_whole():
+    """Image work runs in worker processes: an InputError raised there crosses back by pickling, with every
+    field (it once broke the process pool: exit 4 and a traceback for a user's half-size image)."""
+    import pickle
+    from concurrent.futures import ProcessPoolExecutor
+    from rigval.io.errors import InputError
+    with ProcessPoolExecutor(max_workers=1) as pool:
+        err = pool.submit(_raise_input_error).exception()
+    assert isinstance(err, InputError)
+    assert (err.path, err.problem, err.line, err.field, err.expected, err.hint) == \
+        ("images/cam0/000000.png", "image is 1224 x 1024 px", 3, "size", "2448 x 2048 px", "halved?")
+    assert str(pickle.loads(pickle.dumps(err))) == str(err)
+
+
+def _raise_input_error():
+    from rigval.io.errors import InputError
+    raise InputError("images/cam0/000000.png", "image is 1224 x 1024 px", line=3, field="size",
+                     expected="2448 x 2048 px", hint="halved?")

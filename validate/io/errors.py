@@ -41,6 +41,14 @@ class InputError(Exception):
             msg += f". {hint}"
         super().__init__(msg)
 
+    def __reduce__(self):
+        # raised in a worker process (spot extraction of an image session), it must cross back whole
+        return _input_error, (self.path, self.problem, self.line, self.field, self.expected, self.hint)
+
+
+def _input_error(path, problem, line, field, expected, hint) -> InputError:
+    return InputError(path, problem, line=line, field=field, expected=expected, hint=hint)
+
 
 def check_keys(path, mapping: dict, allowed, where: str = "") -> None:
     """Refuse a key of ``mapping`` that is not in ``allowed``, naming it and the closest known key.
