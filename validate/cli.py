@@ -482,7 +482,9 @@ def _cmd_check(args) -> int:
         cmp = compare_with_baseline(result_metrics(result), history.metrics([base["run_id"]]),
                                     spec.parameters["alpha"])
         rec = recommendation(cmp, result.outcome)
-    cameras = list(result.summary.get("distance.cameras_not_consistent") or [])
+    # the parts' camera checks (the key a part's summary gives, prefixed with the part's name)
+    cameras = list(dict.fromkeys(c for k, v in result.summary.items()
+                                 if k.rsplit(".", 1)[-1] == "cameras_not_consistent" for c in v or []))
     if args.json:
         print(json.dumps({"run_id": run_id, "rig_serial": rig, "outcome": result.outcome, "recommendation": rec,
                           "significant": [] if cmp is None else cmp[cmp["significant"]]["name"].tolist(),
