@@ -44,17 +44,12 @@ def main():
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
-    from rigval.estimator.extrinsics import adjust_extrinsics, station_observations
-    from rigval.estimator.resection import resect
+    from rigval.estimator.extrinsics import adjust_extrinsics, resect_stations, station_observations
     from rigval.metrology.camera_check import check_cameras
     session, stations = capture()
     rig, field = session.rig, session.control_field
     t_obs, obs = timed(lambda: station_observations(session.detections, rig, field, stations), args.repeat)
-
-    def resect_all():
-        return np.stack([resect(rig, obs.camera[obs.station == s], obs.uv[obs.station == s],
-                                field.xyz[obs.led[obs.station == s]]).T_world_rig for s in range(len(stations))])
-    t_base, T0 = timed(resect_all, args.repeat)
+    t_base, T0 = timed(lambda: resect_stations(rig, field, obs), args.repeat)
     t_check, check = timed(lambda: check_cameras(rig, field, obs, T0), args.repeat)
     free = [rig.index(c) for c in check.moved]
     t_adjust, _ = timed(lambda: adjust_extrinsics(rig, field, obs, T0, free), args.repeat)

@@ -6,7 +6,7 @@ import pandas as pd
 import pytest
 from scipy import stats
 
-from rigval.estimator.extrinsics import adjust_extrinsics, apply_changes, station_observations
+from rigval.estimator.extrinsics import adjust_extrinsics, apply_changes, resect_stations, station_observations
 from rigval.estimator.resection import resect
 from rigval.metrology.camera_check import CONSISTENT, MOVED, NOT_CHECKED, check_cameras
 
@@ -56,9 +56,7 @@ def opencv_capture(seed, changes, n_stations=8, n_frames=10, sigma_px=0.3):
 def _observed(rig, field, det, stations):
     """The stations' mean spots and each station resected with the rig as stated (the start values)."""
     obs = station_observations(det, rig, field, stations)
-    T0 = np.stack([resect(rig, obs.camera[obs.station == s], obs.uv[obs.station == s],
-                          field.xyz[obs.led[obs.station == s]]).T_world_rig for s in range(len(stations))])
-    return obs, T0
+    return obs, resect_stations(rig, field, obs)
 
 
 def test_a_turned_and_a_shifted_camera_are_named_and_no_other_and_a_nominal_rig_names_none():

@@ -515,8 +515,7 @@ def _cmd_recalibrate(args) -> int:
     holding the others (they define the rig frame), and write a new rig file."""
     import numpy as np
     import pandas as pd
-    from .estimator.extrinsics import adjust_extrinsics, recalibrated, station_observations
-    from .estimator.resection import resect
+    from .estimator.extrinsics import adjust_extrinsics, recalibrated, resect_stations, station_observations
     from .io.dates import now_utc
     from .io.errors import InputError
     from .io.rig_file import write_rig
@@ -532,15 +531,11 @@ def _cmd_recalibrate(args) -> int:
     stations = pd.DataFrame(session.metadata["stations"])[["station", "first_frame", "last_frame"]]
     rig, field = session.rig, session.control_field
     obs = station_observations(session.detections, rig, field, stations)
-    T0 = []
+    T0 = resect_stations(rig, field, obs)
     for i, name in enumerate(stations["station"].astype(str)):
-        sel = obs.station == i
-        res = resect(rig, obs.camera[sel], obs.uv[sel], field.xyz[obs.led[sel]]) if sel.sum() >= 4 else None
-        if res is None or not np.all(np.isfinite(res.T_world_rig)):
+        if not np.all(np.isfinite(T0[i])):
             raise InputError(where, f"station {name!r} could not be resected with the rig as calibrated",
                              field=f"stations[{i}]", expected="a still station whose spots are labelled")
-        T0.append(res.T_world_rig)
-    T0 = np.stack(T0)
     sigma_known = all(c.model_sigma_px for c in rig.cameras)
     if args.free:
         unknown = [c for c in args.free if c not in rig.names]

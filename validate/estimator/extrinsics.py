@@ -21,8 +21,10 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from ..geometry.camera import project_camera_points
 from ..geometry.rig import ControlField, Rig
-from ..geometry.transforms import invert_transform, rotvec_to_matrix
+from ..geometry.transforms import invert_transform, rotvec_to_matrix, skew
+from .resection import resect
 
 DEG = np.pi / 180.0
 
@@ -127,11 +129,20 @@ def apply_changes(T_rig_cam: np.ndarray, delta: np.ndarray) -> np.ndarray:
     return T
 
 
+def resect_stations(rig: Rig, field: ControlField, obs: StationObservations) -> np.ndarray:
+    """(S, 4, 4) each station's pose resected from its mean spots with the rig as calibrated (the start of
+    :func:`adjust_extrinsics`); NaN for a station with fewer than 4 spots or no solution."""
+    out = np.full((len(obs.stations), 4, 4), np.nan)
+    for s in range(len(obs.stations)):
+        sel = obs.station == s
+        if sel.sum() >= 4:
+            out[s] = resect(rig, obs.camera[sel], obs.uv[sel], field.xyz[obs.led[sel]]).T_world_rig
+    return out
+
+
 def _project(rig: Rig, X: np.ndarray, obs: StationObservations, T_world_rig: np.ndarray, T_rig_cam: np.ndarray):
     """(m, 2) px predicted for every observation, and the Jacobians: d uv / d (station rotation rad, station
     translation mm) (m, 2, 6) and d uv / d (camera rotation deg, camera centre mm) (m, 2, 6)."""
-    from ..geometry.camera import project_camera_points
-    from ..geometry.transforms import skew
     R_wr, t_wr = T_world_rig[obs.station, :3, :3], T_world_rig[obs.station, :3, 3]
     R_rc, t_rc = T_rig_cam[obs.camera, :3, :3], T_rig_cam[obs.camera, :3, 3]
     v = X[obs.led] - t_wr
