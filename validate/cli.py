@@ -175,7 +175,7 @@ def _cmd_detect(args) -> int:
     short = []
     if "labelling" in info:
         lab = pd.DataFrame(info["labelling"])
-        summary["labelling"] = info["labelling"]
+        summary["labelling"], summary["hints"] = info["labelling"], info["hints"]
         short = [f"{r.segment}: {r.frames - r.frames_identified} of {r.frames} frames not identified"
                  for r in lab.itertuples() if r.frames_identified < r.frames]
     if args.json:
@@ -187,6 +187,8 @@ def _cmd_detect(args) -> int:
             print(lab.to_string(index=False))
     for line in short:                 # never silently partial: every unidentified frame is counted
         print(f"rigval detect: warning: {line} (their spots stay unlabelled)", file=sys.stderr)
+    for hint in info.get("hints", []):
+        print(f"rigval detect: hint: {hint}", file=sys.stderr)
     return EXIT_OK
 
 
@@ -328,12 +330,15 @@ def _print_result(result, as_json: bool):
     if as_json:
         print(json.dumps({"protocol": result.protocol, "version": result.version, "outcome": result.outcome,
                           "verdicts": [{"criterion": v.criterion, "outcome": v.outcome, "value": v.value,
-                                        "U": v.U, "unit": v.unit} for v in result.verdicts]}))
+                                        "U": v.U, "unit": v.unit} for v in result.verdicts],
+                          "notes": result.notes}))
         return
     print(f"{result.title} ({result.protocol} {result.version}): {result.outcome.upper()}")
     for v in result.verdicts:
         lim = " .. ".join(f"{x:g}" for x in (v.lower_limit, v.upper_limit) if x is not None)
         print(f"  {v.outcome:17s} {v.criterion}: {v.value:.4g} +- {v.U:.2g} {v.unit} (limit {lim})")
+    for note in result.notes:
+        print(f"  note: {note}")
 
 
 def _cmd_protocols(args) -> int:

@@ -192,10 +192,13 @@ def session_detections(session, *, label: bool = True, cfg: SpotConfig | None = 
     else from the control field alone (see :func:`label_spots`); ``derived["detections"]["labelling"]``
     says how many frames and spots of each station were identified. Returns what was done, for the
     provenance of results: ``{}`` when the session already had detections, else the extraction
-    parameters, the executor, the frame count, the per-camera quality figures and the labelling.
+    parameters, the executor, the frame count, the per-camera quality figures and the labelling, with
+    ``hints``: what the cameras identified alone say of frames the rig could not identify
+    (:func:`rigval.estimator.camera_alone.identification_hints`).
     """
     from ..io.session import segments
     from ..parallel import executor
+    from .camera_alone import identification_hints
     from .tracker import TrackerConfig
     if session.detections is not None or session.image_sequence is None:
         return {}
@@ -206,10 +209,13 @@ def session_detections(session, *, label: bool = True, cfg: SpotConfig | None = 
         if progress is not None:
             results = _counted(results, progress)
         det, quality, hashes = detections_table(results, session.rig.names)
-    labelling = None
+    labelling, hints = None, []
     if label:
         det, labelling = label_spots(session.rig, session.control_field, det, tracker_config=TrackerConfig(),
                                      segments=segments(session))
+        lost = np.setdiff1d(det["frame"].unique(), det.loc[det["led_id"].notna(), "frame"].unique())
+        if lost.size:                     # why: a camera's extrinsics far off (written inverted) is the usual cause
+            hints = identification_hints(session.rig, session.control_field, det, np.sort(lost))
     session.detections = det
     root = session.image_sequence.root
     for stack in session.image_sequence.paths():             # TIFF stacks: one hash per file
@@ -220,7 +226,7 @@ def session_detections(session, *, label: bool = True, cfg: SpotConfig | None = 
         "spot_extraction_by_camera": {name: c.to_dict() for name, c in zip(session.rig.names, configs)},
         "executor": info.to_dict(),
         "frames": len(session.image_sequence), "labelled_by_tracking": bool(label),
-        **({"labelling": labelling.to_dict(orient="list")} if labelling is not None else {}),
+        **({"labelling": labelling.to_dict(orient="list"), "hints": hints} if labelling is not None else {}),
         "quality": quality.to_dict(orient="list"),
         "images_sha256": {str(Path(p).relative_to(root)) if Path(p).is_relative_to(root) else p: h
                           for p, h in sorted(hashes.items())}}

@@ -56,7 +56,7 @@ def resect_frames(rig: Rig, field: ControlField, detections: pd.DataFrame, *, si
             spot_weights)
     frames = det["frame"].to_numpy()
     times = det["time_s"].to_numpy()
-    bounds = np.flatnonzero(np.r_[True, frames[1:] != frames[:-1], True])
+    bounds = np.flatnonzero(np.r_[True, frames[1:] != frames[:-1], True]) if len(frames) else np.zeros(1, int)
     out = []
     T_prev = prior
     for a, b in zip(bounds[:-1], bounds[1:]):
@@ -82,4 +82,9 @@ def resect_frames(rig: Rig, field: ControlField, detections: pd.DataFrame, *, si
         out.append(row)
         if progress is not None:
             progress(1)
+    if not out:                             # no labelled spot at all: no frame, the columns still there
+        return pd.DataFrame(columns=["frame", "time_s", *pose_fields(None), "status", "iterations", "sigma0",
+                                     "n_points", "n_outliers", "n_dropped", *uncertainty_fields(np.full(6, np.nan)),
+                                     *(f"{kind}_{name}{unit}" for name in rig.names
+                                       for kind, unit in (("rms", "_px"), ("n", ""), ("n_outliers", "")))])
     return pd.DataFrame(out)

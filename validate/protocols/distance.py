@@ -342,10 +342,9 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
     ref = ref.set_index("station")
     poses = resect_frames(session.rig, session.control_field, session.detections, sigma_px=p["sigma_px"],
                           progress=progress, loss=p["loss"])
-    where = (session.path / "session.yaml") if session.path is not None else "session"
     T_mean, T_frames, C_rig, dp_ds = [], [], [], []
     for _, st in stations.iterrows():
-        sel = station_frames(poses, st["station"], st["first_frame"], st["last_frame"], where)
+        sel = station_frames(poses, st["station"], st["first_frame"], st["last_frame"], session)
         T_sel = frame_to_poses(sel)
         T_frames.append(T_sel)
         T_mean.append(mean_pose(T_sel))

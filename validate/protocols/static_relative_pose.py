@@ -172,8 +172,7 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
                           progress=progress, loss=p["loss"])
     means, covs, rows = [], [], []
     for st in stations:
-        sel = station_frames(poses, st["station"], st["first_frame"], st["last_frame"],
-                             (session.path / "session.yaml") if session.path is not None else "session")
+        sel = station_frames(poses, st["station"], st["first_frame"], st["last_frame"], session)
         T = frame_to_poses(sel)
         Tm = mean_pose(T)
         dev = pose_difference(T, Tm[None])

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ..estimator.camera_alone import extrinsic_hints
 from ..estimator.frames import resect_frames
 from ..geometry.transforms import POSE_PARAMETERS, POSE_UNITS, pose_difference
 from ..io.point_files import frame_to_poses
@@ -25,7 +26,7 @@ from ..metrology.statistics import pose_deviations, std_interval
 from .parameters import CONFIDENCE, RESECTION
 from .base import Protocol, ProtocolResult, ProtocolSpec, Schema, session_provenance
 from .paper import paper_table
-from .stations import converged_frames
+from .stations import converged_frames, identification_hint
 from .scenario import static_session
 
 NAME = "static_repeatability"
@@ -51,7 +52,9 @@ def _enough_frames(spec: ProtocolSpec, session, poses) -> None:
     field = "parameters.sigma_px" if sigma is not None else ("detections" if captured else "scenario.capture.n_frames")
     hint = (f"parameters.sigma_px states {sigma:g} px for every spot: a frame whose spots scatter more is "
             "inconsistent (null weighs each spot by its own sigma)" if sigma is not None else None)
-    first, last = (int(poses["frame"].min()), int(poses["frame"].max())) if len(poses) else (0, -1)
+    hint = "; ".join(h for h in (hint, identification_hint(session)) if h) or None
+    frames = session.detections["frame"]          # every frame with spots, labelled or not
+    first, last = (int(frames.min()), int(frames.max())) if len(frames) else (0, -1)
     converged_frames(poses, first, last, where, what="the still rig", field=field, hint=hint)
 
 
@@ -151,7 +154,18 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
                            "layout_cameras": layout_cams, "layout_leds": layout_leds}, verdicts, summary,
                           {"session": session_provenance(session)},
                           [f"Camera {c} saw fewer than 4 labelled LEDs in the whole session: its single-camera "
-                           "pose and its offset from the rig could not be measured." for c in blind])
+                           "pose and its offset from the rig could not be measured." for c in blind]
+                          + [f"Gross error, {h}." for h in extrinsic_hints(session.rig, _cameras_alone(session, means))])
+
+
+def _cameras_alone(session, means) -> np.ndarray:
+    """(1, C, 4, 4) each camera's mean pose alone, ``T_world_cam`` (NaN for a camera not resected alone)."""
+    rig = session.rig
+    out = np.full((1, rig.n_cameras, 4, 4), np.nan)
+    for k, name in enumerate(rig.names):
+        if name in means:
+            out[0, k] = means[name][0] @ rig.T_rig_cam[k]
+    return out
 
 
 def figure_std_per_dof(result):

@@ -9,12 +9,21 @@ from ..io.errors import InputError
 MIN_FRAMES = 2       # a station's mean and its scatter (n - 1) need two converged frames
 
 
-def station_frames(poses: pd.DataFrame, station: str, first: int, last: int, where,
+def station_frames(poses: pd.DataFrame, station: str, first: int, last: int, session,
                    minimum: int = MIN_FRAMES) -> pd.DataFrame:
     """The converged poses (rows of :func:`rigval.estimator.frames.resect_frames`) of frames ``first``
-    to ``last``; fewer than ``minimum`` is an :class:`InputError` naming the station and what became of
-    its frames (never a station dropped or averaged from nothing)."""
-    return converged_frames(poses, first, last, where, what=f"station {station}", minimum=minimum)
+    to ``last`` of ``session``; fewer than ``minimum`` is an :class:`InputError` on its session.yaml naming
+    the station and what became of its frames (never a station dropped or averaged from nothing), with what
+    the cameras identified alone say of frames the rig's tracker could not identify."""
+    where = (session.path / "session.yaml") if session.path is not None else "session"
+    return converged_frames(poses, first, last, where, what=f"station {station}", minimum=minimum,
+                            hint=identification_hint(session))
+
+
+def identification_hint(session) -> str | None:
+    """The hints that labelling the session's images left (``rigval detect --label``), as one sentence."""
+    hints = (session.derived.get("detections") or {}).get("hints") or []
+    return "; ".join(hints) + "." if hints else None
 
 
 def converged_frames(poses: pd.DataFrame, first: int, last: int, where, *, what: str, field: str = "stations",

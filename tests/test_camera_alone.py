@@ -1,0 +1,102 @@
+"""Each camera identified alone, and the hint it gives when a rig file's extrinsics are grossly wrong (written
+inverted, a camera turned or moved): on the independent lab's spots, projected by OpenCV alone."""
+
+import json
+import re
+
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+
+from independent_lab import as_rigval, lab_field, lab_rig, random_rig_pose, spots, write_lab
+from rigval.cli import main
+from rigval.estimator.camera_alone import FAR_DEG, FAR_MM, cameras_alone, extrinsic_hints
+from rigval.geometry.rig import Rig
+from rigval.geometry.transforms import invert_transform, pose_difference
+
+
+def _detections(cams, ids, xyz, normals, poses, rng):
+    rows = []
+    for f, T in enumerate(poses):
+        ci, uv, _ = spots(cams, xyz, normals, T, rng, sigma_px=0.1, spurious=1)
+        rows.append(pd.DataFrame({"frame": f, "time_s": f / 10.0, "camera": [cams[k].name for k in ci],
+                                  "u_px": uv[:, 0], "v_px": uv[:, 1]}))
+    return pd.concat(rows, ignore_index=True)
+
+
+def _with(rig, k, T):
+    T_rig_cam = rig.T_rig_cam.copy()
+    T_rig_cam[k] = T
+    return Rig(rig.cameras, T_rig_cam)
+
+
+def test_each_camera_alone_is_found_and_a_wrong_extrinsic_is_named_by_its_cause():
+    rng = np.random.default_rng(5)
+    cams = lab_rig()
+    ids, xyz, normals = lab_field()
+    rig, field = as_rigval(cams, ids, xyz)
+    poses = np.stack([random_rig_pose(rng) for _ in range(6)])
+    P = cameras_alone(rig, field, _detections(cams, ids, xyz, normals, poses, rng), range(len(poses)))
+    found = np.isfinite(P).all(axis=(2, 3))
+    assert found.sum() >= 8 and (found.sum(axis=0) >= 2).all()       # every camera identified in some frames
+    err = pose_difference(P[found], (poses[:, None] @ rig.T_rig_cam[None])[found])
+    assert np.abs(err[:, :3]).max() < 0.5 and np.abs(err[:, 3:]).max() < 50.0     # deg, mm: alone, few LEDs
+
+    assert extrinsic_hints(rig, P) == []                               # the rig file as the cameras stand
+    left, right, front = (rig.index(n) for n in ("left", "right", "front"))
+    hints = extrinsic_hints(_with(rig, left, invert_transform(rig.T_rig_cam[left])), P)
+    assert len(hints) == 1 and "'left'" in hints[0] and "T_cam_rig" in hints[0] and "invert it" in hints[0]
+
+    turned = rig.T_rig_cam[right].copy()
+    turned[:3, :3] = turned[:3, :3] @ np.array([[1, 0, 0], [0, np.cos(0.1), -np.sin(0.1)], [0, np.sin(0.1), np.cos(0.1)]])
+    hints = extrinsic_hints(_with(rig, right, turned), P)
+    assert len(hints) == 1 and "'right'" in hints[0] and "T_cam_rig" not in hints[0]
+    angle = float(re.search(r"put it ([0-9.]+) deg", hints[0]).group(1))
+    assert abs(angle - np.degrees(0.1)) < 0.3
+
+    moved = rig.T_rig_cam[front].copy()
+    moved[:3, 3] += [0.0, 3 * FAR_MM, 0.0]
+    hints = extrinsic_hints(_with(rig, front, moved), P)
+    assert len(hints) == 1 and "'front'" in hints[0]
+
+    # below the gross-error thresholds nothing is said: small changes are the camera check's
+    slight = rig.T_rig_cam[right].copy()
+    slight[:3, 3] += [0.0, 0.3 * FAR_MM, 0.0]
+    assert extrinsic_hints(_with(rig, right, slight), P) == [] and FAR_DEG >= 1.0
+
+
+def _invert_in_rig_file(path, camera):
+    doc = yaml.safe_load(path.read_text())
+    cam = next(c for c in doc["cameras"] if c["name"] == camera)
+    cam["T_rig_cam"] = invert_transform(np.array(cam["T_rig_cam"])).tolist()
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+
+
+@pytest.mark.slow
+def test_a_rig_file_with_an_inverted_extrinsic_is_refused_naming_the_camera_and_the_fix(tmp_path, capsys):
+    """A lab's images with 'left' written as T_cam_rig: nothing identifies, and the error says why."""
+    lab = write_lab(tmp_path / "lab", protocols=["distance"], n_pairs=1)
+    _invert_in_rig_file(lab["distance"] / "rig.yaml", "left")
+    capsys.readouterr()
+    assert main(["run", "distance", "--session", str(lab["distance"]), "--out", str(tmp_path / "d")]) == 2
+    err = capsys.readouterr().err
+    assert "station A1" in err and "camera 'left'" in err and "T_cam_rig" in err and "Traceback" not in err
+    assert not (tmp_path / "d").exists()
+
+
+@pytest.mark.slow
+def test_labelled_spots_with_an_inverted_extrinsic_do_not_conform_and_say_why(tmp_path, capsys):
+    """Spots labelled with the right rig file, then 'right' written inverted: the static protocol does not
+    conform and its notes name the cause; with the file as it was, no such note."""
+    lab = write_lab(tmp_path / "lab", protocols=["static_repeatability"], static_frames=6)
+    folder = lab["static_repeatability"]
+    assert main(["detect", str(folder), "--label"]) == 0
+    capsys.readouterr()
+    assert main(["run", "static_repeatability", "--session", str(folder), "--json"]) == 0
+    assert not any("Gross error" in n for n in json.loads(capsys.readouterr().out)["notes"])
+    _invert_in_rig_file(folder / "rig.yaml", "right")
+    assert main(["run", "static_repeatability", "--session", str(folder), "--json"]) == 1
+    notes = json.loads(capsys.readouterr().out)["notes"]
+    gross = [n for n in notes if n.startswith("Gross error")]
+    assert len(gross) == 1 and "camera 'right'" in gross[0] and "T_cam_rig" in gross[0]
