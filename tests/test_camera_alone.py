@@ -2,7 +2,6 @@
 inverted, a camera turned or moved): on the independent lab's spots, projected by OpenCV alone."""
 
 import json
-import re
 
 import numpy as np
 import pandas as pd
@@ -46,19 +45,21 @@ def test_each_camera_alone_is_found_and_a_wrong_extrinsic_is_named_by_its_cause(
     assert extrinsic_hints(rig, P) == []                               # the rig file as the cameras stand
     left, right, front = (rig.index(n) for n in ("left", "right", "front"))
     hints = extrinsic_hints(_with(rig, left, invert_transform(rig.T_rig_cam[left])), P)
-    assert len(hints) == 1 and "'left'" in hints[0] and "T_cam_rig" in hints[0] and "invert it" in hints[0]
+    assert [(h.camera, h.inverted) for h in hints] == [("left", True)]
+    assert "T_cam_rig" in hints[0].text and "invert it" in hints[0].text and hints[0].rotation_deg > FAR_DEG
 
     turned = rig.T_rig_cam[right].copy()
     turned[:3, :3] = turned[:3, :3] @ np.array([[1, 0, 0], [0, np.cos(0.1), -np.sin(0.1)], [0, np.sin(0.1), np.cos(0.1)]])
     hints = extrinsic_hints(_with(rig, right, turned), P)
-    assert len(hints) == 1 and "'right'" in hints[0] and "T_cam_rig" not in hints[0]
-    angle = float(re.search(r"put it ([0-9.]+) deg", hints[0]).group(1))
-    assert abs(angle - np.degrees(0.1)) < 0.3
+    assert [(h.camera, h.inverted) for h in hints] == [("right", False)] and "T_cam_rig" not in hints[0].text
+    assert abs(hints[0].rotation_deg - np.degrees(0.1)) < 0.3 and hints[0].shift_mm < FAR_MM
+    assert f"{hints[0].rotation_deg:.3g} deg" in hints[0].text
 
     moved = rig.T_rig_cam[front].copy()
     moved[:3, 3] += [0.0, 3 * FAR_MM, 0.0]
     hints = extrinsic_hints(_with(rig, front, moved), P)
-    assert len(hints) == 1 and "'front'" in hints[0]
+    assert [(h.camera, h.inverted) for h in hints] == [("front", False)]
+    assert abs(hints[0].shift_mm - 3 * FAR_MM) < 30.0 and hints[0].rotation_deg < FAR_DEG
 
     # below the gross-error thresholds nothing is said: small changes are the camera check's
     slight = rig.T_rig_cam[right].copy()
@@ -86,11 +87,19 @@ def test_a_rig_file_with_an_inverted_extrinsic_is_refused_naming_the_camera_and_
 
 
 @pytest.mark.slow
-def test_labelled_spots_with_an_inverted_extrinsic_do_not_conform_and_say_why(tmp_path, capsys):
-    """Spots labelled with the right rig file, then 'right' written inverted: the static protocol does not
-    conform and its notes name the cause; with the file as it was, no such note."""
+def test_a_still_rig_with_an_inverted_extrinsic_is_refused_or_does_not_conform_saying_why(tmp_path, capsys):
+    """'left' written inverted: from the images nothing identifies and the error names the cause; spots
+    labelled with the right rig file, then that file inverted: the static protocol does not conform and its
+    notes name the cause; with the file as it was, no such note."""
     lab = write_lab(tmp_path / "lab", protocols=["static_repeatability"], static_frames=6)
     folder = lab["static_repeatability"]
+    nominal = (folder / "rig.yaml").read_text()
+    _invert_in_rig_file(folder / "rig.yaml", "left")         # images only: nothing identifies, the error says why
+    capsys.readouterr()
+    assert main(["run", "static_repeatability", "--session", str(folder)]) == 2
+    err = capsys.readouterr().err
+    assert "not identified" in err and "camera 'left'" in err and "T_cam_rig" in err and "Traceback" not in err
+    (folder / "rig.yaml").write_text(nominal)
     assert main(["detect", str(folder), "--label"]) == 0
     capsys.readouterr()
     assert main(["run", "static_repeatability", "--session", str(folder), "--json"]) == 0

@@ -188,7 +188,7 @@ def _cmd_detect(args) -> int:
     for line in short:                 # never silently partial: every unidentified frame is counted
         print(f"rigval detect: warning: {line} (their spots stay unlabelled)", file=sys.stderr)
     for hint in info.get("hints", []):
-        print(f"rigval detect: hint: {hint}", file=sys.stderr)
+        print(f"rigval detect: hint: {hint['text']}", file=sys.stderr)
     return EXIT_OK
 
 

@@ -15,6 +15,8 @@ small changes are the camera check's (:mod:`rigval.metrology.camera_check`), wit
 
 from __future__ import annotations
 
+from dataclasses import asdict, dataclass
+
 import numpy as np
 import pandas as pd
 
@@ -70,8 +72,27 @@ def _far(gap) -> bool:
     return gap[0] > FAR_DEG or gap[1] > FAR_MM
 
 
-def extrinsic_hints(rig: Rig, T_world_cam: np.ndarray) -> list[str]:
-    """The cameras whose stated ``T_rig_cam`` the images contradict by far, in words (empty: none).
+@dataclass(frozen=True)
+class ExtrinsicHint:
+    """A camera whose stated ``T_rig_cam`` its images contradict: ``camera`` (None when no camera can be
+    singled out), ``inverted`` (the inverse matrix fits), the gap between the stated extrinsics and those
+    shown (``rotation_deg``, camera centre ``shift_mm``) and the hint in words (``text``)."""
+
+    camera: str | None
+    inverted: bool
+    rotation_deg: float
+    shift_mm: float
+    text: str
+
+    def __str__(self) -> str:
+        return self.text
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def extrinsic_hints(rig: Rig, T_world_cam: np.ndarray) -> list[ExtrinsicHint]:
+    """The cameras whose stated ``T_rig_cam`` the images contradict by far (empty: none).
 
     Parameters
     ----------
@@ -105,8 +126,10 @@ def extrinsic_hints(rig: Rig, T_world_cam: np.ndarray) -> list[str]:
                     inverted.setdefault(k, _gap(M, S_inv[k]))
     names = rig.names
     tol = f"within {FAR_DEG:g} deg and {FAR_MM:g} mm"
-    hints = [f"camera {names[k]!r}: its images show the inverse of the rig file's T_rig_cam ({tol}): the matrix "
-             "was probably written as T_cam_rig (rig coordinates into the camera); invert it (R' and -R't)"
+    hints = [ExtrinsicHint(names[k], True, *shown[k][0],
+                           f"camera {names[k]!r}: its images show the inverse of the rig file's T_rig_cam ({tol}): "
+                           "the matrix was probably written as T_cam_rig (rig coordinates into the camera); invert "
+                           "it (R' and -R't)")
              for k in sorted(inverted) if agree[k] == 0]
     if hints:
         return hints
@@ -114,20 +137,24 @@ def extrinsic_hints(rig: Rig, T_world_cam: np.ndarray) -> list[str]:
     if wrong and (agree > 0).any():
         for k in wrong:
             (angle, mm), M = shown[k]
-            hints.append(f"camera {names[k]!r}: its images put it {angle:.3g} deg and {mm:.4g} mm from where the rig "
-                         f"file's T_rig_cam has it, while the other cameras agree with theirs: check that camera's "
-                         f"T_rig_cam (the images show rotation {np.round(M[:3, :3], 4).tolist()}, translation "
-                         f"{np.round(M[:3, 3], 1).tolist()} mm)")
+            hints.append(ExtrinsicHint(
+                names[k], False, angle, mm,
+                f"camera {names[k]!r}: its images put it {angle:.3g} deg and {mm:.4g} mm from where the rig file's "
+                f"T_rig_cam has it, while the other cameras agree with theirs: check that camera's T_rig_cam (the "
+                f"images show rotation {np.round(M[:3, :3], 4).tolist()}, translation {np.round(M[:3, 3], 1).tolist()}"
+                " mm)"))
     elif wrong:
-        hints.append(f"cameras {', '.join(repr(names[k]) for k in wrong)}: their images disagree with the rig "
-                     f"file's T_rig_cam by more than {FAR_DEG:g} deg or {FAR_MM:g} mm, and no two cameras agree: "
-                     "check the rig file's extrinsics (each maps camera coordinates into the rig frame, mm)")
+        hints.append(ExtrinsicHint(
+            None, False, float("nan"), float("nan"),
+            f"cameras {', '.join(repr(names[k]) for k in wrong)}: their images disagree with the rig file's "
+            f"T_rig_cam by more than {FAR_DEG:g} deg or {FAR_MM:g} mm, and no two cameras agree: check the rig "
+            "file's extrinsics (each maps camera coordinates into the rig frame, mm)"))
     return hints
 
 
-def identification_hints(rig: Rig, field: ControlField, detections: pd.DataFrame, frames) -> list[str]:
+def identification_hints(rig: Rig, field: ControlField, detections: pd.DataFrame, frames) -> list[ExtrinsicHint]:
     """:func:`extrinsic_hints` from up to :data:`MAX_FRAMES` of ``frames`` (frames the rig's tracker
-    could not identify), each camera acquired alone."""
+    could not identify, or whose spots of a camera it left unlabelled), each camera acquired alone."""
     frames = list(frames)
     if len(frames) > MAX_FRAMES:
         frames = [frames[i] for i in np.linspace(0, len(frames) - 1, MAX_FRAMES).round().astype(int)]

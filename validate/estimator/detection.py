@@ -19,6 +19,7 @@ import pandas as pd
 
 from ..io.images import ImageSequence, read_frame_images
 from ..parallel import ordered_map
+from .camera_alone import MIN_SPOTS as MIN_SPOTS_ALONE
 from .spots import (FLAG_BLENDED, FLAG_CLIPPED, FLAG_ELONGATED, FLAG_NOT_FOUND, FLAG_SATURATED, FLAG_TOO_LARGE,
                     FLAG_TOO_SMALL, FLAG_TRUNCATED, SpotConfig, camera_spot_configs,
                     extract_spots)
@@ -182,6 +183,17 @@ def label_spots(rig, field, detections: pd.DataFrame, prior_pose=None, tracker_c
     return out, pd.DataFrame(rows_report)
 
 
+def _doubtful_frames(det: pd.DataFrame) -> np.ndarray:
+    """Sorted frames the labelling left in doubt: with spots but none labelled, or, when a camera with
+    spots had none of them labelled anywhere, that camera's frames with spots."""
+    labelled = det["led_id"].notna()
+    lost = np.setdiff1d(det["frame"].unique(), det.loc[labelled, "frame"].unique())
+    spots_seen = det.groupby("camera")["frame"].size()
+    unused = [c for c, n in det[labelled].groupby("camera").size().reindex(spots_seen.index, fill_value=0).items()
+              if n == 0 and spots_seen[c] >= MIN_SPOTS_ALONE]
+    return np.union1d(lost, det.loc[det["camera"].isin(unused), "frame"].unique()).astype(int)
+
+
 def session_detections(session, *, label: bool = True, cfg: SpotConfig | None = None, workers: int | None = None,
                        scheduler: str | None = None, progress=None) -> dict:
     """Give an image session its detections: ``session.detections`` from its images when it has none.
@@ -213,9 +225,9 @@ def session_detections(session, *, label: bool = True, cfg: SpotConfig | None = 
     if label:
         det, labelling = label_spots(session.rig, session.control_field, det, tracker_config=TrackerConfig(),
                                      segments=segments(session))
-        lost = np.setdiff1d(det["frame"].unique(), det.loc[det["led_id"].notna(), "frame"].unique())
-        if lost.size:                     # why: a camera's extrinsics far off (written inverted) is the usual cause
-            hints = identification_hints(session.rig, session.control_field, det, np.sort(lost))
+        doubtful = _doubtful_frames(det)
+        if doubtful.size:                 # why: a camera's extrinsics far off (written inverted) is the usual cause
+            hints = [h.to_dict() for h in identification_hints(session.rig, session.control_field, det, doubtful)]
     session.detections = det
     root = session.image_sequence.root
     for stack in session.image_sequence.paths():             # TIFF stacks: one hash per file

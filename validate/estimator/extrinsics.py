@@ -23,7 +23,7 @@ import pandas as pd
 
 from ..geometry.camera import project_camera_points
 from ..geometry.rig import ControlField, Rig
-from ..geometry.transforms import invert_transform, rotvec_to_matrix, skew
+from ..geometry.transforms import rotvec_to_matrix, skew
 from .resection import resect
 
 DEG = np.pi / 180.0

@@ -26,7 +26,7 @@ from ..metrology.statistics import pose_deviations, std_interval
 from .parameters import CONFIDENCE, RESECTION
 from .base import Protocol, ProtocolResult, ProtocolSpec, Schema, session_provenance
 from .paper import paper_table
-from .stations import converged_frames, identification_hint
+from .stations import converged_frames, identification_hint, session_hints
 from .scenario import static_session
 
 NAME = "static_repeatability"
@@ -65,6 +65,7 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
     labelled = session.detections.dropna(subset=["led_id"])
     seen = labelled.groupby("camera").size().reindex(session.rig.names, fill_value=0)
     blind = [c for c in session.rig.names if seen[c] < 4]
+    spots_of = session.detections.groupby("camera").size().reindex(session.rig.names, fill_value=0)
     modes = [("rig", None)] + ([(c, c) for c in session.rig.names if c not in blind] if p["single_camera"] else [])
     rows, means, counts = [], {}, {}
     reprojection = None
@@ -136,6 +137,17 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
                                        uncertainty=f"a count ({int(n)} observations in {len(ok)} frames): no "
                                                    "uncertainty; under a calibration that fits, the test at alpha "
                                                    "0.001 rejects about 0.1 %"))
+    gross = [h.to_dict() for h in extrinsic_hints(session.rig, _cameras_alone(session, means))]
+    for h in session_hints(session):
+        if h["camera"] in blind:          # its spots never labelled: judged on where its images put it
+            for unit, kind, value, limit in (("deg", "rotation", h["rotation_deg"], spec.limits["camera_offset_deg"]),
+                                             ("mm", "position", h["shift_mm"], spec.limits["camera_offset_mm"])):
+                verdicts.append(decide(float(value), 0.0, lower=-limit, upper=limit, rule=spec.decision_rule,
+                                       unit=unit, criterion=f"{h['camera']} identified alone against the rig file, "
+                                                            f"{kind}",
+                                       uncertainty="a gross-error check (the camera identified alone in frames "
+                                                   "the rig could not label it in): no uncertainty stated"))
+        gross.append(h)
     T_world_cam = Tr[None] @ session.rig.T_rig_cam
     layout_cams = pd.DataFrame({"camera": session.rig.names, "x_mm": T_world_cam[:, 0, 3],
                                 "y_mm": T_world_cam[:, 1, 3], "z_mm": T_world_cam[:, 2, 3],
@@ -153,9 +165,11 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
                           {"repeatability": table, "camera_vs_rig": offsets, "reprojection": reprojection,
                            "layout_cameras": layout_cams, "layout_leds": layout_leds}, verdicts, summary,
                           {"session": session_provenance(session)},
-                          [f"Camera {c} saw fewer than 4 labelled LEDs in the whole session: its single-camera "
-                           "pose and its offset from the rig could not be measured." for c in blind]
-                          + [f"Gross error, {h}." for h in extrinsic_hints(session.rig, _cameras_alone(session, means))])
+                          [f"Camera {c} saw fewer than 4 labelled LEDs in the whole session ({spots_of[c]} spots "
+                           "in all): its single-camera pose and its offset from the rig could not be measured"
+                           + (" (spots the rig's tracking did not identify: its T_rig_cam or intrinsics may be far "
+                              "from the rig file's)" if spots_of[c] >= 4 else "") + "." for c in blind]
+                          + [f"Gross error, {h['text']}." for h in gross])
 
 
 def _cameras_alone(session, means) -> np.ndarray:

@@ -22,8 +22,14 @@ def station_frames(poses: pd.DataFrame, station: str, first: int, last: int, ses
 
 def identification_hint(session) -> str | None:
     """The hints that labelling the session's images left (``rigval detect --label``), as one sentence."""
-    hints = (session.derived.get("detections") or {}).get("hints") or []
-    return "; ".join(hints) + "." if hints else None
+    hints = session_hints(session)
+    return "; ".join(h["text"] for h in hints) + "." if hints else None
+
+
+def session_hints(session) -> list[dict]:
+    """What the cameras identified alone said of the frames labelling left in doubt
+    (:class:`rigval.estimator.camera_alone.ExtrinsicHint` as dicts)."""
+    return list((session.derived.get("detections") or {}).get("hints") or [])
 
 
 def converged_frames(poses: pd.DataFrame, first: int, last: int, where, *, what: str, field: str = "stations",
