@@ -252,3 +252,5 @@ def test_the_formats_document_shows_the_protocol_keys_the_reader_checks():
     from rigval.protocols.acceptance import PLAN_SECTIONS
     for fields, where in SESSION_SECTIONS + PLAN_SECTIONS:
         assert schema_table(fields, where) in doc, where
+    from rigval.protocols.result import RESULT_FIELDS, VERDICT_FIELDS
+    assert schema_table(RESULT_FIELDS) in doc and schema_table(VERDICT_FIELDS, "verdicts[].") in doc

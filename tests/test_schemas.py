@@ -187,11 +187,30 @@ def _full_plan(tmp_path):
     return tmp_path / "plan.yaml", data, lambda path: load_plan(str(path))
 
 
+def _full_result(tmp_path):
+    """A protocol result saved by the suite: a table with a text column, a conforming verdict and a test's."""
+    import json
+    import pandas as pd
+    from rigval.metrology.decision import decide
+    from rigval.protocols.result import ProtocolResult
+    verdicts = [decide(0.2, 0.05, upper=0.5, criterion="length error", unit="mm"),
+                decide(0.01, 0.002, lower=-0.05, upper=0.05, criterion="offset", unit="deg", rule="simple")]
+    result = ProtocolResult("distance", "2.0", "Distance", {"name": "distance", "version": "2.0"},
+                            {"lengths": pd.DataFrame({"station": ["007", "A1"], "error_mm": [0.1, 0.2]})}, verdicts,
+                            {"max_error_mm": 0.2}, {"session": {"session_id": "S"}}, ["a note"])
+    folder = result.save(tmp_path / "result")
+    return folder / "result.json", json.loads((folder / "result.json").read_text()), \
+        lambda path: ProtocolResult.load(path.parent)
+
+
 def _sections(fmt: str):
     """The declared sections of a file format, as ``(where, fields)`` with list entries at index 0."""
     from rigval.io.rig_file import CAMERA_FIELDS, INTRINSICS_FIELDS, RIG_FIELDS, SENSOR_FIELDS
     from rigval.io.session import SESSION_SECTIONS
     from rigval.protocols.acceptance import PLAN_SECTIONS
+    from rigval.protocols.result import RESULT_FIELDS, VERDICT_FIELDS
+    if fmt == "result":
+        return (("", RESULT_FIELDS), ("verdicts.0.", VERDICT_FIELDS))
     if fmt == "rig":
         return (("", RIG_FIELDS), ("cameras.0.", CAMERA_FIELDS), ("cameras.0.intrinsics.", INTRINSICS_FIELDS),
                 ("cameras.0.sensor.", SENSOR_FIELDS))
@@ -199,13 +218,14 @@ def _sections(fmt: str):
                  for fields, where in {"session": SESSION_SECTIONS, "plan": PLAN_SECTIONS}[fmt])
 
 
-FILE_FORMATS = {"rig": _full_rig, "session": _full_session, "plan": _full_plan}
+FILE_FORMATS = {"rig": _full_rig, "session": _full_session, "plan": _full_plan, "result": _full_result}
 FORMAT_CASES = [(fmt, *case) for fmt in FILE_FORMATS for case in _field_cases(_sections(fmt))]
 
 
 def _write(path, data):
+    import json
     import yaml
-    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    path.write_text(json.dumps(data) if path.suffix == ".json" else yaml.safe_dump(data, sort_keys=False))
 
 
 @pytest.mark.parametrize("fmt", FILE_FORMATS)
@@ -221,7 +241,7 @@ def test_a_file_with_every_declared_key_loads_and_every_key_has_cases(tmp_path, 
 
 @pytest.mark.parametrize("fmt, where, key, value", FORMAT_CASES,
                          ids=[f"{c[0]}-{c[1]}{c[2]}-{c[3]!r}"[:90] for c in FORMAT_CASES])
-def test_a_wrong_value_of_any_declared_key_of_a_rig_session_or_plan_file_is_refused_by_name(tmp_path, fmt, where,
+def test_a_wrong_value_of_any_declared_key_of_a_rig_session_plan_or_result_file_is_refused_by_name(tmp_path, fmt, where,
                                                                                             key, value):
     path, data, reader = FILE_FORMATS[fmt](tmp_path)
     _set_path(data, where, key, value)
@@ -232,3 +252,20 @@ def test_a_wrong_value_of_any_declared_key_of_a_rig_session_or_plan_file_is_refu
     assert exc.value.path == str(path) and exc.value.field is not None
     assert exc.value.field.startswith(named) or exc.value.field == "format", (exc.value.field, named, str(exc.value))
     assert len(str(exc.value)) < 2000
+
+
+def test_a_result_whose_outcome_its_verdicts_contradict_or_whose_table_is_gone_is_refused(tmp_path):
+    path, data, reader = _full_result(tmp_path)
+    assert reader(path).outcome == data["outcome"] == "conforms"
+    data["verdicts"][1]["outcome"] = "does not conform"          # a verdict edited, the overall left
+    _write(path, data)
+    with pytest.raises(InputError) as exc:
+        reader(path)
+    assert exc.value.field == "outcome" and "'does not conform'" in str(exc.value)
+    data["outcome"] = "does not conform"
+    _write(path, data)
+    assert reader(path).outcome == "does not conform"
+    (path.parent / "lengths.csv").unlink()
+    with pytest.raises(InputError) as exc:
+        reader(path)
+    assert exc.value.path == str(path.parent / "lengths.csv") and "'lengths'" in str(exc.value)

@@ -11,10 +11,48 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..metrology.decision import Verdict
+from ..io.schema import Field, check_mapping, check_value
+from ..metrology.decision import CONFORMS, DOES_NOT_CONFORM, INCONCLUSIVE, RULE_TEXT, Verdict, overall
 
 RESULT_FORMAT = "rigval-result"
 RESULT_FORMAT_VERSION = 1
+OUTCOMES = (CONFORMS, DOES_NOT_CONFORM, INCONCLUSIVE)
+
+#: ``result.json``'s keys (docs/formats.md prints them from here; :meth:`ProtocolResult.load` checks them)
+RESULT_FIELDS = {
+    "format": Field("str", required=True, choices=(RESULT_FORMAT,), doc="what the file is"),
+    "format_version": Field("int", required=True, choices=(RESULT_FORMAT_VERSION,), doc="of this layout"),
+    "protocol": Field("name", required=True, doc="the protocol's name"),
+    "version": Field("name", required=True, doc="the protocol file's version"),
+    "title": Field("str", default="", doc="the protocol's title"),
+    "spec": Field("mapping", required=True, doc="the protocol file as run, its path and SHA-256"),
+    "tables": Field("list", default=[], doc="names of the tables, each a CSV beside result.json"),
+    "text_columns": Field("mapping", default={}, doc="per table, the columns read as text (from 0.2.0)"),
+    "verdicts": Field("list", required=True, doc="statements of conformity, each as below"),
+    "outcome": Field("str", required=True, choices=OUTCOMES, doc="the verdicts' overall outcome"),
+    "summary": Field("mapping", default={}, doc="headline figures"),
+    "provenance": Field("mapping", default={}, doc="sessions, files and their SHA-256, seeds, software"),
+    "notes": Field("list", default=[], doc="what the report says besides the verdicts (from 0.2.0)"),
+}
+_NUMBER = dict(nullable=True, doc="null: not a number")
+VERDICT_FIELDS = {
+    "criterion": Field("str", required=True, doc="what is judged"),
+    "value": Field("float", required=True, **_NUMBER),
+    "U": Field("float", required=True, lo=0.0, nullable=True, doc="expanded uncertainty above the value"),
+    "U_low": Field("float", lo=0.0, nullable=True, doc="below the value; null: U"),
+    "unit": Field("str", required=True, doc="of value, U and the limits"),
+    "lower_limit": Field("float", required=True, nullable=True, doc="null: none"),
+    "upper_limit": Field("float", required=True, nullable=True, doc="null: none"),
+    "rule": Field("str", required=True, choices=tuple(RULE_TEXT), doc="the decision rule"),
+    "rule_text": Field("str", nullable=True, doc="the rule in words (written, not read back)"),
+    "guard_band": Field("float", required=True, **_NUMBER),
+    "margin": Field("float", required=True, **_NUMBER),
+    "outcome": Field("str", required=True, choices=OUTCOMES, doc="of this criterion"),
+    "risk": Field("float", required=True, lo=0.0, hi=1.0, nullable=True, doc="specific risk; null: none stated"),
+    "k": Field("float", default=2.0, nullable=True, doc="coverage factor; null: U is no multiple of a u"),
+    "uncertainty": Field("str", default="", doc="what U is"),
+}
+_FLOATS = ("value", "U", "margin", "risk", "k", "U_low", "guard_band")
 
 
 def _jsonable(v):
@@ -83,20 +121,34 @@ class ProtocolResult:
 
     @classmethod
     def load(cls, folder) -> "ProtocolResult":
-        from ..io.errors import read_json_document
+        """Read a result folder, every key of ``result.json`` checked against :data:`RESULT_FIELDS` and
+        :data:`VERDICT_FIELDS`, each table's CSV present, the stated outcome the one its verdicts give:
+        else an :class:`InputError` naming the file and the key (a damaged or edited result)."""
+        from ..io.errors import InputError, read_json_document
         folder = Path(folder)
-        doc = read_json_document(folder / "result.json", RESULT_FORMAT, (RESULT_FORMAT_VERSION,))
-        # identifiers stay text ("007" is not 7, "NA" is a camera name); only empty cells are missing
-        text = doc.get("text_columns", {})
-        tables = {n: pd.read_csv(folder / f"{n}.csv", dtype={c: str for c in text.get(n, [])},
-                                 keep_default_na=False, na_values=[""]) for n in doc["tables"]}
+        path = folder / "result.json"
+        doc = check_mapping(path, read_json_document(path, RESULT_FORMAT, (RESULT_FORMAT_VERSION,)), RESULT_FIELDS)
         verdicts = []
-        for v in doc["verdicts"]:
-            v = {k: (np.nan if x is None and k in ("value", "U", "margin", "risk", "k", "U_low") else x)
-                 for k, x in v.items() if k != "rule_text"}
-            verdicts.append(Verdict(**v))
+        for i, v in enumerate(doc["verdicts"]):
+            v = check_mapping(path, v, VERDICT_FIELDS, f"verdicts[{i}].")
+            v.pop("rule_text")
+            verdicts.append(Verdict(**{k: (np.nan if x is None and k in _FLOATS else x) for k, x in v.items()}))
+        if overall(verdicts) != doc["outcome"]:
+            raise InputError(path, f"the outcome {doc['outcome']!r} is not what its verdicts give "
+                                   f"({overall(verdicts)!r})", field="outcome",
+                             expected="the result as rigval wrote it: was it edited? Run the protocol again")
+        # identifiers stay text ("007" is not 7, "NA" is a camera name); only empty cells are missing
+        text = doc["text_columns"]
+        tables = {}
+        for i, name in enumerate(doc["tables"]):
+            name = check_value(path, f"tables[{i}]", name, Field("name"))
+            csv = folder / f"{name}.csv"
+            if not csv.is_file():
+                raise InputError(csv, "not found", expected=f"the table {name!r} that result.json lists, beside it")
+            tables[name] = pd.read_csv(csv, dtype={c: str for c in text.get(name, [])}, keep_default_na=False,
+                                       na_values=[""])
         return cls(doc["protocol"], doc["version"], doc["title"], doc["spec"], tables, verdicts, doc["summary"],
-                   doc["provenance"], doc.get("notes", []))
+                   doc["provenance"], list(doc["notes"]))
 
 
 def session_provenance(session) -> dict:
