@@ -121,3 +121,38 @@ def test_the_command_line_starts_without_the_numerical_libraries(tmp_path):
     expected = "".join(f"{n:22s} {(s := load_spec(n)).version:6s} {s.title}   [{find_protocol_file(n)}]\n"
                        for n in available())
     assert listing.strip() == expected.strip()
+
+
+def test_the_simulators_visibility_is_opencvs_projection_of_the_leds_a_camera_can_see():
+    """All frames in one pass (``visible_leds_many``) against OpenCV's projection and a per-LED check written
+    here: in front, within range, facing the camera within the emission cone, inside the image."""
+    import cv2
+    from rigval.geometry.transforms import perturb_pose
+    from rigval.simulate.scene import default_pose, make_scene, visible_leds_many
+    scene = make_scene()
+    rng = np.random.default_rng(3)
+    poses = np.stack([perturb_pose(default_pose(), np.r_[rng.normal(0, 0.4, 3), rng.normal(0, 800, 3)])
+                      for _ in range(40)])
+    frame, cam, led, uv = visible_leds_many(scene, poses, chunk=7)          # chunks that do not divide 40
+    X, n = scene.control_field.xyz, scene.led_normals
+    cos_max = np.cos(np.radians(scene.config.led_max_view_angle_deg))
+    for f in range(0, 40, 3):
+        for k, c in enumerate(scene.rig.cameras):
+            T_world_cam = poses[f] @ scene.rig.T_rig_cam[k]
+            R, t = np.linalg.inv(T_world_cam)[:3, :3], np.linalg.inv(T_world_cam)[:3, 3]
+            Xc = X @ R.T + t
+            to_cam = T_world_cam[:3, 3] - X
+            d = np.linalg.norm(to_cam, axis=1)
+            K = np.array([[c.fx, 0, c.cx], [0, c.fy, c.cy], [0, 0, 1.0]])
+            p, _ = cv2.projectPoints(X.reshape(-1, 1, 3), cv2.Rodrigues(R)[0], t, K, np.asarray(c.distortion, float))
+            p = p.reshape(-1, 2)
+            ideal = Xc[:, :2] / np.maximum(Xc[:, 2:], 1e-9) * [c.fx, c.fy] + [c.cx, c.cy]
+            inside = lambda q, m: ((q[:, 0] >= -0.5 + m) & (q[:, 0] <= c.width - 0.5 - m) & (q[:, 1] >= -0.5 + m)
+                                   & (q[:, 1] <= c.height - 0.5 - m))
+            expect = np.flatnonzero((Xc[:, 2] > 100.0) & (d < scene.config.max_range_mm)
+                                    & (np.einsum("ij,ij->i", to_cam, n) / d > cos_max) & inside(p, 4.0)
+                                    & inside(ideal, -200.0))
+            sel = (frame == f) & (cam == k)
+            assert np.array_equal(led[sel], expect), (f, k)
+            np.testing.assert_allclose(uv[sel], p[expect], atol=1e-6)
+    assert np.all(np.diff(frame) >= 0) and len(frame) > 40 * 50

@@ -19,7 +19,7 @@ from ..geometry.transforms import make_transform, rotvec_to_matrix
 from ..io.point_files import poses_to_frame
 from ..io.session import GroundTruth, Session
 from .render import RenderConfig, render_frame
-from .scene import Scene, SceneConfig, default_pose, make_scene, visible_leds
+from .scene import Scene, SceneConfig, default_pose, make_scene, visible_leds, visible_leds_many
 
 
 @dataclass
@@ -135,43 +135,46 @@ def simulate_sequence(scene: Scene | None, times: np.ndarray, poses: np.ndarray,
     brightness = render.spot_peak_dn * np.clip(
         1.0 + render.spot_peak_spread * rng.standard_normal(len(scene.control_field)), 0.3, 1.6)
 
-    rows, gt_rows, images, frame_rows = [], [], {}, []
+    images, frame_rows = {}, []
     stamped = times + (rng.normal(0.0, cfg.time_jitter_s, times.shape) if cfg.time_jitter_s else 0.0)
-    for frame, (t, T) in enumerate(zip(stamped, poses)):
-        cam, led, uv_true = visible_leds(scene, T)
-        keep = (rng.random(led.size) >= cfg.dropout_probability) & ~_occluded(cfg, frame, names)[cam]
+    seen_frame, seen_cam, seen_led, seen_uv = visible_leds_many(scene, poses)
+    bounds = np.searchsorted(seen_frame, np.arange(len(poses) + 1))
+    size = np.array([[c.width, c.height] for c in scene.rig.cameras], float)
+    n_cam = scene.rig.n_cameras
+    parts = []              # per frame: camera index, uv, LED index (-1: spurious), true uv; camera-sorted
+    for frame in range(len(poses)):
+        a, b = bounds[frame], bounds[frame + 1]
+        cam, led, uv_true = seen_cam[a:b], seen_led[a:b], seen_uv[a:b]
+        occluded = _occluded(cfg, frame, names) if cfg.occlusions else np.zeros(n_cam, bool)
+        keep = (rng.random(led.size) >= cfg.dropout_probability) & ~occluded[cam]
         uv = uv_true + rng.normal(0.0, cfg.pixel_sigma_px, uv_true.shape)
         c, l, u = cam[keep], led[keep], uv[keep]
-        n_spur = rng.poisson(cfg.spurious_per_camera, scene.rig.n_cameras) if cfg.spurious_per_camera else \
-            np.zeros(scene.rig.n_cameras, int)
-        n_spur[_occluded(cfg, frame, names)] = 0
-        sc = np.repeat(np.arange(scene.rig.n_cameras), n_spur)
-        w = np.array([scene.rig.cameras[k].width for k in sc])
-        h = np.array([scene.rig.cameras[k].height for k in sc])
-        su = np.stack([rng.uniform(0, 1, sc.size) * (w - 1), rng.uniform(0, 1, sc.size) * (h - 1)], 1) \
-            if sc.size else np.zeros((0, 2))
+        n_spur = rng.poisson(cfg.spurious_per_camera, n_cam) if cfg.spurious_per_camera else np.zeros(n_cam, int)
+        n_spur[occluded] = 0
+        sc = np.repeat(np.arange(n_cam), n_spur)
+        su = np.stack([rng.uniform(0, 1, sc.size) * (size[sc, 0] - 1), rng.uniform(0, 1, sc.size) * (size[sc, 1] - 1)],
+                      1) if sc.size else np.zeros((0, 2))
         all_c = np.concatenate([c, sc])
-        all_uv = np.concatenate([u, su])
-        true_led = np.concatenate([scene.control_field.ids[l], np.full(sc.size, "")])
-        true_uv = np.concatenate([uv_true[keep], np.full((sc.size, 2), np.nan)])
         order = np.argsort(all_c, kind="stable")
-        df = pd.DataFrame({"frame": frame, "time_s": t, "camera": names[all_c[order]],
-                           "u_px": all_uv[order, 0], "v_px": all_uv[order, 1]})
-        if cfg.labelled:
-            df["led_id"] = pd.Series(true_led[order]).replace("", np.nan).to_numpy()
-        rows.append(df)
-        g = df[["frame", "time_s", "camera", "u_px", "v_px"]].copy()
-        g["true_led_id"] = true_led[order]
-        g["true_u_px"] = true_uv[order, 0]
-        g["true_v_px"] = true_uv[order, 1]
-        gt_rows.append(g)
+        parts.append((all_c[order], np.concatenate([u, su])[order], np.concatenate([l, np.full(sc.size, -1)])[order],
+                      np.concatenate([uv_true[keep], np.full((sc.size, 2), np.nan)])[order]))
         if frame < cfg.render_frames:
-            frame_rows.append((frame, t))
+            frame_rows.append((frame, stamped[frame]))
             _render_frame_images(scene, images, frame, c, l, u, poses_start[frame], poses_end[frame],
                                  brightness, render, rng)
 
-    det = pd.concat(rows, ignore_index=True)
-    gt_det = pd.concat(gt_rows, ignore_index=True)
+    counts = np.array([p[0].size for p in parts], int)
+    frame_of = np.repeat(np.arange(len(poses)), counts)
+    cam_all, uv_all, led_all, true_uv = (np.concatenate([p[i] for p in parts]) for i in range(4))
+    uv_all, true_uv = uv_all.reshape(-1, 2), true_uv.reshape(-1, 2)
+    true_led = np.where(led_all >= 0, scene.control_field.ids[np.maximum(led_all, 0)], "").astype(object)
+    det = pd.DataFrame({"frame": frame_of, "time_s": stamped[frame_of], "camera": names[cam_all].astype(object),
+                        "u_px": uv_all[:, 0], "v_px": uv_all[:, 1]})
+    gt_det = det.copy()
+    if cfg.labelled:
+        det["led_id"] = np.where(led_all >= 0, true_led, np.nan).astype(object)
+    gt_det["true_led_id"] = true_led
+    gt_det["true_u_px"], gt_det["true_v_px"] = true_uv[:, 0], true_uv[:, 1]
     gt_poses = poses_to_frame(np.arange(len(times)), times, poses)
     meta = {
         "session_id": f"SIM-{cfg.seed}",

@@ -14,7 +14,7 @@ import numpy as np
 from ..config import POSITIVE, ConfigMixin
 from ..geometry.camera import Camera
 from ..geometry.rig import ControlField, Rig
-from ..geometry.transforms import look_at_rotation, make_transform, rotvec_to_matrix
+from ..geometry.transforms import invert_transform, look_at_rotation, make_transform, rotvec_to_matrix
 
 
 @dataclass
@@ -121,28 +121,52 @@ def visible_leds(scene: Scene, T_world_rig: np.ndarray, margin_px: float = 4.0):
 
     Returns
     -------
-    camera_index : (k,) int, led_index : (k,) int, uv : (k, 2) px (noise-free, true geometry).
+    camera_index : (k,) int, led_index : (k,) int, uv : (k, 2) px (noise-free, true geometry), ordered by
+    camera then LED.
+    """
+    _, cam, led, uv = visible_leds_many(scene, np.asarray(T_world_rig, float)[None], margin_px)
+    return cam, led, uv
+
+
+def visible_leds_many(scene: Scene, T_world_rig: np.ndarray, margin_px: float = 4.0, chunk: int = 256):
+    """Which LEDs each camera sees at each of many poses, in one vectorised pass per camera and chunk.
+
+    Parameters
+    ----------
+    T_world_rig : (F, 4, 4) true rig poses, mm.
+    margin_px : an LED is seen at least this far inside the image.
+    chunk : frames per pass (bounds the memory: ``chunk`` x LEDs x 3 floats per camera).
+
+    Returns
+    -------
+    frame : (k,) int, index into ``T_world_rig``; camera_index : (k,) int; led_index : (k,) int;
+    uv : (k, 2) px (noise-free, true geometry). Ordered by frame, then camera, then LED.
     """
     rig, X = scene.rig, scene.control_field.xyz
-    T_cam_world = rig.T_cam_rig @ np.linalg.inv(T_world_rig)
-    cams, leds, uvs = [], [], []
+    T_world_rig = np.asarray(T_world_rig, float).reshape(-1, 4, 4)
     cos_max = np.cos(np.radians(scene.config.led_max_view_angle_deg))
-    for k, cam in enumerate(rig.cameras):
-        Xc = X @ T_cam_world[k, :3, :3].T + T_cam_world[k, :3, 3]
-        centre_world = np.linalg.inv(T_cam_world[k])[:3, 3]
-        to_cam = centre_world - X
-        dist = np.linalg.norm(to_cam, axis=1)
-        facing = np.einsum("ij,ij->i", to_cam, scene.led_normals) / dist > cos_max
-        ok = (Xc[:, 2] > 100.0) & (dist < scene.config.max_range_mm) & facing
-        uv = np.full((X.shape[0], 2), np.nan)
-        uv[ok] = cam.project(Xc[ok])
-        # Strongly distorted rays far outside the field can fold back into the image: keep
-        # only points whose undistorted direction is also inside the ideal image.
-        ideal = np.full((X.shape[0], 2), np.nan)
-        ideal[ok] = Xc[ok, :2] / Xc[ok, 2:3] * cam.focal + cam.principal_point
-        ok &= cam.in_image(uv, margin_px) & cam.in_image(ideal, -200.0)
-        sel = np.flatnonzero(ok)
-        cams.append(np.full(sel.size, k))
-        leds.append(sel)
-        uvs.append(uv[sel])
-    return np.concatenate(cams), np.concatenate(leds), np.concatenate(uvs)
+    frames, cams, leds, uvs = [], [], [], []
+    for lo in range(0, T_world_rig.shape[0], chunk):
+        T = T_world_rig[lo:lo + chunk]
+        T_rig_world = invert_transform(T)
+        for k, cam in enumerate(rig.cameras):
+            T_cam_world = rig.T_cam_rig[k] @ T_rig_world                        # (f, 4, 4)
+            Xc = np.einsum("fij,nj->fni", T_cam_world[:, :3, :3], X) + T_cam_world[:, None, :3, 3]
+            to_cam = (T @ rig.T_rig_cam[k])[:, None, :3, 3] - X[None]            # LED to camera centre
+            dist = np.linalg.norm(to_cam, axis=2)
+            facing = np.einsum("fnj,nj->fn", to_cam, scene.led_normals) / dist > cos_max
+            f, n = np.nonzero((Xc[..., 2] > 100.0) & (dist < scene.config.max_range_mm) & facing)
+            P = Xc[f, n]
+            uv = cam.project(P) if f.size else np.zeros((0, 2))
+            # Strongly distorted rays far outside the field can fold back into the image: keep
+            # only points whose undistorted direction is also inside the ideal image.
+            ideal = P[:, :2] / P[:, 2:3] * cam.focal + cam.principal_point
+            ok = cam.in_image(uv, margin_px) & cam.in_image(ideal, -200.0) if f.size else np.zeros(0, bool)
+            frames.append(f[ok] + lo)
+            cams.append(np.full(int(ok.sum()), k))
+            leds.append(n[ok])
+            uvs.append(uv[ok])
+    frame, cam, led, uv = (np.concatenate(frames), np.concatenate(cams), np.concatenate(leds),
+                           np.concatenate(uvs).reshape(-1, 2))
+    order = np.lexsort((led, cam, frame))
+    return frame[order], cam[order], led[order], uv[order]
