@@ -160,8 +160,6 @@ def session_provenance(session) -> dict:
                       if session.rig.metadata.get(k)},
                    "cameras": {c.name: c.serial for c in session.rig.cameras}}}
     if session.path is None:              # an in-memory (synthetic) session: hash what was generated
-        det = session.detections.to_csv(index=False, float_format="%.6f").encode() if session.detections is not None \
-            else b""
         import yaml
         from ..io.rig_file import rig_to_dict
         f = session.control_field
@@ -170,7 +168,7 @@ def session_provenance(session) -> dict:
         out["files_sha256"] = {"rig.yaml (generated)": hashlib.sha256(
                                    yaml.safe_dump(rig_to_dict(session.rig), sort_keys=False).encode()).hexdigest(),
                                "control_field.csv (generated)": hashlib.sha256(field_csv).hexdigest(),
-                               "detections.csv (generated)": hashlib.sha256(det).hexdigest()}
+                               "detections (generated)": table_sha256(session.detections)}
         out["seeds"] = {k: (session.metadata.get("synthetic", {}).get(k) or {}).get("seed")
                         for k in ("scene", "capture")}
     else:                                 # exactly the files that were read, under the names they were read by
@@ -191,6 +189,21 @@ def session_provenance(session) -> dict:
     if getattr(session, "derived", None):       # e.g. detections extracted from the images: how, and from what
         out["derived"] = session.derived
     return out
+
+
+def table_sha256(df: pd.DataFrame | None) -> str:
+    """SHA-256 of a table in memory: its column names and each column's values (numbers as their
+    little-endian bytes, text joined by a unit separator with missing cells empty); None: of nothing.
+    Identifies generated data without writing it as text first."""
+    h = hashlib.sha256()
+    for name in ([] if df is None else df.columns):
+        col = df[name]
+        h.update(f"\x1e{name}\x1e".encode())
+        if isinstance(col.dtype, np.dtype) and col.dtype.kind in "iuf":
+            h.update(np.ascontiguousarray(col.to_numpy(), dtype=col.dtype.newbyteorder("<")).tobytes())
+        else:
+            h.update("\x1f".join("" if pd.isna(v) else str(v) for v in col.to_numpy(object)).encode())
+    return h.hexdigest()
 
 
 def run_environment() -> dict:
