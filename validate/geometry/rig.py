@@ -8,7 +8,9 @@ from functools import cached_property
 import numpy as np
 
 from .camera import pad_distortion
-from .transforms import invert_transform, is_rotation
+from .transforms import invert_transform
+
+ROTATION_TOL = 1e-6     # |R'R - I| and |det R - 1| of a camera's T_rig_cam (as transforms.is_rotation)
 
 
 @dataclass(frozen=True)
@@ -42,9 +44,16 @@ class Rig:
         names = [c.name for c in self.cameras]
         if len(set(names)) != len(names):
             raise ValueError(f"camera names must be unique, got {names}")
-        for name, Ti in zip(names, T):
-            if not is_rotation(Ti[:3, :3]) or not np.allclose(Ti[3], [0, 0, 0, 1]):
-                raise ValueError(f"camera {name!r}: T_rig_cam is not a rigid transform")
+        # all cameras at once (a rig is built per Monte Carlo trial), with the tolerances of transforms.is_rotation
+        finite = np.isfinite(T).all(axis=(1, 2))
+        R = np.where(finite[:, None, None], T[:, :3, :3], np.eye(3))
+        eye, last = np.eye(3), np.array([0.0, 0.0, 0.0, 1.0])            # np.isclose's rule, rtol 1e-5
+        rigid = (finite & (np.abs(np.swapaxes(R, 1, 2) @ R - eye) <= ROTATION_TOL + 1e-5 * eye).all(axis=(1, 2))
+                 & (np.abs(np.linalg.det(R) - 1.0) < ROTATION_TOL)
+                 & (np.abs(T[:, 3] - last) <= 1e-8 + 1e-5 * last).all(axis=1))
+        if not rigid.all():
+            name = names[int(np.flatnonzero(~rigid)[0])]
+            raise ValueError(f"camera {name!r}: T_rig_cam is not a rigid transform")
 
     @property
     def names(self) -> list[str]:
