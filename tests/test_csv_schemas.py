@@ -85,3 +85,24 @@ def test_a_wrong_cell_or_a_missing_column_is_refused_by_file_column_and_line(tmp
     assert exc.value.field is not None and column in exc.value.field, (exc.value.field, str(exc.value))
     assert exc.value.line == (1 if value == "removed" else 3), (exc.value.line, str(exc.value))
     assert len(str(exc.value)) < 2000
+
+
+def test_a_column_streamed_in_chunks_follows_the_rows_asked_for(tmp_path):
+    """ColumnStream (ground truth streamed beside the detections): any run of increasing rows across chunk
+    boundaries gives the file's own values; a row handed out before, or past the end, is refused."""
+    import numpy as np
+    import pandas as pd
+    from rigval.io.tables import ColumnStream
+    values = np.array([f"L{i:03d}" if i % 7 else "" for i in range(103)], object)
+    pd.DataFrame({"frame": np.arange(103) // 4, "true_led_id": values}).to_csv(tmp_path / "gt.csv", index=False)
+    stream = ColumnStream(tmp_path / "gt.csv", "true_led_id", chunksize=10)
+    start = 0
+    for n in (3, 10, 1, 25, 0, 17, 40, 7):
+        index = np.arange(start, start + n)
+        assert list(stream.rows(index)) == list(values[index])
+        start += n
+    with pytest.raises(ValueError):
+        stream.rows([start - 8])            # before the last call's first row (7 rows asked last)
+    with pytest.raises(InputError) as exc:
+        stream.rows([103])
+    assert exc.value.path == str(tmp_path / "gt.csv")

@@ -251,11 +251,14 @@ def _cmd_track(args) -> int:
     det_path = session.files_read.get("detections")
     truth = None                                  # a synthetic session knows each spot's true LED
     gt = session.ground_truth
-    if det_path is not None and gt is not None and gt.detections is not None:
-        with open(det_path, "rb") as fh:          # the truth is row-aligned with the detection file
-            n_rows = sum(1 for _ in fh) - 1
-        if n_rows == len(gt.detections):
-            truth = gt.detections["true_led_id"].fillna("").astype(str).to_numpy()
+    if det_path is not None and gt is not None and gt.detections_path is not None:
+        lines = []
+        for path in (det_path, gt.detections_path):   # the truth is row-aligned with the detection file
+            with open(path, "rb") as fh:
+                lines.append(sum(1 for _ in fh))
+        if lines[0] == lines[1]:
+            from .io.tables import ColumnStream
+            truth = ColumnStream(gt.detections_path, "true_led_id")
     out = Path(args.out) if args.out else None
     if not args.force and _existing("track", out):
         return EXIT_INPUT
@@ -268,7 +271,7 @@ def _cmd_track(args) -> int:
             n = None
             stream = iter_detection_frames(det_path, session.rig, session.control_field)
             if truth is not None:
-                stream = ((f, t, g.assign(true_led_id=truth[g.index.to_numpy()])) for f, t, g in stream)
+                stream = ((f, t, g.assign(true_led_id=truth.rows(g.index.to_numpy()))) for f, t, g in stream)
             frames = frames_from_detections(stream, session.rig)
         else:                                     # spots extracted in parallel, tracked in order
             n = len(session.image_sequence)

@@ -29,7 +29,7 @@ import pandas as pd
 import yaml
 
 from ..geometry.rig import ControlField, Rig
-from .errors import InputError, atomic_folder, check_keys
+from .errors import InputError, atomic_folder
 from .images import ImageSequence, frame_file, read_frame_images
 from .point_files import (check_frame_times, read_control_field, read_detections, read_poses,
                           write_control_field, write_detections, write_poses)
@@ -112,6 +112,7 @@ class GroundTruth:
     rig: Rig | None = None                    # true rig (differs from the session's when errors injected)
     control_field: ControlField | None = None
     extra: dict = field(default_factory=dict)  # e.g. true lever arm, reference instrument placement
+    detections_path: Path | None = None       # the true detections' file, left on disk when streamed
 
 
 @dataclass
@@ -219,7 +220,8 @@ def read_session(folder, load_images: bool = True, load_detections: bool = True)
 
     ``load_images=False`` leaves the images on disk (``session.image_sequence`` reads them frame by
     frame); ``load_detections=False`` leaves the detection file on disk for a streamed reader
-    (``session.files_read["detections"]`` names it).
+    (``session.files_read["detections"]`` names it), and the ground truth's beside it
+    (``session.ground_truth.detections_path``).
     """
     folder = Path(folder)
     meta_path = folder / "session.yaml"
@@ -280,14 +282,15 @@ def read_session(folder, load_images: bool = True, load_detections: bool = True)
     gt = None
     gt_root = files["ground_truth"]
     if (gt_root / "poses.csv").is_file():
-        gt_det = None
-        if (gt_root / "detections.csv").is_file():
-            gt_det = pd.read_csv(gt_root / "detections.csv", dtype={"led_id": str, "true_led_id": str})
+        gt_det, gt_det_path = None, gt_root / "detections.csv"
+        if gt_det_path.is_file() and load_detections:      # else streamed beside the detections
+            gt_det = pd.read_csv(gt_det_path, dtype={"led_id": str, "true_led_id": str})
         gt = GroundTruth(read_poses(gt_root / "poses.csv"), gt_det,
                          read_rig(gt_root / "rig.yaml") if (gt_root / "rig.yaml").is_file() else None,
                          read_control_field(gt_root / "control_field.csv")
                          if (gt_root / "control_field.csv").is_file() else None,
-                         load_yaml(gt_root / "truth.yaml") if (gt_root / "truth.yaml").is_file() else {})
+                         load_yaml(gt_root / "truth.yaml") if (gt_root / "truth.yaml").is_file() else {},
+                         gt_det_path if gt_det_path.is_file() else None)
     return Session(meta, rig, field_, detections, frames, images, gt, folder, references, read, sequence)
 
 

@@ -130,3 +130,36 @@ def describe_columns(columns: list[Column]) -> str:
         need = "yes" if c.required else ("no (on every row when present)" if c.complete else "no")
         rows.append(f"| `{c.name}` | {kind} | {c.unit or '-'} | {need} | {c.description} |")
     return "\n".join(rows)
+
+
+class ColumnStream:
+    """One column of a large CSV file, read in chunks and handed out by row number in file order, so
+    that it can follow another table streamed row-aligned with it (a synthetic session's ground truth
+    beside its detections) in bounded memory.
+
+    ``rows(index)``: the values at 0-based data rows ``index`` (increasing, none before an earlier call's
+    first); missing cells are ``""``.
+    """
+
+    def __init__(self, path, column: str, chunksize: int = 50_000):
+        self.path, self.column = Path(path), column
+        self._chunks = pd.read_csv(self.path, usecols=[column], dtype=str, keep_default_na=False,
+                                   chunksize=chunksize)
+        self._values, self._start = np.zeros(0, object), 0
+
+    def rows(self, index) -> np.ndarray:
+        index = np.asarray(index, dtype=np.int64)
+        if not index.size:
+            return np.zeros(0, object)
+        if index[0] < self._start:
+            raise ValueError(f"row {index[0]} of {self.path} was handed out already")
+        drop = int(index[0] - self._start)                # rows no later call needs
+        self._values, self._start = self._values[drop:], self._start + drop
+        while self._start + self._values.size <= index[-1]:
+            chunk = next(self._chunks, None)
+            if chunk is None:
+                raise InputError(self.path, f"has {self._start + self._values.size} rows, fewer than the table it "
+                                            "accompanies", field=self.column)
+            self._values = np.concatenate([self._values, chunk[self.column].to_numpy(object)])
+        return self._values[index - self._start]
+
