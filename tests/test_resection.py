@@ -93,19 +93,27 @@ def test_too_few_points_and_degenerate_geometry_are_reported(scene, frame):
 
 
 def test_robust_loss_survives_gross_outliers(scene, frame, rng):
+    """Every tenth spot 40 px off, the rest with 0.05 px of noise (noise-free spots would leave the estimated
+    variance at the rounding floor, where the tests judge rounding errors)."""
     cam, X, uv, T = frame
-    bad = uv.copy()
+    bad = uv + rng.normal(0.0, 0.05, uv.shape)
     bad[::10] += 40.0
+    wrong = list(range(0, len(uv), 10))
+    good = np.setdiff1d(np.arange(len(uv)), wrong)
     plain = resect(scene.rig, cam, bad, X, T, loss="linear")
     huber = resect(scene.rig, cam, bad, X, T, loss="huber", sigma_px=0.1)
     default = resect(scene.rig, cam, bad, X, T)
+    clean = resect(scene.rig, cam[good], bad[good], X[good], T, loss="linear")     # the fit without them
     assert np.abs(pose_difference(huber.T_world_rig, T)).max() < 0.1 * np.abs(
         pose_difference(plain.T_world_rig, T)).max()
-    # the robust default removes exactly the bad observations and is exact on the rest; the single-loss
-    # fits keep them, mark them, and are not 'converged' when the sigma is stated
-    assert default.ok and np.abs(pose_difference(default.T_world_rig, T)).max() < 1e-6
-    assert np.flatnonzero(default.outliers).tolist() == list(range(0, len(uv), 10))
-    assert huber.status == "inconsistent" and np.flatnonzero(huber.outliers).tolist() == list(range(0, len(uv), 10))
+    # the robust default removes the bad observations (at alpha 1e-3 a good one may fail its test: at most one
+    # here) and is then the fit of the rest; the single-loss fits keep them, mark them, and are not 'converged'
+    # when the sigma is stated
+    removed = np.flatnonzero(default.outliers)
+    assert default.ok and set(wrong) <= set(removed) and len(removed) <= len(wrong) + 1
+    if len(removed) == len(wrong):
+        assert np.abs(pose_difference(default.T_world_rig, clean.T_world_rig)).max() < 1e-6
+    assert huber.status == "inconsistent" and np.flatnonzero(huber.outliers).tolist() == wrong
 
 
 def test_no_false_max_iterations_over_a_thousand_rig_and_single_camera_frames(scene, frame):
