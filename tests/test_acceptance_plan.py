@@ -112,20 +112,29 @@ def test_a_lab_that_refuses_expired_instruments_gets_no_run_on_one(tmp_path, cap
 
 
 @pytest.mark.slow
-def test_the_acceptance_spreads_its_monte_carlo_over_the_workers_with_the_same_results(tmp_path):
-    """--workers reaches the main job: a plan of the error simulation alone, with 2 worker processes and in
-    this process, gives the same Monte Carlo table to the last bit; each result records what ran it."""
+def test_the_acceptance_runs_its_protocols_side_by_side_with_the_same_results(tmp_path):
+    """--workers reaches the main job: with 2 worker processes the plan's protocols run side by side, and give
+    the tables of a run in this process to the last bit (the error simulation's Monte Carlo included), except
+    the processing rates the operating-speed protocol measures; it ran alone in both, as its provenance says;
+    each result records what ran it."""
     import pandas as pd
     import yaml
     plan = _plan_with(tmp_path, lambda lab: None)
-    plan.write_text(yaml.safe_dump({**yaml.safe_load(plan.read_text()), "protocols": ["error_simulation"]}))
+    names = ["static_repeatability", "operating_speed", "error_simulation"]
+    plan.write_text(yaml.safe_dump({**yaml.safe_load(plan.read_text()), "protocols": names}))
     tables = {}
     for workers in (1, 2):
         out = tmp_path / f"acc{workers}"
         assert main(["acceptance", "--plan", str(plan), "--workers", str(workers), "--out", str(out),
                      "--no-history"]) == 0
-        result = Acceptance.load(out).results[0]
-        assert result.provenance["executor"] == ({"kind": "serial", "workers": 1} if workers == 1 else
-                                                 {"kind": "processes", "workers": 2})
-        tables[workers] = result.tables["sources"]
-    pd.testing.assert_frame_equal(tables[1], tables[2], check_exact=True)
+        results = Acceptance.load(out).results
+        assert [r.protocol for r in results] == names
+        for r in results:
+            assert r.provenance["executor"] == ({"kind": "serial", "workers": 1} if workers == 1 else
+                                                {"kind": "processes", "workers": 2})
+            assert ("timing" in r.provenance) == (r.protocol == "operating_speed")
+        tables[workers] = {(r.protocol, name): t for r in results for name, t in r.tables.items()}
+    assert tables[1].keys() == tables[2].keys()
+    for key, t in tables[1].items():
+        rates = [c for c in t.columns if c.startswith("fps_")]
+        pd.testing.assert_frame_equal(t.drop(columns=rates), tables[2][key].drop(columns=rates), check_exact=True)

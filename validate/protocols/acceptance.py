@@ -251,6 +251,37 @@ def refuse_expired_instruments(plan: Plan, sessions: dict) -> None:
                                       "laboratory.expired_instruments: report to state the deviation in the report")
 
 
+def _protocol_task(job) -> ProtocolResult:
+    spec, session = job
+    return run_protocol(spec, session)                # in a worker: its trials run there, one after another
+
+
+def _run_protocols(jobs, progress, executor) -> list:
+    """Each ``(spec, session)``'s result, in order. The protocols are independent: with an executor of
+    several workers they run side by side, one per task (``progress`` then counts protocols), except those
+    that time the computer (:attr:`Protocol.measures_time`), run alone afterwards; in this process each
+    spreads its own trials over ``executor``."""
+    from ..parallel import SerialExecutor, ordered_map
+    alone = [getattr(registry()[spec.name], "measures_time", False) for spec, _ in jobs]
+    if executor is None or isinstance(executor, SerialExecutor):
+        done = iter([run_protocol(*job, progress, executor=executor) for job, a in zip(jobs, alone) if not a])
+    else:
+        done = []
+        for result in ordered_map(executor, _protocol_task, [job for job, a in zip(jobs, alone) if not a]):
+            done.append(result)                  # all of them, before anything is timed
+            if progress is not None:
+                progress(1)
+        done = iter(done)
+    out = []
+    for job, a in zip(jobs, alone):
+        if a:
+            out.append(run_protocol(*job, progress, executor=executor))
+            out[-1].provenance["timing"] = "run alone: no other protocol of the run beside it"
+        else:
+            out.append(next(done))
+    return out
+
+
 def run_acceptance(plan: Plan, sessions: dict | None = None, progress=None, simulate=None,
                    executor=None) -> Acceptance:
     """Run the plan's protocols.
@@ -263,8 +294,10 @@ def run_acceptance(plan: Plan, sessions: dict | None = None, progress=None, simu
         sessions; the rest of the plan without a session is *not performed*, except a prediction
         (error simulation), which is made for the captured rig (:func:`design_session`). Simulated protocols are
         marked, and the overall statement covers only what was measured.
-    executor : where protocols with independent trials (the error simulation's Monte Carlo) spread them
-        (``concurrent.futures`` style, :mod:`rigval.parallel`); None: this process. Results never depend on it.
+    executor : where the protocols run (``concurrent.futures`` style, :mod:`rigval.parallel`): with several
+        workers, side by side, one protocol per task; in this process (None, or one worker) one after another,
+        each spreading its independent trials (the error simulation's Monte Carlo) over it. Results never
+        depend on it.
     """
     sessions = sessions or {}
     simulate = list(simulate or [])
@@ -278,7 +311,7 @@ def run_acceptance(plan: Plan, sessions: dict | None = None, progress=None, simu
     refuse_expired_instruments(plan, sessions)
     captured = bool(sessions)
     design = design_session(sessions)
-    results, not_performed = [], []
+    jobs, not_performed = [], []
     for name in plan.protocols:
         session = sessions.get(name)
         if captured and session is None and name not in simulate:
@@ -289,7 +322,8 @@ def run_acceptance(plan: Plan, sessions: dict | None = None, progress=None, simu
                                       f"no captured session was given (--session {name}=FOLDER), and no "
                                       "simulation was asked for"})
                 continue
-        results.append(run_protocol(load_spec(name), session, progress, executor=executor))
+        jobs.append((load_spec(name), session))
+    results = _run_protocols(jobs, progress, executor)
     plan_doc = {"name": plan.name, "version": plan.version, "title": plan.title, "protocols": plan.protocols,
                 "laboratory": plan.laboratory, "customer": plan.customer, "item": plan.item,
                 "sampling": plan.sampling, "report": plan.report,

@@ -38,6 +38,8 @@ class Protocol(abc.ABC):
         (what :meth:`report_tables` prints unless a protocol overrides it).
     prediction : its verdicts predict conformity (a simulation) rather than state a measured one;
         the report labels them as predictions.
+    measures_time : it times the computer (a processing rate): an acceptance runs it alone, after the
+        protocols that run side by side, so that none shares the processor with it.
     figures : ``(caption, function(result) -> matplotlib Figure)`` for the report.
     """
 
@@ -49,6 +51,7 @@ class Protocol(abc.ABC):
     tables: tuple = ()
     figures: tuple = ()
     prediction: bool = False
+    measures_time: bool = False
 
     def load_session(self, path, open_session):
         """The session(s) the protocol runs on, from the folder ``path``; ``open_session(folder)``

@@ -179,6 +179,7 @@ class OperatingSpeed(Protocol):
     """Operating speed (paper 5.2.1, Table 3): correspondence errors against the table's angular velocity."""
 
     name = NAME
+    measures_time = True                  # the processing rate: run alone in an acceptance
     schema = SCHEMA
     session_help = "a folder of session folders, one per angular velocity"
     tables = (("speed_sweep", "Frames with a wrong correspondence, lost frames and processing rate per "
