@@ -111,6 +111,14 @@ def test_a_still_rig_with_an_inverted_extrinsic_is_refused_or_does_not_conform_s
     err = capsys.readouterr().err
     assert "not identified" in err and "camera 'left'" in err and "T_cam_rig" in err and "Traceback" not in err
     (folder / "rig.yaml").write_text(nominal)
+    # 'right' sees 4 LEDs a frame, too few to be identified alone: placed by the others and tried inverted
+    _invert_in_rig_file(folder / "rig.yaml", "right")
+    assert main(["run", "static_repeatability", "--session", str(folder), "--json"]) == 1
+    out = json.loads(capsys.readouterr().out)
+    failed = [v["criterion"] for v in out["verdicts"] if v["outcome"] == "does not conform"]
+    assert failed and all(c.startswith("right where its images put it") for c in failed)
+    assert any("camera 'right'" in n and "T_cam_rig" in n for n in out["notes"])
+    (folder / "rig.yaml").write_text(nominal)
     assert main(["detect", str(folder), "--label"]) == 0
     capsys.readouterr()
     assert main(["run", "static_repeatability", "--session", str(folder), "--json"]) == 0

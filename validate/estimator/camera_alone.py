@@ -154,8 +154,45 @@ def extrinsic_hints(rig: Rig, T_world_cam: np.ndarray) -> list[ExtrinsicHint]:
 
 def identification_hints(rig: Rig, field: ControlField, detections: pd.DataFrame, frames) -> list[ExtrinsicHint]:
     """:func:`extrinsic_hints` from up to :data:`MAX_FRAMES` of ``frames`` (frames the rig's tracker
-    could not identify, or whose spots of a camera it left unlabelled), each camera acquired alone."""
+    could not identify, or whose spots of a camera it left unlabelled), each camera acquired alone; a
+    camera too sparsely seen to be acquired alone is placed by another camera's pose and tried with its
+    stated extrinsics and with their inverse (:func:`explained_by`)."""
     frames = list(frames)
     if len(frames) > MAX_FRAMES:
         frames = [frames[i] for i in np.linspace(0, len(frames) - 1, MAX_FRAMES).round().astype(int)]
-    return extrinsic_hints(rig, cameras_alone(rig, field, detections, frames))
+    P = cameras_alone(rig, field, detections, frames)
+    seen = np.isfinite(P).all(axis=(2, 3))
+    S, S_inv = rig.T_rig_cam, invert_transform(rig.T_rig_cam)
+    for f, frame in enumerate(frames):
+        spots = detections[detections["frame"] == frame]
+        for k in np.flatnonzero(~seen[f]):
+            uv = spots.loc[spots["camera"] == rig.names[k], ["u_px", "v_px"]].to_numpy(float)
+            if len(uv) < MIN_SPOTS:
+                continue
+            for r in np.flatnonzero(seen[f]):
+                T_world_rig = P[f, r] @ S_inv[r]                  # the rig where camera r and its file put it
+                fits = [H for H in (S[k], S_inv[k]) if explained_by(rig.cameras[k], field, T_world_rig @ H, uv)]
+                if fits:
+                    P[f, k] = T_world_rig @ fits[0]
+                    break
+    return extrinsic_hints(rig, P)
+
+
+GATE_PX = 3.0          # a spot is explained by an LED projected this close (the tracker's first acquisition gate)
+
+
+def explained_by(camera, field: ControlField, T_world_cam: np.ndarray, uv: np.ndarray) -> bool:
+    """Whether a camera at ``T_world_cam`` (4, 4) would see an LED within :data:`GATE_PX` of each of at least
+    :data:`MIN_SPOTS` and 80 % of its spots ``uv`` (n, 2) px: by chance, a wrong pose does not."""
+    T_cam_world = invert_transform(T_world_cam)
+    Xc = field.xyz @ T_cam_world[:3, :3].T + T_cam_world[:3, 3]
+    front = Xc[:, 2] > 100.0
+    if not front.any():
+        return False
+    p = camera.project(Xc[front])
+    p = p[camera.in_image(p)]
+    if not len(p):
+        return False
+    d = np.linalg.norm(uv[:, None, :] - p[None], axis=2).min(axis=1)
+    n = int((d <= GATE_PX).sum())
+    return n >= MIN_SPOTS and n >= 0.8 * len(uv)

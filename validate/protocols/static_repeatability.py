@@ -143,10 +143,11 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
             for unit, kind, value, limit in (("deg", "rotation", h["rotation_deg"], spec.limits["camera_offset_deg"]),
                                              ("mm", "position", h["shift_mm"], spec.limits["camera_offset_mm"])):
                 verdicts.append(decide(float(value), 0.0, lower=-limit, upper=limit, rule=spec.decision_rule,
-                                       unit=unit, criterion=f"{h['camera']} identified alone against the rig file, "
-                                                            f"{kind}",
-                                       uncertainty="a gross-error check (the camera identified alone in frames "
-                                                   "the rig could not label it in): no uncertainty stated"))
+                                       unit=unit, criterion=f"{h['camera']} where its images put it against the "
+                                                            f"rig file, {kind}",
+                                       uncertainty="a gross-error check (the camera identified alone, or placed by "
+                                                   "another camera, in frames the rig could not label it in): no "
+                                                   "uncertainty stated"))
         gross.append(h)
     T_world_cam = Tr[None] @ session.rig.T_rig_cam
     layout_cams = pd.DataFrame({"camera": session.rig.names, "x_mm": T_world_cam[:, 0, 3],
