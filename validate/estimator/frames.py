@@ -82,9 +82,12 @@ def resect_frames(rig: Rig, field: ControlField, detections: pd.DataFrame, *, si
         out.append(row)
         if progress is not None:
             progress(1)
-    if not out:                             # no labelled spot at all: no frame, the columns still there
-        return pd.DataFrame(columns=["frame", "time_s", *pose_fields(None), "status", "iterations", "sigma0",
-                                     "n_points", "n_outliers", "n_dropped", *uncertainty_fields(np.full(6, np.nan)),
-                                     *(f"{kind}_{name}{unit}" for name in rig.names
-                                       for kind, unit in (("rms", "_px"), ("n", ""), ("n_outliers", "")))])
-    return pd.DataFrame(out)
+    return pd.DataFrame(out, columns=_columns(rig))      # no labelled spot at all: no row, the columns still there
+
+
+def _columns(rig) -> list[str]:
+    """The columns of :func:`resect_frames`' table, in the order its rows give them."""
+    return ["frame", "time_s", *pose_fields(None), "status", "iterations", "sigma0", "n_points", "n_outliers",
+            "n_dropped", *uncertainty_fields(np.full(6, np.nan)),
+            *(f"{kind}_{name}{unit}" for kind, unit in (("rms", "_px"), ("n", ""), ("n_outliers", ""))
+              for name in rig.names)]

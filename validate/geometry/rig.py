@@ -8,9 +8,7 @@ from functools import cached_property
 import numpy as np
 
 from .camera import pad_distortion
-from .transforms import invert_transform
-
-ROTATION_TOL = 1e-6     # |R'R - I| and |det R - 1| of a camera's T_rig_cam (as transforms.is_rotation)
+from .transforms import are_rotations, invert_transform
 
 
 @dataclass(frozen=True)
@@ -44,13 +42,8 @@ class Rig:
         names = [c.name for c in self.cameras]
         if len(set(names)) != len(names):
             raise ValueError(f"camera names must be unique, got {names}")
-        # all cameras at once (a rig is built per Monte Carlo trial), with the tolerances of transforms.is_rotation
-        finite = np.isfinite(T).all(axis=(1, 2))
-        R = np.where(finite[:, None, None], T[:, :3, :3], np.eye(3))
-        eye, last = np.eye(3), np.array([0.0, 0.0, 0.0, 1.0])            # np.isclose's rule, rtol 1e-5
-        rigid = (finite & (np.abs(np.swapaxes(R, 1, 2) @ R - eye) <= ROTATION_TOL + 1e-5 * eye).all(axis=(1, 2))
-                 & (np.abs(np.linalg.det(R) - 1.0) < ROTATION_TOL)
-                 & (np.abs(T[:, 3] - last) <= 1e-8 + 1e-5 * last).all(axis=1))
+        last = np.array([0.0, 0.0, 0.0, 1.0])                # all cameras at once: a rig per Monte Carlo trial
+        rigid = are_rotations(T[:, :3, :3]) & (np.abs(T[:, 3] - last) <= 1e-8 + 1e-5 * last).all(axis=1)
         if not rigid.all():
             name = names[int(np.flatnonzero(~rigid)[0])]
             raise ValueError(f"camera {name!r}: T_rig_cam is not a rigid transform")

@@ -179,9 +179,18 @@ def transform_points(T_a_b: np.ndarray, X_b: np.ndarray) -> np.ndarray:
 def is_rotation(R: np.ndarray, tol: float = 1e-6) -> bool:
     """True when ``R`` (3, 3) is orthonormal with determinant +1 within ``tol``."""
     R = np.asarray(R, dtype=float)
-    if R.shape != (3, 3) or not np.all(np.isfinite(R)):
-        return False
-    return bool(np.allclose(R.T @ R, np.eye(3), atol=tol) and abs(np.linalg.det(R) - 1.0) < tol)
+    return R.shape == (3, 3) and bool(are_rotations(R, tol))
+
+
+def are_rotations(R: np.ndarray, tol: float = 1e-6) -> np.ndarray:
+    """(...) bool: each of ``R`` (..., 3, 3) finite, orthonormal (``|R'R - I| <= tol`` plus 1e-5 on the
+    diagonal, numpy.isclose's rule) and of determinant +1 within ``tol``; vectorised over the stack."""
+    R = np.asarray(R, dtype=float)
+    finite = np.isfinite(R).all(axis=(-2, -1))
+    R = np.where(finite[..., None, None], R, np.eye(3))
+    eye = np.eye(3)
+    orthonormal = (np.abs(np.swapaxes(R, -1, -2) @ R - eye) <= tol + 1e-5 * eye).all(axis=(-2, -1))
+    return finite & orthonormal & (np.abs(np.linalg.det(R) - 1.0) < tol)
 
 
 #: The six pose parameters in the suite's order (covariances, errors, tables): rotations about the
