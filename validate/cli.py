@@ -515,83 +515,84 @@ def _cmd_check(args) -> int:
     return {WITHIN: EXIT_OK, "baseline": EXIT_OK, RECALIBRATE: EXIT_FAILED}.get(rec, EXIT_INCONCLUSIVE)
 
 
-NOT_DETERMINED = (1.0, 10.0)     # deg, mm: a change known worse than this the capture does not determine
-
-
 def _cmd_recalibrate(args) -> int:
-    """Recalibrate the extrinsics of the cameras that moved (or those named) from a capture at still stations,
-    holding the others (they define the rig frame), and write a new rig file."""
-    import numpy as np
+    """Recalibrate the cameras that moved (or those named, and intrinsics on request) from captures of the
+    control field at still stations, holding the others (they define the rig frame); write a new rig file
+    and its calibration report."""
     import pandas as pd
-    from .estimator.extrinsics import adjust_extrinsics, recalibrated, resect_stations, station_observations
     from .io.dates import now_utc
-    from .io.errors import InputError
+    from .io.errors import atomic_write
     from .io.rig_file import write_rig
-    from .metrology.camera_check import MIN_SPOTS, check_cameras
+    from .metrology.recalibration import RecalibrationRefused, merged_stations, recalibrate
+    from .report.calibration import calibration_html
     out = Path(args.out)
-    if not args.force and _existing("recalibrate", out):
+    report = Path(args.report) if args.report else out.with_name(out.stem + "-report.html")
+    if not args.force and _existing("recalibrate", out, report):
         return EXIT_INPUT
-    session = _open_session(args.session, args)
-    where = Path(args.session) / "session.yaml"
-    if not session.metadata.get("stations"):
-        raise InputError(where, "no stations", field="stations",
-                         expected="the still stations of the capture: station, first_frame, last_frame each")
-    stations = pd.DataFrame(session.metadata["stations"])[["station", "first_frame", "last_frame"]]
-    rig, field = session.rig, session.control_field
-    obs = station_observations(session.detections, rig, field, stations)
-    T0 = resect_stations(rig, field, obs)
-    for i, name in enumerate(stations["station"].astype(str)):
-        if not np.all(np.isfinite(T0[i])):
-            raise InputError(where, f"station {name!r} could not be resected with the rig as calibrated",
-                             field=f"stations[{i}]", expected="a still station whose spots are labelled")
-    sigma_known = all(c.model_sigma_px for c in rig.cameras)
-    if args.free:
-        unknown = [c for c in args.free if c not in rig.names]
-        if unknown:
-            raise InputError("--free", f"unknown camera {unknown[0]!r}", field="--free",
-                             expected=f"one of the rig's cameras {rig.names}")
-        free = list(dict.fromkeys(args.free))
-    else:
-        free = check_cameras(rig, field, obs, T0, alpha=args.alpha, sigma_known=sigma_known).moved
-    if not free:
+    captures, first = [], None
+    for folder in args.session:
+        session = _open_session(folder, args)
+        where = Path(folder) / "session.yaml"
+        if not session.metadata.get("stations"):
+            raise InputError(where, "no stations", field="stations",
+                             expected="the still stations of the capture: station, first_frame, last_frame each")
+        if first is None:
+            first = (session, where)
+        elif (session.rig.calibration_id, session.rig.names) != (first[0].rig.calibration_id, first[0].rig.names) or \
+                list(session.control_field.ids) != list(first[0].control_field.ids):
+            raise InputError(where, "its rig calibration or control field differs from that of "
+                             f"{first[1].parent}", field="rig",
+                             expected="captures of one rig calibration and one control field")
+        name = str(session.metadata.get("session_id", Path(folder).name))
+        captures.append((name, session.detections,
+                         pd.DataFrame(session.metadata["stations"])[["station", "first_frame", "last_frame"]]))
+    session, where = first
+    rig = session.rig
+    detections, stations = merged_stations(captures)
+    intrinsics = {}
+    for cam in args.intrinsics or []:
+        intrinsics.setdefault(cam, []).extend(["focal", "principal_point"])
+    for cam in args.distortion or []:
+        intrinsics.setdefault(cam, []).append("distortion")
+    date = now_utc().date().isoformat()
+    new_id = args.id or f"{rig.calibration_id or 'calibration'}-R{date.replace('-', '')}"
+    names = [c[0] for c in captures]
+    method = (f"rigval {__version__} recalibrate: bundle adjustment of {len(stations)} station poses on "
+              f"session{'s' if len(names) > 1 else ''} {', '.join(names)}; the held cameras' extrinsics define the "
+              f"rig frame; control field {'observed with its stated sigmas' if args.field == 'observed' else 'as surveyed'}; "
+              f"data snooping at alpha = {args.outlier_alpha:g} per spot centre")
+    try:
+        recal = recalibrate(rig, session.control_field, detections, stations, free=args.free,
+                            intrinsics={c: tuple(dict.fromkeys(g)) for c, g in intrinsics.items()},
+                            field_observed=args.field == "observed", alpha=args.alpha,
+                            outlier_alpha=args.outlier_alpha, calibration_id=new_id, method=method, date=date)
+    except RecalibrationRefused as exc:      # an option the rig does not allow, or what the capture lacks
+        option = exc.parameter in ("camera", "free")
+        raise InputError("--free/--intrinsics" if option else where, str(exc),
+                         field="--free/--intrinsics" if option else exc.parameter, expected=exc.expected) from None
+    if recal is None:
         print(f"every camera of rig {rig.serial or '(no serial)'} is consistent with calibration "
               f"{rig.calibration_id!r}: nothing to recalibrate, no rig file written")
         return EXIT_OK
-    if len(free) >= rig.n_cameras:
-        raise InputError("--free", "every camera would be freed", field="--free",
-                         expected="at least one camera held: the held cameras define the rig frame")
-    counts = np.bincount(obs.camera, minlength=rig.n_cameras)
-    idx = [rig.index(c) for c in free]
-    for c in idx:
-        if counts[c] < MIN_SPOTS:
-            raise InputError(where, f"camera {rig.names[c]!r} saw {counts[c]} spot centres over the stations",
-                             field=f"--free {rig.names[c]}",
-                             expected=f"at least {MIN_SPOTS} to determine its extrinsics")
-    try:
-        adj = adjust_extrinsics(rig, field, obs, T0, idx, sigma_known)
-    except np.linalg.LinAlgError:
-        raise InputError(where, f"the stations do not determine the extrinsics of {', '.join(free)}",
-                         field="--free", expected="stations that show each freed camera the field") from None
-    names = ("rx_deg", "ry_deg", "rz_deg", "dx_mm", "dy_mm", "dz_mm")
-    for c in idx:
-        sd = np.sqrt(np.diag(adj.camera_covariance(c)))
-        bad = [n for n, v, lim in zip(names, sd, np.repeat(NOT_DETERMINED, 3)) if not v <= lim]
-        if bad:
-            raise InputError(where, f"the capture does not determine {rig.names[c]}'s {', '.join(bad)} "
-                             f"(standard uncertainty {', '.join(f'{v:.3g}' for v in sd)})",
-                             field=f"--free {rig.names[c]}",
-                             expected="stations at different orientations that show the camera the field")
-    date = now_utc().date().isoformat()
-    new_id = args.id or f"{rig.calibration_id or 'calibration'}-R{date.replace('-', '')}"
-    method = (f"rigval {__version__} recalibrate: extrinsics of {', '.join(free)} adjusted on "
-              f"{len(stations)} stations of session {session.metadata.get('session_id', Path(args.session).name)}, "
-              f"the other cameras held (the rig frame); control field as surveyed")
-    write_rig(out, recalibrated(rig, adj, new_id, method, date), overwrite=args.force)
-    for c in idx:
-        d, U = adj.delta[c], 1.96 * np.sqrt(np.diag(adj.camera_covariance(c)))
-        print(f"{rig.names[c]}: turned {np.linalg.norm(d[:3]):.3g} deg, moved {np.linalg.norm(d[3:]):.3g} mm "
-              f"(U {U[:3].max():.2g} deg, {U[3:].max():.2g} mm)")
+    html = calibration_html(recal, sessions=names, issued=now_utc().strftime("%Y-%m-%d %H:%M UTC"),
+                            field_observed=args.field == "observed", outlier_alpha=args.outlier_alpha)
+    with atomic_write(report, overwrite=args.force, encoding="utf-8") as fh:
+        fh.write(html)
+    write_rig(out, recal.rig, overwrite=args.force)
+    for c in recal.free:
+        rows = recal.parameters[recal.parameters["camera"] == c]
+        rot, shift = rows[rows["unit"] == "deg"], rows[rows["unit"] == "mm"]
+        print(f"{c}: turned {float((rot['change'] ** 2).sum()) ** 0.5:.3g} deg, moved "
+              f"{float((shift['change'] ** 2).sum()) ** 0.5:.3g} mm (U {rot['U'].max():.2g} deg, {shift['U'].max():.2g} mm)")
+    for c in recal.intrinsics:
+        rows = recal.parameters[(recal.parameters["camera"] == c) & (recal.parameters["unit"] == "px")]
+        print(f"{c}: " + ", ".join(f"{r.parameter} {r.adjusted:.2f} px (change {r.change:+.2f}, U {r.U:.2g})"
+                                   for r in rows.itertuples()))
+    removed = int(recal.adjustment.outliers.sum())
+    if removed:
+        print(f"{removed} spot centre(s) removed by data snooping (see the report's residuals)")
     print(f"rig calibration {new_id} (parent {rig.calibration_id!r}) written: {out}")
+    print(f"calibration report: {report}")
     return EXIT_OK
 
 
@@ -975,18 +976,33 @@ def build_parser() -> argparse.ArgumentParser:
                                     "camera check) or take those named with --free, adjust their extrinsics with "
                                     "the station poses while the other cameras hold the rig frame, and write a new "
                                     "rig file: a new calibration_id, its parent, the method, the date and the "
-                                    "covariance of each recalibrated extrinsic. A capture that does not determine a "
-                                    "camera's extrinsics is refused, naming the parameters.",
+                                    "covariance of each recalibrated parameter, with a calibration report (parameter "
+                                    "changes with U, residuals per camera, correlations above 0.9). Intrinsics on "
+                                    "request (--intrinsics, --distortion); the control field's coordinates are "
+                                    "observations with their sigmas; spot centres failing their test are removed. "
+                                    "A capture that does not determine a parameter is refused, naming it.",
                         epilog="Example: rigval recalibrate captures/2027-03/stations --out rig-2027-03.yaml; then "
                                "judge it on a capture it was not computed from")
-    rc.add_argument("session", help="session folder with still stations")
+    rc.add_argument("session", nargs="+", help="session folder(s) with still stations (one rig calibration and "
+                                                "control field)")
     rc.add_argument("--out", required=True, help="the new rig file")
-    rc.add_argument("--free", action="append", metavar="CAMERA", help="recalibrate this camera (repeatable; default: "
-                                                                       "the cameras the check finds moved)")
+    rc.add_argument("--report", help="the calibration report, HTML (default: beside --out, <name>-report.html)")
+    rc.add_argument("--free", action="append", metavar="CAMERA", help="recalibrate this camera's extrinsics "
+                                                                       "(repeatable; default: the cameras the check "
+                                                                       "finds moved)")
+    rc.add_argument("--intrinsics", action="append", metavar="CAMERA",
+                    help="recalibrate this camera's focal lengths and principal point too (repeatable)")
+    rc.add_argument("--distortion", action="append", metavar="CAMERA",
+                    help="recalibrate this camera's distortion k1, k2, p1, p2 too (repeatable)")
+    rc.add_argument("--field", choices=("observed", "surveyed"), default="observed",
+                    help="observed (default): the control points' coordinates are observations with the survey's "
+                         "stated sigmas, adjusted with the rig; surveyed: taken as exact")
     rc.add_argument("--alpha", type=_number(float, 1e-9, 0.5), default=0.01,
                     help="family-wise false-alarm probability of the camera check (default 0.01)")
+    rc.add_argument("--outlier-alpha", type=_number(float, 1e-12, 0.5), default=1e-3,
+                    help="false-alarm probability of each spot centre's outlier test (default 0.001)")
     rc.add_argument("--id", help="the new calibration_id (default: the old one with -R<date>)")
-    _output_args(rc, "replace an existing rig file", None)
+    _output_args(rc, "replace an existing rig file and report", None)
     _session_args(rc)
     rc.set_defaults(func=_cmd_recalibrate)
 

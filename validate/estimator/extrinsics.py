@@ -1,27 +1,31 @@
-"""Camera extrinsics adjusted on captures of the control field: the rig's station poses and the chosen
-cameras' ``T_rig_cam`` estimated together, the other cameras holding the rig frame.
+"""A rig's calibration adjusted on captures of the control field: the rig's station poses, the chosen
+cameras' ``T_rig_cam`` and, on request, cameras' intrinsics estimated together (a bundle adjustment), the
+other cameras holding the rig frame.
 
 The rig frame of a multi-camera rig is defined by its cameras: with every camera free, the frame has no
 datum (six degrees of freedom of gauge). The cameras held at their calibrated extrinsics (at least one)
-are the datum; each freed camera's change is measured against the rig frame they define.
+are the datum; each freed camera's change is measured against the rig frame they define. The world frame
+is the control field's: its coordinates are known, or observations with the survey's sigmas.
 
 A change of camera ``c`` is ``delta_c = (omega_c, dc_c)``: its orientation turned by the small rotation
 ``omega_c`` (deg, about rig axes, applied on the left: ``R_rig_cam = R(omega) R_rig_cam_stated``) and its
-centre moved by ``dc_c`` (mm, rig axes: ``t_rig_cam = t_stated + dc``).
+centre moved by ``dc_c`` (mm, rig axes: ``t_rig_cam = t_stated + dc``). Intrinsics are OpenCV's: focal
+lengths and principal point (px) and the distortion's k1, k2, p1, p2.
 
 Observations are spot centres averaged over the still frames of a station (:func:`station_observations`):
 each with its standard uncertainty from the frames' scatter (and the camera model's residual where the rig
 file states it), so that a long still burst weighs what it is worth.
 """
-
 from __future__ import annotations
 
-from dataclasses import dataclass
+import dataclasses
+from dataclasses import dataclass, field as dataclass_field
 
 import numpy as np
 import pandas as pd
+from scipy.special import chdtri
 
-from ..geometry.camera import project_camera_points
+from ..geometry.camera import distort_normalized, project_camera_points
 from ..geometry.rig import ControlField, Rig
 from ..geometry.transforms import rotvec_to_matrix, skew
 from .resection import resect
@@ -88,14 +92,33 @@ def station_observations(detections: pd.DataFrame, rig: Rig, field: ControlField
                                np.hypot(s, model), n, list(stations["station"].astype(str)), scatter)
 
 
-@dataclass
-class ExtrinsicAdjustment:
-    """Result of :func:`adjust_extrinsics`.
+INTRINSIC_GROUPS = {"focal": ("fx", "fy"), "principal_point": ("cx", "cy"), "distortion": ("k1", "k2", "p1", "p2")}
+INTRINSIC_UNITS = {"fx": "px", "fy": "px", "cx": "px", "cy": "px", "k1": "1", "k2": "1", "p1": "1", "p2": "1"}
+EXTRINSIC_NAMES = ("rx_deg", "ry_deg", "rz_deg", "dx_mm", "dy_mm", "dz_mm")
+_DISTORTION_INDEX = {"k1": 0, "k2": 1, "p1": 2, "p2": 3}     # in OpenCV's order; the model is linear in them
 
-    T_world_rig : (S, 4, 4) station poses; delta : (C, 6) each camera's change (deg, mm; zero where held);
-    covariance : (6 k, 6 k) of the freed cameras' changes in ``free`` order (deg, mm), scaled by the
-    variance factor unless the sigmas are known; free : the cameras freed; chi2, dof : the weighted
-    residuals' sum of squares and redundancy; variance_factor : chi2 / dof; residuals_px : (m, 2).
+
+def intrinsic_names(groups) -> tuple:
+    """The intrinsic parameters of ``groups`` (names of :data:`INTRINSIC_GROUPS`), in a fixed order."""
+    unknown = [g for g in groups if g not in INTRINSIC_GROUPS]
+    if unknown:
+        raise ValueError(f"unknown intrinsic group {unknown[0]!r}; expected one of {list(INTRINSIC_GROUPS)}")
+    return tuple(n for g, names in INTRINSIC_GROUPS.items() if g in groups for n in names)
+
+
+@dataclass
+class CalibrationAdjustment:
+    """Result of :func:`adjust_calibration`.
+
+    T_world_rig : (S, 4, 4) station poses; delta : (C, 6) each camera's extrinsic change (deg, mm; zero where
+    held); free : the cameras whose extrinsics were freed; intrinsics : {camera index: {name: value}} the
+    adjusted values of the intrinsics freed (px; distortion coefficients unitless); parameters : the names of
+    the calibration's adjusted parameters, ``(camera index, name)`` with the freed extrinsics first (in
+    ``free`` order, :data:`EXTRINSIC_NAMES`) and then the intrinsics; covariance : their covariance (deg, mm,
+    px), scaled by the variance factor unless the sigmas are known; field_xyz : (N, 3) mm the control points
+    as adjusted (the survey itself when the field was held); chi2, dof : the weighted residuals' sum of
+    squares (field observations included) and the redundancy; variance_factor : chi2 / dof;
+    residuals_px : (m, 2); outliers : (m,) bool, spot centres removed by data snooping; converged.
     """
 
     T_world_rig: np.ndarray
@@ -108,15 +131,40 @@ class ExtrinsicAdjustment:
     sigma_known: bool
     residuals_px: np.ndarray
     converged: bool
+    intrinsics: dict = dataclass_field(default_factory=dict)
+    parameters: list = dataclass_field(default_factory=list)
+    field_xyz: np.ndarray | None = None
+    outliers: np.ndarray | None = None
 
     def camera_covariance(self, camera: int) -> np.ndarray:
-        """(6, 6) covariance of one freed camera's change (deg, mm)."""
+        """(6, 6) covariance of one freed camera's extrinsic change (deg, mm)."""
         k = list(self.free).index(camera)
         return self.covariance[6 * k:6 * k + 6, 6 * k:6 * k + 6]
+
+    def parameter_covariance(self, camera: int, names) -> np.ndarray:
+        """Covariance of one camera's parameters ``names`` (of :data:`EXTRINSIC_NAMES` and the intrinsics)."""
+        idx = [self.parameters.index((camera, n)) for n in names]
+        return self.covariance[np.ix_(idx, idx)]
+
+    def standard_uncertainty(self) -> np.ndarray:
+        """(P,) the standard uncertainty of each of ``parameters``."""
+        return np.sqrt(np.diag(self.covariance))
+
+    def correlations(self, threshold: float = 0.9) -> list:
+        """Pairs of ``parameters`` correlated beyond ``threshold`` in magnitude: ``(a, b, rho)``."""
+        sd = self.standard_uncertainty()
+        with np.errstate(invalid="ignore", divide="ignore"):
+            rho = self.covariance / np.outer(sd, sd)
+        i, j = np.nonzero(np.triu(np.abs(rho) > threshold, 1))
+        return [(self.parameters[a], self.parameters[b], float(rho[a, b])) for a, b in zip(i, j)]
 
     def T_rig_cam(self, rig: Rig) -> np.ndarray:
         """(C, 4, 4) the extrinsics with the changes applied."""
         return apply_changes(rig.T_rig_cam, self.delta)
+
+
+#: The result of :func:`adjust_extrinsics` (the extrinsic case of a calibration adjustment).
+ExtrinsicAdjustment = CalibrationAdjustment
 
 
 def apply_changes(T_rig_cam: np.ndarray, delta: np.ndarray) -> np.ndarray:
@@ -140,94 +188,250 @@ def resect_stations(rig: Rig, field: ControlField, obs: StationObservations) -> 
     return out
 
 
-def _project(rig: Rig, X: np.ndarray, obs: StationObservations, T_world_rig: np.ndarray, T_rig_cam: np.ndarray):
+class NotDetermined(np.linalg.LinAlgError):
+    """The capture does not determine some of the adjustment's parameters (its normal matrix is singular
+    or nearly so): ``parameters`` names them, ``(camera index, name)``, or ``("station", index)``."""
+
+    def __init__(self, parameters):
+        self.parameters = list(parameters)
+        super().__init__("not determined: " + ", ".join(f"{a} {b}" for a, b in self.parameters))
+
+
+MAX_CONDITION = 1e12         # of the column-equilibrated normal matrix: beyond it a parameter is not determined
+
+
+def _project(X, obs: StationObservations, T_world_rig, T_rig_cam, f, c, d):
     """(m, 2) px predicted for every observation, and the Jacobians: d uv / d (station rotation rad, station
-    translation mm) (m, 2, 6) and d uv / d (camera rotation deg, camera centre mm) (m, 2, 6)."""
+    translation mm) (m, 2, 6); d uv / d (camera rotation deg, camera centre mm) (m, 2, 6); d uv / d (the LED's
+    world coordinates, mm) (m, 2, 3); d uv / d (fx, fy, cx, cy, k1, k2, p1, p2) (m, 2, 8)."""
     R_wr, t_wr = T_world_rig[obs.station, :3, :3], T_world_rig[obs.station, :3, 3]
     R_rc, t_rc = T_rig_cam[obs.camera, :3, :3], T_rig_cam[obs.camera, :3, 3]
     v = X[obs.led] - t_wr
     X_rig = np.einsum("mji,mj->mi", R_wr, v)                            # R_wr' (X - t_wr)
     u = X_rig - t_rc
     X_cam = np.einsum("mji,mj->mi", R_rc, u)                            # R_rc' (X_rig - t_rc)
-    f, c, d = rig.per_camera_arrays()
-    uv, J_proj = project_camera_points(X_cam, f[obs.camera], c[obs.camera], d[obs.camera], jacobian=True)
+    fo, co, do = f[obs.camera], c[obs.camera], d[obs.camera]
+    uv, J_proj = project_camera_points(X_cam, fo, co, do, jacobian=True)
     A = np.einsum("mij,mjk->mik", J_proj, np.transpose(R_rc, (0, 2, 1)))   # d uv / d X_rig
     # a rotation rho on the left of R_wr: d X_rig = R_wr' [v]x rho; a translation: d X_rig = -R_wr' d t
     R_wr_T = np.transpose(R_wr, (0, 2, 1))
-    J_station = np.concatenate([np.einsum("mij,mjk->mik", A, R_wr_T @ skew(v)),
-                                -np.einsum("mij,mjk->mik", A, R_wr_T)], axis=2)
+    J_point = np.einsum("mij,mjk->mik", A, R_wr_T)
+    J_station = np.concatenate([np.einsum("mij,mjk->mik", J_point, skew(v)), -J_point], axis=2)
     # the camera turned by omega (deg) on the left of R_rc: d X_cam = R_rc' [u]x omega; its centre moved: -R_rc' dc
     J_camera = np.concatenate([np.einsum("mij,mjk->mik", A, skew(u)) * DEG, -A], axis=2)
-    return uv, J_station, J_camera
+    # uv = f * distorted(x / z) + c; the distortion is linear in k1, k2, p1, p2, so a unit step is its derivative
+    xy = X_cam[:, :2] / X_cam[:, 2:3]
+    xd = distort_normalized(xy, do)
+    J_intrinsic = np.zeros((len(uv), 2, 8))
+    J_intrinsic[:, 0, 0], J_intrinsic[:, 1, 1] = xd[:, 0], xd[:, 1]
+    J_intrinsic[:, 0, 2] = J_intrinsic[:, 1, 3] = 1.0
+    for name, i in _DISTORTION_INDEX.items():
+        step = np.zeros(8)
+        step[i] = 1.0
+        J_intrinsic[:, :, 4 + i] = fo * (distort_normalized(xy, do + step) - xd)
+    return uv, J_station, J_camera, J_point, J_intrinsic
 
 
-def adjust_extrinsics(rig: Rig, field: ControlField, obs: StationObservations, T_world_rig0: np.ndarray,
-                      free=(), sigma_known: bool = False, max_iterations: int = 30) -> ExtrinsicAdjustment:
-    """Least-squares adjustment (Gauss-Newton) of the station poses and the ``free`` cameras' extrinsics.
+_INTRINSIC_COLUMN = {"fx": 0, "fy": 1, "cx": 2, "cy": 3, **{k: 4 + i for k, i in _DISTORTION_INDEX.items()}}
+
+
+def _null_parameters(N: np.ndarray, names: list) -> list:
+    """The parameters in the weak directions of the normal matrix ``N`` (column-equilibrated condition beyond
+    :data:`MAX_CONDITION`); empty when it is well conditioned."""
+    s = np.sqrt(np.diag(N))
+    if not np.all(s > 0):
+        return [names[i] for i in np.flatnonzero(~(s > 0))]
+    lam, V = np.linalg.eigh(N / np.outer(s, s))
+    weak = lam < lam[-1] / MAX_CONDITION
+    if not weak.any():
+        return []
+    share = np.sqrt(np.sum(V[:, weak] ** 2, axis=1))                   # each parameter's part in the weak space
+    return [names[i] for i in np.flatnonzero(share > 0.3)] or [names[int(np.argmax(share))]]
+
+
+def adjust_calibration(rig: Rig, field: ControlField, obs: StationObservations, T_world_rig0: np.ndarray,
+                       free=(), intrinsics=None, field_observed: bool = False, sigma_known: bool = False,
+                       robust: bool = False, outlier_alpha: float = 1e-3,
+                       max_iterations: int = 50) -> CalibrationAdjustment:
+    """Bundle adjustment (Gauss-Newton) of the station poses and the chosen camera parameters.
 
     Parameters
     ----------
-    rig : the rig as calibrated (the held cameras' extrinsics define the rig frame).
-    field : the control field (world frame, mm), its coordinates taken as known.
+    rig : the rig as calibrated (the cameras whose extrinsics are held define the rig frame).
+    field : the control field (world frame, mm).
     obs : the stations' mean spot centres (:func:`station_observations`).
     T_world_rig0 : (S, 4, 4) initial station poses (e.g. each station's resection).
     free : indices of the cameras whose extrinsics are estimated; at least one camera stays held.
+    intrinsics : {camera index: groups of :data:`INTRINSIC_GROUPS`} the intrinsics estimated (any camera,
+        held or freed).
+    field_observed : the control points' coordinates are parameters, observed by the survey with its stated
+        sigmas (``field.sigma``, mm), instead of known: their uncertainty then enters the covariance.
     sigma_known : the observations' sigmas are absolute (the covariance is not scaled by the variance
         factor).
+    robust : data snooping: after the fit every spot centre is tested (its residual against its own
+        covariance, chi-square with 2 dof at ``outlier_alpha``, scaled by the variance factor unless the
+        sigmas are known); the worst failing one is removed and the adjustment repeated, until none fails.
+    max_iterations : of each Gauss-Newton fit; it converges when every step is below 1e-8 of its
+        parameter's standard deviation given the others.
 
     Returns
     -------
-    ExtrinsicAdjustment
+    CalibrationAdjustment
+
+    Raises
+    ------
+    NotDetermined : the capture does not determine some parameters (named).
     """
     free = tuple(int(c) for c in free)
     if len(set(free)) == rig.n_cameras:
         raise ValueError("at least one camera must stay held: the held cameras define the rig frame")
-    S, k, m = T_world_rig0.shape[0], len(free), obs.uv.shape[0]
-    slot = np.full(rig.n_cameras, -1)
+    intr = {int(c): intrinsic_names(g) for c, g in sorted((intrinsics or {}).items()) if g}
+    S, m, C = T_world_rig0.shape[0], obs.uv.shape[0], rig.n_cameras
+    k = len(free)
+    parameters = [(c, n) for c in free for n in EXTRINSIC_NAMES] + [(c, n) for c, ns in intr.items() for n in ns]
+    P_cal = len(parameters)
+    leds = np.unique(obs.led) if field_observed else np.zeros(0, int)
+    L = len(leds)
+    P = 6 * S + P_cal + 3 * L
+    names = [("station", s) for s in range(S) for _ in range(6)] + parameters + \
+        [("point", field.ids[i]) for i in leds for _ in range(3)]
+    slot = np.full(C, -1)
     slot[list(free)] = np.arange(k)
-    col_cam = slot[obs.camera]
+    led_slot = np.full(len(field), -1)
+    led_slot[leds] = np.arange(L)
+    intr_cols = {c: (np.array([_INTRINSIC_COLUMN[n] for n in ns]),
+                     6 * S + parameters.index((c, ns[0])) + np.arange(len(ns))) for c, ns in intr.items()}
     T = np.array(T_world_rig0, float, copy=True)
-    delta = np.zeros((rig.n_cameras, 6))
+    delta = np.zeros((C, 6))
+    f, cc, d = (np.array(a, float, copy=True) for a in rig.per_camera_arrays())
+    X = np.array(field.xyz, float, copy=True)
     w = 1.0 / obs.sigma
-    rows = np.arange(m)
-    converged = False
-    for _ in range(max_iterations):
-        uv, Js, Jc = _project(rig, field.xyz, obs, T, apply_changes(rig.T_rig_cam, delta))
-        r = ((obs.uv - uv) * w[:, None]).reshape(-1)
-        J = np.zeros((m, 2, 6 * S + 6 * k))
+    w_field = 1.0 / field.sigma[leds].reshape(-1) if L else np.zeros(0)
+    used = np.ones(m, bool)
+    outliers = np.zeros(m, bool)
+    q_obs = float(chdtri(2, outlier_alpha))
+
+    def system():
+        uv, Js, Jc, Jx, Ji = _project(X, obs, T, apply_changes(rig.T_rig_cam, delta), f, cc, d)
+        u = np.flatnonzero(used)
+        J = np.zeros((len(u), 2, P))
+        rows = np.arange(len(u))
         for j in range(6):
-            J[rows, :, 6 * obs.station + j] = Js[:, :, j]
-        on = col_cam >= 0
+            J[rows, :, 6 * obs.station[u] + j] = Js[u, :, j]
+        on = slot[obs.camera[u]] >= 0
         for j in range(6):
-            J[rows[on], :, 6 * S + 6 * col_cam[on] + j] = Jc[on, :, j]
-        J = (J * w[:, None, None]).reshape(2 * m, -1)
+            J[rows[on], :, 6 * S + 6 * slot[obs.camera[u][on]] + j] = Jc[u[on], :, j]
+        for c, (src, dst) in intr_cols.items():
+            sel = obs.camera[u] == c
+            J[np.ix_(rows[sel], [0, 1], dst)] = Ji[u[sel]][:, :, src]
+        if L:
+            base = 6 * S + P_cal + 3 * led_slot[obs.led[u]]
+            for j in range(3):
+                J[rows, :, base + j] = Jx[u, :, j]
+        J = (J * w[u, None, None]).reshape(2 * len(u), P)
+        r = ((obs.uv[u] - uv[u]) * w[u, None]).reshape(-1)
+        if L:
+            J_field = np.zeros((3 * L, P))
+            J_field[np.arange(3 * L), 6 * S + P_cal + np.arange(3 * L)] = w_field
+            J = np.vstack([J, J_field])
+            r = np.concatenate([r, (field.xyz[leds] - X[leds]).reshape(-1) * w_field])
+        return uv, J, r
+
+    def fit():
+        for _ in range(max_iterations):
+            _, J, r = system()
+            N = J.T @ J
+            weak = _null_parameters(N, names)
+            if weak:
+                raise NotDetermined(dict.fromkeys(weak))
+            step = np.linalg.solve(N, J.T @ r)
+            xs = step[:6 * S].reshape(S, 6)
+            T[:, :3, :3] = rotvec_to_matrix(xs[:, :3]) @ T[:, :3, :3]
+            T[:, :3, 3] += xs[:, 3:]
+            cal = step[6 * S:6 * S + P_cal]
+            if k:
+                delta[list(free)] += cal[:6 * k].reshape(k, 6)
+            for c, (src, dst) in intr_cols.items():
+                p = cal[dst - 6 * S]
+                for s_, v in zip(src, p):
+                    if s_ < 2:
+                        f[c, s_] += v
+                    elif s_ < 4:
+                        cc[c, s_ - 2] += v
+                    else:
+                        d[c, s_ - 4] += v
+            if L:
+                X[leds] += step[6 * S + P_cal:].reshape(L, 3)
+            if np.max(np.abs(step) * np.sqrt(np.diag(N))) < 1e-8:
+                return True
+        return False
+
+    while True:
+        converged = fit()
+        uv, J, r = system()
         N = J.T @ J
-        step = np.linalg.solve(N, J.T @ r)
-        xs = step[:6 * S].reshape(S, 6)
-        T[:, :3, :3] = rotvec_to_matrix(xs[:, :3]) @ T[:, :3, :3]
-        T[:, :3, 3] += xs[:, 3:]
-        if k:
-            delta[list(free)] += step[6 * S:].reshape(k, 6)
-        if np.abs(xs[:, :3]).max() < 1e-10 and np.abs(xs[:, 3:]).max() < 1e-7 and \
-                (not k or np.abs(step[6 * S:]).max() < 1e-8):
-            converged = True
+        Q = np.linalg.inv(N)
+        chi2 = float(r @ r)
+        dof = int(J.shape[0] - P)
+        s2 = chi2 / dof if dof > 0 else np.nan
+        if not robust or dof <= 0 or used.sum() <= 0.8 * m:
             break
-    uv, _, _ = _project(rig, field.xyz, obs, T, apply_changes(rig.T_rig_cam, delta))
+        u = np.flatnonzero(used)
+        Ju = J[:2 * len(u)].reshape(len(u), 2, P)
+        H = np.einsum("map,pq,mbq->mab", Ju, Q, Ju, optimize=True)   # the fit's share of each residual
+        Cr = np.eye(2) - H                                           # whitened residual covariance
+        det = Cr[:, 0, 0] * Cr[:, 1, 1] - Cr[:, 0, 1] ** 2
+        e = r[:2 * len(u)].reshape(len(u), 2)
+        stat = (e[:, 0] ** 2 * Cr[:, 1, 1] - 2 * e[:, 0] * e[:, 1] * Cr[:, 0, 1] + e[:, 1] ** 2 * Cr[:, 0, 0])
+        stat = np.where(det > 1e-4, stat / np.where(det > 1e-4, det, 1.0), 0.0) / (1.0 if sigma_known else s2)
+        worst = int(np.argmax(stat))
+        if not stat[worst] > q_obs:
+            break
+        used[u[worst]] = False
+        outliers[u[worst]] = True
     res = obs.uv - uv
-    chi2 = float(np.sum((res * w[:, None]) ** 2))
-    dof = 2 * m - (6 * S + 6 * k)
-    s2 = chi2 / dof if dof > 0 else np.nan
-    Q = np.linalg.inv(N)
-    Q_cam = Q[6 * S:, 6 * S:] * (1.0 if sigma_known else s2)           # the changes' parameters: deg, mm
-    return ExtrinsicAdjustment(T, delta, Q_cam, free, chi2, int(dof), float(s2), bool(sigma_known), res,
-                               converged)
+    scale = 1.0 if sigma_known else s2
+    Q_cal = Q[6 * S:6 * S + P_cal, 6 * S:6 * S + P_cal] * scale            # deg, mm, px
+    adjusted = {c: {n: float(f[c, i] if i < 2 else cc[c, i - 2] if i < 4 else d[c, i - 4])
+                    for n, i in zip(ns, intr_cols[c][0])} for c, ns in intr.items()}
+    return CalibrationAdjustment(T, delta, Q_cal, free, chi2, dof, float(s2), bool(sigma_known), res, converged,
+                                 adjusted, parameters, X, outliers)
 
 
-def recalibrated(rig: Rig, adjustment: ExtrinsicAdjustment, calibration_id: str, method: str, date: str) -> Rig:
+def adjust_extrinsics(rig: Rig, field: ControlField, obs: StationObservations, T_world_rig0: np.ndarray,
+                      free=(), sigma_known: bool = False, max_iterations: int = 50) -> CalibrationAdjustment:
+    """The station poses and the ``free`` cameras' extrinsics adjusted, the control field known, no
+    snooping: :func:`adjust_calibration`'s extrinsic case (what the camera check tests)."""
+    return adjust_calibration(rig, field, obs, T_world_rig0, free, sigma_known=sigma_known,
+                              max_iterations=max_iterations)
+
+
+def recalibrated(rig: Rig, adjustment: CalibrationAdjustment, calibration_id: str, method: str, date: str) -> Rig:
     """The rig with ``adjustment``'s changes applied: a new calibration (``calibration_id``, ``date``,
-    ``method``) whose parent is ``rig``'s, with the freed cameras' extrinsic covariance (deg, mm) recorded."""
+    ``method``) whose parent is ``rig``'s, with the covariance of the freed cameras' extrinsics (deg, mm) and
+    of the intrinsics adjusted (px; distortion unitless) recorded. The extrinsics of the rig file's earlier
+    recalibrations are kept for the cameras held."""
     meta = {k: v for k, v in rig.metadata.items() if k not in ("orthonormalised", "opencv_files")}
+    cameras = list(rig.cameras)
+    for c, values in adjustment.intrinsics.items():
+        cam = cameras[c]
+        dist = np.array(cam.distortion, float)
+        if any(n in _DISTORTION_INDEX for n in values) and dist.size < 4:
+            dist = np.r_[dist, np.zeros(4 - dist.size)]
+        for n, v in values.items():
+            if n in _DISTORTION_INDEX:
+                dist[_DISTORTION_INDEX[n]] = v
+        cameras[c] = dataclasses.replace(cam, **{n: v for n, v in values.items() if n not in _DISTORTION_INDEX},
+                                         distortion=dist)
     meta.update(parent_calibration_id=rig.calibration_id or None, method=method, date=date,
                 extrinsic_covariance={rig.names[c]: [[float(x) for x in row] for row in adjustment.camera_covariance(c)]
                                       for c in adjustment.free})
-    return Rig(rig.cameras, adjustment.T_rig_cam(rig), rig.serial, calibration_id, meta)
+    if adjustment.intrinsics:
+        meta["intrinsic_covariance"] = {
+            rig.names[c]: {"parameters": list(values),
+                           "covariance": [[float(x) for x in row]
+                                          for row in adjustment.parameter_covariance(c, list(values))]}
+            for c, values in adjustment.intrinsics.items()}
+    else:
+        meta.pop("intrinsic_covariance", None)
+    return Rig(cameras, adjustment.T_rig_cam(rig), rig.serial, calibration_id, meta)

@@ -35,6 +35,9 @@ RIG_FIELDS = {
     "extrinsic_covariance": Field("mapping", nullable=True, unit="deg, mm",
                                   doc="camera -> 6 x 6 covariance of its recalibrated extrinsics (rotation deg, "
                                       "centre mm, rig axes)"),
+    "intrinsic_covariance": Field("mapping", nullable=True, unit="px",
+                                  doc="camera -> {parameters: names of its recalibrated intrinsics (fx, fy, cx, cy, "
+                                      "k1, k2, p1, p2), covariance: their covariance (px; distortion unitless)}"),
     **{k: Field(**_TEXT, doc=d) for k, d in (("description", "free text"), ("date", "the calibration's date"),
                                              ("calibrated_by", "who calibrated the rig"), ("maker", "the rig's maker"),
                                              ("model", "the rig's model"), ("notes", "free text"))}}

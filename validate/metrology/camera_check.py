@@ -45,6 +45,11 @@ class CameraCheck:
     alpha: float
 
 
+def coverage_factor(sigma_known: bool, dof: int) -> float:
+    """k of a 95 % interval: the normal's when the sigmas are known, else Student's t with ``dof``."""
+    return float(stats.norm.ppf(0.5 + CONFIDENCE / 2) if sigma_known else stats.t.ppf(0.5 + CONFIDENCE / 2, dof))
+
+
 def _test(adj, camera: int):
     d = adj.delta[camera]
     Q = adj.camera_covariance(camera)
@@ -100,7 +105,7 @@ def check_cameras(rig, field, obs, T_world_rig0: np.ndarray, alpha: float = 0.01
         else:                                   # the only camera left to hold the rig frame: nothing to test
             rows.append({"camera": name, "spots": int(counts[c]), "outcome": NOT_CHECKED})
             continue
-        k = stats.norm.ppf(0.5 + CONFIDENCE / 2) if sigma_known else stats.t.ppf(0.5 + CONFIDENCE / 2, dof)
+        k = coverage_factor(sigma_known, dof)
         U = k * np.sqrt(np.diag(Q))
         angle = float(np.linalg.norm(d[:3]))
         axis = d[:3] / angle if angle > 0 else np.zeros(3)

@@ -1,0 +1,204 @@
+"""The recalibration's bundle adjustment on still stations projected with OpenCV alone: intrinsics on request
+against the truth, the capture that cannot determine a parameter refused by name, data snooping of wrong
+labels, the control field's coordinates as observations (NEES over seeds), several sessions at once, and the
+intrinsic Jacobian against cv2.projectPoints'."""
+
+import dataclasses
+import re
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from rigval.estimator.extrinsics import _project, adjust_calibration, resect_stations, station_observations
+from rigval.geometry.rig import ControlField
+from rigval.geometry.transforms import matrix_to_rotvec
+
+from opencv_stations import opencv_capture
+
+TURNED = {1: [0.05, 0.0, 0.0, 0.0, 0.0, 0.0]}          # cam1 turned 0.05 deg about the rig's x axis
+SHIFTED = {3: [0.0, 0.0, 0.0, 0.5, 0.0, 0.0]}          # cam3's centre moved 0.5 mm along x
+INTRINSIC_CHANGE = {"fx": 4.0, "fy": 3.0, "cx": 3.0, "cy": -2.0}     # cam2's real intrinsics, px off its file's
+
+
+def _really(rig, camera, change):
+    cam = rig.cameras[camera]
+    return {camera: dataclasses.replace(cam, **{n: getattr(cam, n) + v for n, v in change.items()})}
+
+
+def _folder(path, rig, field, det, stations, session_id):
+    from rigval.io.session import Session, write_session
+    meta = {"session_id": session_id, "stations": stations.to_dict(orient="records")}
+    return write_session(path, Session(meta, rig, field, det))
+
+
+def _observed(rig, field, det, stations):
+    obs = station_observations(det, rig, field, stations)
+    return obs, resect_stations(rig, field, obs)
+
+
+def test_the_intrinsic_jacobian_is_opencvs():
+    """d uv / d (fx, fy, cx, cy, k1, k2, p1, p2) and d uv / d X of the adjustment equal cv2.projectPoints'
+    Jacobian (dpdf, dpdc, dpddist, dpdt) at points in front of a distorted camera."""
+    import cv2
+    from rigval.estimator.extrinsics import StationObservations
+    from rigval.simulate.scene import make_scene
+    rig = make_scene().rig
+    cam = rig.cameras[0]
+    rng = np.random.default_rng(3)
+    X = np.c_[rng.uniform(-1500, 1500, (40, 2)), rng.uniform(2500, 6000, 40)]
+    n = len(X)
+    obs = StationObservations(np.zeros(n, int), np.zeros(n, int), np.arange(n), np.zeros((n, 2)), np.ones(n),
+                              np.ones(n, int), ["S"], np.ones(rig.n_cameras))
+    f, c, d = (np.array(a) for a in rig.per_camera_arrays())
+    eye = np.repeat(np.eye(4)[None], rig.n_cameras, axis=0)
+    uv, _, _, J_point, J_intr = _project(X, obs, np.eye(4)[None], eye, f, c, d)
+    ref, jac = cv2.projectPoints(X, np.zeros(3), np.zeros(3), cam.K, cam.dist8)
+    jac = jac.reshape(n, 2, -1)                      # rvec 3, tvec 3, f 2, c 2, distortion (k1 k2 p1 p2 k3 ...)
+    assert np.allclose(uv, ref.reshape(-1, 2), rtol=0, atol=1e-9)
+    assert np.allclose(J_intr[:, :, :2], jac[:, :, 6:8], rtol=1e-9, atol=1e-9)
+    assert np.allclose(J_intr[:, :, 2:4], jac[:, :, 8:10], rtol=1e-9, atol=1e-9)
+    assert np.allclose(J_intr[:, :, 4:8], jac[:, :, 10:14], rtol=1e-7, atol=1e-7)
+    assert np.allclose(J_point, jac[:, :, 3:6], rtol=1e-9, atol=1e-9)
+
+
+def test_intrinsics_on_request_are_recovered_within_U_and_the_new_file_holds_on_a_capture_it_was_not_computed_from(
+        tmp_path, capsys):
+    """cam2 really has focal lengths and principal point 2-4 px off its file's and cam1 is turned 0.05 deg:
+    rigval recalibrate --free cam1 --intrinsics cam2 on two sessions at once recovers cam2's fx, fy, cx, cy
+    (inside their 99 % ellipsoid; the 95 % intervals' coverage is tested over 50 seeds below) and cam1's
+    rotation within their U, records their covariance in the new rig file and writes the calibration
+    report. On a held-out capture the camera check with the new file finds every camera consistent."""
+    from rigval.cli import main
+    from rigval.io.rig_file import read_rig
+    from rigval.metrology.camera_check import check_cameras
+    from rigval.estimator.extrinsics import apply_changes
+    rig0 = opencv_capture(0, {}, n_stations=1, n_frames=1)[0]
+    true_cams = _really(rig0, 2, INTRINSIC_CHANGE)
+    rig, field, det, stations, truth = opencv_capture(51, TURNED, true_cameras=true_cams)
+    _, _, det_b, stations_b, _ = opencv_capture(52, TURNED, n_stations=4, true_cameras=true_cams)
+    a = _folder(tmp_path / "a", rig, field, det, stations, "CAL-A")
+    b = _folder(tmp_path / "b", rig, field, det_b, stations_b, "CAL-B")
+    out = tmp_path / "rig-new.yaml"
+    assert main(["recalibrate", str(a), str(b), "--out", str(out), "--free", "cam1", "--intrinsics", "cam2"]) == 0
+    text = capsys.readouterr().out
+    assert "cam2: fx" in text and "calibration report" in text
+    new = read_rig(out)
+    cov = new.metadata["intrinsic_covariance"]["cam2"]
+    assert cov["parameters"] == ["fx", "fy", "cx", "cy"]
+    Q = np.asarray(cov["covariance"])
+    U = 1.96 * np.sqrt(np.diag(Q))                                  # k: the redundancy is in the thousands
+    e = np.array([getattr(new.cameras[2], n) - getattr(true_cams[2], n) for n in INTRINSIC_CHANGE])
+    assert e @ np.linalg.solve(Q, e) <= stats.chi2.ppf(0.99, 4) and np.all(np.abs(e) <= 1.5 * U), (e, U)
+    assert np.all(U < 0.1 * np.abs(list(INTRINSIC_CHANGE.values())))       # the changes are resolved
+    T_true = apply_changes(rig.T_rig_cam, truth)
+    rot = np.degrees(matrix_to_rotvec(new.T_rig_cam[1][:3, :3] @ T_true[1][:3, :3].T))
+    U1 = 1.96 * np.sqrt(np.diag(new.metadata["extrinsic_covariance"]["cam1"]))
+    assert np.all(np.abs(rot) <= 1.5 * U1[:3]), (rot, U1)
+    for c in (0, 3):
+        a, b = new.cameras[c], rig.cameras[c]
+        assert (a.fx, a.fy, a.cx, a.cy) == (b.fx, b.fy, b.cx, b.cy) and np.array_equal(a.distortion, b.distortion)
+        assert np.allclose(new.T_rig_cam[c], rig.T_rig_cam[c], rtol=0, atol=1e-12)
+    report = (tmp_path / "rig-new-report.html").read_text()
+    assert new.calibration_id in report and "12 still stations" in report and "fx" in report
+    # judged on a capture it was not computed from
+    _, _, det2, stations2, _ = opencv_capture(53, TURNED, true_cameras=true_cams)
+    assert check_cameras(new, field, *_observed(new, field, det2, stations2)).moved == []
+    assert "cam1" in check_cameras(rig, field, *_observed(rig, field, det2, stations2)).moved
+
+
+def _ceiling_only(det, field, camera):
+    """The spots of ``camera`` limited to the ceiling's LEDs: a plane."""
+    on_ceiling = np.abs(field.xyz[field.indices(det["led_id"].to_numpy()), 2] - field.xyz[:, 2].max()) < 1.0
+    return det[~((det["camera"] == camera).to_numpy() & ~on_ceiling)]
+
+
+def test_a_single_station_that_shows_a_camera_one_plane_is_refused_naming_the_parameters_it_cannot_determine(
+        tmp_path, capsys):
+    """One still station where cam2 sees only ceiling LEDs (5, one plane): its extrinsics alone are determined
+    and recalibrated, but with its intrinsics too the pose and focal length trade against each other
+    (a single view of a plane), so the recalibration is refused naming cam2's parameters and nothing is
+    written; eight stations at other orientations determine them all."""
+    from rigval.cli import main
+    rig, field, det, stations, _ = opencv_capture(61, {2: [0.05, 0, 0, 0, 0, 0]}, n_stations=1)
+    single = _folder(tmp_path / "one", rig, field, _ceiling_only(det, field, "cam2"), stations, "ONE")
+    refused = tmp_path / "refused.yaml"
+    assert main(["recalibrate", str(single), "--out", str(refused), "--free", "cam2", "--intrinsics", "cam2"]) == 2
+    err = capsys.readouterr().err
+    assert "does not determine" in err and re.search(r"cam2's f[xy] ", err) and re.search(r"cam2's d[xyz]_mm", err), err
+    assert not re.search(r"cam[013]'s", err), err
+    assert "Traceback" not in err and not refused.exists() and not (tmp_path / "refused-report.html").exists()
+    assert main(["recalibrate", str(single), "--out", str(tmp_path / "ext.yaml"), "--free", "cam2"]) == 0
+    rig8, field8, det8, stations8, _ = opencv_capture(62, {2: [0.05, 0, 0, 0, 0, 0]}, n_stations=8)
+    eight = _folder(tmp_path / "eight", rig8, field8, _ceiling_only(det8, field8, "cam2"), stations8, "EIGHT")
+    assert main(["recalibrate", str(eight), "--out", str(tmp_path / "all.yaml"), "--free", "cam2",
+                 "--intrinsics", "cam2"]) == 0
+
+
+def test_wrong_labels_at_a_station_are_removed_by_snooping_and_the_fit_is_the_one_without_them():
+    """Two LEDs' labels swapped in cam1's spots at one station: without snooping cam1's change is pulled by
+    tens of mm; with it exactly those two spot centres are removed and the change equals, well within its U,
+    the fit on the capture without them."""
+    rig, field, det, stations, truth = opencv_capture(41, TURNED)
+    st = stations.iloc[2]
+    at = ((det["camera"] == "cam1") & det["frame"].between(st.first_frame, st.last_frame)).to_numpy()
+    a, b = det.loc[at, "led_id"].unique()[[0, 3]]
+    is_a, is_b = at & (det["led_id"] == a).to_numpy(), at & (det["led_id"] == b).to_numpy()
+    swapped = det.copy()
+    swapped.loc[is_a, "led_id"], swapped.loc[is_b, "led_id"] = b, a
+    obs, T0 = _observed(rig, field, swapped, stations)
+    plain = adjust_calibration(rig, field, obs, T0, [1], field_observed=True)
+    robust = adjust_calibration(rig, field, obs, T0, [1], field_observed=True, robust=True)
+    clean = adjust_calibration(rig, field, *_observed(rig, field, det[~(is_a | is_b)], stations), [1],
+                               field_observed=True)
+    U = 1.96 * robust.standard_uncertainty()
+    assert np.abs(plain.delta[1] - truth[1])[3:].max() > 10.0
+    removed = {(robust_st, field.ids[led]) for robust_st, led in zip(obs.station[robust.outliers], obs.led[robust.outliers])}
+    assert removed == {(2, a), (2, b)}
+    assert np.all(np.abs(robust.delta[1] - clean.delta[1]) <= 0.1 * U)
+    assert np.all(np.abs(robust.delta[1] - truth[1]) <= 1.5 * U)
+
+
+@pytest.mark.slow
+def test_the_control_fields_survey_error_enters_the_covariance_when_its_coordinates_are_observations():
+    """LEDs really off their surveyed coordinates by their stated sigma (0.5 mm): over 50 seeds the NEES of
+    cam1's and cam3's extrinsic changes (12 dof) is within its chi-square band with the field's coordinates as
+    observations, and far beyond it with them taken as exact."""
+    from rigval.simulate.scene import make_scene
+    surveyed = make_scene().control_field
+    field = ControlField(surveyed.ids, surveyed.xyz, np.full(surveyed.xyz.shape, 0.5))
+    nees = {True: [], False: []}
+    for seed in range(50):
+        true_xyz = surveyed.xyz + np.random.default_rng(1000 + seed).normal(0.0, 0.5, surveyed.xyz.shape)
+        rig, _, det, stations, truth = opencv_capture(seed, {**TURNED, **SHIFTED}, true_xyz=true_xyz)
+        obs, T0 = _observed(rig, field, det, stations)
+        for observed in (True, False):
+            adj = adjust_calibration(rig, field, obs, T0, [1, 3], field_observed=observed, sigma_known=True)
+            e = np.r_[adj.delta[1] - truth[1], adj.delta[3] - truth[3]]
+            nees[observed].append(float(e @ np.linalg.solve(adj.covariance, e)))
+    lo, hi = stats.chi2.ppf([0.005, 0.995], 12 * 50) / 50
+    assert lo <= np.mean(nees[True]) <= hi, np.mean(nees[True])
+    assert np.mean(nees[False]) > 3 * hi, np.mean(nees[False])
+
+
+@pytest.mark.slow
+def test_the_intrinsics_95_percent_intervals_cover_the_truth_over_50_seeds():
+    """cam2's real fx, fy, cx, cy 2-4 px off its file's, recalibrated with cam1's extrinsics: over 50 seeds
+    each 95 % interval covers the truth within the binomial limits (99 %), and the NEES of the four is within
+    its chi-square band."""
+    rig0 = opencv_capture(0, {}, n_stations=1, n_frames=1)[0]
+    true_cams = _really(rig0, 2, INTRINSIC_CHANGE)
+    want = np.array([getattr(true_cams[2], n) for n in INTRINSIC_CHANGE])
+    covered, nees = np.zeros(4), []
+    for seed in range(50):
+        rig, field, det, stations, _ = opencv_capture(100 + seed, TURNED, true_cameras=true_cams)
+        adj = adjust_calibration(rig, field, *_observed(rig, field, det, stations), [1],
+                                 {2: ("focal", "principal_point")}, field_observed=True, robust=True)
+        Q = adj.parameter_covariance(2, list(INTRINSIC_CHANGE))
+        e = np.array([adj.intrinsics[2][n] for n in INTRINSIC_CHANGE]) - want
+        covered += np.abs(e) <= stats.t.ppf(0.975, adj.dof) * np.sqrt(np.diag(Q))
+        nees.append(float(e @ np.linalg.solve(Q, e)))
+    lo, hi = stats.binom.ppf([0.005, 0.995], 50, 0.95)
+    assert np.all((covered >= lo) & (covered <= hi)), covered
+    band = stats.chi2.ppf([0.005, 0.995], 4 * 50) / 50
+    assert band[0] <= np.mean(nees) <= band[1], np.mean(nees)

@@ -1,0 +1,228 @@
+"""A rig recalibrated from captures of the control field at still stations, and what its report shows.
+
+:func:`recalibrate` frees the extrinsics of the cameras the camera check finds moved (or those named) and,
+on request, cameras' intrinsics; adjusts them with the station poses while the other cameras hold the rig
+frame (the gauge: the held cameras' extrinsics as calibrated) and the control field's coordinates are
+observations with the survey's sigmas; removes spot centres that fail their test (data snooping, as the
+resection does); and refuses, naming them, the parameters the capture does not determine: a normal matrix
+singular or nearly so (column-equilibrated condition beyond 1e12) or a standard uncertainty beyond
+:data:`DETERMINATION_LIMITS`. The result carries the new rig (a new ``calibration_id``, its parent, the
+method, the date, the covariance of every parameter adjusted) and the calibration report's tables.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from ..estimator.extrinsics import (EXTRINSIC_NAMES, INTRINSIC_UNITS, CalibrationAdjustment, NotDetermined,
+                                    adjust_calibration, recalibrated, resect_stations, station_observations)
+from ..geometry.rig import ControlField, Rig
+from .camera_check import MIN_SPOTS, check_cameras, coverage_factor
+
+#: A parameter known worse than this (standard uncertainty) is not determined by the capture: rotation (deg),
+#: camera centre (mm), focal length and principal point (fractions of the focal length and of the image
+#: width), radial and tangential distortion (unitless).
+DETERMINATION_LIMITS = {"rotation_deg": 1.0, "position_mm": 10.0, "focal_fraction": 0.01,
+                        "principal_point_fraction": 0.01, "radial": 0.1, "tangential": 0.01}
+CORRELATION_SHOWN = 0.9
+
+
+class RecalibrationRefused(ValueError):
+    """The capture cannot give the recalibration asked for: ``parameter`` names what (a camera's
+    parameter, a station, an option), ``expected`` what would."""
+
+    def __init__(self, message: str, parameter: str, expected: str):
+        super().__init__(message)
+        self.parameter, self.expected = parameter, expected
+
+
+@dataclass
+class Recalibration:
+    """Result of :func:`recalibrate`.
+
+    rig : the new calibration; stated : the rig as it was; adjustment : the bundle adjustment; stations :
+    the station names; free : the cameras whose extrinsics were recalibrated; intrinsics : {camera: groups}
+    of the intrinsics recalibrated; parameters, residuals, correlations : the calibration report's tables
+    (:func:`parameter_table`, :func:`residual_table`, :func:`correlation_table`).
+    """
+
+    rig: Rig
+    stated: Rig
+    adjustment: CalibrationAdjustment
+    stations: list
+    free: list
+    intrinsics: dict
+    parameters: pd.DataFrame
+    residuals: pd.DataFrame
+    correlations: pd.DataFrame
+
+
+def _limit(rig: Rig, camera: int, name: str) -> float:
+    cam = rig.cameras[camera]
+    if name.startswith("r") and name.endswith("_deg"):
+        return DETERMINATION_LIMITS["rotation_deg"]
+    if name.endswith("_mm"):
+        return DETERMINATION_LIMITS["position_mm"]
+    if name in ("fx", "fy"):
+        return DETERMINATION_LIMITS["focal_fraction"] * getattr(cam, name)
+    if name in ("cx", "cy"):
+        return DETERMINATION_LIMITS["principal_point_fraction"] * cam.width
+    return DETERMINATION_LIMITS["radial" if name.startswith("k") else "tangential"]
+
+
+def undetermined(rig: Rig, adjustment: CalibrationAdjustment) -> list:
+    """The parameters ``adjustment`` knows worse than :data:`DETERMINATION_LIMITS`: ``(camera, parameter,
+    standard uncertainty, limit)``."""
+    sd = adjustment.standard_uncertainty()
+    out = []
+    for (c, name), s in zip(adjustment.parameters, sd):
+        lim = _limit(rig, c, name)
+        if not s <= lim:
+            out.append((rig.names[c], name, float(s), lim))
+    return out
+
+
+def _stated_value(rig: Rig, camera: int, name: str) -> float:
+    cam = rig.cameras[camera]
+    if name in EXTRINSIC_NAMES:
+        return 0.0
+    if name in ("fx", "fy", "cx", "cy"):
+        return float(getattr(cam, name))
+    return float(cam.dist8[("k1", "k2", "p1", "p2").index(name)])
+
+
+def parameter_table(rig: Rig, adjustment: CalibrationAdjustment) -> pd.DataFrame:
+    """One row per parameter adjusted: camera, parameter, unit, stated, adjusted, change, u (standard
+    uncertainty) and U (95 %: k from the normal, or Student's t with the redundancy when the variance is
+    estimated). An extrinsic's stated value is 0: its change is against the rig file's ``T_rig_cam``."""
+    k = coverage_factor(adjustment.sigma_known, adjustment.dof)
+    sd = adjustment.standard_uncertainty()
+    rows = []
+    for (c, name), s in zip(adjustment.parameters, sd):
+        stated = _stated_value(rig, c, name)
+        after = float(adjustment.delta[c, EXTRINSIC_NAMES.index(name)]) if name in EXTRINSIC_NAMES \
+            else adjustment.intrinsics[c][name]
+        unit = name.rsplit("_", 1)[1] if name in EXTRINSIC_NAMES else INTRINSIC_UNITS[name]
+        rows.append({"camera": rig.names[c], "parameter": name.rsplit("_", 1)[0] if name in EXTRINSIC_NAMES else name,
+                     "unit": unit, "stated": stated, "adjusted": after, "change": after - stated,
+                     "u": float(s), "U": float(k * s), "k": float(k)})
+    return pd.DataFrame(rows, columns=["camera", "parameter", "unit", "stated", "adjusted", "change", "u", "U", "k"])
+
+
+def residual_table(rig: Rig, adjustment: CalibrationAdjustment, obs) -> pd.DataFrame:
+    """One row per camera: the spot centres adjusted and removed by snooping, and the RMS of the residuals
+    (px, over the spot centres kept) and of the normalised residuals (residual / its sigma)."""
+    res = adjustment.residuals_px
+    out = adjustment.outliers if adjustment.outliers is not None else np.zeros(len(res), bool)
+    rows = []
+    for c, name in enumerate(rig.names):
+        sel = (obs.camera == c) & ~out
+        r2 = np.sum(res[sel] ** 2, axis=1)
+        rows.append({"camera": name, "spot_centres": int(sel.sum()), "removed": int(((obs.camera == c) & out).sum()),
+                     "rms_px": float(np.sqrt(r2.mean() / 2)) if sel.any() else np.nan,
+                     "rms_normalised": float(np.sqrt(np.mean(r2 / obs.sigma[sel] ** 2) / 2)) if sel.any() else np.nan})
+    return pd.DataFrame(rows)
+
+
+def correlation_table(rig: Rig, adjustment: CalibrationAdjustment, threshold: float = CORRELATION_SHOWN) -> pd.DataFrame:
+    """The pairs of adjusted parameters correlated beyond ``threshold`` in magnitude."""
+    rows = [{"parameter_a": f"{rig.names[a[0]]} {a[1]}", "parameter_b": f"{rig.names[b[0]]} {b[1]}",
+             "correlation": rho} for a, b, rho in adjustment.correlations(threshold)]
+    return pd.DataFrame(rows, columns=["parameter_a", "parameter_b", "correlation"])
+
+
+def recalibrate(rig: Rig, field: ControlField, detections: pd.DataFrame, stations: pd.DataFrame, *, free=None,
+                intrinsics=None, field_observed: bool = True, robust: bool = True, alpha: float = 0.01,
+                outlier_alpha: float = 1e-3, calibration_id: str, method: str, date: str) -> Recalibration | None:
+    """Recalibrate ``rig`` from labelled spots of the control field at still stations.
+
+    Parameters
+    ----------
+    rig, field : the rig as calibrated and the control field (world frame, mm, with its survey's sigmas).
+    detections : labelled spots (``frame, camera, u_px, v_px, led_id``).
+    stations : ``station, first_frame, last_frame`` per still station.
+    free : names of the cameras whose extrinsics to recalibrate; None: those the camera check finds moved
+        (at family-wise ``alpha``).
+    intrinsics : {camera name: groups of ``INTRINSIC_GROUPS``} to recalibrate too (any camera).
+    field_observed : the control points are observations with their stated sigmas (else known exactly).
+    robust : data snooping of the spot centres at ``outlier_alpha`` each.
+    calibration_id, method, date : of the new calibration.
+
+    Returns
+    -------
+    Recalibration, or None when nothing is to be recalibrated (every camera consistent, no intrinsics asked).
+
+    Raises
+    ------
+    RecalibrationRefused : a station not resected, an unknown camera, every camera freed, a freed camera
+        with too few spots, or parameters the capture does not determine (named).
+    """
+    obs = station_observations(detections, rig, field, stations)
+    names = list(stations["station"].astype(str))
+    T0 = resect_stations(rig, field, obs)
+    for i, name in enumerate(names):
+        if not np.all(np.isfinite(T0[i])):
+            raise RecalibrationRefused(f"station {name!r} could not be resected with the rig as calibrated",
+                                       f"stations[{i}]", "a still station whose spots are labelled")
+    sigma_known = all(c.model_sigma_px for c in rig.cameras)
+    intrinsics = dict(intrinsics or {})
+    for cam in list(free or []) + list(intrinsics):
+        if cam not in rig.names:
+            raise RecalibrationRefused(f"unknown camera {cam!r}", "camera", f"one of the rig's cameras {rig.names}")
+    if free is None:
+        free = check_cameras(rig, field, obs, T0, alpha=alpha, sigma_known=sigma_known).moved
+    free = list(dict.fromkeys(free))
+    if not free and not intrinsics:
+        return None
+    if len(free) >= rig.n_cameras:
+        raise RecalibrationRefused("every camera would be freed", "free",
+                                   "at least one camera held: the held cameras define the rig frame")
+    counts = np.bincount(obs.camera, minlength=rig.n_cameras)
+    for cam in dict.fromkeys(free + list(intrinsics)):
+        c = rig.index(cam)
+        if counts[c] < MIN_SPOTS:
+            raise RecalibrationRefused(f"camera {cam!r} saw {counts[c]} spot centres over the stations", cam,
+                                       f"at least {MIN_SPOTS} to determine its parameters")
+    idx = [rig.index(c) for c in free]
+    try:
+        adj = adjust_calibration(rig, field, obs, T0, idx, {rig.index(c): g for c, g in intrinsics.items()},
+                                 field_observed=field_observed, sigma_known=sigma_known, robust=robust,
+                                 outlier_alpha=outlier_alpha)
+    except NotDetermined as exc:
+        named = [f"{rig.names[a]}'s {b}" if isinstance(a, (int, np.integer)) else f"{a} {b}" for a, b in exc.parameters
+                 if a != "point"] or ["the control points' coordinates"]
+        raise RecalibrationRefused(f"the capture does not determine {', '.join(named)} (the normal matrix is "
+                                   "singular)", named[0],
+                                   "stations at different orientations that show each camera the field") from None
+    weak = undetermined(rig, adj)
+    if weak:
+        listed = ", ".join(f"{c}'s {n} (standard uncertainty {s:.3g}, limit {lim:.3g})" for c, n, s, lim in weak)
+        raise RecalibrationRefused(f"the capture does not determine {listed}", f"{weak[0][0]} {weak[0][1]}",
+                                   "stations at different orientations that show each camera the field")
+    new = recalibrated(rig, adj, calibration_id, method, date)
+    return Recalibration(new, rig, adj, names, free, intrinsics, parameter_table(rig, adj),
+                         residual_table(rig, adj, obs), correlation_table(rig, adj))
+
+
+def merged_stations(captures) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The labelled spots and still stations of several captures of one rig and field as one capture.
+
+    ``captures`` : ``(name, detections, stations)`` each; frames are renumbered after the previous capture's
+    and, with more than one capture, stations named ``<capture>/<station>``. Returns (detections, stations).
+    """
+    dets, stats, offset = [], [], 0
+    many = len(captures) > 1
+    for name, det, st in captures:
+        st = st[["station", "first_frame", "last_frame"]].copy()
+        dets.append(det.assign(frame=det["frame"].to_numpy() + offset))
+        st["first_frame"] += offset
+        st["last_frame"] += offset
+        if many:
+            st["station"] = [f"{name}/{s}" for s in st["station"].astype(str)]
+        stats.append(st)
+        last = max(int(det["frame"].max()) if len(det) else -1, int(st["last_frame"].max() - offset) if len(st) else -1)
+        offset += last + 1
+    return pd.concat(dets, ignore_index=True), pd.concat(stats, ignore_index=True)
