@@ -7,6 +7,7 @@ import dataclasses
 import re
 
 import numpy as np
+import pandas as pd
 import pytest
 from scipy import stats
 
@@ -202,3 +203,63 @@ def test_the_intrinsics_95_percent_intervals_cover_the_truth_over_50_seeds():
     assert np.all((covered >= lo) & (covered <= hi)), covered
     band = stats.chi2.ppf([0.005, 0.995], 4 * 50) / 50
     assert band[0] <= np.mean(nees) <= band[1], np.mean(nees)
+
+
+def test_a_recalibration_is_recorded_as_a_calibration_event_the_trend_report_shows_and_restarts_the_drift_at(
+        tmp_path, capsys):
+    """Checks whose metric drifts 0.1 mm a month, then rigval recalibrate --history (a run of kind
+    'calibration' naming the new calibration and the one it replaces, its parameter changes as metrics,
+    chained like every run), then two steady checks: the trend report lists the event, marks it on the chart,
+    fits the drift through the runs after it alone (no significant drift) and says when the last run is a
+    recalibration not yet verified. A calibration row changed behind the history's back is found."""
+    import sqlite3
+    from rigval.cli import main
+    from rigval.history.store import History, RunRecord
+    from rigval.history.trend_report import trend_context
+    h = History(tmp_path / "h.sqlite")
+
+    def check(value, date, **kw):
+        m = pd.DataFrame([{"name": "m", "value": value, "u": 0.01, "unit": "mm", "n": 10, "lower_limit": None,
+                           "upper_limit": 2.0}])
+        v = pd.DataFrame([{"criterion": "m", "value": value, "U": 0.02, "unit": "mm", "lower_limit": None,
+                           "upper_limit": 2.0, "rule": "guarded", "outcome": "conforms"}])
+        return h.record(RunRecord("SIM-RIG-0001", "check", "interim_check", "1.0", date, "conforms", m, v,
+                                  calibration_id="synthetic", **kw))
+    check(1.0, "2026-03-01", is_baseline=True)
+    for i, month in enumerate(("04", "05", "06", "07")):
+        check(1.0 + 0.1 * (i + 1), f"2026-{month}-01")
+    rig, field, det, stations, _ = opencv_capture(41, TURNED)
+    folder = _folder(tmp_path / "capture", rig, field, det, stations, "RECAL-H")
+    assert main(["recalibrate", str(folder), "--out", str(tmp_path / "new.yaml"), "--history", str(h.path),
+                 "--date", "2026-07-15", "--id", "CAL-2026-07", "--operator", "A. Tester"]) == 0
+    assert "a calibration event of rig SIM-RIG-0001" in capsys.readouterr().out
+    runs = h.runs("SIM-RIG-0001")
+    event = runs[runs["kind"] == "calibration"].iloc[0]
+    assert (event["calibration_id"], event["parent_calibration_id"], event["outcome"]) == \
+        ("CAL-2026-07", "synthetic", "recalibrated")
+    changes = h.metrics([event["run_id"]]).set_index("name")
+    assert set(changes.loc[[f"cam1 r{a}_change" for a in "xyz"], "unit"]) == {"deg"}
+    assert abs(changes.loc["cam1 rx_change", "value"] - 0.05) < 3 * changes.loc["cam1 rx_change", "u"]
+    ctx = trend_context(h, "SIM-RIG-0001", None, None, issued="2026-07-20T00:00:00+00:00")
+    assert "since recalibrated (CAL-2026-07" in ctx["recommendation"] and "not yet verified" in ctx["recommendation"]
+    check(1.01, "2026-08-01")
+    check(1.0, "2026-09-01")
+    ctx = trend_context(h, "SIM-RIG-0001", None, None, issued="2026-10-01T00:00:00+00:00")
+    rows = {r["kind"]: r for r in ctx["run_rows"]}
+    assert rows["calibration"]["recommendation"] == "calibration event: CAL-2026-07 replaces synthetic"
+    assert "not yet verified" not in ctx["recommendation"]
+    assert ctx["calibration_events"] == ["2026-07-15 00:00 UTC: CAL-2026-07"]
+    d = ctx["drift_table"].set_index("metric").loc["m"]
+    assert d["runs"] == 2 and d["runs_since"] == "calibration CAL-2026-07" and not d["significant"]
+    assert abs(d["drift_per_30_days"]) < 0.02              # the 0.1 mm a month before it is not the rig's now
+    import base64
+    svg = base64.b64decode(ctx["charts"][0]["svg"]).decode()
+    assert "CAL-2026-07" in svg and "recalibration" in svg
+    assert h.verify().ok
+    con = sqlite3.connect(h.path)
+    con.execute("DROP TRIGGER run_calibration_no_update")
+    con.execute("UPDATE run_calibration SET parent_calibration_id = 'forged' WHERE run_id = ?", (int(event["run_id"]),))
+    con.commit()
+    con.close()
+    found = History(h.path).verify()
+    assert not found.ok and any(f"run {int(event['run_id'])} was changed" in p for p in found.problems)

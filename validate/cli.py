@@ -520,7 +520,7 @@ def _cmd_recalibrate(args) -> int:
     control field at still stations, holding the others (they define the rig frame); write a new rig file
     and its calibration report."""
     import pandas as pd
-    from .io.dates import now_utc
+    from .io.dates import now_utc, parse_when
     from .io.errors import atomic_write
     from .io.rig_file import write_rig
     from .metrology.recalibration import RecalibrationRefused, merged_stations, recalibrate
@@ -529,7 +529,9 @@ def _cmd_recalibrate(args) -> int:
     report = Path(args.report) if args.report else out.with_name(out.stem + "-report.html")
     if not args.force and _existing("recalibrate", out, report):
         return EXIT_INPUT
-    captures, first = [], None
+    when = (parse_when(args.date, "--date", latest=now_utc()) if args.date else now_utc()).isoformat()
+    history = None if args.no_history else _open_history(args)    # checked before the work
+    captures, first, inputs, synthetic = [], None, {}, False
     for folder in args.session:
         session = _open_session(folder, args)
         where = Path(folder) / "session.yaml"
@@ -544,6 +546,10 @@ def _cmd_recalibrate(args) -> int:
                              f"{first[1].parent}", field="rig",
                              expected="captures of one rig calibration and one control field")
         name = str(session.metadata.get("session_id", Path(folder).name))
+        from .protocols.result import session_provenance
+        described = session_provenance(session)
+        inputs.update({f"{name}/{f}": h for f, h in described.get("files_sha256", {}).items()})
+        synthetic = synthetic or described["synthetic"]
         captures.append((name, session.detections,
                          pd.DataFrame(session.metadata["stations"])[["station", "first_frame", "last_frame"]]))
     session, where = first
@@ -593,6 +599,12 @@ def _cmd_recalibrate(args) -> int:
         print(f"{removed} spot centre(s) removed by data snooping (see the report's residuals)")
     print(f"rig calibration {new_id} (parent {rig.calibration_id!r}) written: {out}")
     print(f"calibration report: {report}")
+    if history is not None:
+        from .history.record import record_calibration
+        run_id = record_calibration(history, recal, run_date=when, rig_file=out, inputs=inputs,
+                                    operator=args.operator or "", report_path=report,
+                                    data_kind="synthetic" if synthetic else "captured")
+        print(f"recorded as run {run_id} in {history.path} (a calibration event of rig {rig.serial or '(no serial)'})")
     return EXIT_OK
 
 
@@ -1002,6 +1014,11 @@ def build_parser() -> argparse.ArgumentParser:
     rc.add_argument("--outlier-alpha", type=_number(float, 1e-12, 0.5), default=1e-3,
                     help="false-alarm probability of each spot centre's outlier test (default 0.001)")
     rc.add_argument("--id", help="the new calibration_id (default: the old one with -R<date>)")
+    rc.add_argument("--date", help="date of the recalibration's capture, recorded in the history (ISO date or "
+                                   "date-time, UTC unless an offset is given; not in the future), default now")
+    rc.add_argument("--operator", help="operator name")
+    rc.add_argument("--no-history", action="store_true", help="do not record the recalibration in the history")
+    _history_args(rc)
     _output_args(rc, "replace an existing rig file and report", None)
     _session_args(rc)
     rc.set_defaults(func=_cmd_recalibrate)

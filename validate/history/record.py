@@ -26,6 +26,12 @@ def data_kind(results) -> str:
     return "synthetic" if any(s.get("synthetic") for r in results for s in r.sessions) else "captured"
 
 
+def calibration_of(results) -> str:
+    """The rig calibration the results' sessions were measured with ('' when none states one)."""
+    ids = [str(s.get("calibration_id") or "") for r in results for s in r.sessions]
+    return next((i for i in ids if i), "")
+
+
 def record_results(history: History, results, *, kind: str, protocol: str, protocol_version: str, outcome: str,
                    run_date: str, rig_serial: str, operator: str = "", report_path: str | None = None,
                    is_baseline: bool = False, corrects: int | None = None, note: str = "",
@@ -40,4 +46,33 @@ def record_results(history: History, results, *, kind: str, protocol: str, proto
     return history.record(RunRecord(rig_serial, kind, protocol, protocol_version, run_date, outcome, metrics,
                                     verdicts, operator, is_baseline, corrects, _inputs(results),
                                     str(report_path or ""), report_sha, note=note, data_kind=data_kind(results),
-                                    files=files))
+                                    files=files, calibration_id=calibration_of(results)))
+
+
+def record_calibration(history: History, recalibration, *, run_date: str, rig_file, inputs: dict,
+                       operator: str = "", report_path=None, data_kind: str = "") -> int:
+    """Append a recalibration as a run of kind ``calibration``: its metrics are the parameter changes (the
+    change, its standard uncertainty, unit and the spot centres of the camera), its inputs the captures' files
+    and the new rig file, its calibration the new one with the parent it corrects. Returns the run id."""
+    from .. import __version__
+    table, adj = recalibration.parameters, recalibration.adjustment
+    spots = recalibration.residuals.set_index("camera")["spot_centres"]
+    metrics = pd.DataFrame({"name": table["camera"] + " " + table["parameter"] + "_change",
+                            "value": table["change"], "u": table["u"], "unit": table["unit"],
+                            "n": table["camera"].map(spots).astype(int), "lower_limit": float("nan"),
+                            "upper_limit": float("nan")})
+    verdicts = pd.DataFrame(columns=["criterion", "value", "U", "unit", "lower_limit", "upper_limit", "rule",
+                                     "outcome"])
+    rig = recalibration.rig
+    files = dict(inputs)
+    files["rig_file"] = hashlib.sha256(Path(rig_file).read_bytes()).hexdigest()
+    report_sha = hashlib.sha256(Path(report_path).read_bytes()).hexdigest() if report_path else ""
+    note = (f"calibration {rig.calibration_id} (parent {recalibration.stated.calibration_id or 'none'}): "
+            f"{'; '.join(f'{c} extrinsics' for c in recalibration.free)}"
+            + "".join(f"; {c} {', '.join(g)}" for c, g in recalibration.intrinsics.items())
+            + f"; {int(adj.outliers.sum())} spot centres removed; variance factor {adj.variance_factor:.3g}")
+    return history.record(RunRecord(rig.serial, "calibration", "recalibrate", __version__, run_date, "recalibrated",
+                                    metrics, verdicts, operator, inputs_sha256=files,
+                                    report_path=str(report_path or ""), report_sha256=report_sha, note=note,
+                                    data_kind=data_kind, calibration_id=rig.calibration_id,
+                                    parent_calibration_id=recalibration.stated.calibration_id))

@@ -24,7 +24,9 @@ Later tables join older files when they are opened (the schema stays 1: nothing 
 only added): ``run_data`` says whether a run's sessions were synthetic or captured (it joins the
 run's chain link where recorded), and ``reports`` lists every report file issued, by report id,
 revision and state (draft or signed), with its SHA-256, the date, the reason of a reissue and the
-revision it supersedes.
+revision it supersedes. ``run_calibration`` (from 0.6.0) names the rig calibration a run measured with
+and, for a recalibration (kind ``calibration``), the calibration it corrects: the trend report shows a
+recalibration as an event between the checks.
 """
 
 from __future__ import annotations
@@ -95,6 +97,11 @@ CREATE TABLE IF NOT EXISTS reports (
     supersedes INTEGER,
     PRIMARY KEY (report_id, revision, state, sha256)
 );
+CREATE TABLE IF NOT EXISTS run_calibration (
+    run_id INTEGER PRIMARY KEY REFERENCES runs(run_id),
+    calibration_id TEXT NOT NULL,
+    parent_calibration_id TEXT
+);
 CREATE TABLE IF NOT EXISTS run_files (
     run_id INTEGER NOT NULL REFERENCES runs(run_id),
     path TEXT NOT NULL,
@@ -111,7 +118,7 @@ CREATE INDEX IF NOT EXISTS metrics_by_run ON metrics (run_id);
 _TRIGGERS = [f"""CREATE TRIGGER IF NOT EXISTS {t}_no_{op.lower()} BEFORE {op} ON {t}
 BEGIN SELECT RAISE(ABORT, 'the run history is append-only: record a correcting run instead'); END;"""
              for t in ("runs", "metrics", "verdicts", "run_chain", "run_data", "reports", "run_files", "report_chain",
-                       "meta") for op in ("UPDATE", "DELETE")]
+                       "run_calibration", "meta") for op in ("UPDATE", "DELETE")]
 APPLICATION = "rigval run history"
 # the columns each table of a rigval history has had since schema 1 (a look-alike without them is foreign)
 _COLUMNS = {"meta": {"key", "value"},
@@ -148,6 +155,8 @@ class RunRecord:
     note: str = ""
     data_kind: str = ""            # 'synthetic' (simulated sessions) or 'captured'; '' for runs before 0.3
     files: dict | None = None      # the run folder's sealed files: {path relative to the folder: SHA-256}
+    calibration_id: str = ""       # the rig calibration measured with (a recalibration: the new one); '' before 0.6
+    parent_calibration_id: str = ""  # a recalibration's: the calibration it corrects
 
 
 @dataclass
@@ -278,9 +287,12 @@ class History:
         kind = con.execute("SELECT data_kind FROM run_data WHERE run_id = ?", (run_id,)).fetchone()
         files = con.execute("SELECT path, sha256 FROM run_files WHERE run_id = ? ORDER BY path, rowid",
                             (run_id,)).fetchall()
-        # a run recorded before run_data or run_files existed keeps its link: they join it only where recorded
-        doc = json.dumps([previous, row, metrics, verdicts] + ([kind[0]] if kind else []) + ([files] if files else []),
-                         sort_keys=True, default=str)
+        calibration = con.execute("SELECT calibration_id, parent_calibration_id FROM run_calibration WHERE run_id = ?",
+                                  (run_id,)).fetchone()
+        # a run recorded before run_data, run_files or run_calibration existed keeps its link: they join it only
+        # where recorded
+        doc = json.dumps([previous, row, metrics, verdicts] + ([kind[0]] if kind else []) + ([files] if files else [])
+                         + ([["calibration", *calibration]] if calibration else []), sort_keys=True, default=str)
         return hashlib.sha256(doc.encode()).hexdigest()
 
     @staticmethod
@@ -326,7 +338,7 @@ class History:
                 seen[links[run_id]] = run_id
             for orphan in sorted(set(links) - set(run_ids)):
                 problems.append(f"run {orphan}'s chain link has no run: the run was deleted")
-            for table in ("metrics", "verdicts", "run_data", "run_files", "reports"):
+            for table in ("metrics", "verdicts", "run_data", "run_files", "run_calibration", "reports"):
                 if table in tables:
                     ids = sorted({r[0] for r in con.execute(f"SELECT run_id FROM {table} WHERE run_id IS NOT NULL")}
                                  - set(run_ids))
@@ -457,6 +469,9 @@ class History:
                               _f(r.upper_limit), r.rule, r.outcome) for r in v.itertuples(index=False)])
             if run.data_kind:
                 con.execute("INSERT INTO run_data VALUES (?, ?)", (run_id, run.data_kind))
+            if run.calibration_id:
+                con.execute("INSERT INTO run_calibration VALUES (?, ?, ?)",
+                            (run_id, run.calibration_id, run.parent_calibration_id or None))
             con.executemany("INSERT INTO run_files VALUES (?, ?, ?)",
                             [(run_id, path, sha) for path, sha in sorted((run.files or {}).items())])
             last = con.execute("SELECT sha256 FROM run_chain ORDER BY run_id DESC LIMIT 1").fetchone()
@@ -475,8 +490,10 @@ class History:
         """Runs matching the filters, oldest first (dates compared as times: a date alone as ``until``
         includes its whole day)."""
         from ..io.dates import in_period
-        q, args = ("SELECT runs.*, COALESCE(run_data.data_kind, '') AS data_kind FROM runs "
-                   "LEFT JOIN run_data USING (run_id) WHERE 1=1"), []
+        q, args = ("SELECT runs.*, COALESCE(run_data.data_kind, '') AS data_kind, "
+                   "COALESCE(run_calibration.calibration_id, '') AS calibration_id, "
+                   "COALESCE(run_calibration.parent_calibration_id, '') AS parent_calibration_id FROM runs "
+                   "LEFT JOIN run_data USING (run_id) LEFT JOIN run_calibration USING (run_id) WHERE 1=1"), []
         for col, val in (("rig_serial", rig_serial), ("protocol", protocol), ("kind", kind)):
             if val is not None:
                 q += f" AND {col} = ?"

@@ -1,7 +1,9 @@
 """The trend report of one rig over a date range (HTML and PDF), from the run history alone.
 
 The accepted baseline is the latest baseline run of the rig up to the end of the range, also
-when it lies before the range's start: every check is compared with it. Runs dated after the
+when it lies before the range's start: every check is compared with it. A recalibration (a run of kind
+``calibration``) is an event: listed with the calibration it replaces, marked on every control chart, and
+the start of each drift line after it (a drift measured across a recalibration is not the rig's). Runs dated after the
 report's issue are left out (and said so). A drift line forecasts a limit crossing only where its
 slope is significant.
 """
@@ -21,12 +23,24 @@ from .store import History
 from .trend import FORECAST_MIN_RUNS, FORECAST_MIN_SPAN_DAYS, compare_with_baseline, drift, recommendation
 
 NO_BASELINE = "no accepted baseline"
+CALIBRATION = "calibration"          # the kind of a recalibration's run (``rigval recalibrate``)
 
 
 def _date_text(value: str) -> str:
     """A run date as printed: the day alone when only a day was recorded, else the UTC time to the minute."""
     t = as_utc([value]).iloc[0]
     return t.strftime("%Y-%m-%d") if len(str(value).strip()) == 10 else t.strftime("%Y-%m-%d %H:%M UTC")
+
+
+def _latest_recommendation(rows) -> str:
+    """The latest measured run's recommendation, and a recalibration since, which that run does not judge."""
+    measured = [r for r in rows if r["kind"] != CALIBRATION]
+    text = measured[-1]["recommendation"] if measured else "no measured run"
+    later = [r for r in rows[rows.index(measured[-1]) + 1:] if r["kind"] == CALIBRATION] if measured else \
+        [r for r in rows if r["kind"] == CALIBRATION]
+    if later:
+        text += f"; since recalibrated ({later[-1]['calibration']}, {later[-1]['date']}): not yet verified"
+    return text
 
 
 def trend_context(history: History, rig_serial: str, since: str | None, until: str | None, issued: str,
@@ -46,44 +60,58 @@ def trend_context(history: History, rig_serial: str, since: str | None, until: s
     base = base_runs.iloc[-1] if len(base_runs) else None
     shown = runs if base is None or base["run_id"] in set(runs["run_id"]) else \
         pd.concat([upto[upto["run_id"] == base["run_id"]], runs])
+    events = shown[shown["kind"] == CALIBRATION]                 # recalibrations: events, not measurements
     metrics = history.metrics(shown["run_id"]).merge(shown[["run_id", "run_date", "kind"]], on="run_id")
+    metrics = metrics[metrics["kind"] != CALIBRATION]
     base_m = metrics[metrics["run_id"] == base["run_id"]] if base is not None else metrics.iloc[0:0]
     rows, last_cmp = [], pd.DataFrame()
     for _, r in shown.iterrows():
         m = metrics[metrics["run_id"] == r["run_id"]]
         is_base = base is not None and r["run_id"] == base["run_id"]
-        cmp = compare_with_baseline(m, base_m, alpha) if base is not None and not is_base else pd.DataFrame()
-        rec = ("accepted baseline" + (" (before the period)" if r["run_id"] not in set(runs["run_id"]) else "")
+        event = r["kind"] == CALIBRATION
+        cmp = compare_with_baseline(m, base_m, alpha) if base is not None and not is_base and not event \
+            else pd.DataFrame()
+        rec = (f"calibration event: {r['calibration_id']} replaces {r['parent_calibration_id'] or 'none'}" if event
+               else "accepted baseline" + (" (before the period)" if r["run_id"] not in set(runs["run_id"]) else "")
                if is_base else recommendation(cmp, r["outcome"]) if base is not None else NO_BASELINE)
         rows.append({"run": int(r["run_id"]), "date": _date_text(r["run_date"]), "kind": r["kind"],
                      "protocol": f"{r['protocol']} {r['protocol_version']}", "data": r.get("data_kind") or "not recorded",
+                     "calibration": r.get("calibration_id") or "not recorded",
                      "outcome": r["outcome"], "significant_changes": int(cmp["significant"].sum()) if len(cmp) else 0,
                      "recommendation": rec})
         if len(cmp):
             last_cmp = cmp
+    event_marks = [(r["run_date"], str(r["calibration_id"])) for _, r in events.iterrows()]
     drifts = []
     for name in dict.fromkeys(metrics["name"]):
         m = metrics[metrics["name"] == name].sort_values("run_date")
         if len(m) < 2 or not np.isfinite(m["u"]).all():
             continue
+        t = as_utc(m["run_date"])
+        before = [(as_utc([d]).iloc[0], cid) for d, cid in event_marks if as_utc([d]).iloc[0] < t.max()]
+        since = max(before, key=lambda e: e[0]) if before else None
+        # a recalibration restarts the drift: the line runs through the runs after the latest one
+        seg = m[(t > since[0]).to_numpy()] if since else m
         lo = m["lower_limit"].dropna().iloc[-1] if m["lower_limit"].notna().any() else None
         hi = m["upper_limit"].dropna().iloc[-1] if m["upper_limit"].notna().any() else None
-        d = drift(name, m["run_date"], m["value"], m["u"], m["unit"].iloc[-1], lo, hi)
+        d = drift(name, seg["run_date"], seg["value"], seg["u"], m["unit"].iloc[-1], lo, hi)
         z = float(last_cmp.set_index("name").loc[name, "z"]) if len(last_cmp) and name in set(last_cmp["name"]) else 0.0
-        drifts.append((abs(z) if np.isfinite(z) else 0.0, d, m, lo, hi, z))     # NaN: a count, not tested
+        drifts.append((abs(z) if np.isfinite(z) else 0.0, d, m, lo, hi, z, since[1] if since else ""))  # NaN z: a count
     drifts.sort(key=lambda x: -x[0])
     drift_table = pd.DataFrame([{
         "metric": d.name, "unit": d.unit, "runs": d.n, "drift_per_30_days": d.slope_per_30d,
         "u": d.u_slope_per_30d, "significant": d.significant, "z_of_the_last_check": z,
         "limit_reached_on": d.crossing or d.forecast_note or ("no significant drift" if not d.significant
                                                               else "not within 10 years"),
-        "limit": d.limit if d.limit is not None else np.nan} for _, d, _, _, _, z in drifts],
+        "limit": d.limit if d.limit is not None else np.nan,
+        "runs_since": f"calibration {cid}" if cid else "the first run"} for _, d, _, _, _, z, cid in drifts],
         columns=["metric", "unit", "runs", "drift_per_30_days", "u", "significant", "z_of_the_last_check",
-                 "limit_reached_on", "limit"])
+                 "limit_reached_on", "limit", "runs_since"])
     charts = []
-    for i, (_, d, m, lo, hi, _) in enumerate(drifts[:max_charts]):
+    for i, (_, d, m, lo, hi, _, _) in enumerate(drifts[:max_charts]):
         baseline = float(base_m.set_index("name")["value"].get(d.name, np.nan)) if len(base_m) else None
-        fig = control_chart(d.name, d.unit, m["run_date"], m["value"], m["u"], baseline, lo, hi, d)
+        fig = control_chart(d.name, d.unit, m["run_date"], m["value"], m["u"], baseline, lo, hi, d,
+                            events=event_marks)
         charts.append({"number": i + 1, "caption": f"{d.name}: runs with 2 u bars, baseline, limits (dashed) and "
                                                    f"the drift line{'' if d.significant else ' (not significant)'}",
                        "svg": svg_text(fig)})
@@ -103,7 +131,8 @@ def trend_context(history: History, rig_serial: str, since: str | None, until: s
             "charts": charts, "alpha": alpha, "forecast_min_runs": FORECAST_MIN_RUNS,
             "forecast_min_days": f"{FORECAST_MIN_SPAN_DAYS:g}",
             "after_issue": [f"run {int(r['run_id'])} dated {r['run_date']}" for _, r in after_issue.iterrows()],
-            "recommendation": rows[-1]["recommendation"], "software": f"rigval {__version__}",
+            "recommendation": _latest_recommendation(rows), "software": f"rigval {__version__}",
+            "calibration_events": [f"{_date_text(d)}: {cid}" for d, cid in event_marks],
             "database": history.path.name,
             "history_head": dict(zip(("run_id", "sha256"), history.head())),
             "signatories": [{"key": key, "role": role, "name": (sign.get(key) or ""), "function": ""}

@@ -34,9 +34,10 @@ def figures_for(result) -> list:
 
 
 def control_chart(name: str, unit: str, dates, values, u, baseline: float | None, lower=None, upper=None,
-                  drift=None, k: float = 2.0):
+                  drift=None, k: float = 2.0, events=()):
     """A metric across runs: each value with its expanded uncertainty bar (k u), the baseline,
-    the limits and the fitted drift line."""
+    the limits, the fitted drift line and the recalibrations (``events``: (date, calibration id)) as
+    vertical lines."""
     import pandas as pd
     from ..io.dates import as_utc
     t = as_utc(dates).dt.tz_localize(None)
@@ -57,6 +58,11 @@ def control_chart(name: str, unit: str, dates, values, u, baseline: float | None
                 ls="-" if drift.significant else ":",
                 label=f"drift {drift.slope_per_30d:.2g} ± {drift.u_slope_per_30d:.2g} {unit}/30 d"
                       + ("" if drift.significant else " (not significant)"))
+    for i, (when, calibration) in enumerate(events):
+        ax.axvline(as_utc([when]).dt.tz_localize(None).iloc[0], color="#6a3d9a", lw=1, ls="-.",
+                   label="recalibration" if i == 0 else None)
+        ax.annotate(calibration, (as_utc([when]).dt.tz_localize(None).iloc[0], 1.0), xycoords=("data", "axes fraction"),
+                    fontsize=6, rotation=90, va="top", ha="right", color="#6a3d9a")
     ax.set_title(name, fontsize=9)
     ax.set_ylabel(f"{name} ({unit})" if unit else name, fontsize=8)
     ax.set_xlabel("date of the run", fontsize=8)
