@@ -97,7 +97,8 @@ def test_a_lab_with_one_camera_turned_off_its_calibration_does_not_conform(tmp_p
     """The 'left' camera really turned 0.05 deg (the rig file nominal). The single-camera offsets share the
     error out below their 0.05 deg limit; the rig's resection rejects one camera's observations as outliers,
     which the static protocol judges: not conforming. The camera check of the distance stations names 'left'
-    alone, turned 0.05 deg within its U."""
+    alone, turned 0.05 deg within its U. Recalibrated by rigval recalibrate from another capture of the rig,
+    the new file makes the static and distance protocols conform on this capture."""
     lab = write_lab(tmp_path / "lab", turned_camera="left", turn_deg=0.05)
     code, summary = _accept(lab, tmp_path / "acc", tmp_path / "h.sqlite", capsys)
     assert code == 1 and summary["outcome"] == DOES_NOT_CONFORM
@@ -111,6 +112,23 @@ def test_a_lab_with_one_camera_turned_off_its_calibration_does_not_conform(tmp_p
     assert distance.summary["cameras_not_consistent"] == ["left"]
     left = distance.tables["camera_check"].set_index("camera").loc["left"]
     assert abs(left["rotation_deg"] - 0.05) <= left["U_rotation_deg"] and left["shift_mm"] <= 3 * left["U_shift_mm"]
+    # recalibrated from another capture of the same rig (its lengths' stations), the new rig file holds on this
+    # one, which it was not computed from: the static and distance protocols conform with it
+    import shutil
+    other = write_lab(tmp_path / "other", seed=23, turned_camera="left", turn_deg=0.05, protocols=("distance",))
+    new = tmp_path / "rig-recalibrated.yaml"
+    capsys.readouterr()
+    assert main(["recalibrate", str(other["distance"]), "--out", str(new), "--history", str(tmp_path / "h.sqlite")]) == 0
+    assert "left: turned 0.0" in capsys.readouterr().out
+    from rigval.io.rig_file import read_rig
+    recalibrated = read_rig(new)
+    assert sorted(recalibrated.metadata["extrinsic_covariance"]) == ["left"]
+    for name in ("static_repeatability", "distance"):
+        shutil.copy(new, lab[name] / "rig.yaml")
+        capsys.readouterr()
+        assert main(["run", name, "--session", str(lab[name]), "--json"]) == 0, name
+        result = json.loads(capsys.readouterr().out)
+        assert result["outcome"] == CONFORMS, (name, result["outcome"])
 
 
 @pytest.mark.slow

@@ -263,3 +263,28 @@ def test_a_recalibration_is_recorded_as_a_calibration_event_the_trend_report_sho
     con.close()
     found = History(h.path).verify()
     assert not found.ok and any(f"run {int(event['run_id'])} was changed" in p for p in found.problems)
+
+
+@pytest.mark.slow
+def test_a_recalibrated_cameras_stated_covariance_makes_the_next_checks_test_statistic_chi_square():
+    """cam1 recalibrated on one capture, then checked on another of the same rig: the check's statistic for
+    cam1 (its change against the new file) follows chi-square with 6 dof over 40 seeds (mean in its band)
+    because the file's covariance of cam1 adds to the check's own; taken as exact, the new file would make the
+    statistic about twice as large, and false alarms follow."""
+    from rigval.geometry.rig import Rig
+    from rigval.metrology.camera_check import check_cameras
+    from rigval.metrology.recalibration import recalibrate
+    with_cov, without = [], []
+    for seed in range(40):
+        rig, field, det, stations, _ = opencv_capture(200 + seed, TURNED)
+        new = recalibrate(rig, field, det, stations, free=["cam1"], calibration_id="new", method="test",
+                          date="2027-01-01").rig
+        exact = Rig(new.cameras, new.T_rig_cam, new.serial, new.calibration_id,
+                    {k: v for k, v in new.metadata.items() if k != "extrinsic_covariance"})
+        _, _, det2, stations2, _ = opencv_capture(700 + seed, TURNED)
+        for r, out in ((new, with_cov), (exact, without)):
+            table = check_cameras(r, field, *_observed(r, field, det2, stations2)).table.set_index("camera")
+            out.append(float(table.loc["cam1", "statistic"]))
+    lo, hi = stats.chi2.ppf([0.005, 0.995], 6 * 40) / 40
+    assert lo <= np.mean(with_cov) <= hi, np.mean(with_cov)
+    assert np.mean(without) > 1.5 * hi, np.mean(without)

@@ -111,7 +111,8 @@ class CalibrationAdjustment:
     """Result of :func:`adjust_calibration`.
 
     T_world_rig : (S, 4, 4) station poses; delta : (C, 6) each camera's extrinsic change (deg, mm; zero where
-    held); free : the cameras whose extrinsics were freed; intrinsics : {camera index: {name: value}} the
+    held); free : the cameras whose extrinsics were adjusted (those freed, then those adjusted within the
+    covariance the rig file states for them); intrinsics : {camera index: {name: value}} the
     adjusted values of the intrinsics freed (px; distortion coefficients unitless); parameters : the names of
     the calibration's adjusted parameters, ``(camera index, name)`` with the freed extrinsics first (in
     ``free`` order, :data:`EXTRINSIC_NAMES`) and then the intrinsics; covariance : their covariance (deg, mm,
@@ -249,9 +250,17 @@ def _null_parameters(N: np.ndarray, names: list) -> list:
     return [names[i] for i in np.flatnonzero(share > 0.3)] or [names[int(np.argmax(share))]]
 
 
+def stated_covariance(rig: Rig) -> dict:
+    """{camera index: (6, 6) covariance (deg, mm)} of the extrinsics the rig file states with an uncertainty
+    (``extrinsic_covariance``: cameras of an earlier recalibration); the other cameras' are exact by
+    definition (they define the rig frame)."""
+    stated = rig.metadata.get("extrinsic_covariance") or {}
+    return {rig.index(name): np.asarray(Q, float).reshape(6, 6) for name, Q in stated.items() if name in rig.names}
+
+
 def adjust_calibration(rig: Rig, field: ControlField, obs: StationObservations, T_world_rig0: np.ndarray,
                        free=(), intrinsics=None, field_observed: bool = False, sigma_known: bool = False,
-                       robust: bool = False, outlier_alpha: float = 1e-3,
+                       robust: bool = False, outlier_alpha: float = 1e-3, stated=None,
                        max_iterations: int = 50) -> CalibrationAdjustment:
     """Bundle adjustment (Gauss-Newton) of the station poses and the chosen camera parameters.
 
@@ -268,6 +277,11 @@ def adjust_calibration(rig: Rig, field: ControlField, obs: StationObservations, 
         sigmas (``field.sigma``, mm), instead of known: their uncertainty then enters the covariance.
     sigma_known : the observations' sigmas are absolute (the covariance is not scaled by the variance
         factor).
+    stated : {camera index: (6, 6) covariance (deg, mm)} of extrinsics known within that uncertainty
+        (default: :func:`stated_covariance`, the rig file's recalibrated cameras). Such a camera, unless
+        freed, is adjusted with its stated extrinsics as an observation (a change of zero with that
+        covariance) and is listed in ``free`` with the freed ones; the rig frame is held by the cameras
+        neither freed nor stated with an uncertainty (at least one).
     robust : data snooping: after the fit every spot centre is tested (its residual against its own
         covariance, chi-square with 2 dof at ``outlier_alpha``, scaled by the variance factor unless the
         sigmas are known); the worst failing one is removed and the adjustment repeated, until none fails.
@@ -283,8 +297,14 @@ def adjust_calibration(rig: Rig, field: ControlField, obs: StationObservations, 
     NotDetermined : the capture does not determine some parameters (named).
     """
     free = tuple(int(c) for c in free)
-    if len(set(free)) == rig.n_cameras:
-        raise ValueError("at least one camera must stay held: the held cameras define the rig frame")
+    stated = stated_covariance(rig) if stated is None else {int(c): np.asarray(Q, float) for c, Q in stated.items()}
+    prior = {c: Q for c, Q in stated.items() if c not in free}
+    if len(set(free) | set(prior)) == rig.n_cameras:
+        raise ValueError("at least one camera must stay held at extrinsics known exactly: the held cameras "
+                         "define the rig frame")
+    free = free + tuple(sorted(prior))
+    # a stated change of zero, whitened: W' W = Q^-1, so the rows W (0 - delta) have unit covariance
+    prior_rows = {c: np.linalg.cholesky(np.linalg.inv(Q)).T for c, Q in prior.items()}
     intr = {int(c): intrinsic_names(g) for c, g in sorted((intrinsics or {}).items()) if g}
     S, m, C = T_world_rig0.shape[0], obs.uv.shape[0], rig.n_cameras
     k = len(free)
@@ -335,6 +355,11 @@ def adjust_calibration(rig: Rig, field: ControlField, obs: StationObservations, 
             J_field[np.arange(3 * L), 6 * S + P_cal + np.arange(3 * L)] = w_field
             J = np.vstack([J, J_field])
             r = np.concatenate([r, (field.xyz[leds] - X[leds]).reshape(-1) * w_field])
+        for c, W in prior_rows.items():
+            J_prior = np.zeros((6, P))
+            J_prior[:, 6 * S + 6 * slot[c]:6 * S + 6 * slot[c] + 6] = W
+            J = np.vstack([J, J_prior])
+            r = np.concatenate([r, -W @ delta[c]])
         return uv, J, r
 
     def fit():

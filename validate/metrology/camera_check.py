@@ -10,6 +10,11 @@ cameras tested), is freed for good and the others are tested again against the r
 ones define: iterative data snooping, as deformation analysis localises the points of a geodetic network
 that moved. It stops when no held camera is significant, or one is left to hold the frame.
 
+A camera the rig file states with a covariance (``extrinsic_covariance``: recalibrated earlier) is not exact: held,
+it is adjusted within that covariance; freed, its change is tested against ``Q + Q_file``. Only the cameras
+without one can hold the rig frame. Without this, a check on the next capture would take the recalibration's
+own error for a movement (about twice the chi-square statistic).
+
 A change is reported as the rotation (deg: magnitude, axis and components about the rig's axes) and the
 shift of the camera's centre (mm, rig axes), each component with its expanded uncertainty U (``U_rotation_deg``
 and ``U_shift_mm``: the largest of the three components'; 95 %: k from
@@ -24,7 +29,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from ..estimator.extrinsics import adjust_extrinsics
+from ..estimator.extrinsics import adjust_extrinsics, stated_covariance
 
 CONSISTENT = "consistent with the calibration"
 MOVED = "not consistent with the calibration"
@@ -50,9 +55,11 @@ def coverage_factor(sigma_known: bool, dof: int) -> float:
     return float(stats.norm.ppf(0.5 + CONFIDENCE / 2) if sigma_known else stats.t.ppf(0.5 + CONFIDENCE / 2, dof))
 
 
-def _test(adj, camera: int):
+def _test(adj, camera: int, stated: dict):
+    """The change of a freed camera against its rig file's extrinsics; their stated covariance (a camera of
+    an earlier recalibration) adds to the change's."""
     d = adj.delta[camera]
-    Q = adj.camera_covariance(camera)
+    Q = adj.camera_covariance(camera) + stated.get(camera, 0.0)
     T = float(d @ np.linalg.solve(Q, d))
     p = stats.chi2.sf(T, 6) if adj.sigma_known else stats.f.sf(T / 6.0, 6, adj.dof)
     return T, float(p), d, Q, adj.dof
@@ -72,6 +79,8 @@ def check_cameras(rig, field, obs, T_world_rig0: np.ndarray, alpha: float = 0.01
     """
     counts = np.bincount(obs.camera, minlength=rig.n_cameras)
     testable = [c for c in range(rig.n_cameras) if counts[c] >= MIN_SPOTS]
+    stated = stated_covariance(rig)
+    exact = [c for c in range(rig.n_cameras) if c not in stated]          # the cameras that can hold the frame
     free, last = [], {}
     while True:
         held = [c for c in testable if c not in free]
@@ -80,9 +89,11 @@ def check_cameras(rig, field, obs, T_world_rig0: np.ndarray, alpha: float = 0.01
         level = 1.0 - (1.0 - alpha) ** (1.0 / len(held))
         round_ = {}
         for c in held:
+            if not [e for e in exact if e not in free and e != c]:
+                continue                           # freeing it would leave no camera to hold the rig frame
             try:
-                round_[c] = (_test(adjust_extrinsics(rig, field, obs, T_world_rig0, free + [c], sigma_known), c),
-                             level)
+                round_[c] = (_test(adjust_extrinsics(rig, field, obs, T_world_rig0, free + [c], sigma_known), c,
+                                   stated), level)
             except np.linalg.LinAlgError:          # the capture does not determine this camera's extrinsics
                 testable.remove(c)
         if not round_:
@@ -99,7 +110,7 @@ def check_cameras(rig, field, obs, T_world_rig0: np.ndarray, alpha: float = 0.01
             rows.append({"camera": name, "spots": int(counts[c]), "outcome": NOT_CHECKED})
             continue
         if c in free:
-            (T, p, d, Q, dof), level = _test(final, c), last[c][1]
+            (T, p, d, Q, dof), level = _test(final, c, stated), last[c][1]
         elif c in last:
             (T, p, d, Q, dof), level = last[c]
         else:                                   # the only camera left to hold the rig frame: nothing to test
