@@ -288,3 +288,28 @@ def test_a_recalibrated_cameras_stated_covariance_makes_the_next_checks_test_sta
     lo, hi = stats.chi2.ppf([0.005, 0.995], 6 * 40) / 40
     assert lo <= np.mean(with_cov) <= hi, np.mean(with_cov)
     assert np.mean(without) > 1.5 * hi, np.mean(without)
+
+
+def test_the_bundle_adjustment_reaches_scipys_least_squares_minimum():
+    """The same problem (station poses, cam1's and cam3's extrinsics, cam2's fx, fy, cx, cy, every observed
+    control point with its survey sigma) solved by scipy.optimize.least_squares with cv2.projectPoints and a
+    finite-difference sparse Jacobian: the sum of squares is not above scipy's, and the changes, intrinsics
+    and points agree within 0.003 of their standard uncertainties (scipy's finite differences and stopping
+    rule)."""
+    from rigval.simulate.scene import make_scene
+    from opencv_stations import scipy_adjustment
+    rig0 = opencv_capture(0, {}, n_stations=1, n_frames=1)[0]
+    surveyed = make_scene().control_field
+    field = ControlField(surveyed.ids, surveyed.xyz, np.full(surveyed.xyz.shape, 0.3))
+    true_xyz = surveyed.xyz + np.random.default_rng(5).normal(0.0, 0.3, surveyed.xyz.shape)
+    rig, _, det, stations, _ = opencv_capture(71, {**TURNED, **SHIFTED}, n_stations=5, true_xyz=true_xyz,
+                                              true_cameras=_really(rig0, 2, INTRINSIC_CHANGE))
+    obs, T0 = _observed(rig, field, det, stations)
+    ours = adjust_calibration(rig, field, obs, T0, [1, 3], {2: ("focal", "principal_point")}, field_observed=True)
+    delta, intr, points, chi2 = scipy_adjustment(rig, field, obs, T0, [1, 3], intrinsic_camera=2)
+    sd = ours.standard_uncertainty()
+    assert ours.converged and ours.chi2 <= chi2 * (1 + 1e-9)           # not above the peer's minimum
+    assert np.all(np.abs(ours.delta[[1, 3]] - delta[[1, 3]]).ravel() <= 3e-3 * sd[:12])
+    assert all(abs(ours.intrinsics[2][n] - intr[n]) <= 3e-3 * s for n, s in zip(("fx", "fy", "cx", "cy"), sd[12:]))
+    seen = np.unique(obs.led)
+    assert np.abs(ours.field_xyz[seen] - points[seen]).max() < 3e-3 * 0.3

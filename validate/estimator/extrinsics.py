@@ -236,6 +236,11 @@ def _project(X, obs: StationObservations, T_world_rig, T_rig_cam, f, c, d):
 _INTRINSIC_COLUMN = {"fx": 0, "fy": 1, "cx": 2, "cy": 3, **{k: 4 + i for k, i in _DISTORTION_INDEX.items()}}
 
 
+def _summed(index: np.ndarray, values: np.ndarray, size: int) -> np.ndarray:
+    """(size,) the sums of ``values`` at flat ``index`` (a scatter-add, as ``np.add.at`` but faster)."""
+    return np.bincount(index.ravel(), weights=values.ravel(), minlength=size)
+
+
 def _null_parameters(N: np.ndarray, names: list) -> list:
     """The parameters in the weak directions of the normal matrix ``N`` (column-equilibrated condition beyond
     :data:`MAX_CONDITION`); empty when it is well conditioned."""
@@ -331,82 +336,117 @@ def adjust_calibration(rig: Rig, field: ControlField, obs: StationObservations, 
     outliers = np.zeros(m, bool)
     q_obs = float(chdtri(2, outlier_alpha))
 
+    R = 6 * S + P_cal                                   # the parameters other than the control points
+    width = max([len(ns) for ns in intr.values()], default=0)
+
     def system():
+        """Each used spot centre's whitened residual and Jacobian, compactly: its non-zero columns among the
+        first R parameters (station, extrinsic change, intrinsics; -1: none) and its point's 3 columns."""
         uv, Js, Jc, Jx, Ji = _project(X, obs, T, apply_changes(rig.T_rig_cam, delta), f, cc, d)
         u = np.flatnonzero(used)
-        J = np.zeros((len(u), 2, P))
-        rows = np.arange(len(u))
-        for j in range(6):
-            J[rows, :, 6 * obs.station[u] + j] = Js[u, :, j]
-        on = slot[obs.camera[u]] >= 0
-        for j in range(6):
-            J[rows[on], :, 6 * S + 6 * slot[obs.camera[u][on]] + j] = Jc[u[on], :, j]
+        n = len(u)
+        cam = obs.camera[u]
+        cols = np.full((n, 12 + width), -1)
+        vals = np.zeros((n, 2, 12 + width))
+        cols[:, :6] = 6 * obs.station[u, None] + np.arange(6)
+        vals[:, :, :6] = Js[u]
+        on = slot[cam] >= 0
+        cols[on, 6:12] = 6 * S + 6 * slot[cam[on], None] + np.arange(6)
+        vals[on, :, 6:12] = Jc[u[on]]
         for c, (src, dst) in intr_cols.items():
-            sel = obs.camera[u] == c
-            J[np.ix_(rows[sel], [0, 1], dst)] = Ji[u[sel]][:, :, src]
-        if L:
-            base = 6 * S + P_cal + 3 * led_slot[obs.led[u]]
-            for j in range(3):
-                J[rows, :, base + j] = Jx[u, :, j]
-        J = (J * w[u, None, None]).reshape(2 * len(u), P)
-        r = ((obs.uv[u] - uv[u]) * w[u, None]).reshape(-1)
-        if L:
-            J_field = np.zeros((3 * L, P))
-            J_field[np.arange(3 * L), 6 * S + P_cal + np.arange(3 * L)] = w_field
-            J = np.vstack([J, J_field])
-            r = np.concatenate([r, (field.xyz[leds] - X[leds]).reshape(-1) * w_field])
+            sel = np.flatnonzero(cam == c)
+            cols[sel, 12:12 + len(dst)] = dst
+            vals[sel, :, 12:12 + len(dst)] = Ji[u[sel]][:, :, src]
+        wu = w[u, None]
+        return uv, u, cols, vals * wu[:, :, None], Jx[u] * wu[:, :, None], led_slot[obs.led[u]], (obs.uv[u] - uv[u]) * wu
+
+    def normal_equations():
+        """The normal equations with the control points eliminated (their normal blocks are 3 x 3 each):
+        the reduced matrix over the first R parameters, its right-hand side, and what recovers the points."""
+        uv, u, cols, vals, pv, lp, e = system()
+        ok = cols >= 0
+        ci = np.where(ok, cols, 0)
+        vals = vals * ok[:, None, :]
+        B = np.einsum("maw,mav->mwv", vals, vals)
+        N = _summed(ci[:, :, None] * R + ci[:, None, :], B, R * R).reshape(R, R)
+        g = _summed(ci, np.einsum("maw,ma->mw", vals, e), R)
+        chi2 = float(np.sum(e ** 2))
         for c, W in prior_rows.items():
-            J_prior = np.zeros((6, P))
-            J_prior[:, 6 * S + 6 * slot[c]:6 * S + 6 * slot[c] + 6] = W
-            J = np.vstack([J, J_prior])
-            r = np.concatenate([r, -W @ delta[c]])
-        return uv, J, r
+            block = slice(6 * S + 6 * slot[c], 6 * S + 6 * slot[c] + 6)
+            rp = -W @ delta[c]
+            N[block, block] += W.T @ W
+            g[block] += W.T @ rp
+            chi2 += float(rp @ rp)
+        if not L:
+            return N, g, None, None, None, chi2, (uv, u, cols, ci, vals, pv, lp, e)
+        nine = 9 * lp[:, None, None] + 3 * np.arange(3)[:, None] + np.arange(3)
+        D = _summed(nine, np.einsum("mai,maj->mij", pv, pv), 9 * L).reshape(L, 3, 3)
+        D[:, [0, 1, 2], [0, 1, 2]] += w_field.reshape(L, 3) ** 2
+        rf = (field.xyz[leds] - X[leds]) * w_field.reshape(L, 3)
+        chi2 += float(np.sum(rf ** 2))
+        gp = _summed(3 * lp[:, None] + np.arange(3), np.einsum("mai,ma->mi", pv, e), 3 * L).reshape(L, 3)
+        gp += rf * w_field.reshape(L, 3)
+        at = (ci * L + lp[:, None])[:, :, None] * 3 + np.arange(3)
+        Nrp = _summed(at, np.einsum("maw,mai->mwi", vals, pv), 3 * R * L).reshape(R, L, 3)
+        return N, g, D, gp, Nrp, chi2, (uv, u, cols, ci, vals, pv, lp, e)
+
+    def reduced(N, g, D, gp, Nrp):
+        """(S_r, rhs, D^-1, G = N_rp D^-1): the Schur complement of the points' blocks."""
+        if D is None:
+            return N, g, None, None
+        Dinv = np.linalg.inv(D)
+        G = np.einsum("rli,lij->rlj", Nrp, Dinv)
+        return N - np.einsum("rli,sli->rs", G, Nrp), g - np.einsum("rli,li->r", G, gp), Dinv, G
 
     def fit():
         for _ in range(max_iterations):
-            _, J, r = system()
-            N = J.T @ J
-            weak = _null_parameters(N, names)
+            N, g, D, gp, Nrp, _, _ = normal_equations()
+            Sr, rhs, Dinv, G = reduced(N, g, D, gp, Nrp)
+            weak = _null_parameters(Sr, names[:R])
             if weak:
                 raise NotDetermined(dict.fromkeys(weak))
-            step = np.linalg.solve(N, J.T @ r)
+            step = np.linalg.solve(Sr, rhs)
             xs = step[:6 * S].reshape(S, 6)
             T[:, :3, :3] = rotvec_to_matrix(xs[:, :3]) @ T[:, :3, :3]
             T[:, :3, 3] += xs[:, 3:]
-            cal = step[6 * S:6 * S + P_cal]
+            cal = step[6 * S:R]
             if k:
                 delta[list(free)] += cal[:6 * k].reshape(k, 6)
             for c, (src, dst) in intr_cols.items():
-                p = cal[dst - 6 * S]
-                for s_, v in zip(src, p):
+                for s_, v in zip(src, cal[dst - 6 * S]):
                     if s_ < 2:
                         f[c, s_] += v
                     elif s_ < 4:
                         cc[c, s_ - 2] += v
                     else:
                         d[c, s_ - 4] += v
+            size = np.abs(step) * np.sqrt(np.diag(N))
             if L:
-                X[leds] += step[6 * S + P_cal:].reshape(L, 3)
-            if np.max(np.abs(step) * np.sqrt(np.diag(N))) < 1e-8:
+                dX = np.einsum("lij,lj->li", Dinv, gp - np.einsum("rli,r->li", Nrp, step))
+                X[leds] += dX
+                size = np.r_[size, (np.abs(dX) * np.sqrt(np.diagonal(D, axis1=1, axis2=2))).ravel()]
+            if np.max(size) < 1e-8:
                 return True
         return False
 
     while True:
         converged = fit()
-        uv, J, r = system()
-        N = J.T @ J
-        Q = np.linalg.inv(N)
-        chi2 = float(r @ r)
-        dof = int(J.shape[0] - P)
+        N, g, D, gp, Nrp, chi2, (uv, u, cols, ci, vals, pv, lp, e) = normal_equations()
+        Sr, _, Dinv, G = reduced(N, g, D, gp, Nrp)
+        Q = np.linalg.inv(Sr)                           # the first R parameters' (marginal) cofactor matrix
+        dof = int(2 * len(u) + 6 * len(prior_rows) - R)
         s2 = chi2 / dof if dof > 0 else np.nan
         if not robust or dof <= 0 or used.sum() <= 0.8 * m:
             break
-        u = np.flatnonzero(used)
-        Ju = J[:2 * len(u)].reshape(len(u), 2, P)
-        H = np.einsum("map,pq,mbq->mab", Ju, Q, Ju, optimize=True)   # the fit's share of each residual
+        # the fit's share of each residual, J_i Q_full J_i', from the blocks of the full inverse it touches
+        H = np.einsum("maw,mwv,mbv->mab", vals, Q[ci[:, :, None], ci[:, None, :]], vals)
+        if L:
+            Q_rp = -np.einsum("rs,sli->rli", Q, G)          # the inverse's parameter-point blocks
+            Q_pp = Dinv - np.einsum("rli,rlj->lij", G, Q_rp)
+            cross = np.einsum("maw,mwi,mbi->mab", vals, Q_rp[ci, lp[:, None]], pv)
+            H += cross + np.transpose(cross, (0, 2, 1)) + np.einsum("mai,mij,mbj->mab", pv, Q_pp[lp], pv)
         Cr = np.eye(2) - H                                           # whitened residual covariance
         det = Cr[:, 0, 0] * Cr[:, 1, 1] - Cr[:, 0, 1] ** 2
-        e = r[:2 * len(u)].reshape(len(u), 2)
         stat = (e[:, 0] ** 2 * Cr[:, 1, 1] - 2 * e[:, 0] * e[:, 1] * Cr[:, 0, 1] + e[:, 1] ** 2 * Cr[:, 0, 0])
         stat = np.where(det > 1e-4, stat / np.where(det > 1e-4, det, 1.0), 0.0) / (1.0 if sigma_known else s2)
         worst = int(np.argmax(stat))
@@ -416,7 +456,7 @@ def adjust_calibration(rig: Rig, field: ControlField, obs: StationObservations, 
         outliers[u[worst]] = True
     res = obs.uv - uv
     scale = 1.0 if sigma_known else s2
-    Q_cal = Q[6 * S:6 * S + P_cal, 6 * S:6 * S + P_cal] * scale            # deg, mm, px
+    Q_cal = Q[6 * S:R, 6 * S:R] * scale                                    # deg, mm, px
     adjusted = {c: {n: float(f[c, i] if i < 2 else cc[c, i - 2] if i < 4 else d[c, i - 4])
                     for n, i in zip(ns, intr_cols[c][0])} for c, ns in intr.items()}
     return CalibrationAdjustment(T, delta, Q_cal, free, chi2, dof, float(s2), bool(sigma_known), res, converged,
