@@ -25,6 +25,26 @@ def test_rig_round_trip(tmp_path, scene):
     assert back.metadata["maker"] == scene.rig.metadata["maker"]
 
 
+def test_a_rig_read_with_rounded_rotations_writes_a_file_that_reads_back(tmp_path, scene):
+    """Rotations written to 8 digits are re-orthonormalised on reading (noted in the metadata); the rig
+    written again from what was read (as a session or a recalibration does) reads back, that note not
+    being a key of the file (it is made again on reading when due)."""
+    doc = yaml.safe_load(open_rig_text(tmp_path, scene))
+    for cam in doc["cameras"]:
+        cam["T_rig_cam"] = [[round(x, 8) for x in row] for row in cam["T_rig_cam"]]
+    (tmp_path / "rounded.yaml").write_text(yaml.safe_dump(doc, sort_keys=False))
+    read = read_rig(tmp_path / "rounded.yaml")
+    assert read.metadata.get("orthonormalised")
+    write_rig(tmp_path / "again.yaml", read)
+    again = read_rig(tmp_path / "again.yaml")
+    assert np.allclose(again.T_rig_cam, read.T_rig_cam, rtol=0, atol=1e-12)
+
+
+def open_rig_text(tmp_path, scene) -> str:
+    write_rig(tmp_path / "exact.yaml", scene.rig)
+    return (tmp_path / "exact.yaml").read_text()
+
+
 def test_existing_file_is_not_overwritten(tmp_path, scene):
     write_rig(tmp_path / "rig.yaml", scene.rig)
     with pytest.raises(FileExistsError):

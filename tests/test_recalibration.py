@@ -313,3 +313,25 @@ def test_the_bundle_adjustment_reaches_scipys_least_squares_minimum():
     assert all(abs(ours.intrinsics[2][n] - intr[n]) <= 3e-3 * s for n, s in zip(("fx", "fy", "cx", "cy"), sd[12:]))
     seen = np.unique(obs.led)
     assert np.abs(ours.field_xyz[seen] - points[seen]).max() < 3e-3 * 0.3
+
+
+def test_bad_recalibration_requests_are_refused_by_name_and_write_nothing(tmp_path, capsys):
+    """An unknown camera for --intrinsics, every camera freed, two captures of different rig calibrations,
+    a capture without stations: exit 2, the option or file named, no traceback, no rig file or report."""
+    from rigval.cli import main
+    from rigval.io.session import read_session
+    rig, field, det, stations, _ = opencv_capture(81, TURNED, n_stations=3)
+    good = _folder(tmp_path / "good", rig, field, det, stations, "GOOD")
+    other = dataclasses.replace(read_session(good).rig, calibration_id="ANOTHER")
+    other_folder = _folder(tmp_path / "other", other, field, det, stations, "OTHER")
+    bare = _folder(tmp_path / "bare", rig, field, det, stations.iloc[0:0], "BARE")
+    out = tmp_path / "new.yaml"
+    cases = [(["--intrinsics", "cam9"], good, "--intrinsics/--distortion: unknown camera 'cam9'"),
+             ([a for c in rig.names for a in ("--free", c)], good, "--free: every camera would be freed"),
+             ([str(other_folder)], good, "its rig calibration or control field differs from that of"),
+             ([], bare, "no stations")]
+    for extra, first, message in cases:
+        assert main(["recalibrate", str(first), *extra, "--out", str(out), "--no-history"]) == 2, message
+        err = capsys.readouterr().err
+        assert message in err and "Traceback" not in err, err
+        assert not out.exists() and not (tmp_path / "new-report.html").exists()

@@ -573,9 +573,10 @@ def _cmd_recalibrate(args) -> int:
                             field_observed=args.field == "observed", alpha=args.alpha,
                             outlier_alpha=args.outlier_alpha, calibration_id=new_id, method=method, date=date)
     except RecalibrationRefused as exc:      # an option the rig does not allow, or what the capture lacks
-        option = exc.parameter in ("camera", "free")
-        raise InputError("--free/--intrinsics" if option else where, str(exc),
-                         field="--free/--intrinsics" if option else exc.parameter, expected=exc.expected) from None
+        option = {"free": "--free", "intrinsics": "--intrinsics/--distortion"}.get(exc.parameter)
+        if option:
+            raise InputError(option, str(exc), expected=exc.expected) from None
+        raise InputError(where, str(exc), field=exc.parameter, expected=exc.expected) from None
     if recal is None:
         print(f"every camera of rig {rig.serial or '(no serial)'} is consistent with calibration "
               f"{rig.calibration_id!r}: nothing to recalibrate, no rig file written")

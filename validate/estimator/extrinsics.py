@@ -28,6 +28,7 @@ from scipy.special import chdtri
 from ..geometry.camera import distort_normalized, project_camera_points
 from ..geometry.rig import ControlField, Rig
 from ..geometry.transforms import rotvec_to_matrix, skew
+from ..io.rig_file import READ_NOTES
 from .resection import resect
 
 DEG = np.pi / 180.0
@@ -476,7 +477,7 @@ def recalibrated(rig: Rig, adjustment: CalibrationAdjustment, calibration_id: st
     ``method``) whose parent is ``rig``'s, with the covariance of the freed cameras' extrinsics (deg, mm) and
     of the intrinsics adjusted (px; distortion unitless) recorded. The extrinsics of the rig file's earlier
     recalibrations are kept for the cameras held."""
-    meta = {k: v for k, v in rig.metadata.items() if k not in ("orthonormalised", "opencv_files")}
+    meta = {k: v for k, v in rig.metadata.items() if k not in READ_NOTES}      # notes of reading the old file
     cameras = list(rig.cameras)
     for c, values in adjustment.intrinsics.items():
         cam = cameras[c]

@@ -345,6 +345,11 @@ def _sensor(path, raw, where: str) -> dict:
     return {k: (int(v) if k == "bit_depth" else float(v)) for k, v in given.items() if k in raw and v is not None}
 
 
+#: What reading a rig file notes in its metadata (rotations rounded to orthonormal, OpenCV files read): not keys
+#: of the file, so never written back.
+READ_NOTES = ("orthonormalised", "opencv_files")
+
+
 def rig_to_dict(rig: Rig) -> dict:
     cams = []
     for cam, T in zip(rig.cameras, rig.T_rig_cam):
@@ -360,7 +365,7 @@ def rig_to_dict(rig: Rig) -> dict:
         })
     out = {"format": RIG_FORMAT, "format_version": RIG_FORMAT_VERSION, "serial": rig.serial or None,
            "calibration_id": rig.calibration_id}
-    out.update({k: v for k, v in rig.metadata.items() if k not in out})
+    out.update({k: v for k, v in rig.metadata.items() if k not in out and k not in READ_NOTES})
     out["cameras"] = cams
     return out
 

@@ -157,8 +157,9 @@ def recalibrate(rig: Rig, field: ControlField, detections: pd.DataFrame, station
 
     Raises
     ------
-    RecalibrationRefused : a station not resected, an unknown camera, every camera freed, a freed camera
-        with too few spots, or parameters the capture does not determine (named).
+    RecalibrationRefused : a station not resected, an unknown camera (``parameter`` 'free' or 'intrinsics':
+        the option that named it), every camera freed ('free'), a camera with too few spots, or parameters
+        the capture does not determine (named).
     """
     obs = station_observations(detections, rig, field, stations)
     names = list(stations["station"].astype(str))
@@ -169,9 +170,10 @@ def recalibrate(rig: Rig, field: ControlField, detections: pd.DataFrame, station
                                        f"stations[{i}]", "a still station whose spots are labelled")
     sigma_known = all(c.model_sigma_px for c in rig.cameras)
     intrinsics = dict(intrinsics or {})
-    for cam in list(free or []) + list(intrinsics):
-        if cam not in rig.names:
-            raise RecalibrationRefused(f"unknown camera {cam!r}", "camera", f"one of the rig's cameras {rig.names}")
+    for what, cams in (("free", free or []), ("intrinsics", intrinsics)):
+        for cam in cams:
+            if cam not in rig.names:
+                raise RecalibrationRefused(f"unknown camera {cam!r}", what, f"one of the rig's cameras {rig.names}")
     if free is None:
         free = check_cameras(rig, field, obs, T0, alpha=alpha, sigma_known=sigma_known).moved
     free = list(dict.fromkeys(free))
