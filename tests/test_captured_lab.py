@@ -115,7 +115,8 @@ def test_a_lab_with_one_camera_turned_off_its_calibration_does_not_conform(tmp_p
     # recalibrated from another capture of the same rig (its lengths' stations), the new rig file holds on this
     # one, which it was not computed from: the static and distance protocols conform with it
     import shutil
-    other = write_lab(tmp_path / "other", seed=23, turned_camera="left", turn_deg=0.05, protocols=("distance",))
+    other = write_lab(tmp_path / "other", seed=23, turned_camera="left", turn_deg=0.05, protocols=("distance",),
+                      n_pairs=3)
     new = tmp_path / "rig-recalibrated.yaml"
     capsys.readouterr()
     assert main(["recalibrate", str(other["distance"]), "--out", str(new), "--history", str(tmp_path / "h.sqlite")]) == 0

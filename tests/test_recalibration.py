@@ -335,3 +335,31 @@ def test_bad_recalibration_requests_are_refused_by_name_and_write_nothing(tmp_pa
         err = capsys.readouterr().err
         assert message in err and "Traceback" not in err, err
         assert not out.exists() and not (tmp_path / "new-report.html").exists()
+
+
+def test_the_check_names_a_changed_lens_and_recalibrate_corrects_it_by_default(tmp_path, capsys):
+    """cam2's lens really 2-4 px off in focal length and principal point: the camera check's intrinsic test
+    (each camera's fx, fy, cx, cy adjusted with its extrinsics) names cam2 alone, with its changes within U;
+    with the nominal lens it names none. rigval recalibrate with no option then recalibrates cam2's
+    intrinsics too, and on a held-out capture the new file's check finds no lens and no camera changed."""
+    from rigval.cli import main
+    from rigval.io.rig_file import read_rig
+    from rigval.metrology.camera_check import check_cameras
+    rig0 = opencv_capture(0, {}, n_stations=1, n_frames=1)[0]
+    true_cams = _really(rig0, 2, INTRINSIC_CHANGE)
+    rig, field, det, stations, _ = opencv_capture(91, TURNED, true_cameras=true_cams)
+    check = check_cameras(rig, field, *_observed(rig, field, det, stations))
+    assert check.lens_changed == ["cam2"]
+    row = check.intrinsics.set_index("camera").loc["cam2"]
+    for n, change in INTRINSIC_CHANGE.items():
+        assert abs(row[f"d{n}_px"] - change) <= 1.5 * row[f"U_d{n}_px"], (n, row[f"d{n}_px"], row[f"U_d{n}_px"])
+    _, _, det_n, stations_n, _ = opencv_capture(92, TURNED)
+    assert check_cameras(rig, field, *_observed(rig, field, det_n, stations_n)).lens_changed == []
+    folder = _folder(tmp_path / "capture", rig, field, det, stations, "LENS")
+    assert main(["recalibrate", str(folder), "--out", str(tmp_path / "new.yaml"), "--no-history"]) == 0
+    assert "cam2: fx" in capsys.readouterr().out
+    new = read_rig(tmp_path / "new.yaml")
+    assert "cam2" in new.metadata["intrinsic_covariance"]
+    _, _, det2, stations2, _ = opencv_capture(93, TURNED, true_cameras=true_cams)
+    held_out = check_cameras(new, field, *_observed(new, field, det2, stations2))
+    assert held_out.lens_changed == [] and held_out.moved == []

@@ -491,17 +491,21 @@ def _cmd_check(args) -> int:
                                     spec.parameters["alpha"])
         rec = recommendation(cmp, result.outcome)
     # the parts' camera checks (the key a part's summary gives, prefixed with the part's name)
-    cameras = list(dict.fromkeys(c for k, v in result.summary.items()
-                                 if k.rsplit(".", 1)[-1] == "cameras_not_consistent" for c in v or []))
+    def named(key):
+        return list(dict.fromkeys(c for k, v in result.summary.items() if k.rsplit(".", 1)[-1] == key for c in v or []))
+    cameras, lenses = named("cameras_not_consistent"), named("lenses_not_consistent")
     if args.json:
         print(json.dumps({"run_id": run_id, "rig_serial": rig, "outcome": result.outcome, "recommendation": rec,
                           "significant": [] if cmp is None else cmp[cmp["significant"]]["name"].tolist(),
-                          "cameras_to_recalibrate": cameras}))
+                          "cameras_to_recalibrate": cameras, "intrinsics_to_recalibrate": lenses}))
     else:
         print(f"interim check of rig {rig} recorded as run {run_id}: {result.outcome}; recommendation: {rec}")
         if cameras:
             print(f"  recalibrate {', '.join(cameras)}: not consistent with the rig file's calibration "
                   "(the camera check of the lengths' stations)")
+        if lenses:
+            print(f"  recalibrate the intrinsics of {', '.join(lenses)} (rigval recalibrate --intrinsics): their focal "
+                  "lengths or principal point are not consistent with the rig file's")
         print(f"  history head (keep it outside the history): {history.head()[1]}")
         if cmp is None:
             print("  no accepted baseline in the history yet" + (" (this run is now the baseline)" if args.baseline
@@ -1002,7 +1006,8 @@ def build_parser() -> argparse.ArgumentParser:
     rc.add_argument("--report", help="the calibration report, HTML (default: beside --out, <name>-report.html)")
     rc.add_argument("--free", action="append", metavar="CAMERA", help="recalibrate this camera's extrinsics "
                                                                        "(repeatable; default: the cameras the check "
-                                                                       "finds moved)")
+                                                                       "finds moved and, unless --intrinsics is "
+                                                                       "given, the lenses it finds changed)")
     rc.add_argument("--intrinsics", action="append", metavar="CAMERA",
                     help="recalibrate this camera's focal lengths and principal point too (repeatable)")
     rc.add_argument("--distortion", action="append", metavar="CAMERA",

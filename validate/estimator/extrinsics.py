@@ -464,6 +464,38 @@ def adjust_calibration(rig: Rig, field: ControlField, obs: StationObservations, 
                                  adjusted, parameters, X, outliers)
 
 
+#: A parameter known worse than this (standard uncertainty) is not determined by the capture: rotation (deg),
+#: camera centre (mm), focal length and principal point (fractions of the focal length and of the image
+#: width), radial and tangential distortion (unitless).
+DETERMINATION_LIMITS = {"rotation_deg": 1.0, "position_mm": 10.0, "focal_fraction": 0.01,
+                        "principal_point_fraction": 0.01, "radial": 0.1, "tangential": 0.01}
+
+
+def _limit(rig: Rig, camera: int, name: str) -> float:
+    cam = rig.cameras[camera]
+    if name.startswith("r") and name.endswith("_deg"):
+        return DETERMINATION_LIMITS["rotation_deg"]
+    if name.endswith("_mm"):
+        return DETERMINATION_LIMITS["position_mm"]
+    if name in ("fx", "fy"):
+        return DETERMINATION_LIMITS["focal_fraction"] * getattr(cam, name)
+    if name in ("cx", "cy"):
+        return DETERMINATION_LIMITS["principal_point_fraction"] * cam.width
+    return DETERMINATION_LIMITS["radial" if name.startswith("k") else "tangential"]
+
+
+def undetermined(rig: Rig, adjustment: CalibrationAdjustment) -> list:
+    """The parameters ``adjustment`` knows worse than :data:`DETERMINATION_LIMITS`: ``(camera, parameter,
+    standard uncertainty, limit)``."""
+    sd = adjustment.standard_uncertainty()
+    out = []
+    for (c, name), s in zip(adjustment.parameters, sd):
+        lim = _limit(rig, c, name)
+        if not s <= lim:
+            out.append((rig.names[c], name, float(s), lim))
+    return out
+
+
 def adjust_extrinsics(rig: Rig, field: ControlField, obs: StationObservations, T_world_rig0: np.ndarray,
                       free=(), sigma_known: bool = False, max_iterations: int = 50) -> CalibrationAdjustment:
     """The station poses and the ``free`` cameras' extrinsics adjusted, the control field known, no

@@ -15,6 +15,10 @@ it is adjusted within that covariance; freed, its change is tested against ``Q +
 without one can hold the rig frame. Without this, a check on the next capture would take the recalibration's
 own error for a movement (about twice the chi-square statistic).
 
+Where the capture determines them, each camera's focal lengths and principal point are tested too
+(:func:`check_intrinsics`), adjusted with that camera's extrinsics so that a turned camera is not taken for a
+changed lens.
+
 A change is reported as the rotation (deg: magnitude, axis and components about the rig's axes) and the
 shift of the camera's centre (mm, rig axes), each component with its expanded uncertainty U (``U_rotation_deg``
 and ``U_shift_mm``: the largest of the three components'; 95 %: k from
@@ -29,7 +33,8 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from ..estimator.extrinsics import adjust_extrinsics, stated_covariance
+from ..estimator.extrinsics import (NotDetermined, adjust_calibration, adjust_extrinsics, intrinsic_names,
+                                    stated_covariance, undetermined)
 
 CONSISTENT = "consistent with the calibration"
 MOVED = "not consistent with the calibration"
@@ -38,16 +43,24 @@ MIN_SPOTS = 8          # spot centres a camera needs over all stations to be tes
 CONFIDENCE = 0.95      # of the changes' U: k from the normal (sigmas known) or Student's t (variance estimated)
 
 
+NOT_DETERMINED = "not determined by the capture"
+INTRINSICS_TESTED = ("focal", "principal_point")
+
+
 @dataclass
 class CameraCheck:
     """Result of :func:`check_cameras`: ``table`` one row per camera (changes, U, test, outcome),
     ``moved`` the names of the cameras not consistent with the calibration (most significant first),
-    ``adjustment`` the final adjustment (the moved cameras freed), ``alpha`` the family-wise level."""
+    ``adjustment`` the final adjustment (the moved cameras freed), ``alpha`` the family-wise level;
+    ``intrinsics`` one row per camera of :func:`check_intrinsics` and ``lens_changed`` the cameras whose
+    focal lengths or principal point are not consistent with the rig file's."""
 
     table: pd.DataFrame
     moved: list
     adjustment: object
     alpha: float
+    intrinsics: pd.DataFrame | None = None
+    lens_changed: list | None = None
 
 
 def coverage_factor(sigma_known: bool, dof: int) -> float:
@@ -131,7 +144,57 @@ def check_cameras(rig, field, obs, T_world_rig0: np.ndarray, alpha: float = 0.01
                      "statistic": T, "test": "chi-square, 6 dof" if sigma_known else "F(6, redundancy)",
                      "p_value": p, "level": level,
                      "outcome": MOVED if c in free else CONSISTENT})
-    return CameraCheck(pd.DataFrame(rows), [rig.names[c] for c in free], final, float(alpha))
+    lenses = check_intrinsics(rig, field, obs, T_world_rig0, [rig.names[c] for c in free], alpha, sigma_known)
+    return CameraCheck(pd.DataFrame(rows), [rig.names[c] for c in free], final, float(alpha), lenses,
+                       lenses.loc[lenses["outcome"] == MOVED, "camera"].tolist())
+
+
+def check_intrinsics(rig, field, obs, T_world_rig0: np.ndarray, moved=(), alpha: float = 0.01,
+                     sigma_known: bool = False) -> pd.DataFrame:
+    """Each camera's focal lengths and principal point tested against the rig file's, where the capture
+    determines them.
+
+    A camera's ``fx, fy, cx, cy`` are adjusted with its extrinsics (a change of its pose is not taken for one
+    of its lens) and with those of the cameras ``moved`` (the extrinsic check's), the others holding the rig
+    frame; their change is tested against zero: ``T = d' Q^-1 d``, chi-square with 4 dof when the sigmas are
+    known, else ``T / 4`` against F(4, redundancy), at the Sidak level of ``alpha`` over the cameras tested.
+    A camera whose four the capture does not determine (a singular adjustment, or a standard uncertainty
+    beyond ``DETERMINATION_LIMITS``) is "not determined by the capture", as is one without a camera left to
+    hold the frame. One row per camera: the changes (px) with U (95 %), the statistic, p, level, outcome.
+    """
+    names = intrinsic_names(INTRINSICS_TESTED)
+    counts = np.bincount(obs.camera, minlength=rig.n_cameras)
+    stated = stated_covariance(rig)
+    moved_idx = [rig.index(c) for c in moved]
+    tested = [c for c in range(rig.n_cameras) if counts[c] >= MIN_SPOTS]
+    level = 1.0 - (1.0 - alpha) ** (1.0 / max(len(tested), 1))
+    rows = []
+    for c, name in enumerate(rig.names):
+        row = {"camera": name, "spots": int(counts[c])}
+        free = list(dict.fromkeys(moved_idx + [c]))
+        if c not in tested or not [e for e in range(rig.n_cameras) if e not in free and e not in stated]:
+            rows.append({**row, "outcome": NOT_CHECKED})
+            continue
+        try:
+            adj = adjust_calibration(rig, field, obs, T_world_rig0, free, {c: INTRINSICS_TESTED},
+                                     sigma_known=sigma_known)
+        except NotDetermined:
+            rows.append({**row, "outcome": NOT_DETERMINED})
+            continue
+        if any(cam == name and p in names for cam, p, _, _ in undetermined(rig, adj)):
+            rows.append({**row, "outcome": NOT_DETERMINED})
+            continue
+        cam = rig.cameras[c]
+        d = np.array([adj.intrinsics[c][n] - getattr(cam, n) for n in names])
+        Q = adj.parameter_covariance(c, names)
+        T = float(d @ np.linalg.solve(Q, d))
+        p = float(stats.chi2.sf(T, 4) if sigma_known else stats.f.sf(T / 4.0, 4, adj.dof))
+        U = coverage_factor(sigma_known, adj.dof) * np.sqrt(np.diag(Q))
+        rows.append({**row, **{f"d{n}_px": float(v) for n, v in zip(names, d)},
+                     **{f"U_d{n}_px": float(u) for n, u in zip(names, U)},
+                     "statistic": T, "test": "chi-square, 4 dof" if sigma_known else "F(4, redundancy)",
+                     "p_value": p, "level": level, "outcome": MOVED if p < level else CONSISTENT})
+    return pd.DataFrame(rows)
 
 
 def check_notes(check: CameraCheck) -> list[str]:
@@ -152,4 +215,20 @@ def check_notes(check: CameraCheck) -> list[str]:
     if skipped:
         out.append(f"Not checked (fewer than {MIN_SPOTS} spots over the capture, or the only camera left to hold "
                    f"the rig frame): {', '.join(skipped)}.")
+    lenses = check.intrinsics
+    if lenses is not None and len(lenses):
+        changed = lenses[lenses["outcome"] == MOVED]
+        test = (f"focal lengths and principal point adjusted with the camera's extrinsics, their change against "
+                f"zero, chi-square or F with 4 dof, family-wise alpha = {check.alpha:g} (Sidak)")
+        if len(changed):
+            what = "; ".join(f"{r.camera}: fx {r.dfx_px:+.3g} px, fy {r.dfy_px:+.3g} px, cx {r.dcx_px:+.3g} px, "
+                             f"cy {r.dcy_px:+.3g} px (U {max(r.U_dfx_px, r.U_dfy_px):.2g}, "
+                             f"{max(r.U_dcx_px, r.U_dcy_px):.2g})" for r in changed.itertuples())
+            out.append(f"Intrinsics not consistent with the rig file's: {what}. Recalibrate "
+                       f"{', '.join(changed['camera'])} with --intrinsics ({test}).")
+        elif (lenses["outcome"] == CONSISTENT).any():
+            out.append(f"Every lens checked is consistent with the rig file's intrinsics ({test}).")
+        undet = lenses[lenses["outcome"] == NOT_DETERMINED]["camera"].tolist()
+        if undet:
+            out.append(f"The capture does not determine the intrinsics of {', '.join(undet)}: not checked.")
     return out

@@ -6,8 +6,9 @@ frame (the gauge: the held cameras' extrinsics as calibrated) and the control fi
 observations with the survey's sigmas; removes spot centres that fail their test (data snooping, as the
 resection does); and refuses, naming them, the parameters the capture does not determine: a normal matrix
 singular or nearly so (column-equilibrated condition beyond 1e12) or a standard uncertainty beyond
-:data:`DETERMINATION_LIMITS`. The result carries the new rig (a new ``calibration_id``, its parent, the
-method, the date, the covariance of every parameter adjusted) and the calibration report's tables.
+``DETERMINATION_LIMITS`` (:func:`rigval.estimator.extrinsics.undetermined`). The result carries the new rig
+(a new ``calibration_id``, its parent, the method, the date, the covariance of every parameter adjusted) and
+the calibration report's tables.
 """
 
 from __future__ import annotations
@@ -18,15 +19,11 @@ import numpy as np
 import pandas as pd
 
 from ..estimator.extrinsics import (EXTRINSIC_NAMES, INTRINSIC_UNITS, CalibrationAdjustment, NotDetermined,
-                                    adjust_calibration, recalibrated, resect_stations, station_observations)
+                                    adjust_calibration, recalibrated, resect_stations, station_observations,
+                                    undetermined)
 from ..geometry.rig import ControlField, Rig
 from .camera_check import MIN_SPOTS, check_cameras, coverage_factor
 
-#: A parameter known worse than this (standard uncertainty) is not determined by the capture: rotation (deg),
-#: camera centre (mm), focal length and principal point (fractions of the focal length and of the image
-#: width), radial and tangential distortion (unitless).
-DETERMINATION_LIMITS = {"rotation_deg": 1.0, "position_mm": 10.0, "focal_fraction": 0.01,
-                        "principal_point_fraction": 0.01, "radial": 0.1, "tangential": 0.01}
 CORRELATION_SHOWN = 0.9
 
 
@@ -58,31 +55,6 @@ class Recalibration:
     parameters: pd.DataFrame
     residuals: pd.DataFrame
     correlations: pd.DataFrame
-
-
-def _limit(rig: Rig, camera: int, name: str) -> float:
-    cam = rig.cameras[camera]
-    if name.startswith("r") and name.endswith("_deg"):
-        return DETERMINATION_LIMITS["rotation_deg"]
-    if name.endswith("_mm"):
-        return DETERMINATION_LIMITS["position_mm"]
-    if name in ("fx", "fy"):
-        return DETERMINATION_LIMITS["focal_fraction"] * getattr(cam, name)
-    if name in ("cx", "cy"):
-        return DETERMINATION_LIMITS["principal_point_fraction"] * cam.width
-    return DETERMINATION_LIMITS["radial" if name.startswith("k") else "tangential"]
-
-
-def undetermined(rig: Rig, adjustment: CalibrationAdjustment) -> list:
-    """The parameters ``adjustment`` knows worse than :data:`DETERMINATION_LIMITS`: ``(camera, parameter,
-    standard uncertainty, limit)``."""
-    sd = adjustment.standard_uncertainty()
-    out = []
-    for (c, name), s in zip(adjustment.parameters, sd):
-        lim = _limit(rig, c, name)
-        if not s <= lim:
-            out.append((rig.names[c], name, float(s), lim))
-    return out
 
 
 def _stated_value(rig: Rig, camera: int, name: str) -> float:
@@ -145,7 +117,8 @@ def recalibrate(rig: Rig, field: ControlField, detections: pd.DataFrame, station
     detections : labelled spots (``frame, camera, u_px, v_px, led_id``).
     stations : ``station, first_frame, last_frame`` per still station.
     free : names of the cameras whose extrinsics to recalibrate; None: those the camera check finds moved
-        (at family-wise ``alpha``).
+        (at family-wise ``alpha``) and, unless ``intrinsics`` are named, the focal lengths and principal
+        point of the cameras whose lenses it finds changed.
     intrinsics : {camera name: groups of ``INTRINSIC_GROUPS``} to recalibrate too (any camera).
     field_observed : the control points are observations with their stated sigmas (else known exactly).
     robust : data snooping of the spot centres at ``outlier_alpha`` each.
@@ -175,7 +148,10 @@ def recalibrate(rig: Rig, field: ControlField, detections: pd.DataFrame, station
             if cam not in rig.names:
                 raise RecalibrationRefused(f"unknown camera {cam!r}", what, f"one of the rig's cameras {rig.names}")
     if free is None:
-        free = check_cameras(rig, field, obs, T0, alpha=alpha, sigma_known=sigma_known).moved
+        check = check_cameras(rig, field, obs, T0, alpha=alpha, sigma_known=sigma_known)
+        free = check.moved
+        if not intrinsics:                  # the lenses the check finds changed, unless intrinsics are named
+            intrinsics = {c: ("focal", "principal_point") for c in check.lens_changed}
     free = list(dict.fromkeys(free))
     if not free and not intrinsics:
         return None

@@ -470,12 +470,13 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
                "held_out_chi2": chi2_held, "held_out_dof": 3 * held.size,
                "held_out_rms_mm": _rms(residuals[residuals["set"] == "held out"]["d_mm"]),
                "fit_rms_mm": _rms(residuals[residuals["set"] != "held out"]["d_mm"]),
-               "cameras_not_consistent": cameras.moved}
+               "cameras_not_consistent": cameras.moved, "lenses_not_consistent": cameras.lens_changed}
     if session.ground_truth is not None and session.ground_truth.extra:
         summary["true_lever_arm_rig_mm"] = session.ground_truth.extra.get("lever_arm_rig_mm")
     return ProtocolResult(NAME, spec.version, spec.title, spec.to_dict(),
                           {"lengths": lengths, "registration_residuals": residuals, "budgets": budget_rows,
-                           "nest_observability": nest, "camera_check": cameras.table},
+                           "nest_observability": nest, "camera_check": cameras.table,
+                           "intrinsic_check": cameras.intrinsics},
                           verdicts, summary,
                           {"session": session_provenance(session), "reference": tracker.identity.to_dict(),
                            "reference_statement": tracker.statement()}, nest_notes + check_notes(cameras))
@@ -538,7 +539,11 @@ class Distance(Protocol):
                          "companions define: rotation (deg, axis in rig axes) and shift of its centre (mm), with U "
                          "(95 %, the largest component's)",
          ["camera", "spots", "rotation_deg", "axis_rig", "U_rotation_deg", "shift_mm", "U_shift_mm", "p_value",
-          "outcome"]))
+          "outcome"]),
+        ("intrinsic_check", "Each camera's focal lengths and principal point tested on the stations against the rig "
+                            "file's, adjusted with its extrinsics: change (px) with U (95 %)",
+         ["camera", "dfx_px", "U_dfx_px", "dfy_px", "U_dfy_px", "dcx_px", "U_dcx_px", "dcy_px", "U_dcy_px",
+          "p_value", "outcome"]))
     figures = (("Length errors with their expanded uncertainty, against the MPE envelope and the paper's Table 2",
                 figure_length_errors),)
 
