@@ -69,7 +69,8 @@ def test_intrinsics_on_request_are_recovered_within_U_and_the_new_file_holds_on_
     rigval recalibrate --free cam1 --intrinsics cam2 on two sessions at once recovers cam2's fx, fy, cx, cy
     (inside their 99 % ellipsoid; the 95 % intervals' coverage is tested over 50 seeds below) and cam1's
     rotation within their U, records their covariance in the new rig file and writes the calibration
-    report. On a held-out capture the camera check with the new file finds every camera consistent."""
+    report (HTML, and PDF/A on request). On a held-out capture the camera check with the new file finds every
+    camera consistent."""
     from rigval.cli import main
     from rigval.io.rig_file import read_rig
     from rigval.metrology.camera_check import check_cameras
@@ -81,7 +82,8 @@ def test_intrinsics_on_request_are_recovered_within_U_and_the_new_file_holds_on_
     a = _folder(tmp_path / "a", rig, field, det, stations, "CAL-A")
     b = _folder(tmp_path / "b", rig, field, det_b, stations_b, "CAL-B")
     out = tmp_path / "rig-new.yaml"
-    assert main(["recalibrate", str(a), str(b), "--out", str(out), "--free", "cam1", "--intrinsics", "cam2"]) == 0
+    assert main(["recalibrate", str(a), str(b), "--out", str(out), "--free", "cam1", "--intrinsics", "cam2",
+                 "--pdf", str(tmp_path / "report.pdf")]) == 0
     text = capsys.readouterr().out
     assert "cam2: fx" in text and "calibration report" in text
     new = read_rig(out)
@@ -102,6 +104,12 @@ def test_intrinsics_on_request_are_recovered_within_U_and_the_new_file_holds_on_
         assert np.allclose(new.T_rig_cam[c], rig.T_rig_cam[c], rtol=0, atol=1e-12)
     report = (tmp_path / "rig-new-report.html").read_text()
     assert new.calibration_id in report and "12 still stations" in report and "fx" in report
+    from pypdf import PdfReader
+    pdf = PdfReader(str(tmp_path / "report.pdf"))
+    text = " ".join(" ".join(p.extract_text() for p in pdf.pages).split())
+    assert f"Calibration report {new.calibration_id}" in text and "Correlations above 0.9" in text
+    xmp = pdf.xmp_metadata.stream.get_data().decode("utf-8")
+    assert 'pdfaid:part="3"' in xmp and 'pdfaid:conformance="B"' in xmp                  # PDF/A-3b
     # judged on a capture it was not computed from
     _, _, det2, stations2, _ = opencv_capture(53, TURNED, true_cameras=true_cams)
     assert check_cameras(new, field, *_observed(new, field, det2, stations2)).moved == []

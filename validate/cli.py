@@ -531,7 +531,8 @@ def _cmd_recalibrate(args) -> int:
     from .report.calibration import calibration_html
     out = Path(args.out)
     report = Path(args.report) if args.report else out.with_name(out.stem + "-report.html")
-    if not args.force and _existing("recalibrate", out, report):
+    pdf = Path(args.pdf) if args.pdf else None
+    if not args.force and _existing("recalibrate", out, report, pdf):
         return EXIT_INPUT
     when = (parse_when(args.date, "--date", latest=now_utc()) if args.date else now_utc()).isoformat()
     history = None if args.no_history else _open_history(args)    # checked before the work
@@ -587,8 +588,14 @@ def _cmd_recalibrate(args) -> int:
         return EXIT_OK
     html = calibration_html(recal, sessions=names, issued=now_utc().strftime("%Y-%m-%d %H:%M UTC"),
                             field_observed=args.field == "observed", outlier_alpha=args.outlier_alpha)
+    if pdf is not None:                     # rendered first: a failure leaves nothing written
+        from .report.render import render_pdf
+        document = render_pdf(html)
     with atomic_write(report, overwrite=args.force, encoding="utf-8") as fh:
         fh.write(html)
+    if pdf is not None:
+        with atomic_write(pdf, "wb", overwrite=args.force) as fh:
+            fh.write(document)
     write_rig(out, recal.rig, overwrite=args.force)
     for c in recal.free:
         rows = recal.parameters[recal.parameters["camera"] == c]
@@ -603,7 +610,7 @@ def _cmd_recalibrate(args) -> int:
     if removed:
         print(f"{removed} spot centre(s) removed by data snooping (see the report's residuals)")
     print(f"rig calibration {new_id} (parent {rig.calibration_id!r}) written: {out}")
-    print(f"calibration report: {report}")
+    print(f"calibration report: {report}" + (f", {pdf}" if pdf is not None else ""))
     if history is not None:
         from .history.record import record_calibration
         run_id = record_calibration(history, recal, run_date=when, rig_file=out, inputs=inputs,
@@ -1004,6 +1011,7 @@ def build_parser() -> argparse.ArgumentParser:
                                                 "control field)")
     rc.add_argument("--out", required=True, help="the new rig file")
     rc.add_argument("--report", help="the calibration report, HTML (default: beside --out, <name>-report.html)")
+    rc.add_argument("--pdf", help="the calibration report as PDF/A too")
     rc.add_argument("--free", action="append", metavar="CAMERA", help="recalibrate this camera's extrinsics "
                                                                        "(repeatable; default: the cameras the check "
                                                                        "finds moved and, unless --intrinsics is "
