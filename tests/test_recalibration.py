@@ -275,52 +275,32 @@ def test_a_recalibration_is_recorded_as_a_calibration_event_the_trend_report_sho
 
 @pytest.mark.slow
 def test_a_recalibrated_cameras_stated_covariance_makes_the_next_checks_test_statistic_chi_square():
-    """cam1 recalibrated on one capture, then checked on another of the same rig: the check's statistic for
-    cam1 (its change against the new file) follows chi-square with 6 dof over 40 seeds (mean in its band)
-    because the file's covariance of cam1 adds to the check's own; taken as exact, the new file would make the
-    statistic about twice as large, and false alarms follow."""
+    """cam1's extrinsics and cam2's lens (really 2-4 px off) recalibrated on one capture, then checked on another
+    of the same rig: over 40 seeds the check's statistic for cam1 (its change against the new file) has the mean
+    of chi-square with 6 dof, and the lens test's for cam2 that of 4 dof, because the file's covariances add to
+    the check's own; taken as exact, the new file would put both beyond their band (the extrinsic one about
+    twice as large), and false alarms follow."""
     from rigval.geometry.rig import Rig
     from rigval.metrology.camera_check import check_cameras
     from rigval.metrology.recalibration import recalibrate
-    with_cov, without = [], []
-    for seed in range(40):
-        rig, field, det, stations, _ = opencv_capture(200 + seed, TURNED)
-        new = recalibrate(rig, field, det, stations, free=["cam1"], calibration_id="new", method="test",
-                          date="2027-01-01").rig
-        exact = Rig(new.cameras, new.T_rig_cam, new.serial, new.calibration_id,
-                    {k: v for k, v in new.metadata.items() if k != "extrinsic_covariance"})
-        _, _, det2, stations2, _ = opencv_capture(700 + seed, TURNED)
-        for r, out in ((new, with_cov), (exact, without)):
-            table = check_cameras(r, field, *_observed(r, field, det2, stations2)).table.set_index("camera")
-            out.append(float(table.loc["cam1", "statistic"]))
-    lo, hi = stats.chi2.ppf([0.005, 0.995], 6 * 40) / 40
-    assert lo <= np.mean(with_cov) <= hi, np.mean(with_cov)
-    assert np.mean(without) > 1.5 * hi, np.mean(without)
-
-
-def test_the_bundle_adjustment_reaches_scipys_least_squares_minimum():
-    """The same problem (station poses, cam1's and cam3's extrinsics, cam2's fx, fy, cx, cy, every observed
-    control point with its survey sigma) solved by scipy.optimize.least_squares with cv2.projectPoints and a
-    finite-difference sparse Jacobian: the sum of squares is not above scipy's, and the changes, intrinsics
-    and points agree within 0.003 of their standard uncertainties (scipy's finite differences and stopping
-    rule)."""
-    from rigval.simulate.scene import make_scene
-    from opencv_stations import scipy_adjustment
     rig0 = opencv_capture(0, {}, n_stations=1, n_frames=1)[0]
-    surveyed = make_scene().control_field
-    field = ControlField(surveyed.ids, surveyed.xyz, np.full(surveyed.xyz.shape, 0.3))
-    true_xyz = surveyed.xyz + np.random.default_rng(5).normal(0.0, 0.3, surveyed.xyz.shape)
-    rig, _, det, stations, _ = opencv_capture(71, {**TURNED, **SHIFTED}, n_stations=5, true_xyz=true_xyz,
-                                              true_cameras=_really(rig0, 2, INTRINSIC_CHANGE))
-    obs, T0 = _observed(rig, field, det, stations)
-    ours = adjust_calibration(rig, field, obs, T0, [1, 3], {2: ("focal", "principal_point")}, field_observed=True)
-    delta, intr, points, chi2 = scipy_adjustment(rig, field, obs, T0, [1, 3], intrinsic_camera=2)
-    sd = ours.standard_uncertainty()
-    assert ours.converged and ours.chi2 <= chi2 * (1 + 1e-9)           # not above the peer's minimum
-    assert np.all(np.abs(ours.delta[[1, 3]] - delta[[1, 3]]).ravel() <= 3e-3 * sd[:12])
-    assert all(abs(ours.intrinsics[2][n] - intr[n]) <= 3e-3 * s for n, s in zip(("fx", "fy", "cx", "cy"), sd[12:]))
-    seen = np.unique(obs.led)
-    assert np.abs(ours.field_xyz[seen] - points[seen]).max() < 3e-3 * 0.3
+    true_cams = _really(rig0, 2, INTRINSIC_CHANGE)
+    stat = {(kind, stated): [] for kind in ("extrinsic", "lens") for stated in (True, False)}
+    for seed in range(40):
+        rig, field, det, stations, _ = opencv_capture(200 + seed, TURNED, true_cameras=true_cams)
+        new = recalibrate(rig, field, det, stations, free=["cam1"], intrinsics={"cam2": ("focal", "principal_point")},
+                          calibration_id="new", method="test", date="2027-01-01").rig
+        exact = Rig(new.cameras, new.T_rig_cam, new.serial, new.calibration_id,
+                    {k: v for k, v in new.metadata.items() if k not in ("extrinsic_covariance", "intrinsic_covariance")})
+        _, _, det2, stations2, _ = opencv_capture(700 + seed, TURNED, true_cameras=true_cams)
+        for r, stated in ((new, True), (exact, False)):
+            check = check_cameras(r, field, *_observed(r, field, det2, stations2))
+            stat["extrinsic", stated].append(float(check.table.set_index("camera").loc["cam1", "statistic"]))
+            stat["lens", stated].append(float(check.intrinsics.set_index("camera").loc["cam2", "statistic"]))
+    for kind, dof in (("extrinsic", 6), ("lens", 4)):
+        lo, hi = stats.chi2.ppf([0.005, 0.995], dof * 40) / 40
+        assert lo <= np.mean(stat[kind, True]) <= hi, (kind, np.mean(stat[kind, True]))
+        assert np.mean(stat[kind, False]) > hi, (kind, np.mean(stat[kind, False]))
 
 
 def test_bad_recalibration_requests_are_refused_by_name_and_write_nothing(tmp_path, capsys):

@@ -264,6 +264,20 @@ def stated_covariance(rig: Rig) -> dict:
     return {rig.index(name): np.asarray(Q, float).reshape(6, 6) for name, Q in stated.items() if name in rig.names}
 
 
+def stated_intrinsic_covariance(rig: Rig, camera: int, names) -> np.ndarray:
+    """(n, n) covariance (px) of a camera's intrinsics ``names`` as the rig file states it (``intrinsic_covariance``
+    of an earlier recalibration); zero for those it does not state (exact by convention)."""
+    stated = (rig.metadata.get("intrinsic_covariance") or {}).get(rig.names[camera]) or {}
+    listed = list(stated.get("parameters", []))
+    Q = np.asarray(stated.get("covariance", []), float).reshape(len(listed), len(listed))
+    out = np.zeros((len(names), len(names)))
+    for i, a in enumerate(names):
+        for j, b in enumerate(names):
+            if a in listed and b in listed:
+                out[i, j] = Q[listed.index(a), listed.index(b)]
+    return out
+
+
 def adjust_calibration(rig: Rig, field: ControlField, obs: StationObservations, T_world_rig0: np.ndarray,
                        free=(), intrinsics=None, field_observed: bool = False, sigma_known: bool = False,
                        robust: bool = False, outlier_alpha: float = 1e-3, stated=None,

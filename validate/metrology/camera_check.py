@@ -34,7 +34,7 @@ import pandas as pd
 from scipy import stats
 
 from ..estimator.extrinsics import (NotDetermined, adjust_calibration, adjust_extrinsics, intrinsic_names,
-                                    stated_covariance, undetermined)
+                                    stated_covariance, stated_intrinsic_covariance, undetermined)
 
 CONSISTENT = "consistent with the calibration"
 MOVED = "not consistent with the calibration"
@@ -186,7 +186,7 @@ def check_intrinsics(rig, field, obs, T_world_rig0: np.ndarray, moved=(), alpha:
             continue
         cam = rig.cameras[c]
         d = np.array([adj.intrinsics[c][n] - getattr(cam, n) for n in names])
-        Q = adj.parameter_covariance(c, names)
+        Q = adj.parameter_covariance(c, names) + stated_intrinsic_covariance(rig, c, names)
         T = float(d @ np.linalg.solve(Q, d))
         p = float(stats.chi2.sf(T, 4) if sigma_known else stats.f.sf(T / 4.0, 4, adj.dof))
         U = coverage_factor(sigma_known, adj.dof) * np.sqrt(np.diag(Q))
