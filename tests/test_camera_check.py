@@ -164,3 +164,24 @@ def test_recalibrate_recovers_the_moved_cameras_and_the_new_rig_file_holds_on_a_
     assert main(["recalibrate", str(sparse), "--out", str(tmp_path / "y.yaml"), "--free", "cam2"]) == 2
     err = capsys.readouterr().err
     assert "camera 'cam2' saw 5 spot centres" in err and not (tmp_path / "y.yaml").exists()
+
+
+def test_two_swapped_labels_hide_a_moved_camera_unless_the_check_snoops_them_out():
+    """cam3 really moved 0.5 mm, and two LEDs' labels swapped in cam1's spots at one station: without snooping
+    the inflated variance factor hides cam3 (no camera named); the check as run removes exactly those two
+    station-mean spot centres, says so, and names cam3 alone. With the labels right it removes nothing."""
+    from rigval.metrology.camera_check import check_notes
+    rig, field, det, stations, _ = opencv_capture(41, SHIFTED)
+    st = stations.iloc[2]
+    at = ((det["camera"] == "cam1") & det["frame"].between(st.first_frame, st.last_frame)).to_numpy()
+    a, b = det.loc[at, "led_id"].unique()[[0, 3]]
+    is_a, is_b = at & (det["led_id"] == a).to_numpy(), at & (det["led_id"] == b).to_numpy()
+    swapped = det.copy()
+    swapped.loc[is_a, "led_id"], swapped.loc[is_b, "led_id"] = b, a
+    obs, T0 = _observed(rig, field, swapped, stations)
+    assert check_cameras(rig, field, obs, T0, robust=False).moved == []
+    check = check_cameras(rig, field, obs, T0)
+    assert check.moved == ["cam3"] and sorted(check.removed) == sorted([("S3", "cam1", a), ("S3", "cam1", b)])
+    assert any("left out of the camera check" in n and f"cam1 LED {a} at station S3" in n for n in check_notes(check))
+    clean = check_cameras(rig, field, *_observed(rig, field, det, stations))
+    assert clean.moved == ["cam3"] and clean.removed == []

@@ -53,6 +53,11 @@ class StationObservations:
     stations: list
     scatter_px: np.ndarray
 
+    def subset(self, keep: np.ndarray) -> "StationObservations":
+        """The observations where ``keep`` (m,) bool is True; stations and scatter unchanged."""
+        return StationObservations(self.station[keep], self.camera[keep], self.led[keep], self.uv[keep],
+                                   self.sigma[keep], self.n[keep], self.stations, self.scatter_px)
+
 
 def station_observations(detections: pd.DataFrame, rig: Rig, field: ControlField, stations: pd.DataFrame,
                          sigma_px: float | None = None) -> StationObservations:

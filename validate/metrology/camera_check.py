@@ -27,7 +27,7 @@ the normal distribution, or Student's t with the adjustment's redundancy when th
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field as dataclass_field
 
 import numpy as np
 import pandas as pd
@@ -61,6 +61,7 @@ class CameraCheck:
     alpha: float
     intrinsics: pd.DataFrame | None = None
     lens_changed: list | None = None
+    removed: list = dataclass_field(default_factory=list)      # (station, camera, LED) of the spot centres snooped out
 
 
 def coverage_factor(sigma_known: bool, dof: int) -> float:
@@ -79,8 +80,8 @@ def _test(adj, camera: int, stated: dict):
 
 
 def check_cameras(rig, field, obs, T_world_rig0: np.ndarray, alpha: float = 0.01,
-                  sigma_known: bool = False) -> CameraCheck:
-    """Test every camera's extrinsics on a capture of the control field.
+                  sigma_known: bool = False, robust: bool = True, outlier_alpha: float = 1e-3) -> CameraCheck:
+    """Test every camera's extrinsics (and lens) on a capture of the control field.
 
     Parameters
     ----------
@@ -89,7 +90,31 @@ def check_cameras(rig, field, obs, T_world_rig0: np.ndarray, alpha: float = 0.01
     T_world_rig0 : (S, 4, 4) the stations' poses resected with the rig as calibrated (start values).
     alpha : family-wise false-alarm probability of one round of tests.
     sigma_known : the spot sigmas are absolute (the rig file states each camera's model residual).
+    robust : a spot centre with a wrong label inflates the variance factor and would hide a moved camera:
+        after a first check, the adjustment with the cameras it found moved is snooped (each spot centre's
+        test at ``outlier_alpha``) and, where it removes any, the check is made again without them
+        (``removed`` names them). A moved camera held in that adjustment is not mistaken for outliers: its
+        spot centres fail together, while the snooping removes one at a time, the worst first.
     """
+    first = _check(rig, field, obs, T_world_rig0, alpha, sigma_known)
+    if not robust or not len(obs.uv):
+        return first
+    try:
+        adj = adjust_calibration(rig, field, obs, T_world_rig0, [rig.index(c) for c in first.moved],
+                                 sigma_known=sigma_known, robust=True, outlier_alpha=outlier_alpha)
+    except np.linalg.LinAlgError:          # the stations do not determine the adjustment: nothing to snoop
+        return first
+    if not adj.outliers.any():
+        return first
+    keep = ~adj.outliers
+    check = _check(rig, field, obs.subset(keep), T_world_rig0, alpha, sigma_known)
+    check.removed = [(obs.stations[obs.station[i]], rig.names[obs.camera[i]], str(field.ids[obs.led[i]]))
+                     for i in np.flatnonzero(adj.outliers)]
+    return check
+
+
+def _check(rig, field, obs, T_world_rig0, alpha, sigma_known) -> CameraCheck:
+    """One pass of :func:`check_cameras` on the given spot centres."""
     counts = np.bincount(obs.camera, minlength=rig.n_cameras)
     testable = [c for c in range(rig.n_cameras) if counts[c] >= MIN_SPOTS]
     stated = stated_covariance(rig)
@@ -215,6 +240,11 @@ def check_notes(check: CameraCheck) -> list[str]:
     if skipped:
         out.append(f"Not checked (fewer than {MIN_SPOTS} spots over the capture, or the only camera left to hold "
                    f"the rig frame): {', '.join(skipped)}.")
+    if check.removed:
+        listed = "; ".join(f"{c} LED {led} at station {st}" for st, c, led in check.removed[:10])
+        more = f" and {len(check.removed) - 10} more" if len(check.removed) > 10 else ""
+        out.append(f"{len(check.removed)} station-mean spot centre(s) failed their test (chi-square, 2 dof; a wrong "
+                   f"label or a reflection) and were left out of the camera check: {listed}{more}.")
     lenses = check.intrinsics
     if lenses is not None and len(lenses):
         changed = lenses[lenses["outcome"] == MOVED]
