@@ -52,6 +52,18 @@ def opencv_capture(seed, changes, n_stations=8, n_frames=10, sigma_px=0.3, true_
     return rig, field, det, pd.DataFrame(stations), delta
 
 
+def swap_labels(det, stations, camera, station, picks=(0, 3)):
+    """The detections with two LEDs' labels swapped in ``camera``'s spots at the ``station``-th station (the
+    LEDs it saw there in places ``picks``): returns (detections, (LED a, LED b), (n,) bool the rows changed)."""
+    st = stations.iloc[station]
+    at = ((det["camera"] == camera) & det["frame"].between(st.first_frame, st.last_frame)).to_numpy()
+    a, b = det.loc[at, "led_id"].unique()[list(picks)]
+    is_a, is_b = at & (det["led_id"] == a).to_numpy(), at & (det["led_id"] == b).to_numpy()
+    swapped = det.copy()
+    swapped.loc[is_a, "led_id"], swapped.loc[is_b, "led_id"] = b, a
+    return swapped, (a, b), is_a | is_b
+
+
 def scipy_adjustment(rig, field, obs, T_world_rig0, free, intrinsic_camera=None):
     """The recalibration's least-squares problem solved by scipy.optimize.least_squares with cv2.projectPoints
     and a finite-difference Jacobian of stated sparsity: station poses (rotation vector on the left of the

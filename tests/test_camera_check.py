@@ -10,7 +10,7 @@ from rigval.estimator.extrinsics import adjust_extrinsics, apply_changes, resect
 from rigval.estimator.resection import resect
 from rigval.metrology.camera_check import CONSISTENT, MOVED, NOT_CHECKED, check_cameras
 
-from opencv_stations import opencv_capture
+from opencv_stations import opencv_capture, swap_labels
 
 TURNED = {1: [0.05, 0.0, 0.0, 0.0, 0.0, 0.0]}          # cam1 turned 0.05 deg about the rig's x axis
 SHIFTED = {3: [0.0, 0.0, 0.0, 0.5, 0.0, 0.0]}          # cam3's centre moved 0.5 mm along x
@@ -172,12 +172,7 @@ def test_two_swapped_labels_hide_a_moved_camera_unless_the_check_snoops_them_out
     station-mean spot centres, says so, and names cam3 alone. With the labels right it removes nothing."""
     from rigval.metrology.camera_check import check_notes
     rig, field, det, stations, _ = opencv_capture(41, SHIFTED)
-    st = stations.iloc[2]
-    at = ((det["camera"] == "cam1") & det["frame"].between(st.first_frame, st.last_frame)).to_numpy()
-    a, b = det.loc[at, "led_id"].unique()[[0, 3]]
-    is_a, is_b = at & (det["led_id"] == a).to_numpy(), at & (det["led_id"] == b).to_numpy()
-    swapped = det.copy()
-    swapped.loc[is_a, "led_id"], swapped.loc[is_b, "led_id"] = b, a
+    swapped, (a, b), _ = swap_labels(det, stations, "cam1", 2)
     obs, T0 = _observed(rig, field, swapped, stations)
     assert check_cameras(rig, field, obs, T0, robust=False).moved == []
     check = check_cameras(rig, field, obs, T0)

@@ -15,7 +15,7 @@ from rigval.estimator.extrinsics import _project, adjust_calibration, resect_sta
 from rigval.geometry.rig import ControlField
 from rigval.geometry.transforms import matrix_to_rotvec
 
-from opencv_stations import opencv_capture
+from opencv_stations import opencv_capture, swap_labels
 
 TURNED = {1: [0.05, 0.0, 0.0, 0.0, 0.0, 0.0]}          # cam1 turned 0.05 deg about the rig's x axis
 SHIFTED = {3: [0.0, 0.0, 0.0, 0.5, 0.0, 0.0]}          # cam3's centre moved 0.5 mm along x
@@ -149,16 +149,11 @@ def test_wrong_labels_at_a_station_are_removed_by_snooping_and_the_fit_is_the_on
     tens of mm; with it exactly those two spot centres are removed and the change equals, well within its U,
     the fit on the capture without them."""
     rig, field, det, stations, truth = opencv_capture(41, TURNED)
-    st = stations.iloc[2]
-    at = ((det["camera"] == "cam1") & det["frame"].between(st.first_frame, st.last_frame)).to_numpy()
-    a, b = det.loc[at, "led_id"].unique()[[0, 3]]
-    is_a, is_b = at & (det["led_id"] == a).to_numpy(), at & (det["led_id"] == b).to_numpy()
-    swapped = det.copy()
-    swapped.loc[is_a, "led_id"], swapped.loc[is_b, "led_id"] = b, a
+    swapped, (a, b), swapped_rows = swap_labels(det, stations, "cam1", 2)
     obs, T0 = _observed(rig, field, swapped, stations)
     plain = adjust_calibration(rig, field, obs, T0, [1], field_observed=True)
     robust = adjust_calibration(rig, field, obs, T0, [1], field_observed=True, robust=True)
-    clean = adjust_calibration(rig, field, *_observed(rig, field, det[~(is_a | is_b)], stations), [1],
+    clean = adjust_calibration(rig, field, *_observed(rig, field, det[~swapped_rows], stations), [1],
                                field_observed=True)
     U = 1.96 * robust.standard_uncertainty()
     assert np.abs(plain.delta[1] - truth[1])[3:].max() > 10.0
