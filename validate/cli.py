@@ -528,6 +528,7 @@ def _cmd_recalibrate(args) -> int:
     from .io.errors import atomic_write
     from .io.rig_file import write_rig
     from .metrology.recalibration import RecalibrationRefused, merged_stations, recalibrate
+    from .protocols.result import session_provenance
     from .report.calibration import calibration_html
     out = Path(args.out)
     report = Path(args.report) if args.report else out.with_name(out.stem + "-report.html")
@@ -551,7 +552,6 @@ def _cmd_recalibrate(args) -> int:
                              f"{first[1].parent}", field="rig",
                              expected="captures of one rig calibration and one control field")
         name = str(session.metadata.get("session_id", Path(folder).name))
-        from .protocols.result import session_provenance
         described = session_provenance(session)
         inputs.update({f"{name}/{f}": h for f, h in described.get("files_sha256", {}).items()})
         synthetic = synthetic or described["synthetic"]

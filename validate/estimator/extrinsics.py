@@ -101,7 +101,7 @@ def station_observations(detections: pd.DataFrame, rig: Rig, field: ControlField
 INTRINSIC_GROUPS = {"focal": ("fx", "fy"), "principal_point": ("cx", "cy"), "distortion": ("k1", "k2", "p1", "p2")}
 INTRINSIC_UNITS = {"fx": "px", "fy": "px", "cx": "px", "cy": "px", "k1": "1", "k2": "1", "p1": "1", "p2": "1"}
 EXTRINSIC_NAMES = ("rx_deg", "ry_deg", "rz_deg", "dx_mm", "dy_mm", "dz_mm")
-_DISTORTION_INDEX = {"k1": 0, "k2": 1, "p1": 2, "p2": 3}     # in OpenCV's order; the model is linear in them
+DISTORTION_INDEX = {"k1": 0, "k2": 1, "p1": 2, "p2": 3}     # in OpenCV's order; the model is linear in them
 
 
 def intrinsic_names(groups) -> tuple:
@@ -232,14 +232,14 @@ def _project(X, obs: StationObservations, T_world_rig, T_rig_cam, f, c, d):
     J_intrinsic = np.zeros((len(uv), 2, 8))
     J_intrinsic[:, 0, 0], J_intrinsic[:, 1, 1] = xd[:, 0], xd[:, 1]
     J_intrinsic[:, 0, 2] = J_intrinsic[:, 1, 3] = 1.0
-    for name, i in _DISTORTION_INDEX.items():
+    for name, i in DISTORTION_INDEX.items():
         step = np.zeros(8)
         step[i] = 1.0
         J_intrinsic[:, :, 4 + i] = fo * (distort_normalized(xy, do + step) - xd)
     return uv, J_station, J_camera, J_point, J_intrinsic
 
 
-_INTRINSIC_COLUMN = {"fx": 0, "fy": 1, "cx": 2, "cy": 3, **{k: 4 + i for k, i in _DISTORTION_INDEX.items()}}
+_INTRINSIC_COLUMN = {"fx": 0, "fy": 1, "cx": 2, "cy": 3, **{k: 4 + i for k, i in DISTORTION_INDEX.items()}}
 
 
 def _summed(index: np.ndarray, values: np.ndarray, size: int) -> np.ndarray:
@@ -275,11 +275,10 @@ def stated_intrinsic_covariance(rig: Rig, camera: int, names) -> np.ndarray:
     stated = (rig.metadata.get("intrinsic_covariance") or {}).get(rig.names[camera]) or {}
     listed = list(stated.get("parameters", []))
     Q = np.asarray(stated.get("covariance", []), float).reshape(len(listed), len(listed))
+    at = np.array([listed.index(n) if n in listed else -1 for n in names], int)
     out = np.zeros((len(names), len(names)))
-    for i, a in enumerate(names):
-        for j, b in enumerate(names):
-            if a in listed and b in listed:
-                out[i, j] = Q[listed.index(a), listed.index(b)]
+    known = np.flatnonzero(at >= 0)
+    out[np.ix_(known, known)] = Q[np.ix_(at[known], at[known])]
     return out
 
 
@@ -348,7 +347,8 @@ def adjust_calibration(rig: Rig, field: ControlField, obs: StationObservations, 
                      6 * S + parameters.index((c, ns[0])) + np.arange(len(ns))) for c, ns in intr.items()}
     T = np.array(T_world_rig0, float, copy=True)
     delta = np.zeros((C, 6))
-    f, cc, d = (np.array(a, float, copy=True) for a in rig.per_camera_arrays())
+    lens = np.hstack(rig.per_camera_arrays())        # (C, 12): fx fy cx cy and the 8 distortion coefficients
+    f, cc, d = lens[:, :2], lens[:, 2:4], lens[:, 4:]     # views: a step to ``lens`` moves them
     X = np.array(field.xyz, float, copy=True)
     w = 1.0 / obs.sigma
     w_field = 1.0 / field.sigma[leds].reshape(-1) if L else np.zeros(0)
@@ -433,13 +433,7 @@ def adjust_calibration(rig: Rig, field: ControlField, obs: StationObservations, 
             if k:
                 delta[list(free)] += cal[:6 * k].reshape(k, 6)
             for c, (src, dst) in intr_cols.items():
-                for s_, v in zip(src, cal[dst - 6 * S]):
-                    if s_ < 2:
-                        f[c, s_] += v
-                    elif s_ < 4:
-                        cc[c, s_ - 2] += v
-                    else:
-                        d[c, s_ - 4] += v
+                lens[c, src] += cal[dst - 6 * S]
             size = np.abs(step) * np.sqrt(np.diag(N))
             if L:
                 dX = np.einsum("lij,lj->li", Dinv, gp - np.einsum("rli,r->li", Nrp, step))
@@ -477,8 +471,7 @@ def adjust_calibration(rig: Rig, field: ControlField, obs: StationObservations, 
     res = obs.uv - uv
     scale = 1.0 if sigma_known else s2
     Q_cal = Q[6 * S:R, 6 * S:R] * scale                                    # deg, mm, px
-    adjusted = {c: {n: float(f[c, i] if i < 2 else cc[c, i - 2] if i < 4 else d[c, i - 4])
-                    for n, i in zip(ns, intr_cols[c][0])} for c, ns in intr.items()}
+    adjusted = {c: {n: float(lens[c, i]) for n, i in zip(ns, intr_cols[c][0])} for c, ns in intr.items()}
     return CalibrationAdjustment(T, delta, Q_cal, free, chi2, dof, float(s2), bool(sigma_known), res, converged,
                                  adjusted, parameters, X, outliers)
 
@@ -533,12 +526,12 @@ def recalibrated(rig: Rig, adjustment: CalibrationAdjustment, calibration_id: st
     for c, values in adjustment.intrinsics.items():
         cam = cameras[c]
         dist = np.array(cam.distortion, float)
-        if any(n in _DISTORTION_INDEX for n in values) and dist.size < 4:
+        if any(n in DISTORTION_INDEX for n in values) and dist.size < 4:
             dist = np.r_[dist, np.zeros(4 - dist.size)]
         for n, v in values.items():
-            if n in _DISTORTION_INDEX:
-                dist[_DISTORTION_INDEX[n]] = v
-        cameras[c] = dataclasses.replace(cam, **{n: v for n, v in values.items() if n not in _DISTORTION_INDEX},
+            if n in DISTORTION_INDEX:
+                dist[DISTORTION_INDEX[n]] = v
+        cameras[c] = dataclasses.replace(cam, **{n: v for n, v in values.items() if n not in DISTORTION_INDEX},
                                          distortion=dist)
     meta.update(parent_calibration_id=rig.calibration_id or None, method=method, date=date,
                 extrinsic_covariance={rig.names[c]: [[float(x) for x in row] for row in adjustment.camera_covariance(c)]

@@ -32,15 +32,14 @@ def _date_text(value: str) -> str:
     return t.strftime("%Y-%m-%d") if len(str(value).strip()) == 10 else t.strftime("%Y-%m-%d %H:%M UTC")
 
 
-def _latest_recommendation(rows) -> str:
-    """The latest measured run's recommendation, and a recalibration since, which that run does not judge."""
-    measured = [r for r in rows if r["kind"] != CALIBRATION]
-    text = measured[-1]["recommendation"] if measured else "no measured run"
-    later = [r for r in rows[rows.index(measured[-1]) + 1:] if r["kind"] == CALIBRATION] if measured else \
-        [r for r in rows if r["kind"] == CALIBRATION]
-    if later:
-        text += f"; since recalibrated ({later[-1]['calibration']}, {later[-1]['date']}): not yet verified"
-    return text
+def _latest_recommendation(rows) -> tuple[str, str]:
+    """The latest measured run's recommendation (its verdict class) and the text shown: with a recalibration
+    since, which that run does not judge."""
+    last = max((i for i, r in enumerate(rows) if r["kind"] != CALIBRATION), default=-1)
+    verdict = rows[last]["recommendation"] if last >= 0 else "no measured run"
+    if last < len(rows) - 1:                   # rows after the last measured run are recalibrations
+        return verdict, f"{verdict}; since recalibrated ({rows[-1]['calibration']}, {rows[-1]['date']}): not yet verified"
+    return verdict, verdict
 
 
 def trend_context(history: History, rig_serial: str, since: str | None, until: str | None, issued: str,
@@ -81,15 +80,15 @@ def trend_context(history: History, rig_serial: str, since: str | None, until: s
                      "recommendation": rec})
         if len(cmp):
             last_cmp = cmp
-    event_marks = [(r["run_date"], str(r["calibration_id"])) for _, r in events.iterrows()]
+    event_marks = list(zip(events["run_date"], events["calibration_id"].astype(str)))
+    event_times = list(zip(as_utc(events["run_date"]), events["calibration_id"].astype(str))) if len(events) else []
     drifts = []
     for name in dict.fromkeys(metrics["name"]):
         m = metrics[metrics["name"] == name].sort_values("run_date")
         if len(m) < 2 or not np.isfinite(m["u"]).all():
             continue
         t = as_utc(m["run_date"])
-        before = [(as_utc([d]).iloc[0], cid) for d, cid in event_marks if as_utc([d]).iloc[0] < t.max()]
-        since = max(before, key=lambda e: e[0]) if before else None
+        since = max(((when, cid) for when, cid in event_times if when < t.max()), default=None, key=lambda e: e[0])
         # a recalibration restarts the drift: the line runs through the runs after the latest one
         seg = m[(t > since[0]).to_numpy()] if since else m
         lo = m["lower_limit"].dropna().iloc[-1] if m["lower_limit"].notna().any() else None
@@ -116,6 +115,7 @@ def trend_context(history: History, rig_serial: str, since: str | None, until: s
                                                    f"the drift line{'' if d.significant else ' (not significant)'}",
                        "svg": svg_text(fig)})
     synthetic = any(r["data"] == "synthetic" for r in rows)
+    latest = _latest_recommendation(rows)
     first, last = str(shown["run_date"].min())[:10], str(shown["run_date"].max())[:10]
     lab = {"name": "not stated", "address": "not stated", **{k: v for k, v in (laboratory or {}).items() if v}}
     sign = signatories or {}
@@ -131,7 +131,7 @@ def trend_context(history: History, rig_serial: str, since: str | None, until: s
             "charts": charts, "alpha": alpha, "forecast_min_runs": FORECAST_MIN_RUNS,
             "forecast_min_days": f"{FORECAST_MIN_SPAN_DAYS:g}",
             "after_issue": [f"run {int(r['run_id'])} dated {r['run_date']}" for _, r in after_issue.iterrows()],
-            "recommendation": _latest_recommendation(rows), "software": f"rigval {__version__}",
+            "recommendation_verdict": latest[0], "recommendation": latest[1], "software": f"rigval {__version__}",
             "calibration_events": [f"{_date_text(d)}: {cid}" for d, cid in event_marks],
             "database": history.path.name,
             "history_head": dict(zip(("run_id", "sha256"), history.head())),

@@ -18,9 +18,9 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from ..estimator.extrinsics import (EXTRINSIC_NAMES, INTRINSIC_UNITS, CalibrationAdjustment, NotDetermined,
-                                    adjust_calibration, recalibrated, resect_stations, station_observations,
-                                    undetermined)
+from ..estimator.extrinsics import (DISTORTION_INDEX, EXTRINSIC_NAMES, INTRINSIC_UNITS, CalibrationAdjustment,
+                                    NotDetermined, adjust_calibration, recalibrated, resect_stations,
+                                    station_observations, undetermined)
 from ..geometry.rig import ControlField, Rig
 from .camera_check import MIN_SPOTS, check_cameras, coverage_factor
 
@@ -63,7 +63,7 @@ def _stated_value(rig: Rig, camera: int, name: str) -> float:
         return 0.0
     if name in ("fx", "fy", "cx", "cy"):
         return float(getattr(cam, name))
-    return float(cam.dist8[("k1", "k2", "p1", "p2").index(name)])
+    return float(cam.dist8[DISTORTION_INDEX[name]])
 
 
 def parameter_table(rig: Rig, adjustment: CalibrationAdjustment) -> pd.DataFrame:

@@ -59,10 +59,10 @@ def control_chart(name: str, unit: str, dates, values, u, baseline: float | None
                 label=f"drift {drift.slope_per_30d:.2g} ± {drift.u_slope_per_30d:.2g} {unit}/30 d"
                       + ("" if drift.significant else " (not significant)"))
     for i, (when, calibration) in enumerate(events):
-        ax.axvline(as_utc([when]).dt.tz_localize(None).iloc[0], color="#6a3d9a", lw=1, ls="-.",
-                   label="recalibration" if i == 0 else None)
-        ax.annotate(calibration, (as_utc([when]).dt.tz_localize(None).iloc[0], 1.0), xycoords=("data", "axes fraction"),
-                    fontsize=6, rotation=90, va="top", ha="right", color="#6a3d9a")
+        x = as_utc([when]).dt.tz_localize(None).iloc[0]
+        ax.axvline(x, color="#6a3d9a", lw=1, ls="-.", label="recalibration" if i == 0 else None)
+        ax.annotate(calibration, (x, 1.0), xycoords=("data", "axes fraction"), fontsize=6, rotation=90, va="top",
+                    ha="right", color="#6a3d9a")
     ax.set_title(name, fontsize=9)
     ax.set_ylabel(f"{name} ({unit})" if unit else name, fontsize=8)
     ax.set_xlabel("date of the run", fontsize=8)
