@@ -6,7 +6,9 @@ Spot extraction on 4 frames of 2448 x 2048 px with about 15 spots each (the defa
 scenario's frames), against one plain read of the same frames (``numpy.max``) and
 ``cv2.SimpleBlobDetector``; ROI mode on windows around the known positions;
 resection from a prior pose with covariance (4 cameras, ~60 points) against
-``cv2.solvePnP`` (SQPnP) summed over the 4 cameras. Times are the median of
+``cv2.solvePnP`` (SQPnP) summed over the 4 cameras; resection from priors 1 deg and 20 mm off
+against PoseLib's ``refine_generalized_absolute_pose`` from the same priors (``pip install -e ".[bench]"``;
+the goals: robust default <= 1.5 x, ``loss='linear'`` <= 1.2 x). Times are the median of
 ``--repeat`` runs; the machine is shared, so read the ratios rather than the times.
 """
 
@@ -21,9 +23,11 @@ import numpy as np
 
 from rigval.estimator.resection import resect
 from rigval.estimator.spots import SpotConfig, blob_detector_centres, extract_spots, extract_spots_roi
-from rigval.geometry import perturb_pose
+from rigval.geometry import invert_transform, perturb_pose
 from rigval.simulate.render import RenderConfig, render_frame
 from rigval.simulate.scene import SceneConfig, default_pose, make_scene, visible_leds
+
+import poselib_baseline
 
 
 def median_time(fn, repeat, number=1):
@@ -39,6 +43,40 @@ def frames_and_spots(seed=0, n_frames=4, n_spots=15):
         frames.append(render_frame((2048, 2448), c, np.full(n_spots, cfg.spot_peak_dn), cfg, rng))
         centres.append(c)
     return frames, centres
+
+
+def far_prior_against_poselib(scene, T, cam, X, uv, repeat, n_frames=40):
+    """Per-call time of our resection and of PoseLib's refinement, from the same priors 1 deg / 20 mm off."""
+    rng = np.random.default_rng(3)
+    cases = []
+    for _ in range(n_frames):
+        axis, shift = rng.normal(size=3), rng.normal(size=3)
+        prior = perturb_pose(T, np.r_[np.radians(1.0) * axis / np.linalg.norm(axis),
+                                      20.0 * shift / np.linalg.norm(shift)])
+        cases.append((uv + rng.normal(0, 0.1, uv.shape), prior))
+    rig = scene.rig
+
+    def ours(loss):
+        return [resect(rig, cam, noisy, X, prior, sigma_px=0.1, loss=loss) for noisy, prior in cases]
+
+    out = {"points": int(len(cam)), "frames": n_frames,
+           "robust_us": median_time(lambda: ours("robust"), repeat) / n_frames * 1e6,
+           "linear_us": median_time(lambda: ours("linear"), repeat) / n_frames * 1e6}
+    if not poselib_baseline.available():
+        out["poselib"] = poselib_baseline.NOT_INSTALLED
+        return out
+    import poselib
+    ext, cams = poselib_baseline.rig_arguments(rig)
+    inputs = [(*poselib_baseline.points_per_camera(rig, cam, noisy, X), poselib_baseline.pose(invert_transform(p)))
+              for noisy, p in cases]
+
+    def theirs():
+        return [poselib.refine_generalized_absolute_pose(p2, p3, start, ext, cams, {})[0] for p2, p3, start in inputs]
+    out["poselib_us"] = median_time(theirs, repeat) / n_frames * 1e6
+    diff = [np.linalg.norm(invert_transform(r.T_world_rig)[:3, 3] - p.t) for r, p in zip(ours("robust"), theirs())]
+    out.update({"poselib_max_difference_mm": float(np.max(diff)), "robust_over_poselib": out["robust_us"] /
+                out["poselib_us"], "linear_over_poselib": out["linear_us"] / out["poselib_us"]})
+    return out
 
 
 def main(argv=None):
@@ -92,6 +130,8 @@ def main(argv=None):
                         "resect_over_sqpnp": t_res / t_pnp, "linear_ms": t_lin * 1e3,
                         "robust_over_linear": t_res / t_lin, "robust_over_linear_unit_weights": t_nosig / t_nosig_lin}
 
+    out["resection_far_prior"] = far_prior_against_poselib(scene, T, cam, X, uv, args.repeat)
+
     if args.json:
         print(json.dumps(out, indent=2))
         return
@@ -112,6 +152,17 @@ def main(argv=None):
           f"   (goal <= 2 x)")
     print(f"  the same, loss='linear'     {r['linear_ms']:8.3f} ms   robust default {r['robust_over_linear']:5.2f} x"
           f" linear, {r['robust_over_linear_unit_weights']:5.2f} x without sigma   (goal <= 1.5 x)")
+    f = out["resection_far_prior"]
+    print(f"resection from priors 1 deg and 20 mm off, {f['points']} points, {f['frames']} frames")
+    print(f"  rigval resect, robust       {f['robust_us']:8.1f} us")
+    print(f"  rigval resect, linear       {f['linear_us']:8.1f} us")
+    if "poselib_us" in f:
+        print(f"  poselib refine_generalized  {f['poselib_us']:8.1f} us   (baseline; poses agree to "
+              f"{f['poselib_max_difference_mm']:.1e} mm)")
+        print(f"  robust / PoseLib {f['robust_over_poselib']:5.2f} x (goal <= 1.5 x), "
+              f"linear / PoseLib {f['linear_over_poselib']:5.2f} x (goal <= 1.2 x)")
+    else:
+        print(f"  PoseLib: {f['poselib']}")
 
 
 if __name__ == "__main__":

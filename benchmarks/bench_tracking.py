@@ -20,11 +20,13 @@ import time
 import numpy as np
 
 from rigval.estimator.tracker import TrackerConfig, Tracker, frames_from_detections, group_frames
-from rigval.geometry import invert_transform, matrix_to_quaternion
+from rigval.geometry import invert_transform
 from rigval.io.point_files import frame_to_poses
 from rigval.simulate.capture import CaptureConfig, simulate_motion
 from rigval.simulate.motion import FreeHand
 from rigval.simulate.scene import default_pose
+
+import poselib_baseline
 
 
 def poselib_inputs(session):
@@ -43,16 +45,6 @@ def poselib_inputs(session):
             p3.append(field.xyz[idx[s["_i"].to_numpy()]])
         frames.append((p2, p3, truth[max(int(frame) - 1, 0)]))
     return frames
-
-
-def poselib_pose(T_a_b):
-    """PoseLib's CameraPose (x_a = R x_b + t) of a 4x4 transform T_a_b."""
-    import poselib
-    p = poselib.CameraPose()
-    q = matrix_to_quaternion(T_a_b[:3, :3])
-    p.q = [q[3], q[0], q[1], q[2]]
-    p.t = T_a_b[:3, 3]
-    return p
 
 
 def main(argv=None):
@@ -78,16 +70,13 @@ def main(argv=None):
     out = {"frames": len(frames), "mean_spots_per_frame": n_visible, "ours_fps": 1.0 / t_ours,
            "ours_lost_frames": res.lost_frames}
 
-    try:
-        import poselib
-    except ImportError:
-        out["poselib"] = "not installed (pip install -e '.[bench]')"
+    if not poselib_baseline.available():
+        out["poselib"] = poselib_baseline.NOT_INSTALLED
     else:
-        cams = [{"model": "FULL_OPENCV", "width": c.width, "height": c.height,
-                 "params": [c.fx, c.fy, c.cx, c.cy, *c.dist8[[0, 1, 2, 3, 4, 5, 6, 7]]]} for c in rig.cameras]
-        ext = [poselib_pose(T) for T in rig.T_cam_rig]
+        import poselib
+        ext, cams = poselib_baseline.rig_arguments(rig)
         inputs = poselib_inputs(session)[1:]
-        starts = [poselib_pose(invert_transform(T_prev)) for _, _, T_prev in inputs]
+        starts = [poselib_baseline.pose(invert_transform(T_prev)) for _, _, T_prev in inputs]
         t0 = time.perf_counter()
         for (p2, p3, _), start in zip(inputs, starts):
             poselib.refine_generalized_absolute_pose(p2, p3, start, ext, cams, {})

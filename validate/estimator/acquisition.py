@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-from numba import njit
+from ..compiled import kernel
 from scipy.stats import binom
 
 from ..config import ConfigMixin
@@ -126,7 +126,7 @@ def _field_index(xyz_bytes: bytes, n: int, key) -> FieldIndex:
                       lo_ang[a, b] / cfg.angle_slack, hi_ang[a, b] * cfg.angle_slack)
 
 
-@njit(cache=True)
+@kernel
 def _hypotheses(base_rays, check_rays, X, indptr, nb, angle_low, angle_high, low, high, min_range, max_range,
                 gate, min_support, near_checks, early_support):
     """P3P over every LED triple the base can be; returns (R (h, 3, 3), t (h, 3), support (h,)) of the

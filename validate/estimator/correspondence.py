@@ -14,7 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from ..compiled import kernel
 
 from ..geometry.camera import project_point
 
@@ -41,7 +41,7 @@ class Matches:
         return self.observed.size
 
 
-@njit(cache=True)
+@kernel
 def _nearest_two(P, i, Q, qsel):
     """Index (into qsel) of the point of Q[qsel] nearest to P[i], its squared distance, the second's."""
     best, d1, d2 = -1, np.inf, np.inf
@@ -56,7 +56,7 @@ def _nearest_two(P, i, Q, qsel):
     return best, d1, d2
 
 
-@njit(cache=True)
+@kernel
 def match_by_group(obs, obs_group, pred, pred_group, n_groups, ratio, gate):
     """The mutual ratio-test matching inside each group (camera), compiled.
 
@@ -109,7 +109,7 @@ def match_mutual_nearest(observed: np.ndarray, predicted: np.ndarray, ratio: flo
     return Matches(r, c, d)
 
 
-@njit(cache=True)
+@kernel
 def _project_field(R_cw, t_cw, f, c, d, size, X, margin, min_depth):
     n_cam, n = R_cw.shape[0], X.shape[0]
     cams = np.empty(n_cam * n, np.int64)

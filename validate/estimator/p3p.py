@@ -12,13 +12,13 @@ LED triples in one call; it is checked against OpenCV's ``solveP3P`` in the test
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from ..compiled import kernel
 
 #: Floats of scratch space :func:`p3p` needs.
 WORK_SIZE = 36
 
 
-@njit(cache=True)
+@kernel
 def _quartic_real_roots(a4, a3, a2, a1, a0, out, crit) -> int:
     """Real roots of ``a4 x^4 + ... + a0`` (``a4 != 0``) into ``out`` (4,); returns their number
     (``crit``: scratch of 5 floats).
@@ -90,7 +90,7 @@ def _quartic_real_roots(a4, a3, a2, a1, a0, out, crit) -> int:
     return n
 
 
-@njit(cache=True)
+@kernel
 def _frame(p0, p1, p2, F) -> bool:
     """Orthonormal frame (columns of ``F``) of a triangle: x along p0->p1, z normal to the triangle."""
     e1x, e1y, e1z = p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]
@@ -110,7 +110,7 @@ def _frame(p0, p1, p2, F) -> bool:
     return True
 
 
-@njit(cache=True)
+@kernel
 def p3p(j, P, R_out, t_out, work) -> int:
     """Camera poses ``T_cam_world`` that put world points ``P`` (3, 3), mm, on unit rays ``j`` (3, 3)
     (camera frame, one per row) in front of the camera.

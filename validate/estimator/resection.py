@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
-from numba import njit
+from ..compiled import kernel
 from scipy.special import chdtri
 
 from ..geometry.camera import project_point
@@ -93,7 +93,7 @@ class ResectionResult:
 from .losses import LOSS_CHOICES, LOSSES, ROBUST  # noqa: E402  (the names, light enough for the command line)
 
 
-@njit(cache=True)
+@kernel
 def _camera_from_world(R_wr, t_wr, R_cr, t_cr):
     """(C, 3, 3), (C, 3): every camera's ``T_cam_world`` from the rig pose and the extrinsics."""
     C = R_cr.shape[0]
@@ -108,7 +108,7 @@ def _camera_from_world(R_wr, t_wr, R_cr, t_cr):
     return R_cw, t_cw
 
 
-@njit(cache=True)
+@kernel(inline="always")
 def _point_rows(n, k, R_cw, t_cw, t_wr, X, uv, f, c, d, r, J):
     """Residual ``r[n]`` (observed - projected) and Jacobian ``J[n]`` (d projected / d pose, left
     world-frame rotation then position) of observation ``n`` by camera ``k``; False behind the camera."""
@@ -136,7 +136,7 @@ def _point_rows(n, k, R_cw, t_cw, t_wr, X, uv, f, c, d, r, J):
     return True
 
 
-@njit(cache=True)
+@kernel
 def _all_rows(R_wr, t_wr, R_cr, t_cr, idx, X, uv, f, c, d, r, J, front):
     """Residuals and Jacobians of every observation; ``front[n]`` False (and ``r[n]`` NaN) behind its camera."""
     R_cw, t_cw = _camera_from_world(R_wr, t_wr, R_cr, t_cr)
@@ -148,7 +148,7 @@ def _all_rows(R_wr, t_wr, R_cr, t_cr, idx, X, uv, f, c, d, r, J, front):
             J[n, :, :] = 0.0
 
 
-@njit(cache=True)
+@kernel
 def _rig_system(R_wr, t_wr, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale, r, J, w, N, g):
     """Residuals, Jacobian and weighted normal equations of the collinearity equations.
 
@@ -193,12 +193,13 @@ def _rig_system(R_wr, t_wr, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale, r,
     return cost
 
 
-@njit(cache=True)
-def _solve6(A, b):
-    """Gaussian elimination with partial pivoting; returns (x, ok). ``ok`` is False when singular."""
-    n = A.shape[0]
+@kernel
+def _solve_many(A, B, rtol):
+    """Gaussian elimination with partial pivoting of ``A X = B`` for the columns of ``B`` (n, k); returns
+    (X, ok), ``ok`` False when a pivot is at most ``rtol`` times the largest diagonal element."""
+    n, k_rhs = A.shape[0], B.shape[1]
     M = A.copy()
-    x = b.copy()
+    x = B.copy()
     scale = 0.0
     for i in range(n):
         scale = max(scale, abs(M[i, i]))
@@ -207,26 +208,46 @@ def _solve6(A, b):
         for i in range(k + 1, n):
             if abs(M[i, k]) > abs(M[p, k]):
                 p = i
-        if abs(M[p, k]) <= 1e-300 + 1e-15 * scale:
+        if abs(M[p, k]) <= 1e-300 + rtol * scale:
             return x, False
         if p != k:
             for j in range(n):
                 M[k, j], M[p, j] = M[p, j], M[k, j]
-            x[k], x[p] = x[p], x[k]
+            for j in range(k_rhs):
+                x[k, j], x[p, j] = x[p, j], x[k, j]
         for i in range(k + 1, n):
             f = M[i, k] / M[k, k]
             for j in range(k, n):
                 M[i, j] -= f * M[k, j]
-            x[i] -= f * x[k]
+            for j in range(k_rhs):
+                x[i, j] -= f * x[k, j]
     for k in range(n - 1, -1, -1):
-        acc = x[k]
-        for j in range(k + 1, n):
-            acc -= M[k, j] * x[j]
-        x[k] = acc / M[k, k]
+        for j in range(k_rhs):
+            acc = x[k, j]
+            for i in range(k + 1, n):
+                acc -= M[k, i] * x[i, j]
+            x[k, j] = acc / M[k, k]
     return x, True
 
 
-@njit(cache=True)
+@kernel
+def _solve6(A, b):
+    """``A x = b`` for one right-hand side; (x, ok), ``ok`` False when singular to 1e-15 of the diagonal."""
+    x, ok = _solve_many(A, b.reshape(-1, 1), 1e-15)
+    return x[:, 0].copy(), ok
+
+
+@kernel
+def _inverse6(A):
+    """Inverse of ``A``; (Q, ok), ``ok`` False (and Q NaN) only where a pivot vanishes, as
+    ``numpy.linalg.inv`` raises."""
+    Q, ok = _solve_many(A, np.eye(A.shape[0]), 0.0)
+    if not ok:
+        Q[:, :] = np.nan
+    return Q, ok
+
+
+@kernel
 def _levenberg_marquardt(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale, max_iterations, xtol_mm, ftol_rel,
                          r, J, w):
     """Gauss-Newton while it works, Levenberg-Marquardt damping when a step fails.
@@ -437,7 +458,7 @@ def _chi2_limit(alpha: float, dof: int) -> float:
     return float(chdtri(dof, alpha))      # the chi-square quantile at 1 - alpha (scipy.stats is slow to import)
 
 
-@njit(cache=True)
+@kernel
 def observation_test(r, J, used, w0, Q, s2=1.0):
     """Data snooping: each observation's test statistic, chi-square with 2 dof when it is good.
 
@@ -510,6 +531,116 @@ class _Fit:
                 and (variance_limit is None or self.cost <= variance_limit(2 * n - 6)))
 
 
+@kernel
+def _scaled_condition(N):
+    """Condition number of ``N`` scaled to a unit diagonal (symmetric: largest over smallest eigenvalue,
+    cyclic Jacobi); inf when a diagonal element or the smallest eigenvalue is not positive."""
+    n = N.shape[0]
+    A = np.empty((n, n))
+    for i in range(n):
+        if not N[i, i] > 0.0:
+            return np.inf
+    for i in range(n):
+        for j in range(n):
+            A[i, j] = N[i, j] / np.sqrt(N[i, i] * N[j, j])
+    for _ in range(50):
+        off = 0.0
+        for i in range(n):
+            for j in range(i + 1, n):
+                off += A[i, j] * A[i, j]
+        if not off > 1e-36:
+            break
+        for p in range(n - 1):
+            for q in range(p + 1, n):
+                if A[p, q] == 0.0:
+                    continue
+                theta = (A[q, q] - A[p, p]) / (2.0 * A[p, q])
+                tt = (1.0 if theta >= 0.0 else -1.0) / (abs(theta) + np.sqrt(theta * theta + 1.0))
+                cs = 1.0 / np.sqrt(tt * tt + 1.0)
+                sn = tt * cs
+                for k in range(n):
+                    akp, akq = A[k, p], A[k, q]
+                    A[k, p] = cs * akp - sn * akq
+                    A[k, q] = sn * akp + cs * akq
+                for k in range(n):
+                    apk, aqk = A[p, k], A[q, k]
+                    A[p, k] = cs * apk - sn * aqk
+                    A[q, k] = sn * apk + cs * aqk
+    lo, hi = np.inf, -np.inf
+    for i in range(n):
+        lo, hi = min(lo, A[i, i]), max(hi, A[i, i])
+    return hi / lo if lo > 0.0 else np.inf
+
+
+@kernel
+def _attempt_kernel(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, used_in, has_used, first_loss, loss_scale, snoop,
+                    sigma_known, q_obs, min_points, max_iterations, xtol_mm, ftol_rel):
+    """The whole of :func:`_attempt` in one compiled call; ``found`` False where no fit was made."""
+    m = X.shape[0]
+    r = np.empty((m, 2))
+    J = np.empty((m, 2, 6))
+    front = np.empty(m, np.bool_)
+    _all_rows(R, t, R_cr, t_cr, idx, X, uv, f, c, d, r, J, front)
+    used = front.copy()
+    if has_used:
+        used &= used_in
+    elif snoop and front.any():
+        e2 = r[:, 0] ** 2 + r[:, 1] ** 2
+        e2f = e2[front]
+        if e2f.max() > 2500.0:
+            used &= e2 <= max(2500.0, 100.0 * np.median(e2f))
+    found = False
+    loss, total = first_loss, 0
+    fit_used, fit_out, fit_front, fit_r, fit_w = used, used, front, r, np.zeros(m)
+    fit_N, fit_Q, fit_stat = np.zeros((6, 6)), np.zeros((6, 6)), np.zeros(m)
+    fit_R, fit_t, fit_cost, fit_total, fit_code = R, t, 0.0, 0, 0
+    for _ in range(10):
+        sel = np.flatnonzero(used)
+        n_used = sel.size
+        if n_used < min_points:
+            break
+        if n_used == m:
+            idx_s, X_s, uv_s, w0_s = idx, X, uv, w0
+        else:
+            idx_s, X_s, uv_s, w0_s = idx[sel], X[sel], uv[sel], w0[sel]
+        r_s, J_s, w_s = np.empty((n_used, 2)), np.empty((n_used, 2, 6)), np.empty(n_used)
+        R, t, cost, N, it, code = _levenberg_marquardt(R, t, R_cr, t_cr, idx_s, X_s, uv_s, f, c, d, w0_s, loss,
+                                                       loss_scale, max_iterations, xtol_mm, ftol_rel, r_s, J_s, w_s)
+        total += it
+        w = np.zeros(m)
+        w[sel] = w_s
+        r = np.empty((m, 2))
+        J = np.empty((m, 2, 6))
+        front = np.empty(m, np.bool_)
+        _all_rows(R, t, R_cr, t_cr, idx, X, uv, f, c, d, r, J, front)
+        Q, _ = _inverse6(N)
+        dof = 2 * n_used - 6
+        unit = observation_test(r, J, used, w0, Q)
+        if sigma_known:
+            stat = unit
+        else:                                   # the statistic scales with 1 / s2
+            if not found or dof <= 0:           # robust scale: the median of chi2(2) is 2 ln 2
+                s2 = max(np.median(unit[sel]) / (2.0 * np.log(2.0)), 1e-300)
+            else:
+                acc = 0.0
+                for n in sel:
+                    acc += w0[n] * (r[n, 0] * r[n, 0] + r[n, 1] * r[n, 1])
+                s2 = max(acc / dof, 1e-300)
+            stat = unit / s2                    # an exact fit (s2 at its floor): every test fails
+        outliers = front & (stat > q_obs)
+        found = True
+        fit_R, fit_t, fit_used, fit_out, fit_front, fit_r, fit_w = R, t, used, outliers, front, r, w
+        fit_N, fit_cost, fit_total, fit_code, fit_stat, fit_Q = N, cost, total, code, stat, Q
+        if code != 0 or not snoop:
+            break
+        new_used = front & ~outliers
+        if loss == 0 and np.all(new_used == used):
+            break
+        used, loss = new_used, 0
+    return (found, fit_R, fit_t, fit_used, fit_out, fit_front, fit_r, fit_w, fit_N, fit_cost, fit_total, fit_code,
+            fit_stat, fit_Q)
+
+
 def _attempt(problem: _Problem, R, t, w0, first_loss: int, loss_scale, snoop: bool, sigma_known: bool,
              q_obs: float, min_points: int, max_iterations, xtol_mm, ftol_rel, used=None) -> _Fit | None:
     """Fit from (R, t); with ``snoop``, remove the observations whose test fails and refit (least
@@ -518,53 +649,35 @@ def _attempt(problem: _Problem, R, t, w0, first_loss: int, loss_scale, snoop: bo
     The first fit uses ``used`` (default: the observations in front of their cameras, and with
     ``snoop`` only those whose residual at the start is below ten times the median or 50 px: a
     gross error, e.g. a label naming an LED near a camera's image plane, would dominate the first
-    fit; its test may re-admit it later).
+    fit; its test may re-admit it later). One compiled call (:func:`_attempt_kernel`).
     """
-    r, J, front = problem.evaluate(R, t)
-    if used is None:
-        used = front
-        e2 = np.einsum("ni,ni->n", r, r)
-        if snoop and front.any() and e2[front].max() > 2500.0:
-            used = front & (e2 <= max(2500.0, 100.0 * np.median(e2[front])))
-    used = used & front
-    loss, total = first_loss, 0
-    fit = None
-    for _ in range(10):
-        if used.sum() < min_points:
-            return fit
-        sub = problem if used.all() else problem.subset(used)
-        R, t, cost, N, it, code = _levenberg_marquardt(
-            np.ascontiguousarray(R), np.ascontiguousarray(t), sub.R_cr, sub.t_cr, sub.idx, sub.X, sub.uv, sub.f,
-            sub.c, sub.d, np.ascontiguousarray(w0[used]), loss, float(loss_scale), int(max_iterations),
-            float(xtol_mm), float(ftol_rel), sub.r, sub.J, sub.w)
-        total += it
-        w = np.zeros(used.size)
-        w[used] = sub.w
-        r, J, front = problem.evaluate(R, t)
-        try:
-            Q = np.linalg.inv(N)
-        except np.linalg.LinAlgError:
-            Q = np.full((6, 6), np.nan)
-        dof = 2 * int(used.sum()) - 6
-        unit = observation_test(r, J, used, w0, Q)
-        if sigma_known:
-            stat = unit
-        else:                                   # the statistic scales with 1 / s2
-            if fit is None or dof <= 0:         # robust scale: the median of chi2(2) is 2 ln 2
-                s2 = max(float(np.median(unit[used])) / (2 * np.log(2)), 1e-300)
-            else:
-                s2 = max(float(np.sum(w0[used] * np.einsum("ni,ni->n", r[used], r[used]))) / dof, 1e-300)
-            with np.errstate(over="ignore"):        # an exact fit (s2 at its floor): every test fails
-                stat = unit / s2
-        outliers = front & (stat > q_obs)
-        fit = _Fit(R, t, used.copy(), outliers, front, r, w, N, float(cost), total, int(code), stat, Q)
-        if code != 0 or not snoop:
-            return fit
-        new_used = front & ~outliers
-        if loss == 0 and np.array_equal(new_used, used):
-            return fit
-        used, loss = new_used, 0
-    return fit
+    p = problem
+    has_used = used is not None
+    out = _attempt_kernel(
+        np.ascontiguousarray(R, dtype=float), np.ascontiguousarray(t, dtype=float), p.R_cr, p.t_cr, p.idx, p.X, p.uv,
+        p.f, p.c, p.d, np.ascontiguousarray(w0, dtype=float),
+        np.ascontiguousarray(used, dtype=np.bool_) if has_used else _NO_MASK, has_used, int(first_loss),
+        float(loss_scale), bool(snoop), bool(sigma_known), float(q_obs), int(min_points), int(max_iterations),
+        float(xtol_mm), float(ftol_rel))
+    if not out[0]:
+        return None
+    R, t, used, outliers, front, r, w, N, cost, total, code, stat, Q = out[1:]
+    return _Fit(R, t, used, outliers, front, r, w, N, float(cost), int(total), int(code), stat, Q)
+
+
+_NO_MASK = np.zeros(0, np.bool_)
+_NO_SIGMA = np.zeros(0)
+
+
+@kernel
+def _usable(uv, X, sigma):
+    """(m,) bool: image point, control point (and sigma, unless ``sigma`` is empty) finite, sigma > 0."""
+    m = uv.shape[0]
+    ok = np.empty(m, np.bool_)
+    for n in range(m):
+        ok[n] = (np.isfinite(uv[n, 0]) and np.isfinite(uv[n, 1]) and np.isfinite(X[n, 0]) and np.isfinite(X[n, 1])
+                 and np.isfinite(X[n, 2]) and (sigma.size == 0 or (np.isfinite(sigma[n]) and sigma[n] > 0.0)))
+    return ok
 
 
 def resect(rig: Rig, camera_index, uv, points_world, T_world_rig_prior=None, *,
@@ -633,19 +746,18 @@ def resect(rig: Rig, camera_index, uv, points_world, T_world_rig_prior=None, *,
     """
     if loss not in LOSS_CHOICES:
         raise ValueError(f"unknown loss {loss!r}; expected one of {list(LOSS_CHOICES)}")
-    idx_all = np.asarray(camera_index, dtype=int).ravel()
+    idx_all = np.asarray(camera_index, dtype=np.int64).ravel()
     uv_all = np.asarray(uv, dtype=float).reshape(-1, 2)
     X_all = np.asarray(points_world, dtype=float).reshape(-1, 3)
     m_all = idx_all.size
-    finite = np.all(np.isfinite(uv_all), axis=1) & np.all(np.isfinite(X_all), axis=1)
     sig_all = None if sigma_px is None else np.broadcast_to(np.asarray(sigma_px, float), (m_all,))
-    finite &= True if sig_all is None else np.isfinite(sig_all) & (sig_all > 0)
-    keep = np.flatnonzero(finite)
-    m = keep.size
+    finite = _usable(uv_all, X_all, _NO_SIGMA if sig_all is None else np.ascontiguousarray(sig_all))
+    m = int(finite.sum())
     if m < min_points:
         res = _failed(STATUS_TOO_FEW_POINTS, f"{m} usable observations, at least {min_points} needed", rig, m_all)
         res.dropped = ~finite
         return res
+    keep = slice(None) if m == m_all else np.flatnonzero(finite)
     problem = _Problem(rig, idx_all[keep], uv_all[keep], X_all[keep])
     start = T_world_rig_prior
     if start is None:
@@ -665,10 +777,12 @@ def resect(rig: Rig, camera_index, uv, points_world, T_world_rig_prior=None, *,
         limit.ref_px = ref_px
 
     def weights(R, t):
+        if psig is None:
+            return np.full(m, 1.0) if sig_all is None else 1.0 / sig_all[keep] ** 2
         return 1.0 / observation_sigma(None if sig_all is None else sig_all[keep], psig, problem, R, t) ** 2
 
     def run(T, first_loss, snoop, used=None):
-        R, t = np.array(T[:3, :3], float), np.array(T[:3, 3], float)
+        R, t = np.ascontiguousarray(T[:3, :3], float), np.ascontiguousarray(T[:3, 3], float)
         return _attempt(problem, R, t, weights(R, t), first_loss, loss_scale, snoop, sigma_known, q_obs,
                         min_points, max_iterations, xtol_mm, ftol_rel, used)
 
@@ -715,64 +829,80 @@ def _result(rig, problem, fit: _Fit, keep, finite, m_all, sigma_known, limit, mi
             robust) -> ResectionResult:
     """The :class:`ResectionResult` of the chosen attempt, observations in the caller's order."""
     used, m = fit.used, fit.used.size
-    scale = np.sqrt(np.diag(fit.N))
-    if np.all(scale > 0):
-        ev = np.linalg.eigvalsh(fit.N / np.outer(scale, scale))      # symmetric: cond = largest / smallest
-        cond = ev[-1] / ev[0] if ev[0] > 0 else np.inf
-    else:
-        cond = np.inf
+    cond = _scaled_condition(fit.N)
     if not np.isfinite(cond) or cond > max_condition:
         res = _failed(STATUS_DEGENERATE, f"normal matrix condition number {cond:.3g} (geometry too weak)",
                       rig, m_all)
         res.iterations, res.dropped = fit.iterations, ~finite
         return res
-    n_used = int(used.sum())
+    n_per, rms, n_used, n_out, n_behind = _camera_summary(problem.idx, fit.r, used, fit.outliers, fit.front,
+                                                          rig.n_cameras)
     dof = 2 * n_used - 6
     sigma0 = float(np.sqrt(fit.cost / dof)) if dof > 0 else np.nan
-    Q = fit.Q
-    cov_internal = Q if sigma_known else Q * (sigma0**2 if dof > 0 else np.nan)
-    cov = cov_internal * np.outer(TO_REPORTED, TO_REPORTED)
-    status = {0: STATUS_CONVERGED, 1: STATUS_MAX_ITERATIONS, 2: STATUS_SINGULAR, 4: STATUS_DAMPED_OUT}[fit.code]
-    it = fit.iterations
-    message = {STATUS_CONVERGED: "", STATUS_MAX_ITERATIONS: f"stopped after {it} iterations without converging",
-               STATUS_SINGULAR: f"the normal matrix became singular at iteration {it}",
-               STATUS_DAMPED_OUT: f"no damped step lowered the cost after iteration {it}"}[status]
-    n_out = int(fit.outliers.sum())
-    if status == STATUS_CONVERGED:
-        if limit is not None and dof > 0 and fit.cost > limit(dof):
-            status = STATUS_INCONSISTENT
-            if sigma_known:
-                message = (f"variance factor {fit.cost / dof:.3g} fails its chi-square test (limit "
-                           f"{limit(dof) / dof:.3g}, {dof} dof): the residuals are larger than the stated image sigma")
-            else:
-                message = (f"a-posteriori image sigma {sigma0 * limit.ref_px:.3g} px exceeds the plausible "
-                           f"{np.sqrt(limit(dof) / dof) * limit.ref_px:.3g} px: wrong labels or a wrong rig file?")
-        elif robust and n_used < max(min_points, 0.5 * m):
-            status = STATUS_INCONSISTENT
-            message = f"{m - n_used} of {m} usable observations failed their test: no consistent majority"
-    notes = []
-    if (~finite).any():
-        notes.append(f"dropped {(~finite).sum()} not finite")
-    behind = ~fit.front
-    if behind.any():
-        notes.append(f"dropped {behind.sum()} behind their camera at the pose (wrong labels?)")
-    if n_out:
-        notes.append(f"{n_out} outlier{'s' if n_out > 1 else ''} {'removed' if robust else 'marked'} by data snooping")
-    message = "; ".join(t for t in [message] + notes if t)
+    cov = fit.Q * _REPORTED_OUTER if sigma_known else fit.Q * ((sigma0**2 if dof > 0 else np.nan) * _REPORTED_OUTER)
+    status, it, message = _LM_STATUS[fit.code], fit.iterations, ""
+    if status != STATUS_CONVERGED:
+        message = _LM_MESSAGE[status].format(it=it)
+    elif limit is not None and dof > 0 and fit.cost > limit(dof):
+        status = STATUS_INCONSISTENT
+        if sigma_known:
+            message = (f"variance factor {fit.cost / dof:.3g} fails its chi-square test (limit "
+                       f"{limit(dof) / dof:.3g}, {dof} dof): the residuals are larger than the stated image sigma")
+        else:
+            message = (f"a-posteriori image sigma {sigma0 * limit.ref_px:.3g} px exceeds the plausible "
+                       f"{np.sqrt(limit(dof) / dof) * limit.ref_px:.3g} px: wrong labels or a wrong rig file?")
+    elif robust and n_used < max(min_points, 0.5 * m):
+        status = STATUS_INCONSISTENT
+        message = f"{m - n_used} of {m} usable observations failed their test: no consistent majority"
+    n_bad = m_all - m
+    if n_bad or n_behind or n_out:
+        notes = [message] if message else []
+        if n_bad:
+            notes.append(f"dropped {n_bad} not finite")
+        if n_behind:
+            notes.append(f"dropped {n_behind} behind their camera at the pose (wrong labels?)")
+        if n_out:
+            notes.append(f"{n_out} outlier{'s' if n_out > 1 else ''} {'removed' if robust else 'marked'} by data "
+                         "snooping")
+        message = "; ".join(notes)
+    if n_bad:
+        r_full, w_full = np.full((m_all, 2), np.nan), np.zeros(m_all)
+        r_full[keep], w_full[keep] = fit.r, fit.w
+        out_full, drop_full = np.zeros(m_all, bool), ~finite
+        out_full[keep] = fit.outliers
+        drop_full[keep] = ~fit.front
+    else:                                       # the attempt's arrays are its own: no copy needed
+        r_full, w_full, out_full, drop_full = fit.r, fit.w, fit.outliers, ~fit.front
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = fit.R, fit.t
+    return ResectionResult(T, cov, sigma0, r_full, w_full, rms, n_per, it, status, message, information=fit.N,
+                           dropped=drop_full, outliers=out_full)
 
-    r_full, w_full = np.full((m_all, 2), np.nan), np.zeros(m_all)
-    r_full[keep], w_full[keep] = fit.r, fit.w
-    out_full, drop_full = np.zeros(m_all, bool), ~finite
-    out_full[keep] = fit.outliers
-    drop_full[keep] = behind
-    idx = problem.idx[used]
-    rlen2 = np.einsum("ni,ni->n", fit.r[used], fit.r[used])
-    n_per = np.bincount(idx, minlength=rig.n_cameras)
-    sums = np.bincount(idx, weights=rlen2, minlength=rig.n_cameras)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        rms = np.sqrt(sums / n_per)
-    return ResectionResult(make_transform(fit.R, fit.t), cov, sigma0, r_full, w_full, rms, n_per, it, status,
-                           message, information=fit.N, dropped=drop_full, outliers=out_full)
+
+_REPORTED_OUTER = np.outer(TO_REPORTED, TO_REPORTED)
+_LM_STATUS = {0: STATUS_CONVERGED, 1: STATUS_MAX_ITERATIONS, 2: STATUS_SINGULAR, 4: STATUS_DAMPED_OUT}
+_LM_MESSAGE = {STATUS_MAX_ITERATIONS: "stopped after {it} iterations without converging",
+               STATUS_SINGULAR: "the normal matrix became singular at iteration {it}",
+               STATUS_DAMPED_OUT: "no damped step lowered the cost after iteration {it}"}
+
+
+@kernel
+def _camera_summary(idx, r, used, outliers, front, n_cameras):
+    """Observations used per camera (C,), the RMS of their residual lengths (C,) px (NaN where none),
+    and the counts used, outliers, behind their camera."""
+    n_per = np.zeros(n_cameras, np.int64)
+    sums = np.zeros(n_cameras)
+    n_out, n_behind = 0, 0
+    for n in range(idx.size):
+        if used[n]:
+            n_per[idx[n]] += 1
+            sums[idx[n]] += r[n, 0] * r[n, 0] + r[n, 1] * r[n, 1]
+        n_out += outliers[n]
+        n_behind += not front[n]
+    rms = np.empty(n_cameras)
+    for k in range(n_cameras):
+        rms[k] = np.sqrt(sums[k] / n_per[k]) if n_per[k] > 0 else np.nan
+    return n_per, rms, int(n_per.sum()), n_out, n_behind
 
 
 def resect_single_camera(rig: Rig, camera: int, camera_index, uv, points_world,

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from numba import njit
+from ..compiled import kernel
 
 from ..config import ConfigMixin
 
@@ -189,7 +189,7 @@ SQRT2 = np.sqrt(2.0)
 INV_SQRT2PI = 1.0 / np.sqrt(2.0 * np.pi)
 
 
-@njit(cache=True)
+@kernel
 def _pixel_profile(x, u, s, E, dEu, dEs):
     """Pixel-integrated unit Gaussian along one axis: E[i] = integral over pixel x[i] (+-0.5) of the
     normal density of mean u and std s, with its derivatives by u and s. ``x`` holds consecutive
@@ -218,7 +218,7 @@ _PAIR_P = np.array([0, 0, 0, 0, 0, 1, 1, 1, 1, 2, 2, 2, 3, 3, 4])
 _PAIR_PP = np.array([0, 1, 2, 3, 4, 1, 2, 3, 4, 2, 3, 4, 3, 4, 4])
 
 
-@njit(cache=True, fastmath=True)
+@kernel(fastmath=True)
 def _fit_system(q, win, use, xa, ya, xs, ys, x0, y0, gain, var0, floor, N, g, fxy, prod, acc):
     """Normal matrix (7, 7), gradient and weighted cost of the spot model at ``q``, each pixel
     weighted by the inverse of its variance under the model at ``q`` (Fisher scoring):
@@ -282,7 +282,7 @@ def _fit_system(q, win, use, xa, ya, xs, ys, x0, y0, gain, var0, floor, N, g, fx
     return cost
 
 
-@njit(cache=True)
+@kernel
 def _cholesky_solve(N, g, lam, x, L):
     """Solve (N + lam diag(N)) x = g by Cholesky (N symmetric positive definite); False if it is not."""
     n = N.shape[0]
@@ -310,7 +310,7 @@ def _cholesky_solve(N, g, lam, x, L):
     return True
 
 
-@njit(cache=True)
+@kernel
 def _fit_gaussian(win, labels, sizes, c, u0, v0, x0, y0, s0, A0, bg, noise, gain, read_var, black, sat, half, close2,
                   min_area, out):
     """Maximum-likelihood fit of a pixel-integrated circular Gaussian on a plane background.
@@ -402,13 +402,13 @@ def _fit_gaussian(win, labels, sizes, c, u0, v0, x0, y0, s0, A0, bg, noise, gain
     return 1
 
 
-@njit(cache=True)
+@kernel
 def _scratch(n):
     return (np.empty(n), np.zeros(n, np.int32), np.zeros(n, np.int32), np.empty((n, 2), np.int64),
             np.empty((n, 2), np.int64), np.empty(n + 1, np.int64))
 
 
-@njit(cache=True)
+@kernel
 def _measure_window(image, u0, v0, w, h, p, pu, pv, out, n_out, scratch):
     """Find and measure the spots of one window ``image[v0:v0+h, u0:u0+w]``; the one kernel
     behind both entry points.
@@ -662,7 +662,7 @@ def _measure_window(image, u0, v0, w, h, p, pu, pv, out, n_out, scratch):
     return n_out
 
 
-@njit(cache=True)
+@kernel
 def _measure_tile_groups(image, groups, T, pad, p, out):
     """The spots of each group of hot tiles ``groups[g] = (x, y, w, h)`` (tiles of ``T`` px), in a
     window padded by ``pad`` px, into ``out``; returns the row count. The padding holds the fit box:
@@ -690,7 +690,7 @@ def _measure_tile_groups(image, groups, T, pad, p, out):
     return n
 
 
-@njit(cache=True)
+@kernel
 def _measure_roi_windows(image, centres, half, p, out):
     """The spot nearest each centre in the (2 half + 1)-px window around it into ``out[i]``; a
     window at the image border is moved inside, so a whole spot there is measured as in a full

@@ -15,7 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
+from ..compiled import kernel
 
 SUPPORTED_DISTORTION_LENGTHS = (0, 4, 5, 8)
 
@@ -41,7 +41,7 @@ def pad_distortion(coeffs) -> np.ndarray:
     return out
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def distort_point(x, y, d):
     """OpenCV's distortion of one normalized point and its 2x2 Jacobian.
 
@@ -64,7 +64,7 @@ def distort_point(x, y, d):
             rad + 2.0 * y * y * drad + 6.0 * p1 * y + 2.0 * p2 * x)
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def project_point(X, Y, Z, fx, fy, cx, cy, d):
     """Pixel ``(u, v)`` of one camera-frame point and d(u, v)/d(X, Y, Z) as 6 numbers.
 
@@ -83,7 +83,7 @@ def project_point(X, Y, Z, fx, fy, cx, cy, d):
             fy * c * iz, fy * e * iz, -fy * (c * x + e * y) * iz)
 
 
-@njit(cache=True)
+@kernel
 def _distort_many(xy, d, out, J):
     for i in range(xy.shape[0]):
         xd, yd, a, b, c, e = distort_point(xy[i, 0], xy[i, 1], d[i])
@@ -95,7 +95,7 @@ def _distort_many(xy, d, out, J):
         J[i, 1, 1] = e
 
 
-@njit(cache=True)
+@kernel
 def _project_many(X, f, c, d, uv, J):
     for i in range(X.shape[0]):
         r = project_point(X[i, 0], X[i, 1], X[i, 2], f[i, 0], f[i, 1], c[i, 0], c[i, 1], d[i])

@@ -12,7 +12,7 @@ Conventions (see ``docs/conventions.md``):
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from ..compiled import kernel
 
 
 def skew(v: np.ndarray) -> np.ndarray:
@@ -37,7 +37,7 @@ def skew(v: np.ndarray) -> np.ndarray:
     return S
 
 
-@njit(cache=True)
+@kernel
 def rodrigues(v, R):
     """Rotation matrix of one rotation vector ``v`` (3,), rad, written into ``R`` (3, 3)."""
     theta = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
@@ -58,7 +58,7 @@ def rodrigues(v, R):
     R[2, 2] = 1.0 - b * (x * x + y * y)
 
 
-@njit(cache=True)
+@kernel
 def _rodrigues_many(v, R):
     for n in range(v.shape[0]):
         rodrigues(v[n], R[n])
@@ -87,7 +87,7 @@ def matrix_to_rotvec(R: np.ndarray) -> np.ndarray:
     return xyz * scale[..., None]
 
 
-@njit(cache=True)
+@kernel
 def _quaternions(m, q):
     """Shepperd's method for each of (n, 3, 3): the largest of 4 candidate denominators."""
     for n in range(m.shape[0]):
