@@ -148,7 +148,7 @@ def _all_rows(R_wr, t_wr, R_cr, t_cr, idx, X, uv, f, c, d, r, J, front):
             J[n, :, :] = 0.0
 
 
-@kernel
+@kernel(inline="always")
 def _rig_system(R_wr, t_wr, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale, r, J, w, N, g):
     """Residuals, Jacobian and weighted normal equations of the collinearity equations.
 
@@ -158,12 +158,13 @@ def _rig_system(R_wr, t_wr, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale, r,
     Returns the cost sum(rho(w0 |r|^2)) of the loss (the plain weighted sum of squares for
     ``loss`` 0), or inf when a point is behind its camera.
     """
-    R_cw, t_cw = _camera_from_world(R_wr, t_wr, R_cr, t_cr)
+    front = np.empty(X.shape[0], np.bool_)
+    _all_rows(R_wr, t_wr, R_cr, t_cr, idx, X, uv, f, c, d, r, J, front)
     N[:, :] = 0.0
     g[:] = 0.0
     cost = 0.0
     for n in range(X.shape[0]):
-        if not _point_rows(n, idx[n], R_cw, t_cw, t_wr, X, uv, f, c, d, r, J):
+        if not front[n]:
             return np.inf
         r2 = r[n, 0] * r[n, 0] + r[n, 1] * r[n, 1]
         s2 = r2 * w0[n]                                # squared normalized residual length
@@ -194,12 +195,12 @@ def _rig_system(R_wr, t_wr, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale, r,
 
 
 @kernel
-def _solve_many(A, B, rtol):
-    """Gaussian elimination with partial pivoting of ``A X = B`` for the columns of ``B`` (n, k); returns
-    (X, ok), ``ok`` False when a pivot is at most ``rtol`` times the largest diagonal element."""
-    n, k_rhs = A.shape[0], B.shape[1]
+def _solve6(A, b, rtol):
+    """Gaussian elimination with partial pivoting; returns (x, ok). ``ok`` is False when a pivot is at
+    most ``rtol`` times the largest diagonal element (singular)."""
+    n = A.shape[0]
     M = A.copy()
-    x = B.copy()
+    x = b.copy()
     scale = 0.0
     for i in range(n):
         scale = max(scale, abs(M[i, i]))
@@ -213,43 +214,51 @@ def _solve_many(A, B, rtol):
         if p != k:
             for j in range(n):
                 M[k, j], M[p, j] = M[p, j], M[k, j]
-            for j in range(k_rhs):
-                x[k, j], x[p, j] = x[p, j], x[k, j]
+            x[k], x[p] = x[p], x[k]
         for i in range(k + 1, n):
             f = M[i, k] / M[k, k]
             for j in range(k, n):
                 M[i, j] -= f * M[k, j]
-            for j in range(k_rhs):
-                x[i, j] -= f * x[k, j]
+            x[i] -= f * x[k]
     for k in range(n - 1, -1, -1):
-        for j in range(k_rhs):
-            acc = x[k, j]
-            for i in range(k + 1, n):
-                acc -= M[k, i] * x[i, j]
-            x[k, j] = acc / M[k, k]
+        acc = x[k]
+        for j in range(k + 1, n):
+            acc -= M[k, j] * x[j]
+        x[k] = acc / M[k, k]
     return x, True
 
 
 @kernel
-def _solve6(A, b):
-    """``A x = b`` for one right-hand side; (x, ok), ``ok`` False when singular to 1e-15 of the diagonal."""
-    x, ok = _solve_many(A, b.reshape(-1, 1), 1e-15)
-    return x[:, 0].copy(), ok
-
-
-@kernel
 def _inverse6(A):
-    """Inverse of ``A``; (Q, ok), ``ok`` False (and Q NaN) only where a pivot vanishes, as
-    ``numpy.linalg.inv`` raises."""
-    Q, ok = _solve_many(A, np.eye(A.shape[0]), 0.0)
-    if not ok:
-        Q[:, :] = np.nan
-    return Q, ok
+    """Inverse of ``A``, column by column; (Q, ok), ``ok`` False (and Q NaN) only where a pivot vanishes,
+    as ``numpy.linalg.inv`` raises."""
+    n = A.shape[0]
+    Q = np.empty((n, n))
+    e = np.zeros(n)
+    for j in range(n):
+        e[j] = 1.0
+        x, ok = _solve6(A, e, 0.0)
+        e[j] = 0.0
+        if not ok:
+            Q[:, :] = np.nan
+            return Q, False
+        for i in range(n):
+            Q[i, j] = x[i]
+    return Q, True
 
 
 @kernel
-def _levenberg_marquardt(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale, max_iterations, xtol_mm, ftol_rel,
-                         r, J, w):
+def _matmul3(A, B):
+    """A @ B of two (3, 3) matrices (a loop: numba's matmul goes through BLAS, seconds to compile)."""
+    C = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            C[i, j] = A[i, 0] * B[0, j] + A[i, 1] * B[1, j] + A[i, 2] * B[2, j]
+    return C
+
+
+@kernel
+def _levenberg_marquardt(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale, max_iterations, xtol_mm, ftol_rel):
     """Gauss-Newton while it works, Levenberg-Marquardt damping when a step fails.
 
     Steps are left (world-frame) rotation-vector and translation updates; a step is accepted
@@ -257,24 +266,24 @@ def _levenberg_marquardt(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale,
     less than ``xtol_mm`` and the position by less than ``xtol_mm``, or when the cost decrease
     it predicts (g' step / 2) is below ``ftol_rel`` of the cost: then the pose is at the
     minimum to floating-point precision even where one direction is weakly determined and its
-    steps jitter above ``xtol_mm``. Returns (R, t, cost, N, iterations, status) with status 0
-    converged, 1 iteration limit, 2 singular normal matrix, 3 a point behind its camera at the
-    start, 4 damping gave up (no step lowers the cost); ``r``, ``J`` and ``w`` hold the
-    residuals, Jacobian and weights at the returned pose.
+    steps jitter above ``xtol_mm``. Returns (R, t, cost, N, w, iterations, status) with ``w`` the
+    weights at the returned pose and status 0 converged, 1 iteration limit, 2 singular normal
+    matrix, 3 a point behind its camera at the start, 4 damping gave up (no step lowers the cost).
     """
-    N = np.empty((6, 6))
-    g = np.empty(6)
+    m = X.shape[0]
+    r, J, w = np.empty((m, 2)), np.empty((m, 2, 6)), np.empty(m)
+    N, g = np.empty((6, 6)), np.empty(6)
     cost = _rig_system(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale, r, J, w, N, g)
     if not np.isfinite(cost):
-        return R, t, cost, N, 0, 3
-    rt, Jt, wt = np.empty_like(r), np.empty_like(J), np.empty_like(w)
+        return R, t, cost, N, w, 0, 3
+    rt, Jt, wt = np.empty((m, 2)), np.empty((m, 2, 6)), np.empty(m)
     Nt, gt = np.empty((6, 6)), np.empty(6)
     dR = np.empty((3, 3))
     lam = 0.0
     status = 1
     it = 0
     for it in range(1, max_iterations + 1):
-        step, ok = _solve6(N, g)                        # r = obs - proj, so J step = r
+        step, ok = _solve6(N, g, 1e-15)                 # r = obs - proj, so J step = r
         if not ok:
             status = 2
             break
@@ -289,21 +298,23 @@ def _levenberg_marquardt(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale,
             A = N.copy()
             for i in range(6):
                 A[i, i] += lam * N[i, i]
-            step, ok = _solve6(A, g)
+            step, ok = _solve6(A, g, 1e-15)
         rodrigues(step[:3], dR)
-        R_new = dR @ R
-        t_new = t + step[3:]
+        R_new = _matmul3(dR, R)
+        t_new = np.empty(3)
+        for i in range(3):
+            t_new[i] = t[i] + step[3 + i]
         cost_new = _rig_system(R_new, t_new, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale, rt, Jt, wt, Nt, gt)
         if cost_new <= cost * (1.0 + 1e-12):
             R, t, cost = R_new, t_new, cost_new
-            r[:], J[:], w[:], N[:], g[:] = rt, Jt, wt, Nt, gt
+            r, rt, J, Jt, w, wt, N, Nt, g, gt = rt, r, Jt, J, wt, w, Nt, N, gt, g
             lam = 0.0 if lam < 1e-9 else lam / 10.0
         else:
             lam = max(1e-4, lam * 10.0)
             if lam > 1e10:
                 status = 4
                 break
-    return R, t, cost, N, it, status
+    return R, t, cost, N, w, it, status
 
 
 class _Problem:
@@ -524,9 +535,14 @@ class _Fit:
     code: int                   # the LM's status code
     stat: np.ndarray
     Q: np.ndarray               # inverse of N
+    n_per_camera: np.ndarray    # (C,) observations used per camera
+    rms_per_camera_px: np.ndarray
+    n_used: int
+    n_outliers: int
+    n_behind: int
 
     def accepted(self, n_usable: int, min_points: int, variance_limit) -> bool:
-        n = int(self.used.sum())
+        n = self.n_used
         return (self.code == 0 and n >= max(min_points, 0.5 * n_usable)
                 and (variance_limit is None or self.cost <= variance_limit(2 * n - 6)))
 
@@ -573,72 +589,154 @@ def _scaled_condition(N):
 
 
 @kernel
+def _median(a):
+    """Median of a 1-D array (the mean of the two middle values for an even length), by quickselect."""
+    n = a.size
+    b = a.copy()
+    upper = _select(b, n // 2)
+    if n % 2:
+        return upper
+    lower = b[0]
+    for i in range(1, n // 2):
+        lower = max(lower, b[i])
+    return 0.5 * (lower + upper)
+
+
+@kernel
+def _select(b, k):
+    """The k-th smallest of ``b`` (reordered in place: the k smallest first)."""
+    lo, hi = 0, b.size - 1
+    while lo < hi:
+        pivot = b[(lo + hi) // 2]
+        i, j = lo, hi
+        while i <= j:
+            while b[i] < pivot:
+                i += 1
+            while b[j] > pivot:
+                j -= 1
+            if i <= j:
+                b[i], b[j] = b[j], b[i]
+                i += 1
+                j -= 1
+        if k <= j:
+            hi = j
+        elif k >= i:
+            lo = i
+        else:
+            return b[k]
+    return b[k]
+
+
+@kernel
 def _attempt_kernel(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, used_in, has_used, first_loss, loss_scale, snoop,
-                    sigma_known, q_obs, min_points, max_iterations, xtol_mm, ftol_rel):
-    """The whole of :func:`_attempt` in one compiled call; ``found`` False where no fit was made."""
+                    sigma_known, q_obs, min_points, max_iterations, xtol_mm, ftol_rel, n_cameras):
+    """The whole of :func:`_attempt` in one compiled call; ``found`` False where no fit was made. The fit
+    comes with its observations used per camera, their RMS residual length, px, and the counts of
+    outliers and of observations behind their camera.
+
+    Written as loops over the observations: array expressions would each bring numba's shape checks
+    and their error messages to compile.
+    """
     m = X.shape[0]
     r = np.empty((m, 2))
     J = np.empty((m, 2, 6))
     front = np.empty(m, np.bool_)
     _all_rows(R, t, R_cr, t_cr, idx, X, uv, f, c, d, r, J, front)
-    used = front.copy()
-    if has_used:
-        used &= used_in
-    elif snoop and front.any():
-        e2 = r[:, 0] ** 2 + r[:, 1] ** 2
-        e2f = e2[front]
-        if e2f.max() > 2500.0:
-            used &= e2 <= max(2500.0, 100.0 * np.median(e2f))
+    used = np.empty(m, np.bool_)
+    n_front = 0
+    for n in range(m):
+        used[n] = front[n] and (used_in[n] if has_used else True)
+        n_front += front[n]
+    if not has_used and snoop and n_front > 0:
+        e2 = np.empty(n_front)
+        k = 0
+        for n in range(m):
+            if front[n]:
+                e2[k] = r[n, 0] ** 2 + r[n, 1] ** 2
+                k += 1
+        if e2.max() > 2500.0:
+            limit = max(2500.0, 100.0 * _median(e2))
+            for n in range(m):
+                used[n] = front[n] and r[n, 0] ** 2 + r[n, 1] ** 2 <= limit
     found = False
     loss, total = first_loss, 0
     fit_used, fit_out, fit_front, fit_r, fit_w = used, used, front, r, np.zeros(m)
     fit_N, fit_Q, fit_stat = np.zeros((6, 6)), np.zeros((6, 6)), np.zeros(m)
     fit_R, fit_t, fit_cost, fit_total, fit_code = R, t, 0.0, 0, 0
     for _ in range(10):
-        sel = np.flatnonzero(used)
-        n_used = sel.size
+        n_used = 0
+        for n in range(m):
+            n_used += used[n]
         if n_used < min_points:
             break
-        if n_used == m:
-            idx_s, X_s, uv_s, w0_s = idx, X, uv, w0
-        else:
-            idx_s, X_s, uv_s, w0_s = idx[sel], X[sel], uv[sel], w0[sel]
-        r_s, J_s, w_s = np.empty((n_used, 2)), np.empty((n_used, 2, 6)), np.empty(n_used)
-        R, t, cost, N, it, code = _levenberg_marquardt(R, t, R_cr, t_cr, idx_s, X_s, uv_s, f, c, d, w0_s, loss,
-                                                       loss_scale, max_iterations, xtol_mm, ftol_rel, r_s, J_s, w_s)
+        sel = np.empty(n_used, np.int64)
+        k = 0
+        for n in range(m):
+            if used[n]:
+                sel[k] = n
+                k += 1
+        idx_s, X_s, uv_s, w0_s = np.empty(n_used, np.int64), np.empty((n_used, 3)), np.empty((n_used, 2)), \
+            np.empty(n_used)
+        for k in range(n_used):
+            n = sel[k]
+            idx_s[k], w0_s[k] = idx[n], w0[n]
+            X_s[k, 0], X_s[k, 1], X_s[k, 2] = X[n, 0], X[n, 1], X[n, 2]
+            uv_s[k, 0], uv_s[k, 1] = uv[n, 0], uv[n, 1]
+        R, t, cost, N, w_s, it, code = _levenberg_marquardt(R, t, R_cr, t_cr, idx_s, X_s, uv_s, f, c, d, w0_s, loss,
+                                                            loss_scale, max_iterations, xtol_mm, ftol_rel)
         total += it
         w = np.zeros(m)
-        w[sel] = w_s
+        for k in range(n_used):
+            w[sel[k]] = w_s[k]
         r = np.empty((m, 2))
         J = np.empty((m, 2, 6))
         front = np.empty(m, np.bool_)
         _all_rows(R, t, R_cr, t_cr, idx, X, uv, f, c, d, r, J, front)
         Q, _ = _inverse6(N)
         dof = 2 * n_used - 6
-        unit = observation_test(r, J, used, w0, Q)
-        if sigma_known:
-            stat = unit
-        else:                                   # the statistic scales with 1 / s2
+        stat = observation_test(r, J, used, w0, Q)
+        if not sigma_known:                     # the statistic scales with 1 / s2
             if not found or dof <= 0:           # robust scale: the median of chi2(2) is 2 ln 2
-                s2 = max(np.median(unit[sel]) / (2.0 * np.log(2.0)), 1e-300)
+                unit_used = np.empty(n_used)
+                for k in range(n_used):
+                    unit_used[k] = stat[sel[k]]
+                s2 = max(_median(unit_used) / (2.0 * np.log(2.0)), 1e-300)
             else:
                 acc = 0.0
-                for n in sel:
+                for k in range(n_used):
+                    n = sel[k]
                     acc += w0[n] * (r[n, 0] * r[n, 0] + r[n, 1] * r[n, 1])
                 s2 = max(acc / dof, 1e-300)
-            stat = unit / s2                    # an exact fit (s2 at its floor): every test fails
-        outliers = front & (stat > q_obs)
+            for n in range(m):
+                stat[n] = stat[n] / s2          # an exact fit (s2 at its floor): every test fails
+        outliers = np.empty(m, np.bool_)
+        new_used = np.empty(m, np.bool_)
+        same = True
+        for n in range(m):
+            outliers[n] = front[n] and stat[n] > q_obs
+            new_used[n] = front[n] and not outliers[n]
+            same = same and new_used[n] == used[n]
         found = True
         fit_R, fit_t, fit_used, fit_out, fit_front, fit_r, fit_w = R, t, used, outliers, front, r, w
         fit_N, fit_cost, fit_total, fit_code, fit_stat, fit_Q = N, cost, total, code, stat, Q
         if code != 0 or not snoop:
             break
-        new_used = front & ~outliers
-        if loss == 0 and np.all(new_used == used):
+        if loss == 0 and same:
             break
         used, loss = new_used, 0
+    n_per = np.zeros(n_cameras, np.int64)      # the summary of the returned fit, per camera
+    rms = np.zeros(n_cameras)
+    n_out, n_behind = 0, 0
+    for n in range(m):
+        if fit_used[n]:
+            n_per[idx[n]] += 1
+            rms[idx[n]] += fit_r[n, 0] * fit_r[n, 0] + fit_r[n, 1] * fit_r[n, 1]
+        n_out += fit_out[n]
+        n_behind += not fit_front[n]
+    for k in range(n_cameras):
+        rms[k] = np.sqrt(rms[k] / n_per[k]) if n_per[k] > 0 else np.nan
     return (found, fit_R, fit_t, fit_used, fit_out, fit_front, fit_r, fit_w, fit_N, fit_cost, fit_total, fit_code,
-            fit_stat, fit_Q)
+            fit_stat, fit_Q, n_per, rms, n_out, n_behind)
 
 
 def _attempt(problem: _Problem, R, t, w0, first_loss: int, loss_scale, snoop: bool, sigma_known: bool,
@@ -658,26 +756,15 @@ def _attempt(problem: _Problem, R, t, w0, first_loss: int, loss_scale, snoop: bo
         p.f, p.c, p.d, np.ascontiguousarray(w0, dtype=float),
         np.ascontiguousarray(used, dtype=np.bool_) if has_used else _NO_MASK, has_used, int(first_loss),
         float(loss_scale), bool(snoop), bool(sigma_known), float(q_obs), int(min_points), int(max_iterations),
-        float(xtol_mm), float(ftol_rel))
+        float(xtol_mm), float(ftol_rel), int(p.R_cr.shape[0]))
     if not out[0]:
         return None
-    R, t, used, outliers, front, r, w, N, cost, total, code, stat, Q = out[1:]
-    return _Fit(R, t, used, outliers, front, r, w, N, float(cost), int(total), int(code), stat, Q)
+    R, t, used, outliers, front, r, w, N, cost, total, code, stat, Q, n_per, rms, n_out, n_behind = out[1:]
+    return _Fit(R, t, used, outliers, front, r, w, N, float(cost), int(total), int(code), stat, Q, n_per, rms,
+                int(n_per.sum()), int(n_out), int(n_behind))
 
 
 _NO_MASK = np.zeros(0, np.bool_)
-_NO_SIGMA = np.zeros(0)
-
-
-@kernel
-def _usable(uv, X, sigma):
-    """(m,) bool: image point, control point (and sigma, unless ``sigma`` is empty) finite, sigma > 0."""
-    m = uv.shape[0]
-    ok = np.empty(m, np.bool_)
-    for n in range(m):
-        ok[n] = (np.isfinite(uv[n, 0]) and np.isfinite(uv[n, 1]) and np.isfinite(X[n, 0]) and np.isfinite(X[n, 1])
-                 and np.isfinite(X[n, 2]) and (sigma.size == 0 or (np.isfinite(sigma[n]) and sigma[n] > 0.0)))
-    return ok
 
 
 def resect(rig: Rig, camera_index, uv, points_world, T_world_rig_prior=None, *,
@@ -751,7 +838,9 @@ def resect(rig: Rig, camera_index, uv, points_world, T_world_rig_prior=None, *,
     X_all = np.asarray(points_world, dtype=float).reshape(-1, 3)
     m_all = idx_all.size
     sig_all = None if sigma_px is None else np.broadcast_to(np.asarray(sigma_px, float), (m_all,))
-    finite = _usable(uv_all, X_all, _NO_SIGMA if sig_all is None else np.ascontiguousarray(sig_all))
+    finite = np.isfinite(uv_all).all(axis=1) & np.isfinite(X_all).all(axis=1)
+    if sig_all is not None:
+        finite &= np.isfinite(sig_all) & (sig_all > 0)
     m = int(finite.sum())
     if m < min_points:
         res = _failed(STATUS_TOO_FEW_POINTS, f"{m} usable observations, at least {min_points} needed", rig, m_all)
@@ -794,7 +883,7 @@ def resect(rig: Rig, camera_index, uv, points_world, T_world_rig_prior=None, *,
         ka, kb = a.accepted(m, min_points, limit), b.accepted(m, min_points, limit)
         if ka != kb:
             return a if ka else b
-        return a if (a.used.sum(), -a.cost) >= (b.used.sum(), -b.cost) else b
+        return a if (a.n_used, -a.cost) >= (b.n_used, -b.cost) else b
 
     fit = None
     if loss != ROBUST:
@@ -835,8 +924,8 @@ def _result(rig, problem, fit: _Fit, keep, finite, m_all, sigma_known, limit, mi
                       rig, m_all)
         res.iterations, res.dropped = fit.iterations, ~finite
         return res
-    n_per, rms, n_used, n_out, n_behind = _camera_summary(problem.idx, fit.r, used, fit.outliers, fit.front,
-                                                          rig.n_cameras)
+    n_per, rms, n_used, n_out, n_behind = fit.n_per_camera, fit.rms_per_camera_px, fit.n_used, fit.n_outliers, \
+        fit.n_behind
     dof = 2 * n_used - 6
     sigma0 = float(np.sqrt(fit.cost / dof)) if dof > 0 else np.nan
     cov = fit.Q * _REPORTED_OUTER if sigma_known else fit.Q * ((sigma0**2 if dof > 0 else np.nan) * _REPORTED_OUTER)
@@ -884,25 +973,6 @@ _LM_STATUS = {0: STATUS_CONVERGED, 1: STATUS_MAX_ITERATIONS, 2: STATUS_SINGULAR,
 _LM_MESSAGE = {STATUS_MAX_ITERATIONS: "stopped after {it} iterations without converging",
                STATUS_SINGULAR: "the normal matrix became singular at iteration {it}",
                STATUS_DAMPED_OUT: "no damped step lowered the cost after iteration {it}"}
-
-
-@kernel
-def _camera_summary(idx, r, used, outliers, front, n_cameras):
-    """Observations used per camera (C,), the RMS of their residual lengths (C,) px (NaN where none),
-    and the counts used, outliers, behind their camera."""
-    n_per = np.zeros(n_cameras, np.int64)
-    sums = np.zeros(n_cameras)
-    n_out, n_behind = 0, 0
-    for n in range(idx.size):
-        if used[n]:
-            n_per[idx[n]] += 1
-            sums[idx[n]] += r[n, 0] * r[n, 0] + r[n, 1] * r[n, 1]
-        n_out += outliers[n]
-        n_behind += not front[n]
-    rms = np.empty(n_cameras)
-    for k in range(n_cameras):
-        rms[k] = np.sqrt(sums[k] / n_per[k]) if n_per[k] > 0 else np.nan
-    return n_per, rms, int(n_per.sum()), n_out, n_behind
 
 
 def resect_single_camera(rig: Rig, camera: int, camera_index, uv, points_world,

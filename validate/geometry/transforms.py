@@ -11,6 +11,7 @@ Conventions (see ``docs/conventions.md``):
 
 from __future__ import annotations
 
+import math
 import numpy as np
 from ..compiled import kernel
 
@@ -245,8 +246,7 @@ def mean_pose(T_world_rig: np.ndarray) -> np.ndarray:
     return make_transform(U @ D @ Vt, T_world_rig[:, :3, 3].mean(axis=0))
 
 
-@kernel
-def _so3_jacobian_coefficients(theta):
+def _so3_jacobian_coefficients(theta: float):
     """``(a, b, d)`` of V = I + a K + b K^2 (the left Jacobian of SO(3) in the SE(3) exponential, K = [phi]x,
     theta = |phi|) and of V^-1 = I - K / 2 + d K^2; series below 0.05 rad, where the closed forms cancel."""
     t2 = theta * theta
@@ -254,64 +254,36 @@ def _so3_jacobian_coefficients(theta):
         return (0.5 - t2 / 24.0 + t2 * t2 / 720.0, 1.0 / 6.0 - t2 / 120.0 + t2 * t2 / 5040.0,
                 1.0 / 12.0 + t2 / 720.0 + t2 * t2 / 30240.0)
     half = 0.5 * theta
-    return ((1.0 - np.cos(theta)) / t2, (theta - np.sin(theta)) / (t2 * theta),
-            (1.0 - half * np.cos(half) / np.sin(half)) / t2)
+    return ((1.0 - math.cos(theta)) / t2, (theta - math.sin(theta)) / (t2 * theta),
+            (1.0 - half / math.tan(half)) / t2)
 
 
-@kernel
-def _apply_so3_jacobian(phi, a, b, x, out):
-    """``out = (I + a K + b K^2) x`` with K = [phi]x, all (3,)."""
-    kx0 = phi[1] * x[2] - phi[2] * x[1]
-    kx1 = phi[2] * x[0] - phi[0] * x[2]
-    kx2 = phi[0] * x[1] - phi[1] * x[0]
-    kkx0 = phi[1] * kx2 - phi[2] * kx1
-    kkx1 = phi[2] * kx0 - phi[0] * kx2
-    kkx2 = phi[0] * kx1 - phi[1] * kx0
-    out[0] = x[0] + a * kx0 + b * kkx0
-    out[1] = x[1] + a * kx1 + b * kkx1
-    out[2] = x[2] + a * kx2 + b * kkx2
-
-
-@kernel
-def _se3_log(T, twist):
-    """Twist (6,) of one (4, 4) transform, written into ``twist``."""
-    q = np.empty((1, 4))
-    _quaternions(np.ascontiguousarray(T[:3, :3]).reshape(1, 3, 3), q)
-    s = np.sqrt(q[0, 0] ** 2 + q[0, 1] ** 2 + q[0, 2] ** 2)
-    w = q[0, 3]
-    scale = (2.0 / (w if w != 0.0 else 1.0)) if s < 1e-12 else 2.0 * np.arctan2(s, w) / s
-    phi = q[0, :3] * scale
-    _, _, d = _so3_jacobian_coefficients(np.sqrt(phi[0] ** 2 + phi[1] ** 2 + phi[2] ** 2))
-    twist[:3] = phi
-    rho = np.empty(3)
-    _apply_so3_jacobian(phi, -0.5, d, np.ascontiguousarray(T[:3, 3]), rho)
-    twist[3:] = rho
-
-
-@kernel
-def _se3_exp(twist, T):
-    """(4, 4) transform of one twist (6,), written into ``T``."""
-    phi = np.ascontiguousarray(twist[:3])
-    a, b, _ = _so3_jacobian_coefficients(np.sqrt(phi[0] ** 2 + phi[1] ** 2 + phi[2] ** 2))
-    R = np.empty((3, 3))
-    rodrigues(phi, R)
-    t = np.empty(3)
-    _apply_so3_jacobian(phi, a, b, np.ascontiguousarray(twist[3:]), t)
-    T[:, :] = 0.0
-    T[:3, :3] = R
-    T[:3, 3] = t
-    T[3, 3] = 1.0
+def _apply_so3_jacobian(phi, a: float, b: float, x) -> list:
+    """``(I + a K + b K^2) x`` with K = [phi]x, in Python floats (3-vectors: faster than NumPy calls)."""
+    p0, p1, p2 = phi
+    x0, x1, x2 = x
+    k0, k1, k2 = p1 * x2 - p2 * x1, p2 * x0 - p0 * x2, p0 * x1 - p1 * x0
+    return [x0 + a * k0 + b * (p1 * k2 - p2 * k1), x1 + a * k1 + b * (p2 * k0 - p0 * k2),
+            x2 + a * k2 + b * (p0 * k1 - p1 * k0)]
 
 
 def se3_log(T: np.ndarray) -> np.ndarray:
     """Twist (6,) = (rotation vector rad, rho mm) with ``se3_exp(twist) == T`` (4, 4)."""
-    twist = np.empty(6)
-    _se3_log(np.ascontiguousarray(T, dtype=float), twist)
-    return twist
+    T = np.asarray(T, dtype=float)
+    x, y, z, w = matrix_to_quaternion(T[:3, :3]).tolist()      # as matrix_to_rotvec, in Python floats
+    s = math.sqrt(x * x + y * y + z * z)
+    scale = 2.0 / (w if w != 0.0 else 1.0) if s < 1e-12 else 2.0 * math.atan2(s, w) / s
+    phi = [x * scale, y * scale, z * scale]
+    _, _, d = _so3_jacobian_coefficients(math.sqrt(phi[0] ** 2 + phi[1] ** 2 + phi[2] ** 2))
+    return np.array(phi + _apply_so3_jacobian(phi, -0.5, d, T[:3, 3].tolist()))
 
 
 def se3_exp(twist: np.ndarray) -> np.ndarray:
     """Rigid transform (4, 4) of a twist (6,) = (rotation vector rad, rho mm): a screw motion."""
-    T = np.empty((4, 4))
-    _se3_exp(np.ascontiguousarray(twist, dtype=float), T)
+    twist = np.asarray(twist, dtype=float)
+    phi = twist[:3].tolist()
+    a, b, _ = _so3_jacobian_coefficients(math.sqrt(phi[0] ** 2 + phi[1] ** 2 + phi[2] ** 2))
+    T = np.eye(4)
+    T[:3, :3] = rotvec_to_matrix(twist[:3])
+    T[:3, 3] = _apply_so3_jacobian(phi, a, b, twist[3:].tolist())
     return T
