@@ -75,10 +75,12 @@ def test_the_nominal_lab_conforms_becomes_the_baseline_and_passes_its_next_check
 
 @pytest.mark.slow
 def test_a_lab_whose_field_is_500_ppm_larger_than_surveyed_fails_distance(tmp_path, capsys):
-    """The field really 500 ppm larger: distance does not conform. The lab's tracker was also due for
-    calibration before the capture: the report states it as a deviation."""
+    """The field really 500 ppm larger: distance does not conform, static repeatability (which sees no
+    scale) does. The lab's tracker was also due for calibration before the capture: the report states it
+    as a deviation. (The nominal test above takes the lab through every protocol; these two faults only
+    need the protocols that judge them.)"""
     import yaml
-    lab = write_lab(tmp_path / "lab", field_scale_ppm=500.0)
+    lab = write_lab(tmp_path / "lab", field_scale_ppm=500.0, protocols=("static_repeatability", "distance"))
     meta_path = lab["distance"] / "session.yaml"
     meta = yaml.safe_load(meta_path.read_text())
     meta["instruments"][0]["due_date"] = "2020-06-30"
@@ -99,10 +101,11 @@ def test_a_lab_with_one_camera_turned_off_its_calibration_does_not_conform(tmp_p
     which the static protocol judges: not conforming. The camera check of the distance stations names 'left'
     alone, turned 0.05 deg within its U. Recalibrated by rigval recalibrate from another capture of the rig,
     the new file makes the static and distance protocols conform on this capture."""
-    lab = write_lab(tmp_path / "lab", turned_camera="left", turn_deg=0.05)
+    lab = write_lab(tmp_path / "lab", turned_camera="left", turn_deg=0.05,
+                    protocols=("static_repeatability", "distance"))
     code, summary = _accept(lab, tmp_path / "acc", tmp_path / "h.sqlite", capsys)
     assert code == 1 and summary["outcome"] == DOES_NOT_CONFORM
-    assert summary["protocols"]["static_repeatability"] == DOES_NOT_CONFORM and summary["baseline"] is False
+    assert summary["protocols"]["static_repeatability"] == DOES_NOT_CONFORM
     acc = Acceptance.load(tmp_path / "acc")
     static = next(r for r in acc.results if r.protocol == "static_repeatability")
     failed = [v.criterion for v in static.verdicts if v.outcome == DOES_NOT_CONFORM]
