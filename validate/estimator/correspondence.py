@@ -139,9 +139,9 @@ def predicted_image(rig, points_world: np.ndarray, T_world_rig: np.ndarray, marg
     (deeper than ``min_depth_mm``) that fall inside its image, ``margin_px`` from the edge
     (negative: also a little outside, for spots entering the view).
     """
-    T_cam_world = rig.T_cam_rig @ np.linalg.inv(T_world_rig)
+    R_rw = T_world_rig[:3, :3].T                              # the rigid inverse, T_rig_world
+    R_cw = rig.T_cam_rig[:, :3, :3] @ R_rw
+    t_cw = rig.T_cam_rig[:, :3, 3] - R_cw @ T_world_rig[:3, 3]
     f, c, d = rig.per_camera_arrays()
-    size = np.array([[cam.width, cam.height] for cam in rig.cameras], float)
-    return _project_field(np.ascontiguousarray(T_cam_world[:, :3, :3]), np.ascontiguousarray(T_cam_world[:, :3, 3]),
-                          f, c, d, size, np.ascontiguousarray(points_world, dtype=float), float(margin_px),
-                          float(min_depth_mm))
+    return _project_field(R_cw, t_cw, f, c, d, rig.image_sizes, np.ascontiguousarray(points_world, dtype=float),
+                          float(margin_px), float(min_depth_mm))

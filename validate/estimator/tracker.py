@@ -237,8 +237,9 @@ class Tracker:
         """A pose verifies itself: matches in two cameras or more (where two see LEDs) and at least
         ``min_coverage`` of the LEDs it predicts well inside the images matched."""
         pc, _, _ = self.predicted_image(res.T_world_rig, margin_px=10.0)
-        seen = np.unique(pc).size
-        matched = np.unique(cam_idx[rows]).size
+        n_cam = self.rig.n_cameras
+        seen = np.count_nonzero(np.bincount(pc, minlength=n_cam))
+        matched = np.count_nonzero(np.bincount(cam_idx[rows], minlength=n_cam))
         return matched >= min(2, seen) and rows.size >= self.cfg.min_coverage * pc.size
 
     def _solve(self, prior, cam_idx, uv, rows, leds, verify: bool = True):

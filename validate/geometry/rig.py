@@ -69,6 +69,13 @@ class Rig:
         except ValueError:
             raise KeyError(f"no camera named {name!r}; the rig has {self.names}") from None
 
+    @cached_property
+    def image_sizes(self) -> np.ndarray:
+        """(C, 2) image width and height of each camera, px (read-only)."""
+        size = np.array([[c.width, c.height] for c in self.cameras], float)
+        size.flags.writeable = False
+        return size
+
     def per_camera_arrays(self):
         """Stacked intrinsics for vectorized projection: f (C, 2), c (C, 2), dist8 (C, 8)."""
         return self._intrinsic_arrays

@@ -165,6 +165,12 @@ def transform_from_rotvec(rotvec: np.ndarray, t: np.ndarray) -> np.ndarray:
 def invert_transform(T: np.ndarray) -> np.ndarray:
     """Invert rigid transforms (..., 4, 4): ``T_b_a`` from ``T_a_b``."""
     T = np.asarray(T, dtype=float)
+    if T.ndim == 2:                             # one transform (the per-frame case): no einsum
+        out = np.zeros((4, 4))
+        out[:3, :3] = T[:3, :3].T
+        out[:3, 3] = -(out[:3, :3] @ T[:3, 3])
+        out[3, 3] = 1.0
+        return out
     R = T[..., :3, :3]
     t = T[..., :3, 3]
     Rt = np.swapaxes(R, -1, -2)

@@ -68,6 +68,7 @@ POSE_COLUMNS = [
 POSE_ROW = [c.name for c in POSE_COLUMNS]
 POSE_STD_COLUMNS = [f"std_{p}" for p in POSE_PARAMETERS]
 POSE_COV_COLUMNS = [f"cov_{i}{j}" for i in range(6) for j in range(i, 6)]
+_UPPER = np.triu_indices(6)                    # the order of POSE_COV_COLUMNS
 
 
 def pose_fields(T_world_rig: np.ndarray | None) -> dict:
@@ -81,9 +82,9 @@ def pose_fields(T_world_rig: np.ndarray | None) -> dict:
 
 def uncertainty_fields(std: np.ndarray, covariance: np.ndarray | None = None) -> dict:
     """``std_*`` (and ``cov_ij``) of one pose row from a pose's std (6,) and covariance (6, 6)."""
-    out = dict(zip(POSE_STD_COLUMNS, std))
+    out = dict(zip(POSE_STD_COLUMNS, std.tolist()))
     if covariance is not None:
-        out.update({f"cov_{i}{j}": covariance[i, j] for i in range(6) for j in range(i, 6)})
+        out.update(zip(POSE_COV_COLUMNS, np.asarray(covariance)[_UPPER].tolist()))
     return out
 
 
