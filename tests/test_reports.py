@@ -204,10 +204,42 @@ def test_existing_output_is_kept_and_an_interrupted_run_leaves_no_report(run, tm
     out = tmp_path / "killed"
     p = subprocess.Popen([sys.executable, "-m", "rigval", "acceptance", "--out", str(out)],
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    time.sleep(8.0)                              # well into the protocols, before the report is written
+    deadline = time.monotonic() + 60.0          # killed in the protocols, once its workers run them
+    workers = []
+    while not workers and p.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.2)
+        workers = _children(p.pid)
+    assert workers, "the acceptance runs its protocols in worker processes"
+    time.sleep(1.0)
     p.send_signal(signal.SIGKILL)
     p.wait()
     assert not out.exists() and not (out / "report.html").exists()
+    # its workers do not outlive it (they would wait on their queue for ever)
+    deadline = time.monotonic() + 15.0
+    while any(_alive(pid) for pid in workers) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not [pid for pid in workers if _alive(pid)]
+
+
+def _alive(pid: int) -> bool:
+    """The process runs (a zombie, ended but not yet reaped by its new parent, does not)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def _children(pid: int) -> list:
+    """The process ids whose parent is ``pid`` (Linux /proc)."""
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            out.append(int(stat.parent.name))
+    return out
 
 
 @pytest.mark.slow

@@ -77,8 +77,22 @@ def executor(workers: int | None = None, scheduler: str | None = None):
     if n <= 1:
         yield SerialExecutor(), ExecutorInfo("serial", 1)
         return
-    with ProcessPoolExecutor(max_workers=n) as ex:
+    with ProcessPoolExecutor(max_workers=n, initializer=_exit_with_parent, initargs=(os.getpid(),)) as ex:
         yield ex, ExecutorInfo("processes", n)
+
+
+def _exit_with_parent(parent_pid: int):
+    """Worker initializer: end this worker when the process that started it is gone. A parent killed
+    outright (SIGKILL, the out-of-memory killer) never shuts its pool down, and its workers would wait
+    on their queue for ever."""
+    import threading
+    import time
+
+    def watch():
+        while os.getppid() == parent_pid:
+            time.sleep(0.5)
+        os._exit(1)
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
 def ordered_map(ex: Executor, fn, items, window: int = 8):
