@@ -73,7 +73,7 @@ def far_prior_against_poselib(scene, T, cam, X, uv, repeat, n_frames=40):
     def theirs():
         return [poselib.refine_generalized_absolute_pose(p2, p3, start, ext, cams, {})[0] for p2, p3, start in inputs]
     out["poselib_us"] = median_time(theirs, repeat) / n_frames * 1e6
-    diff = [np.linalg.norm(invert_transform(r.T_world_rig)[:3, 3] - p.t) for r, p in zip(ours("robust"), theirs())]
+    diff = [np.linalg.norm(invert_transform(r.T_world_rig)[:3, 3] - p.t) for r, p in zip(ours("linear"), theirs())]
     out.update({"poselib_max_difference_mm": float(np.max(diff)), "robust_over_poselib": out["robust_us"] /
                 out["poselib_us"], "linear_over_poselib": out["linear_us"] / out["poselib_us"]})
     return out
@@ -157,7 +157,7 @@ def main(argv=None):
     print(f"  rigval resect, robust       {f['robust_us']:8.1f} us")
     print(f"  rigval resect, linear       {f['linear_us']:8.1f} us")
     if "poselib_us" in f:
-        print(f"  poselib refine_generalized  {f['poselib_us']:8.1f} us   (baseline; poses agree to "
+        print(f"  poselib refine_generalized  {f['poselib_us']:8.1f} us   (baseline; linear fits agree to "
               f"{f['poselib_max_difference_mm']:.1e} mm)")
         print(f"  robust / PoseLib {f['robust_over_poselib']:5.2f} x (goal <= 1.5 x), "
               f"linear / PoseLib {f['linear_over_poselib']:5.2f} x (goal <= 1.2 x)")
