@@ -155,9 +155,16 @@ def render(size, uv, flux_dn, rng, sigma_px=1.2):
         x1, y1 = min(int(np.floor(u)) + r + 1, w), min(int(np.floor(v)) + r + 1, h)
         mean[y0:y1, x0:x1] += f * np.outer(_pixel_gaussian(y0, y1 - y0, v, sigma_px),
                                            _pixel_gaussian(x0, x1 - x0, u, sigma_px))
-    sd = np.sqrt(np.maximum(mean, 0) / SENSOR["gain_e_per_dn"] + SENSOR["read_noise_dn"] ** 2)
-    dn = np.round(mean + sd * rng.standard_normal(mean.shape))
-    return np.clip(dn, 0, 2 ** SENSOR["bit_depth"] - 1).astype(np.uint16)
+    sd = np.maximum(mean, 0)                    # in place, the same operations in the same order: the same image
+    sd /= SENSOR["gain_e_per_dn"]
+    sd += SENSOR["read_noise_dn"] ** 2
+    np.sqrt(sd, out=sd)
+    dn = rng.standard_normal(mean.shape)
+    dn *= sd
+    dn += mean
+    np.round(dn, out=dn)
+    np.clip(dn, 0, 2 ** SENSOR["bit_depth"] - 1, out=dn)
+    return dn.astype(np.uint16)
 
 
 def _yaml(path, data):
