@@ -328,25 +328,20 @@ class _Problem:
         T_cam_rig = rig.T_cam_rig
         self.R_cr = np.ascontiguousarray(T_cam_rig[:, :3, :3])
         self.t_cr = np.ascontiguousarray(T_cam_rig[:, :3, 3])
-        m = self.X.shape[0]
-        self.r = np.empty((m, 2))
-        self.J = np.empty((m, 2, 6))
-        self.w = np.empty(m)
 
     def evaluate(self, R_wr, t_wr):
         """Residuals (m, 2) = observed - projected, the (m, 2, 6) Jacobian and (m,) bool in front of
         the camera; NaN residuals (and zero Jacobian rows) behind it."""
-        front = np.empty(self.X.shape[0], np.bool_)
+        m = self.X.shape[0]
+        r, J, front = np.empty((m, 2)), np.empty((m, 2, 6)), np.empty(m, np.bool_)
         _all_rows(np.ascontiguousarray(R_wr, dtype=float), np.ascontiguousarray(t_wr, dtype=float), self.R_cr,
-                  self.t_cr, self.idx, self.X, self.uv, self.f, self.c, self.d, self.r, self.J, front)
-        return self.r.copy(), self.J.copy(), front
+                  self.t_cr, self.idx, self.X, self.uv, self.f, self.c, self.d, r, J, front)
+        return r, J, front
 
     def subset(self, keep) -> "_Problem":
         sub = object.__new__(_Problem)
         sub.idx, sub.uv, sub.X = (np.ascontiguousarray(a[keep]) for a in (self.idx, self.uv, self.X))
         sub.f, sub.c, sub.d, sub.R_cr, sub.t_cr = self.f, self.c, self.d, self.R_cr, self.t_cr
-        m = sub.X.shape[0]
-        sub.r, sub.J, sub.w = np.empty((m, 2)), np.empty((m, 2, 6)), np.empty(m)
         return sub
 
 
@@ -533,7 +528,6 @@ class _Fit:
     cost: float
     iterations: int
     code: int                   # the LM's status code
-    stat: np.ndarray
     Q: np.ndarray               # inverse of N
     n_per_camera: np.ndarray    # (C,) observations used per camera
     rms_per_camera_px: np.ndarray
@@ -661,7 +655,7 @@ def _attempt_kernel(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, used_in, has_used
     found = False
     loss, total = first_loss, 0
     fit_used, fit_out, fit_front, fit_r, fit_w = used, used, front, r, np.zeros(m)
-    fit_N, fit_Q, fit_stat = np.zeros((6, 6)), np.zeros((6, 6)), np.zeros(m)
+    fit_N, fit_Q = np.zeros((6, 6)), np.zeros((6, 6))
     fit_R, fit_t, fit_cost, fit_total, fit_code = R, t, 0.0, 0, 0
     for _ in range(10):
         n_used = 0
@@ -718,7 +712,7 @@ def _attempt_kernel(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, used_in, has_used
             same = same and new_used[n] == used[n]
         found = True
         fit_R, fit_t, fit_used, fit_out, fit_front, fit_r, fit_w = R, t, used, outliers, front, r, w
-        fit_N, fit_cost, fit_total, fit_code, fit_stat, fit_Q = N, cost, total, code, stat, Q
+        fit_N, fit_cost, fit_total, fit_code, fit_Q = N, cost, total, code, Q
         if code != 0 or not snoop:
             break
         if loss == 0 and same:
@@ -736,7 +730,7 @@ def _attempt_kernel(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, used_in, has_used
     for k in range(n_cameras):
         rms[k] = np.sqrt(rms[k] / n_per[k]) if n_per[k] > 0 else np.nan
     return (found, fit_R, fit_t, fit_used, fit_out, fit_front, fit_r, fit_w, fit_N, fit_cost, fit_total, fit_code,
-            fit_stat, fit_Q, n_per, rms, n_out, n_behind)
+            fit_Q, n_per, rms, n_out, n_behind)
 
 
 def _attempt(problem: _Problem, R, t, w0, first_loss: int, loss_scale, snoop: bool, sigma_known: bool,
@@ -759,8 +753,8 @@ def _attempt(problem: _Problem, R, t, w0, first_loss: int, loss_scale, snoop: bo
         float(xtol_mm), float(ftol_rel), int(p.R_cr.shape[0]))
     if not out[0]:
         return None
-    R, t, used, outliers, front, r, w, N, cost, total, code, stat, Q, n_per, rms, n_out, n_behind = out[1:]
-    return _Fit(R, t, used, outliers, front, r, w, N, float(cost), int(total), int(code), stat, Q, n_per, rms,
+    R, t, used, outliers, front, r, w, N, cost, total, code, Q, n_per, rms, n_out, n_behind = out[1:]
+    return _Fit(R, t, used, outliers, front, r, w, N, float(cost), int(total), int(code), Q, n_per, rms,
                 int(n_per.sum()), int(n_out), int(n_behind))
 
 
@@ -866,8 +860,6 @@ def resect(rig: Rig, camera_index, uv, points_world, T_world_rig_prior=None, *,
         limit.ref_px = ref_px
 
     def weights(R, t):
-        if psig is None:
-            return np.full(m, 1.0) if sig_all is None else 1.0 / sig_all[keep] ** 2
         return 1.0 / observation_sigma(None if sig_all is None else sig_all[keep], psig, problem, R, t) ** 2
 
     def run(T, first_loss, snoop, used=None):

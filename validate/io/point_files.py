@@ -82,7 +82,7 @@ def pose_fields(T_world_rig: np.ndarray | None) -> dict:
 
 def uncertainty_fields(std: np.ndarray, covariance: np.ndarray | None = None) -> dict:
     """``std_*`` (and ``cov_ij``) of one pose row from a pose's std (6,) and covariance (6, 6)."""
-    out = dict(zip(POSE_STD_COLUMNS, std.tolist()))
+    out = dict(zip(POSE_STD_COLUMNS, np.asarray(std, dtype=float).tolist()))
     if covariance is not None:
         out.update(zip(POSE_COV_COLUMNS, np.asarray(covariance)[_UPPER].tolist()))
     return out
