@@ -47,6 +47,30 @@ def test_p3p_finds_the_true_pose_and_opencvs_solutions():
     assert n_cv >= 300
 
 
+def test_the_quartic_solver_finds_every_positive_real_root_and_no_other():
+    """Quartics built from their roots (a closed form): four real roots of both signs, close pairs and a
+    complex pair, with leading coefficients down to 1e-6; every positive root is found to 1e-9 relative,
+    in ascending order, and nothing else (P3P needs the positive depth ratios only)."""
+    from rigval.estimator.p3p import _quartic_positive_roots
+    rng = np.random.default_rng(8)
+    out, crit = np.empty(4), np.empty(5)
+    for trial in range(2000):
+        kind = trial % 3
+        if kind == 0:
+            roots = rng.uniform(-5, 5, 4)
+        elif kind == 1:
+            r = rng.uniform(0.05, 3.0)
+            roots = np.array([r, r * (1 + 1e-4), -rng.uniform(0.1, 3.0), rng.uniform(0.1, 40.0)])
+        else:
+            roots = np.array([rng.uniform(-3, 3), rng.uniform(-3, 3), complex(rng.uniform(-2, 2), rng.uniform(0.1, 2)), 0])
+            roots[3] = np.conj(roots[2])
+        coeffs = np.real(np.poly(roots)) * 10.0 ** rng.uniform(-6, 2)
+        n = _quartic_positive_roots(*coeffs, out, crit)
+        want = np.sort(np.real(roots[(np.abs(np.imag(roots)) < 1e-12) & (np.real(roots) > 0)]))
+        assert n == want.size, (trial, roots, out[:n])
+        np.testing.assert_allclose(out[:n], want, rtol=1e-9, atol=1e-12, err_msg=str(trial))
+
+
 @pytest.mark.slow
 def test_every_frame_is_identified_from_anywhere_with_no_prior_and_no_label_is_wrong(lab):
     """200 random rig poses over the hall (any heading, tilted up to 20 deg), 5 % dropouts, a spurious

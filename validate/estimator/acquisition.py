@@ -150,6 +150,7 @@ def _hypotheses(base_rays, check_rays, X, indptr, nb, angle_low, angle_high, low
     Rs = np.empty((4, 3, 3))
     ts = np.empty((4, 3))
     P = np.empty((3, 3))
+    C = np.empty(3)
     work = np.empty(WORK_SIZE)
     g2 = gate * gate
     h = 0
@@ -163,18 +164,20 @@ def _hypotheses(base_rays, check_rays, X, indptr, nb, angle_low, angle_high, low
                 if ec == eb or th_ik < angle_low[ec] or th_ik > angle_high[ec]:
                     continue
                 b, c = nb[eb], nb[ec]
-                P[0], P[1], P[2] = X[a], X[b], X[c]
+                for ax in range(3):
+                    P[0, ax], P[1, ax], P[2, ax] = X[a, ax], X[b, ax], X[c, ax]
                 ns = p3p(base_rays, P, Rs, ts, work)
                 calls += 1
                 for s in range(ns):
                     R, t = Rs[s], ts[s]
-                    C = -(R.T @ t)                      # camera centre, world
                     ok = True
-                    for ax in range(3):
+                    for ax in range(3):                 # the camera centre, world: -R^T t
+                        C[ax] = -(R[0, ax] * t[0] + R[1, ax] * t[1] + R[2, ax] * t[2])
                         if C[ax] < low[ax] or C[ax] > high[ax]:
                             ok = False
                     for k in range(3):
-                        r = np.sqrt(np.sum((P[k] - C) ** 2))
+                        dx, dy, dz = P[k, 0] - C[0], P[k, 1] - C[1], P[k, 2] - C[2]
+                        r = np.sqrt(dx * dx + dy * dy + dz * dz)
                         if r < min_range or r > max_range:
                             ok = False
                     if not ok:

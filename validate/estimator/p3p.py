@@ -19,33 +19,39 @@ WORK_SIZE = 36
 
 
 @kernel
-def _quartic_real_roots(a4, a3, a2, a1, a0, out, crit) -> int:
-    """Real roots of ``a4 x^4 + ... + a0`` (``a4 != 0``) into ``out`` (4,); returns their number
-    (``crit``: scratch of 5 floats).
+def _quartic_positive_roots(a4, a3, a2, a1, a0, out, crit) -> int:
+    """Positive real roots of ``a4 x^4 + ... + a0`` (``a4 != 0``) into ``out`` (4,), ascending; returns
+    their number (``crit``: scratch of 5 floats).
 
     The quartic is monotone between the real roots of its derivative (a cubic, solved in closed
-    form), so each sign change is bracketed and found by Newton steps kept inside the bracket."""
+    form), so each sign change in ``(0, bound]`` is bracketed and found by Newton steps kept inside
+    the bracket; ``bound`` is the smaller of Cauchy's and Fujiwara's bounds on every root. (P3P needs
+    positive roots only: a depth ratio. Searching from 0, within the tighter bound, halves the steps.)"""
     b3, b2, b1, b0 = a3 / a4, a2 / a4, a1 / a4, a0 / a4
-    bound = 1.0 + max(abs(b3), abs(b2), abs(b1), abs(b0))          # Cauchy's bound on every root
+    cauchy = 1.0 + max(abs(b3), abs(b2), abs(b1), abs(b0))
+    fujiwara = 2.0 * max(abs(b3), np.sqrt(abs(b2)), np.cbrt(abs(b1)), np.sqrt(np.sqrt(0.5 * abs(b0))))
+    bound = min(cauchy, fujiwara)
     # critical points: roots of 4x^3 + 3 b3 x^2 + 2 b2 x + b1, i.e. x^3 + p2 x^2 + p1 x + p0
     p2, p1, p0 = 0.75 * b3, 0.5 * b2, 0.25 * b1
     q = (3.0 * p1 - p2 * p2) / 9.0
     r = (9.0 * p2 * p1 - 27.0 * p0 - 2.0 * p2 * p2 * p2) / 54.0
     disc = q * q * q + r * r
-    crit[0] = -bound
     nc = 1
+    crit[0] = 0.0
     if disc > 0.0:
         sq = np.sqrt(disc)
-        s = np.cbrt(r + sq)
-        t = np.cbrt(r - sq)
-        crit[nc] = s + t - p2 / 3.0
-        nc += 1
+        x = np.cbrt(r + sq) + np.cbrt(r - sq) - p2 / 3.0
+        if 0.0 < x < bound:
+            crit[nc] = x
+            nc += 1
     else:
         theta = np.arccos(min(1.0, max(-1.0, r / np.sqrt(-q * q * q)))) if q < 0.0 else 0.0
         m = 2.0 * np.sqrt(-q) if q < 0.0 else 0.0
         for k in range(3):
-            crit[nc] = m * np.cos((theta + 2.0 * np.pi * k) / 3.0) - p2 / 3.0
-            nc += 1
+            x = m * np.cos((theta + 2.0 * np.pi * k) / 3.0) - p2 / 3.0
+            if 0.0 < x < bound:
+                crit[nc] = x
+                nc += 1
     for i in range(2, nc):                  # insertion sort of at most three values
         x, m = crit[i], i
         while m > 1 and crit[m - 1] > x:
@@ -53,13 +59,12 @@ def _quartic_real_roots(a4, a3, a2, a1, a0, out, crit) -> int:
             m -= 1
         crit[m] = x
     n = 0
-    lo = -bound
+    lo = 0.0
     for i in range(1, nc + 1):
         hi = crit[i] if i < nc else bound
-        hi = min(max(hi, lo), bound)
         flo = (((lo + b3) * lo + b2) * lo + b1) * lo + b0
         fhi = (((hi + b3) * hi + b2) * hi + b1) * hi + b0
-        if flo == 0.0:
+        if flo == 0.0 and lo > 0.0:
             if n == 0 or out[n - 1] != lo:
                 out[n] = lo
                 n += 1
@@ -139,7 +144,7 @@ def p3p(j, P, R_out, t_out, work) -> int:
     if not scale > 0.0 or abs(A4) < 1e-12 * scale:
         return 0
     roots = work[0:4]
-    nr = _quartic_real_roots(A4, A3, A2, A1, A0, roots, work[31:36])
+    nr = _quartic_positive_roots(A4, A3, A2, A1, A0, roots, work[31:36])
     if nr == 0:
         return 0
     FP = work[4:13].reshape(3, 3)
