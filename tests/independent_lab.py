@@ -182,11 +182,17 @@ def write_rig_file(path, cams, serial="LAB-RIG-0007"):
                               "sensor": dict(SENSOR)} for k, c in enumerate(cams)]})
 
 
+#: cv2.imwrite's parameters per format: OpenCV's default PNG compression; TIFF uncompressed (compression tag 1)
+WRITE_PARAMETERS = {".png": [], ".tif": [cv2.IMWRITE_TIFF_COMPRESSION, 1]}
+
+
 def write_session(folder, poses, *, cams_nominal, ids, xyz_nominal, normals, cams_true=None, xyz_true=None,
-                  rate_hz=10.0, seed=0, extra_yaml=None, references=None, session_id="LAB7"):
+                  rate_hz=10.0, seed=0, extra_yaml=None, references=None, session_id="LAB7", image_format=".png"):
     """A session folder of images only: ``poses`` (n, 4, 4) true ``T_world_rig`` per frame, rendered from the
     true cameras and field (``cams_true``, ``xyz_true``; default the nominal ones), while ``rig.yaml`` and
-    ``control_field.csv`` hold the nominal ones. ``references``: {name: DataFrame} under reference/."""
+    ``control_field.csv`` hold the nominal ones. ``references``: {name: DataFrame} under reference/.
+    ``image_format``: ``".png"`` or ``".tif"`` (uncompressed, as a high-speed camera's software writes it);
+    both lossless, so the pixels are the same either way."""
     from pathlib import Path
     import cv2 as _cv2
     import pandas as pd
@@ -201,7 +207,8 @@ def write_session(folder, poses, *, cams_nominal, ids, xyz_nominal, normals, cam
         for k, leds, uv in observe(cams_true, xyz_true, normals, T):
             cam_dir = folder / "images" / cams_nominal[k].name
             cam_dir.mkdir(exist_ok=True)
-            _cv2.imwrite(str(cam_dir / f"{f:06d}.png"), render(cams_true[k].size, uv, flux[leds], rng))
+            _cv2.imwrite(str(cam_dir / f"{f:06d}{image_format}"), render(cams_true[k].size, uv, flux[leds], rng),
+                         WRITE_PARAMETERS[image_format])
     pd.DataFrame({"frame": np.arange(len(poses)), "time_s": times}).to_csv(folder / "frames.csv", index=False)
     write_rig_file(folder / "rig.yaml", cams_nominal)
     pd.DataFrame({"led_id": ids, "x_mm": xyz_nominal[:, 0], "y_mm": xyz_nominal[:, 1], "z_mm": xyz_nominal[:, 2],
@@ -323,7 +330,8 @@ ENCODER = {"role": "rotary table encoder", "maker": "Lab Seven Metrology", "mode
 
 def write_lab(root, *, field_scale_ppm=0.0, turned_camera=None, turn_deg=0.0, seed=11,
               static_frames=12, frames_per_station=3, n_pairs=5, protocols=ALL_PROTOCOLS,
-              speeds_deg_s=(10.0, 20.0), sweep_s=2.4, dynamic_s=4.0, rate_hz=10.0, relative_pose_stations=5):
+              speeds_deg_s=(10.0, 20.0), sweep_s=2.4, dynamic_s=4.0, rate_hz=10.0, relative_pose_stations=5,
+              image_format=".png"):
     """A lab's sessions, images only, one per protocol of ``protocols``: ``{protocol: folder}``. Static
     repeatability (``static_frames`` of one still pose), distance (``n_pairs`` station pairs with the laser
     tracker's export), operating speed (a folder of one session per table speed in ``speeds_deg_s``, each
@@ -332,7 +340,8 @@ def write_lab(root, *, field_scale_ppm=0.0, turned_camera=None, turn_deg=0.0, se
     (``relative_pose_stations`` still stations with the probe's pose at each, its mounting in session.yaml).
     ``field_scale_ppm``: the LEDs really stand scaled about their centroid (the survey file is nominal);
     ``turned_camera``: that camera really turned by ``turn_deg`` about its optical axis' normal (the rig file
-    is nominal)."""
+    is nominal). The still sessions' images are ``image_format`` files (``".png"`` or ``".tif"``); the moving
+    sessions' (operating speed, dynamic) are uncompressed TIFF, as a high-speed camera writes them."""
     from pathlib import Path
     import pandas as pd
     root = Path(root)
@@ -346,7 +355,9 @@ def write_lab(root, *, field_scale_ppm=0.0, turned_camera=None, turn_deg=0.0, se
         k = [cam.name for cam in cams].index(turned_camera)
         dR = Rotation.from_rotvec(np.radians(turn_deg) * np.array([1.0, 0.0, 0.0])).as_matrix()
         cams_true[k].T_rig_cam[:3, :3] = cams_true[k].T_rig_cam[:3, :3] @ dR
-    common = dict(cams_nominal=cams, ids=ids, xyz_nominal=xyz, normals=normals, cams_true=cams_true, xyz_true=xyz_true)
+    common = dict(cams_nominal=cams, ids=ids, xyz_nominal=xyz, normals=normals, cams_true=cams_true, xyz_true=xyz_true,
+                  image_format=image_format)
+    moving = {**common, "image_format": ".tif"}
     out = {}
     T_static = random_rig_pose(rng)
     if "static_repeatability" in protocols:
@@ -375,7 +386,7 @@ def write_lab(root, *, field_scale_ppm=0.0, turned_camera=None, turn_deg=0.0, se
             encoder = pd.DataFrame({"time_s": encoder_t, "angle_deg": angle + rng.normal(0, 0.001, angle.size)})
             write_session(root / "speed" / f"w{omega:g}", T, seed=seed + 10 + k, rate_hz=rate_hz,
                           extra_yaml={"angular_velocity_deg_s": float(omega), "instruments": [ENCODER]},
-                          session_id=f"LAB7-SPEED-{omega:g}", references={"rotary_encoder": encoder}, **common)
+                          session_id=f"LAB7-SPEED-{omega:g}", references={"rotary_encoder": encoder}, **moving)
         out["operating_speed"] = root / "speed"
     if "static_relative_pose" in protocols:
         import pandas as pd
@@ -406,5 +417,5 @@ def write_lab(root, *, field_scale_ppm=0.0, turned_camera=None, turn_deg=0.0, se
         T = free_hand_poses(random_rig_pose(rng), times, seed=seed + 20)
         out["dynamic"] = write_session(root / "dynamic", T, seed=seed + 21, rate_hz=rate_hz,
                                        extra_yaml={"instruments": [PROBE]}, session_id="LAB7-DYN",
-                                       references={"probe_poses": probe_stream(T, times, rng)}, **common)
+                                       references={"probe_poses": probe_stream(T, times, rng)}, **moving)
     return {name: out[name] for name in protocols}

@@ -56,8 +56,8 @@ def test_the_nominal_lab_conforms_becomes_the_baseline_and_passes_its_next_check
     dynamic = next(r for r in acc.results if r.protocol == "dynamic")
     assert abs(dynamic.summary["clock_offset_s"] - 0.02) < 0.005       # the probe's clock, found
 
-    # a month later: a new capture of the same rig, checked against that baseline
-    later = write_lab(tmp_path / "later", seed=23, protocols=("static_repeatability", "distance"))
+    # a month later: a new capture of the same rig (its images now TIFF files), checked against that baseline
+    later = write_lab(tmp_path / "later", seed=23, protocols=("static_repeatability", "distance"), image_format=".tif")
     capsys.readouterr()
     code = main(["check", *_sessions(later), "--history", str(db), "--json"])
     check = json.loads(capsys.readouterr().out)
@@ -119,7 +119,7 @@ def test_a_lab_with_one_camera_turned_off_its_calibration_does_not_conform(tmp_p
     # one, which it was not computed from: the static and distance protocols conform with it
     import shutil
     other = write_lab(tmp_path / "other", seed=23, turned_camera="left", turn_deg=0.05, protocols=("distance",),
-                      n_pairs=3)
+                      n_pairs=3, image_format=".tif")
     new = tmp_path / "rig-recalibrated.yaml"
     capsys.readouterr()
     assert main(["recalibrate", str(other["distance"]), "--out", str(new), "--history", str(tmp_path / "h.sqlite")]) == 0
