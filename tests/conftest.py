@@ -27,6 +27,32 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(skip)
 
 
+def run_cli(*args, cwd=None, env=None):
+    """The command line in this process, as ``python -m rigval ARGS`` would run it: its exit code (argparse's
+    refusals included), stdout and stderr, from the folder ``cwd`` and with the environment ``env`` (the
+    whole mapping; default: this one). Both are restored afterwards. A test that needs a process of its own
+    (a kill, a fresh compile cache, two writers at once) starts one instead."""
+    from types import SimpleNamespace
+    from rigval.cli import main
+    out, err, here, saved = io.StringIO(), io.StringIO(), os.getcwd(), dict(os.environ)
+    if env is not None:
+        os.environ.clear()
+        os.environ.update({k: str(v) for k, v in env.items()})
+    if cwd is not None:
+        os.chdir(cwd)
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                code = main([str(a) for a in args])
+            except SystemExit as exc:
+                code = exc.code if isinstance(exc.code, int) else 2
+    finally:
+        os.chdir(here)
+        os.environ.clear()
+        os.environ.update(saved)
+    return SimpleNamespace(returncode=code, stdout=out.getvalue(), stderr=err.getvalue())
+
+
 @pytest.fixture(scope="session")
 def scene():
     return make_scene()

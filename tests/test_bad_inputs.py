@@ -9,6 +9,7 @@ import pandas as pd
 import pytest
 import yaml
 
+from conftest import run_cli
 from rigval.resources import protocol_dir, sample_session_dir
 
 
@@ -291,24 +292,8 @@ def _hashes(folder: Path) -> dict:
 
 
 def _run(args, cwd):
-    """The command line in this process (``cli.main`` returns the exit code), run from ``cwd``:
-    what ``python -m rigval ARGS`` would print and return."""
-    import contextlib
-    import io
-    import os
-    from types import SimpleNamespace
-    from rigval.cli import main
-    out, err, here = io.StringIO(), io.StringIO(), os.getcwd()
-    os.chdir(cwd)
-    try:
-        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-            try:
-                code = main([str(a) for a in args])
-            except SystemExit as exc:                 # argparse's refusals
-                code = exc.code if isinstance(exc.code, int) else 2
-    finally:
-        os.chdir(here)
-    return SimpleNamespace(returncode=code, stdout=out.getvalue(), stderr=err.getvalue())
+    """What ``python -m rigval ARGS`` would print and return, run in this process from ``cwd``."""
+    return run_cli(*args, cwd=cwd)
 
 
 def _check_refused(r, words, before, after, out_dir):

@@ -8,23 +8,29 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import chromium, open_in_browser
+from conftest import chromium, open_in_browser, run_cli
 
 ROOT = Path(__file__).resolve().parents[1]
 EVIL = "<script>alert(1)</script>"
 TEST_DATE = "2026-12-01T09:30:00+01:00"
 
 
-def rigval(*args, cwd=None, **kw):
+def rigval_process(*args, cwd=None, **kw):
+    """``python -m rigval ARGS`` in a process of its own."""
     return subprocess.run([sys.executable, "-m", "rigval", *map(str, args)], capture_output=True, text=True,
                           cwd=cwd, **kw)
+
+
+def rigval(*args, cwd=None, env=None):
+    """The command line in this process (the report and signing commands: no process start per call)."""
+    return run_cli(*args, cwd=cwd, env=env)
 
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     out = tmp_path_factory.mktemp("acc") / "run"
     env = {**os.environ, "RIGVAL_HISTORY": str(out.parent / "history.sqlite")}   # never the working folder's
-    r = rigval("acceptance", "--out", out, "--operator", EVIL, "--lab", "Lab & Co <test>", "--date", TEST_DATE,
+    r = rigval_process("acceptance", "--out", out, "--operator", EVIL, "--lab", "Lab & Co <test>", "--date", TEST_DATE,
                "--received", "2026-11-20", "--checked-by", "B. Reviewer", "--authorised-by", "C. Head", env=env)
     assert r.returncode == 0 and "CONFORMS" in r.stdout, r.stdout + r.stderr
     return out
@@ -251,7 +257,7 @@ def test_readme_main_command_produces_both_reports(tmp_path):
     assert args[0] == "rigval"
     # a first run on a new machine: nothing compiled yet
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "fresh-numba-cache")}
-    r = rigval(*args[1:], cwd=tmp_path, env=env)
+    r = rigval_process(*args[1:], cwd=tmp_path, env=env)
     assert r.returncode == 0 and "CONFORMS" in r.stdout and "NOT CONFORM" not in r.stdout, r.stdout + r.stderr
     assert list((tmp_path / "fresh-numba-cache").rglob("*.nbi")), "the run did not compile into the fresh cache"
     pdfs = list(tmp_path.rglob("report.pdf"))
