@@ -1,6 +1,17 @@
+"""Fixtures and helpers the tests share.
+
+The tests run linear algebra single-threaded: the suite's processes (two pytest-xdist workers, the
+acceptance's pool workers) already fill the cores, and OpenBLAS's threads, which spin while they wait
+for work, took the other worker's core: on 2 cores the suite took twice as long. This must be set
+before NumPy is first imported, so it stands before every import here; a value already set wins.
+"""
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 import contextlib
 import io
-import os
 import shutil
 import time
 from pathlib import Path
