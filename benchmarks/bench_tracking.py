@@ -1,14 +1,16 @@
 """Frames per second of the whole tracking loop, beside PoseLib's refinement alone.
 
     pip install -e ".[bench]"      # PoseLib, for the baseline only
-    python benchmarks/bench_tracking.py [--frames N] [--json]
+    python benchmarks/bench_tracking.py [--frames N] [--repeat 3] [--json]
 
 Our loop per frame: motion prediction, predicted image, mutual-nearest matching with
 the ratio test in every camera, robust resection with covariance. The baseline:
 ``poselib.refine_generalized_absolute_pose`` on the same frames with the true
 correspondences given and the previous true pose as its start (what a tracker built
 on PoseLib would still have to add matching to). Both run in this process, one after
-the other; the machine is shared, so read the ratio.
+the other, each once untimed (our first pass loads the compiled kernels from their
+cache, which would count as tracking) and then ``--repeat`` times (the median); the
+machine is shared, so read the ratio.
 """
 
 from __future__ import annotations
@@ -50,6 +52,7 @@ def poselib_inputs(session):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--frames", type=int, default=600)
+    ap.add_argument("--repeat", type=int, default=3, help="timed passes of each, after one untimed (the median)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     motion = FreeHand(default_pose(), seed=2, amplitude_deg=6.0, amplitude_mm=200.0)
@@ -59,12 +62,17 @@ def main(argv=None):
     for fi in frames[1:]:
         fi.led_id = None                      # only the first frame is labelled: the rest is tracked
 
-    tracker = Tracker(rig, field, TrackerConfig())
-    tracker.step(frames[0])
-    t0 = time.perf_counter()
-    for fi in frames[1:]:
-        tracker.step(fi)
-    t_ours = (time.perf_counter() - t0) / (len(frames) - 1)
+    def ours():
+        tracker = Tracker(rig, field, TrackerConfig())
+        tracker.step(frames[0])
+        t0 = time.perf_counter()
+        for fi in frames[1:]:
+            tracker.step(fi)
+        return (time.perf_counter() - t0) / (len(frames) - 1), tracker
+
+    ours()                                    # the first pass loads the compiled kernels from their cache
+    runs = [ours() for _ in range(args.repeat)]
+    t_ours, tracker = sorted(runs, key=lambda r: r[0])[len(runs) // 2]
     res = tracker.result()
     n_visible = float(np.mean(res.frames["n_spots"]))
     out = {"frames": len(frames), "mean_spots_per_frame": n_visible, "ours_fps": 1.0 / t_ours,
@@ -77,10 +85,14 @@ def main(argv=None):
         ext, cams = poselib_baseline.rig_arguments(rig)
         inputs = poselib_inputs(session)[1:]
         starts = [poselib_baseline.pose(invert_transform(T_prev)) for _, _, T_prev in inputs]
-        t0 = time.perf_counter()
-        for (p2, p3, _), start in zip(inputs, starts):
-            poselib.refine_generalized_absolute_pose(p2, p3, start, ext, cams, {})
-        t_pl = (time.perf_counter() - t0) / len(inputs)
+        def theirs():
+            t0 = time.perf_counter()
+            for (p2, p3, _), start in zip(inputs, starts):
+                poselib.refine_generalized_absolute_pose(p2, p3, start, ext, cams, {})
+            return (time.perf_counter() - t0) / len(inputs)
+
+        theirs()
+        t_pl = sorted(theirs() for _ in range(args.repeat))[args.repeat // 2]
         out.update({"poselib_refine_fps": 1.0 / t_pl, "ratio_ours_over_poselib": t_pl / t_ours})
 
     if args.json:

@@ -20,6 +20,7 @@ per-frame records go into fixed-size numeric blocks.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -27,8 +28,8 @@ import pandas as pd
 
 from ..config import ConfigMixin
 from ..geometry.rig import ControlField, Rig
-from ..geometry.transforms import invert_transform, rotvec_to_matrix, se3_exp, se3_log
-from ..io.point_files import POSE_COV_COLUMNS, POSE_ROW, POSE_STD_COLUMNS, pose_fields, uncertainty_fields
+from ..geometry.transforms import invert_transform, matrix_to_quaternion, rotvec_to_matrix, se3_exp, se3_log
+from ..io.point_files import POSE_COV_COLUMNS, POSE_COV_INDEX, POSE_ROW, POSE_STD_COLUMNS
 from .acquisition import AcquisitionConfig, base_hypotheses, bases, false_acceptance, field_index
 from .correspondence import DEFAULT_RATIO, match_by_group, predicted_image
 from .prediction import MODELS, predict_pose
@@ -126,7 +127,10 @@ def group_frames(df: pd.DataFrame):
 
 
 class _Records:
-    """Per-frame numeric records in fixed-size blocks (bounded overhead per frame)."""
+    """Per-frame numeric records in fixed-size blocks (bounded overhead per frame): one row of
+    ``cols`` per frame, NaN where a field does not apply (the pose of a lost frame)."""
+
+    COUNTS = ("frame", "status", "n_matches", "n_spots", "n_pairs", "n_wrong", "n_wrong_accepted", "iterations")
 
     def __init__(self, n_cameras: int, block: int = 4096):
         self.cols = (POSE_ROW + ["status", "n_matches", "n_spots", "rms_px", "sigma0", "n_pairs", "n_wrong",
@@ -135,17 +139,25 @@ class _Records:
                      + [f"n_matches_cam{k}" for k in range(n_cameras)]
                      + [f"n_rejected_cam{k}" for k in range(n_cameras)])
         self.index = {c: i for i, c in enumerate(self.cols)}
+        self.counts = frozenset(self.COUNTS) | {c for c in self.cols if c.startswith(("n_matches_cam", "n_rejected_cam"))}
+        i = self.index
+        self.position = slice(i["x_mm"], i["x_mm"] + 3)
+        self.quaternion = slice(i["qx"], i["qx"] + 4)
+        self.std = slice(i[POSE_STD_COLUMNS[0]], i[POSE_STD_COLUMNS[0]] + 6)
+        self.cov = slice(i[POSE_COV_COLUMNS[0]], i[POSE_COV_COLUMNS[0]] + len(POSE_COV_COLUMNS))
+        self.matches_per_camera = slice(i["n_matches_cam0"], i["n_matches_cam0"] + n_cameras)
+        self.rejected_per_camera = slice(i["n_rejected_cam0"], i["n_rejected_cam0"] + n_cameras)
         self.block = block
         self.blocks = []
         self.n = 0
 
-    def add(self, values: dict):
+    def next_row(self) -> np.ndarray:
+        """The next frame's row (all NaN), to be filled in place."""
         if self.n % self.block == 0:
             self.blocks.append(np.full((self.block, len(self.cols)), np.nan))
         row = self.blocks[-1][self.n % self.block]
-        for k, v in values.items():
-            row[self.index[k]] = v
         self.n += 1
+        return row
 
     def frame(self, camera_names) -> pd.DataFrame:
         data = np.concatenate(self.blocks)[: self.n] if self.blocks else np.zeros((0, len(self.cols)))
@@ -156,6 +168,28 @@ class _Records:
             df = df.rename(columns={f"n_matches_cam{k}": f"n_matches_{name}",
                                     f"n_rejected_cam{k}": f"n_rejected_{name}"})
         return df
+
+
+class FrameRecord(Mapping):
+    """One frame's record as :meth:`Tracker.step` returns it: column name -> value, read from the
+    frame's row (counts and the status code as int; a field that does not apply is absent)."""
+
+    __slots__ = ("_row", "_records")
+
+    def __init__(self, row: np.ndarray, records: _Records):
+        self._row, self._records = row, records
+
+    def __getitem__(self, key):
+        v = self._row[self._records.index[key]]
+        if v != v:                                  # NaN: not recorded for this frame
+            raise KeyError(key)
+        return int(v) if key in self._records.counts else float(v)
+
+    def __iter__(self):
+        return (c for c, v in zip(self._records.cols, self._row) if v == v)
+
+    def __len__(self) -> int:
+        return int(np.count_nonzero(self._row == self._row))
 
 
 @dataclass
@@ -404,7 +438,7 @@ class Tracker:
         return (np.concatenate(cams).astype(int), np.concatenate(uvs).reshape(-1, 2), None, None,
                 np.concatenate(sigs))
 
-    def step(self, fi: FrameInput) -> dict:
+    def step(self, fi: FrameInput) -> FrameRecord:
         """Process one frame; returns its record (also kept for :meth:`result`)."""
         cfg = self.cfg
         T_pred = predict_pose(self.times, self.poses, fi.time_s, cfg.motion_model) if self.poses else None
@@ -441,28 +475,32 @@ class Tracker:
             status = STATUS_LOST
         return self._record(fi, res, rows, leds, status, cam_idx, truth)
 
-    def _record(self, fi, res: ResectionResult | None, rows, leds, status, cam_idx, truth) -> dict:
+    def _record(self, fi, res: ResectionResult | None, rows, leds, status, cam_idx, truth) -> FrameRecord:
         n_cam = self.rig.n_cameras
         if res is None:                         # nothing was accepted in a lost frame
             rows, leds = np.zeros(0, int), np.zeros(0, int)
         self.accepted_pairs = (rows, leds)      # spot rows of the frame and their LEDs, as accepted
-        rec = {"frame": fi.frame, "time_s": fi.time_s, "status": STATUSES.index(status),
-               "n_spots": int(cam_idx.size), "n_matches": int(rows.size)}
+        recs, row = self.records, self.records.next_row()
+        i = recs.index
+        row[i["frame"]], row[i["time_s"]], row[i["status"]] = fi.frame, fi.time_s, STATUSES.index(status)
+        row[i["n_spots"]], row[i["n_matches"]] = cam_idx.size, rows.size
         spots_per_cam = np.bincount(cam_idx, minlength=n_cam)
         match_per_cam = np.bincount(cam_idx[rows], minlength=n_cam) if rows.size else np.zeros(n_cam, int)
-        for k in range(n_cam):
-            rec[f"n_matches_cam{k}"] = match_per_cam[k]
-            rec[f"n_rejected_cam{k}"] = spots_per_cam[k] - match_per_cam[k]
+        row[recs.matches_per_camera] = match_per_cam
+        row[recs.rejected_per_camera] = spots_per_cam - match_per_cam
         pairs = self._pairs if self._pairs is not None else (rows, leds)
-        rec["n_pairs"] = int(pairs[0].size)
+        row[i["n_pairs"]] = pairs[0].size
         if truth is not None:
-            rec["n_wrong"] = int(np.sum(truth[pairs[0]] != self.field.ids[pairs[1]]))
-            rec["n_wrong_accepted"] = int(np.sum(truth[rows] != self.field.ids[leds]))
+            row[i["n_wrong"]] = np.count_nonzero(truth[pairs[0]] != self.field.ids[pairs[1]])
+            row[i["n_wrong_accepted"]] = np.count_nonzero(truth[rows] != self.field.ids[leds])
         if res is not None:
             T = res.T_world_rig
-            rec.update({**pose_fields(T), "sigma0": res.sigma0, "iterations": res.iterations,
-                        "rms_px": float(np.sqrt(np.mean(np.sum(res.residuals_px**2, axis=1)))),
-                        **uncertainty_fields(res.std, res.covariance)})
+            row[recs.position] = T[:3, 3]
+            row[recs.quaternion] = matrix_to_quaternion(T[:3, :3])
+            row[recs.std] = res.std
+            row[recs.cov] = res.covariance[POSE_COV_INDEX]
+            row[i["sigma0"]], row[i["iterations"]] = res.sigma0, res.iterations
+            row[i["rms_px"]] = np.sqrt(np.mean(np.sum(res.residuals_px**2, axis=1)))
             self.times.append(fi.time_s)
             self.poses.append(T)
             del self.times[:-self.cfg.history], self.poses[:-self.cfg.history]
@@ -473,8 +511,7 @@ class Tracker:
         else:
             self.lost = True        # the poses before the loss stay: the recovery extrapolates them
             self.frames_lost += 1
-        self.records.add(rec)
-        return rec
+        return FrameRecord(row, recs)
 
     def result(self) -> TrackResult:
         return TrackResult(self.records.frame(self.rig.names), self.cfg.to_dict())

@@ -68,7 +68,7 @@ POSE_COLUMNS = [
 POSE_ROW = [c.name for c in POSE_COLUMNS]
 POSE_STD_COLUMNS = [f"std_{p}" for p in POSE_PARAMETERS]
 POSE_COV_COLUMNS = [f"cov_{i}{j}" for i in range(6) for j in range(i, 6)]
-_UPPER = np.triu_indices(6)                    # the order of POSE_COV_COLUMNS
+POSE_COV_INDEX = np.triu_indices(6)            # (rows, cols) of POSE_COV_COLUMNS in a (6, 6) covariance
 
 
 def pose_fields(T_world_rig: np.ndarray | None) -> dict:
@@ -80,12 +80,9 @@ def pose_fields(T_world_rig: np.ndarray | None) -> dict:
     return {"x_mm": t[0], "y_mm": t[1], "z_mm": t[2], "qx": q[0], "qy": q[1], "qz": q[2], "qw": q[3]}
 
 
-def uncertainty_fields(std: np.ndarray, covariance: np.ndarray | None = None) -> dict:
-    """``std_*`` (and ``cov_ij``) of one pose row from a pose's std (6,) and covariance (6, 6)."""
-    out = dict(zip(POSE_STD_COLUMNS, np.asarray(std, dtype=float).tolist()))
-    if covariance is not None:
-        out.update(zip(POSE_COV_COLUMNS, np.asarray(covariance)[_UPPER].tolist()))
-    return out
+def uncertainty_fields(std: np.ndarray) -> dict:
+    """``std_*`` of one pose row from a pose's std (6,)."""
+    return dict(zip(POSE_STD_COLUMNS, np.asarray(std, dtype=float).tolist()))
 
 
 def read_control_field(path) -> ControlField:
