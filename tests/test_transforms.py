@@ -77,6 +77,21 @@ def test_se3_exp_and_log_match_the_matrix_exponential(angle):
         np.testing.assert_allclose(se3_log(se3_exp(twist))[3:], L[:3, 3], atol=1e-7)
 
 
+@pytest.mark.parametrize("s", [0.0, 0.5, 1.0, 2.5, -1.0])
+def test_screw_extrapolation_is_the_matrix_exponential_of_the_scaled_logarithm(s):
+    """``screw_extrapolation(T0, T1, s) = expm(s logm(T1 T0^-1)) T1``, with SciPy's expm and logm, for
+    increments from a frame's worth (0.01 rad) to a large one (2 rad)."""
+    from rigval.geometry.transforms import screw_extrapolation
+    rng = np.random.default_rng(3)
+    for angle in (1e-9, 0.01, 0.3, 2.0):
+        T0 = make_transform(Rotation.random(random_state=int(angle * 100) + 1).as_matrix(), rng.normal(size=3) * 500)
+        axis = rng.normal(size=3)
+        D = make_transform(Rotation.from_rotvec(axis / np.linalg.norm(axis) * angle).as_matrix(), rng.normal(size=3) * 50)
+        T1 = D @ T0
+        want = expm(s * logm(T1 @ np.linalg.inv(T0)).real) @ T1
+        np.testing.assert_allclose(screw_extrapolation(T0, T1, s), want, atol=1e-8, err_msg=str(angle))
+
+
 def test_mean_pose_matches_scipy_mean_rotation_for_a_tight_cloud():
     rng = np.random.default_rng(9)
     base = Rotation.random(random_state=10)

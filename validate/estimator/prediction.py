@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..geometry.transforms import invert_transform, se3_exp, se3_log
+from ..geometry.transforms import invert_transform, screw_extrapolation, se3_exp, se3_log
 
 MODELS = ("none", "constant_velocity", "constant_acceleration")
 
@@ -44,12 +44,10 @@ def predict_pose(times, poses, t: float, model: str = "constant_velocity") -> np
     dt = t2 - t1
     if dt <= 0:
         return np.array(poses[-1], dtype=float)
-    v2 = se3_log(poses[-1] @ invert_transform(poses[-2])) / dt
     if model == "constant_acceleration" and n >= 3 and times[-2] > times[-3]:
+        v2 = se3_log(poses[-1] @ invert_transform(poses[-2])) / dt
         v1 = se3_log(poses[-2] @ invert_transform(poses[-3])) / (times[-2] - times[-3])
         accel = (v2 - v1) / (0.5 * (t2 - times[-3]))
         h = t - t2
-        twist = (v2 + accel * (0.5 * dt + 0.5 * h)) * h
-    else:
-        twist = v2 * (t - t2)
-    return se3_exp(twist) @ poses[-1]
+        return se3_exp((v2 + accel * (0.5 * dt + 0.5 * h)) * h) @ poses[-1]
+    return screw_extrapolation(poses[-2], poses[-1], (t - t2) / dt)       # the last twist held

@@ -28,7 +28,7 @@ import pandas as pd
 
 from ..config import ConfigMixin
 from ..geometry.rig import ControlField, Rig
-from ..geometry.transforms import invert_transform, matrix_to_quaternion, rotvec_to_matrix, se3_exp, se3_log
+from ..geometry.transforms import invert_transform, matrix_to_quaternion, rotvec_to_matrix, screw_extrapolation, se3_log
 from ..io.point_files import POSE_COV_COLUMNS, POSE_COV_INDEX, POSE_ROW, POSE_STD_COLUMNS
 from .acquisition import AcquisitionConfig, base_hypotheses, bases, false_acceptance, field_index
 from .correspondence import DEFAULT_RATIO, match_by_group, predicted_image
@@ -409,11 +409,11 @@ class Tracker:
         if len(self.poses) < 2 or cfg.motion_model == "none" or not self.times[-1] > self.times[-2] or \
                 self.last_after_loss:     # the motion across a loss is not the motion now (a stop, a reversal)
             return [T_last], min(cfg.max_search_deg, cfg.acquire_tolerance_deg + cfg.max_rate_deg_s * lost_s)
-        twist = se3_log(T_last @ invert_transform(self.poses[-2])) / (self.times[-1] - self.times[-2])
-        angle = np.degrees(np.linalg.norm(twist[:3])) * lost_s
+        steps = lost_s / (self.times[-1] - self.times[-2])      # the last motion, in steps of its own length
+        angle = np.degrees(np.linalg.norm(se3_log(T_last @ invert_transform(self.poses[-2]))[:3])) * steps
         n = int(min(200, np.ceil(angle / cfg.search_step_deg)))
         alphas = [1.0, 0.0] + [a for a in np.linspace(-1.0, 1.0, 2 * n + 1) if a not in (0.0, 1.0)]
-        return [se3_exp(twist * lost_s * a) @ T_last for a in alphas], cfg.acquire_tolerance_deg
+        return [screw_extrapolation(self.poses[-2], T_last, steps * a) for a in alphas], cfg.acquire_tolerance_deg
 
     # -- the frame loop ---------------------------------------------------------------
     def _spots(self, fi: FrameInput, T_pred):

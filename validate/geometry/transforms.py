@@ -11,7 +11,6 @@ Conventions (see ``docs/conventions.md``):
 
 from __future__ import annotations
 
-import math
 import numpy as np
 from ..compiled import kernel
 
@@ -89,34 +88,39 @@ def matrix_to_rotvec(R: np.ndarray) -> np.ndarray:
 
 
 @kernel
+def _quaternion(r, q):
+    """Shepperd's method for one rotation ``r`` (3, 3), written into ``q`` (4,) as (x, y, z, w), w >= 0: the
+    largest of 4 candidate denominators."""
+    tr = r[0, 0] + r[1, 1] + r[2, 2]
+    k = 0
+    best = tr
+    for i in range(3):
+        if r[i, i] > best:
+            best, k = r[i, i], i + 1
+    if k == 0:
+        s = np.sqrt(1.0 + tr) * 2.0
+        q[0] = (r[2, 1] - r[1, 2]) / s
+        q[1] = (r[0, 2] - r[2, 0]) / s
+        q[2] = (r[1, 0] - r[0, 1]) / s
+        q[3] = 0.25 * s
+    else:
+        i = k - 1
+        j, l = (i + 1) % 3, (i + 2) % 3
+        s = np.sqrt(1.0 + r[i, i] - r[j, j] - r[l, l]) * 2.0
+        q[i] = 0.25 * s
+        q[j] = (r[j, i] + r[i, j]) / s
+        q[l] = (r[l, i] + r[i, l]) / s
+        q[3] = (r[l, j] - r[j, l]) / s
+    sign = -1.0 if q[3] < 0 else 1.0
+    norm = np.sqrt(q[0] ** 2 + q[1] ** 2 + q[2] ** 2 + q[3] ** 2)
+    for a in range(4):
+        q[a] *= sign / norm
+
+
+@kernel
 def _quaternions(m, q):
-    """Shepperd's method for each of (n, 3, 3): the largest of 4 candidate denominators."""
     for n in range(m.shape[0]):
-        r = m[n]
-        tr = r[0, 0] + r[1, 1] + r[2, 2]
-        k = 0
-        best = tr
-        for i in range(3):
-            if r[i, i] > best:
-                best, k = r[i, i], i + 1
-        if k == 0:
-            s = np.sqrt(1.0 + tr) * 2.0
-            q[n, 0] = (r[2, 1] - r[1, 2]) / s
-            q[n, 1] = (r[0, 2] - r[2, 0]) / s
-            q[n, 2] = (r[1, 0] - r[0, 1]) / s
-            q[n, 3] = 0.25 * s
-        else:
-            i = k - 1
-            j, l = (i + 1) % 3, (i + 2) % 3
-            s = np.sqrt(1.0 + r[i, i] - r[j, j] - r[l, l]) * 2.0
-            q[n, i] = 0.25 * s
-            q[n, j] = (r[j, i] + r[i, j]) / s
-            q[n, l] = (r[l, i] + r[i, l]) / s
-            q[n, 3] = (r[l, j] - r[j, l]) / s
-        sign = -1.0 if q[n, 3] < 0 else 1.0
-        norm = np.sqrt(q[n, 0] ** 2 + q[n, 1] ** 2 + q[n, 2] ** 2 + q[n, 3] ** 2)
-        for a in range(4):
-            q[n, a] *= sign / norm
+        _quaternion(m[n], q[n])
 
 
 def matrix_to_quaternion(R: np.ndarray) -> np.ndarray:
@@ -252,7 +256,8 @@ def mean_pose(T_world_rig: np.ndarray) -> np.ndarray:
     return make_transform(U @ D @ Vt, T_world_rig[:, :3, 3].mean(axis=0))
 
 
-def _so3_jacobian_coefficients(theta: float):
+@kernel
+def _so3_jacobian_coefficients(theta):
     """``(a, b, d)`` of V = I + a K + b K^2 (the left Jacobian of SO(3) in the SE(3) exponential, K = [phi]x,
     theta = |phi|) and of V^-1 = I - K / 2 + d K^2; series below 0.05 rad, where the closed forms cancel."""
     t2 = theta * theta
@@ -260,36 +265,88 @@ def _so3_jacobian_coefficients(theta: float):
         return (0.5 - t2 / 24.0 + t2 * t2 / 720.0, 1.0 / 6.0 - t2 / 120.0 + t2 * t2 / 5040.0,
                 1.0 / 12.0 + t2 / 720.0 + t2 * t2 / 30240.0)
     half = 0.5 * theta
-    return ((1.0 - math.cos(theta)) / t2, (theta - math.sin(theta)) / (t2 * theta),
-            (1.0 - half / math.tan(half)) / t2)
+    return ((1.0 - np.cos(theta)) / t2, (theta - np.sin(theta)) / (t2 * theta), (1.0 - half / np.tan(half)) / t2)
 
 
-def _apply_so3_jacobian(phi, a: float, b: float, x) -> list:
-    """``(I + a K + b K^2) x`` with K = [phi]x, in Python floats (3-vectors: faster than NumPy calls)."""
-    p0, p1, p2 = phi
-    x0, x1, x2 = x
+@kernel
+def _apply_so3_jacobian(p0, p1, p2, a, b, x0, x1, x2, out):
+    """``out[:3] = (I + a K + b K^2) x`` with K = [phi]x, phi = (p0, p1, p2)."""
     k0, k1, k2 = p1 * x2 - p2 * x1, p2 * x0 - p0 * x2, p0 * x1 - p1 * x0
-    return [x0 + a * k0 + b * (p1 * k2 - p2 * k1), x1 + a * k1 + b * (p2 * k0 - p0 * k2),
-            x2 + a * k2 + b * (p0 * k1 - p1 * k0)]
+    out[0] = x0 + a * k0 + b * (p1 * k2 - p2 * k1)
+    out[1] = x1 + a * k1 + b * (p2 * k0 - p0 * k2)
+    out[2] = x2 + a * k2 + b * (p0 * k1 - p1 * k0)
+
+
+@kernel
+def _se3_log(T, twist):
+    """The twist (6,) of a rigid transform ``T`` (4, 4), written into ``twist``; the rotation vector through
+    the quaternion, as :func:`matrix_to_rotvec`."""
+    q = np.empty(4)
+    _quaternion(T[:3, :3], q)
+    x, y, z, w = q[0], q[1], q[2], q[3]
+    s = np.sqrt(x * x + y * y + z * z)
+    scale = 2.0 / (w if w != 0.0 else 1.0) if s < 1e-12 else 2.0 * np.arctan2(s, w) / s
+    p0, p1, p2 = x * scale, y * scale, z * scale
+    _, _, d = _so3_jacobian_coefficients(np.sqrt(p0 * p0 + p1 * p1 + p2 * p2))
+    twist[0], twist[1], twist[2] = p0, p1, p2
+    _apply_so3_jacobian(p0, p1, p2, -0.5, d, T[0, 3], T[1, 3], T[2, 3], twist[3:])
+
+
+@kernel
+def _se3_exp(twist, T):
+    """The rigid transform of a twist (6,), written into ``T`` (4, 4)."""
+    p0, p1, p2 = twist[0], twist[1], twist[2]
+    a, b, _ = _so3_jacobian_coefficients(np.sqrt(p0 * p0 + p1 * p1 + p2 * p2))
+    rodrigues(twist[:3], T[:3, :3])
+    t = np.empty(3)
+    _apply_so3_jacobian(p0, p1, p2, a, b, twist[3], twist[4], twist[5], t)
+    for i in range(3):
+        T[i, 3] = t[i]
+        T[3, i] = 0.0
+    T[3, 3] = 1.0
+
+
+@kernel
+def _screw_extrapolation(T_prev, T_last, s, out):
+    D = np.empty((4, 4))                        # T_last T_prev^-1, the world-frame increment
+    for i in range(3):
+        for j in range(3):
+            D[i, j] = T_last[i, 0] * T_prev[j, 0] + T_last[i, 1] * T_prev[j, 1] + T_last[i, 2] * T_prev[j, 2]
+    for i in range(3):
+        D[i, 3] = T_last[i, 3] - (D[i, 0] * T_prev[0, 3] + D[i, 1] * T_prev[1, 3] + D[i, 2] * T_prev[2, 3])
+    twist = np.empty(6)
+    _se3_log(D, twist)
+    for i in range(6):
+        twist[i] *= s
+    E = np.empty((4, 4))
+    _se3_exp(twist, E)
+    for i in range(3):
+        for j in range(4):
+            out[i, j] = E[i, 0] * T_last[0, j] + E[i, 1] * T_last[1, j] + E[i, 2] * T_last[2, j]
+        out[i, 3] += E[i, 3]
+        out[3, i] = 0.0
+    out[3, 3] = 1.0
 
 
 def se3_log(T: np.ndarray) -> np.ndarray:
     """Twist (6,) = (rotation vector rad, rho mm) with ``se3_exp(twist) == T`` (4, 4)."""
-    T = np.asarray(T, dtype=float)
-    x, y, z, w = matrix_to_quaternion(T[:3, :3]).tolist()      # as matrix_to_rotvec, in Python floats
-    s = math.sqrt(x * x + y * y + z * z)
-    scale = 2.0 / (w if w != 0.0 else 1.0) if s < 1e-12 else 2.0 * math.atan2(s, w) / s
-    phi = [x * scale, y * scale, z * scale]
-    _, _, d = _so3_jacobian_coefficients(math.sqrt(phi[0] ** 2 + phi[1] ** 2 + phi[2] ** 2))
-    return np.array(phi + _apply_so3_jacobian(phi, -0.5, d, T[:3, 3].tolist()))
+    twist = np.empty(6)
+    _se3_log(np.ascontiguousarray(T, dtype=float), twist)
+    return twist
 
 
 def se3_exp(twist: np.ndarray) -> np.ndarray:
     """Rigid transform (4, 4) of a twist (6,) = (rotation vector rad, rho mm): a screw motion."""
-    twist = np.asarray(twist, dtype=float)
-    phi = twist[:3].tolist()
-    a, b, _ = _so3_jacobian_coefficients(math.sqrt(phi[0] ** 2 + phi[1] ** 2 + phi[2] ** 2))
-    T = np.eye(4)
-    T[:3, :3] = rotvec_to_matrix(twist[:3])
-    T[:3, 3] = _apply_so3_jacobian(phi, a, b, twist[3:].tolist())
+    T = np.empty((4, 4))
+    _se3_exp(np.ascontiguousarray(twist, dtype=float), T)
     return T
+
+
+def screw_extrapolation(T_prev: np.ndarray, T_last: np.ndarray, s: float) -> np.ndarray:
+    """``se3_exp(s * se3_log(T_last @ invert_transform(T_prev))) @ T_last`` (4, 4), in one compiled call:
+    the screw motion from ``T_prev`` to ``T_last`` (world-frame increment) continued ``s`` times its length
+    from ``T_last`` (s = 1: the same motion again; negative: back)."""
+    out = np.empty((4, 4))
+    _screw_extrapolation(np.ascontiguousarray(T_prev, dtype=float), np.ascontiguousarray(T_last, dtype=float),
+                         float(s), out)
+    return out
