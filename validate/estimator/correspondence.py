@@ -110,17 +110,27 @@ def match_mutual_nearest(observed: np.ndarray, predicted: np.ndarray, ratio: flo
 
 
 @kernel
-def _project_field(R_cw, t_cw, f, c, d, size, X, margin, min_depth):
-    n_cam, n = R_cw.shape[0], X.shape[0]
+def _project_field(T_cam_rig, T_world_rig, f, c, d, size, X, margin, min_depth):
+    n_cam, n = T_cam_rig.shape[0], X.shape[0]
     cams = np.empty(n_cam * n, np.int64)
     leds = np.empty(n_cam * n, np.int64)
     uv = np.empty((n_cam * n, 2))
+    R_cw = np.empty((3, 3))
+    t_cw = np.empty(3)
     q = 0
     for k in range(n_cam):
+        # T_cam_world = T_cam_rig T_world_rig^-1, the rigid inverse written out
+        for a in range(3):
+            for b in range(3):
+                R_cw[a, b] = (T_cam_rig[k, a, 0] * T_world_rig[b, 0] + T_cam_rig[k, a, 1] * T_world_rig[b, 1]
+                              + T_cam_rig[k, a, 2] * T_world_rig[b, 2])
+        for a in range(3):
+            t_cw[a] = T_cam_rig[k, a, 3] - (R_cw[a, 0] * T_world_rig[0, 3] + R_cw[a, 1] * T_world_rig[1, 3]
+                                            + R_cw[a, 2] * T_world_rig[2, 3])
         for i in range(n):
-            P0 = R_cw[k, 0, 0] * X[i, 0] + R_cw[k, 0, 1] * X[i, 1] + R_cw[k, 0, 2] * X[i, 2] + t_cw[k, 0]
-            P1 = R_cw[k, 1, 0] * X[i, 0] + R_cw[k, 1, 1] * X[i, 1] + R_cw[k, 1, 2] * X[i, 2] + t_cw[k, 1]
-            P2 = R_cw[k, 2, 0] * X[i, 0] + R_cw[k, 2, 1] * X[i, 1] + R_cw[k, 2, 2] * X[i, 2] + t_cw[k, 2]
+            P0 = R_cw[0, 0] * X[i, 0] + R_cw[0, 1] * X[i, 1] + R_cw[0, 2] * X[i, 2] + t_cw[0]
+            P1 = R_cw[1, 0] * X[i, 0] + R_cw[1, 1] * X[i, 1] + R_cw[1, 2] * X[i, 2] + t_cw[1]
+            P2 = R_cw[2, 0] * X[i, 0] + R_cw[2, 1] * X[i, 1] + R_cw[2, 2] * X[i, 2] + t_cw[2]
             if P2 <= min_depth:
                 continue
             r = project_point(P0, P1, P2, f[k, 0], f[k, 1], c[k, 0], c[k, 1], d[k])
@@ -139,9 +149,6 @@ def predicted_image(rig, points_world: np.ndarray, T_world_rig: np.ndarray, marg
     (deeper than ``min_depth_mm``) that fall inside its image, ``margin_px`` from the edge
     (negative: also a little outside, for spots entering the view).
     """
-    R_rw = T_world_rig[:3, :3].T                              # the rigid inverse, T_rig_world
-    R_cw = rig.T_cam_rig[:, :3, :3] @ R_rw
-    t_cw = rig.T_cam_rig[:, :3, 3] - R_cw @ T_world_rig[:3, 3]
     f, c, d = rig.per_camera_arrays()
-    return _project_field(R_cw, t_cw, f, c, d, rig.image_sizes, np.ascontiguousarray(points_world, dtype=float),
-                          float(margin_px), float(min_depth_mm))
+    return _project_field(rig.T_cam_rig, np.ascontiguousarray(T_world_rig, dtype=float), f, c, d, rig.image_sizes,
+                          np.ascontiguousarray(points_world, dtype=float), float(margin_px), float(min_depth_mm))
