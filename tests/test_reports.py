@@ -21,9 +21,7 @@ def rigval_process(*args, cwd=None, **kw):
                           cwd=cwd, **kw)
 
 
-def rigval(*args, cwd=None, env=None):
-    """The command line in this process (the report and signing commands: no process start per call)."""
-    return run_cli(*args, cwd=cwd, env=env)
+rigval = run_cli        # the report and signing commands in this process: no process start per call
 
 
 @pytest.fixture(scope="module")

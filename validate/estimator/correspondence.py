@@ -17,6 +17,7 @@ import numpy as np
 from ..compiled import kernel
 
 from ..geometry.camera import project_point
+from ..geometry.transforms import times_inverse
 
 #: Default ratio threshold for the bundled LED layout: image spacing of neighbouring LEDs
 #: is several hundred px, so a correct spot is far nearer to its own prediction than to
@@ -115,22 +116,14 @@ def _project_field(T_cam_rig, T_world_rig, f, c, d, size, X, margin, min_depth):
     cams = np.empty(n_cam * n, np.int64)
     leds = np.empty(n_cam * n, np.int64)
     uv = np.empty((n_cam * n, 2))
-    R_cw = np.empty((3, 3))
-    t_cw = np.empty(3)
+    T_cw = np.empty((3, 4))
     q = 0
     for k in range(n_cam):
-        # T_cam_world = T_cam_rig T_world_rig^-1, the rigid inverse written out
-        for a in range(3):
-            for b in range(3):
-                R_cw[a, b] = (T_cam_rig[k, a, 0] * T_world_rig[b, 0] + T_cam_rig[k, a, 1] * T_world_rig[b, 1]
-                              + T_cam_rig[k, a, 2] * T_world_rig[b, 2])
-        for a in range(3):
-            t_cw[a] = T_cam_rig[k, a, 3] - (R_cw[a, 0] * T_world_rig[0, 3] + R_cw[a, 1] * T_world_rig[1, 3]
-                                            + R_cw[a, 2] * T_world_rig[2, 3])
+        times_inverse(T_cam_rig[k], T_world_rig, T_cw)          # T_cam_world
         for i in range(n):
-            P0 = R_cw[0, 0] * X[i, 0] + R_cw[0, 1] * X[i, 1] + R_cw[0, 2] * X[i, 2] + t_cw[0]
-            P1 = R_cw[1, 0] * X[i, 0] + R_cw[1, 1] * X[i, 1] + R_cw[1, 2] * X[i, 2] + t_cw[1]
-            P2 = R_cw[2, 0] * X[i, 0] + R_cw[2, 1] * X[i, 1] + R_cw[2, 2] * X[i, 2] + t_cw[2]
+            P0 = T_cw[0, 0] * X[i, 0] + T_cw[0, 1] * X[i, 1] + T_cw[0, 2] * X[i, 2] + T_cw[0, 3]
+            P1 = T_cw[1, 0] * X[i, 0] + T_cw[1, 1] * X[i, 1] + T_cw[1, 2] * X[i, 2] + T_cw[1, 3]
+            P2 = T_cw[2, 0] * X[i, 0] + T_cw[2, 1] * X[i, 1] + T_cw[2, 2] * X[i, 2] + T_cw[2, 3]
             if P2 <= min_depth:
                 continue
             r = project_point(P0, P1, P2, f[k, 0], f[k, 1], c[k, 0], c[k, 1], d[k])

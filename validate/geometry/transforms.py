@@ -298,22 +298,27 @@ def _se3_exp(twist, T):
     p0, p1, p2 = twist[0], twist[1], twist[2]
     a, b, _ = _so3_jacobian_coefficients(np.sqrt(p0 * p0 + p1 * p1 + p2 * p2))
     rodrigues(twist[:3], T[:3, :3])
-    t = np.empty(3)
-    _apply_so3_jacobian(p0, p1, p2, a, b, twist[3], twist[4], twist[5], t)
+    _apply_so3_jacobian(p0, p1, p2, a, b, twist[3], twist[4], twist[5], T[:3, 3])
     for i in range(3):
-        T[i, 3] = t[i]
         T[3, i] = 0.0
     T[3, 3] = 1.0
 
 
 @kernel
-def _screw_extrapolation(T_prev, T_last, s, out):
-    D = np.empty((4, 4))                        # T_last T_prev^-1, the world-frame increment
+def times_inverse(A, B, out):
+    """``out[:3] = (A B^-1)[:3]`` for rigid transforms ``A``, ``B`` (4, 4) (``T_a_c`` from ``T_a_b`` and
+    ``T_c_b``), with the rigid inverse written out; ``out`` (3, 4) or (4, 4), its last row left as it is."""
     for i in range(3):
         for j in range(3):
-            D[i, j] = T_last[i, 0] * T_prev[j, 0] + T_last[i, 1] * T_prev[j, 1] + T_last[i, 2] * T_prev[j, 2]
+            out[i, j] = A[i, 0] * B[j, 0] + A[i, 1] * B[j, 1] + A[i, 2] * B[j, 2]
     for i in range(3):
-        D[i, 3] = T_last[i, 3] - (D[i, 0] * T_prev[0, 3] + D[i, 1] * T_prev[1, 3] + D[i, 2] * T_prev[2, 3])
+        out[i, 3] = A[i, 3] - (out[i, 0] * B[0, 3] + out[i, 1] * B[1, 3] + out[i, 2] * B[2, 3])
+
+
+@kernel
+def _screw_extrapolation(T_prev, T_last, s, out):
+    D = np.empty((4, 4))                        # T_last T_prev^-1, the world-frame increment
+    times_inverse(T_last, T_prev, D)
     twist = np.empty(6)
     _se3_log(D, twist)
     for i in range(6):
