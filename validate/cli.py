@@ -1019,7 +1019,7 @@ def build_parser() -> argparse.ArgumentParser:
     rc.add_argument("--intrinsics", action="append", metavar="CAMERA",
                     help="recalibrate this camera's focal lengths and principal point too (repeatable)")
     rc.add_argument("--distortion", action="append", metavar="CAMERA",
-                    help="recalibrate this camera's distortion k1, k2, p1, p2 too (repeatable)")
+                    help="recalibrate this camera's first four distortion coefficients too (k1, k2, p1, p2; a fisheye lens's k1..k4) (repeatable)")
     rc.add_argument("--field", choices=("observed", "surveyed"), default="observed",
                     help="observed (default): the control points' coordinates are observations with the survey's "
                          "stated sigmas, adjusted with the rig; surveyed: taken as exact")

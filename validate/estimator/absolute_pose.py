@@ -98,9 +98,13 @@ def generalized_pose_linear(centres, directions, points_world) -> np.ndarray | N
 def single_camera_pose(rig: Rig, camera: int, uv, points_world) -> np.ndarray | None:
     """``T_world_rig`` from m >= 4 points of one camera (OpenCV SQPnP), or None."""
     cam = rig.cameras[camera]
+    uv = np.asarray(uv, float).reshape(-1, 1, 2)
+    if cam.lens_model == "radtan":
+        K, D = cam.K, cam.dist8
+    else:                                     # OpenCV's PnP knows OpenCV's pinhole lens only: ideal rays
+        uv, K, D = cam.undistort_points(uv.reshape(-1, 2)).reshape(-1, 1, 2), np.eye(3), None
     try:
-        ok, rvec, tvec = cv2.solvePnP(np.asarray(points_world, float).reshape(-1, 1, 3),
-                                      np.asarray(uv, float).reshape(-1, 1, 2), cam.K, cam.dist8,
+        ok, rvec, tvec = cv2.solvePnP(np.asarray(points_world, float).reshape(-1, 1, 3), uv, K, D,
                                       flags=cv2.SOLVEPNP_SQPNP)
     except cv2.error:                         # degenerate sample (e.g. coincident points)
         return None

@@ -25,7 +25,7 @@ import numpy as np
 import pandas as pd
 from scipy.special import chdtri
 
-from ..geometry.camera import distort_normalized, project_camera_points
+from ..geometry.camera import DISTORTION_NAMES, LENS_SIZE, distort_normalized, project_camera_points
 from ..geometry.rig import ControlField, Rig
 from ..geometry.transforms import rotvec_to_matrix, skew
 from ..io.rig_file import READ_NOTES
@@ -99,17 +99,28 @@ def station_observations(detections: pd.DataFrame, rig: Rig, field: ControlField
 
 
 INTRINSIC_GROUPS = {"focal": ("fx", "fy"), "principal_point": ("cx", "cy"), "distortion": ("k1", "k2", "p1", "p2")}
-INTRINSIC_UNITS = {"fx": "px", "fy": "px", "cx": "px", "cy": "px", "k1": "1", "k2": "1", "p1": "1", "p2": "1"}
+#: The distortion group of each lens model: the first four coefficients (both models are linear in them).
+DISTORTION_FREED = {model: names[:4] for model, names in DISTORTION_NAMES.items()}
+INTRINSIC_UNITS = {"fx": "px", "fy": "px", "cx": "px", "cy": "px",
+                   **{n: "1" for names in DISTORTION_FREED.values() for n in names}}
 EXTRINSIC_NAMES = ("rx_deg", "ry_deg", "rz_deg", "dx_mm", "dy_mm", "dz_mm")
-DISTORTION_INDEX = {"k1": 0, "k2": 1, "p1": 2, "p2": 3}     # in OpenCV's order; the model is linear in them
+_N_FREED = 4
 
 
-def intrinsic_names(groups) -> tuple:
-    """The intrinsic parameters of ``groups`` (names of :data:`INTRINSIC_GROUPS`), in a fixed order."""
+def intrinsic_names(groups, lens_model: str = "radtan") -> tuple:
+    """The intrinsic parameters of ``groups`` (names of :data:`INTRINSIC_GROUPS`) of a camera with a
+    ``lens_model`` lens, in a fixed order (the distortion group: :data:`DISTORTION_FREED`)."""
     unknown = [g for g in groups if g not in INTRINSIC_GROUPS]
     if unknown:
         raise ValueError(f"unknown intrinsic group {unknown[0]!r}; expected one of {list(INTRINSIC_GROUPS)}")
-    return tuple(n for g, names in INTRINSIC_GROUPS.items() if g in groups for n in names)
+    return tuple(n for g, names in INTRINSIC_GROUPS.items() if g in groups
+                 for n in (DISTORTION_FREED[lens_model] if g == "distortion" else names))
+
+
+def intrinsic_column(name: str, lens_model: str = "radtan") -> int:
+    """The column of intrinsic ``name`` in a camera's (fx, fy, cx, cy, lens vector) row."""
+    plain = ("fx", "fy", "cx", "cy")
+    return plain.index(name) if name in plain else 4 + DISTORTION_NAMES[lens_model].index(name)
 
 
 @dataclass
@@ -210,7 +221,7 @@ MAX_CONDITION = 1e12         # of the column-equilibrated normal matrix: beyond 
 def _project(X, obs: StationObservations, T_world_rig, T_rig_cam, f, c, d):
     """(m, 2) px predicted for every observation, and the Jacobians: d uv / d (station rotation rad, station
     translation mm) (m, 2, 6); d uv / d (camera rotation deg, camera centre mm) (m, 2, 6); d uv / d (the LED's
-    world coordinates, mm) (m, 2, 3); d uv / d (fx, fy, cx, cy, k1, k2, p1, p2) (m, 2, 8)."""
+    world coordinates, mm) (m, 2, 3); d uv / d (fx, fy, cx, cy and the first four lens coefficients) (m, 2, 8)."""
     R_wr, t_wr = T_world_rig[obs.station, :3, :3], T_world_rig[obs.station, :3, 3]
     R_rc, t_rc = T_rig_cam[obs.camera, :3, :3], T_rig_cam[obs.camera, :3, 3]
     v = X[obs.led] - t_wr
@@ -226,20 +237,20 @@ def _project(X, obs: StationObservations, T_world_rig, T_rig_cam, f, c, d):
     J_station = np.concatenate([np.einsum("mij,mjk->mik", J_point, skew(v)), -J_point], axis=2)
     # the camera turned by omega (deg) on the left of R_rc: d X_cam = R_rc' [u]x omega; its centre moved: -R_rc' dc
     J_camera = np.concatenate([np.einsum("mij,mjk->mik", A, skew(u)) * DEG, -A], axis=2)
-    # uv = f * distorted(x / z) + c; the distortion is linear in k1, k2, p1, p2, so a unit step is its derivative
+    # uv = f * distorted(x / z) + c; either lens is linear in its first four coefficients, so a unit step is
+    # the derivative
     xy = X_cam[:, :2] / X_cam[:, 2:3]
     xd = distort_normalized(xy, do)
-    J_intrinsic = np.zeros((len(uv), 2, 8))
+    J_intrinsic = np.zeros((len(uv), 2, 4 + _N_FREED))
     J_intrinsic[:, 0, 0], J_intrinsic[:, 1, 1] = xd[:, 0], xd[:, 1]
     J_intrinsic[:, 0, 2] = J_intrinsic[:, 1, 3] = 1.0
-    for name, i in DISTORTION_INDEX.items():
-        step = np.zeros(8)
+    for i in range(_N_FREED):
+        step = np.zeros(LENS_SIZE)
         step[i] = 1.0
         J_intrinsic[:, :, 4 + i] = fo * (distort_normalized(xy, do + step) - xd)
     return uv, J_station, J_camera, J_point, J_intrinsic
 
 
-_INTRINSIC_COLUMN = {"fx": 0, "fy": 1, "cx": 2, "cy": 3, **{k: 4 + i for k, i in DISTORTION_INDEX.items()}}
 
 
 def _summed(index: np.ndarray, values: np.ndarray, size: int) -> np.ndarray:
@@ -329,7 +340,8 @@ def adjust_calibration(rig: Rig, field: ControlField, obs: StationObservations, 
     free = free + tuple(sorted(prior))
     # a stated change of zero, whitened: W' W = Q^-1, so the rows W (0 - delta) have unit covariance
     prior_rows = {c: np.linalg.cholesky(np.linalg.inv(Q)).T for c, Q in prior.items()}
-    intr = {int(c): intrinsic_names(g) for c, g in sorted((intrinsics or {}).items()) if g}
+    intr = {int(c): intrinsic_names(g, rig.cameras[int(c)].lens_model) for c, g in sorted((intrinsics or {}).items())
+            if g}
     S, m, C = T_world_rig0.shape[0], obs.uv.shape[0], rig.n_cameras
     k = len(free)
     parameters = [(c, n) for c in free for n in EXTRINSIC_NAMES] + [(c, n) for c, ns in intr.items() for n in ns]
@@ -343,11 +355,11 @@ def adjust_calibration(rig: Rig, field: ControlField, obs: StationObservations, 
     slot[list(free)] = np.arange(k)
     led_slot = np.full(len(field), -1)
     led_slot[leds] = np.arange(L)
-    intr_cols = {c: (np.array([_INTRINSIC_COLUMN[n] for n in ns]),
+    intr_cols = {c: (np.array([intrinsic_column(n, rig.cameras[c].lens_model) for n in ns]),
                      6 * S + parameters.index((c, ns[0])) + np.arange(len(ns))) for c, ns in intr.items()}
     T = np.array(T_world_rig0, float, copy=True)
     delta = np.zeros((C, 6))
-    lens = np.hstack(rig.per_camera_arrays())        # (C, 12): fx fy cx cy and the 8 distortion coefficients
+    lens = np.hstack(rig.per_camera_arrays())        # (C, 13): fx fy cx cy and the lens vector
     f, cc, d = lens[:, :2], lens[:, 2:4], lens[:, 4:]     # views: a step to ``lens`` moves them
     X = np.array(field.xyz, float, copy=True)
     w = 1.0 / obs.sigma
@@ -526,12 +538,13 @@ def recalibrated(rig: Rig, adjustment: CalibrationAdjustment, calibration_id: st
     for c, values in adjustment.intrinsics.items():
         cam = cameras[c]
         dist = np.array(cam.distortion, float)
-        if any(n in DISTORTION_INDEX for n in values) and dist.size < 4:
+        coefficients = DISTORTION_NAMES[cam.lens_model]
+        if any(n in coefficients for n in values) and dist.size < 4:
             dist = np.r_[dist, np.zeros(4 - dist.size)]
         for n, v in values.items():
-            if n in DISTORTION_INDEX:
-                dist[DISTORTION_INDEX[n]] = v
-        cameras[c] = dataclasses.replace(cam, **{n: v for n, v in values.items() if n not in DISTORTION_INDEX},
+            if n in coefficients:
+                dist[coefficients.index(n)] = v
+        cameras[c] = dataclasses.replace(cam, **{n: v for n, v in values.items() if n not in coefficients},
                                          distortion=dist)
     meta.update(parent_calibration_id=rig.calibration_id or None, method=method, date=date,
                 extrinsic_covariance={rig.names[c]: [[float(x) for x in row] for row in adjustment.camera_covariance(c)]

@@ -1,13 +1,21 @@
-"""Pinhole camera with OpenCV's lens distortion.
+"""Pinhole camera with OpenCV's lens models: radial-tangential and equidistant (fisheye).
 
-Distortion coefficients are in OpenCV's order and convention
-``(k1, k2, p1, p2[, k3[, k4, k5, k6]])``: the 4-, 5- and 8-coefficient forms of
-``cv2.projectPoints``. Pixel coordinates follow OpenCV: the centre of the
-top-left pixel is (0, 0), u to the right, v down.
+Two lens models, each exactly as OpenCV computes it:
 
-The projection is written once, in :func:`distort_normalized`, over arrays of
-per-point parameters, so that one call projects points of several cameras at
-once (the space resection needs that); :class:`Camera` is the thin per-camera face.
+- ``radtan`` (the default; ``cv2.projectPoints``): coefficients in OpenCV's order
+  ``(k1, k2, p1, p2[, k3[, k4, k5, k6]])``, the 4-, 5- and 8-coefficient forms; Kalibr's
+  ``pinhole-radtan`` and ROS's ``plumb_bob`` are its first four or five.
+- ``equidistant`` (``cv2.fisheye.projectPoints``; Kalibr's ``pinhole-equi``, Kannala-Brandt):
+  ``(k1, k2, k3, k4)`` with ``theta_d = theta (1 + k1 theta^2 + k2 theta^4 + k3 theta^6 + k4 theta^8)``,
+  ``theta = atan(r)``, the distorted normalized point ``(theta_d / r) (x, y)``; skew 0.
+
+Pixel coordinates follow OpenCV: the centre of the top-left pixel is (0, 0), u to the
+right, v down.
+
+The projection is written once, in :func:`distort_point`, over a per-camera *lens vector*
+of :data:`LENS_SIZE` numbers (the coefficients padded with zeros, then the model's code),
+so that one call projects points of several cameras of different lenses at once (the
+space resection needs that); :class:`Camera` is the thin per-camera face.
 """
 
 from __future__ import annotations
@@ -17,38 +25,78 @@ from dataclasses import dataclass, field
 import numpy as np
 from ..compiled import kernel
 
-SUPPORTED_DISTORTION_LENGTHS = (0, 4, 5, 8)
+#: The lens models, by name, and the code each has in slot :data:`MODEL_SLOT` of a lens vector.
+LENS_MODELS = {"radtan": 0, "equidistant": 1}
+#: Coefficient counts each model accepts, and what they are called (in the order of the file).
+SUPPORTED_DISTORTION_LENGTHS = {"radtan": (0, 4, 5, 8), "equidistant": (0, 4)}
+DISTORTION_NAMES = {"radtan": ("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6"),
+                    "equidistant": ("k1", "k2", "k3", "k4")}
+LENS_SIZE = 9            # the 8 coefficients of OpenCV's rational model, then the model's code
+MODEL_SLOT = 8
+_EXPECTED = {"radtan": "4, 5 or 8 in OpenCV order (k1, k2, p1, p2[, k3[, k4, k5, k6]])",
+             "equidistant": "4 (k1, k2, k3, k4, as cv2.fisheye and Kalibr's pinhole-equi)"}
 
 
-def pad_distortion(coeffs) -> np.ndarray:
-    """Return the 8 OpenCV rational-model coefficients from a 0/4/5/8 vector.
+def pad_distortion(coeffs, model: str = "radtan") -> np.ndarray:
+    """The (9,) lens vector of a camera: its coefficients padded with zeros to 8, then the model's code.
+
+    Parameters
+    ----------
+    coeffs : (n,) array, the coefficients in the order of :data:`DISTORTION_NAMES` for ``model``.
+    model : str, a name of :data:`LENS_MODELS`.
 
     Raises
     ------
     ValueError
-        For any other length (OpenCV's 12- and 14-coefficient thin-prism and
-        tilted models are not supported) or for non-finite values.
+        For an unknown model, a number of coefficients the model does not have (OpenCV's 12- and
+        14-coefficient thin-prism and tilted models are not supported) or non-finite values.
     """
+    if model not in LENS_MODELS:
+        raise ValueError(f"lens model {model!r} is not known; expected one of {sorted(LENS_MODELS)}")
     c = np.asarray(coeffs, dtype=float).ravel()
-    if c.size not in SUPPORTED_DISTORTION_LENGTHS:
-        raise ValueError(
-            f"distortion has {c.size} coefficients; expected 4, 5 or 8 in OpenCV order "
-            "(k1, k2, p1, p2[, k3[, k4, k5, k6]])")
+    if c.size not in SUPPORTED_DISTORTION_LENGTHS[model]:
+        raise ValueError(f"distortion has {c.size} coefficients; expected {_EXPECTED[model]}")
     if not np.all(np.isfinite(c)):
         raise ValueError("distortion coefficients must be finite numbers")
-    out = np.zeros(8)
+    out = np.zeros(LENS_SIZE)
     out[: c.size] = c
+    out[MODEL_SLOT] = LENS_MODELS[model]
     return out
+
+
+@kernel(inline="always")
+def _equidistant_point(x, y, d):
+    """OpenCV's fisheye (equidistant) distortion of one normalized point and its 2x2 Jacobian."""
+    k1, k2, k3, k4 = d[0], d[1], d[2], d[3]
+    r2 = x * x + y * y
+    if r2 < 1e-16:              # the series about the axis: theta_d / r = 1 + (k1 - 1/3) r^2 + O(r^4)
+        c = k1 - 1.0 / 3.0
+        s = 1.0 + c * r2
+        g = 2.0 * c             # (d s / d r) / r
+    else:
+        r = np.sqrt(r2)
+        th = np.arctan(r)
+        t2 = th * th
+        poly = 1.0 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4)))
+        thd = th * poly
+        dthd = 1.0 + t2 * (3.0 * k1 + t2 * (5.0 * k2 + t2 * (7.0 * k3 + t2 * 9.0 * k4)))
+        s = thd / r
+        g = (dthd / (1.0 + r2) * r - thd) / (r2 * r)
+    cross = x * y * g
+    return x * s, y * s, s + x * x * g, cross, cross, s + y * y * g
 
 
 @kernel(inline="always")
 def distort_point(x, y, d):
     """OpenCV's distortion of one normalized point and its 2x2 Jacobian.
 
-    ``d`` holds ``(k1, k2, p1, p2, k3, k4, k5, k6)``. Returns
+    ``d`` is a lens vector (:func:`pad_distortion`): ``(k1, k2, p1, p2, k3, k4, k5, k6, 0)`` for the
+    radial-tangential model, ``(k1, k2, k3, k4, 0, 0, 0, 0, 1)`` for the equidistant one. Returns
     ``xd, yd, dxd/dx, dxd/dy, dyd/dx, dyd/dy``. The one definition of the lens
-    model: every projection in the suite goes through it.
+    models: every projection in the suite goes through it.
     """
+    if d[8] == 1.0:
+        return _equidistant_point(x, y, d)
     k1, k2, p1, p2, k3, k4, k5, k6 = d[0], d[1], d[2], d[3], d[4], d[5], d[6], d[7]
     r2 = x * x + y * y
     a = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
@@ -113,15 +161,15 @@ def _rows(a, n, width):
     return np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=float), (n, width)))
 
 
-def distort_normalized(xy: np.ndarray, dist8: np.ndarray, jacobian: bool = False):
-    """Apply OpenCV's distortion to normalized image coordinates.
+def distort_normalized(xy: np.ndarray, lens: np.ndarray, jacobian: bool = False):
+    """Apply a lens's distortion (either model) to normalized image coordinates.
 
     Parameters
     ----------
     xy : (N, 2) array
         Ideal normalized coordinates ``(X/Z, Y/Z)``.
-    dist8 : (8,) or (N, 8) array
-        ``(k1, k2, p1, p2, k3, k4, k5, k6)``, one row per point or shared.
+    lens : (9,) or (N, 9) array
+        Lens vectors (:func:`pad_distortion`), one row per point or shared.
     jacobian : bool
         Also return d(xd, yd)/d(x, y) as (N, 2, 2).
 
@@ -134,11 +182,11 @@ def distort_normalized(xy: np.ndarray, dist8: np.ndarray, jacobian: bool = False
     n = xy.shape[0]
     out = np.empty((n, 2))
     J = np.empty((n, 2, 2))
-    _distort_many(xy, _rows(dist8, n, 8), out, J)
+    _distort_many(xy, _rows(lens, n, LENS_SIZE), out, J)
     return (out, J) if jacobian else out
 
 
-def project_camera_points(X_cam: np.ndarray, f: np.ndarray, c: np.ndarray, dist8: np.ndarray,
+def project_camera_points(X_cam: np.ndarray, f: np.ndarray, c: np.ndarray, lens: np.ndarray,
                           jacobian: bool = False):
     """Project points given in camera frames to pixels, with per-point parameters.
 
@@ -146,7 +194,7 @@ def project_camera_points(X_cam: np.ndarray, f: np.ndarray, c: np.ndarray, dist8
     ----------
     X_cam : (N, 3) array, mm, camera frame (z forward).
     f, c : (2,) or (N, 2) arrays, focal lengths and principal point, px.
-    dist8 : (8,) or (N, 8) array, see :func:`distort_normalized`.
+    lens : (9,) or (N, 9) array, lens vectors, see :func:`distort_normalized`.
     jacobian : bool
         Also return d(u, v)/d(X_cam) as (N, 2, 3).
 
@@ -159,7 +207,7 @@ def project_camera_points(X_cam: np.ndarray, f: np.ndarray, c: np.ndarray, dist8
     n = X_cam.shape[0]
     uv = np.empty((n, 2))
     J = np.empty((n, 2, 3))
-    _project_many(X_cam, _rows(f, n, 2), _rows(c, n, 2), _rows(dist8, n, 8), uv, J)
+    _project_many(X_cam, _rows(f, n, 2), _rows(c, n, 2), _rows(lens, n, LENS_SIZE), uv, J)
     return (uv, J) if jacobian else uv
 
 
@@ -172,8 +220,9 @@ class Camera:
     name : str
     width, height : int, image size in px.
     fx, fy, cx, cy : float, px.
-    distortion : (n,) array, OpenCV order, n in (0, 4, 5, 8); kept as given so
-        that files round-trip with the same number of coefficients.
+    distortion : (n,) array, the coefficients of ``lens_model`` in its order (radtan: OpenCV's,
+        n in (0, 4, 5, 8); equidistant: k1..k4); kept as given so that files round-trip with
+        the same number of coefficients.
     sensor : dict, the camera's sensor model for spot extraction, any of ``gain_e_per_dn``,
         ``read_noise_dn``, ``bit_depth``, ``black_level_dn``, ``saturation_dn`` (names of
         :class:`rigval.estimator.spots.SpotConfig`); empty: estimated from the images.
@@ -182,6 +231,7 @@ class Camera:
         (its calibration's residual beyond spot noise). Stated for every camera of a rig, it makes each
         spot's fitted uncertainty an absolute observation sigma (``sqrt(spot**2 + model**2)``), so the
         resection tests its variance factor; None: the spots' sigmas are relative weights.
+    lens_model : str, ``"radtan"`` (OpenCV's pinhole model) or ``"equidistant"`` (OpenCV's fisheye).
     """
 
     name: str
@@ -195,10 +245,11 @@ class Camera:
     sensor: dict = field(default_factory=dict, compare=False)
     serial: str = field(default="", compare=False)
     model_sigma_px: float | None = field(default=None, compare=False)
+    lens_model: str = "radtan"
 
     def __post_init__(self):
         object.__setattr__(self, "distortion", np.asarray(self.distortion, dtype=float).ravel())
-        pad_distortion(self.distortion)
+        pad_distortion(self.distortion, self.lens_model)
         for attr in ("fx", "fy"):
             if not (np.isfinite(getattr(self, attr)) and getattr(self, attr) > 0):
                 raise ValueError(f"camera {self.name!r}: {attr} must be a positive number of px")
@@ -211,8 +262,22 @@ class Camera:
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
 
     @property
+    def lens(self) -> np.ndarray:
+        """(9,) the lens vector the projection kernels take (:func:`pad_distortion`)."""
+        return pad_distortion(self.distortion, self.lens_model)
+
+    @property
     def dist8(self) -> np.ndarray:
-        return pad_distortion(self.distortion)
+        """(8,) OpenCV's coefficients for ``cv2.projectPoints`` and ``cv2.solvePnP`` (radtan lenses only)."""
+        if self.lens_model != "radtan":
+            raise ValueError(f"camera {self.name!r} has a {self.lens_model} lens: OpenCV's pinhole functions "
+                             "do not model it (use cv2.fisheye with its 4 coefficients)")
+        return pad_distortion(self.distortion)[:8]
+
+    @property
+    def distortion_names(self) -> tuple:
+        """The names of the coefficients of :attr:`distortion`, in its order."""
+        return DISTORTION_NAMES[self.lens_model][: self.distortion.size]
 
     @property
     def focal(self) -> np.ndarray:
@@ -229,7 +294,7 @@ class Camera:
         Points behind the camera give NaN.
         """
         X_cam = np.atleast_2d(np.asarray(X_cam, dtype=float))
-        return project_camera_points(X_cam, self.focal, self.principal_point, self.dist8, jacobian)
+        return project_camera_points(X_cam, self.focal, self.principal_point, self.lens, jacobian)
 
     def pixels_to_normalized(self, uv: np.ndarray) -> np.ndarray:
         """Distorted pixel coordinates (N, 2) to distorted normalized coordinates."""
@@ -244,7 +309,7 @@ class Camera:
         """
         target = self.pixels_to_normalized(np.asarray(uv, dtype=float))
         xy = target.copy()
-        d = self.dist8
+        d = self.lens
         for _ in range(iterations):
             xd, J = distort_normalized(xy, d, jacobian=True)
             r = xd - target
@@ -253,6 +318,16 @@ class Camera:
             if np.max(np.abs(step), initial=0.0) < 1e-15:
                 break
         return xy
+
+    def monotonic_angle(self, limit_deg: float = 89.0) -> float:
+        """The angle off the axis (rad) up to which this lens maps rays one to one onto image radii
+        (the distorted radius grows with the ray's angle), at most ``limit_deg``; beyond it a
+        projection can fold back into the image."""
+        theta = np.radians(np.linspace(0.0, limit_deg, 2001))[1:]
+        r = np.tan(theta)
+        rd = np.hypot(*distort_normalized(np.column_stack([r, np.zeros_like(r)]), self.lens).T)
+        falling = np.flatnonzero(np.diff(rd) <= 0)
+        return float(theta[falling[0]] if falling.size else theta[-1])
 
     def in_image(self, uv: np.ndarray, margin: float = 0.0) -> np.ndarray:
         """(N,) bool: pixel positions inside the image, at least ``margin`` px from the edge."""

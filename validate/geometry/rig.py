@@ -7,7 +7,6 @@ from functools import cached_property
 
 import numpy as np
 
-from .camera import pad_distortion
 from .transforms import are_rotations, invert_transform
 
 
@@ -77,14 +76,14 @@ class Rig:
         return size
 
     def per_camera_arrays(self):
-        """Stacked intrinsics for vectorized projection: f (C, 2), c (C, 2), dist8 (C, 8)."""
+        """Stacked intrinsics for vectorized projection: f (C, 2), c (C, 2), lens vectors (C, 9)."""
         return self._intrinsic_arrays
 
     @cached_property
     def _intrinsic_arrays(self):
         f = np.array([[c.fx, c.fy] for c in self.cameras])
         c = np.array([[c.cx, c.cy] for c in self.cameras])
-        d = np.array([pad_distortion(c.distortion) for c in self.cameras])
+        d = np.array([c.lens for c in self.cameras])
         for a in (f, c, d):
             a.flags.writeable = False
         return f, c, d

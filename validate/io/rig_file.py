@@ -15,23 +15,27 @@ import cv2
 import numpy as np
 import yaml
 
-from ..geometry.camera import Camera, pad_distortion
+from ..geometry.camera import LENS_MODELS, Camera
 from ..geometry.rig import Rig
-from ..geometry.transforms import invert_transform, is_rotation
+from .calibrations import read_calibration, read_kalibr, read_opencv, rig_from_calibrations
 from .errors import InputError, atomic_write
 from .schema import Field, check_mapping
+from .yaml_io import MAX_YAML_VALUES, ORTHONORMAL_TOLERANCE, load_yaml, rigid_transform  # noqa: F401 (re-exported)
 
 RIG_FORMAT = "rigval-rig"
-RIG_FORMAT_VERSION = 1
+RIG_FORMAT_VERSION = 2          # 2: a camera's lens_model and calibration_file, the rig's source
+READ_VERSIONS = (1, 2)
 _TEXT = dict(kind="any", nullable=True)
 RIG_FIELDS = {
     "format": Field("str", required=True, choices=(RIG_FORMAT,), doc="the file's format"),
-    "format_version": Field("int", required=True, choices=(1,), doc="the format's version"),
+    "format_version": Field("int", required=True, choices=READ_VERSIONS, doc="the format's version"),
     "serial": Field("name", nullable=True, doc="the rig's serial number"),
     "calibration_id": Field(**_TEXT, doc="the calibration's identifier"),
     "cameras": Field("list", required=True, doc="one mapping per camera (below)"),
     "parent_calibration_id": Field("name", nullable=True, doc="the calibration this one corrects (a recalibration)"),
     "method": Field("any", nullable=True, doc="how the calibration was made"),
+    "source": Field("list", nullable=True, doc="the files an imported calibration was read from: {file, format, "
+                                               "sha256} each (rigval import rig)"),
     "extrinsic_covariance": Field("mapping", nullable=True, unit="deg, mm",
                                   doc="camera -> 6 x 6 covariance of its recalibrated extrinsics (rotation deg, "
                                       "centre mm, rig axes)"),
@@ -46,10 +50,17 @@ CAMERA_FIELDS = {
     "serial": Field("name", nullable=True, doc="the camera's serial number"),
     "image_size": Field("list_of_float", lo=1, length=2, unit="px", doc="[width, height], whole numbers"),
     "intrinsics": Field("mapping", doc="fx, fy, cx, cy (below)"),
-    "distortion": Field("list", [], doc="OpenCV's coefficients: [k1, k2, p1, p2], with k3 (5) or k3..k6 (8)"),
+    "lens_model": Field("str", "radtan", choices=tuple(LENS_MODELS),
+                        doc="radtan: OpenCV's pinhole model; equidistant: OpenCV's fisheye (Kalibr's pinhole-equi)"),
+    "distortion": Field("list", [], doc="the lens's coefficients: radtan [k1, k2, p1, p2], with k3 (5) or k3..k6 (8), "
+                                        "in OpenCV's order; equidistant [k1, k2, k3, k4]"),
     "T_rig_cam": Field("list", required=True, unit="mm", doc="4 x 4 rig_from_camera transform"),
     "opencv_file": Field("str", doc="an OpenCV FileStorage file beside the rig file, instead of the "
                                     "intrinsics, distortion and image_size"),
+    "calibration_file": Field("str", doc="another tool's calibration beside the rig file (any format rigval import "
+                                         "rig reads), instead of the intrinsics, distortion and image_size"),
+    "calibration_camera": Field("name", nullable=True,
+                                doc="which camera of a calibration_file that holds several (default: this name)"),
     "sensor": Field("mapping", doc="the sensor's noise model (below)"),
     "model_sigma_px": Field("float", lo=0.0, hi=100.0, unit="px", nullable=True,
                             doc="the calibration's image residual beyond spot noise (its RMS reprojection "
@@ -67,159 +78,13 @@ SENSOR_FIELDS = {"gain_e_per_dn": Field("float", lo=0.0, lo_open=True, unit="e-/
                  "saturation_dn": Field("float", lo=0.0, lo_open=True, unit="DN", nullable=True)}
 
 
-# libyaml's safe loader when PyYAML was built with it (about 10 x faster), else the pure-Python one
-_BASE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
-
-
-class _SAFE_LOADER(_BASE_LOADER):
-    """The safe loader, refusing a key given twice in one mapping (YAML keeps the last silently)."""
-
-    def construct_mapping(self, node, deep=False):
-        seen = set()
-        for key_node, _ in node.value:
-            if key_node.tag == "tag:yaml.org,2002:merge":
-                continue
-            key = self.construct_object(key_node, deep=deep)
-            try:
-                twice = key in seen
-            except TypeError:                # an unhashable key: SafeConstructor refuses it
-                break
-            if twice:
-                raise yaml.constructor.ConstructorError(None, None, f"the key {key!r} is given twice",
-                                                        key_node.start_mark)
-            seen.add(key)
-        return super().construct_mapping(node, deep)
-
-
-def load_yaml(path) -> dict:
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(path, "file not found")
-    try:
-        with open(path, encoding="utf-8") as fh:
-            text = fh.read()
-    except UnicodeDecodeError as exc:
-        raise InputError(path, f"is not UTF-8 text (byte {exc.start})", expected="a YAML text file") from None
-    try:
-        if text.startswith("%YAML:1.0"):          # OpenCV FileStorage header PyYAML rejects
-            text = text.split("\n", 1)[1]
-        data = yaml.load(text.replace("!!opencv-matrix", ""), Loader=_SAFE_LOADER)
-    except yaml.YAMLError as exc:
-        line = getattr(getattr(exc, "problem_mark", None), "line", None)
-        raise InputError(path, f"not valid YAML ({getattr(exc, 'problem', exc)})",
-                         line=None if line is None else line + 1) from None
-    if not isinstance(data, dict):
-        raise InputError(path, "the file holds no mapping", expected="'key: value' entries")
-    if _expanded_size(data, {}) > MAX_YAML_VALUES:
-        raise InputError(path, f"its aliases expand to more than {MAX_YAML_VALUES} values",
-                         expected="a file whose anchors and aliases (&a, *a) are not nested into an alias bomb")
-    return data
-
-
-MAX_YAML_VALUES = 1_000_000    # values a YAML file may hold once its aliases are expanded
-
-
-def _expanded_size(value, seen: dict) -> int:
-    """How many values ``value`` holds with every alias expanded (a shared list counts each time it
-    appears), computed once per distinct object, so an alias bomb is measured without expanding it."""
-    if not isinstance(value, (dict, list)):
-        return 1
-    key = id(value)
-    if key not in seen:
-        seen[key] = 0                                  # a recursive alias counts as nothing more
-        items = value.values() if isinstance(value, dict) else value
-        seen[key] = 1 + sum(_expanded_size(v, seen) for v in items)
-    return seen[key]
-
-
-def _matrix(path, value, shape, field):
-    try:
-        a = np.asarray(value, dtype=float)
-        if a.size == int(np.prod(shape)):
-            a = a.reshape(shape)
-    except (TypeError, ValueError):
-        raise InputError(path, "not a numeric matrix", field=field,
-                         expected=f"a {shape[0]}x{shape[1] if len(shape) > 1 else ''} list of numbers") from None
-    if a.shape != tuple(shape) or not np.all(np.isfinite(a)):
-        raise InputError(path, f"has shape {a.shape} or non-finite values", field=field,
-                         expected=f"{'x'.join(map(str, shape))} finite numbers")
-    return a
-
-
-ORTHONORMAL_TOLERANCE = 1e-4   # |R'R - I| that written decimals leave (4 decimals: about 5e-5)
-
-
-def _transform(path, value, field, record: dict | None = None):
-    """A rigid transform: its rotation re-orthonormalised (the nearest rotation, by SVD) when it is within
-    :data:`ORTHONORMAL_TOLERANCE` of one, refused beyond; ``record[field]`` = how far it was."""
-    T = _matrix(path, value, (4, 4), field)
-    R = T[:3, :3]
-    off = float(np.abs(R.T @ R - np.eye(3)).max())
-    if off > ORTHONORMAL_TOLERANCE or np.linalg.det(R) <= 0 or not np.allclose(T[3], [0, 0, 0, 1]):
-        raise InputError(path, "is not a rigid transform" + (f" (|R'R - I| = {off:.2g})" if off > 0 else ""),
-                         field=field, expected="a 4x4 matrix [[R, t], [0 0 0 1]] with R orthonormal within "
-                                               f"{ORTHONORMAL_TOLERANCE:g}, det +1")
-    if off > 0:
-        if record is not None:
-            record[field] = off
-        U, _, Vt = np.linalg.svd(R)
-        T = T.copy()
-        T[:3, :3] = U @ Vt
-        T[3] = [0.0, 0.0, 0.0, 1.0]
-    return T
-
-
-def _get(path, d, key, where):
-    if key not in d:
-        raise InputError(path, "missing", field=f"{where}{key}")
-    return d[key]
-
-
 def read_opencv_camera(path, name: str | None = None) -> Camera:
-    """Intrinsics from an OpenCV FileStorage file (YAML/XML/JSON) as written by OpenCV's
-    calibration sample: ``camera_matrix``, ``distortion_coefficients``, ``image_width``,
-    ``image_height`` (``K``/``D`` and ``cameraMatrix``/``distCoeffs`` are accepted too)."""
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(path, "file not found")
-    try:
-        fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-    except (cv2.error, SystemError) as exc:
-        raise InputError(path, f"OpenCV cannot read it as a FileStorage file ({getattr(exc, 'err', exc)})",
-                         expected="a camera file written by OpenCV (YAML, XML or JSON)") from None
-    if not fs.isOpened():
-        raise InputError(path, "OpenCV cannot read it as a FileStorage file",
-                         expected="a camera file written by OpenCV (YAML, XML or JSON)")
-    try:
-        def mat(*keys):
-            for k in keys:
-                node = fs.getNode(k)
-                if not node.empty():
-                    return node.mat(), k
-            return None, keys[0]
-        K, kname = mat("camera_matrix", "K", "cameraMatrix")
-        D, dname = mat("distortion_coefficients", "D", "distCoeffs", "dist_coeffs")
-        if K is None:
-            raise InputError(path, "missing", field="camera_matrix", expected="a 3x3 opencv-matrix")
-        K = _matrix(path, K, (3, 3), kname)
-        if abs(K[0, 1]) > 1e-9:
-            raise InputError(path, "has a non-zero skew K[0][1]", field=kname,
-                             expected="skew 0, as OpenCV's calibration produces")
-        D = np.zeros(5) if D is None else np.asarray(D, dtype=float).ravel()
-        try:
-            pad_distortion(D)
-        except ValueError as exc:
-            raise InputError(path, str(exc), field=dname) from None
-        w, h = fs.getNode("image_width").real(), fs.getNode("image_height").real()
-        if not (w > 0 and h > 0):
-            raise InputError(path, "missing or not positive", field="image_width/image_height",
-                             expected="the image size in px")
-    finally:
-        fs.release()
-    try:
-        return Camera(name or path.stem, int(w), int(h), K[0, 0], K[1, 1], K[0, 2], K[1, 2], D)
-    except ValueError as exc:
-        raise InputError(path, str(exc), field=kname, expected="fx, fy > 0 px, as OpenCV's calibration gives") from None
+    """One camera's intrinsics from an OpenCV FileStorage file (YAML/XML/JSON), as
+    :func:`rigval.io.calibrations.read_opencv` reads it, named ``name`` (default: the file's stem)."""
+    read = read_opencv(path)
+    if len(read.cameras) != 1:
+        raise InputError(path, f"holds {len(read.cameras)} cameras", expected="one camera's calibration")
+    return dataclasses.replace(read.cameras[0], name=name or Path(path).stem)
 
 
 def write_opencv_camera(path, camera: Camera) -> None:
@@ -229,42 +94,15 @@ def write_opencv_camera(path, camera: Camera) -> None:
     fs.write("image_height", camera.height)
     fs.write("camera_matrix", camera.K)
     fs.write("distortion_coefficients", camera.distortion.reshape(1, -1))
+    if camera.lens_model == "equidistant":
+        fs.write("fisheye_model", 1)
     fs.release()
 
 
 def read_kalibr_camchain(path) -> Rig:
-    """A rig from a Kalibr ``camchain.yaml`` (pinhole + radtan cameras).
-
-    The rig frame is cam0's frame; ``T_cn_cnm1`` chains are composed and Kalibr's
-    metres are converted to mm.
-    """
-    data = load_yaml(path)
-    keys = sorted((k for k in data if str(k).startswith("cam")), key=lambda k: int(str(k)[3:]))
-    if not keys:
-        raise InputError(path, "no 'cam0', 'cam1', ... entries", expected="a Kalibr camchain")
-    cams, T_rig_cam = [], []
-    T_c_c0 = np.eye(4)
-    for i, k in enumerate(keys):
-        c = data[k]
-        where = f"{k}."
-        model = _get(path, c, "camera_model", where)
-        if model != "pinhole":
-            raise InputError(path, f"camera model {model!r} is not supported", field=f"{k}.camera_model",
-                             expected="'pinhole'")
-        dmodel = c.get("distortion_model", "radtan")
-        if dmodel not in ("radtan", "none"):
-            raise InputError(path, f"distortion model {dmodel!r} is not supported",
-                             field=f"{k}.distortion_model", expected="'radtan' (OpenCV's k1, k2, p1, p2)")
-        fu, fv, pu, pv = _matrix(path, _get(path, c, "intrinsics", where), (4,), f"{k}.intrinsics")
-        D = _matrix(path, c.get("distortion_coeffs", [0, 0, 0, 0]), (4,), f"{k}.distortion_coeffs")
-        w, h = _matrix(path, _get(path, c, "resolution", where), (2,), f"{k}.resolution")
-        if i > 0:
-            T = _transform(path, _get(path, c, "T_cn_cnm1", where), f"{k}.T_cn_cnm1")
-            T[:3, 3] *= 1000.0
-            T_c_c0 = T @ T_c_c0
-        cams.append(Camera(str(k), int(w), int(h), fu, fv, pu, pv, D))
-        T_rig_cam.append(invert_transform(T_c_c0))
-    return Rig(cams, np.stack(T_rig_cam), serial="", calibration_id=f"kalibr:{Path(path).name}")
+    """A rig from a Kalibr ``camchain.yaml`` (:func:`rigval.io.calibrations.read_kalibr`): the rig frame is
+    cam0's, Kalibr's metres converted to mm."""
+    return rig_from_calibrations([read_kalibr(path)])
 
 
 def read_rig(path) -> Rig:
@@ -274,11 +112,11 @@ def read_rig(path) -> Rig:
     fmt = data.get("format")
     if fmt != RIG_FORMAT:
         raise InputError(path, f"format is {fmt!r}", field="format", expected=f"'{RIG_FORMAT}'",
-                         hint="Kalibr camchains are read with the 'kalibr' importer")
+                         hint="another tool's calibration is made a rig file by 'rigval import rig FILE --out rig.yaml'")
     version = data.get("format_version")
-    if type(version) is not int or version not in (1,):
+    if type(version) is not int or version not in READ_VERSIONS:
         raise InputError(path, f"format_version {version!r} is not known", field="format_version",
-                         expected="1", hint="a newer rigval may read it")
+                         expected=" or ".join(map(str, READ_VERSIONS)), hint="a newer rigval may read it")
     data = check_mapping(path, data, RIG_FIELDS)
     cams_raw = data["cameras"]
     if not cams_raw:
@@ -288,12 +126,16 @@ def read_rig(path) -> Rig:
         where = f"cameras[{i}]."
         c = check_mapping(path, raw_camera, CAMERA_FIELDS, where)
         name = str(c["name"])
-        if c["opencv_file"] is not None:
-            if not c["opencv_file"].strip():
-                raise InputError(path, f"{c['opencv_file']!r} is not a file name", field=where + "opencv_file",
-                                 expected="an OpenCV FileStorage file beside the rig file")
-            cam = read_opencv_camera(path.parent / c["opencv_file"], name)
-            opencv_files[name] = str(path.parent / c["opencv_file"])
+        if c["opencv_file"] is not None and c["calibration_file"] is not None:
+            raise InputError(path, "names both an opencv_file and a calibration_file", field=where + "calibration_file",
+                             expected="one of them")
+        key = "calibration_file" if c["calibration_file"] is not None else "opencv_file"
+        if c[key] is not None:
+            if not c[key].strip():
+                raise InputError(path, f"{c[key]!r} is not a file name", field=where + key,
+                                 expected="a calibration file beside the rig file")
+            cam = _camera_from_file(path, c, where, key)
+            opencv_files[name] = str(path.parent / c[key])
         else:
             for key in ("image_size", "intrinsics"):
                 if c[key] is None:
@@ -314,7 +156,7 @@ def read_rig(path) -> Rig:
                                           "k3..k6 (8)")
             dist = np.asarray(raw, dtype=float)
             try:
-                cam = Camera(name, int(w), int(h), *vals, dist)
+                cam = Camera(name, int(w), int(h), *vals, dist, lens_model=c["lens_model"])
             except ValueError as exc:
                 raise InputError(path, str(exc), field=where + "distortion") from None
         if c["sensor"] is not None:
@@ -324,7 +166,7 @@ def read_rig(path) -> Rig:
         if c["model_sigma_px"] is not None:
             cam = dataclasses.replace(cam, model_sigma_px=float(c["model_sigma_px"]))
         cams.append(cam)
-        T.append(_transform(path, c["T_rig_cam"], where + "T_rig_cam", orthonormalised))
+        T.append(rigid_transform(path, c["T_rig_cam"], where + "T_rig_cam", orthonormalised))
     names = [c.name for c in cams]
     dupes = sorted({n for n in names if names.count(n) > 1})
     if dupes:
@@ -337,6 +179,27 @@ def read_rig(path) -> Rig:
         meta["opencv_files"] = opencv_files
     return Rig(cams, np.stack(T), serial=data["serial"] or "",
                calibration_id="" if data["calibration_id"] is None else str(data["calibration_id"]), metadata=meta)
+
+
+def _camera_from_file(path: Path, c: dict, where: str, key: str) -> Camera:
+    """A camera entry's intrinsics from the calibration file it names (``opencv_file`` reads OpenCV's only)."""
+    target = path.parent / c[key]
+    if not target.is_file():
+        raise InputError(path, f"names {c[key]!r}, which is not a file beside the rig file", field=where + key)
+    try:
+        read = read_opencv(target) if key == "opencv_file" else read_calibration(target)
+    except InputError as exc:
+        raise InputError(exc.path, exc.problem, line=exc.line, field=exc.field, expected=exc.expected,
+                         hint=f"named by {path.name}, field '{where}{key}'" + (f". {exc.hint}" if exc.hint else "")) from None
+    want = str(c["calibration_camera"] or c["name"])
+    if len(read.cameras) == 1 and c["calibration_camera"] is None:
+        return dataclasses.replace(read.cameras[0], name=str(c["name"]))
+    found = [cam for cam in read.cameras if cam.name == want]
+    if not found:
+        raise InputError(path, f"{c[key]} holds no camera {want!r} (it holds {[x.name for x in read.cameras]})",
+                         field=where + ("calibration_camera" if c["calibration_camera"] else "name"),
+                         expected="the name of one of its cameras in calibration_camera")
+    return dataclasses.replace(found[0], name=str(c["name"]))
 
 
 def _sensor(path, raw, where: str) -> dict:
@@ -358,12 +221,15 @@ def rig_to_dict(rig: Rig) -> dict:
             **({"serial": cam.serial} if cam.serial else {}),
             "image_size": [cam.width, cam.height],
             "intrinsics": {"fx": float(cam.fx), "fy": float(cam.fy), "cx": float(cam.cx), "cy": float(cam.cy)},
+            **({"lens_model": cam.lens_model} if cam.lens_model != "radtan" else {}),
             "distortion": [float(x) for x in cam.distortion],
             "T_rig_cam": [[float(x) for x in row] for row in T],
             **({"sensor": dict(cam.sensor)} if cam.sensor else {}),
             **({"model_sigma_px": cam.model_sigma_px} if cam.model_sigma_px is not None else {}),
         })
-    out = {"format": RIG_FORMAT, "format_version": RIG_FORMAT_VERSION, "serial": rig.serial or None,
+    # a file a version-1 reader reads is written as version 1: only a fisheye lens or an import's source needs 2
+    version = 2 if any(c.lens_model != "radtan" for c in rig.cameras) or rig.metadata.get("source") else 1
+    out = {"format": RIG_FORMAT, "format_version": version, "serial": rig.serial or None,
            "calibration_id": rig.calibration_id}
     out.update({k: v for k, v in rig.metadata.items() if k not in out and k not in READ_NOTES})
     out["cameras"] = cams

@@ -18,9 +18,10 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from ..estimator.extrinsics import (DISTORTION_INDEX, EXTRINSIC_NAMES, INTRINSIC_UNITS, CalibrationAdjustment,
+from ..estimator.extrinsics import (EXTRINSIC_NAMES, INTRINSIC_UNITS, CalibrationAdjustment,
                                     NotDetermined, adjust_calibration, recalibrated, resect_stations,
                                     station_observations, undetermined)
+from ..geometry.camera import DISTORTION_NAMES
 from ..geometry.rig import ControlField, Rig
 from .camera_check import MIN_SPOTS, check_cameras, coverage_factor
 
@@ -63,7 +64,7 @@ def _stated_value(rig: Rig, camera: int, name: str) -> float:
         return 0.0
     if name in ("fx", "fy", "cx", "cy"):
         return float(getattr(cam, name))
-    return float(cam.dist8[DISTORTION_INDEX[name]])
+    return float(cam.lens[DISTORTION_NAMES[cam.lens_model].index(name)])
 
 
 def parameter_table(rig: Rig, adjustment: CalibrationAdjustment) -> pd.DataFrame:

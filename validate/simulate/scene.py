@@ -12,7 +12,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..config import POSITIVE, ConfigMixin
-from ..geometry.camera import Camera
+from ..io.schema import Field
+from ..geometry.camera import LENS_MODELS, Camera
 from ..geometry.rig import ControlField, Rig
 from ..geometry.transforms import invert_transform, look_at_rotation, make_transform, rotvec_to_matrix
 
@@ -24,7 +25,12 @@ class SceneConfig(ConfigMixin):
     BOUNDS = {"room_mm": (1.0, 1e6), "led_spacing_mm": POSITIVE, "led_jitter_mm": (0.0, None),
               "led_wall_heights_mm": (0.0, None), "led_max_view_angle_deg": (1.0, 90.0), "led_sigma_mm": (0.0, None),
               "n_cameras": (1, 64), "image_size": (16, 100000), "focal_px": POSITIVE, "camera_tilt_deg": (-90.0, 90.0),
-              "rig_radius_mm": (0.0, None), "max_range_mm": POSITIVE, "seed": (0, None)}
+              "rig_radius_mm": (0.0, None), "max_range_mm": POSITIVE, "seed": (0, None),
+              "distortion": Field("list_of_float", (-0.08, 0.05, 0.0002, -0.0001, 0.0),
+                                  doc="the lens's coefficients in the order of its model (radtan: OpenCV's 4, 5 or "
+                                      "8; equidistant: k1..k4)"),
+              "lens_model": Field("str", "radtan", choices=tuple(LENS_MODELS),
+                                  doc="radtan (OpenCV's pinhole model) or equidistant (OpenCV's fisheye)")}
 
     room_mm: tuple = (10000.0, 8000.0, 4000.0)      # x, y, z extent; floor at z = 0, centred in x, y
     led_spacing_mm: float = 1300.0                  # grid pitch on walls and ceiling
@@ -36,6 +42,7 @@ class SceneConfig(ConfigMixin):
     image_size: tuple = (2448, 2048)                # width, height, px
     focal_px: float = 2000.0                        # 6.9 mm lens on 3.45 um pixels
     distortion: tuple = (-0.08, 0.05, 0.0002, -0.0001, 0.0)
+    lens_model: str = "radtan"                      # or "equidistant" (fisheye; distortion k1..k4)
     camera_tilt_deg: float = 25.0                   # elevation of each optical axis above horizontal
     rig_radius_mm: float = 120.0                    # camera centres on a circle about the rig origin
     max_range_mm: float = 9000.0
@@ -65,7 +72,8 @@ def default_rig(cfg: SceneConfig) -> Rig:
         centre = cfg.rig_radius_mm * np.array([np.cos(az), np.sin(az), 0.0])
         T.append(make_transform(R_rig_cam, centre))
         cams.append(Camera(f"cam{i}", w, h, cfg.focal_px, cfg.focal_px, (w - 1) / 2.0 + 3.1,
-                           (h - 1) / 2.0 - 2.3, np.array(cfg.distortion), serial=f"SIM-CAM-{i}"))
+                           (h - 1) / 2.0 - 2.3, np.array(cfg.distortion), serial=f"SIM-CAM-{i}",
+                           lens_model=cfg.lens_model))
     return Rig(cams, np.stack(T), serial="SIM-RIG-0001", calibration_id="synthetic",
                metadata={"maker": "rigval simulator", "model": f"synthetic {cfg.n_cameras}-camera rig"})
 
@@ -159,9 +167,14 @@ def visible_leds_many(scene: Scene, T_world_rig: np.ndarray, margin_px: float = 
             P = Xc[f, n]
             uv = cam.project(P) if f.size else np.zeros((0, 2))
             # Strongly distorted rays far outside the field can fold back into the image: keep
-            # only points whose undistorted direction is also inside the ideal image.
-            ideal = P[:, :2] / P[:, 2:3] * cam.focal + cam.principal_point
-            ok = cam.in_image(uv, margin_px) & cam.in_image(ideal, -200.0) if f.size else np.zeros(0, bool)
+            # only points whose undistorted direction is also inside the ideal image (a fisheye's
+            # ideal image is unbounded: its rays within the angle its lens maps one to one).
+            if cam.lens_model == "radtan":
+                ideal = P[:, :2] / P[:, 2:3] * cam.focal + cam.principal_point
+                inside = cam.in_image(ideal, -200.0)
+            else:
+                inside = np.hypot(P[:, 0], P[:, 1]) < np.tan(cam.monotonic_angle()) * P[:, 2]
+            ok = cam.in_image(uv, margin_px) & inside if f.size else np.zeros(0, bool)
             frames.append(f[ok] + lo)
             cams.append(np.full(int(ok.sum()), k))
             leds.append(n[ok])
