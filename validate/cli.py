@@ -818,6 +818,18 @@ def _cmd_sign(args) -> int:
     return EXIT_OK
 
 
+def _cmd_import_rig(args) -> int:
+    from .io.calibrations import describe, read_calibration, rig_from_calibrations
+    from .io.rig_file import write_rig
+    reads = [read_calibration(f, args.format, args.image_size, args.unit) for f in args.files]
+    rig = rig_from_calibrations(reads, serial=args.serial or "")
+    write_rig(args.out, rig, overwrite=args.force)            # nothing is written before every file was read
+    for line in describe(rig, reads):
+        print(line)
+    print(f"wrote {args.out}: {rig.n_cameras} camera(s), rig frame {rig.names[0]}'s")
+    return EXIT_OK
+
+
 def _output_args(p, force_help: str, json_help: str | None = "print a JSON summary"):
     """The options every command that writes or summarises shares: --force and --json."""
     if force_help:
@@ -993,6 +1005,30 @@ def build_parser() -> argparse.ArgumentParser:
     _history_args(ck)
     _session_args(ck)
     ck.set_defaults(func=_cmd_check)
+
+    im = sub.add_parser("import", help="make the suite's files of other tools' files (a rig of their calibrations)",
+                        description="Read files other tools write and write the suite's own format.")
+    imsub = im.add_subparsers(dest="what", required=True, metavar="WHAT")
+    ir = imsub.add_parser(
+        "rig", help="a rig file of Kalibr, ROS, EuRoC, MC-Calib or OpenCV calibrations",
+        description="Read one or more calibration files as their tools write them (the format recognised from the "
+                    "content): a Kalibr camchain or camchain-imucam (pinhole-radtan, pinhole-equi), a ROS camera_info "
+                    "YAML, EuRoC/ASL sensor.yaml files (one per camera), an MC-Calib calibrated_cameras_data.yml, an "
+                    "OpenCV FileStorage calibration (YAML, XML or JSON; stereo_calib's intrinsics.yml with its "
+                    "extrinsics.yml). Prints what it read and what it did not use, and writes a rig file that "
+                    "records its sources (file, format, SHA-256). Every number is the file's (metres become mm).",
+        epilog="Example: rigval import rig camchain.yaml --out rig.yaml --serial RIG-7")
+    ir.add_argument("files", nargs="+", metavar="FILE", help="calibration files, in camera order")
+    ir.add_argument("--out", required=True, help="the rig file to write")
+    ir.add_argument("--format", choices=["kalibr", "ros", "euroc", "mc-calib", "opencv"],
+                    help="the files' format (default: recognised from their content)")
+    ir.add_argument("--image-size", type=COUNT, nargs=2, metavar=("W", "H"),
+                    help="image width and height in px, for a file that gives none (stereo_calib)")
+    ir.add_argument("--unit", choices=["mm", "m"],
+                    help="the unit of a stereo calibration's T, or of MC-Calib's poses (default m)")
+    ir.add_argument("--serial", help="the rig's serial number")
+    _output_args(ir, "replace an existing rig file", None)
+    ir.set_defaults(func=_cmd_import_rig)
 
     rc = sub.add_parser("recalibrate", help="recalibrate the cameras that moved and write a new rig file",
                         description="From a capture of the control field at still stations (session.yaml stations), "

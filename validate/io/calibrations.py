@@ -390,7 +390,8 @@ def read_opencv(path, image_size=None, unit: str | None = None) -> CalibrationRe
             D = _node_matrix(fs, dkey)
             D = np.zeros(0) if D is None else D.ravel()
             cams.append(_camera(path, name, (w, h), f, D, lens, dkey))
-        extra = [k for k in ("avg_reprojection_error", "nr_of_frames", "calibration_time", "calibration_Time")
+        extra = [k for k in ("avg_reprojection_error", "Avg_Reprojection_Error", "nr_of_frames", "nrOfFrames",
+                             "calibration_time", "calibration_Time")
                  if not fs.getNode(k).empty()]
         for k in extra:
             node = fs.getNode(k)
@@ -512,7 +513,7 @@ def rig_from_calibrations(reads: list, serial: str = "") -> Rig:
         what = "two cameras" if len(cams) == 2 else f"{len(cams)} cameras"
         raise InputError((missing or reads)[0].path, f"{what} and no extrinsics that relate them",
                          expected="a file with the cameras' extrinsics",
-                         hint="give the stereo calibration's R and T (extrinsics.yml), or a camchain of all cameras")
+                         hint="Give the stereo calibration's R and T (extrinsics.yml), or a camchain of all cameras")
     names = [c.name for c in cams]
     if len(set(names)) < len(names):
         cams = [Camera(f"cam{i}", c.width, c.height, c.fx, c.fy, c.cx, c.cy, c.distortion, lens_model=c.lens_model)

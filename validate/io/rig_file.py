@@ -182,12 +182,13 @@ def read_rig(path) -> Rig:
 
 
 def _camera_from_file(path: Path, c: dict, where: str, key: str) -> Camera:
-    """A camera entry's intrinsics from the calibration file it names (``opencv_file`` reads OpenCV's only)."""
+    """A camera entry's intrinsics from the calibration file it names, of any format ``rigval import rig`` reads
+    (``opencv_file`` is the older name of ``calibration_file``)."""
     target = path.parent / c[key]
     if not target.is_file():
         raise InputError(path, f"names {c[key]!r}, which is not a file beside the rig file", field=where + key)
     try:
-        read = read_opencv(target) if key == "opencv_file" else read_calibration(target)
+        read = read_calibration(target)
     except InputError as exc:
         raise InputError(exc.path, exc.problem, line=exc.line, field=exc.field, expected=exc.expected,
                          hint=f"named by {path.name}, field '{where}{key}'" + (f". {exc.hint}" if exc.hint else "")) from None
@@ -239,6 +240,7 @@ def rig_to_dict(rig: Rig) -> dict:
 def write_rig(path, rig: Rig, overwrite: bool = False) -> None:
     with atomic_write(path, overwrite=overwrite, encoding="utf-8") as fh:
         fh.write("# rigval rig calibration: lengths in mm, pixels with (0, 0) at the centre of the\n"
-                 "# top-left pixel, distortion in OpenCV order (k1, k2, p1, p2, k3[, k4, k5, k6]),\n"
+                 "# top-left pixel, distortion in OpenCV order (k1, k2, p1, p2, k3[, k4, k5, k6]; a fisheye's\n"
+                 "# lens_model equidistant: k1..k4, as cv2.fisheye),\n"
                  "# T_rig_cam maps camera coordinates into the rig frame.\n")
         yaml.safe_dump(rig_to_dict(rig), fh, sort_keys=False, default_flow_style=None, width=120)
