@@ -9,17 +9,18 @@ from rigval.estimator.extrinsics import apply_changes
 
 
 def opencv_capture(seed, changes, n_stations=8, n_frames=10, sigma_px=0.3, true_cameras=None,
-                   true_xyz=None):
+                   true_xyz=None, scene=None):
     """Detections of ``n_stations`` still stations (yaw +-40 deg, tilt +-8 deg, +-600 mm), ``n_frames``
     each, projected by cv2.projectPoints with the cameras really changed by ``changes`` ({camera: (rx, ry, rz
     deg, dx, dy, dz mm)}, rig axes) and, where ``true_cameras`` ({camera: Camera}) says so, really having
     other intrinsics, the LEDs really at ``true_xyz`` ((N, 3) mm; default: as surveyed), while the rig and
-    field returned are the stated ones. Returns (rig, field, detections, stations,
+    field returned are the stated ones; ``scene`` (default: the default scene) gives the rig and field, a
+    fisheye camera projected by cv2.fisheye.projectPoints. Returns (rig, field, detections, stations,
     true changes (C, 6))."""
     import cv2
     from rigval.simulate.scene import default_pose, make_scene
     rng = np.random.default_rng(seed)
-    scene = make_scene()
+    scene = make_scene() if scene is None else scene
     rig, field = scene.rig, scene.control_field
     delta = np.zeros((rig.n_cameras, 6))
     for k, d in changes.items():
@@ -39,14 +40,23 @@ def opencv_capture(seed, changes, n_stations=8, n_frames=10, sigma_px=0.3, true_
                 T_cam_world = np.linalg.inv(T_true[k]) @ np.linalg.inv(T)
                 Xc = xyz @ T_cam_world[:3, :3].T + T_cam_world[:3, 3]
                 front = Xc[:, 2] > 300.0
-                front[front] = np.all(np.abs(Xc[front, :2] / Xc[front, 2:3]) < 0.45, axis=1)
+                if cam.lens_model == "equidistant":        # a fisheye's field: up to 60 deg off its axis
+                    front[front] = np.hypot(*(Xc[front, :2] / Xc[front, 2:3]).T) < np.tan(np.radians(60.0))
+                else:
+                    front[front] = np.all(np.abs(Xc[front, :2] / Xc[front, 2:3]) < 0.45, axis=1)
                 if not front.any():
                     continue
                 true = (true_cameras or {}).get(k, cam)
-                uv, _ = cv2.projectPoints(xyz[front], cv2.Rodrigues(T_cam_world[:3, :3])[0], T_cam_world[:3, 3],
-                                          true.K, true.dist8)
+                rvec = cv2.Rodrigues(T_cam_world[:3, :3])[0]
+                if true.lens_model == "equidistant":
+                    uv, _ = cv2.fisheye.projectPoints(xyz[front].reshape(-1, 1, 3), rvec, T_cam_world[:3, 3], true.K,
+                                                      true.distortion)
+                else:
+                    uv, _ = cv2.projectPoints(xyz[front], rvec, T_cam_world[:3, 3], true.K, true.dist8)
                 uv = uv.reshape(-1, 2) + rng.normal(0.0, sigma_px, (int(front.sum()), 2))
-                rows += [(frame, frame / 10.0, rig.names[k], u, v, led) for led, (u, v) in zip(field.ids[front], uv)]
+                inside = cam.in_image(uv, 2.0)                  # a fisheye's 60 deg reaches past its image
+                rows += [(frame, frame / 10.0, rig.names[k], u, v, led)
+                         for led, (u, v) in zip(field.ids[front][inside], uv[inside])]
             frame += 1
     det = pd.DataFrame(rows, columns=["frame", "time_s", "camera", "u_px", "v_px", "led_id"])
     return rig, field, det, pd.DataFrame(stations), delta

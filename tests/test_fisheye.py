@@ -74,3 +74,158 @@ def test_a_fisheye_rig_file_round_trips_as_version_2(tmp_path):
     back = read_rig(tmp_path / "rig.yaml")
     assert [c.lens_model for c in back.cameras] == ["equidistant", "radtan"]
     assert np.array_equal(back.cameras[0].distortion, KALIBR_EQUI)
+
+
+# A wide-angle fisheye on the default rig: 1100 px of focal length on 2448 x 2048 px sees about 130 deg across.
+FISHEYE_SCENE = {"lens_model": "equidistant", "distortion": [0.021, -0.0042, 0.0007, -0.00005], "focal_px": 1100.0}
+
+
+@pytest.fixture(scope="module")
+def fish_scene():
+    from rigval.simulate.scene import SceneConfig, make_scene
+    return make_scene(SceneConfig.from_dict(FISHEYE_SCENE))
+
+
+def _opencv_fisheye_frame(scene, T):
+    """Which LEDs the scene shows at ``T`` (camera, LED), projected by cv2.fisheye alone."""
+    from rigval.geometry import invert_transform
+    from rigval.simulate.scene import visible_leds
+    cam, led, _ = visible_leds(scene, T)
+    uv = np.empty((len(led), 2))
+    for k, camera in enumerate(scene.rig.cameras):
+        sel = cam == k
+        Tcw = scene.rig.T_cam_rig[k] @ invert_transform(T)
+        p, _ = cv2.fisheye.projectPoints(scene.control_field.xyz[led[sel]].reshape(-1, 1, 3),
+                                         cv2.Rodrigues(Tcw[:3, :3])[0], Tcw[:3, 3], camera.K, camera.distortion)
+        uv[sel] = p.reshape(-1, 2)
+    return cam, led, uv
+
+
+def test_fisheye_resection_reaches_the_cramer_rao_bound_on_opencvs_projection(fish_scene):
+    """Spots projected by cv2.fisheye, noise 0.5 px, priors 1.5 deg / 60 mm off: the std of 1500 solves is within
+    6 % of the bound per DOF, the mean NEES inside its 99 % band, and each of the first solves is SciPy's minimum
+    of the same cost (cv2.fisheye residuals, run to its tightest tolerances)."""
+    from scipy.optimize import least_squares
+    from scipy.stats import chi2
+    from rigval.estimator.resection import TO_REPORTED, cramer_rao_std, resect
+    from rigval.geometry import invert_transform, perturb_pose, pose_difference
+    from rigval.simulate.scene import default_pose
+    T = default_pose()
+    cam, led, uv = _opencv_fisheye_frame(fish_scene, T)
+    X = fish_scene.control_field.xyz[led]
+    assert len(led) > 60 and np.bincount(cam).min() >= 8
+    sigma, n = 0.5, 1500
+    crb = cramer_rao_std(fish_scene.rig, cam, X, T, sigma)
+    rng = np.random.default_rng(38)
+    prior_error = np.r_[np.radians([1.5, -1.0, 1.0]), [60.0, -40.0, 30.0]]
+    errs, nees = np.empty((n, 6)), np.empty(n)
+    for i in range(n):
+        noisy = uv + rng.normal(0, sigma, uv.shape)
+        res = resect(fish_scene.rig, cam, noisy, X, perturb_pose(T, prior_error * rng.uniform(-1, 1, 6)),
+                     sigma_px=sigma, loss="linear")
+        errs[i] = pose_difference(res.T_world_rig, T)
+        nees[i] = errs[i] @ np.linalg.solve(res.covariance, errs[i])
+        if i < 5:
+            def residuals(x):
+                out = []
+                for k, camera in enumerate(fish_scene.rig.cameras):
+                    sel = cam == k
+                    Tcw = fish_scene.rig.T_cam_rig[k] @ invert_transform(perturb_pose(T, x))
+                    p, _ = cv2.fisheye.projectPoints(X[sel].reshape(-1, 1, 3), cv2.Rodrigues(Tcw[:3, :3])[0],
+                                                     Tcw[:3, 3], camera.K, camera.distortion)
+                    out.append((p.reshape(-1, 2) - noisy[sel]).ravel())
+                return np.concatenate(out)
+            tight = least_squares(residuals, np.zeros(6), method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
+            ours = 0.5 * np.sum(residuals(pose_difference(res.T_world_rig, T) / TO_REPORTED) ** 2)
+            assert ours <= tight.cost + 1e-9, (ours, tight.cost)
+    ratio = errs.std(axis=0, ddof=1) / crb
+    assert np.all(np.abs(ratio - 1.0) < 0.06), ratio
+    lo, hi = chi2.ppf([0.005, 0.995], 6 * n) / n
+    assert lo < nees.mean() < hi, (lo, nees.mean(), hi)
+
+
+def test_fisheye_acquisition_with_no_prior_identifies_the_leds(fish_scene):
+    """Unlabelled spots of cv2.fisheye's projection, shuffled, no prior pose: every spot gets its true LED."""
+    import pandas as pd
+    from rigval.estimator.detection import label_spots
+    from rigval.simulate.scene import default_pose
+    cam, led, uv = _opencv_fisheye_frame(fish_scene, default_pose())
+    rng = np.random.default_rng(5)
+    order = rng.permutation(len(led))
+    noisy = uv[order] + rng.normal(0, 0.2, uv.shape)
+    det = pd.DataFrame({"frame": 0, "time_s": 0.0, "camera": np.array(fish_scene.rig.names)[cam[order]],
+                        "u_px": noisy[:, 0], "v_px": noisy[:, 1]})
+    labelled, report = label_spots(fish_scene.rig, fish_scene.control_field, det)
+    assert report["frames_identified"].tolist() == [1]
+    assert (labelled["led_id"].to_numpy() == fish_scene.control_field.ids[led[order]]).all()
+
+
+@pytest.mark.slow
+def test_a_fisheye_rig_conforms_in_every_protocol_of_the_acceptance_plan():
+    from rigval.metrology.decision import CONFORMS
+    from rigval.protocols import load_spec, run_protocol
+    from rigval.protocols.acceptance import load_plan
+    from rigval.protocols.spec import derive_spec
+    for name in load_plan("acceptance_plan").protocols:
+        spec = load_spec(name)
+        spec = derive_spec(spec, scenario={"scene": {**(spec.scenario.get("scene") or {}), **FISHEYE_SCENE}})
+        res = run_protocol(spec)
+        assert res.outcome == CONFORMS, (name, [(v.criterion, v.outcome) for v in res.verdicts])
+
+
+@pytest.mark.slow
+def test_a_fisheye_session_rendered_is_detected_and_labelled_from_its_images(tmp_path):
+    """Images rendered through the fisheye lens, spots extracted and labelled with no prior (rigval detect
+    --label): every labelled spot is its true LED, its centre within 0.08 px RMS (0.25 px at most) of its true
+    projection, as on the pinhole rig's images."""
+    import pandas as pd
+    from rigval.io.session import write_session
+    from rigval.simulate.capture import CaptureConfig, simulate_static
+    from rigval.simulate.scene import SceneConfig, make_scene
+    from rigval.cli import main
+    scene = make_scene(SceneConfig.from_dict(FISHEYE_SCENE))
+    session = simulate_static(scene, cfg=CaptureConfig(n_frames=4, render_frames=4, labelled=False, seed=11,
+                                                       pixel_sigma_px=0.0))
+    write_session(tmp_path / "s", session)
+    (tmp_path / "s" / "detections.csv").unlink()
+    assert main(["detect", str(tmp_path / "s"), "--label", "--workers", "1"]) == 0
+    got = pd.read_csv(tmp_path / "s" / "detections.csv")
+    truth = pd.read_csv(tmp_path / "s" / "ground_truth" / "detections.csv")
+    got = got[got["led_id"].notna() & (got["led_id"].astype(str) != "")]
+    truth = truth.rename(columns={"true_led_id": "led_id"})
+    both = got.merge(truth[["frame", "camera", "led_id", "true_u_px", "true_v_px"]], on=["frame", "camera", "led_id"])
+    assert len(both) == len(got) and len(got) > 0.95 * len(truth)
+    err = np.hypot(both["u_px"] - both["true_u_px"], both["v_px"] - both["true_v_px"])
+    assert np.sqrt(np.mean(err ** 2)) < 0.08 and err.max() < 0.25, (np.sqrt(np.mean(err ** 2)), err.max())
+
+
+@pytest.mark.slow
+def test_a_fisheye_cameras_lens_and_turn_are_recalibrated_within_U(tmp_path, fish_scene):
+    """cam2 of a fisheye rig really has fx, fy, cx, cy 2-4 px and its k1..k4 off its file's, cam1 is turned
+    0.05 deg; stations projected by cv2.fisheye alone. rigval recalibrate --free cam1 --intrinsics cam2
+    --distortion cam2 recovers cam2's eight intrinsics inside their 99 % ellipsoid, in the new rig file with
+    their covariance and the fisheye lens kept."""
+    import dataclasses
+    from scipy import stats
+    from opencv_stations import opencv_capture
+    from rigval.cli import main
+    from rigval.io.rig_file import read_rig
+    from rigval.io.session import Session, write_session
+    cam = fish_scene.rig.cameras[2]
+    true = dataclasses.replace(cam, fx=cam.fx + 4.0, fy=cam.fy + 3.0, cx=cam.cx + 3.0, cy=cam.cy - 2.0,
+                               distortion=cam.distortion + np.array([0.004, -0.002, 0.0008, -0.0002]))
+    rig, field, det, stations, _ = opencv_capture(61, {1: [0.05, 0, 0, 0, 0, 0]}, true_cameras={2: true},
+                                                  scene=fish_scene)
+    write_session(tmp_path / "a", Session({"session_id": "FISH", "stations": stations.to_dict(orient="records")},
+                                          rig, field, det))
+    out = tmp_path / "rig-new.yaml"
+    assert main(["recalibrate", str(tmp_path / "a"), "--out", str(out), "--free", "cam1", "--intrinsics", "cam2",
+                 "--distortion", "cam2"]) == 0
+    new = read_rig(out)
+    assert new.cameras[2].lens_model == "equidistant"
+    cov = new.metadata["intrinsic_covariance"]["cam2"]
+    assert cov["parameters"] == ["fx", "fy", "cx", "cy", "k1", "k2", "k3", "k4"]
+    got = np.r_[[getattr(new.cameras[2], n) for n in ("fx", "fy", "cx", "cy")], new.cameras[2].distortion]
+    want = np.r_[[getattr(true, n) for n in ("fx", "fy", "cx", "cy")], true.distortion]
+    e = got - want
+    assert e @ np.linalg.solve(np.asarray(cov["covariance"]), e) <= stats.chi2.ppf(0.99, 8), e

@@ -2,6 +2,7 @@
 data or an InputError naming the file; never another exception, never a value read as something else."""
 
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -107,3 +108,45 @@ def test_an_added_or_changed_yaml_entry_is_used_as_written_or_refused(sample, tm
                     "name", "image_size", "intrinsics", "distortion", "T_rig_cam"):
                 continue
             assert np.array_equal(a.K, b.K) and np.array_equal(a.distortion, b.distortion)
+
+
+CALIBRATIONS = sorted(p for p in (Path(__file__).resolve().parent / "data" / "calibrations").rglob("*")
+                      if p.suffix in (".yaml", ".yml"))
+VALUE = st.one_of(st.none(), st.booleans(), st.text(max_size=8), st.floats(allow_nan=True, allow_infinity=True),
+                  st.integers(-10**20, 10**20), st.lists(st.floats(-1e3, 1e3), max_size=17), st.just({}))
+
+
+def _leaves(node, path=()):
+    if isinstance(node, dict):
+        for k, v in node.items():
+            yield from _leaves(v, path + (k,))
+    elif isinstance(node, list) and node and isinstance(node[0], (list, dict)):
+        for i, v in enumerate(node):
+            yield from _leaves(v, path + (i,))
+    else:
+        yield path
+
+
+@SETTINGS
+@given(which=st.integers(0, len(CALIBRATIONS) - 1), where=st.integers(0, 10**6), value=VALUE, data=st.binary(max_size=200))
+@pytest.mark.slow
+def test_other_tools_calibrations_with_one_value_changed_are_read_or_refused(tmp_path_factory, which, where, value,
+                                                                            data):
+    """Each real calibration sample with one value replaced (any type), or as arbitrary bytes: rigval's reader
+    gives a rig or an InputError naming the file; never a cv2.error, ValueError or KeyError."""
+    from rigval.io.calibrations import read_calibration, rig_from_calibrations
+    src = CALIBRATIONS[which]
+    text = src.read_text()
+    doc = yaml.safe_load((text.split("\n", 1)[1] if text.startswith("%YAML:1.0") else text)
+                         .replace("!!opencv-matrix", ""))
+    leaves = list(_leaves(doc))
+    node = doc
+    path = leaves[where % len(leaves)]
+    for k in path[:-1]:
+        node = node[k]
+    node[path[-1]] = value
+    d = tmp_path_factory.mktemp("calib")
+    for name, content in (("changed.yaml", yaml.safe_dump(doc).encode()), ("bytes.yml", data)):
+        p = d / name
+        p.write_bytes(content)
+        _only_input_errors(lambda q: rig_from_calibrations([read_calibration(q)]), p)

@@ -161,6 +161,8 @@ def consensus_pose(rig: Rig, camera_index, uv, points_world, *, threshold_px: fl
     while trial < min(needed, max_trials):
         trial += 1
         s = rng.choice(m, size, replace=False)
+        if not np.all(np.isfinite(directions[s])):          # a spot beyond its lens's range has no ray
+            continue
         cams = np.unique(idx[s])
         if cams.size >= 2 and size >= SAMPLE_SIZE:
             T = generalized_pose_linear(centres[s], directions[s], X[s])

@@ -305,9 +305,13 @@ class Camera:
 
         Newton's method on :func:`distort_normalized` with its analytic
         Jacobian, vectorized; converges to machine precision inside the
-        image for any calibration a lens can have.
+        image for any calibration a lens can have. A fisheye's radius is
+        solved for the ray's angle (one dimension, as OpenCV does); a point
+        beyond :meth:`monotonic_angle` has no ray and gives NaN.
         """
         target = self.pixels_to_normalized(np.asarray(uv, dtype=float))
+        if self.lens_model == "equidistant":
+            return self._undistort_equidistant(target, iterations)
         xy = target.copy()
         d = self.lens
         for _ in range(iterations):
@@ -317,6 +321,26 @@ class Camera:
             xy = xy - step
             if np.max(np.abs(step), initial=0.0) < 1e-15:
                 break
+        return xy
+
+    def _undistort_equidistant(self, target: np.ndarray, iterations: int) -> np.ndarray:
+        k1, k2, k3, k4 = self.lens[:4]
+        rd = np.hypot(target[:, 0], target[:, 1])
+        limit = self.monotonic_angle()
+        th = np.minimum(rd, limit)
+        for _ in range(iterations + 10):
+            t2 = th * th
+            f = th * (1.0 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4)))) - rd
+            df = 1.0 + t2 * (3.0 * k1 + t2 * (5.0 * k2 + t2 * (7.0 * k3 + t2 * 9.0 * k4)))
+            step = f / df
+            th = np.clip(th - step, 0.0, limit)
+            if np.max(np.abs(step), initial=0.0) < 1e-16:
+                break
+        t2 = th * th
+        rd_th = th * (1.0 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4))))
+        scale = np.divide(np.tan(th), rd, out=np.ones_like(rd), where=rd > 1e-12)
+        xy = target * scale[:, None]
+        xy[~(np.abs(rd_th - rd) <= 1e-9 * np.maximum(rd, 1.0))] = np.nan     # beyond the lens's one-to-one range
         return xy
 
     def monotonic_angle(self, limit_deg: float = 89.0) -> float:

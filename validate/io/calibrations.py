@@ -84,11 +84,31 @@ def _scale(T: np.ndarray, unit_mm: float) -> np.ndarray:
     return T
 
 
+def _vector(path, value, field_name) -> np.ndarray:
+    """A file's list of numbers (or an OpenCV/ROS matrix node's ``data``) as a flat float array."""
+    if isinstance(value, dict):
+        value = value.get("data", [])
+    try:
+        out = np.asarray(value if value is not None else [], dtype=float).ravel()
+    except (TypeError, ValueError):
+        raise InputError(path, f"{str(value)[:60]!r} is not a list of numbers", field=field_name) from None
+    if not np.all(np.isfinite(out)):
+        raise InputError(path, "holds a value that is not a finite number", field=field_name)
+    return out
+
+
+def _entry(path, data, key) -> dict:
+    value = data.get(key)
+    if not isinstance(value, dict):
+        raise InputError(path, "is not a mapping", field=key, expected="a camera's entry of key: value lines")
+    return value
+
+
 def _camera(path, name, size, K_or_f, distortion, lens_model, field_name) -> Camera:
     """A Camera from a file's numbers, any ValueError of the model said as the file's fault."""
     try:
         fx, fy, cx, cy = K_or_f
-        w, h = size
+        w, h = numeric_matrix(path, size, (2,), field_name + " (image size)")
         if not (w > 0 and h > 0 and w == int(w) and h == int(h)):
             raise InputError(path, f"image size {w} x {h} is not a positive whole number of px",
                              field=field_name, expected="the image width and height in px")
@@ -133,19 +153,17 @@ def read_kalibr(path) -> CalibrationRead:
     notes, cams, T_c_c0 = [], [], []
     imu = {}
     for i, k in enumerate(keys):
-        c = data[k]
-        if not isinstance(c, dict):
-            raise InputError(path, "is not a mapping", field=k, expected="a Kalibr camera entry")
+        c = _entry(path, data, k)
         model = c.get("camera_model")
         if model != "pinhole":
             hint = {"omni": "the omnidirectional (Mei) model, with its xi", "ds": "the double-sphere model",
-                    "eucm": "the extended unified model"}.get(model, "")
+                    "eucm": "the extended unified model"}.get(model, "") if isinstance(model, str) else ""
             raise InputError(path, f"camera model {model!r}{' (' + hint + ')' if hint else ''} is not read",
                              field=f"{k}.camera_model",
                              expected="'pinhole' with distortion 'radtan', 'equidistant' (pinhole-equi) or 'none'",
                              hint="Recalibrate the camera with Kalibr's pinhole-radtan or pinhole-equi model")
         dmodel = c.get("distortion_model", "none")
-        if dmodel not in _KALIBR_LENS:
+        if not isinstance(dmodel, str) or dmodel not in _KALIBR_LENS:
             raise InputError(path, f"distortion model {dmodel!r} is not read", field=f"{k}.distortion_model",
                              expected="'radtan' (OpenCV's k1, k2, p1, p2), 'equidistant' (OpenCV's fisheye "
                                       "k1..k4) or 'none'",
@@ -212,13 +230,12 @@ def read_ros(path) -> CalibrationRead:
     data = load_yaml(path)
     notes = []
     model = data.get("distortion_model", "plumb_bob")
-    if model not in _ROS_LENS:
+    if not isinstance(model, str) or model not in _ROS_LENS:
         raise InputError(path, f"distortion model {model!r} is not read", field="distortion_model",
                          expected=f"one of {sorted(_ROS_LENS)}")
     lens, counts = _ROS_LENS[model]
     f = _intrinsic_matrix(path, _ros_matrix(path, data, "camera_matrix", (3, 3)), "camera_matrix.data", notes)
-    node = data.get("distortion_coefficients") or {}
-    D = np.asarray(node.get("data", []) if isinstance(node, dict) else node, float).ravel()
+    D = _vector(path, data.get("distortion_coefficients"), "distortion_coefficients.data")
     if D.size not in counts and not (D.size == 5 and lens == "radtan" and model == "plumb_bob"):
         raise InputError(path, f"has {D.size} coefficients for a {model} lens", field="distortion_coefficients.data",
                          expected=" or ".join(map(str, counts)))
@@ -244,13 +261,14 @@ def read_euroc(path) -> CalibrationRead:
     data = load_yaml(path)
     kind = data.get("sensor_type", "camera")
     if kind != "camera":
+        kind = kind if isinstance(kind, str) else str(kind)[:40]
         raise InputError(path, f"is an EuRoC/ASL sensor.yaml of sensor_type {kind!r}, not of a camera",
                          field="sensor_type", expected="'camera'", hint="Give the cam0/, cam1/ ... sensor.yaml files")
     model = data.get("camera_model", "pinhole")
     if model != "pinhole":
         raise InputError(path, f"camera model {model!r} is not read", field="camera_model", expected="'pinhole'")
     dmodel = data.get("distortion_model", "radial-tangential")
-    if dmodel not in _EUROC_LENS:
+    if not isinstance(dmodel, str) or dmodel not in _EUROC_LENS:
         raise InputError(path, f"distortion model {dmodel!r} is not read", field="distortion_model",
                          expected=f"one of {sorted(_EUROC_LENS)}")
     for key in ("T_BS", "intrinsics", "resolution"):
@@ -285,9 +303,9 @@ def read_mc_calib(path, unit: str = "m") -> CalibrationRead:
     notes, cams, T = [], [], []
     groups = set()
     for k in keys:
-        c = data[k]
+        c = _entry(path, data, k)
         dtype = c.get("distortion_type", 0)
-        if dtype not in _MC_CALIB_LENS:
+        if type(dtype) is not int or dtype not in _MC_CALIB_LENS:
             raise InputError(path, f"distortion_type {dtype!r} is not read", field=f"{k}.distortion_type",
                              expected="0 (Brown: OpenCV's radtan) or 1 (Kannala-Brandt: OpenCV's fisheye)")
         lens = _MC_CALIB_LENS[dtype][0]
@@ -296,13 +314,12 @@ def read_mc_calib(path, unit: str = "m") -> CalibrationRead:
                 raise InputError(path, "missing", field=f"{k}.{key}")
         K = c["camera_matrix"]
         f = _intrinsic_matrix(path, K.get("data") if isinstance(K, dict) else K, f"{k}.camera_matrix", notes)
-        D = c.get("distortion_vector", {})
-        D = np.asarray(D.get("data", []) if isinstance(D, dict) else D, float).ravel()
+        D = _vector(path, c.get("distortion_vector"), f"{k}.distortion_vector")
         cams.append(_camera(path, k, (c["img_width"], c["img_height"]), f, D, lens, f"{k}.distortion_vector"))
         P = c["camera_pose_matrix"]
         T.append(_scale(rigid_transform(path, P.get("data") if isinstance(P, dict) else P, f"{k}.camera_pose_matrix"),
                         LENGTH_UNITS[unit]))
-        groups.add(c.get("camera_group", 0))
+        groups.add(str(c.get("camera_group", 0)))
     if len(groups) > 1:
         raise InputError(path, f"its cameras are in {len(groups)} camera groups {sorted(groups)}",
                          field="camera_group", expected="one group: the poses of different groups are not in one frame",
@@ -476,11 +493,17 @@ def read_calibration(path, format: str | None = None, image_size=None, unit: str
     fmt = format or detect_format(path)
     if fmt not in FORMATS:
         raise InputError(path, f"format {fmt!r} is not known", expected=f"one of {list(FORMATS)}")
-    if fmt == "opencv":
-        return read_opencv(path, image_size, unit)
-    if fmt == "mc-calib":
-        return read_mc_calib(path, unit or "m")
-    return {"kalibr": read_kalibr, "ros": read_ros, "euroc": read_euroc}[fmt](path)
+    try:
+        if fmt == "opencv":
+            return read_opencv(path, image_size, unit)
+        if fmt == "mc-calib":
+            return read_mc_calib(path, unit or "m")
+        return {"kalibr": read_kalibr, "ros": read_ros, "euroc": read_euroc}[fmt](path)
+    except (TypeError, ValueError, KeyError, AttributeError, IndexError, cv2.error) as exc:
+        # a value of a type no key of the format holds, where no check above names it: still the file's fault
+        what = re.sub(r"^an? ", "", FORMAT_TITLES[fmt])
+        raise InputError(path, f"is not a readable {what} ({type(exc).__name__}: {str(exc)[:80]})",
+                         expected=f"the file as {fmt} writes it") from None
 
 
 def rig_from_calibrations(reads: list, serial: str = "") -> Rig:

@@ -11,11 +11,12 @@ alone. Verdicts: the predicted total std against limits (a design check, not a t
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pandas as pd
 
 from ..estimator.resection import cramer_rao_std, resect
-from ..geometry.camera import Camera
 from ..geometry.transforms import (POSE_PARAMETERS, POSE_UNITS, make_transform, perturb_pose, pose_difference,
                                    rotvec_to_matrix)
 from ..metrology.decision import decide_std
@@ -51,8 +52,7 @@ def _perturbed_rig(rig, rng, p, cams, extrinsic: bool, intrinsic: bool):
             c = cameras[k]
             df = rng.normal(0, p["focal_sigma_px"])
             dc = rng.normal(0, p["principal_point_sigma_px"], 2)
-            cameras[k] = Camera(c.name, c.width, c.height, c.fx + df, c.fy + df, c.cx + dc[0], c.cy + dc[1],
-                                c.distortion)
+            cameras[k] = dataclasses.replace(c, fx=c.fx + df, fy=c.fy + df, cx=c.cx + dc[0], cy=c.cy + dc[1])
     from ..geometry.rig import Rig
     return Rig(cameras, T, rig.serial, rig.calibration_id)
 

@@ -158,7 +158,9 @@ def session_provenance(session) -> dict:
            # the item as its calibration file describes it, for the report
            "rig": {**{k: str(session.rig.metadata[k]) for k in ("maker", "model", "description")
                       if session.rig.metadata.get(k)},
-                   "cameras": {c.name: c.serial for c in session.rig.cameras}}}
+                   "cameras": {c.name: c.serial for c in session.rig.cameras},
+                   **({"lenses": {c.name: c.lens_model for c in session.rig.cameras}}
+                      if any(c.lens_model != "radtan" for c in session.rig.cameras) else {})}}
     if session.path is None:              # an in-memory (synthetic) session: hash what was generated
         import yaml
         from ..io.rig_file import rig_to_dict

@@ -72,6 +72,12 @@ def _with_unit(text: str, unit: str) -> str:
     return f"{text} {unit}" if unit else text
 
 
+def _camera_label(name: str, serial: str | None, lens: str | None) -> str:
+    """``cam0 (serial S, equidistant lens)``: a camera as the report's item names it."""
+    said = [x for x in (serial and f"serial {serial}", lens and f"{lens} lens") if x]
+    return f"{name} ({', '.join(said)})" if said else name
+
+
 def _first(results, key, default=""):
     for r in results:
         for s in r.sessions:
@@ -213,6 +219,7 @@ def context(acc, issued: str, final: bool = False) -> dict:
     leds = layout.tables.get("layout_leds") if layout else None
     cameras = list(layout.tables["layout_cameras"]["camera"]) if layout is not None else []
     serials = (_first(measured, "rig", {}) or {}).get("cameras") or {}
+    lenses = (_first(measured, "rig", {}) or {}).get("lenses") or {}         # stated only where a fisheye is
     deviations = list(info.get("deviations", [])) + deviations_found
     for p in getattr(acc, "not_performed", []):
         summary.append({"protocol": p["protocol"], "title": p.get("title", p["protocol"]), "outcome": "not performed",
@@ -249,7 +256,7 @@ def context(acc, issued: str, final: bool = False) -> dict:
         "sampling": plan.get("sampling") or "not applicable: the whole rig is the item tested",
         "rig": {"serial": info.get("rig_serial") or _first(results, "rig_serial"),
                 "calibration_id": _first(results, "calibration_id"), "cameras": len(cameras),
-                "camera_names": ", ".join(f"{c} (serial {serials[c]})" if serials.get(c) else c for c in cameras),
+                "camera_names": ", ".join(_camera_label(c, serials.get(c), lenses.get(c)) for c in cameras),
                 "calibration_file": rig_file, "calibration_sha256": files.get(rig_file, "")},
         "field": {"n": len(leds) if leds is not None else "", "file": field_file,
                   "sha256": files.get(field_file, ""),
