@@ -168,7 +168,12 @@ def _full_session(tmp_path):
                          "u_position_mm": 0.01, "u_rotation_deg": 0.001, "mpe_deg": 0.001}],
         "stations": [{"station": "A1", "first_frame": 0, "last_frame": 0,
                       "prior_pose": {"tolerance_deg": 5.0, "tolerance_mm": 100.0}}],
-        "angular_velocity_deg_s": 10.0})
+        "angular_velocity_deg_s": 10.0,
+        # an export named with every key a reference may have (those its format does not use are not read)
+        "references": {"*": {"file": "tracker.txt", "format": "points", "body": "Probe", "rate_hz": 100.0,
+                             "times": "times.txt", "euler": "xyz", "unit": "mm", "columns": ["name", "x", "y", "z"],
+                             "delimiter": ";", "header": False, "mapping": {"station": "name"}}}})
+    (folder / "tracker.txt").write_text("A1;1000.0;2000.0;1500.0\nA2;1900.0;2000.0;1500.0\n")
     return folder / "session.yaml", data, lambda path: read_session(path.parent)
 
 

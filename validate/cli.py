@@ -830,6 +830,27 @@ def _cmd_import_rig(args) -> int:
     return EXIT_OK
 
 
+def _cmd_import_stream(args) -> int:
+    from .io.point_files import write_poses
+    from .io.reference_files import write_reference_points
+    if args.what == "poses":
+        from .io.pose_streams import read_pose_stream
+        df, notes = read_pose_stream(args.file, args.format, body=args.body, rate_hz=args.rate_hz, times=args.times,
+                                     euler=args.euler, unit=args.unit)
+        write_poses(args.out, df, overwrite=args.force)
+        what = f"{len(df)} poses, {df['time_s'].iloc[0]:.6f} to {df['time_s'].iloc[-1]:.6f} s"
+    else:
+        from .io.point_exports import parse_columns, read_point_export
+        df, notes = read_point_export(args.file, args.format, columns=parse_columns(args.columns) if args.columns
+                                      else None, delimiter=args.delimiter, header=args.header, unit=args.unit or "mm")
+        write_reference_points(args.out, df, overwrite=args.force)
+        what = f"{len(df)} points"
+    for line in notes:
+        print(f"  {line}")
+    print(f"wrote {args.out}: {what}, in the suite's format")
+    return EXIT_OK
+
+
 def _output_args(p, force_help: str, json_help: str | None = "print a JSON summary"):
     """The options every command that writes or summarises shares: --force and --json."""
     if force_help:
@@ -1029,6 +1050,39 @@ def build_parser() -> argparse.ArgumentParser:
     ir.add_argument("--serial", help="the rig's serial number")
     _output_args(ir, "replace an existing rig file", None)
     ir.set_defaults(func=_cmd_import_rig)
+
+    ip = imsub.add_parser(
+        "poses", help="a pose stream of Motive, Vicon, TUM, EuRoC or KITTI in the suite's pose CSV",
+        description="Read a pose stream as its tool writes it, check it (times strictly increasing and in seconds, "
+                    "positions in mm, unit quaternions) and write the suite's pose CSV for a person to inspect. "
+                    "A session names the export itself in session.yaml's references; this shows what it reads.",
+        epilog="Example: rigval import poses take_007.csv --format motive --body Probe --out probe_poses.csv")
+    ip.add_argument("file", metavar="FILE")
+    ip.add_argument("--format", required=True, choices=["rigval", "motive", "vicon", "tum", "euroc", "kitti"])
+    ip.add_argument("--out", required=True, help="the pose CSV to write")
+    ip.add_argument("--body", help="the rigid body or object (Motive, Vicon)")
+    ip.add_argument("--rate-hz", type=POSITIVE, help="the stream's rate (KITTI has no times)")
+    ip.add_argument("--times", help="a file of one time (s) per pose (KITTI)")
+    ip.add_argument("--euler", help="a Vicon export's rotation convention: helical, or a sequence such as xyz or XYZ")
+    ip.add_argument("--unit", choices=["mm", "m", "cm", "in"], help="the positions' unit where the file states none")
+    _output_args(ip, "replace an existing output file", None)
+    ip.set_defaults(func=_cmd_import_stream)
+    ipt = imsub.add_parser(
+        "points", help="laser-tracker points (any delimited text, Spatial Analyzer) in the suite's CSV",
+        description="Read a tracker's point file as its software writes it and write the suite's reference CSV "
+                    "(station, x_mm, y_mm, z_mm).",
+        epilog="Example: rigval import points stations.txt --format points --columns name,x,y,z --delimiter ';' "
+               "--out laser_tracker.csv")
+    ipt.add_argument("file", metavar="FILE")
+    ipt.add_argument("--format", required=True, choices=["rigval", "points", "spatial-analyzer"])
+    ipt.add_argument("--out", required=True, help="the reference CSV to write")
+    ipt.add_argument("--columns", help="the columns by position, e.g. name,x,y,z (- skips one; default name,x,y,z)")
+    ipt.add_argument("--delimiter", help="the delimiter (default: found from the first line)")
+    ipt.add_argument("--header", action=argparse.BooleanOptionalAction, default=None,
+                     help="the file has (or has no) header line (default: found)")
+    ipt.add_argument("--unit", choices=["mm", "m", "in"], help="the coordinates' unit (default mm)")
+    _output_args(ipt, "replace an existing output file", None)
+    ipt.set_defaults(func=_cmd_import_stream)
 
     rc = sub.add_parser("recalibrate", help="recalibrate the cameras that moved and write a new rig file",
                         description="From a capture of the control field at still stations (session.yaml stations), "

@@ -62,5 +62,9 @@ ENCODER_COLUMNS = [
 
 def read_encoder(path) -> pd.DataFrame:
     """A rotary-table encoder stream (time_s, angle_deg)."""
+    import numpy as np
+    from .pose_streams import check_times
     from .tables import read_table
-    return read_table(path, ENCODER_COLUMNS)
+    df = read_table(path, ENCODER_COLUMNS)
+    check_times(path, df["time_s"].to_numpy(float), np.arange(len(df)) + 2)
+    return df

@@ -77,6 +77,22 @@ INSTRUMENT_FIELDS = {
     "u_rotation_deg": Field(**_U, unit="deg", doc="a probe's standard uncertainty per axis"),
     "mpe_deg": Field("float", lo=0.0, lo_open=True, unit="deg", nullable=True, doc="an encoder's MPE")}
 FILES_FIELDS = {k: Field("str", nullable=True, doc=f"default {v}") for k, v in DEFAULT_FILES.items()}
+REFERENCE_FIELDS = {
+    "file": Field("str", required=True, doc="the export, inside the session folder"),
+    "format": Field("str", "rigval", choices=("rigval", "motive", "vicon", "tum", "euroc", "kitti", "points",
+                                              "spatial-analyzer"),
+                    doc="pose streams: rigval, motive, vicon, tum, euroc, kitti; points: rigval, points, "
+                        "spatial-analyzer (docs/formats.md)"),
+    "body": Field("name", nullable=True, doc="the rigid body or object of a Motive or Vicon export"),
+    "rate_hz": Field("float", lo=0.0, lo_open=True, nullable=True, unit="Hz", doc="the stream's rate (KITTI)"),
+    "times": Field("str", nullable=True, doc="a times file beside it (KITTI)"),
+    "euler": Field("str", nullable=True, doc="a Vicon export's rotation convention: helical, xyz, XYZ, ..."),
+    "unit": Field("str", nullable=True, choices=("mm", "m", "cm", "in"), doc="the length unit where the file "
+                                                                           "states none"),
+    "columns": Field("list", nullable=True, doc="points: the columns by position, e.g. [name, x, y, z]"),
+    "delimiter": Field("str", nullable=True, doc="points: the delimiter (default: found)"),
+    "header": Field("bool", nullable=True, doc="points: the file has a header line (default: found)"),
+    "mapping": Field("mapping", nullable=True, doc="rigval points: the suite's column -> the file's column")}
 SESSION_FIELDS = {
     "format": Field("str", required=True, choices=(SESSION_FORMAT,), doc="the folder's format"),
     "format_version": Field("int", required=True, choices=(1,), doc="the format's version"),
@@ -95,7 +111,8 @@ SESSION_FIELDS = {
     "stations": Field("list", nullable=True, doc="the still stations (below)"),
     "smr_nest": Field("mapping", nullable=True, doc="the SMR nest's calibration (distance protocol)"),
     "probe_mount": Field("mapping", nullable=True, doc="the 6-DOF probe's mounting (static relative pose)"),
-    "angular_velocity_deg_s": Field("float", nullable=True, unit="deg/s", doc="a rotary table's rate")}
+    "angular_velocity_deg_s": Field("float", nullable=True, unit="deg/s", doc="a rotary table's rate"),
+    "references": Field("mapping", nullable=True, doc="name -> an instrument's export as its tool writes it (below)")}
 METADATA_KEYS = tuple(k for k in SESSION_FIELDS if k not in ("format", "format_version", "files",
                                                              "allow_files_outside", "motion"))
 SESSION_KEYS = set(SESSION_FIELDS)
@@ -268,17 +285,7 @@ def read_session(folder, load_images: bool = True, load_detections: bool = True)
     if "detections" not in read and sequence is None:
         raise InputError(folder, "the session has neither a detections file nor images",
                          expected=f"{files['detections']} or an {files['images']}/ folder")
-    references = {}
-    ref_root = folder / "reference"
-    if ref_root.is_dir():
-        from .reference_files import read_reference_points
-        from .reference_files import read_encoder
-        for p in sorted(ref_root.glob("*.csv")):
-            _inside(folder, meta_path, meta, p, f"reference/{p.name}")
-            reader = read_poses if p.stem.endswith("_poses") else read_encoder if p.stem.endswith("_encoder") \
-                else read_reference_points
-            references[p.stem] = reader(p)
-            read[f"reference/{p.name}"] = p
+    references, notes = _references(folder, meta_path, meta, read)
     gt = None
     gt_root = files["ground_truth"]
     if (gt_root / "poses.csv").is_file():
@@ -291,7 +298,10 @@ def read_session(folder, load_images: bool = True, load_detections: bool = True)
                          if (gt_root / "control_field.csv").is_file() else None,
                          load_yaml(gt_root / "truth.yaml") if (gt_root / "truth.yaml").is_file() else {},
                          gt_det_path if gt_det_path.is_file() else None)
-    return Session(meta, rig, field_, detections, frames, images, gt, folder, references, read, sequence)
+    session = Session(meta, rig, field_, detections, frames, images, gt, folder, references, read, sequence)
+    if any(notes.values()):
+        session.derived["references"] = {k: v for k, v in notes.items() if v}
+    return session
 
 
 DATE_KEYS = {"due_date", "calibration_date"}
@@ -302,7 +312,7 @@ STATION_FIELDS = {"station": Field("name", required=True, doc="the station's nam
 # session.yaml's declared sections, as the docs print them: (fields, the key prefix)
 SESSION_SECTIONS = ((SESSION_FIELDS, ""), (PRIOR_POSE_FIELDS, "prior_pose."), (STATION_FIELDS, "stations[]."),
                     (INSTRUMENT_FIELDS, "instruments[]."), (SMR_NEST_FIELDS, "smr_nest."),
-                    (PROBE_MOUNT_FIELDS, "probe_mount."), (FILES_FIELDS, "files."))
+                    (PROBE_MOUNT_FIELDS, "probe_mount."), (FILES_FIELDS, "files."), (REFERENCE_FIELDS, "references.*."))
 
 
 def _check_station(meta_path: Path, entry: dict, i: int) -> None:
@@ -335,6 +345,8 @@ def _check_metadata(meta_path: Path, meta: dict) -> None:
                         ("probe_mount", PROBE_MOUNT_FIELDS), ("files", FILES_FIELDS)):
         if meta.get(key) is not None:
             check_mapping(meta_path, meta[key], fields, f"{key}.")
+    for name, entry in (meta.get("references") or {}).items():
+        check_mapping(meta_path, entry, REFERENCE_FIELDS, f"references.{str(name)[:60]}.")
     for key, fields in (("stations", STATION_FIELDS), ("instruments", INSTRUMENT_FIELDS)):
         for i, entry in enumerate(meta.get(key) or []):
             if not isinstance(entry, dict):
@@ -349,6 +361,53 @@ def _check_metadata(meta_path: Path, meta: dict) -> None:
                 for k in DATE_KEYS & set(entry):
                     if entry[k] is not None:
                         _check_date(meta_path, entry[k], f"instruments[{i}].{k}")
+
+
+def _references(folder: Path, meta_path: Path, meta: dict, read: dict) -> tuple[dict, dict]:
+    """The reference streams and exports: ``reference/<name>.csv`` in the suite's formats (``<name>_poses``,
+    ``<name>_encoder``, else points) and those session.yaml's ``references`` names with their format. Returns
+    ({name: DataFrame}, {name: notes of reading it})."""
+    from .point_exports import POINT_FORMATS, read_point_export
+    from .pose_streams import POSE_FORMATS, read_pose_stream
+    from .reference_files import read_encoder
+    entries = {}
+    ref_root = folder / "reference"
+    if ref_root.is_dir():
+        for p in sorted(ref_root.glob("*.csv")):
+            entries[p.stem] = (p, {"format": "rigval"}, f"reference/{p.name}")
+    for name, entry in (meta.get("references") or {}).items():
+        name = str(name)
+        if name in entries:
+            raise InputError(meta_path, f"reference {name!r} is named here and is also {entries[name][2]}",
+                             field=f"references.{name}", expected="one file per reference")
+        entry = check_mapping(meta_path, entry, REFERENCE_FIELDS, f"references.{name}.")
+        entries[name] = (folder / entry["file"], entry, f"references.{name}.file")
+    references, notes = {}, {}
+    for name, (p, entry, what) in entries.items():
+        _inside(folder, meta_path, meta, p, what)
+        fmt = entry["format"]
+        kind = "encoder" if name.endswith("_encoder") else "poses" if name.endswith("_poses") or (
+            fmt in POSE_FORMATS and fmt not in POINT_FORMATS) else "points"
+        allowed = POSE_FORMATS if kind == "poses" else POINT_FORMATS if kind == "points" else ("rigval",)
+        if fmt not in allowed:
+            raise InputError(meta_path, f"format {fmt!r} is not one of a {kind} reference's", field=f"references.{name}.format",
+                             expected=f"one of {list(allowed)}")
+        if kind == "poses":
+            times = entry.get("times")
+            if times is not None:
+                times = _inside(folder, meta_path, meta, folder / times, f"references.{name}.times")
+                read[f"references.{name}.times"] = times
+            references[name], notes[name] = read_pose_stream(
+                p, fmt, body=entry.get("body"), rate_hz=entry.get("rate_hz"), times=times, euler=entry.get("euler"),
+                unit=entry.get("unit"))
+        elif kind == "encoder":
+            references[name], notes[name] = read_encoder(p), []
+        else:
+            references[name], notes[name] = read_point_export(
+                p, fmt, columns=entry.get("columns"), delimiter=entry.get("delimiter"), header=entry.get("header"),
+                unit=entry.get("unit") or "mm", mapping=entry.get("mapping"))
+        read[what if what.startswith("reference/") else f"reference {name}: {p.name}"] = p
+    return references, notes
 
 
 def _inside(folder: Path, meta_path: Path, meta: dict, p: Path, what: str) -> Path:

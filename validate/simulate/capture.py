@@ -148,6 +148,7 @@ def simulate_sequence(scene: Scene | None, times: np.ndarray, poses: np.ndarray,
         occluded = _occluded(cfg, frame, names) if cfg.occlusions else np.zeros(n_cam, bool)
         keep = (rng.random(led.size) >= cfg.dropout_probability) & ~occluded[cam]
         uv = uv_true + rng.normal(0.0, cfg.pixel_sigma_px, uv_true.shape)
+        keep &= np.all((uv >= -0.5) & (uv <= size[cam] - 0.5), axis=1)     # a camera reports no spot off its image
         c, l, u = cam[keep], led[keep], uv[keep]
         n_spur = rng.poisson(cfg.spurious_per_camera, n_cam) if cfg.spurious_per_camera else np.zeros(n_cam, int)
         n_spur[occluded] = 0
