@@ -174,7 +174,24 @@ def _full_session(tmp_path):
                              "times": "times.txt", "euler": "xyz", "unit": "mm", "columns": ["name", "x", "y", "z"],
                              "delimiter": ";", "header": False, "mapping": {"station": "name"}}}})
     (folder / "tracker.txt").write_text("A1;1000.0;2000.0;1500.0\nA2;1900.0;2000.0;1500.0\n")
+    data["images"] = {"bag": "capture", "topics": {"cam0": "/cam0/image_raw"}, "tolerance_s": 0.002}
+    _one_image_bag(folder / "capture", "/cam0/image_raw")
     return folder / "session.yaml", data, lambda path: read_session(path.parent)
+
+
+def _one_image_bag(path, topic, width=2448, height=2048):
+    """A ROS 2 bag of one black mono8 image of the sample rig's size on ``topic``, written by rosbags."""
+    import numpy as np
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_typestore
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    T = store.types
+    msg = T["sensor_msgs/msg/Image"](header=T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](
+        sec=1, nanosec=0), frame_id="cam0"), height=height, width=width, encoding="mono8", is_bigendian=0,
+        step=width, data=np.zeros(width * height, np.uint8))
+    with Writer(path, version=9) as writer:
+        conn = writer.add_connection(topic, "sensor_msgs/msg/Image", typestore=store)
+        writer.write(conn, 1_000_000_000, store.serialize_cdr(msg, "sensor_msgs/msg/Image"))
 
 
 def _full_plan(tmp_path):

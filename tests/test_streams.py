@@ -235,3 +235,55 @@ def test_a_probe_stream_named_in_session_yaml_as_motive_wrote_it_gives_the_same_
     assert main(["run", "dynamic", "--session", str(folder)]) == 2
     err = capsys.readouterr().err
     assert "ns_poses.csv" in err and "Times in ns" in err and "Traceback" not in err
+
+
+def test_the_line_of_a_bad_cell_after_a_quoted_line_break_is_the_files(tmp_path):
+    from rigval.io.point_files import read_detections
+    (tmp_path / "d.csv").write_text('frame,time_s,camera,u_px,v_px,led_id\n0,0.0,cam0,1,2,"L\n1"\n'
+                                    '0,0.0,cam0,1.5,2,L2\n0,0.0,cam0,x,2,L3\n')
+    with pytest.raises(InputError, match="line 5, field 'u_px'"):
+        read_detections(tmp_path / "d.csv")
+
+
+def test_a_value_of_a_megabyte_is_named_not_echoed(tmp_path, capsys):
+    from rigval.resources import sample_session_dir
+    folder = tmp_path / "s"
+    shutil.copytree(sample_session_dir(), folder)
+    det = pd.read_csv(folder / "detections.csv", dtype=str)
+    det.loc[3, "camera"] = "c" * 1_000_000
+    det.to_csv(folder / "detections.csv", index=False)
+    assert main(["resect", str(folder)]) == 2
+    err = capsys.readouterr().err
+    assert "line 5" in err and "(1000002 characters)" in err and len(err) < 2000      # the name and its quotes
+
+
+def test_a_calibration_file_outside_the_rig_files_folder_is_refused_naming_the_field(tmp_path):
+    from rigval.io.rig_file import read_rig
+    doc = {"format": "rigval-rig", "format_version": 1,
+           "cameras": [{"name": "cam0", "opencv_file": "../../../../etc/passwd", "T_rig_cam": np.eye(4).tolist()}]}
+    (tmp_path / "rig.yaml").write_text(yaml.safe_dump(doc))
+    with pytest.raises(InputError) as exc:
+        read_rig(tmp_path / "rig.yaml")
+    assert exc.value.field == "cameras[0].opencv_file" and "passwd" in str(exc.value) and "outside" in str(exc.value)
+
+
+@pytest.mark.slow
+def test_an_output_the_system_refuses_to_finish_is_named_and_nothing_is_left(tmp_path):
+    """A file size limit (RLIMIT_FSIZE, as a full disk refuses a write) while track.csv is written: exit 2,
+    the message names track.csv, and no partial file is left under any name."""
+    import resource
+    import signal
+    import subprocess
+    import sys
+    from rigval.resources import sample_session_dir
+
+    def limited():
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (2_000, 2_000))     # track.csv of the sample: 5.9 kB
+
+    out = tmp_path / "out" / "track.csv"
+    r = subprocess.run([sys.executable, "-m", "rigval", "track", str(sample_session_dir()), "--out", str(out)],
+                       capture_output=True, text=True, preexec_fn=limited)
+    assert r.returncode == 2, r.stderr
+    assert "track.csv" in r.stderr and "Traceback" not in r.stderr
+    assert not out.exists() and not list((tmp_path / "out").glob("*partial*"))

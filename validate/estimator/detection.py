@@ -241,5 +241,6 @@ def session_detections(session, *, label: bool = True, cfg: SpotConfig | None = 
         **({"labelling": labelling.to_dict(orient="list"), "hints": hints} if labelling is not None else {}),
         "quality": quality.to_dict(orient="list"),
         "images_sha256": {str(Path(p).relative_to(root)) if Path(p).is_relative_to(root) else p: h
-                          for p, h in sorted(hashes.items())}}
+                          for p, h in sorted(hashes.items())},
+        **({"bag": session.image_sequence.describe()} if hasattr(session.image_sequence, "describe") else {})}
     return session.derived["detections"]

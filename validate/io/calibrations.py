@@ -104,8 +104,9 @@ def _entry(path, data, key) -> dict:
     return value
 
 
-def _camera(path, name, size, K_or_f, distortion, lens_model, field_name) -> Camera:
-    """A Camera from a file's numbers, any ValueError of the model said as the file's fault."""
+def _camera(path, name, size, K_or_f, distortion, lens_model, field_name, distortion_field=None) -> Camera:
+    """A Camera from a file's numbers, any ValueError of the model said as the file's fault: named by
+    ``distortion_field`` when it is the distortion's, else by ``field_name`` (the intrinsics)."""
     try:
         fx, fy, cx, cy = K_or_f
         w, h = numeric_matrix(path, size, (2,), field_name + " (image size)")
@@ -115,7 +116,8 @@ def _camera(path, name, size, K_or_f, distortion, lens_model, field_name) -> Cam
         return Camera(str(name), int(w), int(h), float(fx), float(fy), float(cx), float(cy),
                       np.asarray(distortion, float), lens_model=lens_model)
     except ValueError as exc:
-        raise InputError(path, str(exc), field=field_name) from None
+        where = distortion_field if distortion_field and "distortion" in str(exc) else field_name
+        raise InputError(path, str(exc), field=where) from None
 
 
 def _intrinsic_matrix(path, K, field_name, notes: list) -> tuple:
@@ -175,7 +177,8 @@ def read_kalibr(path) -> CalibrationRead:
         D = (np.zeros(0) if dmodel == "none" else
              numeric_matrix(path, c.get("distortion_coeffs", [0, 0, 0, 0]), (4,), f"{k}.distortion_coeffs"))
         size = numeric_matrix(path, c["resolution"], (2,), f"{k}.resolution")
-        cams.append(_camera(path, k, size, (fu, fv, pu, pv), D, _KALIBR_LENS[dmodel], f"{k}.intrinsics"))
+        cams.append(_camera(path, k, size, (fu, fv, pu, pv), D, _KALIBR_LENS[dmodel], f"{k}.intrinsics",
+                            f"{k}.distortion_coeffs"))
         for key in ("T_cam_imu", "T_imu_cam"):
             if key in c:
                 T = _scale(rigid_transform(path, c[key], f"{k}.{key}"), 1000.0)
@@ -243,7 +246,8 @@ def read_ros(path) -> CalibrationRead:
         if key not in data:
             raise InputError(path, "missing", field=key, expected="the image size in px")
     name = str(data.get("camera_name") or path.stem)
-    cam = _camera(path, name, (data["image_width"], data["image_height"]), f, D, lens, "camera_matrix")
+    cam = _camera(path, name, (data["image_width"], data["image_height"]), f, D, lens, "camera_matrix",
+                  "distortion_coefficients")
     for key in ("rectification_matrix", "projection_matrix"):
         if key in data:
             notes.append(f"not used: {key} (stereo rectification; the suite measures in the raw images)")
@@ -281,7 +285,7 @@ def read_euroc(path) -> CalibrationRead:
     D = numeric_matrix(path, data.get("distortion_coefficients", [0, 0, 0, 0]), (4,), "distortion_coefficients")
     size = numeric_matrix(path, data["resolution"], (2,), "resolution")
     name = path.parent.name if re.fullmatch(r"cam\d+", path.parent.name) else path.stem
-    cam = _camera(path, name, size, f, D, _EUROC_LENS[dmodel], "intrinsics")
+    cam = _camera(path, name, size, f, D, _EUROC_LENS[dmodel], "intrinsics", "distortion_coefficients")
     notes = [f"{name}: {data['comment']}"] if data.get("comment") else []
     if "rate_hz" in data:
         notes.append(f"{name}: not used: rate_hz = {data['rate_hz']} (the session's frames give the times)")
@@ -315,7 +319,8 @@ def read_mc_calib(path, unit: str = "m") -> CalibrationRead:
         K = c["camera_matrix"]
         f = _intrinsic_matrix(path, K.get("data") if isinstance(K, dict) else K, f"{k}.camera_matrix", notes)
         D = _vector(path, c.get("distortion_vector"), f"{k}.distortion_vector")
-        cams.append(_camera(path, k, (c["img_width"], c["img_height"]), f, D, lens, f"{k}.distortion_vector"))
+        cams.append(_camera(path, k, (c["img_width"], c["img_height"]), f, D, lens, f"{k}.camera_matrix",
+                            f"{k}.distortion_vector"))
         P = c["camera_pose_matrix"]
         T.append(_scale(rigid_transform(path, P.get("data") if isinstance(P, dict) else P, f"{k}.camera_pose_matrix"),
                         LENGTH_UNITS[unit]))
@@ -406,7 +411,7 @@ def read_opencv(path, image_size=None, unit: str | None = None) -> CalibrationRe
             f = _intrinsic_matrix(path, K, kkey, notes)
             D = _node_matrix(fs, dkey)
             D = np.zeros(0) if D is None else D.ravel()
-            cams.append(_camera(path, name, (w, h), f, D, lens, dkey))
+            cams.append(_camera(path, name, (w, h), f, D, lens, kkey, dkey))
         extra = [k for k in ("avg_reprojection_error", "Avg_Reprojection_Error", "nr_of_frames", "nrOfFrames",
                              "calibration_time", "calibration_Time")
                  if not fs.getNode(k).empty()]

@@ -25,25 +25,36 @@ class InputError(Exception):
                  expected: str | None = None, hint: str | None = None):
         self.path = str(path)
         self.line = line
-        self.field = field
-        self.problem = problem
-        self.expected = expected
-        self.hint = hint
+        self.field = None if field is None else _short(str(field))
+        self.problem = _short(problem)
+        self.expected = None if expected is None else _short(expected)
+        self.hint = None if hint is None else _short(hint)
         where = self.path
         if line is not None:
             where += f", line {line}"
-        if field is not None:
-            where += f", field '{field}'"
-        msg = f"{where}: {problem}"
-        if expected:
-            msg += f"; expected {expected}"
-        if hint:
-            msg += f". {hint}"
+        if self.field is not None:
+            where += f", field '{self.field}'"
+        msg = f"{where}: {self.problem}"
+        if self.expected:
+            msg += f"; expected {self.expected}"
+        if self.hint:
+            msg += f". {self.hint}"
         super().__init__(msg)
 
     def __reduce__(self):
         # raised in a worker process (spot extraction of an image session), it must cross back whole
         return _input_error, (self.path, self.problem, self.line, self.field, self.expected, self.hint)
+
+
+LONG_TOKEN = 120        # characters without a space: a value echoed from a file (a name of 1 MB) is cut
+
+
+def _short(text: str) -> str:
+    """``text`` with every run of more than :data:`LONG_TOKEN` characters without a space cut to its first 60
+    and its length: a message names what it found, never echoes a file's megabytes."""
+    import re
+    return re.sub(r"\S{%d,}" % (LONG_TOKEN + 1), lambda m: f"{m.group(0)[:60]}... ({len(m.group(0))} characters)",
+                  str(text))
 
 
 def _input_error(path, problem, line, field, expected, hint) -> InputError:
@@ -90,11 +101,13 @@ def atomic_write(path, mode: str = "w", *, overwrite: bool = False, **kwargs):
             yield fh
         os.chmod(tmp, 0o666 & ~_umask())          # mkstemp makes 0600; a result is as readable as any file
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         try:
             os.unlink(tmp)
         except FileNotFoundError:
             pass
+        if isinstance(exc, OSError) and exc.filename is None and exc.errno is not None:
+            raise OSError(exc.errno, exc.strerror, str(path)) from exc    # a full disk: name the file it was for
         raise
 
 

@@ -135,9 +135,13 @@ class ImageSequence:
 def read_frame_images(where: dict, hashes: dict | None = None) -> dict:
     """``{camera index: image}`` from a :meth:`ImageSequence.tasks` entry (run by workers); with
     ``hashes``, the SHA-256 of each single-frame file read is added to it (path -> hex digest)."""
+    from .bags import BagImage, decode_bag_image
     out = {}
     for k, (path, page, *shape) in where.items():
-        if page < 0 and hashes is not None and READERS.get(Path(path).suffix.lower()) is read_opencv:
+        if isinstance(page, BagImage):           # a ROS bag's message (rigval.io.bags), hashed with the bag's files
+            out[k] = decode_bag_image(page)
+            path = f"{path}, topic {page.topic}, stamp {page.stamp_ns} ns"
+        elif page < 0 and hashes is not None and READERS.get(Path(path).suffix.lower()) is read_opencv:
             try:                                 # one read of the bytes serves the hash and the decoder
                 data = Path(path).read_bytes()
             except OSError:
@@ -157,7 +161,7 @@ def read_frame_images(where: dict, hashes: dict | None = None) -> dict:
                                  expected="one page per row of frames.csv") from None
         expected = shape[0] if shape else None
         if expected is not None and out[k].shape != tuple(expected):
-            where_page = f" (page {page})" if page >= 0 else ""
+            where_page = f" (page {page})" if isinstance(page, int) and page >= 0 else ""
             raise InputError(path, f"image{where_page} is {out[k].shape[1]} x {out[k].shape[0]} px",
                              expected=f"{expected[1]} x {expected[0]} px, the camera's image_size in the rig file "
                                       "(width x height; swapped?)")

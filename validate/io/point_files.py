@@ -13,7 +13,7 @@ import pandas as pd
 from ..geometry.rig import ControlField, Rig
 from ..geometry.transforms import POSE_PARAMETERS, make_transform, matrix_to_quaternion, quaternion_to_matrix
 from .errors import InputError, atomic_write
-from .tables import Column, iter_table, read_table
+from .tables import row_line, Column, iter_table, read_table
 
 CONTROL_FIELD_COLUMNS = [
     Column("led_id", "str", description="unique LED identifier"),
@@ -139,23 +139,23 @@ def check_frame_times(path, f: np.ndarray, t: np.ndarray, first_line: int = 2) -
     written in milliseconds. An error names the file and the line (``first_line`` is the first row's)."""
     big = np.flatnonzero((f < 0) | (f > MAX_FRAME))
     if big.size:
-        raise InputError(path, f"frame number {f[big[0]]} is implausible", line=first_line + big[0], field="frame",
+        raise InputError(path, f"frame number {f[big[0]]} is implausible", line=row_line(first_line, big[0]), field="frame",
                          expected=f"a frame number from 0 to {MAX_FRAME}")
     back = np.flatnonzero(np.diff(f) < 0)
     if back.size:
         raise InputError(path, f"frame {f[back[0] + 1]} follows frame {f[back[0]]}",
-                         line=first_line + back[0] + 1, field="frame",
+                         line=row_line(first_line, back[0] + 1), field="frame",
                          expected="rows sorted by frame (sort the file by frame)")
     new_frame = np.flatnonzero(np.diff(f) > 0) + 1           # first row of each later frame
     same = np.flatnonzero((np.diff(f) == 0) & (np.diff(t) != 0)) + 1
     if same.size:
         raise InputError(path, f"frame {f[same[0]]} has two times, {t[same[0] - 1]} and {t[same[0]]} s",
-                         line=first_line + same[0], field="time_s", expected="one time per frame")
+                         line=row_line(first_line, same[0]), field="time_s", expected="one time per frame")
     back_t = new_frame[t[new_frame] <= t[new_frame - 1]]
     if back_t.size:
         i = int(back_t[0])
         raise InputError(path, f"time goes backwards or stands still: frame {f[i]} at {t[i]} s after frame "
-                         f"{f[i - 1]} at {t[i - 1]} s", line=first_line + i, field="time_s",
+                         f"{f[i - 1]} at {t[i - 1]} s", line=row_line(first_line, i), field="time_s",
                          expected="times increasing with the frame number")
     if new_frame.size >= 3:                  # a frame number that jumps far ahead of its time (a typing error)
         starts = np.r_[0, new_frame]
@@ -166,14 +166,14 @@ def check_frame_times(path, f: np.ndarray, t: np.ndarray, first_line: int = 2) -
             i = int(starts[jump[0] + 1])
             raise InputError(path, f"frame {f[i]} follows frame {f[starts[jump[0]]]}: the frame number jumps by "
                              f"{df_frames[jump[0]]} while time advances {dt[jump[0]]:.6g} s (the file's rate is "
-                             f"{rate:.4g} frames/s)", line=first_line + i, field="frame",
+                             f"{rate:.4g} frames/s)", line=row_line(first_line, i), field="frame",
                              expected="frame numbers that advance with the time")
     consecutive = new_frame[f[new_frame] - f[new_frame - 1] == 1]
     if consecutive.size >= 2:
         dt = float(np.median(t[consecutive] - t[consecutive - 1]))
         if dt > MAX_FRAME_INTERVAL_S:
             raise InputError(path, f"consecutive frames are {dt:.6g} s apart (median of {consecutive.size})",
-                             line=first_line + int(consecutive[0]), field="time_s",
+                             line=row_line(first_line, int(consecutive[0])), field="time_s",
                              expected=f"times in seconds: a camera's frames at most {MAX_FRAME_INTERVAL_S:g} s "
                                       "apart",
                              hint="Times in milliseconds? time_s is in seconds: divide them by 1000")
@@ -183,7 +183,7 @@ def _check_detections(df: pd.DataFrame, path, rig: Rig | None, field: ControlFie
     """``df`` checked against the rig and field (an error names the line); an empty ``led_id`` (an
     unlabelled spot, as ``rigval detect`` writes it) becomes NaN."""
     if not len(df):
-        raise InputError(path, "has no rows", line=first_line,
+        raise InputError(path, "has no rows", line=2,
                          expected="one row per spot: frame, time_s, camera, u_px, v_px (see docs/formats.md)")
     if "led_id" in df:
         df["led_id"] = df["led_id"].replace("", np.nan)
@@ -192,14 +192,14 @@ def _check_detections(df: pd.DataFrame, path, rig: Rig | None, field: ControlFie
         bad = ~df["camera"].isin(known).to_numpy()
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
-            raise InputError(path, f"unknown camera {df['camera'].iloc[i]!r}", line=first_line + i,
+            raise InputError(path, f"unknown camera {df['camera'].iloc[i]!r}", line=row_line(first_line, i),
                              field="camera", expected=f"one of the rig's cameras {sorted(known)}")
     if field is not None and "led_id" in df:
         lab = df["led_id"].fillna("").astype(str)
         bad = (lab != "").to_numpy() & ~lab.isin(set(field.ids.tolist())).to_numpy()
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
-            raise InputError(path, f"LED id {lab.iloc[i]!r} is not in the control field", line=first_line + i,
+            raise InputError(path, f"LED id {lab.iloc[i]!r} is not in the control field", line=row_line(first_line, i),
                              field="led_id", expected="an id of the control field file, or empty")
     f = df["frame"].to_numpy()
     check_frame_times(path, f, df["time_s"].to_numpy(dtype=float), first_line)
@@ -213,7 +213,7 @@ def _check_detections(df: pd.DataFrame, path, rig: Rig | None, field: ControlFie
             if off.size:
                 i = int(off[0])
                 raise InputError(path, f"spot at {col} = {x[i]:g} is outside camera {df['camera'].iloc[i]!r}'s "
-                                 f"image", line=first_line + i, field=col,
+                                 f"image", line=row_line(first_line, i), field=col,
                                  expected=f"-0.5 to {size[i] - 0.5:g} px (image size in the rig file)")
     key = ["frame", "camera", "led_id"] if "led_id" in df else None
     if key is not None:
@@ -222,19 +222,20 @@ def _check_detections(df: pd.DataFrame, path, rig: Rig | None, field: ControlFie
         if dup.size:
             i = int(dup[0])
             raise InputError(path, f"LED {df['led_id'].iloc[i]!r} is observed twice by {df['camera'].iloc[i]!r} in "
-                             f"frame {f[i]}", line=first_line + i, field="led_id",
+                             f"frame {f[i]}", line=row_line(first_line, i), field="led_id",
                              expected="each LED at most once per camera and frame (a duplicated row or frame block?)")
     dup = np.flatnonzero(df.duplicated(["frame", "camera", "u_px", "v_px"], keep="first").to_numpy())
     if dup.size:
         i = int(dup[0])
         raise InputError(path, f"the same spot appears twice in frame {f[i]} of {df['camera'].iloc[i]!r}",
-                         line=first_line + i, field="u_px", expected="each spot once (a duplicated row?)")
+                         line=row_line(first_line, i), field="u_px", expected="each spot once (a duplicated row?)")
     return df
 
 
 def read_detections(path, rig: Rig | None = None, field: ControlField | None = None) -> pd.DataFrame:
     """All detections as a DataFrame with the columns of :data:`DETECTION_COLUMNS`."""
-    return _check_detections(read_table(path, DETECTION_COLUMNS), path, rig, field)
+    df = read_table(path, DETECTION_COLUMNS)
+    return _check_detections(df, path, rig, field, df.attrs.get("first_line", 2))
 
 
 def iter_detection_frames(path, rig: Rig | None = None, field: ControlField | None = None,

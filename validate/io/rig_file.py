@@ -185,6 +185,14 @@ def _camera_from_file(path: Path, c: dict, where: str, key: str) -> Camera:
     """A camera entry's intrinsics from the calibration file it names, of any format ``rigval import rig`` reads
     (``opencv_file`` is the older name of ``calibration_file``)."""
     target = path.parent / c[key]
+    try:
+        inside = target.resolve().is_relative_to(path.parent.resolve())
+    except (RuntimeError, OSError):
+        inside = False
+    if not inside:
+        raise InputError(path, f"names {c[key]!r}, which is outside the rig file's folder", field=where + key,
+                         expected="a calibration file beside the rig file (or in a folder below it)",
+                         hint="Copy the calibration file next to the rig file; nothing outside is read")
     if not target.is_file():
         raise InputError(path, f"names {c[key]!r}, which is not a file beside the rig file", field=where + key)
     try:

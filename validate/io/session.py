@@ -77,6 +77,11 @@ INSTRUMENT_FIELDS = {
     "u_rotation_deg": Field(**_U, unit="deg", doc="a probe's standard uncertainty per axis"),
     "mpe_deg": Field("float", lo=0.0, lo_open=True, unit="deg", nullable=True, doc="an encoder's MPE")}
 FILES_FIELDS = {k: Field("str", nullable=True, doc=f"default {v}") for k, v in DEFAULT_FILES.items()}
+IMAGES_FIELDS = {
+    "bag": Field("str", required=True, doc="a ROS 1 .bag file or ROS 2 bag folder (sqlite3, mcap) inside the session"),
+    "topics": Field("mapping", required=True, doc="camera -> its sensor_msgs/Image or CompressedImage topic"),
+    "tolerance_s": Field("float", 0.002, lo=0.0, lo_open=True, hi=1.0, unit="s",
+                         doc="the cameras' stamps of one frame lie within it of the frame's first")}
 REFERENCE_FIELDS = {
     "file": Field("str", required=True, doc="the export, inside the session folder"),
     "format": Field("str", "rigval", choices=("rigval", "motive", "vicon", "tum", "euroc", "kitti", "points",
@@ -112,7 +117,8 @@ SESSION_FIELDS = {
     "smr_nest": Field("mapping", nullable=True, doc="the SMR nest's calibration (distance protocol)"),
     "probe_mount": Field("mapping", nullable=True, doc="the 6-DOF probe's mounting (static relative pose)"),
     "angular_velocity_deg_s": Field("float", nullable=True, unit="deg/s", doc="a rotary table's rate"),
-    "references": Field("mapping", nullable=True, doc="name -> an instrument's export as its tool writes it (below)")}
+    "references": Field("mapping", nullable=True, doc="name -> an instrument's export as its tool writes it (below)"),
+    "images": Field("mapping", nullable=True, doc="the images in a ROS bag instead of images/ (below)")}
 METADATA_KEYS = tuple(k for k in SESSION_FIELDS if k not in ("format", "format_version", "files",
                                                              "allow_files_outside", "motion"))
 SESSION_KEYS = set(SESSION_FIELDS)
@@ -268,7 +274,18 @@ def read_session(folder, load_images: bool = True, load_detections: bool = True)
     images = {}
     sequence = None
     img_root = files["images"]
-    if img_root.is_dir():
+    if meta.get("images") is not None:
+        from .bags import BagSequence
+        spec = check_mapping(meta_path, meta["images"], IMAGES_FIELDS, "images.")
+        bag = _inside(folder, meta_path, meta, folder / spec["bag"], "images.bag")
+        sequence = BagSequence(bag, spec["topics"], rig.names, [(c.width, c.height) for c in rig.cameras],
+                               spec["tolerance_s"])
+        frames = sequence.frames
+        if load_images:
+            for frame, _, where in sequence.tasks():
+                for k, img in read_frame_images(where).items():
+                    images[(frame, rig.names[k])] = img
+    elif img_root.is_dir():
         frames = read_table(files["frames"], FRAME_COLUMNS)
         f = frames["frame"].to_numpy()
         twice = np.flatnonzero(np.diff(f) == 0)
@@ -312,7 +329,8 @@ STATION_FIELDS = {"station": Field("name", required=True, doc="the station's nam
 # session.yaml's declared sections, as the docs print them: (fields, the key prefix)
 SESSION_SECTIONS = ((SESSION_FIELDS, ""), (PRIOR_POSE_FIELDS, "prior_pose."), (STATION_FIELDS, "stations[]."),
                     (INSTRUMENT_FIELDS, "instruments[]."), (SMR_NEST_FIELDS, "smr_nest."),
-                    (PROBE_MOUNT_FIELDS, "probe_mount."), (FILES_FIELDS, "files."), (REFERENCE_FIELDS, "references.*."))
+                    (PROBE_MOUNT_FIELDS, "probe_mount."), (FILES_FIELDS, "files."), (REFERENCE_FIELDS, "references.*."),
+                    (IMAGES_FIELDS, "images."))
 
 
 def _check_station(meta_path: Path, entry: dict, i: int) -> None:
@@ -342,7 +360,7 @@ def _check_metadata(meta_path: Path, meta: dict) -> None:
     if meta.get("date") is not None:
         _check_date(meta_path, meta["date"], "date")
     for key, fields in (("prior_pose", PRIOR_POSE_FIELDS), ("smr_nest", SMR_NEST_FIELDS),
-                        ("probe_mount", PROBE_MOUNT_FIELDS), ("files", FILES_FIELDS)):
+                        ("probe_mount", PROBE_MOUNT_FIELDS), ("files", FILES_FIELDS), ("images", IMAGES_FIELDS)):
         if meta.get(key) is not None:
             check_mapping(meta_path, meta[key], fields, f"{key}.")
     for name, entry in (meta.get("references") or {}).items():

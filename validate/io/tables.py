@@ -29,10 +29,33 @@ class Column:
     complete: bool = False
 
 
-def check_table(df: pd.DataFrame, path, columns: list[Column], first_line: int = 2) -> pd.DataFrame:
+def row_line(first_line, i: int) -> int:
+    """The file line of data row ``i``: ``first_line + i``, or, where a quoted field holds a line break (so a
+    row spans several lines), ``first_line[i]`` of the rows' lines (:func:`row_lines`)."""
+    return int(first_line[i]) if isinstance(first_line, np.ndarray) else first_line + int(i)
+
+
+def row_lines(text: str):
+    """The file line of each data row of a CSV ``text`` whose quoted fields may hold line breaks (header on
+    line 1), or 2 (rows are lines, from line 2) when no field is quoted."""
+    if '"' not in text:
+        return 2
+    import csv
+    import io
+    reader = csv.reader(io.StringIO(text))
+    next(reader, None)
+    starts, last = [], reader.line_num
+    for _ in reader:
+        starts.append(last + 1)
+        last = reader.line_num
+    return np.array(starts, int)
+
+
+def check_table(df: pd.DataFrame, path, columns: list[Column], first_line=2) -> pd.DataFrame:
     """Validate and convert a raw string table in place of the given format.
 
-    ``first_line`` is the file line of the first data row (the header is line 1).
+    ``first_line`` is the file line of the first data row (the header is line 1), or the line of each row
+    (:func:`row_lines`).
     Raises :class:`InputError` at the first missing column or bad cell.
     """
     required = [c.name for c in columns if c.required]
@@ -50,7 +73,7 @@ def check_table(df: pd.DataFrame, path, columns: list[Column], first_line: int =
             bad = vals == ""
             if c.required and bad.any():
                 i = int(np.flatnonzero(bad.to_numpy())[0])
-                raise InputError(path, "empty value", line=first_line + i, field=c.name,
+                raise InputError(path, "empty value", line=row_line(first_line, i), field=c.name,
                                  expected="a non-empty text")
             out[c.name] = vals
             continue
@@ -61,20 +84,20 @@ def check_table(df: pd.DataFrame, path, columns: list[Column], first_line: int =
             bad &= ~blank.to_numpy()
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
-            raise InputError(path, f"value {raw.iloc[i]!r} is not a finite number", line=first_line + i,
+            raise InputError(path, f"value {raw.iloc[i]!r} is not a finite number", line=row_line(first_line, i),
                              field=c.name, expected=f"a number{' in ' + c.unit if c.unit else ''}")
         if c.positive:
             low = np.flatnonzero(~blank.to_numpy() & ~(num.to_numpy(dtype=float) > 0))
             if low.size:
                 i = int(low[0])
-                raise InputError(path, f"value {raw.iloc[i]!r} is not positive", line=first_line + i,
+                raise InputError(path, f"value {raw.iloc[i]!r} is not positive", line=row_line(first_line, i),
                                  field=c.name, expected=f"a number > 0{' in ' + c.unit if c.unit else ''}")
         if c.kind == "int":
             v = num.to_numpy(dtype=float)
             frac = np.isfinite(v) & (v != np.round(v))
             if frac.any():
                 i = int(np.flatnonzero(frac)[0])
-                raise InputError(path, f"value {raw.iloc[i]!r} is not an integer", line=first_line + i,
+                raise InputError(path, f"value {raw.iloc[i]!r} is not an integer", line=row_line(first_line, i),
                                  field=c.name, expected="an integer")
             out[c.name] = num.astype("Int64") if not c.required else num.astype(np.int64)
         else:
@@ -90,11 +113,16 @@ def read_table(path, columns: list[Column]) -> pd.DataFrame:
     try:
         df = pd.read_csv(path, dtype=str, skip_blank_lines=False, keep_default_na=False,
                          skipinitialspace=True)
+        lines = row_lines(path.read_text(encoding="utf-8", errors="replace"))
     except (pd.errors.ParserError, UnicodeDecodeError, pd.errors.EmptyDataError) as exc:
         raise InputError(path, f"not a readable CSV table ({exc})") from None
     df.columns = [str(c).strip() for c in df.columns]
     df = _without_trailing_blank_rows(df.replace("", np.nan))
-    return check_table(df, path, columns)
+    if isinstance(lines, np.ndarray):
+        lines = lines[:len(df)]
+    out = check_table(df, path, columns, lines)
+    out.attrs["first_line"] = lines                 # for the checks of a format's reader after the table's
+    return out
 
 
 def _without_trailing_blank_rows(df: pd.DataFrame) -> pd.DataFrame:

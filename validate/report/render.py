@@ -283,8 +283,13 @@ def _spot_stage(protocol: str, session_id: str, stage: dict) -> dict:
     q = q[first + sorted(c for c in q.columns if c not in first)]
     ex = stage.get("executor") or {}
     params = stage.get("spot_extraction") or {}
+    bag = stage.get("bag") or {}
     return {"protocol": protocol, "session": session_id, "frames": stage.get("frames", ""),
             "images": len(stage.get("images_sha256") or {}),
+            "bag": (f"ROS bag {bag['bag']}: " + "; ".join(
+                f"{cam} from {topic} ({bag['messages'].get(topic, '?')} {bag['message_types'].get(topic, '').rsplit('/', 1)[-1]} "
+                f"messages{', JPEG: lossy' if topic in bag.get('lossy_topics', []) else ''})"
+                for cam, topic in bag["topics"].items())) if bag else "",
             "executor": f"{ex.get('kind', '?')} x {ex.get('workers', '?')}" + (f" at {ex['address']}"
                                                                               if ex.get("address") else ""),
             "parameters": ", ".join(f"{k} = {v}" for k, v in params.items()),
