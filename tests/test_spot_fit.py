@@ -123,3 +123,40 @@ def test_whole_spots_near_the_border_are_measured_in_roi_mode():
     d, i = cKDTree(s.uv).query(r.uv)
     assert np.all(d < 0.01 * r.uv_sigma.max(axis=1))       # the fit converges to 0.01 standard uncertainties
     assert (r.flags & REJECTING == 0).all()
+
+
+def _uneven(shape, rng, ramp_dn=200.0, patch_dn=150.0):
+    """A hall's uneven light, added to an independent rendering: a ramp of ``ramp_dn`` across the image and a
+    bright patch (sun through a window) of ``patch_dn`` at its peak, 120 px wide (sigma)."""
+    H, W = shape
+    yy, xx = np.mgrid[0:H, 0:W]
+    return ramp_dn * xx / (W - 1) + patch_dn * np.exp(-((xx - 0.7 * W) ** 2 + (yy - 0.3 * H) ** 2) / (2 * 120.0 ** 2))
+
+
+@pytest.mark.slow
+def test_uneven_light_is_followed_by_the_threshold_and_the_centres_stay_at_the_bound():
+    """Spots of an independent rendering (SNR 50 against the background's noise, sigma 1.3 px) on a ramp of 200 DN
+    across the image and a patch of 150 DN: one noise figure for the whole frame reads tens of DN and its
+    threshold sits above most peaks; the background map finds every spot, and the centres are as unbiased
+    (<= 0.01 px) and as precise (<= 1.15 x the CRLB) as on an even background."""
+    rng = np.random.default_rng(41)
+    sigma, snr = 1.3, 50
+    flux = flux_for(snr, sigma)
+    crb = centre_crb(flux, sigma)
+    grid = np.stack(np.meshgrid(np.arange(20.0, 1260.0, 30.0), np.arange(20.0, 1000.0, 30.0)), -1).reshape(-1, 2)
+    errs, found = [], 0
+    for _ in range(3):
+        truth = grid + rng.uniform(-0.5, 0.5, grid.shape)
+        flat = render((1024, 1280), truth, flux, sigma, rng, gradient_dn_px=(0.0, 0.0))
+        light = _uneven(flat.shape, rng)
+        img = np.clip(flat + np.round(light), 0, 4095).astype(np.uint16)
+        assert estimate_background(img)[1] > 8 * estimate_background(flat)[1]       # the whole frame's noise is wrong
+        s = extract_spots(img, SENSOR)
+        d, i = cKDTree(s.uv).query(truth)
+        ok = (d < 1.0) & s.accepted[i]
+        found += ok.sum()
+        errs.append((s.uv[i] - truth)[ok])
+    errs = np.concatenate(errs)
+    assert found >= 0.99 * 3 * len(grid), (found, 3 * len(grid))
+    assert np.all(np.abs(errs.mean(axis=0)) <= 0.01), errs.mean(axis=0)
+    assert np.all(errs.std(axis=0, ddof=1) <= 1.15 * crb), errs.std(axis=0, ddof=1) / crb

@@ -56,14 +56,17 @@ def _cmd_simulate(args) -> int:
     from .simulate.capture import simulate_motion
     from .simulate.motion import make_motion
     from .simulate.scene import default_pose
+    from .simulate.render import RenderConfig
     cfg = CaptureConfig(n_frames=args.frames, render_frames=args.render, seed=args.seed, frame_rate_hz=args.rate,
                         spurious_per_camera=args.spurious, labelled=not args.unlabelled)
+    render = RenderConfig(**({"background_gradient_dn": args.background_gradient_dn}
+                             if args.background_gradient_dn is not None else {}))
     if args.motion == "static":
-        session = simulate_static(cfg=cfg)
+        session = simulate_static(cfg=cfg, render=render)
     else:
         params = {"omega_deg_s": args.omega} if args.motion == "rotary_table" else {}
         session = simulate_motion(make_motion(args.motion, default_pose(), **params), args.frames / args.rate,
-                                  cfg=cfg)
+                                  cfg=cfg, render=render)
     if args.unlabelled:                     # a coarse prior pose, as an operator would give it
         import numpy as np
         from .geometry.transforms import matrix_to_quaternion, perturb_pose
@@ -896,6 +899,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--omega", type=float, default=30.0, help="rotary table speed, deg/s (default 30)")
     s.add_argument("--rate", type=POSITIVE, default=30.0, help="frame rate, Hz (default 30)")
     s.add_argument("--seed", type=int, default=2019, help="random seed (default 2019)")
+    s.add_argument("--background-gradient-dn", type=NON_NEGATIVE, default=None, metavar="DN",
+                   help="rendered images: the ambient light's ramp across the frame, peak to peak (default 6 DN; "
+                        "a hall with windows: 200)")
     _output_args(s, "replace an existing folder", None)
     s.set_defaults(func=_cmd_simulate)
 

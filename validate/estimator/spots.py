@@ -158,6 +158,43 @@ def estimate_background(image: np.ndarray, step: int = 16) -> tuple[float, float
     return level, noise
 
 
+BACKGROUND_BOX_PX = 64      # the mesh of the background and noise maps (SExtractor's and photutils' default)
+BACKGROUND_STEP_PX = 8      # pixels sampled in each box: every 8th of every 8th row (64 a box)
+
+
+def background_map(image: np.ndarray, box: int = BACKGROUND_BOX_PX, step: int = BACKGROUND_STEP_PX):
+    """Background level and noise (DN) of each ``box`` x ``box`` px cell of ``image``.
+
+    A cell's level is the median of its sampled pixels (every ``step``-th of every ``step``-th row); its
+    noise comes from the differences of neighbouring samples, divided by sqrt(2), as a standard deviation
+    clipped at 3 sigma about zero (starting from 1.4826 times their median absolute value) and corrected
+    for the clipping, averaged over the 3 x 3 cells about it. A smooth gradient, vignetting or a patch of sun moves the level and leaves the noise
+    alone (neighbouring samples are ``step`` px apart), and the few bright spots are clipped. The cells cut
+    by the image's edge take their inner neighbours' values. Unlike one level and noise for the whole frame
+    (:func:`estimate_background`), the threshold then follows the light: a gradient of 200 DN across the
+    image no longer reads as 50 DN of noise.
+
+    Returns
+    -------
+    level, noise : (ny, nx) arrays, DN, cell ``(i, j)`` covering rows ``i*box..`` and columns ``j*box..``.
+    """
+    H, W = image.shape
+    ny, nx, m = -(-H // box), -(-W // box), box // step
+    fy, fx = max(H // box, 1), max(W // box, 1)              # the cells the image covers whole
+    sample = image[:fy * box:step, :fx * box:step].astype(np.float32)
+    cells = sample.reshape(fy, sample.shape[0] // fy, fx, sample.shape[1] // fx).transpose(0, 2, 1, 3)
+    level = np.median(cells.reshape(fy, fx, -1), axis=2)
+    d = np.abs(cells[..., 1:] - cells[..., :-1]).reshape(fy, fx, -1) * np.float32(1.0 / np.sqrt(2.0))
+    noise = np.maximum(1.4826 * np.median(d, axis=2), 0.5)
+    for _ in range(2):
+        keep = d <= 3.0 * noise[..., None] + 0.5
+        noise = np.maximum(np.sqrt(np.sum(np.where(keep, d * d, 0.0), axis=2) / np.maximum(keep.sum(axis=2), 1))
+                           / 0.9866, 0.5)
+    noise = cv2.blur(noise.astype(np.float32), (3, 3), borderType=cv2.BORDER_REPLICATE)   # 9 cells: ~4 % scatter
+    pad = ((0, ny - fy), (0, nx - fx))
+    return np.pad(level.astype(float), pad, mode="edge"), np.pad(noise.astype(float), pad, mode="edge")
+
+
 def _threshold(level, noise, cfg: SpotConfig):
     return level + np.maximum(cfg.threshold_sigma * noise, cfg.min_threshold_dn)
 
@@ -408,6 +445,21 @@ def _scratch(n):
             np.empty((n, 2), np.int64), np.empty(n + 1, np.int64))
 
 
+@kernel(inline="always")
+def _ring(win, ring):
+    """The border pixels of ``win`` (h, w) into ``ring`` (2 w + 2 (h - 2),)."""
+    h, w = win.shape
+    k = 0
+    for x in range(w):
+        ring[k] = win[0, x]
+        ring[k + 1] = win[h - 1, x]
+        k += 2
+    for y in range(1, h - 1):
+        ring[k] = win[y, 0]
+        ring[k + 1] = win[y, w - 1]
+        k += 2
+
+
 @kernel
 def _measure_window(image, u0, v0, w, h, p, pu, pv, out, n_out, scratch):
     """Find and measure the spots of one window ``image[v0:v0+h, u0:u0+w]``; the one kernel
@@ -436,18 +488,24 @@ def _measure_window(image, u0, v0, w, h, p, pu, pv, out, n_out, scratch):
             labels[y, x] = 0
             near[y, x] = 0
     ring = np.empty(2 * w + 2 * (h - 2))
-    k = 0
-    for x in range(w):
-        ring[k] = win[0, x]
-        ring[k + 1] = win[h - 1, x]
-        k += 2
-    for y in range(1, h - 1):
-        ring[k] = win[y, 0]
-        ring[k + 1] = win[y, w - 1]
-        k += 2
+    _ring(win, ring)
     bg = np.median(ring)
     if noise <= 0.0:
         noise = max(1.4826 * np.median(np.abs(ring - bg)), 0.5)
+    # uneven light (a ramp, a patch of sun): the background's slope across the window from the medians of its
+    # four sides; where it moves the background by more than a noise sigma across the window, the window is
+    # levelled (the plane removed about its centre) for the threshold, the components and the moments; the
+    # fit, which models a plane background itself, and the saturation test see the pixels as they are
+    sx = (np.median(win[:, w - 1]) - np.median(win[:, 0])) / (w - 1)
+    sy = (np.median(win[h - 1, :]) - np.median(win[0, :])) / (h - 1)
+    lev = win
+    if abs(sx) * (w - 1) + abs(sy) * (h - 1) > noise:
+        lev = np.empty((h, w))
+        for y in range(h):
+            for x in range(w):
+                lev[y, x] = win[y, x] - (sx * (x - 0.5 * (w - 1)) + sy * (y - 0.5 * (h - 1)))
+        _ring(lev, ring)
+        bg = np.median(ring)
     thr = bg + max(thr_sigma * noise, min_thr)
 
     starts[0] = 0
@@ -455,7 +513,7 @@ def _measure_window(image, u0, v0, w, h, p, pu, pv, out, n_out, scratch):
     n_members = 0
     for y in range(h):
         for x in range(w):
-            if win[y, x] > thr and labels[y, x] == 0:
+            if lev[y, x] > thr and labels[y, x] == 0:
                 n_comp += 1
                 labels[y, x] = n_comp
                 top = 0
@@ -471,7 +529,7 @@ def _measure_window(image, u0, v0, w, h, p, pu, pv, out, n_out, scratch):
                     for dy in range(-1, 2):
                         for dx in range(-1, 2):
                             ny, nx = cy + dy, cx + dx
-                            if 0 <= ny < h and 0 <= nx < w and labels[ny, nx] == 0 and win[ny, nx] > thr:
+                            if 0 <= ny < h and 0 <= nx < w and labels[ny, nx] == 0 and lev[ny, nx] > thr:
                                 labels[ny, nx] = n_comp
                                 stack[top, 0] = ny
                                 stack[top, 1] = nx
@@ -528,7 +586,7 @@ def _measure_window(image, u0, v0, w, h, p, pu, pv, out, n_out, scratch):
         for y in range(max(y_lo, 0), min(y_hi + 1, h)):
             for x in range(max(x_lo, 0), min(x_hi + 1, w)):
                 if near[y, x] == c:
-                    val = win[y, x] - bg
+                    val = lev[y, x] - bg
                     m0 += val
                     mu += val * x
                     mv += val * y
@@ -542,9 +600,9 @@ def _measure_window(image, u0, v0, w, h, p, pu, pv, out, n_out, scratch):
         suv = 0.0
         for i in range(a, b):
             y, x = members[i, 0], members[i, 1]
-            val = win[y, x]
+            val = lev[y, x]
             peak = max(peak, val)
-            if val >= sat:
+            if win[y, x] >= sat:
                 nsat += 1
             wv = max(val - bg, 0.0)
             wsum += wv
@@ -559,7 +617,7 @@ def _measure_window(image, u0, v0, w, h, p, pu, pv, out, n_out, scratch):
         for y in range(max(y_lo, 0), min(y_hi + 1, h)):
             for x in range(max(x_lo, 0), min(x_hi + 1, w)):
                 if near[y, x] == c:
-                    var = rvar + (max(win[y, x] - bg, 0.0) / gain if gain > 0 else 0.0)
+                    var = rvar + (max(lev[y, x] - bg, 0.0) / gain if gain > 0 else 0.0)
                     vu += var * (x - cu) ** 2
                     vv += var * (y - cv) ** 2
         su, sv = np.sqrt(vu) / m0, np.sqrt(vv) / m0
@@ -567,18 +625,18 @@ def _measure_window(image, u0, v0, w, h, p, pu, pv, out, n_out, scratch):
         blended = False
         yb, xb = members[a, 0], members[a, 1]
         for i in range(a, b):
-            if win[members[i, 0], members[i, 1]] > win[yb, xb]:
+            if lev[members[i, 0], members[i, 1]] > lev[yb, xb]:
                 yb, xb = members[i, 0], members[i, 1]
         for i in range(a, b):
             y, x = members[i, 0], members[i, 1]
-            val = win[y, x]
-            if (y == yb and x == xb) or val >= sat:      # a clipped top is flat, not two maxima
+            val = lev[y, x]
+            if (y == yb and x == xb) or win[y, x] >= sat:      # a clipped top is flat, not two maxima
                 continue
             is_max = True
             for dy in range(-1, 2):
                 for dx in range(-1, 2):
                     ny, nx = y + dy, x + dx
-                    if (dy != 0 or dx != 0) and 0 <= ny < h and 0 <= nx < w and win[ny, nx] > val:
+                    if (dy != 0 or dx != 0) and 0 <= ny < h and 0 <= nx < w and lev[ny, nx] > val:
                         is_max = False
             if not is_max:
                 continue
@@ -586,7 +644,7 @@ def _measure_window(image, u0, v0, w, h, p, pu, pv, out, n_out, scratch):
             saddle = val
             for k in range(1, n_steps):
                 t = k / n_steps
-                saddle = min(saddle, win[int(np.rint(y + t * (yb - y))), int(np.rint(x + t * (xb - x)))])
+                saddle = min(saddle, lev[int(np.rint(y + t * (yb - y))), int(np.rint(x + t * (xb - x)))])
             sigma_pix = np.sqrt(rvar + (max(val - bg, 0.0) / gain if gain > 0 else 0.0))
             if val - saddle > dip * sigma_pix:
                 blended = True
@@ -663,11 +721,13 @@ def _measure_window(image, u0, v0, w, h, p, pu, pv, out, n_out, scratch):
 
 
 @kernel
-def _measure_tile_groups(image, groups, T, pad, p, out):
+def _measure_tile_groups(image, groups, T, pad, p, group_noise, out):
     """The spots of each group of hot tiles ``groups[g] = (x, y, w, h)`` (tiles of ``T`` px), in a
-    window padded by ``pad`` px, into ``out``; returns the row count. The padding holds the fit box:
-    a spot centred there belongs to the next group and is left to it."""
+    window padded by ``pad`` px, with the background noise ``group_noise[g]`` (DN) of its place, into
+    ``out``; returns the row count. The padding holds the fit box: a spot centred there belongs to the
+    next group and is left to it."""
     H, W = image.shape
+    q = p.copy()
     side = 0
     for g in range(groups.shape[0]):
         side = max(side, (groups[g, 2] * T + 2 * pad) * (groups[g, 3] * T + 2 * pad))
@@ -678,7 +738,8 @@ def _measure_tile_groups(image, groups, T, pad, p, out):
         u0, v0 = max(tx * T - pad, 0), max(ty * T - pad, 0)
         u1, v1 = min((tx + tw) * T + pad, W), min((ty + th) * T + pad, H)
         n_before = n
-        n = _measure_window(image, u0, v0, u1 - u0, v1 - v0, p, -1.0, -1.0, out, n, scratch)
+        q[2] = group_noise[g]
+        n = _measure_window(image, u0, v0, u1 - u0, v1 - v0, q, -1.0, -1.0, out, n, scratch)
         k = n_before
         for r in range(n_before, n):
             u, v = out[r, ROW_U], out[r, ROW_V]
@@ -731,33 +792,50 @@ def extract_spots(image: np.ndarray, cfg: SpotConfig | None = None,
     ----------
     image : (H, W) uint8 or uint16 array.
     cfg : SpotConfig
-    background : (level, noise) in DN, optional; estimated from the frame when omitted.
+    background : (level, noise) in DN, optional: one level and noise for the whole frame; by default each
+        place of the frame has its own (:func:`background_map`), so the threshold follows uneven light.
 
     Returns
     -------
     Spots, all candidates with their flags (``spots.select(spots.accepted)`` keeps the good ones).
     """
     cfg = cfg or SpotConfig()
-    level, noise = background or estimate_background(image)
-    thr = _threshold(level, noise, cfg)
     H, W = image.shape
-    T = cfg.tile_px
-    # The few pixels above threshold, found by OpenCV's SIMD scans, mark the hot tiles.
-    if image.dtype in (np.uint8, np.uint16):
-        above = cv2.compare(image, float(np.floor(thr)), cv2.CMP_GT)
+    B = BACKGROUND_BOX_PX
+    if background is not None:
+        level, noise = (np.full((-(-H // B), -(-W // B)), float(v)) for v in background)
     else:
-        above = (image > thr).astype(np.uint8) * 255
+        level, noise = background_map(image)
+    thr = _threshold(level, noise, cfg)
+    T = cfg.tile_px
+    # The pixels above the lowest cell's threshold, found by OpenCV's SIMD scans, then those above their own
+    # cell's: they mark the hot tiles.
+    low = float(np.floor(thr.min()))
+    if image.dtype in (np.uint8, np.uint16):
+        above = cv2.compare(image, low, cv2.CMP_GT)
+        if cv2.countNonZero(above) > 0.002 * H * W:       # uneven light: compare with each cell's threshold
+            cell = np.floor(thr).astype(np.float32)
+            full = cv2.resize(cell, (cell.shape[1] * B, cell.shape[0] * B), interpolation=cv2.INTER_NEAREST)
+            above = cv2.compare(image, full[:H, :W].astype(image.dtype), cv2.CMP_GT)
+    else:
+        above = (image > low).astype(np.uint8) * 255
     pts = cv2.findNonZero(above)
     if pts is None:
         return Spots.empty()
     pts = pts.reshape(-1, 2)
+    pts = pts[image[pts[:, 1], pts[:, 0]] > thr[pts[:, 1] // B, pts[:, 0] // B]]
+    if not len(pts):
+        return Spots.empty()
     hot = np.zeros(((H + T - 1) // T, (W + T - 1) // T), np.uint8)
     hot[pts[:, 1] // T, pts[:, 0] // T] = 1
     n_groups, _, stats, _ = cv2.connectedComponentsWithStats(hot, connectivity=8)
     pad = max(cfg.margin_px + 3, 10)            # room for the fit box around the spot
     out = np.full((len(pts) + 1, N_ROW), np.nan)
-    n = _measure_tile_groups(image, stats[1:, :4].astype(np.int64), T, pad,
-                             _params(cfg, _saturation(image, cfg), float(noise)), out)
+    groups = stats[1:, :4].astype(np.int64)
+    centre_v = np.minimum(((groups[:, 1] + groups[:, 3] / 2.0) * T).astype(int) // B, noise.shape[0] - 1)
+    centre_u = np.minimum(((groups[:, 0] + groups[:, 2] / 2.0) * T).astype(int) // B, noise.shape[1] - 1)
+    n = _measure_tile_groups(image, groups, T, pad, _params(cfg, _saturation(image, cfg), 0.0),
+                             np.ascontiguousarray(noise[centre_v, centre_u], dtype=float), out)
     return _spots_from_rows(out[:n])
 
 

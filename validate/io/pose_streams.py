@@ -18,7 +18,8 @@ format     what is read
 
 Every stream is checked at the door (:func:`check_stream`): no missing or non-finite value; times strictly
 increasing (refused by line); times that are nanoseconds, microseconds or milliseconds where seconds are
-expected (from the spacing and the stated rate); positions that are metres in mm columns (a stream whose every
+expected (from the spacing, at most 2 s between samples, an hour for a stream of station poses, and the
+stated rate); positions that are metres in mm columns (a stream whose every
 coordinate is within :data:`METRE_LIKE_MM` of the origin, in a work volume of metres: state ``unit: mm`` if the
 rig truly never leaves it); unit quaternions within :data:`QUATERNION_NORM_TOLERANCE`.
 """
@@ -41,6 +42,7 @@ from .tables import read_table
 POSE_FORMATS = ("rigval", "motive", "vicon", "tum", "euroc", "kitti")
 LENGTH_UNITS = {"mm": 1.0, "m": 1000.0, "cm": 10.0, "in": 25.4}
 MAX_STREAM_INTERVAL_S = 2.0       # a reference stream's samples further apart (median) are not seconds
+MAX_STATION_INTERVAL_S = 3600.0   # ... unless it holds one pose per still station (minutes apart)
 METRE_LIKE_MM = 20.0              # every coordinate within this of the origin: metres written as mm
 TIME_UNITS = (("ms", 1e3), ("us", 1e6), ("ns", 1e9))
 
@@ -67,8 +69,10 @@ def _numbers(path, rows, lines, what) -> np.ndarray:
 
 # --- the checks every stream passes ------------------------------------------------------------------------
 
-def check_times(path, t: np.ndarray, lines, rate_hz: float | None = None, field: str = "time_s") -> None:
-    """Times (s) strictly increasing and plausibly in seconds; an error names the line."""
+def check_times(path, t: np.ndarray, lines, rate_hz: float | None = None, field: str = "time_s",
+                max_interval_s: float = MAX_STREAM_INTERVAL_S) -> None:
+    """Times (s) strictly increasing and plausibly in seconds (samples at most ``max_interval_s`` apart, median;
+    at the stated rate): an error names the line."""
     t = np.asarray(t, float)
     bad = np.flatnonzero(~np.isfinite(t))
     if bad.size:
@@ -83,7 +87,7 @@ def check_times(path, t: np.ndarray, lines, rate_hz: float | None = None, field:
         return
     dt = float(np.median(np.diff(t)))
     stated = f" (the stated rate is {rate_hz:g} Hz)" if rate_hz else ""
-    implausible = dt > MAX_STREAM_INTERVAL_S or (rate_hz and not 0.5 < dt * rate_hz < 2.0)
+    implausible = dt > max_interval_s or (rate_hz and not 0.5 < dt * rate_hz < 2.0)
     if implausible:
         guess = next((u for u, f in TIME_UNITS if (rate_hz and 0.5 < dt / f * rate_hz < 2.0)
                       or (not rate_hz and 1e-4 <= dt / f <= 1.0)), None)
@@ -115,12 +119,13 @@ def check_quaternions(path, q: np.ndarray, lines) -> np.ndarray:
     return q / n[:, None]
 
 
-def check_stream(path, t, p_mm, q_xyzw, lines, rate_hz=None, unit_stated=False) -> pd.DataFrame:
-    """The checks of the module's docstring; returns the stream in the suite's pose columns."""
+def check_stream(path, t, p_mm, q_xyzw, lines, rate_hz=None, unit_stated=False, stations=False) -> pd.DataFrame:
+    """The checks of the module's docstring (``stations``: one pose per still station, which may be minutes
+    apart); returns the stream in the suite's pose columns."""
     lines = np.asarray(lines, int)
     if len(t) == 0:
         raise InputError(path, "holds no pose", expected="one pose per line")
-    check_times(path, t, lines, rate_hz)
+    check_times(path, t, lines, rate_hz, max_interval_s=MAX_STATION_INTERVAL_S if stations else MAX_STREAM_INTERVAL_S)
     check_positions(path, np.asarray(p_mm, float), lines, unit_stated)
     q = check_quaternions(path, np.asarray(q_xyzw, float), lines)
     return pd.DataFrame({"frame": np.arange(len(t)), "time_s": np.asarray(t, float),
@@ -321,7 +326,7 @@ _READERS = {"rigval": _rigval, "motive": _motive, "vicon": _vicon, "tum": _tum, 
 
 
 def read_pose_stream(path, format: str = "rigval", *, body=None, rate_hz=None, times=None, euler=None,
-                     unit=None) -> tuple[pd.DataFrame, list]:
+                     unit=None, stations: bool = False) -> tuple[pd.DataFrame, list]:
     """A pose stream of any :data:`POSE_FORMATS`, checked (:func:`check_stream`), in the suite's pose columns.
 
     Parameters
@@ -329,7 +334,8 @@ def read_pose_stream(path, format: str = "rigval", *, body=None, rate_hz=None, t
     path : the export; format : its format; body : the rigid body or object (Motive, Vicon); rate_hz : the
     stream's rate (KITTI; checked against the times otherwise); times : a times file (KITTI); euler : the
     rotation convention (Vicon); unit : the positions' unit where the file does not state it ('mm', 'm',
-    'cm', 'in'; a stated unit also skips the metres-in-mm check).
+    'cm', 'in'; a stated unit also skips the metres-in-mm check); stations : one pose per still station (its
+    samples may be up to :data:`MAX_STATION_INTERVAL_S` apart).
 
     Returns
     -------
@@ -343,4 +349,4 @@ def read_pose_stream(path, format: str = "rigval", *, body=None, rate_hz=None, t
     t, p, q, lines, notes, file_rate = _READERS[format](path, body=body, rate_hz=rate_hz, times=times,
                                                          euler=euler, unit=unit)
     stated_unit = unit is not None or format == "motive" or format == "vicon"
-    return check_stream(path, t, p, q, lines, rate_hz or file_rate, stated_unit), notes
+    return check_stream(path, t, p, q, lines, rate_hz or file_rate, stated_unit, stations), notes

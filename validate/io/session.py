@@ -417,7 +417,7 @@ def _references(folder: Path, meta_path: Path, meta: dict, read: dict) -> tuple[
                 read[f"references.{name}.times"] = times
             references[name], notes[name] = read_pose_stream(
                 p, fmt, body=entry.get("body"), rate_hz=entry.get("rate_hz"), times=times, euler=entry.get("euler"),
-                unit=entry.get("unit"))
+                unit=entry.get("unit"), stations="station" in name)
         elif kind == "encoder":
             references[name], notes[name] = read_encoder(p), []
         else:
