@@ -5,6 +5,9 @@ format_version: 1
 version: "1.0"
 title: Acceptance test of a multi-camera 6-DOF measurement rig
 protocols: [static_repeatability, distance, operating_speed, dynamic, error_simulation]
+# report: a prediction (the error simulation) is a design check reported apart; the statement of conformity rests
+# on the measured protocols alone (ISO/IEC 17025 7.8.6). decide: predictions count too, and the report says so.
+predictions: report
 laboratory:
   name: Example Metrology Laboratory
   address: 1 Calibration Road, Metrology Park

@@ -138,3 +138,34 @@ def test_the_acceptance_runs_its_protocols_side_by_side_with_the_same_results(tm
     for key, t in tables[1].items():
         rates = [c for c in t.columns if c.startswith("fps_")]
         pd.testing.assert_frame_equal(t.drop(columns=rates), tables[2][key].drop(columns=rates), check_exact=True)
+
+
+@pytest.mark.parametrize("predictions, expected", [("report", CONFORMS), ("decide", DOES_NOT_CONFORM)])
+def test_a_prediction_never_decides_the_statement_unless_the_plan_asks(predictions, expected):
+    """The error simulation (a prediction) that does not conform leaves the measured protocols' CONFORMS standing,
+    and says so on the report's first page; a plan with ``predictions: decide`` counts it, and says that."""
+    from rigval.report.render import render_html
+    acc = Acceptance({"predictions": predictions, "protocols": ["p0", "error_simulation"]},
+                     [_result("p0", CONFORMS, CONFORMS), _result("error_simulation", DOES_NOT_CONFORM)])
+    assert acc.outcome == expected
+    assert [r.protocol for r in acc.deciding] == (["p0"] if predictions == "report" else ["p0", "error_simulation"])
+
+
+@pytest.mark.slow
+def test_the_report_states_how_its_predictions_were_counted(tmp_path):
+    """The main plan's report says on page 1 that the prediction did not decide its statement; a plan with
+    predictions: decide says it counted them."""
+    import shutil
+    from rigval.resources import protocol_dir
+    import yaml
+    plan = yaml.safe_load((protocol_dir() / "acceptance_plan.yaml").read_text())
+    plan["protocols"] = ["static_repeatability", "error_simulation"]
+    for predictions, words in (("report", "does not decide the statement"), ("decide", "predictions: decide")):
+        plan["predictions"] = predictions
+        path = tmp_path / f"plan-{predictions}.yaml"
+        path.write_text(yaml.safe_dump(plan))
+        out = tmp_path / predictions
+        assert main(["acceptance", "--plan", str(path), "--out", str(out), "--no-history"]) == 0   # both conform
+        html = next(out.rglob("report.html")).read_text()
+        first = html[:html.index("summary-verdicts")]
+        assert words in first, predictions

@@ -343,6 +343,29 @@ class Camera:
         xy[~(np.abs(rd_th - rd) <= 1e-9 * np.maximum(rd, 1.0))] = np.nan     # beyond the lens's one-to-one range
         return xy
 
+    def folded_fraction(self, samples: int = 400) -> float:
+        """Where the lens model stops mapping rays one to one within the image: the fraction (0..1) of the way
+        from the principal point to the farthest image corner at which the distorted radius first stops
+        growing along any corner's direction, or 1.0 when it grows over the whole image (as a real lens's
+        calibration does). A coefficient typed 100 times too large folds the image well inside it."""
+        corners = np.array([[-0.5, -0.5], [self.width - 0.5, -0.5], [-0.5, self.height - 0.5],
+                            [self.width - 0.5, self.height - 0.5]])
+        target = self.pixels_to_normalized(corners)                 # distorted normalized corners
+        reach = np.hypot(*target.T)
+        worst = 1.0
+        for direction, r_corner in zip(target / reach[:, None], reach):
+            # ideal radii out to well beyond the corner's distorted radius (a fisheye compresses, a pincushion
+            # stretches): along the ray, the distorted radius must grow until it passes the corner's
+            if self.lens_model == "equidistant":       # rays up to 89 deg off the axis (a fisheye's corners
+                r = np.tan(np.radians(np.linspace(0.0, 89.0, samples)[1:]))   # may lie beyond its image circle)
+            else:
+                r = np.linspace(0.0, 3.0 * r_corner, samples)[1:]
+            rd = np.hypot(*distort_normalized(r[:, None] * direction[None], self.lens).T)
+            falling = np.flatnonzero(np.diff(rd) < 0)
+            if falling.size and rd[falling[0]] < r_corner:
+                worst = min(worst, float(rd[falling[0]] / r_corner))
+        return worst
+
     def monotonic_angle(self, limit_deg: float = 89.0) -> float:
         """The angle off the axis (rad) up to which this lens maps rays one to one onto image radii
         (the distorted radius grows with the ray's angle), at most ``limit_deg``; beyond it a

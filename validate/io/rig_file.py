@@ -159,6 +159,14 @@ def read_rig(path) -> Rig:
                 cam = Camera(name, int(w), int(h), *vals, dist, lens_model=c["lens_model"])
             except ValueError as exc:
                 raise InputError(path, str(exc), field=where + "distortion") from None
+        folded = cam.folded_fraction()
+        if folded < 1.0:
+            raise InputError(path, f"distortion {[float(x) for x in cam.distortion]} folds the image: the distorted "
+                                   f"radius stops growing {100 * folded:.0f} % of the way to the image's corner",
+                             field=where + "distortion",
+                             expected="coefficients of a real lens (the image maps one to one onto the rays)",
+                             hint="A coefficient typed with a wrong exponent or decimal point? Compare with the "
+                                  "calibration's own output")
         if c["sensor"] is not None:
             cam = dataclasses.replace(cam, sensor=_sensor(path, c["sensor"], where + "sensor"))
         if c["serial"] is not None:

@@ -28,6 +28,7 @@ PLAN_FORMAT_VERSION = 1
 SIGNATORIES = ("performed_by", "checked_by", "authorised_by")
 EXPIRED_INSTRUMENTS = ("report", "refuse")     # the plan's laboratory.expired_instruments
 _TEXT = Field("any", nullable=True)
+PREDICTIONS = ("report", "decide")
 PLAN_FIELDS = {
     "plan": Field("name", required=True, doc="the plan's name"),
     "format_version": Field("int", PLAN_FORMAT_VERSION, choices=(PLAN_FORMAT_VERSION,), doc="the format's version"),
@@ -38,7 +39,11 @@ PLAN_FIELDS = {
     "customer": Field("mapping", nullable=True, doc="the customer (below)"),
     "item": Field("mapping", nullable=True, doc="the item tested (below)"),
     "sampling": Field("str", nullable=True, doc='e.g. "not applicable: the whole rig is the item tested"'),
-    "report": Field("mapping", nullable=True, doc="the signatories: a name, or {name, function} each (below)")}
+    "report": Field("mapping", nullable=True, doc="the signatories: a name, or {name, function} each (below)"),
+    "predictions": Field("str", "report", choices=PREDICTIONS,
+                         doc="report: a prediction (the error simulation) is a design check reported apart, and the "
+                             "statement of conformity rests on measurements alone (ISO/IEC 17025 7.8.6); decide: "
+                             "it counts toward the statement, and the report says so on its first page")}
 LABORATORY_FIELDS = {
     "name": _TEXT, "address": _TEXT, "accreditation": _TEXT,
     "expired_instruments": Field("str", "report", choices=EXPIRED_INSTRUMENTS,
@@ -66,6 +71,7 @@ class Plan:
     sha256: str
     item: dict = field(default_factory=dict)
     sampling: str = ""
+    predictions: str = "report"
 
 
 def load_plan(name_or_path: str = "acceptance_plan") -> Plan:
@@ -101,7 +107,7 @@ def load_plan(name_or_path: str = "acceptance_plan") -> Plan:
     return Plan(str(data["plan"]), str(data.get("version", "1")), str(data.get("title", "Acceptance test")),
                 list(protocols), dict(data.get("laboratory") or {}), dict(data.get("customer") or {}),
                 dict(data.get("report") or {}), str(path), hashlib.sha256(Path(path).read_bytes()).hexdigest(),
-                dict(data.get("item") or {}), str(data.get("sampling") or ""))
+                dict(data.get("item") or {}), str(data.get("sampling") or ""), checked["predictions"])
 
 
 SEALED_PLAN = "acceptance.json (plan and outcome, without the report information)"
@@ -148,11 +154,18 @@ class Acceptance:
     simulated: list = field(default_factory=list)
 
     @property
+    def deciding(self) -> list:
+        """The results the statement rests on: the protocols measured, without those simulated at the lab's
+        request and, unless the plan says ``predictions: decide``, without predictions (the error simulation),
+        which are reported apart as design checks."""
+        count = self.plan.get("predictions", "report") == "decide"
+        return [r for r in self.results if r.protocol not in self.simulated and (count or not is_prediction(r))]
+
+    @property
     def outcome(self) -> str:
-        """The statement over the protocols performed: conforms only when every one conforms; one that
-        does not conform makes it not conform; otherwise (one inconclusive) inconclusive."""
-        measured = [r for r in self.results if r.protocol not in self.simulated]
-        return overall(measured)
+        """The statement over :attr:`deciding`: conforms only when every one conforms; one that does not
+        conform makes it not conform; otherwise (one inconclusive, or none measured) inconclusive."""
+        return overall(self.deciding)
 
     @property
     def complete(self) -> bool:
@@ -183,6 +196,12 @@ class Acceptance:
         results = [ProtocolResult.load(folder / "results" / name) for name in doc["protocols"]]
         return cls(doc["plan"], results, doc["info"], list(doc.get("not_performed", [])),
                    list(doc.get("simulated", [])))
+
+
+def is_prediction(result) -> bool:
+    """A result of a protocol that predicts (its class's ``prediction``) rather than measures."""
+    protocol = registry().get(result.protocol)
+    return bool(getattr(protocol, "prediction", False))
 
 
 def amended_info(info: dict, amendments: dict) -> tuple[dict, list]:
@@ -326,6 +345,7 @@ def run_acceptance(plan: Plan, sessions: dict | None = None, progress=None, simu
     results = _run_protocols(jobs, progress, executor)
     plan_doc = {"name": plan.name, "version": plan.version, "title": plan.title, "protocols": plan.protocols,
                 "laboratory": plan.laboratory, "customer": plan.customer, "item": plan.item,
+                "predictions": plan.predictions,
                 "sampling": plan.sampling, "report": plan.report,
                 "path": plan.path, "sha256": plan.sha256}
     return Acceptance(plan_doc, results, not_performed=not_performed, simulated=simulate if captured else [])

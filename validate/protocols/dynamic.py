@@ -98,6 +98,9 @@ def relative_pose_errors(t: np.ndarray, T_est: np.ndarray, T_ref: np.ndarray, de
                          "rpe_angle_deg": np.degrees(np.linalg.norm(matrix_to_rotvec(E[:, :3, :3]), axis=1))})
 
 
+MIN_TRACKED_FRAMES = 10       # fewer tracked frames give no standard deviation worth a verdict
+
+
 def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
     p = spec.parameters
     session = session if session is not None else synthetic_session(spec)
@@ -109,6 +112,12 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
     cfg = TrackerConfig(p["motion_model"], sigma_px=p["sigma_px"], loss=p["loss"])
     res = track(session.rig, session.control_field, frames, cfg, progress=progress)
     tracked = res.frames[res.frames["status"] != STATUS_LOST].reset_index(drop=True)
+    if len(tracked) < MIN_TRACKED_FRAMES:
+        raise InputError(session.path or "session", f"only {len(tracked)} of {len(res.frames)} frames were tracked "
+                         f"({res.lost_frames} lost)", field="detections",
+                         expected=f"at least {MIN_TRACKED_FRAMES} tracked frames for the dynamic statistics",
+                         hint="Check the spots (rigval detect --label prints what each frame identified) and the "
+                              "rig file's calibration")
     T_est = frame_to_poses(tracked)
     t = tracked["time_s"].to_numpy()
     notes, sync, fit_info = [], None, {}
@@ -130,6 +139,11 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
                      "the errors are residuals from that fit and flatter the rig slightly; the motion along the "
                      "mechanism's free direction is absorbed by the fit.")
     inside = np.isfinite(T_ref[:, 0, 0])
+    if inside.sum() < MIN_TRACKED_FRAMES:
+        raise InputError(session.path or "session", f"only {int(inside.sum())} of {len(tracked)} tracked frames "
+                         "fall inside the reference's time span", field="references",
+                         expected=f"at least {MIN_TRACKED_FRAMES} frames with a reference pose",
+                         hint="Check the reference stream's times and the clock offset (max_offset_s)")
     errors = pose_errors(T_est[inside], T_ref[inside], "world").assign(time_s=t[inside])
     stats = describe_table(errors, POSE_ERROR_UNITS, p["confidence"])
     paper = paper_table("table4").set_index("dof")

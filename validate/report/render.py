@@ -242,6 +242,7 @@ def context(acc, issued: str, final: bool = False) -> dict:
         "revision": int(info.get("revision", 1)), "revisions": list(info.get("revisions", [])), "final": final,
         "history_head": info.get("history_head"),
         "outcome": acc.outcome, "predicted_any": any(v["predicted"] for v in verdicts),
+        "predictions_decide": plan.get("predictions", "report") == "decide",
         "verdicts": verdicts, "summary": summary,
         "rule_text": " ".join(RULE_TEXT[r] for r in rules if r != "test"),
         "annex_rule_text": " ".join([RULE_TEXT[r] for r in rules] + [RISK_TEXT]),
