@@ -10,13 +10,13 @@ from the control field alone, so that image sessions feed everything that needs 
 
 from __future__ import annotations
 
-import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+from ..io.hashing import file_sha256
 from ..io.images import ImageSequence, read_frame_images
 from ..parallel import ordered_map
 from .camera_alone import MIN_SPOTS as MIN_SPOTS_ALONE
@@ -80,7 +80,8 @@ def detect_sequence(sequence: ImageSequence, cfg, ex, window: int = 16):
     (``cfg``: as for :func:`detect_images`)."""
     n = len(sequence.cameras)
     tasks = ((frame, t, where, n, cfg) for frame, t, where in sequence.tasks())
-    return ordered_map(ex, _detect_task, tasks, window)
+    # a task that carries its pixels (a bag's message) holds them while it waits: fewer frames in flight
+    return ordered_map(ex, _detect_task, tasks, min(window, getattr(sequence, "frames_in_flight", window)))
 
 
 def _counted(results, progress):
@@ -232,7 +233,7 @@ def session_detections(session, *, label: bool = True, cfg: SpotConfig | None = 
     root = session.image_sequence.root
     for stack in session.image_sequence.paths():             # TIFF stacks: one hash per file
         if str(stack) not in hashes:
-            hashes[str(stack)] = hashlib.sha256(Path(stack).read_bytes()).hexdigest()
+            hashes[str(stack)] = file_sha256(stack)
     session.derived["detections"] = {
         "from": "images", "spot_extraction": cfg.to_dict(),
         "spot_extraction_by_camera": {name: c.to_dict() for name, c in zip(session.rig.names, configs)},

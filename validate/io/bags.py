@@ -96,6 +96,9 @@ class BagSequence:
     rig order; sizes : ``(width, height)`` px of each camera, checked on every image; tolerance_s : see module.
     """
 
+    #: frames whose images may wait at once for spot extraction: each task carries its messages' pixels
+    frames_in_flight = 4
+
     def __init__(self, bag, topics: dict, cameras: list, sizes=None, tolerance_s: float = DEFAULT_TOLERANCE_S,
                  where: str = "images"):
         self.bag = Path(bag)

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ..io.hashing import file_sha256
 from ..io.schema import Field, check_mapping, check_value
 from ..metrology.decision import CONFORMS, DOES_NOT_CONFORM, INCONCLUSIVE, RULE_TEXT, Verdict, overall
 
@@ -179,7 +180,7 @@ def session_provenance(session) -> dict:
             p = Path(p)
             name = str(p.relative_to(session.path)) if p.resolve().is_relative_to(Path(session.path).resolve()) \
                 else f"{label} ({p.resolve()})"
-            files[name] = hashlib.sha256(p.read_bytes()).hexdigest()
+            files[name] = file_sha256(p)
         out["path"] = str(session.path)
         out["files_sha256"] = files
     for key in ("site", "operator", "customer", "date", "environment", "instruments"):
