@@ -176,11 +176,12 @@ def _full_session(tmp_path):
     (folder / "tracker.txt").write_text("A1;1000.0;2000.0;1500.0\nA2;1900.0;2000.0;1500.0\n")
     data["images"] = {"bag": "capture", "topics": {"cam0": "/cam0/image_raw"}, "tolerance_s": 0.002}
     _one_image_bag(folder / "capture", "/cam0/image_raw")
-    return folder / "session.yaml", data, lambda path: read_session(path.parent)
+    return folder / "session.yaml", data, lambda path: read_session(path.parent, load_images=False)
 
 
-def _one_image_bag(path, topic, width=2448, height=2048):
-    """A ROS 2 bag of one black mono8 image of the sample rig's size on ``topic``, written by rosbags."""
+def _one_image_bag(path, topic, width=4, height=4):
+    """A ROS 2 bag of one black mono8 image on ``topic``, written by rosbags (its stamps are read, not its
+    pixels: the session is read with its images left in the bag)."""
     import numpy as np
     from rosbags.rosbag2 import Writer
     from rosbags.typesys import Stores, get_typestore
