@@ -367,9 +367,10 @@ def _node_matrix(fs, key):
 
 
 def _node_number(fs, *keys):
+    """The first of ``keys`` that holds a number: (value, key), else (None, the first key)."""
     for key in keys:
         node = fs.getNode(key)
-        if not node.empty() and node.isReal() or (not node.empty() and node.isInt()):
+        if not node.empty() and (node.isReal() or node.isInt()):
             return node.real(), key
     return None, keys[0]
 
@@ -531,8 +532,8 @@ def rig_from_calibrations(reads: list, serial: str = "") -> Rig:
                                      f"cameras{' with extrinsics of their own' if with_own else ''}",
                              expected="one extrinsics file for the cameras of the intrinsics files")
         T = r.T_ref_cam
-    elif len(cams) == 1:
-        T = np.eye(4)[None] if reads[0].T_ref_cam is None else np.eye(4)[None]
+    elif len(cams) == 1:                             # one camera is the rig frame, whatever it was placed in
+        T = np.eye(4)[None]
     elif len(with_own) == len(reads) and len({r.reference for r in reads}) == 1:
         T = np.concatenate([r.T_ref_cam for r in reads])
         T = np.einsum("ij,njk->nik", invert_transform(T[0]), T)
