@@ -115,10 +115,11 @@ def main(argv=None):
         # memory: the frames of a long sequence pointing at the same few files
         base = pd.read_csv(folder / "frames.csv")
         peaks = {}
+        cameras = read_session(folder, load_images=False).rig.names   # before the links frames.csv does not list
         for scale in (10, 100):
             n = 4 * scale
             frames = pd.DataFrame({"frame": range(n), "time_s": [i / 10.0 for i in range(n)]})
-            for cam in read_session(folder, load_images=False).rig.names:
+            for cam in cameras:
                 for i in range(len(base), n):
                     link = folder / "images" / cam / f"{i:06d}.png"
                     if not link.exists():

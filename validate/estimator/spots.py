@@ -158,8 +158,8 @@ def estimate_background(image: np.ndarray, step: int = 16) -> tuple[float, float
     return level, noise
 
 
-BACKGROUND_BOX_PX = 64      # the mesh of the background and noise maps (SExtractor's and photutils' default)
-BACKGROUND_STEP_PX = 8      # pixels sampled in each box: every 8th of every 8th row (64 a box)
+BACKGROUND_BOX_PX = 64      # the mesh of the background and noise maps (each measurement window is levelled too)
+BACKGROUND_STEP_PX = 16     # pixels sampled in each box: every 16th of every 16th row (16 a box; about 1 ms a 5 MP frame)
 
 
 def background_map(image: np.ndarray, box: int = BACKGROUND_BOX_PX, step: int = BACKGROUND_STEP_PX):
@@ -168,7 +168,7 @@ def background_map(image: np.ndarray, box: int = BACKGROUND_BOX_PX, step: int = 
     A cell's level is the median of its sampled pixels (every ``step``-th of every ``step``-th row); its
     noise comes from the differences of neighbouring samples, divided by sqrt(2), as a standard deviation
     clipped at 3 sigma about zero (starting from 1.4826 times their median absolute value) and corrected
-    for the clipping, averaged over the 3 x 3 cells about it. A smooth gradient, vignetting or a patch of sun moves the level and leaves the noise
+    for the clipping, averaged over the 5 x 5 cells about it. A smooth gradient, vignetting or a patch of sun moves the level and leaves the noise
     alone (neighbouring samples are ``step`` px apart), and the few bright spots are clipped. The cells cut
     by the image's edge take their inner neighbours' values. Unlike one level and noise for the whole frame
     (:func:`estimate_background`), the threshold then follows the light: a gradient of 200 DN across the
@@ -190,7 +190,7 @@ def background_map(image: np.ndarray, box: int = BACKGROUND_BOX_PX, step: int = 
         keep = d <= 3.0 * noise[..., None] + 0.5
         noise = np.maximum(np.sqrt(np.sum(np.where(keep, d * d, 0.0), axis=2) / np.maximum(keep.sum(axis=2), 1))
                            / 0.9866, 0.5)
-    noise = cv2.blur(noise.astype(np.float32), (3, 3), borderType=cv2.BORDER_REPLICATE)   # 9 cells: ~4 % scatter
+    noise = cv2.blur(noise.astype(np.float32), (5, 5), borderType=cv2.BORDER_REPLICATE)   # 25 cells: ~6 % scatter
     pad = ((0, ny - fy), (0, nx - fx))
     return np.pad(level.astype(float), pad, mode="edge"), np.pad(noise.astype(float), pad, mode="edge")
 
