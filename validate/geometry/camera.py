@@ -21,6 +21,7 @@ space resection needs that); :class:`Camera` is the thin per-camera face.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 from ..compiled import kernel
@@ -307,7 +308,7 @@ class Camera:
         Jacobian, vectorized; converges to machine precision inside the
         image for any calibration a lens can have. A fisheye's radius is
         solved for the ray's angle (one dimension, as OpenCV does); a point
-        beyond :meth:`monotonic_angle` has no ray and gives NaN.
+        beyond :attr:`monotonic_angle` has no ray and gives NaN.
         """
         target = self.pixels_to_normalized(np.asarray(uv, dtype=float))
         if self.lens_model == "equidistant":
@@ -326,7 +327,7 @@ class Camera:
     def _undistort_equidistant(self, target: np.ndarray, iterations: int) -> np.ndarray:
         k1, k2, k3, k4 = self.lens[:4]
         rd = np.hypot(target[:, 0], target[:, 1])
-        limit = self.monotonic_angle()
+        limit = self.monotonic_angle
         th = np.minimum(rd, limit)
         for _ in range(iterations + 10):
             t2 = th * th
@@ -366,11 +367,12 @@ class Camera:
                 worst = min(worst, float(rd[falling[0]] / r_corner))
         return worst
 
-    def monotonic_angle(self, limit_deg: float = 89.0) -> float:
+    @cached_property
+    def monotonic_angle(self) -> float:
         """The angle off the axis (rad) up to which this lens maps rays one to one onto image radii
-        (the distorted radius grows with the ray's angle), at most ``limit_deg``; beyond it a
-        projection can fold back into the image."""
-        theta = np.radians(np.linspace(0.0, limit_deg, 2001))[1:]
+        (the distorted radius grows with the ray's angle), at most 89 deg; beyond it a projection can
+        fold back into the image. Computed once per camera (the simulator and undistortion ask per call)."""
+        theta = np.radians(np.linspace(0.0, 89.0, 2001))[1:]
         r = np.tan(theta)
         rd = np.hypot(*distort_normalized(np.column_stack([r, np.zeros_like(r)]), self.lens).T)
         falling = np.flatnonzero(np.diff(rd) <= 0)

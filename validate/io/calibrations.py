@@ -36,10 +36,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..geometry.camera import DISTORTION_NAMES, Camera, pad_distortion
+from ..geometry.camera import DISTORTION_NAMES, Camera
 from ..geometry.rig import Rig
 from ..geometry.transforms import invert_transform
 from .errors import InputError
+from .units import MM_PER_UNIT
 from .yaml_io import load_yaml, numeric_matrix, rigid_transform
 
 FORMATS = ("kalibr", "ros", "euroc", "mc-calib", "opencv")
@@ -48,7 +49,7 @@ FORMAT_TITLES = {"kalibr": "a Kalibr camera chain", "ros": "a ROS camera_info ca
                  "opencv": "an OpenCV FileStorage calibration"}
 READ_LIST = ("Kalibr camchain / camchain-imucam, ROS camera_info, EuRoC/ASL sensor.yaml, MC-Calib "
              "calibrated_cameras_data.yml, OpenCV FileStorage (calibration sample, stereo_calib)")
-LENGTH_UNITS = {"mm": 1.0, "m": 1000.0}
+LENGTH_UNITS = {k: MM_PER_UNIT[k] for k in ("mm", "m")}
 
 
 @dataclass
@@ -565,4 +566,4 @@ def describe(rig: Rig, reads: list) -> list:
 
 
 __all__ = ["FORMATS", "CalibrationRead", "describe", "detect_format", "read_calibration", "read_euroc",
-           "read_kalibr", "read_mc_calib", "read_opencv", "read_ros", "rig_from_calibrations", "pad_distortion"]
+           "read_kalibr", "read_mc_calib", "read_opencv", "read_ros", "rig_from_calibrations"]

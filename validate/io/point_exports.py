@@ -30,6 +30,7 @@ import pandas as pd
 
 from .errors import InputError
 from .reference_files import LENGTH_UNITS, read_reference_points
+from .units import length_scale
 
 POINT_FORMATS = ("rigval", "points", "spatial-analyzer")
 COLUMN_NAMES = ("name", "x", "y", "z", "-")
@@ -64,15 +65,14 @@ def _is_number(s: str) -> bool:
 
 
 def _table(path, names, xyz, lines, unit) -> pd.DataFrame:
-    if unit not in LENGTH_UNITS:
-        raise InputError(path, f"length unit {unit!r} is not known", field="unit", expected=f"one of {sorted(LENGTH_UNITS)}")
+    scale = length_scale(path, unit, LENGTH_UNITS)
     seen = {}
     for n, line in zip(names, lines):
         if n in seen:
             raise InputError(path, f"point name {n!r} is given twice (lines {seen[n]} and {line})", line=line,
                              field="name", expected="unique point names")
         seen[n] = line
-    xyz = np.asarray(xyz, float) * LENGTH_UNITS[unit]
+    xyz = np.asarray(xyz, float) * scale
     return pd.DataFrame({"station": names, "x_mm": xyz[:, 0], "y_mm": xyz[:, 1], "z_mm": xyz[:, 2]})
 
 

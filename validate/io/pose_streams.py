@@ -38,9 +38,9 @@ from ..geometry.transforms import matrix_to_quaternion
 from .errors import InputError
 from .point_files import POSE_COLUMNS, QUATERNION_NORM_TOLERANCE
 from .tables import read_table
+from .units import length_scale
 
 POSE_FORMATS = ("rigval", "motive", "vicon", "tum", "euroc", "kitti")
-LENGTH_UNITS = {"mm": 1.0, "m": 1000.0, "cm": 10.0, "in": 25.4}
 MAX_STREAM_INTERVAL_S = 2.0       # a reference stream's samples further apart (median) are not seconds
 MAX_STATION_INTERVAL_S = 3600.0   # ... unless it holds one pose per still station (minutes apart)
 METRE_LIKE_MM = 20.0              # every coordinate within this of the origin: metres written as mm
@@ -136,10 +136,7 @@ def check_stream(path, t, p_mm, q_xyzw, lines, rate_hz=None, unit_stated=False, 
 # --- the formats -------------------------------------------------------------------------------------------
 
 def _unit(path, unit, default):
-    unit = unit or default
-    if unit not in LENGTH_UNITS:
-        raise InputError(path, f"length unit {unit!r} is not known", field="unit", expected=f"one of {list(LENGTH_UNITS)}")
-    return LENGTH_UNITS[unit]
+    return length_scale(path, unit or default)
 
 
 def _rigval(path, unit=None, **_):

@@ -14,6 +14,7 @@ import pandas as pd
 
 from .errors import InputError, atomic_write
 from .tables import Column, check_table
+from .units import length_scale
 
 REFERENCE_POINT_COLUMNS = [
     Column("station", "str", description="station or point name"),
@@ -22,13 +23,12 @@ REFERENCE_POINT_COLUMNS = [
     Column("y_mm", unit="mm", description="SMR centre Y, tracker frame"),
     Column("z_mm", unit="mm", description="SMR centre Z, tracker frame"),
 ]
-LENGTH_UNITS = {"mm": 1.0, "m": 1000.0, "in": 25.4}
+LENGTH_UNITS = ("mm", "m", "in")
 
 
 def read_reference_points(path, mapping: dict | None = None, length_unit: str = "mm") -> pd.DataFrame:
     """Laser-tracker points in the suite's columns (mm)."""
-    if length_unit not in LENGTH_UNITS:
-        raise InputError(path, f"unknown length unit {length_unit!r}", expected=f"one of {sorted(LENGTH_UNITS)}")
+    scale = length_scale(path, length_unit, LENGTH_UNITS, "length_unit")
     try:
         raw = pd.read_csv(path, dtype=str, keep_default_na=False, skipinitialspace=True)
     except FileNotFoundError:
@@ -44,7 +44,7 @@ def read_reference_points(path, mapping: dict | None = None, length_unit: str = 
         raw = raw.rename(columns={v: k for k, v in mapping.items()})
     df = check_table(raw.replace("", None), path, REFERENCE_POINT_COLUMNS)
     for c in ("x_mm", "y_mm", "z_mm"):
-        df[c] = df[c] * LENGTH_UNITS[length_unit]
+        df[c] = df[c] * scale
     return df
 
 

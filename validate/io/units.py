@@ -8,6 +8,17 @@ from __future__ import annotations
 
 import re
 
+#: Millimetres in one of each length unit an input file may state; a reader names the ones it takes.
+MM_PER_UNIT = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "in": 25.4}
+
+
+def length_scale(path, unit: str, allowed=tuple(MM_PER_UNIT), field: str = "unit") -> float:
+    """Millimetres per ``unit``, one of ``allowed``; an InputError naming ``path`` and ``field`` otherwise."""
+    if unit not in allowed:
+        from .errors import InputError
+        raise InputError(path, f"length unit {unit!r} is not known", field=field, expected=f"one of {list(allowed)}")
+    return MM_PER_UNIT[unit]
+
 UNITS = {"deg_s": "°/s", "mm_s": "mm/s", "mm": "mm", "um": "µm", "deg": "°", "px": "px", "ms": "ms", "s": "s",
          "hz": "Hz", "pct": "%", "m": "m"}
 # longest first, so that "_deg_s" is not read as "_s"

@@ -173,7 +173,7 @@ def visible_leds_many(scene: Scene, T_world_rig: np.ndarray, margin_px: float = 
                 ideal = P[:, :2] / P[:, 2:3] * cam.focal + cam.principal_point
                 inside = cam.in_image(ideal, -200.0)
             else:
-                inside = np.hypot(P[:, 0], P[:, 1]) < np.tan(cam.monotonic_angle()) * P[:, 2]
+                inside = np.hypot(P[:, 0], P[:, 1]) < np.tan(cam.monotonic_angle) * P[:, 2]
             ok = cam.in_image(uv, margin_px) & inside if f.size else np.zeros(0, bool)
             frames.append(f[ok] + lo)
             cams.append(np.full(int(ok.sum()), k))
