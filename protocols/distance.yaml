@@ -2,7 +2,7 @@
 # measurement error of VDI/VDE 2634 Part 1.
 protocol: distance
 format_version: 1
-version: "2.0"
+version: "2.1"
 title: Length measurement error against a laser tracker
 description: >
   The rig is moved by about 900 mm between pairs of still stations spread over the volume. The
@@ -26,6 +26,10 @@ limits:
   mpe_a_mm: 0.1             # MPE = A + L/K: 0.1 mm + L/5000 (0.28 mm at 900 mm)
   mpe_k: 5000
   scale_ppm: 150            # |scale of the field against the tracker - 1|: 150 ppm is 0.135 mm at 900 mm
+  # a camera turned or shifted against the rig file (the camera check on the stations): a turn of 0.02 deg
+  # moves a length by about the MPE of 0.28 mm at 900 mm; recalibrate such a camera (rigval recalibrate)
+  camera_turn_deg: 0.01
+  camera_shift_mm: 0.5
 decision_rule: guarded
 scenario:
   capture: {seed: 2019}

@@ -51,6 +51,14 @@ def test_the_nominal_lab_conforms_becomes_the_baseline_and_passes_its_next_check
     assert "Date of test 2026-12-10 (the date of the capture)" in first and acc.info["test_date"] == "2026-12-10"
     prediction = next(r for r in acc.results if r.protocol == "error_simulation")
     assert prediction.provenance["session"]["session_id"] == "LAB7-STATIC"
+    # made from the lab's statements: the spot fit's sigmas, the field's survey sigma; the calibration's
+    # uncertainty, which rig.yaml does not state, assumed and said so; set beside the static repeatability
+    statements = prediction.tables["statements"].set_index(["source", "camera"])["basis"]
+    assert statements[("image noise", "all")] == "stated" and statements[("control points", "all")] == "stated"
+    assert statements[("extrinsics", "left")] == "assumed"
+    # the spot fit's stated sigmas are right here (about 0.01 px, as the spots scatter): prediction and
+    # measurement agree in every DOF
+    assert summary["prediction_check"] == {d: "agrees" for d in ("rx_deg", "ry_deg", "rz_deg", "x_mm", "y_mm", "z_mm")}
     speed = next(r for r in acc.results if r.protocol == "operating_speed").tables["speed_sweep"]
     assert speed["lost_with_prediction"].tolist() == [0, 0] and speed["off_table_with_prediction"].tolist() == [0, 0]
     dynamic = next(r for r in acc.results if r.protocol == "dynamic")
@@ -110,8 +118,13 @@ def test_a_lab_with_one_camera_turned_off_its_calibration_does_not_conform(tmp_p
     static = next(r for r in acc.results if r.protocol == "static_repeatability")
     failed = [v.criterion for v in static.verdicts if v.outcome == DOES_NOT_CONFORM]
     assert failed and all("rejects as outliers" in c for c in failed)
-    # the camera check on the lengths' stations names the camera that moved, and no other, with its turn
+    # the camera check on the lengths' stations names the camera that moved, and no other, with its turn: a
+    # measured non-conformity of the distance protocol, whatever the registration's lengths are
     distance = next(r for r in acc.results if r.protocol == "distance")
+    assert summary["protocols"]["distance"] == DOES_NOT_CONFORM
+    failing = [v.criterion for v in distance.verdicts if v.outcome == DOES_NOT_CONFORM]
+    assert failing and all(c.startswith("camera left: turn") for c in failing), failing
+    assert "recalibrate it" in failing[0]
     assert distance.summary["cameras_not_consistent"] == ["left"]
     left = distance.tables["camera_check"].set_index("camera").loc["left"]
     assert abs(left["rotation_deg"] - 0.05) <= left["U_rotation_deg"] and left["shift_mm"] <= 3 * left["U_shift_mm"]

@@ -454,6 +454,9 @@ def _cmd_acceptance(args) -> int:
                "not_performed": [p["protocol"] for p in acc.not_performed], "simulated": acc.simulated,
                "baseline": bool(run_id is not None and acc.outcome == "conforms" and acc.complete
                                 and not args.not_baseline)}
+    check = acc.prediction_check
+    if check is not None:
+        summary["prediction_check"] = dict(zip(check["dof"], check["outcome"]))
     if args.json:
         print(json.dumps(summary))
     else:

@@ -528,6 +528,30 @@ def adjust_extrinsics(rig: Rig, field: ControlField, obs: StationObservations, T
                               max_iterations=max_iterations)
 
 
+def intrinsic_value(camera, name: str) -> float:
+    """A camera's intrinsic ``name`` (fx, fy, cx, cy px, or a distortion coefficient of its lens model; a
+    coefficient the camera does not list is 0)."""
+    coefficients = DISTORTION_NAMES[camera.lens_model]
+    if name not in coefficients:
+        return float(getattr(camera, name))
+    i = coefficients.index(name)
+    return float(camera.distortion[i]) if i < camera.distortion.size else 0.0
+
+
+def camera_with_intrinsics(camera, values: dict):
+    """``camera`` with the intrinsics ``values`` ({name: value}: fx, fy, cx, cy px, distortion coefficients of
+    its lens model) set; the others as they are."""
+    dist = np.array(camera.distortion, float)
+    coefficients = DISTORTION_NAMES[camera.lens_model]
+    wanted = [coefficients.index(n) for n in values if n in coefficients]
+    if wanted and dist.size <= max(wanted):
+        dist = np.r_[dist, np.zeros(max(4, max(wanted) + 1) - dist.size)]
+    for n, v in values.items():
+        if n in coefficients:
+            dist[coefficients.index(n)] = v
+    return dataclasses.replace(camera, **{n: v for n, v in values.items() if n not in coefficients}, distortion=dist)
+
+
 def recalibrated(rig: Rig, adjustment: CalibrationAdjustment, calibration_id: str, method: str, date: str) -> Rig:
     """The rig with ``adjustment``'s changes applied: a new calibration (``calibration_id``, ``date``,
     ``method``) whose parent is ``rig``'s, with the covariance of the freed cameras' extrinsics (deg, mm) and
@@ -536,16 +560,7 @@ def recalibrated(rig: Rig, adjustment: CalibrationAdjustment, calibration_id: st
     meta = {k: v for k, v in rig.metadata.items() if k not in READ_NOTES}      # notes of reading the old file
     cameras = list(rig.cameras)
     for c, values in adjustment.intrinsics.items():
-        cam = cameras[c]
-        dist = np.array(cam.distortion, float)
-        coefficients = DISTORTION_NAMES[cam.lens_model]
-        if any(n in coefficients for n in values) and dist.size < 4:
-            dist = np.r_[dist, np.zeros(4 - dist.size)]
-        for n, v in values.items():
-            if n in coefficients:
-                dist[coefficients.index(n)] = v
-        cameras[c] = dataclasses.replace(cam, **{n: v for n, v in values.items() if n not in coefficients},
-                                         distortion=dist)
+        cameras[c] = camera_with_intrinsics(cameras[c], values)
     meta.update(parent_calibration_id=rig.calibration_id or None, method=method, date=date,
                 extrinsic_covariance={rig.names[c]: [[float(x) for x in row] for row in adjustment.camera_covariance(c)]
                                       for c in adjustment.free})

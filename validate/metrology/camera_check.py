@@ -158,6 +158,8 @@ def _check(rig, field, obs, T_world_rig0, alpha, sigma_known) -> CameraCheck:
         U = k * np.sqrt(np.diag(Q))
         angle = float(np.linalg.norm(d[:3]))
         axis = d[:3] / angle if angle > 0 else np.zeros(3)
+        shift = float(np.linalg.norm(d[3:]))
+        along = d[3:] / shift if shift > 0 else np.zeros(3)
         rows.append({"camera": name, "spots": int(counts[c]), "rotation_deg": angle,
                      "axis_rig": f"[{axis[0]:+.2f}, {axis[1]:+.2f}, {axis[2]:+.2f}]",
                      **{f"r{a}_deg": float(d[i]) for i, a in enumerate("xyz")},
@@ -166,12 +168,49 @@ def _check(rig, field, obs, T_world_rig0, alpha, sigma_known) -> CameraCheck:
                      **{f"d{a}_mm": float(d[3 + i]) for i, a in enumerate("xyz")},
                      **{f"U_d{a}_mm": float(U[3 + i]) for i, a in enumerate("xyz")},
                      "U_rotation_deg": float(U[:3].max()), "U_shift_mm": float(U[3:].max()),
+                     # of the magnitudes, linearised along their own direction (GUM), for the verdicts
+                     "U_turn_deg": _magnitude_U(k, Q[:3, :3], axis, U[:3]),
+                     "U_displacement_mm": _magnitude_U(k, Q[3:, 3:], along, U[3:]),
+                     "k": k,
                      "statistic": T, "test": "chi-square, 6 dof" if sigma_known else "F(6, redundancy)",
                      "p_value": p, "level": level,
                      "outcome": MOVED if c in free else CONSISTENT})
     lenses = check_intrinsics(rig, field, obs, T_world_rig0, [rig.names[c] for c in free], alpha, sigma_known)
     return CameraCheck(pd.DataFrame(rows), [rig.names[c] for c in free], final, float(alpha), lenses,
                        lenses.loc[lenses["outcome"] == MOVED, "camera"].tolist())
+
+
+def _magnitude_U(k: float, Q: np.ndarray, direction: np.ndarray, U_components: np.ndarray) -> float:
+    """U of a vector's magnitude: ``k sqrt(a' Q a)`` along its unit direction ``a``; the largest component's U
+    where the vector is zero (no direction)."""
+    if not np.any(direction):
+        return float(U_components.max())
+    return float(k * np.sqrt(direction @ Q @ direction))
+
+
+def camera_verdicts(check: CameraCheck, turn_limit_deg: float | None, shift_limit_mm: float | None,
+                    rule: str = "guarded") -> list:
+    """Statements of conformity of each checked camera's extrinsics with its calibration: the turn (deg) and
+    the shift of its centre (mm) found by the camera check, each with its U, against the limits (None: not
+    judged). A camera that turned or moved beyond its limit is a non-conformity of the rig: the report names
+    it, and ``rigval recalibrate`` corrects it. Cameras not checked get no statement (:func:`check_notes`
+    names them)."""
+    from .decision import decide
+    verdicts = []
+    for r in check.table.itertuples():
+        if r.outcome == NOT_CHECKED:
+            continue
+        what = "; not consistent with the calibration: recalibrate it" if r.outcome == MOVED else ""
+        for value, U, limit, unit, noun in ((r.rotation_deg, r.U_turn_deg, turn_limit_deg, "deg", "turn"),
+                                            (r.shift_mm, r.U_displacement_mm, shift_limit_mm, "mm", "shift")):
+            if limit is None:
+                continue
+            verdicts.append(decide(float(value), float(U), upper=float(limit), rule=rule, unit=unit, k=float(r.k),
+                                   criterion=f"camera {r.camera}: {noun} of its extrinsics against the rig file "
+                                             f"(camera check, {r.spots} spot centres{what})",
+                                   uncertainty=f"U = k u of the magnitude, k = {r.k:.3g}, 95 %, from the camera "
+                                               f"check's adjustment ({r.test})"))
+    return verdicts
 
 
 def check_intrinsics(rig, field, obs, T_world_rig0: np.ndarray, moved=(), alpha: float = 0.01,

@@ -168,6 +168,27 @@ class Acceptance:
         return overall(self.deciding)
 
     @property
+    def prediction_check(self):
+        """The error simulation's image-noise std beside the static repeatability's measured std, per DOF
+        (:func:`rigval.metrology.prediction_check.compare_prediction`), where the plan ran both at one
+        station: the prediction made for the static session's own first station, or both on the one synthetic
+        scene at its default pose. None otherwise."""
+        from ..metrology.prediction_check import compare_prediction
+        pred = next((r for r in self.results if is_prediction(r)), None)
+        static = next((r for r in self.results if r.protocol == "static_repeatability"), None)
+        if pred is None or static is None:
+            return None
+        ps, ss = pred.provenance.get("session"), static.provenance.get("session")
+        same = (ps is not None and ss is not None and ps.get("session_id") == ss.get("session_id")) or (
+            ps is None and ss is not None and ss.get("synthetic") and (pred.spec.get("scenario") or {}).get("scene")
+            == (static.spec.get("scenario") or {}).get("scene"))
+        if not same:
+            return None
+        sources = pred.tables["sources"]
+        rep = static.tables["repeatability"]
+        return compare_prediction(sources[sources["source"] == "image noise"], rep[rep["mode"] == "rig"])
+
+    @property
     def complete(self) -> bool:
         """Every protocol of the plan was measured on the one item (a run that can be its baseline)."""
         return not self.not_performed and not self.simulated

@@ -37,7 +37,7 @@ from ..estimator.resection import TO_REPORTED, control_field_pose_covariance, re
 from ..geometry.transforms import make_transform, mean_pose, rotvec_to_matrix, skew
 from ..io.errors import InputError
 from ..io.point_files import frame_to_poses
-from ..metrology.camera_check import check_cameras, check_notes
+from ..metrology.camera_check import camera_verdicts, check_cameras, check_notes
 from ..metrology.decision import DOES_NOT_CONFORM, decide, decide_consistency, withheld
 from ..metrology.instruments import MPE, Identity, LaserTracker
 from ..metrology.registration import (NO_LENGTH_EFFECT, fit_residual_chi2, lever_arm_observability,
@@ -58,7 +58,10 @@ SCHEMA = Schema(
                 "fit_every": ("int", 2), "confidence": CONFIDENCE, "consistency_alpha": ("float", 0.01)},
     limits={"mpe_a_mm": ("mm", "constant term A of the MPE A + L/K"),
             "mpe_k": ("1", "K of the MPE A + L/K (the length term is L/K)"),
-            "scale_ppm": ("ppm", "scale of the control field against the laser tracker, |s|")},
+            "scale_ppm": ("ppm", "scale of the control field against the laser tracker, |s|"),
+            "camera_turn_deg": ("deg", "largest turn of one camera against the rig file (camera check)"),
+            "camera_shift_mm": ("mm", "largest shift of one camera's centre against the rig file (camera check)")},
+    optional_limits=("camera_turn_deg", "camera_shift_mm"),
     bounds={"n_lengths": (1, None), "length_mm": (1e-9, None), "frames_per_station": (2, None), "spread_mm": (0, None),
             "fit_every": (1, None),
             "consistency_alpha": (1e-6, 0.5)},
@@ -459,6 +462,8 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
     cameras = check_cameras(session.rig, session.control_field,
                             station_observations(session.detections, session.rig, session.control_field, stations),
                             T_mean, alpha=alpha, sigma_known=all(c.model_sigma_px for c in session.rig.cameras))
+    verdicts += camera_verdicts(cameras, spec.limits.get("camera_turn_deg"), spec.limits.get("camera_shift_mm"),
+                                spec.decision_rule)
     summary = {"lengths": len(rows), "max_abs_error_mm": float(lengths["error_mm"].abs().max()),
                "rms_error_mm": float(np.sqrt(np.mean(lengths["error_mm"] ** 2))),
                "mpe": f"{spec.limits['mpe_a_mm']:g} mm + L/{spec.limits['mpe_k']:g}",

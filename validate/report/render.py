@@ -210,6 +210,7 @@ def context(acc, issued: str, final: bool = False) -> dict:
                     expired = _expired(inst, s.get("date") or info.get("test_date"))
                     if expired:
                         deviations_found.append(expired)
+    prediction_notes = _add_prediction_check(acc, sections)
     rules = sorted({v.rule for r in results for v in r.verdicts})
     # the rig and field are described by the result that holds their layout (and the session's file hashes)
     layout = next((r for r in measured if "layout_cameras" in r.tables), None)
@@ -242,7 +243,7 @@ def context(acc, issued: str, final: bool = False) -> dict:
         "revision": int(info.get("revision", 1)), "revisions": list(info.get("revisions", [])), "final": final,
         "history_head": info.get("history_head"),
         "outcome": acc.outcome, "predicted_any": any(v["predicted"] for v in verdicts),
-        "predictions_decide": plan.get("predictions", "report") == "decide",
+        "predictions_decide": plan.get("predictions", "report") == "decide", "prediction_notes": prediction_notes,
         "verdicts": verdicts, "summary": summary,
         "rule_text": " ".join(RULE_TEXT[r] for r in rules if r != "test"),
         "annex_rule_text": " ".join([RULE_TEXT[r] for r in rules] + [RISK_TEXT]),
@@ -275,6 +276,22 @@ def context(acc, issued: str, final: bool = False) -> dict:
         "plan": {**plan, "file": _file_name(plan.get("path", ""))}, "inputs": inputs, "spot_stages": spot_stages,
         "last_annex": f"A{len(results) + 3}",
     }
+
+
+def _add_prediction_check(acc, sections) -> list[str]:
+    """The prediction set beside the measurement (:attr:`Acceptance.prediction_check`) as a table of the
+    prediction's section; its finding in words (for page 1 too)."""
+    from ..metrology.prediction_check import check_notes
+    check = getattr(acc, "prediction_check", None)
+    section = next((s for s in sections if s["predicted"]), None)
+    if check is None or section is None or not len(check):
+        return []
+    notes = [readable_text(n) for n in check_notes(check)]
+    section["tables"].append({"parts": presented(check, "Prediction against measurement: the std of image noise "
+                                                        "alone, predicted from the stated sources, beside the static "
+                                                        "repeatability measured at the same station"),
+                              "notes": notes})
+    return notes
 
 
 def _spot_stage(protocol: str, session_id: str, stage: dict) -> dict:
