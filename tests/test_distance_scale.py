@@ -49,8 +49,9 @@ def test_scale_error_fails_every_length_beyond_mpe_plus_u_and_is_measured(n_leng
         tests += len(consistency)
         alarms += sum(v.outcome != CONFORMS for v in consistency)
         if any(v.outcome != CONFORMS for v in consistency):      # a false alarm: every statement withheld
-            assert all(v.outcome == INCONCLUSIVE for v in bad.verdicts if v.outcome != CONFORMS or
-                       not v.criterion.startswith("registration")), seed
+            # the camera check rests on the field and the spots alone, not on the tracker's registration
+            assert all(v.outcome == INCONCLUSIVE for v in bad.verdicts if not v.criterion.startswith("camera ") and
+                       (v.outcome != CONFORMS or not v.criterion.startswith("registration"))), seed
             continue
         lengths = bad.tables["lengths"]
         for (_, row), v in zip(lengths.iterrows(), bad.verdicts):
@@ -78,8 +79,11 @@ def test_lever_arm_error_in_the_stated_calibration_fails_the_consistency_test():
     result = run_protocol(derive_spec(base, scenario={"reference": ref}))
     consistency = [v for v in result.verdicts if v.criterion.startswith("registration")]
     assert consistency and all("withheld (does not conform as computed)" in v.uncertainty for v in consistency)
-    # the model is rejected: no statement about the rig, neither a pass nor a fail
-    assert all(v.outcome == INCONCLUSIVE for v in result.verdicts) and result.outcome == INCONCLUSIVE
+    # the model is rejected: no statement about the rig from it, neither a pass nor a fail; the camera check,
+    # which the nest's calibration does not enter, still judges each camera
+    assert all(v.outcome == INCONCLUSIVE for v in result.verdicts if not v.criterion.startswith("camera "))
+    cameras = [v for v in result.verdicts if v.criterion.startswith("camera ")]
+    assert cameras and all(v.outcome == CONFORMS for v in cameras) and result.outcome == INCONCLUSIVE
 
 
 @pytest.mark.slow

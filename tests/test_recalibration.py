@@ -11,7 +11,7 @@ import pandas as pd
 import pytest
 from scipy import stats
 
-from rigval.estimator.extrinsics import _project, adjust_calibration, resect_stations, station_observations
+from rigval.estimator.extrinsics import observation_jacobians, adjust_calibration, resect_stations, station_observations
 from rigval.geometry.rig import ControlField
 from rigval.geometry.transforms import matrix_to_rotvec
 
@@ -53,7 +53,7 @@ def test_the_intrinsic_jacobian_is_opencvs():
                               np.ones(n, int), ["S"], np.ones(rig.n_cameras))
     f, c, d = (np.array(a) for a in rig.per_camera_arrays())
     eye = np.repeat(np.eye(4)[None], rig.n_cameras, axis=0)
-    uv, _, _, J_point, J_intr = _project(X, obs, np.eye(4)[None], eye, f, c, d)
+    uv, _, _, J_point, J_intr = observation_jacobians(X, obs, np.eye(4)[None], eye, f, c, d)
     ref, jac = cv2.projectPoints(X, np.zeros(3), np.zeros(3), cam.K, cam.dist8)
     jac = jac.reshape(n, 2, -1)                      # rvec 3, tvec 3, f 2, c 2, distortion (k1 k2 p1 p2 k3 ...)
     assert np.allclose(uv, ref.reshape(-1, 2), rtol=0, atol=1e-9)

@@ -317,6 +317,12 @@ def false_acceptance(rig: Rig, camera_index, n_predicted: int, n_matched: int, g
     ``P(X >= n_matched; n_predicted, p)``, times the hypotheses tried (Bonferroni), bounds the chance
     that any of them reaches the accepted pose's support by chance."""
     counts = np.bincount(np.asarray(camera_index, int), minlength=rig.n_cameras)
+    return float(false_acceptance_bound(rig, counts, n_predicted, n_matched, gate_px, n_hypotheses))
+
+
+def false_acceptance_bound(rig: Rig, counts, n_predicted, n_matched, gate_px: float, n_hypotheses):
+    """:func:`false_acceptance` of many frames at once: ``counts`` (..., C) spots per camera, ``n_predicted``
+    and ``n_matched`` (...) the LEDs predicted and matched; returns (...) the bounds."""
     area = np.array([c.width * c.height for c in rig.cameras], float)
-    p = float(np.clip(np.max(counts * np.pi * gate_px**2 / area), 0.0, 1.0))
-    return float(min(1.0, n_hypotheses * binom.sf(n_matched - 1, n_predicted, p)))
+    p = np.clip(np.max(np.asarray(counts) * np.pi * gate_px**2 / area, axis=-1), 0.0, 1.0)
+    return np.minimum(1.0, n_hypotheses * binom.sf(np.asarray(n_matched) - 1, n_predicted, p))

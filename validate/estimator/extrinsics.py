@@ -218,10 +218,22 @@ class NotDetermined(np.linalg.LinAlgError):
 MAX_CONDITION = 1e12         # of the column-equilibrated normal matrix: beyond it a parameter is not determined
 
 
-def _project(X, obs: StationObservations, T_world_rig, T_rig_cam, f, c, d):
-    """(m, 2) px predicted for every observation, and the Jacobians: d uv / d (station rotation rad, station
-    translation mm) (m, 2, 6); d uv / d (camera rotation deg, camera centre mm) (m, 2, 6); d uv / d (the LED's
-    world coordinates, mm) (m, 2, 3); d uv / d (fx, fy, cx, cy and the first four lens coefficients) (m, 2, 8)."""
+def observation_jacobians(X, obs: StationObservations, T_world_rig, T_rig_cam, f, c, d):
+    """Every observation's predicted image point and its Jacobians.
+
+    Parameters
+    ----------
+    X : (N, 3) mm, the control points (world frame).
+    obs : anything with ``station``, ``camera``, ``led`` (m,) int arrays (:class:`StationObservations`).
+    T_world_rig : (S, 4, 4) the stations' poses; T_rig_cam : (C, 4, 4) the cameras' extrinsics.
+    f, c : (C, 2) px, each camera's focal lengths and principal point; d : (C, 9) its lens vector.
+
+    Returns
+    -------
+    uv : (m, 2) px; d uv / d (station rotation rad, station translation mm; world axes, on the left) (m, 2, 6);
+    d uv / d (camera rotation deg, camera centre mm; rig axes) (m, 2, 6); d uv / d (the LED's world
+    coordinates, mm) (m, 2, 3); d uv / d (fx, fy, cx, cy and the first four lens coefficients) (m, 2, 8).
+    """
     R_wr, t_wr = T_world_rig[obs.station, :3, :3], T_world_rig[obs.station, :3, 3]
     R_rc, t_rc = T_rig_cam[obs.camera, :3, :3], T_rig_cam[obs.camera, :3, 3]
     v = X[obs.led] - t_wr
@@ -374,7 +386,7 @@ def adjust_calibration(rig: Rig, field: ControlField, obs: StationObservations, 
     def system():
         """Each used spot centre's whitened residual and Jacobian, compactly: its non-zero columns among the
         first R parameters (station, extrinsic change, intrinsics; -1: none) and its point's 3 columns."""
-        uv, Js, Jc, Jx, Ji = _project(X, obs, T, apply_changes(rig.T_rig_cam, delta), f, cc, d)
+        uv, Js, Jc, Jx, Ji = observation_jacobians(X, obs, T, apply_changes(rig.T_rig_cam, delta), f, cc, d)
         u = np.flatnonzero(used)
         n = len(u)
         cam = obs.camera[u]

@@ -75,6 +75,13 @@ def load_spec(name_or_path: str) -> ProtocolSpec:
     return read_spec(name_or_path, schemas())
 
 
+def prediction_defaults() -> dict:
+    """The parameters of the built-in prediction protocol's file (the error simulation): the sizes of the error
+    sources a prediction assumes where the lab states nothing."""
+    name = next(n for n, p in registry().items() if getattr(p, "prediction", False) and n in available())
+    return dict(load_spec(name).parameters)
+
+
 def run_protocol(spec: ProtocolSpec, session=None, progress=None, executor=None) -> ProtocolResult:
     """Run the protocol a spec names (on its synthetic scenario when ``session`` is None). Protocols
     with independent trials spread them over ``executor`` (``concurrent.futures`` style; see
@@ -91,4 +98,5 @@ def available() -> list[str]:
 
 
 __all__ = ["DEFAULT_CHECK", "ENTRY_POINT_GROUP", "Protocol", "ProtocolResult", "ProtocolSpec", "available",
-           "find_protocol_file", "load_spec", "protocol_for", "registry", "run_protocol", "schemas"]
+           "find_protocol_file", "load_spec", "prediction_defaults", "protocol_for", "registry", "run_protocol",
+           "schemas"]

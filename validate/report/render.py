@@ -280,18 +280,21 @@ def context(acc, issued: str, final: bool = False) -> dict:
 
 def _add_prediction_check(acc, sections) -> list[str]:
     """The prediction set beside the measurement (:attr:`Acceptance.prediction_check`) as a table of the
-    prediction's section; its finding in words (for page 1 too)."""
-    from ..metrology.prediction_check import check_notes
+    prediction's section; for page 1, a disagreement in one sentence (none when they agree)."""
+    from ..metrology.prediction_check import AGREES, check_notes
     check = getattr(acc, "prediction_check", None)
     section = next((s for s in sections if s["predicted"]), None)
     if check is None or section is None or not len(check):
         return []
-    notes = [readable_text(n) for n in check_notes(check)]
     section["tables"].append({"parts": presented(check, "Prediction against measurement: the std of image noise "
                                                         "alone, predicted from the stated sources, beside the static "
                                                         "repeatability measured at the same station"),
-                              "notes": notes})
-    return notes
+                              "notes": [readable_text(n) for n in check_notes(check)]})
+    if (check["outcome"] == AGREES).all():
+        return []
+    return [f"the prediction's image noise disagrees with the measured static repeatability in "
+            f"{', '.join(check.loc[check['outcome'] != AGREES, 'dof'])}: the lab's stated uncertainties do not "
+            f"describe the rig (Annex {section['annex']})."]
 
 
 def _spot_stage(protocol: str, session_id: str, stage: dict) -> dict:

@@ -15,7 +15,8 @@ from ..config import POSITIVE, ConfigMixin
 from ..io.schema import Field
 from ..geometry.camera import LENS_MODELS, Camera
 from ..geometry.rig import ControlField, Rig
-from ..geometry.transforms import invert_transform, look_at_rotation, make_transform, rotvec_to_matrix
+from ..geometry.visibility import visible_points
+from ..geometry.transforms import look_at_rotation, make_transform, rotvec_to_matrix
 
 
 @dataclass
@@ -137,7 +138,8 @@ def visible_leds(scene: Scene, T_world_rig: np.ndarray, margin_px: float = 4.0):
 
 
 def visible_leds_many(scene: Scene, T_world_rig: np.ndarray, margin_px: float = 4.0, chunk: int = 256):
-    """Which LEDs each camera sees at each of many poses, in one vectorised pass per camera and chunk.
+    """Which LEDs each camera sees at each of many poses (:func:`rigval.geometry.visibility.visible_points`
+    with the scene's emission cones and range).
 
     Parameters
     ----------
@@ -150,36 +152,6 @@ def visible_leds_many(scene: Scene, T_world_rig: np.ndarray, margin_px: float = 
     frame : (k,) int, index into ``T_world_rig``; camera_index : (k,) int; led_index : (k,) int;
     uv : (k, 2) px (noise-free, true geometry). Ordered by frame, then camera, then LED.
     """
-    rig, X = scene.rig, scene.control_field.xyz
-    T_world_rig = np.asarray(T_world_rig, float).reshape(-1, 4, 4)
-    cos_max = np.cos(np.radians(scene.config.led_max_view_angle_deg))
-    frames, cams, leds, uvs = [], [], [], []
-    for lo in range(0, T_world_rig.shape[0], chunk):
-        T = T_world_rig[lo:lo + chunk]
-        T_rig_world = invert_transform(T)
-        for k, cam in enumerate(rig.cameras):
-            T_cam_world = rig.T_cam_rig[k] @ T_rig_world                        # (f, 4, 4)
-            Xc = np.einsum("fij,nj->fni", T_cam_world[:, :3, :3], X) + T_cam_world[:, None, :3, 3]
-            to_cam = (T @ rig.T_rig_cam[k])[:, None, :3, 3] - X[None]            # LED to camera centre
-            dist = np.linalg.norm(to_cam, axis=2)
-            facing = np.einsum("fnj,nj->fn", to_cam, scene.led_normals) / dist > cos_max
-            f, n = np.nonzero((Xc[..., 2] > 100.0) & (dist < scene.config.max_range_mm) & facing)
-            P = Xc[f, n]
-            uv = cam.project(P) if f.size else np.zeros((0, 2))
-            # Strongly distorted rays far outside the field can fold back into the image: keep
-            # only points whose undistorted direction is also inside the ideal image (a fisheye's
-            # ideal image is unbounded: its rays within the angle its lens maps one to one).
-            if cam.lens_model == "radtan":
-                ideal = P[:, :2] / P[:, 2:3] * cam.focal + cam.principal_point
-                inside = cam.in_image(ideal, -200.0)
-            else:
-                inside = np.hypot(P[:, 0], P[:, 1]) < np.tan(cam.monotonic_angle) * P[:, 2]
-            ok = cam.in_image(uv, margin_px) & inside if f.size else np.zeros(0, bool)
-            frames.append(f[ok] + lo)
-            cams.append(np.full(int(ok.sum()), k))
-            leds.append(n[ok])
-            uvs.append(uv[ok])
-    frame, cam, led, uv = (np.concatenate(frames), np.concatenate(cams), np.concatenate(leds),
-                           np.concatenate(uvs).reshape(-1, 2))
-    order = np.lexsort((led, cam, frame))
-    return frame[order], cam[order], led[order], uv[order]
+    return visible_points(scene.rig, scene.control_field.xyz, T_world_rig, normals=scene.led_normals,
+                          max_view_angle_deg=scene.config.led_max_view_angle_deg,
+                          max_range_mm=scene.config.max_range_mm, margin_px=margin_px, chunk=chunk)
