@@ -126,6 +126,11 @@ def test_a_lab_with_one_camera_turned_off_its_calibration_does_not_conform(tmp_p
     assert failing and all(c.startswith("camera left: turn") for c in failing), failing
     assert "recalibrate it" in failing[0]
     assert distance.summary["cameras_not_consistent"] == ["left"]
+    # the interim check of the same captures judges the camera too: recalibrate, naming it
+    capsys.readouterr()
+    assert main(["check", *_sessions(lab), "--history", str(tmp_path / "h.sqlite"), "--json"]) == 1
+    check = json.loads(capsys.readouterr().out)
+    assert check["outcome"] == DOES_NOT_CONFORM and check["cameras_to_recalibrate"] == ["left"]
     left = distance.tables["camera_check"].set_index("camera").loc["left"]
     assert abs(left["rotation_deg"] - 0.05) <= left["U_rotation_deg"] and left["shift_mm"] <= 3 * left["U_shift_mm"]
     # recalibrated from another capture of the same rig (its lengths' stations), the new rig file holds on this

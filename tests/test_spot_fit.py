@@ -102,6 +102,23 @@ def test_twelve_bit_saturation_is_flagged_at_its_level():
     assert d.max() < 0.01, d.max()
 
 
+def test_blooming_along_a_column_is_flagged_and_a_round_saturated_spot_is_not():
+    """A saturated spot whose charge runs down its column (written here as a streak of full-scale pixels under
+    it, as a CCD blooms) is flagged bloomed, counted apart; a round saturated spot only saturated."""
+    from rigval.estimator.detection import REASONS, detect_images
+    from rigval.estimator.spots import FLAG_BLOOMED
+    rng = np.random.default_rng(9)
+    img = render((120, 160), np.array([[40.3, 40.6], [110.2, 60.4]]), 300000.0, 1.3, rng, gain=GAIN, read_dn=READ)
+    img[43:58, 40] = 4095                                      # the first spot's charge down its column
+    s = extract_spots(img, SENSOR)
+    near = [int(np.argmin(np.hypot(*(s.uv - c).T))) for c in ([40.3, 42.0], [110.2, 60.4])]
+    assert s.flags[near[0]] & FLAG_BLOOMED and s.flags[near[0]] & FLAG_SATURATED
+    assert s.flags[near[1]] & FLAG_SATURATED and not s.flags[near[1]] & FLAG_BLOOMED
+    assert not s.accepted[near].any()
+    counts = dict(zip(REASONS, detect_images(0, 0.0, {0: img}, 1, SENSOR).rejected[0]))
+    assert counts["bloomed"] == 1 and counts["saturated"] == 2
+
+
 def test_noise_estimate_is_not_quantised():
     """Gaussian noise of 1.0-3.0 DN on integer data: the estimate is within 5 % (a MAD of integers is off by
     up to -33 % / +42 %)."""

@@ -287,7 +287,8 @@ def _cmd_track(args) -> int:
         with atomic_write(out, overwrite=args.force, newline="") as fh:
             result.frames.to_csv(fh, index=False, float_format="%.9g")
     summary = {"frames": len(result.frames), "lost": result.lost_frames,
-               "tracked": int((result.frames["status"] != "lost").sum()), "motion_model": cfg.motion_model}
+               "tracked": int((result.frames["status"] != "lost").sum()), "motion_model": cfg.motion_model,
+               "unaided_searches_failed": result.unaided_searches_failed}
     if truth is not None:
         summary.update(mismatched_frames=result.mismatched_frames, wrong_pose_frames=result.wrong_pose_frames)
     if args.json:
@@ -295,6 +296,12 @@ def _cmd_track(args) -> int:
     else:
         print(f"{summary['frames']} frames: {summary['tracked']} with a pose, {summary['lost']} lost "
               f"(motion model: {cfg.motion_model})")
+    if result.unaided_exhausted:
+        print(f"rigval track: no frame identified; the search without a prior stopped after "
+              f"{result.unaided_searches_failed} attempts (its bound, over the first frames): the spots match no "
+              "LED layout of the control field. Check that the detections belong to this rig and field, or give "
+              "session.yaml a prior_pose", file=sys.stderr)
+        return EXIT_INCONCLUSIVE
     return EXIT_OK
 
 
@@ -1007,7 +1014,9 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Track the rig frame by frame: motion prediction, predicted image, "
                                    "mutual nearest-neighbour matching with the ratio test, resection. The "
                                    "first frame is acquired from labelled spots, the session's prior pose, or "
-                                   "the control field's geometry alone. "
+                                   "the control field's geometry alone: before the first pose, on each of the "
+                                   "first frames, then after doubling gaps (at most 64 frames), 12 attempts at "
+                                   "most; a session no attempt identifies ends with exit 3. "
                                    "The detection file is streamed (bounded memory).",
                        epilog="Example: rigval track out/rotary --out track.csv --no-prediction")
     t.add_argument("session", help="session folder")

@@ -20,14 +20,14 @@ from ..io.hashing import file_sha256
 from ..io.images import ImageSequence, read_frame_images
 from ..parallel import ordered_map
 from .camera_alone import MIN_SPOTS as MIN_SPOTS_ALONE
-from .spots import (FLAG_BLENDED, FLAG_CLIPPED, FLAG_ELONGATED, FLAG_NOT_FOUND, FLAG_SATURATED, FLAG_TOO_LARGE,
+from .spots import (FLAG_BLENDED, FLAG_BLOOMED, FLAG_CLIPPED, FLAG_ELONGATED, FLAG_NOT_FOUND, FLAG_SATURATED, FLAG_TOO_LARGE,
                     FLAG_TOO_SMALL, FLAG_TRUNCATED, SpotConfig, camera_spot_configs,
                     extract_spots)
 
 #: Rejection reasons counted per camera in the quality figures.
-REASONS = {"saturated": FLAG_SATURATED, "truncated": FLAG_TRUNCATED, "elongated": FLAG_ELONGATED,
-           "too_large": FLAG_TOO_LARGE, "too_small": FLAG_TOO_SMALL, "close_pair": FLAG_BLENDED,
-           "not_found": FLAG_NOT_FOUND}
+REASONS = {"saturated": FLAG_SATURATED, "bloomed": FLAG_BLOOMED, "truncated": FLAG_TRUNCATED,
+           "elongated": FLAG_ELONGATED, "too_large": FLAG_TOO_LARGE, "too_small": FLAG_TOO_SMALL,
+           "close_pair": FLAG_BLENDED, "not_found": FLAG_NOT_FOUND}
 
 
 @dataclass

@@ -39,8 +39,11 @@ FLAG_BLENDED = 64         # two maxima in one blob (two LEDs a few px apart): no
 FLAG_FIT_FAILED = 128     # the PSF fit did not converge; the centre is the moment centroid (not rejecting)
 FLAG_NOT_PREDICTED = 256  # ROI mode: the blob nearest the prediction is nearer another window's prediction
 FLAG_CLIPPED = 512        # a few pixels at the saturation level, left out of the fit (not rejecting)
+FLAG_BLOOMED = 1024       # saturated, its saturated pixels a streak along a column (a sensor's blooming)
 REJECTING = (FLAG_SATURATED | FLAG_TRUNCATED | FLAG_ELONGATED | FLAG_TOO_LARGE | FLAG_TOO_SMALL | FLAG_NOT_FOUND
-             | FLAG_BLENDED | FLAG_NOT_PREDICTED)
+             | FLAG_BLENDED | FLAG_NOT_PREDICTED | FLAG_BLOOMED)
+BLOOM_ASPECT = 3.0        # saturated rows at least this many times the saturated columns ...
+BLOOM_MIN_ROWS = 5        # ... and at least this many rows
 
 
 @dataclass
@@ -594,6 +597,7 @@ def _measure_window(image, u0, v0, w, h, p, pu, pv, out, n_out, scratch):
         cv = mv / m0
         peak = -np.inf
         nsat = 0
+        sy_lo, sy_hi, sx_lo, sx_hi = h, -1, w, -1
         wsum = 0.0
         suu = 0.0
         svv = 0.0
@@ -604,6 +608,8 @@ def _measure_window(image, u0, v0, w, h, p, pu, pv, out, n_out, scratch):
             peak = max(peak, val)
             if win[y, x] >= sat:
                 nsat += 1
+                sy_lo, sy_hi = min(sy_lo, y), max(sy_hi, y)
+                sx_lo, sx_hi = min(sx_lo, x), max(sx_hi, x)
             wv = max(val - bg, 0.0)
             wsum += wv
             suu += wv * (x - cu) ** 2
@@ -692,6 +698,9 @@ def _measure_window(image, u0, v0, w, h, p, pu, pv, out, n_out, scratch):
         flags = 0
         if nsat > p[5]:
             flags |= FLAG_SATURATED
+            rows, cols = sy_hi - sy_lo + 1, sx_hi - sx_lo + 1
+            if rows >= BLOOM_MIN_ROWS and rows >= BLOOM_ASPECT * cols:
+                flags |= FLAG_BLOOMED
         elif nsat > 0:
             flags |= FLAG_CLIPPED
         if area < p[6]:

@@ -70,6 +70,11 @@ class TrackerConfig(ConfigMixin):
     acquire_unaided: bool = True           # with no pose to start from: hypotheses from the field alone
     unaided_every: int = 10                # while lost after tracking: tried on every 10th lost frame (it costs
                                            # about a second a frame that cannot be identified)
+    # before the first pose: tried on each of the first frames, then after gaps that double with each failure
+    # (at most unaided_max_gap frames), and no more after max_unaided_without_pose failures: a session that
+    # cannot be identified (only spurious spots, a rig file far off) ends in a bounded time, its count reported
+    unaided_max_gap: int = 64
+    max_unaided_without_pose: int = 12
 
     def __post_init__(self):
         if self.motion_model not in MODELS:
@@ -198,6 +203,8 @@ class TrackResult:
 
     frames: pd.DataFrame
     config: dict = field(default_factory=dict)
+    unaided_searches_failed: int = 0     # unaided searches before the first pose that found nothing
+    unaided_exhausted: bool = False      # no pose found, and the unaided searches stopped at their bound
 
     @property
     def mismatched_frames(self) -> int:
@@ -243,6 +250,9 @@ class Tracker:
         self.last_after_loss = False     # the last pose was acquired after a loss
         self.ever_tracked = False
         self.frames_lost = 0             # frames lost since the last accepted pose
+        self.frames_seen = 0
+        self.unaided_failures = 0        # unaided searches that found nothing before the first pose
+        self._next_unaided = 0           # the frame (count) of the next one
         self.records = _Records(rig.n_cameras)
         self._id_lookup = {k: i for i, k in enumerate(field.ids.tolist())}
         self._pairs = None
@@ -466,16 +476,35 @@ class Tracker:
             elif res is None and self.prior_pose is not None:
                 res, rows, leds = self._search([self.prior_pose], cfg.acquire_tolerance_deg,
                                                cfg.acquire_tolerance_mm, cam_idx, uv)
-            due = not self.poses or self.frames_lost % cfg.unaided_every == 0
-            if res is None and cfg.acquire_unaided and due:
+            if res is None and cfg.acquire_unaided and self._unaided_due():
                 res, rows, leds = self._acquire_unaided(cam_idx, uv)
+                if res is None and not self.poses:
+                    self._unaided_failed()
             status = STATUS_LOST if res is None else (STATUS_REINITIALIZED if self.ever_tracked
                                                       else STATUS_INITIALIZED)
         else:
             status = STATUS_LOST
         return self._record(fi, res, rows, leds, status, cam_idx, truth)
 
+    def _unaided_due(self) -> bool:
+        """Whether this frame gets an unaided search (see :class:`TrackerConfig`)."""
+        if self.poses:
+            return self.frames_lost % self.cfg.unaided_every == 0
+        return self.unaided_failures < self.cfg.max_unaided_without_pose and self.frames_seen >= self._next_unaided
+
+    def _unaided_failed(self) -> None:
+        """An unaided search before the first pose found nothing: the next one waits twice as long."""
+        self.unaided_failures += 1
+        gap = 1 if self.unaided_failures < 4 else min(2 ** (self.unaided_failures - 3), self.cfg.unaided_max_gap)
+        self._next_unaided = self.frames_seen + gap
+
+    @property
+    def unaided_exhausted(self) -> bool:
+        """No pose was ever found and the unaided searches stopped after ``max_unaided_without_pose``."""
+        return not self.ever_tracked and self.unaided_failures >= self.cfg.max_unaided_without_pose
+
     def _record(self, fi, res: ResectionResult | None, rows, leds, status, cam_idx, truth) -> FrameRecord:
+        self.frames_seen += 1
         n_cam = self.rig.n_cameras
         if res is None:                         # nothing was accepted in a lost frame
             rows, leds = np.zeros(0, int), np.zeros(0, int)
@@ -514,7 +543,8 @@ class Tracker:
         return FrameRecord(row, recs)
 
     def result(self) -> TrackResult:
-        return TrackResult(self.records.frame(self.rig.names), self.cfg.to_dict())
+        return TrackResult(self.records.frame(self.rig.names), self.cfg.to_dict(), self.unaided_failures,
+                           self.unaided_exhausted)
 
 
 def track(rig: Rig, field: ControlField, frames, config: TrackerConfig | None = None,

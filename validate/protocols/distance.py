@@ -38,6 +38,7 @@ from ..geometry.transforms import make_transform, mean_pose, rotvec_to_matrix, s
 from ..io.errors import InputError
 from ..io.point_files import frame_to_poses
 from ..metrology.camera_check import camera_verdicts, check_cameras, check_notes
+from ..metrology.field_check import leds_never_seen, never_seen_notes
 from ..metrology.decision import DOES_NOT_CONFORM, decide, decide_consistency, withheld
 from ..metrology.instruments import MPE, Identity, LaserTracker
 from ..metrology.registration import (NO_LENGTH_EFFECT, fit_residual_chi2, lever_arm_observability,
@@ -464,6 +465,8 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
                             T_mean, alpha=alpha, sigma_known=all(c.model_sigma_px for c in session.rig.cameras))
     verdicts += camera_verdicts(cameras, spec.limits.get("camera_turn_deg"), spec.limits.get("camera_shift_mm"),
                                 spec.decision_rule)
+    dark = leds_never_seen(session.rig, session.control_field, T_mean,
+                           session.detections["led_id"] if "led_id" in session.detections else [])
     summary = {"lengths": len(rows), "max_abs_error_mm": float(lengths["error_mm"].abs().max()),
                "rms_error_mm": float(np.sqrt(np.mean(lengths["error_mm"] ** 2))),
                "mpe": f"{spec.limits['mpe_a_mm']:g} mm + L/{spec.limits['mpe_k']:g}",
@@ -481,10 +484,11 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
     return ProtocolResult(NAME, spec.version, spec.title, spec.to_dict(),
                           {"lengths": lengths, "registration_residuals": residuals, "budgets": budget_rows,
                            "nest_observability": nest, "camera_check": cameras.table,
-                           "intrinsic_check": cameras.intrinsics},
-                          verdicts, summary,
+                           "intrinsic_check": cameras.intrinsics, "leds_never_seen": dark},
+                          verdicts, {**summary, "leds_never_seen": sorted(set(dark["led_id"]))},
                           {"session": session_provenance(session), "reference": tracker.identity.to_dict(),
-                           "reference_statement": tracker.statement()}, nest_notes + check_notes(cameras))
+                           "reference_statement": tracker.statement()},
+                          nest_notes + check_notes(cameras) + never_seen_notes(dark))
 
 
 def figure_length_errors(result):

@@ -18,6 +18,7 @@ import pandas as pd
 
 from ..estimator.camera_alone import extrinsic_hints
 from ..estimator.frames import resect_frames
+from ..metrology.field_check import leds_never_seen, never_seen_notes
 from ..geometry.transforms import POSE_PARAMETERS, POSE_UNITS, pose_difference
 from ..io.point_files import frame_to_poses
 from ..metrology.decision import decide, decide_std
@@ -149,6 +150,7 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
                                                    "another camera, in frames the rig could not label it in): no "
                                                    "uncertainty stated"))
         gross.append(h)
+    dark = leds_never_seen(session.rig, session.control_field, frame_to_poses(ok), labelled["led_id"])
     T_world_cam = Tr[None] @ session.rig.T_rig_cam
     layout_cams = pd.DataFrame({"camera": session.rig.names, "x_mm": T_world_cam[:, 0, 3],
                                 "y_mm": T_world_cam[:, 1, 3], "z_mm": T_world_cam[:, 2, 3],
@@ -164,13 +166,14 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
         summary["rig_mean_error_vs_truth"] = dict(zip(POSE_PARAMETERS, map(float, err)))
     return ProtocolResult(NAME, spec.version, spec.title, spec.to_dict(),
                           {"repeatability": table, "camera_vs_rig": offsets, "reprojection": reprojection,
-                           "layout_cameras": layout_cams, "layout_leds": layout_leds}, verdicts, summary,
+                           "layout_cameras": layout_cams, "layout_leds": layout_leds, "leds_never_seen": dark},
+                          verdicts, {**summary, "leds_never_seen": sorted(set(dark["led_id"]))},
                           {"session": session_provenance(session)},
                           [f"Camera {c} saw fewer than 4 labelled LEDs in the whole session ({spots_of[c]} spots "
                            "in all): its single-camera pose and its offset from the rig could not be measured"
                            + (" (spots the rig's tracking did not identify: its T_rig_cam or intrinsics may be far "
                               "from the rig file's)" if spots_of[c] >= 4 else "") + "." for c in blind]
-                          + [f"Gross error, {h['text']}." for h in gross])
+                          + [f"Gross error, {h['text']}." for h in gross] + never_seen_notes(dark))
 
 
 def _cameras_alone(session, means) -> np.ndarray:
