@@ -102,6 +102,32 @@ def test_twelve_bit_saturation_is_flagged_at_its_level():
     assert d.max() < 0.01, d.max()
 
 
+def test_a_reflection_3_px_from_an_led_at_40_percent_is_rejected_not_fitted_into_it():
+    """A ghost beside each of 5 x 144 LEDs (the tests' own renderer, the sensor stated): 3 px away in a random
+    direction, 40 % of the LED's flux, merged into one blob with it, which a circular fit would centre 0.5 px
+    off the LED. The fit's residuals are not point-symmetric: at least 97 % of such spots are flagged a close
+    pair and rejected (98.4 % over 20 grids when measured; the rest keep a 0.5 px bias, a known limit). The same
+    LEDs without their ghost are all kept, within 0.1 px, each found once."""
+    lost, rejected_clean = 0, 0
+    for seed in range(5):
+        rng = np.random.default_rng(100 + seed)
+        truth = GRID + rng.uniform(-0.5, 0.5, GRID.shape)
+        angle = rng.uniform(0, 2 * np.pi, len(truth))
+        ghosts = truth + 3.0 * np.stack([np.cos(angle), np.sin(angle)], 1)
+        flux = np.r_[np.full(len(truth), 3000.0), np.full(len(truth), 1200.0)]
+        ghosted = extract_spots(render((320, 320), np.vstack([truth, ghosts]), flux, 1.3, rng, gain=GAIN,
+                                       read_dn=READ), SENSOR)
+        d, i = cKDTree(truth).query(ghosted.uv)
+        lost += len(set(i[(d < 4.0) & ghosted.accepted]))
+        clean = extract_spots(render((320, 320), truth, 3000.0, 1.3, rng, gain=GAIN, read_dn=READ), SENSOR)
+        d, i = cKDTree(truth).query(clean.uv)
+        assert np.array_equal(np.bincount(i, minlength=len(truth)), np.ones(len(truth), int))   # once each
+        rejected_clean += int((~clean.accepted).sum())
+        assert d[clean.accepted].max() < 0.1
+    assert lost <= 0.03 * 5 * len(GRID), lost
+    assert rejected_clean <= 1                                    # p = 1e-3 per spot
+
+
 def test_blooming_along_a_column_is_flagged_and_a_round_saturated_spot_is_not():
     """A saturated spot whose charge runs down its column (written here as a streak of full-scale pixels under
     it, as a CCD blooms) is flagged bloomed, counted apart; a round saturated spot only saturated."""

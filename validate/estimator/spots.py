@@ -35,7 +35,8 @@ FLAG_ELONGATED = 4        # principal-axis ratio above max_elongation (reflectio
 FLAG_TOO_LARGE = 8        # area above max_area_px (reflection, flare)
 FLAG_TOO_SMALL = 16       # area below min_area_px (hot pixel, noise)
 FLAG_NOT_FOUND = 32       # ROI mode: nothing above threshold in the window
-FLAG_BLENDED = 64         # two maxima in one blob (two LEDs a few px apart): no single centre is right
+FLAG_BLENDED = 64         # two sources in one blob (two maxima; or a fit whose residuals are not point-symmetric:
+                          # a reflection a few px away): no single centre is right
 FLAG_FIT_FAILED = 128     # the PSF fit did not converge; the centre is the moment centroid (not rejecting)
 FLAG_NOT_PREDICTED = 256  # ROI mode: the blob nearest the prediction is nearer another window's prediction
 FLAG_CLIPPED = 512        # a few pixels at the saturation level, left out of the fit (not rejecting)
@@ -67,6 +68,9 @@ class SpotConfig(ConfigMixin):
     fit_half_px: int = 7             # the fit box: the centroid pixel +- this many px (3.5 sigma of a 2 px spot)
     max_dip_sigma: float = 3.0       # a second maximum this many noise sigmas above its saddle: a close pair
     close_pair_px: float = 5.0       # another blob's pixel this near a spot's centroid: a close pair
+    max_asymmetry: float = 13.8      # the fit's residual asymmetry (chi-square, 2 dof; p = 1e-3) beyond which a
+                                     # spot is two sources, a reflection or an LED a few px away: a close pair
+                                     # (tested where the sensor's gain is stated)
 
     def __post_init__(self):
         if self.bit_depth is not None and not 1 <= int(self.bit_depth) <= 32:
@@ -222,7 +226,8 @@ def _params(cfg: "SpotConfig", sat: float, noise: float) -> np.ndarray:
     return np.array([cfg.threshold_sigma, cfg.min_threshold_dn, noise, cfg.margin_px, sat,
                      cfg.max_saturated_px, cfg.min_area_px, cfg.max_area_px, cfg.max_elongation,
                      0.0 if cfg.gain_e_per_dn is None else cfg.gain_e_per_dn, read_var, float(cfg.fit),
-                     cfg.fit_half_px, cfg.max_dip_sigma, cfg.close_pair_px, cfg.black_level_dn or 0.0], float)
+                     cfg.fit_half_px, cfg.max_dip_sigma, cfg.close_pair_px, cfg.black_level_dn or 0.0,
+                     cfg.max_asymmetry], float)
 
 
 SQRT2 = np.sqrt(2.0)
@@ -323,6 +328,46 @@ def _fit_system(q, win, use, xa, ya, xs, ys, x0, y0, gain, var0, floor, N, g, fx
 
 
 @kernel
+def _residual_asymmetry(q, win, use, xa, ya, xs, ys, x0, y0, gain, var0, floor, fxy):
+    """The odd part of a fitted spot's residuals that no fitted parameter can take up: along each axis their
+    projection on the cubic template ``t = e^3 - c e`` (``e`` the distance from the fitted centre, ``c`` making
+    ``t`` orthogonal to the background's slope over the pixels used), over its standard deviation under the pixel
+    variances, squared and summed. About chi-square with 2 dof for a point-symmetric spot of any width or
+    profile; large when a second source (a reflection a few px away) was fitted into one. ``fxy``:
+    :func:`_fit_system`'s scratch."""
+    nx, ny = xs.size, ys.size
+    fx, fy = fxy[0], fxy[5]
+    _pixel_profile(xs, q[0], q[2], fx, fxy[1], fxy[2])
+    _pixel_profile(ys, q[1], q[2], fy, fxy[6], fxy[7])
+    inv_gain = 1.0 / gain if gain > 0 else 0.0
+    s2u, s4u, s2v, s4v = 0.0, 0.0, 0.0, 0.0
+    for j in range(ny):
+        for i in range(nx):
+            if use[j, i] > 0.0:
+                eu, ev = xs[i] - q[0], ys[j] - q[1]
+                s2u += eu * eu
+                s4u += eu ** 4
+                s2v += ev * ev
+                s4v += ev ** 4
+    cu, cv = s4u / max(s2u, 1e-300), s4v / max(s2v, 1e-300)
+    du, dv, vu, vv = 0.0, 0.0, 0.0, 0.0
+    for j in range(ny):
+        for i in range(nx):
+            if use[j, i] <= 0.0:
+                continue
+            model = q[3] * fy[j] * fx[i] + q[4] + q[5] * (xs[i] - x0) + q[6] * (ys[j] - y0)
+            var = var0 + max(model - floor, 0.0) * inv_gain
+            r = win[ya + j, xa + i] - model
+            eu, ev = xs[i] - q[0], ys[j] - q[1]
+            tu, tv = eu * (eu * eu - cu), ev * (ev * ev - cv)
+            du += r * tu
+            dv += r * tv
+            vu += var * tu * tu
+            vv += var * tv * tv
+    return du * du / max(vu, 1e-300) + dv * dv / max(vv, 1e-300)
+
+
+@kernel
 def _cholesky_solve(N, g, lam, x, L):
     """Solve (N + lam diag(N)) x = g by Cholesky (N symmetric positive definite); False if it is not."""
     n = N.shape[0]
@@ -361,7 +406,8 @@ def _fit_gaussian(win, labels, sizes, c, u0, v0, x0, y0, s0, A0, bg, noise, gain
     ``noise^2 + 1/12 + (model - bg) / gain``; without a gain the constant term alone); Fisher
     scoring (Gauss-Newton with the weights of the current model) from the moment centroid, steps
     damped only when they leave the box or make the width or flux non-positive. Writes
-    ``out = (u, v, std_u, std_v, reduced chi2, sigma)`` (window px) and returns 1 on convergence, 0 when
+    ``out = (u, v, std_u, std_v, reduced chi2, sigma, residual asymmetry)`` (window px; the last
+    :func:`_residual_asymmetry`) and returns 1 on convergence, 0 when
     it fails, -1 when another blob comes within ``sqrt(close2)`` px of the start (a close pair). Other
     blobs further away are left out of the fit with a 1 px ring around them. Blobs smaller than
     ``min_area`` px (``sizes[label - 1]``) are noise, not spots: they are fitted as pixels like any other.
@@ -439,6 +485,7 @@ def _fit_gaussian(win, labels, sizes, c, u0, v0, x0, y0, s0, A0, bg, noise, gain
     out[0], out[1] = q[0], q[1]
     out[4] = cost / max(n_use - 7, 1)
     out[5] = q[2]
+    out[6] = _residual_asymmetry(q, win, use, xa, ya, xs, ys, x0, y0, gain, var0, floor, fxy)
     return 1
 
 
@@ -552,7 +599,7 @@ def _measure_window(image, u0, v0, w, h, p, pu, pv, out, n_out, scratch):
     # a background pixel's variance, as in the fit (:func:`_fit_gaussian`)
     rvar = read_var + max(bg - black, 0.0) / gain if (read_var > 0 and gain > 0) else (
         read_var if read_var > 0 else noise * noise)
-    fit_out = np.empty(6)
+    fit_out = np.empty(7)
     sizes = np.empty(n_comp, np.int64)
     for k in range(n_comp):
         sizes[k] = starts[k + 1] - starts[k]
@@ -687,6 +734,10 @@ def _measure_window(image, u0, v0, w, h, p, pu, pv, out, n_out, scratch):
                 box, px, py, su0, sv0, s0 = new_box, new_px, new_py, fit_out[0], fit_out[1], fit_out[5]
             blended = code == -1
             fitted = code == 1
+            if fitted and gain > 0 and fit_out[6] > p[16]:
+                # a second source fitted into one: no single centre is right (tested only with the sensor's
+                # gain stated: without it the shot noise of a bright spot's core is not in the pixel variances)
+                blended = True
             if fitted:
                 inflate = np.sqrt(max(fit_out[4], 1.0))     # a PSF the Gaussian does not describe
                 cu, cv, su, sv = fit_out[0], fit_out[1], fit_out[2] * inflate, fit_out[3] * inflate
@@ -730,11 +781,13 @@ def _measure_window(image, u0, v0, w, h, p, pu, pv, out, n_out, scratch):
 
 
 @kernel
-def _measure_tile_groups(image, groups, T, pad, p, group_noise, out):
-    """The spots of each group of hot tiles ``groups[g] = (x, y, w, h)`` (tiles of ``T`` px), in a
-    window padded by ``pad`` px, with the background noise ``group_noise[g]`` (DN) of its place, into
-    ``out``; returns the row count. The padding holds the fit box: a spot centred there belongs to the
-    next group and is left to it."""
+def _measure_tile_groups(image, groups, tiles, T, pad, p, group_noise, out):
+    """The spots of each group of hot tiles ``groups[g] = (x, y, w, h)`` (its bounding box, in tiles of ``T``
+    px; ``tiles`` (rows, cols) the group of each tile, 1-based, 0 where none), in a window padded by ``pad``
+    px, with the background noise ``group_noise[g]`` (DN) of its place, into ``out``; returns the row count.
+    A spot belongs to the group that owns the tile of its centre (the bounding boxes of two groups may
+    overlap, and each window measures the other's spots there too); a centre on a tile of no group, to the
+    first group whose box holds it. The padding holds the fit box."""
     H, W = image.shape
     q = p.copy()
     side = 0
@@ -753,6 +806,16 @@ def _measure_tile_groups(image, groups, T, pad, p, group_noise, out):
         for r in range(n_before, n):
             u, v = out[r, ROW_U], out[r, ROW_V]
             if tx * T - 0.5 <= u < (tx + tw) * T - 0.5 and ty * T - 0.5 <= v < (ty + th) * T - 0.5:
+                owner = tiles[min(int((v + 0.5) // T), tiles.shape[0] - 1),
+                              min(int((u + 0.5) // T), tiles.shape[1] - 1)]
+                if owner == 0:                   # no group's tile: the first box that holds it
+                    for o in range(groups.shape[0]):
+                        ox, oy, ow, oh = groups[o, 0], groups[o, 1], groups[o, 2], groups[o, 3]
+                        if ox * T - 0.5 <= u < (ox + ow) * T - 0.5 and oy * T - 0.5 <= v < (oy + oh) * T - 0.5:
+                            owner = o + 1
+                            break
+                if owner != g + 1:
+                    continue
                 if k != r:
                     out[k, :] = out[r, :]
                 k += 1
@@ -837,13 +900,14 @@ def extract_spots(image: np.ndarray, cfg: SpotConfig | None = None,
         return Spots.empty()
     hot = np.zeros(((H + T - 1) // T, (W + T - 1) // T), np.uint8)
     hot[pts[:, 1] // T, pts[:, 0] // T] = 1
-    n_groups, _, stats, _ = cv2.connectedComponentsWithStats(hot, connectivity=8)
+    n_groups, tiles, stats, _ = cv2.connectedComponentsWithStats(hot, connectivity=8)
     pad = max(cfg.margin_px + 3, 10)            # room for the fit box around the spot
     out = np.full((len(pts) + 1, N_ROW), np.nan)
     groups = stats[1:, :4].astype(np.int64)
     centre_v = np.minimum(((groups[:, 1] + groups[:, 3] / 2.0) * T).astype(int) // B, noise.shape[0] - 1)
     centre_u = np.minimum(((groups[:, 0] + groups[:, 2] / 2.0) * T).astype(int) // B, noise.shape[1] - 1)
-    n = _measure_tile_groups(image, groups, T, pad, _params(cfg, _saturation(image, cfg), 0.0),
+    n = _measure_tile_groups(image, groups, tiles.astype(np.int64), T, pad,
+                             _params(cfg, _saturation(image, cfg), 0.0),
                              np.ascontiguousarray(noise[centre_v, centre_u], dtype=float), out)
     return _spots_from_rows(out[:n])
 
