@@ -58,9 +58,11 @@ def _cmd_simulate(args) -> int:
     from .simulate.scene import default_pose
     from .simulate.render import RenderConfig
     cfg = CaptureConfig(n_frames=args.frames, render_frames=args.render, seed=args.seed, frame_rate_hz=args.rate,
-                        spurious_per_camera=args.spurious, labelled=not args.unlabelled)
+                        spurious_per_camera=args.spurious, labelled=not args.unlabelled,
+                        dead_leds=list(args.dead_led or []))
     render = RenderConfig(**({"background_gradient_dn": args.background_gradient_dn}
-                             if args.background_gradient_dn is not None else {}))
+                             if args.background_gradient_dn is not None else {}),
+                          **({"ghost_fraction": args.ghosts} if args.ghosts is not None else {}))
     if args.motion == "static":
         session = simulate_static(cfg=cfg, render=render)
     else:
@@ -974,6 +976,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--background-gradient-dn", type=NON_NEGATIVE, default=None, metavar="DN",
                    help="rendered images: the ambient light's ramp across the frame, peak to peak (default 6 DN; "
                         "a hall with windows: 200)")
+    s.add_argument("--ghosts", type=RATIO, default=None, metavar="FRACTION",
+                   help="rendered images: the share of spots with a lens reflection beside them, 3 px away at 40 %% "
+                        "of their brightness (default 0)")
+    s.add_argument("--dead-led", action="append", metavar="LED",
+                   help="an LED of the field that never lights (dead or covered): the capture has no spot of it "
+                        "(repeatable)")
     _output_args(s, "replace an existing folder", None)
     s.set_defaults(func=_cmd_simulate)
 

@@ -44,6 +44,7 @@ class CaptureConfig(ConfigMixin):
     exposure_s: float = 0.002           # exposure time: spots smear along their path (images)
     time_jitter_s: float = 0.0          # std of the error of recorded timestamps
     occlusions: list = field(default_factory=list)  # [{camera: cam0 | all, first_frame: 10, n_frames: 10}]
+    dead_leds: list = field(default_factory=list)   # LED ids of the field that never light (dead or covered)
     seed: int = 2019
 
 
@@ -142,11 +143,14 @@ def simulate_sequence(scene: Scene | None, times: np.ndarray, poses: np.ndarray,
     size = np.array([[c.width, c.height] for c in scene.rig.cameras], float)
     n_cam = scene.rig.n_cameras
     parts = []              # per frame: camera index, uv, LED index (-1: spurious), true uv; camera-sorted
+    dead = np.isin(scene.control_field.ids.astype(str), [str(i) for i in cfg.dead_leds])
     for frame in range(len(poses)):
         a, b = bounds[frame], bounds[frame + 1]
         cam, led, uv_true = seen_cam[a:b], seen_led[a:b], seen_uv[a:b]
         occluded = _occluded(cfg, frame, names) if cfg.occlusions else np.zeros(n_cam, bool)
         keep = (rng.random(led.size) >= cfg.dropout_probability) & ~occluded[cam]
+        if cfg.dead_leds:
+            keep &= ~dead[led]
         uv = uv_true + rng.normal(0.0, cfg.pixel_sigma_px, uv_true.shape)
         keep &= np.all((uv >= -0.5) & (uv <= size[cam] - 0.5), axis=1)     # a camera reports no spot off its image
         c, l, u = cam[keep], led[keep], uv[keep]

@@ -20,7 +20,8 @@ from ..config import POSITIVE, ConfigMixin
 class RenderConfig(ConfigMixin):
     BOUNDS = {"bit_depth": (1, 16), "background_dn": (0.0, None), "background_gradient_dn": (0.0, None),
               "read_noise_dn": (0.0, None), "gain_e_per_dn": POSITIVE, "spot_sigma_px": (0.3, 50.0),
-              "spot_peak_dn": POSITIVE, "spot_peak_spread": (0.0, 1.0), "motion_samples": (1, 1000)}
+              "spot_peak_dn": POSITIVE, "spot_peak_spread": (0.0, 1.0), "motion_samples": (1, 1000),
+              "ghost_fraction": (0.0, 1.0), "ghost_offset_px": (0.0, 100.0), "ghost_ratio": (0.0, 10.0)}
 
     bit_depth: int = 8
     background_dn: float = 12.0
@@ -31,6 +32,9 @@ class RenderConfig(ConfigMixin):
     spot_peak_dn: float = 160.0             # mean peak above background
     spot_peak_spread: float = 0.25          # relative spread of LED brightness
     motion_samples: int = 9                 # sub-exposure samples when a spot moves
+    ghost_fraction: float = 0.0             # share of the spots with a reflection beside them (a lens ghost)
+    ghost_offset_px: float = 3.0            # ... this far from the spot, in a random direction
+    ghost_ratio: float = 0.4                # ... this bright against the spot
 
 
     @property
@@ -102,8 +106,14 @@ def render_frame(shape, centres, peaks, cfg: RenderConfig, rng: np.random.Genera
                  path=None) -> np.ndarray:
     """One camera frame with spots at ``centres`` (k, 2) px of ``peaks`` (k,) DN."""
     img = background(shape, cfg).astype(np.float32)
-    add_spots(img, np.asarray(centres, float).reshape(-1, 2), np.asarray(peaks, float).ravel(),
-              cfg.spot_sigma_px, path, cfg.motion_samples)
+    centres, peaks = np.asarray(centres, float).reshape(-1, 2), np.asarray(peaks, float).ravel()
+    add_spots(img, centres, peaks, cfg.spot_sigma_px, path, cfg.motion_samples)
+    if cfg.ghost_fraction > 0 and len(centres):
+        ghosted = rng.random(len(centres)) < cfg.ghost_fraction
+        angle = rng.uniform(0.0, 2.0 * np.pi, int(ghosted.sum()))
+        offset = cfg.ghost_offset_px * np.stack([np.cos(angle), np.sin(angle)], axis=1)
+        add_spots(img, centres[ghosted] + offset, peaks[ghosted] * cfg.ghost_ratio, cfg.spot_sigma_px,
+                  None if path is None else np.asarray(path).reshape(-1, 2)[ghosted], cfg.motion_samples)
     return expose(img, cfg, rng)
 
 
