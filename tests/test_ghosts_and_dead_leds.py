@@ -1,7 +1,8 @@
 """The suite's renderer with a lens's reflections and dead LEDs (rigval simulate --ghosts, --dead-led): the
 reflections are counted as close pairs per camera and the spots without one measured where they were rendered;
-the dead LEDs are named. (At the renderer's default brightness, about a third of the spots with a reflection 3
-px away are recognised; the rest keep a bias of up to 0.7 px: tests/test_spot_fit.py has the bright case.)"""
+the dead LEDs are named. (At the renderer's default brightness a few spots with a faint reflection are still
+taken whole, with up to 0.7 px of bias: 10 of 609 labelled in this capture; tests/test_spot_fit.py has the
+bright case, where none is.)"""
 
 import json
 
@@ -24,11 +25,11 @@ def test_reflections_are_rejected_and_the_dead_led_is_named(tmp_path, capsys):
     assert main(["detect", str(folder), "--label", "--workers", "1", "--bit-depth", "8", "--gain", "4",
                  "--read-noise", "1.5"]) == 0
     det = pd.read_csv(folder / "detections.csv", dtype={"led_id": str}).dropna(subset=["led_id"])
-    # each labelled spot against the spot the image was rendered at (the simulator's detection): at least the
-    # 70 % without a reflection are within 0.1 px
+    # each labelled spot against the spot the image was rendered at (the simulator's detection): the spots with
+    # a reflection are rejected, those labelled are where they were rendered, but for a few
     joined = det.merge(truth, on=["frame", "camera", "led_id"], suffixes=("", "_rendered"))
     err = np.hypot(joined["u_px"] - joined["u_px_rendered"], joined["v_px"] - joined["v_px_rendered"])
-    assert (err < 0.1).sum() >= 0.6 * len(truth), (len(joined), len(truth))
+    assert len(joined) >= 0.6 * len(truth) and (err > 0.3).mean() < 0.03, (len(joined), np.sort(err)[-12:])
     quality = json.loads((folder / "detections.json").read_text())["quality"]
     assert sum(quality["rejected_close_pair"]) > 0                 # the reflections, counted per camera
     capsys.readouterr()

@@ -105,9 +105,10 @@ def test_twelve_bit_saturation_is_flagged_at_its_level():
 def test_a_reflection_3_px_from_an_led_at_40_percent_is_rejected_not_fitted_into_it():
     """A ghost beside each of 5 x 144 LEDs (the tests' own renderer, the sensor stated): 3 px away in a random
     direction, 40 % of the LED's flux, merged into one blob with it, which a circular fit would centre 0.5 px
-    off the LED. The fit's residuals are not point-symmetric: at least 97 % of such spots are flagged a close
-    pair and rejected (98.4 % over 20 grids when measured; the rest keep a 0.5 px bias, a known limit). The same
-    LEDs without their ghost are all kept, within 0.1 px, each found once."""
+    off the LED. The fit's residuals are not point-symmetric (the cubic template, and the companion test: a
+    spot-shaped excess beside the spot that its mirror image lacks): every such spot is flagged a close pair and
+    rejected, never taken for the LED. The same LEDs without their ghost are all kept, within 0.1 px, each
+    found once."""
     lost, rejected_clean = 0, 0
     for seed in range(5):
         rng = np.random.default_rng(100 + seed)
@@ -124,7 +125,7 @@ def test_a_reflection_3_px_from_an_led_at_40_percent_is_rejected_not_fitted_into
         assert np.array_equal(np.bincount(i, minlength=len(truth)), np.ones(len(truth), int))   # once each
         rejected_clean += int((~clean.accepted).sum())
         assert d[clean.accepted].max() < 0.1
-    assert lost <= 0.03 * 5 * len(GRID), lost
+    assert lost == 0, lost
     assert rejected_clean <= 1                                    # p = 1e-3 per spot
 
 

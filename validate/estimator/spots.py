@@ -43,6 +43,7 @@ FLAG_CLIPPED = 512        # a few pixels at the saturation level, left out of th
 FLAG_BLOOMED = 1024       # saturated, its saturated pixels a streak along a column (a sensor's blooming)
 REJECTING = (FLAG_SATURATED | FLAG_TRUNCATED | FLAG_ELONGATED | FLAG_TOO_LARGE | FLAG_TOO_SMALL | FLAG_NOT_FOUND
              | FLAG_BLENDED | FLAG_NOT_PREDICTED | FLAG_BLOOMED)
+COMPANION_CHI2 = 1.5      # the fit's reduced chi-square above which a second source is looked for
 BLOOM_ASPECT = 3.0        # saturated rows at least this many times the saturated columns ...
 BLOOM_MIN_ROWS = 5        # ... and at least this many rows
 
@@ -71,6 +72,7 @@ class SpotConfig(ConfigMixin):
     max_asymmetry: float = 13.8      # the fit's residual asymmetry (chi-square, 2 dof; p = 1e-3) beyond which a
                                      # spot is two sources, a reflection or an LED a few px away: a close pair
                                      # (tested where the sensor's gain is stated)
+    max_companion: float = 25.0      # the companion test (a squared z, the largest of 12): a second source beside
 
     def __post_init__(self):
         if self.bit_depth is not None and not 1 <= int(self.bit_depth) <= 32:
@@ -227,7 +229,7 @@ def _params(cfg: "SpotConfig", sat: float, noise: float) -> np.ndarray:
                      cfg.max_saturated_px, cfg.min_area_px, cfg.max_area_px, cfg.max_elongation,
                      0.0 if cfg.gain_e_per_dn is None else cfg.gain_e_per_dn, read_var, float(cfg.fit),
                      cfg.fit_half_px, cfg.max_dip_sigma, cfg.close_pair_px, cfg.black_level_dn or 0.0,
-                     cfg.max_asymmetry], float)
+                     cfg.max_asymmetry, cfg.max_companion], float)
 
 
 SQRT2 = np.sqrt(2.0)
@@ -368,6 +370,49 @@ def _residual_asymmetry(q, win, use, xa, ya, xs, ys, x0, y0, gain, var0, floor, 
 
 
 @kernel
+def _companion_test(q, win, use, xa, ya, xs, ys, x0, y0, gain, var0, floor, fxy):
+    """A second source beside a fitted spot: the residuals' amplitude in a spot-shaped template at a point
+    against the same at the point mirrored through the fitted centre (a point-symmetric spot, of any profile,
+    leaves them equal), as a squared z-score, the largest over 4 directions x 3 distances (1.5, 2.5 and 3.5 px).
+    ``fxy``: :func:`_fit_system`'s scratch (its rows are free after the fit)."""
+    nx, ny = xs.size, ys.size
+    inv_gain = 1.0 / gain if gain > 0 else 0.0
+    _pixel_profile(xs, q[0], q[2], fxy[0], fxy[1], fxy[2])
+    _pixel_profile(ys, q[1], q[2], fxy[3], fxy[4], fxy[5])
+    res = np.empty((ny, nx))
+    wt = np.empty((ny, nx))
+    for j in range(ny):
+        for i in range(nx):
+            model = q[3] * fxy[3, j] * fxy[0, i] + q[4] + q[5] * (xs[i] - x0) + q[6] * (ys[j] - y0)
+            wt[j, i] = use[j, i] / (var0 + max(model - floor, 0.0) * inv_gain)
+            res[j, i] = win[ya + j, xa + i] - model
+    best = 0.0
+    for k in range(4):
+        ang = k * np.pi / 4.0
+        ca, sa = np.cos(ang), np.sin(ang)
+        for d in (1.5, 2.5, 3.5):
+            amp = np.zeros(2)
+            inf = np.zeros(2)
+            for side in range(2):
+                sgn = 1.0 if side == 0 else -1.0
+                _pixel_profile(xs, q[0] + sgn * d * ca, q[2], fxy[6], fxy[7], fxy[8])
+                _pixel_profile(ys, q[1] + sgn * d * sa, q[2], fxy[9], fxy[10], fxy[11])
+                num, den = 0.0, 0.0
+                for j in range(ny):
+                    for i in range(nx):
+                        t = fxy[6, i] * fxy[9, j]
+                        num += wt[j, i] * res[j, i] * t
+                        den += wt[j, i] * t * t
+                if den <= 0.0:
+                    return 0.0
+                amp[side] = num / den
+                inf[side] = den
+            z2 = (amp[0] - amp[1]) ** 2 / (1.0 / inf[0] + 1.0 / inf[1])
+            best = max(best, z2)
+    return best
+
+
+@kernel
 def _cholesky_solve(N, g, lam, x, L):
     """Solve (N + lam diag(N)) x = g by Cholesky (N symmetric positive definite); False if it is not."""
     n = N.shape[0]
@@ -486,6 +531,9 @@ def _fit_gaussian(win, labels, sizes, c, u0, v0, x0, y0, s0, A0, bg, noise, gain
     out[4] = cost / max(n_use - 7, 1)
     out[5] = q[2]
     out[6] = _residual_asymmetry(q, win, use, xa, ya, xs, ys, x0, y0, gain, var0, floor, fxy)
+    # a misfit that may be a second source: the companion test (clean spots, chi2 about 1, skip its cost)
+    out[7] = _companion_test(q, win, use, xa, ya, xs, ys, x0, y0, gain, var0, floor, fxy) \
+        if out[4] > COMPANION_CHI2 else 0.0
     return 1
 
 
@@ -599,7 +647,7 @@ def _measure_window(image, u0, v0, w, h, p, pu, pv, out, n_out, scratch):
     # a background pixel's variance, as in the fit (:func:`_fit_gaussian`)
     rvar = read_var + max(bg - black, 0.0) / gain if (read_var > 0 and gain > 0) else (
         read_var if read_var > 0 else noise * noise)
-    fit_out = np.empty(7)
+    fit_out = np.empty(8)
     sizes = np.empty(n_comp, np.int64)
     for k in range(n_comp):
         sizes[k] = starts[k + 1] - starts[k]
@@ -640,6 +688,8 @@ def _measure_window(image, u0, v0, w, h, p, pu, pv, out, n_out, scratch):
                     m0 += val
                     mu += val * x
                     mv += val * y
+        if not m0 > 0.0:
+            continue       # no light above the background left in the support (levelled noise): nothing to measure
         cu = mu / m0
         cv = mv / m0
         peak = -np.inf
@@ -734,7 +784,7 @@ def _measure_window(image, u0, v0, w, h, p, pu, pv, out, n_out, scratch):
                 box, px, py, su0, sv0, s0 = new_box, new_px, new_py, fit_out[0], fit_out[1], fit_out[5]
             blended = code == -1
             fitted = code == 1
-            if fitted and gain > 0 and fit_out[6] > p[16]:
+            if fitted and gain > 0 and (fit_out[6] > p[16] or fit_out[7] > p[17]):
                 # a second source fitted into one: no single centre is right (tested only with the sensor's
                 # gain stated: without it the shot noise of a bright spot's core is not in the pixel variances)
                 blended = True
