@@ -41,12 +41,16 @@ def results():
     return {name: run_protocol(spec_of(name, **QUICK.get(name, {}))) for name in registry()}
 
 
+#: tables that list what was found wrong: empty when nothing is (every LED lit)
+FINDINGS = {"leds_never_seen"}
+
+
 @pytest.mark.slow
 def test_every_protocol_runs_end_to_end_with_all_tables_and_no_missing_numbers(results, tmp_path):
     for name, res in results.items():
         assert res.verdicts and res.tables, name
         for tname, df in res.tables.items():
-            assert len(df) > 0, (name, tname)
+            assert len(df) > 0 or tname in FINDINGS, (name, tname)
             num = df.select_dtypes("number").drop(columns=[c for c in df if c.startswith("paper_")])
             assert not num.isna().any().any(), (name, tname, num.columns[num.isna().any()].tolist())
         back = ProtocolResult.load(res.save(tmp_path / name))
