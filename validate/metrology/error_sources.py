@@ -15,6 +15,7 @@ protocol default), and a provenance sentence for the report.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import pandas as pd
@@ -41,6 +42,7 @@ class CameraCovariance:
     names: tuple
     covariance: np.ndarray
 
+    @cached_property
     def factor(self) -> np.ndarray:
         """A (n, n) ``A`` with ``A A' = covariance`` (a singular covariance allowed: two parameters moving
         together)."""
@@ -49,7 +51,7 @@ class CameraCovariance:
 
     def sample(self, rng) -> dict:
         """One draw ``{name: change}`` from N(0, covariance)."""
-        return dict(zip(self.names, self.factor() @ rng.normal(size=len(self.names))))
+        return dict(zip(self.names, self.factor @ rng.normal(size=len(self.names))))
 
 
 @dataclass
@@ -73,12 +75,6 @@ class ErrorSources:
     extrinsic: list
     intrinsic: list
     statements: pd.DataFrame
-
-    def basis(self, source: str, camera: str = "all") -> str:
-        t = self.statements
-        rows = t[(t["source"] == source) & ((t["camera"] == camera) | (camera == "all"))]
-        kinds = sorted(set(rows["basis"]))
-        return kinds[0] if len(kinds) == 1 else "mixed: " + ", ".join(kinds)
 
 
 def spot_scatter(camera: np.ndarray, led: np.ndarray, uv: np.ndarray, frame: np.ndarray, design_frame: int):

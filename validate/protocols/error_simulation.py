@@ -15,8 +15,7 @@ import numpy as np
 import pandas as pd
 
 from ..estimator.resection import cramer_rao_std, resect
-from ..geometry.transforms import (POSE_PARAMETERS, POSE_UNITS, make_transform, perturb_pose, pose_difference,
-                                   rotvec_to_matrix)
+from ..geometry.transforms import POSE_PARAMETERS, POSE_UNITS, perturb_pose, pose_difference
 from ..metrology.decision import decide_std
 from ..metrology.error_sources import error_sources, spot_scatter
 from ..metrology.statistics import std_interval
