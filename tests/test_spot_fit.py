@@ -129,6 +129,35 @@ def test_a_reflection_3_px_from_an_led_at_40_percent_is_rejected_not_fitted_into
     assert rejected_clean <= 1                                    # p = 1e-3 per spot
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("sigmas, flux, halo", [((2.0, 1.6), 3000.0, 0.0), ((2.0, 1.6), 12000.0, 0.0),
+                                                ((2.0, 1.6), 12000.0, 0.05)])
+def test_an_elliptical_rotated_spot_with_a_halo_is_centred_without_bias_at_the_bound(sigmas, flux, halo):
+    """The PSF of a wide lens's corner: 2.0 x 1.6 px turned 30 deg, with 5 % of its light in a 5 px halo (the
+    tests' own renderer, sub-sampled). The fit's model stays a circular Gaussian on a plane; a point-symmetric
+    spot of any profile leaves it unbiased, and its weights keep it near the bound of a model that knows the
+    shape. 300 spots at random sub-pixel places, each fit started from the moment centroid."""
+    from independent_spots import elliptical, elliptical_crb
+    rng = np.random.default_rng(int(flux) + int(100 * halo))
+    errs, rejected = [], 0
+    for _ in range(300):
+        c = np.array([12.3, 12.7]) + rng.uniform(-0.5, 0.5, 2)
+        mean = elliptical(25, c, flux, sigmas, np.radians(30.0), halo=halo)
+        img = np.clip(np.round(rng.poisson(mean * GAIN) / GAIN + rng.normal(0, READ, mean.shape)), 0, 4095)
+        s = extract_spots(img.astype(np.uint16), SENSOR)
+        k = int(np.argmin(np.hypot(*(s.uv - c).T)))
+        if s.accepted[k]:
+            errs.append(s.uv[k] - c)
+        else:
+            rejected += 1
+    assert rejected <= 3, rejected              # a symmetric spot is no close pair (false alarms about 1e-3 each)
+    e = np.array(errs)
+    bound = elliptical_crb((12.3, 12.7), flux, sigmas, np.radians(30.0), halo=halo)
+    assert np.all(np.abs(e.mean(axis=0)) < 0.005), e.mean(axis=0)          # about 4 standard errors
+    ratio = e.std(axis=0, ddof=1) / bound
+    assert np.all((ratio > 0.85) & (ratio < 1.2)), ratio
+
+
 def test_blooming_along_a_column_is_flagged_and_a_round_saturated_spot_is_not():
     """A saturated spot whose charge runs down its column (written here as a streak of full-scale pixels under
     it, as a CCD blooms) is flagged bloomed, counted apart; a round saturated spot only saturated."""
