@@ -30,7 +30,7 @@ import pandas as pd
 from ..estimator.acquisition import AcquisitionConfig, false_acceptance_bound
 from ..estimator.extrinsics import DISTORTION_FREED, observation_jacobians
 from ..estimator.resection import TO_REPORTED
-from ..geometry.transforms import POSE_PARAMETERS, make_transform, rotvec_to_matrix
+from ..geometry.transforms import POSE_PARAMETERS, rotvec_to_matrix
 from ..geometry.visibility import visible_points
 
 #: fewest observations (image points) a pose needs for a covariance: six parameters and some redundancy
@@ -95,8 +95,8 @@ def grid_poses(volume: WorkVolume, orientations: int = 8, R_world_rig0: np.ndarr
     R = np.stack([rotvec_to_matrix(np.radians([0.0, 0.0, a])) @ R0 for a in yaw])
     position = np.repeat(np.arange(len(xyz)), yaw.size)
     which = np.tile(np.arange(yaw.size), len(xyz))
-    T = np.stack([make_transform(R[o], xyz[p]) for p, o in zip(position, which)]) if len(position) else \
-        np.zeros((0, 4, 4))
+    T = np.zeros((len(position), 4, 4))
+    T[:, :3, :3], T[:, :3, 3], T[:, 3, 3] = R[which], xyz[position], 1.0
     return T, position, yaw[which]
 
 
