@@ -9,6 +9,7 @@ readers see only the files it writes.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import cv2
@@ -142,19 +143,154 @@ def _pixel_gaussian(lo, n, centre, sigma):
     return 0.5 * (erf((x + 0.5 - centre) / s) - erf((x - 0.5 - centre) / s))
 
 
-def render(size, uv, flux_dn, rng, sigma_px=1.2):
+@dataclass
+class Optics:
+    """What a real hall and real lenses add to the images (none of it by default: the clean lab).
+
+    ``gradient_dn``: ambient light rising from 0 to this many DN across each image (a hall with windows or lamps),
+    along a direction of its own per camera; ``patch_dn``: a bright patch of sun this high (a broad Gaussian,
+    sigma 12 % of the width) in the first camera's images. ``hot_pixels``: per camera, pixels stuck between a
+    quarter and full scale, at the same places in every frame. ``ghost_share``: the share of the LEDs whose
+    spot has a lens ghost (a reflection ``ghost_offset_px`` away along the image's radius, ``ghost_ratio`` as
+    bright), the same LEDs in every camera. ``dead``: indices of LEDs of the field that never light.
+    ``near_share``: the share of the LEDs that stand so near or shine so bright that their spots reach full scale
+    (``near_gain`` times their brightness). The PSF is ``sigma_px`` at the image centre and widens toward the
+    corners to ``corner_sigma_px`` (radial, tangential), turned with the radius, with a halo of ``halo_share``
+    of the light (sigma ``halo_sigma_px``) at the corners, growing with the radius squared. ``hand``:
+    ``(camera index, first frame, frames)``: a hand passes in front of that camera, hiding a third of its image
+    and lit by the hall (``hand_dn`` above the background, soft edges). ``dead_seen``: as many more dead LEDs,
+    picked by :func:`write_lab` among those its still pose's cameras see."""
+    gradient_dn: float = 0.0
+    patch_dn: float = 0.0
+    hot_pixels: int = 0
+    ghost_share: float = 0.0
+    ghost_offset_px: tuple = (3.0, 20.0)
+    ghost_ratio: tuple = (0.25, 0.4)
+    dead: tuple = ()
+    near_share: float = 0.0
+    near_gain: tuple = (12.0, 40.0)
+    sigma_px: float = 1.2
+    corner_sigma_px: tuple = (1.2, 1.2)
+    halo_share: float = 0.0
+    halo_sigma_px: float = 4.0
+    hand: tuple | None = None
+    hand_dn: float = 150.0
+    dead_seen: int = 0
+
+    @staticmethod
+    def hall(**changes) -> "Optics":
+        """The conditions of a real hall at once: a gradient of 200 DN, a patch of sun, 40 hot pixels per
+        camera, ghosts beside 5 % of the LEDs, 4 % of them near enough to saturate, a PSF of 1.3 px widening to
+        2.0 x 1.6 px with a 5 % halo in the corners, two LEDs the still pose sees dead, a hand in front of the
+        first camera for five frames of the dynamic session."""
+        return Optics(**{**dict(gradient_dn=200.0, patch_dn=300.0, hot_pixels=40, ghost_share=0.05,
+                                near_share=0.04, sigma_px=1.3, corner_sigma_px=(2.0, 1.6), halo_share=0.05,
+                                dead_seen=2, hand=(0, 15, 5)),
+                         **changes})
+
+    def psf(self, uv, size):
+        """Per spot: radial sigma (n,), tangential sigma (n,), radial direction (n, 2), halo share (n,)."""
+        c = np.array(size, float) / 2.0
+        d = np.asarray(uv, float) - c
+        rho2 = np.sum((d / c) ** 2, axis=1) / 2.0                       # 0 at the centre, 1 in a corner
+        radial = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
+        s_r = self.sigma_px + (self.corner_sigma_px[0] - self.sigma_px) * rho2
+        s_t = self.sigma_px + (self.corner_sigma_px[1] - self.sigma_px) * rho2
+        return s_r, s_t, radial, self.halo_share * rho2
+
+    def per_led(self, n_leds: int):
+        """The LEDs' fixed conditions, the same in every session of the lab: brightness factor (n,) (0: dead),
+        ghost offset px (n,) and ratio (n,) (NaN: no ghost)."""
+        rng = np.random.default_rng(97)
+        gain = np.where(rng.random(n_leds) < self.near_share, rng.uniform(*self.near_gain, n_leds), 1.0)
+        gain[list(self.dead)] = 0.0
+        ghosted = rng.random(n_leds) < self.ghost_share
+        offset = np.where(ghosted, rng.uniform(*self.ghost_offset_px, n_leds), np.nan)
+        return gain, offset, np.where(ghosted, rng.uniform(*self.ghost_ratio, n_leds), np.nan)
+
+    def hot(self, size, camera: int):
+        """A camera's hot pixels: flat indices (m,) and their DN (m,), the same in every frame."""
+        rng = np.random.default_rng(1000 + camera)
+        w, h = size
+        return rng.choice(w * h, self.hot_pixels, replace=False), rng.uniform(0.25, 1.0, self.hot_pixels) * (
+            2 ** SENSOR["bit_depth"] - 1)
+
+
+#: the sub-pixel samples per pixel side of an elliptical spot (the midpoint rule: no shift of a symmetric spot)
+SUBSAMPLES = 5
+
+
+def _elliptical_spot(mean, u, v, flux, s_r, s_t, radial):
+    """Add a rotated elliptical Gaussian spot of ``flux`` DN at (u, v), integrated over each pixel by sub-sampling."""
+    h, w = mean.shape
+    r = int(np.ceil(6 * max(s_r, s_t)))
+    x0, y0 = max(int(np.floor(u)) - r, 0), max(int(np.floor(v)) - r, 0)
+    x1, y1 = min(int(np.floor(u)) + r + 1, w), min(int(np.floor(v)) + r + 1, h)
+    sub = (np.arange(SUBSAMPLES) + 0.5) / SUBSAMPLES - 0.5
+    xs = (np.arange(x0, x1)[:, None] + sub).ravel() - u
+    ys = (np.arange(y0, y1)[:, None] + sub).ravel() - v
+    a = xs[None, :] * radial[0] + ys[:, None] * radial[1]                 # along the radius
+    b = -xs[None, :] * radial[1] + ys[:, None] * radial[0]                # across it
+    g = np.exp(-0.5 * ((a / s_r) ** 2 + (b / s_t) ** 2)) / (2 * np.pi * s_r * s_t * SUBSAMPLES ** 2)
+    mean[y0:y1, x0:x1] += flux * g.reshape(y1 - y0, SUBSAMPLES, x1 - x0, SUBSAMPLES).sum(axis=(1, 3))
+
+
+def _round_spot(mean, u, v, flux, sigma):
+    h, w = mean.shape
+    r = int(np.ceil(6 * sigma))
+    x0, y0 = max(int(np.floor(u)) - r, 0), max(int(np.floor(v)) - r, 0)
+    x1, y1 = min(int(np.floor(u)) + r + 1, w), min(int(np.floor(v)) + r + 1, h)
+    mean[y0:y1, x0:x1] += flux * np.outer(_pixel_gaussian(y0, y1 - y0, v, sigma), _pixel_gaussian(x0, x1 - x0, u, sigma))
+
+
+def _hall_light(size, optics, camera, frame):
+    """The background (H, W) DN of ``camera`` in ``frame`` under ``optics``, and the mask of the pixels a hand hides."""
+    w, h = size
+    a = np.radians(35.0 + 70.0 * camera)
+    x, y = np.arange(w)[None, :] / w, np.arange(h)[:, None] / h
+    ramp = np.cos(a) * x + np.sin(a) * y
+    ramp = (ramp - ramp.min()) / (ramp.max() - ramp.min())
+    mean = BACKGROUND_DN + optics.gradient_dn * ramp
+    if optics.patch_dn and camera == 0:
+        mean = mean + optics.patch_dn * np.exp(-0.5 * (((x - 0.7) * w) ** 2 + ((y - 0.35) * h) ** 2) / (0.12 * w) ** 2)
+    hidden = np.zeros((h, w), bool)
+    if optics.hand is not None and optics.hand[0] == camera and optics.hand[1] <= frame < sum(optics.hand[1:]):
+        edge = (x - 0.3 - 0.1 * (frame - optics.hand[1])) * w        # the hand's edge moves across the image
+        hidden = np.broadcast_to(edge < 0, (h, w))
+        mean = mean + optics.hand_dn / (1.0 + np.exp(edge / 15.0))        # soft edge, 15 px
+    return np.asarray(mean, float), hidden
+
+
+def render(size, uv, flux_dn, rng, sigma_px=1.2, *, optics=None, camera=0, frame=0, ghosts=None, hot=None):
     """A 12-bit image in a uint16 array (H, W): erf-integrated Gaussian spots of ``flux_dn`` at ``uv`` (n, 2)
     on a background with a gradient; shot noise at SENSOR's gain (normal with the Poisson variance: at the
     background's 480 electrons and above the two agree to well below the read noise), Gaussian read noise,
-    quantised and clipped at 12 bits."""
+    quantised and clipped at 12 bits. With ``optics`` (:class:`Optics`), what a real hall adds: its light,
+    the PSF over the field, ``ghosts`` ({index into ``uv``: (offset px, brightness ratio)}), a hand in ``frame``
+    of ``camera``, and the ``hot`` pixels ((m,) flat indices, (m,) DN) set last."""
     w, h = size
-    mean = (BACKGROUND_DN + 0.004 * (np.arange(w) - w / 2))[None, :] - 0.003 * (np.arange(h) - h / 2)[:, None]
-    r = int(np.ceil(6 * sigma_px))
-    for (u, v), f in zip(uv, flux_dn):
-        x0, y0 = max(int(np.floor(u)) - r, 0), max(int(np.floor(v)) - r, 0)
-        x1, y1 = min(int(np.floor(u)) + r + 1, w), min(int(np.floor(v)) + r + 1, h)
-        mean[y0:y1, x0:x1] += f * np.outer(_pixel_gaussian(y0, y1 - y0, v, sigma_px),
-                                           _pixel_gaussian(x0, x1 - x0, u, sigma_px))
+    if optics is None:
+        mean = (BACKGROUND_DN + 0.004 * (np.arange(w) - w / 2))[None, :] - 0.003 * (np.arange(h) - h / 2)[:, None]
+        r = int(np.ceil(6 * sigma_px))
+        for (u, v), f in zip(uv, flux_dn):
+            x0, y0 = max(int(np.floor(u)) - r, 0), max(int(np.floor(v)) - r, 0)
+            x1, y1 = min(int(np.floor(u)) + r + 1, w), min(int(np.floor(v)) + r + 1, h)
+            mean[y0:y1, x0:x1] += f * np.outer(_pixel_gaussian(y0, y1 - y0, v, sigma_px),
+                                               _pixel_gaussian(x0, x1 - x0, u, sigma_px))
+    else:
+        mean, hidden = _hall_light(size, optics, camera, frame)
+        uv, flux_dn = np.asarray(uv, float).reshape(-1, 2), np.asarray(flux_dn, float)
+        seen = ~hidden[np.clip(uv[:, 1].astype(int), 0, h - 1), np.clip(uv[:, 0].astype(int), 0, w - 1)]
+        s_r, s_t, radial, halo = optics.psf(uv, size)
+        for i in np.flatnonzero(seen):
+            _elliptical_spot(mean, uv[i, 0], uv[i, 1], flux_dn[i] * (1 - halo[i]), s_r[i], s_t[i], radial[i])
+            if halo[i] > 0:
+                _round_spot(mean, uv[i, 0], uv[i, 1], flux_dn[i] * halo[i], optics.halo_sigma_px)
+        for i, (offset, ratio) in (ghosts or {}).items():
+            if seen[i]:
+                g = uv[i] + offset * radial[i]
+                if 8 < g[0] < w - 9 and 8 < g[1] < h - 9 and not hidden[int(g[1]), int(g[0])]:
+                    _elliptical_spot(mean, g[0], g[1], flux_dn[i] * ratio, s_r[i], s_t[i], radial[i])
     sd = np.maximum(mean, 0)                    # in place, the same operations in the same order: the same image
     sd /= SENSOR["gain_e_per_dn"]
     sd += SENSOR["read_noise_dn"] ** 2
@@ -164,6 +300,8 @@ def render(size, uv, flux_dn, rng, sigma_px=1.2):
     dn += mean
     np.round(dn, out=dn)
     np.clip(dn, 0, 2 ** SENSOR["bit_depth"] - 1, out=dn)
+    if hot is not None:
+        dn.ravel()[hot[0]] = hot[1]
     return dn.astype(np.uint16)
 
 
@@ -187,12 +325,15 @@ WRITE_PARAMETERS = {".png": [], ".tif": [cv2.IMWRITE_TIFF_COMPRESSION, 1]}
 
 
 def write_session(folder, poses, *, cams_nominal, ids, xyz_nominal, normals, cams_true=None, xyz_true=None,
-                  rate_hz=10.0, seed=0, extra_yaml=None, references=None, session_id="LAB7", image_format=".png"):
+                  rate_hz=10.0, seed=0, extra_yaml=None, references=None, session_id="LAB7", image_format=".png",
+                  optics=None):
     """A session folder of images only: ``poses`` (n, 4, 4) true ``T_world_rig`` per frame, rendered from the
     true cameras and field (``cams_true``, ``xyz_true``; default the nominal ones), while ``rig.yaml`` and
     ``control_field.csv`` hold the nominal ones. ``references``: {name: DataFrame} under reference/.
     ``image_format``: ``".png"`` or ``".tif"`` (uncompressed, as a high-speed camera's software writes it);
-    both lossless, so the pixels are the same either way."""
+    both lossless, so the pixels are the same either way. ``optics``: what a real hall adds (:class:`Optics`);
+    then the true image position of every LED lit in each image (and whether a ghost is beside it) is written
+    beside the folder, to ``<folder>.truth.csv``, where the suite does not look."""
     from pathlib import Path
     import cv2 as _cv2
     import pandas as pd
@@ -203,13 +344,31 @@ def write_session(folder, poses, *, cams_nominal, ids, xyz_nominal, normals, cam
     rng = np.random.default_rng(seed)
     flux = rng.uniform(2500.0, 5000.0, len(ids))              # each LED's brightness, DN summed over its spot
     times = np.arange(len(poses)) / rate_hz
+    truth = []
+    if optics is not None:
+        gain, ghost_offset, ghost_ratio = optics.per_led(len(ids))
+        flux = flux * gain
     for f, T in enumerate(poses):
         for k, leds, uv in observe(cams_true, xyz_true, normals, T):
             cam_dir = folder / "images" / cams_nominal[k].name
             cam_dir.mkdir(exist_ok=True)
-            _cv2.imwrite(str(cam_dir / f"{f:06d}{image_format}"), render(cams_true[k].size, uv, flux[leds], rng),
-                         WRITE_PARAMETERS[image_format])
+            if optics is None:
+                image = render(cams_true[k].size, uv, flux[leds], rng)
+            else:
+                lit = flux[leds] > 0
+                leds, uv = leds[lit], uv[lit]
+                ghosts = {i: (ghost_offset[j], ghost_ratio[j]) for i, j in enumerate(leds) if ghost_offset[j] > 0}
+                image = render(cams_true[k].size, uv, flux[leds], rng, optics=optics, camera=k, frame=f,
+                               ghosts=ghosts, hot=optics.hot(cams_true[k].size, k))
+                truth.append(pd.DataFrame({"frame": f, "camera": cams_nominal[k].name, "led_id": ids[leds],
+                                           "u_px": uv[:, 0], "v_px": uv[:, 1], "peak_dn": image[
+                                               np.clip(np.rint(uv[:, 1]).astype(int), 0, image.shape[0] - 1),
+                                               np.clip(np.rint(uv[:, 0]).astype(int), 0, image.shape[1] - 1)],
+                                           "ghosted": [i in ghosts for i in range(len(leds))]}))
+            _cv2.imwrite(str(cam_dir / f"{f:06d}{image_format}"), image, WRITE_PARAMETERS[image_format])
     pd.DataFrame({"frame": np.arange(len(poses)), "time_s": times}).to_csv(folder / "frames.csv", index=False)
+    if truth:
+        pd.concat(truth).to_csv(folder.with_name(folder.name + ".truth.csv"), index=False)
     write_rig_file(folder / "rig.yaml", cams_nominal)
     pd.DataFrame({"led_id": ids, "x_mm": xyz_nominal[:, 0], "y_mm": xyz_nominal[:, 1], "z_mm": xyz_nominal[:, 2],
                   "sigma_mm": 0.02}).to_csv(folder / "control_field.csv", index=False, float_format="%.4f")
@@ -331,7 +490,7 @@ ENCODER = {"role": "rotary table encoder", "maker": "Lab Seven Metrology", "mode
 def write_lab(root, *, field_scale_ppm=0.0, turned_camera=None, turn_deg=0.0, seed=11,
               static_frames=12, frames_per_station=3, n_pairs=5, protocols=ALL_PROTOCOLS,
               speeds_deg_s=(10.0, 20.0), sweep_s=2.4, dynamic_s=4.0, rate_hz=10.0, relative_pose_stations=5,
-              image_format=".png"):
+              image_format=".png", optics=None):
     """A lab's sessions, images only, one per protocol of ``protocols``: ``{protocol: folder}``. Static
     repeatability (``static_frames`` of one still pose), distance (``n_pairs`` station pairs with the laser
     tracker's export), operating speed (a folder of one session per table speed in ``speeds_deg_s``, each
@@ -341,7 +500,9 @@ def write_lab(root, *, field_scale_ppm=0.0, turned_camera=None, turn_deg=0.0, se
     ``field_scale_ppm``: the LEDs really stand scaled about their centroid (the survey file is nominal);
     ``turned_camera``: that camera really turned by ``turn_deg`` about its optical axis' normal (the rig file
     is nominal). The still sessions' images are ``image_format`` files (``".png"`` or ``".tif"``); the moving
-    sessions' (operating speed, dynamic) are uncompressed TIFF, as a high-speed camera writes them."""
+    sessions' (operating speed, dynamic) are uncompressed TIFF, as a high-speed camera writes them.
+    ``optics``: what a real hall adds to every image (:class:`Optics`); its ``dead_seen`` LEDs, picked among those
+    the still pose's cameras see, never light, and its hand passes in the dynamic session only."""
     from pathlib import Path
     import pandas as pd
     root = Path(root)
@@ -355,11 +516,17 @@ def write_lab(root, *, field_scale_ppm=0.0, turned_camera=None, turn_deg=0.0, se
         k = [cam.name for cam in cams].index(turned_camera)
         dR = Rotation.from_rotvec(np.radians(turn_deg) * np.array([1.0, 0.0, 0.0])).as_matrix()
         cams_true[k].T_rig_cam[:3, :3] = cams_true[k].T_rig_cam[:3, :3] @ dR
+    T_static = random_rig_pose(rng)
+    still_optics = moving_optics = optics
+    if optics is not None:
+        seen = np.unique(np.concatenate([leds for _, leds, _ in observe(cams_true, xyz_true, normals, T_static)]))
+        dead = tuple(optics.dead) + tuple(int(i) for i in np.random.default_rng(5).choice(seen, optics.dead_seen, False))
+        moving_optics = dataclasses.replace(optics, dead=dead)
+        still_optics = dataclasses.replace(moving_optics, hand=None)
     common = dict(cams_nominal=cams, ids=ids, xyz_nominal=xyz, normals=normals, cams_true=cams_true, xyz_true=xyz_true,
-                  image_format=image_format)
+                  image_format=image_format, optics=still_optics)
     moving = {**common, "image_format": ".tif"}
     out = {}
-    T_static = random_rig_pose(rng)
     if "static_repeatability" in protocols:
         out["static_repeatability"] = write_session(root / "static", np.repeat(T_static[None], static_frames, 0),
                                                     seed=seed + 1, session_id="LAB7-STATIC", **common)
@@ -417,5 +584,6 @@ def write_lab(root, *, field_scale_ppm=0.0, turned_camera=None, turn_deg=0.0, se
         T = free_hand_poses(random_rig_pose(rng), times, seed=seed + 20)
         out["dynamic"] = write_session(root / "dynamic", T, seed=seed + 21, rate_hz=rate_hz,
                                        extra_yaml={"instruments": [PROBE]}, session_id="LAB7-DYN",
-                                       references={"probe_poses": probe_stream(T, times, rng)}, **moving)
+                                       references={"probe_poses": probe_stream(T, times, rng)},
+                                       **{**moving, "optics": moving_optics})
     return {name: out[name] for name in protocols}

@@ -34,3 +34,56 @@ def test_a_ramp_of_200_dn_leaves_the_labelled_spots_as_they_are(tmp_path):
     err = {k: np.hypot(v["u_px"] - v["true_u_px"], v["v_px"] - v["true_v_px"]) for k, v in found.items()}
     assert np.sqrt(np.mean(err["ramp"] ** 2)) <= 1.1 * np.sqrt(np.mean(err["even"] ** 2)), \
         (np.sqrt(np.mean(err["ramp"] ** 2)), np.sqrt(np.mean(err["even"] ** 2)))
+
+
+def test_the_renderers_field_psf_keeps_the_light_and_has_the_stated_moments():
+    """An elliptical spot of the suite's renderer against closed forms: its light is the flux asked for, its
+    intensity-weighted centre the centre asked for, and its second moments sigma^2 along and across the radius
+    (plus the 1/12 px^2 of a pixel's width)."""
+    from rigval.simulate.render import add_elliptical_spots, field_psf
+    cfg = RenderConfig(spot_sigma_px=1.3, corner_sigma_radial_px=2.0, corner_sigma_tangential_px=1.6)
+    shape = (480, 640)
+    centre = np.array([[603.37, 27.81]])                       # near the top right corner
+    sr, st, radial = field_psf(centre, shape, cfg)
+    rho2 = np.sum(((centre - [320, 240]) / [320, 240]) ** 2) / 2
+    assert sr[0] == pytest.approx(1.3 + 0.7 * rho2) and st[0] == pytest.approx(1.3 + 0.3 * rho2)
+    img = np.zeros(shape)
+    add_elliptical_spots(img, centre, np.array([5000.0]), sr, st, radial)
+    v, u = np.mgrid[:shape[0], :shape[1]]
+    total = img.sum()
+    assert total == pytest.approx(5000.0, rel=1e-6)
+    mean = np.array([(img * u).sum(), (img * v).sum()]) / total
+    assert np.allclose(mean, centre[0], atol=2e-4)
+    d = np.stack([u - mean[0], v - mean[1]], -1)
+    along = d @ radial[0]
+    across = d @ np.array([-radial[0, 1], radial[0, 0]])
+    # the pixel's width adds 1/12 px^2 to each axis of the grid; along a tilted axis it adds the same
+    assert (img * along ** 2).sum() / total == pytest.approx(sr[0] ** 2 + 1 / 12, rel=2e-3)
+    assert (img * across ** 2).sum() / total == pytest.approx(st[0] ** 2 + 1 / 12, rel=2e-3)
+
+
+@pytest.mark.slow
+def test_the_suites_renderer_with_every_condition_of_a_real_hall_at_once(tmp_path):
+    """rigval simulate's conditions together: a ramp of 200 DN, ghosts beside 5 % of the spots, 40 hot pixels per
+    camera, a PSF widening to 2.0 x 1.6 px in the corners, a dead LED, a hand in front of cam0 for 2 frames.
+    Every label is its LED, at its true place; no hot pixel, ghost or hand is labelled; cam0 has no spot while
+    the hand is there; nearly as many spots are labelled as in the clean capture."""
+    labelled = {}
+    for name, argv in (("clean", []), ("hall", ["--background-gradient-dn", "200", "--ghosts", "0.05",
+                                                 "--hot-pixels", "40", "--corner-psf", "2.0,1.6",
+                                                 "--dead-led", "L012", "--hand", "cam0:2:2"])):
+        assert main(["simulate", str(tmp_path / name), "--frames", "5", "--render", "5", "--unlabelled",
+                     *argv]) == 0
+        assert main(["detect", str(tmp_path / name), "--label", "--workers", "1", "--force"]) == 0
+        det = pd.read_csv(tmp_path / name / "detections.csv", dtype={"led_id": str})
+        truth = pd.read_csv(tmp_path / name / "ground_truth" / "detections.csv", dtype={"true_led_id": str})
+        labelled[name] = det[det["led_id"].notna()]
+        # each label names an LED that camera really saw in that frame (the suite renders each spot at its
+        # detection, 1.2 px from the true projection: the label is checked, the centre by the test above)
+        seen = set(zip(truth["frame"], truth["camera"], truth["true_led_id"]))
+        assert all(k in seen for k in zip(labelled[name]["frame"], labelled[name]["camera"], labelled[name]["led_id"]))
+    hall, clean = labelled["hall"], labelled["clean"]
+    assert not ((hall["camera"] == "cam0") & hall["frame"].isin([2, 3])).any()
+    assert "L012" not in set(hall["led_id"])
+    expected = clean[~(((clean["camera"] == "cam0") & clean["frame"].isin([2, 3])) | (clean["led_id"] == "L012"))]
+    assert len(hall) >= 0.95 * len(expected), (len(hall), len(expected))

@@ -45,6 +45,29 @@ NON_NEGATIVE_INT = _number(int, 0)
 RATIO = _number(float, 0, 1, low_open=True)
 
 
+def _sigma_pair(text: str) -> tuple:
+    try:
+        pair = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        pair = ()
+    if len(pair) != 2 or not all(0.3 <= x <= 50.0 for x in pair):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected two sigmas in px, 0.3 to 50, as RADIAL,TANGENTIAL "
+                                         "(e.g. 2.0,1.6)")
+    return pair
+
+
+def _hand(text: str) -> dict:
+    camera, _, rest = text.partition(":")
+    try:
+        first, frames = (int(x) for x in rest.split(":"))
+        if not camera or first < 0 or frames < 1:
+            raise ValueError
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected CAMERA:FIRST:FRAMES, a camera name (or 'all'), the "
+                                         "first frame >= 0 and a count >= 1 (e.g. cam0:10:5)") from None
+    return {"camera": camera, "first_frame": first, "n_frames": frames}
+
+
 def _progress(total: int, desc: str):
     from tqdm import tqdm
     return tqdm(total=total, desc=desc, unit="frame", disable=not sys.stderr.isatty(), leave=False)
@@ -59,10 +82,13 @@ def _cmd_simulate(args) -> int:
     from .simulate.render import RenderConfig
     cfg = CaptureConfig(n_frames=args.frames, render_frames=args.render, seed=args.seed, frame_rate_hz=args.rate,
                         spurious_per_camera=args.spurious, labelled=not args.unlabelled,
-                        dead_leds=list(args.dead_led or []))
+                        dead_leds=list(args.dead_led or []), occlusions=list(args.hand or []))
     render = RenderConfig(**({"background_gradient_dn": args.background_gradient_dn}
                              if args.background_gradient_dn is not None else {}),
-                          **({"ghost_fraction": args.ghosts} if args.ghosts is not None else {}))
+                          **({"ghost_fraction": args.ghosts} if args.ghosts is not None else {}),
+                          hot_pixels=args.hot_pixels,
+                          **(dict(zip(("corner_sigma_radial_px", "corner_sigma_tangential_px"), args.corner_psf))
+                             if args.corner_psf else {}))
     if args.motion == "static":
         session = simulate_static(cfg=cfg, render=render)
     else:
@@ -979,6 +1005,14 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--ghosts", type=RATIO, default=None, metavar="FRACTION",
                    help="rendered images: the share of spots with a lens reflection beside them, 3 px away at 40 %% "
                         "of their brightness (default 0)")
+    s.add_argument("--hot-pixels", type=NON_NEGATIVE_INT, default=0, metavar="N",
+                   help="rendered images: N hot pixels per camera, stuck at a quarter to full scale (default 0)")
+    s.add_argument("--corner-psf", type=_sigma_pair, default=None, metavar="RADIAL,TANGENTIAL",
+                   help="rendered images: the PSF's sigmas in the image corners, px, along and across the radius; "
+                        "it widens from the centre's 1.3 px with the radius squared (a wide lens: 2.0,1.6)")
+    s.add_argument("--hand", type=_hand, action="append", metavar="CAMERA:FIRST:FRAMES",
+                   help="a hand in front of camera CAMERA (or 'all') from frame FIRST for FRAMES frames: its spots "
+                        "hidden, its rendered images lit by the hand (repeatable)")
     s.add_argument("--dead-led", action="append", metavar="LED",
                    help="an LED of the field that never lights (dead or covered): the capture has no spot of it "
                         "(repeatable)")

@@ -166,7 +166,7 @@ def simulate_sequence(scene: Scene | None, times: np.ndarray, poses: np.ndarray,
         if frame < cfg.render_frames:
             frame_rows.append((frame, stamped[frame]))
             _render_frame_images(scene, images, frame, c, l, u, poses_start[frame], poses_end[frame],
-                                 brightness, render, rng)
+                                 brightness, render, rng, occluded)
 
     counts = np.array([p[0].size for p in parts], int)
     frame_of = np.repeat(np.arange(len(poses)), counts)
@@ -197,8 +197,9 @@ def simulate_sequence(scene: Scene | None, times: np.ndarray, poses: np.ndarray,
                    GroundTruth(gt_poses, gt_det, scene.rig, scene.control_field))
 
 
-def _render_frame_images(scene, images, frame, cam, led, uv, T_start, T_end, brightness, render, rng):
-    """Images of one frame: each spot centred on its detection, smeared along its exposure path."""
+def _render_frame_images(scene, images, frame, cam, led, uv, T_start, T_end, brightness, render, rng, occluded):
+    """Images of one frame: each spot centred on its detection, smeared along its exposure path; an occluded
+    camera (``occluded`` (C,) bool) shows the hand in front of it."""
     path = None
     if not np.allclose(T_start, T_end):
         c0, l0, u0 = visible_leds(scene, T_start, margin_px=-50.0)
@@ -211,7 +212,7 @@ def _render_frame_images(scene, images, frame, cam, led, uv, T_start, T_end, bri
         sel = cam == k
         images[(frame, camera.name)] = render_frame(
             (camera.height, camera.width), uv[sel], brightness[led[sel]], render, rng,
-            None if path is None else path[sel])
+            None if path is None else path[sel], camera=k, hand=bool(occluded[k]))
 
 
 def default_session(**capture_overrides) -> Session:

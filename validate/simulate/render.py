@@ -3,7 +3,9 @@
 A spot is a 2-D Gaussian point-spread function integrated exactly over each pixel
 (so its intensity-weighted centre is the true centre to ~1e-9 px), optionally
 smeared along a motion path, on a background with a gradient, with shot and read
-noise, clipped at saturation and quantized to 8 or 16 bits.
+noise, clipped at saturation and quantized to 8 or 16 bits. On request what real optics add:
+a PSF that widens and turns elliptical toward the corners (sampled on a sub-pixel grid), lens
+ghosts beside the spots, hot pixels, and a hand lit by the hall in front of an occluded camera.
 """
 
 from __future__ import annotations
@@ -21,7 +23,9 @@ class RenderConfig(ConfigMixin):
     BOUNDS = {"bit_depth": (1, 16), "background_dn": (0.0, None), "background_gradient_dn": (0.0, None),
               "read_noise_dn": (0.0, None), "gain_e_per_dn": POSITIVE, "spot_sigma_px": (0.3, 50.0),
               "spot_peak_dn": POSITIVE, "spot_peak_spread": (0.0, 1.0), "motion_samples": (1, 1000),
-              "ghost_fraction": (0.0, 1.0), "ghost_offset_px": (0.0, 100.0), "ghost_ratio": (0.0, 10.0)}
+              "ghost_fraction": (0.0, 1.0), "ghost_offset_px": (0.0, 100.0), "ghost_ratio": (0.0, 10.0),
+              "hot_pixels": (0, 100000), "corner_sigma_radial_px": (0.0, 50.0),
+              "corner_sigma_tangential_px": (0.0, 50.0), "hand_dn": (0.0, None)}
 
     bit_depth: int = 8
     background_dn: float = 12.0
@@ -35,7 +39,14 @@ class RenderConfig(ConfigMixin):
     ghost_fraction: float = 0.0             # share of the spots with a reflection beside them (a lens ghost)
     ghost_offset_px: float = 3.0            # ... this far from the spot, in a random direction
     ghost_ratio: float = 0.4                # ... this bright against the spot
+    hot_pixels: int = 0                     # per camera, stuck at a quarter to full scale, the same in every frame
+    corner_sigma_radial_px: float = 0.0     # the PSF in the image corners along the radius (0: as at the centre) ...
+    corner_sigma_tangential_px: float = 0.0  # ... and across it; it widens with the radius squared
+    hand_dn: float = 150.0                  # a hand in front of an occluded camera, lit by the hall this much
 
+    @property
+    def psf_varies(self) -> bool:
+        return bool(self.corner_sigma_radial_px or self.corner_sigma_tangential_px)
 
     @property
     def saturation_dn(self) -> int:
@@ -89,8 +100,11 @@ def add_streak(image: np.ndarray, centre, length_px: float, width_px: float, ang
 
 
 def background(shape, cfg: RenderConfig) -> np.ndarray:
+    """The frame's background (H, W) DN: ``background_dn`` plus ambient light rising by ``background_gradient_dn``
+    from the top left corner to the bottom right (light is added, never taken away: the dark corner stays at
+    ``background_dn``)."""
     H, W = shape
-    ramp = np.linspace(-0.5, 0.5, W)[None, :] + 0.5 * np.linspace(-0.5, 0.5, H)[:, None]
+    ramp = (np.linspace(0.0, 1.0, W)[None, :] + 0.5 * np.linspace(0.0, 1.0, H)[:, None]) / 1.5
     return cfg.background_dn + cfg.background_gradient_dn * ramp
 
 
@@ -102,19 +116,85 @@ def expose(signal: np.ndarray, cfg: RenderConfig, rng: np.random.Generator) -> n
     return np.clip(np.rint(noisy), 0, cfg.saturation_dn).astype(dtype)
 
 
+def field_psf(centres: np.ndarray, shape, cfg: RenderConfig):
+    """The PSF at each spot of a lens whose spot widens toward the corners: radial and tangential sigmas (k,) px
+    and the radial direction (k, 2), from ``cfg.spot_sigma_px`` at the image centre to the corner sigmas."""
+    H, W = shape
+    half = np.array([W, H], float) / 2.0
+    d = centres - half
+    rho2 = np.sum((d / half) ** 2, axis=1) / 2.0          # 0 at the centre, 1 in a corner
+    grow = lambda corner: cfg.spot_sigma_px + ((corner or cfg.spot_sigma_px) - cfg.spot_sigma_px) * rho2  # noqa: E731
+    radial = d / np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-9)[:, None]
+    return grow(cfg.corner_sigma_radial_px), grow(cfg.corner_sigma_tangential_px), radial
+
+
+def add_elliptical_spots(image: np.ndarray, centres: np.ndarray, flux: np.ndarray, sigma_radial: np.ndarray,
+                         sigma_tangential: np.ndarray, radial: np.ndarray, oversample: int = 5) -> None:
+    """Add rotated elliptical Gaussian spots in place, each integrated over its pixels on an ``oversample`` x
+    ``oversample`` grid of sub-pixel midpoints (no shift of a point-symmetric spot).
+
+    Parameters
+    ----------
+    image : (H, W) float array.
+    centres : (k, 2) px.
+    flux : (k,) DN, each spot's light summed over its pixels.
+    sigma_radial, sigma_tangential : (k,) px, along and across ``radial`` (k, 2), unit vectors.
+    """
+    H, W = image.shape
+    step = (np.arange(oversample) + 0.5) / oversample - 0.5
+    for k in range(centres.shape[0]):
+        sr, st = sigma_radial[k], sigma_tangential[k]
+        r = int(np.ceil(5.0 * max(sr, st)))
+        u, v = centres[k]
+        u0, v0 = max(int(np.floor(u)) - r, 0), max(int(np.floor(v)) - r, 0)
+        u1, v1 = min(int(np.floor(u)) + r + 2, W), min(int(np.floor(v)) + r + 2, H)
+        if u0 >= u1 or v0 >= v1:
+            continue
+        dx = np.add.outer(np.arange(u0, u1) - u, step).ravel()
+        dy = np.add.outer(np.arange(v0, v1) - v, step).ravel()
+        along = np.add.outer(dy * radial[k, 1], dx * radial[k, 0])
+        across = np.add.outer(dy * radial[k, 0], -dx * radial[k, 1])
+        density = np.exp(-0.5 * ((along / sr) ** 2 + (across / st) ** 2)) / (2.0 * np.pi * sr * st)
+        image[v0:v1, u0:u1] += flux[k] / oversample**2 * density.reshape(v1 - v0, oversample, u1 - u0,
+                                                                         oversample).sum(axis=(1, 3))
+
+
+def hot_pixels(shape, cfg: RenderConfig, camera: int):
+    """A camera's hot pixels: flat indices (m,) and DN (m,), the same in every frame (seeded by the camera)."""
+    rng = np.random.default_rng([7919, camera])
+    return (rng.choice(shape[0] * shape[1], cfg.hot_pixels, replace=False),
+            np.rint(rng.uniform(0.25, 1.0, cfg.hot_pixels) * cfg.saturation_dn))
+
+
+def _spots(img, centres, peaks, cfg: RenderConfig, path):
+    if cfg.psf_varies and path is None:
+        # the light of a spot stays as it is at the centre; its peak falls as it widens
+        add_elliptical_spots(img, centres, peaks * 2.0 * np.pi * cfg.spot_sigma_px**2, *field_psf(centres, img.shape, cfg))
+    else:
+        add_spots(img, centres, peaks, cfg.spot_sigma_px, path, cfg.motion_samples)
+
+
 def render_frame(shape, centres, peaks, cfg: RenderConfig, rng: np.random.Generator,
-                 path=None) -> np.ndarray:
-    """One camera frame with spots at ``centres`` (k, 2) px of ``peaks`` (k,) DN."""
+                 path=None, camera: int = 0, hand: bool = False) -> np.ndarray:
+    """One frame of camera index ``camera`` with spots at ``centres`` (k, 2) px of ``peaks`` (k,) DN; ``hand``:
+    a hand over the lens, out of focus and lit by the hall from one side (its spots are hidden by the caller). A PSF that varies over the field is drawn for still spots (a moving one keeps the round PSF)."""
     img = background(shape, cfg).astype(np.float32)
     centres, peaks = np.asarray(centres, float).reshape(-1, 2), np.asarray(peaks, float).ravel()
-    add_spots(img, centres, peaks, cfg.spot_sigma_px, path, cfg.motion_samples)
+    _spots(img, centres, peaks, cfg, path)
     if cfg.ghost_fraction > 0 and len(centres):
         ghosted = rng.random(len(centres)) < cfg.ghost_fraction
         angle = rng.uniform(0.0, 2.0 * np.pi, int(ghosted.sum()))
         offset = cfg.ghost_offset_px * np.stack([np.cos(angle), np.sin(angle)], axis=1)
-        add_spots(img, centres[ghosted] + offset, peaks[ghosted] * cfg.ghost_ratio, cfg.spot_sigma_px,
-                  None if path is None else np.asarray(path).reshape(-1, 2)[ghosted], cfg.motion_samples)
-    return expose(img, cfg, rng)
+        _spots(img, centres[ghosted] + offset, peaks[ghosted] * cfg.ghost_ratio, cfg,
+               None if path is None else np.asarray(path).reshape(-1, 2)[ghosted])
+    if hand:
+        edge = np.arange(shape[1]) - 0.6 * shape[1]
+        img += (cfg.hand_dn * (0.5 + 0.5 / (1.0 + np.exp(edge / 20.0))))[None, :].astype(np.float32)
+    out = expose(img, cfg, rng)
+    if cfg.hot_pixels:
+        where, dn = hot_pixels(shape, cfg, camera)
+        out.ravel()[where] = dn.astype(out.dtype)
+    return out
 
 
 def spot_centre_crb(cfg: RenderConfig, peak_dn: float | None = None, offset=(0.3, 0.1)) -> float:
