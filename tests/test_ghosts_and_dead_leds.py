@@ -37,3 +37,12 @@ def test_reflections_are_rejected_and_the_dead_led_is_named(tmp_path, capsys):
     result = json.loads(capsys.readouterr().out)
     dark = [n for n in result["notes"] if "never seen where it should be visible" in n]
     assert any(n.startswith("LED L010 never seen") for n in dark) and any(n.startswith("LED L049") for n in dark)
+
+
+@pytest.mark.parametrize("argv, named", [(["--hand", "camX:1:2"], "--hand camX"),
+                                         (["--dead-led", "LED999"], "--dead-led LED999")])
+def test_a_hand_or_dead_led_that_names_nothing_of_the_scenario_is_refused(tmp_path, capsys, argv, named):
+    assert main(["simulate", str(tmp_path / "s"), "--frames", "2", *argv]) == 2
+    err = capsys.readouterr().err
+    assert named in err and "cam0, cam1, cam2, cam3" in err and "Traceback" not in err
+    assert not (tmp_path / "s").exists()

@@ -78,7 +78,7 @@ def _cmd_simulate(args) -> int:
     from .simulate.capture import CaptureConfig, simulate_static
     from .simulate.capture import simulate_motion
     from .simulate.motion import make_motion
-    from .simulate.scene import default_pose
+    from .simulate.scene import SceneConfig, default_pose, make_scene
     from .simulate.render import RenderConfig
     cfg = CaptureConfig(n_frames=args.frames, render_frames=args.render, seed=args.seed, frame_rate_hz=args.rate,
                         spurious_per_camera=args.spurious, labelled=not args.unlabelled,
@@ -89,12 +89,20 @@ def _cmd_simulate(args) -> int:
                           hot_pixels=args.hot_pixels,
                           **(dict(zip(("corner_sigma_radial_px", "corner_sigma_tangential_px"), args.corner_psf))
                              if args.corner_psf else {}))
+    scene = make_scene(SceneConfig())
+    cameras, leds = [c.name for c in scene.rig.cameras], set(scene.control_field.ids.astype(str))
+    unknown = [f"--hand {h['camera']}" for h in cfg.occlusions if h["camera"] not in cameras + ["all"]] + \
+        [f"--dead-led {led}" for led in cfg.dead_leds if led not in leds]
+    if unknown:
+        print(f"rigval simulate: {', '.join(unknown)} names nothing of the scenario; expected a camera of "
+              f"{', '.join(cameras)} (or 'all') and an LED of its field ({min(leds)} to {max(leds)})", file=sys.stderr)
+        return EXIT_INPUT
     if args.motion == "static":
-        session = simulate_static(cfg=cfg, render=render)
+        session = simulate_static(scene, cfg=cfg, render=render)
     else:
         params = {"omega_deg_s": args.omega} if args.motion == "rotary_table" else {}
         session = simulate_motion(make_motion(args.motion, default_pose(), **params), args.frames / args.rate,
-                                  cfg=cfg, render=render)
+                                  scene, cfg=cfg, render=render)
     if args.unlabelled:                     # a coarse prior pose, as an operator would give it
         import numpy as np
         from .geometry.transforms import matrix_to_quaternion, perturb_pose
