@@ -326,14 +326,15 @@ WRITE_PARAMETERS = {".png": [], ".tif": [cv2.IMWRITE_TIFF_COMPRESSION, 1]}
 
 def write_session(folder, poses, *, cams_nominal, ids, xyz_nominal, normals, cams_true=None, xyz_true=None,
                   rate_hz=10.0, seed=0, extra_yaml=None, references=None, session_id="LAB7", image_format=".png",
-                  optics=None):
+                  optics=None, field_normals=False):
     """A session folder of images only: ``poses`` (n, 4, 4) true ``T_world_rig`` per frame, rendered from the
     true cameras and field (``cams_true``, ``xyz_true``; default the nominal ones), while ``rig.yaml`` and
     ``control_field.csv`` hold the nominal ones. ``references``: {name: DataFrame} under reference/.
     ``image_format``: ``".png"`` or ``".tif"`` (uncompressed, as a high-speed camera's software writes it);
     both lossless, so the pixels are the same either way. ``optics``: what a real hall adds (:class:`Optics`);
     then the true image position of every LED lit in each image (and whether a ghost is beside it) is written
-    beside the folder, to ``<folder>.truth.csv``, where the suite does not look."""
+    beside the folder, to ``<folder>.truth.csv``, where the suite does not look. ``field_normals``: the survey
+    file states each LED's emission direction (``nx, ny, nz``)."""
     from pathlib import Path
     import cv2 as _cv2
     import pandas as pd
@@ -370,8 +371,11 @@ def write_session(folder, poses, *, cams_nominal, ids, xyz_nominal, normals, cam
     if truth:
         pd.concat(truth).to_csv(folder.with_name(folder.name + ".truth.csv"), index=False)
     write_rig_file(folder / "rig.yaml", cams_nominal)
-    pd.DataFrame({"led_id": ids, "x_mm": xyz_nominal[:, 0], "y_mm": xyz_nominal[:, 1], "z_mm": xyz_nominal[:, 2],
-                  "sigma_mm": 0.02}).to_csv(folder / "control_field.csv", index=False, float_format="%.4f")
+    survey = pd.DataFrame({"led_id": ids, "x_mm": xyz_nominal[:, 0], "y_mm": xyz_nominal[:, 1],
+                           "z_mm": xyz_nominal[:, 2], "sigma_mm": 0.02})
+    if field_normals:
+        survey[["nx", "ny", "nz"]] = normals
+    survey.to_csv(folder / "control_field.csv", index=False, float_format="%.4f")
     meta = {"format": "rigval-session", "format_version": 1, "session_id": session_id,
             "rig_serial": "LAB-RIG-0007", "site": "Lab Seven, hall B", "operator": "A. Tester", "date": "2026-12-10",
             "description": "captured by the lab", "instruments": [],
@@ -490,7 +494,7 @@ ENCODER = {"role": "rotary table encoder", "maker": "Lab Seven Metrology", "mode
 def write_lab(root, *, field_scale_ppm=0.0, turned_camera=None, turn_deg=0.0, seed=11,
               static_frames=12, frames_per_station=3, n_pairs=5, protocols=ALL_PROTOCOLS,
               speeds_deg_s=(10.0, 20.0), sweep_s=2.4, dynamic_s=4.0, rate_hz=10.0, relative_pose_stations=5,
-              image_format=".png", optics=None):
+              image_format=".png", optics=None, field_normals=False):
     """A lab's sessions, images only, one per protocol of ``protocols``: ``{protocol: folder}``. Static
     repeatability (``static_frames`` of one still pose), distance (``n_pairs`` station pairs with the laser
     tracker's export), operating speed (a folder of one session per table speed in ``speeds_deg_s``, each
@@ -502,7 +506,8 @@ def write_lab(root, *, field_scale_ppm=0.0, turned_camera=None, turn_deg=0.0, se
     is nominal). The still sessions' images are ``image_format`` files (``".png"`` or ``".tif"``); the moving
     sessions' (operating speed, dynamic) are uncompressed TIFF, as a high-speed camera writes them.
     ``optics``: what a real hall adds to every image (:class:`Optics`); its ``dead_seen`` LEDs, picked among those
-    the still pose's cameras see, never light, and its hand passes in the dynamic session only."""
+    the still pose's cameras see, never light, and its hand passes in the dynamic session only.
+    ``field_normals``: the survey file states each LED's emission direction."""
     from pathlib import Path
     import pandas as pd
     root = Path(root)
@@ -524,7 +529,7 @@ def write_lab(root, *, field_scale_ppm=0.0, turned_camera=None, turn_deg=0.0, se
         moving_optics = dataclasses.replace(optics, dead=dead)
         still_optics = dataclasses.replace(moving_optics, hand=None)
     common = dict(cams_nominal=cams, ids=ids, xyz_nominal=xyz, normals=normals, cams_true=cams_true, xyz_true=xyz_true,
-                  image_format=image_format, optics=still_optics)
+                  image_format=image_format, optics=still_optics, field_normals=field_normals)
     moving = {**common, "image_format": ".tif"}
     out = {}
     if "static_repeatability" in protocols:

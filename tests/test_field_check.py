@@ -42,3 +42,45 @@ def test_the_static_protocol_reports_a_dead_led_and_nothing_when_every_led_light
     dark = static_repeatability.run(spec, session)
     assert dark.summary["leds_never_seen"] == [dead]
     assert any(n.startswith(f"LED {dead} never seen where it should be visible") for n in dark.notes)
+
+
+def test_an_led_facing_away_is_not_expected_where_the_field_states_its_direction(tmp_path):
+    """The same dead LED with an emission direction in the field file (nx, ny, nz, written and read back): facing
+    its camera it is reported; turned to face away it is not expected there, and nothing is reported."""
+    import dataclasses
+    from rigval.estimator.frames import resect_frames
+    from rigval.io.point_files import frame_to_poses, read_control_field, write_control_field
+    rig, field, det, _, _ = opencv_capture(9, {}, n_stations=3, n_frames=2, sigma_px=0.3)
+    poses = frame_to_poses(resect_frames(rig, field, det))
+    counts = det.groupby(["led_id", "camera"]).size()
+    dead, camera = counts.index[int(np.argmax(counts.to_numpy()))]
+    alive = det[det["led_id"] != dead]["led_id"]
+    k, i = rig.names.index(camera), int(field.indices([dead])[0])
+    centre = (poses[0] @ rig.T_rig_cam[k])[:3, 3]
+    toward = (centre - field.xyz[i]) / np.linalg.norm(centre - field.xyz[i])
+    for sign, reported in ((1.0, [str(dead)]), (-1.0, [])):
+        normals = np.tile(toward, (len(field), 1)) * 1.0
+        normals[i] = sign * toward * 3.0                 # any length: the reader normalises
+        path = tmp_path / f"field{sign:+g}.csv"
+        write_control_field(path, dataclasses.replace(field, normals=normals))
+        back = read_control_field(path)
+        assert np.allclose(back.normals[i], sign * toward, atol=1e-6)
+        table = leds_never_seen(rig, back, poses, alive, margin_px=OPENCV_VIEW_MARGIN_PX)
+        assert table["led_id"].tolist() == reported, sign
+
+
+def test_a_field_file_with_part_of_a_direction_or_a_zero_one_is_refused(tmp_path):
+    from rigval.io.errors import InputError
+    from rigval.io.point_files import read_control_field
+    rows = "led_id,x_mm,y_mm,z_mm,sigma_mm,{}\nA,0,0,0,0.01,{}\nB,1000,0,0,0.01,{}\n"
+    for header, a, b, message, line in (("nx,ny", "0,1", "0,1", "gives nx, ny but not nz", 1),
+                                        ("nx,ny,nz", "0,1,0", "0,0,0", "missing or zero", 3)):
+        path = tmp_path / "control_field.csv"
+        path.write_text(rows.format(header, a, b))
+        try:
+            read_control_field(path)
+        except InputError as exc:
+            text = str(exc)
+        else:
+            raise AssertionError("accepted")
+        assert message in text and "nx" in text and f"line {line}" in text, text

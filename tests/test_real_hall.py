@@ -1,8 +1,9 @@
 """A lab whose images carry what real halls and lenses put in them (tests/independent_lab.py's renderer, not the
 suite's): ambient light rising 200 DN across every image and a patch of sun, 40 hot pixels per camera, lens
 ghosts beside 5 % of the LEDs, LEDs near enough to saturate, two LEDs of the field dead, a PSF of 1.3 px widening
-to 2.0 x 1.6 px with a halo in the corners, a hand in front of one camera for five frames. Accepted from its
-images alone, as the clean lab is; a field 500 ppm larger than surveyed still fails distance."""
+to 2.0 x 1.6 px with a halo in the corners, a hand in front of one camera for five frames; its survey states the
+LEDs' emission directions. Accepted from its images alone, as the clean lab is; a field 500 ppm larger than
+surveyed still fails distance."""
 
 import json
 
@@ -35,10 +36,10 @@ def _labelled_against_truth(folder):
 
 
 def _hidden_by_the_labs_cones(T_world_rig):
-    """The LEDs the still pose's cameras have in their images but that face away or stand too far (the lab's
-    emission cones and range, which the control field does not state): {(LED id, camera)}."""
+    """The LEDs the still pose's cameras have in their images, facing them, but outside the lab's emission cones
+    (70 deg) or range, which the control field does not state: {(LED id, camera)}."""
     cams, (ids, xyz, normals) = lab_rig(), lab_field()
-    everywhere = observe(cams, xyz, normals, T_world_rig, cone_deg=180.0, max_range_mm=1e9)
+    everywhere = observe(cams, xyz, normals, T_world_rig, cone_deg=90.0, max_range_mm=1e9)
     lit = observe(cams, xyz, normals, T_world_rig)
     return {(ids[i], cams[k].name) for (k, all_leds, _), (_, seen, _) in zip(everywhere, lit)
             for i in set(all_leds) - set(seen)}
@@ -46,7 +47,7 @@ def _hidden_by_the_labs_cones(T_world_rig):
 
 @pytest.mark.slow
 def test_a_hall_with_real_optics_is_accepted_from_its_images(tmp_path, capsys):
-    lab = write_lab(tmp_path / "lab", optics=Optics.hall(), protocols=PROTOCOLS)
+    lab = write_lab(tmp_path / "lab", optics=Optics.hall(), protocols=PROTOCOLS, field_normals=True)
     code, summary = _accept(lab, tmp_path / "acc", capsys)
     assert code == 0 and summary["outcome"] == CONFORMS
     assert summary["protocols"] == {**{name: CONFORMS for name in PROTOCOLS}, "error_simulation": CONFORMS}
@@ -77,6 +78,8 @@ def test_a_hall_with_real_optics_is_accepted_from_its_images(tmp_path, capsys):
     T_static = random_rig_pose(np.random.default_rng(11))           # write_lab's still pose (its first draw)
     hidden = _hidden_by_the_labs_cones(T_static)
     never = result["static_repeatability"].tables["leds_never_seen"]
+    # the survey states the LEDs' directions: none facing away is reported, only the two dead ones and (asked,
+    # not judged) those outside the lab's cones it does not state
     dead = {led for led, cam in zip(never["led_id"], never["camera"]) if (led, cam) not in hidden}
     truth = pd.read_csv(lab["static_repeatability"].with_name("static.truth.csv"))
     assert len(dead) == 2 and not dead & set(truth["led_id"])           # exactly the two dead LEDs, never lit

@@ -940,11 +940,13 @@ def _cmd_map(args) -> int:
     with executor(args.workers) as (ex, _), _progress(n_poses, "poses") as bar:
         result = map_work_volume(rig, field, volume, sources, args.orientations,
                                  R_world_rig0=rotvec_to_matrix(np.radians(args.rotation_deg)),
-                                 max_range_mm=args.max_range_mm, executor=ex, progress=bar.update)
+                                 normals=field.normals, max_range_mm=args.max_range_mm, executor=ex,
+                                 progress=bar.update)
     inputs = {"Rig file": f"{Path(args.rig).name} ({rig.n_cameras} cameras: {', '.join(rig.names)})",
               "Control field": f"{Path(args.field).name} ({len(field)} LEDs)",
-              "Seen": f"in front of a camera, inside its image by 4 px, within {args.max_range_mm:g} mm; LED emission "
-                      "cones not known (every LED facing any way counts)",
+              "Seen": f"in front of a camera, inside its image by 4 px, within {args.max_range_mm:g} mm; " + (
+                  "facing the camera (the field file's emission directions, within 90 deg)" if field.normals is not None
+                  else "LED emission directions not known (every LED facing any way counts)"),
               "Rig at yaw 0": f"rotation vector {list(args.rotation_deg)} deg from the world's axes"}
     write_map(out, result, rig=rig, field=field, inputs=inputs, issued=now_utc().isoformat(),
               laboratory=load_plan().laboratory, overwrite=args.force)

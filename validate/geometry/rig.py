@@ -106,12 +106,15 @@ class ControlField:
     ids : (N,) array of str
     xyz : (N, 3) array, mm, world frame.
     sigma : (N, 3) array, mm, standard uncertainty of each coordinate.
+    normals : (N, 3) array of unit vectors, world frame, or None: each LED's emission direction where the
+        field file states it (an LED facing away from a camera is not expected in its image).
     """
 
     ids: np.ndarray
     xyz: np.ndarray
     sigma: np.ndarray
     metadata: dict = field(default_factory=dict)
+    normals: np.ndarray | None = None
 
     def __post_init__(self):
         ids = np.asarray(self.ids).astype(str)
@@ -125,6 +128,12 @@ class ControlField:
         object.__setattr__(self, "ids", ids)
         object.__setattr__(self, "xyz", xyz)
         object.__setattr__(self, "sigma", sigma)
+        if self.normals is not None:
+            n = np.asarray(self.normals, dtype=float).reshape(-1, 3)
+            length = np.linalg.norm(n, axis=1, keepdims=True)
+            if n.shape != xyz.shape or not np.all(np.isfinite(length) & (length > 0)):
+                raise ValueError("normals must be (N, 3) nonzero directions, one per LED")
+            object.__setattr__(self, "normals", n / length)
 
     def __len__(self) -> int:
         return self.xyz.shape[0]

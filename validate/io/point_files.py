@@ -25,7 +25,13 @@ CONTROL_FIELD_COLUMNS = [
     Column("sigma_x_mm", required=False, unit="mm", description="standard uncertainty of X"),
     Column("sigma_y_mm", required=False, unit="mm", description="standard uncertainty of Y"),
     Column("sigma_z_mm", required=False, unit="mm", description="standard uncertainty of Z"),
+    Column("nx", required=False, description="the LED's emission direction, world X (give nx, ny, nz for every LED "
+                                            "or leave them out): an LED facing away from a camera is not expected "
+                                            "in its image"),
+    Column("ny", required=False, description="emission direction, world Y"),
+    Column("nz", required=False, description="emission direction, world Z"),
 ]
+NORMAL_COLUMNS = ("nx", "ny", "nz")
 
 #: LED coordinates farther than this from the site origin (10 km) are typing errors.
 MAX_COORDINATE_MM = 1e7
@@ -120,14 +126,35 @@ def read_control_field(path) -> ControlField:
         raise InputError(path, f"the LEDs span only {extent:.4g} mm", field="x_mm, y_mm, z_mm",
                          expected=f"a field around a work site, at least {MIN_FIELD_EXTENT_MM:g} mm across, in mm",
                          hint="Coordinates in metres? control_field.csv is in mm: multiply them by 1000")
-    return ControlField(ids, xyz, sigma,
+    normals = _normals(path, df)
+    return ControlField(ids, xyz, sigma, normals=normals,
                         metadata={"source": str(path)})
+
+
+def _normals(path, df: pd.DataFrame) -> np.ndarray | None:
+    """The LEDs' emission directions (N, 3), normalised, or None where the file gives none."""
+    given = [c for c in NORMAL_COLUMNS if c in df]
+    if not given:
+        return None
+    if len(given) < 3:
+        raise InputError(path, f"gives {', '.join(given)} but not {', '.join(c for c in NORMAL_COLUMNS if c not in df)}",
+                         line=1, field=", ".join(NORMAL_COLUMNS),
+                         expected="all three of nx, ny, nz (an LED's emission direction) or none of them")
+    n = df[list(NORMAL_COLUMNS)].to_numpy(float)
+    length = np.linalg.norm(n, axis=1)
+    bad = np.flatnonzero(~np.isfinite(length) | (length < 1e-6))
+    if bad.size:
+        raise InputError(path, "an LED's emission direction is missing or zero", line=int(bad[0]) + 2, field="nx, ny, nz",
+                         expected="a direction (nx, ny, nz) for every LED, e.g. 0, 1, 0 for an LED facing +Y")
+    return n / length[:, None]
 
 
 def write_control_field(path, field: ControlField, overwrite: bool = False) -> None:
     df = pd.DataFrame({"led_id": field.ids, "x_mm": field.xyz[:, 0], "y_mm": field.xyz[:, 1],
                        "z_mm": field.xyz[:, 2], "sigma_x_mm": field.sigma[:, 0],
                        "sigma_y_mm": field.sigma[:, 1], "sigma_z_mm": field.sigma[:, 2]})
+    if field.normals is not None:
+        df[list(NORMAL_COLUMNS)] = field.normals
     with atomic_write(path, overwrite=overwrite, newline="") as fh:
         df.to_csv(fh, index=False, float_format="%.6f")
 

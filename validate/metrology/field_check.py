@@ -4,8 +4,9 @@ A dead or covered LED lowers a camera's count of spots silently; listed here it 
 replace or uncover. An LED is reported only when no camera labelled it anywhere in the capture (an LED that one
 camera sees and another does not is outside the other's emission cone, not dead), for each camera that should
 have seen it in at least ``min_frames`` of the poses: in front of it, inside its image by ``margin_px``, within
-``max_range_mm``. The control field states no emission cones, so an LED facing away from every camera that has
-it in view would be reported too: the report asks, it does not judge.
+``max_range_mm``, and, where the control field states the LEDs' emission directions (``nx, ny, nz``), facing
+the camera (less than 90 deg off its direction). Without them an LED facing away from every camera that has it in
+view is reported too: the report asks, it does not judge.
 """
 
 from __future__ import annotations
@@ -41,7 +42,8 @@ def leds_never_seen(rig, field, T_world_rig: np.ndarray, labelled_leds, *, margi
     never = np.array([str(i) not in seen for i in field.ids])
     if not never.any() or not len(T):
         return pd.DataFrame(columns=COLUMNS)
-    frame, cam, led, uv = visible_points(rig, field.xyz, T, margin_px=margin_px, max_range_mm=max_range_mm)
+    frame, cam, led, uv = visible_points(rig, field.xyz, T, normals=field.normals, margin_px=margin_px,
+                                         max_range_mm=max_range_mm)
     keep = never[led]
     df = pd.DataFrame({"led": led[keep], "camera": np.asarray(rig.names, object)[cam[keep]], "frame": frame[keep],
                        "u_px": uv[keep, 0], "v_px": uv[keep, 1]})

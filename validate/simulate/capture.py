@@ -55,7 +55,8 @@ def nominal_geometry(scene: Scene, cfg: CaptureConfig, rng: np.random.Generator)
     centre = np.array([0.0, 0.0, scene.config.room_mm[2] / 2.0])
     Xn = centre + (X - centre) * (1.0 + cfg.control_field_scale_ppm * 1e-6)
     Xn = Xn + rng.normal(0.0, cfg.control_field_error_mm, X.shape) if cfg.control_field_error_mm else Xn
-    field_ = ControlField(scene.control_field.ids, Xn, scene.control_field.sigma)
+    field_ = ControlField(scene.control_field.ids, Xn, scene.control_field.sigma,
+                          normals=scene.control_field.normals)
     T = scene.rig.T_rig_cam.copy()
     for name, err in (cfg.extrinsic_error or {}).items():
         k = scene.rig.index(name)
