@@ -237,6 +237,7 @@ def _json_default(value):
 
 
 def _cmd_resect(args) -> int:
+    from .estimator.statuses import ResectionStatus
     from .io.point_files import write_poses
     session = _open_session(args.session, args)
     if session.detections["led_id"].isna().all() if "led_id" in session.detections else True:
@@ -261,12 +262,12 @@ def _cmd_resect(args) -> int:
     table = repeatability_table(poses)
     if args.json:
         print(json.dumps({"frames": int(len(poses)), "frames_without_labels": unlabelled,
-                          "converged": int((poses['status'] == 'converged').sum()),
+                          "converged": int((poses["status"] == ResectionStatus.CONVERGED).sum()),
                           "outliers": int(poses["n_outliers"].sum()), "dropped": int(poses["n_dropped"].sum()),
                           "std": dict(zip(table["dof"], table["std"].round(6)))}))
     else:
-        others = poses.loc[poses["status"] != "converged", "status"].value_counts()
-        print(f"{len(poses)} frames, {(poses['status'] == 'converged').sum()} converged"
+        others = poses.loc[poses["status"] != ResectionStatus.CONVERGED, "status"].value_counts()
+        print(f"{len(poses)} frames, {(poses['status'] == ResectionStatus.CONVERGED).sum()} converged"
               + "".join(f", {n} {status}" for status, n in others.items())
               + f"; {poses['n_outliers'].sum()} observations removed as outliers, {poses['n_dropped'].sum()} "
                 "not usable")
@@ -280,6 +281,7 @@ def _cmd_resect(args) -> int:
 def _cmd_track(args) -> int:
     from contextlib import ExitStack
     from .estimator.detection import detect_sequence
+    from .estimator.statuses import TrackStatus
     from .estimator.tracker import FrameInput, TrackerConfig, frames_from_detections, track
     from .io.errors import atomic_write
     from .io.point_files import iter_detection_frames
@@ -323,7 +325,7 @@ def _cmd_track(args) -> int:
         with atomic_write(out, overwrite=args.force, newline="") as fh:
             result.frames.to_csv(fh, index=False, float_format="%.9g")
     summary = {"frames": len(result.frames), "lost": result.lost_frames,
-               "tracked": int((result.frames["status"] != "lost").sum()), "motion_model": cfg.motion_model,
+               "tracked": int((result.frames["status"] != TrackStatus.LOST).sum()), "motion_model": cfg.motion_model,
                "unaided_searches_failed": result.unaided_searches_failed}
     if truth is not None:
         summary.update(mismatched_frames=result.mismatched_frames, wrong_pose_frames=result.wrong_pose_frames)
@@ -436,6 +438,7 @@ def _open_history(args, create: bool = True):
 
 def _cmd_acceptance(args) -> int:
     from .io.dates import now_utc, parse_when
+    from .metrology.decision import CONFORMS
     from .io.errors import atomic_folder
     from .protocols.acceptance import load_plan, refuse_expired_instruments, run_acceptance, session_dates
     from .report import issue
@@ -478,10 +481,11 @@ def _cmd_acceptance(args) -> int:
     run_id = None
     if history is not None:
         from .history.record import record_results
+        from .history.store import RunKind
         from .metrology.decision import CONFORMS
         from .protocols.acceptance import seal
         measured = [r for r in acc.results if r.protocol not in acc.simulated]    # never a simulation's figures
-        run_id = record_results(history, measured, kind="acceptance", protocol=plan.name,
+        run_id = record_results(history, measured, kind=RunKind.ACCEPTANCE, protocol=plan.name,
                                 protocol_version=plan.version, outcome=acc.outcome, run_date=when.isoformat(),
                                 rig_serial=measured[0].provenance.get("session", {}).get("rig_serial", "")
                                 if measured else "",
@@ -495,7 +499,7 @@ def _cmd_acceptance(args) -> int:
                "pdf": str(out / "report.pdf"), "results": str(out / "results"),
                "protocols": {r.protocol: r.outcome for r in acc.results},
                "not_performed": [p["protocol"] for p in acc.not_performed], "simulated": acc.simulated,
-               "baseline": bool(run_id is not None and acc.outcome == "conforms" and acc.complete
+               "baseline": bool(run_id is not None and acc.outcome == CONFORMS and acc.complete
                                 and not args.not_baseline)}
     check = acc.prediction_check
     if check is not None:
@@ -518,6 +522,7 @@ def _cmd_acceptance(args) -> int:
 
 def _cmd_check(args) -> int:
     from .history.record import record_results
+    from .history.store import RunKind
     from .history.trend import RECALIBRATE, WITHIN, compare_with_baseline, recommendation
     from .io.dates import now_utc, parse_when
     from .protocols import DEFAULT_CHECK, load_spec, protocol_for, run_protocol
@@ -528,7 +533,7 @@ def _cmd_check(args) -> int:
     result = run_protocol(spec, sessions or None)
     rig = args.rig or next((s.get("rig_serial", "") for s in result.sessions), "")
     base = history.baseline(rig)              # looked up before this check is recorded
-    run_id = record_results(history, [result], kind="check", protocol=spec.name, protocol_version=spec.version,
+    run_id = record_results(history, [result], kind=RunKind.CHECK, protocol=spec.name, protocol_version=spec.version,
                             outcome=result.outcome, run_date=when, rig_serial=rig, operator=args.operator or "",
                             is_baseline=args.baseline)
     from .history.metrics import result_metrics

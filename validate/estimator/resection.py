@@ -27,18 +27,14 @@ from ..geometry.camera import project_point
 from ..geometry.rig import Rig
 from ..geometry.transforms import make_transform, rodrigues
 from .absolute_pose import consensus_pose, reprojection_errors, single_camera_pose
+from .statuses import (ResectionStatus, STATUS_CONVERGED, STATUS_DAMPED_OUT, STATUS_DEGENERATE,  # noqa: F401
+                       STATUS_INCONSISTENT, STATUS_MAX_ITERATIONS, STATUS_NO_INITIAL_POSE, STATUS_SINGULAR,
+                       STATUS_TOO_FEW_POINTS)
 
 #: Unit conversion from the internal (rad, mm) parameter order to the reported (deg, mm).
 TO_REPORTED = np.array([180.0 / np.pi] * 3 + [1.0] * 3)
 
-STATUS_CONVERGED = "converged"
-STATUS_MAX_ITERATIONS = "max_iterations"
-STATUS_TOO_FEW_POINTS = "too_few_points"
-STATUS_DEGENERATE = "degenerate"
-STATUS_NO_INITIAL_POSE = "no_initial_pose"
-STATUS_SINGULAR = "singular"              # the normal matrix could not be solved during the iterations
-STATUS_DAMPED_OUT = "damped_out"          # no damped step lowered the cost any more
-STATUS_INCONSISTENT = "inconsistent"      # the variance-factor test failed, or no consistent majority
+
 
 
 @dataclass
@@ -90,7 +86,7 @@ class ResectionResult:
         return np.sqrt(np.diag(self.covariance))
 
 
-from .losses import LOSS_CHOICES, LOSSES, ROBUST  # noqa: E402  (the names, light enough for the command line)
+from .losses import LOSS_CHOICES, LOSSES, ROBUST, Loss  # noqa: E402  (the names, light enough for the command line)
 
 
 @kernel
@@ -885,7 +881,7 @@ def resect(rig: Rig, camera_index, uv, points_world, T_world_rig_prior=None, *,
         if start is not None:
             fit = run(start, 0, snoop=True)
             if fit is None or fit.outliers.any() or not fit.accepted(m, min_points, limit):
-                fit = better(fit, run(start, LOSSES["cauchy"], snoop=True))
+                fit = better(fit, run(start, LOSSES[Loss.CAUCHY], snoop=True))
         if consensus and (fit is None or not fit.accepted(m, min_points, limit)):
             def refine(T, inliers):
                 f = _attempt(problem.subset(inliers), T[:3, :3].copy(), T[:3, 3].copy(),

@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 import dataclasses
 from dataclasses import dataclass
+from enum import IntFlag
 
 import cv2
 import numpy as np
@@ -29,20 +30,30 @@ from ..compiled import kernel
 
 from ..config import ConfigMixin
 
-FLAG_SATURATED = 1        # more than max_saturated_px pixels at the saturation level
-FLAG_TRUNCATED = 2        # touches the image or window border
-FLAG_ELONGATED = 4        # principal-axis ratio above max_elongation (reflection, streak)
-FLAG_TOO_LARGE = 8        # area above max_area_px (reflection, flare)
-FLAG_TOO_SMALL = 16       # area below min_area_px (hot pixel, noise)
-FLAG_NOT_FOUND = 32       # ROI mode: nothing above threshold in the window
-FLAG_BLENDED = 64         # two sources in one blob (two maxima; or a fit whose residuals are not point-symmetric:
-                          # a reflection a few px away): no single centre is right
-FLAG_FIT_FAILED = 128     # the PSF fit did not converge; the centre is the moment centroid (not rejecting)
-FLAG_NOT_PREDICTED = 256  # ROI mode: the blob nearest the prediction is nearer another window's prediction
-FLAG_CLIPPED = 512        # a few pixels at the saturation level, left out of the fit (not rejecting)
-FLAG_BLOOMED = 1024       # saturated, its saturated pixels a streak along a column (a sensor's blooming)
-REJECTING = (FLAG_SATURATED | FLAG_TRUNCATED | FLAG_ELONGATED | FLAG_TOO_LARGE | FLAG_TOO_SMALL | FLAG_NOT_FOUND
-             | FLAG_BLENDED | FLAG_NOT_PREDICTED | FLAG_BLOOMED)
+class SpotFlag(IntFlag):
+    """Why a spot is doubtful: the bits of a spot's ``flags`` (docs/formats.md)."""
+    SATURATED = 1        # more than max_saturated_px pixels at the saturation level
+    TRUNCATED = 2        # touches the image or window border
+    ELONGATED = 4        # principal-axis ratio above max_elongation (reflection, streak)
+    TOO_LARGE = 8        # area above max_area_px (reflection, flare)
+    TOO_SMALL = 16       # area below min_area_px (hot pixel, noise)
+    NOT_FOUND = 32       # ROI mode: nothing above threshold in the window
+    BLENDED = 64         # two sources in one blob (two maxima; or a fit whose residuals are not point-symmetric:
+                         # a reflection a few px away): no single centre is right
+    FIT_FAILED = 128     # the PSF fit did not converge; the centre is the moment centroid (not rejecting)
+    NOT_PREDICTED = 256  # ROI mode: the blob nearest the prediction is nearer another window's prediction
+    CLIPPED = 512        # a few pixels at the saturation level, left out of the fit (not rejecting)
+    BLOOMED = 1024       # saturated, its saturated pixels a streak along a column (a sensor's blooming)
+
+
+#: the flags that reject a spot
+REJECTING_FLAGS = (SpotFlag.SATURATED | SpotFlag.TRUNCATED | SpotFlag.ELONGATED | SpotFlag.TOO_LARGE
+                   | SpotFlag.TOO_SMALL | SpotFlag.NOT_FOUND | SpotFlag.BLENDED | SpotFlag.NOT_PREDICTED
+                   | SpotFlag.BLOOMED)
+# the same as plain ints, for the compiled kernels
+(FLAG_SATURATED, FLAG_TRUNCATED, FLAG_ELONGATED, FLAG_TOO_LARGE, FLAG_TOO_SMALL, FLAG_NOT_FOUND, FLAG_BLENDED,
+ FLAG_FIT_FAILED, FLAG_NOT_PREDICTED, FLAG_CLIPPED, FLAG_BLOOMED) = (int(f) for f in SpotFlag)
+REJECTING = int(REJECTING_FLAGS)
 COMPANION_CHI2 = 1.5      # the fit's reduced chi-square above which a second source is looked for
 BLOOM_ASPECT = 3.0        # saturated rows at least this many times the saturated columns ...
 BLOOM_MIN_ROWS = 5        # ... and at least this many rows

@@ -35,12 +35,11 @@ from .correspondence import DEFAULT_RATIO, match_by_group, predicted_image
 from .prediction import MODELS, predict_pose
 from .resection import LOSS_CHOICES, ResectionResult, resect, spot_observation_sigma
 from .spots import camera_spot_configs, extract_spots, extract_spots_roi
+from .losses import Loss
+from .statuses import (STATUSES, STATUS_INITIALIZED, STATUS_LOST, STATUS_REINITIALIZED,  # noqa: F401
+                       STATUS_TRACKED, TrackStatus)
 
-STATUS_TRACKED = "tracked"
-STATUS_INITIALIZED = "initialized"
-STATUS_REINITIALIZED = "reinitialized"
-STATUS_LOST = "lost"
-STATUSES = (STATUS_TRACKED, STATUS_INITIALIZED, STATUS_REINITIALIZED, STATUS_LOST)
+
 
 
 @dataclass
@@ -59,7 +58,7 @@ class TrackerConfig(ConfigMixin):
     min_coverage: float = 0.5              # an accepted pose matches at least this share of the LEDs it predicts
     sigma_px: float | None = None          # image sigma for the weights; None: unit weights
     spot_weights: bool | None = None       # with no sigma_px: each spot's own uncertainty (spot_observation_sigma)
-    loss: str = "robust"                   # see rigval.estimator.resection.resect
+    loss: str = Loss.ROBUST                # see rigval.estimator.resection.resect
     loss_scale: float = 3.0
     outlier_px: float = 6.0                # pairs with a larger residual after resection are dropped
     min_matches: int = 6

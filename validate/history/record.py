@@ -8,7 +8,7 @@ from pathlib import Path
 import pandas as pd
 
 from .metrics import result_metrics, result_verdicts
-from .store import History, RunRecord
+from .store import History, RunKind, RunRecord
 
 
 def _inputs(results) -> dict:
@@ -71,7 +71,7 @@ def record_calibration(history: History, recalibration, *, run_date: str, rig_fi
             f"{'; '.join(f'{c} extrinsics' for c in recalibration.free)}"
             + "".join(f"; {c} {', '.join(g)}" for c, g in recalibration.intrinsics.items())
             + f"; {int(adj.outliers.sum())} spot centres removed; variance factor {adj.variance_factor:.3g}")
-    return history.record(RunRecord(rig.serial, "calibration", "recalibrate", __version__, run_date, "recalibrated",
+    return history.record(RunRecord(rig.serial, RunKind.CALIBRATION, "recalibrate", __version__, run_date, "recalibrated",
                                     metrics, verdicts, operator, inputs_sha256=files,
                                     report_path=str(report_path or ""), report_sha256=report_sha, note=note,
                                     data_kind=data_kind, calibration_id=rig.calibration_id,

@@ -42,6 +42,7 @@ import numpy as np
 import pandas as pd
 
 from ..io.errors import InputError
+from ..vocabulary import Vocabulary
 
 SCHEMA_VERSION = 1
 ENV_VAR = "RIGVAL_HISTORY"
@@ -133,12 +134,20 @@ def default_path() -> Path:
     return Path(os.environ.get(ENV_VAR, "rigval-history.sqlite"))
 
 
+class RunKind(Vocabulary):
+    """What a recorded run was."""
+    ACCEPTANCE = "acceptance"      # rigval acceptance
+    CHECK = "check"                # rigval check (an interim check against the baseline)
+    PROTOCOL = "protocol"          # one protocol on its own
+    CALIBRATION = "calibration"    # rigval recalibrate: an event in the rig's history, not a measurement
+
+
 @dataclass
 class RunRecord:
     """What is recorded of one run (metrics and verdicts as DataFrames)."""
 
     rig_serial: str
-    kind: str                      # 'acceptance', 'check' or 'protocol'
+    kind: str                      # a RunKind
     protocol: str
     protocol_version: str
     run_date: str                  # ISO date (or date-time) of the measurement

@@ -27,8 +27,20 @@ import pandas as pd
 from scipy import stats
 
 from ..io.dates import as_utc
+from ..metrology.decision import DOES_NOT_CONFORM, Outcome
+from ..vocabulary import Vocabulary
 
-WITHIN, INCONCLUSIVE, WATCH, RECALIBRATE = "within limits", "inconclusive", "watch", "recalibrate"
+
+
+class Recommendation(Vocabulary):
+    """What a check recommends for the rig, in rising order of concern."""
+    WITHIN = "within limits"
+    INCONCLUSIVE = "inconclusive"
+    WATCH = "watch"
+    RECALIBRATE = "recalibrate"
+
+
+WITHIN, INCONCLUSIVE, WATCH, RECALIBRATE = Recommendation
 ORDER = {WITHIN: 0, INCONCLUSIVE: 1, WATCH: 2, RECALIBRATE: 3}
 FORECAST_MIN_RUNS = 4
 FORECAST_MIN_SPAN_DAYS = 30.0
@@ -69,9 +81,9 @@ def recommendation(comparison: pd.DataFrame, outcome: str | None = None) -> str:
     """A check's recommendation: its worst metric's; *recalibrate* when the check does not conform, at
     least *inconclusive* when it is inconclusive (``outcome``, the check's own statement)."""
     rec = WITHIN if comparison.empty else max(comparison["recommendation"], key=ORDER.get)
-    if outcome == "does not conform":
+    if outcome == DOES_NOT_CONFORM:
         return RECALIBRATE
-    if outcome == "inconclusive":
+    if outcome == Outcome.INCONCLUSIVE:
         return max(rec, INCONCLUSIVE, key=ORDER.get)
     return rec
 

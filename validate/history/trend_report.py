@@ -19,11 +19,11 @@ from ..io.errors import InputError
 from ..report.figures import control_chart, svg_text
 from ..report.render import render_pdf, render_template
 from ..report.tables import presented
-from .store import History
+from .store import History, RunKind
 from .trend import FORECAST_MIN_RUNS, FORECAST_MIN_SPAN_DAYS, compare_with_baseline, drift, recommendation
 
 NO_BASELINE = "no accepted baseline"
-CALIBRATION = "calibration"          # the kind of a recalibration's run (``rigval recalibrate``)
+CALIBRATION = RunKind.CALIBRATION
 
 
 def _date_text(value: str) -> str:

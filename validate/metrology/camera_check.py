@@ -35,15 +35,24 @@ from scipy import stats
 
 from ..estimator.extrinsics import (NotDetermined, adjust_calibration, adjust_extrinsics, intrinsic_names,
                                     stated_covariance, stated_intrinsic_covariance, undetermined)
+from ..vocabulary import Vocabulary
+from .decision import Rule
 
-CONSISTENT = "consistent with the calibration"
-MOVED = "not consistent with the calibration"
-NOT_CHECKED = "not checked"
+
+
+class CameraState(Vocabulary):
+    """A camera's state against its calibration, from the camera check."""
+    CONSISTENT = "consistent with the calibration"
+    MOVED = "not consistent with the calibration"
+    NOT_CHECKED = "not checked"
+    NOT_DETERMINED = "not determined by the capture"
+
+
+CONSISTENT, MOVED, NOT_CHECKED, NOT_DETERMINED = CameraState
 MIN_SPOTS = 8          # spot centres a camera needs over all stations to be tested (6 parameters, redundancy)
 CONFIDENCE = 0.95      # of the changes' U: k from the normal (sigmas known) or Student's t (variance estimated)
 
 
-NOT_DETERMINED = "not determined by the capture"
 INTRINSICS_TESTED = ("focal", "principal_point")
 
 
@@ -189,7 +198,7 @@ def _magnitude_U(k: float, Q: np.ndarray, direction: np.ndarray, U_components: n
 
 
 def camera_verdicts(check: CameraCheck, turn_limit_deg: float | None, shift_limit_mm: float | None,
-                    rule: str = "guarded") -> list:
+                    rule: str = Rule.GUARDED) -> list:
     """Statements of conformity of each checked camera's extrinsics with its calibration: the turn (deg) and
     the shift of its centre (mm) found by the camera check, each with its U, against the limits (None: not
     judged). A camera that turned or moved beyond its limit is a non-conformity of the rig: the report names

@@ -17,10 +17,29 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from scipy import stats
 
-CONFORMS = "conforms"
-DOES_NOT_CONFORM = "does not conform"
-INCONCLUSIVE = "inconclusive"
-RULES = ("guarded", "simple")
+from ..vocabulary import Vocabulary
+
+
+
+class Outcome(Vocabulary):
+    """A verdict's outcome (ISO/IEC 17025 7.8.6, ILAC G8)."""
+    CONFORMS = "conforms"
+    DOES_NOT_CONFORM = "does not conform"
+    INCONCLUSIVE = "inconclusive"
+
+
+class Rule(Vocabulary):
+    """How a verdict was reached: a decision rule (ISO 14253-1, ILAC G8) a protocol chooses, or a consistency test."""
+    GUARDED = "guarded"
+    SIMPLE = "simple"
+    TEST = "test"          # a chi-square test of residuals against their stated uncertainties (no limit, no U)
+
+
+CONFORMS, DOES_NOT_CONFORM, INCONCLUSIVE = Outcome
+#: the decision rules a protocol file may state
+RULES = (Rule.GUARDED, Rule.SIMPLE)
+#: how a consistency test's verdict names its uncertainty (results before 0.4.0 recorded its rule as guarded)
+CONSISTENCY_TEST = "chi-square test"
 
 # what a verdict's specific risk is, printed beside every criterion (Annex A1 of the report)
 RISK_TEXT = ("The specific risk of a conforming result is the probability that the true value lies outside the "
@@ -28,18 +47,18 @@ RISK_TEXT = ("The specific risk of a conforming result is the probability that t
              "factor came from (normal, or Student's t with the budget's effective degrees of freedom).")
 
 RULE_TEXT = {
-    "guarded": ("Guarded acceptance after ISO 14253-1 / ILAC-G8, guard band w = U: conformity is stated only "
+    Rule.GUARDED: ("Guarded acceptance after ISO 14253-1 / ILAC-G8, guard band w = U: conformity is stated only "
                 "when the result is inside the limit by at least U; non-conformity only when it is outside by at "
                 "least U; otherwise the result is inconclusive. A conforming result then lies outside the limits "
                 "with a probability of at most about 2.5 % when one limit is near (normal model, 95 % coverage), "
                 "at most about 5 % when both are; each verdict states its own specific risk. An inconclusive "
                 "result states no conformity and so carries no decision risk."),
-    "test": ("A consistency test (chi-square of residuals against their stated uncertainties, at its stated "
+    Rule.TEST: ("A consistency test (chi-square of residuals against their stated uncertainties, at its stated "
              "alpha): 'does not conform' when the test rejects, its risk the probability of a statistic at least "
              "that large from consistent data (the p-value); 'conforms' when it does not reject, with no risk "
              "stated: the chance of missing an inconsistency depends on its size. A test has no expanded "
              "uncertainty; its statistic, degrees of freedom and alpha are stated instead."),
-    "simple": ("Simple acceptance (shared risk, w = 0), as declared by the customer: the result is compared with "
+    Rule.SIMPLE: ("Simple acceptance (shared risk, w = 0), as declared by the customer: the result is compared with "
                "the limit directly. Near the limit the probability of a false acceptance approaches 50 %; each "
                "verdict states its own specific risk."),
 }
@@ -85,7 +104,7 @@ class Verdict:
 
 
 def decide(value: float, U: float, *, upper: float | None = None, lower: float | None = None,
-           rule: str = "guarded", criterion: str = "", unit: str = "", k: float = 2.0,
+           rule: str = Rule.GUARDED, criterion: str = "", unit: str = "", k: float = 2.0,
            U_low: float | None = None, p_outside=None, uncertainty: str = "", dof: float = np.inf) -> Verdict:
     """State conformity of ``value`` (interval ``[value - U_low, value + U]``) with ``[lower, upper]``.
 
@@ -115,7 +134,7 @@ def decide(value: float, U: float, *, upper: float | None = None, lower: float |
             raise ValueError(f"expanded uncertainty {name} must be a finite number >= 0, got {x}")
     if p_outside is None and not (np.isfinite(k) and k > 0):
         raise ValueError(f"coverage factor must be a finite number > 0, got {k}")
-    guarded = rule == "guarded"
+    guarded = rule == Rule.GUARDED
     # per limit: how far the result is inside it, and the guard band on that side
     sides = []
     if upper is not None:
@@ -162,7 +181,7 @@ def overall(verdicts) -> str:
     return INCONCLUSIVE
 
 
-def decide_std(s: float, n: int, *, upper: float, confidence: float = 0.95, rule: str = "guarded",
+def decide_std(s: float, n: int, *, upper: float, confidence: float = 0.95, rule: str = Rule.GUARDED,
                criterion: str = "", unit: str = "") -> Verdict:
     """Conformity of a sample standard deviation ``s`` (``n`` samples of a normal population) with
     an upper limit.
@@ -192,12 +211,12 @@ def decide_consistency(chi2: float, dof: int, *, alpha: float = 0.01, criterion:
     degrees of freedom to test with.
     """
     if not dof >= 1:
-        return Verdict(criterion, float("nan"), 0.0, "1", None, None, "test", 0.0, float("nan"), INCONCLUSIVE,
+        return Verdict(criterion, float("nan"), 0.0, "1", None, None, Rule.TEST, 0.0, float("nan"), INCONCLUSIVE,
                        float("nan"), float("nan"), 0.0, "no redundancy: the test needs more stations")
     critical = float(stats.chi2.ppf(1 - alpha, dof) / dof)
     factor = float(chi2 / dof)
     p_value = float(stats.chi2.sf(chi2, dof))
     rejects = factor > critical
-    return Verdict(criterion, factor, 0.0, "1", None, critical, "test", 0.0, critical - factor,
+    return Verdict(criterion, factor, 0.0, "1", None, critical, Rule.TEST, 0.0, critical - factor,
                    DOES_NOT_CONFORM if rejects else CONFORMS, p_value if rejects else float("nan"), float("nan"),
-                   0.0, f"chi-square test, {dof} degrees of freedom, alpha = {alpha:g}: p = {p_value:.3g}")
+                   0.0, f"{CONSISTENCY_TEST}, {dof} degrees of freedom, alpha = {alpha:g}: p = {p_value:.3g}")

@@ -20,9 +20,18 @@ from functools import cached_property
 import numpy as np
 import pandas as pd
 
-STATED = "stated"
-MEASURED = "measured"
-ASSUMED = "assumed"
+from ..vocabulary import Vocabulary
+
+
+
+class Basis(Vocabulary):
+    """Where an error source's figure comes from."""
+    STATED = "stated"          # the lab's files state it
+    MEASURED = "measured"      # the capture measures it
+    ASSUMED = "assumed"        # neither: the protocol's default, and said so
+
+
+STATED, MEASURED, ASSUMED = Basis
 
 #: fewest frames a (camera, LED) needs for its own scatter to stand for its spot (else the pooled scatter)
 MIN_OWN_FRAMES = 30

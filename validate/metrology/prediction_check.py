@@ -18,9 +18,18 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-AGREES = "agrees"
-MEASURED_LARGER = "measured larger than predicted"
-MEASURED_SMALLER = "measured smaller than predicted"
+from ..vocabulary import Vocabulary
+
+
+
+class Agreement(Vocabulary):
+    """A prediction's standard deviation against the measured one (an F test)."""
+    AGREES = "agrees"
+    MEASURED_LARGER = "measured larger than predicted"
+    MEASURED_SMALLER = "measured smaller than predicted"
+
+
+AGREES, MEASURED_LARGER, MEASURED_SMALLER = Agreement
 COLUMNS = ["dof", "unit", "predicted_std", "predicted_low", "predicted_high", "n_predicted", "measured_std",
            "measured_low", "measured_high", "n_measured", "ratio", "p_value", "level", "outcome"]
 

@@ -16,6 +16,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
+from ..estimator.statuses import ResectionStatus
 from ..geometry.transforms import POSE_PARAMETERS, POSE_UNITS, matrix_to_rotvec, mean_pose, pose_difference
 from ..io.point_files import frame_to_poses
 
@@ -182,7 +183,7 @@ def repeatability_table(poses: pd.DataFrame) -> pd.DataFrame:
 
 def pose_deviations(poses: pd.DataFrame):
     """Converged poses (n, 4, 4), their mean pose and each pose's deviation from it (n, 6) in deg and mm."""
-    ok = poses[poses["status"] == "converged"]
+    ok = poses[poses["status"] == ResectionStatus.CONVERGED]
     T = frame_to_poses(ok)
     Tm = mean_pose(T)
     return T, Tm, pose_difference(T, Tm[None])

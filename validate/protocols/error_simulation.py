@@ -15,9 +15,10 @@ import numpy as np
 import pandas as pd
 
 from ..estimator.resection import cramer_rao_std, resect
+from ..estimator.statuses import ResectionStatus
 from ..geometry.transforms import POSE_PARAMETERS, POSE_UNITS, perturb_pose, pose_difference
 from ..metrology.decision import decide_std
-from ..metrology.error_sources import error_sources, spot_scatter
+from ..metrology.error_sources import Basis, error_sources, spot_scatter
 from ..metrology.statistics import std_interval
 from ..simulate.scene import default_pose, visible_leds
 from ..io.units import unit_text
@@ -112,7 +113,7 @@ def design_station(spec: ProtocolSpec, session=None):
     for frame in ([] if labelled is None else labelled["frame"].unique()[:20]):
         rows = labelled[labelled["frame"] == frame]
         res = resect_frames(session.rig, session.control_field, rows)
-        if len(res) and res["status"].iloc[0] == "converged":
+        if len(res) and res["status"].iloc[0] == ResectionStatus.CONVERGED:
             T = frame_to_poses(res)[0]
             names = {n: i for i, n in enumerate(session.rig.names)}
             ci = rows["camera"].map(names).to_numpy()
@@ -189,11 +190,11 @@ def run(spec: ProtocolSpec, session=None, progress=None, executor=None) -> Proto
                                    confidence=0.95, rule=spec.decision_rule, unit=unit,
                                    criterion=f"prediction (Monte Carlo, not a measurement): std, all sources "
                                              f"({worst})"))
-    assumed = statements[statements["basis"] != "stated"]
+    assumed = statements[statements["basis"] != Basis.STATED]
     summary = {"trials": p["trials"], "points": int(len(cam)),
                "largest_source": f"{ranking['source'].iloc[0]} ({ranking['camera'].iloc[0]})",
-               "sources_assumed": [f"{r.source} ({r.camera})" for r in assumed.itertuples() if r.basis == "assumed"],
-               "sources_measured": [f"{r.source} ({r.camera})" for r in assumed.itertuples() if r.basis == "measured"]}
+               "sources_assumed": [f"{r.source} ({r.camera})" for r in assumed.itertuples() if r.basis == Basis.ASSUMED],
+               "sources_measured": [f"{r.source} ({r.camera})" for r in assumed.itertuples() if r.basis == Basis.MEASURED]}
     notes = []
     if summary["sources_assumed"]:
         notes.append("Sources the lab's files do not state, taken from the protocol file's defaults (the prediction "

@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ..estimator.statuses import TrackStatus
 from ..estimator.tracker import TrackerConfig, frames_from_detections, group_frames, track
 from ..io.errors import InputError
 from ..metrology.decision import decide
@@ -79,7 +80,7 @@ def off_table_frames(frames: pd.DataFrame, session, max_deg: float, max_mm: floa
     from ..geometry.transforms import pose_difference
     from ..io.point_files import frame_to_poses
     from ..metrology.motion_fit import fit_rotary_table
-    tracked = frames[frames["status"] != "lost"]
+    tracked = frames[frames["status"] != TrackStatus.LOST]
     if len(tracked) < 10:
         return np.nan
     T = frame_to_poses(tracked)

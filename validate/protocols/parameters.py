@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-from ..estimator.losses import LOSS_CHOICES
+from ..estimator.losses import LOSS_CHOICES, ROBUST
 from ..io.schema import Field
 
 SIGMA_PX = Field("float", None, "px", lo=0.0, lo_open=True, nullable=True,
                  doc="one image sigma for every spot; null: each spot's own (with the rig file's model_sigma_px), "
                      "or unit weights")
-LOSS = Field("str", "robust", choices=tuple(LOSS_CHOICES),
+LOSS = Field("str", ROBUST, choices=tuple(LOSS_CHOICES),
              doc="robust: data snooping removes and counts outliers; or linear, huber, cauchy")
 CONFIDENCE = Field("float", 0.95, lo=0.5, hi=0.9999, doc="confidence level of the intervals")
 

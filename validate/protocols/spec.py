@@ -18,7 +18,7 @@ from pathlib import Path
 from ..io.errors import InputError
 from ..io.rig_file import load_yaml
 from ..io.schema import Field, check_mapping
-from ..metrology.decision import RULES
+from ..metrology.decision import RULES, Rule
 from ..resources import protocol_dir
 
 PROTOCOL_FORMAT_VERSION = 1
@@ -81,7 +81,7 @@ FILE_FIELDS = {
     "description": Field("str", "", doc="what the protocol does, for the report"),
     "parameters": Field("mapping", None, nullable=True, doc="the protocol's parameters"),
     "limits": Field("mapping", required=True, doc="the acceptance limits"),
-    "decision_rule": Field("str", "guarded", choices=tuple(RULES), doc="ISO 14253-1 / ILAC G8 rule"),
+    "decision_rule": Field("str", Rule.GUARDED, choices=tuple(RULES), doc="ISO 14253-1 / ILAC G8 rule"),
     "scenario": Field("mapping", None, nullable=True, doc="the synthetic session used without a session"),
 }
 

@@ -18,6 +18,7 @@ import pandas as pd
 
 from ..estimator.camera_alone import extrinsic_hints
 from ..estimator.frames import resect_frames
+from ..estimator.statuses import ResectionStatus
 from ..metrology.field_check import leds_never_seen, never_seen_notes
 from ..geometry.transforms import POSE_PARAMETERS, POSE_UNITS, pose_difference
 from ..io.point_files import frame_to_poses
@@ -123,7 +124,7 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
                                    criterion=f"{cam} against rig, largest {kind} offset",
                                    uncertainty="U = 2 u, u from the two means' scatter (s / sqrt(n) each, "
                                                "n large), about 95 % two-sided"))
-    ok = rig_poses[rig_poses["status"] == "converged"]
+    ok = rig_poses[rig_poses["status"] == ResectionStatus.CONVERGED]
     n_obs = np.array([ok[f"n_{c}"].sum() for c in session.rig.names])
     n_out = np.array([ok[f"n_outliers_{c}"].sum() for c in session.rig.names])
     reprojection["observations"], reprojection["outliers"] = n_obs, n_out

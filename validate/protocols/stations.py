@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pandas as pd
 
+from ..estimator.statuses import ResectionStatus
 from ..io.errors import InputError
 
 MIN_FRAMES = 2       # a station's mean and its scatter (n - 1) need two converged frames
@@ -37,10 +38,10 @@ def converged_frames(poses: pd.DataFrame, first: int, last: int, where, *, what:
     """The converged poses of frames ``first`` to ``last`` of ``what`` (a station, the session); fewer than
     ``minimum`` is an :class:`InputError` on ``where`` and ``field`` counting what became of each frame."""
     rows = poses[(poses["frame"] >= first) & (poses["frame"] <= last)]
-    ok = rows[rows["status"] == "converged"]
+    ok = rows[rows["status"] == ResectionStatus.CONVERGED]
     if len(ok) < minimum:
         n_frames = int(last - first + 1)
-        others = rows.loc[rows["status"] != "converged", "status"].value_counts()
+        others = rows.loc[rows["status"] != ResectionStatus.CONVERGED, "status"].value_counts()
         fate = ", ".join(f"{n} {s}" for s, n in others.items())
         missing = n_frames - len(rows)
         parts = [f"{len(ok)} of {n_frames} frames converged"] + ([fate] if fate else []) + \

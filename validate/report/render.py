@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 
 from .. import __version__
-from ..metrology.decision import DOES_NOT_CONFORM, INCONCLUSIVE, RISK_TEXT, RULE_TEXT
+from ..metrology.decision import CONFORMS, CONSISTENCY_TEST, DOES_NOT_CONFORM, INCONCLUSIVE, RISK_TEXT, RULE_TEXT, Rule
 from ..metrology.instruments import expired_on, instrument_name
 from ..resources import template_dir
 from ..protocols import protocol_for
@@ -50,7 +50,7 @@ def _limit_text(v) -> str:
 
 def _nearest_limit(verdicts):
     """The verdict whose result lies relatively closest to its limit (the worst outcome first)."""
-    order = {"does not conform": 0, "inconclusive": 1}
+    order = {DOES_NOT_CONFORM: 0, INCONCLUSIVE: 1}
     def key(v):
         scale = max((abs(x) for x in (v.lower_limit, v.upper_limit) if x is not None), default=1.0) or 1.0
         margin = v.margin / scale if v.margin is not None and np.isfinite(v.margin) else np.inf
@@ -60,7 +60,7 @@ def _nearest_limit(verdicts):
 
 def _protocol_summary(r, predicted: bool) -> dict:
     v = _nearest_limit(r.verdicts)
-    counts = {o: sum(x.outcome == o for x in r.verdicts) for o in ("conforms", "inconclusive", "does not conform")}
+    counts = {o: sum(x.outcome == o for x in r.verdicts) for o in (CONFORMS, INCONCLUSIVE, DOES_NOT_CONFORM)}
     return {"protocol": r.protocol, "title": r.title, "outcome": r.outcome, "predicted": predicted,
             "criteria": len(r.verdicts), "counts": ", ".join(f"{n} {o}" for o, n in counts.items() if n),
             "nearest": "no criterion could be judged (see the protocol's annex)" if v is None else f"{readable_text(v.criterion)}: {_with_unit(_value_text(v), v.unit)}, "
@@ -245,7 +245,7 @@ def context(acc, issued: str, final: bool = False) -> dict:
         "outcome": acc.outcome, "predicted_any": any(v["predicted"] for v in verdicts),
         "predictions_decide": plan.get("predictions", "report") == "decide", "prediction_notes": prediction_notes,
         "verdicts": verdicts, "summary": summary,
-        "rule_text": " ".join(RULE_TEXT[r] for r in rules if r != "test"),
+        "rule_text": " ".join(RULE_TEXT[r] for r in rules if r != Rule.TEST),
         "annex_rule_text": " ".join([RULE_TEXT[r] for r in rules] + [RISK_TEXT]),
         # a plan may leave them out: the report says so rather than fail
         "lab": _merged({"name": "not stated", "address": "not stated", "accreditation": "not stated"},
@@ -329,7 +329,7 @@ def _asymmetric_low(v):
 
 def _is_test(v) -> bool:
     """A consistency test's verdict (results before 0.4.0 recorded it under the guarded rule)."""
-    return v.rule == "test" or (v.U == 0 and v.uncertainty.startswith("chi-square test"))
+    return v.rule == Rule.TEST or (v.U == 0 and v.uncertainty.startswith(CONSISTENCY_TEST))
 
 
 def _risk_text(v) -> str:
