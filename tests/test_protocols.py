@@ -205,7 +205,7 @@ def test_no_protocol_is_known_by_name_outside_its_module_and_file():
     import re
     from pathlib import Path
     root = Path(__file__).resolve().parents[1]
-    files = [root / "validate" / "cli.py", *sorted((root / "validate" / "report").glob("*.py")),
+    files = [*sorted((root / "validate" / "cli").glob("*.py")), *sorted((root / "validate" / "report").glob("*.py")),
              *sorted((root / "validate" / "history").glob("*.py")), *sorted((root / "reports").glob("*.*"))]
     names = sorted(registry())
     assert len(names) >= 6 and len(files) >= 8

@@ -14,6 +14,7 @@ the calibration report's tables.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -205,3 +206,61 @@ def merged_stations(captures) -> tuple[pd.DataFrame, pd.DataFrame]:
         last = max(int(det["frame"].max()) if len(det) else -1, int(st["last_frame"].max() - offset) if len(st) else -1)
         offset += last + 1
     return pd.concat(dets, ignore_index=True), pd.concat(stats, ignore_index=True)
+
+
+def station_captures(sessions) -> list:
+    """The captures of still stations that one recalibration may combine, checked.
+
+    Parameters
+    ----------
+    sessions : list of ``(folder, Session)``: each session's folder and the session read from it.
+
+    Returns
+    -------
+    list of ``(name, detections, stations)``, as :func:`merged_stations` takes them: the session id (else the
+    folder's name), the labelled detections, and the stations of session.yaml (``station, first_frame,
+    last_frame``).
+
+    Raises
+    ------
+    InputError : naming the session.yaml of a session without stations, or of one whose rig calibration
+        (id and cameras) or control field (LED ids) differs from the first session's.
+    """
+    from ..io.errors import InputError
+    captures, first = [], None
+    for folder, session in sessions:
+        where = Path(folder) / "session.yaml"
+        if not session.metadata.get("stations"):
+            raise InputError(where, "no stations", field="stations",
+                             expected="the still stations of the capture: station, first_frame, last_frame each")
+        if first is None:
+            first = (session, where)
+        elif (session.rig.calibration_id, session.rig.names) != (first[0].rig.calibration_id, first[0].rig.names) or \
+                list(session.control_field.ids) != list(first[0].control_field.ids):
+            raise InputError(where, "its rig calibration or control field differs from that of "
+                             f"{first[1].parent}", field="rig",
+                             expected="captures of one rig calibration and one control field")
+        captures.append((str(session.metadata.get("session_id", Path(folder).name)), session.detections,
+                         pd.DataFrame(session.metadata["stations"])[["station", "first_frame", "last_frame"]]))
+    return captures
+
+
+def intrinsic_groups(focal_and_principal_point=(), distortion=()) -> dict:
+    """``{camera: (group, ...)}`` of the intrinsic groups to adjust: ``focal`` and ``principal_point`` for the
+    cameras of the first list, ``distortion`` for those of the second, each group once."""
+    groups = {}
+    for cam in focal_and_principal_point:
+        groups.setdefault(cam, []).extend(["focal", "principal_point"])
+    for cam in distortion:
+        groups.setdefault(cam, []).append("distortion")
+    return {c: tuple(dict.fromkeys(g)) for c, g in groups.items()}
+
+
+def method_text(version: str, n_stations: int, sessions, *, field_observed: bool, outlier_alpha: float) -> str:
+    """The method a recalibrated rig file records: the software, the stations and sessions, what holds the rig
+    frame, how the control field entered and the outlier test."""
+    sessions = list(sessions)
+    return (f"rigval {version} recalibrate: bundle adjustment of {n_stations} station poses on "
+            f"session{'s' if len(sessions) > 1 else ''} {', '.join(sessions)}; the held cameras' extrinsics define "
+            f"the rig frame; control field {'observed with its stated sigmas' if field_observed else 'as surveyed'}; "
+            f"data snooping at alpha = {outlier_alpha:g} per spot centre")
