@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 import yaml
 
-from conftest import run_cli
+from helpers import run_cli
 from rigval.resources import protocol_dir, sample_session_dir
 
 

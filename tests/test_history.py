@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from conftest import open_in_browser
+from helpers import open_in_browser
 
 from rigval.history.metrics import result_metrics
 from rigval.history.record import record_results

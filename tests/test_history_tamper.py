@@ -9,6 +9,7 @@ import pandas as pd
 import pytest
 
 from rigval.cli import main
+from rigval.history.chain import run_link
 from rigval.history.store import History, RunRecord
 from rigval.protocols.acceptance import seal
 
@@ -79,7 +80,7 @@ def _recompute_from(db, first_run):
     previous = con.execute("SELECT sha256 FROM run_chain WHERE run_id = ?", (first_run - 1,)).fetchone()
     previous = previous[0] if previous else ""
     for (run_id,) in con.execute("SELECT run_id FROM runs WHERE run_id >= ? ORDER BY run_id", (first_run,)).fetchall():
-        link = History._link(con, run_id, previous)
+        link = run_link(con, run_id, previous)
         con.execute("UPDATE run_chain SET sha256 = ? WHERE run_id = ?", (link, run_id))
         previous = link
     con.commit()

@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import chromium, open_in_browser, run_cli
+from helpers import chromium, open_in_browser, run_cli
 
 ROOT = Path(__file__).resolve().parents[1]
 EVIL = "<script>alert(1)</script>"
@@ -334,7 +334,7 @@ def test_signing_removes_the_draft_and_each_signature_verifies_with_openssl(run,
     with its hash."""
     import hashlib
     from pypdf import PdfReader
-    from conftest import openssl_verifies, signing_identity
+    from helpers import openssl_verifies, signing_identity
     from rigval.history.store import History
     from rigval.report.signing import field_names
     import shutil

@@ -4,7 +4,7 @@ import io
 from pathlib import Path
 
 import pytest
-from conftest import openssl_verifies, signing_identity
+from helpers import openssl_verifies, signing_identity
 
 from rigval.io import InputError
 from rigval.report.render import render_pdf
@@ -162,7 +162,7 @@ def test_a_signature_time_stamped_by_an_authority_carries_its_token(unsigned, tm
     signature, and the appearance names the authority. An authority that does not answer is a clear error."""
     import datetime as dt
     import warnings
-    from conftest import openssl_tsa
+    from helpers import openssl_tsa
     key, cert = signing_identity(tmp_path)
     with openssl_tsa(tmp_path) as (url, tsa_cert):
         stamped = sign(unsigned, "authorised_by", key, cert, tsa_url=url)

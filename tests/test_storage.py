@@ -84,10 +84,9 @@ def test_insert_or_replace_is_refused_or_found(tmp_path):
     forge = ("INSERT OR REPLACE INTO runs (run_id, uuid, recorded_at, run_date, rig_serial, kind, protocol, "
              "protocol_version, operator, outcome, is_baseline) SELECT run_id, uuid, recorded_at, run_date, "
              "rig_serial, kind, protocol, protocol_version, 'forger', 'does not conform', 0 FROM runs WHERE run_id=1")
-    con = h._connect()                             # the suite's own connections refuse it
-    with pytest.raises(sqlite3.IntegrityError, match="append-only"):
-        con.execute(forge)
-    con.close()
+    with h.transaction() as con:                   # the suite's own connections refuse it
+        with pytest.raises(sqlite3.IntegrityError, match="append-only"):
+            con.execute(forge)
     con = sqlite3.connect(db)                      # another client, with SQLite's defaults, gets it through
     con.execute(forge)
     con.commit()

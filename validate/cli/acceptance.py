@@ -93,7 +93,6 @@ def run(args) -> int:
     if history is not None:
         from ..history.record import record_results
         from ..history.store import RunKind
-        from ..metrology.decision import CONFORMS
         from ..protocols.acceptance import seal
         measured = [r for r in acc.results if r.protocol not in acc.simulated]    # never a simulation's figures
         run_id = record_results(history, measured, kind=RunKind.ACCEPTANCE, protocol=plan.name,

@@ -45,7 +45,6 @@ def run(args) -> int:
     """Predict what the layout can measure over a grid of the work volume; write CSV, HTML and PDF."""
     import numpy as np
     from ..io.dates import now_utc
-    from ..io.errors import InputError
     from ..io.point_files import read_control_field
     from ..io.rig_file import read_rig
     from ..geometry.transforms import rotvec_to_matrix

@@ -41,7 +41,6 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     """Render a saved run's report again: to other files, the same revision; over the run's own report, a
     new revision (``--force --reason``), the superseded files kept under ``revisions/``."""
-    from ..io.errors import InputError
     from ..protocols.acceptance import Acceptance
     from ..report.issue import reissue, write_reports
     run = Path(args.run)

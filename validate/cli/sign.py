@@ -39,7 +39,7 @@ def run(args) -> int:
     """Sign a saved run's report: the first signature renders the issue for signing (no DRAFT mark, one
     signature field per signatory) into RUN/report-signed.pdf; later ones add theirs to that file."""
     import os
-    from ..io.errors import InputError, atomic_write
+    from ..io.errors import atomic_write
     from ..protocols.acceptance import Acceptance
     from ..report.render import signatories
     from ..report.issue import write_reports

@@ -181,10 +181,6 @@ class CalibrationAdjustment:
         return apply_changes(rig.T_rig_cam, self.delta)
 
 
-#: The result of :func:`adjust_extrinsics` (the extrinsic case of a calibration adjustment).
-ExtrinsicAdjustment = CalibrationAdjustment
-
-
 def apply_changes(T_rig_cam: np.ndarray, delta: np.ndarray) -> np.ndarray:
     """(C, 4, 4) extrinsics ``T_rig_cam`` changed by ``delta`` (C, 6): rotation (deg, rig axes, on the left)
     and camera-centre shift (mm, rig axes)."""
@@ -360,7 +356,6 @@ def adjust_calibration(rig: Rig, field: ControlField, obs: StationObservations, 
     P_cal = len(parameters)
     leds = np.unique(obs.led) if field_observed else np.zeros(0, int)
     L = len(leds)
-    P = 6 * S + P_cal + 3 * L
     names = [("station", s) for s in range(S) for _ in range(6)] + parameters + \
         [("point", field.ids[i]) for i in leds for _ in range(3)]
     slot = np.full(C, -1)

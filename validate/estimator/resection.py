@@ -27,7 +27,7 @@ from ..geometry.camera import project_point
 from ..geometry.rig import Rig
 from ..geometry.transforms import make_transform, rodrigues
 from .absolute_pose import consensus_pose, reprojection_errors, single_camera_pose
-from .statuses import (ResectionStatus, STATUS_CONVERGED, STATUS_DAMPED_OUT, STATUS_DEGENERATE,  # noqa: F401
+from .statuses import (STATUS_CONVERGED, STATUS_DAMPED_OUT, STATUS_DEGENERATE,  # noqa: F401
                        STATUS_INCONSISTENT, STATUS_MAX_ITERATIONS, STATUS_NO_INITIAL_POSE, STATUS_SINGULAR,
                        STATUS_TOO_FEW_POINTS)
 
@@ -905,7 +905,7 @@ def resect(rig: Rig, camera_index, uv, points_world, T_world_rig_prior=None, *,
 def _result(rig, problem, fit: _Fit, keep, finite, m_all, sigma_known, limit, min_points, max_condition,
             robust) -> ResectionResult:
     """The :class:`ResectionResult` of the chosen attempt, observations in the caller's order."""
-    used, m = fit.used, fit.used.size
+    m = fit.used.size
     cond = _scaled_condition(fit.N)
     if not np.isfinite(cond) or cond > max_condition:
         res = _failed(STATUS_DEGENERATE, f"normal matrix condition number {cond:.3g} (geometry too weak)",

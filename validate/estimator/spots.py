@@ -199,7 +199,7 @@ def background_map(image: np.ndarray, box: int = BACKGROUND_BOX_PX, step: int = 
     level, noise : (ny, nx) arrays, DN, cell ``(i, j)`` covering rows ``i*box..`` and columns ``j*box..``.
     """
     H, W = image.shape
-    ny, nx, m = -(-H // box), -(-W // box), box // step
+    ny, nx = -(-H // box), -(-W // box)
     fy, fx = max(H // box, 1), max(W // box, 1)              # the cells the image covers whole
     sample = image[:fy * box:step, :fx * box:step].astype(np.float32)
     cells = sample.reshape(fy, sample.shape[0] // fy, fx, sample.shape[1] // fx).transpose(0, 2, 1, 3)

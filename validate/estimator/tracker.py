@@ -37,7 +37,7 @@ from .resection import LOSS_CHOICES, ResectionResult, resect, spot_observation_s
 from .spots import camera_spot_configs, extract_spots, extract_spots_roi
 from .losses import Loss
 from .statuses import (STATUSES, STATUS_INITIALIZED, STATUS_LOST, STATUS_REINITIALIZED,  # noqa: F401
-                       STATUS_TRACKED, TrackStatus)
+                       STATUS_TRACKED)
 
 
 

@@ -23,9 +23,6 @@ import pandas as pd
 
 from .errors import InputError
 
-SUFFIXES = (".png", ".tif", ".tiff")
-
-
 def _check(path, img):
     if img is None:
         raise InputError(path, "not a readable image", expected="an 8- or 16-bit PNG or TIFF")

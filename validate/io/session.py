@@ -119,9 +119,6 @@ SESSION_FIELDS = {
     "angular_velocity_deg_s": Field("float", nullable=True, unit="deg/s", doc="a rotary table's rate"),
     "references": Field("mapping", nullable=True, doc="name -> an instrument's export as its tool writes it (below)"),
     "images": Field("mapping", nullable=True, doc="the images in a ROS bag instead of images/ (below)")}
-METADATA_KEYS = tuple(k for k in SESSION_FIELDS if k not in ("format", "format_version", "files",
-                                                             "allow_files_outside", "motion"))
-SESSION_KEYS = set(SESSION_FIELDS)
 PRIOR_POSE_KEYS, STATION_KEYS = set(PRIOR_POSE_FIELDS), {"station", "first_frame", "last_frame", "prior_pose"}
 SMR_NEST_KEYS, PROBE_MOUNT_KEYS, INSTRUMENT_KEYS = set(SMR_NEST_FIELDS), set(PROBE_MOUNT_FIELDS), set(INSTRUMENT_FIELDS)
 

@@ -38,12 +38,6 @@ def split_unit(name: str) -> tuple[str, str | None]:
     return name, None
 
 
-def quantity_label(name: str) -> str:
-    """A quantity's code name as an axis label: ``rx_deg`` -> "rx (°)"."""
-    stem, unit = split_unit(name)
-    return f"{stem.replace('_', ' ')} ({unit})" if unit else stem.replace("_", " ")
-
-
 def units_in_text(text: str) -> str:
     """ASCII unit spellings in a sentence as symbols: ``10 um``, ``0.5 deg``, ``20 deg/s``."""
     text = re.sub(r"\bdeg/s\b", "°/s", str(text))

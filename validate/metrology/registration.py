@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..geometry.transforms import make_transform, rotvec_to_matrix, skew, transform_points
+from ..geometry.transforms import make_transform, rotvec_to_matrix, skew
 
 PARAMETERS = ("rx_deg", "ry_deg", "rz_deg", "tx_mm", "ty_mm", "tz_mm", "lx_mm", "ly_mm", "lz_mm", "scale_ppm")
 _TO_REPORTED = np.array([180.0 / np.pi] * 3 + [1.0] * 6 + [1e6])

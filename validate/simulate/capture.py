@@ -19,7 +19,7 @@ from ..geometry.transforms import make_transform, rotvec_to_matrix
 from ..io.point_files import poses_to_frame
 from ..io.session import GroundTruth, Session
 from .render import RenderConfig, render_frame
-from .scene import Scene, SceneConfig, default_pose, make_scene, visible_leds, visible_leds_many
+from .scene import Scene, default_pose, make_scene, visible_leds, visible_leds_many
 
 
 @dataclass
@@ -214,8 +214,3 @@ def _render_frame_images(scene, images, frame, cam, led, uv, T_start, T_end, bri
         images[(frame, camera.name)] = render_frame(
             (camera.height, camera.width), uv[sel], brightness[led[sel]], render, rng,
             None if path is None else path[sel], camera=k, hand=bool(occluded[k]))
-
-
-def default_session(**capture_overrides) -> Session:
-    """The default scenario's static capture (used by the demo and the tests)."""
-    return simulate_static(make_scene(SceneConfig()), cfg=CaptureConfig(**capture_overrides))
