@@ -24,7 +24,7 @@ import numpy as np
 
 
 def capture(pairs=5, spacing_mm=None):
-    from rigval.protocols.distance import station_poses
+    from rigval.protocols.builtin.distance import station_poses
     from rigval.simulate.capture import CaptureConfig, simulate_static
     from rigval.simulate.scene import SceneConfig, make_scene
     poses = station_poses(pairs, 900.0, 1200.0, 7)               # 2 x pairs stations

@@ -45,7 +45,7 @@ def test_an_image_whose_size_is_not_the_rig_files_is_refused_by_detect(still, tm
 def relative_pose_session(tmp_path_factory):
     from rigval.io.session import write_session
     from rigval.protocols import load_spec
-    from rigval.protocols.static_relative_pose import synthetic_session
+    from rigval.protocols.builtin.static_relative_pose import synthetic_session
     folder = tmp_path_factory.mktemp("srp") / "s"
     write_session(folder, synthetic_session(load_spec("static_relative_pose")))
     return folder
@@ -113,7 +113,7 @@ def test_the_probe_mountings_uncertainty_is_read_or_refused_by_name(relative_pos
 def distance_session(tmp_path_factory):
     from rigval.io.session import write_session
     from rigval.protocols import load_spec
-    from rigval.protocols.distance import synthetic_session
+    from rigval.protocols.builtin.distance import synthetic_session
     folder = tmp_path_factory.mktemp("dist") / "s"
     write_session(folder, synthetic_session(load_spec("distance")))
     return folder

@@ -111,7 +111,7 @@ def test_the_command_line_starts_without_the_numerical_libraries(tmp_path):
     probe = ("import sys, contextlib, io\nfrom rigval.cli import main\nout = io.StringIO()\n"
              "with contextlib.redirect_stdout(out):\n"
              "    try:\n        main(sys.argv[1:])\n    except SystemExit:\n        pass\n"
-             "heavy = sorted(m for m in ('numba', 'scipy', 'numpy', 'rigval.protocols.distance') if m in sys.modules)\n"
+             "heavy = sorted(m for m in ('numba', 'scipy', 'numpy', 'rigval.protocols.builtin.distance') if m in sys.modules)\n"
              "print(repr(heavy))\nprint(out.getvalue())\n")
     for args in (["--help"], ["protocols"]):
         r = subprocess.run([sys.executable, "-c", probe, *args], capture_output=True, text=True, check=True)

@@ -14,7 +14,7 @@ from rigval.geometry.rig import ControlField
 from rigval.metrology.decision import CONFORMS, DOES_NOT_CONFORM, INCONCLUSIVE
 from rigval.protocols import load_spec, run_protocol
 from rigval.protocols.base import derive_spec
-from rigval.protocols.distance import synthetic_session
+from rigval.protocols.builtin.distance import synthetic_session
 
 SCALE = 5e-4                 # 0.05 %
 SEEDS = range(20)
@@ -255,7 +255,7 @@ def test_the_consistency_tests_false_alarms_are_at_their_alpha_over_2000_nominal
     almost never: a test without power against a wrong nest)."""
     from scipy import stats
     from rigval.metrology.registration import fit_residual_chi2, register_lever_arm
-    from rigval.protocols.distance import _held_out_chi2, _joint_covariance, station_poses
+    from rigval.protocols.builtin.distance import _held_out_chi2, _joint_covariance, station_poses
     T = station_poses(9, 900.0, 1200.0, 7)
     n, alpha, reps = len(T), 0.01, 2000
     R_st = T[:, :3, :3]

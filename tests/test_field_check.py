@@ -5,7 +5,8 @@ import numpy as np
 
 from opencv_stations import opencv_capture
 from rigval.metrology.field_check import leds_never_seen, never_seen_notes
-from rigval.protocols import load_spec, static_repeatability
+from rigval.protocols.builtin import static_repeatability
+from rigval.protocols import load_spec
 
 # opencv_capture projects an LED only within |x / z| < 0.45 of a camera's axis: 326 px from the image's sides
 OPENCV_VIEW_MARGIN_PX = 330.0

@@ -15,7 +15,7 @@ from rigval.cli import main
 def dynamic_folder(tmp_path_factory):
     from rigval.io.session import write_session
     from rigval.protocols import load_spec
-    from rigval.protocols.dynamic import synthetic_session
+    from rigval.protocols.builtin.dynamic import synthetic_session
     from rigval.protocols.spec import derive_spec
     folder = tmp_path_factory.mktemp("dyn") / "s"
     write_session(folder, synthetic_session(derive_spec(load_spec("dynamic"), parameters={"duration_s": 3.0})))
@@ -103,7 +103,8 @@ def test_a_rig_hidden_at_the_start_is_still_acquired_after_the_back_off():
 def protocol_folders(tmp_path_factory):
     """A small synthetic session of each protocol that takes one, written as a lab would hand it in."""
     from rigval.io.session import write_session
-    from rigval.protocols import distance, dynamic, load_spec, static_relative_pose
+    from rigval.protocols.builtin import distance, dynamic, static_relative_pose
+    from rigval.protocols import load_spec
     from rigval.protocols.scenario import static_session
     from rigval.protocols.spec import derive_spec
     root = tmp_path_factory.mktemp("protocols")

@@ -10,7 +10,7 @@ from rigval.estimator.tracker import TrackerConfig, frames_from_detections, grou
 from rigval.geometry.transforms import perturb_pose
 from rigval.io.point_files import POSE_ROW, frame_to_poses, poses_to_frame
 from rigval.io.session import read_session
-from rigval.protocols.operating_speed import off_table_frames
+from rigval.protocols.builtin.operating_speed import off_table_frames
 
 
 @pytest.fixture(scope="module")

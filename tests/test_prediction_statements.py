@@ -11,7 +11,8 @@ from rigval.geometry.rig import Rig
 from rigval.io.session import Session
 from rigval.metrology.error_sources import ASSUMED, MEASURED, STATED
 from rigval.metrology.prediction_check import AGREES, MEASURED_LARGER, compare_prediction
-from rigval.protocols import error_simulation, load_spec, static_repeatability
+from rigval.protocols.builtin import error_simulation, static_repeatability
+from rigval.protocols import load_spec
 from rigval.protocols.acceptance import Acceptance
 from rigval.protocols.base import derive_spec
 
@@ -135,7 +136,7 @@ def test_the_ratio_test_against_a_closed_form():
 
 def test_a_distance_protocol_file_without_camera_limits_still_reads_and_judges_no_camera(tmp_path):
     from rigval.protocols.base import read_spec
-    from rigval.protocols.distance import SCHEMA
+    from rigval.protocols.builtin.distance import SCHEMA
     from rigval.resources import protocol_dir
     text = (protocol_dir() / "distance.yaml").read_text()
     old = "\n".join(line for line in text.splitlines() if not line.strip().startswith("camera_"))

@@ -7,7 +7,7 @@ from scipy.spatial.transform import Rotation
 from rigval.metrology.decision import CONFORMS, DOES_NOT_CONFORM
 from rigval.protocols import load_spec, run_protocol
 from rigval.protocols.base import derive_spec
-from rigval.protocols.static_relative_pose import pair_error
+from rigval.protocols.builtin.static_relative_pose import pair_error
 
 
 def _T(rotvec_deg, t):
@@ -55,7 +55,7 @@ def test_the_mountings_stated_u_enters_each_pair_as_a_monte_carlo_of_the_mountin
     the stated one turned by N(0, u_rot) about each rig axis and shifted by N(0, u_pos); rig and probe poses
     are exact. The std of 4000 pair errors agrees with the first-order u per DOF within 6 %; one error common
     to both stations is not averaged away, and without the stated u the budget has no such term."""
-    from rigval.protocols.static_relative_pose import _pair_covariance
+    from rigval.protocols.builtin.static_relative_pose import _pair_covariance
     rng = np.random.default_rng(17)
     Ti, Tj = _T([2.0, -1.0, 5.0], [100.0, 200.0, 0.0]), _T([-3.0, 4.0, 40.0], [1600.0, -700.0, 300.0])
     mount, tracker = _T([0.0, 0.0, 30.0], [0.0, 0.0, 180.0]), _T([0.0, 0.0, -40.0], [3000.0, -2000.0, -900.0])

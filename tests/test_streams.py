@@ -193,7 +193,7 @@ def dynamic_session(tmp_path_factory):
     """A dynamic session with its probe stream, written to disk by the suite."""
     from rigval.io.session import write_session
     from rigval.protocols import load_spec
-    from rigval.protocols.dynamic import synthetic_session
+    from rigval.protocols.builtin.dynamic import synthetic_session
     from rigval.protocols.spec import derive_spec
     spec = derive_spec(load_spec("dynamic"), parameters={"duration_s": 6.0})
     folder = tmp_path_factory.mktemp("dyn") / "session"

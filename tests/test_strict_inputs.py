@@ -157,7 +157,7 @@ def test_identifiers_stay_text_when_results_are_reloaded(tmp_path):
 def test_distance_stations_are_checked_by_index():
     from rigval.protocols import load_spec
     from rigval.protocols.base import derive_spec
-    from rigval.protocols.distance import check_stations, synthetic_session
+    from rigval.protocols.builtin.distance import check_stations, synthetic_session
     spec = derive_spec(load_spec("distance"), {"n_lengths": 2, "frames_per_station": 5})
     s = synthetic_session(spec)
     good = [dict(st) for st in s.metadata["stations"]]
@@ -184,7 +184,7 @@ def test_distance_stations_are_checked_by_index():
 def test_the_tracker_accuracy_statement_is_required_and_checked(entry, field):
     from rigval.protocols import load_spec
     from rigval.protocols.base import derive_spec
-    from rigval.protocols.distance import _tracker_from_metadata, synthetic_session
+    from rigval.protocols.builtin.distance import _tracker_from_metadata, synthetic_session
     s = synthetic_session(derive_spec(load_spec("distance"), {"n_lengths": 1, "frames_per_station": 3}))
     s.metadata["instruments"] = [entry]
     with pytest.raises(InputError) as exc:

@@ -120,7 +120,7 @@ def test_the_sample_maximum_is_given_no_interval():
 def test_rpe_pairs_on_an_exact_30_hz_clock_and_agrees_with_evo():
     from evo.core import metrics, trajectory
     from rigval.geometry import make_transform, rotvec_to_matrix
-    from rigval.protocols.dynamic import relative_pose_errors
+    from rigval.protocols.builtin.dynamic import relative_pose_errors
     rng = np.random.default_rng(3)
     n, delta = 570, 10
     t = np.arange(n) / 30.0

@@ -8,7 +8,8 @@ import pytest
 from rigval.estimator.resection import cramer_rao_std
 from rigval.metrology.error_sources import error_sources
 from rigval.metrology.work_volume import WorkVolume, central_volume, grid_poses, map_work_volume, pose_covariances
-from rigval.protocols import error_simulation, load_spec
+from rigval.protocols.builtin import error_simulation
+from rigval.protocols import load_spec
 from rigval.simulate.scene import make_scene, visible_leds, visible_leds_many
 
 

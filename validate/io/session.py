@@ -207,7 +207,7 @@ def segments(session: Session) -> list[dict]:
 
     Each: ``{"segment": name, "first_frame", "last_frame", "prior": T_world_rig or None, "tolerance_deg",
     "tolerance_mm"}``; a station's own ``prior_pose`` wins over the session's. Frame ranges are read
-    as whole numbers here; :func:`rigval.protocols.distance.check_stations` checks them further."""
+    as whole numbers here; :func:`rigval.protocols.builtin.distance.check_stations` checks them further."""
     where = (session.path or Path(".")) / "session.yaml"
     default = read_prior(session.metadata.get("prior_pose"), where)
     stations = session.metadata.get("stations")

@@ -1,9 +1,10 @@
 """The protocols and their registry.
 
 Each protocol is a :class:`~.base.Protocol` (name, schema, session loading, ``run``, its report
-tables and figures, its history metrics). The built-in ones are the modules of this package that
-define ``PROTOCOL`` (found by walking the package: a new one is its module and its file, nothing
-else); a lab's own ship in their own distributions and register under the entry-point group
+tables and figures, its history metrics). The built-in ones are the modules of :mod:`.builtin` that
+define ``PROTOCOL`` (found by walking it: a new one is its module and its file, nothing else); the
+modules beside it are what every protocol shares (the interface, files, results, parameters,
+scenarios, stations, figures, the paper's tables, the acceptance plan); a lab's own ship in their own distributions and register under the entry-point group
 ``rigval.protocols`` (see ``docs/plugins.md``). Nothing outside a protocol's module and its file
 knows a protocol by name: the command line, the report and the history go through
 :func:`protocol_for`.
@@ -18,13 +19,11 @@ import warnings
 from importlib.metadata import entry_points
 from pathlib import Path
 
-from . import interim_check
+from .builtin import interim_check
 from .base import (Protocol, ProtocolResult, ProtocolSpec, add_protocol_dir, find_protocol_file, protocol_dirs,
                    read_spec, run_environment)
 
 from ..resources import PROTOCOL_ENTRY_POINTS as ENTRY_POINT_GROUP
-# modules of this package that are not protocols (not imported by the walk: figures imports matplotlib)
-_INFRASTRUCTURE = {"acceptance", "base", "figures", "paper", "parameters", "result", "scenario", "spec", "stations"}
 #: The protocol ``rigval check`` runs by default.
 DEFAULT_CHECK = interim_check.NAME
 
@@ -34,10 +33,9 @@ def registry() -> dict:
     """``{name: Protocol}``: the built-in protocols, then those of installed plug-ins (a plug-in may not
     replace a built-in one). A plug-in's protocol file folder joins the protocol file search."""
     found = {}
-    for info in sorted(pkgutil.iter_modules(__path__), key=lambda m: m.name):
-        if info.name in _INFRASTRUCTURE:
-            continue
-        protocol = getattr(importlib.import_module(f"{__name__}.{info.name}"), "PROTOCOL", None)
+    from . import builtin
+    for info in sorted(pkgutil.iter_modules(builtin.__path__), key=lambda m: m.name):
+        protocol = getattr(importlib.import_module(f"{builtin.__name__}.{info.name}"), "PROTOCOL", None)
         if isinstance(protocol, Protocol):
             found[protocol.name] = protocol
     for ep in entry_points(group=ENTRY_POINT_GROUP):

@@ -61,7 +61,9 @@ class Protocol(abc.ABC):
     @abc.abstractmethod
     def run(self, spec: ProtocolSpec, session=None, progress=None, executor=None) -> ProtocolResult:
         """Run on ``session`` (None: the synthetic session of the spec's scenario). Independent trials
-        may spread over ``executor`` (``concurrent.futures`` style); results never depend on it."""
+        may spread over ``executor`` (``concurrent.futures`` style); results never depend on it, and a
+        protocol without such trials ignores it. A built-in protocol's class sets ``run =
+        staticmethod(run)``, its module's function of the same signature."""
 
     def report_tables(self, result: ProtocolResult) -> list[tuple[str, pd.DataFrame, list]]:
         """``(caption, table, notes)`` the report prints, in order: by default the declared :attr:`tables`

@@ -16,20 +16,20 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..estimator.camera_alone import extrinsic_hints
-from ..estimator.frames import resect_frames
-from ..estimator.statuses import ResectionStatus
-from ..metrology.field_check import leds_never_seen, never_seen_notes
-from ..geometry.transforms import POSE_PARAMETERS, POSE_UNITS, pose_difference
-from ..io.point_files import frame_to_poses
-from ..metrology.decision import decide, decide_std
-from ..io.units import split_unit, unit_text
-from ..metrology.statistics import pose_deviations, std_interval
-from .parameters import CONFIDENCE, RESECTION
-from .base import Protocol, ProtocolResult, ProtocolSpec, Schema, session_provenance
-from .paper import paper_table
-from .stations import converged_frames, identification_hint, session_hints
-from .scenario import static_session
+from ...estimator.camera_alone import extrinsic_hints
+from ...estimator.frames import resect_frames
+from ...estimator.statuses import ResectionStatus
+from ...metrology.field_check import leds_never_seen, never_seen_notes
+from ...geometry.transforms import POSE_PARAMETERS, POSE_UNITS, pose_difference
+from ...io.point_files import frame_to_poses
+from ...metrology.decision import decide, decide_std
+from ...io.units import split_unit, unit_text
+from ...metrology.statistics import pose_deviations, std_interval
+from ..parameters import CONFIDENCE, RESECTION
+from ..base import Protocol, ProtocolResult, ProtocolSpec, Schema, session_provenance
+from ..paper import paper_table
+from ..stations import converged_frames, identification_hint, session_hints
+from ..scenario import static_session
 
 NAME = "static_repeatability"
 SCHEMA = Schema(
@@ -60,7 +60,7 @@ def _enough_frames(spec: ProtocolSpec, session, poses) -> None:
     converged_frames(poses, first, last, where, what="the still rig", field=field, hint=hint)
 
 
-def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
+def run(spec: ProtocolSpec, session=None, progress=None, executor=None) -> ProtocolResult:
     """Run the protocol on ``session`` (a synthetic one from the spec's scenario when None)."""
     p = spec.parameters
     session = session if session is not None else static_session(spec.scenario)
@@ -188,7 +188,7 @@ def _cameras_alone(session, means) -> np.ndarray:
 
 
 def figure_std_per_dof(result):
-    from .figures import OURS, PAPER, legend_below, plt
+    from ..figures import OURS, PAPER, legend_below, plt
     t = result.tables["repeatability"]
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.2))
     for ax, unit in zip(axes, ("deg", "mm")):
@@ -207,7 +207,7 @@ def figure_std_per_dof(result):
 
 
 def figure_camera_vs_rig(result):
-    from .figures import legend_below, plain_log_axis, plt
+    from ..figures import legend_below, plain_log_axis, plt
     t = result.tables["repeatability"]
     cams = [m for m in t["mode"].unique() if m != "rig"]
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.2))
@@ -229,7 +229,7 @@ def figure_camera_vs_rig(result):
 
 
 def figure_reprojection(result):
-    from .figures import OTHER, OURS, legend_below, plt
+    from ..figures import OTHER, OURS, legend_below, plt
     t = result.tables["reprojection"]
     fig, ax = plt.subplots(figsize=(5, 2.8))
     ax.bar(t["camera"], t["mean_rms_px"], color=OURS, label="mean")
@@ -241,7 +241,7 @@ def figure_reprojection(result):
 
 
 def figure_layout(result):
-    from .figures import OURS, PAPER, plt
+    from ..figures import OURS, PAPER, plt
     leds, cams = result.tables["layout_leds"], result.tables["layout_cameras"]
     fig, axes = plt.subplots(1, 3, figsize=(10, 3.4), gridspec_kw={"width_ratios": [1.2, 1.2, 0.8]})
     for ax, (a, b) in zip(axes[:2], (("x_mm", "y_mm"), ("x_mm", "z_mm"))):
@@ -289,8 +289,7 @@ class StaticRepeatability(Protocol):
                ("Reprojection residuals per camera", figure_reprojection),
                ("Rig and LED field layout", figure_layout))
 
-    def run(self, spec, session=None, progress=None, executor=None):
-        return run(spec, session, progress)
+    run = staticmethod(run)
 
     def metrics(self, result):
         """Each camera's offset from the rig on every DOF: drift shows there before any limit is reached."""

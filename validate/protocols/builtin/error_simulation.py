@@ -14,16 +14,16 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from ..estimator.resection import cramer_rao_std, resect
-from ..estimator.statuses import ResectionStatus
-from ..geometry.transforms import POSE_PARAMETERS, POSE_UNITS, perturb_pose, pose_difference
-from ..metrology.decision import decide_std
-from ..metrology.error_sources import Basis, error_sources, spot_scatter
-from ..metrology.statistics import std_interval
-from ..simulate.scene import default_pose, visible_leds
-from ..io.units import unit_text
-from .base import Protocol, ProtocolResult, ProtocolSpec, Schema, session_provenance
-from .scenario import configs
+from ...estimator.resection import cramer_rao_std, resect
+from ...estimator.statuses import ResectionStatus
+from ...geometry.transforms import POSE_PARAMETERS, POSE_UNITS, perturb_pose, pose_difference
+from ...metrology.decision import decide_std
+from ...metrology.error_sources import Basis, error_sources, spot_scatter
+from ...metrology.statistics import std_interval
+from ...simulate.scene import default_pose, visible_leds
+from ...io.units import unit_text
+from ..base import Protocol, ProtocolResult, ProtocolSpec, Schema, session_provenance
+from ..scenario import configs
 
 NAME = "error_simulation"
 SCHEMA = Schema(
@@ -42,8 +42,8 @@ SCHEMA = Schema(
 def _perturbed_rig(rig, rng, sources, cams, extrinsic: bool, intrinsic: bool):
     """The rig as it truly is in one trial: the cameras ``cams`` moved and their lenses changed by one draw
     of their stated (or assumed) calibration covariance."""
-    from ..estimator.extrinsics import apply_changes, camera_with_intrinsics, intrinsic_value
-    from ..geometry.rig import Rig
+    from ...estimator.extrinsics import apply_changes, camera_with_intrinsics, intrinsic_value
+    from ...geometry.rig import Rig
     cameras = list(rig.cameras)
     delta = np.zeros((rig.n_cameras, 6))
     for k in cams:
@@ -105,9 +105,9 @@ def design_station(spec: ProtocolSpec, session=None):
                                                           "field": "the synthetic scenario's field",
                                                           "detections": "the synthetic scenario"})
         return scene.rig, cam, scene.control_field.xyz[led], uv, T, None, sources
-    from ..estimator.frames import resect_frames
-    from ..io.errors import InputError
-    from ..io.point_files import frame_to_poses
+    from ...estimator.frames import resect_frames
+    from ...io.errors import InputError
+    from ...io.point_files import frame_to_poses
     det = session.detections
     labelled = det.dropna(subset=["led_id"]) if det is not None else None
     for frame in ([] if labelled is None else labelled["frame"].unique()[:20]):
@@ -147,7 +147,7 @@ def run(spec: ProtocolSpec, session=None, progress=None, executor=None) -> Proto
     :func:`design_station`); None: the scenario's. Each error source is one task for ``executor`` (a
     ``concurrent.futures`` executor, see :mod:`rigval.parallel`; default: this process), seeded by its own
     child of ``SeedSequence(seed)``."""
-    from ..parallel import SerialExecutor, ordered_map
+    from ...parallel import SerialExecutor, ordered_map
     p = spec.parameters
     rig, cam, X, uv, T, station_frame, stated = design_station(spec, session)
     n_cam = rig.n_cameras
@@ -209,7 +209,7 @@ def run(spec: ProtocolSpec, session=None, progress=None, executor=None) -> Proto
 
 
 def figure_error_sources(result):
-    from .figures import legend_below, plt
+    from ..figures import legend_below, plt
     t = result.tables["sources"]
     t = t[t["source"] != "all sources"]
     labels = [f"{s}\n{c}" if c != "all" else s for s, c in t[["source", "camera"]].drop_duplicates().to_numpy()]
@@ -241,8 +241,7 @@ class ErrorSimulation(Protocol):
               ("cramer_rao", "Cramér-Rao bound of image noise alone", None))
     figures = (("Pose variance contributed by each error source", figure_error_sources),)
 
-    def run(self, spec, session=None, progress=None, executor=None):
-        return run(spec, session, progress, executor=executor)
+    run = staticmethod(run)
 
 
 PROTOCOL = ErrorSimulation()

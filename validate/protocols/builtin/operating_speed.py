@@ -26,15 +26,15 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..estimator.statuses import TrackStatus
-from ..estimator.tracker import TrackerConfig, frames_from_detections, group_frames, track
-from ..io.errors import InputError
-from ..metrology.decision import decide
-from ..simulate.motion import RotaryTable
-from ..simulate.scene import default_pose
-from .base import Protocol, ProtocolResult, ProtocolSpec, Schema, run_environment, session_provenance
-from .paper import paper_table
-from .scenario import configs
+from ...estimator.statuses import TrackStatus
+from ...estimator.tracker import TrackerConfig, frames_from_detections, group_frames, track
+from ...io.errors import InputError
+from ...metrology.decision import decide
+from ...simulate.motion import RotaryTable
+from ...simulate.scene import default_pose
+from ..base import Protocol, ProtocolResult, ProtocolSpec, Schema, run_environment, session_provenance
+from ..paper import paper_table
+from ..scenario import configs
 
 NAME = "operating_speed"
 SCHEMA = Schema(
@@ -56,7 +56,7 @@ SCHEMA = Schema(
 
 def sweep_sessions(spec: ProtocolSpec):
     """One synthetic rotary-table session per angular velocity."""
-    from ..simulate.capture import simulate_motion
+    from ...simulate.capture import simulate_motion
     p = spec.parameters
     scene, capture, render = configs(spec.scenario)
     T0 = default_pose()
@@ -77,9 +77,9 @@ def off_table_frames(frames: pd.DataFrame, session, max_deg: float, max_mm: floa
     """Tracked frames (rows of a track) whose pose departs from the rotary table's motion fitted to them by
     more than ``max_deg`` or ``max_mm`` (the table's angle from its encoder where the session has one); NaN
     with fewer than 10 tracked frames (no motion to fit)."""
-    from ..geometry.transforms import pose_difference
-    from ..io.point_files import frame_to_poses
-    from ..metrology.motion_fit import fit_rotary_table
+    from ...geometry.transforms import pose_difference
+    from ...io.point_files import frame_to_poses
+    from ...metrology.motion_fit import fit_rotary_table
     tracked = frames[frames["status"] != TrackStatus.LOST]
     if len(tracked) < 10:
         return np.nan
@@ -93,7 +93,7 @@ def off_table_frames(frames: pd.DataFrame, session, max_deg: float, max_mm: floa
     return float(off.sum())
 
 
-def run(spec: ProtocolSpec, sessions=None, progress=None) -> ProtocolResult:
+def run(spec: ProtocolSpec, sessions=None, progress=None, executor=None) -> ProtocolResult:
     """``sessions``: iterable of (angular velocity deg/s, Session); synthetic when None."""
     p = spec.parameters
     sessions = sessions if sessions is not None else sweep_sessions(spec)
@@ -160,7 +160,7 @@ def run(spec: ProtocolSpec, sessions=None, progress=None) -> ProtocolResult:
 
 
 def figure_mismatches(result):
-    from .figures import OTHER, OURS, legend_below, plt
+    from ..figures import OTHER, OURS, legend_below, plt
     t = result.tables["speed_sweep"]
     fig, ax = plt.subplots(figsize=(7, 3.2))
     w = t["angular_velocity_deg_s"]
@@ -203,8 +203,7 @@ class OperatingSpeed(Protocol):
             out.append((float(omega), s))
         return sorted(out, key=lambda x: x[0])
 
-    def run(self, spec, session=None, progress=None, executor=None):
-        return run(spec, session, progress)
+    run = staticmethod(run)
 
 
 PROTOCOL = OperatingSpeed()

@@ -31,26 +31,26 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from ..estimator.extrinsics import station_observations
-from ..estimator.frames import resect_frames
-from ..estimator.resection import TO_REPORTED, control_field_pose_covariance, resect
-from ..geometry.transforms import make_transform, mean_pose, rotvec_to_matrix, skew
-from ..io.errors import InputError
-from ..io.point_files import frame_to_poses
-from ..metrology.camera_check import camera_verdicts, check_cameras, check_notes
-from ..metrology.field_check import leds_never_seen, never_seen_notes
-from ..metrology.decision import DOES_NOT_CONFORM, decide, decide_consistency, withheld
-from ..metrology.instruments import MPE, Identity, LaserTracker
-from ..metrology.registration import (NO_LENGTH_EFFECT, fit_residual_chi2, lever_arm_observability,
+from ...estimator.extrinsics import station_observations
+from ...estimator.frames import resect_frames
+from ...estimator.resection import TO_REPORTED, control_field_pose_covariance, resect
+from ...geometry.transforms import make_transform, mean_pose, rotvec_to_matrix, skew
+from ...io.errors import InputError
+from ...io.point_files import frame_to_poses
+from ...metrology.camera_check import camera_verdicts, check_cameras, check_notes
+from ...metrology.field_check import leds_never_seen, never_seen_notes
+from ...metrology.decision import DOES_NOT_CONFORM, decide, decide_consistency, withheld
+from ...metrology.instruments import MPE, Identity, LaserTracker
+from ...metrology.registration import (NO_LENGTH_EFFECT, fit_residual_chi2, lever_arm_observability,
                                       register_lever_arm, rigid_fit)
-from ..metrology.uncertainty import Budget, Component, type_b_normal
-from ..simulate.reference import DEFAULT_LEVER_ARM_RIG, add_laser_tracker_stations
-from ..simulate.scene import default_pose
-from .parameters import CONFIDENCE, RESECTION, seed
-from .base import Protocol, ProtocolResult, ProtocolSpec, Schema, session_provenance
-from .paper import paper_table
-from .scenario import static_session
-from .stations import station_frames
+from ...metrology.uncertainty import Budget, Component, type_b_normal
+from ...simulate.reference import DEFAULT_LEVER_ARM_RIG, add_laser_tracker_stations
+from ...simulate.scene import default_pose
+from ..parameters import CONFIDENCE, RESECTION, seed
+from ..base import Protocol, ProtocolResult, ProtocolSpec, Schema, session_provenance
+from ..paper import paper_table
+from ..scenario import static_session
+from ..stations import station_frames
 
 NAME = "distance"
 SCHEMA = Schema(
@@ -326,7 +326,7 @@ def _check_units(session, stations, T_mean, q, lever_arm) -> None:
                                   "exports: a length_unit)")
 
 
-def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
+def run(spec: ProtocolSpec, session=None, progress=None, executor=None) -> ProtocolResult:
     p = spec.parameters
     session = session if session is not None else synthetic_session(spec)
     if "laser_tracker" not in session.references or "stations" not in session.metadata:
@@ -492,7 +492,7 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
 
 
 def figure_length_errors(result):
-    from .figures import OURS, PAPER, legend_below, plt
+    from ..figures import OURS, PAPER, legend_below, plt
     t = result.tables["lengths"]
     fig, ax = plt.subplots(figsize=(8, 3.4))
     x = t["length"].to_numpy()
@@ -556,8 +556,7 @@ class Distance(Protocol):
     figures = (("Length errors with their expanded uncertainty, against the MPE envelope and the paper's Table 2",
                 figure_length_errors),)
 
-    def run(self, spec, session=None, progress=None, executor=None):
-        return run(spec, session, progress)
+    run = staticmethod(run)
 
     def report_tables(self, result):
         """The lengths, the budget in two compact tables (each component once; per length its contributions

@@ -30,19 +30,19 @@ from itertools import combinations
 import numpy as np
 import pandas as pd
 
-from ..estimator.frames import resect_frames
-from ..geometry.transforms import (POSE_PARAMETERS, invert_transform, make_transform, matrix_to_rotvec, mean_pose,
+from ...estimator.frames import resect_frames
+from ...geometry.transforms import (POSE_PARAMETERS, invert_transform, make_transform, matrix_to_rotvec, mean_pose,
                                    perturb_pose, pose_difference, rotvec_to_matrix)
-from ..io.errors import InputError
-from ..io.point_files import frame_to_poses, poses_to_frame
-from ..metrology.decision import CONFORMS, DOES_NOT_CONFORM, decide
-from ..metrology.instruments import SixDofProbe
-from ..simulate.scene import default_pose
-from ..io.units import unit_text
-from .parameters import RESECTION, seed
-from .base import Protocol, ProtocolResult, ProtocolSpec, Schema, session_provenance
-from .scenario import static_session
-from .stations import station_frames
+from ...io.errors import InputError
+from ...io.point_files import frame_to_poses, poses_to_frame
+from ...metrology.decision import CONFORMS, DOES_NOT_CONFORM, decide
+from ...metrology.instruments import SixDofProbe
+from ...simulate.scene import default_pose
+from ...io.units import unit_text
+from ..parameters import RESECTION, seed
+from ..base import Protocol, ProtocolResult, ProtocolSpec, Schema, session_provenance
+from ..scenario import static_session
+from ..stations import station_frames
 
 NAME = "static_relative_pose"
 ROLE = "6-DOF probe"
@@ -163,7 +163,7 @@ def _pair_covariance(Ti, Tj, Pi, Pj, T_rig_probe, Ci, Cj, u_probe, u_mount=None)
     return C
 
 
-def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
+def run(spec: ProtocolSpec, session=None, progress=None, executor=None) -> ProtocolResult:
     """Run on ``session`` (the scenario's synthetic stations when None)."""
     p = spec.parameters
     session = session if session is not None else synthetic_session(spec)
@@ -210,7 +210,7 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
 
 
 def figure_pair_errors(result):
-    from .figures import OURS, legend_below, plt
+    from ..figures import OURS, legend_below, plt
     t = result.tables["pair_errors"]
     fig, axes = plt.subplots(1, 2, figsize=(9, 3))
     for ax, dofs, unit, key in ((axes[0], ERROR_DOF[3:], "mm", "max_translation_error_mm"),
@@ -238,8 +238,7 @@ class StaticRelativePose(Protocol):
               ("stations", "Station means: frames and the scatter of the rig's pose", None))
     figures = (("Relative pose errors against station distance, with the limits", figure_pair_errors),)
 
-    def run(self, spec, session=None, progress=None, executor=None):
-        return run(spec, session, progress)
+    run = staticmethod(run)
 
 
 PROTOCOL = StaticRelativePose()

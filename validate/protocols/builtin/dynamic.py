@@ -18,23 +18,23 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from ..estimator.tracker import STATUS_LOST, TrackerConfig, frames_from_detections, group_frames, track
-from ..geometry.transforms import POSE_PARAMETERS, POSE_UNITS, invert_transform, matrix_to_rotvec
-from ..io.errors import InputError
-from ..io.point_files import frame_to_poses
-from ..metrology.decision import decide_std
-from ..metrology.instruments import RotaryEncoder, SixDofProbe
-from ..metrology.motion_fit import FITS
-from ..metrology.statistics import POSE_ERROR_UNITS, describe_table, pose_errors
-from ..metrology.timesync import estimate_time_offset, interpolate_poses
-from ..simulate.motion import make_motion
-from ..simulate.reference import add_encoder_stream, add_probe_stream
-from ..simulate.scene import default_pose
-from ..io.units import split_unit
-from .parameters import CONFIDENCE, RESECTION
-from .base import Protocol, ProtocolResult, ProtocolSpec, Schema, session_provenance
-from .paper import paper_table
-from .scenario import motion_session
+from ...estimator.tracker import STATUS_LOST, TrackerConfig, frames_from_detections, group_frames, track
+from ...geometry.transforms import POSE_PARAMETERS, POSE_UNITS, invert_transform, matrix_to_rotvec
+from ...io.errors import InputError
+from ...io.point_files import frame_to_poses
+from ...metrology.decision import decide_std
+from ...metrology.instruments import RotaryEncoder, SixDofProbe
+from ...metrology.motion_fit import FITS
+from ...metrology.statistics import POSE_ERROR_UNITS, describe_table, pose_errors
+from ...metrology.timesync import estimate_time_offset, interpolate_poses
+from ...simulate.motion import make_motion
+from ...simulate.reference import add_encoder_stream, add_probe_stream
+from ...simulate.scene import default_pose
+from ...io.units import split_unit
+from ..parameters import CONFIDENCE, RESECTION
+from ..base import Protocol, ProtocolResult, ProtocolSpec, Schema, session_provenance
+from ..paper import paper_table
+from ..scenario import motion_session
 
 NAME = "dynamic"
 SCHEMA = Schema(
@@ -101,7 +101,7 @@ def relative_pose_errors(t: np.ndarray, T_est: np.ndarray, T_ref: np.ndarray, de
 MIN_TRACKED_FRAMES = 10       # fewer tracked frames give no standard deviation worth a verdict
 
 
-def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
+def run(spec: ProtocolSpec, session=None, progress=None, executor=None) -> ProtocolResult:
     p = spec.parameters
     session = session if session is not None else synthetic_session(spec)
     kind = _reference_kind(spec, session)
@@ -171,7 +171,7 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
 
 
 def figure_error_series(result):
-    from .figures import OURS, plt
+    from ..figures import OURS, plt
     e = result.tables["errors"]
     fig, axes = plt.subplots(2, 3, figsize=(10, 4.4), sharex=True)
     for ax, dof in zip(axes.ravel(), ("rx_deg", "ry_deg", "rz_deg", "x_mm", "y_mm", "z_mm")):
@@ -189,7 +189,7 @@ def figure_error_series(result):
 
 
 def figure_error_histograms(result):
-    from .figures import OURS, plt
+    from ..figures import OURS, plt
     e = result.tables["errors"]
     s = result.tables["dof_errors"].set_index("quantity")
     fig, axes = plt.subplots(2, 3, figsize=(10, 4.2))
@@ -217,8 +217,7 @@ class Dynamic(Protocol):
     figures = (("Per-DOF errors in motion over time", figure_error_series),
                ("Error histograms per DOF, with the paper's Table 4 std", figure_error_histograms))
 
-    def run(self, spec, session=None, progress=None, executor=None):
-        return run(spec, session, progress)
+    run = staticmethod(run)
 
 
 PROTOCOL = Dynamic()

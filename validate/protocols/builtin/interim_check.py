@@ -9,8 +9,8 @@ accepted baseline, and the recommendation, come from the run history
 from __future__ import annotations
 
 from . import distance, static_repeatability
-from ..io.errors import InputError
-from .base import Protocol, ProtocolResult, ProtocolSpec, Schema, derive_spec, read_spec
+from ...io.errors import InputError
+from ..base import Protocol, ProtocolResult, ProtocolSpec, Schema, derive_spec, read_spec
 
 NAME = "interim_check"
 PARTS = (static_repeatability.NAME, distance.NAME)
@@ -23,7 +23,7 @@ SCHEMA = Schema(
 )
 
 
-def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
+def run(spec: ProtocolSpec, session=None, progress=None, executor=None) -> ProtocolResult:
     """``session``: None (synthetic), or a dict with the captured 'static_repeatability' and 'distance'
     sessions; a captured check with a part missing is refused (a part is never simulated beside a capture)."""
     p = spec.parameters
@@ -43,7 +43,7 @@ def run(spec: ProtocolSpec, session=None, progress=None) -> ProtocolResult:
                             parameters={"n_lengths": p["n_lengths"], "frames_per_station": p["frames_per_station"],
                                         "fit_every": 1},
                             scenario=spec.scenario)
-    parts = [protocols[name].run(part_spec, sessions.get(name), progress)        # through the interface
+    parts = [protocols[name].run(part_spec, sessions.get(name), progress, executor=executor)   # the interface
              for name, part_spec in ((static_repeatability.NAME, rep_spec), (distance.NAME, dist_spec))]
     tables, verdicts, summary, provenance, limits = {}, [], {}, {}, {}
     for r in parts:
@@ -73,8 +73,7 @@ class InterimCheck(Protocol):
     session_help = "PART=FOLDER, a captured session for each part"
     session_parts = PARTS
 
-    def run(self, spec, session=None, progress=None, executor=None):
-        return run(spec, session, progress)
+    run = staticmethod(run)
 
     def metrics(self, result):
         return static_repeatability.PROTOCOL.metrics(result) + distance.PROTOCOL.metrics(result)
