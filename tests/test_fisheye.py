@@ -107,7 +107,8 @@ def test_fisheye_resection_reaches_the_cramer_rao_bound_on_opencvs_projection(fi
     of the same cost (cv2.fisheye residuals, run to its tightest tolerances)."""
     from scipy.optimize import least_squares
     from scipy.stats import chi2
-    from rigval.estimator.resection import TO_REPORTED, cramer_rao_std, resect
+    from rigval.estimator.resection import resect
+    from rigval.estimator.pose_covariance import TO_REPORTED, cramer_rao_std
     from rigval.geometry import invert_transform, perturb_pose, pose_difference
     from rigval.simulate.scene import default_pose
     T = default_pose()

@@ -2,8 +2,9 @@ import cv2
 import numpy as np
 import pytest
 
-from rigval.estimator.resection import (TO_REPORTED, STATUS_CONVERGED, STATUS_DEGENERATE, STATUS_TOO_FEW_POINTS,
-                                          cramer_rao_std, resect, resect_single_camera)
+from rigval.estimator.resection import STATUS_CONVERGED, STATUS_DEGENERATE, STATUS_TOO_FEW_POINTS, resect, resect_single_camera
+
+from rigval.estimator.pose_covariance import TO_REPORTED, cramer_rao_std
 from rigval.geometry import invert_transform, make_transform, perturb_pose, pose_difference
 
 PRIOR_ERROR = np.r_[np.radians([1.5, -1.0, 2.0]), [60.0, -40.0, 30.0]]

@@ -7,7 +7,8 @@ import pandas as pd
 
 from ..geometry.rig import ControlField, Rig
 from ..io.point_files import pose_fields, uncertainty_fields
-from .resection import resect, spot_observation_sigma
+from .resection import resect
+from .pose_covariance import spot_observation_sigma
 
 
 def resect_frames(rig: Rig, field: ControlField, detections: pd.DataFrame, *, sigma_px=None,

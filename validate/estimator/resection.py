@@ -8,33 +8,28 @@ Jacobian. The rotation is parameterized minimally by a left (world-frame)
 rotation vector update, ``R <- exp([d_theta]x) R``, so no orthogonality
 constraint is needed.
 
-Pose covariance convention (used everywhere in the suite): the 6-vector
-``(d_theta_x, d_theta_y, d_theta_z, d_x, d_y, d_z)`` with ``R_true = exp(d_theta) R_est``
-about world axes, in degrees, and ``t_true = t_est + d_t`` in mm, world frame,
-where ``t`` is the rig origin in the world.
+The collinearity equations are in :mod:`.collinearity`, the small dense algebra in :mod:`.dense`, the pose's
+covariance and its convention (used everywhere in the suite) in :mod:`.pose_covariance`, the observations'
+tests in :mod:`.snooping`.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import lru_cache
 
 import numpy as np
-from ..compiled import kernel
-from scipy.special import chdtri
 
-from ..geometry.camera import project_point
+from ..compiled import kernel
 from ..geometry.rig import Rig
 from ..geometry.transforms import make_transform, rodrigues
 from .absolute_pose import consensus_pose, reprojection_errors, single_camera_pose
+from .collinearity import ObservationProblem, all_rows, rig_system
+from .dense import inverse6, matmul3, median, scaled_condition, solve6
+from .pose_covariance import TO_REPORTED, observation_sigma
+from .snooping import chi2_limit, observation_test
 from .statuses import (STATUS_CONVERGED, STATUS_DAMPED_OUT, STATUS_DEGENERATE,  # noqa: F401
                        STATUS_INCONSISTENT, STATUS_MAX_ITERATIONS, STATUS_NO_INITIAL_POSE, STATUS_SINGULAR,
                        STATUS_TOO_FEW_POINTS)
-
-#: Unit conversion from the internal (rad, mm) parameter order to the reported (deg, mm).
-TO_REPORTED = np.array([180.0 / np.pi] * 3 + [1.0] * 3)
-
-
 
 
 @dataclass
@@ -90,170 +85,6 @@ from .losses import LOSS_CHOICES, LOSSES, ROBUST, Loss  # noqa: E402  (the names
 
 
 @kernel
-def _camera_from_world(R_wr, t_wr, R_cr, t_cr):
-    """(C, 3, 3), (C, 3): every camera's ``T_cam_world`` from the rig pose and the extrinsics."""
-    C = R_cr.shape[0]
-    R_cw = np.empty((C, 3, 3))
-    t_cw = np.empty((C, 3))
-    for k in range(C):
-        for i in range(3):
-            for j in range(3):
-                R_cw[k, i, j] = R_cr[k, i, 0] * R_wr[j, 0] + R_cr[k, i, 1] * R_wr[j, 1] + R_cr[k, i, 2] * R_wr[j, 2]
-        for i in range(3):
-            t_cw[k, i] = t_cr[k, i] - (R_cw[k, i, 0] * t_wr[0] + R_cw[k, i, 1] * t_wr[1] + R_cw[k, i, 2] * t_wr[2])
-    return R_cw, t_cw
-
-
-@kernel(inline="always")
-def _point_rows(n, k, R_cw, t_cw, t_wr, X, uv, f, c, d, r, J):
-    """Residual ``r[n]`` (observed - projected) and Jacobian ``J[n]`` (d projected / d pose, left
-    world-frame rotation then position) of observation ``n`` by camera ``k``; False behind the camera."""
-    P0 = R_cw[k, 0, 0] * X[n, 0] + R_cw[k, 0, 1] * X[n, 1] + R_cw[k, 0, 2] * X[n, 2] + t_cw[k, 0]
-    P1 = R_cw[k, 1, 0] * X[n, 0] + R_cw[k, 1, 1] * X[n, 1] + R_cw[k, 1, 2] * X[n, 2] + t_cw[k, 1]
-    P2 = R_cw[k, 2, 0] * X[n, 0] + R_cw[k, 2, 1] * X[n, 1] + R_cw[k, 2, 2] * X[n, 2] + t_cw[k, 2]
-    if not P2 > 0.0:
-        return False
-    u, v, a0, a1, a2, b0, b1, b2 = project_point(P0, P1, P2, f[k, 0], f[k, 1], c[k, 0], c[k, 1], d[k])
-    r[n, 0] = uv[n, 0] - u
-    r[n, 1] = uv[n, 1] - v
-    vx, vy, vz = X[n, 0] - t_wr[0], X[n, 1] - t_wr[1], X[n, 2] - t_wr[2]
-    for row in range(2):
-        p0, p1, p2 = (a0, a1, a2) if row == 0 else (b0, b1, b2)
-        # d uv / d X_world = Jp @ R_cw
-        A0 = p0 * R_cw[k, 0, 0] + p1 * R_cw[k, 1, 0] + p2 * R_cw[k, 2, 0]
-        A1 = p0 * R_cw[k, 0, 1] + p1 * R_cw[k, 1, 1] + p2 * R_cw[k, 2, 1]
-        A2 = p0 * R_cw[k, 0, 2] + p1 * R_cw[k, 1, 2] + p2 * R_cw[k, 2, 2]
-        J[n, row, 0] = A1 * vz - A2 * vy          # A x v: left rotation about world axes
-        J[n, row, 1] = A2 * vx - A0 * vz
-        J[n, row, 2] = A0 * vy - A1 * vx
-        J[n, row, 3] = -A0
-        J[n, row, 4] = -A1
-        J[n, row, 5] = -A2
-    return True
-
-
-@kernel
-def _all_rows(R_wr, t_wr, R_cr, t_cr, idx, X, uv, f, c, d, r, J, front):
-    """Residuals and Jacobians of every observation; ``front[n]`` False (and ``r[n]`` NaN) behind its camera."""
-    R_cw, t_cw = _camera_from_world(R_wr, t_wr, R_cr, t_cr)
-    for n in range(X.shape[0]):
-        front[n] = _point_rows(n, idx[n], R_cw, t_cw, t_wr, X, uv, f, c, d, r, J)
-        if not front[n]:
-            r[n, 0] = np.nan
-            r[n, 1] = np.nan
-            J[n, :, :] = 0.0
-
-
-@kernel(inline="always")
-def _rig_system(R_wr, t_wr, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale, r, J, w, N, g):
-    """Residuals, Jacobian and weighted normal equations of the collinearity equations.
-
-    Fills ``r`` (m, 2) = observed - projected, ``J`` (m, 2, 6) = d projected / d pose
-    (left world-frame rotation, then position), ``w`` (m,) final weights (IRLS for
-    ``loss`` 1 Huber, 2 Cauchy, threshold ``scale`` in sigmas), ``N`` = J'WJ, ``g`` = J'Wr.
-    Returns the cost sum(rho(w0 |r|^2)) of the loss (the plain weighted sum of squares for
-    ``loss`` 0), or inf when a point is behind its camera.
-    """
-    front = np.empty(X.shape[0], np.bool_)
-    _all_rows(R_wr, t_wr, R_cr, t_cr, idx, X, uv, f, c, d, r, J, front)
-    N[:, :] = 0.0
-    g[:] = 0.0
-    cost = 0.0
-    for n in range(X.shape[0]):
-        if not front[n]:
-            return np.inf
-        r2 = r[n, 0] * r[n, 0] + r[n, 1] * r[n, 1]
-        s2 = r2 * w0[n]                                # squared normalized residual length
-        wn = w0[n]
-        if loss == 0:
-            cost += s2
-        elif loss == 1:                                # Huber: rho = s2 inside, 2k|s| - k^2 outside
-            s = np.sqrt(s2)
-            if s <= scale:
-                cost += s2
-            else:
-                cost += 2.0 * scale * s - scale * scale
-                wn = wn * scale / s
-        else:                                          # Cauchy: rho = k^2 log(1 + s2 / k^2)
-            cost += scale * scale * np.log1p(s2 / (scale * scale))
-            wn = wn / (1.0 + s2 / (scale * scale))
-        w[n] = wn
-        for row in range(2):
-            for i in range(6):
-                wi = wn * J[n, row, i]
-                g[i] += wi * r[n, row]
-                for j in range(i, 6):
-                    N[i, j] += wi * J[n, row, j]
-    for i in range(6):
-        for j in range(i):
-            N[i, j] = N[j, i]
-    return cost
-
-
-@kernel
-def _solve6(A, b, rtol):
-    """Gaussian elimination with partial pivoting; returns (x, ok). ``ok`` is False when a pivot is at
-    most ``rtol`` times the largest diagonal element (singular)."""
-    n = A.shape[0]
-    M = A.copy()
-    x = b.copy()
-    scale = 0.0
-    for i in range(n):
-        scale = max(scale, abs(M[i, i]))
-    for k in range(n):
-        p = k
-        for i in range(k + 1, n):
-            if abs(M[i, k]) > abs(M[p, k]):
-                p = i
-        if abs(M[p, k]) <= 1e-300 + rtol * scale:
-            return x, False
-        if p != k:
-            for j in range(n):
-                M[k, j], M[p, j] = M[p, j], M[k, j]
-            x[k], x[p] = x[p], x[k]
-        for i in range(k + 1, n):
-            f = M[i, k] / M[k, k]
-            for j in range(k, n):
-                M[i, j] -= f * M[k, j]
-            x[i] -= f * x[k]
-    for k in range(n - 1, -1, -1):
-        acc = x[k]
-        for j in range(k + 1, n):
-            acc -= M[k, j] * x[j]
-        x[k] = acc / M[k, k]
-    return x, True
-
-
-@kernel
-def _inverse6(A):
-    """Inverse of ``A``, column by column; (Q, ok), ``ok`` False (and Q NaN) only where a pivot vanishes,
-    as ``numpy.linalg.inv`` raises."""
-    n = A.shape[0]
-    Q = np.empty((n, n))
-    e = np.zeros(n)
-    for j in range(n):
-        e[j] = 1.0
-        x, ok = _solve6(A, e, 0.0)
-        e[j] = 0.0
-        if not ok:
-            Q[:, :] = np.nan
-            return Q, False
-        for i in range(n):
-            Q[i, j] = x[i]
-    return Q, True
-
-
-@kernel
-def _matmul3(A, B):
-    """A @ B of two (3, 3) matrices (a loop: numba's matmul goes through BLAS, seconds to compile)."""
-    C = np.empty((3, 3))
-    for i in range(3):
-        for j in range(3):
-            C[i, j] = A[i, 0] * B[0, j] + A[i, 1] * B[1, j] + A[i, 2] * B[2, j]
-    return C
-
-
-@kernel
 def _levenberg_marquardt(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale, max_iterations, xtol_mm, ftol_rel):
     """Gauss-Newton while it works, Levenberg-Marquardt damping when a step fails.
 
@@ -269,7 +100,7 @@ def _levenberg_marquardt(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale,
     m = X.shape[0]
     r, J, w = np.empty((m, 2)), np.empty((m, 2, 6)), np.empty(m)
     N, g = np.empty((6, 6)), np.empty(6)
-    cost = _rig_system(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale, r, J, w, N, g)
+    cost = rig_system(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale, r, J, w, N, g)
     if not np.isfinite(cost):
         return R, t, cost, N, w, 0, 3
     rt, Jt, wt = np.empty((m, 2)), np.empty((m, 2, 6)), np.empty(m)
@@ -279,7 +110,7 @@ def _levenberg_marquardt(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale,
     status = 1
     it = 0
     for it in range(1, max_iterations + 1):
-        step, ok = _solve6(N, g, 1e-15)                 # r = obs - proj, so J step = r
+        step, ok = solve6(N, g, 1e-15)                 # r = obs - proj, so J step = r
         if not ok:
             status = 2
             break
@@ -294,13 +125,13 @@ def _levenberg_marquardt(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale,
             A = N.copy()
             for i in range(6):
                 A[i, i] += lam * N[i, i]
-            step, ok = _solve6(A, g, 1e-15)
+            step, ok = solve6(A, g, 1e-15)
         rodrigues(step[:3], dR)
-        R_new = _matmul3(dR, R)
+        R_new = matmul3(dR, R)
         t_new = np.empty(3)
         for i in range(3):
             t_new[i] = t[i] + step[3 + i]
-        cost_new = _rig_system(R_new, t_new, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale, rt, Jt, wt, Nt, gt)
+        cost_new = rig_system(R_new, t_new, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale, rt, Jt, wt, Nt, gt)
         if cost_new <= cost * (1.0 + 1e-12):
             R, t, cost = R_new, t_new, cost_new
             r, rt, J, Jt, w, wt, N, Nt, g, gt = rt, r, Jt, J, wt, w, Nt, N, gt, g
@@ -311,117 +142,6 @@ def _levenberg_marquardt(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale,
                 status = 4
                 break
     return R, t, cost, N, w, it, status
-
-
-class _Problem:
-    """Observations gathered per point once, so that each LM iteration is one compiled call."""
-
-    def __init__(self, rig: Rig, camera_index, uv, points_world):
-        self.idx = np.ascontiguousarray(camera_index, dtype=np.int64)
-        self.uv = np.ascontiguousarray(uv, dtype=float).reshape(-1, 2)
-        self.X = np.ascontiguousarray(points_world, dtype=float).reshape(-1, 3)
-        self.f, self.c, self.d = rig.per_camera_arrays()
-        T_cam_rig = rig.T_cam_rig
-        self.R_cr = np.ascontiguousarray(T_cam_rig[:, :3, :3])
-        self.t_cr = np.ascontiguousarray(T_cam_rig[:, :3, 3])
-
-    def evaluate(self, R_wr, t_wr):
-        """Residuals (m, 2) = observed - projected, the (m, 2, 6) Jacobian and (m,) bool in front of
-        the camera; NaN residuals (and zero Jacobian rows) behind it."""
-        m = self.X.shape[0]
-        r, J, front = np.empty((m, 2)), np.empty((m, 2, 6)), np.empty(m, np.bool_)
-        _all_rows(np.ascontiguousarray(R_wr, dtype=float), np.ascontiguousarray(t_wr, dtype=float), self.R_cr,
-                  self.t_cr, self.idx, self.X, self.uv, self.f, self.c, self.d, r, J, front)
-        return r, J, front
-
-    def subset(self, keep) -> "_Problem":
-        sub = object.__new__(_Problem)
-        sub.idx, sub.uv, sub.X = (np.ascontiguousarray(a[keep]) for a in (self.idx, self.uv, self.X))
-        sub.f, sub.c, sub.d, sub.R_cr, sub.t_cr = self.f, self.c, self.d, self.R_cr, self.t_cr
-        return sub
-
-
-def observation_sigma(sigma_px, point_sigma_mm, problem: _Problem, R_wr, t_wr) -> np.ndarray:
-    """Per-observation image sigma (m,), px: the stated image noise, plus control-point
-    uncertainty projected into the image when ``point_sigma_mm`` is given."""
-    m = problem.X.shape[0]
-    s = np.broadcast_to(np.asarray(1.0 if sigma_px is None else sigma_px, dtype=float), (m,)).copy()
-    if point_sigma_mm is not None:
-        _, J, _ = problem.evaluate(R_wr, t_wr)
-        A = -J[:, :, 3:]                                  # d uv / d X_world
-        ps = np.broadcast_to(np.asarray(point_sigma_mm, dtype=float).reshape(m, -1), (m, 3))
-        var = np.einsum("nij,nj->ni", A**2, ps**2).mean(axis=1)
-        s = np.sqrt(s**2 + var)
-    return s
-
-
-def spot_observation_sigma(rig: Rig, camera_index, spot_sigma_px, spot_weights: bool | None = None):
-    """``(sigma_px, variance_known)`` for :func:`resect` from spots that carry their fitted uncertainty.
-
-    Parameters
-    ----------
-    rig : Rig; its cameras' ``model_sigma_px`` (the calibration's residual beyond spot noise), px.
-    camera_index : (m,) int array, camera of each spot.
-    spot_sigma_px : (m,) array or None, each spot's fitted standard uncertainty, px.
-    spot_weights : None (the default): the spots' sigmas are used where the rig states every camera's
-        model sigma; True: also without it, as relative weights; False: never.
-
-    Returns
-    -------
-    sigma_px : (m,) array or None. With every ``model_sigma_px`` stated,
-        ``sqrt(spot_sigma**2 + model_sigma**2)`` and ``variance_known`` True, so the frame's variance
-        factor is tested; without, the spots' own sigmas as relative weights (``variance_known``
-        False); None (unit weights) when the spots carry no usable sigma or ``spot_weights`` is False.
-    variance_known : bool or None.
-    """
-    if spot_weights is False or spot_sigma_px is None:
-        return None, None
-    s = np.asarray(spot_sigma_px, dtype=float)
-    if not np.all(np.isfinite(s) & (s > 0)):
-        return None, None
-    model = [c.model_sigma_px for c in rig.cameras]
-    if all(v is not None for v in model):
-        return np.hypot(s, np.asarray(model, float)[np.asarray(camera_index, int)]), True
-    return (s, False) if spot_weights else (None, None)
-
-
-def pose_information(rig: Rig, camera_index, points_world, T_world_rig, sigma_px) -> np.ndarray:
-    """Fisher information (6, 6) of the pose, internal units (rad, mm).
-
-    For Gaussian image noise of ``sigma_px`` (scalar or (m,)) the inverse is the
-    Cramér-Rao bound of any unbiased pose estimator from these observations.
-    """
-    problem = _Problem(rig, camera_index, np.zeros((len(camera_index), 2)), points_world)
-    _, J, front = problem.evaluate(T_world_rig[:3, :3], T_world_rig[:3, 3])
-    J[~front] = np.nan
-    w = 1.0 / np.broadcast_to(np.asarray(sigma_px, dtype=float), (J.shape[0],)) ** 2
-    Jf = J.reshape(-1, 6)
-    return Jf.T @ (np.repeat(w, 2)[:, None] * Jf)
-
-
-def cramer_rao_std(rig: Rig, camera_index, points_world, T_world_rig, sigma_px) -> np.ndarray:
-    """(6,) Cramér-Rao standard deviations in the reported units (deg, mm)."""
-    cov = np.linalg.inv(pose_information(rig, camera_index, points_world, T_world_rig, sigma_px))
-    return np.sqrt(np.diag(cov)) * TO_REPORTED
-
-
-def control_field_pose_covariance(rig: Rig, camera_index, points_world, point_sigma_mm,
-                                  T_world_rig) -> np.ndarray:
-    """Pose covariance (6, 6) from the control points' survey uncertainty alone.
-
-    Reported units and order (rx, ry, rz in deg about world axes, x, y, z in mm). A still rig
-    sees the same LEDs in every frame, so this part of a station's pose error does not average
-    out over frames (the image-noise part does).
-
-    Parameters
-    ----------
-    camera_index : (m,) camera of each observation; points_world : (m, 3) mm;
-    point_sigma_mm : (m,) or (m, 3) standard uncertainty of each control point; T_world_rig : (4, 4).
-    """
-    problem = _Problem(rig, camera_index, np.zeros((len(camera_index), 2)), points_world)
-    sigma = observation_sigma(0.0, point_sigma_mm, problem, T_world_rig[:3, :3], T_world_rig[:3, 3])
-    cov = np.linalg.inv(pose_information(rig, camera_index, points_world, T_world_rig, sigma))
-    return cov * np.outer(TO_REPORTED, TO_REPORTED)
 
 
 def initial_pose_pnp(rig: Rig, camera_index, uv, points_world):
@@ -455,61 +175,6 @@ def _failed(status, message, rig, m) -> ResectionResult:
                            0, status, message, dropped=np.zeros(m, bool), outliers=np.zeros(m, bool))
 
 
-@lru_cache(maxsize=4096)
-def _chi2_limit(alpha: float, dof: int) -> float:
-    return float(chdtri(dof, alpha))      # the chi-square quantile at 1 - alpha (scipy.stats is slow to import)
-
-
-@kernel
-def observation_test(r, J, used, w0, Q, s2=1.0):
-    """Data snooping: each observation's test statistic, chi-square with 2 dof when it is good.
-
-    Parameters
-    ----------
-    r : (m, 2) residuals, px; J : (m, 2, 6) Jacobian (internal units); used : (m,) bool, the
-    observations of the fit; w0 : (m,) a-priori weights 1/sigma^2; Q : (6, 6) inverse of the fit's
-    normal matrix; s2 : variance factor (1 when the sigmas are stated, else its estimate).
-
-    Returns
-    -------
-    (m,) ``r' C^-1 r / s2`` with ``C = I/w0 -+ J Q J'`` the covariance of the residual of a used
-    observation (minus) or of the prediction error of an unused one (plus); 0 where a used
-    observation has almost no redundancy (it cannot be tested); inf where an unused one's
-    prediction is less certain than the observation itself (a label naming an LED near the image
-    plane would pass any test on its prediction), or where ``r`` is not finite.
-    """
-    m = r.shape[0]
-    out = np.empty(m)
-    JQ = np.empty((2, 6))
-    for n in range(m):
-        if not (np.isfinite(r[n, 0]) and np.isfinite(r[n, 1])):
-            out[n] = np.inf
-            continue
-        for a in range(2):
-            for j in range(6):
-                acc = 0.0
-                for i in range(6):
-                    acc += J[n, a, i] * Q[i, j]
-                JQ[a, j] = acc
-        h00, h01, h11 = 0.0, 0.0, 0.0
-        for j in range(6):
-            h00 += JQ[0, j] * J[n, 0, j]
-            h01 += JQ[0, j] * J[n, 1, j]
-            h11 += JQ[1, j] * J[n, 1, j]
-        sign = -1.0 if used[n] else 1.0
-        c00, c01, c11 = 1.0 / w0[n] + sign * h00, sign * h01, 1.0 / w0[n] + sign * h11
-        det = c00 * c11 - c01 * c01
-        if used[n]:
-            if not det > (0.01 / w0[n]) ** 2:          # redundancy below about 0.1: cannot be tested
-                out[n] = 0.0
-                continue
-        elif not (h00 + h11) * w0[n] < 1.0:
-            out[n] = np.inf
-            continue
-        out[n] = (r[n, 0] ** 2 * c11 - 2.0 * r[n, 0] * r[n, 1] * c01 + r[n, 1] ** 2 * c00) / det / s2
-    return out
-
-
 @dataclass
 class _Fit:
     """One robust attempt: the pose, the observations it used and how it ended."""
@@ -538,86 +203,6 @@ class _Fit:
 
 
 @kernel
-def _scaled_condition(N):
-    """Condition number of ``N`` scaled to a unit diagonal (symmetric: largest over smallest eigenvalue,
-    cyclic Jacobi); inf when a diagonal element or the smallest eigenvalue is not positive."""
-    n = N.shape[0]
-    A = np.empty((n, n))
-    for i in range(n):
-        if not N[i, i] > 0.0:
-            return np.inf
-    for i in range(n):
-        for j in range(n):
-            A[i, j] = N[i, j] / np.sqrt(N[i, i] * N[j, j])
-    for _ in range(50):
-        off = 0.0
-        for i in range(n):
-            for j in range(i + 1, n):
-                off += A[i, j] * A[i, j]
-        if not off > 1e-36:
-            break
-        for p in range(n - 1):
-            for q in range(p + 1, n):
-                if A[p, q] == 0.0:
-                    continue
-                theta = (A[q, q] - A[p, p]) / (2.0 * A[p, q])
-                tt = (1.0 if theta >= 0.0 else -1.0) / (abs(theta) + np.sqrt(theta * theta + 1.0))
-                cs = 1.0 / np.sqrt(tt * tt + 1.0)
-                sn = tt * cs
-                for k in range(n):
-                    akp, akq = A[k, p], A[k, q]
-                    A[k, p] = cs * akp - sn * akq
-                    A[k, q] = sn * akp + cs * akq
-                for k in range(n):
-                    apk, aqk = A[p, k], A[q, k]
-                    A[p, k] = cs * apk - sn * aqk
-                    A[q, k] = sn * apk + cs * aqk
-    lo, hi = np.inf, -np.inf
-    for i in range(n):
-        lo, hi = min(lo, A[i, i]), max(hi, A[i, i])
-    return hi / lo if lo > 0.0 else np.inf
-
-
-@kernel
-def _median(a):
-    """Median of a 1-D array (the mean of the two middle values for an even length), by quickselect."""
-    n = a.size
-    b = a.copy()
-    upper = _select(b, n // 2)
-    if n % 2:
-        return upper
-    lower = b[0]
-    for i in range(1, n // 2):
-        lower = max(lower, b[i])
-    return 0.5 * (lower + upper)
-
-
-@kernel
-def _select(b, k):
-    """The k-th smallest of ``b`` (reordered in place: the k smallest first)."""
-    lo, hi = 0, b.size - 1
-    while lo < hi:
-        pivot = b[(lo + hi) // 2]
-        i, j = lo, hi
-        while i <= j:
-            while b[i] < pivot:
-                i += 1
-            while b[j] > pivot:
-                j -= 1
-            if i <= j:
-                b[i], b[j] = b[j], b[i]
-                i += 1
-                j -= 1
-        if k <= j:
-            hi = j
-        elif k >= i:
-            lo = i
-        else:
-            return b[k]
-    return b[k]
-
-
-@kernel
 def _attempt_kernel(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, used_in, has_used, first_loss, loss_scale, snoop,
                     sigma_known, q_obs, min_points, max_iterations, xtol_mm, ftol_rel, n_cameras):
     """The whole of :func:`_attempt` in one compiled call; ``found`` False where no fit was made. The fit
@@ -631,7 +216,7 @@ def _attempt_kernel(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, used_in, has_used
     r = np.empty((m, 2))
     J = np.empty((m, 2, 6))
     front = np.empty(m, np.bool_)
-    _all_rows(R, t, R_cr, t_cr, idx, X, uv, f, c, d, r, J, front)
+    all_rows(R, t, R_cr, t_cr, idx, X, uv, f, c, d, r, J, front)
     used = np.empty(m, np.bool_)
     n_front = 0
     for n in range(m):
@@ -645,7 +230,7 @@ def _attempt_kernel(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, used_in, has_used
                 e2[k] = r[n, 0] ** 2 + r[n, 1] ** 2
                 k += 1
         if e2.max() > 2500.0:
-            limit = max(2500.0, 100.0 * _median(e2))
+            limit = max(2500.0, 100.0 * median(e2))
             for n in range(m):
                 used[n] = front[n] and r[n, 0] ** 2 + r[n, 1] ** 2 <= limit
     found = False
@@ -681,8 +266,8 @@ def _attempt_kernel(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, used_in, has_used
         r = np.empty((m, 2))
         J = np.empty((m, 2, 6))
         front = np.empty(m, np.bool_)
-        _all_rows(R, t, R_cr, t_cr, idx, X, uv, f, c, d, r, J, front)
-        Q, _ = _inverse6(N)
+        all_rows(R, t, R_cr, t_cr, idx, X, uv, f, c, d, r, J, front)
+        Q, _ = inverse6(N)
         dof = 2 * n_used - 6
         stat = observation_test(r, J, used, w0, Q)
         if not sigma_known:                     # the statistic scales with 1 / s2
@@ -690,7 +275,7 @@ def _attempt_kernel(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, used_in, has_used
                 unit_used = np.empty(n_used)
                 for k in range(n_used):
                     unit_used[k] = stat[sel[k]]
-                s2 = max(_median(unit_used) / (2.0 * np.log(2.0)), 1e-300)
+                s2 = max(median(unit_used) / (2.0 * np.log(2.0)), 1e-300)
             else:
                 acc = 0.0
                 for k in range(n_used):
@@ -729,7 +314,7 @@ def _attempt_kernel(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, used_in, has_used
             fit_Q, n_per, rms, n_out, n_behind)
 
 
-def _attempt(problem: _Problem, R, t, w0, first_loss: int, loss_scale, snoop: bool, sigma_known: bool,
+def _attempt(problem: ObservationProblem, R, t, w0, first_loss: int, loss_scale, snoop: bool, sigma_known: bool,
              q_obs: float, min_points: int, max_iterations, xtol_mm, ftol_rel, used=None) -> _Fit | None:
     """Fit from (R, t); with ``snoop``, remove the observations whose test fails and refit (least
     squares), re-admitting any that pass again, until the set is stable.
@@ -837,16 +422,16 @@ def resect(rig: Rig, camera_index, uv, points_world, T_world_rig_prior=None, *,
         res.dropped = ~finite
         return res
     keep = slice(None) if m == m_all else np.flatnonzero(finite)
-    problem = _Problem(rig, idx_all[keep], uv_all[keep], X_all[keep])
+    problem = ObservationProblem(rig, idx_all[keep], uv_all[keep], X_all[keep])
     start = T_world_rig_prior
     if start is None:
         start = initial_pose_pnp(rig, problem.idx, problem.uv, problem.X)
     psig = None if point_sigma_mm is None else np.asarray(point_sigma_mm, float).reshape(m_all, -1)[keep]
     sigma_known = sigma_px is not None and (variance_known is None or bool(variance_known))
-    q_obs = _chi2_limit(float(outlier_alpha), 2)
+    q_obs = chi2_limit(float(outlier_alpha), 2)
     if sigma_known:
         def limit(dof):
-            return _chi2_limit(float(variance_alpha), dof) if dof > 0 else np.inf
+            return chi2_limit(float(variance_alpha), dof) if dof > 0 else np.inf
     else:                       # estimated variance factor: plausible only up to max_sigma0_px
         ref_px = 1.0 if sig_all is None else float(np.sqrt(np.mean(sig_all[keep] ** 2)))
         s2_max = (float(max_sigma0_px) / ref_px) ** 2
@@ -906,7 +491,7 @@ def _result(rig, problem, fit: _Fit, keep, finite, m_all, sigma_known, limit, mi
             robust) -> ResectionResult:
     """The :class:`ResectionResult` of the chosen attempt, observations in the caller's order."""
     m = fit.used.size
-    cond = _scaled_condition(fit.N)
+    cond = scaled_condition(fit.N)
     if not np.isfinite(cond) or cond > max_condition:
         res = _failed(STATUS_DEGENERATE, f"normal matrix condition number {cond:.3g} (geometry too weak)",
                       rig, m_all)

@@ -27,6 +27,7 @@ from enum import IntFlag
 import cv2
 import numpy as np
 from ..compiled import kernel
+from .dense import cholesky_solve
 
 from ..config import ConfigMixin
 
@@ -99,7 +100,6 @@ class SpotConfig(ConfigMixin):
         """This configuration with a camera's sensor model (:attr:`Camera.sensor`) where it sets nothing."""
         unset = {k: v for k, v in sensor.items() if getattr(self, k) is None}
         return dataclasses.replace(self, **unset) if unset else self
-
 
 
 @dataclass
@@ -424,34 +424,6 @@ def _companion_test(q, win, use, xa, ya, xs, ys, x0, y0, gain, var0, floor, fxy)
 
 
 @kernel
-def _cholesky_solve(N, g, lam, x, L):
-    """Solve (N + lam diag(N)) x = g by Cholesky (N symmetric positive definite); False if it is not."""
-    n = N.shape[0]
-    for i in range(n):
-        for j in range(i + 1):
-            acc = N[i, j] + (lam * N[i, i] if i == j else 0.0)
-            for k in range(j):
-                acc -= L[i, k] * L[j, k]
-            if i == j:
-                if not acc > 0.0:
-                    return False
-                L[i, i] = np.sqrt(acc)
-            else:
-                L[i, j] = acc / L[j, j]
-    for i in range(n):
-        acc = g[i]
-        for k in range(i):
-            acc -= L[i, k] * x[k]
-        x[i] = acc / L[i, i]
-    for i in range(n - 1, -1, -1):
-        acc = x[i]
-        for k in range(i + 1, n):
-            acc -= L[k, i] * x[k]
-        x[i] = acc / L[i, i]
-    return True
-
-
-@kernel
 def _fit_gaussian(win, labels, sizes, c, u0, v0, x0, y0, s0, A0, bg, noise, gain, read_var, black, sat, half, close2,
                   min_area, out):
     """Maximum-likelihood fit of a pixel-integrated circular Gaussian on a plane background.
@@ -512,7 +484,7 @@ def _fit_gaussian(win, labels, sizes, c, u0, v0, x0, y0, s0, A0, bg, noise, gain
     for it in range(30):
         cost = _fit_system(q, win, use, xa, ya, xs, ys, x0, y0, gain, var0, floor, N, g, fxy, prod, acc)
         while True:
-            if not _cholesky_solve(N, g, lam, step, L):
+            if not cholesky_solve(N, g, lam, step, L):
                 return 0
             if (q[2] + step[2] >= 0.25 and q[3] + step[3] > 0.0 and abs(q[0] + step[0] - u0) <= half
                     and abs(q[1] + step[1] - v0) <= half):
@@ -535,7 +507,7 @@ def _fit_gaussian(win, labels, sizes, c, u0, v0, x0, y0, s0, A0, bg, noise, gain
     for k in range(2):
         e[:] = 0.0
         e[k] = 1.0
-        if not _cholesky_solve(N, e, 0.0, step, L):
+        if not cholesky_solve(N, e, 0.0, step, L):
             return 0
         out[2 + k] = np.sqrt(max(step[k], 0.0))
     out[0], out[1] = q[0], q[1]

@@ -33,7 +33,8 @@ from ..io.point_files import POSE_COV_COLUMNS, POSE_COV_INDEX, POSE_ROW, POSE_ST
 from .acquisition import AcquisitionConfig, base_hypotheses, bases, false_acceptance, field_index
 from .correspondence import DEFAULT_RATIO, match_by_group, predicted_image
 from .prediction import MODELS, predict_pose
-from .resection import LOSS_CHOICES, ResectionResult, resect, spot_observation_sigma
+from .resection import LOSS_CHOICES, ResectionResult, resect
+from .pose_covariance import spot_observation_sigma
 from .spots import camera_spot_configs, extract_spots, extract_spots_roi
 from .losses import Loss
 from .statuses import (STATUSES, STATUS_INITIALIZED, STATUS_LOST, STATUS_REINITIALIZED,  # noqa: F401

@@ -29,7 +29,7 @@ import pandas as pd
 
 from ..estimator.acquisition import AcquisitionConfig, false_acceptance_bound
 from ..estimator.extrinsics import DISTORTION_FREED, observation_jacobians
-from ..estimator.resection import TO_REPORTED
+from ..estimator.pose_covariance import TO_REPORTED
 from ..geometry.transforms import POSE_PARAMETERS, rotvec_to_matrix
 from ..geometry.visibility import visible_points
 

@@ -33,7 +33,8 @@ from scipy import stats
 
 from ...estimator.extrinsics import station_observations
 from ...estimator.frames import resect_frames
-from ...estimator.resection import TO_REPORTED, control_field_pose_covariance, resect
+from ...estimator.resection import resect
+from ...estimator.pose_covariance import TO_REPORTED, control_field_pose_covariance
 from ...geometry.transforms import make_transform, mean_pose, rotvec_to_matrix, skew
 from ...io.errors import InputError
 from ...io.point_files import frame_to_poses

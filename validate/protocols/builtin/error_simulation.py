@@ -14,7 +14,9 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from ...estimator.resection import cramer_rao_std, resect
+from ...estimator.resection import resect
+
+from ...estimator.pose_covariance import cramer_rao_std
 from ...estimator.statuses import ResectionStatus
 from ...geometry.transforms import POSE_PARAMETERS, POSE_UNITS, perturb_pose, pose_difference
 from ...metrology.decision import decide_std
