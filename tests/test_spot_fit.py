@@ -5,8 +5,9 @@ import pytest
 from scipy.spatial import cKDTree
 
 from independent_spots import centre_crb, pixel_gaussian, render
-from rigval.estimator.spots import (FLAG_BLENDED, FLAG_CLIPPED, FLAG_SATURATED, REJECTING, SpotConfig, estimate_background,
-                                    extract_spots, extract_spots_roi)
+from rigval.estimator.background import estimate_background
+from rigval.estimator.spots import (FLAG_BLENDED, FLAG_CLIPPED, FLAG_SATURATED, REJECTING, SpotConfig, extract_spots,
+                                    extract_spots_roi)
 
 GAIN, READ = 12.0, 2.5
 SENSOR = SpotConfig(gain_e_per_dn=GAIN, read_noise_dn=READ, bit_depth=12)

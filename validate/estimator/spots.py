@@ -19,17 +19,17 @@ Pixel coordinates follow OpenCV: (0, 0) is the centre of the top-left pixel.
 
 from __future__ import annotations
 
-import math
 import dataclasses
 from dataclasses import dataclass
 from enum import IntFlag
 
 import cv2
 import numpy as np
-from ..compiled import kernel
-from .dense import cholesky_solve
 
+from ..compiled import kernel
 from ..config import ConfigMixin
+from .background import BACKGROUND_BOX_PX, background_map, estimate_background
+from .spot_fit import fit_gaussian
 
 class SpotFlag(IntFlag):
     """Why a spot is doubtful: the bits of a spot's ``flags`` (docs/formats.md)."""
@@ -55,7 +55,6 @@ REJECTING_FLAGS = (SpotFlag.SATURATED | SpotFlag.TRUNCATED | SpotFlag.ELONGATED 
 (FLAG_SATURATED, FLAG_TRUNCATED, FLAG_ELONGATED, FLAG_TOO_LARGE, FLAG_TOO_SMALL, FLAG_NOT_FOUND, FLAG_BLENDED,
  FLAG_FIT_FAILED, FLAG_NOT_PREDICTED, FLAG_CLIPPED, FLAG_BLOOMED) = (int(f) for f in SpotFlag)
 REJECTING = int(REJECTING_FLAGS)
-COMPANION_CHI2 = 1.5      # the fit's reduced chi-square above which a second source is looked for
 BLOOM_ASPECT = 3.0        # saturated rows at least this many times the saturated columns ...
 BLOOM_MIN_ROWS = 5        # ... and at least this many rows
 
@@ -147,74 +146,6 @@ class Spots:
         return Spots(np.zeros((0, 2)), z, z, z, z, np.zeros(0, dtype=int))
 
 
-def estimate_background(image: np.ndarray, step: int = 16) -> tuple[float, float]:
-    """Background level and noise (DN) from a sparse pixel sample.
-
-    The level is the sample's median; the noise is the standard deviation of the sample clipped
-    at 3 sigma about it (twice, starting from 1.4826 * MAD), corrected for the clipping. Unlike a
-    MAD of integer data it is not quantised (for a noise of 1-3 DN a MAD is 0, 1 or 2 DN), and the
-    few bright spots are a tiny fraction of the sampled pixels. Integer images are reduced to
-    their sample's histogram, which is several times faster than sorting.
-    """
-    sample = image[::step, ::step]
-    if np.issubdtype(image.dtype, np.integer) and image.dtype.itemsize <= 2:
-        hist = np.bincount(sample.ravel(), minlength=2 ** (8 * image.dtype.itemsize)).astype(float)
-        values = np.arange(hist.size, dtype=float)
-    else:
-        values, hist = np.unique(sample.astype(np.float64).ravel(), return_counts=True)
-        hist = hist.astype(float)
-    cum = np.cumsum(hist)
-    level = float(values[np.searchsorted(cum, cum[-1] / 2.0)])
-    dev = np.abs(values - level)
-    order = np.argsort(dev, kind="stable")
-    mad = float(dev[order][np.searchsorted(np.cumsum(hist[order]), cum[-1] / 2.0)])
-    noise = max(1.4826 * mad, 0.5)
-    for _ in range(2):
-        inside = dev <= 3.0 * noise + 0.5
-        wsum = hist[inside].sum()
-        mean = float(np.sum(hist[inside] * values[inside]) / wsum)
-        var = float(np.sum(hist[inside] * (values[inside] - mean) ** 2) / max(wsum - 1.0, 1.0))
-        noise = max(np.sqrt(var) / 0.9866, 0.5)      # std of a normal clipped at +-3 sigma: 0.9866 sigma
-    return level, noise
-
-
-BACKGROUND_BOX_PX = 64      # the mesh of the background and noise maps (each measurement window is levelled too)
-BACKGROUND_STEP_PX = 16     # pixels sampled in each box: every 16th of every 16th row (16 a box; about 1 ms a 5 MP frame)
-
-
-def background_map(image: np.ndarray, box: int = BACKGROUND_BOX_PX, step: int = BACKGROUND_STEP_PX):
-    """Background level and noise (DN) of each ``box`` x ``box`` px cell of ``image``.
-
-    A cell's level is the median of its sampled pixels (every ``step``-th of every ``step``-th row); its
-    noise comes from the differences of neighbouring samples, divided by sqrt(2), as a standard deviation
-    clipped at 3 sigma about zero (starting from 1.4826 times their median absolute value) and corrected
-    for the clipping, averaged over the 5 x 5 cells about it. A smooth gradient, vignetting or a patch of sun moves the level and leaves the noise
-    alone (neighbouring samples are ``step`` px apart), and the few bright spots are clipped. The cells cut
-    by the image's edge take their inner neighbours' values. Unlike one level and noise for the whole frame
-    (:func:`estimate_background`), the threshold then follows the light: a gradient of 200 DN across the
-    image no longer reads as 50 DN of noise.
-
-    Returns
-    -------
-    level, noise : (ny, nx) arrays, DN, cell ``(i, j)`` covering rows ``i*box..`` and columns ``j*box..``.
-    """
-    H, W = image.shape
-    ny, nx = -(-H // box), -(-W // box)
-    fy, fx = max(H // box, 1), max(W // box, 1)              # the cells the image covers whole
-    sample = image[:fy * box:step, :fx * box:step].astype(np.float32)
-    cells = sample.reshape(fy, sample.shape[0] // fy, fx, sample.shape[1] // fx).transpose(0, 2, 1, 3)
-    level = np.median(cells.reshape(fy, fx, -1), axis=2)
-    d = np.abs(cells[..., 1:] - cells[..., :-1]).reshape(fy, fx, -1) * np.float32(1.0 / np.sqrt(2.0))
-    noise = np.maximum(1.4826 * np.median(d, axis=2), 0.5)
-    for _ in range(2):
-        keep = d <= 3.0 * noise[..., None] + 0.5
-        noise = np.maximum(np.sqrt(np.sum(np.where(keep, d * d, 0.0), axis=2) / np.maximum(keep.sum(axis=2), 1))
-                           / 0.9866, 0.5)
-    noise = cv2.blur(noise.astype(np.float32), (5, 5), borderType=cv2.BORDER_REPLICATE)   # 25 cells: ~6 % scatter
-    pad = ((0, ny - fy), (0, nx - fx))
-    return np.pad(level.astype(float), pad, mode="edge"), np.pad(noise.astype(float), pad, mode="edge")
-
-
 def _threshold(level, noise, cfg: SpotConfig):
     return level + np.maximum(cfg.threshold_sigma * noise, cfg.min_threshold_dn)
 
@@ -233,291 +164,29 @@ ROW_U, ROW_V, ROW_AREA, ROW_PEAK, ROW_INTENSITY, ROW_ELONGATION, ROW_FLAGS, ROW_
 N_ROW = 10
 
 
+# The slots of the kernel's parameter vector (one array keeps the compiled signature short), by name.
+(P_THRESHOLD_SIGMA, P_MIN_THRESHOLD, P_NOISE, P_MARGIN, P_SATURATION, P_MAX_SATURATED, P_MIN_AREA, P_MAX_AREA,
+ P_MAX_ELONGATION, P_GAIN, P_READ_VAR, P_FIT, P_FIT_HALF, P_MAX_DIP, P_CLOSE_PAIR, P_BLACK, P_MAX_ASYMMETRY,
+ P_MAX_COMPANION) = range(18)
+N_PARAMETERS = 18
+
+
 def _params(cfg: "SpotConfig", sat: float, noise: float) -> np.ndarray:
-    """The kernel's parameter vector (one array keeps the compiled signature short)."""
+    """The kernel's parameter vector, slot ``P_*`` holding what its name says: the configuration's figures,
+    the saturation level and the background noise (DN); an unstated gain is 0, an unstated read noise -1."""
     read_var = -1.0 if cfg.read_noise_dn is None else cfg.read_noise_dn ** 2
-    return np.array([cfg.threshold_sigma, cfg.min_threshold_dn, noise, cfg.margin_px, sat,
-                     cfg.max_saturated_px, cfg.min_area_px, cfg.max_area_px, cfg.max_elongation,
-                     0.0 if cfg.gain_e_per_dn is None else cfg.gain_e_per_dn, read_var, float(cfg.fit),
-                     cfg.fit_half_px, cfg.max_dip_sigma, cfg.close_pair_px, cfg.black_level_dn or 0.0,
-                     cfg.max_asymmetry, cfg.max_companion], float)
-
-
-SQRT2 = np.sqrt(2.0)
-INV_SQRT2PI = 1.0 / np.sqrt(2.0 * np.pi)
-
-
-@kernel
-def _pixel_profile(x, u, s, E, dEu, dEs):
-    """Pixel-integrated unit Gaussian along one axis: E[i] = integral over pixel x[i] (+-0.5) of the
-    normal density of mean u and std s, with its derivatives by u and s. ``x`` holds consecutive
-    pixels, so each pixel edge (one erf, one exp) is computed once."""
-    zm = (x[0] - 0.5 - u) / s
-    pm, fm = np.exp(-0.5 * zm * zm) * INV_SQRT2PI, math.erf(zm / SQRT2)
-    for i in range(x.size):
-        zp = (x[i] + 0.5 - u) / s
-        pp, fp = np.exp(-0.5 * zp * zp) * INV_SQRT2PI, math.erf(zp / SQRT2)
-        E[i] = 0.5 * (fp - fm)
-        dEu[i] = (pm - pp) / s
-        dEs[i] = (zm * pm - zp * pp) / s
-        zm, pm, fm = zp, pp, fp
-
-
-# The model's Jacobian by (u, v, s, A, b0, bx, by) is a sum of 8 separable terms, column
-# _TERM_COL[k] += (A if _TERM_FLUX[k] else 1) fx[_TERM_P[k]](x) fy[_TERM_Q[k]](y), with the x and y
-# functions fx = (Ex, dEx/du, dEx/ds, 1, x - x0) and fy = (Ey, dEy/dv, dEy/ds, 1, y - y0).
-_TERM_COL = np.array([0, 1, 2, 2, 3, 4, 5, 6])
-_TERM_P = np.array([1, 0, 2, 0, 0, 3, 4, 3])
-_TERM_Q = np.array([0, 1, 0, 2, 0, 3, 3, 4])
-_TERM_FLUX = np.array([1, 1, 1, 1, 0, 0, 0, 0])
-# the 15 products fx[p] fx[p'] (p <= p') by their index _PAIR[p, p']
-_PAIR = np.array([[0, 1, 2, 3, 4], [1, 5, 6, 7, 8], [2, 6, 9, 10, 11], [3, 7, 10, 12, 13], [4, 8, 11, 13, 14]])
-_PAIR_P = np.array([0, 0, 0, 0, 0, 1, 1, 1, 1, 2, 2, 2, 3, 3, 4])
-_PAIR_PP = np.array([0, 1, 2, 3, 4, 1, 2, 3, 4, 2, 3, 4, 3, 4, 4])
-
-
-@kernel(fastmath=True)
-def _fit_system(q, win, use, xa, ya, xs, ys, x0, y0, gain, var0, floor, N, g, fxy, prod, acc):
-    """Normal matrix (7, 7), gradient and weighted cost of the spot model at ``q``, each pixel
-    weighted by the inverse of its variance under the model at ``q`` (Fisher scoring):
-    ``var0 + max(model - floor, 0) / gain`` DN^2 (``gain`` 0: ``var0``).
-
-    The Jacobian is separable (``_TERM_*``), so each sum over the box is a sum over rows of
-    row sums of the weights times products of x functions: 20 multiply-adds per pixel. Scratch:
-    ``fxy`` (10, n), ``prod`` (n, 20), ``acc`` (n, 20) with n >= the box's side.
-    """
-    nx, ny = xs.size, ys.size
-    fx, fy, wgt, wr = fxy[0:5], fxy[5:10], fxy[10], fxy[11]
-    _pixel_profile(xs, q[0], q[2], fx[0], fx[1], fx[2])
-    _pixel_profile(ys, q[1], q[2], fy[0], fy[1], fy[2])
-    for i in range(nx):
-        fx[3, i] = 1.0
-        fx[4, i] = xs[i] - x0
-        for k in range(15):
-            prod[k, i] = fx[_PAIR_P[k], i] * fx[_PAIR_PP[k], i]
-        for k in range(5):
-            prod[15 + k, i] = fx[k, i]
-    for j in range(ny):
-        fy[3, j] = 1.0
-        fy[4, j] = ys[j] - y0
-    A = q[3]
-    inv_gain = 1.0 / gain if gain > 0 else 0.0
-    cost = 0.0
-    for j in range(ny):
-        a_ey, b_j = A * fy[0, j], q[4] + q[6] * fy[4, j]
-        for i in range(nx):
-            model = a_ey * fx[0, i] + b_j + q[5] * fx[4, i]
-            wgt[i] = use[j, i] / (var0 + max(model - floor, 0.0) * inv_gain)
-            r = win[ya + j, xa + i] - model
-            wr[i] = wgt[i] * r
-            cost += wr[i] * r
-        # row sums into local accumulators (arrays would be reloaded each pixel: they might alias)
-        for k in range(20):
-            wk = wgt if k < 15 else wr
-            sk = 0.0
-            for i in range(nx):
-                sk += wk[i] * prod[k, i]
-            acc[j, k] = sk
-    N[:, :] = 0.0
-    g[:] = 0.0
-    for s in range(8):
-        cs = A if _TERM_FLUX[s] else 1.0
-        ps, qs = _TERM_P[s], _TERM_Q[s]
-        gs = 0.0
-        for j in range(ny):
-            gs += fy[qs, j] * acc[j, 15 + ps]
-        g[_TERM_COL[s]] += cs * gs
-        for t in range(s, 8):
-            pt, qt = _TERM_P[t], _TERM_Q[t]
-            k = _PAIR[ps, pt]
-            m = 0.0
-            for j in range(ny):
-                m += fy[qs, j] * fy[qt, j] * acc[j, k]
-            v = cs * (A if _TERM_FLUX[t] else 1.0) * m
-            N[_TERM_COL[s], _TERM_COL[t]] += v
-            if t != s:
-                N[_TERM_COL[t], _TERM_COL[s]] += v
-    return cost
-
-
-@kernel
-def _residual_asymmetry(q, win, use, xa, ya, xs, ys, x0, y0, gain, var0, floor, fxy):
-    """The odd part of a fitted spot's residuals that no fitted parameter can take up: along each axis their
-    projection on the cubic template ``t = e^3 - c e`` (``e`` the distance from the fitted centre, ``c`` making
-    ``t`` orthogonal to the background's slope over the pixels used), over its standard deviation under the pixel
-    variances, squared and summed. About chi-square with 2 dof for a point-symmetric spot of any width or
-    profile; large when a second source (a reflection a few px away) was fitted into one. ``fxy``:
-    :func:`_fit_system`'s scratch."""
-    nx, ny = xs.size, ys.size
-    fx, fy = fxy[0], fxy[5]
-    _pixel_profile(xs, q[0], q[2], fx, fxy[1], fxy[2])
-    _pixel_profile(ys, q[1], q[2], fy, fxy[6], fxy[7])
-    inv_gain = 1.0 / gain if gain > 0 else 0.0
-    s2u, s4u, s2v, s4v = 0.0, 0.0, 0.0, 0.0
-    for j in range(ny):
-        for i in range(nx):
-            if use[j, i] > 0.0:
-                eu, ev = xs[i] - q[0], ys[j] - q[1]
-                s2u += eu * eu
-                s4u += eu ** 4
-                s2v += ev * ev
-                s4v += ev ** 4
-    cu, cv = s4u / max(s2u, 1e-300), s4v / max(s2v, 1e-300)
-    du, dv, vu, vv = 0.0, 0.0, 0.0, 0.0
-    for j in range(ny):
-        for i in range(nx):
-            if use[j, i] <= 0.0:
-                continue
-            model = q[3] * fy[j] * fx[i] + q[4] + q[5] * (xs[i] - x0) + q[6] * (ys[j] - y0)
-            var = var0 + max(model - floor, 0.0) * inv_gain
-            r = win[ya + j, xa + i] - model
-            eu, ev = xs[i] - q[0], ys[j] - q[1]
-            tu, tv = eu * (eu * eu - cu), ev * (ev * ev - cv)
-            du += r * tu
-            dv += r * tv
-            vu += var * tu * tu
-            vv += var * tv * tv
-    return du * du / max(vu, 1e-300) + dv * dv / max(vv, 1e-300)
-
-
-@kernel
-def _companion_test(q, win, use, xa, ya, xs, ys, x0, y0, gain, var0, floor, fxy):
-    """A second source beside a fitted spot: the residuals' amplitude in a spot-shaped template at a point
-    against the same at the point mirrored through the fitted centre (a point-symmetric spot, of any profile,
-    leaves them equal), as a squared z-score, the largest over 4 directions x 3 distances (1.5, 2.5 and 3.5 px).
-    ``fxy``: :func:`_fit_system`'s scratch (its rows are free after the fit)."""
-    nx, ny = xs.size, ys.size
-    inv_gain = 1.0 / gain if gain > 0 else 0.0
-    _pixel_profile(xs, q[0], q[2], fxy[0], fxy[1], fxy[2])
-    _pixel_profile(ys, q[1], q[2], fxy[3], fxy[4], fxy[5])
-    res = np.empty((ny, nx))
-    wt = np.empty((ny, nx))
-    for j in range(ny):
-        for i in range(nx):
-            model = q[3] * fxy[3, j] * fxy[0, i] + q[4] + q[5] * (xs[i] - x0) + q[6] * (ys[j] - y0)
-            wt[j, i] = use[j, i] / (var0 + max(model - floor, 0.0) * inv_gain)
-            res[j, i] = win[ya + j, xa + i] - model
-    best = 0.0
-    for k in range(4):
-        ang = k * np.pi / 4.0
-        ca, sa = np.cos(ang), np.sin(ang)
-        for d in (1.5, 2.5, 3.5):
-            amp = np.zeros(2)
-            inf = np.zeros(2)
-            for side in range(2):
-                sgn = 1.0 if side == 0 else -1.0
-                _pixel_profile(xs, q[0] + sgn * d * ca, q[2], fxy[6], fxy[7], fxy[8])
-                _pixel_profile(ys, q[1] + sgn * d * sa, q[2], fxy[9], fxy[10], fxy[11])
-                num, den = 0.0, 0.0
-                for j in range(ny):
-                    for i in range(nx):
-                        t = fxy[6, i] * fxy[9, j]
-                        num += wt[j, i] * res[j, i] * t
-                        den += wt[j, i] * t * t
-                if den <= 0.0:
-                    return 0.0
-                amp[side] = num / den
-                inf[side] = den
-            z2 = (amp[0] - amp[1]) ** 2 / (1.0 / inf[0] + 1.0 / inf[1])
-            best = max(best, z2)
-    return best
-
-
-@kernel
-def _fit_gaussian(win, labels, sizes, c, u0, v0, x0, y0, s0, A0, bg, noise, gain, read_var, black, sat, half, close2,
-                  min_area, out):
-    """Maximum-likelihood fit of a pixel-integrated circular Gaussian on a plane background.
-
-    Model ``A Ex(u, s) Ey(v, s) + b0 + bx (x - x0) + by (y - y0)`` over the box of ``half`` px around
-    the pixel ``(x0, y0)``, started at ``(u0, v0)``, without clipped (>= ``sat``) pixels. Pixel variance
-    ``read_var + 1/12 + (model - black) / gain`` (DN^2) under the current model (without a read noise
-    ``noise^2 + 1/12 + (model - bg) / gain``; without a gain the constant term alone); Fisher
-    scoring (Gauss-Newton with the weights of the current model) from the moment centroid, steps
-    damped only when they leave the box or make the width or flux non-positive. Writes
-    ``out = (u, v, std_u, std_v, reduced chi2, sigma, residual asymmetry)`` (window px; the last
-    :func:`_residual_asymmetry`) and returns 1 on convergence, 0 when
-    it fails, -1 when another blob comes within ``sqrt(close2)`` px of the start (a close pair). Other
-    blobs further away are left out of the fit with a 1 px ring around them. Blobs smaller than
-    ``min_area`` px (``sizes[label - 1]``) are noise, not spots: they are fitted as pixels like any other.
-    """
-    h, w = win.shape
-    xa, xb, ya, yb = max(x0 - half, 0), min(x0 + half + 1, w), max(y0 - half, 0), min(y0 + half + 1, h)
-    nx, ny = xb - xa, yb - ya
-    if nx < 3 or ny < 3:
-        return 0
-    xs = np.arange(xa, xb).astype(np.float64)
-    ys = np.arange(ya, yb).astype(np.float64)
-    use = np.zeros((ny, nx))
-    for j in range(ny):
-        for i in range(nx):
-            if win[ya + j, xa + i] < sat:
-                use[j, i] = 1.0
-    # another blob's pixels, and the pixels next to them, are left out
-    for yy in range(max(ya - 1, 0), min(yb + 1, h)):
-        for xx in range(max(xa - 1, 0), min(xb + 1, w)):
-            lab = labels[yy, xx]
-            if lab == 0 or lab == c or sizes[lab - 1] < min_area:
-                continue
-            if (yy - v0) ** 2 + (xx - u0) ** 2 < close2:
-                return -1         # a close pair: no single-spot model is right
-            for j in range(max(yy - 1 - ya, 0), min(yy + 2 - ya, ny)):
-                for i in range(max(xx - 1 - xa, 0), min(xx + 2 - xa, nx)):
-                    use[j, i] = 0.0
-    n_use = 0
-    for j in range(ny):
-        for i in range(nx):
-            n_use += use[j, i] > 0.0
-    if n_use < 12:
-        return 0
-    # pixel variance (DN^2): the read noise, quantisation and the shot noise of the light above the dark
-    # offset ``black`` (EMVA 1288); without a read noise the measured background noise stands for the first
-    # two and the background's shot noise, and only the spot's light adds to it
-    var0 = (read_var if read_var > 0 else noise * noise) + 1.0 / 12.0
-    floor = black if read_var > 0 else bg
-    q = np.array([u0, v0, max(s0, 0.4), max(A0, 1e-6), bg, 0.0, 0.0])
-    N, g, step, L = np.empty((7, 7)), np.empty(7), np.empty(7), np.empty((7, 7))
-    side = max(nx, ny)
-    fxy, prod, acc = np.empty((12, side)), np.empty((20, side)), np.empty((side, 20))
-    lam = 0.0
-    converged = False
-    cost = 0.0
-    for it in range(30):
-        cost = _fit_system(q, win, use, xa, ya, xs, ys, x0, y0, gain, var0, floor, N, g, fxy, prod, acc)
-        while True:
-            if not cholesky_solve(N, g, lam, step, L):
-                return 0
-            if (q[2] + step[2] >= 0.25 and q[3] + step[3] > 0.0 and abs(q[0] + step[0] - u0) <= half
-                    and abs(q[1] + step[1] - v0) <= half):
-                break
-            lam = max(10.0 * lam, 1e-2)
-            if lam > 1e6:
-                return 0
-        for a in range(7):
-            q[a] += step[a]
-        # the step's length in the metric of the parameters' covariance (g' step = step' N step): below
-        # 0.01 standard uncertainties the fit has converged, and N at the previous point is its information
-        if lam == 0.0 and np.dot(g, step) < 1e-4:
-            converged = True
-            break
-        lam = 0.0
-    if not converged:
-        return 0
-    # the covariance is the inverse of the Fisher information N (unit vectors through the Cholesky factor)
-    e = np.zeros(7)
-    for k in range(2):
-        e[:] = 0.0
-        e[k] = 1.0
-        if not cholesky_solve(N, e, 0.0, step, L):
-            return 0
-        out[2 + k] = np.sqrt(max(step[k], 0.0))
-    out[0], out[1] = q[0], q[1]
-    out[4] = cost / max(n_use - 7, 1)
-    out[5] = q[2]
-    out[6] = _residual_asymmetry(q, win, use, xa, ya, xs, ys, x0, y0, gain, var0, floor, fxy)
-    # a misfit that may be a second source: the companion test (clean spots, chi2 about 1, skip its cost)
-    out[7] = _companion_test(q, win, use, xa, ya, xs, ys, x0, y0, gain, var0, floor, fxy) \
-        if out[4] > COMPANION_CHI2 else 0.0
-    return 1
+    p = np.empty(N_PARAMETERS)
+    p[P_THRESHOLD_SIGMA], p[P_MIN_THRESHOLD], p[P_NOISE], p[P_MARGIN] = (cfg.threshold_sigma, cfg.min_threshold_dn,
+                                                                         noise, cfg.margin_px)
+    p[P_SATURATION], p[P_MAX_SATURATED], p[P_MIN_AREA], p[P_MAX_AREA] = (sat, cfg.max_saturated_px, cfg.min_area_px,
+                                                                         cfg.max_area_px)
+    p[P_MAX_ELONGATION], p[P_GAIN], p[P_READ_VAR] = (cfg.max_elongation,
+                                                     0.0 if cfg.gain_e_per_dn is None else cfg.gain_e_per_dn, read_var)
+    p[P_FIT], p[P_FIT_HALF], p[P_MAX_DIP], p[P_CLOSE_PAIR] = (float(cfg.fit), cfg.fit_half_px, cfg.max_dip_sigma,
+                                                              cfg.close_pair_px)
+    p[P_BLACK], p[P_MAX_ASYMMETRY], p[P_MAX_COMPANION] = (cfg.black_level_dn or 0.0, cfg.max_asymmetry,
+                                                          cfg.max_companion)
+    return p
 
 
 @kernel
@@ -551,14 +220,15 @@ def _measure_window(image, u0, v0, w, h, p, pu, pv, out, n_out, scratch):
     form 8-connected components; with a predicted position ``(pu, pv)`` (window px; negative:
     none) only the component nearest to it is measured. Each component's centroid weighs
     ``pixel - bg`` over the component grown by ``margin`` px (without other components' pixels),
-    and is then refined by the weighted PSF fit :func:`_fit_gaussian` (``p[11]``), which also gives
+    and is then refined by the weighted PSF fit :func:`fit_gaussian` (``p[P_FIT]``), which also gives
     its standard uncertainty; a component with two maxima separated by a dip deeper than
-    ``p[13]`` noise sigmas is a close pair (``FLAG_BLENDED``).
+    ``p[P_MAX_DIP]`` noise sigmas is a close pair (``FLAG_BLENDED``).
     Appends rows (columns ``ROW_*``, flags ``FLAG_*``) to ``out`` from row ``n_out`` on and
     returns the new row count. ``p`` is :func:`_params`; ``scratch`` is :func:`_scratch`
     of at least ``w * h`` pixels, reused between windows.
     """
-    thr_sigma, min_thr, noise, margin, sat = p[0], p[1], p[2], int(p[3]), p[4]
+    thr_sigma, min_thr, noise = p[P_THRESHOLD_SIGMA], p[P_MIN_THRESHOLD], p[P_NOISE]
+    margin, sat = int(p[P_MARGIN]), p[P_SATURATION]
     winf, labels_f, near_f, stack, members, starts = scratch
     win = winf[:h * w].reshape((h, w))
     labels = labels_f[:h * w].reshape((h, w))
@@ -626,8 +296,9 @@ def _measure_window(image, u0, v0, w, h, p, pu, pv, out, n_out, scratch):
             if d < best:
                 best = d
                 keep = labels[members[i, 0], members[i, 1]]
-    gain, read_var, half, dip, close2, black = p[9], p[10], int(p[12]), p[13], p[14] ** 2, p[15]
-    # a background pixel's variance, as in the fit (:func:`_fit_gaussian`)
+    gain, read_var, half = p[P_GAIN], p[P_READ_VAR], int(p[P_FIT_HALF])
+    dip, close2, black = p[P_MAX_DIP], p[P_CLOSE_PAIR] ** 2, p[P_BLACK]
+    # a background pixel's variance, as in the fit (:func:`fit_gaussian`)
     rvar = read_var + max(bg - black, 0.0) / gain if (read_var > 0 and gain > 0) else (
         read_var if read_var > 0 else noise * noise)
     fit_out = np.empty(8)
@@ -736,7 +407,7 @@ def _measure_window(image, u0, v0, w, h, p, pu, pv, out, n_out, scratch):
                 blended = True
                 break
         fitted = False
-        if p[11] > 0.0 and not blended:
+        if p[P_FIT] > 0.0 and not blended:
             # the start's width: the support's second moments underestimate it (the support ends at the
             # threshold); a Gaussian's peak pixel holds about flux / (2 pi sigma^2) of it
             s0 = np.sqrt(max(0.5 * (suu + svv), m0 / (2.0 * np.pi * max(peak - bg, 1e-9)), 0.16))
@@ -749,8 +420,8 @@ def _measure_window(image, u0, v0, w, h, p, pu, pv, out, n_out, scratch):
             last_box, last_px, last_py = -1, -1, -1
             final = False
             for n_pass in range(4):
-                code = _fit_gaussian(win, labels, sizes, c, su0, sv0, px, py, s0, m0, bg, noise, gain, read_var,
-                                     black, sat, box, close2, p[6], fit_out)
+                code = fit_gaussian(win, labels, sizes, c, su0, sv0, px, py, s0, m0, bg, noise, gain, read_var,
+                                     black, sat, box, close2, p[P_MIN_AREA], fit_out)
                 if code != 1 or final or n_pass == 3:
                     break
                 new_box = min(max(3, int(np.ceil(3.5 * fit_out[5]))), half)
@@ -767,7 +438,7 @@ def _measure_window(image, u0, v0, w, h, p, pu, pv, out, n_out, scratch):
                 box, px, py, su0, sv0, s0 = new_box, new_px, new_py, fit_out[0], fit_out[1], fit_out[5]
             blended = code == -1
             fitted = code == 1
-            if fitted and gain > 0 and (fit_out[6] > p[16] or fit_out[7] > p[17]):
+            if fitted and gain > 0 and (fit_out[6] > p[P_MAX_ASYMMETRY] or fit_out[7] > p[P_MAX_COMPANION]):
                 # a second source fitted into one: no single centre is right (tested only with the sensor's
                 # gain stated: without it the shot noise of a bright spot's core is not in the pixel variances)
                 blended = True
@@ -780,24 +451,24 @@ def _measure_window(image, u0, v0, w, h, p, pu, pv, out, n_out, scratch):
         area = b - a
         elong = np.sqrt((tr / 2.0 + disc) / l2)
         flags = 0
-        if nsat > p[5]:
+        if nsat > p[P_MAX_SATURATED]:
             flags |= FLAG_SATURATED
             rows, cols = sy_hi - sy_lo + 1, sx_hi - sx_lo + 1
             if rows >= BLOOM_MIN_ROWS and rows >= BLOOM_ASPECT * cols:
                 flags |= FLAG_BLOOMED
         elif nsat > 0:
             flags |= FLAG_CLIPPED
-        if area < p[6]:
+        if area < p[P_MIN_AREA]:
             flags |= FLAG_TOO_SMALL
-        if area > p[7]:
+        if area > p[P_MAX_AREA]:
             flags |= FLAG_TOO_LARGE
-        if area >= 2 and elong > p[8]:
+        if area >= 2 and elong > p[P_MAX_ELONGATION]:
             flags |= FLAG_ELONGATED
         if edge:
             flags |= FLAG_TRUNCATED
         if blended:
             flags |= FLAG_BLENDED
-        if p[11] > 0.0 and not fitted and not blended:
+        if p[P_FIT] > 0.0 and not fitted and not blended:
             flags |= FLAG_FIT_FAILED
         out[n_out, ROW_SU] = su
         out[n_out, ROW_SV] = sv
