@@ -5,7 +5,7 @@
 Each station is one frame of unlabelled spots of the bundled synthetic scene at a random pose (any
 heading, up to 15 degrees of tilt, anywhere within 2 m of the default position). Timed per station:
 the tracker's first frame with no prior (P3P hypotheses over LED triples, verified; see
-``rigval.estimator.acquisition``), and the baseline, the same frame acquired from a prior pose 2 deg
+``rigval.estimator.tracking.acquisition``), and the baseline, the same frame acquired from a prior pose 2 deg
 and 50 mm off (the widening-gate search). Both run in this process one after the other on the same
 frames; the machine is shared, so read the ratio. Also counted: stations identified and wrong labels
 (the simulator's ground truth), with no prior and with it.
@@ -19,8 +19,8 @@ import time
 
 import numpy as np
 
-from rigval.estimator.acquisition import AcquisitionConfig, field_index
-from rigval.estimator.tracker import STATUS_LOST, STATUSES, FrameInput, Tracker
+from rigval.estimator.tracking.acquisition import AcquisitionConfig, field_index
+from rigval.estimator.tracking.tracker import STATUS_LOST, STATUSES, FrameInput, Tracker
 from rigval.geometry.transforms import perturb_pose, rotvec_to_matrix
 from rigval.simulate.capture import CaptureConfig, simulate_static
 from rigval.simulate.scene import default_pose, make_scene

@@ -21,8 +21,8 @@ import timeit
 import cv2
 import numpy as np
 
-from rigval.estimator.resection import resect
-from rigval.estimator.spots import SpotConfig, blob_detector_centres, extract_spots, extract_spots_roi
+from rigval.estimator.pose.resection import resect
+from rigval.estimator.image.spots import SpotConfig, blob_detector_centres, extract_spots, extract_spots_roi
 from rigval.geometry import invert_transform, perturb_pose
 from rigval.simulate.render import RenderConfig, render_frame
 from rigval.simulate.scene import SceneConfig, default_pose, make_scene, visible_leds

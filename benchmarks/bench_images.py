@@ -28,9 +28,9 @@ from pathlib import Path
 import cv2
 import pandas as pd
 
-from rigval.estimator.detection import detect_sequence
-from rigval.estimator.spots import SpotConfig
-from rigval.estimator.tracker import FrameInput, TrackerConfig, track
+from rigval.estimator.image.detection import detect_sequence
+from rigval.estimator.image.spots import SpotConfig
+from rigval.estimator.tracking.tracker import FrameInput, TrackerConfig, track
 from rigval.io.session import read_session, write_session
 from rigval.io.images import read_frame_images
 from rigval.parallel import executor, ordered_map
@@ -51,7 +51,7 @@ def make_session(folder: Path, n_frames: int) -> Path:
 def open_session(folder: Path):
     """The session (image sequence, rig, field) and the starting pose from the first frame's labels:
     done once per run, outside the per-frame rate."""
-    from rigval.estimator.resection import resect
+    from rigval.estimator.pose.resection import resect
     session = read_session(folder, load_images=False, load_detections=False)
     labelled = read_session(folder, load_images=False).detections   # labels start the track (first frame)
     first = labelled[labelled["frame"] == labelled["frame"].min()]

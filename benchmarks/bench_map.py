@@ -18,7 +18,7 @@ import numpy as np
 
 
 def main():
-    from rigval.estimator.pose_covariance import cramer_rao_std
+    from rigval.estimator.pose.pose_covariance import cramer_rao_std
     from rigval.metrology.error_sources import error_sources
     from rigval.metrology.work_volume import central_volume, grid_poses, map_work_volume
     from rigval.parallel import executor

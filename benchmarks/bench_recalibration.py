@@ -52,7 +52,7 @@ def main():
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--no-peer", action="store_true", help="skip scipy.optimize.least_squares (the peer)")
     args = ap.parse_args()
-    from rigval.estimator.extrinsics import adjust_extrinsics, resect_stations, station_observations
+    from rigval.estimator.calibration.extrinsics import adjust_extrinsics, resect_stations, station_observations
     from rigval.metrology.camera_check import check_cameras
     session, stations = capture()
     rig, field = session.rig, session.control_field
@@ -68,7 +68,7 @@ def main():
                            method="bench", date="2027-01-01")
     t_whole, _ = timed(lambda: whole(None), args.repeat)
     t_intr, _ = timed(lambda: whole({"cam1": ("focal", "principal_point", "distortion")}), args.repeat)
-    from rigval.estimator.extrinsics import adjust_calibration
+    from rigval.estimator.calibration.extrinsics import adjust_calibration
     intrinsics = {2: ("focal", "principal_point")}
     t_bundle, _ = timed(lambda: adjust_calibration(rig, field, obs, T0, free, intrinsics, field_observed=True),
                         args.repeat)

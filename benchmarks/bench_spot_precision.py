@@ -26,8 +26,8 @@ import numpy as np
 import pandas as pd
 from scipy.spatial import cKDTree
 
-from rigval.estimator.frames import resect_frames
-from rigval.estimator.spots import SpotConfig, extract_spots
+from rigval.estimator.pose.frames import resect_frames
+from rigval.estimator.image.spots import SpotConfig, extract_spots
 from rigval.metrology.statistics import repeatability_table
 from rigval.simulate.capture import CaptureConfig, simulate_static
 from rigval.simulate.render import RenderConfig

@@ -21,7 +21,7 @@ import time
 
 import numpy as np
 
-from rigval.estimator.tracker import TrackerConfig, Tracker, frames_from_detections, group_frames
+from rigval.estimator.tracking.tracker import TrackerConfig, Tracker, frames_from_detections, group_frames
 from rigval.geometry import invert_transform
 from rigval.io.point_files import frame_to_poses
 from rigval.simulate.capture import CaptureConfig, simulate_motion

@@ -5,7 +5,7 @@ the suite's simulator did not make, for the camera check and the recalibration."
 import numpy as np
 import pandas as pd
 
-from rigval.estimator.extrinsics import apply_changes
+from rigval.estimator.calibration.extrinsics import apply_changes
 
 
 def opencv_capture(seed, changes, n_stations=8, n_frames=10, sigma_px=0.3, true_cameras=None,

@@ -7,9 +7,9 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from independent_lab import as_rigval, lab_field, lab_rig, observe, random_rig_pose, spots
-from rigval.estimator.detection import label_spots
-from rigval.estimator.p3p import WORK_SIZE, p3p
-from rigval.estimator.tracker import STATUS_LOST, STATUSES, FrameInput, Tracker
+from rigval.estimator.image.detection import label_spots
+from rigval.estimator.pose.p3p import WORK_SIZE, p3p
+from rigval.estimator.tracking.tracker import STATUS_LOST, STATUSES, FrameInput, Tracker
 
 
 @pytest.fixture(scope="module")
@@ -51,7 +51,7 @@ def test_the_quartic_solver_finds_every_positive_real_root_and_no_other():
     """Quartics built from their roots (a closed form): four real roots of both signs, close pairs and a
     complex pair, with leading coefficients down to 1e-6; every positive root is found to 1e-9 relative,
     in ascending order, and nothing else (P3P needs the positive depth ratios only)."""
-    from rigval.estimator.p3p import _quartic_positive_roots
+    from rigval.estimator.pose.p3p import _quartic_positive_roots
     rng = np.random.default_rng(8)
     out, crit = np.empty(4), np.empty(5)
     for trial in range(2000):
@@ -157,7 +157,7 @@ def test_a_rig_file_with_its_model_sigma_makes_every_frames_variance_tested(lab)
     make >= 90 % of the frames not converge, and every label wrong makes none converge. Without the rig's
     statement, unit weights as before."""
     import dataclasses
-    from rigval.estimator.frames import resect_frames
+    from rigval.estimator.pose.frames import resect_frames
     from rigval.geometry.rig import Rig
     cams, xyz, normals, rig, field = lab
     rng = np.random.default_rng(31)
@@ -184,7 +184,7 @@ def test_a_rig_file_with_its_model_sigma_makes_every_frames_variance_tested(lab)
 def test_frames_whose_every_label_is_wrong_never_converge_without_a_stated_sigma(lab):
     """Unit weights (no sigma_px): every label shifted to another LED the camera sees. The variance
     factor is estimated, yet no frame is 'converged' (its image sigma is implausible)."""
-    from rigval.estimator.frames import resect_frames
+    from rigval.estimator.pose.frames import resect_frames
     cams, xyz, normals, rig, field = lab
     rng = np.random.default_rng(12)
     det = _station_table(cams, xyz, normals, [random_rig_pose(rng) for _ in range(4)], 4, rng)

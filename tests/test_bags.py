@@ -27,8 +27,8 @@ def sessions(tmp_path_factory):
 
 
 def _spots(folder):
-    from rigval.estimator.detection import detect_sequence, detections_table
-    from rigval.estimator.spots import SpotConfig
+    from rigval.estimator.image.detection import detect_sequence, detections_table
+    from rigval.estimator.image.spots import SpotConfig
     from rigval.io.session import read_session
     from rigval.parallel import SerialExecutor
     seq = read_session(folder, load_images=False).image_sequence

@@ -10,7 +10,7 @@ import yaml
 
 from independent_lab import as_rigval, lab_field, lab_rig, random_rig_pose, spots, write_lab
 from rigval.cli import main
-from rigval.estimator.camera_alone import FAR_DEG, FAR_MM, cameras_alone, extrinsic_hints
+from rigval.estimator.tracking.camera_alone import FAR_DEG, FAR_MM, cameras_alone, extrinsic_hints
 from rigval.geometry.rig import Rig
 from rigval.geometry.transforms import invert_transform, perturb_pose, pose_difference
 

@@ -6,8 +6,8 @@ import pandas as pd
 import pytest
 from scipy import stats
 
-from rigval.estimator.extrinsics import adjust_extrinsics, apply_changes, resect_stations, station_observations
-from rigval.estimator.resection import resect
+from rigval.estimator.calibration.extrinsics import adjust_extrinsics, apply_changes, resect_stations, station_observations
+from rigval.estimator.pose.resection import resect
 from rigval.metrology.camera_check import CONSISTENT, MOVED, NOT_CHECKED, check_cameras
 
 from opencv_stations import opencv_capture, swap_labels
@@ -137,7 +137,7 @@ def test_recalibrate_recovers_the_moved_cameras_and_the_new_rig_file_holds_on_a_
     new = read_rig(out)
     assert new.metadata["parent_calibration_id"] == rig.calibration_id and new.calibration_id != rig.calibration_id
     assert "recalibrate" in new.metadata["method"] and sorted(new.metadata["extrinsic_covariance"]) == ["cam1", "cam3"]
-    from rigval.estimator.extrinsics import apply_changes
+    from rigval.estimator.calibration.extrinsics import apply_changes
     T_true = apply_changes(rig.T_rig_cam, truth)
     from rigval.geometry.transforms import matrix_to_rotvec
     for k in (1, 3):

@@ -8,7 +8,7 @@ import pytest
 import pandas as pd
 
 from rigval.metrology.statistics import repeatability_table
-from rigval.estimator.frames import resect_frames
+from rigval.estimator.pose.frames import resect_frames
 from rigval.geometry import pose_difference
 from rigval.io.point_files import frame_to_poses
 from rigval.simulate.capture import CaptureConfig, simulate_static

@@ -14,7 +14,7 @@ OPENCV_VIEW_MARGIN_PX = 330.0
 
 def test_a_dead_led_is_named_with_the_camera_that_should_have_seen_it_where_it_should_be():
     """Stations projected by OpenCV alone (tests/opencv_stations.py)."""
-    from rigval.estimator.frames import resect_frames
+    from rigval.estimator.pose.frames import resect_frames
     from rigval.io.point_files import frame_to_poses
     rig, field, det, _, _ = opencv_capture(9, {}, n_stations=3, n_frames=2, sigma_px=0.3)
     poses = frame_to_poses(resect_frames(rig, field, det))
@@ -49,7 +49,7 @@ def test_an_led_facing_away_is_not_expected_where_the_field_states_its_direction
     """The same dead LED with an emission direction in the field file (nx, ny, nz, written and read back): facing
     its camera it is reported; turned to face away it is not expected there, and nothing is reported."""
     import dataclasses
-    from rigval.estimator.frames import resect_frames
+    from rigval.estimator.pose.frames import resect_frames
     from rigval.io.point_files import frame_to_poses, read_control_field, write_control_field
     rig, field, det, _, _ = opencv_capture(9, {}, n_stations=3, n_frames=2, sigma_px=0.3)
     poses = frame_to_poses(resect_frames(rig, field, det))

@@ -107,8 +107,8 @@ def test_fisheye_resection_reaches_the_cramer_rao_bound_on_opencvs_projection(fi
     of the same cost (cv2.fisheye residuals, run to its tightest tolerances)."""
     from scipy.optimize import least_squares
     from scipy.stats import chi2
-    from rigval.estimator.resection import resect
-    from rigval.estimator.pose_covariance import TO_REPORTED, cramer_rao_std
+    from rigval.estimator.pose.resection import resect
+    from rigval.estimator.pose.pose_covariance import TO_REPORTED, cramer_rao_std
     from rigval.geometry import invert_transform, perturb_pose, pose_difference
     from rigval.simulate.scene import default_pose
     T = default_pose()
@@ -148,7 +148,7 @@ def test_fisheye_resection_reaches_the_cramer_rao_bound_on_opencvs_projection(fi
 def test_fisheye_acquisition_with_no_prior_identifies_the_leds(fish_scene):
     """Unlabelled spots of cv2.fisheye's projection, shuffled, no prior pose: every spot gets its true LED."""
     import pandas as pd
-    from rigval.estimator.detection import label_spots
+    from rigval.estimator.image.detection import label_spots
     from rigval.simulate.scene import default_pose
     cam, led, uv = _opencv_fisheye_frame(fish_scene, default_pose())
     rng = np.random.default_rng(5)

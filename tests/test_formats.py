@@ -183,8 +183,8 @@ def test_camera_sensor_model_round_trips_and_sets_each_cameras_spot_extraction(t
     not for a camera with no sensor model; settings given on the command line win."""
     import dataclasses
     from independent_spots import render
-    from rigval.estimator.detection import REASONS, detect_images
-    from rigval.estimator.spots import SpotConfig, camera_spot_configs
+    from rigval.estimator.image.detection import REASONS, detect_images
+    from rigval.estimator.image.spots import SpotConfig, camera_spot_configs
     sensor = {"gain_e_per_dn": 12.0, "read_noise_dn": 2.5, "bit_depth": 12, "black_level_dn": 10.0}
     cams = (dataclasses.replace(scene.rig.cameras[0], sensor=sensor),) + scene.rig.cameras[1:]
     write_rig(tmp_path / "rig.yaml", dataclasses.replace(scene.rig, cameras=cams))
@@ -222,8 +222,8 @@ def test_wrong_format_version_is_refused(tmp_path, scene):
 @pytest.mark.slow
 def test_bundled_sample_session_reads_resects_and_its_image_matches_its_detections():
     from scipy.spatial import cKDTree
-    from rigval.estimator.frames import resect_frames
-    from rigval.estimator.spots import extract_spots
+    from rigval.estimator.pose.frames import resect_frames
+    from rigval.estimator.image.spots import extract_spots
     from rigval.resources import sample_session_dir
     root = sample_session_dir()
     assert root == Path(__file__).resolve().parents[1] / "reference_data" / "sample_session"

@@ -113,8 +113,8 @@ def test_tracking_an_image_session_streams_its_images(sessions, tmp_path):
 def test_a_multipage_tiff_stack_per_camera_gives_the_same_spots_as_png_files(sessions, tmp_path):
     import cv2
     import tifffile
-    from rigval.estimator.detection import detect_sequence, detections_table
-    from rigval.estimator.spots import SpotConfig
+    from rigval.estimator.image.detection import detect_sequence, detections_table
+    from rigval.estimator.image.spots import SpotConfig
     from rigval.io.session import read_session
     from rigval.parallel import SerialExecutor
     stack = tmp_path / "stack"
@@ -136,8 +136,8 @@ def test_a_dask_local_cluster_gives_bit_identical_results(sessions):
     """A real distributed.LocalCluster with 2 workers: spot extraction of an image session and the
     error-simulation Monte Carlo give exactly the single-process results."""
     distributed = pytest.importorskip("distributed")
-    from rigval.estimator.detection import detect_sequence, detections_table
-    from rigval.estimator.spots import SpotConfig
+    from rigval.estimator.image.detection import detect_sequence, detections_table
+    from rigval.estimator.image.spots import SpotConfig
     from rigval.io.session import read_session
     from rigval.parallel import SerialExecutor, executor
     from rigval.protocols import load_spec, run_protocol

@@ -53,7 +53,7 @@ def test_a_distortion_no_lens_can_have_is_refused_at_the_door(tmp_path, capsys, 
 
 def _random_frames(rig, n_frames, spots_per_camera, seed, first=0):
     """Frames of spots at random positions over each camera's image (numpy alone): no LED layout at all."""
-    from rigval.estimator.tracker import FrameInput
+    from rigval.estimator.tracking.tracker import FrameInput
     rng = np.random.default_rng(seed)
     for f in range(first, first + n_frames):
         cam = np.repeat(np.arange(rig.n_cameras), spots_per_camera)
@@ -66,7 +66,7 @@ def test_a_session_of_spurious_spots_alone_ends_after_its_bounded_searches():
     """Before its first pose the tracker searches without a prior on each of the first frames, then after
     doubling gaps, and stops at max_unaided_without_pose: a session that matches no layout costs a bounded
     number of searches however long it is."""
-    from rigval.estimator.tracker import TrackerConfig, track
+    from rigval.estimator.tracking.tracker import TrackerConfig, track
     from rigval.simulate.scene import make_scene
     scene = make_scene()
     cfg = TrackerConfig(max_unaided_without_pose=5)
@@ -82,7 +82,7 @@ def test_a_session_of_spurious_spots_alone_ends_after_its_bounded_searches():
 def test_a_rig_hidden_at_the_start_is_still_acquired_after_the_back_off():
     """The first 20 frames only spurious spots, then the rig's own (unlabelled, from the simulator): the
     search scheduled at frame 33 (after failures at 0, 1, 2, 3, 5, 9, 17) finds it; every frame after is tracked."""
-    from rigval.estimator.tracker import FrameInput, TrackerConfig, track
+    from rigval.estimator.tracking.tracker import FrameInput, TrackerConfig, track
     from rigval.protocols.scenario import static_session
     session = static_session({"capture": {"n_frames": 40, "seed": 5, "spurious_per_camera": 0.0}})
     rig, field, det = session.rig, session.control_field, session.detections

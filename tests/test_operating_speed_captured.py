@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from rigval.cli import main
-from rigval.estimator.tracker import TrackerConfig, frames_from_detections, group_frames, track
+from rigval.estimator.tracking.tracker import TrackerConfig, frames_from_detections, group_frames, track
 from rigval.geometry.transforms import perturb_pose
 from rigval.io.point_files import POSE_ROW, frame_to_poses, poses_to_frame
 from rigval.io.session import read_session

@@ -11,7 +11,7 @@ import pandas as pd
 import pytest
 from scipy import stats
 
-from rigval.estimator.extrinsics import observation_jacobians, adjust_calibration, resect_stations, station_observations
+from rigval.estimator.calibration.extrinsics import observation_jacobians, adjust_calibration, resect_stations, station_observations
 from rigval.geometry.rig import ControlField
 from rigval.geometry.transforms import matrix_to_rotvec
 
@@ -42,7 +42,7 @@ def test_the_intrinsic_jacobian_is_opencvs():
     """d uv / d (fx, fy, cx, cy, k1, k2, p1, p2) and d uv / d X of the adjustment equal cv2.projectPoints'
     Jacobian (dpdf, dpdc, dpddist, dpdt) at points in front of a distorted camera."""
     import cv2
-    from rigval.estimator.extrinsics import StationObservations
+    from rigval.estimator.calibration.extrinsics import StationObservations
     from rigval.simulate.scene import make_scene
     rig = make_scene().rig
     cam = rig.cameras[0]
@@ -74,7 +74,7 @@ def test_intrinsics_on_request_are_recovered_within_U_and_the_new_file_holds_on_
     from rigval.cli import main
     from rigval.io.rig_file import read_rig
     from rigval.metrology.camera_check import check_cameras
-    from rigval.estimator.extrinsics import apply_changes
+    from rigval.estimator.calibration.extrinsics import apply_changes
     rig0 = opencv_capture(0, {}, n_stations=1, n_frames=1)[0]
     true_cams = _really(rig0, 2, INTRINSIC_CHANGE)
     rig, field, det, stations, truth = opencv_capture(51, TURNED, true_cameras=true_cams)

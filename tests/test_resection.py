@@ -2,9 +2,9 @@ import cv2
 import numpy as np
 import pytest
 
-from rigval.estimator.resection import STATUS_CONVERGED, STATUS_DEGENERATE, STATUS_TOO_FEW_POINTS, resect, resect_single_camera
+from rigval.estimator.pose.resection import STATUS_CONVERGED, STATUS_DEGENERATE, STATUS_TOO_FEW_POINTS, resect, resect_single_camera
 
-from rigval.estimator.pose_covariance import TO_REPORTED, cramer_rao_std
+from rigval.estimator.pose.pose_covariance import TO_REPORTED, cramer_rao_std
 from rigval.geometry import invert_transform, make_transform, perturb_pose, pose_difference
 
 PRIOR_ERROR = np.r_[np.radians([1.5, -1.0, 2.0]), [60.0, -40.0, 30.0]]
@@ -121,7 +121,7 @@ def test_no_false_max_iterations_over_a_thousand_rig_and_single_camera_frames(sc
     """Noisy frames from perturbed priors: every solve ends converged (the floating-point floor is judged
     relative to the problem), and agrees with a solve that ran 10x longer with tighter tolerances. At 0.05 and
     0.01 px the old absolute 1e-10 mm rule reported 33 and 164 of 1250 such solves as max_iterations."""
-    from rigval.estimator.resection import STATUS_MAX_ITERATIONS
+    from rigval.estimator.pose.resection import STATUS_MAX_ITERATIONS
     cam, X, uv, T = frame
     rng = np.random.default_rng(11)
     statuses = []
@@ -286,7 +286,7 @@ def test_each_spots_own_uncertainty_weighs_it_and_the_covariance_stays_honest(sc
     the a-posteriori sigma0, the sigmas being relative) still matches the scatter: mean squared normalized
     error per DOF 1 +- 10 %."""
     import pandas as pd
-    from rigval.estimator.frames import resect_frames
+    from rigval.estimator.pose.frames import resect_frames
     from rigval.simulate.scene import default_pose
     from rigval.io.point_files import frame_to_poses
     T = default_pose()

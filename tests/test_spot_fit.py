@@ -5,8 +5,8 @@ import pytest
 from scipy.spatial import cKDTree
 
 from independent_spots import centre_crb, pixel_gaussian, render
-from rigval.estimator.background import estimate_background
-from rigval.estimator.spots import (FLAG_BLENDED, FLAG_CLIPPED, FLAG_SATURATED, REJECTING, SpotConfig, extract_spots,
+from rigval.estimator.image.background import estimate_background
+from rigval.estimator.image.spots import (FLAG_BLENDED, FLAG_CLIPPED, FLAG_SATURATED, REJECTING, SpotConfig, extract_spots,
                                     extract_spots_roi)
 
 GAIN, READ = 12.0, 2.5
@@ -162,8 +162,8 @@ def test_an_elliptical_rotated_spot_with_a_halo_is_centred_without_bias_at_the_b
 def test_blooming_along_a_column_is_flagged_and_a_round_saturated_spot_is_not():
     """A saturated spot whose charge runs down its column (written here as a streak of full-scale pixels under
     it, as a CCD blooms) is flagged bloomed, counted apart; a round saturated spot only saturated."""
-    from rigval.estimator.detection import REASONS, detect_images
-    from rigval.estimator.spots import FLAG_BLOOMED
+    from rigval.estimator.image.detection import REASONS, detect_images
+    from rigval.estimator.image.spots import FLAG_BLOOMED
     rng = np.random.default_rng(9)
     img = render((120, 160), np.array([[40.3, 40.6], [110.2, 60.4]]), 300000.0, 1.3, rng, gain=GAIN, read_dn=READ)
     img[43:58, 40] = 4095                                      # the first spot's charge down its column

@@ -3,7 +3,7 @@ import pytest
 from scipy.spatial import cKDTree
 
 from rigval.io.errors import InputError
-from rigval.estimator.spots import (FLAG_ELONGATED, FLAG_SATURATED, FLAG_TOO_LARGE, FLAG_TOO_SMALL, FLAG_TRUNCATED,
+from rigval.estimator.image.spots import (FLAG_ELONGATED, FLAG_SATURATED, FLAG_TOO_LARGE, FLAG_TOO_SMALL, FLAG_TRUNCATED,
                                     REJECTING, SpotConfig, blob_detector_centres, extract_spots, extract_spots_roi)
 from rigval.simulate.render import (RenderConfig, add_spots, add_streak, background, expose,
                                       render_frame, spot_centre_crb)

@@ -4,9 +4,9 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from rigval.estimator.correspondence import match_mutual_nearest
-from rigval.estimator.prediction import predict_pose
-from rigval.estimator.tracker import (STATUS_LOST, TrackerConfig, covariance_from_row, frames_from_detections,
+from rigval.estimator.tracking.correspondence import match_mutual_nearest
+from rigval.estimator.tracking.prediction import predict_pose
+from rigval.estimator.tracking.tracker import (STATUS_LOST, TrackerConfig, covariance_from_row, frames_from_detections,
                                         group_frames, track)
 from rigval.geometry import pose_difference
 from rigval.io.point_files import frame_to_poses, iter_detection_frames, write_detections
@@ -171,7 +171,7 @@ def test_memory_stays_bounded_when_streaming_a_long_detection_file(tmp_path):
 
 @pytest.mark.slow
 def test_tracking_from_images_goes_through_roi_spot_extraction():
-    from rigval.estimator.tracker import FrameInput
+    from rigval.estimator.tracking.tracker import FrameInput
     from rigval.geometry import perturb_pose
     motion = FreeHand(default_pose(), seed=4, amplitude_deg=3.0, amplitude_mm=80.0)
     cfg = CaptureConfig(frame_rate_hz=20.0, pixel_sigma_px=0.05, render_frames=6, exposure_s=0.004)
@@ -225,7 +225,7 @@ def test_acquisition_from_priors_within_the_documented_tolerance_never_accepts_a
     """1000 unlabelled frames (spurious spots, dropouts), each acquired from a prior drawn inside the documented
     tolerance (5 deg, 100 mm; docs/formats.md): >= 99 % acquire, none with a wrong pair or an error beyond 5 of its
     reported std. Labelled frames acquire with no prior at all."""
-    from rigval.estimator.tracker import STATUS_INITIALIZED, STATUSES, Tracker
+    from rigval.estimator.tracking.tracker import STATUS_INITIALIZED, STATUSES, Tracker
     from rigval.geometry import perturb_pose
     session = simulate_static(cfg=CaptureConfig(n_frames=1000, spurious_per_camera=1.5, pixel_sigma_px=1.2, seed=8))
     frames = truth_frames(session)
@@ -304,7 +304,7 @@ def test_spot_weights_carry_each_spots_uncertainty_into_the_pose():
     """Spots of two qualities (0.05 and 0.8 px, stated per spot, as the spot fit states them) on noise-free
     detections: weighing each spot by its stated uncertainty (``spot_weights``) gives a position error well
     below unit weights, and its reported std matches the actual error spread (within 30 %, 60 frames)."""
-    from rigval.estimator.tracker import FrameInput
+    from rigval.estimator.tracking.tracker import FrameInput
     session = simulate_static(cfg=CaptureConfig(n_frames=60, pixel_sigma_px=1e-6, seed=13))
     truth = frame_to_poses(session.ground_truth.poses)
     rng = np.random.default_rng(14)

@@ -10,8 +10,8 @@ import pandas as pd
 import pytest
 import yaml
 
-from rigval.estimator.losses import Loss
-from rigval.estimator.spots import REJECTING, SpotFlag
+from rigval.estimator.pose.losses import Loss
+from rigval.estimator.image.spots import REJECTING, SpotFlag
 from rigval.estimator.statuses import ResectionStatus, TrackStatus
 from rigval.history.store import RunKind
 from rigval.history.trend import Recommendation

@@ -5,7 +5,7 @@ identifiability, and its files (a real PDF)."""
 import numpy as np
 import pytest
 
-from rigval.estimator.pose_covariance import cramer_rao_std
+from rigval.estimator.pose.pose_covariance import cramer_rao_std
 from rigval.metrology.error_sources import error_sources
 from rigval.metrology.work_volume import WorkVolume, central_volume, grid_poses, map_work_volume, pose_covariances
 from rigval.protocols.builtin import error_simulation

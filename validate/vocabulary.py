@@ -4,7 +4,7 @@ Each vocabulary (outcomes, statuses, losses, bases, recommendations) is a :class
 enum whose members *are* their text, wherever they go: written into result files, JSON and the history they are
 the same characters as before, they compare and hash equal to that text, so files written by earlier versions
 read back as members, and a pandas column of them is compared with a member as with a string. Spot flags are an
-:class:`enum.IntFlag` in :mod:`rigval.estimator.spots`.
+:class:`enum.IntFlag` in :mod:`rigval.estimator.image.spots`.
 """
 
 from __future__ import annotations

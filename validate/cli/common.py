@@ -62,7 +62,7 @@ def session_args(parser, source: bool = True):
 
 
 def spot_config(args):
-    from ..estimator.spots import SpotConfig
+    from ..estimator.image.spots import SpotConfig
     return SpotConfig(bit_depth=getattr(args, "bit_depth", None), gain_e_per_dn=getattr(args, "gain", None),
                       read_noise_dn=getattr(args, "read_noise", None))
 
@@ -71,7 +71,7 @@ def open_session(path, args, label: bool = True, stream: bool = False):
     """Read a session for a command. Without a detection file (or with ``--source images``) its spots
     come from its images (labelled by tracking when ``label``, station by station); with ``stream``
     nothing is extracted or read in full here: the command streams the detection file or the images."""
-    from ..estimator.detection import session_detections
+    from ..estimator.image.detection import session_detections
     from ..io.session import read_session
     session = read_session(path, load_images=False, load_detections=not stream)
     source = getattr(args, "source", "auto")
@@ -92,7 +92,7 @@ def open_session(path, args, label: bool = True, stream: bool = False):
 
 
 def loss_arg(parser):
-    from ..estimator.losses import LOSS_CHOICES
+    from ..estimator.pose.losses import LOSS_CHOICES
     parser.add_argument("--loss", choices=LOSS_CHOICES, default=LOSS_CHOICES[0],
                         help="robust (default): least squares with data snooping; every observation is tested, "
                              "outliers are removed and counted (n_outliers). linear, huber, cauchy: one fit with "

@@ -36,7 +36,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    from ..estimator.detection import session_detections
+    from ..estimator.image.detection import session_detections
     from ..io.errors import atomic_write
     from ..io.point_files import write_detections
     from ..io.session import read_session

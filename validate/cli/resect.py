@@ -12,7 +12,7 @@ from .common import (EXIT_INPUT, EXIT_OK, POSITIVE, loss_arg, open_session, outp
 
 
 def _resect_session(session, camera, sigma_px, loss):
-    from ..estimator.frames import resect_frames
+    from ..estimator.pose.frames import resect_frames
     n = session.detections["frame"].nunique()
     with progress(n, "resection") as bar:
         return resect_frames(session.rig, session.control_field, session.detections, sigma_px=sigma_px,

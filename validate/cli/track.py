@@ -36,9 +36,9 @@ def add_parser(sub) -> None:
 
 def run(args) -> int:
     from contextlib import ExitStack
-    from ..estimator.detection import detect_sequence
+    from ..estimator.image.detection import detect_sequence
     from ..estimator.statuses import TrackStatus
-    from ..estimator.tracker import FrameInput, TrackerConfig, frames_from_detections, track
+    from ..estimator.tracking.tracker import FrameInput, TrackerConfig, frames_from_detections, track
     from ..io.errors import atomic_write
     from ..io.point_files import iter_detection_frames
     from ..io.session import prior_pose, prior_tolerance

@@ -226,7 +226,7 @@ class Camera:
         the same number of coefficients.
     sensor : dict, the camera's sensor model for spot extraction, any of ``gain_e_per_dn``,
         ``read_noise_dn``, ``bit_depth``, ``black_level_dn``, ``saturation_dn`` (names of
-        :class:`rigval.estimator.spots.SpotConfig`); empty: estimated from the images.
+        :class:`rigval.estimator.image.spots.SpotConfig`); empty: estimated from the images.
     serial : str, the camera's serial number ('' when not stated), for the report's item description.
     model_sigma_px : float or None, px, the image standard deviation the camera model leaves unexplained
         (its calibration's residual beyond spot noise). Stated for every camera of a rig, it makes each

@@ -170,7 +170,7 @@ class BagSequence:
 
     def describe(self) -> dict:
         """The bag, its topics and message counts, for the provenance (its files' SHA-256 are hashed with the
-        images: :func:`rigval.estimator.detection.session_detections`)."""
+        images: :func:`rigval.estimator.image.detection.session_detections`)."""
         return {"bag": self.bag.name, "topics": dict(self.topics), "messages": dict(self.counts),
                 "message_types": dict(self.kinds), "frames": len(self), "first_stamp_ns": self.t0_ns,
                 "lossy_topics": self.lossy}

@@ -2,7 +2,7 @@
 
 A periodic check that finds a rig out of its limits must say which camera to recalibrate. From any capture
 of the control field at still stations, :func:`check_cameras` frees one camera at a time
-(:func:`rigval.estimator.extrinsics.adjust_extrinsics`: station poses and that camera's extrinsics
+(:func:`rigval.estimator.calibration.extrinsics.adjust_extrinsics`: station poses and that camera's extrinsics
 adjusted, the others held) and tests its change against zero: ``T = delta' Q^-1 delta``, chi-square with
 6 dof when the spot sigmas are absolute, else ``T / 6`` against F(6, redundancy) with the variance factor
 estimated. The camera least consistent, when significant at the round's family-wise level (Sidak over the
@@ -33,7 +33,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from ..estimator.extrinsics import (NotDetermined, adjust_calibration, adjust_extrinsics, intrinsic_names,
+from ..estimator.calibration.extrinsics import (NotDetermined, adjust_calibration, adjust_extrinsics, intrinsic_names,
                                     stated_covariance, stated_intrinsic_covariance, undetermined)
 from ..vocabulary import Vocabulary
 from .decision import Rule
@@ -95,7 +95,7 @@ def check_cameras(rig, field, obs, T_world_rig0: np.ndarray, alpha: float = 0.01
     Parameters
     ----------
     rig, field : the rig as calibrated and the control field (world frame, mm).
-    obs : the stations' mean spot centres (:func:`rigval.estimator.extrinsics.station_observations`).
+    obs : the stations' mean spot centres (:func:`rigval.estimator.calibration.extrinsics.station_observations`).
     T_world_rig0 : (S, 4, 4) the stations' poses resected with the rig as calibrated (start values).
     alpha : family-wise false-alarm probability of one round of tests.
     sigma_known : the spot sigmas are absolute (the rig file states each camera's model residual).

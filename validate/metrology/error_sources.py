@@ -46,7 +46,7 @@ STILL_RADIUS_PX = 10.0
 class CameraCovariance:
     """A camera's calibration uncertainty: ``names`` of the parameters and their ``covariance``
     (extrinsics: rotation deg about the rig axes on the left, camera-centre shift mm in rig axes, the order of
-    :data:`rigval.estimator.extrinsics.EXTRINSIC_NAMES`; intrinsics: px, distortion unitless)."""
+    :data:`rigval.estimator.calibration.extrinsics.EXTRINSIC_NAMES`; intrinsics: px, distortion unitless)."""
 
     names: tuple
     covariance: np.ndarray
@@ -139,7 +139,7 @@ def _assumed(what: str, where: str) -> str:
 
 
 def default_extrinsic(sigma_deg: float, sigma_mm: float) -> CameraCovariance:
-    from ..estimator.extrinsics import EXTRINSIC_NAMES
+    from ..estimator.calibration.extrinsics import EXTRINSIC_NAMES
     return CameraCovariance(EXTRINSIC_NAMES, np.diag([sigma_deg**2] * 3 + [sigma_mm**2] * 3))
 
 
@@ -173,7 +173,7 @@ def error_sources(rig, parameters: dict, camera_index: np.ndarray, *, control_si
     -------
     ErrorSources
     """
-    from ..estimator.extrinsics import stated_covariance
+    from ..estimator.calibration.extrinsics import stated_covariance
     files = {"rig": "rig.yaml", "field": "control_field.csv", "detections": "the detections", **(files or {})}
     cam = np.asarray(camera_index, int)
     k = cam.size

@@ -6,7 +6,7 @@ frame (the gauge: the held cameras' extrinsics as calibrated) and the control fi
 observations with the survey's sigmas; removes spot centres that fail their test (data snooping, as the
 resection does); and refuses, naming them, the parameters the capture does not determine: a normal matrix
 singular or nearly so (column-equilibrated condition beyond 1e12) or a standard uncertainty beyond
-``DETERMINATION_LIMITS`` (:func:`rigval.estimator.extrinsics.undetermined`). The result carries the new rig
+``DETERMINATION_LIMITS`` (:func:`rigval.estimator.calibration.extrinsics.undetermined`). The result carries the new rig
 (a new ``calibration_id``, its parent, the method, the date, the covariance of every parameter adjusted) and
 the calibration report's tables.
 """
@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..estimator.extrinsics import (EXTRINSIC_NAMES, INTRINSIC_UNITS, CalibrationAdjustment,
+from ..estimator.calibration.extrinsics import (EXTRINSIC_NAMES, INTRINSIC_UNITS, CalibrationAdjustment,
                                     NotDetermined, adjust_calibration, recalibrated, resect_stations,
                                     station_observations, undetermined)
 from ..geometry.camera import DISTORTION_NAMES

@@ -17,7 +17,7 @@ stations there. :func:`map_work_volume` predicts, at every pose of a grid (posit
 * whether acquisition with no prior can identify the rig there: a necessary condition, that some camera sees a
   base of three LEDs and ``min_check_support`` check LEDs, and that the false-acceptance bound of every LED seen,
   matched, over as many hypotheses as a full search may try, is below ``max_false_acceptance``
-  (:func:`rigval.estimator.acquisition.false_acceptance_bound`). A symmetric layout may still be ambiguous.
+  (:func:`rigval.estimator.tracking.acquisition.false_acceptance_bound`). A symmetric layout may still be ambiguous.
 """
 
 from __future__ import annotations
@@ -27,9 +27,9 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from ..estimator.acquisition import AcquisitionConfig, false_acceptance_bound
-from ..estimator.extrinsics import DISTORTION_FREED, observation_jacobians
-from ..estimator.pose_covariance import TO_REPORTED
+from ..estimator.tracking.acquisition import AcquisitionConfig, false_acceptance_bound
+from ..estimator.calibration.extrinsics import DISTORTION_FREED, observation_jacobians
+from ..estimator.pose.pose_covariance import TO_REPORTED
 from ..geometry.transforms import POSE_PARAMETERS, rotvec_to_matrix
 from ..geometry.visibility import visible_points
 

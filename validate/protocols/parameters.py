@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ..estimator.losses import LOSS_CHOICES, ROBUST
+from ..estimator.pose.losses import LOSS_CHOICES, ROBUST
 from ..io.schema import Field
 
 SIGMA_PX = Field("float", None, "px", lo=0.0, lo_open=True, nullable=True,

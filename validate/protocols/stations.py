@@ -12,7 +12,7 @@ MIN_FRAMES = 2       # a station's mean and its scatter (n - 1) need two converg
 
 def station_frames(poses: pd.DataFrame, station: str, first: int, last: int, session,
                    minimum: int = MIN_FRAMES) -> pd.DataFrame:
-    """The converged poses (rows of :func:`rigval.estimator.frames.resect_frames`) of frames ``first``
+    """The converged poses (rows of :func:`rigval.estimator.pose.frames.resect_frames`) of frames ``first``
     to ``last`` of ``session``; fewer than ``minimum`` is an :class:`InputError` on its session.yaml naming
     the station and what became of its frames (never a station dropped or averaged from nothing), with what
     the cameras identified alone say of frames the rig's tracker could not identify."""
@@ -29,7 +29,7 @@ def identification_hint(session) -> str | None:
 
 def session_hints(session) -> list[dict]:
     """What the cameras identified alone said of the frames labelling left in doubt
-    (:class:`rigval.estimator.camera_alone.ExtrinsicHint` as dicts)."""
+    (:class:`rigval.estimator.tracking.camera_alone.ExtrinsicHint` as dicts)."""
     return list((session.derived.get("detections") or {}).get("hints") or [])
 
 

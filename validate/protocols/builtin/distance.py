@@ -31,10 +31,10 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from ...estimator.extrinsics import station_observations
-from ...estimator.frames import resect_frames
-from ...estimator.resection import resect
-from ...estimator.pose_covariance import TO_REPORTED, control_field_pose_covariance
+from ...estimator.calibration.extrinsics import station_observations
+from ...estimator.pose.frames import resect_frames
+from ...estimator.pose.resection import resect
+from ...estimator.pose.pose_covariance import TO_REPORTED, control_field_pose_covariance
 from ...geometry.transforms import make_transform, mean_pose, rotvec_to_matrix, skew
 from ...io.errors import InputError
 from ...io.point_files import frame_to_poses

@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from ...estimator.tracker import STATUS_LOST, TrackerConfig, frames_from_detections, group_frames, track
+from ...estimator.tracking.tracker import STATUS_LOST, TrackerConfig, frames_from_detections, group_frames, track
 from ...geometry.transforms import POSE_PARAMETERS, POSE_UNITS, invert_transform, matrix_to_rotvec
 from ...io.errors import InputError
 from ...io.point_files import frame_to_poses

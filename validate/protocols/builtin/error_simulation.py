@@ -14,9 +14,9 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from ...estimator.resection import resect
+from ...estimator.pose.resection import resect
 
-from ...estimator.pose_covariance import cramer_rao_std
+from ...estimator.pose.pose_covariance import cramer_rao_std
 from ...estimator.statuses import ResectionStatus
 from ...geometry.transforms import POSE_PARAMETERS, POSE_UNITS, perturb_pose, pose_difference
 from ...metrology.decision import decide_std
@@ -44,7 +44,7 @@ SCHEMA = Schema(
 def _perturbed_rig(rig, rng, sources, cams, extrinsic: bool, intrinsic: bool):
     """The rig as it truly is in one trial: the cameras ``cams`` moved and their lenses changed by one draw
     of their stated (or assumed) calibration covariance."""
-    from ...estimator.extrinsics import apply_changes, camera_with_intrinsics, intrinsic_value
+    from ...estimator.calibration.extrinsics import apply_changes, camera_with_intrinsics, intrinsic_value
     from ...geometry.rig import Rig
     cameras = list(rig.cameras)
     delta = np.zeros((rig.n_cameras, 6))
@@ -107,7 +107,7 @@ def design_station(spec: ProtocolSpec, session=None):
                                                           "field": "the synthetic scenario's field",
                                                           "detections": "the synthetic scenario"})
         return scene.rig, cam, scene.control_field.xyz[led], uv, T, None, sources
-    from ...estimator.frames import resect_frames
+    from ...estimator.pose.frames import resect_frames
     from ...io.errors import InputError
     from ...io.point_files import frame_to_poses
     det = session.detections

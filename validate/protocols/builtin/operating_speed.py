@@ -27,7 +27,7 @@ import numpy as np
 import pandas as pd
 
 from ...estimator.statuses import TrackStatus
-from ...estimator.tracker import TrackerConfig, frames_from_detections, group_frames, track
+from ...estimator.tracking.tracker import TrackerConfig, frames_from_detections, group_frames, track
 from ...io.errors import InputError
 from ...metrology.decision import decide
 from ...simulate.motion import RotaryTable

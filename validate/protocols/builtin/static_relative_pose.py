@@ -30,7 +30,7 @@ from itertools import combinations
 import numpy as np
 import pandas as pd
 
-from ...estimator.frames import resect_frames
+from ...estimator.pose.frames import resect_frames
 from ...geometry.transforms import (POSE_PARAMETERS, invert_transform, make_transform, matrix_to_rotvec, mean_pose,
                                    perturb_pose, pose_difference, rotvec_to_matrix)
 from ...io.errors import InputError

@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ...estimator.camera_alone import extrinsic_hints
-from ...estimator.frames import resect_frames
+from ...estimator.tracking.camera_alone import extrinsic_hints
+from ...estimator.pose.frames import resect_frames
 from ...estimator.statuses import ResectionStatus
 from ...metrology.field_check import leds_never_seen, never_seen_notes
 from ...geometry.transforms import POSE_PARAMETERS, POSE_UNITS, pose_difference

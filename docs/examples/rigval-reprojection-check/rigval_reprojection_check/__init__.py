@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from rigval.estimator.frames import resect_frames
+from rigval.estimator.pose.frames import resect_frames
 from rigval.metrology.decision import decide
 from rigval.protocols.base import Protocol, ProtocolResult, Schema, session_provenance
 from rigval.protocols.scenario import static_session

@@ -26,18 +26,18 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from ..config import ConfigMixin
-from ..geometry.rig import ControlField, Rig
-from ..geometry.transforms import invert_transform, matrix_to_quaternion, rotvec_to_matrix, screw_extrapolation, se3_log
-from ..io.point_files import POSE_COV_COLUMNS, POSE_COV_INDEX, POSE_ROW, POSE_STD_COLUMNS
+from ...config import ConfigMixin
+from ...geometry.rig import ControlField, Rig
+from ...geometry.transforms import invert_transform, matrix_to_quaternion, rotvec_to_matrix, screw_extrapolation, se3_log
+from ...io.point_files import POSE_COV_COLUMNS, POSE_COV_INDEX, POSE_ROW, POSE_STD_COLUMNS
 from .acquisition import AcquisitionConfig, base_hypotheses, bases, false_acceptance, field_index
 from .correspondence import DEFAULT_RATIO, match_by_group, predicted_image
 from .prediction import MODELS, predict_pose
-from .resection import LOSS_CHOICES, ResectionResult, resect
-from .pose_covariance import spot_observation_sigma
-from .spots import camera_spot_configs, extract_spots, extract_spots_roi
-from .losses import Loss
-from .statuses import (STATUSES, STATUS_INITIALIZED, STATUS_LOST, STATUS_REINITIALIZED,  # noqa: F401
+from ..pose.resection import LOSS_CHOICES, ResectionResult, resect
+from ..pose.pose_covariance import spot_observation_sigma
+from ..image.spots import camera_spot_configs, extract_spots, extract_spots_roi
+from ..pose.losses import Loss
+from ..statuses import (STATUSES, STATUS_INITIALIZED, STATUS_LOST, STATUS_REINITIALIZED,  # noqa: F401
                        STATUS_TRACKED)
 
 
@@ -59,7 +59,7 @@ class TrackerConfig(ConfigMixin):
     min_coverage: float = 0.5              # an accepted pose matches at least this share of the LEDs it predicts
     sigma_px: float | None = None          # image sigma for the weights; None: unit weights
     spot_weights: bool | None = None       # with no sigma_px: each spot's own uncertainty (spot_observation_sigma)
-    loss: str = Loss.ROBUST                # see rigval.estimator.resection.resect
+    loss: str = Loss.ROBUST                # see rigval.estimator.pose.resection.resect
     loss_scale: float = 3.0
     outlier_px: float = 6.0                # pairs with a larger residual after resection are dropped
     min_matches: int = 6

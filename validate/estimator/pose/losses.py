@@ -1,6 +1,6 @@
 """The names of the resection's losses, in a module light enough for the command line to import."""
 
-from ..vocabulary import Vocabulary
+from ...vocabulary import Vocabulary
 
 
 class Loss(Vocabulary):

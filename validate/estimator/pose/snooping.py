@@ -8,7 +8,7 @@ from functools import lru_cache
 import numpy as np
 from scipy.special import chdtri
 
-from ..compiled import kernel
+from ...compiled import kernel
 
 
 @lru_cache(maxsize=4096)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..geometry.rig import Rig
+from ...geometry.rig import Rig
 from .collinearity import ObservationProblem
 
 

@@ -20,8 +20,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import pandas as pd
 
-from ..geometry.rig import ControlField, Rig
-from ..geometry.transforms import invert_transform, matrix_to_rotvec
+from ...geometry.rig import ControlField, Rig
+from ...geometry.transforms import invert_transform, matrix_to_rotvec
 
 FAR_DEG = 2.0          # extrinsics this far from the rig file's, in rotation or camera centre, are a gross error
 FAR_MM = 100.0

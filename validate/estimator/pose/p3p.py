@@ -12,7 +12,7 @@ LED triples in one call; it is checked against OpenCV's ``solveP3P`` in the test
 from __future__ import annotations
 
 import numpy as np
-from ..compiled import kernel
+from ...compiled import kernel
 
 #: Floats of scratch space :func:`p3p` needs.
 WORK_SIZE = 36

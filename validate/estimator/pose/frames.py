@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from ..geometry.rig import ControlField, Rig
-from ..io.point_files import pose_fields, uncertainty_fields
+from ...geometry.rig import ControlField, Rig
+from ...io.point_files import pose_fields, uncertainty_fields
 from .resection import resect
 from .pose_covariance import spot_observation_sigma
 
@@ -21,9 +21,9 @@ def resect_frames(rig: Rig, field: ControlField, detections: pd.DataFrame, *, si
     rig, field : the session's (nominal) geometry.
     detections : DataFrame with ``frame, time_s, camera, u_px, v_px, led_id``; rows
         without an LED id are ignored.
-    sigma_px : image sigma for the weights (see :func:`rigval.estimator.resection.resect`).
+    sigma_px : image sigma for the weights (see :func:`rigval.estimator.pose.resection.resect`).
     spot_weights : with no ``sigma_px``, how each spot's own uncertainty ``sigma_u_px, sigma_v_px``
-        (``rigval detect``) is used (:func:`rigval.estimator.resection.spot_observation_sigma`). By default
+        (``rigval detect``) is used (:func:`rigval.estimator.pose.resection.spot_observation_sigma`). By default
         (None) only where the rig file states every camera's ``model_sigma_px``: the fit's uncertainty is
         the image noise alone, and where other errors dominate (calibration residuals; the simulator's
         spot jitter) it would over-weigh bright spots. Then the sigma is absolute and each frame's

@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..compiled import kernel
-from ..geometry.camera import project_point
-from ..geometry.rig import Rig
+from ...compiled import kernel
+from ...geometry.camera import project_point
+from ...geometry.rig import Rig
 
 
 @kernel

@@ -25,11 +25,11 @@ import numpy as np
 import pandas as pd
 from scipy.special import chdtri
 
-from ..geometry.camera import DISTORTION_NAMES, LENS_SIZE, distort_normalized, project_camera_points
-from ..geometry.rig import ControlField, Rig
-from ..geometry.transforms import rotvec_to_matrix, skew
-from ..io.rig_file import READ_NOTES
-from .resection import resect
+from ...geometry.camera import DISTORTION_NAMES, LENS_SIZE, distort_normalized, project_camera_points
+from ...geometry.rig import ControlField, Rig
+from ...geometry.transforms import rotvec_to_matrix, skew
+from ...io.rig_file import READ_NOTES
+from ..pose.resection import resect
 
 DEG = np.pi / 180.0
 

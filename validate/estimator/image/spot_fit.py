@@ -11,8 +11,8 @@ import math
 
 import numpy as np
 
-from ..compiled import kernel
-from .dense import cholesky_solve
+from ...compiled import kernel
+from ..dense import cholesky_solve
 
 COMPANION_CHI2 = 1.5      # the fit's reduced chi-square above which a second source is looked for
 

@@ -19,15 +19,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..compiled import kernel
-from ..geometry.rig import Rig
-from ..geometry.transforms import make_transform, rodrigues
+from ...compiled import kernel
+from ...geometry.rig import Rig
+from ...geometry.transforms import make_transform, rodrigues
 from .absolute_pose import consensus_pose, reprojection_errors, single_camera_pose
 from .collinearity import ObservationProblem, all_rows, rig_system
-from .dense import inverse6, matmul3, median, scaled_condition, solve6
+from ..dense import inverse6, matmul3, median, scaled_condition, solve6
 from .pose_covariance import TO_REPORTED, observation_sigma
 from .snooping import chi2_limit, observation_test
-from .statuses import (STATUS_CONVERGED, STATUS_DAMPED_OUT, STATUS_DEGENERATE,  # noqa: F401
+from ..statuses import (STATUS_CONVERGED, STATUS_DAMPED_OUT, STATUS_DEGENERATE,  # noqa: F401
                        STATUS_INCONSISTENT, STATUS_MAX_ITERATIONS, STATUS_NO_INITIAL_POSE, STATUS_SINGULAR,
                        STATUS_TOO_FEW_POINTS)
 

@@ -16,10 +16,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..io.hashing import file_sha256
-from ..io.images import ImageSequence, read_frame_images
-from ..parallel import ordered_map
-from .camera_alone import MIN_SPOTS as MIN_SPOTS_ALONE
+from ...io.hashing import file_sha256
+from ...io.images import ImageSequence, read_frame_images
+from ...parallel import ordered_map
+from ..tracking.camera_alone import MIN_SPOTS as MIN_SPOTS_ALONE
 from .spots import (FLAG_BLENDED, FLAG_BLOOMED, FLAG_CLIPPED, FLAG_ELONGATED, FLAG_NOT_FOUND, FLAG_SATURATED, FLAG_TOO_LARGE,
                     FLAG_TOO_SMALL, FLAG_TRUNCATED, SpotConfig, camera_spot_configs,
                     extract_spots)
@@ -136,11 +136,11 @@ def label_spots(rig, field, detections: pd.DataFrame, prior_pose=None, tracker_c
     rig, field : the session's geometry.
     detections : DataFrame of spots (``frame, time_s, camera, u_px, v_px``, ...), any ``led_id`` ignored.
     prior_pose : (4, 4) coarse ``T_world_rig`` that narrows the first acquisition, or None.
-    tracker_config : :class:`rigval.estimator.tracker.TrackerConfig`.
+    tracker_config : :class:`rigval.estimator.tracking.tracker.TrackerConfig`.
     segments : list of ``{"segment", "first_frame", "last_frame", "prior", "tolerance_deg",
         "tolerance_mm"}`` (:func:`rigval.io.session.segments`): each is acquired on its own (a still rig's
         stations), from its own prior or from the control field alone. None: the whole table, one segment.
-    acquisition : :class:`rigval.estimator.acquisition.AcquisitionConfig` for acquisition with no prior.
+    acquisition : :class:`rigval.estimator.tracking.acquisition.AcquisitionConfig` for acquisition with no prior.
 
     Returns
     -------
@@ -150,7 +150,7 @@ def label_spots(rig, field, detections: pd.DataFrame, prior_pose=None, tracker_c
         spots, spots_labelled``.
     """
     from dataclasses import replace
-    from .tracker import Tracker, TrackerConfig, frames_from_detections, group_frames
+    from ..tracking.tracker import Tracker, TrackerConfig, frames_from_detections, group_frames
     det = detections.drop(columns=["led_id"], errors="ignore").reset_index(drop=True)
     base = tracker_config or TrackerConfig()
     if segments is None:
@@ -207,12 +207,12 @@ def session_detections(session, *, label: bool = True, cfg: SpotConfig | None = 
     provenance of results: ``{}`` when the session already had detections, else the extraction
     parameters, the executor, the frame count, the per-camera quality figures and the labelling, with
     ``hints``: what the cameras identified alone say of frames the rig could not identify
-    (:func:`rigval.estimator.camera_alone.identification_hints`).
+    (:func:`rigval.estimator.tracking.camera_alone.identification_hints`).
     """
-    from ..io.session import segments
-    from ..parallel import executor
-    from .camera_alone import identification_hints
-    from .tracker import TrackerConfig
+    from ...io.session import segments
+    from ...parallel import executor
+    from ..tracking.camera_alone import identification_hints
+    from ..tracking.tracker import TrackerConfig
     if session.detections is not None or session.image_sequence is None:
         return {}
     cfg = cfg or SpotConfig()

@@ -18,8 +18,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from ..geometry.rig import Rig
-from ..geometry.transforms import invert_transform, make_transform, skew
+from ...geometry.rig import Rig
+from ...geometry.transforms import invert_transform, make_transform, skew
 
 #: Observations per sample of the linear generalized solver (12 unknowns, 2 equations each).
 SAMPLE_SIZE = 6

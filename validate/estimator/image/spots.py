@@ -26,8 +26,8 @@ from enum import IntFlag
 import cv2
 import numpy as np
 
-from ..compiled import kernel
-from ..config import ConfigMixin
+from ...compiled import kernel
+from ...config import ConfigMixin
 from .background import BACKGROUND_BOX_PX, background_map, estimate_background
 from .spot_fit import fit_gaussian
 

@@ -28,13 +28,13 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-from ..compiled import kernel
+from ...compiled import kernel
 from scipy.stats import binom
 
-from ..config import ConfigMixin
-from ..geometry.rig import ControlField, Rig
-from .absolute_pose import camera_rays
-from .p3p import WORK_SIZE, p3p
+from ...config import ConfigMixin
+from ...geometry.rig import ControlField, Rig
+from ..pose.absolute_pose import camera_rays
+from ..pose.p3p import WORK_SIZE, p3p
 
 
 @dataclass

@@ -14,10 +14,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from ..compiled import kernel
+from ...compiled import kernel
 
-from ..geometry.camera import project_point
-from ..geometry.transforms import times_inverse
+from ...geometry.camera import project_point
+from ...geometry.transforms import times_inverse
 
 #: Default ratio threshold for the bundled LED layout: image spacing of neighbouring LEDs
 #: is several hundred px, so a correct spot is far nearer to its own prediction than to

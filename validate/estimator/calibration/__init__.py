@@ -1,0 +1,1 @@
+"""Calibration: the adjustment of camera extrinsics and intrinsics from still stations (a bundle adjustment holding the cameras that define the rig frame), which the camera check and the recalibration of :mod:`rigval.metrology` use."""

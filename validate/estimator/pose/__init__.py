@@ -1,0 +1,1 @@
+"""Pose solvers: the collinearity equations, multi-camera space resection (Levenberg-Marquardt with data snooping), the minimal and generalized absolute-pose solvers, the pose's covariance, and the resection of every frame of a detection table."""
