@@ -311,3 +311,20 @@ def test_each_spots_own_uncertainty_weighs_it_and_the_covariance_stays_honest(sc
     # per-DOF normalized errors (the frame table keeps the std, not the full covariance)
     z2 = err_w**2 / np.einsum("nii->ni", cov)
     assert abs(z2.mean() - 1.0) < 0.1, z2.mean(axis=0)
+
+
+def test_options_as_a_struct_or_as_keywords_solve_alike_and_an_unknown_one_is_refused(scene, frame, rng):
+    from rigval.estimator.pose.resection import DEFAULT_OPTIONS, ResectionOptions
+    cam, X, uv, T = frame
+    noisy = uv + rng.normal(0.0, 0.1, uv.shape)
+    start = perturb_pose(T, np.r_[np.radians([0.5, -0.3, 0.2]), [20.0, -15.0, 10.0]])
+    options = ResectionOptions(loss="huber", max_iterations=7)
+    by_struct = resect(scene.rig, cam, noisy, X, start, sigma_px=0.1, options=options)
+    by_keywords = resect(scene.rig, cam, noisy, X, start, sigma_px=0.1, loss="huber", max_iterations=7)
+    assert np.array_equal(by_struct.T_world_rig, by_keywords.T_world_rig) and by_struct.iterations <= 7
+    # a keyword changes one field of the struct given, the rest stay
+    changed = resect(scene.rig, cam, noisy, X, start, sigma_px=0.1, options=options, max_iterations=50)
+    assert changed.iterations > by_struct.iterations or changed.status == STATUS_CONVERGED
+    assert DEFAULT_OPTIONS == ResectionOptions() and DEFAULT_OPTIONS.loss == "robust"
+    with pytest.raises(TypeError, match="max_iteration"):
+        resect(scene.rig, cam, noisy, X, start, max_iteration=3)

@@ -15,6 +15,7 @@ tests in :mod:`.snooping`.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -342,12 +343,61 @@ def _attempt(problem: ObservationProblem, R, t, w0, first_loss: int, loss_scale,
 _NO_MASK = np.zeros(0, np.bool_)
 
 
-def resect(rig: Rig, camera_index, uv, points_world, T_world_rig_prior=None, *,
-           sigma_px=None, point_sigma_mm=None, loss: str = ROBUST, loss_scale: float = 3.0,
-           outlier_alpha: float = 1e-3, variance_alpha: float = 1e-3,
-           min_points: int = 4, max_iterations: int = 50, xtol_mm: float = 1e-10, ftol_rel: float = 1e-12,
-           max_condition: float = 1e12, seed: int = 0, variance_known: bool | None = None,
-           max_sigma0_px: float = 3.0, consensus: bool = True) -> ResectionResult:
+@dataclass(frozen=True)
+class ResectionOptions:
+    """How :func:`resect` solves: the loss, the tests, the stopping rule and the fall-backs.
+
+    Attributes
+    ----------
+    loss : {'robust', 'linear', 'huber', 'cauchy'}
+        ``'robust'`` (the default): least squares with data snooping. Every observation is tested
+        (its residual against its own covariance, chi-square with 2 dof at ``outlier_alpha``);
+        the ones that fail are removed and the rest refitted, until the set is stable. When
+        anything is flagged the same is done from a Cauchy fit, and from a consensus start when
+        no attempt is accepted; the attempt with most observations that passes wins. The other
+        losses fit once (IRLS for Huber and Cauchy, threshold ``loss_scale`` sigmas) and only
+        *mark* the observations that fail their test.
+    loss_scale : sigmas, the Huber and Cauchy losses' threshold.
+    outlier_alpha : false-alarm probability of each observation's test.
+    variance_alpha : false-alarm probability of the chi-square test of the variance factor
+        (sigmas stated); a frame that fails it, or has more than half its observations flagged,
+        is ``inconsistent``, never ``converged``.
+    min_points : fewer observations give status ``too_few_points``.
+    max_iterations, xtol_mm, ftol_rel : the stopping rule: a step moves no point at 1 m by more
+        than ``xtol_mm`` (rotation) and no position by more than ``xtol_mm``, or the cost decrease
+        it predicts is below ``ftol_rel`` of the cost (the floating-point floor, relative to the
+        problem); at most ``max_iterations`` steps.
+    max_condition : normal matrices worse conditioned than this (after scaling) give ``degenerate``.
+    seed : seed of the consensus sampler.
+    max_sigma0_px : where the variance factor is estimated (no ``sigma_px``, or relative ones), the
+        largest plausible a-posteriori image sigma, px (``sigma0`` itself with unit weights, ``sigma0``
+        times the RMS of the relative sigmas otherwise). A frame above it is ``inconsistent``, never
+        ``converged``: residuals of several px RMS are not a calibrated rig seeing its LEDs (wrong
+        labels, a wrong rig file), and a covariance scaled by them would hide that.
+    consensus : with the robust loss, fall back to a consensus start (RANSAC) when no attempt from
+        the start is accepted. False: a caller that already chose the pairs (the tracker) gets the
+        rejection at once.
+    """
+    loss: str = ROBUST
+    loss_scale: float = 3.0
+    outlier_alpha: float = 1e-3
+    variance_alpha: float = 1e-3
+    min_points: int = 4
+    max_iterations: int = 50
+    xtol_mm: float = 1e-10
+    ftol_rel: float = 1e-12
+    max_condition: float = 1e12
+    seed: int = 0
+    max_sigma0_px: float = 3.0
+    consensus: bool = True
+
+
+DEFAULT_OPTIONS = ResectionOptions()
+
+
+def resect(rig: Rig, camera_index, uv, points_world, T_world_rig_prior=None, *, sigma_px=None,
+           point_sigma_mm=None, variance_known: bool | None = None, options: ResectionOptions | None = None,
+           **changes) -> ResectionResult:
     """Solve the rig pose from matched image points of all cameras jointly.
 
     Parameters
@@ -366,39 +416,13 @@ def resect(rig: Rig, camera_index, uv, points_world, T_world_rig_prior=None, *,
         ``sigma0**2``, outliers tested against the variance factor estimated from the data.
     point_sigma_mm : (m,) or (m, 3) array, optional
         Control-point standard uncertainty, propagated into the weights.
-    loss : {'robust', 'linear', 'huber', 'cauchy'}
-        ``'robust'`` (the default): least squares with data snooping. Every observation is tested
-        (its residual against its own covariance, chi-square with 2 dof at ``outlier_alpha``);
-        the ones that fail are removed and the rest refitted, until the set is stable. When
-        anything is flagged the same is done from a Cauchy fit, and from a consensus start when
-        no attempt is accepted; the attempt with most observations that passes wins. The other
-        losses fit once (IRLS for Huber and Cauchy, threshold ``loss_scale`` sigmas) and only
-        *mark* the observations that fail their test.
-    outlier_alpha : false-alarm probability of each observation's test.
-    variance_alpha : false-alarm probability of the chi-square test of the variance factor
-        (sigmas stated); a frame that fails it, or has more than half its observations flagged,
-        is ``inconsistent``, never ``converged``.
-    min_points : int
-        Fewer observations give status ``too_few_points``.
-    max_iterations, xtol_mm, ftol_rel : stopping rules: a step moves no point at 1 m by more
-        than ``xtol_mm`` (rotation) and no position by more than ``xtol_mm``, or the cost decrease
-        it predicts is below ``ftol_rel`` of the cost (the floating-point floor, relative to the
-        problem).
-    max_condition : float
-        Normal matrices worse conditioned than this (after scaling) give ``degenerate``.
-    seed : seed of the consensus sampler.
     variance_known : False: ``sigma_px`` are relative (each spot's own uncertainty from the spot fit,
         whose overall scale is not trusted): weights 1/sigma^2, but the covariance is scaled by
         ``sigma0**2`` and the variance factor is estimated, not tested. Default: True when
         ``sigma_px`` is given.
-    consensus : with the robust loss, fall back to a consensus start (RANSAC) when no attempt from
-        the start is accepted. False: a caller that already chose the pairs (the tracker) gets the
-        rejection at once.
-    max_sigma0_px : where the variance factor is estimated (no ``sigma_px``, or relative ones), the
-        largest plausible a-posteriori image sigma, px (``sigma0`` itself with unit weights, ``sigma0``
-        times the RMS of the relative sigmas otherwise). A frame above it is ``inconsistent``, never
-        ``converged``: residuals of several px RMS are not a calibrated rig seeing its LEDs (wrong
-        labels, a wrong rig file), and a covariance scaled by them would hide that.
+    options : ResectionOptions, optional
+        How to solve (default :data:`DEFAULT_OPTIONS`); ``**changes``: fields of it to change for this
+        call (``resect(..., loss="huber")``).
 
     Returns
     -------
@@ -406,6 +430,10 @@ def resect(rig: Rig, camera_index, uv, points_world, T_world_rig_prior=None, *,
         ``outliers`` marks the observations that failed their test, ``dropped`` the ones that
         could not be used (not finite, or behind their camera at the pose).
     """
+    o = dataclasses.replace(options or DEFAULT_OPTIONS, **changes) if changes else (options or DEFAULT_OPTIONS)
+    loss, loss_scale, outlier_alpha, variance_alpha = o.loss, o.loss_scale, o.outlier_alpha, o.variance_alpha
+    min_points, max_iterations, xtol_mm, ftol_rel = o.min_points, o.max_iterations, o.xtol_mm, o.ftol_rel
+    max_condition, seed, max_sigma0_px, consensus = o.max_condition, o.seed, o.max_sigma0_px, o.consensus
     if loss not in LOSS_CHOICES:
         raise ValueError(f"unknown loss {loss!r}; expected one of {list(LOSS_CHOICES)}")
     idx_all = np.asarray(camera_index, dtype=np.int64).ravel()
