@@ -77,7 +77,8 @@ def test_wheel_installed_before_configobj_runs_read_only_from_elsewhere(lab):
     run(lab["bin"] / "python", "-c", IMPORTS)
     assert "No broken requirements" in run(lab["bin"] / "pip", "check").stdout
     # nothing of the suite's own is installed as a top-level `validate`
-    assert not (lab["site"] / "validate").exists()
+    # (configobj's own `validate` may stand there; none of the suite's folders does)
+    assert not [d for d in ("cli", "estimator", "protocols", "metrology") if (lab["site"] / "validate" / d).exists()]
     _acceptance_conforms(lab, lab["workdir"] / "acceptance-ro", read_only=True)
     # numba could not write beside the read-only package and used the user's cache folder instead
     cached = list((lab["home"] / ".cache" / "numba").rglob("*.nbi"))
