@@ -77,14 +77,31 @@ def executor(workers: int | None = None, scheduler: str | None = None):
     if n <= 1:
         yield SerialExecutor(), ExecutorInfo("serial", 1)
         return
-    with ProcessPoolExecutor(max_workers=n, initializer=_exit_with_parent, initargs=(os.getpid(),)) as ex:
+    with ProcessPoolExecutor(max_workers=n, initializer=_start_worker, initargs=(os.getpid(),)) as ex:
         yield ex, ExecutorInfo("processes", n)
 
 
+def _start_worker(parent_pid: int):
+    """Worker initializer: one BLAS thread per worker, and an end with the parent.
+
+    The pool already fills the cores; a BLAS library's own threads on top of it spin while they wait for
+    work and take the other workers' cores (on 2 cores the test suite took twice as long before its workers
+    were pinned). threadpoolctl sets the limit of whichever BLAS is loaded already (OpenBLAS, MKL, BLIS); the
+    environment, that of one the worker loads later."""
+    for name in BLAS_THREAD_VARIABLES:
+        os.environ[name] = "1"
+    from threadpoolctl import threadpool_limits
+    threadpool_limits(limits=1)
+    _exit_with_parent(parent_pid)
+
+
+#: the variables a BLAS library reads its thread count from when it loads
+BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "BLIS_NUM_THREADS")
+
+
 def _exit_with_parent(parent_pid: int):
-    """Worker initializer: end this worker when the process that started it is gone. A parent killed
-    outright (SIGKILL, the out-of-memory killer) never shuts its pool down, and its workers would wait
-    on their queue for ever."""
+    """End this worker when the process that started it is gone. A parent killed outright (SIGKILL, the
+    out-of-memory killer) never shuts its pool down, and its workers would wait on their queue for ever."""
     import threading
     import time
 
