@@ -271,12 +271,8 @@ def render(size, uv, flux_dn, rng, sigma_px=1.2, *, optics=None, camera=0, frame
     w, h = size
     if optics is None:
         mean = (BACKGROUND_DN + 0.004 * (np.arange(w) - w / 2))[None, :] - 0.003 * (np.arange(h) - h / 2)[:, None]
-        r = int(np.ceil(6 * sigma_px))
         for (u, v), f in zip(uv, flux_dn):
-            x0, y0 = max(int(np.floor(u)) - r, 0), max(int(np.floor(v)) - r, 0)
-            x1, y1 = min(int(np.floor(u)) + r + 1, w), min(int(np.floor(v)) + r + 1, h)
-            mean[y0:y1, x0:x1] += f * np.outer(_pixel_gaussian(y0, y1 - y0, v, sigma_px),
-                                               _pixel_gaussian(x0, x1 - x0, u, sigma_px))
+            _round_spot(mean, u, v, f, sigma_px)
     else:
         mean, hidden = _hall_light(size, optics, camera, frame)
         uv, flux_dn = np.asarray(uv, float).reshape(-1, 2), np.asarray(flux_dn, float)
