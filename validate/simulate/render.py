@@ -11,6 +11,7 @@ ghosts beside the spots, hot pixels, and a hand lit by the hall in front of an o
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from scipy.special import erf
@@ -161,9 +162,17 @@ def add_elliptical_spots(image: np.ndarray, centres: np.ndarray, flux: np.ndarra
 
 def hot_pixels(shape, cfg: RenderConfig, camera: int):
     """A camera's hot pixels: flat indices (m,) and DN (m,), the same in every frame (seeded by the camera)."""
+    return _hot_pixels(int(shape[0]) * int(shape[1]), int(cfg.hot_pixels), float(cfg.saturation_dn), int(camera))
+
+
+@lru_cache(maxsize=64)
+def _hot_pixels(n_pixels: int, n_hot: int, saturation_dn: float, camera: int):
+    """Drawn once per camera and kept: every frame of a capture asks for the same places."""
     rng = np.random.default_rng([7919, camera])
-    return (rng.choice(shape[0] * shape[1], cfg.hot_pixels, replace=False),
-            np.rint(rng.uniform(0.25, 1.0, cfg.hot_pixels) * cfg.saturation_dn))
+    where = rng.choice(n_pixels, n_hot, replace=False)
+    dn = np.rint(rng.uniform(0.25, 1.0, n_hot) * saturation_dn)
+    where.flags.writeable = dn.flags.writeable = False
+    return where, dn
 
 
 def _spots(img, centres, peaks, cfg: RenderConfig, path):
