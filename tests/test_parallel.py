@@ -36,3 +36,99 @@ def test_every_worker_of_the_pool_runs_one_blas_thread_though_the_parent_allows_
     out = json.loads(r.stdout.strip().splitlines()[-1])
     assert out["kind"] == "processes" and out["parent"] and all(n == 2 for n in out["parent"]), out
     assert all(threads == [1] * len(out["parent"]) for threads in out["workers"]), out
+
+
+WARMING_PROBE = textwrap.dedent("""
+    import json, os, sys, time
+    from functools import partial
+    from rigval.parallel import executor
+
+    def warm(name, fail=False):
+        start = time.time()
+        time.sleep(0.5)
+        if fail:
+            raise ValueError("the warm-up failed")
+        with open(os.path.join(sys.argv[1], name), "w") as fh:
+            json.dump([os.getpid(), start, time.time()], fh)
+
+    def work(i):
+        return i * i, time.time()
+
+    if __name__ == "__main__":
+        fail = sys.argv[2] == "fail"
+        with executor(2, warm_up=(partial(warm, "a"), partial(warm, "b", fail))) as (ex, info):
+            try:
+                done = list(ex.map(work, range(6)))
+            except ValueError as exc:
+                print(json.dumps({"error": str(exc)}))
+                raise SystemExit(0)
+        print(json.dumps({"results": [d[0] for d in done], "started": [d[1] for d in done]}))
+""")
+
+
+def test_the_warm_up_tasks_run_on_different_workers_before_the_pools_first_task(tmp_path):
+    """``executor(2, warm_up=...)``: the two warm-up tasks run at once on the two workers (two process ids, their
+    half-second sleeps overlapping), no task starts before both are done, and the tasks' results are those of
+    the plain pool; a warm-up that raises makes the first submission raise it."""
+    script = tmp_path / "probe.py"
+    script.write_text(WARMING_PROBE)
+    r = subprocess.run([sys.executable, str(script), str(tmp_path), "ok"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    import json
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    (pid_a, start_a, end_a), (pid_b, start_b, end_b) = (json.loads((tmp_path / n).read_text()) for n in "ab")
+    assert pid_a != pid_b and pid_a != os.getpid()
+    assert max(start_a, start_b) < min(end_a, end_b)            # side by side
+    assert min(out["started"]) >= max(end_a, end_b)
+    assert out["results"] == [i * i for i in range(6)]
+    r = subprocess.run([sys.executable, str(script), str(tmp_path), "fail"], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout.strip().splitlines()[-1]) == {"error": "the warm-up failed"}
+
+
+COMPILE_COUNTER = textwrap.dedent("""
+    import json, sys
+    from numba.core import event
+    from rigval.cli import main
+
+    compiled = []
+    class Count(event.Listener):
+        def on_start(self, ev):
+            pass
+        def on_end(self, ev):
+            f = ev.data["dispatcher"].py_func
+            compiled.append(f.__module__ + "." + f.__qualname__)
+    if sys.argv[1] == "warm-up":
+        from rigval.estimator import warm_up
+        event.register("numba:compile", Count())
+        for task in warm_up.KERNELS:
+            task()
+    else:
+        main(["simulate", sys.argv[2], "--frames", "12", "--motion", "rotary_table", "--force"])
+        event.register("numba:compile", Count())
+        main(["track", sys.argv[2], "--out", sys.argv[2] + "-track.csv", "--force"])
+    print(json.dumps(sorted(set(compiled))))
+""")
+
+
+@pytest.mark.slow
+def test_after_the_warm_up_tracking_a_session_compiles_no_kernel_of_the_estimator(tmp_path):
+    """With an empty compile cache, the warm-up tasks compile the kernels (counted by numba's own compile events),
+    and a later process that simulates a rotary-table session and tracks it (prediction, predicted image,
+    matching, robust resection) compiles none of the estimator's: every call of its kernels has the types the
+    warm-up gave them, so the cache serves it."""
+    script = tmp_path / "count.py"
+    script.write_text(COMPILE_COUNTER)
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba")}
+    import json
+
+    def run(*args):
+        r = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True, env=env, timeout=600)
+        assert r.returncode == 0, r.stderr
+        return json.loads(r.stdout.strip().splitlines()[-1])
+    warmed = run("warm-up")
+    assert {"rigval.estimator.pose.resection._attempt_kernel",
+            "rigval.estimator.tracking.correspondence.match_by_group"} <= set(warmed)
+    later = run("track", str(tmp_path / "session"))
+    assert [name for name in later if name.startswith("rigval.estimator.")] == []

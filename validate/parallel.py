@@ -47,13 +47,17 @@ def default_workers() -> int:
 
 
 @contextmanager
-def executor(workers: int | None = None, scheduler: str | None = None):
+def executor(workers: int | None = None, scheduler: str | None = None, warm_up=()):
     """Yield ``(executor, ExecutorInfo)``.
 
     Parameters
     ----------
     workers : local worker processes (default: the machine's cores); 1 runs in this process.
     scheduler : address of a Dask scheduler; the work then runs on its cluster.
+    warm_up : callables without arguments, each run once on a local pool's workers as soon as it starts,
+        side by side, before its first task (e.g. :data:`rigval.estimator.warm_up.KERNELS`: on a fresh
+        installation they compile the kernels a run needs on different workers instead of every worker
+        compiling them all). They must change no state a task reads; this process goes on meanwhile.
     """
     if scheduler:
         try:
@@ -78,7 +82,24 @@ def executor(workers: int | None = None, scheduler: str | None = None):
         yield SerialExecutor(), ExecutorInfo("serial", 1)
         return
     with ProcessPoolExecutor(max_workers=n, initializer=_start_worker, initargs=(os.getpid(),)) as ex:
-        yield ex, ExecutorInfo("processes", n)
+        yield (_WarmingPool(ex, [ex.submit(task) for task in warm_up]) if warm_up else ex), \
+            ExecutorInfo("processes", n)
+
+
+class _WarmingPool(Executor):
+    """A process pool whose first task waits until its warm-up tasks are done (so that no worker starts
+    compiling what another is compiling); a warm-up task's error is raised there."""
+
+    def __init__(self, pool: ProcessPoolExecutor, warming: list):
+        self._pool, self._warming = pool, warming
+
+    def submit(self, fn, /, *args, **kwargs):
+        while self._warming:
+            self._warming.pop().result()
+        return self._pool.submit(fn, *args, **kwargs)
+
+    def shutdown(self, wait=True, *, cancel_futures=False):
+        self._pool.shutdown(wait=wait, cancel_futures=cancel_futures)
 
 
 def _start_worker(parent_pid: int):

@@ -63,9 +63,10 @@ def run(args) -> int:
         return EXIT_INPUT
     history = None if args.no_history else open_history(args)    # every output is checked before the work
     from tqdm import tqdm
+    from ..estimator import warm_up
     from ..parallel import executor
     with tqdm(desc="acceptance", unit="step", disable=not sys.stderr.isatty(), leave=False) as bar, \
-            executor(args.workers, args.scheduler) as (ex, ex_info):
+            executor(args.workers, args.scheduler, warm_up=warm_up.KERNELS) as (ex, ex_info):
         acc = run_acceptance(plan, sessions, progress=bar.update, simulate=args.simulate, executor=ex)
     for r in acc.results:
         r.provenance["executor"] = ex_info.to_dict()

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
-from ..compiled import kernel
+from ..compiled import kernel, kernel_array
 
 #: The lens models, by name, and the code each has in slot :data:`MODEL_SLOT` of a lens vector.
 LENS_MODELS = {"radtan": 0, "equidistant": 1}
@@ -159,7 +159,7 @@ def _project_many(X, f, c, d, uv, J):
 
 
 def _rows(a, n, width):
-    return np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=float), (n, width)))
+    return kernel_array(np.broadcast_to(np.asarray(a, dtype=float), (n, width)))
 
 
 def distort_normalized(xy: np.ndarray, lens: np.ndarray, jacobian: bool = False):

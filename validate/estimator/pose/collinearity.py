@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ...compiled import kernel
+from ...compiled import kernel, kernel_array
 from ...geometry.camera import project_point
 from ...geometry.rig import Rig
 
@@ -121,10 +121,10 @@ class ObservationProblem:
     """Observations gathered per point once, so that each LM iteration is one compiled call."""
 
     def __init__(self, rig: Rig, camera_index, uv, points_world):
-        self.idx = np.ascontiguousarray(camera_index, dtype=np.int64)
-        self.uv = np.ascontiguousarray(uv, dtype=float).reshape(-1, 2)
-        self.X = np.ascontiguousarray(points_world, dtype=float).reshape(-1, 3)
-        self.f, self.c, self.d = rig.per_camera_arrays()
+        self.idx = kernel_array(camera_index, np.int64)
+        self.uv = kernel_array(uv).reshape(-1, 2)
+        self.X = kernel_array(points_world).reshape(-1, 3)
+        self.f, self.c, self.d = rig.per_camera_arrays()       # read-only, always
         T_cam_rig = rig.T_cam_rig
         self.R_cr = np.ascontiguousarray(T_cam_rig[:, :3, :3])
         self.t_cr = np.ascontiguousarray(T_cam_rig[:, :3, 3])

@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
+from ...compiled import kernel_array
 from ...config import ConfigMixin
 from ...geometry.rig import ControlField, Rig
 from ...geometry.transforms import invert_transform, matrix_to_quaternion, rotvec_to_matrix, screw_extrapolation, se3_log
@@ -269,7 +270,7 @@ class Tracker:
         """Matches of all cameras: (spot rows, LED indices). The first matching of a frame is
         remembered as its correspondence result (the paper's mismatch count looks at it)."""
         pc, pl, puv = self.predicted_image(T_pred)
-        rows, cols, _ = match_by_group(np.ascontiguousarray(uv, dtype=float), np.asarray(cam_idx, np.int64), puv, pc,
+        rows, cols, _ = match_by_group(kernel_array(uv), kernel_array(cam_idx, np.int64), puv, pc,
                                        self.rig.n_cameras, float(self.cfg.ratio if ratio is None else ratio),
                                        np.inf if gate is None else float(gate))
         rows, leds = rows.astype(int), pl[cols].astype(int)

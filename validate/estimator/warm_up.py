@@ -1,0 +1,80 @@
+"""The estimator's compiled kernels built on every worker at once on a fresh installation.
+
+A kernel compiles the first time a process calls it and is then read from the on-disk cache
+(:mod:`rigval.compiled`). On a fresh installation every worker of a process pool would compile the
+same kernels side by side: on the main job's first run two workers each spent about 17 s on them. The
+tasks here split the estimator's kernels between the workers instead, each on a tiny problem whose
+arrays have the types the real calls give them (so that the cache serves the real calls), before the
+pool takes its first task (:func:`rigval.parallel.executor`, ``warm_up=``):
+
+* :func:`resection` compiles the robust resection (the attempt kernel and its Levenberg-Marquardt loop,
+  the collinearity rows), about two thirds of the compile time;
+* :func:`leaves_and_tracking` compiles the small kernels the resection calls (in the order it calls
+  them, so the other worker finds most of them in the cache) and then the tracking's: the predicted
+  image, the matching, the SE(3) prediction, quaternions and projection.
+
+With a filled cache each task takes milliseconds. No result depends on them.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def _tiny_scene():
+    """A 2-camera rig looking down -z and +x, 8 LEDs before each camera, their exact pixels (pinhole)."""
+    from ..geometry.camera import Camera
+    from ..geometry.rig import Rig
+    cameras = [Camera(f"warm{k}", 640, 480, 500.0, 500.0, 320.0, 240.0, np.zeros(5)) for k in range(2)]
+    T_rig_cam = np.tile(np.eye(4), (2, 1, 1))
+    T_rig_cam[1, :3, :3] = [[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]]   # camera 1's z is the rig's x
+    rig = Rig(cameras, T_rig_cam)
+    grid = np.array([[x, y] for x in (-300.0, -100.0, 100.0, 300.0) for y in (-200.0, 200.0)])
+    X_cam = np.column_stack([grid, np.full(len(grid), 2000.0)])
+    idx = np.repeat([0, 1], len(grid))
+    X_world = np.concatenate([X_cam @ T_rig_cam[k, :3, :3].T + T_rig_cam[k, :3, 3] for k in range(2)])
+    uv = np.concatenate([500.0 * X_cam[:, :2] / X_cam[:, 2:] + [320.0, 240.0]] * 2)
+    return rig, idx, uv, X_world
+
+
+def resection():
+    """Compile the robust resection: a fit from a prior 1 deg and 10 mm off."""
+    from ..geometry.transforms import transform_from_rotvec
+    from .pose.resection import resect
+    rig, idx, uv, X = _tiny_scene()
+    resect(rig, idx, uv, X, transform_from_rotvec(np.radians([1.0, 0.0, 0.0]), [10.0, 0.0, 0.0]), sigma_px=0.1)
+
+
+def leaves_and_tracking():
+    """Compile the resection's small kernels (in the order its kernel calls them), then the tracking's."""
+    from ..geometry.camera import distort_normalized, project_camera_points
+    from ..geometry.rig import ControlField
+    from ..geometry.transforms import matrix_to_quaternion, rodrigues, rotvec_to_matrix, transform_from_rotvec
+    from .dense import inverse6, matmul3, median, scaled_condition, solve6
+    from .pose.snooping import observation_test
+    from .tracking.correspondence import match_by_group, match_mutual_nearest, predicted_image
+    from .tracking.prediction import predict_pose
+    N = 2.0 * np.eye(6)
+    median(np.arange(5.0))
+    solve6(N, np.ones(6), 1e-15)
+    rodrigues(np.array([0.01, 0.0, 0.0]), np.empty((3, 3)))
+    matmul3(np.eye(3), np.eye(3))
+    inverse6(N)
+    observation_test(np.zeros((4, 2)), np.ones((4, 2, 6)), np.ones(4, np.bool_), np.ones(4), np.eye(6))
+    scaled_condition(N)
+    rig, idx, uv, X = _tiny_scene()
+    field = ControlField(np.arange(len(X)), X, np.ones(len(X)))
+    poses = [transform_from_rotvec(np.radians([0.0, 0.0, a]), [a, 0.0, 0.0]) for a in (0.0, 1.0)]
+    T = predict_pose([0.0, 0.1], poses, 0.2)
+    pc, pl, puv = predicted_image(rig, field.xyz, T)
+    match_by_group(np.ascontiguousarray(uv), np.asarray(idx, np.int64), puv, pc, rig.n_cameras, 0.5, np.inf)
+    match_mutual_nearest(uv[:8], puv[:8])
+    matrix_to_quaternion(T[:3, :3])
+    rotvec_to_matrix(np.zeros((2, 3)))
+    f, c, d = rig.per_camera_arrays()
+    project_camera_points(X[:8], f[0], c[0], d[0])
+    distort_normalized(uv[:8] / 1000.0, d[0])
+
+
+#: the tasks, one per worker, that :func:`rigval.parallel.executor` runs first
+KERNELS = (resection, leaves_and_tracking)
