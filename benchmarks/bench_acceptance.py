@@ -2,9 +2,10 @@
 
     python benchmarks/bench_acceptance.py [--repeat N] [--json]
 
-* **Whole run**, as a user meets it: ``python -m rigval acceptance`` in a fresh process, first with an
-  empty compile cache (the kernels compile, as on a new machine), then ``--repeat`` times with the cache
-  filled (the median); goals 30 s and 20 s.
+* **Whole run**, as a user meets it: ``python -m rigval acceptance`` in a fresh process, ``--repeat`` times
+  a pair: first with an empty compile cache (the kernels compile, as on a new machine), then with that
+  cache filled; the medians, goals 30 s and 20 s, and the first run against the warm one, goal 1.5 x
+  (the median of the pairs' ratios and their range: pairs run minutes apart see the same load).
 * **Phases**, in one process with one worker (so that all the work is timed here): every function of
   ``rigval.simulate`` counts as *simulation*, of ``rigval.estimator`` as *estimation*, of
   ``rigval.metrology`` as *statistics*, of ``rigval.report`` as *report* (HTML, figures, PDF); a function
@@ -31,7 +32,7 @@ import time
 import types
 from pathlib import Path
 
-GOAL_WARM_S, GOAL_COLD_S = 20.0, 30.0
+GOAL_WARM_S, GOAL_COLD_S, GOAL_COLD_OVER_WARM = 20.0, 30.0, 1.5
 PHASES = {"rigval.simulate": "simulation", "rigval.estimator": "estimation", "rigval.metrology": "statistics",
           "rigval.report": "report"}
 
@@ -118,24 +119,35 @@ def baseline() -> dict:
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--repeat", type=int, default=3, help="warm runs (the median is reported)")
+    ap.add_argument("--repeat", type=int, default=3, help="pairs of a cold and a warm run (medians reported)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         base = baseline()
-        cold = whole_run(str(tmp / "cache"), tmp / "run")
-        warm = statistics.median(whole_run(str(tmp / "cache"), tmp / "run") for _ in range(args.repeat))
-        os.environ["NUMBA_CACHE_DIR"] = str(tmp / "cache")
+        pairs = []
+        for i in range(args.repeat):
+            cache = str(tmp / f"cache{i}")
+            pairs.append((whole_run(cache, tmp / "run"), whole_run(cache, tmp / "run")))
+        cold, warm = (statistics.median(p[k] for p in pairs) for k in (0, 1))
+        ratios = sorted(c / w for c, w in pairs)
+        os.environ["NUMBA_CACHE_DIR"] = str(tmp / "cache0")
         split = phases(tmp / "phases")
     result = {"cold_s": cold, "warm_s": warm, "goal_cold_s": GOAL_COLD_S, "goal_warm_s": GOAL_WARM_S,
+              "pairs_s": pairs, "cold_over_warm": statistics.median(ratios), "goal_cold_over_warm": GOAL_COLD_OVER_WARM,
+              "load_average": os.getloadavg(),
               "phases_one_worker": split, "baseline": base}
     if args.json:
         print(json.dumps(result, indent=2))
         return
     print(f"rigval acceptance, fresh process (machine: {os.cpu_count()} cores)")
-    print(f"  empty compile cache  {cold:6.1f} s   goal <= {GOAL_COLD_S:g} s  ({cold / GOAL_COLD_S:.2f} x the goal)")
-    print(f"  warm, median of {args.repeat}   {warm:6.1f} s   goal <= {GOAL_WARM_S:g} s  ({warm / GOAL_WARM_S:.2f} x the goal)")
+    print(f"  empty compile cache, median of {args.repeat}  {cold:6.1f} s   goal <= {GOAL_COLD_S:g} s  "
+          f"({cold / GOAL_COLD_S:.2f} x the goal)")
+    print(f"  warm, median of {args.repeat}                 {warm:6.1f} s   goal <= {GOAL_WARM_S:g} s  "
+          f"({warm / GOAL_WARM_S:.2f} x the goal)")
+    print(f"  first run / warm run: {statistics.median(ratios):.2f} x, median of {args.repeat} pairs "
+          f"({ratios[0]:.2f}-{ratios[-1]:.2f}; goal <= {GOAL_COLD_OVER_WARM:g} x); load average at the end "
+          + " ".join(f"{x:.2f}" for x in os.getloadavg()))
     print(f"phases, in process, one worker: {split['total_s']:.1f} s")
     for p in (*PHASES.values(), "other"):
         t = split[f"{p}_s"]

@@ -281,8 +281,12 @@ def _apply_so3_jacobian(p0, p1, p2, a, b, x0, x1, x2, out):
 def _se3_log(T, twist):
     """The twist (6,) of a rigid transform ``T`` (4, 4), written into ``twist``; the rotation vector through
     the quaternion, as :func:`matrix_to_rotvec`."""
+    R = np.empty((3, 3))                        # a C-ordered copy: a view of T would compile _quaternion again
+    for i in range(3):
+        for j in range(3):
+            R[i, j] = T[i, j]
     q = np.empty(4)
-    _quaternion(T[:3, :3], q)
+    _quaternion(R, q)
     x, y, z, w = q[0], q[1], q[2], q[3]
     s = np.sqrt(x * x + y * y + z * z)
     scale = 2.0 / (w if w != 0.0 else 1.0) if s < 1e-12 else 2.0 * np.arctan2(s, w) / s
@@ -297,9 +301,13 @@ def _se3_exp(twist, T):
     """The rigid transform of a twist (6,), written into ``T`` (4, 4)."""
     p0, p1, p2 = twist[0], twist[1], twist[2]
     a, b, _ = _so3_jacobian_coefficients(np.sqrt(p0 * p0 + p1 * p1 + p2 * p2))
-    rodrigues(twist[:3], T[:3, :3])
-    _apply_so3_jacobian(p0, p1, p2, a, b, twist[3], twist[4], twist[5], T[:3, 3])
+    R, p = np.empty((3, 3)), np.empty(3)        # C-ordered, as the other callers' (a view compiles them again)
+    rodrigues(twist[:3], R)
+    _apply_so3_jacobian(p0, p1, p2, a, b, twist[3], twist[4], twist[5], p)
     for i in range(3):
+        for j in range(3):
+            T[i, j] = R[i, j]
+        T[i, 3] = p[i]
         T[3, i] = 0.0
     T[3, 3] = 1.0
 

@@ -117,9 +117,13 @@ def _project_field(T_cam_rig, T_world_rig, f, c, d, size, X, margin, min_depth):
     leds = np.empty(n_cam * n, np.int64)
     uv = np.empty((n_cam * n, 2))
     T_cw = np.empty((3, 4))
+    T_cr = np.empty((4, 4))                     # writable, as the other callers' (read-only compiles it again)
     q = 0
     for k in range(n_cam):
-        times_inverse(T_cam_rig[k], T_world_rig, T_cw)          # T_cam_world
+        for i in range(4):                      # loops: an array assignment brings numba's shape errors to compile
+            for j in range(4):
+                T_cr[i, j] = T_cam_rig[k, i, j]
+        times_inverse(T_cr, T_world_rig, T_cw)                  # T_cam_world
         for i in range(n):
             P0 = T_cw[0, 0] * X[i, 0] + T_cw[0, 1] * X[i, 1] + T_cw[0, 2] * X[i, 2] + T_cw[0, 3]
             P1 = T_cw[1, 0] * X[i, 0] + T_cw[1, 1] * X[i, 1] + T_cw[1, 2] * X[i, 2] + T_cw[1, 3]
