@@ -128,7 +128,7 @@ def test_after_the_warm_up_tracking_a_session_compiles_no_kernel_of_the_estimato
         assert r.returncode == 0, r.stderr
         return json.loads(r.stdout.strip().splitlines()[-1])
     warmed = run("warm-up")
-    assert {"rigval.estimator.pose.resection._attempt_kernel",
+    assert {"rigval.estimator.pose.robust_fit.attempt_kernel",
             "rigval.estimator.tracking.correspondence.match_by_group"} <= set(warmed)
     later = run("track", str(tmp_path / "session"))
     assert [name for name in later if name.startswith("rigval.estimator.")] == []

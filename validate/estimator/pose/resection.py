@@ -8,9 +8,9 @@ Jacobian. The rotation is parameterized minimally by a left (world-frame)
 rotation vector update, ``R <- exp([d_theta]x) R``, so no orthogonality
 constraint is needed.
 
-The collinearity equations are in :mod:`.collinearity`, the small dense algebra in :mod:`.dense`, the pose's
-covariance and its convention (used everywhere in the suite) in :mod:`.pose_covariance`, the observations'
-tests in :mod:`.snooping`.
+The collinearity equations are in :mod:`.collinearity`, the compiled fit and its data snooping in
+:mod:`.robust_fit`, the small dense algebra in :mod:`..dense`, the pose's covariance and its convention (used
+everywhere in the suite) in :mod:`.pose_covariance`, the observations' tests in :mod:`.snooping`.
 """
 
 from __future__ import annotations
@@ -20,14 +20,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ...compiled import kernel
 from ...geometry.rig import Rig
-from ...geometry.transforms import make_transform, rodrigues
+from ...geometry.transforms import make_transform
 from .absolute_pose import consensus_pose, reprojection_errors, single_camera_pose
-from .collinearity import ObservationProblem, all_rows, rig_system
-from ..dense import inverse6, matmul3, median, scaled_condition, solve6
+from .collinearity import ObservationProblem
+from .robust_fit import Fit, attempt
+from ..dense import scaled_condition
 from .pose_covariance import TO_REPORTED, observation_sigma
-from .snooping import chi2_limit, observation_test
+from .snooping import chi2_limit
 from ..statuses import (STATUS_CONVERGED, STATUS_DAMPED_OUT, STATUS_DEGENERATE,  # noqa: F401
                        STATUS_INCONSISTENT, STATUS_MAX_ITERATIONS, STATUS_NO_INITIAL_POSE, STATUS_SINGULAR,
                        STATUS_TOO_FEW_POINTS)
@@ -85,66 +85,6 @@ class ResectionResult:
 from .losses import LOSS_CHOICES, LOSSES, ROBUST, Loss  # noqa: E402  (the names, light enough for the command line)
 
 
-@kernel
-def _levenberg_marquardt(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale, max_iterations, xtol_mm, ftol_rel):
-    """Gauss-Newton while it works, Levenberg-Marquardt damping when a step fails.
-
-    Steps are left (world-frame) rotation-vector and translation updates; a step is accepted
-    when the loss does not grow. Converged when the undamped step moves a point at 1 m by
-    less than ``xtol_mm`` and the position by less than ``xtol_mm``, or when the cost decrease
-    it predicts (g' step / 2) is below ``ftol_rel`` of the cost: then the pose is at the
-    minimum to floating-point precision even where one direction is weakly determined and its
-    steps jitter above ``xtol_mm``. Returns (R, t, cost, N, w, iterations, status) with ``w`` the
-    weights at the returned pose and status 0 converged, 1 iteration limit, 2 singular normal
-    matrix, 3 a point behind its camera at the start, 4 damping gave up (no step lowers the cost).
-    """
-    m = X.shape[0]
-    r, J, w = np.empty((m, 2)), np.empty((m, 2, 6)), np.empty(m)
-    N, g = np.empty((6, 6)), np.empty(6)
-    cost = rig_system(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale, r, J, w, N, g)
-    if not np.isfinite(cost):
-        return R, t, cost, N, w, 0, 3
-    rt, Jt, wt = np.empty((m, 2)), np.empty((m, 2, 6)), np.empty(m)
-    Nt, gt = np.empty((6, 6)), np.empty(6)
-    dR = np.empty((3, 3))
-    lam = 0.0
-    status = 1
-    it = 0
-    for it in range(1, max_iterations + 1):
-        step, ok = solve6(N, g, 1e-15)                 # r = obs - proj, so J step = r
-        if not ok:
-            status = 2
-            break
-        moved = np.sqrt(step[0] ** 2 + step[1] ** 2 + step[2] ** 2) * 1000.0 + \
-            np.sqrt(step[3] ** 2 + step[4] ** 2 + step[5] ** 2)
-        predicted = 0.5 * (g[0] * step[0] + g[1] * step[1] + g[2] * step[2] + g[3] * step[3] + g[4] * step[4]
-                           + g[5] * step[5])
-        if moved < xtol_mm or predicted <= ftol_rel * cost:
-            status = 0
-            break
-        if lam > 0.0:
-            A = N.copy()
-            for i in range(6):
-                A[i, i] += lam * N[i, i]
-            step, ok = solve6(A, g, 1e-15)
-        rodrigues(step[:3], dR)
-        R_new = matmul3(dR, R)
-        t_new = np.empty(3)
-        for i in range(3):
-            t_new[i] = t[i] + step[3 + i]
-        cost_new = rig_system(R_new, t_new, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale, rt, Jt, wt, Nt, gt)
-        if cost_new <= cost * (1.0 + 1e-12):
-            R, t, cost = R_new, t_new, cost_new
-            r, rt, J, Jt, w, wt, N, Nt, g, gt = rt, r, Jt, J, wt, w, Nt, N, gt, g
-            lam = 0.0 if lam < 1e-9 else lam / 10.0
-        else:
-            lam = max(1e-4, lam * 10.0)
-            if lam > 1e10:
-                status = 4
-                break
-    return R, t, cost, N, w, it, status
-
-
 def initial_pose_pnp(rig: Rig, camera_index, uv, points_world):
     """Initial ``T_world_rig`` from single-camera PnP (OpenCV SQPnP), best camera wins.
 
@@ -176,171 +116,6 @@ def _failed(status, message, rig, m) -> ResectionResult:
                            0, status, message, dropped=np.zeros(m, bool), outliers=np.zeros(m, bool))
 
 
-@dataclass
-class _Fit:
-    """One robust attempt: the pose, the observations it used and how it ended."""
-    R: np.ndarray
-    t: np.ndarray
-    used: np.ndarray            # (m,) bool, observations of the final least-squares fit
-    outliers: np.ndarray        # (m,) bool, rejected by their test
-    front: np.ndarray           # (m,) bool, in front of their camera at the pose
-    r: np.ndarray
-    w: np.ndarray
-    N: np.ndarray
-    cost: float
-    iterations: int
-    code: int                   # the LM's status code
-    Q: np.ndarray               # inverse of N
-    n_per_camera: np.ndarray    # (C,) observations used per camera
-    rms_per_camera_px: np.ndarray
-    n_used: int
-    n_outliers: int
-    n_behind: int
-
-    def accepted(self, n_usable: int, min_points: int, variance_limit) -> bool:
-        n = self.n_used
-        return (self.code == 0 and n >= max(min_points, 0.5 * n_usable)
-                and (variance_limit is None or self.cost <= variance_limit(2 * n - 6)))
-
-
-@kernel
-def _attempt_kernel(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, used_in, has_used, first_loss, loss_scale, snoop,
-                    sigma_known, q_obs, min_points, max_iterations, xtol_mm, ftol_rel, n_cameras):
-    """The whole of :func:`_attempt` in one compiled call; ``found`` False where no fit was made. The fit
-    comes with its observations used per camera, their RMS residual length, px, and the counts of
-    outliers and of observations behind their camera.
-
-    Written as loops over the observations: array expressions would each bring numba's shape checks
-    and their error messages to compile.
-    """
-    m = X.shape[0]
-    r = np.empty((m, 2))
-    J = np.empty((m, 2, 6))
-    front = np.empty(m, np.bool_)
-    all_rows(R, t, R_cr, t_cr, idx, X, uv, f, c, d, r, J, front)
-    used = np.empty(m, np.bool_)
-    n_front = 0
-    for n in range(m):
-        used[n] = front[n] and (used_in[n] if has_used else True)
-        n_front += front[n]
-    if not has_used and snoop and n_front > 0:
-        e2 = np.empty(n_front)
-        k = 0
-        for n in range(m):
-            if front[n]:
-                e2[k] = r[n, 0] ** 2 + r[n, 1] ** 2
-                k += 1
-        if e2.max() > 2500.0:
-            limit = max(2500.0, 100.0 * median(e2))
-            for n in range(m):
-                used[n] = front[n] and r[n, 0] ** 2 + r[n, 1] ** 2 <= limit
-    found = False
-    loss, total = first_loss, 0
-    fit_used, fit_out, fit_front, fit_r, fit_w = used, used, front, r, np.zeros(m)
-    fit_N, fit_Q = np.zeros((6, 6)), np.zeros((6, 6))
-    fit_R, fit_t, fit_cost, fit_total, fit_code = R, t, 0.0, 0, 0
-    for _ in range(10):
-        n_used = 0
-        for n in range(m):
-            n_used += used[n]
-        if n_used < min_points:
-            break
-        sel = np.empty(n_used, np.int64)
-        k = 0
-        for n in range(m):
-            if used[n]:
-                sel[k] = n
-                k += 1
-        idx_s, X_s, uv_s, w0_s = np.empty(n_used, np.int64), np.empty((n_used, 3)), np.empty((n_used, 2)), \
-            np.empty(n_used)
-        for k in range(n_used):
-            n = sel[k]
-            idx_s[k], w0_s[k] = idx[n], w0[n]
-            X_s[k, 0], X_s[k, 1], X_s[k, 2] = X[n, 0], X[n, 1], X[n, 2]
-            uv_s[k, 0], uv_s[k, 1] = uv[n, 0], uv[n, 1]
-        R, t, cost, N, w_s, it, code = _levenberg_marquardt(R, t, R_cr, t_cr, idx_s, X_s, uv_s, f, c, d, w0_s, loss,
-                                                            loss_scale, max_iterations, xtol_mm, ftol_rel)
-        total += it
-        w = np.zeros(m)
-        for k in range(n_used):
-            w[sel[k]] = w_s[k]
-        r = np.empty((m, 2))
-        J = np.empty((m, 2, 6))
-        front = np.empty(m, np.bool_)
-        all_rows(R, t, R_cr, t_cr, idx, X, uv, f, c, d, r, J, front)
-        Q, _ = inverse6(N)
-        dof = 2 * n_used - 6
-        stat = observation_test(r, J, used, w0, Q)
-        if not sigma_known:                     # the statistic scales with 1 / s2
-            if not found or dof <= 0:           # robust scale: the median of chi2(2) is 2 ln 2
-                unit_used = np.empty(n_used)
-                for k in range(n_used):
-                    unit_used[k] = stat[sel[k]]
-                s2 = max(median(unit_used) / (2.0 * np.log(2.0)), 1e-300)
-            else:
-                acc = 0.0
-                for k in range(n_used):
-                    n = sel[k]
-                    acc += w0[n] * (r[n, 0] * r[n, 0] + r[n, 1] * r[n, 1])
-                s2 = max(acc / dof, 1e-300)
-            for n in range(m):
-                stat[n] = stat[n] / s2          # an exact fit (s2 at its floor): every test fails
-        outliers = np.empty(m, np.bool_)
-        new_used = np.empty(m, np.bool_)
-        same = True
-        for n in range(m):
-            outliers[n] = front[n] and stat[n] > q_obs
-            new_used[n] = front[n] and not outliers[n]
-            same = same and new_used[n] == used[n]
-        found = True
-        fit_R, fit_t, fit_used, fit_out, fit_front, fit_r, fit_w = R, t, used, outliers, front, r, w
-        fit_N, fit_cost, fit_total, fit_code, fit_Q = N, cost, total, code, Q
-        if code != 0 or not snoop:
-            break
-        if loss == 0 and same:
-            break
-        used, loss = new_used, 0
-    n_per = np.zeros(n_cameras, np.int64)      # the summary of the returned fit, per camera
-    rms = np.zeros(n_cameras)
-    n_out, n_behind = 0, 0
-    for n in range(m):
-        if fit_used[n]:
-            n_per[idx[n]] += 1
-            rms[idx[n]] += fit_r[n, 0] * fit_r[n, 0] + fit_r[n, 1] * fit_r[n, 1]
-        n_out += fit_out[n]
-        n_behind += not fit_front[n]
-    for k in range(n_cameras):
-        rms[k] = np.sqrt(rms[k] / n_per[k]) if n_per[k] > 0 else np.nan
-    return (found, fit_R, fit_t, fit_used, fit_out, fit_front, fit_r, fit_w, fit_N, fit_cost, fit_total, fit_code,
-            fit_Q, n_per, rms, n_out, n_behind)
-
-
-def _attempt(problem: ObservationProblem, R, t, w0, first_loss: int, loss_scale, snoop: bool, sigma_known: bool,
-             q_obs: float, min_points: int, max_iterations, xtol_mm, ftol_rel, used=None) -> _Fit | None:
-    """Fit from (R, t); with ``snoop``, remove the observations whose test fails and refit (least
-    squares), re-admitting any that pass again, until the set is stable.
-
-    The first fit uses ``used`` (default: the observations in front of their cameras, and with
-    ``snoop`` only those whose residual at the start is below ten times the median or 50 px: a
-    gross error, e.g. a label naming an LED near a camera's image plane, would dominate the first
-    fit; its test may re-admit it later). One compiled call (:func:`_attempt_kernel`).
-    """
-    p = problem
-    has_used = used is not None
-    out = _attempt_kernel(
-        np.ascontiguousarray(R, dtype=float), np.ascontiguousarray(t, dtype=float), p.R_cr, p.t_cr, p.idx, p.X, p.uv,
-        p.f, p.c, p.d, np.ascontiguousarray(w0, dtype=float),
-        np.ascontiguousarray(used, dtype=np.bool_) if has_used else _NO_MASK, has_used, int(first_loss),
-        float(loss_scale), bool(snoop), bool(sigma_known), float(q_obs), int(min_points), int(max_iterations),
-        float(xtol_mm), float(ftol_rel), int(p.R_cr.shape[0]))
-    if not out[0]:
-        return None
-    R, t, used, outliers, front, r, w, N, cost, total, code, Q, n_per, rms, n_out, n_behind = out[1:]
-    return _Fit(R, t, used, outliers, front, r, w, N, float(cost), int(total), int(code), Q, n_per, rms,
-                int(n_per.sum()), int(n_out), int(n_behind))
-
-
-_NO_MASK = np.zeros(0, np.bool_)
 
 
 @dataclass(frozen=True)
@@ -473,7 +248,7 @@ def resect(rig: Rig, camera_index, uv, points_world, T_world_rig_prior=None, *, 
 
     def run(T, first_loss, snoop, used=None):
         R, t = np.ascontiguousarray(T[:3, :3], float), np.ascontiguousarray(T[:3, 3], float)
-        return _attempt(problem, R, t, weights(R, t), first_loss, loss_scale, snoop, sigma_known, q_obs,
+        return attempt(problem, R, t, weights(R, t), first_loss, loss_scale, snoop, sigma_known, q_obs,
                         min_points, max_iterations, xtol_mm, ftol_rel, used)
 
     def better(a, b):
@@ -497,7 +272,7 @@ def resect(rig: Rig, camera_index, uv, points_world, T_world_rig_prior=None, *, 
                 fit = better(fit, run(start, LOSSES[Loss.CAUCHY], snoop=True))
         if consensus and (fit is None or not fit.accepted(m, min_points, limit)):
             def refine(T, inliers):
-                f = _attempt(problem.subset(inliers), T[:3, :3].copy(), T[:3, 3].copy(),
+                f = attempt(problem.subset(inliers), T[:3, :3].copy(), T[:3, 3].copy(),
                              np.ones(int(inliers.sum())), 0, loss_scale, False, False, np.inf, min_points,
                              max_iterations, xtol_mm, ftol_rel)
                 return None if f is None or f.code != 0 else make_transform(f.R, f.t)
@@ -515,7 +290,7 @@ def resect(rig: Rig, camera_index, uv, points_world, T_world_rig_prior=None, *, 
                    robust=loss == ROBUST)
 
 
-def _result(rig, problem, fit: _Fit, keep, finite, m_all, sigma_known, limit, min_points, max_condition,
+def _result(rig, problem, fit: Fit, keep, finite, m_all, sigma_known, limit, min_points, max_condition,
             robust) -> ResectionResult:
     """The :class:`ResectionResult` of the chosen attempt, observations in the caller's order."""
     m = fit.used.size
