@@ -66,6 +66,10 @@ def main(argv=None) -> int:
         print(__doc__, file=sys.stderr)
         return 2
     before, after = (Path(p) / "results" if (Path(p) / "results").is_dir() else Path(p) for p in argv)
+    missing = [str(p) for p in (before, after) if not p.exists()]
+    if missing:
+        print(f"no such file or folder: {', '.join(missing)}", file=sys.stderr)
+        return 2
     found = differences(before, after)
     for line in found[:20]:
         print(line)
