@@ -71,7 +71,7 @@ def all_rows(R_wr, t_wr, R_cr, t_cr, idx, X, uv, f, c, d, r, J, front):
             J[n, :, :] = 0.0
 
 
-@kernel(inline="always")
+@kernel
 def rig_system(R_wr, t_wr, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale, r, J, w, N, g):
     """Residuals, Jacobian and weighted normal equations of the collinearity equations.
 
