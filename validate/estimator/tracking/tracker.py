@@ -15,24 +15,24 @@ given a wrong pose.
 
 The tracker streams: it takes frames one at a time from any iterable and keeps only
 the few previous poses, so memory does not grow with the length of the input; the
-per-frame records go into fixed-size numeric blocks.
+per-frame records go into fixed-size numeric blocks (:mod:`.records`). Its input is :mod:`.frame_input`'s.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
-import pandas as pd
 
 from ...compiled import kernel_array
 from ...config import ConfigMixin
 from ...geometry.rig import ControlField, Rig
 from ...geometry.transforms import invert_transform, matrix_to_quaternion, rotvec_to_matrix, screw_extrapolation, se3_log
-from ...io.point_files import POSE_COV_COLUMNS, POSE_COV_INDEX, POSE_ROW, POSE_STD_COLUMNS
+from ...io.point_files import POSE_COV_INDEX
 from .acquisition import AcquisitionConfig, base_hypotheses, bases, false_acceptance, field_index
 from .correspondence import DEFAULT_RATIO, match_by_group, predicted_image
+from .frame_input import FrameInput, frames_from_detections, group_frames  # noqa: F401  (imported from here)
+from .records import FrameRecord, TrackResult, _Records, covariance_from_row  # noqa: F401
 from .prediction import MODELS, predict_pose
 from ..pose.resection import LOSS_CHOICES, ResectionResult, resect
 from ..pose.pose_covariance import spot_observation_sigma
@@ -83,145 +83,6 @@ class TrackerConfig(ConfigMixin):
         if self.loss not in LOSS_CHOICES:
             raise ValueError(f"loss {self.loss!r}; expected one of {list(LOSS_CHOICES)}")
 
-
-
-@dataclass
-class FrameInput:
-    """One frame for the tracker: its spots (camera index, uv) or its images.
-
-    ``led_id`` (labelled spots, '' where unlabelled) and ``true_led_id`` (synthetic
-    ground truth, for mismatch accounting) are optional arrays aligned with ``uv``.
-    """
-
-    frame: int
-    time_s: float
-    camera_index: np.ndarray | None = None
-    uv: np.ndarray | None = None
-    led_id: np.ndarray | None = None
-    true_led_id: np.ndarray | None = None
-    images: dict | None = None             # camera index -> 2-D image
-    uv_sigma: np.ndarray | None = None     # (n,) px, each spot's standard uncertainty (spot fit), optional
-
-
-def frames_from_detections(chunks, rig: Rig):
-    """``FrameInput`` per frame from ``(frame, time_s, DataFrame)`` tuples (detection file rows).
-
-    A frame number missing between two present ones (no spot in any camera, e.g. all
-    cameras occluded) is yielded as an empty frame, its time interpolated linearly, so
-    that the tracker reports it as lost instead of skipping it.
-    """
-    lookup = {n: i for i, n in enumerate(rig.names)}
-    last = None
-    for frame, t, df in chunks:
-        if last is not None and frame > last[0] + 1:
-            f0, t0 = last
-            for f in range(f0 + 1, frame):
-                yield FrameInput(f, t0 + (t - t0) * (f - f0) / (frame - f0), np.zeros(0, int), np.zeros((0, 2)))
-        last = (frame, t)
-        led = df["led_id"].fillna("").astype(str).to_numpy() if "led_id" in df else None
-        truth = df["true_led_id"].fillna("").astype(str).to_numpy() if "true_led_id" in df else None
-        sig = (np.sqrt(0.5 * (df["sigma_u_px"].to_numpy(float) ** 2 + df["sigma_v_px"].to_numpy(float) ** 2))
-               if {"sigma_u_px", "sigma_v_px"} <= set(df.columns) else None)
-        yield FrameInput(frame, t, df["camera"].map(lookup).to_numpy(dtype=int),
-                         df[["u_px", "v_px"]].to_numpy(dtype=float), led, truth, uv_sigma=sig)
-
-
-def group_frames(df: pd.DataFrame):
-    """``(frame, time_s, rows)`` tuples of an in-memory detection table (sorted by frame)."""
-    for frame, g in df.groupby("frame", sort=True):
-        yield int(frame), float(g["time_s"].iloc[0]), g
-
-
-class _Records:
-    """Per-frame numeric records in fixed-size blocks (bounded overhead per frame): one row of
-    ``cols`` per frame, NaN where a field does not apply (the pose of a lost frame)."""
-
-    COUNTS = ("frame", "status", "n_matches", "n_spots", "n_pairs", "n_wrong", "n_wrong_accepted", "iterations")
-
-    def __init__(self, n_cameras: int, block: int = 4096):
-        self.cols = (POSE_ROW + ["status", "n_matches", "n_spots", "rms_px", "sigma0", "n_pairs", "n_wrong",
-                                 "n_wrong_accepted", "iterations"]
-                     + POSE_STD_COLUMNS + POSE_COV_COLUMNS
-                     + [f"n_matches_cam{k}" for k in range(n_cameras)]
-                     + [f"n_rejected_cam{k}" for k in range(n_cameras)])
-        self.index = {c: i for i, c in enumerate(self.cols)}
-        self.counts = frozenset(self.COUNTS) | {c for c in self.cols if c.startswith(("n_matches_cam", "n_rejected_cam"))}
-        i = self.index
-        self.position = slice(i["x_mm"], i["x_mm"] + 3)
-        self.quaternion = slice(i["qx"], i["qx"] + 4)
-        self.std = slice(i[POSE_STD_COLUMNS[0]], i[POSE_STD_COLUMNS[0]] + 6)
-        self.cov = slice(i[POSE_COV_COLUMNS[0]], i[POSE_COV_COLUMNS[0]] + len(POSE_COV_COLUMNS))
-        self.matches_per_camera = slice(i["n_matches_cam0"], i["n_matches_cam0"] + n_cameras)
-        self.rejected_per_camera = slice(i["n_rejected_cam0"], i["n_rejected_cam0"] + n_cameras)
-        self.block = block
-        self.blocks = []
-        self.n = 0
-
-    def next_row(self) -> np.ndarray:
-        """The next frame's row (all NaN), to be filled in place."""
-        if self.n % self.block == 0:
-            self.blocks.append(np.full((self.block, len(self.cols)), np.nan))
-        row = self.blocks[-1][self.n % self.block]
-        self.n += 1
-        return row
-
-    def frame(self, camera_names) -> pd.DataFrame:
-        data = np.concatenate(self.blocks)[: self.n] if self.blocks else np.zeros((0, len(self.cols)))
-        df = pd.DataFrame(data, columns=self.cols)
-        df["frame"] = df["frame"].astype(np.int64)
-        df["status"] = pd.Categorical.from_codes(df["status"].astype(int), categories=list(STATUSES))
-        for k, name in enumerate(camera_names):
-            df = df.rename(columns={f"n_matches_cam{k}": f"n_matches_{name}",
-                                    f"n_rejected_cam{k}": f"n_rejected_{name}"})
-        return df
-
-
-class FrameRecord(Mapping):
-    """One frame's record as :meth:`Tracker.step` returns it: column name -> value, read from the
-    frame's row (counts and the status code as int; a field that does not apply is absent)."""
-
-    __slots__ = ("_row", "_records")
-
-    def __init__(self, row: np.ndarray, records: _Records):
-        self._row, self._records = row, records
-
-    def __getitem__(self, key):
-        v = self._row[self._records.index[key]]
-        if v != v:                                  # NaN: not recorded for this frame
-            raise KeyError(key)
-        return int(v) if key in self._records.counts else float(v)
-
-    def __iter__(self):
-        return (c for c, v in zip(self._records.cols, self._row) if v == v)
-
-    def __len__(self) -> int:
-        return int(np.count_nonzero(self._row == self._row))
-
-
-@dataclass
-class TrackResult:
-    """The tracker's output: one row per frame (see ``docs/formats.md``, track files)."""
-
-    frames: pd.DataFrame
-    config: dict = field(default_factory=dict)
-    unaided_searches_failed: int = 0     # unaided searches before the first pose that found nothing
-    unaided_exhausted: bool = False      # no pose found, and the unaided searches stopped at their bound
-
-    @property
-    def mismatched_frames(self) -> int:
-        """Frames whose correspondence step paired at least one spot with the wrong LED (the
-        paper's Table 3 count; needs synthetic ground truth). In labelled frames it is the
-        labels' pairing."""
-        return int((self.frames["n_wrong"] > 0).sum())
-
-    @property
-    def wrong_pose_frames(self) -> int:
-        """Frames whose accepted pose used a wrong pair (what reaches the user)."""
-        return int((self.frames["n_wrong_accepted"] > 0).sum())
-
-    @property
-    def lost_frames(self) -> int:
-        return int((self.frames["status"] == STATUS_LOST).sum())
 
 
 class Tracker:
@@ -557,12 +418,3 @@ def track(rig: Rig, field: ControlField, frames, config: TrackerConfig | None = 
         if progress is not None:
             progress(1)
     return tracker.result()
-
-
-def covariance_from_row(row) -> np.ndarray:
-    """The (6, 6) pose covariance of one track record (deg, mm; order of POSE_PARAMETERS)."""
-    C = np.empty((6, 6))
-    for i in range(6):
-        for j in range(i, 6):
-            C[i, j] = C[j, i] = row[f"cov_{i}{j}"]
-    return C
