@@ -12,115 +12,27 @@ A change of camera ``c`` is ``delta_c = (omega_c, dc_c)``: its orientation turne
 centre moved by ``dc_c`` (mm, rig axes: ``t_rig_cam = t_stated + dc``). Intrinsics are OpenCV's: focal
 lengths and principal point (px) and the distortion's k1, k2, p1, p2.
 
-Observations are spot centres averaged over the still frames of a station (:func:`station_observations`):
+Observations are spot centres averaged over the still frames of a station (:mod:`.observations`), the
+parameters named and stated as in :mod:`.parameters`:
 each with its standard uncertainty from the frames' scatter (and the camera model's residual where the rig
 file states it), so that a long still burst weighs what it is worth.
 """
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass, field as dataclass_field
 
 import numpy as np
-import pandas as pd
 from scipy.special import chdtri
 
-from ...geometry.camera import DISTORTION_NAMES, LENS_SIZE, distort_normalized, project_camera_points
+from ...geometry.camera import LENS_SIZE, distort_normalized, project_camera_points
 from ...geometry.rig import ControlField, Rig
 from ...geometry.transforms import rotvec_to_matrix, skew
 from ...io.rig_file import READ_NOTES
-from ..pose.resection import resect
-
-DEG = np.pi / 180.0
-
-
-@dataclass
-class StationObservations:
-    """Spot centres of a capture averaged per station, camera and LED.
-
-    station, camera, led : (m,) int indices (station order, rig camera order, control-field row);
-    uv : (m, 2) px, the mean spot centre; sigma : (m,) px, its standard uncertainty; n : (m,) frames
-    averaged; stations : the station names, in index order; scatter_px : (C,) the frames' pooled sample
-    standard deviation per camera (n - 1 weighting; NaN where no station has two frames).
-    """
-
-    station: np.ndarray
-    camera: np.ndarray
-    led: np.ndarray
-    uv: np.ndarray
-    sigma: np.ndarray
-    n: np.ndarray
-    stations: list
-    scatter_px: np.ndarray
-
-    def subset(self, keep: np.ndarray) -> "StationObservations":
-        """The observations where ``keep`` (m,) bool is True; stations and scatter unchanged."""
-        return StationObservations(self.station[keep], self.camera[keep], self.led[keep], self.uv[keep],
-                                   self.sigma[keep], self.n[keep], self.stations, self.scatter_px)
-
-
-def station_observations(detections: pd.DataFrame, rig: Rig, field: ControlField, stations: pd.DataFrame,
-                         sigma_px: float | None = None) -> StationObservations:
-    """Average the labelled spots of each station (``stations``: ``station, first_frame, last_frame``).
-
-    The uncertainty of a mean is the camera's pooled frame scatter over sqrt(n), with the camera model's
-    residual (``model_sigma_px`` of the rig file, not averaged by more frames) added in quadrature; with one
-    frame per station, ``sigma_px`` (or 1 px, the variance factor then estimated) stands for the scatter.
-    """
-    if "led_id" not in detections:
-        detections = detections.assign(led_id=np.nan)
-    det = detections[detections["led_id"].notna()]
-    frame = det["frame"].to_numpy()
-    which = np.full(len(det), -1)
-    for i, st in enumerate(stations.itertuples()):
-        which[(frame >= st.first_frame) & (frame <= st.last_frame)] = i
-    det = det.assign(station=which, cam=det["camera"].map({n: k for k, n in enumerate(rig.names)}),
-                     led=field.indices(det["led_id"].to_numpy()))[which >= 0]
-    if det.empty:                                        # nothing labelled at a station: nothing to adjust
-        none = np.zeros(0, int)
-        return StationObservations(none, none, none, np.zeros((0, 2)), np.zeros(0), none,
-                                   list(stations["station"].astype(str)), np.full(rig.n_cameras, np.nan))
-    g = det.groupby(["station", "cam", "led"], sort=True)
-    mean = g[["u_px", "v_px"]].mean()
-    n = g.size().to_numpy()
-    var = g[["u_px", "v_px"]].var(ddof=1).to_numpy()                      # NaN for one frame
-    keys = mean.index.to_frame(index=False)
-    cam = keys["cam"].to_numpy()
-    scatter = np.full(rig.n_cameras, np.nan)
-    for c in range(rig.n_cameras):
-        ok = (cam == c) & (n > 1)
-        if ok.any():                                     # pooled over both axes: (n - 1) weighted
-            scatter[c] = np.sqrt(np.sum((n[ok, None] - 1) * var[ok]) / (2 * np.sum(n[ok] - 1)))
-    fallback = float(sigma_px) if sigma_px is not None else 1.0
-    s = np.where(np.isfinite(scatter[cam]), scatter[cam], fallback) / np.sqrt(n)
-    model = np.array([c.model_sigma_px or 0.0 for c in rig.cameras])[cam]
-    return StationObservations(keys["station"].to_numpy(), cam, keys["led"].to_numpy(), mean.to_numpy(),
-                               np.hypot(s, model), n, list(stations["station"].astype(str)), scatter)
-
-
-INTRINSIC_GROUPS = {"focal": ("fx", "fy"), "principal_point": ("cx", "cy"), "distortion": ("k1", "k2", "p1", "p2")}
-#: The distortion group of each lens model: the first four coefficients (both models are linear in them).
-DISTORTION_FREED = {model: names[:4] for model, names in DISTORTION_NAMES.items()}
-INTRINSIC_UNITS = {"fx": "px", "fy": "px", "cx": "px", "cy": "px",
-                   **{n: "1" for names in DISTORTION_FREED.values() for n in names}}
-EXTRINSIC_NAMES = ("rx_deg", "ry_deg", "rz_deg", "dx_mm", "dy_mm", "dz_mm")
-_N_FREED = 4
-
-
-def intrinsic_names(groups, lens_model: str = "radtan") -> tuple:
-    """The intrinsic parameters of ``groups`` (names of :data:`INTRINSIC_GROUPS`) of a camera with a
-    ``lens_model`` lens, in a fixed order (the distortion group: :data:`DISTORTION_FREED`)."""
-    unknown = [g for g in groups if g not in INTRINSIC_GROUPS]
-    if unknown:
-        raise ValueError(f"unknown intrinsic group {unknown[0]!r}; expected one of {list(INTRINSIC_GROUPS)}")
-    return tuple(n for g, names in INTRINSIC_GROUPS.items() if g in groups
-                 for n in (DISTORTION_FREED[lens_model] if g == "distortion" else names))
-
-
-def intrinsic_column(name: str, lens_model: str = "radtan") -> int:
-    """The column of intrinsic ``name`` in a camera's (fx, fy, cx, cy, lens vector) row."""
-    plain = ("fx", "fy", "cx", "cy")
-    return plain.index(name) if name in plain else 4 + DISTORTION_NAMES[lens_model].index(name)
+# the capture and the parameters, where the suite and its users import them from
+from .observations import StationObservations, resect_stations, station_observations  # noqa: F401
+from .parameters import (DEG, DISTORTION_FREED, EXTRINSIC_NAMES, INTRINSIC_GROUPS, INTRINSIC_UNITS,  # noqa: F401
+                         _N_FREED, apply_changes, camera_with_intrinsics, intrinsic_column, intrinsic_names,
+                         intrinsic_value, stated_covariance, stated_intrinsic_covariance)
 
 
 @dataclass
@@ -181,27 +93,6 @@ class CalibrationAdjustment:
         return apply_changes(rig.T_rig_cam, self.delta)
 
 
-def apply_changes(T_rig_cam: np.ndarray, delta: np.ndarray) -> np.ndarray:
-    """(C, 4, 4) extrinsics ``T_rig_cam`` changed by ``delta`` (C, 6): rotation (deg, rig axes, on the left)
-    and camera-centre shift (mm, rig axes)."""
-    T = np.array(T_rig_cam, float, copy=True)
-    d = np.asarray(delta, float).reshape(-1, 6)
-    T[:, :3, :3] = rotvec_to_matrix(d[:, :3] * DEG) @ T[:, :3, :3]
-    T[:, :3, 3] += d[:, 3:]
-    return T
-
-
-def resect_stations(rig: Rig, field: ControlField, obs: StationObservations) -> np.ndarray:
-    """(S, 4, 4) each station's pose resected from its mean spots with the rig as calibrated (the start of
-    :func:`adjust_extrinsics`); NaN for a station with fewer than 4 spots or no solution."""
-    out = np.full((len(obs.stations), 4, 4), np.nan)
-    for s in range(len(obs.stations)):
-        sel = obs.station == s
-        if sel.sum() >= 4:
-            out[s] = resect(rig, obs.camera[sel], obs.uv[sel], field.xyz[obs.led[sel]]).T_world_rig
-    return out
-
-
 class NotDetermined(np.linalg.LinAlgError):
     """The capture does not determine some of the adjustment's parameters (its normal matrix is singular
     or nearly so): ``parameters`` names them, ``(camera index, name)``, or ``("station", index)``."""
@@ -259,8 +150,6 @@ def observation_jacobians(X, obs: StationObservations, T_world_rig, T_rig_cam, f
     return uv, J_station, J_camera, J_point, J_intrinsic
 
 
-
-
 def _summed(index: np.ndarray, values: np.ndarray, size: int) -> np.ndarray:
     """(size,) the sums of ``values`` at flat ``index`` (a scatter-add, as ``np.add.at`` but faster)."""
     return np.bincount(index.ravel(), weights=values.ravel(), minlength=size)
@@ -278,27 +167,6 @@ def _null_parameters(N: np.ndarray, names: list) -> list:
         return []
     share = np.sqrt(np.sum(V[:, weak] ** 2, axis=1))                   # each parameter's part in the weak space
     return [names[i] for i in np.flatnonzero(share > 0.3)] or [names[int(np.argmax(share))]]
-
-
-def stated_covariance(rig: Rig) -> dict:
-    """{camera index: (6, 6) covariance (deg, mm)} of the extrinsics the rig file states with an uncertainty
-    (``extrinsic_covariance``: cameras of an earlier recalibration); the other cameras' are exact by
-    definition (they define the rig frame)."""
-    stated = rig.metadata.get("extrinsic_covariance") or {}
-    return {rig.index(name): np.asarray(Q, float).reshape(6, 6) for name, Q in stated.items() if name in rig.names}
-
-
-def stated_intrinsic_covariance(rig: Rig, camera: int, names) -> np.ndarray:
-    """(n, n) covariance (px) of a camera's intrinsics ``names`` as the rig file states it (``intrinsic_covariance``
-    of an earlier recalibration); zero for those it does not state (exact by convention)."""
-    stated = (rig.metadata.get("intrinsic_covariance") or {}).get(rig.names[camera]) or {}
-    listed = list(stated.get("parameters", []))
-    Q = np.asarray(stated.get("covariance", []), float).reshape(len(listed), len(listed))
-    at = np.array([listed.index(n) if n in listed else -1 for n in names], int)
-    out = np.zeros((len(names), len(names)))
-    known = np.flatnonzero(at >= 0)
-    out[np.ix_(known, known)] = Q[np.ix_(at[known], at[known])]
-    return out
 
 
 def adjust_calibration(rig: Rig, field: ControlField, obs: StationObservations, T_world_rig0: np.ndarray,
@@ -533,30 +401,6 @@ def adjust_extrinsics(rig: Rig, field: ControlField, obs: StationObservations, T
     snooping: :func:`adjust_calibration`'s extrinsic case (what the camera check tests)."""
     return adjust_calibration(rig, field, obs, T_world_rig0, free, sigma_known=sigma_known,
                               max_iterations=max_iterations)
-
-
-def intrinsic_value(camera, name: str) -> float:
-    """A camera's intrinsic ``name`` (fx, fy, cx, cy px, or a distortion coefficient of its lens model; a
-    coefficient the camera does not list is 0)."""
-    coefficients = DISTORTION_NAMES[camera.lens_model]
-    if name not in coefficients:
-        return float(getattr(camera, name))
-    i = coefficients.index(name)
-    return float(camera.distortion[i]) if i < camera.distortion.size else 0.0
-
-
-def camera_with_intrinsics(camera, values: dict):
-    """``camera`` with the intrinsics ``values`` ({name: value}: fx, fy, cx, cy px, distortion coefficients of
-    its lens model) set; the others as they are."""
-    dist = np.array(camera.distortion, float)
-    coefficients = DISTORTION_NAMES[camera.lens_model]
-    wanted = [coefficients.index(n) for n in values if n in coefficients]
-    if wanted and dist.size <= max(wanted):
-        dist = np.r_[dist, np.zeros(max(4, max(wanted) + 1) - dist.size)]
-    for n, v in values.items():
-        if n in coefficients:
-            dist[coefficients.index(n)] = v
-    return dataclasses.replace(camera, **{n: v for n, v in values.items() if n not in coefficients}, distortion=dist)
 
 
 def recalibrated(rig: Rig, adjustment: CalibrationAdjustment, calibration_id: str, method: str, date: str) -> Rig:
