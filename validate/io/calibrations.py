@@ -27,10 +27,8 @@ several files. Every refusal is an :class:`~rigval.io.errors.InputError` that sa
 
 from __future__ import annotations
 
-import hashlib
 import json
 import re
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
@@ -39,6 +37,8 @@ import numpy as np
 from ..geometry.camera import DISTORTION_NAMES, Camera
 from ..geometry.rig import Rig
 from ..geometry.transforms import invert_transform
+from .calibration_read import (CalibrationRead, file_sha256, in_mm, intrinsic_matrix, mapping_entry,
+                               number_vector, read_camera)
 from .errors import InputError
 from .units import MM_PER_UNIT
 from .yaml_io import load_yaml, numeric_matrix, rigid_transform
@@ -50,88 +50,6 @@ FORMAT_TITLES = {"kalibr": "a Kalibr camera chain", "ros": "a ROS camera_info ca
 READ_LIST = ("Kalibr camchain / camchain-imucam, ROS camera_info, EuRoC/ASL sensor.yaml, MC-Calib "
              "calibrated_cameras_data.yml, OpenCV FileStorage (calibration sample, stereo_calib)")
 LENGTH_UNITS = {k: MM_PER_UNIT[k] for k in ("mm", "m")}
-
-
-@dataclass
-class CalibrationRead:
-    """What one calibration file holds.
-
-    Attributes
-    ----------
-    path : the file; format : a name of :data:`FORMATS`; sha256 : of the bytes read.
-    cameras : the cameras whose intrinsics it holds (may be empty: a stereo extrinsics file).
-    T_ref_cam : (k, 4, 4) mm, each camera into the file's reference frame (``reference``), or None when the
-        file states no extrinsics. For an extrinsics-only file ``k`` is the number of cameras it relates.
-    reference : the name of that frame (``cam0``, ``EuRoC body``), files of one reference frame combine.
-    notes : what was read, and what was not used and why, one line each.
-    """
-
-    path: Path
-    format: str
-    sha256: str
-    cameras: list
-    T_ref_cam: np.ndarray | None
-    reference: str = ""
-    notes: list = field(default_factory=list)
-
-
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
-def _scale(T: np.ndarray, unit_mm: float) -> np.ndarray:
-    T = np.array(T, float)
-    T[:3, 3] *= unit_mm
-    return T
-
-
-def _vector(path, value, field_name) -> np.ndarray:
-    """A file's list of numbers (or an OpenCV/ROS matrix node's ``data``) as a flat float array."""
-    if isinstance(value, dict):
-        value = value.get("data", [])
-    try:
-        out = np.asarray(value if value is not None else [], dtype=float).ravel()
-    except (TypeError, ValueError):
-        raise InputError(path, f"{str(value)[:60]!r} is not a list of numbers", field=field_name) from None
-    if not np.all(np.isfinite(out)):
-        raise InputError(path, "holds a value that is not a finite number", field=field_name)
-    return out
-
-
-def _entry(path, data, key) -> dict:
-    value = data.get(key)
-    if not isinstance(value, dict):
-        raise InputError(path, "is not a mapping", field=key, expected="a camera's entry of key: value lines")
-    return value
-
-
-def _camera(path, name, size, K_or_f, distortion, lens_model, field_name, distortion_field=None) -> Camera:
-    """A Camera from a file's numbers, any ValueError of the model said as the file's fault: named by
-    ``distortion_field`` when it is the distortion's, else by ``field_name`` (the intrinsics)."""
-    try:
-        fx, fy, cx, cy = K_or_f
-        w, h = numeric_matrix(path, size, (2,), field_name + " (image size)")
-        if not (w > 0 and h > 0 and w == int(w) and h == int(h)):
-            raise InputError(path, f"image size {w} x {h} is not a positive whole number of px",
-                             field=field_name, expected="the image width and height in px")
-        return Camera(str(name), int(w), int(h), float(fx), float(fy), float(cx), float(cy),
-                      np.asarray(distortion, float), lens_model=lens_model)
-    except ValueError as exc:
-        where = distortion_field if distortion_field and "distortion" in str(exc) else field_name
-        raise InputError(path, str(exc), field=where) from None
-
-
-def _intrinsic_matrix(path, K, field_name, notes: list) -> tuple:
-    """fx, fy, cx, cy of a 3 x 3 camera matrix, skew refused, ``K[2][2]`` of 0 (MC-Calib) read as 1."""
-    K = numeric_matrix(path, K, (3, 3), field_name)
-    if abs(K[0, 1]) > 1e-9:
-        raise InputError(path, f"has a skew K[0][1] = {K[0, 1]:g}", field=field_name,
-                         expected="skew 0 (the suite's camera model has none)")
-    if K[2, 2] == 0.0:
-        notes.append(f"{field_name}: K[2][2] written as 0, read as 1")
-    elif abs(K[2, 2] - 1.0) > 1e-12 or np.any(K[2, :2] != 0) or np.any(K[1, 0] != 0):
-        raise InputError(path, "is not a camera matrix [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]", field=field_name)
-    return K[0, 0], K[1, 1], K[0, 2], K[1, 2]
 
 
 # --- Kalibr -----------------------------------------------------------------------------------------------
@@ -156,7 +74,7 @@ def read_kalibr(path) -> CalibrationRead:
     notes, cams, T_c_c0 = [], [], []
     imu = {}
     for i, k in enumerate(keys):
-        c = _entry(path, data, k)
+        c = mapping_entry(path, data, k)
         model = c.get("camera_model")
         if model != "pinhole":
             hint = {"omni": "the omnidirectional (Mei) model, with its xi", "ds": "the double-sphere model",
@@ -178,14 +96,14 @@ def read_kalibr(path) -> CalibrationRead:
         D = (np.zeros(0) if dmodel == "none" else
              numeric_matrix(path, c.get("distortion_coeffs", [0, 0, 0, 0]), (4,), f"{k}.distortion_coeffs"))
         size = numeric_matrix(path, c["resolution"], (2,), f"{k}.resolution")
-        cams.append(_camera(path, k, size, (fu, fv, pu, pv), D, _KALIBR_LENS[dmodel], f"{k}.intrinsics",
+        cams.append(read_camera(path, k, size, (fu, fv, pu, pv), D, _KALIBR_LENS[dmodel], f"{k}.intrinsics",
                             f"{k}.distortion_coeffs"))
         for key in ("T_cam_imu", "T_imu_cam"):
             if key in c:
-                T = _scale(rigid_transform(path, c[key], f"{k}.{key}"), 1000.0)
+                T = in_mm(rigid_transform(path, c[key], f"{k}.{key}"), 1000.0)
                 imu[k] = T if key == "T_cam_imu" else invert_transform(T)
         if i > 0 and "T_cn_cnm1" in c:
-            T_c_c0.append(_scale(rigid_transform(path, c["T_cn_cnm1"], f"{k}.T_cn_cnm1"), 1000.0) @ T_c_c0[-1])
+            T_c_c0.append(in_mm(rigid_transform(path, c["T_cn_cnm1"], f"{k}.T_cn_cnm1"), 1000.0) @ T_c_c0[-1])
         elif i > 0 and k in imu and keys[0] in imu:
             T_c_c0.append(imu[k] @ invert_transform(imu[keys[0]]))
             notes.append(f"{k}: extrinsics from T_cam_imu (no T_cn_cnm1)")
@@ -211,7 +129,7 @@ def read_kalibr(path) -> CalibrationRead:
     elif imu:
         notes.append("not used: the IMU's pose (T_cam_imu); the rig frame is cam0's")
     T_rig_cam = np.stack([invert_transform(T) for T in T_c_c0])
-    return CalibrationRead(path, "kalibr", _sha256(path), cams, T_rig_cam, "cam0", notes)
+    return CalibrationRead(path, "kalibr", file_sha256(path), cams, T_rig_cam, "cam0", notes)
 
 
 # --- ROS camera_info ---------------------------------------------------------------------------------------
@@ -238,8 +156,8 @@ def read_ros(path) -> CalibrationRead:
         raise InputError(path, f"distortion model {model!r} is not read", field="distortion_model",
                          expected=f"one of {sorted(_ROS_LENS)}")
     lens, counts = _ROS_LENS[model]
-    f = _intrinsic_matrix(path, _ros_matrix(path, data, "camera_matrix", (3, 3)), "camera_matrix.data", notes)
-    D = _vector(path, data.get("distortion_coefficients"), "distortion_coefficients.data")
+    f = intrinsic_matrix(path, _ros_matrix(path, data, "camera_matrix", (3, 3)), "camera_matrix.data", notes)
+    D = number_vector(path, data.get("distortion_coefficients"), "distortion_coefficients.data")
     if D.size not in counts and not (D.size == 5 and lens == "radtan" and model == "plumb_bob"):
         raise InputError(path, f"has {D.size} coefficients for a {model} lens", field="distortion_coefficients.data",
                          expected=" or ".join(map(str, counts)))
@@ -247,12 +165,12 @@ def read_ros(path) -> CalibrationRead:
         if key not in data:
             raise InputError(path, "missing", field=key, expected="the image size in px")
     name = str(data.get("camera_name") or path.stem)
-    cam = _camera(path, name, (data["image_width"], data["image_height"]), f, D, lens, "camera_matrix",
+    cam = read_camera(path, name, (data["image_width"], data["image_height"]), f, D, lens, "camera_matrix",
                   "distortion_coefficients")
     for key in ("rectification_matrix", "projection_matrix"):
         if key in data:
             notes.append(f"not used: {key} (stereo rectification; the suite measures in the raw images)")
-    return CalibrationRead(path, "ros", _sha256(path), [cam], None, "", notes)
+    return CalibrationRead(path, "ros", file_sha256(path), [cam], None, "", notes)
 
 
 # --- EuRoC / ASL sensor.yaml -------------------------------------------------------------------------------
@@ -281,16 +199,16 @@ def read_euroc(path) -> CalibrationRead:
             raise InputError(path, "missing", field=key)
     T = data["T_BS"]
     T = T.get("data") if isinstance(T, dict) else T
-    T_body_cam = _scale(rigid_transform(path, T, "T_BS"), 1000.0)
+    T_body_cam = in_mm(rigid_transform(path, T, "T_BS"), 1000.0)
     f = numeric_matrix(path, data["intrinsics"], (4,), "intrinsics")
     D = numeric_matrix(path, data.get("distortion_coefficients", [0, 0, 0, 0]), (4,), "distortion_coefficients")
     size = numeric_matrix(path, data["resolution"], (2,), "resolution")
     name = path.parent.name if re.fullmatch(r"cam\d+", path.parent.name) else path.stem
-    cam = _camera(path, name, size, f, D, _EUROC_LENS[dmodel], "intrinsics", "distortion_coefficients")
+    cam = read_camera(path, name, size, f, D, _EUROC_LENS[dmodel], "intrinsics", "distortion_coefficients")
     notes = [f"{name}: {data['comment']}"] if data.get("comment") else []
     if "rate_hz" in data:
         notes.append(f"{name}: not used: rate_hz = {data['rate_hz']} (the session's frames give the times)")
-    return CalibrationRead(path, "euroc", _sha256(path), [cam], T_body_cam[None], "EuRoC body (T_BS)", notes)
+    return CalibrationRead(path, "euroc", file_sha256(path), [cam], T_body_cam[None], "EuRoC body (T_BS)", notes)
 
 
 # --- MC-Calib ----------------------------------------------------------------------------------------------
@@ -308,7 +226,7 @@ def read_mc_calib(path, unit: str = "m") -> CalibrationRead:
     notes, cams, T = [], [], []
     groups = set()
     for k in keys:
-        c = _entry(path, data, k)
+        c = mapping_entry(path, data, k)
         dtype = c.get("distortion_type", 0)
         if type(dtype) is not int or dtype not in _MC_CALIB_LENS:
             raise InputError(path, f"distortion_type {dtype!r} is not read", field=f"{k}.distortion_type",
@@ -318,12 +236,12 @@ def read_mc_calib(path, unit: str = "m") -> CalibrationRead:
             if key not in c:
                 raise InputError(path, "missing", field=f"{k}.{key}")
         K = c["camera_matrix"]
-        f = _intrinsic_matrix(path, K.get("data") if isinstance(K, dict) else K, f"{k}.camera_matrix", notes)
-        D = _vector(path, c.get("distortion_vector"), f"{k}.distortion_vector")
-        cams.append(_camera(path, k, (c["img_width"], c["img_height"]), f, D, lens, f"{k}.camera_matrix",
+        f = intrinsic_matrix(path, K.get("data") if isinstance(K, dict) else K, f"{k}.camera_matrix", notes)
+        D = number_vector(path, c.get("distortion_vector"), f"{k}.distortion_vector")
+        cams.append(read_camera(path, k, (c["img_width"], c["img_height"]), f, D, lens, f"{k}.camera_matrix",
                             f"{k}.distortion_vector"))
         P = c["camera_pose_matrix"]
-        T.append(_scale(rigid_transform(path, P.get("data") if isinstance(P, dict) else P, f"{k}.camera_pose_matrix"),
+        T.append(in_mm(rigid_transform(path, P.get("data") if isinstance(P, dict) else P, f"{k}.camera_pose_matrix"),
                         LENGTH_UNITS[unit]))
         groups.add(str(c.get("camera_group", 0)))
     if len(groups) > 1:
@@ -333,7 +251,7 @@ def read_mc_calib(path, unit: str = "m") -> CalibrationRead:
     notes.append(f"camera poses read in {unit} (the unit of the boards' square size in MC-Calib's configuration)")
     T = np.stack(T)
     T = np.einsum("ij,njk->nik", invert_transform(T[0]), T)          # the rig frame: the first camera's
-    return CalibrationRead(path, "mc-calib", _sha256(path), cams, T, "camera_0", notes)
+    return CalibrationRead(path, "mc-calib", file_sha256(path), cams, T, "camera_0", notes)
 
 
 # --- OpenCV FileStorage ------------------------------------------------------------------------------------
@@ -410,10 +328,10 @@ def read_opencv(path, image_size=None, unit: str | None = None) -> CalibrationRe
         cams = []
         for (kkey, dkey), name in zip(pairs, names):
             K = _node_matrix(fs, kkey)
-            f = _intrinsic_matrix(path, K, kkey, notes)
+            f = intrinsic_matrix(path, K, kkey, notes)
             D = _node_matrix(fs, dkey)
             D = np.zeros(0) if D is None else D.ravel()
-            cams.append(_camera(path, name, (w, h), f, D, lens, kkey, dkey))
+            cams.append(read_camera(path, name, (w, h), f, D, lens, kkey, dkey))
         extra = [k for k in ("avg_reprojection_error", "Avg_Reprojection_Error", "nr_of_frames", "nrOfFrames",
                              "calibration_time", "calibration_Time")
                  if not fs.getNode(k).empty()]
@@ -422,7 +340,7 @@ def read_opencv(path, image_size=None, unit: str | None = None) -> CalibrationRe
             notes.append(f"{k}: {node.real() if node.isReal() or node.isInt() else node.string()}")
     finally:
         fs.release()
-    return CalibrationRead(path, "opencv", _sha256(path), cams, None, "", notes)
+    return CalibrationRead(path, "opencv", file_sha256(path), cams, None, "", notes)
 
 
 def _opencv_extrinsics(path: Path, fs, unit: str | None) -> CalibrationRead:
@@ -435,10 +353,10 @@ def _opencv_extrinsics(path: Path, fs, unit: str | None) -> CalibrationRead:
                          expected="the unit given", hint="Give --unit mm or --unit m")
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = R, t
-    T = _scale(rigid_transform(path, T.tolist(), "R"), LENGTH_UNITS[unit])
+    T = in_mm(rigid_transform(path, T.tolist(), "R"), LENGTH_UNITS[unit])
     notes = [f"extrinsics R, T read in {unit}"] + [f"not used: {k} (stereo rectification)" for k in
                                                     ("R1", "R2", "P1", "P2", "Q") if not fs.getNode(k).empty()]
-    return CalibrationRead(path, "opencv", _sha256(path), [], np.stack([np.eye(4), invert_transform(T)]),
+    return CalibrationRead(path, "opencv", file_sha256(path), [], np.stack([np.eye(4), invert_transform(T)]),
                            "stereo cam1", notes)
 
 
