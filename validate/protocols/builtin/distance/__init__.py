@@ -21,37 +21,37 @@ calibration's error common to the stations). A failed test withholds every lengt
 stated): no verdict is drawn from a model the data reject. What the station design can find of an
 error in the stated nest calibration, per direction, and the largest length error one it misses
 could cause, is tabled (``nest_observability``) and stated in the notes.
+
+The protocol is here; its synthetic scenario, instruments and station checks in :mod:`.inputs`, the stations'
+statistics in :mod:`.stations`.
 """
 
 from __future__ import annotations
 
-from dataclasses import fields
 
 import numpy as np
 import pandas as pd
 from scipy import stats
 
-from ...estimator.calibration.extrinsics import station_observations
-from ...estimator.pose.frames import resect_frames
-from ...estimator.pose.resection import resect
-from ...estimator.pose.pose_covariance import TO_REPORTED, control_field_pose_covariance
-from ...geometry.transforms import make_transform, mean_pose, rotvec_to_matrix, skew
-from ...io.errors import InputError
-from ...io.point_files import frame_to_poses
-from ...metrology.camera_check import camera_verdicts, check_cameras, check_notes
-from ...metrology.field_check import leds_never_seen, never_seen_notes
-from ...metrology.decision import DOES_NOT_CONFORM, decide, decide_consistency, withheld
-from ...metrology.instruments import MPE, Identity, LaserTracker
-from ...metrology.registration import (NO_LENGTH_EFFECT, fit_residual_chi2, lever_arm_observability,
-                                      register_lever_arm, rigid_fit)
-from ...metrology.uncertainty import Budget, Component, type_b_normal
-from ...simulate.reference import DEFAULT_LEVER_ARM_RIG, add_laser_tracker_stations
-from ...simulate.scene import default_pose
-from ..parameters import CONFIDENCE, RESECTION, seed
-from ..base import Protocol, ProtocolResult, ProtocolSpec, Schema, session_provenance
-from ..paper import paper_table
-from ..scenario import static_session
-from ..stations import station_frames
+from ....estimator.calibration.extrinsics import station_observations
+from ....estimator.pose.frames import resect_frames
+from ....geometry.transforms import mean_pose
+from ....io.errors import InputError
+from ....io.point_files import frame_to_poses
+from ....metrology.camera_check import camera_verdicts, check_cameras, check_notes
+from ....metrology.field_check import leds_never_seen, never_seen_notes
+from ....metrology.decision import DOES_NOT_CONFORM, decide, decide_consistency, withheld
+from ....metrology.instruments import MPE
+from ....metrology.registration import fit_residual_chi2, register_lever_arm, rigid_fit
+from ....metrology.uncertainty import Budget, Component, type_b_normal
+from ...parameters import CONFIDENCE, RESECTION, seed
+from ...base import Protocol, ProtocolResult, ProtocolSpec, Schema, session_provenance
+from ...paper import paper_table
+from ...stations import station_frames
+from .inputs import (_check_units, _rms, _tracker_from_metadata, check_stations,  # noqa: F401  (imported from here)
+                     smr_nest_calibration, station_poses, synthetic_session)
+from .stations import (_held_out_chi2, _joint_covariance, _nest_observability, _scale_sensitivity,  # noqa: F401
+                       _smr_points, _station_covariance, _station_observations)
 
 NAME = "distance"
 SCHEMA = Schema(
@@ -69,262 +69,6 @@ SCHEMA = Schema(
             "consistency_alpha": (1e-6, 0.5)},
     positive_limits=("mpe_k", "scale_ppm"),
 )
-
-
-def station_poses(n_lengths: int, length_mm: float, spread_mm: float, seed: int):
-    """Pairs of still poses (2 n, 4, 4): station A_i, then B_i moved ``length_mm`` horizontally."""
-    rng = np.random.default_rng(seed)
-    base = default_pose()
-    poses = []
-    for i in range(n_lengths):
-        yaw = rng.uniform(-30, 30)
-        centre = base[:3, 3] + np.r_[rng.uniform(-spread_mm / 2, spread_mm / 2, 2), rng.uniform(-300, 300)]
-        d = rng.uniform(0, 2 * np.pi)
-        half = 0.5 * length_mm * np.array([np.cos(d), np.sin(d), 0.0])
-        for sign in (-1, 1):
-            R = rotvec_to_matrix(np.radians([rng.uniform(-5, 5), rng.uniform(-5, 5), yaw + sign * 10])) @ base[:3, :3]
-            poses.append(make_transform(R, centre + sign * half))
-    return np.stack(poses)
-
-
-def synthetic_session(spec: ProtocolSpec):
-    p = spec.parameters
-    poses = station_poses(p["n_lengths"], p["length_mm"], p["spread_mm"], p["seed"])
-    session = static_session(spec.scenario, poses, n_frames=p["frames_per_station"])
-    n = p["frames_per_station"]
-    names = [f"{'AB'[i % 2]}{i // 2 + 1}" for i in range(len(poses))]
-    stations = pd.DataFrame({"station": names, "first_frame": np.arange(len(poses)) * n,
-                             "last_frame": np.arange(len(poses)) * n + n - 1})
-    # the tracker's errors and the nest's calibration error are drawn afresh for every capture seed and
-    # station layout (spawned seeds), so that sessions of different seeds are independent
-    capture_seed = int((spec.scenario.get("capture") or {}).get("seed", 2019))
-    tracker_seed, nest_seed = np.random.SeedSequence([capture_seed, p["seed"]]).spawn(2)
-    session = add_laser_tracker_stations(session, stations, _tracker_from_scenario(spec.scenario),
-                                         seed=np.random.default_rng(tracker_seed))
-    session.metadata["smr_nest"] = _smr_nest_from_scenario(spec.scenario, np.random.default_rng(nest_seed))
-    return session
-
-
-def _smr_nest_from_scenario(scenario: dict, rng: np.random.Generator) -> dict:
-    """The stated SMR nest calibration of a synthetic rig: the true lever arm plus a calibration error
-    drawn with its stated u, plus any injected ``error_mm``."""
-    r = dict((scenario.get("reference") or {}).get("smr_nest") or {})
-    u = float(r.get("u_mm", 0.01))
-    stated = DEFAULT_LEVER_ARM_RIG + rng.normal(0.0, u, 3) + np.asarray(r.get("error_mm", [0.0, 0.0, 0.0]), float)
-    return {"lever_arm_rig_mm": [float(v) for v in stated], "u_mm": u,
-            "method": r.get("method", "simulated nest calibration")}
-
-
-def smr_nest_calibration(session) -> tuple[np.ndarray, np.ndarray, str]:
-    """The stated lever arm (3,) mm of the SMR nest in the rig frame, its covariance (3, 3) mm^2 and
-    how it was determined, from ``session.yaml``'s ``smr_nest``."""
-    where = (session.path / "session.yaml") if session.path is not None else "session"
-    nest = session.metadata.get("smr_nest")
-    expected = ("smr_nest: {lever_arm_rig_mm: [x, y, z], u_mm: <standard uncertainty per coordinate> "
-                "(or covariance_mm2: 3 x 3), method: <how it was calibrated>}")
-    if not isinstance(nest, dict):
-        raise InputError(where, "the distance protocol (2.0) needs the SMR nest's calibrated position in the "
-                         "rig frame; a lever arm fitted to the test's own stations would absorb a scale error",
-                         field="smr_nest", expected=expected)
-    try:
-        l = np.asarray(nest["lever_arm_rig_mm"], float).reshape(3)
-        if "covariance_mm2" in nest:
-            C = np.asarray(nest["covariance_mm2"], float).reshape(3, 3)
-        else:
-            C = np.eye(3) * float(nest["u_mm"]) ** 2
-    except (KeyError, TypeError, ValueError) as exc:
-        raise InputError(where, f"incomplete or not numeric ({exc})", field="smr_nest", expected=expected) from None
-    if not (np.all(np.isfinite(l)) and np.all(np.isfinite(C)) and np.allclose(C, C.T)
-            and np.all(np.linalg.eigvalsh(C) >= 0)):
-        raise InputError(where, "not finite, or the covariance is not symmetric positive semi-definite",
-                         field="smr_nest", expected=expected)
-    return l, C, str(nest.get("method", ""))
-
-
-def _tracker_from_scenario(scenario: dict) -> LaserTracker:
-    r = dict((scenario.get("reference") or {}).get("laser_tracker") or {})
-    t = LaserTracker()
-    if "ranging_mpe_um" in r:
-        t.ranging = MPE(*r.pop("ranging_mpe_um"))
-    if "transverse_mpe_um" in r:
-        t.transverse = MPE(*r.pop("transverse_mpe_um"))
-    if r:
-        t.identity = Identity(**{**t.identity.to_dict(), **r})
-    return t
-
-
-def _tracker_from_metadata(session) -> LaserTracker:
-    where = (session.path / "session.yaml") if session.path is not None else "session"
-    for i, inst in enumerate(session.metadata.get("instruments", [])):
-        if inst.get("role") == "laser tracker":
-            for key, shape in (("ranging_mpe_um", 2), ("transverse_mpe_um", 2), ("certificate_u_mm", 1)):
-                if key in inst and inst[key] is not None:
-                    v = np.atleast_1d(np.asarray(inst[key], dtype=object))
-                    if v.size != shape or not all(isinstance(x, (int, float)) and not isinstance(x, bool)
-                                                  and np.isfinite(x) and x >= 0 for x in v) or \
-                            (key == "certificate_u_mm" and not float(v[0]) > 0):
-                        raise InputError(where, f"{inst[key]!r} is not an accuracy statement",
-                                         field=f"instruments[{i}].{key}",
-                                         expected="[A_um, B_um_per_m] (MPE A + B L), numbers >= 0" if shape == 2
-                                         else "a standard uncertainty > 0 in mm")
-            if inst.get("certificate_u_mm") is None and not ("ranging_mpe_um" in inst and "transverse_mpe_um" in inst):
-                raise InputError(where, "the laser tracker has no accuracy statement", field=f"instruments[{i}]",
-                                 expected="ranging_mpe_um and transverse_mpe_um ([A_um, B_um_per_m]) from its "
-                                          "specification, or certificate_u_mm from its calibration certificate")
-            ident = Identity(**{f.name: str(inst.get(f.name, "")) for f in fields(Identity)})
-            return LaserTracker(ident, MPE(*inst.get("ranging_mpe_um", (10.0, 0.3))),
-                                MPE(*inst.get("transverse_mpe_um", (15.0, 6.0))), inst.get("certificate_u_mm"))
-    raise InputError(where, "no laser tracker among the instruments", field="instruments",
-                     expected="an entry with role: laser tracker and its accuracy statement")
-
-
-def _rms(x) -> float | None:
-    x = np.asarray(x, float)
-    return float(np.sqrt(np.mean(x**2))) if x.size else None
-
-
-def check_stations(session) -> pd.DataFrame:
-    """The stations of ``session.yaml``, refused by ``stations[i]`` unless each names a still rig's frames
-    that exist, do not overlap another station's, and has the tracker's measurement; pairs of stations
-    (A, B) make the test lengths, so their number is even."""
-    where = (session.path / "session.yaml") if session.path is not None else "session"
-    raw = session.metadata["stations"]
-    expected = "station: <name>, first_frame <= last_frame (frames of the detections), one tracker row each"
-    if not isinstance(raw, list) or len(raw) < 2 or len(raw) % 2:
-        raise InputError(where, f"{len(raw) if isinstance(raw, list) else 'no'} stations", field="stations",
-                         expected="an even number (pairs A, B) of at least 2")
-    frames = np.unique(session.detections["frame"].to_numpy())
-    tracked = set(session.references["laser_tracker"]["station"].astype(str))
-    seen, rows = set(), []
-    for i, st in enumerate(raw):
-        try:
-            name, a, b = str(st["station"]), st["first_frame"], st["last_frame"]
-            if isinstance(a, bool) or isinstance(b, bool) or int(a) != a or int(b) != b:
-                raise ValueError
-            a, b = int(a), int(b)
-        except (KeyError, TypeError, ValueError):
-            raise InputError(where, "incomplete or not whole frame numbers", field=f"stations[{i}]",
-                             expected=expected) from None
-        n = int(np.count_nonzero((frames >= a) & (frames <= b)))
-        problem = ("first_frame is after last_frame" if a > b else
-                   f"station name {name!r} is used twice" if name in seen else
-                   f"frames {a}-{b} hold no detections" if n == 0 else
-                   f"last_frame {b} is beyond the detections' last frame {frames.max()}" if b > frames.max() else
-                   f"frames {a}-{b} overlap another station's" if any(a <= y and x <= b for x, y in rows) else
-                   f"station {name!r} is not in reference/laser_tracker.csv" if name not in tracked else None)
-        if problem:
-            raise InputError(where, problem, field=f"stations[{i}]", expected=expected)
-        seen.add(name)
-        rows.append((a, b))
-    return pd.DataFrame({"station": [str(st["station"]) for st in raw], "first_frame": [r[0] for r in rows],
-                         "last_frame": [r[1] for r in rows]})
-
-
-def _smr_points(T_world_rig: np.ndarray, l: np.ndarray) -> np.ndarray:
-    """SMR centres (n, 3) in the world frame for rig poses (n, 4, 4)."""
-    return np.einsum("nij,j->ni", T_world_rig[:, :3, :3], l) + T_world_rig[:, :3, 3]
-
-
-def _station_observations(session, frame: int):
-    """Camera index (m,), pixels (m, 2) and LED index (m,) of the labelled detections of one frame."""
-    det = session.detections
-    rows = det[(det["frame"] == frame) & det["led_id"].notna()]
-    cam = rows["camera"].map({n: i for i, n in enumerate(session.rig.names)}).to_numpy()
-    return cam, rows[["u_px", "v_px"]].to_numpy(float), session.control_field.indices(rows["led_id"].to_numpy())
-
-
-def _station_covariance(session, obs, T_frames, T_mean, l) -> np.ndarray:
-    """Covariance (3, 3) mm^2 of a station's mean SMR position in the world frame: the frames' scatter
-    over n, plus the control-field survey's part, which the same LEDs in every frame do not average."""
-    P = _smr_points(T_frames, l)
-    C = np.cov(P.T, ddof=1) / P.shape[0]
-    cam, _, idx = obs
-    C_pose = control_field_pose_covariance(session.rig, cam, session.control_field.xyz[idx],
-                                           session.control_field.sigma[idx], T_mean)
-    J = np.hstack([-skew(T_mean[:3, :3] @ l) / TO_REPORTED[:3], np.eye(3)])   # d p / d (rotation deg, t mm)
-    return C + J @ C_pose @ J.T
-
-
-SCALE_STEP = 1e-4          # field scale step for the sensitivity of the rig's SMR positions (100 ppm)
-
-
-def _scale_sensitivity(session, obs, T_mean, l) -> np.ndarray:
-    """d p / d s (3,) mm per unit scale: how the station's SMR position, as the rig resects it, moves when
-    the control field is scaled by (1 + s) about its centroid (a rigid rig in a scaled room does not
-    simply scale, so this is computed, not assumed to be s p)."""
-    cam, uv, idx = obs
-    X = session.control_field.xyz
-    c = X.mean(axis=0)
-    moved = []
-    for step in (-SCALE_STEP, SCALE_STEP):
-        Xs = c + (X[idx] - c) * (1.0 + step)
-        res = resect(session.rig, cam, uv, Xs, T_mean)
-        moved.append(_smr_points(res.T_world_rig[None], l)[0])
-    return (moved[1] - moved[0]) / (2 * SCALE_STEP)
-
-
-def _joint_covariance(C_points, R_smr, C_lever) -> np.ndarray:
-    """(3m, 3m) covariance of m stations' residuals: each station's own (``C_points``, (m, 3, 3), each with its
-    share of the stated nest calibration) and the nest calibration's error common to all (``R_smr`` (m, 3, 3)
-    the SMR's rotation into the tracker frame per station, ``C_lever`` (3, 3)), which correlates them."""
-    A = np.concatenate(list(R_smr), axis=0)                      # (3m, 3)
-    C = A @ C_lever @ A.T
-    for i in range(len(C_points)):                # the diagonal blocks hold the nest term already
-        C[3 * i:3 * i + 3, 3 * i:3 * i + 3] = C_points[i]
-    return C
-
-
-def _held_out_chi2(r, C_points, C_prediction, R_smr, C_lever) -> float:
-    """The held-out stations' residuals ``r`` (m, 3) tested jointly: chi-square with the full covariance,
-    the stations' (:func:`_joint_covariance`) plus the registration's prediction (``C_prediction``, (3m, 3m))."""
-    v = r.reshape(-1)
-    return float(v @ np.linalg.solve(_joint_covariance(C_points, R_smr, C_lever) + C_prediction, v))
-
-
-def _nest_observability(reg, T_mean, C_q, n_st, alpha, fit, dp_ds) -> tuple[pd.DataFrame, list[str]]:
-    """What the station design lets the registration's test on its fitting stations ``fit`` find of an error
-    in the stated SMR nest calibration, per principal direction (rig axes), and what an error it misses does
-    to the lengths (the held-out test adds to it: these bounds are the conservative side)."""
-    pairs = np.array([(i, i + 1) for i in range(0, n_st - 1, 2)])
-    obs = lever_arm_observability(reg, T_mean, C_q, pairs, alpha, tested=fit, scale_sensitivity=dp_ds)
-    missed = obs.undetected_length_error_mm()
-    table = pd.DataFrame({"direction_rig": [f"[{d[0]:+.2f}, {d[1]:+.2f}, {d[2]:+.2f}]" for d in obs.directions_rig],
-                          "detectable_mm": obs.detectable_mm, "length_mm_per_mm": obs.length_effect_mm_per_mm,
-                          "largest_undetected_length_error_mm": missed})
-    notes = []
-    for row in table.itertuples():
-        if not np.isfinite(row.detectable_mm):
-            notes.append(f"An error of the SMR nest calibration along {row.direction_rig} (rig axes) cannot be tested "
-                         "by this station design: " + ("it moves no test length (a shift common to every station)."
-                                                       if row.length_mm_per_mm < NO_LENGTH_EFFECT else
-                                                       f"it moves a test length by up to {row.length_mm_per_mm:.2g} mm "
-                                                       "per mm; add stations turned about another axis."))
-        else:
-            notes.append(f"An error of the SMR nest calibration along {row.direction_rig} (rig axes) below "
-                         f"{row.detectable_mm:.2g} mm may pass the registration's test on its fitting stations "
-                         f"(found with {obs.power:.0%} "
-                         f"probability at alpha = {obs.alpha:g}); it would move a test length by at most "
-                         f"{row.largest_undetected_length_error_mm:.2g} mm.")
-    return table, notes
-
-
-def _check_units(session, stations, T_mean, q, lever_arm) -> None:
-    """The tracker's distances between stations against the rig's: a ratio near 1000 or 1/1000 (or 25.4) is
-    a file in other units, named as such rather than judged as a length error of the rig."""
-    p = _smr_points(T_mean, lever_arm)
-    i, j = np.triu_indices(len(q), 1)
-    d_rig, d_ref = np.linalg.norm(p[i] - p[j], axis=1), np.linalg.norm(q[i] - q[j], axis=1)
-    keep = d_rig > 100.0
-    if not keep.any():
-        return
-    ratio = float(np.median(d_ref[keep] / d_rig[keep]))
-    for factor, unit in ((1e-3, "metres"), (1 / 25.4, "inches"), (1e3, "micrometres")):
-        if abs(ratio / factor - 1.0) < 0.05:
-            where = (session.path / "reference" / "laser_tracker.csv") if session.path is not None else "session"
-            raise InputError(where, f"the tracker's distances between stations are {ratio:.4g} times the rig's",
-                             field="x_mm, y_mm, z_mm", expected="the SMR centres in mm",
-                             hint=f"The export looks like {unit}: convert it to mm (docs/formats.md, reference "
-                                  "exports: a length_unit)")
 
 
 def run(spec: ProtocolSpec, session=None, progress=None, executor=None) -> ProtocolResult:
@@ -493,7 +237,7 @@ def run(spec: ProtocolSpec, session=None, progress=None, executor=None) -> Proto
 
 
 def figure_length_errors(result):
-    from ..figures import OURS, PAPER, legend_below, plt
+    from ...figures import OURS, PAPER, legend_below, plt
     t = result.tables["lengths"]
     fig, ax = plt.subplots(figsize=(8, 3.4))
     x = t["length"].to_numpy()
