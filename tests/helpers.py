@@ -1,14 +1,32 @@
 """Helpers the tests share: the command line run in this process, a real headless Chromium, a laboratory's
-signing identity, OpenSSL's verdict on a signature and a local time-stamping authority."""
+signing identity, OpenSSL's verdict on a signature, a local time-stamping authority and the project's wheel."""
 
 import contextlib
 import io
 import os
 import shutil
+import subprocess
+import sys
+import tempfile
 import time
 from pathlib import Path
 
 import pytest
+
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def build_wheel(folder: Path) -> Path:
+    """The project's wheel built by pip into ``folder``. One build at a time on the machine: pip builds in the
+    source tree (its ``build/`` and ``.egg-info``), and two builds side by side (two test workers) broke one."""
+    import fcntl
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(Path(tempfile.gettempdir()) / "rigval-wheel-build.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(folder), str(ROOT)],
+                       check=True, capture_output=True)
+    return next(folder.glob("rigval-*.whl"))
 
 
 def run_cli(*args, cwd=None, env=None):

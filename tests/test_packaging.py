@@ -11,6 +11,8 @@ from pathlib import Path
 
 import pytest
 
+from helpers import build_wheel
+
 ROOT = Path(__file__).resolve().parents[1]
 IMPORTS = "import configobj, validate; import rigval; assert validate.__file__ != rigval.__file__"
 
@@ -19,10 +21,7 @@ IMPORTS = "import configobj, validate; import rigval; assert validate.__file__ !
 def lab(tmp_path_factory):
     """A fresh venv with the wheel installed first and configobj second; returns helpers."""
     base = tmp_path_factory.mktemp("lab")
-    wheels = base / "wheels"
-    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(wheels), str(ROOT)],
-                   check=True, cwd=base)
-    wheel = next(wheels.glob("rigval-*.whl"))
+    wheel = build_wheel(base / "wheels")
     env_dir = base / "venv"
     subprocess.run([sys.executable, "-m", "venv", str(env_dir)], check=True)
     bin_dir = env_dir / "bin"

@@ -8,6 +8,7 @@ import pandas as pd
 import pytest
 import yaml
 
+from helpers import build_wheel
 from rigval.io import InputError
 from rigval.metrology.decision import CONFORMS, DOES_NOT_CONFORM
 from rigval.protocols import ProtocolResult, find_protocol_file, load_spec, registry, run_protocol, schemas
@@ -140,9 +141,7 @@ def test_bad_protocol_file_is_rejected_naming_the_key(tmp_path, mutate, field):
 @pytest.mark.slow
 def test_protocols_are_found_by_name_after_a_non_editable_install(tmp_path):
     wheel_dir, target = tmp_path / "wheel", tmp_path / "site"
-    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(wheel_dir), str(ROOT)],
-                   check=True, capture_output=True)
-    whl = next(wheel_dir.glob("*.whl"))
+    whl = build_wheel(wheel_dir)
     subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(target), str(whl)],
                    check=True, capture_output=True)
     code = ("import rigval.protocols as p; print(p.find_protocol_file('distance')); "
