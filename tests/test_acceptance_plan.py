@@ -114,13 +114,14 @@ def test_a_lab_that_refuses_expired_instruments_gets_no_run_on_one(tmp_path, cap
 @pytest.mark.slow
 def test_the_acceptance_runs_its_protocols_side_by_side_with_the_same_results(tmp_path):
     """--workers reaches the main job: with 2 worker processes the plan's protocols run side by side, and give
-    the tables of a run in this process to the last bit (the error simulation's Monte Carlo included), except
-    the processing rates the operating-speed protocol measures; it ran alone in both, as its provenance says;
-    each result records what ran it."""
+    the tables of a run in this process to the last bit (the error simulation's Monte Carlo and the distance
+    protocol's tests included: this process's BLAS runs one thread as the workers' do), except the processing
+    rates the operating-speed protocol measures; it ran alone in both, as its provenance says; each result
+    records what ran it."""
     import pandas as pd
     import yaml
     plan = _plan_with(tmp_path, lambda lab: None)
-    names = ["static_repeatability", "operating_speed", "error_simulation"]
+    names = ["static_repeatability", "distance", "operating_speed", "error_simulation"]
     plan.write_text(yaml.safe_dump({**yaml.safe_load(plan.read_text()), "protocols": names}))
     tables = {}
     for workers in (1, 2):

@@ -132,3 +132,24 @@ def test_after_the_warm_up_tracking_a_session_compiles_no_kernel_of_the_estimato
             "rigval.estimator.tracking.correspondence.match_by_group"} <= set(warmed)
     later = run("track", str(tmp_path / "session"))
     assert [name for name in later if name.startswith("rigval.estimator.")] == []
+
+
+@pytest.mark.slow
+def test_the_main_job_gives_the_same_tables_with_one_worker_and_two_where_blas_may_use_two_threads(tmp_path):
+    """``rigval acceptance`` in a shell whose environment lets BLAS use 2 threads (as a user's does): with one
+    worker (everything in the command's process) and with two, every table of every result is the same to the
+    last bit, but the processing rates the operating-speed protocol measures. Before the command's own BLAS ran
+    one thread as its workers' do, the distance protocol's intrinsic check differed in its tenth digit."""
+    import pandas as pd
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "2", "OMP_NUM_THREADS": "2", "MKL_NUM_THREADS": "2"}
+    for w in (1, 2):
+        r = subprocess.run([sys.executable, "-m", "rigval", "acceptance", "--no-history", "--workers", str(w),
+                            "--out", str(tmp_path / f"w{w}")], capture_output=True, text=True, env=env, timeout=900)
+        assert r.returncode == 0, r.stderr
+    tables = sorted((tmp_path / "w1" / "results").rglob("*.csv"))
+    assert len(tables) > 10
+    for one in tables:
+        a = pd.read_csv(one, float_precision="round_trip")
+        b = pd.read_csv(tmp_path / "w2" / one.relative_to(tmp_path / "w1"), float_precision="round_trip")
+        rates = [c for c in a.columns if c.startswith("fps_") or c.endswith("_fps")]
+        pd.testing.assert_frame_equal(a.drop(columns=rates), b.drop(columns=rates), check_exact=True, obj=str(one))

@@ -50,6 +50,11 @@ def default_workers() -> int:
 def executor(workers: int | None = None, scheduler: str | None = None, warm_up=()):
     """Yield ``(executor, ExecutorInfo)``.
 
+    With local workers (or one, in this process) this process's BLAS runs one thread inside the block, as each
+    worker's does (:func:`_start_worker`): a matrix product summed by two threads differs in its last bits from
+    one summed by one, and a result would then depend on which process computed it (one p-value of the main
+    job differed in its tenth digit between one worker and two).
+
     Parameters
     ----------
     workers : local worker processes (default: the machine's cores); 1 runs in this process.
@@ -78,12 +83,14 @@ def executor(workers: int | None = None, scheduler: str | None = None, warm_up=(
             client.close()
         return
     n = default_workers() if workers is None else int(workers)
-    if n <= 1:
-        yield SerialExecutor(), ExecutorInfo("serial", 1)
-        return
-    with ProcessPoolExecutor(max_workers=n, initializer=_start_worker, initargs=(os.getpid(),)) as ex:
-        yield (_WarmingPool(ex, [ex.submit(task) for task in warm_up]) if warm_up else ex), \
-            ExecutorInfo("processes", n)
+    from threadpoolctl import threadpool_limits
+    with threadpool_limits(limits=1):       # this process too, as every worker: the same sums whichever runs a task
+        if n <= 1:
+            yield SerialExecutor(), ExecutorInfo("serial", 1)
+            return
+        with ProcessPoolExecutor(max_workers=n, initializer=_start_worker, initargs=(os.getpid(),)) as ex:
+            yield (_WarmingPool(ex, [ex.submit(task) for task in warm_up]) if warm_up else ex), \
+                ExecutorInfo("processes", n)
 
 
 class _WarmingPool(Executor):
