@@ -149,7 +149,7 @@ def test_the_main_job_gives_the_same_tables_with_one_worker_and_two_where_blas_m
     tables = sorted((tmp_path / "w1" / "results").rglob("*.csv"))
     assert len(tables) > 10
     for one in tables:
-        a = pd.read_csv(one, float_precision="round_trip")
-        b = pd.read_csv(tmp_path / "w2" / one.relative_to(tmp_path / "w1"), float_precision="round_trip")
+        a = pd.read_csv(one)
+        b = pd.read_csv(tmp_path / "w2" / one.relative_to(tmp_path / "w1"))
         rates = [c for c in a.columns if c.startswith("fps_") or c.endswith("_fps")]
         pd.testing.assert_frame_equal(a.drop(columns=rates), b.drop(columns=rates), check_exact=True, obj=str(one))
