@@ -9,7 +9,8 @@ import numpy as np
 
 from ...compiled import kernel
 from .spot_fit import fit_gaussian
-from .spot_flags import FLAG_SATURATED, FLAG_TRUNCATED, FLAG_ELONGATED, FLAG_TOO_LARGE, FLAG_TOO_SMALL, FLAG_NOT_FOUND, FLAG_BLENDED, FLAG_FIT_FAILED, FLAG_CLIPPED, FLAG_BLOOMED
+from .spot_flags import (FLAG_BLENDED, FLAG_BLOOMED, FLAG_CLIPPED, FLAG_ELONGATED, FLAG_FIT_FAILED, FLAG_NOT_FOUND,
+                         FLAG_SATURATED, FLAG_TOO_LARGE, FLAG_TOO_SMALL, FLAG_TRUNCATED)
 
 BLOOM_ASPECT = 3.0        # saturated rows at least this many times the saturated columns ...
 BLOOM_MIN_ROWS = 5        # ... and at least this many rows

@@ -140,8 +140,6 @@ def _saturation(image: np.ndarray, cfg: SpotConfig) -> float:
     return float(np.iinfo(image.dtype).max) if np.issubdtype(image.dtype, np.integer) else np.inf
 
 
-
-
 def _params(cfg: "SpotConfig", sat: float, noise: float) -> np.ndarray:
     """The kernel's parameter vector, slot ``P_*`` holding what its name says: the configuration's figures,
     the saturation level and the background noise (DN); an unstated gain is 0, an unstated read noise -1."""

@@ -116,8 +116,6 @@ def _failed(status, message, rig, m) -> ResectionResult:
                            0, status, message, dropped=np.zeros(m, bool), outliers=np.zeros(m, bool))
 
 
-
-
 @dataclass(frozen=True)
 class ResectionOptions:
     """How :func:`resect` solves: the loss, the tests, the stopping rule and the fall-backs.

@@ -42,8 +42,6 @@ from ..statuses import (STATUSES, STATUS_INITIALIZED, STATUS_LOST, STATUS_REINIT
                        STATUS_TRACKED)
 
 
-
-
 @dataclass
 class TrackerConfig(ConfigMixin):
     """Parameters of the tracker (px, s)."""
@@ -82,7 +80,6 @@ class TrackerConfig(ConfigMixin):
             raise ValueError(f"motion_model {self.motion_model!r}; expected one of {MODELS}")
         if self.loss not in LOSS_CHOICES:
             raise ValueError(f"loss {self.loss!r}; expected one of {list(LOSS_CHOICES)}")
-
 
 
 class Tracker:
