@@ -24,7 +24,7 @@ from ...geometry.rig import Rig
 from ...geometry.transforms import make_transform
 from .absolute_pose import consensus_pose, reprojection_errors, single_camera_pose
 from .collinearity import ObservationProblem
-from .robust_fit import Fit, attempt
+from .robust_fit import AttemptSettings, Fit, LMStatus, attempt
 from ..dense import scaled_condition
 from .pose_covariance import TO_REPORTED, observation_sigma
 from .snooping import chi2_limit
@@ -244,10 +244,13 @@ def resect(rig: Rig, camera_index, uv, points_world, T_world_rig_prior=None, *, 
     def weights(R, t):
         return 1.0 / observation_sigma(None if sig_all is None else sig_all[keep], psig, problem, R, t) ** 2
 
+    settings = AttemptSettings(first_loss=0, loss_scale=loss_scale, snoop=True, sigma_known=sigma_known, q_obs=q_obs,
+                               min_points=min_points, max_iterations=max_iterations, xtol_mm=xtol_mm,
+                               ftol_rel=ftol_rel)
+
     def run(T, first_loss, snoop, used=None):
         R, t = np.ascontiguousarray(T[:3, :3], float), np.ascontiguousarray(T[:3, 3], float)
-        return attempt(problem, R, t, weights(R, t), first_loss, loss_scale, snoop, sigma_known, q_obs,
-                        min_points, max_iterations, xtol_mm, ftol_rel, used)
+        return attempt(problem, R, t, weights(R, t), settings._replace(first_loss=first_loss, snoop=snoop), used)
 
     def better(a, b):
         if b is None:
@@ -270,10 +273,9 @@ def resect(rig: Rig, camera_index, uv, points_world, T_world_rig_prior=None, *, 
                 fit = better(fit, run(start, LOSSES[Loss.CAUCHY], snoop=True))
         if consensus and (fit is None or not fit.accepted(m, min_points, limit)):
             def refine(T, inliers):
-                f = attempt(problem.subset(inliers), T[:3, :3].copy(), T[:3, 3].copy(),
-                             np.ones(int(inliers.sum())), 0, loss_scale, False, False, np.inf, min_points,
-                             max_iterations, xtol_mm, ftol_rel)
-                return None if f is None or f.code != 0 else make_transform(f.R, f.t)
+                f = attempt(problem.subset(inliers), T[:3, :3].copy(), T[:3, 3].copy(), np.ones(int(inliers.sum())),
+                            settings._replace(snoop=False, sigma_known=False, q_obs=np.inf))
+                return None if f is None or f.code != LMStatus.CONVERGED else make_transform(f.R, f.t)
             T_cons, inliers = consensus_pose(rig, problem.idx, problem.uv, problem.X, seed=seed, refine=refine)
             if T_cons is not None:
                 fit = better(fit, run(T_cons, 0, snoop=True, used=inliers))
@@ -343,7 +345,8 @@ def _result(rig, problem, fit: Fit, keep, finite, m_all, sigma_known, limit, min
 
 
 _REPORTED_OUTER = np.outer(TO_REPORTED, TO_REPORTED)
-_LM_STATUS = {0: STATUS_CONVERGED, 1: STATUS_MAX_ITERATIONS, 2: STATUS_SINGULAR, 4: STATUS_DAMPED_OUT}
+_LM_STATUS = {LMStatus.CONVERGED: STATUS_CONVERGED, LMStatus.MAX_ITERATIONS: STATUS_MAX_ITERATIONS,
+              LMStatus.SINGULAR: STATUS_SINGULAR, LMStatus.DAMPED_OUT: STATUS_DAMPED_OUT}
 _LM_MESSAGE = {STATUS_MAX_ITERATIONS: "stopped after {it} iterations without converging",
                STATUS_SINGULAR: "the normal matrix became singular at iteration {it}",
                STATUS_DAMPED_OUT: "no damped step lowered the cost after iteration {it}"}

@@ -4,7 +4,9 @@ chooses the attempts and makes the result."""
 
 from __future__ import annotations
 
+from collections import namedtuple
 from dataclasses import dataclass
+from enum import IntEnum
 
 import numpy as np
 
@@ -13,6 +15,27 @@ from ...geometry.transforms import rodrigues
 from ..dense import inverse6, matmul3, median, solve6
 from .collinearity import ObservationProblem, all_rows, rig_system
 from .snooping import observation_test
+
+
+class LMStatus(IntEnum):
+    """How :func:`levenberg_marquardt` ended (compiled code returns these members)."""
+    CONVERGED = 0
+    MAX_ITERATIONS = 1
+    SINGULAR = 2           # the normal matrix could not be solved
+    BEHIND_AT_START = 3    # a point behind its camera at the start
+    DAMPED_OUT = 4         # no damped step lowers the cost
+
+
+#: how one robust attempt fits (:func:`attempt`): the first loss (an index of ``collinearity.LOSS_*``), its
+#: threshold in sigmas, whether to snoop, whether the image sigma is known (else the variance factor is
+#: estimated), the observation test's chi-square(2) limit, the fewest observations, and the stopping rule of
+#: :func:`levenberg_marquardt`
+AttemptSettings = namedtuple("AttemptSettings", "first_loss loss_scale snoop sigma_known q_obs min_points "
+                                                "max_iterations xtol_mm ftol_rel")
+
+#: what :func:`attempt_kernel` returns: ``found`` False where no fit was made, else :class:`Fit`'s fields
+AttemptOutput = namedtuple("AttemptOutput", "found R t used outliers front r w N cost iterations code Q "
+                                            "n_per_camera rms_per_camera_px n_outliers n_behind")
 
 
 @kernel
@@ -25,32 +48,31 @@ def levenberg_marquardt(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale, 
     it predicts (g' step / 2) is below ``ftol_rel`` of the cost: then the pose is at the
     minimum to floating-point precision even where one direction is weakly determined and its
     steps jitter above ``xtol_mm``. Returns (R, t, cost, N, w, iterations, status) with ``w`` the
-    weights at the returned pose and status 0 converged, 1 iteration limit, 2 singular normal
-    matrix, 3 a point behind its camera at the start, 4 damping gave up (no step lowers the cost).
+    weights at the returned pose and status an :class:`LMStatus`.
     """
     m = X.shape[0]
     r, J, w = np.empty((m, 2)), np.empty((m, 2, 6)), np.empty(m)
     N, g = np.empty((6, 6)), np.empty(6)
     cost = rig_system(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale, r, J, w, N, g)
     if not np.isfinite(cost):
-        return R, t, cost, N, w, 0, 3
+        return R, t, cost, N, w, 0, LMStatus.BEHIND_AT_START
     rt, Jt, wt = np.empty((m, 2)), np.empty((m, 2, 6)), np.empty(m)
     Nt, gt = np.empty((6, 6)), np.empty(6)
     dR = np.empty((3, 3))
     lam = 0.0
-    status = 1
+    status = LMStatus.MAX_ITERATIONS
     it = 0
     for it in range(1, max_iterations + 1):
         step, ok = solve6(N, g, 1e-15)                 # r = obs - proj, so J step = r
         if not ok:
-            status = 2
+            status = LMStatus.SINGULAR
             break
         moved = np.sqrt(step[0] ** 2 + step[1] ** 2 + step[2] ** 2) * 1000.0 + \
             np.sqrt(step[3] ** 2 + step[4] ** 2 + step[5] ** 2)
         predicted = 0.5 * (g[0] * step[0] + g[1] * step[1] + g[2] * step[2] + g[3] * step[3] + g[4] * step[4]
                            + g[5] * step[5])
         if moved < xtol_mm or predicted <= ftol_rel * cost:
-            status = 0
+            status = LMStatus.CONVERGED
             break
         if lam > 0.0:
             A = N.copy()
@@ -70,7 +92,7 @@ def levenberg_marquardt(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale, 
         else:
             lam = max(1e-4, lam * 10.0)
             if lam > 1e10:
-                status = 4
+                status = LMStatus.DAMPED_OUT
                 break
     return R, t, cost, N, w, it, status
 
@@ -88,7 +110,7 @@ class Fit:
     N: np.ndarray
     cost: float
     iterations: int
-    code: int                   # the LM's status code
+    code: LMStatus
     Q: np.ndarray               # inverse of N
     n_per_camera: np.ndarray    # (C,) observations used per camera
     rms_per_camera_px: np.ndarray
@@ -98,20 +120,20 @@ class Fit:
 
     def accepted(self, n_usable: int, min_points: int, variance_limit) -> bool:
         n = self.n_used
-        return (self.code == 0 and n >= max(min_points, 0.5 * n_usable)
+        return (self.code == LMStatus.CONVERGED and n >= max(min_points, 0.5 * n_usable)
                 and (variance_limit is None or self.cost <= variance_limit(2 * n - 6)))
 
 
 @kernel
-def attempt_kernel(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, used_in, has_used, first_loss, loss_scale, snoop,
-                    sigma_known, q_obs, min_points, max_iterations, xtol_mm, ftol_rel, n_cameras):
-    """The whole of :func:`attempt` in one compiled call; ``found`` False where no fit was made. The fit
-    comes with its observations used per camera, their RMS residual length, px, and the counts of
-    outliers and of observations behind their camera.
+def attempt_kernel(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, used_in, has_used, settings, n_cameras):
+    """The whole of :func:`attempt` in one compiled call, as ``settings`` (:data:`AttemptSettings`) say: an
+    :data:`AttemptOutput`. The fit comes with its observations used per camera, their RMS residual length,
+    px, and the counts of outliers and of observations behind their camera.
 
     Written as loops over the observations: array expressions would each bring numba's shape checks
     and their error messages to compile.
     """
+    snoop, sigma_known, q_obs, min_points = settings.snoop, settings.sigma_known, settings.q_obs, settings.min_points
     m = X.shape[0]
     r = np.empty((m, 2))
     J = np.empty((m, 2, 6))
@@ -134,10 +156,10 @@ def attempt_kernel(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, used_in, has_used,
             for n in range(m):
                 used[n] = front[n] and r[n, 0] ** 2 + r[n, 1] ** 2 <= limit
     found = False
-    loss, total = first_loss, 0
+    loss, total = settings.first_loss, 0
     fit_used, fit_out, fit_front, fit_r, fit_w = used, used, front, r, np.zeros(m)
     fit_N, fit_Q = np.zeros((6, 6)), np.zeros((6, 6))
-    fit_R, fit_t, fit_cost, fit_total, fit_code = R, t, 0.0, 0, 0
+    fit_R, fit_t, fit_cost, fit_total, fit_code = R, t, 0.0, 0, LMStatus.CONVERGED
     for _ in range(10):
         n_used = 0
         for n in range(m):
@@ -158,7 +180,8 @@ def attempt_kernel(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, used_in, has_used,
             X_s[k, 0], X_s[k, 1], X_s[k, 2] = X[n, 0], X[n, 1], X[n, 2]
             uv_s[k, 0], uv_s[k, 1] = uv[n, 0], uv[n, 1]
         R, t, cost, N, w_s, it, code = levenberg_marquardt(R, t, R_cr, t_cr, idx_s, X_s, uv_s, f, c, d, w0_s, loss,
-                                                            loss_scale, max_iterations, xtol_mm, ftol_rel)
+                                                            settings.loss_scale, settings.max_iterations,
+                                                            settings.xtol_mm, settings.ftol_rel)
         total += it
         w = np.zeros(m)
         for k in range(n_used):
@@ -194,7 +217,7 @@ def attempt_kernel(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, used_in, has_used,
         found = True
         fit_R, fit_t, fit_used, fit_out, fit_front, fit_r, fit_w = R, t, used, outliers, front, r, w
         fit_N, fit_cost, fit_total, fit_code, fit_Q = N, cost, total, code, Q
-        if code != 0 or not snoop:
+        if code != LMStatus.CONVERGED or not snoop:
             break
         if loss == 0 and same:
             break
@@ -210,33 +233,35 @@ def attempt_kernel(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, used_in, has_used,
         n_behind += not fit_front[n]
     for k in range(n_cameras):
         rms[k] = np.sqrt(rms[k] / n_per[k]) if n_per[k] > 0 else np.nan
-    return (found, fit_R, fit_t, fit_used, fit_out, fit_front, fit_r, fit_w, fit_N, fit_cost, fit_total, fit_code,
-            fit_Q, n_per, rms, n_out, n_behind)
+    return AttemptOutput(found, fit_R, fit_t, fit_used, fit_out, fit_front, fit_r, fit_w, fit_N, fit_cost, fit_total,
+                         fit_code, fit_Q, n_per, rms, n_out, n_behind)
 
 
-def attempt(problem: ObservationProblem, R, t, w0, first_loss: int, loss_scale, snoop: bool, sigma_known: bool,
-             q_obs: float, min_points: int, max_iterations, xtol_mm, ftol_rel, used=None) -> Fit | None:
-    """Fit from (R, t); with ``snoop``, remove the observations whose test fails and refit (least
-    squares), re-admitting any that pass again, until the set is stable.
+def attempt(problem: ObservationProblem, R, t, w0, settings: AttemptSettings, used=None) -> Fit | None:
+    """Fit from (R, t) as ``settings`` say; with ``settings.snoop``, remove the observations whose test fails
+    and refit (least squares), re-admitting any that pass again, until the set is stable.
 
-    The first fit uses ``used`` (default: the observations in front of their cameras, and with
-    ``snoop`` only those whose residual at the start is below ten times the median or 50 px: a
-    gross error, e.g. a label naming an LED near a camera's image plane, would dominate the first
-    fit; its test may re-admit it later). One compiled call (:func:`attempt_kernel`).
+    The first fit uses ``used`` (default: the observations in front of their cameras, and when snooping only
+    those whose residual at the start is below ten times the median or 50 px: a gross error, e.g. a label
+    naming an LED near a camera's image plane, would dominate the first fit; its test may re-admit it
+    later). One compiled call (:func:`attempt_kernel`).
     """
     p = problem
     has_used = used is not None
+    s = settings
+    settings = AttemptSettings(int(s.first_loss), float(s.loss_scale), bool(s.snoop), bool(s.sigma_known),
+                               float(s.q_obs), int(s.min_points), int(s.max_iterations), float(s.xtol_mm),
+                               float(s.ftol_rel))
     out = attempt_kernel(
         np.ascontiguousarray(R, dtype=float), np.ascontiguousarray(t, dtype=float), p.R_cr, p.t_cr, p.idx, p.X, p.uv,
         p.f, p.c, p.d, np.ascontiguousarray(w0, dtype=float),
-        np.ascontiguousarray(used, dtype=np.bool_) if has_used else _NO_MASK, has_used, int(first_loss),
-        float(loss_scale), bool(snoop), bool(sigma_known), float(q_obs), int(min_points), int(max_iterations),
-        float(xtol_mm), float(ftol_rel), int(p.R_cr.shape[0]))
-    if not out[0]:
+        np.ascontiguousarray(used, dtype=np.bool_) if has_used else _NO_MASK, has_used, settings,
+        int(p.R_cr.shape[0]))
+    if not out.found:
         return None
-    R, t, used, outliers, front, r, w, N, cost, total, code, Q, n_per, rms, n_out, n_behind = out[1:]
-    return Fit(R, t, used, outliers, front, r, w, N, float(cost), int(total), int(code), Q, n_per, rms,
-                int(n_per.sum()), int(n_out), int(n_behind))
+    return Fit(out.R, out.t, out.used, out.outliers, out.front, out.r, out.w, out.N, float(out.cost),
+               int(out.iterations), LMStatus(out.code), out.Q, out.n_per_camera, out.rms_per_camera_px,
+               int(out.n_per_camera.sum()), int(out.n_outliers), int(out.n_behind))
 
 
 _NO_MASK = np.zeros(0, np.bool_)
