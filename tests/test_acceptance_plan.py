@@ -117,9 +117,11 @@ def test_the_acceptance_runs_its_protocols_side_by_side_with_the_same_results(tm
     the tables of a run in this process to the last bit (the error simulation's Monte Carlo and the distance
     protocol's tests included: this process's BLAS runs one thread as the workers' do), except the processing
     rates the operating-speed protocol measures; it ran alone in both, as its provenance says; each result
-    records what ran it."""
+    records what ran it. The report's figures, drawn as each result came, are those of a report of
+    the saved run."""
     import pandas as pd
     import yaml
+    from rigval.report.render import render_html
     plan = _plan_with(tmp_path, lambda lab: None)
     names = ["static_repeatability", "distance", "operating_speed", "error_simulation"]
     plan.write_text(yaml.safe_dump({**yaml.safe_load(plan.read_text()), "protocols": names}))
@@ -135,6 +137,9 @@ def test_the_acceptance_runs_its_protocols_side_by_side_with_the_same_results(tm
                                                 {"kind": "processes", "workers": 2})
             assert ("timing" in r.provenance) == (r.protocol == "operating_speed")
         tables[workers] = {(r.protocol, name): t for r in results for name, t in r.tables.items()}
+        # the figures drawn as each result came are those a report of the saved run draws
+        acc = Acceptance.load(out)
+        assert render_html(acc, acc.info["issued"]) == (out / "report.html").read_text(encoding="utf-8")
     assert tables[1].keys() == tables[2].keys()
     for key, t in tables[1].items():
         rates = [c for c in t.columns if c.startswith("fps_")]

@@ -67,7 +67,8 @@ def run(args) -> int:
     from ..parallel import executor
     with tqdm(desc="acceptance", unit="step", disable=not sys.stderr.isatty(), leave=False) as bar, \
             executor(args.workers, args.scheduler, warm_up=warm_up.KERNELS) as (ex, ex_info):
-        acc = run_acceptance(plan, sessions, progress=bar.update, simulate=args.simulate, executor=ex)
+        acc = run_acceptance(plan, sessions, progress=bar.update, simulate=args.simulate, executor=ex,
+                             draw_figures=True)
     for r in acc.results:
         r.provenance["executor"] = ex_info.to_dict()
     report_id = issue.report_id(acc, now)
@@ -87,9 +88,10 @@ def run(args) -> int:
     if history is not None:                       # the chain's head at issue: a copy is checked against it
         head_run, head = history.head()
         acc.info["history_head"] = {"run_id": head_run, "sha256": head, "history": str(history.path.resolve())}
+    figures = {r.protocol: r.drawn_figures for r in acc.results}
     with atomic_folder(out, overwrite=args.force) as tmp:
         acc.save(tmp)
-        acc = issue.write_reports(tmp, tmp / "report.html", tmp / "report.pdf", force=True)
+        acc = issue.write_reports(tmp, tmp / "report.html", tmp / "report.pdf", force=True, figures=figures)
     run_id = None
     if history is not None:
         from ..history.record import record_results

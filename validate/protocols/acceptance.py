@@ -296,26 +296,34 @@ def _protocol_task(job) -> ProtocolResult:
     return run_protocol(spec, session)                # in a worker: its trials run there, one after another
 
 
-def _run_protocols(jobs, progress, executor) -> list:
+def _with_figures(result: ProtocolResult) -> ProtocolResult:
+    from .figures import drawn_figures
+    result.drawn_figures = drawn_figures(result.as_saved(), registry()[result.protocol])   # as a report draws them
+    return result
+
+
+def _run_protocols(jobs, progress, executor, draw: bool = False) -> list:
     """Each ``(spec, session)``'s result, in order. The protocols are independent: with an executor of
     several workers they run side by side, one per task (``progress`` then counts protocols), except those
     that time the computer (:attr:`Protocol.measures_time`), run alone afterwards; in this process each
-    spreads its own trials over ``executor``."""
+    spreads its own trials over ``executor``. ``draw``: each result's report figures drawn here as soon as it
+    is made (:attr:`ProtocolResult.drawn_figures`), while the workers go on with the others."""
     from ..parallel import SerialExecutor, ordered_map
+    finish = _with_figures if draw else (lambda result: result)
     alone = [getattr(registry()[spec.name], "measures_time", False) for spec, _ in jobs]
     if executor is None or isinstance(executor, SerialExecutor):
-        done = iter([run_protocol(*job, progress, executor=executor) for job, a in zip(jobs, alone) if not a])
+        done = iter([finish(run_protocol(*job, progress, executor=executor)) for job, a in zip(jobs, alone) if not a])
     else:
         done = []
         for result in ordered_map(executor, _protocol_task, [job for job, a in zip(jobs, alone) if not a]):
-            done.append(result)                  # all of them, before anything is timed
+            done.append(finish(result))          # all of them, before anything is timed
             if progress is not None:
                 progress(1)
         done = iter(done)
     out = []
     for job, a in zip(jobs, alone):
         if a:
-            out.append(run_protocol(*job, progress, executor=executor))
+            out.append(finish(run_protocol(*job, progress, executor=executor)))
             out[-1].provenance["timing"] = "run alone: no other protocol of the run beside it"
         else:
             out.append(next(done))
@@ -323,7 +331,7 @@ def _run_protocols(jobs, progress, executor) -> list:
 
 
 def run_acceptance(plan: Plan, sessions: dict | None = None, progress=None, simulate=None,
-                   executor=None) -> Acceptance:
+                   executor=None, draw_figures: bool = False) -> Acceptance:
     """Run the plan's protocols.
 
     Parameters
@@ -338,6 +346,9 @@ def run_acceptance(plan: Plan, sessions: dict | None = None, progress=None, simu
         workers, side by side, one protocol per task; in this process (None, or one worker) one after another,
         each spreading its independent trials (the error simulation's Monte Carlo) over it. Results never
         depend on it.
+    draw_figures : draw each result's report figures as soon as it is made, while the workers go on with the
+        other protocols (:attr:`ProtocolResult.drawn_figures`; the report of the run uses them,
+        :func:`rigval.report.issue.write_reports`).
     """
     sessions = sessions or {}
     simulate = list(simulate or [])
@@ -363,7 +374,7 @@ def run_acceptance(plan: Plan, sessions: dict | None = None, progress=None, simu
                                       "simulation was asked for"})
                 continue
         jobs.append((load_spec(name), session))
-    results = _run_protocols(jobs, progress, executor)
+    results = _run_protocols(jobs, progress, executor, draw_figures)
     plan_doc = {"name": plan.name, "version": plan.version, "title": plan.title, "protocols": plan.protocols,
                 "laboratory": plan.laboratory, "customer": plan.customer, "item": plan.item,
                 "predictions": plan.predictions,

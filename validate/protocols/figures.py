@@ -2,10 +2,14 @@
 
 Each protocol makes its own figures from its result object alone (``Protocol.figures``), importing
 ``plt`` and the colours from here when a figure is drawn, so that importing a protocol does not
-import matplotlib.
+import matplotlib. :func:`svg_text` renders a figure as the report embeds it, and :func:`drawn_figures`
+all of a result's (the acceptance draws them as soon as a result is made, while the others are computed).
 """
 
 from __future__ import annotations
+
+import base64
+import io
 
 import matplotlib
 
@@ -42,3 +46,21 @@ def plain_log_axis(ax) -> None:
     ax.yaxis.set_major_locator(ticker.LogLocator(subs=(1.0, 2.0, 5.0)))
     ax.yaxis.set_major_formatter(ticker.FuncFormatter(lambda v, _: f"{v:g}"))
     ax.yaxis.set_minor_formatter(ticker.NullFormatter())
+
+
+def svg_text(fig) -> str:
+    """The figure as SVG, base64-encoded for a data URI, and closed. Reproducible (no date in the file, fixed
+    element ids), so that the PDF stays sharp at any zoom and a re-rendered report is byte-identical. Its
+    text stays text (``svg.fonttype: none``), set by the PDF engine in the report's embedded fonts:
+    searchable, and a fifth quicker to draw than glyphs written out as paths."""
+    buf = io.BytesIO()
+    with plt.rc_context({"svg.hashsalt": "rigval", "svg.fonttype": "none"}):
+        fig.savefig(buf, format="svg", bbox_inches="tight", metadata={"Date": None, "Creator": None})
+    plt.close(fig)
+    return base64.b64encode(buf.getvalue()).decode()
+
+
+def drawn_figures(result, protocol) -> list[tuple[str, str]]:
+    """``(caption, svg_text)`` of each of ``protocol``'s figures (``Protocol.figures``) of ``result``: the
+    report's figures, drawn once, wherever the result is."""
+    return [(caption, svg_text(fn(result))) for caption, fn in (protocol.figures if protocol else ())]

@@ -79,6 +79,9 @@ class ProtocolResult:
     tables : name -> tidy DataFrame (units in the column names or a ``unit`` column);
     verdicts : statements of conformity; summary : headline numbers; provenance : the
     protocol file and its hash, the session and its hashes, seeds, software version.
+    drawn_figures : the report's figures as ``(caption, svg_text)``, when they were drawn as soon as the
+        result was made (:func:`rigval.protocols.acceptance.run_acceptance`), from the result as saved
+        (:meth:`as_saved`); never saved: a report of a saved run draws them from its tables.
     """
 
     protocol: str
@@ -90,6 +93,7 @@ class ProtocolResult:
     summary: dict = field(default_factory=dict)
     provenance: dict = field(default_factory=dict)
     notes: list = field(default_factory=list)
+    drawn_figures: list | None = field(default=None, repr=False, compare=False)
 
     @property
     def sessions(self) -> list[dict]:
@@ -119,6 +123,13 @@ class ProtocolResult:
                    "notes": self.notes}
             (tmp / "result.json").write_text(json.dumps(_jsonable(doc), indent=2, sort_keys=True))
         return folder
+
+    def as_saved(self) -> "ProtocolResult":
+        """This result as its saved files read it back (:meth:`save`, then :meth:`load`): what a report of
+        the saved run shows (its tables' numbers to 10 significant digits)."""
+        import tempfile
+        with tempfile.TemporaryDirectory(prefix="rigval-result-") as tmp:
+            return ProtocolResult.load(self.save(Path(tmp) / "result"))
 
     @classmethod
     def load(cls, folder) -> "ProtocolResult":

@@ -1,30 +1,15 @@
 """Figures of the report: each protocol's (``Protocol.figures``) and the trend control charts.
 
 :func:`figures_for` lists a result's figures with their captions, and :func:`svg_text` renders one
-as vector graphics, reproducibly (no date in the file, fixed element ids), so that the PDF stays
-sharp at any zoom and a re-rendered report is byte-identical.
+as vector graphics, reproducibly (:mod:`rigval.protocols.figures`).
 """
 
 from __future__ import annotations
 
-import io
-
 import numpy as np
 
 from ..protocols import protocol_for
-from ..protocols.figures import OTHER, OURS, plt
-
-
-def svg_text(fig) -> str:
-    """The figure as SVG, base64-encoded for a data URI. Its text stays text (``svg.fonttype: none``), set
-    by the PDF engine in the report's embedded fonts: searchable, and a fifth quicker to draw than glyphs
-    written out as paths."""
-    import base64
-    buf = io.BytesIO()
-    with plt.rc_context({"svg.hashsalt": "rigval", "svg.fonttype": "none"}):
-        fig.savefig(buf, format="svg", bbox_inches="tight", metadata={"Date": None, "Creator": None})
-    plt.close(fig)
-    return base64.b64encode(buf.getvalue()).decode()
+from ..protocols.figures import OTHER, OURS, plt, svg_text  # noqa: F401 (svg_text: the report's name for it)
 
 
 def figures_for(result) -> list:

@@ -23,15 +23,17 @@ def report_id(acc, when) -> str:
 
 
 def write_reports(acc_folder: Path, html_path: Path | None, pdf_path: Path, force: bool, final: bool = False,
-                  acc=None):
+                  acc=None, figures: dict | None = None):
     """Render the report of a saved acceptance folder to HTML and PDF (each written atomically), as issued
-    (the issue date and revision recorded in ``acceptance.json``); returns the acceptance."""
+    (the issue date and revision recorded in ``acceptance.json``); returns the acceptance. ``figures``:
+    protocol name -> its figures as drawn when its result was made (``ProtocolResult.drawn_figures``),
+    the same as those drawn from the saved results."""
     from ..io.dates import now_utc
     from ..protocols.acceptance import Acceptance
     from .render import record_attachments, render_html, render_pdf
     acc = acc or Acceptance.load(acc_folder)
     # runs saved before 0.3.0 recorded no issue date: a copy of one is issued when it is rendered
-    html = render_html(acc, acc.info.get("issued") or now_utc().isoformat(), final=final)
+    html = render_html(acc, acc.info.get("issued") or now_utc().isoformat(), final=final, figures=figures)
     pdf = render_pdf(html, record_attachments(acc_folder), signature_fields=final)
     if html_path is not None:
         with atomic_write(html_path, overwrite=force, encoding="utf-8") as fh:

@@ -141,9 +141,9 @@ def _file_name(path: str) -> str:
     return f"{Path(path).name} (built in)" if inside else Path(path).name
 
 
-def _section(r, protocol, annex: str, fig_no: int) -> dict:
-    figs = [{"number": fig_no + i + 1, "caption": caption, "svg": svg_text(fig)}
-            for i, (caption, fig) in enumerate(figures_for(r))]
+def _section(r, protocol, annex: str, fig_no: int, drawn=None) -> dict:
+    drawn = drawn if drawn is not None else [(caption, svg_text(fig)) for caption, fig in figures_for(r)]
+    figs = [{"number": fig_no + i + 1, "caption": caption, "svg": svg} for i, (caption, svg) in enumerate(drawn)]
     tables = [{"parts": presented(df, caption), "notes": [readable_text(n) for n in notes]}
               for caption, df, notes in (protocol.report_tables(r) if protocol else ())]
     return {"name": r.protocol, "version": r.version, "title": r.title, "outcome": r.outcome,
@@ -176,9 +176,10 @@ def _expired(instrument: dict, test_date) -> str | None:
             f"of test {str(test_date)[:10]}: its results rest on an instrument whose calibration had expired.")
 
 
-def context(acc, issued: str, final: bool = False) -> dict:
+def context(acc, issued: str, final: bool = False, figures: dict | None = None) -> dict:
     """Everything the template shows, from an :class:`~rigval.protocols.acceptance.Acceptance`;
-    ``final``: the issue to be signed (no DRAFT mark)."""
+    ``final``: the issue to be signed (no DRAFT mark); ``figures``: protocol name -> its figures as
+    ``(caption, svg_text)``, drawn already from the same result (drawn here otherwise)."""
     info, plan, results = acc.info, acc.plan, acc.results
     simulated = set(getattr(acc, "simulated", []))
     measured = [r for r in results if r.protocol not in simulated] or results    # what describes the item
@@ -187,7 +188,8 @@ def context(acc, issued: str, final: bool = False) -> dict:
     synthetic = any(s.get("synthetic") for r in results for s in r.sessions)
     for i, r in enumerate(results):
         protocol = protocol_for(r.protocol)
-        section = _section(r, protocol, f"A{i + 3}", sum(len(s["figures"]) for s in sections))
+        section = _section(r, protocol, f"A{i + 3}", sum(len(s["figures"]) for s in sections),
+                           (figures or {}).get(r.protocol))
         sections.append(section)
         summary.append(_protocol_summary(r, section["predicted"] or r.protocol in simulated))
         for v in r.verdicts:
@@ -381,8 +383,9 @@ def render_template(name: str, ctx: dict) -> str:
     return env.get_template(name).render(css=(template_dir() / "report.css").read_text(), **ctx)
 
 
-def render_html(acc, issued: str, final: bool = False) -> str:
-    return render_template("acceptance.html.j2", context(acc, issued, final))
+def render_html(acc, issued: str, final: bool = False, figures: dict | None = None) -> str:
+    """The report's HTML (:func:`context`)."""
+    return render_template("acceptance.html.j2", context(acc, issued, final, figures))
 
 
 def render_pdf(html: str, attachments=(), signature_fields: bool = False) -> bytes:
