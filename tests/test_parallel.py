@@ -6,6 +6,7 @@ import subprocess
 import sys
 import textwrap
 
+import numpy as np
 import pytest
 
 
@@ -102,8 +103,11 @@ COMPILE_COUNTER = textwrap.dedent("""
     if sys.argv[1] == "warm-up":
         from rigval.estimator import warm_up
         event.register("numba:compile", Count())
-        for task in warm_up.KERNELS:
+        for task in warm_up.KERNELS if len(sys.argv) == 2 else warm_up.tasks_for(sys.argv[2:]):
             task()
+    elif sys.argv[1] == "detect":
+        event.register("numba:compile", Count())
+        main(["detect", sys.argv[2], "--label", "--workers", "1", "--force"])
     else:
         main(["simulate", sys.argv[2], "--frames", "12", "--motion", "rotary_table", "--force"])
         event.register("numba:compile", Count())
@@ -112,26 +116,65 @@ COMPILE_COUNTER = textwrap.dedent("""
 """)
 
 
+def compiled_by(tmp_path, *args) -> list:
+    """The kernels a fresh process of :data:`COMPILE_COUNTER` compiles (``args``: what it does), with the compile
+    cache of ``tmp_path`` (empty at first)."""
+    import json
+    script = tmp_path / "count.py"
+    script.write_text(COMPILE_COUNTER)
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba")}
+    r = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True, env=env, timeout=600)
+    assert r.returncode == 0, r.stderr
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
 @pytest.mark.slow
 def test_after_the_warm_up_tracking_a_session_compiles_no_kernel_of_the_estimator(tmp_path):
     """With an empty compile cache, the warm-up tasks compile the kernels (counted by numba's own compile events),
     and a later process that simulates a rotary-table session and tracks it (prediction, predicted image,
     matching, robust resection) compiles none of the estimator's: every call of its kernels has the types the
     warm-up gave them, so the cache serves it."""
-    script = tmp_path / "count.py"
-    script.write_text(COMPILE_COUNTER)
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba")}
-    import json
-
-    def run(*args):
-        r = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True, env=env, timeout=600)
-        assert r.returncode == 0, r.stderr
-        return json.loads(r.stdout.strip().splitlines()[-1])
-    warmed = run("warm-up")
+    warmed = compiled_by(tmp_path, "warm-up")
     assert {"rigval.estimator.pose.robust_fit.attempt_kernel",
             "rigval.estimator.tracking.correspondence.match_by_group"} <= set(warmed)
-    later = run("track", str(tmp_path / "session"))
+    later = compiled_by(tmp_path, "track", str(tmp_path / "session"))
     assert [name for name in later if name.startswith("rigval.estimator.")] == []
+
+
+@pytest.mark.slow
+def test_after_the_warm_up_for_a_session_of_images_detecting_and_labelling_it_compiles_no_kernel(tmp_path):
+    """A session of rendered images with no prior pose: the warm-up tasks for its folder compile the spot
+    extraction for its images' type and the acquisition from the control field alone, and a later process that
+    extracts its spots and labels them (acquiring every frame without a prior) compiles none of the estimator's
+    kernels. Before, the acquisition's kernel was compiled again for the session's read-only field."""
+    from rigval.cli import main
+    session = tmp_path / "session"
+    assert main(["simulate", str(session), "--frames", "3", "--render", "3", "--force"]) == 0
+    assert "prior_pose" not in (session / "session.yaml").read_text()
+    warmed = compiled_by(tmp_path, "warm-up", str(session))
+    assert {"rigval.estimator.image.spot_windows._measure_tile_groups",
+            "rigval.estimator.tracking.acquisition._hypotheses",
+            "rigval.estimator.pose.robust_fit.attempt_kernel"} <= set(warmed)
+    later = compiled_by(tmp_path, "detect", str(session))
+    assert [name for name in later if name.startswith("rigval.estimator.")] == []
+
+
+def test_a_rig_sent_to_a_worker_gives_the_kernels_the_array_types_it_has_here():
+    """A rig pickled for a worker (with its cached per-camera arrays made already) is unpickled with those
+    arrays made again, read-only as here: compiled code sees the same types and is not compiled again for the
+    worker's writable copies (as it was: 8 s per worker on a captured lab's first run)."""
+    import pickle
+    from multiprocessing.reduction import ForkingPickler
+    import numba
+    from rigval.geometry.camera import Camera
+    from rigval.geometry.rig import Rig
+    rig = Rig([Camera(f"c{k}", 640, 480, 500.0, 500.0, 320.0, 240.0, np.zeros(5)) for k in range(2)],
+              np.tile(np.eye(4), (2, 1, 1)))
+    here = [*rig.per_camera_arrays(), rig.T_cam_rig, rig.image_sizes]
+    there = pickle.loads(ForkingPickler.dumps(rig))          # as a process pool sends it
+    sent = [*there.per_camera_arrays(), there.T_cam_rig, there.image_sizes]
+    assert [numba.typeof(a) for a in sent] == [numba.typeof(a) for a in here]
+    assert all(np.array_equal(a, b) for a, b in zip(sent, here))
 
 
 @pytest.mark.slow

@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from .common import (EXIT_INPUT, history_args, named_sessions, open_history, outcome_exit, output_args, refuse_existing,
-                     session_args, signatories, signatory_args)
+                     session_args, session_folders, signatories, signatory_args)
 
 
 def add_parser(sub) -> None:
@@ -57,18 +57,20 @@ def run(args) -> int:
     when = parse_when(args.date, "--date", latest=now) if args.date else now
     received = parse_when(args.received, "--received", latest=now).date().isoformat() if args.received else None
     plan = load_plan(args.plan)
-    sessions = named_sessions(args.session, plan.protocols, args=args)
-    refuse_expired_instruments(plan, sessions)
+    folders = session_folders(args.session, plan.protocols)
     if not args.force and refuse_existing("acceptance", args.out):
         return EXIT_INPUT
-    history = None if args.no_history else open_history(args)    # every output is checked before the work
     from tqdm import tqdm
     from ..estimator import warm_up
     from ..parallel import executor
-    with tqdm(desc="acceptance", unit="step", disable=not sys.stderr.isatty(), leave=False) as bar, \
-            executor(args.workers, args.scheduler, warm_up=warm_up.KERNELS) as (ex, ex_info):
-        acc = run_acceptance(plan, sessions, progress=bar.update, simulate=args.simulate, executor=ex,
-                             draw_figures=True)
+    # one pool reads the sessions' images and runs the protocols; it compiles what both need first
+    with executor(args.workers, args.scheduler, warm_up=warm_up.tasks_for(folders.values())) as (ex, ex_info):
+        sessions = named_sessions(args.session, plan.protocols, args=args, pool=(ex, ex_info))
+        refuse_expired_instruments(plan, sessions)
+        history = None if args.no_history else open_history(args)    # every output is checked before the work
+        with tqdm(desc="acceptance", unit="step", disable=not sys.stderr.isatty(), leave=False) as bar:
+            acc = run_acceptance(plan, sessions, progress=bar.update, simulate=args.simulate, executor=ex,
+                                 draw_figures=True)
     for r in acc.results:
         r.provenance["executor"] = ex_info.to_dict()
     report_id = issue.report_id(acc, now)

@@ -67,9 +67,10 @@ def spot_config(args):
                       read_noise_dn=getattr(args, "read_noise", None))
 
 
-def open_session(path, args, label: bool = True, stream: bool = False):
+def open_session(path, args, label: bool = True, stream: bool = False, pool=None):
     """Read a session for a command. Without a detection file (or with ``--source images``) its spots
-    come from its images (labelled by tracking when ``label``, station by station); with ``stream``
+    come from its images (labelled by tracking when ``label``, station by station), through ``pool``
+    (``(executor, ExecutorInfo)``, the command's) or a pool of ``--workers`` started for it; with ``stream``
     nothing is extracted or read in full here: the command streams the detection file or the images."""
     from ..estimator.image.detection import session_detections
     from ..io.session import read_session
@@ -87,7 +88,7 @@ def open_session(path, args, label: bool = True, stream: bool = False):
             with progress(len(session.image_sequence), "spots") as bar:
                 session_detections(session, label=label, cfg=spot_config(args),
                                    workers=getattr(args, "workers", None), scheduler=getattr(args, "scheduler", None),
-                                   progress=bar.update)
+                                   progress=bar.update, pool=pool)
     return session
 
 
@@ -108,14 +109,20 @@ def refuse_existing(command: str, *paths) -> bool:
     return False
 
 
-def named_sessions(items, allowed, flag="--session", args=None) -> dict:
-    """``NAME=FOLDER`` options to {name: session(s)}; NAME must be one of ``allowed``."""
+def named_sessions(items, allowed, flag="--session", args=None, pool=None) -> dict:
+    """``NAME=FOLDER`` options to {name: session(s)}; NAME must be one of ``allowed``; images are read
+    through ``pool`` (:func:`open_session`)."""
+    return {name: load_protocol_session(name, path, args, pool) for name, path in session_folders(items, allowed, flag).items()}
+
+
+def session_folders(items, allowed, flag="--session") -> dict:
+    """``NAME=FOLDER`` options to {name: folder}, each NAME one of ``allowed``."""
     out = {}
     for item in items or []:
         name, _, path = item.partition("=")
         if name not in allowed or not path:
             raise InputError(item, "not NAME=FOLDER", field=flag, expected=f"one of {list(allowed)} = a session folder")
-        out[name] = load_protocol_session(name, path, args)
+        out[name] = path
     return out
 
 
@@ -124,13 +131,13 @@ def outcome_exit(outcome: str) -> int:
     return EXIT_OK if outcome == CONFORMS else EXIT_FAILED if outcome == DOES_NOT_CONFORM else EXIT_INCONCLUSIVE
 
 
-def load_protocol_session(name: str, path, args=None):
+def load_protocol_session(name: str, path, args=None, pool=None):
     """The session(s) protocol ``name`` runs on: None (its synthetic scenario), else what the protocol
-    loads from the folder ``path`` (``Protocol.load_session``)."""
+    loads from the folder ``path`` (``Protocol.load_session``), its images read through ``pool``."""
     if path is None:
         return None
     from ..protocols import protocol_for
-    return protocol_for(name).load_session(path, lambda folder: open_session(folder, args))
+    return protocol_for(name).load_session(path, lambda folder: open_session(folder, args, pool=pool))
 
 
 def signatories(args) -> dict:

@@ -16,10 +16,18 @@ pool takes its first task (:func:`rigval.parallel.executor`, ``warm_up=``):
 The two took 10.3 s and 13.8 s side by side on the main job's first run before the projection moved
 from the second to the first (2 cores; one worker compiling everything: 16-18 s).
 
+A run on sessions of images (:func:`tasks_for`) compiles the spot extraction for its images' type (21 s in
+one process) before the small kernels and the tracking's on one worker, and the robust resection before the
+acquisition without a prior (12 s) on the other; before, every worker compiled the spot extraction itself
+after the warm-up, and the command's process the acquisition.
+
 With a filled cache each task takes milliseconds. No result depends on them.
 """
 
 from __future__ import annotations
+
+import functools
+from pathlib import Path
 
 import numpy as np
 
@@ -79,5 +87,67 @@ def leaves_and_tracking():
     rotvec_to_matrix(np.zeros((2, 3)))
 
 
+
+def _tiny_image(dtype) -> np.ndarray:
+    """A 64 x 64 frame of ``dtype`` with two bright round spots (sigma 1.3 px) on a background of 100 DN."""
+    y, x = np.mgrid[0:64, 0:64]
+    image = np.full((64, 64), 100.0)
+    for u, v in ((20.3, 30.7), (45.1, 15.2)):
+        image += 150.0 * np.exp(-((x - u) ** 2 + (y - v) ** 2) / (2 * 1.3 ** 2))
+    return image.astype(dtype)
+
+
+def images_and_tracking(dtypes=("uint16",)):
+    """Compile the spot extraction for images of each of ``dtypes`` (a full frame, then tracking's windows
+    around predicted spots), then :func:`leaves_and_tracking`."""
+    from .image.spots import extract_spots, extract_spots_roi
+    for dtype in dtypes:
+        image = _tiny_image(np.dtype(dtype))
+        extract_spots(image)
+        extract_spots_roi(image, np.array([[20.0, 31.0], [45.0, 15.0]]))
+    leaves_and_tracking()
+
+
+def resection_and_acquisition():
+    """:func:`resection`, then the acquisition without a prior (P3P on a base of three spots of a camera)."""
+    from ..geometry.rig import ControlField
+    from .tracking.acquisition import AcquisitionConfig, base_hypotheses
+    resection()
+    rig, idx, uv, X = _tiny_scene()
+    base_hypotheses(rig, ControlField(np.arange(len(X)).astype(str), X, np.ones((len(X), 3))), 0, uv[:3], uv[3:8],
+                    AcquisitionConfig())
+
+
 #: the tasks, one per worker, that :func:`rigval.parallel.executor` runs first
 KERNELS = (resection, leaves_and_tracking)
+
+
+def tasks_for(folders) -> tuple:
+    """The warm-up tasks of a run on the session folders ``folders`` (each a session, or a folder of
+    sessions, as ``--session`` names them): :data:`KERNELS`; where a session has images, the spot extraction
+    for the type of its first image, then the small kernels and the tracking's on one worker
+    (:func:`images_and_tracking`), while the other compiles the resection and the acquisition without a prior
+    (:func:`resection_and_acquisition`). A folder that cannot be read adds nothing (reading it for the run
+    says why)."""
+    dtypes = sorted({d for folder in folders for d in _image_dtypes(Path(folder))})
+    return KERNELS if not dtypes else (functools.partial(images_and_tracking, tuple(dtypes)),
+                                       resection_and_acquisition)
+
+
+def _image_dtypes(folder: Path) -> set:
+    """The type of the first image of each session in ``folder`` (itself a session, or its sub-folders)."""
+    from ..io.errors import InputError
+    from ..io.images import read_frame_images
+    from ..io.session import read_session
+    found = set()
+    for session_folder in [folder] if (folder / "session.yaml").is_file() else sorted(folder.glob("*/session.yaml")):
+        session_folder = session_folder if session_folder.is_dir() else session_folder.parent
+        try:
+            sequence = read_session(session_folder, load_images=False, load_detections=False).image_sequence
+            where = next((w for _, _, w in sequence.tasks() if w), None) if sequence is not None else None
+            if where:
+                first = next(iter(where))
+                found.add(read_frame_images({first: where[first]})[first].dtype.name)
+        except (InputError, OSError, ValueError):
+            continue
+    return found

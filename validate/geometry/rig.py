@@ -47,6 +47,13 @@ class Rig:
             name = names[int(np.flatnonzero(~rigid)[0])]
             raise ValueError(f"camera {name!r}: T_rig_cam is not a rigid transform")
 
+    def __getstate__(self) -> dict:
+        """The rig without its cached arrays: a process that unpickles it makes them again, read-only as
+        everywhere (an unpickled array is writable, and compiled code would take it for another type and
+        compile again)."""
+        cached = {name for name, v in vars(type(self)).items() if isinstance(v, cached_property)}
+        return {k: v for k, v in self.__dict__.items() if k not in cached}
+
     @property
     def names(self) -> list[str]:
         return [c.name for c in self.cameras]

@@ -10,6 +10,8 @@ from the control field alone, so that image sessions feed everything that needs 
 
 from __future__ import annotations
 
+import contextlib
+
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -196,7 +198,7 @@ def _doubtful_frames(det: pd.DataFrame) -> np.ndarray:
 
 
 def session_detections(session, *, label: bool = True, cfg: SpotConfig | None = None, workers: int | None = None,
-                       scheduler: str | None = None, progress=None) -> dict:
+                       scheduler: str | None = None, progress=None, pool=None) -> dict:
     """Give an image session its detections: ``session.detections`` from its images when it has none.
 
     Spots are extracted through :func:`rigval.parallel.executor` (``workers`` local processes, or a
@@ -207,7 +209,9 @@ def session_detections(session, *, label: bool = True, cfg: SpotConfig | None = 
     provenance of results: ``{}`` when the session already had detections, else the extraction
     parameters, the executor, the frame count, the per-camera quality figures and the labelling, with
     ``hints``: what the cameras identified alone say of frames the rig could not identify
-    (:func:`rigval.estimator.tracking.camera_alone.identification_hints`).
+    (:func:`rigval.estimator.tracking.camera_alone.identification_hints`). ``pool``: ``(executor,
+    ExecutorInfo)`` of a pool started already (as :func:`rigval.parallel.executor` yields them), shared with
+    the caller's other work, instead of one of ``workers`` or at ``scheduler`` started here.
     """
     from ...io.session import segments
     from ...parallel import executor
@@ -217,7 +221,7 @@ def session_detections(session, *, label: bool = True, cfg: SpotConfig | None = 
         return {}
     cfg = cfg or SpotConfig()
     configs = camera_spot_configs(session.rig, cfg)
-    with executor(workers, scheduler) as (ex, info):
+    with (contextlib.nullcontext(pool) if pool is not None else executor(workers, scheduler)) as (ex, info):
         results = detect_sequence(session.image_sequence, configs, ex)
         if progress is not None:
             results = _counted(results, progress)

@@ -49,6 +49,16 @@ def _ring(win, ring):
         k += 2
 
 
+@kernel(inline="always")
+def _side_median(win, i, column, line):
+    """The median of column (or row) ``i`` of ``win``, copied into ``line`` first: one median of contiguous
+    values, whichever side (a column of the window is strided)."""
+    n = win.shape[0] if column else win.shape[1]
+    for k in range(n):
+        line[k] = win[k, i] if column else win[i, k]
+    return np.median(line[:n])
+
+
 @kernel
 def _measure_window(image, u0, v0, w, h, p, pu, pv, out, n_out, scratch):
     """Find and measure the spots of one window ``image[v0:v0+h, u0:u0+w]``; the one kernel
@@ -80,14 +90,17 @@ def _measure_window(image, u0, v0, w, h, p, pu, pv, out, n_out, scratch):
     ring = np.empty(2 * w + 2 * (h - 2))
     _ring(win, ring)
     bg = np.median(ring)
+    line = np.empty(max(ring.size, h, w))        # the ring's deviations, a side of the window: for medians
     if noise <= 0.0:
-        noise = max(1.4826 * np.median(np.abs(ring - bg)), 0.5)
+        for k in range(ring.size):
+            line[k] = abs(ring[k] - bg)
+        noise = max(1.4826 * np.median(line[:ring.size]), 0.5)
     # uneven light (a ramp, a patch of sun): the background's slope across the window from the medians of its
     # four sides; where it moves the background by more than a noise sigma across the window, the window is
     # levelled (the plane removed about its centre) for the threshold, the components and the moments; the
     # fit, which models a plane background itself, and the saturation test see the pixels as they are
-    sx = (np.median(win[:, w - 1]) - np.median(win[:, 0])) / (w - 1)
-    sy = (np.median(win[h - 1, :]) - np.median(win[0, :])) / (h - 1)
+    sx = (_side_median(win, w - 1, True, line) - _side_median(win, 0, True, line)) / (w - 1)
+    sy = (_side_median(win, h - 1, False, line) - _side_median(win, 0, False, line)) / (h - 1)
     lev = win
     if abs(sx) * (w - 1) + abs(sy) * (h - 1) > noise:
         lev = np.empty((h, w))
@@ -337,7 +350,7 @@ def _measure_tile_groups(image, groups, tiles, T, pad, p, group_noise, out):
     for g in range(groups.shape[0]):
         side = max(side, (groups[g, 2] * T + 2 * pad) * (groups[g, 3] * T + 2 * pad))
     scratch = _scratch(side)
-    n = 0
+    n = np.int64(0)                          # not the literal 0: one compiled _measure_window for both callers
     for g in range(groups.shape[0]):
         tx, ty, tw, th = groups[g, 0], groups[g, 1], groups[g, 2], groups[g, 3]
         u0, v0 = max(tx * T - pad, 0), max(ty * T - pad, 0)
@@ -360,7 +373,8 @@ def _measure_tile_groups(image, groups, tiles, T, pad, p, group_noise, out):
                 if owner != g + 1:
                     continue
                 if k != r:
-                    out[k, :] = out[r, :]
+                    for j in range(N_ROW):
+                        out[k, j] = out[r, j]
                 k += 1
         n = k
     return n
@@ -381,6 +395,6 @@ def _measure_roi_windows(image, centres, half, p, out):
         v0 = min(max(cv, 0), H - n)
         pu = min(max(centres[i, 0] - u0, 0.0), n - 1.0)
         pv = min(max(centres[i, 1] - v0, 0.0), n - 1.0)
-        if _measure_window(image, u0, v0, n, n, p, pu, pv, out[i:i + 1], 0, scratch) == 0:
+        if _measure_window(image, u0, v0, n, n, p, pu, pv, out, i, scratch) == i:    # its one row: out[i]
             out[i, ROW_AREA] = 0.0
             out[i, ROW_FLAGS] = FLAG_NOT_FOUND

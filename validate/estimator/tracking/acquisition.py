@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-from ...compiled import kernel
+from ...compiled import kernel, kernel_array
 from scipy.stats import binom
 
 from ...config import ConfigMixin
@@ -73,6 +73,7 @@ class FieldIndex:
     nb: np.ndarray           # (E,) int
     angle_low: np.ndarray    # (E,) rad
     angle_high: np.ndarray   # (E,) rad
+    xyz: np.ndarray          # (N, 3) mm, the field's points, world frame, C-ordered as the kernel reads them
 
     @property
     def n_pairs(self) -> int:
@@ -123,7 +124,7 @@ def _field_index(xyz_bytes: bytes, n: int, key) -> FieldIndex:
     a, b = np.nonzero(np.isfinite(lo_ang))
     indptr = np.searchsorted(a, np.arange(n + 1))
     return FieldIndex(low, high, indptr.astype(np.int64), b.astype(np.int64),
-                      lo_ang[a, b] / cfg.angle_slack, hi_ang[a, b] * cfg.angle_slack)
+                      lo_ang[a, b] / cfg.angle_slack, hi_ang[a, b] * cfg.angle_slack, kernel_array(X))
 
 
 @kernel
@@ -296,7 +297,7 @@ def base_hypotheses(rig: Rig, field: ControlField, camera: int, uv_base, uv_chec
     check_rays = camera_rays(cam, uv_check) if len(uv_check) else np.zeros((0, 3))
     gate = cfg.check_gate_px / max(cam.fx, cam.fy)
     R, t, support, calls = _hypotheses(np.ascontiguousarray(base_rays), np.ascontiguousarray(check_rays),
-                                       field.xyz, index.indptr, index.nb, index.angle_low, index.angle_high,
+                                       index.xyz, index.indptr, index.nb, index.angle_low, index.angle_high,
                                        index.low, index.high, cfg.min_range_mm, cfg.max_range_mm, gate,
                                        min(cfg.min_check_support, len(check_rays)), cfg.near_checks,
                                        min(cfg.early_support, max(len(check_rays), 1)))
