@@ -11,8 +11,10 @@ temporary folder. Measured in the same run, on the same files and cores:
 * **decode only**: every image file read and decoded (:func:`rigval.io.images.read_image`) through
   :func:`rigval.parallel.executor` with ``--workers`` workers;
 * **the acceptance**: ``python -m rigval acceptance --session ...`` in a fresh process with
-  ``--workers`` workers and a filled compile cache (a first, untimed run fills it);
+  ``--workers`` workers and a filled compile cache;
 * their ratio (the goal: at most 1.5 x);
+* **the first run**: the same acceptance before it, with an empty compile cache of its own (as on a fresh
+  installation), against the warm run (the goal: at most 1.5 x);
 * with ``--profile``: the acceptance once more in this process with one worker under ``cProfile``,
   its time split by what the suite does (decoding, spot extraction, labelling, resection, tracking,
   statistics, the report) with the largest functions by own time.
@@ -69,10 +71,11 @@ def acceptance_args(lab: dict, out: Path, workers: int) -> list:
     return ["acceptance", *sessions, "--out", str(out), "--no-history", "--force", "--workers", str(workers)]
 
 
-def acceptance(lab: dict, out: Path, workers: int) -> float:
+def acceptance(lab: dict, out: Path, workers: int, cache: Path) -> float:
+    """Seconds of the acceptance in a fresh process whose compile cache is the folder ``cache``."""
     t0 = time.perf_counter()
     r = subprocess.run([sys.executable, "-m", "rigval", *acceptance_args(lab, out, workers)], capture_output=True,
-                       text=True)
+                       text=True, env={**os.environ, "NUMBA_CACHE_DIR": str(cache)})
     if r.returncode != 0:
         raise SystemExit(f"the acceptance ended with exit {r.returncode}:\n{r.stderr[-2000:]}")
     return time.perf_counter() - t0
@@ -107,23 +110,25 @@ def main():
     ap.add_argument("--profile", action="store_true")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
-    from independent_lab import write_lab
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
+        os.environ["NUMBA_CACHE_DIR"] = str(tmp / "numba")      # this run's own cache, empty (before numba loads)
+        from independent_lab import write_lab
         t0 = time.perf_counter()
         lab = write_lab(tmp / "lab", speeds_deg_s=tuple(10.0 * (k + 1) for k in range(args.speeds)))
         written = time.perf_counter() - t0
         files = sorted(p for p in (tmp / "lab").rglob("*") if p.suffix.lower() in IMAGE_SUFFIXES)
         megapixels = sum(_decode(str(f)) for f in files[:1]) / 1e6
-        acceptance(lab, tmp / "warm-up", args.workers)              # fills the compile cache
+        first = acceptance(lab, tmp / "first", args.workers, tmp / "numba")     # empty cache: it fills it
         decode = decode_only(files, args.workers)
-        run = acceptance(lab, tmp / "run", args.workers)
+        run = acceptance(lab, tmp / "run", args.workers, tmp / "numba")
         decode_after = decode_only(files, args.workers)              # the load may change over a minute
         split = profile(lab, tmp / "profiled") if args.profile else None
     load = os.getloadavg()
     result = {"images": len(files), "megapixels_per_image": megapixels, "workers": args.workers,
               "decode_only_s": [decode, decode_after], "acceptance_s": run,
               "ratio": run / min(decode, decode_after), "goal_ratio": GOAL_RATIO, "written_s": written,
+              "first_run_s": first, "first_over_warm": first / run,
               "load_average": load, "profile": split}
     if args.json:
         print(json.dumps(result, indent=2))
@@ -132,6 +137,8 @@ def main():
           f"{args.workers} workers, {os.cpu_count()} cores")
     print(f"  decode only        {decode:6.1f} s and {decode_after:.1f} s after the acceptance (baseline)")
     print(f"  the acceptance     {run:6.1f} s   {result['ratio']:.2f} x decode only   (goal <= {GOAL_RATIO:g} x)")
+    print(f"  its first run      {first:6.1f} s   {first / run:.2f} x the warm run, empty compile cache "
+          f"(goal <= {GOAL_RATIO:g} x)")
     print("  load average at the end " + " ".join(f"{x:.2f}" for x in load))
     if split:
         print(f"profile, in process, one worker: {split['total_s']:.1f} s (cProfile's own cost included)")
