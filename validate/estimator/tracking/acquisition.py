@@ -127,6 +127,14 @@ def _field_index(xyz_bytes: bytes, n: int, key) -> FieldIndex:
                       lo_ang[a, b] / cfg.angle_slack, hi_ang[a, b] * cfg.angle_slack, kernel_array(X))
 
 
+@kernel(inline="always")
+def _copy_pose(R, t, R_to, t_to):
+    for r in range(3):
+        t_to[r] = t[r]
+        for c in range(3):
+            R_to[r, c] = R[r, c]
+
+
 @kernel
 def _hypotheses(base_rays, check_rays, X, indptr, nb, angle_low, angle_high, low, high, min_range, max_range,
                 gate, min_support, near_checks, early_support):
@@ -135,9 +143,16 @@ def _hypotheses(base_rays, check_rays, X, indptr, nb, angle_low, angle_high, low
 
     Stage 1 (cheap): one of the ``near_checks`` nearest check spots has a neighbour of the base LED
     projected within the gate. Stage 2: support over every check spot and every LED. The search stops
-    at the first hypothesis that explains ``early_support`` check spots."""
-    th_ij = np.arccos(min(1.0, max(-1.0, np.sum(base_rays[0] * base_rays[1]))))
-    th_ik = np.arccos(min(1.0, max(-1.0, np.sum(base_rays[0] * base_rays[2]))))
+    at the first hypothesis that explains ``early_support`` check spots.
+
+    Written as loops over elements: array expressions would each bring numba's shape checks and their error
+    messages to compile (2.5 s of this kernel's 10 s)."""
+    cos_ij, cos_ik = 0.0, 0.0
+    for ax in range(3):
+        cos_ij += base_rays[0, ax] * base_rays[1, ax]
+        cos_ik += base_rays[0, ax] * base_rays[2, ax]
+    th_ij = np.arccos(min(1.0, max(-1.0, cos_ij)))
+    th_ik = np.arccos(min(1.0, max(-1.0, cos_ik)))
     nx = check_rays.shape[0]
     xq = np.empty(nx)
     yq = np.empty(nx)
@@ -222,10 +237,11 @@ def _hypotheses(base_rays, check_rays, X, indptr, nb, angle_low, angle_high, low
                     if h == cap:
                         cap *= 2
                         R_new, t_new, s_new = np.empty((cap, 3, 3)), np.empty((cap, 3)), np.empty(cap, np.int64)
-                        R_new[:h], t_new[:h], s_new[:h] = R_all[:h], t_all[:h], sup[:h]
+                        for i in range(h):
+                            _copy_pose(R_all[i], t_all[i], R_new[i], t_new[i])
+                            s_new[i] = sup[i]
                         R_all, t_all, sup = R_new, t_new, s_new
-                    R_all[h] = R
-                    t_all[h] = t
+                    _copy_pose(R, t, R_all[h], t_all[h])
                     sup[h] = count
                     h += 1
                     if count >= early_support:      # no wrong pose explains that many: stop here
