@@ -106,6 +106,29 @@ def test_configobj_installed_before_wheel(lab):
 
 LAYERS = ["geometry", "io", "estimator", "simulate", "metrology", "protocols", "report", "history"]
 
+#: the packages whose public functions are documented as SciPy's are (the audit of #42 goes on package by package)
+DOCUMENTED = ["geometry"]
+
+
+def test_public_functions_of_the_documented_packages_state_their_parameters_and_returns():
+    """Every public module-level function of :data:`DOCUMENTED` has a NumPy-style docstring: a ``Parameters``
+    section when it takes arguments, and a ``Returns`` section when it returns a value."""
+    import ast
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[1] / "validate"
+    missing = []
+    for package in DOCUMENTED:
+        for path in sorted((root / package).rglob("*.py")):
+            for node in ast.parse(path.read_text(encoding="utf-8")).body:
+                if not isinstance(node, ast.FunctionDef) or node.name.startswith("_"):
+                    continue
+                doc = ast.get_docstring(node) or ""
+                returns = any(isinstance(n, ast.Return) and n.value is not None for n in ast.walk(node))
+                for section, needed in (("Parameters", bool(node.args.args)), ("Returns", returns)):
+                    if needed and f"{section}\n{'-' * len(section)}" not in doc:
+                        missing.append(f"{path.relative_to(root)}:{node.lineno} {node.name}: no {section}")
+    assert not missing, missing
+
 
 def test_imports_point_one_way_as_the_readme_states():
     """Every import inside a layer's package (geometry <- io <- estimator <- simulate <- metrology <- protocols

@@ -46,6 +46,10 @@ def pad_distortion(coeffs, model: str = "radtan") -> np.ndarray:
     coeffs : (n,) array, the coefficients in the order of :data:`DISTORTION_NAMES` for ``model``.
     model : str, a name of :data:`LENS_MODELS`.
 
+    Returns
+    -------
+    (9,) array, the lens vector.
+
     Raises
     ------
     ValueError
@@ -89,12 +93,19 @@ def _equidistant_point(x, y, d):
 
 @kernel(inline="always")
 def distort_point(x, y, d):
-    """OpenCV's distortion of one normalized point and its 2x2 Jacobian.
+    """OpenCV's distortion of one normalized point and its 2x2 Jacobian (compiled, scalars in and out).
 
-    ``d`` is a lens vector (:func:`pad_distortion`): ``(k1, k2, p1, p2, k3, k4, k5, k6, 0)`` for the
-    radial-tangential model, ``(k1, k2, k3, k4, 0, 0, 0, 0, 1)`` for the equidistant one. Returns
-    ``xd, yd, dxd/dx, dxd/dy, dyd/dx, dyd/dy``. The one definition of the lens
-    models: every projection in the suite goes through it.
+    The one definition of the lens models: every projection in the suite goes through it.
+
+    Parameters
+    ----------
+    x, y : float, the point on the normalized image plane (X / Z, Y / Z, camera frame).
+    d : (9,) array, a lens vector (:func:`pad_distortion`): ``(k1, k2, p1, p2, k3, k4, k5, k6, 0)`` for the
+        radial-tangential model, ``(k1, k2, k3, k4, 0, 0, 0, 0, 1)`` for the equidistant one.
+
+    Returns
+    -------
+    xd, yd, dxd/dx, dxd/dy, dyd/dx, dyd/dy : floats, the distorted normalized point and its Jacobian.
     """
     if d[8] == 1.0:
         return _equidistant_point(x, y, d)
@@ -115,9 +126,17 @@ def distort_point(x, y, d):
 
 @kernel(inline="always")
 def project_point(X, Y, Z, fx, fy, cx, cy, d):
-    """Pixel ``(u, v)`` of one camera-frame point and d(u, v)/d(X, Y, Z) as 6 numbers.
+    """The pixel of one camera-frame point and its derivatives (compiled, scalars in and out).
 
-    Returns ``u, v, du/dX, du/dY, du/dZ, dv/dX, dv/dY, dv/dZ``; NaN when Z <= 0.
+    Parameters
+    ----------
+    X, Y, Z : float, mm, the point in the camera frame (OpenCV axes: z forward).
+    fx, fy, cx, cy : float, px, the camera's focal lengths and principal point.
+    d : (9,) array, the lens vector (:attr:`Camera.lens`: its model and coefficients).
+
+    Returns
+    -------
+    u, v, du/dX, du/dY, du/dZ, dv/dX, dv/dY, dv/dZ : floats, px and px/mm; all NaN when Z <= 0.
     """
     if not Z > 0.0:
         nan = np.nan

@@ -39,7 +39,13 @@ def skew(v: np.ndarray) -> np.ndarray:
 
 @kernel
 def rodrigues(v, R):
-    """Rotation matrix of one rotation vector ``v`` (3,), rad, written into ``R`` (3, 3)."""
+    """Rotation matrix of one rotation vector, in place (compiled).
+
+    Parameters
+    ----------
+    v : (3,) array, rad, rotation vector (axis times angle).
+    R : (3, 3) array, written: ``exp([v]x)``.
+    """
     theta = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
     if theta < 1e-8:
         a, b = 1.0 - theta * theta / 6.0, 0.5 - theta * theta / 24.0
@@ -65,7 +71,16 @@ def _rodrigues_many(v, R):
 
 
 def rotvec_to_matrix(rotvec: np.ndarray) -> np.ndarray:
-    """Rodrigues' formula, (..., 3) rotation vectors (rad) to (..., 3, 3) matrices."""
+    """Rotation matrices of rotation vectors (Rodrigues' formula).
+
+    Parameters
+    ----------
+    rotvec : (..., 3) array, rad, axis times angle.
+
+    Returns
+    -------
+    (..., 3, 3) array, rotation matrices.
+    """
     rotvec = np.asarray(rotvec, dtype=float)
     v = np.ascontiguousarray(rotvec.reshape(-1, 3))
     R = np.empty((v.shape[0], 3, 3))
@@ -74,9 +89,17 @@ def rotvec_to_matrix(rotvec: np.ndarray) -> np.ndarray:
 
 
 def matrix_to_rotvec(R: np.ndarray) -> np.ndarray:
-    """Inverse of :func:`rotvec_to_matrix`, (..., 3, 3) to (..., 3) in rad.
+    """Rotation vectors of rotation matrices: the inverse of :func:`rotvec_to_matrix`.
 
     Goes through the quaternion, which is stable for every angle up to pi.
+
+    Parameters
+    ----------
+    R : (..., 3, 3) array, rotation matrices.
+
+    Returns
+    -------
+    (..., 3) array, rad, axis times angle, angle in [0, pi].
     """
     q = matrix_to_quaternion(R)
     xyz, w = q[..., :3], q[..., 3]
@@ -124,7 +147,16 @@ def _quaternions(m, q):
 
 
 def matrix_to_quaternion(R: np.ndarray) -> np.ndarray:
-    """Rotation matrices (..., 3, 3) to unit quaternions (..., 4) as (x, y, z, w), w >= 0."""
+    """Unit quaternions of rotation matrices (Shepperd's method, compiled).
+
+    Parameters
+    ----------
+    R : (..., 3, 3) array, rotation matrices.
+
+    Returns
+    -------
+    (..., 4) array, unit quaternions as (x, y, z, w), w >= 0.
+    """
     R = np.asarray(R, dtype=float)
     m = np.ascontiguousarray(R.reshape(-1, 3, 3))
     q = np.empty((m.shape[0], 4))
@@ -133,7 +165,16 @@ def matrix_to_quaternion(R: np.ndarray) -> np.ndarray:
 
 
 def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
-    """Quaternions (..., 4) as (x, y, z, w) to rotation matrices (..., 3, 3); normalizes first."""
+    """Rotation matrices of quaternions.
+
+    Parameters
+    ----------
+    q : (..., 4) array, quaternions as (x, y, z, w), of any non-zero norm (normalized first).
+
+    Returns
+    -------
+    (..., 3, 3) array, rotation matrices.
+    """
     q = np.asarray(q, dtype=float)
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
     x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
@@ -151,7 +192,17 @@ def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
 
 
 def make_transform(R: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Stack rotations (..., 3, 3) and translations (..., 3) into (..., 4, 4) transforms."""
+    """Homogeneous rigid transforms from rotations and translations, broadcast over their stacks.
+
+    Parameters
+    ----------
+    R : (..., 3, 3) array, rotations ``R_a_b``.
+    t : (..., 3) array, mm, translations ``t_a_b`` (the origin of frame b in frame a).
+
+    Returns
+    -------
+    (..., 4, 4) array, ``T_a_b``.
+    """
     R = np.asarray(R, dtype=float)
     t = np.asarray(t, dtype=float)
     T = np.zeros(np.broadcast_shapes(R.shape[:-2], t.shape[:-1]) + (4, 4))
@@ -162,12 +213,31 @@ def make_transform(R: np.ndarray, t: np.ndarray) -> np.ndarray:
 
 
 def transform_from_rotvec(rotvec: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Transforms (..., 4, 4) from rotation vectors (rad) and translations (mm)."""
+    """Homogeneous rigid transforms from rotation vectors and translations.
+
+    Parameters
+    ----------
+    rotvec : (..., 3) array, rad, rotation vectors of ``R_a_b``.
+    t : (..., 3) array, mm, translations ``t_a_b``.
+
+    Returns
+    -------
+    (..., 4, 4) array, ``T_a_b``.
+    """
     return make_transform(rotvec_to_matrix(rotvec), t)
 
 
 def invert_transform(T: np.ndarray) -> np.ndarray:
-    """Invert rigid transforms (..., 4, 4): ``T_b_a`` from ``T_a_b``."""
+    """Inverse rigid transforms (the rotation transposed, not a general matrix inverse).
+
+    Parameters
+    ----------
+    T : (..., 4, 4) array, ``T_a_b``.
+
+    Returns
+    -------
+    (..., 4, 4) array, ``T_b_a``.
+    """
     T = np.asarray(T, dtype=float)
     if T.ndim == 2:                             # one transform (the per-frame case): no einsum
         out = np.zeros((4, 4))
@@ -182,20 +252,50 @@ def invert_transform(T: np.ndarray) -> np.ndarray:
 
 
 def transform_points(T_a_b: np.ndarray, X_b: np.ndarray) -> np.ndarray:
-    """Map points (N, 3) in frame b into frame a with one transform ``T_a_b`` (4, 4)."""
+    """Points of frame b in frame a.
+
+    Parameters
+    ----------
+    T_a_b : (4, 4) array, one rigid transform, mm.
+    X_b : (N, 3) array, mm, points in frame b.
+
+    Returns
+    -------
+    (N, 3) array, mm, the points in frame a.
+    """
     X_b = np.asarray(X_b, dtype=float)
     return X_b @ T_a_b[:3, :3].T + T_a_b[:3, 3]
 
 
 def is_rotation(R: np.ndarray, tol: float = 1e-6) -> bool:
-    """True when ``R`` (3, 3) is orthonormal with determinant +1 within ``tol``."""
+    """Whether one matrix is a rotation.
+
+    Parameters
+    ----------
+    R : array, the candidate; anything but (3, 3) is no rotation.
+    tol : float, tolerance of ``R'R - I`` and of the determinant's distance from +1.
+
+    Returns
+    -------
+    bool, as :func:`are_rotations`.
+    """
     R = np.asarray(R, dtype=float)
     return R.shape == (3, 3) and bool(are_rotations(R, tol))
 
 
 def are_rotations(R: np.ndarray, tol: float = 1e-6) -> np.ndarray:
-    """(...) bool: each of ``R`` (..., 3, 3) finite, orthonormal (``|R'R - I| <= tol`` plus 1e-5 on the
-    diagonal, numpy.isclose's rule) and of determinant +1 within ``tol``; vectorised over the stack."""
+    """Which matrices of a stack are rotations.
+
+    Parameters
+    ----------
+    R : (..., 3, 3) array.
+    tol : float, tolerance of ``R'R - I`` (plus 1e-5 on the diagonal, numpy.isclose's rule) and of the
+        determinant's distance from +1.
+
+    Returns
+    -------
+    (...) bool array, True where the matrix is finite, orthonormal and of determinant +1.
+    """
     R = np.asarray(R, dtype=float)
     finite = np.isfinite(R).all(axis=(-2, -1))
     R = np.where(finite[..., None, None], R, np.eye(3))
@@ -211,11 +311,18 @@ POSE_UNITS = {p: p.rsplit("_", 1)[1] for p in POSE_PARAMETERS}
 
 
 def pose_difference(T_world_est: np.ndarray, T_world_true: np.ndarray) -> np.ndarray:
-    """Pose errors as (..., 6): rotation vector (deg) then position (mm), world axes.
+    """Pose errors in the suite's six parameters (:data:`POSE_PARAMETERS`), world axes.
 
-    The rotation error is ``log(R_est @ R_true^T)``, the left (world-frame)
-    perturbation used for every pose covariance in the suite; the position
-    error is ``t_est - t_true``.
+    The rotation error is ``log(R_est @ R_true^T)``, the left (world-frame) perturbation used for every pose
+    covariance in the suite; the position error is ``t_est - t_true``.
+
+    Parameters
+    ----------
+    T_world_est, T_world_true : (..., 4, 4) arrays, mm, estimated and true poses (broadcast).
+
+    Returns
+    -------
+    (..., 6) array: rotation vector, deg, then position, mm.
     """
     R_est = T_world_est[..., :3, :3]
     R_true = T_world_true[..., :3, :3]
@@ -226,17 +333,36 @@ def pose_difference(T_world_est: np.ndarray, T_world_true: np.ndarray) -> np.nda
 
 
 def perturb_pose(T_world_rig: np.ndarray, delta: np.ndarray) -> np.ndarray:
-    """Apply a left perturbation ``delta`` (6,) = (rotvec rad, translation mm) in world axes."""
+    """A pose moved by a left (world-frame) perturbation.
+
+    Parameters
+    ----------
+    T_world_rig : (4, 4) array, mm.
+    delta : (6,) array: rotation vector, rad, then translation, mm, both in world axes.
+
+    Returns
+    -------
+    (4, 4) array, ``exp([delta[:3]]x) R`` with ``t + delta[3:]``.
+    """
     delta = np.asarray(delta, dtype=float)
     R = rotvec_to_matrix(delta[:3]) @ T_world_rig[:3, :3]
     return make_transform(R, T_world_rig[:3, 3] + delta[3:])
 
 
 def look_at_rotation(forward: np.ndarray, up_hint: np.ndarray) -> np.ndarray:
-    """Rotation ``R_parent_cam`` whose camera z axis points along ``forward``.
+    """The rotation of a camera that looks along ``forward``.
 
-    Camera axes follow OpenCV: x right, y down, z forward. ``up_hint`` is a
-    direction in the parent frame that should appear "up" (towards -y) in the image.
+    Camera axes follow OpenCV: x right, y down, z forward.
+
+    Parameters
+    ----------
+    forward : (3,) array, the camera's z axis in the parent frame (any length).
+    up_hint : (3,) array, a direction of the parent frame that should appear "up" (towards -y) in the image;
+        not parallel to ``forward`` (a ValueError).
+
+    Returns
+    -------
+    (3, 3) array, ``R_parent_cam`` (its columns the camera's axes in the parent frame).
     """
     z = np.asarray(forward, dtype=float)
     z = z / np.linalg.norm(z)
@@ -249,7 +375,16 @@ def look_at_rotation(forward: np.ndarray, up_hint: np.ndarray) -> np.ndarray:
 
 
 def mean_pose(T_world_rig: np.ndarray) -> np.ndarray:
-    """Mean of (n, 4, 4) poses: chordal L2 mean rotation (SVD projection), mean position."""
+    """The mean pose: the chordal L2 mean rotation (the sum projected on SO(3) by SVD), the mean position.
+
+    Parameters
+    ----------
+    T_world_rig : (n, 4, 4) array, mm, poses.
+
+    Returns
+    -------
+    (4, 4) array, mm, their mean.
+    """
     M = T_world_rig[:, :3, :3].sum(axis=0)
     U, _, Vt = np.linalg.svd(M)
     D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
@@ -314,8 +449,14 @@ def _se3_exp(twist, T):
 
 @kernel
 def times_inverse(A, B, out):
-    """``out[:3] = (A B^-1)[:3]`` for rigid transforms ``A``, ``B`` (4, 4) (``T_a_c`` from ``T_a_b`` and
-    ``T_c_b``), with the rigid inverse written out; ``out`` (3, 4) or (4, 4), its last row left as it is."""
+    """``out[:3] = (A B^-1)[:3]`` for rigid transforms, the rigid inverse written out (compiled).
+
+    Parameters
+    ----------
+    A : (4, 4) array, ``T_a_b``.
+    B : (4, 4) array, ``T_c_b``.
+    out : (3, 4) or (4, 4) array, written: the top rows of ``T_a_c``; a last row is left as it is.
+    """
     for i in range(3):
         for j in range(3):
             out[i, j] = A[i, 0] * B[j, 0] + A[i, 1] * B[j, 1] + A[i, 2] * B[j, 2]
@@ -342,23 +483,52 @@ def _screw_extrapolation(T_prev, T_last, s, out):
 
 
 def se3_log(T: np.ndarray) -> np.ndarray:
-    """Twist (6,) = (rotation vector rad, rho mm) with ``se3_exp(twist) == T`` (4, 4)."""
+    """The twist of a rigid transform: the inverse of :func:`se3_exp`.
+
+    Parameters
+    ----------
+    T : (4, 4) array, mm.
+
+    Returns
+    -------
+    (6,) array: rotation vector, rad, then rho, mm, with ``se3_exp(twist) == T``.
+    """
     twist = np.empty(6)
     _se3_log(np.ascontiguousarray(T, dtype=float), twist)
     return twist
 
 
 def se3_exp(twist: np.ndarray) -> np.ndarray:
-    """Rigid transform (4, 4) of a twist (6,) = (rotation vector rad, rho mm): a screw motion."""
+    """The rigid transform of a twist: a screw motion.
+
+    Parameters
+    ----------
+    twist : (6,) array: rotation vector, rad, then rho, mm.
+
+    Returns
+    -------
+    (4, 4) array, mm.
+    """
     T = np.empty((4, 4))
     _se3_exp(np.ascontiguousarray(twist, dtype=float), T)
     return T
 
 
 def screw_extrapolation(T_prev: np.ndarray, T_last: np.ndarray, s: float) -> np.ndarray:
-    """``se3_exp(s * se3_log(T_last @ invert_transform(T_prev))) @ T_last`` (4, 4), in one compiled call:
-    the screw motion from ``T_prev`` to ``T_last`` (world-frame increment) continued ``s`` times its length
-    from ``T_last`` (s = 1: the same motion again; negative: back)."""
+    """The screw motion from ``T_prev`` to ``T_last`` continued ``s`` times its length from ``T_last``.
+
+    ``se3_exp(s * se3_log(T_last @ invert_transform(T_prev))) @ T_last`` (a world-frame increment), in one
+    compiled call.
+
+    Parameters
+    ----------
+    T_prev, T_last : (4, 4) arrays, mm, ``T_world_rig`` of two frames.
+    s : float, how far on: 1 the same motion again, negative back.
+
+    Returns
+    -------
+    (4, 4) array, mm, the extrapolated ``T_world_rig``.
+    """
     out = np.empty((4, 4))
     _screw_extrapolation(np.ascontiguousarray(T_prev, dtype=float), np.ascontiguousarray(T_last, dtype=float),
                          float(s), out)
