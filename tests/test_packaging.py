@@ -106,8 +106,9 @@ def test_configobj_installed_before_wheel(lab):
 
 LAYERS = ["geometry", "io", "estimator", "simulate", "metrology", "protocols", "report", "history"]
 
-#: the packages whose public functions are documented as SciPy's are (the audit of #42 goes on package by package)
-DOCUMENTED = ["geometry"]
+#: the packages and modules whose public functions are documented as SciPy's are (the audit of #42 goes on
+#: package by package)
+DOCUMENTED = ["geometry", "estimator/dense.py", "estimator/warm_up.py"]
 
 
 def test_public_functions_of_the_documented_packages_state_their_parameters_and_returns():
@@ -118,7 +119,7 @@ def test_public_functions_of_the_documented_packages_state_their_parameters_and_
     root = Path(__file__).resolve().parents[1] / "validate"
     missing = []
     for package in DOCUMENTED:
-        for path in sorted((root / package).rglob("*.py")):
+        for path in sorted((root / package).rglob("*.py")) if (root / package).is_dir() else [root / package]:
             for node in ast.parse(path.read_text(encoding="utf-8")).body:
                 if not isinstance(node, ast.FunctionDef) or node.name.startswith("_"):
                     continue

@@ -11,8 +11,19 @@ from ..compiled import kernel
 
 @kernel
 def solve6(A, b, rtol):
-    """Gaussian elimination with partial pivoting; returns (x, ok). ``ok`` is False when a pivot is at
-    most ``rtol`` times the largest diagonal element (singular)."""
+    """Solve ``A x = b`` by Gaussian elimination with partial pivoting (compiled).
+
+    Parameters
+    ----------
+    A : (n, n) array (a normal matrix: n = 6 for a pose), left unchanged.
+    b : (n,) array, left unchanged.
+    rtol : float, a pivot at most ``rtol`` times the largest diagonal element is singular.
+
+    Returns
+    -------
+    x : (n,) array, the solution.
+    ok : bool, False where a pivot was singular (``x`` is then not a solution).
+    """
     n = A.shape[0]
     M = A.copy()
     x = b.copy()
@@ -45,8 +56,17 @@ def solve6(A, b, rtol):
 
 @kernel
 def inverse6(A):
-    """Inverse of ``A``, column by column; (Q, ok), ``ok`` False (and Q NaN) only where a pivot vanishes,
-    as ``numpy.linalg.inv`` raises."""
+    """The inverse of a small matrix, column by column (compiled).
+
+    Parameters
+    ----------
+    A : (n, n) array.
+
+    Returns
+    -------
+    Q : (n, n) array, ``A^-1``; NaN where a pivot vanishes.
+    ok : bool, False only where a pivot vanishes (where ``numpy.linalg.inv`` raises).
+    """
     n = A.shape[0]
     Q = np.empty((n, n))
     e = np.zeros(n)
@@ -64,7 +84,16 @@ def inverse6(A):
 
 @kernel
 def matmul3(A, B):
-    """A @ B of two (3, 3) matrices (a loop: numba's matmul goes through BLAS, seconds to compile)."""
+    """The product of two 3 x 3 matrices, as a loop (numba's matmul goes through BLAS: seconds to compile).
+
+    Parameters
+    ----------
+    A, B : (3, 3) arrays.
+
+    Returns
+    -------
+    (3, 3) array, ``A @ B``.
+    """
     C = np.empty((3, 3))
     for i in range(3):
         for j in range(3):
@@ -74,8 +103,17 @@ def matmul3(A, B):
 
 @kernel
 def scaled_condition(N):
-    """Condition number of ``N`` scaled to a unit diagonal (symmetric: largest over smallest eigenvalue,
-    cyclic Jacobi); inf when a diagonal element or the smallest eigenvalue is not positive."""
+    """The condition number of a symmetric matrix scaled to a unit diagonal (cyclic Jacobi, compiled).
+
+    Parameters
+    ----------
+    N : (n, n) array, symmetric (a normal matrix).
+
+    Returns
+    -------
+    float, the largest over the smallest eigenvalue of ``D^-1/2 N D^-1/2`` (``D`` its diagonal); inf when a
+    diagonal element or the smallest eigenvalue is not positive.
+    """
     n = N.shape[0]
     A = np.empty((n, n))
     for i in range(n):
@@ -115,7 +153,16 @@ def scaled_condition(N):
 
 @kernel
 def median(a):
-    """Median of a 1-D array (the mean of the two middle values for an even length), by quickselect."""
+    """The median by quickselect (compiled).
+
+    Parameters
+    ----------
+    a : (n,) array, left unchanged.
+
+    Returns
+    -------
+    float, the middle value, or the mean of the two middle values for an even ``n``.
+    """
     n = a.size
     b = a.copy()
     upper = select_kth(b, n // 2)
@@ -129,7 +176,17 @@ def median(a):
 
 @kernel
 def select_kth(b, k):
-    """The k-th smallest of ``b`` (reordered in place: the k smallest first)."""
+    """The k-th smallest value (quickselect, compiled).
+
+    Parameters
+    ----------
+    b : (n,) array, reordered in place: the k smallest first.
+    k : int, 0-based rank.
+
+    Returns
+    -------
+    float, the k-th smallest of ``b``.
+    """
     lo, hi = 0, b.size - 1
     while lo < hi:
         pivot = b[(lo + hi) // 2]
@@ -154,7 +211,20 @@ def select_kth(b, k):
 
 @kernel
 def cholesky_solve(N, g, lam, x, L):
-    """Solve (N + lam diag(N)) x = g by Cholesky (N symmetric positive definite); False if it is not."""
+    """Solve the damped normal equations ``(N + lam diag(N)) x = g`` by Cholesky (compiled).
+
+    Parameters
+    ----------
+    N : (n, n) array, symmetric positive definite.
+    g : (n,) array.
+    lam : float, the Levenberg-Marquardt damping (0: Gauss-Newton).
+    x : (n,) array, written: the solution.
+    L : (n, n) array, written: the Cholesky factor (lower triangle).
+
+    Returns
+    -------
+    bool, False where the damped matrix is not positive definite (``x`` is then not a solution).
+    """
     n = N.shape[0]
     for i in range(n):
         for j in range(i + 1):

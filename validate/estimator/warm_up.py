@@ -99,7 +99,12 @@ def _tiny_image(dtype) -> np.ndarray:
 
 def images_and_tracking(dtypes=("uint16",)):
     """Compile the spot extraction for images of each of ``dtypes`` (a full frame, then tracking's windows
-    around predicted spots), then :func:`leaves_and_tracking`."""
+    around predicted spots), then :func:`leaves_and_tracking`.
+
+    Parameters
+    ----------
+    dtypes : names of NumPy dtypes (``"uint16"``, ``"uint8"``), the images' types.
+    """
     from .image.spots import extract_spots, extract_spots_roi
     for dtype in dtypes:
         image = _tiny_image(np.dtype(dtype))
@@ -127,8 +132,16 @@ def tasks_for(folders) -> tuple:
     sessions, as ``--session`` names them): :data:`KERNELS`; where a session has images, the spot extraction
     for the type of its first image, then the small kernels and the tracking's on one worker
     (:func:`images_and_tracking`), while the other compiles the resection and the acquisition without a prior
-    (:func:`resection_and_acquisition`). A folder that cannot be read adds nothing (reading it for the run
-    says why)."""
+    (:func:`resection_and_acquisition`).
+
+    Parameters
+    ----------
+    folders : iterable of paths; a folder that cannot be read adds nothing (reading it for the run says why).
+
+    Returns
+    -------
+    tuple of callables without arguments, one per worker (:func:`rigval.parallel.executor`'s ``warm_up``).
+    """
     dtypes = sorted({d for folder in folders for d in _image_dtypes(Path(folder))})
     return KERNELS if not dtypes else (functools.partial(images_and_tracking, tuple(dtypes)),
                                        resection_and_acquisition)
