@@ -88,6 +88,44 @@ def test_the_warm_up_tasks_run_on_different_workers_before_the_pools_first_task(
     assert json.loads(r.stdout.strip().splitlines()[-1]) == {"error": "the warm-up failed"}
 
 
+STOPPING_PROBE = textwrap.dedent("""
+    import json, os, sys, time
+    from rigval.parallel import executor
+
+    def slow(path):
+        time.sleep(3.0)
+        open(path, "w").close()
+
+    def warm():
+        pass
+
+    if __name__ == "__main__":
+        try:
+            with executor(2, warm_up=(warm,)) as (ex, info):
+                ex.submit(slow, sys.argv[1])
+                time.sleep(0.5)                  # the task is running on a worker
+                raise ValueError("a user's mistake")
+        except ValueError:
+            pass
+        print(json.dumps({"left_at": time.time()}))
+""")
+
+
+def test_a_block_that_fails_ends_its_workers_and_their_running_tasks(tmp_path):
+    """An error inside ``executor(2)``'s block (a bad session read while the workers compile) ends the workers at
+    once: the task they were running never finishes (its file is never written), instead of the error waiting
+    for it."""
+    import json
+    import time
+    script, marker = tmp_path / "stop.py", tmp_path / "finished"
+    script.write_text(STOPPING_PROBE)
+    r = subprocess.run([sys.executable, str(script), str(marker)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    left_at = json.loads(r.stdout.strip().splitlines()[-1])["left_at"]
+    time.sleep(max(0.0, left_at + 4.0 - time.time()))          # past the moment the task would have ended
+    assert not marker.exists()
+
+
 COMPILE_COUNTER = textwrap.dedent("""
     import json, sys
     from numba.core import event

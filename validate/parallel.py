@@ -89,8 +89,22 @@ def executor(workers: int | None = None, scheduler: str | None = None, warm_up=(
             yield SerialExecutor(), ExecutorInfo("serial", 1)
             return
         with ProcessPoolExecutor(max_workers=n, initializer=_start_worker, initargs=(os.getpid(),)) as ex:
-            yield (_WarmingPool(ex, [ex.submit(task) for task in warm_up]) if warm_up else ex), \
-                ExecutorInfo("processes", n)
+            try:
+                yield (_WarmingPool(ex, [ex.submit(task) for task in warm_up]) if warm_up else ex), \
+                    ExecutorInfo("processes", n)
+            except BaseException:
+                _stop_workers(ex)
+                raise
+
+
+def _stop_workers(ex: ProcessPoolExecutor) -> None:
+    """End a pool's workers now, their running tasks too: the block using the pool failed (a user's mistake
+    in the third session, Ctrl-C) and nothing they compute is wanted. Without it the error would wait for
+    the tasks running, e.g. a fresh installation's warm-up (half a minute)."""
+    processes = list((getattr(ex, "_processes", None) or {}).values())    # shutdown forgets them
+    ex.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        process.kill()
 
 
 class _WarmingPool(Executor):
