@@ -16,10 +16,10 @@ pool takes its first task (:func:`rigval.parallel.executor`, ``warm_up=``):
 The two took 10.3 s and 13.8 s side by side on the main job's first run before the projection moved
 from the second to the first (2 cores; one worker compiling everything: 16-18 s).
 
-A run on sessions of images (:func:`tasks_for`) compiles the spot extraction for its images' type (21 s in
-one process) before the small kernels and the tracking's on one worker, and the robust resection before the
-acquisition without a prior (12 s) on the other; before, every worker compiled the spot extraction itself
-after the warm-up, and the command's process the acquisition.
+A run on sessions of images (:func:`tasks_for`) compiles the spot extraction for its images' type on one
+worker (21 s in one process) and everything else on the other (24 s): the robust resection, the acquisition
+without a prior, the tracking's kernels; before, every worker compiled the spot extraction itself after the
+warm-up, and the command's process the acquisition.
 
 With a filled cache each task takes milliseconds. No result depends on them.
 """
@@ -97,9 +97,9 @@ def _tiny_image(dtype) -> np.ndarray:
     return image.astype(dtype)
 
 
-def images_and_tracking(dtypes=("uint16",)):
+def images(dtypes=("uint16",)):
     """Compile the spot extraction for images of each of ``dtypes`` (a full frame, then tracking's windows
-    around predicted spots), then :func:`leaves_and_tracking`.
+    around predicted spots).
 
     Parameters
     ----------
@@ -110,17 +110,18 @@ def images_and_tracking(dtypes=("uint16",)):
         image = _tiny_image(np.dtype(dtype))
         extract_spots(image)
         extract_spots_roi(image, np.array([[20.0, 31.0], [45.0, 15.0]]))
-    leaves_and_tracking()
 
 
-def resection_and_acquisition():
-    """:func:`resection`, then the acquisition without a prior (P3P on a base of three spots of a camera)."""
+def estimator():
+    """:func:`resection`, the acquisition without a prior (P3P on a base of three spots of a camera), then
+    :func:`leaves_and_tracking` (whose small kernels the resection has compiled by then)."""
     from ..geometry.rig import ControlField
     from .tracking.acquisition import AcquisitionConfig, base_hypotheses
     resection()
     rig, idx, uv, X = _tiny_scene()
     base_hypotheses(rig, ControlField(np.arange(len(X)).astype(str), X, np.ones((len(X), 3))), 0, uv[:3], uv[3:8],
                     AcquisitionConfig())
+    leaves_and_tracking()
 
 
 #: the tasks, one per worker, that :func:`rigval.parallel.executor` runs first
@@ -130,9 +131,8 @@ KERNELS = (resection, leaves_and_tracking)
 def tasks_for(folders) -> tuple:
     """The warm-up tasks of a run on the session folders ``folders`` (each a session, or a folder of
     sessions, as ``--session`` names them): :data:`KERNELS`; where a session has images, the spot extraction
-    for the type of its first image, then the small kernels and the tracking's on one worker
-    (:func:`images_and_tracking`), while the other compiles the resection and the acquisition without a prior
-    (:func:`resection_and_acquisition`).
+    for the type of its first image on one worker (:func:`images`, 21 s in one process), while the other
+    compiles the rest (:func:`estimator`, 24 s).
 
     Parameters
     ----------
@@ -143,8 +143,7 @@ def tasks_for(folders) -> tuple:
     tuple of callables without arguments, one per worker (:func:`rigval.parallel.executor`'s ``warm_up``).
     """
     dtypes = sorted({d for folder in folders for d in _image_dtypes(Path(folder))})
-    return KERNELS if not dtypes else (functools.partial(images_and_tracking, tuple(dtypes)),
-                                       resection_and_acquisition)
+    return KERNELS if not dtypes else (functools.partial(images, tuple(dtypes)), estimator)
 
 
 def _image_dtypes(folder: Path) -> set:
