@@ -47,7 +47,17 @@ def rig_rays(rig: Rig, camera_index, uv) -> tuple[np.ndarray, np.ndarray]:
 
 
 def camera_rays(camera, uv) -> np.ndarray:
-    """(m, 3) unit viewing rays, camera frame, of distorted pixel coordinates ``uv`` (m, 2) of ``camera``."""
+    """Unit viewing rays of measured pixels.
+
+    Parameters
+    ----------
+    camera : Camera
+    uv : (m, 2) array, px, distorted (as measured) image coordinates of ``camera``.
+
+    Returns
+    -------
+    (m, 3) array, unit rays, camera frame.
+    """
     xy = camera.undistort_points(np.asarray(uv, float).reshape(-1, 2))
     b = np.column_stack([xy, np.ones(len(xy))])
     return b / np.linalg.norm(b, axis=1, keepdims=True)
@@ -60,6 +70,10 @@ def generalized_pose_linear(centres, directions, points_world) -> np.ndarray | N
     ----------
     centres, directions : (m, 3) rays in the rig frame (see :func:`rig_rays`).
     points_world : (m, 3) mm.
+
+    Returns
+    -------
+    (4, 4) array, mm, ``T_world_rig``; None where the rays do not determine it.
 
     Unknowns ``(vec R, t, s)`` of ``d x (R X' + t - s c') = 0`` with the points and centres
     normalized (centroid, mean distance); the null vector of the (3m, 13) system gives ``R`` up
@@ -96,7 +110,19 @@ def generalized_pose_linear(centres, directions, points_world) -> np.ndarray | N
 
 
 def single_camera_pose(rig: Rig, camera: int, uv, points_world) -> np.ndarray | None:
-    """``T_world_rig`` from m >= 4 points of one camera (OpenCV SQPnP), or None."""
+    """The rig pose from one camera's points (OpenCV's SQPnP), through that camera's extrinsics.
+
+    Parameters
+    ----------
+    rig : Rig
+    camera : int, index of the camera in ``rig``.
+    uv : (m, 2) array, px, distorted image coordinates, m >= 4.
+    points_world : (m, 3) array, mm, world frame.
+
+    Returns
+    -------
+    (4, 4) array, mm, ``T_world_rig``; None where OpenCV finds no pose.
+    """
     cam = rig.cameras[camera]
     uv = np.asarray(uv, float).reshape(-1, 1, 2)
     if cam.lens_model == "radtan":
@@ -114,7 +140,20 @@ def single_camera_pose(rig: Rig, camera: int, uv, points_world) -> np.ndarray | 
 
 
 def reprojection_errors(rig: Rig, camera_index, uv, points_world, T_world_rig) -> np.ndarray:
-    """(m,) reprojection error length, px, of each observation at ``T_world_rig``; inf behind its camera."""
+    """The reprojection error of each observation at a rig pose.
+
+    Parameters
+    ----------
+    rig : Rig
+    camera_index : (m,) int array, the camera of each observation.
+    uv : (m, 2) array, px, measured (distorted) image coordinates.
+    points_world : (m, 3) array, mm, world frame.
+    T_world_rig : (4, 4) array, mm.
+
+    Returns
+    -------
+    (m,) array, px, the length of each reprojection error; inf behind its camera or where not finite.
+    """
     idx = np.asarray(camera_index, dtype=int)
     T_cam_world = rig.T_cam_rig @ invert_transform(T_world_rig)             # (C, 4, 4), once per pose
     X_cam = np.einsum("nij,nj->ni", T_cam_world[idx, :3, :3], np.asarray(points_world, float)) \

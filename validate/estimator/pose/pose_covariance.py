@@ -21,8 +21,20 @@ TO_REPORTED = np.array([180.0 / np.pi] * 3 + [1.0] * 3)
 
 
 def observation_sigma(sigma_px, point_sigma_mm, problem: ObservationProblem, R_wr, t_wr) -> np.ndarray:
-    """Per-observation image sigma (m,), px: the stated image noise, plus control-point
-    uncertainty projected into the image when ``point_sigma_mm`` is given."""
+    """Each observation's image standard deviation: the image noise, with the control points' own
+    uncertainty projected into the image where it is given.
+
+    Parameters
+    ----------
+    sigma_px : float, (m,) array or None (1 px), the image noise, px.
+    point_sigma_mm : (m,) or (m, 3) array or None, each control point's standard uncertainty, mm.
+    problem : ObservationProblem, the observations.
+    R_wr, t_wr : (3, 3) and (3,) arrays, mm, the rig pose (``T_world_rig``) the projection is taken at.
+
+    Returns
+    -------
+    (m,) array, px.
+    """
     m = problem.X.shape[0]
     s = np.broadcast_to(np.asarray(1.0 if sigma_px is None else sigma_px, dtype=float), (m,)).copy()
     if point_sigma_mm is not None:
@@ -65,10 +77,23 @@ def spot_observation_sigma(rig: Rig, camera_index, spot_sigma_px, spot_weights: 
 
 
 def pose_information(rig: Rig, camera_index, points_world, T_world_rig, sigma_px) -> np.ndarray:
-    """Fisher information (6, 6) of the pose, internal units (rad, mm).
+    """The Fisher information of the rig pose from its observations.
 
-    For Gaussian image noise of ``sigma_px`` (scalar or (m,)) the inverse is the
-    Cramér-Rao bound of any unbiased pose estimator from these observations.
+    For Gaussian image noise of ``sigma_px`` the inverse is the Cramér-Rao bound of any unbiased pose
+    estimator from these observations.
+
+    Parameters
+    ----------
+    rig : Rig
+    camera_index : (m,) int array, the camera of each observation.
+    points_world : (m, 3) array, mm, world frame.
+    T_world_rig : (4, 4) array, mm, the pose it is taken at.
+    sigma_px : float or (m,) array, px, the image noise.
+
+    Returns
+    -------
+    (6, 6) array, internal units (left rotation about world axes in rad, position in mm); NaN where an
+    observation is behind its camera.
     """
     problem = ObservationProblem(rig, camera_index, np.zeros((len(camera_index), 2)), points_world)
     _, J, front = problem.evaluate(T_world_rig[:3, :3], T_world_rig[:3, 3])
@@ -79,7 +104,16 @@ def pose_information(rig: Rig, camera_index, points_world, T_world_rig, sigma_px
 
 
 def cramer_rao_std(rig: Rig, camera_index, points_world, T_world_rig, sigma_px) -> np.ndarray:
-    """(6,) Cramér-Rao standard deviations in the reported units (deg, mm)."""
+    """The Cramér-Rao standard deviations of the rig pose (:func:`pose_information` inverted).
+
+    Parameters
+    ----------
+    rig, camera_index, points_world, T_world_rig, sigma_px : as :func:`pose_information`.
+
+    Returns
+    -------
+    (6,) array, reported units and order: rx, ry, rz in deg about world axes, x, y, z in mm.
+    """
     cov = np.linalg.inv(pose_information(rig, camera_index, points_world, T_world_rig, sigma_px))
     return np.sqrt(np.diag(cov)) * TO_REPORTED
 
@@ -96,6 +130,10 @@ def control_field_pose_covariance(rig: Rig, camera_index, points_world, point_si
     ----------
     camera_index : (m,) camera of each observation; points_world : (m, 3) mm;
     point_sigma_mm : (m,) or (m, 3) standard uncertainty of each control point; T_world_rig : (4, 4).
+
+    Returns
+    -------
+    (6, 6) array, the covariance in those units.
     """
     problem = ObservationProblem(rig, camera_index, np.zeros((len(camera_index), 2)), points_world)
     sigma = observation_sigma(0.0, point_sigma_mm, problem, T_world_rig[:3, :3], T_world_rig[:3, 3])

@@ -13,7 +13,18 @@ from ...compiled import kernel
 
 @lru_cache(maxsize=4096)
 def chi2_limit(alpha: float, dof: int) -> float:
-    return float(chdtri(dof, alpha))      # the chi-square quantile at 1 - alpha (scipy.stats is slow to import)
+    """The chi-square quantile a test statistic is compared with.
+
+    Parameters
+    ----------
+    alpha : float, the test's significance (the probability that a good statistic exceeds the limit).
+    dof : int, degrees of freedom.
+
+    Returns
+    -------
+    float, the quantile of chi-square(``dof``) at 1 - ``alpha``.
+    """
+    return float(chdtri(dof, alpha))      # scipy.special: scipy.stats is slow to import
 
 
 @kernel
