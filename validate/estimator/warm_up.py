@@ -87,7 +87,6 @@ def leaves_and_tracking():
     rotvec_to_matrix(np.zeros((2, 3)))
 
 
-
 def _tiny_image(dtype) -> np.ndarray:
     """A 64 x 64 frame of ``dtype`` with two bright round spots (sigma 1.3 px) on a background of 100 DN."""
     y, x = np.mgrid[0:64, 0:64]
@@ -152,8 +151,8 @@ def _image_dtypes(folder: Path) -> set:
     from ..io.images import read_frame_images
     from ..io.session import read_session
     found = set()
-    for session_folder in [folder] if (folder / "session.yaml").is_file() else sorted(folder.glob("*/session.yaml")):
-        session_folder = session_folder if session_folder.is_dir() else session_folder.parent
+    inside = [folder] if (folder / "session.yaml").is_file() else [f.parent for f in sorted(folder.glob("*/session.yaml"))]
+    for session_folder in inside:
         try:
             sequence = read_session(session_folder, load_images=False, load_detections=False).image_sequence
             where = next((w for _, _, w in sequence.tasks() if w), None) if sequence is not None else None
