@@ -8,13 +8,13 @@ arrays have the types the real calls give them (so that the cache serves the rea
 pool takes its first task (:func:`rigval.parallel.executor`, ``warm_up=``):
 
 * :func:`resection` compiles the robust resection (the attempt kernel and its Levenberg-Marquardt loop,
-  the collinearity rows), then the projection of points;
+  the collinearity rows);
 * :func:`leaves_and_tracking` compiles the small kernels the resection calls (in the order it calls
-  them, so the other worker finds most of them in the cache) and then the tracking's: the predicted
-  image, the matching, the SE(3) prediction and quaternions.
+  them, so the other worker finds most of them in the cache), then the tracking's (the predicted
+  image, the matching, the SE(3) prediction and quaternions), then the projection of points.
 
-The two took 10.3 s and 13.8 s side by side on the main job's first run before the projection moved
-from the second to the first (2 cores; one worker compiling everything: 16-18 s).
+Side by side on 2 cores with an empty cache the two ended after 7.9-9.6 s and 7.8-9.2 s; with the
+projection in the first, after 9.7-10.0 s and 7.1-7.3 s (the first waited on its attempt kernel, 8 s).
 
 A run on sessions of images (:func:`tasks_for`) compiles the spot extraction for its images' type on one
 worker (21 s in one process) and everything else on the other (24 s): the robust resection, the acquisition
@@ -49,19 +49,17 @@ def _tiny_scene():
 
 
 def resection():
-    """Compile the robust resection (a fit from a prior 1 deg and 10 mm off), then the projection."""
+    """Compile the robust resection (a fit from a prior 1 deg and 10 mm off)."""
     from ..geometry.transforms import transform_from_rotvec
     from .pose.resection import resect
-    from ..geometry.camera import distort_normalized, project_camera_points
     rig, idx, uv, X = _tiny_scene()
     resect(rig, idx, uv, X, transform_from_rotvec(np.radians([1.0, 0.0, 0.0]), [10.0, 0.0, 0.0]), sigma_px=0.1)
-    f, c, d = rig.per_camera_arrays()
-    project_camera_points(X[:8], f[0], c[0], d[0])
-    distort_normalized(uv[:8] / 1000.0, d[0])
 
 
 def leaves_and_tracking():
-    """Compile the resection's small kernels (in the order its kernel calls them), then the tracking's."""
+    """Compile the resection's small kernels (in the order its kernel calls them), then the tracking's, then
+    the projection of points."""
+    from ..geometry.camera import distort_normalized, project_camera_points
     from ..geometry.rig import ControlField
     from ..geometry.transforms import matrix_to_quaternion, rodrigues, rotvec_to_matrix, transform_from_rotvec
     from .dense import inverse6, matmul3, median, scaled_condition, solve6
@@ -85,6 +83,9 @@ def leaves_and_tracking():
     match_mutual_nearest(uv[:8], puv[:8])
     matrix_to_quaternion(T[:3, :3])
     rotvec_to_matrix(np.zeros((2, 3)))
+    f, c, d = rig.per_camera_arrays()
+    project_camera_points(X[:8], f[0], c[0], d[0])
+    distort_normalized(uv[:8] / 1000.0, d[0])
 
 
 def _tiny_image(dtype) -> np.ndarray:
