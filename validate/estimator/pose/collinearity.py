@@ -18,7 +18,18 @@ from ...geometry.rig import Rig
 
 @kernel
 def camera_from_world(R_wr, t_wr, R_cr, t_cr):
-    """(C, 3, 3), (C, 3): every camera's ``T_cam_world`` from the rig pose and the extrinsics."""
+    """Every camera's ``T_cam_world`` from the rig pose and the extrinsics.
+
+    Parameters
+    ----------
+    R_wr : (3, 3) array, ``R_world_rig``.
+    t_wr : (3,) array, the rig origin in the world frame, mm.
+    R_cr, t_cr : (C, 3, 3) and (C, 3) arrays, every camera's ``T_cam_rig`` (rotation, translation in mm).
+
+    Returns
+    -------
+    R_cw, t_cw : (C, 3, 3) and (C, 3) arrays, every camera's ``T_cam_world`` (translation in mm).
+    """
     C = R_cr.shape[0]
     R_cw = np.empty((C, 3, 3))
     t_cw = np.empty((C, 3))
@@ -34,7 +45,22 @@ def camera_from_world(R_wr, t_wr, R_cr, t_cr):
 @kernel(inline="always")
 def point_rows(n, k, R_cw, t_cw, t_wr, X, uv, f, c, d, r, J):
     """Residual ``r[n]`` (observed - projected) and Jacobian ``J[n]`` (d projected / d pose, left
-    world-frame rotation then position) of observation ``n`` by camera ``k``; False behind the camera."""
+    world-frame rotation then position) of observation ``n`` by camera ``k``, written in place.
+
+    Parameters
+    ----------
+    n, k : int, the observation and its camera.
+    R_cw, t_cw : (C, 3, 3) and (C, 3) arrays, every camera's ``T_cam_world`` (:func:`camera_from_world`), mm.
+    t_wr : (3,) array, the rig origin in the world frame, mm.
+    X, uv : (m, 3) and (m, 2) arrays, the observed world points, mm, and image points, px.
+    f, c, d : (C, 2), (C, 2) and (C, 9) arrays, the cameras' focal lengths and principal points, px, and
+        lens vectors.
+    r, J : (m, 2) and (m, 2, 6) arrays, filled at row ``n``: px, and px per rad (rotation) and px per mm.
+
+    Returns
+    -------
+    bool, False (``r[n]`` and ``J[n]`` untouched) when the point is not in front of the camera.
+    """
     P0 = R_cw[k, 0, 0] * X[n, 0] + R_cw[k, 0, 1] * X[n, 1] + R_cw[k, 0, 2] * X[n, 2] + t_cw[k, 0]
     P1 = R_cw[k, 1, 0] * X[n, 0] + R_cw[k, 1, 1] * X[n, 1] + R_cw[k, 1, 2] * X[n, 2] + t_cw[k, 1]
     P2 = R_cw[k, 2, 0] * X[n, 0] + R_cw[k, 2, 1] * X[n, 1] + R_cw[k, 2, 2] * X[n, 2] + t_cw[k, 2]
@@ -61,7 +87,22 @@ def point_rows(n, k, R_cw, t_cw, t_wr, X, uv, f, c, d, r, J):
 
 @kernel
 def all_rows(R_wr, t_wr, R_cr, t_cr, idx, X, uv, f, c, d, r, J, front):
-    """Residuals and Jacobians of every observation; ``front[n]`` False (and ``r[n]`` NaN) behind its camera."""
+    """Residuals and Jacobians of every observation, written in place.
+
+    Parameters
+    ----------
+    R_wr : (3, 3) array, ``R_world_rig``.
+    t_wr : (3,) array, the rig origin in the world frame, mm.
+    R_cr, t_cr : (C, 3, 3) and (C, 3) arrays, every camera's ``T_cam_rig`` (rotation, translation in mm).
+    idx : (m,) int64 array, the camera of each observation (an index into ``R_cr``).
+    X : (m, 3) array, the observed points, world frame, mm.
+    uv : (m, 2) array, the observed image points, px (distorted, as measured).
+    f, c, d : (C, 2), (C, 2) and (C, 9) arrays, each camera's focal lengths and principal point, px, and its
+        lens vector (:meth:`rigval.geometry.rig.Rig.per_camera_arrays`).
+    r, J : (m, 2) and (m, 2, 6) arrays, filled: observed - projected, px, and d projected / d pose (left
+        world-frame rotation, px/rad, then position, px/mm); NaN and zero behind the camera.
+    front : (m,) bool array, filled: each observation in front of its camera.
+    """
     R_cw, t_cw = camera_from_world(R_wr, t_wr, R_cr, t_cr)
     for n in range(X.shape[0]):
         front[n] = point_rows(n, idx[n], R_cw, t_cw, t_wr, X, uv, f, c, d, r, J)
@@ -75,11 +116,28 @@ def all_rows(R_wr, t_wr, R_cr, t_cr, idx, X, uv, f, c, d, r, J, front):
 def rig_system(R_wr, t_wr, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale, r, J, w, N, g):
     """Residuals, Jacobian and weighted normal equations of the collinearity equations.
 
-    Fills ``r`` (m, 2) = observed - projected, ``J`` (m, 2, 6) = d projected / d pose
-    (left world-frame rotation, then position), ``w`` (m,) final weights (IRLS for
-    ``loss`` 1 Huber, 2 Cauchy, threshold ``scale`` in sigmas), ``N`` = J'WJ, ``g`` = J'Wr.
-    Returns the cost sum(rho(w0 |r|^2)) of the loss (the plain weighted sum of squares for
-    ``loss`` 0), or inf when a point is behind its camera.
+    Parameters
+    ----------
+    R_wr : (3, 3) array, ``R_world_rig``.
+    t_wr : (3,) array, the rig origin in the world frame, mm.
+    R_cr, t_cr : (C, 3, 3) and (C, 3) arrays, every camera's ``T_cam_rig`` (rotation, translation in mm).
+    idx : (m,) int64 array, the camera of each observation (an index into ``R_cr``).
+    X : (m, 3) array, the observed points, world frame, mm.
+    uv : (m, 2) array, the observed image points, px (distorted, as measured).
+    f, c, d : (C, 2), (C, 2) and (C, 9) arrays, each camera's focal lengths and principal point, px, and its
+        lens vector (:meth:`rigval.geometry.rig.Rig.per_camera_arrays`).
+    w0 : (m,) array, the observations' weights, 1/px^2.
+    loss : int, 0 least squares, 1 Huber, 2 Cauchy (IRLS weights).
+    scale : float, the Huber and Cauchy threshold, sigmas.
+    r, J : (m, 2) and (m, 2, 6) arrays, filled: observed - projected, px, and d projected / d pose (left
+        world-frame rotation, then position).
+    w : (m,) array, filled: the final weights, 1/px^2.
+    N, g : (6, 6) and (6,) arrays, filled: ``J'WJ`` and ``J'Wr``.
+
+    Returns
+    -------
+    float, the cost sum(rho(w0 |r|^2)) of the loss (the plain weighted sum of squares for ``loss`` 0), or
+    inf when a point is behind its camera.
     """
     front = np.empty(X.shape[0], np.bool_)
     all_rows(R_wr, t_wr, R_cr, t_cr, idx, X, uv, f, c, d, r, J, front)

@@ -120,10 +120,19 @@ def p3p(j, P, R_out, t_out, work) -> int:
     """Camera poses ``T_cam_world`` that put world points ``P`` (3, 3), mm, on unit rays ``j`` (3, 3)
     (camera frame, one per row) in front of the camera.
 
-    Writes up to four solutions into ``R_out`` (4, 3, 3) and ``t_out`` (4, 3) (``X_cam = R X + t``)
-    and returns their number (0 for a degenerate triple: collinear points or rays). ``work`` is
-    scratch space of :data:`WORK_SIZE` floats: the solver allocates nothing, for it runs inside loops
-    over hundreds of thousands of triples."""
+    The solver allocates nothing, for it runs inside loops over hundreds of thousands of triples.
+
+    Parameters
+    ----------
+    j : (3, 3) array, the unit rays, one per row, camera frame.
+    P : (3, 3) array, the world points, one per row, mm.
+    R_out, t_out : (4, 3, 3) and (4, 3) arrays, filled with up to four solutions (``X_cam = R X + t``, mm).
+    work : (:data:`WORK_SIZE`,) array, scratch space.
+
+    Returns
+    -------
+    int, the number of solutions written (0 for a degenerate triple: collinear points or rays).
+    """
     ca = j[1, 0] * j[2, 0] + j[1, 1] * j[2, 1] + j[1, 2] * j[2, 2]     # cos alpha: rays 2, 3
     cb = j[0, 0] * j[2, 0] + j[0, 1] * j[2, 1] + j[0, 2] * j[2, 2]     # cos beta: rays 1, 3
     cg = j[0, 0] * j[1, 0] + j[0, 1] * j[1, 1] + j[0, 2] * j[1, 2]     # cos gamma: rays 1, 2

@@ -89,8 +89,18 @@ def initial_pose_pnp(rig: Rig, camera_index, uv, points_world):
     """Initial ``T_world_rig`` from single-camera PnP (OpenCV SQPnP), best camera wins.
 
     Each camera with at least 4 points is solved alone; the candidate pose with the
-    smallest median reprojection error over *all* observations is returned, or
-    None when no camera gives a pose.
+    smallest median reprojection error over *all* observations wins.
+
+    Parameters
+    ----------
+    rig : Rig
+    camera_index : (m,) int array, the camera of each observation.
+    uv : (m, 2) array, observed image points, px.
+    points_world : (m, 3) array, their control points, world frame, mm.
+
+    Returns
+    -------
+    (4, 4) array ``T_world_rig``, mm, or None when no camera gives a pose.
     """
     idx = np.asarray(camera_index, dtype=int)
     uv = np.asarray(uv, dtype=float).reshape(-1, 2)
@@ -358,6 +368,18 @@ def resect_single_camera(rig: Rig, camera: int, camera_index, uv, points_world,
 
     The returned pose is still ``T_world_rig``, through that camera's extrinsics, so
     that rig and single-camera results compare directly.
+
+    Parameters
+    ----------
+    rig : Rig
+    camera : int, the camera used (an index into ``rig.cameras``); the other cameras' observations are left out.
+    camera_index, uv, points_world, T_world_rig_prior : as :func:`resect` takes them.
+    **kwargs : the keywords of :func:`resect`; a ``sigma_px`` or ``point_sigma_mm`` per observation is
+        selected with the observations.
+
+    Returns
+    -------
+    ResectionResult, its arrays over the selected camera's observations only.
     """
     idx = np.asarray(camera_index, dtype=int).ravel()
     sel = idx == camera

@@ -47,8 +47,24 @@ def levenberg_marquardt(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale, 
     less than ``xtol_mm`` and the position by less than ``xtol_mm``, or when the cost decrease
     it predicts (g' step / 2) is below ``ftol_rel`` of the cost: then the pose is at the
     minimum to floating-point precision even where one direction is weakly determined and its
-    steps jitter above ``xtol_mm``. Returns (R, t, cost, N, w, iterations, status) with ``w`` the
-    weights at the returned pose and status an :class:`LMStatus`.
+    steps jitter above ``xtol_mm``.
+
+    Parameters
+    ----------
+    R, t : (3, 3) and (3,) arrays, the starting ``T_world_rig`` (translation in mm).
+    R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale : the observations, their weights and the loss, as
+        :func:`rigval.estimator.pose.collinearity.rig_system` takes them.
+    max_iterations : int, the most steps.
+    xtol_mm, ftol_rel : float, the stopping rule above.
+
+    Returns
+    -------
+    R, t : (3, 3) and (3,) arrays, the fitted ``T_world_rig``, mm.
+    cost : float, the loss at it.
+    N : (6, 6) array, the normal matrix ``J'WJ`` at it.
+    w : (m,) array, the weights at it, 1/px^2.
+    iterations : int.
+    status : :class:`LMStatus`.
     """
     m = X.shape[0]
     r, J, w = np.empty((m, 2)), np.empty((m, 2, 6)), np.empty(m)
@@ -126,12 +142,26 @@ class Fit:
 
 @kernel
 def attempt_kernel(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, used_in, has_used, settings, n_cameras):
-    """The whole of :func:`attempt` in one compiled call, as ``settings`` (:data:`AttemptSettings`) say: an
-    :data:`AttemptOutput`. The fit comes with its observations used per camera, their RMS residual length,
-    px, and the counts of outliers and of observations behind their camera.
+    """The whole of :func:`attempt` in one compiled call, as ``settings`` say.
 
     Written as loops over the observations: array expressions would each bring numba's shape checks
     and their error messages to compile.
+
+    Parameters
+    ----------
+    R, t : (3, 3) and (3,) arrays, the starting ``T_world_rig`` (translation in mm).
+    R_cr, t_cr, idx, X, uv, f, c, d, w0 : the observations and their weights, 1/px^2, as
+        :func:`rigval.estimator.pose.collinearity.rig_system` takes them.
+    used_in : (m,) bool array, the observations of the first fit when ``has_used``.
+    has_used : bool, False: the first fit uses those in front of their cameras (see :func:`attempt`).
+    settings : :data:`AttemptSettings`.
+    n_cameras : int, C.
+
+    Returns
+    -------
+    :data:`AttemptOutput`: the fit, with its observations used per camera (C,), their RMS residual length
+    per camera, px (NaN for a camera with none), and the counts of outliers and of observations behind
+    their camera.
     """
     snoop, sigma_known, q_obs, min_points = settings.snoop, settings.sigma_known, settings.q_obs, settings.min_points
     m = X.shape[0]
@@ -245,6 +275,18 @@ def attempt(problem: ObservationProblem, R, t, w0, settings: AttemptSettings, us
     those whose residual at the start is below ten times the median or 50 px: a gross error, e.g. a label
     naming an LED near a camera's image plane, would dominate the first fit; its test may re-admit it
     later). One compiled call (:func:`attempt_kernel`).
+
+    Parameters
+    ----------
+    problem : :class:`rigval.estimator.pose.collinearity.ObservationProblem`, the m observations.
+    R, t : (3, 3) and (3,) arrays, the starting ``T_world_rig`` (translation in mm).
+    w0 : (m,) array, the observations' weights, 1/px^2.
+    settings : :data:`AttemptSettings`.
+    used : (m,) bool array, optional, the observations of the first fit.
+
+    Returns
+    -------
+    :class:`Fit`, or None when fewer than ``settings.min_points`` observations were left to fit.
     """
     p = problem
     has_used = used is not None
