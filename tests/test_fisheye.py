@@ -41,6 +41,49 @@ def test_jacobian_matches_central_differences():
     assert np.abs(J - Jn).max() < 1e-6 * np.abs(J).max()
 
 
+def test_a_rig_of_both_lens_models_gives_each_observation_its_cameras_projection_in_the_resection_and_tracking():
+    """The resection's collinearity rows and the tracker's predicted image run one pass per lens model: on a
+    rig of a fisheye, a radial-tangential and a plain pinhole camera with observations in random order, each
+    residual is that of OpenCV's projection for its own camera (cv2.fisheye or cv2.projectPoints), and each
+    Jacobian that of central differences."""
+    from rigval.estimator.pose.collinearity import ObservationProblem
+    from rigval.estimator.tracking.correspondence import predicted_image
+    from rigval.geometry.transforms import rotvec_to_matrix, transform_from_rotvec
+    rng = np.random.default_rng(11)
+    cams = [fisheye(), Camera("cam1", 1280, 1024, 900.0, 901.0, 640.0, 512.0, np.array([-0.12, 0.06, 1e-3, -2e-3,
+                                                                                       0.01])),
+            Camera("cam2", 800, 600, 700.0, 700.0, 400.0, 300.0, np.zeros(5))]
+    T_rig_cam = np.stack([transform_from_rotvec(rng.normal(0, 1, 3), rng.normal(0, 80, 3)) for _ in cams])
+    rig = Rig(cams, T_rig_cam)
+    idx = rng.permutation(np.repeat([0, 1, 2], 40))
+    X_cam = np.column_stack([rng.uniform(-0.6, 0.6, (idx.size, 2)), np.ones(idx.size)]) * rng.uniform(300, 4000,
+                                                                                                     (idx.size, 1))
+    T_world_rig = transform_from_rotvec([0.2, -0.1, 0.3], [100.0, -50.0, 20.0])
+    T_world_cam = T_world_rig @ T_rig_cam[idx]
+    X = np.einsum("nij,nj->ni", T_world_cam[:, :3, :3], X_cam) + T_world_cam[:, :3, 3]
+    uv = rng.uniform(0, 600, (idx.size, 2))
+    problem = ObservationProblem(rig, idx, uv, X)
+    R, t = T_world_rig[:3, :3], T_world_rig[:3, 3]
+    r, J, front = problem.evaluate(R, t)
+    assert front.all()
+    for k, cam in enumerate(cams):
+        sel = idx == k
+        project = cv2.fisheye.projectPoints if cam.lens_model == "equidistant" else cv2.projectPoints
+        ref, _ = project(X_cam[sel].reshape(-1, 1, 3), np.zeros(3), np.zeros(3), cam.K, cam.distortion)
+        assert np.abs(uv[sel] - r[sel] - ref.reshape(-1, 2)).max() < 1e-8
+    for i, step in enumerate(np.eye(6)):
+        h = 1e-6 if i < 3 else 1e-3                     # rad, mm
+
+        def projected(s):
+            return uv - problem.evaluate(rotvec_to_matrix(s * step[:3]) @ R, t + s * step[3:])[0]
+        numeric = (projected(h) - projected(-h)) / (2 * h)
+        assert np.abs(J[:, :, i] - numeric).max() < 1e-5 * np.abs(J[:, :, i]).max()
+    pc, pl, puv = predicted_image(rig, X, T_world_rig, margin_px=-1e6, min_depth_mm=1.0)
+    mine = pc == idx[pl]
+    assert mine.sum() == idx.size                       # every LED projected into its own camera
+    assert np.abs(puv[mine][np.argsort(pl[mine])] - (uv - r)).max() < 1e-8
+
+
 def test_undistortion_inverts_opencvs_projection_and_agrees_with_opencvs_undistortion_in_the_image():
     cam = fisheye()
     X = directions(4000, 85.0)

@@ -92,22 +92,41 @@ def _equidistant_point(x, y, d):
 
 
 @kernel(inline="always")
-def distort_point(x, y, d):
+def is_equidistant(d) -> bool:
+    """Whether a lens vector is of the equidistant model (compiled).
+
+    Parameters
+    ----------
+    d : (9,) array, a lens vector (:func:`pad_distortion`).
+
+    Returns
+    -------
+    bool
+    """
+    return d[8] == 1.0
+
+
+@kernel(inline="always")
+def distort_point(x, y, d, equidistant):
     """OpenCV's distortion of one normalized point and its 2x2 Jacobian (compiled, scalars in and out).
 
-    The one definition of the lens models: every projection in the suite goes through it.
+    The one definition of the lens models: every projection in the suite goes through it. The model is an
+    argument so that a loop over points of several lenses runs once per model, with it constant (a pass
+    that skips the points of the other model): inlined into the collinearity loop, the code of both
+    models made that loop 4 x slower (136 ns per point against 36 ns), even where no lens was equidistant.
 
     Parameters
     ----------
     x, y : float, the point on the normalized image plane (X / Z, Y / Z, camera frame).
     d : (9,) array, a lens vector (:func:`pad_distortion`): ``(k1, k2, p1, p2, k3, k4, k5, k6, 0)`` for the
         radial-tangential model, ``(k1, k2, k3, k4, 0, 0, 0, 0, 1)`` for the equidistant one.
+    equidistant : bool, :func:`is_equidistant` of ``d``.
 
     Returns
     -------
     xd, yd, dxd/dx, dxd/dy, dyd/dx, dyd/dy : floats, the distorted normalized point and its Jacobian.
     """
-    if d[8] == 1.0:
+    if equidistant:
         return _equidistant_point(x, y, d)
     k1, k2, p1, p2, k3, k4, k5, k6 = d[0], d[1], d[2], d[3], d[4], d[5], d[6], d[7]
     r2 = x * x + y * y
@@ -125,7 +144,7 @@ def distort_point(x, y, d):
 
 
 @kernel(inline="always")
-def project_point(X, Y, Z, fx, fy, cx, cy, d):
+def project_point(X, Y, Z, fx, fy, cx, cy, d, equidistant):
     """The pixel of one camera-frame point and its derivatives (compiled, scalars in and out).
 
     Parameters
@@ -133,6 +152,7 @@ def project_point(X, Y, Z, fx, fy, cx, cy, d):
     X, Y, Z : float, mm, the point in the camera frame (OpenCV axes: z forward).
     fx, fy, cx, cy : float, px, the camera's focal lengths and principal point.
     d : (9,) array, the lens vector (:attr:`Camera.lens`: its model and coefficients).
+    equidistant : bool, :func:`is_equidistant` of ``d`` (see :func:`distort_point`).
 
     Returns
     -------
@@ -144,17 +164,19 @@ def project_point(X, Y, Z, fx, fy, cx, cy, d):
     iz = 1.0 / Z
     x = X * iz
     y = Y * iz
-    xd, yd, a, b, c, e = distort_point(x, y, d)
+    xd, yd, a, b, c, e = distort_point(x, y, d, equidistant)
     # d(x, y)/d(X, Y, Z) = [[iz, 0, -x iz], [0, iz, -y iz]]
     return (fx * xd + cx, fy * yd + cy,
             fx * a * iz, fx * b * iz, -fx * (a * x + b * y) * iz,
             fy * c * iz, fy * e * iz, -fy * (c * x + e * y) * iz)
 
 
-@kernel
-def _distort_many(xy, d, out, J):
+@kernel(inline="always")
+def _distort_pass(equidistant, xy, d, out, J):
     for i in range(xy.shape[0]):
-        xd, yd, a, b, c, e = distort_point(xy[i, 0], xy[i, 1], d[i])
+        if is_equidistant(d[i]) != equidistant:
+            continue
+        xd, yd, a, b, c, e = distort_point(xy[i, 0], xy[i, 1], d[i], equidistant)
         out[i, 0] = xd
         out[i, 1] = yd
         J[i, 0, 0] = a
@@ -164,9 +186,17 @@ def _distort_many(xy, d, out, J):
 
 
 @kernel
-def _project_many(X, f, c, d, uv, J):
+def _distort_many(xy, d, out, J):
+    _distort_pass(False, xy, d, out, J)
+    _distort_pass(True, xy, d, out, J)
+
+
+@kernel(inline="always")
+def _project_pass(equidistant, X, f, c, d, uv, J):
     for i in range(X.shape[0]):
-        r = project_point(X[i, 0], X[i, 1], X[i, 2], f[i, 0], f[i, 1], c[i, 0], c[i, 1], d[i])
+        if is_equidistant(d[i]) != equidistant:
+            continue
+        r = project_point(X[i, 0], X[i, 1], X[i, 2], f[i, 0], f[i, 1], c[i, 0], c[i, 1], d[i], equidistant)
         uv[i, 0] = r[0]
         uv[i, 1] = r[1]
         J[i, 0, 0] = r[2]
@@ -175,6 +205,12 @@ def _project_many(X, f, c, d, uv, J):
         J[i, 1, 0] = r[5]
         J[i, 1, 1] = r[6]
         J[i, 1, 2] = r[7]
+
+
+@kernel
+def _project_many(X, f, c, d, uv, J):
+    _project_pass(False, X, f, c, d, uv, J)
+    _project_pass(True, X, f, c, d, uv, J)
 
 
 def _rows(a, n, width):

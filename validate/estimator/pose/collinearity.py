@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from ...compiled import kernel, kernel_array
-from ...geometry.camera import project_point
+from ...geometry.camera import is_equidistant, project_point
 from ...geometry.rig import Rig
 
 
@@ -43,7 +43,7 @@ def camera_from_world(R_wr, t_wr, R_cr, t_cr):
 
 
 @kernel(inline="always")
-def point_rows(n, k, R_cw, t_cw, t_wr, X, uv, f, c, d, r, J):
+def point_rows(n, k, R_cw, t_cw, t_wr, X, uv, f, c, d, r, J, equidistant):
     """Residual ``r[n]`` (observed - projected) and Jacobian ``J[n]`` (d projected / d pose, left
     world-frame rotation then position) of observation ``n`` by camera ``k``, written in place.
 
@@ -56,6 +56,7 @@ def point_rows(n, k, R_cw, t_cw, t_wr, X, uv, f, c, d, r, J):
     f, c, d : (C, 2), (C, 2) and (C, 9) arrays, the cameras' focal lengths and principal points, px, and
         lens vectors.
     r, J : (m, 2) and (m, 2, 6) arrays, filled at row ``n``: px, and px per rad (rotation) and px per mm.
+    equidistant : bool, whether camera ``k``'s lens is equidistant (``is_equidistant(d[k])``).
 
     Returns
     -------
@@ -66,7 +67,7 @@ def point_rows(n, k, R_cw, t_cw, t_wr, X, uv, f, c, d, r, J):
     P2 = R_cw[k, 2, 0] * X[n, 0] + R_cw[k, 2, 1] * X[n, 1] + R_cw[k, 2, 2] * X[n, 2] + t_cw[k, 2]
     if not P2 > 0.0:
         return False
-    u, v, a0, a1, a2, b0, b1, b2 = project_point(P0, P1, P2, f[k, 0], f[k, 1], c[k, 0], c[k, 1], d[k])
+    u, v, a0, a1, a2, b0, b1, b2 = project_point(P0, P1, P2, f[k, 0], f[k, 1], c[k, 0], c[k, 1], d[k], equidistant)
     r[n, 0] = uv[n, 0] - u
     r[n, 1] = uv[n, 1] - v
     vx, vy, vz = X[n, 0] - t_wr[0], X[n, 1] - t_wr[1], X[n, 2] - t_wr[2]
@@ -104,8 +105,18 @@ def all_rows(R_wr, t_wr, R_cr, t_cr, idx, X, uv, f, c, d, r, J, front):
     front : (m,) bool array, filled: each observation in front of its camera.
     """
     R_cw, t_cw = camera_from_world(R_wr, t_wr, R_cr, t_cr)
+    _model_rows(False, R_cw, t_cw, t_wr, idx, X, uv, f, c, d, r, J, front)     # one pass per lens model
+    _model_rows(True, R_cw, t_cw, t_wr, idx, X, uv, f, c, d, r, J, front)      # (geometry.camera.distort_point)
+
+
+@kernel(inline="always")
+def _model_rows(equidistant, R_cw, t_cw, t_wr, idx, X, uv, f, c, d, r, J, front):
+    """:func:`all_rows` for the observations of the cameras whose lens is (not) ``equidistant``."""
     for n in range(X.shape[0]):
-        front[n] = point_rows(n, idx[n], R_cw, t_cw, t_wr, X, uv, f, c, d, r, J)
+        k = idx[n]
+        if is_equidistant(d[k]) != equidistant:
+            continue
+        front[n] = point_rows(n, k, R_cw, t_cw, t_wr, X, uv, f, c, d, r, J, equidistant)
         if not front[n]:
             r[n, 0] = np.nan
             r[n, 1] = np.nan

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from ...compiled import kernel
 
-from ...geometry.camera import project_point
+from ...geometry.camera import is_equidistant, project_point
 from ...geometry.transforms import times_inverse
 
 #: Default ratio threshold for the bundled LED layout: image spacing of neighbouring LEDs
@@ -124,18 +124,28 @@ def _project_field(T_cam_rig, T_world_rig, f, c, d, size, X, margin, min_depth):
             for j in range(4):
                 T_cr[i, j] = T_cam_rig[k, i, j]
         times_inverse(T_cr, T_world_rig, T_cw)                  # T_cam_world
-        for i in range(n):
-            P0 = T_cw[0, 0] * X[i, 0] + T_cw[0, 1] * X[i, 1] + T_cw[0, 2] * X[i, 2] + T_cw[0, 3]
-            P1 = T_cw[1, 0] * X[i, 0] + T_cw[1, 1] * X[i, 1] + T_cw[1, 2] * X[i, 2] + T_cw[1, 3]
-            P2 = T_cw[2, 0] * X[i, 0] + T_cw[2, 1] * X[i, 1] + T_cw[2, 2] * X[i, 2] + T_cw[2, 3]
-            if P2 <= min_depth:
-                continue
-            r = project_point(P0, P1, P2, f[k, 0], f[k, 1], c[k, 0], c[k, 1], d[k])
-            if (r[0] >= -0.5 + margin and r[0] <= size[k, 0] - 0.5 - margin and r[1] >= -0.5 + margin
-                    and r[1] <= size[k, 1] - 0.5 - margin):
-                cams[q], leds[q], uv[q, 0], uv[q, 1] = k, i, r[0], r[1]
-                q += 1
+        if is_equidistant(d[k]):                                # each model's code alone in its loop
+            q = _project_camera(True, k, T_cw, f, c, d, size, X, margin, min_depth, cams, leds, uv, q)
+        else:
+            q = _project_camera(False, k, T_cw, f, c, d, size, X, margin, min_depth, cams, leds, uv, q)
     return cams[:q], leds[:q], uv[:q]
+
+
+@kernel(inline="always")
+def _project_camera(equidistant, k, T_cw, f, c, d, size, X, margin, min_depth, cams, leds, uv, q):
+    """:func:`_project_field` for camera ``k`` (``T_cw``: its ``T_cam_world``), rows from ``q``; the next row."""
+    for i in range(X.shape[0]):
+        P0 = T_cw[0, 0] * X[i, 0] + T_cw[0, 1] * X[i, 1] + T_cw[0, 2] * X[i, 2] + T_cw[0, 3]
+        P1 = T_cw[1, 0] * X[i, 0] + T_cw[1, 1] * X[i, 1] + T_cw[1, 2] * X[i, 2] + T_cw[1, 3]
+        P2 = T_cw[2, 0] * X[i, 0] + T_cw[2, 1] * X[i, 1] + T_cw[2, 2] * X[i, 2] + T_cw[2, 3]
+        if P2 <= min_depth:
+            continue
+        r = project_point(P0, P1, P2, f[k, 0], f[k, 1], c[k, 0], c[k, 1], d[k], equidistant)
+        if (r[0] >= -0.5 + margin and r[0] <= size[k, 0] - 0.5 - margin and r[1] >= -0.5 + margin
+                and r[1] <= size[k, 1] - 0.5 - margin):
+            cams[q], leds[q], uv[q, 0], uv[q, 1] = k, i, r[0], r[1]
+            q += 1
+    return q
 
 
 def predicted_image(rig, points_world: np.ndarray, T_world_rig: np.ndarray, margin_px: float = -20.0,
