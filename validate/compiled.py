@@ -9,12 +9,66 @@ A kernel compiles once per signature, and numba's array type includes whether th
 read-only view (``np.broadcast_to``, a rig's cached intrinsics, a pandas column) and a writable array of
 the same shape compile the kernel twice. The resection's kernel took 5 s to compile a second time on the
 main job's first run; arrays handed to a kernel go through :func:`kernel_array`.
+
+numba's cache is kept per source file: a kernel's cached machine code holds the kernels it calls from
+other files, and numba does not notice when those files change (numba issues #1833 and #8396). After an
+in-place upgrade that changed only :func:`rigval.geometry.camera.project_point`, the resection would have
+gone on projecting with the old code. The suite's kernels are therefore cached under a stamp of every
+source file their code can come from (:data:`KERNEL_SOURCES`): a change to any of them compiles them
+all again.
 """
 
 from __future__ import annotations
 
+import functools
+import hashlib
+from pathlib import Path
+
 import numpy as np
 from numba import njit
+from numba.core import caching
+
+_PACKAGE = Path(__file__).resolve().parent
+#: the package's folders and modules that the kernels' code and frozen constants come from
+KERNEL_SOURCES = ("compiled.py", "geometry", "estimator")
+
+
+@functools.lru_cache(maxsize=None)
+def kernel_sources_digest() -> str:
+    """SHA-256 (hex) of the paths and contents of every Python file of :data:`KERNEL_SOURCES`, in order.
+
+    Returns
+    -------
+    str, 64 hex digits; the same in every process of one installation, until one of the files changes.
+    """
+    digest = hashlib.sha256()
+    for entry in KERNEL_SOURCES:
+        path = _PACKAGE / entry
+        for file in sorted(path.rglob("*.py")) if path.is_dir() else [path]:
+            digest.update(file.relative_to(_PACKAGE).as_posix().encode() + b"\0" + file.read_bytes() + b"\0")
+    return digest.hexdigest()
+
+
+def _stamped(locator):
+    """numba's cache ``locator`` class, for the suite's files only, with :func:`kernel_sources_digest` in
+    the stamp each cache index is checked against."""
+    class Stamped(locator):
+        @classmethod
+        def from_function(cls, py_func, py_file):
+            if not Path(py_file).resolve().is_relative_to(_PACKAGE):
+                return None
+            return super().from_function(py_func, py_file)
+
+        def get_source_stamp(self):
+            return super().get_source_stamp(), kernel_sources_digest()
+
+    Stamped.__name__ = Stamped.__qualname__ = f"Stamped{locator.__name__}"
+    return Stamped
+
+
+if not any(c.__name__.startswith("Stamped") for c in caching.CacheImpl._locator_classes):
+    caching.CacheImpl._locator_classes[:0] = [_stamped(c) for c in (
+        caching.UserProvidedCacheLocator, caching.InTreeCacheLocator, caching.UserWideCacheLocator)]
 
 
 def kernel(fn=None, **options):

@@ -1,0 +1,58 @@
+"""The compiled kernels' disk cache: a change to a kernel's callee in another file compiles the caller again."""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+import rigval
+
+PREDICT = """
+import json, sys
+import numpy as np
+import rigval
+from rigval.geometry.camera import Camera
+from rigval.geometry.rig import Rig
+from rigval.estimator.tracking.correspondence import predicted_image
+assert rigval.__file__.startswith(sys.argv[1]), rigval.__file__
+rig = Rig([Camera("c", 1000, 800, 900.0, 900.0, 500.0, 400.0, np.array([-0.2, 0.1, 0.0, 0.0, 0.0]))],
+          np.eye(4)[None])
+X = np.array([[100.0, 50.0, 1000.0], [-300.0, 200.0, 1500.0]])
+print(json.dumps(predicted_image(rig, X, np.eye(4))[2].tolist()))
+"""
+
+
+def _predicted(copy: Path, cache: Path) -> np.ndarray:
+    env = dict(os.environ, PYTHONPATH=str(copy.parent), NUMBA_CACHE_DIR=str(cache))
+    out = subprocess.run([sys.executable, "-c", PREDICT, str(copy)], capture_output=True, text=True, env=env,
+                         cwd=copy.parent, check=True)
+    return np.array(json.loads(out.stdout))
+
+
+def test_a_changed_projection_in_its_own_file_reaches_the_cached_kernel_of_another_file_that_calls_it(tmp_path):
+    """The tracker's predicted image (``correspondence.py``) calls the lens model (``geometry/camera.py``).
+    In a copy of the package, with one compile cache: first the predicted pixels as shipped, against OpenCV's
+    ``projectPoints``; then, after the copy's radial-tangential model is changed (k1 read as twice itself),
+    the pixels of the changed model (OpenCV with k1 doubled). Without the suite's stamp on the cache, the
+    second run loads the first run's machine code of the predicted image and gives the old pixels."""
+    import cv2
+    copy = tmp_path / "rigval"
+    shutil.copytree(Path(rigval.__file__).parent, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    cache = tmp_path / "cache"
+    X = np.array([[100.0, 50.0, 1000.0], [-300.0, 200.0, 1500.0]])
+    K = np.array([[900.0, 0.0, 500.0], [0.0, 900.0, 400.0], [0.0, 0.0, 1.0]])
+
+    def opencv(k1):
+        return cv2.projectPoints(X, np.zeros(3), np.zeros(3), K, np.array([k1, 0.1, 0.0, 0.0, 0.0]))[0].reshape(-1, 2)
+
+    assert np.abs(_predicted(copy, cache) - opencv(-0.2)).max() < 1e-9
+    camera = copy / "geometry" / "camera.py"
+    text = camera.read_text(encoding="utf-8")
+    old = "k1, k2, p1, p2, k3, k4, k5, k6 = d[0], d[1],"
+    assert text.count(old) == 1
+    camera.write_text(text.replace(old, "k1, k2, p1, p2, k3, k4, k5, k6 = 2.0 * d[0], d[1],"), encoding="utf-8")
+    assert np.abs(_predicted(copy, cache) - opencv(-0.4)).max() < 1e-9
