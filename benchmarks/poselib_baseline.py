@@ -29,12 +29,27 @@ def pose(T_a_b):
     return p
 
 
+def camera(c):
+    """PoseLib's ``Camera`` object of our camera ``c``, in the smallest of its models that is exact for the lens
+    (PoseLib's fastest call: its ``Camera`` objects are about 1.3 x faster than camera dictionaries, and each
+    model evaluates only its own coefficients): ``PINHOLE`` without distortion, ``OPENCV`` for k1 k2 p1 p2,
+    ``FULL_OPENCV`` for the rational model, ``OPENCV_FISHEYE`` for the equidistant lens."""
+    import poselib
+    k = [c.fx, c.fy, c.cx, c.cy]
+    if c.lens_model == "equidistant":
+        return poselib.Camera("OPENCV_FISHEYE", [*k, *c.lens[:4]], c.width, c.height)
+    d = c.dist8
+    if not d.any():
+        return poselib.Camera("PINHOLE", k, c.width, c.height)
+    if not d[4:].any():
+        return poselib.Camera("OPENCV", [*k, *d[:4]], c.width, c.height)
+    return poselib.Camera("FULL_OPENCV", [*k, *d], c.width, c.height)
+
+
 def rig_arguments(rig):
     """``(camera_ext, cameras)`` of ``refine_generalized_absolute_pose``: each camera's ``T_cam_rig`` and its
-    OpenCV model with all 8 distortion coefficients (PoseLib's ``FULL_OPENCV``)."""
-    cams = [{"model": "FULL_OPENCV", "width": c.width, "height": c.height,
-             "params": [c.fx, c.fy, c.cx, c.cy, *c.dist8]} for c in rig.cameras]
-    return [pose(T) for T in rig.T_cam_rig], cams
+    :func:`camera`."""
+    return [pose(T) for T in rig.T_cam_rig], [camera(c) for c in rig.cameras]
 
 
 def points_per_camera(rig, camera_index, uv, points_world):

@@ -141,7 +141,7 @@ class Fit:
 
 
 @kernel
-def attempt_kernel(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, used_in, has_used, settings, n_cameras):
+def attempt_kernel(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, used_in, has_used, settings_values, n_cameras):
     """The whole of :func:`attempt` in one compiled call, as ``settings`` say.
 
     Written as loops over the observations: array expressions would each bring numba's shape checks
@@ -154,7 +154,8 @@ def attempt_kernel(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, used_in, has_used,
         :func:`rigval.estimator.pose.collinearity.rig_system` takes them.
     used_in : (m,) bool array, the observations of the first fit when ``has_used``.
     has_used : bool, False: the first fit uses those in front of their cameras (see :func:`attempt`).
-    settings : :data:`AttemptSettings`.
+    settings_values : tuple, the fields of an :data:`AttemptSettings` in its order: numba's dispatcher types
+        a plain tuple in C and a named one in Python (0.2 us against 17 us a call).
     n_cameras : int, C.
 
     Returns
@@ -163,6 +164,7 @@ def attempt_kernel(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, used_in, has_used,
     per camera, px (NaN for a camera with none), and the counts of outliers and of observations behind
     their camera.
     """
+    settings = AttemptSettings(*settings_values)
     snoop, sigma_known, q_obs, min_points = settings.snoop, settings.sigma_known, settings.q_obs, settings.min_points
     m = X.shape[0]
     r = np.empty((m, 2))
@@ -291,13 +293,12 @@ def attempt(problem: ObservationProblem, R, t, w0, settings: AttemptSettings, us
     p = problem
     has_used = used is not None
     s = settings
-    settings = AttemptSettings(int(s.first_loss), float(s.loss_scale), bool(s.snoop), bool(s.sigma_known),
-                               float(s.q_obs), int(s.min_points), int(s.max_iterations), float(s.xtol_mm),
-                               float(s.ftol_rel))
+    values = (int(s.first_loss), float(s.loss_scale), bool(s.snoop), bool(s.sigma_known), float(s.q_obs),
+              int(s.min_points), int(s.max_iterations), float(s.xtol_mm), float(s.ftol_rel))
     out = attempt_kernel(
         np.ascontiguousarray(R, dtype=float), np.ascontiguousarray(t, dtype=float), p.R_cr, p.t_cr, p.idx, p.X, p.uv,
         p.f, p.c, p.d, np.ascontiguousarray(w0, dtype=float),
-        np.ascontiguousarray(used, dtype=np.bool_) if has_used else _NO_MASK, has_used, settings,
+        np.ascontiguousarray(used, dtype=np.bool_) if has_used else _NO_MASK, has_used, values,
         int(p.R_cr.shape[0]))
     if not out.found:
         return None
