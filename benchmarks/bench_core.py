@@ -8,8 +8,10 @@ scenario's frames), against one plain read of the same frames (``numpy.max``) an
 resection from a prior pose with covariance (4 cameras, ~60 points) against
 ``cv2.solvePnP`` (SQPnP) summed over the 4 cameras; resection from priors 1 deg and 20 mm off
 against PoseLib's ``refine_generalized_absolute_pose`` from the same priors (``pip install -e ".[bench]"``;
-the goals: robust default <= 1.5 x, ``loss='linear'`` <= 1.2 x). Times are the median of
-``--repeat`` runs; the machine is shared, so read the ratios rather than the times.
+its ``Camera`` objects, the fastest call; the goals of #43: robust default <= 1.0 x, ``loss='linear'`` <= 0.8 x),
+on the simulator's scene and on frames of the tests' independent lab (3 cameras, 12 or more LEDs a frame,
+some cameras with few). Times are the median of ``--repeat`` runs; the machine is shared, so read the
+ratios rather than the times.
 """
 
 from __future__ import annotations
@@ -29,6 +31,9 @@ from rigval.simulate.scene import SceneConfig, default_pose, make_scene, visible
 
 import poselib_baseline
 
+#: #43's goals against PoseLib's refinement from the same priors
+GOAL_ROBUST, GOAL_LINEAR = 1.0, 0.8
+
 
 def median_time(fn, repeat, number=1):
     return float(np.median(timeit.repeat(fn, repeat=repeat, number=number))) / number
@@ -45,38 +50,90 @@ def frames_and_spots(seed=0, n_frames=4, n_spots=15):
     return frames, centres
 
 
-def far_prior_against_poselib(scene, T, cam, X, uv, repeat, n_frames=40):
-    """Per-call time of our resection and of PoseLib's refinement, from the same priors 1 deg / 20 mm off."""
+def far_priors(T, rng):
+    """A prior 1 deg and 20 mm off ``T_world_rig``, in a random direction."""
+    axis, shift = rng.normal(size=3), rng.normal(size=3)
+    return perturb_pose(T, np.r_[np.radians(1.0) * axis / np.linalg.norm(axis), 20.0 * shift / np.linalg.norm(shift)])
+
+
+def simulated_frames(T, cam, X, uv, n_frames=40):
+    """The simulator's scene at one pose: ``n_frames`` of 0.1 px noise, each with its own far prior."""
     rng = np.random.default_rng(3)
-    cases = []
+    frames = []
     for _ in range(n_frames):
-        axis, shift = rng.normal(size=3), rng.normal(size=3)
-        prior = perturb_pose(T, np.r_[np.radians(1.0) * axis / np.linalg.norm(axis),
-                                      20.0 * shift / np.linalg.norm(shift)])
-        cases.append((uv + rng.normal(0, 0.1, uv.shape), prior))
-    rig = scene.rig
+        prior = far_priors(T, rng)
+        frames.append((cam, uv + rng.normal(0, 0.1, uv.shape), X, prior))
+    return frames
 
+
+def lab_frames(n_frames=40, min_points=12):
+    """The tests' independent lab (``tests/independent_lab.py``: three cameras of different lenses, LEDs on
+    the walls and columns of a hall, projection by ``cv2.projectPoints`` alone): frames at random poses in
+    the hall with at least ``min_points`` LEDs seen, 0.1 px noise, each with its far prior; and the rig."""
+    import sys
+    from pathlib import Path
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    import independent_lab as lab
+    cams = lab.lab_rig()
+    ids, xyz, normals = lab.lab_field()
+    rig, _ = lab.as_rigval(cams, ids, xyz)
+    rng = np.random.default_rng(7)
+    frames = []
+    while len(frames) < n_frames:
+        T = lab.random_rig_pose(rng)
+        seen = lab.observe(cams, xyz, normals, T)
+        cam = np.concatenate([np.full(len(leds), k) for k, leds, _ in seen])
+        if cam.size < min_points:
+            continue
+        X = xyz[np.concatenate([leds for _, leds, _ in seen])]
+        uv = np.vstack([uv for _, _, uv in seen])
+        frames.append((cam, uv + rng.normal(0, 0.1, uv.shape), X, far_priors(T, rng)))
+    return rig, frames
+
+
+def against_poselib(rig, frames, repeat):
+    """Per-frame time of our resection (robust and linear) and of PoseLib's refinement (its fastest call),
+    from the same far priors; the points per frame and per camera."""
     def ours(loss):
-        return [resect(rig, cam, noisy, X, prior, sigma_px=0.1, loss=loss) for noisy, prior in cases]
+        return [resect(rig, cam, uv, X, prior, sigma_px=0.1, loss=loss) for cam, uv, X, prior in frames]
 
-    out = {"points": int(len(cam)), "frames": n_frames,
-           "robust_us": median_time(lambda: ours("robust"), repeat) / n_frames * 1e6,
-           "linear_us": median_time(lambda: ours("linear"), repeat) / n_frames * 1e6}
+    n = len(frames)
+    per_camera = np.array([np.bincount(cam, minlength=rig.n_cameras) for cam, *_ in frames])
+    points = per_camera.sum(axis=1)
+    out = {"frames": n, "cameras": rig.n_cameras, "points": [int(points.min()), int(points.max())],
+           "points_per_camera": [int(per_camera.min()), int(per_camera.max())],
+           "robust_us": median_time(lambda: ours("robust"), repeat) / n * 1e6,
+           "linear_us": median_time(lambda: ours("linear"), repeat) / n * 1e6}
     if not poselib_baseline.available():
         out["poselib"] = poselib_baseline.NOT_INSTALLED
         return out
     import poselib
     ext, cams = poselib_baseline.rig_arguments(rig)
-    inputs = [(*poselib_baseline.points_per_camera(rig, cam, noisy, X), poselib_baseline.pose(invert_transform(p)))
-              for noisy, p in cases]
+    inputs = [(*poselib_baseline.points_per_camera(rig, cam, uv, X), poselib_baseline.pose(invert_transform(prior)))
+              for cam, uv, X, prior in frames]
 
     def theirs():
         return [poselib.refine_generalized_absolute_pose(p2, p3, start, ext, cams, {})[0] for p2, p3, start in inputs]
-    out["poselib_us"] = median_time(theirs, repeat) / n_frames * 1e6
+    out["poselib_us"] = median_time(theirs, repeat) / n * 1e6
     diff = [np.linalg.norm(invert_transform(r.T_world_rig)[:3, 3] - p.t) for r, p in zip(ours("linear"), theirs())]
     out.update({"poselib_max_difference_mm": float(np.max(diff)), "robust_over_poselib": out["robust_us"] /
                 out["poselib_us"], "linear_over_poselib": out["linear_us"] / out["poselib_us"]})
     return out
+
+
+def print_against_poselib(title, f):
+    points, per_camera = f["points"], f["points_per_camera"]
+    print(f"{title}: {f['frames']} frames of {points[0]}-{points[1]} points in {f['cameras']} cameras "
+          f"({per_camera[0]}-{per_camera[1]} per camera), priors 1 deg and 20 mm off")
+    print(f"  rigval resect, robust       {f['robust_us']:8.1f} us")
+    print(f"  rigval resect, linear       {f['linear_us']:8.1f} us")
+    if "poselib_us" in f:
+        print(f"  poselib refine_generalized  {f['poselib_us']:8.1f} us   (baseline, Camera objects; linear fits agree "
+              f"to {f['poselib_max_difference_mm']:.1e} mm)")
+        print(f"  robust / PoseLib {f['robust_over_poselib']:5.2f} x (goal <= {GOAL_ROBUST} x), "
+              f"linear / PoseLib {f['linear_over_poselib']:5.2f} x (goal <= {GOAL_LINEAR} x)")
+    else:
+        print(f"  PoseLib: {f['poselib']}")
 
 
 def main(argv=None):
@@ -130,7 +187,8 @@ def main(argv=None):
                         "resect_over_sqpnp": t_res / t_pnp, "linear_ms": t_lin * 1e3,
                         "robust_over_linear": t_res / t_lin, "robust_over_linear_unit_weights": t_nosig / t_nosig_lin}
 
-    out["resection_far_prior"] = far_prior_against_poselib(scene, T, cam, X, uv, args.repeat)
+    out["resection_far_prior"] = against_poselib(scene.rig, simulated_frames(T, cam, X, uv), args.repeat)
+    out["resection_lab"] = against_poselib(*lab_frames(), args.repeat)
 
     if args.json:
         print(json.dumps(out, indent=2))
@@ -152,18 +210,8 @@ def main(argv=None):
           f"   (goal <= 2 x)")
     print(f"  the same, loss='linear'     {r['linear_ms']:8.3f} ms   robust default {r['robust_over_linear']:5.2f} x"
           f" linear, {r['robust_over_linear_unit_weights']:5.2f} x without sigma   (goal <= 1.5 x)")
-    f = out["resection_far_prior"]
-    print(f"resection from priors 1 deg and 20 mm off, {f['points']} points, {f['frames']} frames")
-    print(f"  rigval resect, robust       {f['robust_us']:8.1f} us")
-    print(f"  rigval resect, linear       {f['linear_us']:8.1f} us")
-    if "poselib_us" in f:
-        print(f"  poselib refine_generalized  {f['poselib_us']:8.1f} us   (baseline; linear fits agree to "
-              f"{f['poselib_max_difference_mm']:.1e} mm)")
-        print(f"  robust / PoseLib {f['robust_over_poselib']:5.2f} x (goal <= 1.5 x), "
-              f"linear / PoseLib {f['linear_over_poselib']:5.2f} x (goal <= 1.2 x)")
-    else:
-        print(f"  PoseLib: {f['poselib']}")
-
+    print_against_poselib("resection, the simulator's scene", out["resection_far_prior"])
+    print_against_poselib("resection, the independent lab", out["resection_lab"])
 
 if __name__ == "__main__":
     main()
