@@ -81,4 +81,6 @@ def kernel(fn=None, **options):
 def kernel_array(a, dtype=float) -> np.ndarray:
     """``a`` as a C-contiguous, writable array of ``dtype`` (a copy only where it is neither), so that
     every call of a kernel sees one array type (see the module's note)."""
+    if type(a) is np.ndarray and a.dtype == dtype and a.flags.c_contiguous and a.flags.writeable:
+        return a                            # what np.require returns, without its 1.5 us
     return np.require(a, dtype=dtype, requirements="CW")

@@ -69,6 +69,20 @@ class Rig:
         T.flags.writeable = False
         return T
 
+    @cached_property
+    def R_cam_rig(self) -> np.ndarray:
+        """(C, 3, 3) rotations of :attr:`T_cam_rig`, C-contiguous (read-only)."""
+        R = np.ascontiguousarray(self.T_cam_rig[:, :3, :3])
+        R.flags.writeable = False
+        return R
+
+    @cached_property
+    def t_cam_rig(self) -> np.ndarray:
+        """(C, 3) translations of :attr:`T_cam_rig`, mm, C-contiguous (read-only)."""
+        t = np.ascontiguousarray(self.T_cam_rig[:, :3, 3])
+        t.flags.writeable = False
+        return t
+
     def index(self, name: str) -> int:
         try:
             return self.names.index(name)

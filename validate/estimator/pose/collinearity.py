@@ -186,6 +186,36 @@ def rig_system(R_wr, t_wr, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale, r, 
     return cost
 
 
+@kernel
+def usable_observations(uv, X, sigma, has_sigma):
+    """The observations a resection can use (compiled: NumPy's calls on a frame's few points cost 6 us).
+
+    Parameters
+    ----------
+    uv : (m, 2) array, image points, px.
+    X : (m, 3) array, control points, mm.
+    sigma : (m,) array, image sigmas, px (read only when ``has_sigma``).
+    has_sigma : bool.
+
+    Returns
+    -------
+    usable : (m,) bool array, those whose image point and control point are finite, and their sigma finite
+        and positive.
+    count : int, how many.
+    """
+    m = uv.shape[0]
+    usable = np.empty(m, np.bool_)
+    count = 0
+    for n in range(m):
+        ok = (np.isfinite(uv[n, 0]) and np.isfinite(uv[n, 1]) and np.isfinite(X[n, 0]) and np.isfinite(X[n, 1])
+              and np.isfinite(X[n, 2]))
+        if has_sigma:
+            ok = ok and np.isfinite(sigma[n]) and sigma[n] > 0.0
+        usable[n] = ok
+        count += ok
+    return usable, count
+
+
 class ObservationProblem:
     """Observations gathered per point once, so that each LM iteration is one compiled call."""
 
@@ -193,10 +223,8 @@ class ObservationProblem:
         self.idx = kernel_array(camera_index, np.int64)
         self.uv = kernel_array(uv).reshape(-1, 2)
         self.X = kernel_array(points_world).reshape(-1, 3)
-        self.f, self.c, self.d = rig.per_camera_arrays()       # read-only, always
-        T_cam_rig = rig.T_cam_rig
-        self.R_cr = np.ascontiguousarray(T_cam_rig[:, :3, :3])
-        self.t_cr = np.ascontiguousarray(T_cam_rig[:, :3, 3])
+        self.f, self.c, self.d = rig.per_camera_arrays()       # read-only, always, as the extrinsics
+        self.R_cr, self.t_cr = rig.R_cam_rig, rig.t_cam_rig
 
     def evaluate(self, R_wr, t_wr):
         """Residuals (m, 2) = observed - projected, the (m, 2, 6) Jacobian and (m,) bool in front of

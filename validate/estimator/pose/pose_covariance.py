@@ -36,7 +36,10 @@ def observation_sigma(sigma_px, point_sigma_mm, problem: ObservationProblem, R_w
     (m,) array, px.
     """
     m = problem.X.shape[0]
-    s = np.broadcast_to(np.asarray(1.0 if sigma_px is None else sigma_px, dtype=float), (m,)).copy()
+    if sigma_px is None or np.ndim(sigma_px) == 0:
+        s = np.full(m, 1.0 if sigma_px is None else float(sigma_px))
+    else:
+        s = np.broadcast_to(np.asarray(sigma_px, dtype=float), (m,)).copy()
     if point_sigma_mm is not None:
         _, J, _ = problem.evaluate(R_wr, t_wr)
         A = -J[:, :, 3:]                                  # d uv / d X_world

@@ -20,10 +20,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ...compiled import kernel_array
 from ...geometry.rig import Rig
 from ...geometry.transforms import make_transform
 from .absolute_pose import consensus_pose, reprojection_errors, single_camera_pose
-from .collinearity import ObservationProblem
+from .collinearity import ObservationProblem, usable_observations
 from .robust_fit import AttemptSettings, Fit, LMStatus, attempt
 from ..dense import scaled_condition
 from .pose_covariance import TO_REPORTED, observation_sigma
@@ -117,6 +118,13 @@ def initial_pose_pnp(rig: Rig, camera_index, uv, points_world):
         if err < best_err:
             best, best_err = T_world_rig, err
     return best
+
+
+def _per_observation(sigma_px, m: int) -> np.ndarray:
+    """(m,) image sigmas, px, of a scalar or an (m,) array (writable and contiguous, as kernels take them)."""
+    if np.ndim(sigma_px) == 0:
+        return np.full(m, float(sigma_px))
+    return kernel_array(np.broadcast_to(np.asarray(sigma_px, float), (m,)))
 
 
 def _failed(status, message, rig, m) -> ResectionResult:
@@ -223,11 +231,8 @@ def resect(rig: Rig, camera_index, uv, points_world, T_world_rig_prior=None, *, 
     uv_all = np.asarray(uv, dtype=float).reshape(-1, 2)
     X_all = np.asarray(points_world, dtype=float).reshape(-1, 3)
     m_all = idx_all.size
-    sig_all = None if sigma_px is None else np.broadcast_to(np.asarray(sigma_px, float), (m_all,))
-    finite = np.isfinite(uv_all).all(axis=1) & np.isfinite(X_all).all(axis=1)
-    if sig_all is not None:
-        finite &= np.isfinite(sig_all) & (sig_all > 0)
-    m = int(finite.sum())
+    sig_all = None if sigma_px is None else _per_observation(sigma_px, m_all)
+    finite, m = usable_observations(uv_all, X_all, _NO_SIGMA if sig_all is None else sig_all, sig_all is not None)
     if m < min_points:
         res = _failed(STATUS_TOO_FEW_POINTS, f"{m} usable observations, at least {min_points} needed", rig, m_all)
         res.dropped = ~finite
@@ -355,6 +360,7 @@ def _result(rig, problem, fit: Fit, keep, finite, m_all, sigma_known, limit, min
 
 
 _REPORTED_OUTER = np.outer(TO_REPORTED, TO_REPORTED)
+_NO_SIGMA = np.zeros(0)
 _LM_STATUS = {LMStatus.CONVERGED: STATUS_CONVERGED, LMStatus.MAX_ITERATIONS: STATUS_MAX_ITERATIONS,
               LMStatus.SINGULAR: STATUS_SINGULAR, LMStatus.DAMPED_OUT: STATUS_DAMPED_OUT}
 _LM_MESSAGE = {STATUS_MAX_ITERATIONS: "stopped after {it} iterations without converging",
