@@ -108,7 +108,8 @@ LAYERS = ["geometry", "io", "estimator", "simulate", "metrology", "protocols", "
 
 #: the packages and modules whose public functions are documented as SciPy's are (the audit of #42 goes on
 #: package by package)
-DOCUMENTED = ["geometry", "estimator/dense.py", "estimator/warm_up.py", "estimator/pose"]
+DOCUMENTED = ["geometry", "estimator/dense.py", "estimator/warm_up.py", "estimator/pose", "estimator/tracking",
+              "estimator/image"]
 
 
 def test_public_functions_of_the_documented_packages_state_their_parameters_and_returns():

@@ -16,6 +16,15 @@ def estimate_background(image: np.ndarray, step: int = 16) -> tuple[float, float
     MAD of integer data it is not quantised (for a noise of 1-3 DN a MAD is 0, 1 or 2 DN), and the
     few bright spots are a tiny fraction of the sampled pixels. Integer images are reduced to
     their sample's histogram, which is several times faster than sorting.
+
+    Parameters
+    ----------
+    image : (H, W) array, DN.
+    step : int, the sample: every ``step``-th pixel of every ``step``-th row.
+
+    Returns
+    -------
+    level, noise : float, DN.
     """
     sample = image[::step, ::step]
     if np.issubdtype(image.dtype, np.integer) and image.dtype.itemsize <= 2:
@@ -56,6 +65,12 @@ def background_map(image: np.ndarray, box: int = BACKGROUND_BOX_PX, step: int = 
     by the image's edge take their inner neighbours' values. Unlike one level and noise for the whole frame
     (:func:`estimate_background`), the threshold then follows the light: a gradient of 200 DN across the
     image no longer reads as 50 DN of noise.
+
+    Parameters
+    ----------
+    image : (H, W) array, DN.
+    box : int, px, the cells' size.
+    step : int, px, the sampling step inside a cell.
 
     Returns
     -------

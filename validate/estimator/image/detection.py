@@ -49,8 +49,20 @@ class FrameSpots:
 
 
 def detect_images(frame: int, time_s: float, images: dict, n_cameras: int, cfg) -> FrameSpots:
-    """Spots of one frame's images ``{camera index: (H, W) array}``; ``cfg`` is one
-    :class:`SpotConfig` or a list of them, one per camera (:func:`camera_spot_configs`)."""
+    """Spots of one frame's images.
+
+    Parameters
+    ----------
+    frame : int
+    time_s : float, s.
+    images : dict, camera index -> (H, W) array, DN; a camera without an image this frame is left out.
+    n_cameras : int
+    cfg : SpotConfig, or a list of them, one per camera (:func:`camera_spot_configs`).
+
+    Returns
+    -------
+    FrameSpots, the accepted spots of every camera, with the counts of the blobs rejected by reason.
+    """
     parts, rejected, found = [], np.zeros((n_cameras, len(REASONS)), int), np.zeros(n_cameras, bool)
     for k in sorted(images):
         s = extract_spots(images[k], cfg[k] if isinstance(cfg, (list, tuple)) else cfg)
@@ -78,8 +90,19 @@ def _detect_task(task):
 
 
 def detect_sequence(sequence: ImageSequence, cfg, ex, window: int = 16):
-    """:class:`FrameSpots` of every frame of ``sequence``, in order, extracted through executor ``ex``
-    (``cfg``: as for :func:`detect_images`)."""
+    """:class:`FrameSpots` of every frame of ``sequence``, in order, extracted through an executor.
+
+    Parameters
+    ----------
+    sequence : ImageSequence, the session's images (files or a bag's messages).
+    cfg : as :func:`detect_images` takes it.
+    ex : concurrent.futures.Executor
+    window : int, the most frames in flight at once.
+
+    Returns
+    -------
+    iterator of FrameSpots, in frame order.
+    """
     n = len(sequence.cameras)
     tasks = ((frame, t, where, n, cfg) for frame, t, where in sequence.tasks())
     # a task that carries its pixels (a bag's message) holds them while it waits: fewer frames in flight
@@ -100,6 +123,18 @@ def detections_table(results, camera_names) -> tuple[pd.DataFrame, pd.DataFrame,
 
     Quality: frames with an image, spots per frame (mean, min), spots clipped, and rejected blobs by
     reason, per camera.
+
+    Parameters
+    ----------
+    results : iterable of FrameSpots (:func:`detect_sequence`).
+    camera_names : sequence of str, the rig's cameras in their order.
+
+    Returns
+    -------
+    detections : DataFrame, one row per spot: ``frame, time_s, camera, u_px, v_px, sigma_u_px, sigma_v_px``
+        (px) and the spot's intensity, area and flags.
+    quality : DataFrame, one row per camera.
+    hashes : dict, file path -> SHA-256 (hex).
     """
     rows, per_frame, hashes = [], [], {}
     n_cam = len(camera_names)
@@ -212,6 +247,18 @@ def session_detections(session, *, label: bool = True, cfg: SpotConfig | None = 
     (:func:`rigval.estimator.tracking.camera_alone.identification_hints`). ``pool``: ``(executor,
     ExecutorInfo)`` of a pool started already (as :func:`rigval.parallel.executor` yields them), shared with
     the caller's other work, instead of one of ``workers`` or at ``scheduler`` started here.
+
+    Parameters
+    ----------
+    session : Session, read from its folder (:func:`rigval.io.session.read_session`).
+    label : bool, whether the spots are labelled with their LEDs.
+    cfg : SpotConfig, optional, the command line's settings (each camera's sensor model fills the rest).
+    workers, scheduler, pool : where the extraction runs (above).
+    progress : optional callable, ``progress(n)`` after every ``n`` frames.
+
+    Returns
+    -------
+    dict, what was done (above).
     """
     from ...io.session import segments
     from ...parallel import executor

@@ -227,6 +227,27 @@ def fit_gaussian(win, labels, sizes, c, u0, v0, x0, y0, s0, A0, bg, noise, gain,
     it fails, -1 when another blob comes within ``sqrt(close2)`` px of the start (a close pair). Other
     blobs further away are left out of the fit with a 1 px ring around them. Blobs smaller than
     ``min_area`` px (``sizes[label - 1]``) are noise, not spots: they are fitted as pixels like any other.
+
+    Parameters
+    ----------
+    win : (h, w) array, the window, DN.
+    labels : (h, w) int array, each pixel's blob (0: none).
+    sizes : (n,) int array, the blobs' pixel counts (label ``l`` at ``l - 1``).
+    c : int, the label of the blob fitted.
+    u0, v0 : float, window px, the start (the moment centroid).
+    x0, y0 : int, window px, the pixel the box is about.
+    s0, A0 : float, the starting width (px) and flux (DN).
+    bg, noise : float, DN, the window's background level and noise.
+    gain, read_var, black : float, the sensor model: e-/DN, DN^2, DN (a gain of 0: not stated).
+    sat : float, DN, the clipping level.
+    half : int, px, the box's half width.
+    close2 : float, px^2, the squared distance within which another blob makes a close pair.
+    min_area : int, px.
+    out : (7,) array, written (above).
+
+    Returns
+    -------
+    int, 1 converged, 0 failed, -1 a close pair.
     """
     h, w = win.shape
     xa, xb, ya, yb = max(x0 - half, 0), min(x0 + half + 1, w), max(y0 - half, 0), min(y0 + half + 1, h)

@@ -160,7 +160,17 @@ def _params(cfg: "SpotConfig", sat: float, noise: float) -> np.ndarray:
 
 def camera_spot_configs(rig, cfg: SpotConfig | None = None) -> list[SpotConfig]:
     """One :class:`SpotConfig` per camera of ``rig``: ``cfg`` (the command line's settings win) with
-    what it leaves unset taken from each camera's sensor model in the rig file (``Camera.sensor``)."""
+    what it leaves unset taken from each camera's sensor model in the rig file (``Camera.sensor``).
+
+    Parameters
+    ----------
+    rig : Rig
+    cfg : SpotConfig, optional (default: its defaults).
+
+    Returns
+    -------
+    list of SpotConfig, in the rig's camera order.
+    """
     cfg = cfg or SpotConfig()
     return [cfg.with_sensor(cam.sensor) for cam in rig.cameras]
 
@@ -265,7 +275,17 @@ def extract_spots_roi(image: np.ndarray, centres: np.ndarray, half_size: int = 8
 
 
 def blob_detector_centres(image: np.ndarray, min_area: float = 3.0, max_area: float = 300.0) -> np.ndarray:
-    """Centres (n, 2) from ``cv2.SimpleBlobDetector`` configured for bright blobs (a baseline)."""
+    """Centres from ``cv2.SimpleBlobDetector`` configured for bright blobs (a baseline).
+
+    Parameters
+    ----------
+    image : (H, W) integer array, DN.
+    min_area, max_area : float, px, the blobs' area range.
+
+    Returns
+    -------
+    (n, 2) array, px.
+    """
     p = cv2.SimpleBlobDetector_Params()
     p.filterByColor = True
     p.blobColor = 255

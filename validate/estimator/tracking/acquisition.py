@@ -83,7 +83,17 @@ class FieldIndex:
 def field_index(field: ControlField, cfg: AcquisitionConfig) -> FieldIndex:
     """The work volume and each LED's neighbours (see the module text).
 
-    Cached per field and configuration: a session's frames share it."""
+    Cached per field and configuration: a session's frames share it.
+
+    Parameters
+    ----------
+    field : ControlField, the N LEDs, world frame, mm.
+    cfg : AcquisitionConfig
+
+    Returns
+    -------
+    FieldIndex
+    """
     return _field_index(field.xyz.tobytes(), len(field), _key(cfg))
 
 
@@ -254,7 +264,20 @@ def bases(rig: Rig, camera_index, uv, cfg: AcquisitionConfig):
 
     Cameras with more spots come first; in a camera, base spots are taken in turn from the one
     nearest the image centre outwards, each with its two nearest neighbours (a triangle whose
-    smallest angle is at least 10 degrees), round-robin over the cameras."""
+    smallest angle is at least 10 degrees), round-robin over the cameras.
+
+    Parameters
+    ----------
+    rig : Rig
+    camera_index : (m,) int array, each spot's camera.
+    uv : (m, 2) array, the spots, px (distorted, as measured).
+    cfg : AcquisitionConfig, ``check_spots``, ``min_check_support`` and ``max_bases``.
+
+    Returns
+    -------
+    list of ``(camera, base, check)``: the camera's index, (3,) rows of ``uv`` of the base, and the rows of
+    its nearest other spots that check a hypothesis; at most ``cfg.max_bases``.
+    """
     idx = np.asarray(camera_index, int)
     per_camera = []
     for k in np.argsort(-np.bincount(idx, minlength=rig.n_cameras), kind="stable"):
@@ -332,14 +355,39 @@ def false_acceptance(rig: Rig, camera_index, n_predicted: int, n_matched: int, g
     within ``gate_px`` of some spot with probability at most ``p = n_k pi gate^2 / (W H)`` (the
     largest over the cameras, ``n_k`` a camera's spot count). The binomial tail
     ``P(X >= n_matched; n_predicted, p)``, times the hypotheses tried (Bonferroni), bounds the chance
-    that any of them reaches the accepted pose's support by chance."""
+    that any of them reaches the accepted pose's support by chance.
+
+    Parameters
+    ----------
+    rig : Rig, the cameras' image sizes.
+    camera_index : (m,) int array, each spot's camera.
+    n_predicted, n_matched : int, the LEDs the pose predicts in the images and those matched to a spot.
+    gate_px : float, the matching gate, px.
+    n_hypotheses : int, the poses tried.
+
+    Returns
+    -------
+    float, a probability (at most 1).
+    """
     counts = np.bincount(np.asarray(camera_index, int), minlength=rig.n_cameras)
     return float(false_acceptance_bound(rig, counts, n_predicted, n_matched, gate_px, n_hypotheses))
 
 
 def false_acceptance_bound(rig: Rig, counts, n_predicted, n_matched, gate_px: float, n_hypotheses):
-    """:func:`false_acceptance` of many frames at once: ``counts`` (..., C) spots per camera, ``n_predicted``
-    and ``n_matched`` (...) the LEDs predicted and matched; returns (...) the bounds."""
+    """:func:`false_acceptance` of many frames at once.
+
+    Parameters
+    ----------
+    rig : Rig, the cameras' image sizes.
+    counts : (..., C) int array, the spots of each camera.
+    n_predicted, n_matched : (...) int arrays, the LEDs predicted and matched.
+    gate_px : float, the matching gate, px.
+    n_hypotheses : int or (...) array, the poses tried.
+
+    Returns
+    -------
+    (...) array, the bounds (probabilities, at most 1).
+    """
     area = np.array([c.width * c.height for c in rig.cameras], float)
     p = np.clip(np.max(np.asarray(counts) * np.pi * gate_px**2 / area, axis=-1), 0.0, 1.0)
     return np.minimum(1.0, n_hypotheses * binom.sf(np.asarray(n_matched) - 1, n_predicted, p))

@@ -103,6 +103,10 @@ def extrinsic_hints(rig: Rig, T_world_cam: np.ndarray) -> list[ExtrinsicHint]:
     A camera is named when no other camera seen with it agrees with its stated extrinsics within
     :data:`FAR_DEG` and :data:`FAR_MM` while another camera does agree with a third one, or when the
     inverse of its stated matrix is what another camera shows (written as ``T_cam_rig``).
+
+    Returns
+    -------
+    list of :class:`ExtrinsicHint`, each with the message a user reads.
     """
     P = np.asarray(T_world_cam, float).reshape(-1, rig.n_cameras, 4, 4)
     S, S_inv = rig.T_rig_cam, invert_transform(rig.T_rig_cam)
@@ -156,7 +160,18 @@ def identification_hints(rig: Rig, field: ControlField, detections: pd.DataFrame
     """:func:`extrinsic_hints` from up to :data:`MAX_FRAMES` of ``frames`` (frames the rig's tracker
     could not identify, or whose spots of a camera it left unlabelled), each camera acquired alone; a
     camera too sparsely seen to be acquired alone is placed by another camera's pose and tried with its
-    stated extrinsics and with their inverse (:func:`explained_by`)."""
+    stated extrinsics and with their inverse (:func:`explained_by`).
+
+    Parameters
+    ----------
+    rig, field : the session's rig and LED field.
+    detections : DataFrame of the session's spots (``frame, camera, u_px, v_px``, px).
+    frames : iterable of frame numbers.
+
+    Returns
+    -------
+    list of :class:`ExtrinsicHint` (empty: the images contradict no camera's extrinsics).
+    """
     frames = list(frames)
     if len(frames) > MAX_FRAMES:
         frames = [frames[i] for i in np.linspace(0, len(frames) - 1, MAX_FRAMES).round().astype(int)]
@@ -182,8 +197,20 @@ GATE_PX = 3.0          # a spot is explained by an LED projected this close (the
 
 
 def explained_by(camera, field: ControlField, T_world_cam: np.ndarray, uv: np.ndarray) -> bool:
-    """Whether a camera at ``T_world_cam`` (4, 4) would see an LED within :data:`GATE_PX` of each of at least
-    :data:`MIN_SPOTS` and 80 % of its spots ``uv`` (n, 2) px: by chance, a wrong pose does not."""
+    """Whether a camera at ``T_world_cam`` would see an LED within :data:`GATE_PX` of each of at least
+    :data:`MIN_SPOTS` and 80 % of its spots: by chance, a wrong pose does not.
+
+    Parameters
+    ----------
+    camera : Camera
+    field : ControlField, world frame, mm.
+    T_world_cam : (4, 4) array, the camera's pose, mm.
+    uv : (n, 2) array, the camera's spots, px.
+
+    Returns
+    -------
+    bool
+    """
     T_cam_world = invert_transform(T_world_cam)
     Xc = field.xyz @ T_cam_world[:3, :3].T + T_cam_world[:3, 3]
     front = Xc[:, 2] > 100.0

@@ -61,7 +61,20 @@ def _nearest_two(P, i, Q, qsel):
 def match_by_group(obs, obs_group, pred, pred_group, n_groups, ratio, gate):
     """The mutual ratio-test matching inside each group (camera), compiled.
 
-    Returns (observed rows, predicted rows, distances) of the matched pairs, group by group.
+    Parameters
+    ----------
+    obs : (m, 2) array, observed spots, px.
+    obs_group : (m,) int64 array, each spot's group (camera), 0 .. ``n_groups`` - 1.
+    pred : (q, 2) array, predicted LED images, px.
+    pred_group : (q,) int64 array, each prediction's group.
+    n_groups : int
+    ratio : float, a pair is kept when its distance is below ``ratio`` times the second nearest, both ways.
+    gate : float, px, the largest distance of a pair (``inf``: none).
+
+    Returns
+    -------
+    rows, cols : (k,) int64 arrays, the matched rows of ``obs`` and of ``pred``, group by group.
+    distances : (k,) array, px.
     """
     out_r = np.empty(obs.shape[0], np.int64)
     out_c = np.empty(obs.shape[0], np.int64)
@@ -152,9 +165,20 @@ def predicted_image(rig, points_world: np.ndarray, T_world_rig: np.ndarray, marg
                     min_depth_mm: float = 100.0):
     """The predicted image: every LED projected into every camera with the pose ``T_world_rig``.
 
-    Returns camera index (q,), LED index (q,) and uv (q, 2) px of the LEDs in front of a camera
-    (deeper than ``min_depth_mm``) that fall inside its image, ``margin_px`` from the edge
-    (negative: also a little outside, for spots entering the view).
+    Parameters
+    ----------
+    rig : Rig
+    points_world : (N, 3) array, the LEDs, world frame, mm.
+    T_world_rig : (4, 4) array, the rig pose, mm.
+    margin_px : float, px, how far inside its image's edge a projection must fall (negative: also a little
+        outside, for spots entering the view).
+    min_depth_mm : float, mm, the least depth in front of the camera.
+
+    Returns
+    -------
+    camera : (q,) int64 array, the camera of each projection, camera by camera.
+    led : (q,) int64 array, its row of ``points_world``.
+    uv : (q, 2) array, its pixel, px.
     """
     f, c, d = rig.per_camera_arrays()
     return _project_field(rig.T_cam_rig, np.ascontiguousarray(T_world_rig, dtype=float), f, c, d, rig.image_sizes,

@@ -34,6 +34,16 @@ def frames_from_detections(chunks, rig: Rig):
     A frame number missing between two present ones (no spot in any camera, e.g. all
     cameras occluded) is yielded as an empty frame, its time interpolated linearly, so
     that the tracker reports it as lost instead of skipping it.
+
+    Parameters
+    ----------
+    chunks : iterable of ``(frame, time_s, rows)``, the rows a DataFrame of one frame's spots (``camera, u_px,
+        v_px``, px; optional ``led_id``, ``true_led_id``, ``sigma_u_px``, ``sigma_v_px``), in frame order.
+    rig : Rig, whose camera names the rows use.
+
+    Yields
+    ------
+    FrameInput
     """
     lookup = {n: i for i, n in enumerate(rig.names)}
     last = None
@@ -52,6 +62,15 @@ def frames_from_detections(chunks, rig: Rig):
 
 
 def group_frames(df: pd.DataFrame):
-    """``(frame, time_s, rows)`` tuples of an in-memory detection table (sorted by frame)."""
+    """``(frame, time_s, rows)`` tuples of an in-memory detection table (sorted by frame).
+
+    Parameters
+    ----------
+    df : DataFrame with ``frame`` and ``time_s`` (s) columns.
+
+    Yields
+    ------
+    tuple of int, float (s) and the frame's rows (DataFrame).
+    """
     for frame, g in df.groupby("frame", sort=True):
         yield int(frame), float(g["time_s"].iloc[0]), g

@@ -106,7 +106,16 @@ class TrackResult:
 
 
 def covariance_from_row(row) -> np.ndarray:
-    """The (6, 6) pose covariance of one track record (deg, mm; order of POSE_PARAMETERS)."""
+    """The pose covariance of one track record.
+
+    Parameters
+    ----------
+    row : mapping (a DataFrame row), with the columns ``cov_ij``, ``i <= j``.
+
+    Returns
+    -------
+    (6, 6) array, deg and mm, in the order of ``POSE_PARAMETERS``.
+    """
     C = np.empty((6, 6))
     for i in range(6):
         for j in range(i, 6):

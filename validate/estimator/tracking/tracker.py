@@ -408,7 +408,21 @@ class Tracker:
 
 def track(rig: Rig, field: ControlField, frames, config: TrackerConfig | None = None,
           prior_pose: np.ndarray | None = None, progress=None) -> TrackResult:
-    """Track a whole sequence of :class:`FrameInput` (any iterable, consumed lazily)."""
+    """Track a whole sequence of :class:`FrameInput` (any iterable, consumed lazily).
+
+    Parameters
+    ----------
+    rig, field : the session's rig and LED field (world frame, mm).
+    frames : iterable of :class:`FrameInput`, in time order.
+    config : TrackerConfig, optional (default: its defaults).
+    prior_pose : (4, 4) array, optional, ``T_world_rig`` of the first frame, mm; without it the first frames
+        are identified from the images alone.
+    progress : optional callable, ``progress(1)`` after each frame.
+
+    Returns
+    -------
+    TrackResult
+    """
     tracker = Tracker(rig, field, config, prior_pose)
     for fi in frames:
         tracker.step(fi)
