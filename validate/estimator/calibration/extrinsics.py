@@ -384,8 +384,18 @@ def _limit(rig: Rig, camera: int, name: str) -> float:
 
 
 def undetermined(rig: Rig, adjustment: CalibrationAdjustment) -> list:
-    """The parameters ``adjustment`` knows worse than :data:`DETERMINATION_LIMITS`: ``(camera, parameter,
-    standard uncertainty, limit)``."""
+    """The parameters an adjustment knows worse than :data:`DETERMINATION_LIMITS`.
+
+    Parameters
+    ----------
+    rig : Rig, the cameras the limits scale with (focal length, image width).
+    adjustment : CalibrationAdjustment
+
+    Returns
+    -------
+    list of ``(camera name, parameter, standard uncertainty, limit)``, in the parameters' units (deg, mm, px,
+    unitless for distortion).
+    """
     sd = adjustment.standard_uncertainty()
     out = []
     for (c, name), s in zip(adjustment.parameters, sd):
@@ -398,7 +408,21 @@ def undetermined(rig: Rig, adjustment: CalibrationAdjustment) -> list:
 def adjust_extrinsics(rig: Rig, field: ControlField, obs: StationObservations, T_world_rig0: np.ndarray,
                       free=(), sigma_known: bool = False, max_iterations: int = 50) -> CalibrationAdjustment:
     """The station poses and the ``free`` cameras' extrinsics adjusted, the control field known, no
-    snooping: :func:`adjust_calibration`'s extrinsic case (what the camera check tests)."""
+    snooping: :func:`adjust_calibration`'s extrinsic case (what the camera check tests).
+
+    Parameters
+    ----------
+    rig, field : the rig as calibrated and the control field (world frame, mm).
+    obs : StationObservations, the mean spots of each station.
+    T_world_rig0 : (S, 4, 4) array, the stations' starting poses, mm (:func:`resect_stations`).
+    free : indices of the cameras whose extrinsics are adjusted.
+    sigma_known : bool, whether the spots' sigmas are absolute (else the variance factor is estimated).
+    max_iterations : int
+
+    Returns
+    -------
+    CalibrationAdjustment
+    """
     return adjust_calibration(rig, field, obs, T_world_rig0, free, sigma_known=sigma_known,
                               max_iterations=max_iterations)
 
@@ -407,7 +431,18 @@ def recalibrated(rig: Rig, adjustment: CalibrationAdjustment, calibration_id: st
     """The rig with ``adjustment``'s changes applied: a new calibration (``calibration_id``, ``date``,
     ``method``) whose parent is ``rig``'s, with the covariance of the freed cameras' extrinsics (deg, mm) and
     of the intrinsics adjusted (px; distortion unitless) recorded. The extrinsics of the rig file's earlier
-    recalibrations are kept for the cameras held."""
+    recalibrations are kept for the cameras held.
+
+    Parameters
+    ----------
+    rig : Rig, as calibrated before.
+    adjustment : CalibrationAdjustment
+    calibration_id, method, date : str, the new calibration's identity, how it was made, and when (ISO 8601).
+
+    Returns
+    -------
+    Rig
+    """
     meta = {k: v for k, v in rig.metadata.items() if k not in READ_NOTES}      # notes of reading the old file
     cameras = list(rig.cameras)
     for c, values in adjustment.intrinsics.items():

@@ -44,6 +44,17 @@ def station_observations(detections: pd.DataFrame, rig: Rig, field: ControlField
     The uncertainty of a mean is the camera's pooled frame scatter over sqrt(n), with the camera model's
     residual (``model_sigma_px`` of the rig file, not averaged by more frames) added in quadrature; with one
     frame per station, ``sigma_px`` (or 1 px, the variance factor then estimated) stands for the scatter.
+
+    Parameters
+    ----------
+    detections : DataFrame of labelled spots (``frame, camera, u_px, v_px, led_id``, px).
+    rig, field : the rig and the control field.
+    stations : DataFrame with ``station, first_frame, last_frame``.
+    sigma_px : float, optional, px.
+
+    Returns
+    -------
+    StationObservations, one mean per station, camera and LED.
     """
     if "led_id" not in detections:
         detections = detections.assign(led_id=np.nan)
@@ -77,8 +88,19 @@ def station_observations(detections: pd.DataFrame, rig: Rig, field: ControlField
 
 
 def resect_stations(rig: Rig, field: ControlField, obs: StationObservations) -> np.ndarray:
-    """(S, 4, 4) each station's pose resected from its mean spots with the rig as calibrated (the start of
-    :func:`adjust_extrinsics`); NaN for a station with fewer than 4 spots or no solution."""
+    """Each station's pose resected from its mean spots with the rig as calibrated (the start of
+    :func:`adjust_extrinsics`).
+
+    Parameters
+    ----------
+    rig, field : the rig and the control field (world frame, mm).
+    obs : StationObservations
+
+    Returns
+    -------
+    (S, 4, 4) array, ``T_world_rig`` of each station, mm; NaN for a station with fewer than 4 spots or no
+    solution.
+    """
     out = np.full((len(obs.stations), 4, 4), np.nan)
     for s in range(len(obs.stations)):
         sel = obs.station == s

@@ -33,8 +33,22 @@ _N_FREED = 4
 
 
 def intrinsic_names(groups, lens_model: str = "radtan") -> tuple:
-    """The intrinsic parameters of ``groups`` (names of :data:`INTRINSIC_GROUPS`) of a camera with a
-    ``lens_model`` lens, in a fixed order (the distortion group: :data:`DISTORTION_FREED`)."""
+    """The intrinsic parameters of some groups of a camera's, in a fixed order.
+
+    Parameters
+    ----------
+    groups : iterable of names of :data:`INTRINSIC_GROUPS`.
+    lens_model : str, the camera's lens model (the distortion group: :data:`DISTORTION_FREED` of it).
+
+    Returns
+    -------
+    tuple of str
+
+    Raises
+    ------
+    ValueError
+        For a group that is not known.
+    """
     unknown = [g for g in groups if g not in INTRINSIC_GROUPS]
     if unknown:
         raise ValueError(f"unknown intrinsic group {unknown[0]!r}; expected one of {list(INTRINSIC_GROUPS)}")
@@ -43,14 +57,34 @@ def intrinsic_names(groups, lens_model: str = "radtan") -> tuple:
 
 
 def intrinsic_column(name: str, lens_model: str = "radtan") -> int:
-    """The column of intrinsic ``name`` in a camera's (fx, fy, cx, cy, lens vector) row."""
+    """The column of an intrinsic in a camera's (fx, fy, cx, cy, lens vector) row.
+
+    Parameters
+    ----------
+    name : str, ``fx``, ``fy``, ``cx``, ``cy`` or a distortion coefficient of ``lens_model``.
+    lens_model : str
+
+    Returns
+    -------
+    int
+    """
     plain = ("fx", "fy", "cx", "cy")
     return plain.index(name) if name in plain else 4 + DISTORTION_NAMES[lens_model].index(name)
 
 
 def apply_changes(T_rig_cam: np.ndarray, delta: np.ndarray) -> np.ndarray:
-    """(C, 4, 4) extrinsics ``T_rig_cam`` changed by ``delta`` (C, 6): rotation (deg, rig axes, on the left)
-    and camera-centre shift (mm, rig axes)."""
+    """Extrinsics changed by small rotations and shifts.
+
+    Parameters
+    ----------
+    T_rig_cam : (C, 4, 4) array, mm.
+    delta : (C, 6) array, a rotation vector (deg, rig axes, applied on the left), then the camera centre's
+        shift (mm, rig axes).
+
+    Returns
+    -------
+    (C, 4, 4) array, a new array.
+    """
     T = np.array(T_rig_cam, float, copy=True)
     d = np.asarray(delta, float).reshape(-1, 6)
     T[:, :3, :3] = rotvec_to_matrix(d[:, :3] * DEG) @ T[:, :3, :3]
@@ -59,16 +93,36 @@ def apply_changes(T_rig_cam: np.ndarray, delta: np.ndarray) -> np.ndarray:
 
 
 def stated_covariance(rig: Rig) -> dict:
-    """{camera index: (6, 6) covariance (deg, mm)} of the extrinsics the rig file states with an uncertainty
-    (``extrinsic_covariance``: cameras of an earlier recalibration); the other cameras' are exact by
-    definition (they define the rig frame)."""
+    """The covariances of the extrinsics the rig file states with an uncertainty (``extrinsic_covariance``:
+    cameras of an earlier recalibration); the other cameras' are exact by definition (they define the rig
+    frame).
+
+    Parameters
+    ----------
+    rig : Rig
+
+    Returns
+    -------
+    dict, camera index -> (6, 6) array (deg, mm).
+    """
     stated = rig.metadata.get("extrinsic_covariance") or {}
     return {rig.index(name): np.asarray(Q, float).reshape(6, 6) for name, Q in stated.items() if name in rig.names}
 
 
 def stated_intrinsic_covariance(rig: Rig, camera: int, names) -> np.ndarray:
-    """(n, n) covariance (px) of a camera's intrinsics ``names`` as the rig file states it (``intrinsic_covariance``
-    of an earlier recalibration); zero for those it does not state (exact by convention)."""
+    """The covariance of a camera's intrinsics as the rig file states it (``intrinsic_covariance`` of an
+    earlier recalibration); zero for those it does not state (exact by convention).
+
+    Parameters
+    ----------
+    rig : Rig
+    camera : int, the camera's index.
+    names : sequence of n intrinsic names.
+
+    Returns
+    -------
+    (n, n) array, px (distortion unitless).
+    """
     stated = (rig.metadata.get("intrinsic_covariance") or {}).get(rig.names[camera]) or {}
     listed = list(stated.get("parameters", []))
     Q = np.asarray(stated.get("covariance", []), float).reshape(len(listed), len(listed))
@@ -80,8 +134,17 @@ def stated_intrinsic_covariance(rig: Rig, camera: int, names) -> np.ndarray:
 
 
 def intrinsic_value(camera, name: str) -> float:
-    """A camera's intrinsic ``name`` (fx, fy, cx, cy px, or a distortion coefficient of its lens model; a
-    coefficient the camera does not list is 0)."""
+    """A camera's intrinsic (a coefficient the camera does not list is 0).
+
+    Parameters
+    ----------
+    camera : Camera
+    name : str, ``fx``, ``fy``, ``cx``, ``cy`` (px) or a distortion coefficient of its lens model.
+
+    Returns
+    -------
+    float
+    """
     coefficients = DISTORTION_NAMES[camera.lens_model]
     if name not in coefficients:
         return float(getattr(camera, name))
@@ -90,8 +153,18 @@ def intrinsic_value(camera, name: str) -> float:
 
 
 def camera_with_intrinsics(camera, values: dict):
-    """``camera`` with the intrinsics ``values`` ({name: value}: fx, fy, cx, cy px, distortion coefficients of
-    its lens model) set; the others as they are."""
+    """A camera with some intrinsics set, the others as they are.
+
+    Parameters
+    ----------
+    camera : Camera
+    values : dict, name -> value: ``fx``, ``fy``, ``cx``, ``cy`` (px), distortion coefficients of its lens
+        model.
+
+    Returns
+    -------
+    Camera, a new one.
+    """
     dist = np.array(camera.distortion, float)
     coefficients = DISTORTION_NAMES[camera.lens_model]
     wanted = [coefficients.index(n) for n in values if n in coefficients]
