@@ -188,7 +188,8 @@ def rig_system(R_wr, t_wr, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale, r, 
 
 @kernel
 def usable_observations(uv, X, sigma, has_sigma):
-    """The observations a resection can use (compiled: NumPy's calls on a frame's few points cost 6 us).
+    """The observations a resection can use, and their weights (compiled: NumPy's calls on a frame's few
+    points cost 10 us).
 
     Parameters
     ----------
@@ -202,18 +203,22 @@ def usable_observations(uv, X, sigma, has_sigma):
     usable : (m,) bool array, those whose image point and control point are finite, and their sigma finite
         and positive.
     count : int, how many.
+    weights : (m,) array, 1 / sigma^2, 1/px^2 (1 without sigmas), as ``pose_covariance.observation_sigma``
+        gives them without control-point uncertainties.
     """
     m = uv.shape[0]
     usable = np.empty(m, np.bool_)
+    weights = np.ones(m)
     count = 0
     for n in range(m):
         ok = (np.isfinite(uv[n, 0]) and np.isfinite(uv[n, 1]) and np.isfinite(X[n, 0]) and np.isfinite(X[n, 1])
               and np.isfinite(X[n, 2]))
         if has_sigma:
             ok = ok and np.isfinite(sigma[n]) and sigma[n] > 0.0
+            weights[n] = 1.0 / (sigma[n] * sigma[n])
         usable[n] = ok
         count += ok
-    return usable, count
+    return usable, count, weights
 
 
 class ObservationProblem:

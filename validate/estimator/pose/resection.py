@@ -26,7 +26,6 @@ from ...geometry.transforms import make_transform
 from .absolute_pose import consensus_pose, reprojection_errors, single_camera_pose
 from .collinearity import ObservationProblem, usable_observations
 from .robust_fit import AttemptSettings, Fit, LMStatus, attempt
-from ..dense import scaled_condition
 from .pose_covariance import TO_REPORTED, observation_sigma
 from .snooping import chi2_limit
 from ..statuses import (STATUS_CONVERGED, STATUS_DAMPED_OUT, STATUS_DEGENERATE,  # noqa: F401
@@ -232,7 +231,7 @@ def resect(rig: Rig, camera_index, uv, points_world, T_world_rig_prior=None, *, 
     X_all = np.asarray(points_world, dtype=float).reshape(-1, 3)
     m_all = idx_all.size
     sig_all = None if sigma_px is None else _per_observation(sigma_px, m_all)
-    finite, m = usable_observations(uv_all, X_all, _NO_SIGMA if sig_all is None else sig_all, sig_all is not None)
+    finite, m, w_image = usable_observations(uv_all, X_all, _NO_SIGMA if sig_all is None else sig_all, sig_all is not None)
     if m < min_points:
         res = _failed(STATUS_TOO_FEW_POINTS, f"{m} usable observations, at least {min_points} needed", rig, m_all)
         res.dropped = ~finite
@@ -256,8 +255,14 @@ def resect(rig: Rig, camera_index, uv, points_world, T_world_rig_prior=None, *, 
             return s2_max * dof if dof > 0 else np.inf
         limit.ref_px = ref_px
 
-    def weights(R, t):
-        return 1.0 / observation_sigma(None if sig_all is None else sig_all[keep], psig, problem, R, t) ** 2
+    if psig is None:                # the weights of the image sigmas alone: the same at every pose
+        w_fixed = w_image if m == m_all else w_image[keep]
+
+        def weights(R, t):
+            return w_fixed
+    else:
+        def weights(R, t):
+            return 1.0 / observation_sigma(None if sig_all is None else sig_all[keep], psig, problem, R, t) ** 2
 
     settings = AttemptSettings(first_loss=0, loss_scale=loss_scale, snoop=True, sigma_known=sigma_known, q_obs=q_obs,
                                min_points=min_points, max_iterations=max_iterations, xtol_mm=xtol_mm,
@@ -309,7 +314,7 @@ def _result(rig, problem, fit: Fit, keep, finite, m_all, sigma_known, limit, min
             robust) -> ResectionResult:
     """The :class:`ResectionResult` of the chosen attempt, observations in the caller's order."""
     m = fit.used.size
-    cond = scaled_condition(fit.N)
+    cond = fit.condition
     if not np.isfinite(cond) or cond > max_condition:
         res = _failed(STATUS_DEGENERATE, f"normal matrix condition number {cond:.3g} (geometry too weak)",
                       rig, m_all)
@@ -353,9 +358,7 @@ def _result(rig, problem, fit: Fit, keep, finite, m_all, sigma_known, limit, min
         drop_full[keep] = ~fit.front
     else:                                       # the attempt's arrays are its own: no copy needed
         r_full, w_full, out_full, drop_full = fit.r, fit.w, fit.outliers, ~fit.front
-    T = np.eye(4)
-    T[:3, :3], T[:3, 3] = fit.R, fit.t
-    return ResectionResult(T, cov, sigma0, r_full, w_full, rms, n_per, it, status, message, information=fit.N,
+    return ResectionResult(fit.T, cov, sigma0, r_full, w_full, rms, n_per, it, status, message, information=fit.N,
                            dropped=drop_full, outliers=out_full)
 
 

@@ -12,7 +12,7 @@ import numpy as np
 
 from ...compiled import kernel
 from ...geometry.transforms import rodrigues
-from ..dense import inverse6, matmul3, median, solve6
+from ..dense import inverse6, matmul3, median, scaled_condition, solve6
 from .collinearity import ObservationProblem, all_rows, rig_system
 from .snooping import observation_test
 
@@ -35,7 +35,7 @@ AttemptSettings = namedtuple("AttemptSettings", "first_loss loss_scale snoop sig
 
 #: what :func:`attempt_kernel` returns: ``found`` False where no fit was made, else :class:`Fit`'s fields
 AttemptOutput = namedtuple("AttemptOutput", "found R t used outliers front r w N cost iterations code Q "
-                                            "n_per_camera rms_per_camera_px n_outliers n_behind")
+                                            "n_per_camera rms_per_camera_px n_outliers n_behind T condition")
 
 
 @kernel
@@ -133,6 +133,8 @@ class Fit:
     n_used: int
     n_outliers: int
     n_behind: int
+    T: np.ndarray               # (4, 4) the pose as T_world_rig, mm
+    condition: float            # of N scaled to a unit diagonal (dense.scaled_condition)
 
     def accepted(self, n_usable: int, min_points: int, variance_limit) -> bool:
         n = self.n_used
@@ -161,8 +163,8 @@ def attempt_kernel(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, used_in, has_used,
     Returns
     -------
     :data:`AttemptOutput`: the fit, with its observations used per camera (C,), their RMS residual length
-    per camera, px (NaN for a camera with none), and the counts of outliers and of observations behind
-    their camera.
+    per camera, px (NaN for a camera with none), the counts of outliers and of observations behind
+    their camera, the pose as a (4, 4) ``T_world_rig`` and the scaled condition of its normal matrix.
     """
     settings = AttemptSettings(*settings_values)
     snoop, sigma_known, q_obs, min_points = settings.snoop, settings.sigma_known, settings.q_obs, settings.min_points
@@ -265,8 +267,13 @@ def attempt_kernel(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, used_in, has_used,
         n_behind += not fit_front[n]
     for k in range(n_cameras):
         rms[k] = np.sqrt(rms[k] / n_per[k]) if n_per[k] > 0 else np.nan
+    T = np.eye(4)
+    for i in range(3):
+        for j in range(3):
+            T[i, j] = fit_R[i, j]
+        T[i, 3] = fit_t[i]
     return AttemptOutput(found, fit_R, fit_t, fit_used, fit_out, fit_front, fit_r, fit_w, fit_N, fit_cost, fit_total,
-                         fit_code, fit_Q, n_per, rms, n_out, n_behind)
+                         fit_code, fit_Q, n_per, rms, n_out, n_behind, T, scaled_condition(fit_N))
 
 
 def attempt(problem: ObservationProblem, R, t, w0, settings: AttemptSettings, used=None) -> Fit | None:
@@ -304,7 +311,7 @@ def attempt(problem: ObservationProblem, R, t, w0, settings: AttemptSettings, us
         return None
     return Fit(out.R, out.t, out.used, out.outliers, out.front, out.r, out.w, out.N, float(out.cost),
                int(out.iterations), LMStatus(out.code), out.Q, out.n_per_camera, out.rms_per_camera_px,
-               int(out.n_per_camera.sum()), int(out.n_outliers), int(out.n_behind))
+               int(out.n_per_camera.sum()), int(out.n_outliers), int(out.n_behind), out.T, float(out.condition))
 
 
 _NO_MASK = np.zeros(0, np.bool_)
