@@ -34,7 +34,7 @@ from .correspondence import DEFAULT_RATIO, match_by_group, predicted_image
 from .frame_input import FrameInput, frames_from_detections, group_frames  # noqa: F401  (imported from here)
 from .records import FrameRecord, TrackResult, _Records, covariance_from_row  # noqa: F401
 from .prediction import MODELS, predict_pose
-from ..pose.resection import LOSS_CHOICES, ResectionResult, resect
+from ..pose.resection import LOSS_CHOICES, ResectionOptions, ResectionResult, resect
 from ..pose.pose_covariance import spot_observation_sigma
 from ..image.spots import camera_spot_configs, extract_spots, extract_spots_roi
 from ..pose.losses import Loss
@@ -118,6 +118,10 @@ class Tracker:
         self._spot_configs = camera_spot_configs(rig)
         self._uv_sigma, self._uv_known = None, None   # the current frame's spot sigmas, when weighed by them
         self.accepted_pairs = (np.zeros(0, int), np.zeros(0, int))
+        # the resection's options, with a consensus start only where there is no prior (made once: a
+        # dataclass replaced for every frame cost 8 us of its 190)
+        self._resection = {consensus: ResectionOptions(loss=self.cfg.loss, loss_scale=self.cfg.loss_scale,
+                                                       consensus=consensus) for consensus in (False, True)}
 
     # -- geometry helpers -------------------------------------------------------------
     def predicted_image(self, T_world_rig: np.ndarray, margin_px: float = -20.0):
@@ -155,8 +159,7 @@ class Tracker:
             if sig is None and self._uv_sigma is not None:
                 sig, known = self._uv_sigma[rows], self._uv_known
             res = resect(self.rig, cam_idx[rows], uv[rows], self.field.xyz[leds], prior,
-                         sigma_px=sig, variance_known=known, loss=cfg.loss, loss_scale=cfg.loss_scale,
-                         consensus=prior is None)
+                         sigma_px=sig, variance_known=known, options=self._resection[prior is None])
             if not res.ok:
                 return None, rows, leds
             bad = ~(np.linalg.norm(res.residuals_px, axis=1) <= cfg.outlier_px)   # NaN: not usable
