@@ -56,3 +56,29 @@ def test_a_changed_projection_in_its_own_file_reaches_the_cached_kernel_of_anoth
     assert text.count(old) == 1
     camera.write_text(text.replace(old, "k1, k2, p1, p2, k3, k4, k5, k6 = 2.0 * d[0], d[1],"), encoding="utf-8")
     assert np.abs(_predicted(copy, cache) - opencv(-0.4)).max() < 1e-9
+
+
+def test_a_resection_from_read_only_or_strided_arrays_compiles_no_kernel_again():
+    """A resection's inputs as a pandas table gives them (Fortran-ordered, read-only views) reach its kernels
+    with the types of C-ordered writable arrays: numba compiles a kernel once per array type, and the main
+    job's first run had compiled the usable-observations kernel a second time in a protocol (0.4 s)."""
+    import pandas as pd
+    from rigval.estimator.pose import collinearity, robust_fit
+    from rigval.estimator.pose.resection import resect
+    from rigval.geometry import perturb_pose
+    from rigval.simulate.scene import SceneConfig, default_pose, make_scene, visible_leds
+    scene = make_scene(SceneConfig())
+    T = default_pose()
+    cam, led, uv = visible_leds(scene, T)
+    X = scene.control_field.xyz[led]
+    prior = perturb_pose(T, np.r_[np.radians([0.5, -0.5, 0.2]), [5.0, -3.0, 2.0]])
+    first = resect(scene.rig, cam, uv, X, prior, sigma_px=0.1)
+    kernels = (collinearity.usable_observations, robust_fit.attempt_kernel)
+    before = [len(k.signatures) for k in kernels]
+    table = pd.DataFrame({"u": uv[:, 0], "v": uv[:, 1], "x": X[:, 0], "y": X[:, 1], "z": X[:, 2]})
+    uv_f, X_f = table[["u", "v"]].to_numpy(), table[["x", "y", "z"]].to_numpy()
+    X_ro = np.asfortranarray(X_f)
+    X_ro.flags.writeable = False
+    again = resect(scene.rig, cam, uv_f, X_ro, prior, sigma_px=np.full(len(cam), 0.1)[::-1])
+    assert [len(k.signatures) for k in kernels] == before
+    assert np.array_equal(again.T_world_rig, first.T_world_rig)

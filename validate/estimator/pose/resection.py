@@ -227,8 +227,9 @@ def resect(rig: Rig, camera_index, uv, points_world, T_world_rig_prior=None, *, 
     if loss not in LOSS_CHOICES:
         raise ValueError(f"unknown loss {loss!r}; expected one of {list(LOSS_CHOICES)}")
     idx_all = np.asarray(camera_index, dtype=np.int64).ravel()
-    uv_all = np.asarray(uv, dtype=float).reshape(-1, 2)
-    X_all = np.asarray(points_world, dtype=float).reshape(-1, 3)
+    # one array type for the kernels: a read-only or strided array compiles them again
+    uv_all = kernel_array(np.asarray(uv, dtype=float).reshape(-1, 2))
+    X_all = kernel_array(np.asarray(points_world, dtype=float).reshape(-1, 3))
     m_all = idx_all.size
     sig_all = None if sigma_px is None else _per_observation(sigma_px, m_all)
     finite, m, w_image = usable_observations(uv_all, X_all, _NO_SIGMA if sig_all is None else sig_all, sig_all is not None)
