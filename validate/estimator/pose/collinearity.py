@@ -129,14 +129,8 @@ def rig_system(R_wr, t_wr, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale, r, 
 
     Parameters
     ----------
-    R_wr : (3, 3) array, ``R_world_rig``.
-    t_wr : (3,) array, the rig origin in the world frame, mm.
-    R_cr, t_cr : (C, 3, 3) and (C, 3) arrays, every camera's ``T_cam_rig`` (rotation, translation in mm).
-    idx : (m,) int64 array, the camera of each observation (an index into ``R_cr``).
-    X : (m, 3) array, the observed points, world frame, mm.
-    uv : (m, 2) array, the observed image points, px (distorted, as measured).
-    f, c, d : (C, 2), (C, 2) and (C, 9) arrays, each camera's focal lengths and principal point, px, and its
-        lens vector (:meth:`rigval.geometry.rig.Rig.per_camera_arrays`).
+    R_wr, t_wr, R_cr, t_cr, idx, X, uv, f, c, d : the rig pose and the observations, as :func:`all_rows`
+        takes them.
     w0 : (m,) array, the observations' weights, 1/px^2.
     loss : int, 0 least squares, 1 Huber, 2 Cauchy (IRLS weights).
     scale : float, the Huber and Cauchy threshold, sigmas.
