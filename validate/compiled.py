@@ -73,14 +73,34 @@ if not any(c.__name__.startswith("Stamped") for c in caching.CacheImpl._locator_
 
 def kernel(fn=None, **options):
     """``numba.njit`` with the suite's options (``cache=True``, ``error_model='numpy'``); extra options, e.g.
-    ``inline='always'`` or ``fastmath=True``, pass through. Use as ``@kernel`` or ``@kernel(...)``."""
+    ``inline='always'`` or ``fastmath=True``, pass through. Use as ``@kernel`` or ``@kernel(...)``.
+
+    Parameters
+    ----------
+    fn : function, optional, the function compiled (``@kernel``); omitted with options (``@kernel(...)``).
+    **options : numba's ``njit`` options.
+
+    Returns
+    -------
+    numba dispatcher, or the decorator that makes one.
+    """
     compile_ = njit(cache=True, error_model="numpy", **options)
     return compile_ if fn is None else compile_(fn)
 
 
 def kernel_array(a, dtype=float) -> np.ndarray:
-    """``a`` as a C-contiguous, writable array of ``dtype`` (a copy only where it is neither), so that
-    every call of a kernel sees one array type (see the module's note)."""
+    """An array as a C-contiguous, writable array of ``dtype`` (a copy only where it is neither), so that
+    every call of a kernel sees one array type (see the module's note).
+
+    Parameters
+    ----------
+    a : array_like
+    dtype : the NumPy dtype.
+
+    Returns
+    -------
+    ndarray, ``a`` itself where it is one already.
+    """
     if type(a) is np.ndarray and a.dtype == dtype and a.flags.c_contiguous and a.flags.writeable:
         return a                            # what np.require returns, without its 1.5 us
     return np.require(a, dtype=dtype, requirements="CW")

@@ -43,6 +43,12 @@ class ExecutorInfo:
 
 
 def default_workers() -> int:
+    """The local workers by default: the cores this process may run on.
+
+    Returns
+    -------
+    int, at least 1.
+    """
     return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
 
 
@@ -155,7 +161,19 @@ def _exit_with_parent(parent_pid: int):
 
 
 def ordered_map(ex: Executor, fn, items, window: int = 8):
-    """``fn(item)`` for each item, through ``ex``, in input order, at most ``window`` tasks in flight."""
+    """``fn(item)`` for each item, through ``ex``, in input order, at most ``window`` tasks in flight.
+
+    Parameters
+    ----------
+    ex : concurrent.futures.Executor
+    fn : callable of one item, picklable for a process pool.
+    items : iterable, consumed as tasks finish (lazily).
+    window : int, the most tasks submitted and not yet yielded.
+
+    Yields
+    ------
+    ``fn(item)`` of each item, in order; an exception of a task is raised when its turn comes.
+    """
     pending = deque()
     for item in items:
         pending.append(ex.submit(fn, item))

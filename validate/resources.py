@@ -17,22 +17,42 @@ def _package_dir(package: str) -> Path:
 
 
 def protocol_dir() -> Path:
-    """The lab-editable protocol files and the acceptance plan (``protocols/``)."""
+    """The lab-editable protocol files and the acceptance plan (``protocols/``).
+
+    Returns
+    -------
+    Path, a folder.
+    """
     return _package_dir("rigval.protocol_files")
 
 
 def template_dir() -> Path:
-    """The report templates and their stylesheet (``reports/``)."""
+    """The report templates and their stylesheet (``reports/``).
+
+    Returns
+    -------
+    Path, a folder.
+    """
     return _package_dir("rigval.report_templates")
 
 
 def reference_data_dir() -> Path:
-    """The paper's result tables and the bundled sample capture (``reference_data/``)."""
+    """The paper's result tables and the bundled sample capture (``reference_data/``).
+
+    Returns
+    -------
+    Path, a folder.
+    """
     return _package_dir("rigval.reference_data")
 
 
 def sample_session_dir() -> Path:
-    """The bundled sample session folder (``reference_data/sample_session``)."""
+    """The bundled sample session folder (``reference_data/sample_session``).
+
+    Returns
+    -------
+    Path, a folder.
+    """
     return reference_data_dir() / "sample_session"
 
 
@@ -42,8 +62,13 @@ PROTOCOL_ENTRY_POINTS = "rigval.protocols"
 
 def shipped_protocol_files() -> list[tuple[str, str, str, Path]] | None:
     """``(name, version, title, path)`` of each protocol file shipped with the package, read without
-    importing any protocol (for ``rigval protocols``), sorted by name; None when plug-ins are installed
-    (their files are known only once they are loaded: ask the registry)."""
+    importing any protocol (for ``rigval protocols``), sorted by name.
+
+    Returns
+    -------
+    list of ``(name, version, title, path)``, or None when plug-ins are installed (their files are known only
+    once they are loaded: ask the registry) or a shipped file cannot be read (the registry names the problem).
+    """
     from importlib.metadata import entry_points
     if entry_points(group=PROTOCOL_ENTRY_POINTS):
         return None
