@@ -50,7 +50,19 @@ class CaptureConfig(ConfigMixin):
 
 
 def nominal_geometry(scene: Scene, cfg: CaptureConfig, rng: np.random.Generator):
-    """The rig and control field a lab would *believe*, from the true ones and the injected errors."""
+    """The rig and control field a lab would *believe*, from the true ones and the injected errors.
+
+    Parameters
+    ----------
+    scene : Scene, the true geometry.
+    cfg : CaptureConfig, the errors injected (extrinsic and control-point errors).
+    rng : numpy Generator, seeded.
+
+    Returns
+    -------
+    rig : Rig, the nominal rig file's.
+    field : ControlField, the nominal field file's (world frame, mm).
+    """
     X = scene.control_field.xyz
     centre = np.array([0.0, 0.0, scene.config.room_mm[2] / 2.0])
     Xn = centre + (X - centre) * (1.0 + cfg.control_field_scale_ppm * 1e-6)
@@ -97,6 +109,16 @@ def simulate_motion(motion, duration_s: float, scene: Scene | None = None, cfg: 
 
     ``motion`` is a callable ``times -> (n, 4, 4) T_world_rig`` (``rigval.simulate.motion``);
     rendered spots are smeared over ``cfg.exposure_s`` around each frame time.
+
+    Parameters
+    ----------
+    motion : callable, ``times (n,) s -> (n, 4, 4)`` true ``T_world_rig``, mm.
+    duration_s : float, s.
+    scene, cfg, render, metadata : as :func:`simulate_static` takes them.
+
+    Returns
+    -------
+    Session
     """
     cfg = cfg or CaptureConfig()
     times = np.arange(int(round(duration_s * cfg.frame_rate_hz))) / cfg.frame_rate_hz
@@ -127,6 +149,17 @@ def simulate_sequence(scene: Scene | None, times: np.ndarray, poses: np.ndarray,
     ``poses_start`` and ``poses_end`` are the poses at the start and end of each exposure
     (equal to ``poses`` for a still rig). Detections are the noisy mid-exposure projections,
     with dropouts, occluded cameras, spurious spots and timestamp jitter as ``cfg`` says.
+
+    Parameters
+    ----------
+    scene : Scene or None (:func:`rigval.simulate.scene.make_scene`).
+    times : (n,) array, s.
+    poses, poses_start, poses_end : (n, 4, 4) arrays, true ``T_world_rig`` at mid, start and end of exposure, mm.
+    cfg, render, metadata : as :func:`simulate_static` takes them.
+
+    Returns
+    -------
+    Session
     """
     scene = scene or make_scene()
     cfg = cfg or CaptureConfig()

@@ -118,7 +118,23 @@ MOTIONS = {"static": Static, "rotary_table": RotaryTable, "linear_rail": LinearR
 
 
 def make_motion(kind: str, start_pose: np.ndarray, **params):
-    """A motion by name (the keys of :data:`MOTIONS`) with its parameters."""
+    """A motion by name with its parameters.
+
+    Parameters
+    ----------
+    kind : str, a key of :data:`MOTIONS`.
+    start_pose : (4, 4) array, ``T_world_rig`` at time 0, mm.
+    **params : the motion's own parameters.
+
+    Returns
+    -------
+    callable, ``times (n,) s -> (n, 4, 4)`` true ``T_world_rig``.
+
+    Raises
+    ------
+    ValueError
+        For an unknown ``kind``.
+    """
     if kind not in MOTIONS:
         raise ValueError(f"unknown motion {kind!r}; known: {sorted(MOTIONS)}")
     return MOTIONS[kind](start_pose, **params)

@@ -19,8 +19,18 @@ DEFAULT_LEVER_ARM_RIG = np.array([60.0, -35.0, 140.0])
 
 
 def smr_positions(T_world_rig: np.ndarray, lever_arm_rig: np.ndarray, T_tracker_world: np.ndarray) -> np.ndarray:
-    """True SMR centres (n, 3) in the tracker frame for rig poses (n, 4, 4) and the SMR at
-    ``lever_arm_rig`` (3,) mm in the rig frame."""
+    """True SMR centres in the tracker frame.
+
+    Parameters
+    ----------
+    T_world_rig : (n, 4, 4) array, rig poses, mm.
+    lever_arm_rig : (3,) array, the SMR in the rig frame, mm.
+    T_tracker_world : (4, 4) array, the tracker's placement, mm.
+
+    Returns
+    -------
+    (n, 3) array, tracker frame, mm.
+    """
     p_world = np.einsum("nij,j->ni", T_world_rig[:, :3, :3], lever_arm_rig) + T_world_rig[:, :3, 3]
     return transform_points(T_tracker_world, p_world)
 
@@ -28,7 +38,18 @@ def smr_positions(T_world_rig: np.ndarray, lever_arm_rig: np.ndarray, T_tracker_
 def laser_tracker_measure(tracker, points_tracker: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """Simulated measurements (n, 3) mm of points in the tracker frame by ``tracker`` (a
     :class:`rigval.metrology.instruments.LaserTracker`): each error drawn uniformly within its MPE
-    (or normal with the certificate's u), along and across the beam."""
+    (or normal with the certificate's u), along and across the beam.
+
+    Parameters
+    ----------
+    tracker : LaserTracker
+    points_tracker : (n, 3) array, true points, tracker frame, mm.
+    rng : numpy Generator, seeded.
+
+    Returns
+    -------
+    (n, 3) array, mm.
+    """
     p = np.atleast_2d(np.asarray(points_tracker, float))
     if tracker.certificate_u_mm is not None:
         return p + rng.normal(0.0, tracker.certificate_u_mm, p.shape)
@@ -51,6 +72,18 @@ def add_laser_tracker_stations(session: Session, stations: pd.DataFrame, tracker
     Adds ``session.references['laser_tracker']`` (columns station, x_mm, y_mm, z_mm in the
     tracker frame), the instrument to the metadata, and the true lever arm and tracker
     placement to the ground truth.
+
+    Parameters
+    ----------
+    session : Session, a simulated one (its ground truth holds the true poses).
+    stations : DataFrame, above.
+    tracker : LaserTracker
+    lever_arm_rig : (3,) array, the SMR in the rig frame, mm.
+    T_tracker_world : (4, 4) array, the tracker's placement, mm.
+    seed : int or numpy Generator.
+    Returns
+    -------
+    Session, the same, with it added.
     """
     rng = np.random.default_rng(seed)
     T = frame_to_poses(session.ground_truth.poses)
@@ -82,6 +115,18 @@ def add_probe_stream(session: Session, motion, probe, rate_hz: float = 100.0, cl
     ``motion`` at ``t_probe - clock_offset_s``, with normal errors of the probe's stated
     uncertainties (``probe``: a :class:`rigval.metrology.instruments.SixDofProbe`); the true offset
     goes to the ground truth.
+
+    Parameters
+    ----------
+    session : Session, a simulated one.
+    motion : callable, ``times -> (n, 4, 4)`` true ``T_world_rig``.
+    probe : SixDofProbe
+    rate_hz : float, Hz.
+    clock_offset_s : float, s, the probe's clock against the rig's.
+    seed : int.
+    Returns
+    -------
+    Session, the same, with it added.
     """
     rng = np.random.default_rng(seed)
     t_end = float(session.ground_truth.poses["time_s"].max())
@@ -103,7 +148,19 @@ def add_probe_stream(session: Session, motion, probe, rate_hz: float = 100.0, cl
 def add_encoder_stream(session: Session, motion, encoder, rate_hz: float = 200.0, seed: int = 13) -> Session:
     """A rotary table encoder's angle stream (``reference/rotary_encoder.csv``: time_s, angle_deg), on
     the rig's clock, each reading off by an error drawn within the MPE of ``encoder`` (a
-    :class:`rigval.metrology.instruments.RotaryEncoder`)."""
+    :class:`rigval.metrology.instruments.RotaryEncoder`).
+
+    Parameters
+    ----------
+    session : Session, a simulated one.
+    motion : a rotary-table motion (its ``angle_deg(times)``).
+    encoder : RotaryEncoder
+    rate_hz : float, Hz.
+    seed : int.
+    Returns
+    -------
+    Session, the same, with it added.
+    """
     rng = np.random.default_rng(seed)
     t_end = float(session.ground_truth.poses["time_s"].max())
     t = np.arange(-0.05, t_end + 0.05, 1.0 / rate_hz)

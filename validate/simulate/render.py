@@ -92,7 +92,16 @@ def add_spots(image: np.ndarray, centres: np.ndarray, peaks: np.ndarray, sigma: 
 
 def add_streak(image: np.ndarray, centre, length_px: float, width_px: float, angle_deg: float,
                peak_dn: float) -> None:
-    """Add an elongated reflection (a Gaussian line segment) in place."""
+    """Add an elongated reflection (a Gaussian line segment) in place.
+
+    Parameters
+    ----------
+    image : (H, W) float array, DN.
+    centre : (2,) px.
+    length_px, width_px : float, px, the segment's length and its Gaussian width (sigma).
+    angle_deg : float, deg, from the image's u axis.
+    peak_dn : float, DN.
+    """
     a = np.radians(angle_deg)
     d = np.array([np.cos(a), np.sin(a)])
     n = max(int(length_px / max(width_px, 0.5)) * 2, 2)
@@ -101,16 +110,37 @@ def add_streak(image: np.ndarray, centre, length_px: float, width_px: float, ang
 
 
 def background(shape, cfg: RenderConfig) -> np.ndarray:
-    """The frame's background (H, W) DN: ``background_dn`` plus ambient light rising by ``background_gradient_dn``
+    """The frame's background: ``background_dn`` plus ambient light rising by ``background_gradient_dn``
     from the top left corner to the bottom right (light is added, never taken away: the dark corner stays at
-    ``background_dn``)."""
+    ``background_dn``).
+
+    Parameters
+    ----------
+    shape : (H, W)
+    cfg : RenderConfig
+
+    Returns
+    -------
+    (H, W) array, DN.
+    """
     H, W = shape
     ramp = (np.linspace(0.0, 1.0, W)[None, :] + 0.5 * np.linspace(0.0, 1.0, H)[:, None]) / 1.5
     return cfg.background_dn + cfg.background_gradient_dn * ramp
 
 
 def expose(signal: np.ndarray, cfg: RenderConfig, rng: np.random.Generator) -> np.ndarray:
-    """Noise (shot + read), saturation and quantization of a noise-free signal in DN."""
+    """Noise (shot + read), saturation and quantization of a noise-free signal in DN.
+
+    Parameters
+    ----------
+    signal : (H, W) float array, DN.
+    cfg : RenderConfig, the gain, read noise, saturation and bit depth.
+    rng : numpy Generator, seeded.
+
+    Returns
+    -------
+    (H, W) uint8 array (bit depth 8 or less) or uint16 array, DN.
+    """
     var = np.maximum(signal, 0.0) / cfg.gain_e_per_dn + cfg.read_noise_dn**2
     noisy = signal + rng.standard_normal(signal.shape, dtype=np.float32) * np.sqrt(var, dtype=np.float32)
     dtype = np.uint8 if cfg.bit_depth <= 8 else np.uint16
@@ -118,8 +148,20 @@ def expose(signal: np.ndarray, cfg: RenderConfig, rng: np.random.Generator) -> n
 
 
 def field_psf(centres: np.ndarray, shape, cfg: RenderConfig):
-    """The PSF at each spot of a lens whose spot widens toward the corners: radial and tangential sigmas (k,) px
-    and the radial direction (k, 2), from ``cfg.spot_sigma_px`` at the image centre to the corner sigmas."""
+    """The PSF at each spot of a lens whose spot widens toward the corners, from ``cfg.spot_sigma_px`` at the
+    image centre to the corner sigmas.
+
+    Parameters
+    ----------
+    centres : (k, 2) array, px.
+    shape : (H, W)
+    cfg : RenderConfig
+
+    Returns
+    -------
+    sigma_radial, sigma_tangential : (k,) arrays, px.
+    radial : (k, 2) array, unit vectors from the image centre.
+    """
     H, W = shape
     half = np.array([W, H], float) / 2.0
     d = centres - half
@@ -161,7 +203,19 @@ def add_elliptical_spots(image: np.ndarray, centres: np.ndarray, flux: np.ndarra
 
 
 def hot_pixels(shape, cfg: RenderConfig, camera: int):
-    """A camera's hot pixels: flat indices (m,) and DN (m,), the same in every frame (seeded by the camera)."""
+    """A camera's hot pixels, the same in every frame (seeded by the camera).
+
+    Parameters
+    ----------
+    shape : (H, W)
+    cfg : RenderConfig, ``hot_pixels`` of them and their level.
+    camera : int, the camera's index.
+
+    Returns
+    -------
+    where : (m,) int array, flat pixel indices.
+    dn : (m,) array, DN.
+    """
     return _hot_pixels(int(shape[0]) * int(shape[1]), int(cfg.hot_pixels), float(cfg.saturation_dn), int(camera))
 
 
@@ -185,8 +239,25 @@ def _spots(img, centres, peaks, cfg: RenderConfig, path):
 
 def render_frame(shape, centres, peaks, cfg: RenderConfig, rng: np.random.Generator,
                  path=None, camera: int = 0, hand: bool = False) -> np.ndarray:
-    """One frame of camera index ``camera`` with spots at ``centres`` (k, 2) px of ``peaks`` (k,) DN; ``hand``:
-    a hand over the lens, out of focus and lit by the hall from one side (its spots are hidden by the caller). A PSF that varies over the field is drawn for still spots (a moving one keeps the round PSF)."""
+    """One frame of a camera. A PSF that varies over the field is drawn for still spots (a moving one keeps the
+    round PSF).
+
+    Parameters
+    ----------
+    shape : (H, W)
+    centres : (k, 2) array, px, the spots at mid-exposure.
+    peaks : (k,) array, DN, each still spot's peak above the background.
+    cfg : RenderConfig
+    rng : numpy Generator, seeded.
+    path : (k, 2) array, optional, px, each spot's displacement over the exposure (motion blur).
+    camera : int, the camera's index (its hot pixels).
+    hand : bool, a hand over the lens, out of focus and lit by the hall from one side (its spots are hidden by
+        the caller).
+
+    Returns
+    -------
+    (H, W) uint8 or uint16 array, DN (:func:`expose`).
+    """
     img = background(shape, cfg).astype(np.float32)
     centres, peaks = np.asarray(centres, float).reshape(-1, 2), np.asarray(peaks, float).ravel()
     _spots(img, centres, peaks, cfg, path)
@@ -213,6 +284,16 @@ def spot_centre_crb(cfg: RenderConfig, peak_dn: float | None = None, offset=(0.3
     Gaussian spot under its own noise model (shot noise, read noise and 1/12 DN^2 of
     quantization) for the u coordinate of a spot at sub-pixel ``offset``. No unbiased
     estimator can have a smaller standard deviation; saturation is not modelled here.
+
+    Parameters
+    ----------
+    cfg : RenderConfig
+    peak_dn : float, optional, DN (default: the configuration's spot peak).
+    offset : (2,) px, the spot's sub-pixel position.
+
+    Returns
+    -------
+    float, px.
     """
     peak = cfg.spot_peak_dn if peak_dn is None else peak_dn
     sigma = cfg.spot_sigma_px

@@ -62,7 +62,16 @@ class Scene:
 
 
 def default_rig(cfg: SceneConfig) -> Rig:
-    """``n_cameras`` cameras looking outwards at equal azimuths, tilted up, views disjoint."""
+    """``n_cameras`` cameras looking outwards at equal azimuths, tilted up, views disjoint.
+
+    Parameters
+    ----------
+    cfg : SceneConfig
+
+    Returns
+    -------
+    Rig
+    """
     w, h = cfg.image_size
     cams, T = [], []
     for i in range(cfg.n_cameras):
@@ -80,7 +89,18 @@ def default_rig(cfg: SceneConfig) -> Rig:
 
 
 def led_field(cfg: SceneConfig, rng: np.random.Generator):
-    """LEDs on the four walls and the ceiling: positions (N, 3) and inward normals (N, 3)."""
+    """LEDs on the four walls and the ceiling.
+
+    Parameters
+    ----------
+    cfg : SceneConfig
+    rng : numpy Generator, seeded.
+
+    Returns
+    -------
+    xyz : (N, 3) array, world frame, mm.
+    normals : (N, 3) array, unit, pointing into the room.
+    """
     lx, ly, lz = cfg.room_mm
     s = cfg.led_spacing_mm
     pts, normals = [], []
@@ -109,7 +129,16 @@ def led_field(cfg: SceneConfig, rng: np.random.Generator):
 
 
 def make_scene(cfg: SceneConfig | None = None) -> Scene:
-    """Build the scene of ``cfg`` (deterministic for its seed)."""
+    """Build the scene of ``cfg`` (deterministic for its seed).
+
+    Parameters
+    ----------
+    cfg : SceneConfig, optional (default: its defaults).
+
+    Returns
+    -------
+    Scene
+    """
     cfg = cfg or SceneConfig()
     rng = np.random.default_rng(cfg.seed)
     rig = default_rig(cfg)
@@ -120,13 +149,28 @@ def make_scene(cfg: SceneConfig | None = None) -> Scene:
 
 
 def default_pose(cfg: SceneConfig | None = None) -> np.ndarray:
-    """``T_world_rig`` of the rig standing near the middle of the room, 1.5 m up, slightly turned."""
+    """The rig standing near the middle of the room, 1.5 m up, slightly turned.
+
+    Parameters
+    ----------
+    cfg : SceneConfig, optional (default: its defaults).
+
+    Returns
+    -------
+    (4, 4) array, ``T_world_rig``, mm.
+    """
     R = rotvec_to_matrix(np.radians([1.0, -2.0, 17.0]))
     return make_transform(R, np.array([230.0, -410.0, 1500.0]))
 
 
 def visible_leds(scene: Scene, T_world_rig: np.ndarray, margin_px: float = 4.0):
     """Which LEDs each camera sees at one pose.
+
+    Parameters
+    ----------
+    scene : Scene
+    T_world_rig : (4, 4) array, the true rig pose, mm.
+    margin_px : float, an LED is seen at least this far inside the image, px.
 
     Returns
     -------
