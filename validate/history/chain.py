@@ -26,7 +26,18 @@ class Verification:
 
 
 def run_link(con, run_id: int, previous: str) -> str:
-    """The chain link of one run: SHA-256 of the previous link, the run's row, metrics and verdicts."""
+    """The chain link of one run: SHA-256 of the previous link, the run's row, metrics and verdicts.
+
+    Parameters
+    ----------
+    con : sqlite3.Connection, open on the history.
+    run_id : int
+    previous : str, the previous run's link (hex).
+
+    Returns
+    -------
+    str, 64 hex digits.
+    """
     import hashlib
     row = con.execute("SELECT * FROM runs WHERE run_id = ?", (run_id,)).fetchone()
     metrics = con.execute("SELECT * FROM metrics WHERE run_id = ? ORDER BY rowid", (run_id,)).fetchall()
@@ -44,8 +55,18 @@ def run_link(con, run_id: int, previous: str) -> str:
 
 
 def report_link(con, key: tuple, previous: str) -> str:
-    """The chain link of one recorded report file (``key``: report id, revision, state, file SHA-256):
-    SHA-256 of the previous report link and the file's row."""
+    """The chain link of one recorded report file: SHA-256 of the previous report link and the file's row.
+
+    Parameters
+    ----------
+    con : sqlite3.Connection, open on the history.
+    key : tuple, the report id, revision, state and file SHA-256.
+    previous : str, the previous report link (hex).
+
+    Returns
+    -------
+    str, 64 hex digits.
+    """
     import hashlib
     row = con.execute("SELECT * FROM reports WHERE report_id = ? AND revision = ? AND state = ? AND sha256 = ?",
                       key).fetchone()
@@ -53,7 +74,17 @@ def report_link(con, key: tuple, previous: str) -> str:
 
 
 def resolve(history: Path, path) -> Path:
-    """A recorded path: absolute from 0.4.0 on; an earlier relative one is taken from the history's folder."""
+    """A recorded path: absolute from 0.4.0 on; an earlier relative one is taken from the history's folder.
+
+    Parameters
+    ----------
+    history : Path, the history's database file.
+    path : str or Path, as recorded.
+
+    Returns
+    -------
+    Path
+    """
     p = Path(path)
     return p if p.is_absolute() else (history.resolve().parent / p)
 
@@ -66,7 +97,18 @@ def verify(history: Path, timeout_s: float, head: str | None = None) -> Verifica
     row not on its chain (inserted, or its link removed), a link without its row, metrics, verdicts, data
     kinds, sealed files or reports of a run that is not recorded, a run folder's sealed file changed or
     missing, a recorded report file (any revision, draft or signed) changed or missing, and a ``head`` that
-    the chain no longer holds (the history truncated, or its chain recomputed)."""
+    the chain no longer holds (the history truncated, or its chain recomputed).
+
+    Parameters
+    ----------
+    history : Path, the history's database file.
+    timeout_s : float, s, the busy timeout of the connection.
+    head : str, optional, a run link (hex).
+
+    Returns
+    -------
+    Verification, the problems found (none: the history is whole).
+    """
     problems, notes = [], []
     con = sqlite3.connect(f"{history.resolve().as_uri()}?mode=ro", uri=True, timeout=timeout_s)
     try:

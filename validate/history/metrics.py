@@ -26,6 +26,17 @@ def _standard_uncertainty(v) -> float:
 
 
 def result_metrics(result) -> pd.DataFrame:
+    """The metrics a run records of one protocol result: each verdict's value with its standard uncertainty
+    and limits, then the protocol's own metrics (``Protocol.metrics``).
+
+    Parameters
+    ----------
+    result : ProtocolResult
+
+    Returns
+    -------
+    DataFrame with the columns of :data:`COLUMNS` (``name, value, u, unit, n, lower_limit, upper_limit``).
+    """
     rows = []
     for v in result.verdicts:
         rows.append({"name": v.criterion, "value": v.value,
@@ -38,6 +49,16 @@ def result_metrics(result) -> pd.DataFrame:
 
 
 def result_verdicts(result) -> pd.DataFrame:
+    """The verdicts a run records of one protocol result.
+
+    Parameters
+    ----------
+    result : ProtocolResult
+
+    Returns
+    -------
+    DataFrame, one row per verdict: ``criterion, value, U, unit, lower_limit, upper_limit, rule, outcome``.
+    """
     return pd.DataFrame([{"criterion": v.criterion, "value": v.value, "U": v.U,
                           "unit": v.unit, "lower_limit": v.lower_limit, "upper_limit": v.upper_limit,
                           "rule": v.rule, "outcome": v.outcome} for v in result.verdicts],

@@ -22,12 +22,30 @@ def _inputs(results) -> dict:
 
 
 def data_kind(results) -> str:
-    """'synthetic' when any session of the results was simulated, else 'captured'."""
+    """'synthetic' when any session of the results was simulated, else 'captured'.
+
+    Parameters
+    ----------
+    results : iterable of ProtocolResult
+
+    Returns
+    -------
+    str
+    """
     return "synthetic" if any(s.get("synthetic") for r in results for s in r.sessions) else "captured"
 
 
 def calibration_of(results) -> str:
-    """The rig calibration the results' sessions were measured with ('' when none states one)."""
+    """The rig calibration the results' sessions were measured with.
+
+    Parameters
+    ----------
+    results : iterable of ProtocolResult
+
+    Returns
+    -------
+    str, the calibration id ('' when none states one).
+    """
     ids = [str(s.get("calibration_id") or "") for r in results for s in r.sessions]
     return next((i for i in ids if i), "")
 
@@ -36,8 +54,24 @@ def record_results(history: History, results, *, kind: str, protocol: str, proto
                    run_date: str, rig_serial: str, operator: str = "", report_path: str | None = None,
                    is_baseline: bool = False, corrects: int | None = None, note: str = "",
                    files: dict | None = None) -> int:
-    """Append one run made of one or more protocol results; returns the run id. ``files``: the run folder's
-    sealed files (:func:`rigval.protocols.acceptance.seal`), chained with the run."""
+    """Append one run made of one or more protocol results. ``files``: the run folder's sealed files
+    (:func:`rigval.protocols.acceptance.seal`), chained with the run.
+
+    Parameters
+    ----------
+    history : History
+    results : list of ProtocolResult
+    kind, protocol, protocol_version, outcome, run_date, rig_serial, operator : str, the run's row.
+    report_path : str, optional, the report issued with the run.
+    is_baseline : bool, whether later checks compare with this run.
+    corrects : int, optional, the run id this one corrects.
+    note : str
+    files : dict, optional, relative path -> SHA-256 (hex).
+
+    Returns
+    -------
+    int, the run id.
+    """
     metrics = pd.concat([result_metrics(r) for r in results], ignore_index=True)
     verdicts = pd.concat([result_verdicts(r) for r in results], ignore_index=True)
     report_sha = ""
@@ -53,7 +87,21 @@ def record_calibration(history: History, recalibration, *, run_date: str, rig_fi
                        operator: str = "", report_path=None, data_kind: str = "") -> int:
     """Append a recalibration as a run of kind ``calibration``: its metrics are the parameter changes (the
     change, its standard uncertainty, unit and the spot centres of the camera), its inputs the captures' files
-    and the new rig file, its calibration the new one with the parent it corrects. Returns the run id."""
+    and the new rig file, its calibration the new one with the parent it corrects.
+
+    Parameters
+    ----------
+    history : History
+    recalibration : Recalibration
+    run_date : str, ISO 8601.
+    rig_file : Path, the new rig file.
+    inputs : dict, the captures' files.
+    operator, report_path, data_kind : the run's row.
+
+    Returns
+    -------
+    int, the run id.
+    """
     from .. import __version__
     table, adj = recalibration.parameters, recalibration.adjustment
     spots = recalibration.residuals.set_index("camera")["spot_centres"]

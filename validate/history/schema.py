@@ -97,7 +97,17 @@ COLUMNS = {"meta": {"key", "value"},
 
 def connect(path: Path, timeout_s: float) -> sqlite3.Connection:
     """A connection as every writer and reader of the suite opens one: a busy timeout, foreign keys, recursive
-    triggers (so that ``INSERT OR REPLACE``'s implicit delete meets the append-only trigger), WAL journal."""
+    triggers (so that ``INSERT OR REPLACE``'s implicit delete meets the append-only trigger), WAL journal.
+
+    Parameters
+    ----------
+    path : Path, the database file.
+    timeout_s : float, s, the busy timeout.
+
+    Returns
+    -------
+    sqlite3.Connection
+    """
     con = sqlite3.connect(path, timeout=timeout_s, isolation_level=None)
     con.execute(f"PRAGMA busy_timeout = {int(timeout_s * 1000)}")
     con.execute("PRAGMA foreign_keys = ON")
@@ -108,7 +118,12 @@ def connect(path: Path, timeout_s: float) -> sqlite3.Connection:
 
 def create_database(path: Path) -> None:
     """Build the database under a temporary name, then link it into place: of several processes
-    creating it at once, one link wins and every process opens that same whole file."""
+    creating it at once, one link wins and every process opens that same whole file.
+
+    Parameters
+    ----------
+    path : Path, the database file to create.
+    """
     import tempfile
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent)
@@ -132,7 +147,18 @@ def create_database(path: Path) -> None:
 
 
 def inspect_database(path: Path, timeout_s: float) -> None:
-    """Look before writing: a read-only check that the file is a whole rigval history."""
+    """Look before writing: a read-only check that the file is a whole rigval history.
+
+    Parameters
+    ----------
+    path : Path, the database file.
+    timeout_s : float, s, the busy timeout.
+
+    Raises
+    ------
+    InputError
+        When the file is not a rigval history, or not a whole one.
+    """
     # a WAL-mode file nobody has open would get -wal and -shm files beside it even read-only: read it as
     # immutable then (a writer in WAL mode always has its -wal file there)
     quiet = not any(path.with_name(path.name + x).exists() for x in ("-wal", "-shm", "-journal"))
@@ -172,7 +198,12 @@ def inspect_database(path: Path, timeout_s: float) -> None:
 def mark_chain_start(con) -> None:
     """Record, once, from which run on every run must be on the chain, and how many report rows were
     recorded before the report chain existed: rows before were recorded by a version without it. A
-    history made by this version chains from its first row."""
+    history made by this version chains from its first row.
+
+    Parameters
+    ----------
+    con : sqlite3.Connection, open on the history, in a transaction.
+    """
     meta = dict(con.execute("SELECT key, value FROM meta").fetchall())
     if "chain_from" not in meta:
         chained = [r[0] for r in con.execute("SELECT run_id FROM run_chain")]
@@ -186,6 +217,12 @@ def mark_chain_start(con) -> None:
 
 
 def upgrade(con) -> None:
-    """An older history gains the later tables and triggers (nothing is changed, only added) and its chain's start."""
+    """An older history gains the later tables and triggers (nothing is changed, only added) and its chain's
+    start.
+
+    Parameters
+    ----------
+    con : sqlite3.Connection, open on the history, in a transaction.
+    """
     con.executescript(SCHEMA + "\n".join(TRIGGERS))
     mark_chain_start(con)

@@ -51,7 +51,12 @@ ENV_VAR = "RIGVAL_HISTORY"
 
 
 def default_path() -> Path:
-    """``$RIGVAL_HISTORY`` or ``rigval-history.sqlite`` in the working folder."""
+    """``$RIGVAL_HISTORY`` or ``rigval-history.sqlite`` in the working folder.
+
+    Returns
+    -------
+    Path
+    """
     return Path(os.environ.get(ENV_VAR, "rigval-history.sqlite"))
 
 

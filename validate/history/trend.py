@@ -47,12 +47,32 @@ FORECAST_MIN_SPAN_DAYS = 30.0
 
 
 def critical_z(alpha: float, m: int) -> float:
-    """Two-sided critical value for family-wise ``alpha`` over ``m`` comparisons (Bonferroni)."""
+    """Two-sided critical value for family-wise ``alpha`` over ``m`` comparisons (Bonferroni).
+
+    Parameters
+    ----------
+    alpha : float, the family-wise false-alarm probability.
+    m : int, the comparisons (at least 1 is used).
+
+    Returns
+    -------
+    float, the standard normal quantile at 1 - alpha / (2 m).
+    """
     return float(stats.norm.ppf(1.0 - alpha / (2.0 * max(m, 1))))
 
 
 def compare_with_baseline(current: pd.DataFrame, baseline: pd.DataFrame, alpha: float = 0.01) -> pd.DataFrame:
-    """One row per metric present in both: change, its uncertainty, z, significance and recommendation."""
+    """One row per metric present in both: change, its uncertainty, z, significance and recommendation.
+
+    Parameters
+    ----------
+    current, baseline : DataFrames of metrics (``name, value, u, unit``), of the check and of the baseline.
+    alpha : float, the family-wise false-alarm probability over the metrics compared.
+
+    Returns
+    -------
+    DataFrame, one row per metric.
+    """
     cur = current.drop_duplicates("name").set_index("name")
     base = baseline.drop_duplicates("name").set_index("name")
     names = [n for n in cur.index if n in base.index and np.isfinite(cur.loc[n, "u"]) and np.isfinite(base.loc[n, "u"])]
@@ -79,7 +99,17 @@ def compare_with_baseline(current: pd.DataFrame, baseline: pd.DataFrame, alpha: 
 
 def recommendation(comparison: pd.DataFrame, outcome: str | None = None) -> str:
     """A check's recommendation: its worst metric's; *recalibrate* when the check does not conform, at
-    least *inconclusive* when it is inconclusive (``outcome``, the check's own statement)."""
+    least *inconclusive* when it is inconclusive (``outcome``, the check's own statement).
+
+    Parameters
+    ----------
+    comparison : DataFrame, :func:`compare_with_baseline`'s.
+    outcome : str, optional, the check's own outcome.
+
+    Returns
+    -------
+    str, a recommendation.
+    """
     rec = WITHIN if comparison.empty else max(comparison["recommendation"], key=ORDER.get)
     if outcome == DOES_NOT_CONFORM:
         return RECALIBRATE
@@ -109,7 +139,21 @@ def drift(name: str, dates, values, u, unit: str = "", lower=None, upper=None,
           horizon_days: float = 3650.0, confidence: float = 0.95) -> Drift:
     """Weighted least-squares line value = a + b (t - t0), t in days; forecast of a limit crossing
     within ``horizon_days`` after the last run (none beyond: the line says nothing that far), when
-    the slope is significant at ``confidence``."""
+    the slope is significant at ``confidence``.
+
+    Parameters
+    ----------
+    name, unit : str, the metric.
+    dates : sequence of dates (ISO 8601 or datetime) of the runs.
+    values, u : sequences of the metric's values and standard uncertainties, in ``unit``.
+    lower, upper : float, optional, its limits.
+    horizon_days : float, days.
+    confidence : float, of the slope's test.
+
+    Returns
+    -------
+    Drift
+    """
     t = as_utc(dates)
     t0 = t.min()
     days = ((t - t0).dt.total_seconds() / 86400.0).to_numpy()

@@ -45,6 +45,28 @@ def _latest_recommendation(rows) -> tuple[str, str]:
 def trend_context(history: History, rig_serial: str, since: str | None, until: str | None, issued: str,
                   alpha: float = 0.01, max_charts: int = 12, laboratory: dict | None = None,
                   signatories: dict | None = None) -> dict:
+    """What the trend report's template shows of a rig's runs in a period: each check against the baseline
+    and the drift of each metric (at most ``max_charts`` charts); runs dated after the issue are left out.
+
+    Parameters
+    ----------
+    history : History
+    rig_serial : str
+    since, until : str or None, ISO 8601 dates bounding the period.
+    issued : str, ISO 8601, the issue time.
+    alpha : float, the family-wise false-alarm probability of the comparisons.
+    max_charts : int
+    laboratory, signatories : dict, optional, the report's header and signature fields.
+
+    Returns
+    -------
+    dict, the template's context.
+
+    Raises
+    ------
+    InputError
+        When the rig has no runs in the period.
+    """
     everything = history.runs(rig_serial)
     after_issue = everything[~in_period(everything["run_date"], until=issued).to_numpy()] if len(everything) \
         else everything
@@ -142,7 +164,22 @@ def trend_context(history: History, rig_serial: str, since: str | None, until: s
 
 def render_trend(history: History, rig_serial: str, since=None, until=None, *, issued: str, alpha: float = 0.01,
                  laboratory: dict | None = None, signatories: dict | None = None):
-    """(html, pdf bytes) of the trend report."""
+    """The trend report of a rig.
+
+    Parameters
+    ----------
+    history : History
+    rig_serial : str
+    since, until : str, optional, ISO 8601 dates bounding the period.
+    issued : str, ISO 8601, the issue time.
+    alpha : float, the family-wise false-alarm probability of the comparisons.
+    laboratory, signatories : dict, optional, the report's header and signature fields.
+
+    Returns
+    -------
+    html : str
+    pdf : bytes
+    """
     html = render_template("trend.html.j2", trend_context(history, rig_serial, since, until, issued, alpha,
                                                          laboratory=laboratory, signatories=signatories))
     return html, render_pdf(html)
