@@ -62,7 +62,17 @@ class Summary:
 
 
 def mean_interval(x: np.ndarray, confidence: float = 0.95) -> Interval:
-    """Student-t interval of the mean (needs n >= 2)."""
+    """Student-t interval of the mean (needs n >= 2).
+
+    Parameters
+    ----------
+    x : (n,) array, the sample (its unit).
+    confidence : float, the interval's coverage probability.
+
+    Returns
+    -------
+    Interval, NaN ends for n < 2.
+    """
     x = np.asarray(x, float)
     n = x.size
     if n < 2:
@@ -73,14 +83,35 @@ def mean_interval(x: np.ndarray, confidence: float = 0.95) -> Interval:
 
 def std_bounds(s: float, n: int, confidence: float = 0.95) -> tuple[float, float]:
     """Two-sided chi-square bounds of a normal population's standard deviation from a sample
-    standard deviation ``s`` of ``n`` values (n >= 2)."""
+    standard deviation (n - 1) of ``n`` values (n >= 2).
+
+    Parameters
+    ----------
+    s : float, the sample standard deviation.
+    n : int
+    confidence : float, the bounds' coverage probability.
+
+    Returns
+    -------
+    lower, upper : float, in the unit of ``s``.
+    """
     a = (1 - confidence) / 2
     return (float(np.sqrt((n - 1) * s**2 / stats.chi2.ppf(1 - a, n - 1))),
             float(np.sqrt((n - 1) * s**2 / stats.chi2.ppf(a, n - 1))))
 
 
 def std_interval(x: np.ndarray, confidence: float = 0.95) -> Interval:
-    """Chi-square interval of the standard deviation of a normal population (n >= 2)."""
+    """Chi-square interval of the standard deviation of a normal population (n >= 2).
+
+    Parameters
+    ----------
+    x : (n,) array, the sample (its unit).
+    confidence : float, the interval's coverage probability.
+
+    Returns
+    -------
+    Interval, NaN ends for n < 2.
+    """
     x = np.asarray(x, float)
     n = x.size
     if n < 2:
@@ -89,7 +120,17 @@ def std_interval(x: np.ndarray, confidence: float = 0.95) -> Interval:
 
 
 def rms_interval(x: np.ndarray, confidence: float = 0.95) -> Interval:
-    """Chi-square interval of the RMS of zero-mean normal errors: n RMS^2 / sigma^2 ~ chi2(n) (n >= 1)."""
+    """Chi-square interval of the RMS of zero-mean normal errors: n RMS^2 / sigma^2 ~ chi2(n) (n >= 1).
+
+    Parameters
+    ----------
+    x : (n,) array, the sample (its unit).
+    confidence : float, the interval's coverage probability.
+
+    Returns
+    -------
+    Interval, NaN ends for an empty sample.
+    """
     x = np.asarray(x, float)
     n = x.size
     if n < 1:
@@ -107,6 +148,16 @@ def quantile_interval(x: np.ndarray, q: float, confidence: float = 0.95) -> Inte
     probability B(s - 1) - B(r - 1) >= ``confidence`` (B the binomial CDF of n trials at q), with
     at most (1 - confidence) / 2 in each tail. When n is too small for either end (e.g. n < 72
     for the 95th percentile at 95 %), the interval is refused: NaN, the reason in ``method``.
+
+    Parameters
+    ----------
+    x : (n,) array, the sample (its unit).
+    confidence : float, the interval's coverage probability.
+    q : float, the quantile, 0 < q < 1.
+
+    Returns
+    -------
+    Interval
     """
     x = np.sort(np.asarray(x, float))
     n = x.size
@@ -125,7 +176,18 @@ def quantile_interval(x: np.ndarray, q: float, confidence: float = 0.95) -> Inte
 
 
 def describe(x, name: str = "", unit: str = "", confidence: float = 0.95) -> Summary:
-    """n, mean, sample std, RMS, max |e| and 95th percentile of |e|, each with an interval."""
+    """n, mean, sample std, RMS, max |e| and 95th percentile of |e|, each with an interval.
+
+    Parameters
+    ----------
+    x : (n,) array, errors; those not finite are left out.
+    name, unit : str, the quantity's.
+    confidence : float, the intervals' coverage probability.
+
+    Returns
+    -------
+    Summary
+    """
     x = np.asarray(x, float)
     x = x[np.isfinite(x)]
     n = x.size
@@ -144,7 +206,18 @@ def describe(x, name: str = "", unit: str = "", confidence: float = 0.95) -> Sum
 
 
 def describe_table(df: pd.DataFrame, units: dict, confidence: float = 0.95) -> pd.DataFrame:
-    """:func:`describe` of each column named in ``units`` (column -> unit), as a tidy table."""
+    """:func:`describe` of each column named in ``units``, as a tidy table.
+
+    Parameters
+    ----------
+    df : DataFrame
+    units : dict, column -> unit.
+    confidence : float
+
+    Returns
+    -------
+    DataFrame, one row per column.
+    """
     return pd.DataFrame([describe(df[c].to_numpy(), c, u, confidence).row() for c, u in units.items()])
 
 
@@ -155,6 +228,15 @@ def pose_errors(T_world_est: np.ndarray, T_world_ref: np.ndarray, axes: str = "w
     ``R_est R_ref^T`` and ``t_est - t_ref``; ``axes='rig'`` in the reference rig's axes:
     rotation vector of ``R_ref^T R_est`` and ``R_ref^T (t_est - t_ref)``. Also the rotation
     angle and the position error length. Degrees and mm.
+
+    Parameters
+    ----------
+    T_world_est, T_world_ref : (n, 4, 4) arrays, mm.
+    axes : {'world', 'rig'}
+
+    Returns
+    -------
+    DataFrame, ``rx_deg, ry_deg, rz_deg, angle_deg, x_mm, y_mm, z_mm, position_mm``, one row per pose.
     """
     R_e, R_r = T_world_est[:, :3, :3], T_world_ref[:, :3, :3]
     dt = T_world_est[:, :3, 3] - T_world_ref[:, :3, 3]
@@ -176,13 +258,33 @@ POSE_ERROR_UNITS = {**POSE_UNITS, "angle_deg": "deg", "position_mm": "mm"}
 
 def repeatability_table(poses: pd.DataFrame) -> pd.DataFrame:
     """Sample std (n - 1) of each DOF over the converged frames of a pose table: rotations about world
-    axes (deg), positions (mm), with the frame count."""
+    axes (deg), positions (mm), with the frame count.
+
+    Parameters
+    ----------
+    poses : DataFrame in the pose format (``status``, position and quaternion columns).
+
+    Returns
+    -------
+    DataFrame, ``dof, std, n``, one row per degree of freedom.
+    """
     T, _, dev = pose_deviations(poses)
     return pd.DataFrame({"dof": list(POSE_PARAMETERS), "std": dev.std(axis=0, ddof=1), "n": len(T)})
 
 
 def pose_deviations(poses: pd.DataFrame):
-    """Converged poses (n, 4, 4), their mean pose and each pose's deviation from it (n, 6) in deg and mm."""
+    """The converged poses of a pose table, their mean and each one's deviation from it.
+
+    Parameters
+    ----------
+    poses : DataFrame in the pose format.
+
+    Returns
+    -------
+    T : (n, 4, 4) array, mm.
+    T_mean : (4, 4) array, mm.
+    deviations : (n, 6) array, deg and mm, in the order of ``POSE_PARAMETERS``.
+    """
     ok = poses[poses["status"] == ResectionStatus.CONVERGED]
     T = frame_to_poses(ok)
     Tm = mean_pose(T)

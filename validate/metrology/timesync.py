@@ -16,15 +16,37 @@ from ..geometry.transforms import make_transform, matrix_to_rotvec, rotvec_to_ma
 
 
 def interpolate_positions(t_ref: np.ndarray, p_ref: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Linear interpolation of positions (m, 3) at times ``t``; NaN outside the reference span."""
+    """Linear interpolation of positions at times ``t``; NaN outside the reference span.
+
+    Parameters
+    ----------
+    t_ref : (k,) array, s, increasing.
+    p_ref : (k, 3) array, mm.
+    t : (m,) array, s.
+
+    Returns
+    -------
+    (m, 3) array, mm.
+    """
     t_ref = np.asarray(t_ref, float)
     out = np.stack([np.interp(t, t_ref, p_ref[:, k], left=np.nan, right=np.nan) for k in range(3)], axis=1)
     return out
 
 
 def interpolate_poses(t_ref: np.ndarray, T_ref: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Poses (m, 4, 4) at times ``t``: positions linear, rotations by SLERP (constant angular rate
-    between samples); NaN outside the reference span."""
+    """Poses at times ``t``: positions linear, rotations by SLERP (constant angular rate between
+    samples); NaN outside the reference span.
+
+    Parameters
+    ----------
+    t_ref : (k,) array, s, increasing (k >= 2).
+    T_ref : (k, 4, 4) array, mm.
+    t : (m,) array, s.
+
+    Returns
+    -------
+    (m, 4, 4) array, mm.
+    """
     t_ref = np.asarray(t_ref, float)
     t = np.asarray(t, float)
     i = np.clip(np.searchsorted(t_ref, t, side="right") - 1, 0, t_ref.size - 2)
@@ -40,7 +62,18 @@ def interpolate_poses(t_ref: np.ndarray, T_ref: np.ndarray, t: np.ndarray) -> np
 
 
 def nearest_positions(t_ref: np.ndarray, p_ref: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Nearest-timestamp association (what evo does), for comparison only."""
+    """Nearest-timestamp association (what evo does), for comparison only.
+
+    Parameters
+    ----------
+    t_ref : (k,) array, s, increasing (k >= 2).
+    p_ref : (k, ...) array, the reference samples.
+    t : (m,) array, s.
+
+    Returns
+    -------
+    (m, ...) array, the sample nearest in time to each of ``t``.
+    """
     i = np.clip(np.searchsorted(t_ref, t), 1, len(t_ref) - 1)
     i = np.where(np.abs(t - t_ref[i - 1]) < np.abs(t - t_ref[i]), i - 1, i)
     return p_ref[i]
@@ -65,6 +98,10 @@ def estimate_time_offset(t_rig: np.ndarray, p_rig: np.ndarray, t_ref: np.ndarray
     t_rig, p_rig : rig times (n,) s and positions (n, 3) mm (in the reference frame).
     t_ref, p_ref : reference times (m,) s and positions (m, 3) mm.
     max_offset_s : search range +-.
+
+    Returns
+    -------
+    TimeOffset
     """
     t_rig, p_rig = np.asarray(t_rig, float), np.asarray(p_rig, float)
 
