@@ -110,7 +110,11 @@ def decide(value: float, U: float, *, upper: float | None = None, lower: float |
 
     Parameters
     ----------
+    value : float, the result, in ``unit``.
     U, U_low : expanded uncertainty above and below the result (``U_low`` defaults to ``U``).
+    upper, lower : float, optional, the specification limits (at least one).
+    rule : a :class:`Rule`, ISO 14253-1's guarded acceptance by default, or simple acceptance.
+    criterion, unit : str, for the report.
     k : the coverage factor U was computed with; ``U / k`` is the standard uncertainty of the
         normal model used for the risk (NaN where ``p_outside`` is given and U is no multiple of a u).
     p_outside : optional probability that the true value lies outside the limits, from a
@@ -119,6 +123,10 @@ def decide(value: float, U: float, *, upper: float | None = None, lower: float |
     uncertainty : what U is, for the report.
     dof : the degrees of freedom ``k`` was taken from (Student's t; the effective ones of a budget): the
         risk is then from the same t distribution scaled by ``U / k``; infinite (default): the normal.
+
+    Returns
+    -------
+    Verdict, its outcome with the guard band, the margin to the nearest limit and the specific risk.
 
     Raises
     ------
@@ -163,14 +171,33 @@ def decide(value: float, U: float, *, upper: float | None = None, lower: float |
 
 
 def withheld(v: Verdict, reason: str) -> Verdict:
-    """``v`` made inconclusive (no risk) because the model it was computed from is rejected: ``reason``."""
+    """A verdict made inconclusive (no risk) because the model it was computed from is rejected.
+
+    Parameters
+    ----------
+    v : Verdict
+    reason : str, why, for the report.
+
+    Returns
+    -------
+    Verdict, a new one; its uncertainty text says what it was as computed.
+    """
     from dataclasses import replace
     return replace(v, outcome=INCONCLUSIVE, risk=float("nan"),
                    uncertainty=f"{v.uncertainty}; withheld ({v.outcome} as computed): {reason}".lstrip("; "))
 
 
 def overall(verdicts) -> str:
-    """Overall statement: conforms only when every criterion conforms; any non-conformity wins."""
+    """Overall statement: conforms only when every criterion conforms; any non-conformity wins.
+
+    Parameters
+    ----------
+    verdicts : iterable of Verdict
+
+    Returns
+    -------
+    str, an :class:`Outcome` (inconclusive for none).
+    """
     outcomes = [v.outcome for v in verdicts]
     if not outcomes:
         return INCONCLUSIVE
@@ -190,6 +217,18 @@ def decide_std(s: float, n: int, *, upper: float, confidence: float = 0.95, rule
     ``confidence`` (U above = high - s, below = s - low), so guarded acceptance conforms when the
     upper bound is inside the limit and does not conform when the lower bound is outside it. The
     specific risk comes from the same distribution: P(sigma > limit) = F_chi2((n - 1) s^2 / limit^2; n - 1).
+
+    Parameters
+    ----------
+    s : float, the sample standard deviation (n - 1), in ``unit``.
+    n : int, the samples.
+    upper : float, the limit.
+    confidence : float, the interval's coverage probability.
+    rule, criterion, unit : as :func:`decide` takes them.
+
+    Returns
+    -------
+    Verdict
     """
     from .statistics import std_bounds
     low, high = std_bounds(s, n, confidence)
@@ -209,6 +248,17 @@ def decide_consistency(chi2: float, dof: int, *, alpha: float = 0.01, criterion:
     least this large from consistent data); *conforms* when it does not (the chance of missing an
     inconsistency depends on its size: no risk is stated); *inconclusive* when there are no
     degrees of freedom to test with.
+
+    Parameters
+    ----------
+    chi2 : float, the statistic.
+    dof : int, its degrees of freedom.
+    alpha : float, the test's significance.
+    criterion : str, for the report.
+
+    Returns
+    -------
+    Verdict, under the rule ``Rule.TEST``.
     """
     if not dof >= 1:
         return Verdict(criterion, float("nan"), 0.0, "1", None, None, Rule.TEST, 0.0, float("nan"), INCONCLUSIVE,

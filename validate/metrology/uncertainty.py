@@ -47,7 +47,24 @@ class Component:
 
 
 def type_a(samples, name: str, sensitivity: float = 1.0, note: str = "") -> Component:
-    """Type A evaluation of the mean of ``samples``: u = s / sqrt(n), n - 1 degrees of freedom."""
+    """Type A evaluation of the mean of ``samples``: u = s / sqrt(n), n - 1 degrees of freedom.
+
+    Parameters
+    ----------
+    samples : (n,) array, n >= 2, in the input's unit.
+    name : str, the component's.
+    sensitivity : float, the sensitivity coefficient c_i.
+    note : str, how it was evaluated (default: the formula and n).
+
+    Returns
+    -------
+    Component
+
+    Raises
+    ------
+    ValueError
+        For fewer than 2 samples.
+    """
     x = np.asarray(samples, float)
     n = x.size
     if n < 2:
@@ -57,13 +74,34 @@ def type_a(samples, name: str, sensitivity: float = 1.0, note: str = "") -> Comp
 
 
 def type_b_rectangular(half_width: float, name: str, sensitivity: float = 1.0, note: str = "") -> Component:
-    """Type B evaluation of a bound +-a (an MPE, a resolution): u = a / sqrt(3)."""
+    """Type B evaluation of a bound +-a (an MPE, a resolution): u = a / sqrt(3).
+
+    Parameters
+    ----------
+    half_width : float, a, in the input's unit.
+    name, sensitivity, note : as :func:`type_a` takes them.
+
+    Returns
+    -------
+    Component, with infinite degrees of freedom.
+    """
     return Component(name, float(half_width / np.sqrt(3.0)), sensitivity, np.inf, "B",
                      note or f"rectangular, a = {half_width:g}")
 
 
 def type_b_normal(u: float, name: str, sensitivity: float = 1.0, dof: float = np.inf, note: str = "") -> Component:
-    """Type B evaluation from a stated standard uncertainty (a calibration certificate)."""
+    """Type B evaluation from a stated standard uncertainty (a calibration certificate).
+
+    Parameters
+    ----------
+    u : float, the standard uncertainty, in the input's unit.
+    name, sensitivity, note : as :func:`type_a` takes them.
+    dof : float, its degrees of freedom (infinite by default).
+
+    Returns
+    -------
+    Component
+    """
     return Component(name, float(u), sensitivity, dof, "B", note or "stated standard uncertainty")
 
 
@@ -162,6 +200,13 @@ def monte_carlo(model, sample_inputs, confidence: float = 0.95, seed: int = 0, b
     batch : trials per batch; batches are added until the standard deviations of the
         batch means of the estimate, u and the interval ends are all below ``tolerance / 2``
         (default: 1 % of the running u, standing for half a unit in the last significant digit).
+    seed : int, of the generator.
+    max_trials : int, the most trials, converged or not.
+    tolerance : float, optional, in the result's unit.
+
+    Returns
+    -------
+    MonteCarloResult, with whether the adaptive procedure converged.
     """
     rng = np.random.default_rng(seed)
     a = (1 - confidence) / 2
