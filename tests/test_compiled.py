@@ -82,3 +82,45 @@ def test_a_resection_from_read_only_or_strided_arrays_compiles_no_kernel_again()
     again = resect(scene.rig, cam, uv_f, X_ro, prior, sigma_px=np.full(len(cam), 0.1)[::-1])
     assert [len(k.signatures) for k in kernels] == before
     assert np.array_equal(again.T_world_rig, first.T_world_rig)
+
+
+def test_a_rig_of_radial_tangential_lenses_compiles_no_fisheye_code():
+    """The loops over points take ``any_equidistant`` (None or True): with None, numba prunes the equidistant
+    pass, so the fresh installation of a rig without a fisheye lens does not compile it. Each loop is compiled
+    here afresh (no cache) for both, and its machine code is searched for the arctangent only that model calls.
+    The mixed rig of ``test_fisheye`` checks that the pass runs when the argument is True."""
+    import re
+
+    import numba
+
+    from rigval.estimator.pose import collinearity
+    from rigval.estimator.tracking import correspondence
+    from rigval.geometry import camera
+    from rigval.geometry.camera import Camera, any_equidistant
+    from rigval.geometry.rig import Rig
+
+    pinhole = Camera("p", 640, 480, 500.0, 500.0, 320.0, 240.0, np.array([-0.1, 0.01, 0.0, 0.0, 0.0]))
+    fisheye = Camera("f", 640, 480, 300.0, 300.0, 320.0, 240.0, np.zeros(4), lens_model="equidistant")
+    assert any_equidistant(Rig([pinhole], np.eye(4)[None]).per_camera_arrays()[2]) is None
+    assert Rig([pinhole, fisheye], np.tile(np.eye(4), (2, 1, 1))).any_equidistant is True
+
+    m = 4
+    X = np.column_stack([np.linspace(-100.0, 100.0, m), np.zeros(m), np.full(m, 1000.0)])
+    f, c, d = np.full((m, 2), 500.0), np.full((m, 2), 320.0), np.tile(pinhole.lens, (m, 1))
+    R, t = np.eye(3), np.zeros(3)
+    calls = {
+        camera._project_many: lambda ae: (X, f, c, d, np.empty((m, 2)), np.empty((m, 2, 3)), ae),
+        camera._distort_many: lambda ae: (X[:, :2] / 1000.0, d, np.empty((m, 2)), np.empty((m, 2, 2)), ae),
+        collinearity.all_rows: lambda ae: (R, t, R[None], t[None], np.zeros(m, np.int64), X, X[:, :2].copy(),
+                                           f[:1], c[:1], d[:1], ae, np.empty((m, 2)), np.empty((m, 2, 6)),
+                                           np.empty(m, np.bool_)),
+        correspondence._project_field: lambda ae: (np.eye(4)[None], np.eye(4), f[:1], c[:1], d[:1], ae,
+                                                   np.array([[640.0, 480.0]]), X, 0.0, 1.0),
+    }
+    for dispatcher, arguments in calls.items():
+        fresh = numba.njit(dispatcher.py_func)
+        for ae in (None, True):
+            fresh(*arguments(ae))
+        position = dispatcher.py_func.__code__.co_varnames.index("any_equidistant")
+        arctangent = {sig[position]: bool(re.search(r"@atan\b", fresh.inspect_llvm(sig))) for sig in fresh.signatures}
+        assert arctangent == {numba.types.none: False, numba.types.boolean: True}, dispatcher.py_func.__name__

@@ -91,6 +91,25 @@ def _equidistant_point(x, y, d):
     return x * s, y * s, s + x * x * g, cross, cross, s + y * y * g
 
 
+def any_equidistant(lenses):
+    """Whether any of ``lenses`` is of the equidistant model, as the compiled loops over points take it.
+
+    Those loops run one pass over the points per lens model (:func:`distort_point`). The equidistant pass
+    is compiled and run only when their ``any_equidistant`` argument is True: given None, numba leaves it
+    out of the code it compiles, so a rig of radial-tangential lenses (the usual one) does not wait for
+    the fisheye code on a fresh installation.
+
+    Parameters
+    ----------
+    lenses : (..., 9) array, lens vectors (:func:`pad_distortion`).
+
+    Returns
+    -------
+    True, or None (not False: a None-typed argument is what numba prunes at compile time).
+    """
+    return True if np.any(np.asarray(lenses)[..., MODEL_SLOT] == LENS_MODELS["equidistant"]) else None
+
+
 @kernel(inline="always")
 def is_equidistant(d) -> bool:
     """Whether a lens vector is of the equidistant model (compiled).
@@ -186,9 +205,10 @@ def _distort_pass(equidistant, xy, d, out, J):
 
 
 @kernel
-def _distort_many(xy, d, out, J):
+def _distort_many(xy, d, out, J, any_equidistant):
     _distort_pass(False, xy, d, out, J)
-    _distort_pass(True, xy, d, out, J)
+    if any_equidistant is not None:
+        _distort_pass(True, xy, d, out, J)
 
 
 @kernel(inline="always")
@@ -208,9 +228,10 @@ def _project_pass(equidistant, X, f, c, d, uv, J):
 
 
 @kernel
-def _project_many(X, f, c, d, uv, J):
+def _project_many(X, f, c, d, uv, J, any_equidistant):
     _project_pass(False, X, f, c, d, uv, J)
-    _project_pass(True, X, f, c, d, uv, J)
+    if any_equidistant is not None:
+        _project_pass(True, X, f, c, d, uv, J)
 
 
 def _rows(a, n, width):
@@ -238,7 +259,8 @@ def distort_normalized(xy: np.ndarray, lens: np.ndarray, jacobian: bool = False)
     n = xy.shape[0]
     out = np.empty((n, 2))
     J = np.empty((n, 2, 2))
-    _distort_many(xy, _rows(lens, n, LENS_SIZE), out, J)
+    lens = _rows(lens, n, LENS_SIZE)
+    _distort_many(xy, lens, out, J, any_equidistant(lens))
     return (out, J) if jacobian else out
 
 
@@ -263,7 +285,8 @@ def project_camera_points(X_cam: np.ndarray, f: np.ndarray, c: np.ndarray, lens:
     n = X_cam.shape[0]
     uv = np.empty((n, 2))
     J = np.empty((n, 2, 3))
-    _project_many(X_cam, _rows(f, n, 2), _rows(c, n, 2), _rows(lens, n, LENS_SIZE), uv, J)
+    lens = _rows(lens, n, LENS_SIZE)
+    _project_many(X_cam, _rows(f, n, 2), _rows(c, n, 2), lens, uv, J, any_equidistant(lens))
     return (uv, J) if jacobian else uv
 
 

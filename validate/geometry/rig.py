@@ -7,6 +7,7 @@ from functools import cached_property
 
 import numpy as np
 
+from .camera import any_equidistant
 from .transforms import are_rotations, invert_transform
 
 
@@ -99,6 +100,12 @@ class Rig:
     def per_camera_arrays(self):
         """Stacked intrinsics for vectorized projection: f (C, 2), c (C, 2), lens vectors (C, 9)."""
         return self._intrinsic_arrays
+
+    @cached_property
+    def any_equidistant(self):
+        """True when a camera's lens is equidistant, else None: the last argument of the compiled loops over
+        points (:func:`rigval.geometry.camera.any_equidistant`)."""
+        return any_equidistant(self._intrinsic_arrays[2])
 
     @cached_property
     def _intrinsic_arrays(self):

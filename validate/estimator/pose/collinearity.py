@@ -87,7 +87,7 @@ def point_rows(n, k, R_cw, t_cw, t_wr, X, uv, f, c, d, r, J, equidistant):
 
 
 @kernel
-def all_rows(R_wr, t_wr, R_cr, t_cr, idx, X, uv, f, c, d, r, J, front):
+def all_rows(R_wr, t_wr, R_cr, t_cr, idx, X, uv, f, c, d, any_equidistant, r, J, front):
     """Residuals and Jacobians of every observation, written in place.
 
     Parameters
@@ -100,13 +100,16 @@ def all_rows(R_wr, t_wr, R_cr, t_cr, idx, X, uv, f, c, d, r, J, front):
     uv : (m, 2) array, the observed image points, px (distorted, as measured).
     f, c, d : (C, 2), (C, 2) and (C, 9) arrays, each camera's focal lengths and principal point, px, and its
         lens vector (:meth:`rigval.geometry.rig.Rig.per_camera_arrays`).
+    any_equidistant : True when a lens of ``d`` is equidistant, else None
+        (:func:`rigval.geometry.camera.any_equidistant`; with None the equidistant pass is not compiled).
     r, J : (m, 2) and (m, 2, 6) arrays, filled: observed - projected, px, and d projected / d pose (left
         world-frame rotation, px/rad, then position, px/mm); NaN and zero behind the camera.
     front : (m,) bool array, filled: each observation in front of its camera.
     """
     R_cw, t_cw = camera_from_world(R_wr, t_wr, R_cr, t_cr)
     _model_rows(False, R_cw, t_cw, t_wr, idx, X, uv, f, c, d, r, J, front)     # one pass per lens model
-    _model_rows(True, R_cw, t_cw, t_wr, idx, X, uv, f, c, d, r, J, front)      # (geometry.camera.distort_point)
+    if any_equidistant is not None:                                            # (geometry.camera.distort_point)
+        _model_rows(True, R_cw, t_cw, t_wr, idx, X, uv, f, c, d, r, J, front)
 
 
 @kernel(inline="always")
@@ -124,13 +127,13 @@ def _model_rows(equidistant, R_cw, t_cw, t_wr, idx, X, uv, f, c, d, r, J, front)
 
 
 @kernel
-def rig_system(R_wr, t_wr, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale, r, J, w, N, g):
+def rig_system(R_wr, t_wr, R_cr, t_cr, idx, X, uv, f, c, d, any_equidistant, w0, loss, scale, r, J, w, N, g):
     """Residuals, Jacobian and weighted normal equations of the collinearity equations.
 
     Parameters
     ----------
-    R_wr, t_wr, R_cr, t_cr, idx, X, uv, f, c, d : the rig pose and the observations, as :func:`all_rows`
-        takes them.
+    R_wr, t_wr, R_cr, t_cr, idx, X, uv, f, c, d, any_equidistant : the rig pose and the observations, as
+        :func:`all_rows` takes them.
     w0 : (m,) array, the observations' weights, 1/px^2.
     loss : int, 0 least squares, 1 Huber, 2 Cauchy (IRLS weights).
     scale : float, the Huber and Cauchy threshold, sigmas.
@@ -145,7 +148,7 @@ def rig_system(R_wr, t_wr, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale, r, 
     inf when a point is behind its camera.
     """
     front = np.empty(X.shape[0], np.bool_)
-    all_rows(R_wr, t_wr, R_cr, t_cr, idx, X, uv, f, c, d, r, J, front)
+    all_rows(R_wr, t_wr, R_cr, t_cr, idx, X, uv, f, c, d, any_equidistant, r, J, front)
     N[:, :] = 0.0
     g[:] = 0.0
     cost = 0.0
@@ -224,6 +227,7 @@ class ObservationProblem:
         self.X = kernel_array(points_world).reshape(-1, 3)
         self.f, self.c, self.d = rig.per_camera_arrays()       # read-only, always, as the extrinsics
         self.R_cr, self.t_cr = rig.R_cam_rig, rig.t_cam_rig
+        self.any_equidistant = rig.any_equidistant
 
     def evaluate(self, R_wr, t_wr):
         """Residuals (m, 2) = observed - projected, the (m, 2, 6) Jacobian and (m,) bool in front of
@@ -231,11 +235,12 @@ class ObservationProblem:
         m = self.X.shape[0]
         r, J, front = np.empty((m, 2)), np.empty((m, 2, 6)), np.empty(m, np.bool_)
         all_rows(np.ascontiguousarray(R_wr, dtype=float), np.ascontiguousarray(t_wr, dtype=float), self.R_cr,
-                  self.t_cr, self.idx, self.X, self.uv, self.f, self.c, self.d, r, J, front)
+                  self.t_cr, self.idx, self.X, self.uv, self.f, self.c, self.d, self.any_equidistant, r, J, front)
         return r, J, front
 
     def subset(self, keep) -> "ObservationProblem":
         sub = object.__new__(ObservationProblem)
         sub.idx, sub.uv, sub.X = (np.ascontiguousarray(a[keep]) for a in (self.idx, self.uv, self.X))
         sub.f, sub.c, sub.d, sub.R_cr, sub.t_cr = self.f, self.c, self.d, self.R_cr, self.t_cr
+        sub.any_equidistant = self.any_equidistant
         return sub

@@ -39,7 +39,8 @@ AttemptOutput = namedtuple("AttemptOutput", "found R t used outliers front r w N
 
 
 @kernel
-def levenberg_marquardt(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale, max_iterations, xtol_mm, ftol_rel):
+def levenberg_marquardt(R, t, R_cr, t_cr, idx, X, uv, f, c, d, any_equidistant, w0, loss, scale, max_iterations,
+                        xtol_mm, ftol_rel):
     """Gauss-Newton while it works, Levenberg-Marquardt damping when a step fails.
 
     Steps are left (world-frame) rotation-vector and translation updates; a step is accepted
@@ -52,8 +53,8 @@ def levenberg_marquardt(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale, 
     Parameters
     ----------
     R, t : (3, 3) and (3,) arrays, the starting ``T_world_rig`` (translation in mm).
-    R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale : the observations, their weights and the loss, as
-        :func:`rigval.estimator.pose.collinearity.rig_system` takes them.
+    R_cr, t_cr, idx, X, uv, f, c, d, any_equidistant, w0, loss, scale : the observations, their weights and
+        the loss, as :func:`rigval.estimator.pose.collinearity.rig_system` takes them.
     max_iterations : int, the most steps.
     xtol_mm, ftol_rel : float, the stopping rule above.
 
@@ -69,7 +70,7 @@ def levenberg_marquardt(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale, 
     m = X.shape[0]
     r, J, w = np.empty((m, 2)), np.empty((m, 2, 6)), np.empty(m)
     N, g = np.empty((6, 6)), np.empty(6)
-    cost = rig_system(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale, r, J, w, N, g)
+    cost = rig_system(R, t, R_cr, t_cr, idx, X, uv, f, c, d, any_equidistant, w0, loss, scale, r, J, w, N, g)
     if not np.isfinite(cost):
         return R, t, cost, N, w, 0, LMStatus.BEHIND_AT_START
     rt, Jt, wt = np.empty((m, 2)), np.empty((m, 2, 6)), np.empty(m)
@@ -100,7 +101,8 @@ def levenberg_marquardt(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale, 
         t_new = np.empty(3)
         for i in range(3):
             t_new[i] = t[i] + step[3 + i]
-        cost_new = rig_system(R_new, t_new, R_cr, t_cr, idx, X, uv, f, c, d, w0, loss, scale, rt, Jt, wt, Nt, gt)
+        cost_new = rig_system(R_new, t_new, R_cr, t_cr, idx, X, uv, f, c, d, any_equidistant, w0, loss, scale, rt, Jt,
+                              wt, Nt, gt)
         if cost_new <= cost * (1.0 + 1e-12):
             R, t, cost = R_new, t_new, cost_new
             r, rt, J, Jt, w, wt, N, Nt, g, gt = rt, r, Jt, J, wt, w, Nt, N, gt, g
@@ -143,7 +145,8 @@ class Fit:
 
 
 @kernel
-def attempt_kernel(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, used_in, has_used, settings_values, n_cameras):
+def attempt_kernel(R, t, R_cr, t_cr, idx, X, uv, f, c, d, any_equidistant, w0, used_in, has_used, settings_values,
+                   n_cameras):
     """The whole of :func:`attempt` in one compiled call, as ``settings`` say.
 
     Written as loops over the observations: array expressions would each bring numba's shape checks
@@ -152,7 +155,7 @@ def attempt_kernel(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, used_in, has_used,
     Parameters
     ----------
     R, t : (3, 3) and (3,) arrays, the starting ``T_world_rig`` (translation in mm).
-    R_cr, t_cr, idx, X, uv, f, c, d, w0 : the observations and their weights, 1/px^2, as
+    R_cr, t_cr, idx, X, uv, f, c, d, any_equidistant, w0 : the observations and their weights, 1/px^2, as
         :func:`rigval.estimator.pose.collinearity.rig_system` takes them.
     used_in : (m,) bool array, the observations of the first fit when ``has_used``.
     has_used : bool, False: the first fit uses those in front of their cameras (see :func:`attempt`).
@@ -172,7 +175,7 @@ def attempt_kernel(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, used_in, has_used,
     r = np.empty((m, 2))
     J = np.empty((m, 2, 6))
     front = np.empty(m, np.bool_)
-    all_rows(R, t, R_cr, t_cr, idx, X, uv, f, c, d, r, J, front)
+    all_rows(R, t, R_cr, t_cr, idx, X, uv, f, c, d, any_equidistant, r, J, front)
     used = np.empty(m, np.bool_)
     n_front = 0
     for n in range(m):
@@ -213,9 +216,10 @@ def attempt_kernel(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, used_in, has_used,
             idx_s[k], w0_s[k] = idx[n], w0[n]
             X_s[k, 0], X_s[k, 1], X_s[k, 2] = X[n, 0], X[n, 1], X[n, 2]
             uv_s[k, 0], uv_s[k, 1] = uv[n, 0], uv[n, 1]
-        R, t, cost, N, w_s, it, code = levenberg_marquardt(R, t, R_cr, t_cr, idx_s, X_s, uv_s, f, c, d, w0_s, loss,
-                                                            settings.loss_scale, settings.max_iterations,
-                                                            settings.xtol_mm, settings.ftol_rel)
+        R, t, cost, N, w_s, it, code = levenberg_marquardt(R, t, R_cr, t_cr, idx_s, X_s, uv_s, f, c, d,
+                                                            any_equidistant, w0_s, loss, settings.loss_scale,
+                                                            settings.max_iterations, settings.xtol_mm,
+                                                            settings.ftol_rel)
         total += it
         w = np.zeros(m)
         for k in range(n_used):
@@ -223,7 +227,7 @@ def attempt_kernel(R, t, R_cr, t_cr, idx, X, uv, f, c, d, w0, used_in, has_used,
         r = np.empty((m, 2))
         J = np.empty((m, 2, 6))
         front = np.empty(m, np.bool_)
-        all_rows(R, t, R_cr, t_cr, idx, X, uv, f, c, d, r, J, front)
+        all_rows(R, t, R_cr, t_cr, idx, X, uv, f, c, d, any_equidistant, r, J, front)
         Q, _ = inverse6(N)
         dof = 2 * n_used - 6
         stat = observation_test(r, J, used, w0, Q)
@@ -304,7 +308,7 @@ def attempt(problem: ObservationProblem, R, t, w0, settings: AttemptSettings, us
               int(s.min_points), int(s.max_iterations), float(s.xtol_mm), float(s.ftol_rel))
     out = attempt_kernel(
         np.ascontiguousarray(R, dtype=float), np.ascontiguousarray(t, dtype=float), p.R_cr, p.t_cr, p.idx, p.X, p.uv,
-        p.f, p.c, p.d, np.ascontiguousarray(w0, dtype=float),
+        p.f, p.c, p.d, p.any_equidistant, np.ascontiguousarray(w0, dtype=float),
         np.ascontiguousarray(used, dtype=np.bool_) if has_used else _NO_MASK, has_used, values,
         int(p.R_cr.shape[0]))
     if not out.found:

@@ -124,7 +124,7 @@ def match_mutual_nearest(observed: np.ndarray, predicted: np.ndarray, ratio: flo
 
 
 @kernel
-def _project_field(T_cam_rig, T_world_rig, f, c, d, size, X, margin, min_depth):
+def _project_field(T_cam_rig, T_world_rig, f, c, d, any_equidistant, size, X, margin, min_depth):
     n_cam, n = T_cam_rig.shape[0], X.shape[0]
     cams = np.empty(n_cam * n, np.int64)
     leds = np.empty(n_cam * n, np.int64)
@@ -137,7 +137,7 @@ def _project_field(T_cam_rig, T_world_rig, f, c, d, size, X, margin, min_depth):
             for j in range(4):
                 T_cr[i, j] = T_cam_rig[k, i, j]
         times_inverse(T_cr, T_world_rig, T_cw)                  # T_cam_world
-        if is_equidistant(d[k]):                                # each model's code alone in its loop
+        if any_equidistant is not None and is_equidistant(d[k]):   # each model's code alone in its loop
             q = _project_camera(True, k, T_cw, f, c, d, size, X, margin, min_depth, cams, leds, uv, q)
         else:
             q = _project_camera(False, k, T_cw, f, c, d, size, X, margin, min_depth, cams, leds, uv, q)
@@ -181,5 +181,6 @@ def predicted_image(rig, points_world: np.ndarray, T_world_rig: np.ndarray, marg
     uv : (q, 2) array, its pixel, px.
     """
     f, c, d = rig.per_camera_arrays()
-    return _project_field(rig.T_cam_rig, np.ascontiguousarray(T_world_rig, dtype=float), f, c, d, rig.image_sizes,
+    return _project_field(rig.T_cam_rig, np.ascontiguousarray(T_world_rig, dtype=float), f, c, d,
+                          rig.any_equidistant, rig.image_sizes,
                           np.ascontiguousarray(points_world, dtype=float), float(margin_px), float(min_depth_mm))
