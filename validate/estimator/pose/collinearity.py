@@ -16,7 +16,7 @@ from ...geometry.camera import is_equidistant, project_point
 from ...geometry.rig import Rig
 
 
-@kernel
+@kernel(inline="always")
 def camera_from_world(R_wr, t_wr, R_cr, t_cr):
     """Every camera's ``T_cam_world`` from the rig pose and the extrinsics.
 
@@ -126,7 +126,7 @@ def _model_rows(equidistant, R_cw, t_cw, t_wr, idx, X, uv, f, c, d, r, J, front)
             J[n, :, :] = 0.0
 
 
-@kernel
+@kernel(inline="always")
 def rig_system(R_wr, t_wr, R_cr, t_cr, idx, X, uv, f, c, d, any_equidistant, w0, loss, scale, r, J, w, N, g):
     """Residuals, Jacobian and weighted normal equations of the collinearity equations.
 

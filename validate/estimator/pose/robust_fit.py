@@ -38,7 +38,7 @@ AttemptOutput = namedtuple("AttemptOutput", "found R t used outliers front r w N
                                             "n_per_camera rms_per_camera_px n_outliers n_behind T condition")
 
 
-@kernel
+@kernel(inline="always")
 def levenberg_marquardt(R, t, R_cr, t_cr, idx, X, uv, f, c, d, any_equidistant, w0, loss, scale, max_iterations,
                         xtol_mm, ftol_rel):
     """Gauss-Newton while it works, Levenberg-Marquardt damping when a step fails.
@@ -188,7 +188,13 @@ def attempt_kernel(R, t, R_cr, t_cr, idx, X, uv, f, c, d, any_equidistant, w0, u
             if front[n]:
                 e2[k] = r[n, 0] ** 2 + r[n, 1] ** 2
                 k += 1
-        if e2.max() > 2500.0:
+        largest = 0.0                           # a loop: NumPy's max brings its own kernel to compile
+        for k in range(n_front):
+            if e2[k] > largest or e2[k] != e2[k]:
+                largest = e2[k]
+                if largest != largest:          # NaN, as NumPy's max gives it
+                    break
+        if largest > 2500.0:
             limit = max(2500.0, 100.0 * median(e2))
             for n in range(m):
                 used[n] = front[n] and r[n, 0] ** 2 + r[n, 1] ** 2 <= limit
@@ -271,7 +277,8 @@ def attempt_kernel(R, t, R_cr, t_cr, idx, X, uv, f, c, d, any_equidistant, w0, u
         n_behind += not fit_front[n]
     for k in range(n_cameras):
         rms[k] = np.sqrt(rms[k] / n_per[k]) if n_per[k] > 0 else np.nan
-    T = np.eye(4)
+    T = np.zeros((4, 4))                        # np.eye would bring its own kernel to compile
+    T[3, 3] = 1.0
     for i in range(3):
         for j in range(3):
             T[i, j] = fit_R[i, j]
