@@ -124,3 +124,25 @@ def test_a_rig_of_radial_tangential_lenses_compiles_no_fisheye_code():
         position = dispatcher.py_func.__code__.co_varnames.index("any_equidistant")
         arctangent = {sig[position]: bool(re.search(r"@atan\b", fresh.inspect_llvm(sig))) for sig in fresh.signatures}
         assert arctangent == {numba.types.none: False, numba.types.boolean: True}, dispatcher.py_func.__name__
+
+
+def test_a_cache_written_by_the_package_under_another_name_is_compiled_again_not_loaded(tmp_path):
+    """The same files imported under two names share their cache files (from the source folder, the package
+    is also importable as ``validate``). A cache written under one name holds machine code whose globals
+    name that name's modules; loaded under the other, where the first is not importable, numba fails with
+    ModuleNotFoundError. The module's name is in the cache's stamp: the second name compiles anew."""
+    import cv2
+    outer = tmp_path / "outer"
+    copy = outer / "rigval"
+    shutil.copytree(Path(rigval.__file__).parent, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    (outer / "__init__.py").write_text("", encoding="utf-8")
+    cache = tmp_path / "cache"
+    under_other_name = PREDICT.replace("import rigval\n", "import outer.rigval as rigval\n").replace(
+        "from rigval.", "from outer.rigval.")
+    env = dict(os.environ, PYTHONPATH=str(tmp_path), NUMBA_CACHE_DIR=str(cache))
+    subprocess.run([sys.executable, "-c", under_other_name, str(copy)], capture_output=True, text=True, env=env,
+                   cwd=tmp_path, check=True)
+    X = np.array([[100.0, 50.0, 1000.0], [-300.0, 200.0, 1500.0]])
+    K = np.array([[900.0, 0.0, 500.0], [0.0, 900.0, 400.0], [0.0, 0.0, 1.0]])
+    expected = cv2.projectPoints(X, np.zeros(3), np.zeros(3), K, np.array([-0.2, 0.1, 0.0, 0.0, 0.0]))[0]
+    assert np.abs(_predicted(copy, cache) - expected.reshape(-1, 2)).max() < 1e-9

@@ -50,17 +50,22 @@ def kernel_sources_digest() -> str:
 
 
 def _stamped(locator):
-    """numba's cache ``locator`` class, for the suite's files only, with :func:`kernel_sources_digest` in
-    the stamp each cache index is checked against."""
+    """numba's cache ``locator`` class, for the suite's files only, with :func:`kernel_sources_digest` and
+    the kernel's module name in the stamp each cache index is checked against."""
     class Stamped(locator):
         @classmethod
         def from_function(cls, py_func, py_file):
             if not Path(py_file).resolve().is_relative_to(_PACKAGE):
                 return None
-            return super().from_function(py_func, py_file)
+            found = super().from_function(py_func, py_file)
+            if found is not None:
+                found.module = py_func.__module__
+            return found
 
         def get_source_stamp(self):
-            return super().get_source_stamp(), kernel_sources_digest()
+            # the module's name too: the same files imported under another name (the source folder
+            # ``validate`` on the path) would leave machine code whose globals name modules not importable
+            return super().get_source_stamp(), kernel_sources_digest(), self.module
 
     Stamped.__name__ = Stamped.__qualname__ = f"Stamped{locator.__name__}"
     return Stamped
