@@ -74,7 +74,17 @@ class CameraCheck:
 
 
 def coverage_factor(sigma_known: bool, dof: int) -> float:
-    """k of a 95 % interval: the normal's when the sigmas are known, else Student's t with ``dof``."""
+    """k of a 95 % interval: the normal's when the sigmas are known, else Student's t with ``dof``.
+
+    Parameters
+    ----------
+    sigma_known : bool, whether the observations' sigmas are absolute (the variance factor is not estimated).
+    dof : int, the redundancy, for Student's t (read only when ``sigma_known`` is False).
+
+    Returns
+    -------
+    float, the coverage factor k (1.96 for the normal).
+    """
     return float(stats.norm.ppf(0.5 + CONFIDENCE / 2) if sigma_known else stats.t.ppf(0.5 + CONFIDENCE / 2, dof))
 
 
@@ -104,6 +114,11 @@ def check_cameras(rig, field, obs, T_world_rig0: np.ndarray, alpha: float = 0.01
         test at ``outlier_alpha``) and, where it removes any, the check is made again without them
         (``removed`` names them). A moved camera held in that adjustment is not mistaken for outliers: its
         spot centres fail together, while the snooping removes one at a time, the worst first.
+    outlier_alpha : false-alarm probability of each spot centre's test in that snooping.
+
+    Returns
+    -------
+    CameraCheck
     """
     first = _check(rig, field, obs, T_world_rig0, alpha, sigma_known)
     if not robust or not len(obs.uv):
@@ -203,7 +218,19 @@ def camera_verdicts(check: CameraCheck, turn_limit_deg: float | None, shift_limi
     the shift of its centre (mm) found by the camera check, each with its U, against the limits (None: not
     judged). A camera that turned or moved beyond its limit is a non-conformity of the rig: the report names
     it, and ``rigval recalibrate`` corrects it. Cameras not checked get no statement (:func:`check_notes`
-    names them)."""
+    names them).
+
+    Parameters
+    ----------
+    check : CameraCheck, the camera check's result (its ``table``: one row per camera).
+    turn_limit_deg : float or None, deg, the largest turn of a camera's extrinsics that conforms.
+    shift_limit_mm : float or None, mm, the largest shift of a camera's centre that conforms.
+    rule : str, the decision rule (:class:`rigval.metrology.decision.Rule`).
+
+    Returns
+    -------
+    list of :class:`rigval.metrology.decision.Verdict`, the turn's then the shift's of each camera checked.
+    """
     from .decision import decide
     verdicts = []
     for r in check.table.itertuples():
@@ -233,7 +260,24 @@ def check_intrinsics(rig, field, obs, T_world_rig0: np.ndarray, moved=(), alpha:
     known, else ``T / 4`` against F(4, redundancy), at the Sidak level of ``alpha`` over the cameras tested.
     A camera whose four the capture does not determine (a singular adjustment, or a standard uncertainty
     beyond ``DETERMINATION_LIMITS``) is "not determined by the capture", as is one without a camera left to
-    hold the frame. One row per camera: the changes (px) with U (95 %), the statistic, p, level, outcome.
+    hold the frame.
+
+    Parameters
+    ----------
+    rig : Rig, the rig file's calibration.
+    field : ControlField, the LEDs, world frame, mm.
+    obs : the capture's spot centres per station (``camera``, ``sigma``, ...), as
+        :func:`rigval.estimator.calibration.extrinsics.adjust_calibration` takes them.
+    T_world_rig0 : (S, 4, 4) array, mm, the stations' starting poses.
+    moved : camera names freed with each camera tested (the extrinsic check's moved cameras).
+    alpha : float, the family-wise false-alarm probability over the cameras tested.
+    sigma_known : bool, whether the spot sigmas are absolute (chi-square) or relative (F).
+
+    Returns
+    -------
+    pandas.DataFrame, one row per camera: ``camera``, ``spots``; where tested the changes ``dfx_px`` ...
+    ``dcy_px`` (px) and their ``U_d*_px`` (95 %), ``statistic``, ``test``, ``p_value``, ``level`` (Sidak);
+    and ``outcome``.
     """
     names = intrinsic_names(INTRINSICS_TESTED)
     counts = np.bincount(obs.camera, minlength=rig.n_cameras)
@@ -271,7 +315,17 @@ def check_intrinsics(rig, field, obs, T_world_rig0: np.ndarray, moved=(), alpha:
 
 
 def check_notes(check: CameraCheck) -> list[str]:
-    """What the camera check found, in words for the report and the command line."""
+    """What the camera check found, in words for the report and the command line.
+
+    Parameters
+    ----------
+    check : CameraCheck
+
+    Returns
+    -------
+    list of str, sentences: the cameras moved (or none), those not checked, the spot centres snooped out, and
+    the lenses' check.
+    """
     moved = check.table[check.table["outcome"] == MOVED]
     skipped = check.table[check.table["outcome"] == NOT_CHECKED]["camera"].tolist()
     test = (f"each camera's change against zero, chi-square or F with 6 dof, family-wise alpha = {check.alpha:g} per "

@@ -139,12 +139,34 @@ def _assumed(what: str, where: str) -> str:
 
 
 def default_extrinsic(sigma_deg: float, sigma_mm: float) -> CameraCovariance:
+    """A camera's extrinsic uncertainty when its calibration states none: independent rotations and shifts.
+
+    Parameters
+    ----------
+    sigma_deg : float, deg, the standard uncertainty of each rotation about a rig axis.
+    sigma_mm : float, mm, that of each component of the camera centre's shift, rig axes.
+
+    Returns
+    -------
+    CameraCovariance, diagonal, over :data:`rigval.estimator.calibration.extrinsics.EXTRINSIC_NAMES`.
+    """
     from ..estimator.calibration.extrinsics import EXTRINSIC_NAMES
     return CameraCovariance(EXTRINSIC_NAMES, np.diag([sigma_deg**2] * 3 + [sigma_mm**2] * 3))
 
 
 def default_intrinsic(focal_px: float, principal_point_px: float) -> list:
-    """fx and fy moved together by one draw (a focal length's error), cx and cy apart."""
+    """A camera's intrinsic uncertainty when its calibration states none: fx and fy moved together by one
+    draw (a focal length's error), cx and cy apart.
+
+    Parameters
+    ----------
+    focal_px : float, px, the standard uncertainty of the focal length.
+    principal_point_px : float, px, that of each coordinate of the principal point.
+
+    Returns
+    -------
+    list of two CameraCovariance: ``(fx, fy)`` fully correlated, ``(cx, cy)`` independent.
+    """
     return [CameraCovariance(("fx", "fy"), np.full((2, 2), focal_px**2)),
             CameraCovariance(("cx", "cy"), np.eye(2) * principal_point_px**2)]
 

@@ -56,7 +56,18 @@ def leds_never_seen(rig, field, T_world_rig: np.ndarray, labelled_leds, *, margi
 
 
 def never_seen_notes(table: pd.DataFrame, listed: int = 10) -> list[str]:
-    """One sentence per LED never seen (the first ``listed``), for the report."""
+    """One sentence per LED never seen (the first ``listed``), for the report.
+
+    Parameters
+    ----------
+    table : pandas.DataFrame, the LEDs never seen where predicted visible: one row per LED and camera
+        (``led_id``, ``camera``, ``frames_predicted``, ``frames_checked``, ``u_px``, ``v_px``).
+    listed : int, how many LEDs are named; a last sentence counts the rest.
+
+    Returns
+    -------
+    list of str
+    """
     if not len(table):
         return []
     out = []

@@ -37,8 +37,18 @@ class Identity:
 
 
 def expired_on(instrument: dict, test_date):
-    """The date (``datetime.date``) an instrument's calibration was due when that is before ``test_date``
-    (ISO dates, or text starting with one), else None: also None when either date is not stated."""
+    """The date an instrument's calibration was due, when that is before the test.
+
+    Parameters
+    ----------
+    instrument : dict, the instrument's identity (its ``due_date``, an ISO date or text starting with one).
+    test_date : str, the test's ISO date (or text starting with one).
+
+    Returns
+    -------
+    datetime.date or None: None when the calibration was not due before the test, or either date is not stated
+    or not a date.
+    """
     import datetime as dt
     due, when = instrument.get("due_date"), test_date
     if not due or not when:
@@ -52,13 +62,31 @@ def expired_on(instrument: dict, test_date):
 
 
 def instrument_name(instrument: dict) -> str:
-    """``"laser tracker (serial LT-1)"``: the instrument's role and serial, for a message."""
+    """``"laser tracker (serial LT-1)"``: the instrument's role and serial, for a message.
+
+    Parameters
+    ----------
+    instrument : dict, the instrument's identity (``role``, ``serial``).
+
+    Returns
+    -------
+    str
+    """
     return instrument.get("role", "instrument") + (f" (serial {instrument['serial']})"
                                                    if instrument.get("serial") else "")
 
 
 def example_identity(role: str, model: str, serial: str, certificate: str) -> Identity:
-    """The identity of a simulated instrument: example maker, calibration and chain, never a real one."""
+    """The identity of a simulated instrument: example maker, calibration and chain, never a real one.
+
+    Parameters
+    ----------
+    role, model, serial, certificate : str, what the simulated instrument is called.
+
+    Returns
+    -------
+    Identity
+    """
     return Identity(role, "Example", model, serial, certificate, "2027-12-31", calibration_date="2026-06-30",
                     calibrated_by="Example Calibration Laboratory", calibration_accreditation="example accreditation",
                     traceability="SI metre and radian through the calibrating laboratory's national standards")

@@ -16,11 +16,22 @@ from ..geometry.transforms import make_transform, matrix_to_rotvec, mean_pose, r
 
 
 def fit_rotary_table(T_world_rig: np.ndarray, encoder_deg: np.ndarray | None = None):
-    """Fit ``T_i = Rot(n, theta_i) about point p, applied to T_0``; returns (model poses (n, 4, 4), info).
+    """Fit ``T_i = Rot(n, theta_i) about point p, applied to T_0``: the poses of a rig on a rotary table.
 
     Without an encoder each frame's table angle ``theta_i`` is fitted too, so the rotation
     about the axis is absorbed; with the table's encoder angles (deg, at the rig's frame
     times) ``theta_i`` is the encoder's, and that rotation is checked as well.
+
+    Parameters
+    ----------
+    T_world_rig : (n, 4, 4) array, mm, the measured poses.
+    encoder_deg : (n,) array, optional, deg, the table's angle at each pose.
+
+    Returns
+    -------
+    model : (n, 4, 4) array, mm, the fitted poses.
+    info : dict, ``axis`` (3,) the unit axis in the world frame, ``axis_point_mm`` (3,) a point on it (the
+        one of least norm), ``angle_range_deg`` the range of the table's angle.
     """
     R = T_world_rig[:, :3, :3]
     t = T_world_rig[:, :3, 3]
@@ -44,7 +55,18 @@ def fit_rotary_table(T_world_rig: np.ndarray, encoder_deg: np.ndarray | None = N
 
 
 def fit_linear_rail(T_world_rig: np.ndarray):
-    """Fit a straight line for the positions and one orientation; returns (model poses, info)."""
+    """Fit a straight line for the positions and one orientation: the poses of a rig on a linear rail.
+
+    Parameters
+    ----------
+    T_world_rig : (n, 4, 4) array, mm, the measured poses.
+
+    Returns
+    -------
+    model : (n, 4, 4) array, mm, the fitted poses: each position projected on the line, the mean orientation.
+    info : dict, ``direction`` (3,) the line's unit direction in the world frame, ``travel_mm`` the range
+        along it.
+    """
     t = T_world_rig[:, :3, 3]
     c = t.mean(axis=0)
     d = np.linalg.svd(t - c, full_matrices=False)[2][0]

@@ -70,7 +70,17 @@ def compare_prediction(predicted: pd.DataFrame, measured: pd.DataFrame, alpha: f
 
 
 def check_notes(table: pd.DataFrame, alpha: float = 0.01) -> list[str]:
-    """What the comparison found, in words for the report."""
+    """What the comparison of predicted and measured repeatability found, in words for the report.
+
+    Parameters
+    ----------
+    table : pandas.DataFrame, one row per DOF (``dof``, ``ratio`` measured / predicted variance, ``outcome``).
+    alpha : float, the family-wise false-alarm probability of the F tests.
+
+    Returns
+    -------
+    list of str, one sentence (none for an empty table).
+    """
     if not len(table):
         return []
     test = (f"ratio of variances, F test, two-sided, family-wise alpha = {alpha:g} over {len(table)} DOFs "

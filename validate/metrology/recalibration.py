@@ -71,7 +71,18 @@ def _stated_value(rig: Rig, camera: int, name: str) -> float:
 def parameter_table(rig: Rig, adjustment: CalibrationAdjustment) -> pd.DataFrame:
     """One row per parameter adjusted: camera, parameter, unit, stated, adjusted, change, u (standard
     uncertainty) and U (95 %: k from the normal, or Student's t with the redundancy when the variance is
-    estimated). An extrinsic's stated value is 0: its change is against the rig file's ``T_rig_cam``."""
+    estimated). An extrinsic's stated value is 0: its change is against the rig file's ``T_rig_cam``.
+
+    Parameters
+    ----------
+    rig : Rig, the rig file's calibration (the stated values).
+    adjustment : CalibrationAdjustment, the bundle adjustment.
+
+    Returns
+    -------
+    pandas.DataFrame, columns ``camera``, ``parameter``, ``unit`` (deg and mm for the extrinsics, px or 1 for
+    the intrinsics), ``stated``, ``adjusted``, ``change``, ``u``, ``U``, ``k``.
+    """
     k = coverage_factor(adjustment.sigma_known, adjustment.dof)
     sd = adjustment.standard_uncertainty()
     rows = []
@@ -88,7 +99,19 @@ def parameter_table(rig: Rig, adjustment: CalibrationAdjustment) -> pd.DataFrame
 
 def residual_table(rig: Rig, adjustment: CalibrationAdjustment, obs) -> pd.DataFrame:
     """One row per camera: the spot centres adjusted and removed by snooping, and the RMS of the residuals
-    (px, over the spot centres kept) and of the normalised residuals (residual / its sigma)."""
+    (px, over the spot centres kept) and of the normalised residuals (residual / its sigma).
+
+    Parameters
+    ----------
+    rig : Rig
+    adjustment : CalibrationAdjustment, its ``residuals_px`` (N, 2) and ``outliers`` (N,).
+    obs : the N spot centres adjusted (their ``camera`` and ``sigma``, px).
+
+    Returns
+    -------
+    pandas.DataFrame, columns ``camera``, ``spot_centres``, ``removed``, ``rms_px``, ``rms_normalised``
+    (NaN for a camera with no spot centre kept).
+    """
     res = adjustment.residuals_px
     out = adjustment.outliers if adjustment.outliers is not None else np.zeros(len(res), bool)
     rows = []
@@ -102,7 +125,18 @@ def residual_table(rig: Rig, adjustment: CalibrationAdjustment, obs) -> pd.DataF
 
 
 def correlation_table(rig: Rig, adjustment: CalibrationAdjustment, threshold: float = CORRELATION_SHOWN) -> pd.DataFrame:
-    """The pairs of adjusted parameters correlated beyond ``threshold`` in magnitude."""
+    """The pairs of adjusted parameters correlated beyond ``threshold`` in magnitude.
+
+    Parameters
+    ----------
+    rig : Rig
+    adjustment : CalibrationAdjustment
+    threshold : float, the least magnitude of a correlation listed.
+
+    Returns
+    -------
+    pandas.DataFrame, columns ``parameter_a``, ``parameter_b`` ("camera parameter") and ``correlation``.
+    """
     rows = [{"parameter_a": f"{rig.names[a[0]]} {a[1]}", "parameter_b": f"{rig.names[b[0]]} {b[1]}",
              "correlation": rho} for a, b, rho in adjustment.correlations(threshold)]
     return pd.DataFrame(rows, columns=["parameter_a", "parameter_b", "correlation"])
@@ -190,8 +224,18 @@ def recalibrate(rig: Rig, field: ControlField, detections: pd.DataFrame, station
 def merged_stations(captures) -> tuple[pd.DataFrame, pd.DataFrame]:
     """The labelled spots and still stations of several captures of one rig and field as one capture.
 
-    ``captures`` : ``(name, detections, stations)`` each; frames are renumbered after the previous capture's
-    and, with more than one capture, stations named ``<capture>/<station>``. Returns (detections, stations).
+    Frames are renumbered after the previous capture's and, with more than one capture, stations named
+    ``<capture>/<station>``.
+
+    Parameters
+    ----------
+    captures : sequence of ``(name, detections, stations)``: each capture's name, its labelled spots (a
+        DataFrame with a ``frame`` column) and its still stations (``station``, ``first_frame``,
+        ``last_frame``).
+
+    Returns
+    -------
+    detections, stations : pandas.DataFrame, the captures' rows one after another.
     """
     dets, stats, offset = [], [], 0
     many = len(captures) > 1
@@ -247,7 +291,17 @@ def station_captures(sessions) -> list:
 
 def intrinsic_groups(focal_and_principal_point=(), distortion=()) -> dict:
     """``{camera: (group, ...)}`` of the intrinsic groups to adjust: ``focal`` and ``principal_point`` for the
-    cameras of the first list, ``distortion`` for those of the second, each group once."""
+    cameras of the first list, ``distortion`` for those of the second, each group once.
+
+    Parameters
+    ----------
+    focal_and_principal_point : iterable of camera names.
+    distortion : iterable of camera names.
+
+    Returns
+    -------
+    dict, camera name -> tuple of group names.
+    """
     groups = {}
     for cam in focal_and_principal_point:
         groups.setdefault(cam, []).extend(["focal", "principal_point"])
@@ -258,7 +312,20 @@ def intrinsic_groups(focal_and_principal_point=(), distortion=()) -> dict:
 
 def method_text(version: str, n_stations: int, sessions, *, field_observed: bool, outlier_alpha: float) -> str:
     """The method a recalibrated rig file records: the software, the stations and sessions, what holds the rig
-    frame, how the control field entered and the outlier test."""
+    frame, how the control field entered and the outlier test.
+
+    Parameters
+    ----------
+    version : str, the suite's version.
+    n_stations : int, the station poses adjusted.
+    sessions : iterable of str, the sessions' names.
+    field_observed : bool, whether the control field's coordinates were observations (with their sigmas).
+    outlier_alpha : float, the false-alarm probability of each spot centre's test.
+
+    Returns
+    -------
+    str, one sentence.
+    """
     sessions = list(sessions)
     return (f"rigval {version} recalibrate: bundle adjustment of {n_stations} station poses on "
             f"session{'s' if len(sessions) > 1 else ''} {', '.join(sessions)}; the held cameras' extrinsics define "

@@ -27,7 +27,18 @@ _TO_REPORTED = np.array([180.0 / np.pi] * 3 + [1.0] * 6 + [1e6])
 
 
 def rigid_fit(A: np.ndarray, B: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
-    """Least-squares rigid transform ``T_B_A`` with ``B ~ R A + t`` (Kabsch / Umeyama without scale)."""
+    """Least-squares rigid transform ``T_B_A`` with ``B ~ R A + t`` (Kabsch / Umeyama without scale).
+
+    Parameters
+    ----------
+    A : (n, 3) array, points in frame A (mm).
+    B : (n, 3) array, the same points in frame B (mm).
+    weights : (n,) array, optional, their weights (their sum need not be 1).
+
+    Returns
+    -------
+    (4, 4) array, ``T_B_A`` (a proper rotation, translation in mm).
+    """
     A, B = np.asarray(A, float), np.asarray(B, float)
     w = np.ones(A.shape[0]) if weights is None else np.asarray(weights, float)
     w = w / w.sum()
@@ -211,6 +222,11 @@ def fit_residual_chi2(reg: Registration, T_world_rig: np.ndarray, point_cov: np.
     point_cov : (N, 3, 3) mm^2, the covariance each station was weighed with.
     joint_cov : (3 n, 3 n) mm^2, the fitting stations' residual covariance with their correlation.
     scale_sensitivity : (N, 3), as the registration was fitted with.
+
+    Returns
+    -------
+    chi2 : float, the statistic.
+    dof : int, ``3 n - p``.
     """
     sel = np.asarray(reg.fit_stations, int)
     T, C_own = np.asarray(T_world_rig, float)[sel], np.asarray(point_cov, float)[sel]
@@ -283,6 +299,10 @@ def lever_arm_observability(reg: Registration, T_world_rig: np.ndarray, point_co
     alpha, power : the test's false-alarm probability and the detection probability asked for.
     tested : indices of the stations the test is computed on (the registration's fitting stations).
     scale_sensitivity : (n, 3), as the registration was fitted with.
+
+    Returns
+    -------
+    LeverArmObservability
     """
     from scipy import optimize, stats
     T_all = np.asarray(T_world_rig, float)

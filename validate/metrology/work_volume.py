@@ -73,7 +73,18 @@ class WorkVolume:
 
 def central_volume(points_world: np.ndarray, shape=(20, 20, 5), fraction: float = 0.5) -> WorkVolume:
     """The middle ``fraction`` of the points' bounding box along each axis: where a rig inside a field of LEDs
-    on the walls and ceiling of a hall stands."""
+    on the walls and ceiling of a hall stands.
+
+    Parameters
+    ----------
+    points_world : (N, 3) array, mm, the LEDs, world frame.
+    shape : (3,) ints, the grid points along x, y and z.
+    fraction : float, the part of the box's extent kept along each axis, about its middle.
+
+    Returns
+    -------
+    WorkVolume
+    """
     lo, hi = np.min(points_world, axis=0), np.max(points_world, axis=0)
     mid, half = (lo + hi) / 2, (hi - lo) * fraction / 2
     return WorkVolume(tuple(mid - half), tuple(mid + half), tuple(shape))
@@ -83,9 +94,17 @@ def grid_poses(volume: WorkVolume, orientations: int = 8, R_world_rig0: np.ndarr
     """Every pose of the grid: each position with ``orientations`` turns about the world's z axis, evenly over
     360 deg, applied on the left of ``R_world_rig0`` (default: the rig's axes along the world's).
 
+    Parameters
+    ----------
+    volume : WorkVolume, the grid of positions.
+    orientations : int, at least 1, the turns at each position.
+    R_world_rig0 : (3, 3) array, optional, the rig's orientation before the turn.
+
     Returns
     -------
-    T_world_rig : (P, 4, 4); position : (P,) index into :meth:`WorkVolume.positions`; yaw_deg : (P,).
+    T_world_rig : (P, 4, 4) array, mm, the poses.
+    position : (P,) int array, each pose's index into :meth:`WorkVolume.positions`.
+    yaw_deg : (P,) array, deg, each pose's turn about the world's z axis.
     """
     if int(orientations) < 1:
         raise ValueError(f"orientations must be at least 1, got {orientations}")
