@@ -9,7 +9,20 @@ from .tables import presented
 
 
 def calibration_html(recal: Recalibration, *, sessions, issued: str, field_observed: bool, outlier_alpha: float) -> str:
-    """The report's HTML; ``sessions`` the captures' names, ``issued`` its UTC date and time."""
+    """The recalibration report's HTML page.
+
+    Parameters
+    ----------
+    recal : Recalibration, the adjustment and its tables.
+    sessions : iterable of str, the captures' names.
+    issued : str, the report's UTC date and time (ISO).
+    field_observed : bool, whether the control field's coordinates were observations.
+    outlier_alpha : float, the false-alarm probability of each spot centre's test.
+
+    Returns
+    -------
+    str, the HTML (self-contained).
+    """
     adj, rig = recal.adjustment, recal.stated
     held = [n for n in rig.names if n not in recal.free]
     adjusted = [f"{c}: extrinsics" for c in recal.free] + \

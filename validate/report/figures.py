@@ -13,7 +13,16 @@ from ..protocols.figures import OTHER, OURS, plt, svg_text  # noqa: F401 (svg_te
 
 
 def figures_for(result) -> list:
-    """``(caption, Figure)`` pairs of a protocol result (none when its protocol is not installed)."""
+    """The figures of a protocol result, as its protocol draws them.
+
+    Parameters
+    ----------
+    result : ProtocolResult
+
+    Returns
+    -------
+    list of ``(caption, matplotlib.figure.Figure)`` pairs (empty when the result's protocol is not installed).
+    """
     protocol = protocol_for(result.protocol)
     return [(caption, fn(result)) for caption, fn in (protocol.figures if protocol else ())]
 
@@ -21,8 +30,24 @@ def figures_for(result) -> list:
 def control_chart(name: str, unit: str, dates, values, u, baseline: float | None, lower=None, upper=None,
                   drift=None, k: float = 2.0, events=()):
     """A metric across runs: each value with its expanded uncertainty bar (k u), the baseline,
-    the limits, the fitted drift line and the recalibrations (``events``: (date, calibration id)) as
-    vertical lines."""
+    the limits, the fitted drift line and the recalibrations as vertical lines.
+
+    Parameters
+    ----------
+    name : str, the metric's name (the axis label and title).
+    unit : str, its unit.
+    dates : (n,) dates of the runs (ISO text or datetimes).
+    values, u : (n,) arrays, the metric and its standard uncertainty at each run, in ``unit``.
+    baseline : float or None, the accepted baseline's value.
+    lower, upper : float or None, the limits.
+    drift : :class:`rigval.history.trend.Drift` or None, the fitted drift line.
+    k : float, the coverage factor of the bars.
+    events : iterable of ``(date, calibration id)``, the recalibrations.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     import pandas as pd
     from ..io.dates import as_utc
     t = as_utc(dates).dt.tz_localize(None)

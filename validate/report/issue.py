@@ -17,7 +17,17 @@ AMENDABLE = {"lab": "laboratory.name", "customer": "customer.name", "performed_b
 
 
 def report_id(acc, when) -> str:
-    """``RV-<date>-<time>-<6 hex>``: the issue time and a digest of the results' summaries."""
+    """``RV-<date>-<time>-<6 hex>``: the issue time and a digest of the results' summaries.
+
+    Parameters
+    ----------
+    acc : Acceptance, the run.
+    when : datetime, the issue time (UTC).
+
+    Returns
+    -------
+    str
+    """
     digest = hashlib.sha256(json.dumps([r.summary for r in acc.results], sort_keys=True, default=str).encode())
     return f"RV-{when:%Y%m%d-%H%M%S}-{digest.hexdigest()[:6].upper()}"
 
@@ -25,9 +35,23 @@ def report_id(acc, when) -> str:
 def write_reports(acc_folder: Path, html_path: Path | None, pdf_path: Path, force: bool, final: bool = False,
                   acc=None, figures: dict | None = None):
     """Render the report of a saved acceptance folder to HTML and PDF (each written atomically), as issued
-    (the issue date and revision recorded in ``acceptance.json``); returns the acceptance. ``figures``:
-    protocol name -> its figures as drawn when its result was made (``ProtocolResult.drawn_figures``),
-    the same as those drawn from the saved results."""
+    (the issue date and revision recorded in ``acceptance.json``).
+
+    Parameters
+    ----------
+    acc_folder : Path, the saved run.
+    html_path : Path or None, where the HTML goes (None: not written).
+    pdf_path : Path, where the PDF goes.
+    force : bool, replace existing files.
+    final : bool, the issue to be signed (no DRAFT mark, signature fields).
+    acc : Acceptance, optional, the run already loaded from ``acc_folder``.
+    figures : dict, optional, protocol name -> its figures as drawn when its result was made
+        (``ProtocolResult.drawn_figures``), the same as those drawn from the saved results.
+
+    Returns
+    -------
+    Acceptance
+    """
     from ..io.dates import now_utc
     from ..protocols.acceptance import Acceptance
     from .render import record_attachments, render_html, render_pdf
@@ -44,8 +68,23 @@ def write_reports(acc_folder: Path, html_path: Path | None, pdf_path: Path, forc
 
 
 def check_sealed_results(run: Path, acc, history) -> list[str]:
-    """Refuse (:class:`InputError`) a run whose results differ from those sealed in ``history`` at the run;
-    returns notes on what could not be checked (no history, no seal)."""
+    """Refuse a run whose results differ from those sealed in ``history`` at the run.
+
+    Parameters
+    ----------
+    run : Path, the run folder.
+    acc : Acceptance, the run as loaded.
+    history : History or None.
+
+    Returns
+    -------
+    list of str, notes on what could not be checked (no history, no seal); empty when the seal was checked.
+
+    Raises
+    ------
+    InputError
+        Naming the first file that differs from its seal.
+    """
     from ..protocols.acceptance import changed_since_seal
     if history is None:
         return ["no run history: the results cannot be checked against their seal"]
@@ -89,6 +128,10 @@ def reissue(run, reason: str, amendments: dict | None = None, history=None, html
     history : the :class:`~rigval.history.store.History` the revision is recorded in and whose seal the
         results are checked against (None: neither).
     html, pdf : where the new report goes (default the run's own ``report.html``, ``report.pdf``).
+
+    Returns
+    -------
+    Reissue
     """
     from ..io.dates import now_utc
     from ..protocols.acceptance import Acceptance, amended_info

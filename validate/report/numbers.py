@@ -9,12 +9,31 @@ import math
 
 
 def uncertainty_decimals(U: float) -> int:
-    """Decimal places that leave ``U`` (> 0) two significant digits (negative: tens, hundreds ...)."""
+    """Decimal places that leave ``U`` two significant digits.
+
+    Parameters
+    ----------
+    U : float, > 0.
+
+    Returns
+    -------
+    int, the decimal places (negative: tens, hundreds ...).
+    """
     return 1 - math.floor(math.log10(U))
 
 
 def round_up(x: float, decimals: int) -> float:
-    """``x`` rounded up (towards +inf) to ``decimals`` places, free of binary noise (0.1 + 0.2 stays 0.3)."""
+    """``x`` rounded up (towards +inf) to ``decimals`` places, free of binary noise (0.1 + 0.2 stays 0.3).
+
+    Parameters
+    ----------
+    x : float
+    decimals : int, negative for tens, hundreds ...
+
+    Returns
+    -------
+    float
+    """
     scale = 10.0 ** decimals
     return math.ceil(round(x * scale, 9)) / scale
 
@@ -34,7 +53,18 @@ def _decimals(U: float) -> int:
 def with_uncertainty(value: float, U: float, U_low: float | None = None) -> tuple[str, str, str | None]:
     """``(value, U, U_low)`` as text: the uncertainties rounded up to at most two significant digits (an
     asymmetric pair at the places of the larger), the value rounded to the same decimal place. A zero or
-    non-finite U leaves the value with 4 significant digits and U as it is (``0``, ``inf``)."""
+    non-finite U leaves the value with 4 significant digits and U as it is (``0``, ``inf``).
+
+    Parameters
+    ----------
+    value : float, the measured value.
+    U : float, its expanded uncertainty (the upper one of an asymmetric pair).
+    U_low : float, optional, the lower one.
+
+    Returns
+    -------
+    value, U, U_low : str, str and str or None (None without ``U_low``).
+    """
     us = [u for u in (U, U_low) if u is not None and math.isfinite(u) and u > 0]
     if not us or not math.isfinite(value):
         v = f"{value:.4g}" if math.isfinite(value) else ("inf" if math.isinf(value) else "-")

@@ -28,7 +28,16 @@ from ..io.units import unit_text, units_in_text
 from .tables import presented, readable_text
 
 def fmt(v) -> str:
-    """A table cell: 4 significant digits for floats, as is otherwise."""
+    """A table cell: 4 significant digits for floats, as is otherwise.
+
+    Parameters
+    ----------
+    v : a cell's value.
+
+    Returns
+    -------
+    str
+    """
     if isinstance(v, (bool, np.bool_)):
         return "yes" if v else "no"
     if isinstance(v, (int, np.integer)):
@@ -95,7 +104,17 @@ def _merged(default: dict, *sources) -> dict:
 
 
 def signatories(plan: dict, info: dict) -> list[dict]:
-    """Who performed, checked and authorised, with their functions: the plan's, then the command line's."""
+    """Who performed, checked and authorised, with their functions: the plan's, then the command line's.
+
+    Parameters
+    ----------
+    plan : dict, the acceptance plan (its ``report``: the signatories it names).
+    info : dict, the run's information (its ``sign``: the command line's).
+
+    Returns
+    -------
+    list of dict, one per signatory (``key``, ``role``, ``name``, ``function``), in the order they sign.
+    """
     out = []
     for key, role in (("performed_by", "Performed by"), ("checked_by", "Checked by"),
                       ("authorised_by", "Authorised by")):
@@ -179,7 +198,19 @@ def _expired(instrument: dict, test_date) -> str | None:
 def context(acc, issued: str, final: bool = False, figures: dict | None = None) -> dict:
     """Everything the template shows, from an :class:`~rigval.protocols.acceptance.Acceptance`;
     ``final``: the issue to be signed (no DRAFT mark); ``figures``: protocol name -> its figures as
-    ``(caption, svg_text)``, drawn already from the same result (drawn here otherwise)."""
+    ``(caption, svg_text)``, drawn already from the same result (drawn here otherwise).
+
+    Parameters
+    ----------
+    acc : Acceptance
+    issued : str, the issue's UTC date and time (ISO).
+    final : bool
+    figures : dict, optional.
+
+    Returns
+    -------
+    dict, the template's variables.
+    """
     info, plan, results = acc.info, acc.plan, acc.results
     simulated = set(getattr(acc, "simulated", []))
     measured = [r for r in results if r.protocol not in simulated] or results    # what describes the item
@@ -368,13 +399,32 @@ def _software_text(results) -> str:
 
 def css_string(text) -> markupsafe.Markup:
     """User text inside a CSS string of the page's running header: quotes, backslashes, line breaks and
-    markup escaped as CSS escapes, so that nothing ends the string or the style element."""
+    markup escaped as CSS escapes, so that nothing ends the string or the style element.
+
+    Parameters
+    ----------
+    text : the user's text (any object; its ``str``).
+
+    Returns
+    -------
+    markupsafe.Markup, the escaped text, safe inside the template.
+    """
     out = "".join(f"\\{ord(ch):x} " if ch in '"\\<>&\n\r' or ord(ch) < 32 else ch for ch in str(text))
     return markupsafe.Markup(out)
 
 
 def render_template(name: str, ctx: dict) -> str:
-    """Render a template of ``reports/`` with autoescaping (user text never becomes markup)."""
+    """Render a template of ``reports/`` with autoescaping (user text never becomes markup).
+
+    Parameters
+    ----------
+    name : str, the template's file name.
+    ctx : dict, its variables.
+
+    Returns
+    -------
+    str
+    """
     env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(template_dir())),
                              autoescape=jinja2.select_autoescape(["html", "j2"], default=True),
                              undefined=jinja2.StrictUndefined, keep_trailing_newline=True)
@@ -384,7 +434,16 @@ def render_template(name: str, ctx: dict) -> str:
 
 
 def render_html(acc, issued: str, final: bool = False, figures: dict | None = None) -> str:
-    """The report's HTML (:func:`context`)."""
+    """The report's HTML.
+
+    Parameters
+    ----------
+    acc, issued, final, figures : as :func:`context` takes them.
+
+    Returns
+    -------
+    str, the HTML (self-contained: styles and figures inline).
+    """
     return render_template("acceptance.html.j2", context(acc, issued, final, figures))
 
 
@@ -392,7 +451,18 @@ def render_pdf(html: str, attachments=(), signature_fields: bool = False) -> byt
     """The PDF/A-3b of a report's HTML (WeasyPrint, print stylesheet), with ``attachments`` embedded as
     associated files: ``(name, bytes, relationship)`` triples, relationship ``Data`` (the raw results) or
     ``Source`` (the protocol files), so that the one file is the whole record. ``signature_fields``: a
-    visible, empty signature field over each cell ``id="sig-<signatory>"`` (a report rendered for signing)."""
+    visible, empty signature field over each cell ``id="sig-<signatory>"`` (a report rendered for signing).
+
+    Parameters
+    ----------
+    html : str, the report's HTML (:func:`render_html`).
+    attachments : iterable of ``(name, bytes, relationship)``.
+    signature_fields : bool.
+
+    Returns
+    -------
+    bytes, the PDF.
+    """
     import weasyprint
     files = [weasyprint.Attachment(string=data, name=name, relationship=rel, description=f"{rel.lower()}: {name}")
              for name, data, rel in attachments]
@@ -422,7 +492,16 @@ def _signature_boxes(doc) -> dict:
 
 def record_attachments(folder) -> list:
     """The files of a saved run (``acceptance.json``, each result's ``result.json`` and CSV tables) as
-    ``Data`` and each protocol file as it was run (from the results) as ``Source``, for :func:`render_pdf`."""
+    ``Data`` and each protocol file as it was run (from the results) as ``Source``, for :func:`render_pdf`.
+
+    Parameters
+    ----------
+    folder : path of the saved run.
+
+    Returns
+    -------
+    list of ``(name, bytes, relationship)``.
+    """
     import json
     from pathlib import Path
     folder = Path(folder)

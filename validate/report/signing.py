@@ -30,7 +30,17 @@ def _pyhanko():
 
 def add_fields(pdf: bytes, boxes: dict) -> bytes:
     """``pdf`` with an empty signature field for each ``key: (page, (x1, y1, x2, y2))`` of ``boxes``
-    (PDF points, origin bottom left); field names from :data:`FIELDS`."""
+    (PDF points, origin bottom left); field names from :data:`FIELDS`.
+
+    Parameters
+    ----------
+    pdf : bytes, the report.
+    boxes : dict, signatory role -> ``(page index, (x1, y1, x2, y2))``.
+
+    Returns
+    -------
+    bytes, the PDF with its fields.
+    """
     writer_cls, fields, _ = _pyhanko()
     from pyhanko.pdf_utils import generic
     from pyhanko.pdf_utils.metadata.model import VENDOR
@@ -49,7 +59,16 @@ def add_fields(pdf: bytes, boxes: dict) -> bytes:
 
 
 def field_names(pdf: bytes) -> dict:
-    """Signature fields of ``pdf``: name -> signed (bool)."""
+    """The signature fields of a PDF and whether each is signed.
+
+    Parameters
+    ----------
+    pdf : bytes
+
+    Returns
+    -------
+    dict, field name -> signed (bool).
+    """
     _, fields, _ = _pyhanko()
     from pyhanko.pdf_utils.reader import PdfFileReader
     return {name: value is not None for name, value, _ in fields.enumerate_sig_fields(PdfFileReader(io.BytesIO(pdf)))}
@@ -84,7 +103,24 @@ def check_credentials(key_file, cert_file, passphrase: bytes | None = None, *, w
     must be the certificate's (its public key the certificate's, which also catches an RSA key with an EC
     certificate), the certificate valid at ``when`` (default now, UTC) and, where it states its key usage,
     allowed for digital signatures (or non-repudiation). ``name``: the signatory's printed name, which must be
-    the certificate subject's common name where both are given. Returns the subject's common name."""
+    the certificate subject's common name where both are given.
+
+    Parameters
+    ----------
+    key_file, cert_file : paths of the private key and the certificate (PEM or DER).
+    passphrase : bytes, optional, the key's.
+    when : datetime, optional, when the signature is made (UTC).
+    name : str, the signatory's printed name.
+
+    Returns
+    -------
+    str, the certificate subject's common name.
+
+    Raises
+    ------
+    InputError
+        Naming the file and what is wrong with it.
+    """
     import datetime as dt
     from cryptography import x509
     from cryptography.hazmat.primitives import serialization
@@ -126,7 +162,15 @@ def check_credentials(key_file, cert_file, passphrase: bytes | None = None, *, w
 
 def check_order(role: str, order, present: dict, where="report PDF") -> None:
     """Refuse ``role`` while the field of a signatory before it in ``order`` is unsigned; ``present``: field
-    name -> signed (bool), as :func:`field_names` gives it (every field unsigned for a report not yet rendered)."""
+    name -> signed (bool), as :func:`field_names` gives it (every field unsigned for a report not yet rendered).
+
+    Parameters
+    ----------
+    role : str, the signatory's role (a key of :data:`FIELDS`).
+    order : sequence of roles, in the order they sign.
+    present : dict, field name -> signed.
+    where : str, the file's name in the error.
+    """
     if role not in order:
         return
     waiting = [FIELDS[r] for r in order[:list(order).index(role)] if present.get(FIELDS[r]) is False]
@@ -144,7 +188,24 @@ def sign(pdf: bytes, role: str, key_file, cert_file, chain_files=(), passphrase:
     while a field of an earlier one is unsigned. The credentials are checked first
     (:func:`check_credentials`); ``name`` is the printed name, checked against the certificate.
     ``tsa_url``: an RFC 3161 time-stamping authority (HTTP) whose token over the signature is embedded in it
-    (PAdES B-T); without one the signing time is the signer's clock, and the appearance says so."""
+    (PAdES B-T); without one the signing time is the signer's clock, and the appearance says so.
+
+    Parameters
+    ----------
+    pdf : bytes, the report.
+    role : str
+    key_file, cert_file : paths of the private key and the certificate.
+    chain_files : paths of the certificates between it and its root.
+    passphrase : bytes, optional.
+    name, location, reason : str, printed in the signature and its appearance.
+    where : str, the file's name in errors.
+    order : sequence of roles.
+    tsa_url : str, optional.
+
+    Returns
+    -------
+    bytes, the signed PDF (an incremental update of ``pdf``).
+    """
     writer_cls, fields, signers = _pyhanko()
     try:
         present = field_names(pdf)
@@ -216,7 +277,16 @@ def _stamp_style(tsa_url: str | None = None):
 
 def signatures(pdf: bytes) -> list[dict]:
     """Each signature of ``pdf``: field, signer (certificate subject), whether the bytes it covers are
-    unchanged (``intact``) and whether it covers the whole file but later signatures' updates."""
+    unchanged (``intact``) and whether it covers the whole file but later signatures' updates.
+
+    Parameters
+    ----------
+    pdf : bytes
+
+    Returns
+    -------
+    list of dict, one per signature, in the file's order.
+    """
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         from pyhanko.pdf_utils.reader import PdfFileReader

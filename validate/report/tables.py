@@ -43,7 +43,16 @@ PAGE_CHARACTERS = 112
 
 
 def readable(stem: str) -> str:
-    """A code name in words: ``mismatched_with_prediction`` -> "mismatched with prediction"."""
+    """A code name in words: ``mismatched_with_prediction`` -> "mismatched with prediction".
+
+    Parameters
+    ----------
+    stem : str, a column's or quantity's code name without its unit.
+
+    Returns
+    -------
+    str
+    """
     if stem in _STEMS:
         return _STEMS[stem]
     words = [_WORDS.get(w, w) for w in stem.split("_") if w]
@@ -51,18 +60,46 @@ def readable(stem: str) -> str:
 
 
 def column_label(name: str) -> str:
+    """A column's heading: its code name in words, then its unit (``rms_px`` -> "rms (px)").
+
+    Parameters
+    ----------
+    name : str, the column's name in the result table.
+
+    Returns
+    -------
+    str
+    """
     stem, unit = split_unit(name)
     return readable(stem) + (f" ({unit})" if unit else "")
 
 
 def quantity_text(value: str) -> str:
-    """A quantity code in a cell (``rx_deg``, ``rpe_translation_mm``) in words, its unit left to the unit column."""
+    """A quantity code in a cell (``rx_deg``, ``rpe_translation_mm``) in words, its unit left to the unit column.
+
+    Parameters
+    ----------
+    value : str, the cell.
+
+    Returns
+    -------
+    str
+    """
     stem, unit = split_unit(value)
     return readable(stem) if unit and re.fullmatch(r"[A-Za-z][A-Za-z0-9_]*", value) else value
 
 
 def readable_text(text: str) -> str:
-    """Quantity codes inside a sentence (``std of rx_deg``) in words (``std of rx``)."""
+    """Quantity codes inside a sentence (``std of rx_deg``) in words (``std of rx``).
+
+    Parameters
+    ----------
+    text : str
+
+    Returns
+    -------
+    str
+    """
     return units_in_text(re.sub(r"\b[a-z][a-z0-9]*(?:_[a-z0-9]+)*\b", lambda m: quantity_text(m.group(0)), str(text)))
 
 
@@ -193,7 +230,19 @@ def _width(texts) -> int:
 
 def presented(df: pd.DataFrame, caption: str, columns=None, page_characters: int = PAGE_CHARACTERS) -> list[dict]:
     """The printed form of a result table: a list of parts, each ``{"caption", "columns", "rows"}`` with
-    ``rows`` of ``{"text", "cls"}`` cells; more than one part when the table is wider than the page."""
+    ``rows`` of ``{"text", "cls"}`` cells; more than one part when the table is wider than the page.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame, the result table.
+    caption : str
+    columns : list of str, optional, the columns shown (default all).
+    page_characters : int, the characters a printed row holds.
+
+    Returns
+    -------
+    list of dict
+    """
     cols = [c for c in (columns or list(df.columns)) if c in df.columns]
     df = df[cols].reset_index(drop=True)
     integer = {c for c in cols if pd.api.types.is_integer_dtype(df[c]) or (_is_float_column(df[c]) and

@@ -20,7 +20,17 @@ FILES = ("map_poses.csv", "map_positions.csv", "sources.csv", "map.html", "map.p
 
 
 def map_summary(result: WorkVolumeMap) -> dict:
-    """Headline figures of a map: poses, the share determined and identifiable, the best and worst stds."""
+    """Headline figures of a map: poses, the share determined and identifiable, the best and worst stds.
+
+    Parameters
+    ----------
+    result : WorkVolumeMap
+
+    Returns
+    -------
+    dict, ``positions``, ``orientations``, ``poses``, ``determined``, ``identifiable``, ``std_position_mm``
+    and ``std_rotation_deg`` ([least, largest], None when no pose is determined), ``leds_min``, ``leds_max``.
+    """
     p = result.poses
     det = np.isfinite(p["std_position_mm"])
     return {"positions": len(result.positions), "orientations": result.orientations, "poses": len(p),
@@ -35,7 +45,18 @@ def map_summary(result: WorkVolumeMap) -> dict:
 def figure_map(result: WorkVolumeMap, field_xyz: np.ndarray | None = None, rig=None):
     """Heat maps of the volume, one column per height: the worst position std, the worst rotation std and
     the identifiable share of orientations over x and y; the LEDs (grey) and, in the first column, the rig's
-    cameras at the volume's centre (their viewing directions at yaw 0) drawn over them."""
+    cameras at the volume's centre (their viewing directions at yaw 0) drawn over them.
+
+    Parameters
+    ----------
+    result : WorkVolumeMap
+    field_xyz : (N, 3) array, optional, mm, the LEDs, world frame.
+    rig : Rig, optional.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     pos = result.positions
     heights = sorted(pos["iz"].unique())
     rows = (("worst_std_position_mm", "worst std, position (mm)", "viridis"),
@@ -84,7 +105,21 @@ def figure_map(result: WorkVolumeMap, field_xyz: np.ndarray | None = None, rig=N
 
 
 def map_html(result: WorkVolumeMap, *, rig, field, inputs: dict, issued: str, laboratory: dict) -> str:
-    """The map's HTML page (self-contained: the figure is embedded)."""
+    """The map's HTML page (self-contained: the figure is embedded).
+
+    Parameters
+    ----------
+    result : WorkVolumeMap
+    rig : Rig
+    field : ControlField
+    inputs : dict, the files and options the map was made from.
+    issued : str, UTC date and time (ISO).
+    laboratory : dict, the laboratory's name and address.
+
+    Returns
+    -------
+    str
+    """
     v = result.volume
     s = map_summary(result)
     worst = result.positions.sort_values("worst_std_position_mm", ascending=False).head(10)
@@ -101,7 +136,18 @@ def map_html(result: WorkVolumeMap, *, rig, field, inputs: dict, issued: str, la
 def write_map(folder, result: WorkVolumeMap, *, rig, field, inputs: dict, issued: str, laboratory: dict,
               overwrite: bool = False) -> Path:
     """Write :data:`FILES` into ``folder`` as a whole (nothing is left half-written; an existing folder is
-    replaced only with ``overwrite``)."""
+    replaced only with ``overwrite``).
+
+    Parameters
+    ----------
+    folder : path.
+    result, rig, field, inputs, issued, laboratory : as :func:`map_html` takes them.
+    overwrite : bool
+
+    Returns
+    -------
+    Path, the folder.
+    """
     html = map_html(result, rig=rig, field=field, inputs=inputs, issued=issued, laboratory=laboratory)
     pdf = render_pdf(html)
     with atomic_folder(folder, overwrite=overwrite) as tmp:
