@@ -7,14 +7,16 @@ tasks here split the estimator's kernels between the workers instead, each on a 
 arrays have the types the real calls give them (so that the cache serves the real calls), before the
 pool takes its first task (:func:`rigval.parallel.executor`, ``warm_up=``):
 
-* :func:`resection` compiles the robust resection (the attempt kernel and its Levenberg-Marquardt loop,
-  the collinearity rows);
+* :func:`resection` compiles the robust resection (the attempt kernel with its Levenberg-Marquardt loop,
+  the collinearity rows), the attempt kernel first;
 * :func:`leaves_and_tracking` compiles the small kernels the resection calls (in the order it calls
   them, so the other worker finds most of them in the cache), then the tracking's (the predicted
   image, the matching, the SE(3) prediction and quaternions), then the projection of points.
 
-Side by side on 2 cores with an empty cache the two ended after 7.9-9.6 s and 7.8-9.2 s; with the
-projection in the first, after 9.7-10.0 s and 7.1-7.3 s (the first waited on its attempt kernel, 8 s).
+Side by side on 2 cores with an empty cache, in the main job's first run, the two compiled for 7.5-8.9 s and
+7.3-9.4 s (four runs; their processes started 2.3 s into the run). Before the attempt kernel came first, the
+resection's task compiled the check of the observations and the rotation vectors itself before it, and
+ended about a second later.
 
 A run on sessions of images (:func:`tasks_for`) compiles the spot extraction for its images' type on one
 worker (21 s in one process) and everything else on the other (24 s): the robust resection, the acquisition
@@ -48,12 +50,29 @@ def _tiny_scene():
     return rig, idx, uv, X_world
 
 
+def _prior() -> np.ndarray:
+    """``T_world_rig`` 1 deg about x and 10 mm along x off the tiny scene's pose, made with NumPy alone (the
+    compiled rotation vector's kernel is the other worker's)."""
+    a = np.radians(1.0)
+    T = np.eye(4)
+    T[1:3, 1:3] = [[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]
+    T[0, 3] = 10.0
+    return T
+
+
 def resection():
-    """Compile the robust resection (a fit from a prior 1 deg and 10 mm off)."""
-    from ..geometry.transforms import transform_from_rotvec
+    """Compile the robust resection (a fit from a prior 1 deg and 10 mm off): its attempt kernel first, so
+    that the small kernels it calls come from the cache the other worker fills meanwhile, then
+    :func:`rigval.estimator.pose.resection.resect` around it (whose check of the observations the other
+    worker has compiled by then)."""
+    from .pose.collinearity import ObservationProblem
     from .pose.resection import resect
+    from .pose.robust_fit import AttemptSettings, attempt
     rig, idx, uv, X = _tiny_scene()
-    resect(rig, idx, uv, X, transform_from_rotvec(np.radians([1.0, 0.0, 0.0]), [10.0, 0.0, 0.0]), sigma_px=0.1)
+    T = _prior()
+    attempt(ObservationProblem(rig, idx, uv, X), T[:3, :3].copy(), T[:3, 3].copy(), np.full(len(idx), 100.0),
+            AttemptSettings(0, 3.0, True, True, 13.8, 4, 50, 1e-10, 1e-12))
+    resect(rig, idx, uv, X, T, sigma_px=0.1)
 
 
 def leaves_and_tracking():
@@ -63,6 +82,7 @@ def leaves_and_tracking():
     from ..geometry.rig import ControlField
     from ..geometry.transforms import matrix_to_quaternion, rodrigues, rotvec_to_matrix, transform_from_rotvec
     from .dense import inverse6, matmul3, median, scaled_condition, solve6
+    from .pose.collinearity import usable_observations
     from .pose.snooping import observation_test
     from .tracking.correspondence import match_by_group, match_mutual_nearest, predicted_image
     from .tracking.prediction import predict_pose
@@ -75,6 +95,8 @@ def leaves_and_tracking():
     observation_test(np.zeros((4, 2)), np.ones((4, 2, 6)), np.ones(4, np.bool_), np.ones(4), np.eye(6))
     scaled_condition(N)
     rig, idx, uv, X = _tiny_scene()
+    usable_observations(uv, X, np.ones(len(idx)), True)
+    transform_from_rotvec(np.zeros(3), np.zeros(3))
     field = ControlField(np.arange(len(X)), X, np.ones(len(X)))
     poses = [transform_from_rotvec(np.radians([0.0, 0.0, a]), [a, 0.0, 0.0]) for a in (0.0, 1.0)]
     T = predict_pose([0.0, 0.1], poses, 0.2)
