@@ -70,16 +70,33 @@ def levenberg_marquardt(R, t, R_cr, t_cr, idx, X, uv, f, c, d, any_equidistant, 
     m = X.shape[0]
     r, J, w = np.empty((m, 2)), np.empty((m, 2, 6)), np.empty(m)
     N, g = np.empty((6, 6)), np.empty(6)
-    cost = rig_system(R, t, R_cr, t_cr, idx, X, uv, f, c, d, any_equidistant, w0, loss, scale, r, J, w, N, g)
-    if not np.isfinite(cost):
-        return R, t, cost, N, w, 0, LMStatus.BEHIND_AT_START
     rt, Jt, wt = np.empty((m, 2)), np.empty((m, 2, 6)), np.empty(m)
     Nt, gt = np.empty((6, 6)), np.empty(6)
     dR = np.empty((3, 3))
-    lam = 0.0
+    lam, cost = 0.0, np.inf
     status = LMStatus.MAX_ITERATIONS
     it = 0
-    for it in range(1, max_iterations + 1):
+    R_try, t_try = R, t
+    # one evaluation of the system in the loop (it is inlined: a second would double the code to compile):
+    # k = 0 evaluates the start, k >= 1 the trial step of iteration k
+    for k in range(max_iterations + 1):
+        cost_try = rig_system(R_try, t_try, R_cr, t_cr, idx, X, uv, f, c, d, any_equidistant, w0, loss, scale, rt, Jt,
+                              wt, Nt, gt)
+        if k == 0 and not np.isfinite(cost_try):
+            return R, t, cost_try, Nt, wt, 0, LMStatus.BEHIND_AT_START
+        if k == 0 or cost_try <= cost * (1.0 + 1e-12):
+            R, t, cost = R_try, t_try, cost_try
+            r, rt, J, Jt, w, wt, N, Nt, g, gt = rt, r, Jt, J, wt, w, Nt, N, gt, g
+            if k > 0:
+                lam = 0.0 if lam < 1e-9 else lam / 10.0
+        else:
+            lam = max(1e-4, lam * 10.0)
+            if lam > 1e10:
+                status = LMStatus.DAMPED_OUT
+                break
+        if k == max_iterations:
+            break
+        it = k + 1
         step, ok = solve6(N, g, 1e-15)                 # r = obs - proj, so J step = r
         if not ok:
             status = LMStatus.SINGULAR
@@ -97,21 +114,10 @@ def levenberg_marquardt(R, t, R_cr, t_cr, idx, X, uv, f, c, d, any_equidistant, 
                 A[i, i] += lam * N[i, i]
             step, ok = solve6(A, g, 1e-15)
         rodrigues(step[:3], dR)
-        R_new = matmul3(dR, R)
-        t_new = np.empty(3)
+        R_try = matmul3(dR, R)
+        t_try = np.empty(3)
         for i in range(3):
-            t_new[i] = t[i] + step[3 + i]
-        cost_new = rig_system(R_new, t_new, R_cr, t_cr, idx, X, uv, f, c, d, any_equidistant, w0, loss, scale, rt, Jt,
-                              wt, Nt, gt)
-        if cost_new <= cost * (1.0 + 1e-12):
-            R, t, cost = R_new, t_new, cost_new
-            r, rt, J, Jt, w, wt, N, Nt, g, gt = rt, r, Jt, J, wt, w, Nt, N, gt, g
-            lam = 0.0 if lam < 1e-9 else lam / 10.0
-        else:
-            lam = max(1e-4, lam * 10.0)
-            if lam > 1e10:
-                status = LMStatus.DAMPED_OUT
-                break
+            t_try[i] = t[i] + step[3 + i]
     return R, t, cost, N, w, it, status
 
 
