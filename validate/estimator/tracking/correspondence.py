@@ -57,6 +57,22 @@ def _nearest_two(P, i, Q, qsel):
     return best, d1, d2
 
 
+@kernel(inline="always")
+def _members(group, g):
+    """The rows of ``group`` equal to ``g``, in order (``np.flatnonzero(group == g)``, whose array expression
+    and overload would add a second to compile)."""
+    n = 0
+    for i in range(group.size):
+        n += group[i] == g
+    rows = np.empty(n, np.int64)
+    k = 0
+    for i in range(group.size):
+        if group[i] == g:
+            rows[k] = i
+            k += 1
+    return rows
+
+
 @kernel
 def match_by_group(obs, obs_group, pred, pred_group, n_groups, ratio, gate):
     """The mutual ratio-test matching inside each group (camera), compiled.
@@ -82,8 +98,8 @@ def match_by_group(obs, obs_group, pred, pred_group, n_groups, ratio, gate):
     k = 0
     r2, gate2 = ratio * ratio, gate * gate              # squared distances: the same tests, no roots
     for g in range(n_groups):
-        so = np.flatnonzero(obs_group == g)
-        sp = np.flatnonzero(pred_group == g)
+        so = _members(obs_group, g)
+        sp = _members(pred_group, g)
         if so.size == 0 or sp.size == 0:
             continue
         for a in range(so.size):
