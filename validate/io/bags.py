@@ -49,7 +49,16 @@ class BagImage:
 
 
 def decode_bag_image(img: BagImage) -> np.ndarray:
-    """(H, W) uint8 or uint16 of one image message; an encoding the suite does not measure is refused by name."""
+    """(H, W) uint8 or uint16 of one image message; an encoding the suite does not measure is refused by name.
+
+    Parameters
+    ----------
+    img : BagImage, the message (its bag, topic, stamp and payload).
+
+    Returns
+    -------
+    (H, W) array, uint8 or uint16, the grey image (colour and Bayer encodings are refused).
+    """
     where = f"{img.bag}, topic {img.topic}, stamp {img.stamp_ns} ns"
     if img.compressed:
         out = cv2.imdecode(np.frombuffer(img.data, np.uint8), cv2.IMREAD_UNCHANGED)

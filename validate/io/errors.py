@@ -66,6 +66,18 @@ def check_keys(path, mapping: dict, allowed, where: str = "") -> None:
 
     ``where`` prefixes the field name (``cameras[0].``); a misspelt key never passes silently
     (``distorsion`` for ``distortion`` would otherwise zero the distortion).
+
+    Parameters
+    ----------
+    path : the file, for the error.
+    mapping : dict, the entries read.
+    allowed : iterable of str, the keys the format knows.
+    where : str, the mapping's place in the file.
+
+    Raises
+    ------
+    InputError
+        Naming the first unknown key and the closest known one.
     """
     import difflib
     allowed = sorted(allowed)
@@ -90,6 +102,17 @@ def atomic_write(path, mode: str = "w", *, overwrite: bool = False, **kwargs):
 
     An existing file is kept (``FileExistsError``) unless ``overwrite``; an
     exception inside the block leaves nothing under the final name.
+
+    Parameters
+    ----------
+    path : the file's final name.
+    mode : str, ``open``'s mode (``"w"``, ``"wb"``).
+    overwrite : bool, replace an existing file.
+    **kwargs : ``open``'s other arguments (``encoding``).
+
+    Yields
+    ------
+    the open temporary file.
     """
     path = Path(path)
     if path.exists() and not overwrite:
@@ -117,6 +140,15 @@ def atomic_folder(path, *, overwrite: bool = False):
 
     An existing folder is kept (``FileExistsError``) unless ``overwrite``; after a failure
     nothing is left under either name.
+
+    Parameters
+    ----------
+    path : the folder's final name.
+    overwrite : bool, replace an existing folder (swapped in one step; the old one removed after).
+
+    Yields
+    ------
+    pathlib.Path, the temporary folder to fill.
     """
     import shutil
     path = Path(path)
@@ -161,7 +193,23 @@ def _exchange(a: Path, b: Path) -> None:
 
 
 def read_json_document(path, fmt: str, versions=(1,)) -> dict:
-    """A JSON file written by the suite, checked for its ``format`` and ``format_version``."""
+    """A JSON file written by the suite, checked for its ``format`` and ``format_version``.
+
+    Parameters
+    ----------
+    path : the file.
+    fmt : str, the ``format`` it must state.
+    versions : iterable of int, the ``format_version`` values read.
+
+    Returns
+    -------
+    dict, the document.
+
+    Raises
+    ------
+    InputError
+        For a missing file, invalid JSON, or another format or version.
+    """
     import json
     path = Path(path)
     try:

@@ -38,6 +38,22 @@ class _SAFE_LOADER(_BASE_LOADER):
 
 
 def load_yaml(path) -> dict:
+    """A YAML file's mapping (OpenCV's FileStorage YAML too), read safely.
+
+    Parameters
+    ----------
+    path : the file.
+
+    Returns
+    -------
+    dict
+
+    Raises
+    ------
+    InputError
+        For a missing file, text that is not UTF-8 or not YAML (with its line), a file that holds no
+        mapping, or aliases that expand beyond :data:`MAX_YAML_VALUES` values.
+    """
     path = Path(path)
     if not path.is_file():
         raise InputError(path, "file not found")
@@ -79,7 +95,19 @@ def _expanded_size(value, seen: dict) -> int:
 
 
 def numeric_matrix(path, value, shape, field):
-    """``value`` as a float array of ``shape``, finite; refused naming ``field`` otherwise."""
+    """``value`` as a float array of ``shape``, finite; refused naming ``field`` otherwise.
+
+    Parameters
+    ----------
+    path : the file, for the error.
+    value : the entry read (nested lists, or a flat list of as many numbers).
+    shape : tuple of int.
+    field : str, the entry's name.
+
+    Returns
+    -------
+    numpy.ndarray of ``shape``, float.
+    """
     try:
         a = np.asarray(value, dtype=float)
         if a.size == int(np.prod(shape)):
@@ -98,7 +126,19 @@ ORTHONORMAL_TOLERANCE = 1e-4   # |R'R - I| that written decimals leave (4 decima
 
 def rigid_transform(path, value, field, record: dict | None = None):
     """A rigid transform: its rotation re-orthonormalised (the nearest rotation, by SVD) when it is within
-    :data:`ORTHONORMAL_TOLERANCE` of one, refused beyond; ``record[field]`` = how far it was."""
+    :data:`ORTHONORMAL_TOLERANCE` of one, refused beyond; ``record[field]`` = how far it was.
+
+    Parameters
+    ----------
+    path : the file, for the error.
+    value : the entry read, a 4 x 4 matrix.
+    field : str, the entry's name.
+    record : dict, optional, where the distance to the nearest rotation is noted.
+
+    Returns
+    -------
+    (4, 4) array, the rigid transform (translation in the file's unit).
+    """
     T = numeric_matrix(path, value, (4, 4), field)
     R = T[:3, :3]
     off = float(np.abs(R.T @ R - np.eye(3)).max())
