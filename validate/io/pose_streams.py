@@ -72,7 +72,23 @@ def _numbers(path, rows, lines, what) -> np.ndarray:
 def check_times(path, t: np.ndarray, lines, rate_hz: float | None = None, field: str = "time_s",
                 max_interval_s: float = MAX_STREAM_INTERVAL_S) -> None:
     """Times (s) strictly increasing and plausibly in seconds (samples at most ``max_interval_s`` apart, median;
-    at the stated rate): an error names the line."""
+    at the stated rate): an error names the line.
+
+    Parameters
+    ----------
+    path : the file, for the error.
+    t : (n,) array, the times, s.
+    lines : (n,) the file line of each sample.
+    rate_hz : float, optional, the rate the file states.
+    field : str, the times' column, for the error.
+    max_interval_s : float, s, the largest median spacing taken for seconds.
+
+    Raises
+    ------
+    InputError
+        For a time that is not finite or not after the one before (its line), or times whose spacing says
+        they are not seconds.
+    """
     t = np.asarray(t, float)
     bad = np.flatnonzero(~np.isfinite(t))
     if bad.size:
@@ -98,6 +114,21 @@ def check_times(path, t: np.ndarray, lines, rate_hz: float | None = None, field:
 
 
 def check_positions(path, p_mm: np.ndarray, lines, unit_stated: bool) -> None:
+    """Positions finite, and not metres read as mm (every coordinate within :data:`METRE_LIKE_MM` of the
+    origin) unless the file states its unit.
+
+    Parameters
+    ----------
+    path : the file, for the error.
+    p_mm : (n, 3) array, mm.
+    lines : (n,) the file line of each sample.
+    unit_stated : bool, whether the file (or the user) stated the length unit.
+
+    Raises
+    ------
+    InputError
+        Naming the line of the first non-finite position, or saying the positions look like metres.
+    """
     bad = np.flatnonzero(~np.all(np.isfinite(p_mm), axis=1))
     if bad.size:
         raise InputError(path, "a position is missing or not a finite number", line=lines[bad[0]], field="x_mm..z_mm")
@@ -110,7 +141,23 @@ def check_positions(path, p_mm: np.ndarray, lines, unit_stated: bool) -> None:
 
 
 def check_quaternions(path, q: np.ndarray, lines) -> np.ndarray:
-    """The unit quaternions ``q`` (n, 4) normalised (the written decimals' rounding removed)."""
+    """The unit quaternions ``q`` (n, 4) normalised (the written decimals' rounding removed).
+
+    Parameters
+    ----------
+    path : the file, for the error.
+    q : (n, 4) array, (x, y, z, w).
+    lines : (n,) the file line of each sample.
+
+    Returns
+    -------
+    (n, 4) array, of unit norm.
+
+    Raises
+    ------
+    InputError
+        For a quaternion not finite or whose norm is off 1 by more than :data:`QUATERNION_NORM_TOLERANCE`.
+    """
     n = np.linalg.norm(q, axis=1)
     bad = np.flatnonzero(~(np.abs(n - 1.0) <= QUATERNION_NORM_TOLERANCE))
     if bad.size:
@@ -121,7 +168,23 @@ def check_quaternions(path, q: np.ndarray, lines) -> np.ndarray:
 
 def check_stream(path, t, p_mm, q_xyzw, lines, rate_hz=None, unit_stated=False, stations=False) -> pd.DataFrame:
     """The checks of the module's docstring (``stations``: one pose per still station, which may be minutes
-    apart); returns the stream in the suite's pose columns."""
+    apart).
+
+    Parameters
+    ----------
+    path : the file, for the errors.
+    t : (n,) array, s.
+    p_mm : (n, 3) array, mm.
+    q_xyzw : (n, 4) array.
+    lines : (n,) the file line of each sample.
+    rate_hz : float, optional, the stated rate.
+    unit_stated : bool, whether the length unit was stated.
+    stations : bool, one pose per still station.
+
+    Returns
+    -------
+    pandas.DataFrame, the stream in the suite's pose columns (``frame, time_s, x_mm .. z_mm, qx .. qw``).
+    """
     lines = np.asarray(lines, int)
     if len(t) == 0:
         raise InputError(path, "holds no pose", expected="one pose per line")

@@ -27,7 +27,23 @@ LENGTH_UNITS = ("mm", "m", "in")
 
 
 def read_reference_points(path, mapping: dict | None = None, length_unit: str = "mm") -> pd.DataFrame:
-    """Laser-tracker points in the suite's columns (mm)."""
+    """Laser-tracker points in the suite's columns (mm).
+
+    Parameters
+    ----------
+    path : the CSV file.
+    mapping : dict, optional, the suite's column name -> the file's.
+    length_unit : str, the file's length unit (:data:`LENGTH_UNITS`).
+
+    Returns
+    -------
+    pandas.DataFrame, :data:`REFERENCE_POINT_COLUMNS` present in the file, coordinates in mm.
+
+    Raises
+    ------
+    InputError
+        For a missing or unreadable file, a mapped column not in it, or a bad cell (its line).
+    """
     scale = length_scale(path, length_unit, LENGTH_UNITS, "length_unit")
     try:
         raw = pd.read_csv(path, dtype=str, keep_default_na=False, skipinitialspace=True)
@@ -49,6 +65,14 @@ def read_reference_points(path, mapping: dict | None = None, length_unit: str = 
 
 
 def write_reference_points(path, df: pd.DataFrame, overwrite: bool = False) -> None:
+    """Write laser-tracker points as the suite reads them (atomically).
+
+    Parameters
+    ----------
+    path : the CSV file.
+    df : pandas.DataFrame, with columns of :data:`REFERENCE_POINT_COLUMNS` (mm).
+    overwrite : bool, replace an existing file.
+    """
     cols = [c.name for c in REFERENCE_POINT_COLUMNS if c.name in df.columns]
     with atomic_write(path, overwrite=overwrite, newline="") as fh:
         df[cols].to_csv(fh, index=False, float_format="%.6f")
@@ -61,7 +85,21 @@ ENCODER_COLUMNS = [
 
 
 def read_encoder(path) -> pd.DataFrame:
-    """A rotary-table encoder stream (time_s, angle_deg)."""
+    """A rotary-table encoder stream (time_s, angle_deg).
+
+    Parameters
+    ----------
+    path : the CSV file.
+
+    Returns
+    -------
+    pandas.DataFrame, columns ``time_s`` (s, on the rig's clock) and ``angle_deg``.
+
+    Raises
+    ------
+    InputError
+        For a bad cell or times that are not increasing seconds (their line).
+    """
     import numpy as np
     from .pose_streams import check_times
     from .tables import read_table

@@ -85,7 +85,19 @@ def _is_number(v) -> bool:
 
 
 def check_value(path, name: str, value, f: Field):
-    """``value`` checked against ``f``; an :class:`InputError` naming ``name`` otherwise."""
+    """``value`` checked against ``f``; an :class:`InputError` naming ``name`` otherwise.
+
+    Parameters
+    ----------
+    path : the file, for the error.
+    name : str, the key's full name (``parameters.n_frames``).
+    value : the value read (None for a YAML null).
+    f : Field, what the key may hold.
+
+    Returns
+    -------
+    the value as the field reads it (a name as text; None where ``f.nullable``).
+    """
     def refuse(problem):
         raise InputError(path, problem, field=name, expected=f.expected() + (f" ({f.doc})" if f.doc else ""))
     if value is None:
@@ -132,8 +144,23 @@ def check_value(path, name: str, value, f: Field):
 def check_mapping(path, data, fields: dict, where: str = "") -> dict:
     """Check the mapping ``data`` (None: empty) against ``fields`` (key -> :class:`Field`).
 
-    ``where`` names the mapping in messages (``parameters.``, ``scenario.capture.``). Returns a new
-    dict: every declared key, the given value or the default.
+    ``where`` names the mapping in messages (``parameters.``, ``scenario.capture.``).
+
+    Parameters
+    ----------
+    path : the file, for the error.
+    data : dict or None, the mapping read.
+    fields : dict, key -> :class:`Field`.
+    where : str
+
+    Returns
+    -------
+    dict, a new one: every declared key, the given value or the default.
+
+    Raises
+    ------
+    InputError
+        For an unknown key (with the closest known one), a required key missing, or a value its field refuses.
     """
     name = where.rstrip(".") or None
     if data is None:
@@ -156,7 +183,16 @@ def check_mapping(path, data, fields: dict, where: str = "") -> dict:
 
 def dataclass_fields(cls) -> dict:
     """Fields of a parameter dataclass, from its defaults' types and its ``BOUNDS``
-    (name -> ``(lo, hi)``, a dict of :class:`Field` arguments, or a :class:`Field`)."""
+    (name -> ``(lo, hi)``, a dict of :class:`Field` arguments, or a :class:`Field`).
+
+    Parameters
+    ----------
+    cls : a dataclass type whose fields all have defaults.
+
+    Returns
+    -------
+    dict, field name -> :class:`Field`.
+    """
     bounds = getattr(cls, "BOUNDS", {})
     out = {}
     for fld in dataclasses.fields(cls):
@@ -195,7 +231,17 @@ def dataclass_fields(cls) -> dict:
 
 def schema_table(fields: dict, where: str = "") -> str:
     """A Markdown table of ``fields``: key, value (type, range, unit), default and, where any field
-    has one, meaning (for the docs)."""
+    has one, meaning (for the docs).
+
+    Parameters
+    ----------
+    fields : dict, key -> :class:`Field`.
+    where : str, a prefix of the keys' names.
+
+    Returns
+    -------
+    str, Markdown.
+    """
     meaning = any(f.doc for f in fields.values())
     rows = ["| key | value | default |" + (" meaning |" if meaning else ""),
             "|---|---|---|" + ("---|" if meaning else "")]

@@ -31,13 +31,32 @@ class Column:
 
 def row_line(first_line, i: int) -> int:
     """The file line of data row ``i``: ``first_line + i``, or, where a quoted field holds a line break (so a
-    row spans several lines), ``first_line[i]`` of the rows' lines (:func:`row_lines`)."""
+    row spans several lines), ``first_line[i]`` of the rows' lines (:func:`row_lines`).
+
+    Parameters
+    ----------
+    first_line : int or (n,) int array.
+    i : int, the data row (0-based).
+
+    Returns
+    -------
+    int, 1-based.
+    """
     return int(first_line[i]) if isinstance(first_line, np.ndarray) else first_line + int(i)
 
 
 def row_lines(text: str):
     """The file line of each data row of a CSV ``text`` whose quoted fields may hold line breaks (header on
-    line 1), or 2 (rows are lines, from line 2) when no field is quoted."""
+    line 1), or 2 (rows are lines, from line 2) when no field is quoted.
+
+    Parameters
+    ----------
+    text : str, the CSV file's text.
+
+    Returns
+    -------
+    (n,) int array, or the int 2.
+    """
     if '"' not in text:
         return 2
     import csv
@@ -54,9 +73,22 @@ def row_lines(text: str):
 def check_table(df: pd.DataFrame, path, columns: list[Column], first_line=2) -> pd.DataFrame:
     """Validate and convert a raw string table in place of the given format.
 
-    ``first_line`` is the file line of the first data row (the header is line 1), or the line of each row
-    (:func:`row_lines`).
-    Raises :class:`InputError` at the first missing column or bad cell.
+    Parameters
+    ----------
+    df : pandas.DataFrame of str (or None for an empty cell), as read.
+    path : the file, for the error.
+    columns : list of :class:`Column`, the format.
+    first_line : the file line of the first data row (the header is line 1), or the line of each row
+        (:func:`row_lines`).
+
+    Returns
+    -------
+    pandas.DataFrame, the format's columns present, converted (float, int, str).
+
+    Raises
+    ------
+    InputError
+        At the first missing column or bad cell, naming its line and column.
     """
     required = [c.name for c in columns if c.required]
     for c in columns:
@@ -106,7 +138,17 @@ def check_table(df: pd.DataFrame, path, columns: list[Column], first_line=2) -> 
 
 
 def read_table(path, columns: list[Column]) -> pd.DataFrame:
-    """Read a whole CSV file and check it against ``columns``."""
+    """Read a whole CSV file and check it against ``columns``.
+
+    Parameters
+    ----------
+    path : the file.
+    columns : list of :class:`Column`.
+
+    Returns
+    -------
+    pandas.DataFrame, as :func:`check_table` gives it.
+    """
     path = Path(path)
     if not path.is_file():
         raise InputError(path, "file not found")
@@ -132,7 +174,18 @@ def _without_trailing_blank_rows(df: pd.DataFrame) -> pd.DataFrame:
 
 
 def iter_table(path, columns: list[Column], chunksize: int = 50_000):
-    """Read a large CSV file in checked chunks (bounded memory)."""
+    """Read a large CSV file in checked chunks (bounded memory).
+
+    Parameters
+    ----------
+    path : the file.
+    columns : list of :class:`Column`.
+    chunksize : int, rows a chunk.
+
+    Yields
+    ------
+    pandas.DataFrame, each chunk as :func:`check_table` gives it (errors name the file's line).
+    """
     path = Path(path)
     if not path.is_file():
         raise InputError(path, "file not found")
@@ -151,7 +204,16 @@ def iter_table(path, columns: list[Column], chunksize: int = 50_000):
 
 
 def describe_columns(columns: list[Column]) -> str:
-    """Markdown table of a format's columns (for the format documentation)."""
+    """Markdown table of a format's columns (for the format documentation).
+
+    Parameters
+    ----------
+    columns : list of :class:`Column`.
+
+    Returns
+    -------
+    str, Markdown.
+    """
     rows = ["| column | type | unit | required | meaning |", "|---|---|---|---|---|"]
     for c in columns:
         kind = c.kind + (" > 0" if c.positive else "")
