@@ -33,7 +33,21 @@ def _check(path, img):
 
 
 def read_opencv(path) -> np.ndarray:
-    """A single-channel 8- or 16-bit image file, decoded by OpenCV."""
+    """A single-channel 8- or 16-bit image file, decoded by OpenCV.
+
+    Parameters
+    ----------
+    path : the image file (PNG, TIFF, ...).
+
+    Returns
+    -------
+    (H, W) array, uint8 or uint16.
+
+    Raises
+    ------
+    InputError
+        For a file OpenCV cannot decode, or an image of colour or of another depth.
+    """
     return _check(path, cv2.imread(str(path), cv2.IMREAD_UNCHANGED))
 
 
@@ -41,12 +55,27 @@ READERS = {".png": read_opencv, ".tif": read_opencv, ".tiff": read_opencv}
 
 
 def register_reader(suffix: str, reader) -> None:
-    """Read files ending in ``suffix`` (e.g. ``".raw"``) with ``reader(path) -> 2-D uint8/uint16 array``."""
+    """Read files ending in ``suffix`` (e.g. ``".raw"``) with ``reader(path) -> 2-D uint8/uint16 array``.
+
+    Parameters
+    ----------
+    suffix : str, with its dot, lower case.
+    reader : callable, path -> (H, W) uint8 or uint16 array.
+    """
     READERS[suffix.lower()] = reader
 
 
 def read_image(path) -> np.ndarray:
-    """One image file as a 2-D array, by the reader of its suffix."""
+    """One image file as a 2-D array, by the reader of its suffix (:func:`register_reader`; OpenCV otherwise).
+
+    Parameters
+    ----------
+    path : the image file.
+
+    Returns
+    -------
+    (H, W) array, uint8 or uint16.
+    """
     path = Path(path)
     if not path.is_file():
         raise InputError(path, "image file not found")
@@ -58,6 +87,19 @@ def read_image(path) -> np.ndarray:
 
 
 def frame_file(root: Path, camera: str, frame: int, suffix: str = ".png") -> Path:
+    """Where a session keeps a camera's image of a frame: ``<root>/<camera>/<frame, 6 digits><suffix>``.
+
+    Parameters
+    ----------
+    root : Path, the session's image folder.
+    camera : str, the camera's name.
+    frame : int
+    suffix : str
+
+    Returns
+    -------
+    Path
+    """
     return Path(root) / camera / f"{frame:06d}{suffix}"
 
 
@@ -131,7 +173,18 @@ class ImageSequence:
 
 def read_frame_images(where: dict, hashes: dict | None = None) -> dict:
     """``{camera index: image}`` from a :meth:`ImageSequence.tasks` entry (run by workers); with
-    ``hashes``, the SHA-256 of each single-frame file read is added to it (path -> hex digest)."""
+    ``hashes``, the SHA-256 of each single-frame file read is added to it (path -> hex digest).
+
+    Parameters
+    ----------
+    where : dict, camera index -> ``(path, page[, shape])``: a file (page -1), a page of a TIFF stack,
+        or a ROS bag's message (:class:`rigval.io.bags.BagImage` as the page); ``shape`` the expected one.
+    hashes : dict, optional, filled.
+
+    Returns
+    -------
+    dict, camera index -> (H, W) uint8 or uint16 array.
+    """
     from .bags import BagImage, decode_bag_image
     out = {}
     for k, (path, page, *shape) in where.items():

@@ -77,7 +77,23 @@ def _table(path, names, xyz, lines, unit) -> pd.DataFrame:
 
 
 def read_points_text(path, columns=("name", "x", "y", "z"), delimiter=None, header=None, unit="mm"):
-    """The ``points`` format (module table). Returns (points DataFrame, notes)."""
+    """The ``points`` format (module table): a text file of named points, one a line.
+
+    Parameters
+    ----------
+    path : the file.
+    columns : the file's columns in order: ``x``, ``y``, ``z`` and at most one ``name``, from
+        :data:`COLUMN_NAMES` (the others are skipped).
+    delimiter : str, optional (default: commas, or white space).
+    header : bool, optional, whether a first line names the columns (default: when its coordinates are
+        not numbers).
+    unit : str, the coordinates' length unit.
+
+    Returns
+    -------
+    points : pandas.DataFrame, ``station, x_mm, y_mm, z_mm``.
+    notes : list of str, what was read and how.
+    """
     path = Path(path)
     columns = list(columns)
     unknown = [c for c in columns if c not in COLUMN_NAMES]
@@ -116,7 +132,19 @@ def read_points_text(path, columns=("name", "x", "y", "z"), delimiter=None, head
 
 
 def read_spatial_analyzer(path, unit="mm", delimiter=None):
-    """Spatial Analyzer's ``[Collection,] Group, Point, X, Y, Z`` export (module table). Returns (points, notes)."""
+    """Spatial Analyzer's ``[Collection,] Group, Point, X, Y, Z`` export (module table).
+
+    Parameters
+    ----------
+    path : the file.
+    unit : str, the coordinates' length unit.
+    delimiter : str, optional.
+
+    Returns
+    -------
+    points : pandas.DataFrame, ``station, x_mm, y_mm, z_mm``.
+    notes : list of str.
+    """
     path = Path(path)
     rows, _ = _rows(path, delimiter)
     head = [c.lower() for c in rows[0][1]]
@@ -151,7 +179,21 @@ def read_spatial_analyzer(path, unit="mm", delimiter=None):
 
 def read_point_export(path, format="rigval", *, columns=None, delimiter=None, header=None, unit="mm",
                       mapping=None) -> tuple[pd.DataFrame, list]:
-    """Reference points of any :data:`POINT_FORMATS`: (DataFrame ``station, x_mm, y_mm, z_mm`` [, time_s], notes)."""
+    """Reference points of any :data:`POINT_FORMATS`.
+
+    Parameters
+    ----------
+    path : the file.
+    format : str, a key of :data:`POINT_FORMATS`.
+    columns, delimiter, header : the ``points`` format's (:func:`read_points_text`).
+    unit : str, the length unit.
+    mapping : dict, optional, the ``rigval`` format's column mapping (:func:`read_reference_points`).
+
+    Returns
+    -------
+    points : pandas.DataFrame, ``station, x_mm, y_mm, z_mm`` [, ``time_s``].
+    notes : list of str.
+    """
     path = Path(path)
     if format == "rigval":
         return read_reference_points(path, mapping, unit), []
@@ -164,5 +206,14 @@ def read_point_export(path, format="rigval", *, columns=None, delimiter=None, he
 
 
 def parse_columns(text: str) -> list:
-    """``name,x,y,z`` (or with spaces) as a list of column names."""
+    """``name,x,y,z`` (or with spaces) as a list of column names.
+
+    Parameters
+    ----------
+    text : str
+
+    Returns
+    -------
+    list of str
+    """
     return [c for c in re.split(r"[,\s]+", text.strip()) if c]

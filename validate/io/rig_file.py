@@ -80,7 +80,17 @@ SENSOR_FIELDS = {"gain_e_per_dn": Field("float", lo=0.0, lo_open=True, unit="e-/
 
 def read_opencv_camera(path, name: str | None = None) -> Camera:
     """One camera's intrinsics from an OpenCV FileStorage file (YAML/XML/JSON), as
-    :func:`rigval.io.calibrations.read_opencv` reads it, named ``name`` (default: the file's stem)."""
+    :func:`rigval.io.calibrations.read_opencv` reads it, named ``name`` (default: the file's stem).
+
+    Parameters
+    ----------
+    path : the file.
+    name : str, optional.
+
+    Returns
+    -------
+    Camera
+    """
     read = read_opencv(path)
     if len(read.cameras) != 1:
         raise InputError(path, f"holds {len(read.cameras)} cameras", expected="one camera's calibration")
@@ -88,7 +98,13 @@ def read_opencv_camera(path, name: str | None = None) -> Camera:
 
 
 def write_opencv_camera(path, camera: Camera) -> None:
-    """Write a camera's intrinsics as OpenCV FileStorage YAML (round-trips with the reader)."""
+    """Write a camera's intrinsics as OpenCV FileStorage YAML (round-trips with the reader).
+
+    Parameters
+    ----------
+    path : the file.
+    camera : Camera
+    """
     fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)
     fs.write("image_width", camera.width)
     fs.write("image_height", camera.height)
@@ -101,12 +117,35 @@ def write_opencv_camera(path, camera: Camera) -> None:
 
 def read_kalibr_camchain(path) -> Rig:
     """A rig from a Kalibr ``camchain.yaml`` (:func:`rigval.io.calibrations.read_kalibr`): the rig frame is
-    cam0's, Kalibr's metres converted to mm."""
+    cam0's, Kalibr's metres converted to mm.
+
+    Parameters
+    ----------
+    path : the ``camchain.yaml``.
+
+    Returns
+    -------
+    Rig
+    """
     return rig_from_calibrations([read_kalibr(path)])
 
 
 def read_rig(path) -> Rig:
-    """Read the suite's rig calibration file (see ``docs/formats.md``)."""
+    """Read the suite's rig calibration file (see ``docs/formats.md``).
+
+    Parameters
+    ----------
+    path : the rig file (YAML, format versions 1 and 2).
+
+    Returns
+    -------
+    Rig
+
+    Raises
+    ------
+    InputError
+        Naming the field that is missing or wrong.
+    """
     path = Path(path)
     data = load_yaml(path)
     fmt = data.get("format")
@@ -231,6 +270,17 @@ READ_NOTES = ("orthonormalised", "opencv_files")
 
 
 def rig_to_dict(rig: Rig) -> dict:
+    """A rig as the mapping its file holds (:func:`write_rig`): format version 1 where a version-1 reader
+    reads it, 2 for a fisheye lens or an import's source.
+
+    Parameters
+    ----------
+    rig : Rig
+
+    Returns
+    -------
+    dict
+    """
     cams = []
     for cam, T in zip(rig.cameras, rig.T_rig_cam):
         cams.append({
@@ -254,6 +304,14 @@ def rig_to_dict(rig: Rig) -> dict:
 
 
 def write_rig(path, rig: Rig, overwrite: bool = False) -> None:
+    """Write a rig file (atomically), with a header that states its conventions.
+
+    Parameters
+    ----------
+    path : the file.
+    rig : Rig
+    overwrite : bool, replace an existing file.
+    """
     with atomic_write(path, overwrite=overwrite, encoding="utf-8") as fh:
         fh.write("# rigval rig calibration: lengths in mm, pixels with (0, 0) at the centre of the\n"
                  "# top-left pixel, distortion in OpenCV order (k1, k2, p1, p2, k3[, k4, k5, k6]; a fisheye's\n"

@@ -82,7 +82,19 @@ class Session:
 def read_prior(p, where, field: str = "prior_pose"):
     """``(T_world_rig or None, tolerance_deg, tolerance_mm)`` of a ``prior_pose`` mapping
     ``{x_mm, y_mm, z_mm, qx, qy, qz, qw, tolerance_mm, tolerance_deg}`` (None or empty: no prior;
-    tolerances default to 5 deg and 100 mm). ``where`` and ``field`` name it in errors."""
+    tolerances default to 5 deg and 100 mm). ``where`` and ``field`` name it in errors.
+
+    Parameters
+    ----------
+    p : dict or None, the mapping read.
+    where : the file, for the error.
+    field : str, the mapping's name.
+
+    Returns
+    -------
+    T_world_rig : (4, 4) array (mm) or None.
+    tolerance_deg, tolerance_mm : float.
+    """
     from ..geometry.transforms import make_transform, quaternion_to_matrix
     p = p or {}
     if not isinstance(p, dict):
@@ -116,13 +128,31 @@ def read_prior(p, where, field: str = "prior_pose"):
 
 
 def prior_pose(session: Session):
-    """The coarse prior ``T_world_rig`` of ``session.yaml``'s ``prior_pose`` (or None); see :func:`read_prior`."""
+    """The coarse prior ``T_world_rig`` of ``session.yaml``'s ``prior_pose`` (or None); see :func:`read_prior`.
+
+    Parameters
+    ----------
+    session : Session
+
+    Returns
+    -------
+    (4, 4) array (mm) or None.
+    """
     return read_prior(session.metadata.get("prior_pose"), (session.path or Path(".")) / "session.yaml")[0]
 
 
 def prior_tolerance(session: Session) -> tuple[float, float]:
     """``(tolerance_deg, tolerance_mm)`` of ``session.yaml``'s ``prior_pose``: how far the rig may
-    be from the prior (the tracker's first acquisition searches that far). Defaults 5 deg, 100 mm."""
+    be from the prior (the tracker's first acquisition searches that far). Defaults 5 deg, 100 mm.
+
+    Parameters
+    ----------
+    session : Session
+
+    Returns
+    -------
+    tolerance_deg, tolerance_mm : float.
+    """
     return read_prior(session.metadata.get("prior_pose"), (session.path or Path(".")) / "session.yaml")[1:]
 
 
@@ -132,7 +162,16 @@ def segments(session: Session) -> list[dict]:
 
     Each: ``{"segment": name, "first_frame", "last_frame", "prior": T_world_rig or None, "tolerance_deg",
     "tolerance_mm"}``; a station's own ``prior_pose`` wins over the session's. Frame ranges are read
-    as whole numbers here; :func:`rigval.protocols.builtin.distance.check_stations` checks them further."""
+    as whole numbers here; :func:`rigval.protocols.builtin.distance.check_stations` checks them further.
+
+    Parameters
+    ----------
+    session : Session
+
+    Returns
+    -------
+    list of dict, in the order of the file.
+    """
     where = (session.path or Path(".")) / "session.yaml"
     default = read_prior(session.metadata.get("prior_pose"), where)
     stations = session.metadata.get("stations")
@@ -154,6 +193,18 @@ def segments(session: Session) -> list[dict]:
 
 
 def write_image(path, img: np.ndarray) -> None:
+    """Write one image file (its folder made where needed), by OpenCV.
+
+    Parameters
+    ----------
+    path : the file; its suffix chooses the format (PNG for a session).
+    img : (H, W) uint8 or uint16 array.
+
+    Raises
+    ------
+    OSError
+        When OpenCV cannot write it.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     if not cv2.imwrite(str(path), img):
@@ -167,6 +218,16 @@ def read_session(folder, load_images: bool = True, load_detections: bool = True)
     frame); ``load_detections=False`` leaves the detection file on disk for a streamed reader
     (``session.files_read["detections"]`` names it), and the ground truth's beside it
     (``session.ground_truth.detections_path``).
+
+    Parameters
+    ----------
+    folder : the session folder (its ``session.yaml``).
+    load_images : bool
+    load_detections : bool
+
+    Returns
+    -------
+    Session
     """
     folder = Path(folder)
     meta_path = folder / "session.yaml"
@@ -336,7 +397,15 @@ def _session_files(folder: Path, meta_path: Path, meta: dict) -> dict:
 def write_session(folder, session: Session, overwrite: bool = False) -> Path:
     """Write a session folder atomically (built in a temporary folder, then renamed).
 
-    An existing folder is kept unless ``overwrite``.
+    Parameters
+    ----------
+    folder : the session folder.
+    session : Session
+    overwrite : bool, replace an existing folder (else it is kept: ``FileExistsError``).
+
+    Returns
+    -------
+    Path, the folder.
     """
     folder = Path(folder)
     with atomic_folder(folder, overwrite=overwrite) as tmp:
