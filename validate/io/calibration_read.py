@@ -4,7 +4,6 @@ name, the extrinsics in millimetres."""
 
 from __future__ import annotations
 
-import hashlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -38,18 +37,36 @@ class CalibrationRead:
     notes: list = field(default_factory=list)
 
 
-def file_sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
 def in_mm(T: np.ndarray, unit_mm: float) -> np.ndarray:
+    """A rigid transform of the file's length unit in mm.
+
+    Parameters
+    ----------
+    T : (4, 4) array, translation in the file's unit.
+    unit_mm : float, mm per that unit.
+
+    Returns
+    -------
+    (4, 4) array, a copy, translation in mm.
+    """
     T = np.array(T, float)
     T[:3, 3] *= unit_mm
     return T
 
 
 def number_vector(path, value, field_name) -> np.ndarray:
-    """A file's list of numbers (or an OpenCV/ROS matrix node's ``data``) as a flat float array."""
+    """A file's list of numbers (or an OpenCV/ROS matrix node's ``data``) as a flat float array.
+
+    Parameters
+    ----------
+    path : the file, for the error.
+    value : the entry read.
+    field_name : str, the entry's name.
+
+    Returns
+    -------
+    (n,) array, finite.
+    """
     if isinstance(value, dict):
         value = value.get("data", [])
     try:
@@ -62,6 +79,18 @@ def number_vector(path, value, field_name) -> np.ndarray:
 
 
 def mapping_entry(path, data, key) -> dict:
+    """The mapping under ``key`` of a file's mapping, refused by name when it is none.
+
+    Parameters
+    ----------
+    path : the file, for the error.
+    data : dict, the file's mapping.
+    key : str
+
+    Returns
+    -------
+    dict
+    """
     value = data.get(key)
     if not isinstance(value, dict):
         raise InputError(path, "is not a mapping", field=key, expected="a camera's entry of key: value lines")
@@ -70,7 +99,23 @@ def mapping_entry(path, data, key) -> dict:
 
 def read_camera(path, name, size, K_or_f, distortion, lens_model, field_name, distortion_field=None) -> Camera:
     """A Camera from a file's numbers, any ValueError of the model said as the file's fault: named by
-    ``distortion_field`` when it is the distortion's, else by ``field_name`` (the intrinsics)."""
+    ``distortion_field`` when it is the distortion's, else by ``field_name`` (the intrinsics).
+
+    Parameters
+    ----------
+    path : the file, for the error.
+    name : the camera's name.
+    size : the entry of its image size (width, height), px.
+    K_or_f : (fx, fy, cx, cy), px.
+    distortion : the coefficients, in the order of ``lens_model``.
+    lens_model : str, ``radtan`` or ``equidistant``.
+    field_name : str, the camera's entry.
+    distortion_field : str, optional, the distortion's entry.
+
+    Returns
+    -------
+    Camera
+    """
     try:
         fx, fy, cx, cy = K_or_f
         w, h = numeric_matrix(path, size, (2,), field_name + " (image size)")
@@ -85,7 +130,19 @@ def read_camera(path, name, size, K_or_f, distortion, lens_model, field_name, di
 
 
 def intrinsic_matrix(path, K, field_name, notes: list) -> tuple:
-    """fx, fy, cx, cy of a 3 x 3 camera matrix, skew refused, ``K[2][2]`` of 0 (MC-Calib) read as 1."""
+    """fx, fy, cx, cy of a 3 x 3 camera matrix, skew refused, ``K[2][2]`` of 0 (MC-Calib) read as 1.
+
+    Parameters
+    ----------
+    path : the file, for the error.
+    K : the matrix entry read.
+    field_name : str, its name.
+    notes : list, where a K[2][2] of 0 is noted.
+
+    Returns
+    -------
+    fx, fy, cx, cy : float, px.
+    """
     K = numeric_matrix(path, K, (3, 3), field_name)
     if abs(K[0, 1]) > 1e-9:
         raise InputError(path, f"has a skew K[0][1] = {K[0, 1]:g}", field=field_name,

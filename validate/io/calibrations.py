@@ -37,9 +37,10 @@ import numpy as np
 from ..geometry.camera import DISTORTION_NAMES, Camera
 from ..geometry.rig import Rig
 from ..geometry.transforms import invert_transform
-from .calibration_read import (CalibrationRead, file_sha256, in_mm, intrinsic_matrix, mapping_entry,
+from .calibration_read import (CalibrationRead, in_mm, intrinsic_matrix, mapping_entry,
                                number_vector, read_camera)
 from .errors import InputError
+from .hashing import file_sha256
 from .units import MM_PER_UNIT
 from .yaml_io import load_yaml, numeric_matrix, rigid_transform
 
@@ -65,7 +66,16 @@ def _kalibr_cameras(data) -> list:
 
 
 def read_kalibr(path) -> CalibrationRead:
-    """A Kalibr ``camchain.yaml`` or ``camchain-imucam.yaml`` (see the module's table)."""
+    """A Kalibr ``camchain.yaml`` or ``camchain-imucam.yaml`` (see the module's table).
+
+    Parameters
+    ----------
+    path : the file.
+
+    Returns
+    -------
+    CalibrationRead, its cameras and their extrinsics in cam0's frame (mm).
+    """
     path = Path(path)
     data = load_yaml(path)
     keys = _kalibr_cameras(data)
@@ -147,7 +157,16 @@ def _ros_matrix(path, data, key, shape):
 
 
 def read_ros(path) -> CalibrationRead:
-    """A ROS camera_info YAML as ``camera_calibration`` writes it (see the module's table)."""
+    """A ROS camera_info YAML as ``camera_calibration`` writes it (see the module's table).
+
+    Parameters
+    ----------
+    path : the file.
+
+    Returns
+    -------
+    CalibrationRead, one camera, no extrinsics.
+    """
     path = Path(path)
     data = load_yaml(path)
     notes = []
@@ -179,7 +198,16 @@ _EUROC_LENS = {"radial-tangential": "radtan", "radtan": "radtan", "equidistant":
 
 
 def read_euroc(path) -> CalibrationRead:
-    """An EuRoC/ASL camera ``sensor.yaml`` (see the module's table)."""
+    """An EuRoC/ASL camera ``sensor.yaml`` (see the module's table).
+
+    Parameters
+    ----------
+    path : the file.
+
+    Returns
+    -------
+    CalibrationRead, one camera and its pose in the EuRoC body frame (``T_BS``, mm).
+    """
     path = Path(path)
     data = load_yaml(path)
     kind = data.get("sensor_type", "camera")
@@ -217,7 +245,17 @@ _MC_CALIB_LENS = {0: ("radtan", "Brown"), 1: ("equidistant", "Kannala-Brandt")}
 
 
 def read_mc_calib(path, unit: str = "m") -> CalibrationRead:
-    """MC-Calib's ``calibrated_cameras_data.yml`` (see the module's table); ``unit``: of its poses."""
+    """MC-Calib's ``calibrated_cameras_data.yml`` (see the module's table).
+
+    Parameters
+    ----------
+    path : the file.
+    unit : str, the length unit of its poses (the board's, as MC-Calib was given it).
+
+    Returns
+    -------
+    CalibrationRead, its cameras and their extrinsics in camera_0's frame (mm).
+    """
     path = Path(path)
     data = load_yaml(path)
     keys = sorted((k for k in data if re.fullmatch(r"camera_\d+", str(k))), key=lambda k: int(str(k)[7:]))
@@ -297,8 +335,15 @@ def _node_number(fs, *keys):
 def read_opencv(path, image_size=None, unit: str | None = None) -> CalibrationRead:
     """An OpenCV FileStorage calibration, read by OpenCV itself (see the module's table).
 
-    ``image_size`` (width, height) px stands in where the file gives none (stereo_calib writes none);
-    ``unit`` ('mm' or 'm') is the unit of a stereo calibration's ``T`` (the board's square size unit).
+    Parameters
+    ----------
+    path : the file (YAML, XML or JSON).
+    image_size : (width, height) px, optional, where the file gives none (stereo_calib writes none).
+    unit : str, 'mm' or 'm', the unit of a stereo calibration's ``T`` (the board's square size unit).
+
+    Returns
+    -------
+    CalibrationRead, the camera(s) of its intrinsics, or a stereo pair's extrinsics alone.
     """
     path = Path(path)
     fs = _open_storage(path)
@@ -394,7 +439,21 @@ def _looks(path: Path, data: dict) -> str:
 
 
 def detect_format(path) -> str:
-    """The name (:data:`FORMATS`) of a calibration file's format, from its content."""
+    """The name (:data:`FORMATS`) of a calibration file's format, from its content.
+
+    Parameters
+    ----------
+    path : the file.
+
+    Returns
+    -------
+    str
+
+    Raises
+    ------
+    InputError
+        For a file of no format the suite reads.
+    """
     path = Path(path)
     if not path.is_file():
         raise InputError(path, "file not found")
@@ -414,7 +473,18 @@ def detect_format(path) -> str:
 
 
 def read_calibration(path, format: str | None = None, image_size=None, unit: str | None = None) -> CalibrationRead:
-    """Read one calibration file of any :data:`FORMATS` (recognised from its content unless ``format``)."""
+    """Read one calibration file of any :data:`FORMATS` (recognised from its content unless ``format``).
+
+    Parameters
+    ----------
+    path : the file.
+    format : str, optional, a name of :data:`FORMATS`.
+    image_size, unit : as :func:`read_opencv` (and :func:`read_mc_calib`'s ``unit``) take them.
+
+    Returns
+    -------
+    CalibrationRead
+    """
     fmt = format or detect_format(path)
     if fmt not in FORMATS:
         raise InputError(path, f"format {fmt!r} is not known", expected=f"one of {list(FORMATS)}")
@@ -437,6 +507,20 @@ def rig_from_calibrations(reads: list, serial: str = "") -> Rig:
     One file with its extrinsics gives its rig; several files of one reference frame (EuRoC's body)
     give one rig in the first camera's frame; files of intrinsics alone take their extrinsics from a
     file that has only those (stereo_calib's ``extrinsics.yml``). A single camera is a one-camera rig.
+
+    Parameters
+    ----------
+    reads : list of CalibrationRead.
+    serial : str, the rig's serial number.
+
+    Returns
+    -------
+    Rig, its metadata naming the files read (``source``).
+
+    Raises
+    ------
+    InputError
+        When the files do not make one rig (no common frame, a camera without extrinsics).
     """
     cams = [c for r in reads for c in r.cameras]
     first = reads[0].path
@@ -472,7 +556,17 @@ def rig_from_calibrations(reads: list, serial: str = "") -> Rig:
 
 
 def describe(rig: Rig, reads: list) -> list:
-    """Lines saying what was read: each camera's lens, image size and focal length, the baselines, the notes."""
+    """Lines saying what was read: each camera's lens, image size and focal length, the baselines, the notes.
+
+    Parameters
+    ----------
+    rig : Rig, as :func:`rig_from_calibrations` made it.
+    reads : list of CalibrationRead.
+
+    Returns
+    -------
+    list of str
+    """
     lines = [f"{r.path.name}: {FORMAT_TITLES[r.format]}" for r in reads]
     for cam, T in zip(rig.cameras, rig.T_rig_cam):
         coeffs = ", ".join(f"{n} {v:.6g}" for n, v in zip(DISTORTION_NAMES[cam.lens_model], cam.distortion))
