@@ -109,10 +109,7 @@ LAYERS = ["geometry", "io", "estimator", "simulate", "metrology", "protocols", "
 #: the packages and modules whose public functions are documented as SciPy's are (the audit of #42 goes on
 #: package by package)
 DOCUMENTED = ["geometry", "estimator", "simulate", "history", "metrology", "report", "compiled.py", "parallel.py",
-              "resources.py", "io/bags.py", "io/calibration_read.py", "io/calibrations.py", "io/dates.py",
-              "io/errors.py", "io/hashing.py", "io/images.py", "io/point_exports.py", "io/pose_streams.py",
-              "io/reference_files.py", "io/rig_file.py", "io/schema.py", "io/session.py", "io/tables.py", "io/units.py",
-              "io/yaml_io.py"]
+              "resources.py", "io"]
 
 
 def test_public_functions_of_the_documented_packages_state_their_parameters_and_returns():

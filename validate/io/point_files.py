@@ -78,7 +78,16 @@ POSE_COV_INDEX = np.triu_indices(6)            # (rows, cols) of POSE_COV_COLUMN
 
 
 def pose_fields(T_world_rig: np.ndarray | None) -> dict:
-    """``x_mm .. qw`` of one pose row (NaN for a pose that was not solved)."""
+    """``x_mm .. qw`` of one pose row (NaN for a pose that was not solved).
+
+    Parameters
+    ----------
+    T_world_rig : (4, 4) array (mm) or None.
+
+    Returns
+    -------
+    dict, column -> float: the position, mm, and the unit quaternion (x, y, z, w).
+    """
     if T_world_rig is None:
         return {k: np.nan for k in POSE_ROW[2:]}
     q = matrix_to_quaternion(T_world_rig[:3, :3])
@@ -87,11 +96,37 @@ def pose_fields(T_world_rig: np.ndarray | None) -> dict:
 
 
 def uncertainty_fields(std: np.ndarray) -> dict:
-    """``std_*`` of one pose row from a pose's std (6,)."""
+    """``std_*`` of one pose row from a pose's std (6,).
+
+    Parameters
+    ----------
+    std : (6,) array, the standard deviations in the order of :data:`POSE_STD_COLUMNS` (deg, then mm).
+
+    Returns
+    -------
+    dict, column -> float.
+    """
     return dict(zip(POSE_STD_COLUMNS, np.asarray(std, dtype=float).tolist()))
 
 
 def read_control_field(path) -> ControlField:
+    """Read a control-field file: each LED's id, position and standard uncertainty (mm), optionally its
+    emission direction.
+
+    Parameters
+    ----------
+    path : the CSV file.
+
+    Returns
+    -------
+    ControlField, world frame, mm.
+
+    Raises
+    ------
+    InputError
+        For a repeated id, missing or negative uncertainties, no LEDs, implausible coordinates or extent, or
+        emission directions missing or zero (naming the line and column).
+    """
     df = read_table(path, CONTROL_FIELD_COLUMNS)
     ids = df["led_id"].to_numpy()
     seen = {}
@@ -150,6 +185,14 @@ def _normals(path, df: pd.DataFrame) -> np.ndarray | None:
 
 
 def write_control_field(path, field: ControlField, overwrite: bool = False) -> None:
+    """Write a control-field file as :func:`read_control_field` reads it (atomically).
+
+    Parameters
+    ----------
+    path : the CSV file.
+    field : ControlField
+    overwrite : bool, replace an existing file.
+    """
     df = pd.DataFrame({"led_id": field.ids, "x_mm": field.xyz[:, 0], "y_mm": field.xyz[:, 1],
                        "z_mm": field.xyz[:, 2], "sigma_x_mm": field.sigma[:, 0],
                        "sigma_y_mm": field.sigma[:, 1], "sigma_z_mm": field.sigma[:, 2]})
@@ -163,7 +206,19 @@ def check_frame_times(path, f: np.ndarray, t: np.ndarray, first_line: int = 2) -
     """Frame numbers ``f`` and times ``t`` (s), one per row (several rows may share a frame), checked:
     sorted, one time per frame, times increasing, frame numbers advancing with the time, and a camera
     rate (consecutive frames at most :data:`MAX_FRAME_INTERVAL_S` apart, median) that is not times
-    written in milliseconds. An error names the file and the line (``first_line`` is the first row's)."""
+    written in milliseconds. An error names the file and the line (``first_line`` is the first row's).
+
+    Parameters
+    ----------
+    path : the file, for the error.
+    f : (n,) int array, frame numbers.
+    t : (n,) array, s.
+    first_line : int, the file line of the first row.
+
+    Raises
+    ------
+    InputError
+    """
     big = np.flatnonzero((f < 0) | (f > MAX_FRAME))
     if big.size:
         raise InputError(path, f"frame number {f[big[0]]} is implausible", line=row_line(first_line, big[0]), field="frame",
@@ -260,14 +315,37 @@ def _check_detections(df: pd.DataFrame, path, rig: Rig | None, field: ControlFie
 
 
 def read_detections(path, rig: Rig | None = None, field: ControlField | None = None) -> pd.DataFrame:
-    """All detections as a DataFrame with the columns of :data:`DETECTION_COLUMNS`."""
+    """All detections as a DataFrame with the columns of :data:`DETECTION_COLUMNS`.
+
+    Parameters
+    ----------
+    path : the CSV file.
+    rig : Rig, optional: the cameras the rows may name (checked when given).
+    field : ControlField, optional: the LEDs the labels may name (checked when given).
+
+    Returns
+    -------
+    pandas.DataFrame, one row per spot, px.
+    """
     df = read_table(path, DETECTION_COLUMNS)
     return _check_detections(df, path, rig, field, df.attrs.get("first_line", 2))
 
 
 def iter_detection_frames(path, rig: Rig | None = None, field: ControlField | None = None,
                           chunksize: int = 50_000):
-    """Yield ``(frame, time_s, DataFrame)`` one frame at a time, reading in chunks (bounded memory)."""
+    """Yield ``(frame, time_s, DataFrame)`` one frame at a time, reading in chunks (bounded memory).
+
+    Parameters
+    ----------
+    path, rig, field : as :func:`read_detections` takes them.
+    chunksize : int, rows read at a time.
+
+    Yields
+    ------
+    frame : int
+    time_s : float, s.
+    spots : pandas.DataFrame, the frame's rows.
+    """
     pending, line = None, 2
     for chunk in iter_table(path, DETECTION_COLUMNS, chunksize):
         if pending is not None:            # the last frame of the chunk before: checked with what follows it
@@ -286,12 +364,32 @@ def iter_detection_frames(path, rig: Rig | None = None, field: ControlField | No
 
 
 def write_detections(path, df: pd.DataFrame, overwrite: bool = False) -> None:
+    """Write detections as :func:`read_detections` reads them (atomically).
+
+    Parameters
+    ----------
+    path : the CSV file.
+    df : pandas.DataFrame, with the columns of :data:`DETECTION_COLUMNS`.
+    overwrite : bool, replace an existing file.
+    """
     cols = [c.name for c in DETECTION_COLUMNS if c.name in df.columns]
     with atomic_write(path, overwrite=overwrite, newline="") as fh:
         df[cols].to_csv(fh, index=False, float_format="%.4f")
 
 
 def poses_to_frame(frames, times, T_world_rig: np.ndarray) -> pd.DataFrame:
+    """A pose table of poses.
+
+    Parameters
+    ----------
+    frames : (n,) int, frame numbers.
+    times : (n,) array, s.
+    T_world_rig : (n, 4, 4) array, mm.
+
+    Returns
+    -------
+    pandas.DataFrame, ``frame, time_s, x_mm, y_mm, z_mm, qx, qy, qz, qw``.
+    """
     q = matrix_to_quaternion(T_world_rig[:, :3, :3])
     t = T_world_rig[:, :3, 3]
     return pd.DataFrame({"frame": np.asarray(frames, dtype=np.int64), "time_s": times, "x_mm": t[:, 0],
@@ -300,7 +398,16 @@ def poses_to_frame(frames, times, T_world_rig: np.ndarray) -> pd.DataFrame:
 
 
 def frame_to_poses(df: pd.DataFrame) -> np.ndarray:
-    """(n, 4, 4) ``T_world_rig`` from a pose table."""
+    """(n, 4, 4) ``T_world_rig`` from a pose table.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame, with ``x_mm, y_mm, z_mm, qx, qy, qz, qw``.
+
+    Returns
+    -------
+    (n, 4, 4) array, mm.
+    """
     R = quaternion_to_matrix(df[["qx", "qy", "qz", "qw"]].to_numpy(dtype=float))
     return make_transform(R, df[["x_mm", "y_mm", "z_mm"]].to_numpy(dtype=float))
 
@@ -309,6 +416,21 @@ QUATERNION_NORM_TOLERANCE = 1e-4
 
 
 def read_poses(path) -> pd.DataFrame:
+    """Read a pose file, its quaternions normalised (the written decimals' rounding removed).
+
+    Parameters
+    ----------
+    path : the CSV file.
+
+    Returns
+    -------
+    pandas.DataFrame, the columns of :data:`POSE_COLUMNS` present.
+
+    Raises
+    ------
+    InputError
+        For a bad cell or a quaternion whose norm is off 1 (naming its line).
+    """
     df = read_table(path, POSE_COLUMNS)
     q = df[["qx", "qy", "qz", "qw"]].to_numpy(dtype=float)
     n = np.linalg.norm(q, axis=1)
@@ -322,5 +444,13 @@ def read_poses(path) -> pd.DataFrame:
 
 
 def write_poses(path, df: pd.DataFrame, overwrite: bool = False) -> None:
+    """Write a pose table as :func:`read_poses` reads it (atomically).
+
+    Parameters
+    ----------
+    path : the CSV file.
+    df : pandas.DataFrame, with the columns of :data:`POSE_COLUMNS`.
+    overwrite : bool, replace an existing file.
+    """
     with atomic_write(path, overwrite=overwrite, newline="") as fh:
         df.to_csv(fh, index=False, float_format="%.9g")
