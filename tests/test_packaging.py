@@ -108,13 +108,18 @@ LAYERS = ["geometry", "io", "estimator", "simulate", "metrology", "protocols", "
 
 #: the packages and modules whose public functions are documented as SciPy's are (the audit of #42 goes on
 #: package by package)
-DOCUMENTED = ["geometry", "estimator", "simulate", "history", "metrology", "report", "compiled.py", "parallel.py",
-              "resources.py", "io"]
+DOCUMENTED = ["geometry", "io", "estimator", "simulate", "metrology", "report", "history", "cli", "compiled.py",
+              "parallel.py", "resources.py"]
+
+
+#: the two functions of every command module, documented once in ``rigval.cli``'s docstring
+COMMAND_FUNCTIONS = {"add_parser", "run", "run_rig", "run_stream"}
 
 
 def test_public_functions_of_the_documented_packages_state_their_parameters_and_returns():
     """Every public module-level function of :data:`DOCUMENTED` has a NumPy-style docstring: a ``Parameters``
-    section when it takes arguments, and a ``Returns`` section when it returns a value."""
+    section when it takes arguments, and a ``Returns`` section when it returns a value; a command module's
+    :data:`COMMAND_FUNCTIONS` are the command line's one contract, stated in ``rigval.cli``."""
     import ast
     from pathlib import Path
     root = Path(__file__).resolve().parents[1] / "validate"
@@ -123,6 +128,9 @@ def test_public_functions_of_the_documented_packages_state_their_parameters_and_
         for path in sorted((root / package).rglob("*.py")) if (root / package).is_dir() else [root / package]:
             for node in ast.parse(path.read_text(encoding="utf-8")).body:
                 if not isinstance(node, ast.FunctionDef) or node.name.startswith("_"):
+                    continue
+                if path.parent.name == "cli" and path.stem not in ("__init__", "common") \
+                        and node.name in COMMAND_FUNCTIONS:
                     continue
                 doc = ast.get_docstring(node) or ""
                 returns = any(isinstance(n, ast.Return) and n.value is not None for n in ast.walk(node))

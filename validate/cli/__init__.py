@@ -5,8 +5,14 @@ not conform; 2 usage or input error (a message naming the file and field, no tra
 3 inconclusive (no non-conformity, but not every criterion could be shown to conform);
 4 an unexpected internal error (with its traceback, for a bug report).
 
-One module per command, each with ``add_parser(sub)`` and ``run(args)``; what they share is in
-:mod:`.common`. The command line is a thin layer: every command calls library functions.
+One module per command, each with two functions, the same in every module and documented here once:
+
+* ``add_parser(sub)`` adds ``rigval <command>`` and its options to ``sub``, the subparsers action of
+  :func:`build_parser`'s parser, and sets the command's ``run`` as the parsed namespace's ``func``;
+* ``run(args) -> int`` (``run_rig``, ``run_stream`` for the two imports) runs the command on the parsed
+  ``argparse.Namespace`` and returns its exit code, as above.
+
+What they share is in :mod:`.common`. The command line is a thin layer: every command calls library functions.
 """
 
 from __future__ import annotations
@@ -26,6 +32,12 @@ COMMANDS = (simulate, detect, resect, track, protocols, run, acceptance, check, 
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """``rigval``'s parser: one subcommand per module of :data:`COMMANDS`.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+    """
     p = argparse.ArgumentParser(
         prog="rigval",
         description="Accuracy validation of multi-camera 6-DOF measurement rigs (Niu et al., Sensors 2019): "
@@ -41,6 +53,17 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    """Run ``rigval`` on a command line: a user's mistake is one line on stderr, never a traceback.
+
+    Parameters
+    ----------
+    argv : list of str, optional (default ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int, the exit code: 0 success or conforms, 1 does not conform, 2 usage or input error, 3 inconclusive,
+    4 internal error.
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

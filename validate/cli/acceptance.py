@@ -48,6 +48,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    """Run the acceptance plan and write the HTML and PDF report (``rigval acceptance``)."""
     from ..io.dates import now_utc, parse_when
     from ..metrology.decision import CONFORMS
     from ..io.errors import atomic_folder

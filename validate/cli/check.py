@@ -32,6 +32,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    """Run the interim check against the accepted baseline and record it in the history (``rigval check``)."""
     from ..history.record import record_results
     from ..history.store import RunKind
     from ..history.trend import RECALIBRATE, WITHIN, compare_with_baseline, recommendation

@@ -36,6 +36,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    """Extract the LED spots of a session's images into detections.csv (``rigval detect``)."""
     from ..estimator.image.detection import session_detections
     from ..io.errors import atomic_write
     from ..io.point_files import write_detections

@@ -52,6 +52,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    """List, export or verify the recorded runs; list the reports issued (``rigval history``)."""
     from ..history.store import History
     history = History(args.history, create=False)
     check_period(args)

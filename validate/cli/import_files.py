@@ -66,6 +66,7 @@ def add_parser(sub) -> None:
 
 
 def run_rig(args) -> int:
+    """Write a rig file of other tools' calibration files (``rigval import rig``)."""
     from ..io.calibrations import describe, read_calibration, rig_from_calibrations
     from ..io.rig_file import write_rig
     reads = [read_calibration(f, args.format, args.image_size, args.unit) for f in args.files]
@@ -78,6 +79,8 @@ def run_rig(args) -> int:
 
 
 def run_stream(args) -> int:
+    """Write the suite's CSV of another tool's pose stream or tracker points (``rigval import poses``,
+    ``rigval import points``)."""
     from ..io.point_files import write_poses
     from ..io.reference_files import write_reference_points
     if args.what == "poses":

@@ -14,6 +14,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    """List the protocol files that can be run (``rigval protocols``)."""
     from ..resources import shipped_protocol_files
     listed = shipped_protocol_files()            # without importing a protocol, when no plug-in is installed
     if listed is None:

@@ -37,6 +37,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    """Solve the rig pose of every frame of a session (``rigval resect``)."""
     from ..estimator.statuses import ResectionStatus
     from ..io.point_files import write_poses
     session = open_session(args.session, args)

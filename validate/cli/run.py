@@ -41,6 +41,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    """Run one protocol, on its synthetic scenario or on a session (``rigval run``)."""
     from ..protocols import load_spec, run_protocol
     spec = load_spec(args.protocol)
     out = Path(args.out) if args.out else None

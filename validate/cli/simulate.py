@@ -69,6 +69,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    """Write a synthetic session folder of a static or moving rig (``rigval simulate``)."""
     from ..io.session import write_session
     from ..simulate.capture import CaptureConfig, simulate_static
     from ..simulate.capture import simulate_motion

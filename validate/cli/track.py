@@ -35,6 +35,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    """Track the rig through a session's frames (``rigval track``)."""
     from contextlib import ExitStack
     from ..estimator.image.detection import detect_sequence
     from ..estimator.statuses import TrackStatus

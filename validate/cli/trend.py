@@ -28,6 +28,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    """Write the trend report (HTML and PDF) of a rig over a date range (``rigval trend``)."""
     from ..history.trend_report import render_trend
     from ..io.dates import now_utc
     from ..protocols.acceptance import load_plan
