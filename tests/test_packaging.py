@@ -108,35 +108,40 @@ LAYERS = ["geometry", "io", "estimator", "simulate", "metrology", "protocols", "
 
 #: the packages and modules whose public functions are documented as SciPy's are (the audit of #42 goes on
 #: package by package)
-DOCUMENTED = ["geometry", "io", "estimator", "simulate", "metrology", "report", "history", "cli", "compiled.py",
-              "parallel.py", "resources.py"]
 
 
 #: the two functions of every command module, documented once in ``rigval.cli``'s docstring
 COMMAND_FUNCTIONS = {"add_parser", "run", "run_rig", "run_stream"}
 
 
-def test_public_functions_of_the_documented_packages_state_their_parameters_and_returns():
-    """Every public module-level function of :data:`DOCUMENTED` has a NumPy-style docstring: a ``Parameters``
-    section when it takes arguments, and a ``Returns`` section when it returns a value; a command module's
-    :data:`COMMAND_FUNCTIONS` are the command line's one contract, stated in ``rigval.cli``."""
+def _a_contract(path, name: str) -> bool:
+    """Whether a function is one whose interface is documented once for all: a command module's
+    :data:`COMMAND_FUNCTIONS` (``rigval.cli``), a built-in protocol's ``run``, ``synthetic_session`` and
+    figures ``figure_*`` (``rigval.protocols.builtin``)."""
+    if path.parent.name == "cli" and path.stem not in ("__init__", "common"):
+        return name in COMMAND_FUNCTIONS
+    if "builtin" in path.parts:
+        return name in ("run", "synthetic_session") or name.startswith("figure_")
+    return False
+
+
+def test_every_public_function_states_its_parameters_and_returns():
+    """Every public module-level function of the package has a NumPy-style docstring: a ``Parameters``
+    section when it takes arguments, and a ``Returns`` section when it returns a value; functions of an
+    interface documented once (:func:`_a_contract`) excepted."""
     import ast
     from pathlib import Path
     root = Path(__file__).resolve().parents[1] / "validate"
     missing = []
-    for package in DOCUMENTED:
-        for path in sorted((root / package).rglob("*.py")) if (root / package).is_dir() else [root / package]:
-            for node in ast.parse(path.read_text(encoding="utf-8")).body:
-                if not isinstance(node, ast.FunctionDef) or node.name.startswith("_"):
-                    continue
-                if path.parent.name == "cli" and path.stem not in ("__init__", "common") \
-                        and node.name in COMMAND_FUNCTIONS:
-                    continue
-                doc = ast.get_docstring(node) or ""
-                returns = any(isinstance(n, ast.Return) and n.value is not None for n in ast.walk(node))
-                for section, needed in (("Parameters", bool(node.args.args)), ("Returns", returns)):
-                    if needed and f"{section}\n{'-' * len(section)}" not in doc:
-                        missing.append(f"{path.relative_to(root)}:{node.lineno} {node.name}: no {section}")
+    for path in sorted(root.rglob("*.py")):
+        for node in ast.parse(path.read_text(encoding="utf-8")).body:
+            if not isinstance(node, ast.FunctionDef) or node.name.startswith("_") or _a_contract(path, node.name):
+                continue
+            doc = ast.get_docstring(node) or ""
+            returns = any(isinstance(n, ast.Return) and n.value is not None for n in ast.walk(node))
+            for section, needed in (("Parameters", bool(node.args.args)), ("Returns", returns)):
+                if needed and f"{section}\n{'-' * len(section)}" not in doc:
+                    missing.append(f"{path.relative_to(root)}:{node.lineno} {node.name}: no {section}")
     assert not missing, missing
 
 

@@ -31,7 +31,12 @@ DEFAULT_CHECK = interim_check.NAME
 @functools.lru_cache(maxsize=1)
 def registry() -> dict:
     """``{name: Protocol}``: the built-in protocols, then those of installed plug-ins (a plug-in may not
-    replace a built-in one). A plug-in's protocol file folder joins the protocol file search."""
+    replace a built-in one). A plug-in's protocol file folder joins the protocol file search.
+
+    Returns
+    -------
+    dict, protocol name -> :class:`Protocol`.
+    """
     found = {}
     from . import builtin
     for info in sorted(pkgutil.iter_modules(builtin.__path__), key=lambda m: m.name):
@@ -59,23 +64,57 @@ def registry() -> dict:
 
 
 def protocol_for(name: str) -> Protocol | None:
-    """The protocol of that name, or None when it is not installed (an old result of a removed plug-in)."""
+    """The protocol of that name, or None when it is not installed (an old result of a removed plug-in).
+
+    Parameters
+    ----------
+    name : str
+
+    Returns
+    -------
+    Protocol or None
+    """
     return registry().get(name)
 
 
 def schemas() -> dict:
+    """Every installed protocol's parameter schema, for reading protocol files.
+
+    Returns
+    -------
+    dict, protocol name -> its schema (key -> :class:`rigval.io.schema.Field`).
+    """
     return {name: p.schema for name, p in registry().items()}
 
 
 def load_spec(name_or_path: str) -> ProtocolSpec:
-    """A validated protocol file, by name or path."""
+    """A validated protocol file, by name or path.
+
+    Parameters
+    ----------
+    name_or_path : str, a protocol file's name (found in the protocol folders) or its path.
+
+    Returns
+    -------
+    ProtocolSpec
+
+    Raises
+    ------
+    InputError
+        For a file not found, or a key or value its protocol's schema refuses.
+    """
     registry()                                   # plug-ins' protocol files are found too
     return read_spec(name_or_path, schemas())
 
 
 def prediction_defaults() -> dict:
     """The parameters of the built-in prediction protocol's file (the error simulation): the sizes of the error
-    sources a prediction assumes where the lab states nothing."""
+    sources a prediction assumes where the lab states nothing.
+
+    Returns
+    -------
+    dict, parameter -> value.
+    """
     name = next(n for n, p in registry().items() if getattr(p, "prediction", False) and n in available())
     return dict(load_spec(name).parameters)
 
@@ -83,14 +122,31 @@ def prediction_defaults() -> dict:
 def run_protocol(spec: ProtocolSpec, session=None, progress=None, executor=None) -> ProtocolResult:
     """Run the protocol a spec names (on its synthetic scenario when ``session`` is None). Protocols
     with independent trials spread them over ``executor`` (``concurrent.futures`` style; see
-    :mod:`rigval.parallel`); their results do not depend on it."""
+    :mod:`rigval.parallel`); their results do not depend on it.
+
+    Parameters
+    ----------
+    spec : ProtocolSpec
+    session : the session(s) the protocol loads, or None.
+    progress : callable, optional, called with the steps done.
+    executor : optional, a ``concurrent.futures`` executor.
+
+    Returns
+    -------
+    ProtocolResult
+    """
     result = registry()[spec.name].run(spec, session, progress, executor=executor)
     result.provenance.setdefault("software", run_environment())
     return result
 
 
 def available() -> list[str]:
-    """Names of the protocol files that can be found (plan files are not protocols)."""
+    """Names of the protocol files that can be found (plan files are not protocols).
+
+    Returns
+    -------
+    list of str, sorted.
+    """
     registry()
     return sorted({p.stem for d in protocol_dirs() for p in d.glob("*.yaml") if not p.stem.endswith("_plan")})
 

@@ -75,6 +75,22 @@ class Plan:
 
 
 def load_plan(name_or_path: str = "acceptance_plan") -> Plan:
+    """Read an acceptance plan: its protocols in order, the laboratory, customer, item and report's
+    signatories.
+
+    Parameters
+    ----------
+    name_or_path : str, a plan file's name (found among the protocol files) or its path.
+
+    Returns
+    -------
+    Plan
+
+    Raises
+    ------
+    InputError
+        For a file that is no plan, of an unknown format version, or naming a protocol not installed.
+    """
     path = find_protocol_file(name_or_path)
     data = load_yaml(path)
     if "plan" not in data:
@@ -115,7 +131,16 @@ SEALED_PLAN = "acceptance.json (plan and outcome, without the report information
 
 def sealed_plan_sha256(folder) -> str:
     """SHA-256 of a run's ``acceptance.json`` without its ``info`` (which a reissue amends): the plan, the
-    protocols, the outcome and what was not performed or simulated, as they were at the run."""
+    protocols, the outcome and what was not performed or simulated, as they were at the run.
+
+    Parameters
+    ----------
+    folder : the run folder.
+
+    Returns
+    -------
+    str, 64 hex digits.
+    """
     doc = json.loads((Path(folder) / "acceptance.json").read_text(encoding="utf-8"))
     doc.pop("info", None)
     return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
@@ -123,7 +148,16 @@ def sealed_plan_sha256(folder) -> str:
 
 def seal(folder) -> dict:
     """What a run's results are sealed by in the history: ``{path relative to the run folder: SHA-256}`` for
-    every file under ``results/``, and :data:`SEALED_PLAN` for ``acceptance.json`` without its ``info``."""
+    every file under ``results/``, and :data:`SEALED_PLAN` for ``acceptance.json`` without its ``info``.
+
+    Parameters
+    ----------
+    folder : the run folder.
+
+    Returns
+    -------
+    dict, path -> SHA-256 (hex).
+    """
     folder = Path(folder)
     files = {f.relative_to(folder).as_posix(): hashlib.sha256(f.read_bytes()).hexdigest()
              for f in sorted((folder / "results").rglob("*")) if f.is_file()}
@@ -132,7 +166,17 @@ def seal(folder) -> dict:
 
 def changed_since_seal(folder, sealed: dict) -> list[str]:
     """The sealed files of a run folder that are missing or differ from ``sealed``, and files added under
-    ``results/`` since: one line each."""
+    ``results/`` since: one line each.
+
+    Parameters
+    ----------
+    folder : the run folder.
+    sealed : dict, as :func:`seal` gave it at the run.
+
+    Returns
+    -------
+    list of str, empty when nothing changed.
+    """
     now = seal(folder)
     out = [f"{path}: {'missing' if path not in now else 'changed since the run'}"
            for path, sha in sorted(sealed.items()) if now.get(path) != sha]
@@ -220,14 +264,34 @@ class Acceptance:
 
 
 def is_prediction(result) -> bool:
-    """A result of a protocol that predicts (its class's ``prediction``) rather than measures."""
+    """A result of a protocol that predicts (its class's ``prediction``) rather than measures.
+
+    Parameters
+    ----------
+    result : ProtocolResult
+
+    Returns
+    -------
+    bool
+    """
     protocol = registry().get(result.protocol)
     return bool(getattr(protocol, "prediction", False))
 
 
 def amended_info(info: dict, amendments: dict) -> tuple[dict, list]:
     """``info`` (an acceptance's report information) with the fields of ``amendments`` (``{"customer.name":
-    value, ...}``, dotted paths) replaced, and the list of changes ``[{field, old, new}]`` a reissue records."""
+    value, ...}``, dotted paths) replaced, and the list of changes ``[{field, old, new}]`` a reissue records.
+
+    Parameters
+    ----------
+    info : dict
+    amendments : dict, dotted field -> new value.
+
+    Returns
+    -------
+    info : dict, a copy with the changes.
+    changes : list of dict.
+    """
     out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in info.items()}
     changes = []
     for path, value in amendments.items():
@@ -243,7 +307,16 @@ def amended_info(info: dict, amendments: dict) -> tuple[dict, list]:
 
 def session_dates(results) -> str | None:
     """The date (or 'first to last' dates) the captured sessions of ``results`` record in their session.yaml;
-    None when none records one (synthetic sessions)."""
+    None when none records one (synthetic sessions).
+
+    Parameters
+    ----------
+    results : iterable of ProtocolResult.
+
+    Returns
+    -------
+    str or None
+    """
     dates = sorted({str(s["date"])[:10] for r in results for s in r.sessions if s.get("date")})
     if not dates:
         return None
@@ -253,7 +326,16 @@ def session_dates(results) -> str | None:
 def design_session(sessions: dict):
     """The captured session a prediction protocol (error simulation) is made for: the static repeatability
     session, else the first captured one; None when nothing was captured. Its rig file, control field and
-    first station are the lab's, so the prediction is for the rig under test."""
+    first station are the lab's, so the prediction is for the rig under test.
+
+    Parameters
+    ----------
+    sessions : dict, protocol name -> what it loaded (:func:`captured_sessions`).
+
+    Returns
+    -------
+    Session or None
+    """
     ordered = {k: sessions[k] for k in ("static_repeatability",) if k in sessions} | sessions
     for candidate in captured_sessions(ordered):
         if getattr(candidate, "rig", None) is not None and getattr(candidate, "detections", None) is not None:
@@ -263,7 +345,16 @@ def design_session(sessions: dict):
 
 def captured_sessions(sessions: dict):
     """Every session object of ``sessions`` (protocol name -> a session, a list of them, or of
-    ``(part, session)`` pairs), in order."""
+    ``(part, session)`` pairs), in order.
+
+    Parameters
+    ----------
+    sessions : dict
+
+    Yields
+    ------
+    Session
+    """
     for s in sessions.values():
         for candidate in (s if isinstance(s, list) else [s]):
             yield candidate[1] if isinstance(candidate, tuple) else candidate
@@ -272,7 +363,17 @@ def captured_sessions(sessions: dict):
 def refuse_expired_instruments(plan: Plan, sessions: dict) -> None:
     """Under the plan's ``laboratory.expired_instruments: refuse``, an :class:`InputError` naming the first
     instrument of a captured session whose calibration was due before the session's date (today's when the
-    session states none). The default, ``report``, runs and states the deviation in the report."""
+    session states none). The default, ``report``, runs and states the deviation in the report.
+
+    Parameters
+    ----------
+    plan : Plan
+    sessions : dict, protocol name -> what it loaded.
+
+    Raises
+    ------
+    InputError
+    """
     if plan.laboratory.get("expired_instruments", "report") != "refuse":
         return
     today = dt.date.today().isoformat()
@@ -349,6 +450,10 @@ def run_acceptance(plan: Plan, sessions: dict | None = None, progress=None, simu
     draw_figures : draw each result's report figures as soon as it is made, while the workers go on with the
         other protocols (:attr:`ProtocolResult.drawn_figures`; the report of the run uses them,
         :func:`rigval.report.issue.write_reports`).
+
+    Returns
+    -------
+    Acceptance
     """
     sessions = sessions or {}
     simulate = list(simulate or [])

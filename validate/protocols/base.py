@@ -63,7 +63,20 @@ class Protocol(abc.ABC):
         """Run on ``session`` (None: the synthetic session of the spec's scenario). Independent trials
         may spread over ``executor`` (``concurrent.futures`` style); results never depend on it, and a
         protocol without such trials ignores it. A built-in protocol's class sets ``run =
-        staticmethod(run)``, its module's function of the same signature."""
+        staticmethod(run)``, its module's function of the same signature.
+
+        Parameters
+        ----------
+        spec : ProtocolSpec, the protocol file read.
+        session : what :meth:`load_session` gave (a Session, or the protocol's own collection of them), or
+            None.
+        progress : callable, optional, called with the number of steps done since its last call.
+        executor : a ``concurrent.futures`` executor, optional (:mod:`rigval.parallel`).
+
+        Returns
+        -------
+        ProtocolResult, its tables, verdicts, summary and provenance.
+        """
 
     def report_tables(self, result: ProtocolResult) -> list[tuple[str, pd.DataFrame, list]]:
         """``(caption, table, notes)`` the report prints, in order: by default the declared :attr:`tables`

@@ -26,7 +26,13 @@ plt.rcParams.update({"font.size": 9, "axes.grid": True, "grid.alpha": 0.3, "figu
 
 def legend_below(fig, ncol: int = 4) -> None:
     """One legend for the whole figure, under its axes: a legend never hides data. Entries of all axes,
-    each label once."""
+    each label once.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+    ncol : int, the legend's columns.
+    """
     seen = {}
     for ax in fig.axes:
         for h, label in zip(*ax.get_legend_handles_labels()):
@@ -41,7 +47,12 @@ def legend_below(fig, ncol: int = 4) -> None:
 
 
 def plain_log_axis(ax) -> None:
-    """Tick labels of a log y axis as plain numbers (mathtext is off: data names are never parsed)."""
+    """Tick labels of a log y axis as plain numbers (mathtext is off: data names are never parsed).
+
+    Parameters
+    ----------
+    ax : matplotlib.axes.Axes
+    """
     from matplotlib import ticker
     ax.yaxis.set_major_locator(ticker.LogLocator(subs=(1.0, 2.0, 5.0)))
     ax.yaxis.set_major_formatter(ticker.FuncFormatter(lambda v, _: f"{v:g}"))
@@ -52,7 +63,16 @@ def svg_text(fig) -> str:
     """The figure as SVG, base64-encoded for a data URI, and closed. Reproducible (no date in the file, fixed
     element ids), so that the PDF stays sharp at any zoom and a re-rendered report is byte-identical. Its
     text stays text (``svg.fonttype: none``), set by the PDF engine in the report's embedded fonts:
-    searchable, and a fifth quicker to draw than glyphs written out as paths."""
+    searchable, and a fifth quicker to draw than glyphs written out as paths.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure, closed after.
+
+    Returns
+    -------
+    str, base64 of the SVG.
+    """
     buf = io.BytesIO()
     with plt.rc_context({"svg.hashsalt": "rigval", "svg.fonttype": "none"}):
         fig.savefig(buf, format="svg", bbox_inches="tight", metadata={"Date": None, "Creator": None})
@@ -62,5 +82,15 @@ def svg_text(fig) -> str:
 
 def drawn_figures(result, protocol) -> list[tuple[str, str]]:
     """``(caption, svg_text)`` of each of ``protocol``'s figures (``Protocol.figures``) of ``result``: the
-    report's figures, drawn once, wherever the result is."""
+    report's figures, drawn once, wherever the result is.
+
+    Parameters
+    ----------
+    result : ProtocolResult
+    protocol : Protocol or None (None: no figures).
+
+    Returns
+    -------
+    list of ``(caption, svg_text)``.
+    """
     return [(caption, svg_text(fn(result))) for caption, fn in (protocol.figures if protocol else ())]

@@ -11,5 +11,15 @@ FILES = {"table1": "paper_table1_repeatability.csv", "table2": "paper_table2_dis
 
 
 def paper_table(name: str) -> pd.DataFrame:
-    """One of ``table1`` (static repeatability), ``table2`` (distance), ``table3`` (speed), ``table4`` (dynamic)."""
+    """One of the paper's tables, as ``reference_data/`` holds it.
+
+    Parameters
+    ----------
+    name : str, ``table1`` (static repeatability), ``table2`` (distance), ``table3`` (speed) or ``table4``
+        (dynamic).
+
+    Returns
+    -------
+    pandas.DataFrame
+    """
     return pd.read_csv(reference_data_dir() / FILES[name])

@@ -16,5 +16,14 @@ RESECTION = {"sigma_px": SIGMA_PX, "loss": LOSS}
 
 
 def seed(default: int) -> Field:
-    """A random seed (a whole number >= 0) with its default."""
+    """A random seed (a whole number >= 0) with its default.
+
+    Parameters
+    ----------
+    default : int
+
+    Returns
+    -------
+    Field
+    """
     return Field("int", default, lo=0, doc="seed of the synthetic session's random draws")

@@ -164,7 +164,18 @@ class ProtocolResult:
 
 
 def session_provenance(session) -> dict:
-    """Identification of a session for the report: id, rig serial, files and their SHA-256."""
+    """Identification of a session for the report: id, rig serial, files and their SHA-256.
+
+    Parameters
+    ----------
+    session : Session
+
+    Returns
+    -------
+    dict, ``session_id``, ``rig_serial``, ``calibration_id``, ``synthetic``, ``rig`` (maker, model, the
+    cameras' serials and lenses) and ``files_sha256``: the files read (a synthetic session's generated
+    files and its seeds).
+    """
     out = {"session_id": session.metadata.get("session_id", ""), "rig_serial": session.rig.serial,
            "calibration_id": session.rig.calibration_id, "synthetic": "synthetic" in session.metadata,
            # the item as its calibration file describes it, for the report
@@ -208,7 +219,16 @@ def session_provenance(session) -> dict:
 def table_sha256(df: pd.DataFrame | None) -> str:
     """SHA-256 of a table in memory: its column names and each column's values (numbers as their
     little-endian bytes, text joined by a unit separator with missing cells empty); None: of nothing.
-    Identifies generated data without writing it as text first."""
+    Identifies generated data without writing it as text first.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame or None
+
+    Returns
+    -------
+    str, 64 hex digits.
+    """
     h = hashlib.sha256()
     for name in ([] if df is None else df.columns):
         col = df[name]
@@ -222,7 +242,12 @@ def table_sha256(df: pd.DataFrame | None) -> str:
 
 def run_environment() -> dict:
     """What a result was computed with: the suite's version (package metadata), its main libraries,
-    Python and the computer (a processing rate is a property of the computer as much as of the rig)."""
+    Python and the computer (a processing rate is a property of the computer as much as of the rig).
+
+    Returns
+    -------
+    dict
+    """
     import platform
     from importlib.metadata import PackageNotFoundError, version
     from .. import __version__

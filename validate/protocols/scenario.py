@@ -17,6 +17,18 @@ from ..simulate.scene import SceneConfig, default_pose, make_scene
 
 
 def configs(scenario: dict):
+    """The simulator's settings of a protocol file's ``scenario`` (each section's defaults where absent).
+
+    Parameters
+    ----------
+    scenario : dict, with optional ``scene``, ``capture`` and ``render`` sections.
+
+    Returns
+    -------
+    scene : Scene
+    capture : CaptureConfig
+    render : RenderConfig
+    """
     scene = make_scene(SceneConfig.from_dict(scenario.get("scene") or {}))
     capture = CaptureConfig.from_dict(scenario.get("capture") or {})
     render = RenderConfig.from_dict(scenario.get("render") or {})
@@ -24,7 +36,18 @@ def configs(scenario: dict):
 
 
 def static_session(scenario: dict, poses: np.ndarray | None = None, **capture_overrides):
-    """A static capture of the scenario (at its default pose unless ``poses`` are given)."""
+    """A static capture of the scenario (at its default pose unless ``poses`` are given).
+
+    Parameters
+    ----------
+    scenario : dict, as :func:`configs` takes it.
+    poses : (n, 4, 4) array, optional, ``T_world_rig`` (mm) of each station.
+    **capture_overrides : fields of :class:`CaptureConfig` to change.
+
+    Returns
+    -------
+    Session
+    """
     scene, capture, render = configs(scenario)
     for k, v in capture_overrides.items():
         setattr(capture, k, v)
@@ -32,7 +55,18 @@ def static_session(scenario: dict, poses: np.ndarray | None = None, **capture_ov
 
 
 def motion_session(scenario: dict, duration_s: float, **capture_overrides):
-    """A dynamic capture along the scenario's ``motion: {kind: ..., <parameters>}``."""
+    """A dynamic capture along the scenario's ``motion: {kind: ..., <parameters>}``.
+
+    Parameters
+    ----------
+    scenario : dict, as :func:`configs` takes it, with its ``motion`` (default a free-hand motion).
+    duration_s : float, s.
+    **capture_overrides : fields of :class:`CaptureConfig` to change.
+
+    Returns
+    -------
+    Session
+    """
     scene, capture, render = configs(scenario)
     for k, v in capture_overrides.items():
         setattr(capture, k, v)

@@ -111,7 +111,23 @@ class ProtocolSpec:
 
 
 def validate_spec(data: dict, schema: Schema, path) -> ProtocolSpec:
-    """Check a protocol file's content against the protocol's schema."""
+    """Check a protocol file's content against the protocol's schema.
+
+    Parameters
+    ----------
+    data : dict, the file's mapping.
+    schema : Schema, the protocol's.
+    path : the file, for the errors.
+
+    Returns
+    -------
+    ProtocolSpec
+
+    Raises
+    ------
+    InputError
+        Naming the key or value refused.
+    """
     top = check_mapping(path, data, FILE_FIELDS)
     version = top["version"]
     if isinstance(version, bool) or not isinstance(version, (str, int, float)) or not str(version).strip():
@@ -143,7 +159,12 @@ _EXTRA_DIRS: list[Path] = []
 
 
 def add_protocol_dir(folder) -> None:
-    """Look up protocol files in ``folder`` too (the registry adds each plug-in's)."""
+    """Look up protocol files in ``folder`` too (the registry adds each plug-in's).
+
+    Parameters
+    ----------
+    folder : path.
+    """
     folder = Path(folder)
     if folder.is_dir() and folder not in _EXTRA_DIRS:
         _EXTRA_DIRS.append(folder)
@@ -151,13 +172,32 @@ def add_protocol_dir(folder) -> None:
 
 def protocol_dirs() -> list[Path]:
     """Where protocol files are looked up: the folder installed with the package (the working
-    copy's ``protocols/`` in an editable install), then the folders of plug-ins' protocol files."""
+    copy's ``protocols/`` in an editable install), then the folders of plug-ins' protocol files.
+
+    Returns
+    -------
+    list of Path
+    """
     d = protocol_dir()
     return ([d] if d.is_dir() else []) + [p for p in _EXTRA_DIRS if p != d]
 
 
 def find_protocol_file(name_or_path: str) -> Path:
-    """A protocol file by path, or by name (``static_repeatability`` -> ``.../static_repeatability.yaml``)."""
+    """A protocol file by path, or by name (``static_repeatability`` -> ``.../static_repeatability.yaml``).
+
+    Parameters
+    ----------
+    name_or_path : str
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    InputError
+        When no such file is found (naming those that can be).
+    """
     p = Path(name_or_path)
     if p.suffix in (".yaml", ".yml") and p.is_file():
         return p
@@ -170,7 +210,17 @@ def find_protocol_file(name_or_path: str) -> Path:
 
 
 def read_spec(name_or_path: str, schemas: dict) -> ProtocolSpec:
-    """Load and validate a protocol file; ``schemas`` maps protocol names to their Schema."""
+    """Load and validate a protocol file.
+
+    Parameters
+    ----------
+    name_or_path : str, as :func:`find_protocol_file` takes it.
+    schemas : dict, protocol name -> its Schema.
+
+    Returns
+    -------
+    ProtocolSpec
+    """
     path = find_protocol_file(name_or_path)
     data = load_yaml(path)
     name = data.get("protocol")
@@ -180,7 +230,18 @@ def read_spec(name_or_path: str, schemas: dict) -> ProtocolSpec:
 
 
 def derive_spec(spec: ProtocolSpec, parameters: dict | None = None, scenario: dict | None = None) -> ProtocolSpec:
-    """A copy of ``spec`` with some parameters and scenario entries replaced (one level deep)."""
+    """A copy of ``spec`` with some parameters and scenario entries replaced (one level deep).
+
+    Parameters
+    ----------
+    spec : ProtocolSpec
+    parameters : dict, optional, parameter -> value.
+    scenario : dict, optional, section -> its entries to replace.
+
+    Returns
+    -------
+    ProtocolSpec
+    """
     import copy
     from dataclasses import replace
     params = {**spec.parameters, **(parameters or {})}

@@ -53,6 +53,8 @@ SCHEMA = Schema(
 
 
 def synthetic_session(spec: ProtocolSpec):
+    """The scenario's moving rig with its reference: a 6-DOF probe's stream, or a rotary table's encoder
+    where the fitted motion is the reference."""
     p = spec.parameters
     session = motion_session(spec.scenario, p["duration_s"])
     m = dict(spec.scenario.get("motion") or {"kind": "free_hand"})
@@ -84,6 +86,16 @@ def relative_pose_errors(t: np.ndarray, T_est: np.ndarray, T_ref: np.ndarray, de
     ``t + delta_s`` (so round-off in the timestamps never picks the neighbour, and frames lost
     in between leave no false partner). The error of a pair is ``inv(inv(Q_i) Q_j) inv(P_i) P_j``
     (P estimated, Q reference), as evo's RPE computes it.
+
+    Parameters
+    ----------
+    t : (n,) array, s, the frames' times.
+    T_est, T_ref : (n, 4, 4) arrays, mm, the estimated and the reference poses.
+    delta_s : float, s.
+
+    Returns
+    -------
+    pandas.DataFrame, one row per pair: ``time_s``, ``rpe_translation_mm``, ``rpe_angle_deg``.
     """
     t = np.asarray(t, float)
     tol = 0.25 * float(np.median(np.diff(t))) if t.size > 1 else 0.0

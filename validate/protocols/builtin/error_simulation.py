@@ -97,6 +97,15 @@ def design_station(spec: ProtocolSpec, session=None):
     labelled there, each projected noise-free from that pose; ``frame`` is that frame's number (None without a
     session); ``sources`` (:class:`rigval.metrology.error_sources.ErrorSources`) what the lab's files state or the
     session measured, the protocol's parameters only where neither says anything.
+
+    Parameters
+    ----------
+    spec : ProtocolSpec
+    session : Session, optional.
+
+    Returns
+    -------
+    tuple, as above.
     """
     p = spec.parameters
     if session is None:

@@ -55,7 +55,17 @@ SCHEMA = Schema(
 
 
 def sweep_sessions(spec: ProtocolSpec):
-    """One synthetic rotary-table session per angular velocity."""
+    """One synthetic rotary-table session per angular velocity.
+
+    Parameters
+    ----------
+    spec : ProtocolSpec
+
+    Yields
+    ------
+    omega : float, deg/s.
+    session : Session
+    """
     from ...simulate.capture import simulate_motion
     p = spec.parameters
     scene, capture, render = configs(spec.scenario)
@@ -76,7 +86,18 @@ def _frames(session):
 def off_table_frames(frames: pd.DataFrame, session, max_deg: float, max_mm: float) -> float:
     """Tracked frames (rows of a track) whose pose departs from the rotary table's motion fitted to them by
     more than ``max_deg`` or ``max_mm`` (the table's angle from its encoder where the session has one); NaN
-    with fewer than 10 tracked frames (no motion to fit)."""
+    with fewer than 10 tracked frames (no motion to fit).
+
+    Parameters
+    ----------
+    frames : pandas.DataFrame, the track's rows.
+    session : Session, its encoder stream where it has one.
+    max_deg, max_mm : float, deg and mm.
+
+    Returns
+    -------
+    float, a count, or NaN.
+    """
     from ...geometry.transforms import pose_difference
     from ...io.point_files import frame_to_poses
     from ...metrology.motion_fit import fit_rotary_table

@@ -61,7 +61,16 @@ SCHEMA = Schema(
 
 def station_poses(p: dict) -> np.ndarray:
     """(n, 4, 4) synthetic stations ``T_world_rig``: the default pose moved within ``spread_mm`` (a box)
-    and turned within ``spread_deg`` about the vertical (a third of it about the horizontal axes)."""
+    and turned within ``spread_deg`` about the vertical (a third of it about the horizontal axes).
+
+    Parameters
+    ----------
+    p : dict, the protocol's parameters (``n_stations``, ``spread_mm``, ``spread_deg``, ``seed``).
+
+    Returns
+    -------
+    (n, 4, 4) array, mm.
+    """
     rng = np.random.default_rng(p["seed"])
     T0 = default_pose()
     n = p["n_stations"]
@@ -135,7 +144,18 @@ def _inputs(session):
 
 
 def pair_error(Ti, Tj, Pi, Pj, T_rig_probe) -> np.ndarray:
-    """(6,) error of the rig's relative pose against the reference's: rotation vector (deg), translation (mm)."""
+    """(6,) error of the rig's relative pose against the reference's: rotation vector (deg), translation (mm).
+
+    Parameters
+    ----------
+    Ti, Tj : (4, 4) arrays, mm, the rig's ``T_world_rig`` at stations i and j.
+    Pi, Pj : (4, 4) arrays, mm, the reference's poses of its probe there.
+    T_rig_probe : (4, 4) array, mm, the probe in the rig frame.
+
+    Returns
+    -------
+    (6,) array
+    """
     rig = invert_transform(Ti) @ Tj
     ref = T_rig_probe @ invert_transform(Pi) @ Pj @ invert_transform(T_rig_probe)
     E = invert_transform(ref) @ rig

@@ -256,7 +256,18 @@ def figure_length_errors(result):
 
 def paper_comparison(lengths: pd.DataFrame) -> tuple[str, pd.DataFrame, list]:
     """The paper's Table 2 beside this run: each length's normalized error E_n = (E - E_paper) / U and
-    whether the paper's error is within this plan's MPE, with what follows from them."""
+    whether the paper's error is within this plan's MPE, with what follows from them.
+
+    Parameters
+    ----------
+    lengths : pandas.DataFrame, this run's length errors with their U.
+
+    Returns
+    -------
+    caption : str
+    table : pandas.DataFrame
+    notes : list of str
+    """
     e, U, paper, mpe = (lengths[c].to_numpy(float) for c in ("error_mm", "U_mm", "paper_error_mm", "mpe_mm"))
     known = np.isfinite(paper)
     en = (e - paper) / U

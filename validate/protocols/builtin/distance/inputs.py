@@ -19,7 +19,19 @@ from .stations import _smr_points
 
 
 def station_poses(n_lengths: int, length_mm: float, spread_mm: float, seed: int):
-    """Pairs of still poses (2 n, 4, 4): station A_i, then B_i moved ``length_mm`` horizontally."""
+    """Pairs of still poses (2 n, 4, 4): station A_i, then B_i moved ``length_mm`` horizontally.
+
+    Parameters
+    ----------
+    n_lengths : int, n.
+    length_mm : float, mm.
+    spread_mm : float, mm, how far the pairs spread about the default pose.
+    seed : int
+
+    Returns
+    -------
+    (2 n, 4, 4) array, ``T_world_rig``, mm.
+    """
     rng = np.random.default_rng(seed)
     base = default_pose()
     poses = []
@@ -35,6 +47,7 @@ def station_poses(n_lengths: int, length_mm: float, spread_mm: float, seed: int)
 
 
 def synthetic_session(spec: ProtocolSpec):
+    """The scenario's still rig at each pair of stations, the laser tracker's points and the stated SMR nest."""
     p = spec.parameters
     poses = station_poses(p["n_lengths"], p["length_mm"], p["spread_mm"], p["seed"])
     session = static_session(spec.scenario, poses, n_frames=p["frames_per_station"])
@@ -64,7 +77,18 @@ def _smr_nest_from_scenario(scenario: dict, rng: np.random.Generator) -> dict:
 
 def smr_nest_calibration(session) -> tuple[np.ndarray, np.ndarray, str]:
     """The stated lever arm (3,) mm of the SMR nest in the rig frame, its covariance (3, 3) mm^2 and
-    how it was determined, from ``session.yaml``'s ``smr_nest``."""
+    how it was determined, from ``session.yaml``'s ``smr_nest``.
+
+    Parameters
+    ----------
+    session : Session
+
+    Returns
+    -------
+    lever_arm : (3,) array, mm.
+    covariance : (3, 3) array, mm^2.
+    method : str
+    """
     where = (session.path / "session.yaml") if session.path is not None else "session"
     nest = session.metadata.get("smr_nest")
     expected = ("smr_nest: {lever_arm_rig_mm: [x, y, z], u_mm: <standard uncertainty per coordinate> "
@@ -133,7 +157,16 @@ def _rms(x) -> float | None:
 def check_stations(session) -> pd.DataFrame:
     """The stations of ``session.yaml``, refused by ``stations[i]`` unless each names a still rig's frames
     that exist, do not overlap another station's, and has the tracker's measurement; pairs of stations
-    (A, B) make the test lengths, so their number is even."""
+    (A, B) make the test lengths, so their number is even.
+
+    Parameters
+    ----------
+    session : Session
+
+    Returns
+    -------
+    pandas.DataFrame, ``station``, ``first_frame``, ``last_frame``.
+    """
     where = (session.path / "session.yaml") if session.path is not None else "session"
     raw = session.metadata["stations"]
     expected = "station: <name>, first_frame <= last_frame (frames of the detections), one tracker row each"
