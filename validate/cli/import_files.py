@@ -67,7 +67,8 @@ def add_parser(sub) -> None:
 
 def run_rig(args) -> int:
     """Write a rig file of other tools' calibration files (``rigval import rig``)."""
-    from ..io.calibrations import describe, read_calibration, rig_from_calibrations
+    from ..io.calibration_rig import describe, rig_from_calibrations
+    from ..io.calibrations import read_calibration
     from ..io.rig_file import write_rig
     reads = [read_calibration(f, args.format, args.image_size, args.unit) for f in args.files]
     rig = rig_from_calibrations(reads, serial=args.serial or "")

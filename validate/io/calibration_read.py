@@ -14,13 +14,20 @@ from .errors import InputError
 from .yaml_io import numeric_matrix
 
 
+#: the calibration formats read (:mod:`.calibrations`), and what each is called in messages
+FORMATS = ("kalibr", "ros", "euroc", "mc-calib", "opencv")
+FORMAT_TITLES = {"kalibr": "a Kalibr camera chain", "ros": "a ROS camera_info calibration",
+                 "euroc": "an EuRoC/ASL camera sensor.yaml", "mc-calib": "an MC-Calib camera calibration",
+                 "opencv": "an OpenCV FileStorage calibration"}
+
+
 @dataclass
 class CalibrationRead:
     """What one calibration file holds.
 
     Attributes
     ----------
-    path : the file; format : a name of :data:`.calibrations.FORMATS`; sha256 : of the bytes read.
+    path : the file; format : a name of :data:`FORMATS`; sha256 : of the bytes read.
     cameras : the cameras whose intrinsics it holds (may be empty: a stereo extrinsics file).
     T_ref_cam : (k, 4, 4) mm, each camera into the file's reference frame (``reference``), or None when the
         file states no extrinsics. For an extrinsics-only file ``k`` is the number of cameras it relates.

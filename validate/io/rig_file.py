@@ -17,7 +17,8 @@ import yaml
 
 from ..geometry.camera import LENS_MODELS, Camera
 from ..geometry.rig import Rig
-from .calibrations import read_calibration, read_kalibr, read_opencv, rig_from_calibrations
+from .calibration_rig import rig_from_calibrations
+from .calibrations import read_calibration, read_kalibr, read_opencv
 from .errors import InputError, atomic_write
 from .schema import Field, check_mapping
 from .yaml_io import MAX_YAML_VALUES, ORTHONORMAL_TOLERANCE, load_yaml, rigid_transform  # noqa: F401 (re-exported)
