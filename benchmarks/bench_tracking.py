@@ -30,6 +30,8 @@ from rigval.simulate.scene import default_pose
 
 import poselib_baseline
 
+GOAL = 1.5        # #43: the whole loop at least 1.5 x PoseLib's refinement alone
+
 
 def poselib_inputs(session):
     """Per frame: points2D, points3D per camera (true correspondences) and the previous true pose."""
@@ -104,7 +106,7 @@ def main(argv=None):
     if "poselib_refine_fps" in out:
         print(f"  poselib.refine_generalized_absolute_pose (true matches)         "
               f"{out['poselib_refine_fps']:8.0f} frames/s")
-        print(f"  ratio (ours / PoseLib refinement alone) {out['ratio_ours_over_poselib']:.2f}   (goal >= 1.0)")
+        print(f"  ratio (ours / PoseLib refinement alone) {out['ratio_ours_over_poselib']:.2f}   (goal >= {GOAL})")
     else:
         print(f"  PoseLib: {out['poselib']}")
 
