@@ -190,7 +190,7 @@ def test_after_the_warm_up_for_a_session_of_images_detecting_and_labelling_it_co
     assert main(["simulate", str(session), "--frames", "3", "--render", "3", "--force"]) == 0
     assert "prior_pose" not in (session / "session.yaml").read_text()
     warmed = compiled_by(tmp_path, "warm-up", str(session))
-    assert {"rigval.estimator.image.spot_windows._measure_tile_groups",
+    assert {"rigval.estimator.image.spot_windows._measure_windows",
             "rigval.estimator.tracking.acquisition._hypotheses",
             "rigval.estimator.pose.robust_fit.attempt_kernel"} <= set(warmed)
     later = compiled_by(tmp_path, "detect", str(session))

@@ -148,3 +148,20 @@ def test_each_rejecting_flag_on_its_own(flag, make):
     make(img)
     s = extract_spots_roi(img, np.array([[8.0, 8.0]]), half_size=8)
     assert s.flags[0] & REJECTING == flag, (s.flags[0], flag)
+
+
+def test_a_window_of_no_finite_prediction_is_not_found_and_leaves_the_others_as_they_are():
+    """Tracking's windows: a NaN prediction gives its row ``FLAG_NOT_FOUND`` with NaN centres, and every other
+    window measures exactly what it measures without it (each window's row is its own)."""
+    from rigval.estimator.image.spots import FLAG_NOT_FOUND
+    cfg = RenderConfig()
+    truth = GRID[:20] + 0.3
+    img = render_frame((512, 512), truth, np.full(len(truth), cfg.spot_peak_dn), cfg, np.random.default_rng(4))
+    alone = extract_spots_roi(img, truth, half_size=8)
+    centres = np.insert(truth, [3, 10], np.nan, axis=0)
+    mixed = extract_spots_roi(img, centres, half_size=8)
+    lost = np.isnan(centres[:, 0])
+    assert np.all(mixed.flags[lost] & FLAG_NOT_FOUND) and np.all(np.isnan(mixed.uv[lost]))
+    np.testing.assert_array_equal(mixed.uv[~lost], alone.uv)
+    np.testing.assert_array_equal(mixed.flags[~lost], alone.flags)
+    assert np.all(alone.accepted) and np.abs(alone.uv - truth).max() < 0.2

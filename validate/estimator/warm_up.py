@@ -19,8 +19,8 @@ resection's task compiled the check of the observations and the rotation vectors
 ended about a second later.
 
 A run on sessions of images (:func:`tasks_for`) compiles the spot extraction for its images' type on one
-worker (21 s in one process) and everything else on the other (24 s): the robust resection, the acquisition
-without a prior, the tracking's kernels; before, every worker compiled the spot extraction itself after the
+worker (17-19 s in one process, empty cache) and everything else on the other (18-20 s): the robust
+resection, the acquisition without a prior, the tracking's kernels; before, every worker compiled the spot extraction itself after the
 warm-up, and the command's process the acquisition.
 
 With a filled cache each task takes milliseconds. No result depends on them.
@@ -153,8 +153,8 @@ KERNELS = (resection, leaves_and_tracking)
 def tasks_for(folders) -> tuple:
     """The warm-up tasks of a run on the session folders ``folders`` (each a session, or a folder of
     sessions, as ``--session`` names them): :data:`KERNELS`; where a session has images, the spot extraction
-    for the type of its first image on one worker (:func:`images`, 21 s in one process), while the other
-    compiles the rest (:func:`estimator`, 24 s).
+    for the type of its first image on one worker (:func:`images`, 17-19 s in one process), while the other
+    compiles the rest (:func:`estimator`, 18-20 s).
 
     Parameters
     ----------

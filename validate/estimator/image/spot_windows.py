@@ -1,13 +1,15 @@
 """The compiled measurement of spots in image windows, the one kernel both entry points of
 :mod:`.spots` share (:func:`_measure_window`): the window's threshold, its connected components, each
 judged by size, shape and saturation and centred by the PSF fit (:func:`.spot_fit.fit_gaussian`) or the
-moment centroid; and the loops over a frame's hot-tile groups and over tracking's windows."""
+moment centroid; and its one caller, the loop over a frame's hot-tile groups or tracking's windows
+(:func:`_measure_windows`)."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from ...compiled import kernel
+from ..dense import median
 from .spot_fit import fit_gaussian
 from .spot_flags import (FLAG_BLENDED, FLAG_BLOOMED, FLAG_CLIPPED, FLAG_ELONGATED, FLAG_FIT_FAILED, FLAG_NOT_FOUND,
                          FLAG_SATURATED, FLAG_TOO_LARGE, FLAG_TOO_SMALL, FLAG_TRUNCATED)
@@ -56,7 +58,7 @@ def _side_median(win, i, column, line):
     n = win.shape[0] if column else win.shape[1]
     for k in range(n):
         line[k] = win[k, i] if column else win[i, k]
-    return np.median(line[:n])
+    return median(line[:n])
 
 
 @kernel
@@ -65,7 +67,7 @@ def _measure_window(image, u0, v0, w, h, p, pu, pv, out, n_out, scratch):
     behind both entry points.
 
     Background and noise come from the window's border ring (median and 1.4826 * MAD;
-    ``noise`` > 0 overrides the noise). Pixels above ``bg + max(thr_sigma * noise, min_thr)``
+    ``noise`` > 0 overrides the noise); a window whose ring holds a non-finite pixel has none, and no spots. Pixels above ``bg + max(thr_sigma * noise, min_thr)``
     form 8-connected components; with a predicted position ``(pu, pv)`` (window px; negative:
     none) only the component nearest to it is measured. Each component's centroid weighs
     ``pixel - bg`` over the component grown by ``margin`` px (without other components' pixels),
@@ -89,12 +91,15 @@ def _measure_window(image, u0, v0, w, h, p, pu, pv, out, n_out, scratch):
             near[y, x] = 0
     ring = np.empty(2 * w + 2 * (h - 2))
     _ring(win, ring)
-    bg = np.median(ring)
+    for k in range(ring.size):
+        if not np.isfinite(ring[k]):         # no background to measure against
+            return n_out
+    bg = median(ring)
     line = np.empty(max(ring.size, h, w))        # the ring's deviations, a side of the window: for medians
     if noise <= 0.0:
         for k in range(ring.size):
             line[k] = abs(ring[k] - bg)
-        noise = max(1.4826 * np.median(line[:ring.size]), 0.5)
+        noise = max(1.4826 * median(line[:ring.size]), 0.5)
     # uneven light (a ramp, a patch of sun): the background's slope across the window from the medians of its
     # four sides; where it moves the background by more than a noise sigma across the window, the window is
     # levelled (the plane removed about its centre) for the threshold, the components and the moments; the
@@ -108,7 +113,7 @@ def _measure_window(image, u0, v0, w, h, p, pu, pv, out, n_out, scratch):
             for x in range(w):
                 lev[y, x] = win[y, x] - (sx * (x - 0.5 * (w - 1)) + sy * (y - 0.5 * (h - 1)))
         _ring(lev, ring)
-        bg = np.median(ring)
+        bg = median(ring)
     thr = bg + max(thr_sigma * noise, min_thr)
 
     starts[0] = 0
@@ -337,27 +342,40 @@ def _measure_window(image, u0, v0, w, h, p, pu, pv, out, n_out, scratch):
 
 
 @kernel
-def _measure_tile_groups(image, groups, tiles, T, pad, p, group_noise, out):
-    """The spots of each group of hot tiles ``groups[g] = (x, y, w, h)`` (its bounding box, in tiles of ``T``
-    px; ``tiles`` (rows, cols) the group of each tile, 1-based, 0 where none), in a window padded by ``pad``
-    px, with the background noise ``group_noise[g]`` (DN) of its place, into ``out``; returns the row count.
-    A spot belongs to the group that owns the tile of its centre (the bounding boxes of two groups may
-    overlap, and each window measures the other's spots there too); a centre on a tile of no group, to the
-    first group whose box holds it. The padding holds the fit box."""
-    H, W = image.shape
+def _measure_windows(image, boxes, noise, predicted, p, groups, tiles, T, out):
+    """Measure the spots of each window ``boxes[k] = (u0, v0, w, h)`` (px; ``w = 0``: none) with the
+    background noise ``noise[k]`` (DN; <= 0: the window's own) and the predicted position ``predicted[k]``
+    (window px; negative: none), into ``out``; returns the row count. The one caller of
+    :func:`_measure_window` (numba optimises a callee again inside each caller).
+
+    With ``groups`` (one row per window: its group of hot tiles ``(x, y, w, h)`` in tiles of ``T`` px;
+    ``tiles`` (rows, cols) the group of each tile, 1-based, 0 where none), a spot belongs to the group that
+    owns the tile of its centre (the windows of two groups may overlap, and each measures the other's spots
+    there too); a centre on a tile of no group, to the first group whose box holds it. With ``groups`` of
+    no rows (tracking's windows), each window gives exactly one row, ``FLAG_NOT_FOUND`` where it holds no
+    spot."""
     q = p.copy()
-    side = 0
-    for g in range(groups.shape[0]):
-        side = max(side, (groups[g, 2] * T + 2 * pad) * (groups[g, 3] * T + 2 * pad))
+    side = 1
+    for k in range(boxes.shape[0]):
+        side = max(side, boxes[k, 2] * boxes[k, 3])
     scratch = _scratch(side)
-    n = np.int64(0)                          # not the literal 0: one compiled _measure_window for both callers
-    for g in range(groups.shape[0]):
-        tx, ty, tw, th = groups[g, 0], groups[g, 1], groups[g, 2], groups[g, 3]
-        u0, v0 = max(tx * T - pad, 0), max(ty * T - pad, 0)
-        u1, v1 = min((tx + tw) * T + pad, W), min((ty + th) * T + pad, H)
+    one_each = groups.shape[0] == 0
+    n = np.int64(0)
+    for g in range(boxes.shape[0]):
         n_before = n
-        q[2] = group_noise[g]
-        n = _measure_window(image, u0, v0, u1 - u0, v1 - v0, q, -1.0, -1.0, out, n, scratch)
+        if boxes[g, 2] > 0:
+            q[P_NOISE] = noise[g]
+            n = _measure_window(image, boxes[g, 0], boxes[g, 1], boxes[g, 2], boxes[g, 3], q, predicted[g, 0],
+                                predicted[g, 1], out, n, scratch)
+        if one_each:
+            if n == n_before:
+                for j in range(N_ROW):
+                    out[n, j] = np.nan
+                out[n, ROW_AREA] = 0.0
+                out[n, ROW_FLAGS] = FLAG_NOT_FOUND
+            n = n_before + 1
+            continue
+        tx, ty, tw, th = groups[g, 0], groups[g, 1], groups[g, 2], groups[g, 3]
         k = n_before
         for r in range(n_before, n):
             u, v = out[r, ROW_U], out[r, ROW_V]
@@ -378,23 +396,3 @@ def _measure_tile_groups(image, groups, tiles, T, pad, p, group_noise, out):
                 k += 1
         n = k
     return n
-
-
-@kernel
-def _measure_roi_windows(image, centres, half, p, out):
-    """The spot nearest each centre in the (2 half + 1)-px window around it into ``out[i]``; a
-    window at the image border is moved inside, so a whole spot there is measured as in a full
-    frame (a spot cut by the image border touches the window's border: truncated)."""
-    n = 2 * half + 1
-    H, W = image.shape
-    scratch = _scratch(n * n)
-    for i in range(centres.shape[0]):
-        cu = int(np.rint(centres[i, 0])) - half
-        cv = int(np.rint(centres[i, 1])) - half
-        u0 = min(max(cu, 0), W - n)
-        v0 = min(max(cv, 0), H - n)
-        pu = min(max(centres[i, 0] - u0, 0.0), n - 1.0)
-        pv = min(max(centres[i, 1] - v0, 0.0), n - 1.0)
-        if _measure_window(image, u0, v0, n, n, p, pu, pv, out, i, scratch) == i:    # its one row: out[i]
-            out[i, ROW_AREA] = 0.0
-            out[i, ROW_FLAGS] = FLAG_NOT_FOUND

@@ -7,7 +7,7 @@ background-subtracted intensity-weighted centroid over the component grown by
 ``margin_px`` (so the faint skirt of the spot is weighed too and the threshold
 does not cut the spot asymmetrically).
 
-Two entry points share one compiled kernel, :func:`.spot_windows._measure_window`:
+Two entry points share one compiled kernel, :func:`.spot_windows._measure_windows`:
 
 * :func:`extract_spots` searches a whole frame: the pixels above threshold mark a few
   hot tiles, and each group of hot tiles is measured as one window;
@@ -37,7 +37,7 @@ from .spot_windows import (N_PARAMETERS, N_ROW, P_BLACK, P_CLOSE_PAIR, P_FIT, P_
                            P_MAX_AREA, P_MAX_ASYMMETRY, P_MAX_COMPANION, P_MAX_DIP, P_MAX_ELONGATION,
                            P_MAX_SATURATED, P_MIN_AREA, P_MIN_THRESHOLD, P_NOISE, P_READ_VAR, P_SATURATION,
                            P_THRESHOLD_SIGMA, ROW_AREA, ROW_ELONGATION, ROW_FLAGS, ROW_INTENSITY, ROW_PEAK, ROW_SU,
-                           ROW_SV, ROW_U, ROW_V, _measure_roi_windows, _measure_tile_groups)
+                           ROW_SV, ROW_U, ROW_V, _measure_windows)
 
 
 @dataclass
@@ -229,11 +229,13 @@ def extract_spots(image: np.ndarray, cfg: SpotConfig | None = None,
     pad = max(cfg.margin_px + 3, 10)            # room for the fit box around the spot
     out = np.full((len(pts) + 1, N_ROW), np.nan)
     groups = stats[1:, :4].astype(np.int64)
+    lo = np.maximum(groups[:, :2] * T - pad, 0)
+    hi = np.minimum((groups[:, :2] + groups[:, 2:]) * T + pad, (W, H))
     centre_v = np.minimum(((groups[:, 1] + groups[:, 3] / 2.0) * T).astype(int) // B, noise.shape[0] - 1)
     centre_u = np.minimum(((groups[:, 0] + groups[:, 2] / 2.0) * T).astype(int) // B, noise.shape[1] - 1)
-    n = _measure_tile_groups(image, groups, tiles.astype(np.int64), T, pad,
-                             _params(cfg, _saturation(image, cfg), 0.0),
-                             np.ascontiguousarray(noise[centre_v, centre_u], dtype=float), out)
+    n = _measure_windows(image, np.hstack([lo, hi - lo]), np.ascontiguousarray(noise[centre_v, centre_u], dtype=float),
+                         np.full((len(groups), 2), -1.0), _params(cfg, _saturation(image, cfg), 0.0), groups,
+                         tiles.astype(np.int64), T, out)
     return _spots_from_rows(out[:n])
 
 
@@ -255,7 +257,7 @@ def extract_spots_roi(image: np.ndarray, centres: np.ndarray, half_size: int = 8
     -------
     Spots with one row per window, in the order of ``centres``; the blob nearest the window's
     prediction is measured, with the same fit as in a full frame. Windows with nothing above
-    threshold carry ``FLAG_NOT_FOUND`` and NaN centres; a spot cut by the image border
+    threshold, and those of a non-finite prediction, carry ``FLAG_NOT_FOUND`` and NaN centres; a spot cut by the image border
     ``FLAG_TRUNCATED``; a spot nearer another window's prediction ``FLAG_NOT_PREDICTED``.
     """
     cfg = cfg or SpotConfig()
@@ -263,9 +265,18 @@ def extract_spots_roi(image: np.ndarray, centres: np.ndarray, half_size: int = 8
     k = centres.shape[0]
     if k == 0:
         return Spots.empty()
+    n = 2 * int(half_size) + 1
+    H, W = image.shape
+    finite = np.isfinite(centres).all(axis=1)
+    # a window at the image border is moved inside, so a whole spot there is measured as in a full frame
+    corner = np.rint(np.where(finite[:, None], centres, 0.0)).astype(np.int64) - int(half_size)
+    corner = np.minimum(np.maximum(corner, 0), (W - n, H - n))
+    boxes = np.hstack([corner, np.where(finite, n, 0)[:, None].repeat(2, axis=1)])
+    predicted = np.minimum(np.maximum(centres - corner, 0.0), n - 1.0)
+    noise = np.full(k, -1.0 if background is None else float(background[1]))
     out = np.full((k, N_ROW), np.nan)
-    noise = -1.0 if background is None else float(background[1])
-    _measure_roi_windows(image, centres, int(half_size), _params(cfg, _saturation(image, cfg), noise), out)
+    _measure_windows(image, boxes, noise, predicted, _params(cfg, _saturation(image, cfg), 0.0),
+                     np.empty((0, 4), np.int64), np.empty((0, 0), np.int64), 1, out)
     if k > 1:        # a spot nearer another window's prediction than its own is that LED's, not this one's
         d2 = np.sum((out[:, None, ROW_U:ROW_V + 1] - centres[None]) ** 2, axis=-1)
         found = np.isfinite(d2[np.arange(k), np.arange(k)])
