@@ -60,7 +60,7 @@ def test_stated_spot_sigma_that_is_right_agrees_with_the_measured_repeatability(
     assert abs(measured - NOISE_PX) < 0.02
     check = acc.prediction_check
     assert len(check) == 6 and (check["outcome"] == AGREES).all(), check
-    from rigval.report.render import _add_prediction_check
+    from rigval.report.content import _add_prediction_check
     assert _add_prediction_check(acc, [{"name": "error_simulation", "predicted": True, "tables": [],
                                         "annex": "A7"}]) == []
     # the prediction's interval (Monte Carlo, TRIALS trials) meets the measured std's interval in every DOF; the
@@ -85,7 +85,7 @@ def test_a_spot_sigma_stated_five_times_too_small_is_flagged():
     assert (check["outcome"] == MEASURED_LARGER).all(), check
     assert np.allclose(check["ratio"], 5.0, rtol=0.15)
     # the report's prediction annex carries the table, and page 1 says it in a sentence
-    from rigval.report.render import _add_prediction_check
+    from rigval.report.content import _add_prediction_check
     sections = [{"name": "error_simulation", "predicted": True, "tables": [], "annex": "A7"}]
     said = _add_prediction_check(acc, sections)
     assert len(sections[0]["tables"]) == 1 and "Disagreement" in sections[0]["tables"][0]["notes"][0]

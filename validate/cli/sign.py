@@ -41,7 +41,7 @@ def run(args) -> int:
     import os
     from ..io.errors import atomic_write
     from ..protocols.acceptance import Acceptance
-    from ..report.render import signatories
+    from ..report.content import signatories
     from ..report.issue import write_reports
     from ..report.signing import FIELDS, check_credentials, check_order, sign
     run = Path(args.run)

@@ -4,7 +4,8 @@ changes with U, the residuals per camera and the strong correlations."""
 from __future__ import annotations
 
 from ..metrology.recalibration import CORRELATION_SHOWN, Recalibration
-from .render import fmt, render_template
+from .content import fmt
+from .render import render_template
 from .tables import presented
 
 
