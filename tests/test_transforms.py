@@ -5,9 +5,10 @@ import pytest
 from scipy.linalg import expm, logm
 from scipy.spatial.transform import Rotation
 
+from rigval.geometry.se3 import se3_exp, se3_log
 from rigval.geometry.transforms import (invert_transform, make_transform, matrix_to_quaternion, matrix_to_rotvec,
-                                        mean_pose, pose_difference, quaternion_to_matrix, rotvec_to_matrix, se3_exp,
-                                        se3_log, skew, transform_points)
+                                        mean_pose, pose_difference, quaternion_to_matrix, rotvec_to_matrix, skew,
+                                        transform_points)
 
 
 def _rotvecs(rng, n):
@@ -81,7 +82,7 @@ def test_se3_exp_and_log_match_the_matrix_exponential(angle):
 def test_screw_extrapolation_is_the_matrix_exponential_of_the_scaled_logarithm(s):
     """``screw_extrapolation(T0, T1, s) = expm(s logm(T1 T0^-1)) T1``, with SciPy's expm and logm, for
     increments from a frame's worth (0.01 rad) to a large one (2 rad)."""
-    from rigval.geometry.transforms import screw_extrapolation
+    from rigval.geometry.se3 import screw_extrapolation
     rng = np.random.default_rng(3)
     for angle in (1e-9, 0.01, 0.3, 2.0):
         T0 = make_transform(Rotation.random(random_state=int(angle * 100) + 1).as_matrix(), rng.normal(size=3) * 500)

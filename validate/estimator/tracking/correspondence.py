@@ -17,7 +17,7 @@ import numpy as np
 from ...compiled import kernel
 
 from ...geometry.camera import is_equidistant, project_point
-from ...geometry.transforms import times_inverse
+from ...geometry.se3 import times_inverse
 
 #: Default ratio threshold for the bundled LED layout: image spacing of neighbouring LEDs
 #: is several hundred px, so a correct spot is far nearer to its own prediction than to

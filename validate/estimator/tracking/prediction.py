@@ -14,7 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ...geometry.transforms import invert_transform, screw_extrapolation, se3_exp, se3_log
+from ...geometry.se3 import screw_extrapolation, se3_exp, se3_log
+from ...geometry.transforms import invert_transform
 
 MODELS = ("none", "constant_velocity", "constant_acceleration")
 

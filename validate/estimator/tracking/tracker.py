@@ -27,7 +27,8 @@ import numpy as np
 from ...compiled import kernel_array
 from ...config import ConfigMixin
 from ...geometry.rig import ControlField, Rig
-from ...geometry.transforms import invert_transform, matrix_to_quaternion, rotvec_to_matrix, screw_extrapolation, se3_log
+from ...geometry.se3 import screw_extrapolation, se3_log
+from ...geometry.transforms import invert_transform, matrix_to_quaternion, rotvec_to_matrix
 from ...io.point_files import POSE_COV_INDEX
 from .acquisition import AcquisitionConfig, base_hypotheses, bases, false_acceptance, field_index
 from .correspondence import DEFAULT_RATIO, match_by_group, predicted_image
