@@ -13,6 +13,10 @@ temporary folder. Measured in the same run, on the same files and cores:
 * **the acceptance**: ``python -m rigval acceptance --session ...`` in a fresh process with
   ``--workers`` workers and a filled compile cache;
 * their ratio (the goal: at most 1.5 x);
+* **the report alone**: ``python -m rigval report`` of the warm run's saved results into other files, in a
+  fresh process: the HTML with its figures and WeasyPrint's PDF. It bounds the acceptance's own report from
+  above (the acceptance's workers have drawn its figures already), so the acceptance less it bounds the image
+  work and the statistics from below, against decode only;
 * **the first run**: the same acceptance before it, with an empty compile cache of its own (as on a fresh
   installation), against the warm run (the goal: at most 1.5 x);
 * with ``--profile``: the acceptance once more in this process with one worker under ``cProfile``,
@@ -81,6 +85,18 @@ def acceptance(lab: dict, out: Path, workers: int, cache: Path) -> float:
     return time.perf_counter() - t0
 
 
+def report_alone(run: Path, cache: Path) -> float:
+    """Seconds of ``rigval report`` rendering the saved run ``run`` again (HTML and PDF, into other files) in a
+    fresh process."""
+    t0 = time.perf_counter()
+    r = subprocess.run([sys.executable, "-m", "rigval", "report", str(run), "--html", str(run.parent / "again.html"),
+                        "--pdf", str(run.parent / "again.pdf")], capture_output=True, text=True,
+                       env={**os.environ, "NUMBA_CACHE_DIR": str(cache)})
+    if r.returncode != 0:
+        raise SystemExit(f"rigval report ended with exit {r.returncode}:\n{r.stderr[-2000:]}")
+    return time.perf_counter() - t0
+
+
 def profile(lab: dict, out: Path) -> dict:
     """The acceptance in this process, one worker, under cProfile: seconds per stage (cumulative time of the
     stage's entry function, outermost calls only) and the 15 largest functions by own time."""
@@ -123,12 +139,14 @@ def main():
         decode = decode_only(files, args.workers)
         run = acceptance(lab, tmp / "run", args.workers, tmp / "numba")
         decode_after = decode_only(files, args.workers)              # the load may change over a minute
+        report = report_alone(tmp / "run", tmp / "numba")
         split = profile(lab, tmp / "profiled") if args.profile else None
     load = os.getloadavg()
     result = {"images": len(files), "megapixels_per_image": megapixels, "workers": args.workers,
               "decode_only_s": [decode, decode_after], "acceptance_s": run,
               "ratio": run / min(decode, decode_after), "goal_ratio": GOAL_RATIO, "written_s": written,
-              "first_run_s": first, "first_over_warm": first / run,
+              "first_run_s": first, "first_over_warm": first / run, "report_alone_s": report,
+              "without_report_over_decode": (run - report) / min(decode, decode_after),
               "load_average": load, "profile": split}
     if args.json:
         print(json.dumps(result, indent=2))
@@ -137,6 +155,9 @@ def main():
           f"{args.workers} workers, {os.cpu_count()} cores")
     print(f"  decode only        {decode:6.1f} s and {decode_after:.1f} s after the acceptance (baseline)")
     print(f"  the acceptance     {run:6.1f} s   {result['ratio']:.2f} x decode only   (goal <= {GOAL_RATIO:g} x)")
+    print(f"  the report alone   {report:6.1f} s   (rendered again from the saved results, fresh process)")
+    print(f"  acceptance less it {run - report:6.1f} s   {result['without_report_over_decode']:.2f} x decode only"
+          "   (at least: the image work and the statistics)")
     print(f"  its first run      {first:6.1f} s   {first / run:.2f} x the warm run, empty compile cache "
           f"(goal <= {GOAL_RATIO:g} x)")
     print("  load average at the end " + " ".join(f"{x:.2f}" for x in load))
