@@ -67,9 +67,10 @@ def _measure_window(image, u0, v0, w, h, p, pu, pv, out, n_out, scratch):
     behind both entry points.
 
     Background and noise come from the window's border ring (median and 1.4826 * MAD;
-    ``noise`` > 0 overrides the noise); a window whose ring holds a non-finite pixel has none, and no spots. Pixels above ``bg + max(thr_sigma * noise, min_thr)``
-    form 8-connected components; with a predicted position ``(pu, pv)`` (window px; negative:
-    none) only the component nearest to it is measured. Each component's centroid weighs
+    ``noise`` > 0 overrides the noise); a window whose ring holds a non-finite pixel has none, and
+    no spots. Pixels above ``bg + max(thr_sigma * noise, min_thr)`` form 8-connected components;
+    with a predicted position ``(pu, pv)`` (window px; negative: none) only the component nearest
+    to it is measured. Each component's centroid weighs
     ``pixel - bg`` over the component grown by ``margin`` px (without other components' pixels),
     and is then refined by the weighted PSF fit :func:`fit_gaussian` (``p[P_FIT]``), which also gives
     its standard uncertainty; a component with two maxima separated by a dip deeper than

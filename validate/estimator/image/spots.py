@@ -257,8 +257,9 @@ def extract_spots_roi(image: np.ndarray, centres: np.ndarray, half_size: int = 8
     -------
     Spots with one row per window, in the order of ``centres``; the blob nearest the window's
     prediction is measured, with the same fit as in a full frame. Windows with nothing above
-    threshold, and those of a non-finite prediction, carry ``FLAG_NOT_FOUND`` and NaN centres; a spot cut by the image border
-    ``FLAG_TRUNCATED``; a spot nearer another window's prediction ``FLAG_NOT_PREDICTED``.
+    threshold, and those of a non-finite prediction, carry ``FLAG_NOT_FOUND`` and NaN centres; a
+    spot cut by the image border ``FLAG_TRUNCATED``; a spot nearer another window's prediction
+    ``FLAG_NOT_PREDICTED``.
     """
     cfg = cfg or SpotConfig()
     centres = np.asarray(centres, dtype=float).reshape(-1, 2)
