@@ -328,3 +328,20 @@ def test_options_as_a_struct_or_as_keywords_solve_alike_and_an_unknown_one_is_re
     assert DEFAULT_OPTIONS == ResectionOptions() and DEFAULT_OPTIONS.loss == "robust"
     with pytest.raises(TypeError, match="max_iteration"):
         resect(scene.rig, cam, noisy, X, start, max_iteration=3)
+
+
+def test_the_results_rms_is_numpys_to_the_last_bit_and_nan_when_an_observation_was_not_usable():
+    """``ResectionResult.rms_px`` (the tracker's acceptance test and its record) equals
+    ``np.sqrt(np.mean(np.sum(r ** 2, axis=1)))`` exactly, for sizes below and above NumPy's pairwise blocks."""
+    from rigval.estimator.pose.resection import ResectionResult
+    rng = np.random.default_rng(11)
+
+    def result(r):
+        return ResectionResult(np.eye(4), np.eye(6), 1.0, r, np.ones(len(r)), np.zeros(1), np.zeros(1, int), 1,
+                               STATUS_CONVERGED)
+    for m in (1, 7, 8, 9, 64, 129, 1000):
+        r = rng.normal(0.0, 0.7, (m, 2))
+        assert result(r).rms_px == float(np.sqrt(np.mean(np.sum(r ** 2, axis=1)))), m
+    r[3, 1] = np.nan
+    assert np.isnan(result(r).rms_px)
+    assert np.isnan(result(np.zeros((0, 2))).rms_px)

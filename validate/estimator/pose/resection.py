@@ -16,6 +16,8 @@ everywhere in the suite) in :mod:`.pose_covariance`, the observations' tests in 
 from __future__ import annotations
 
 import dataclasses
+import functools
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -49,6 +51,8 @@ class ResectionResult:
     residuals_px : (m, 2) array, observed minus projected, px.
     weights : (m,) array, final weight of each observation (1/px^2, robust weights included).
     rms_per_camera_px : (C,) array, RMS of the residual vector length per camera (NaN if unseen).
+    rms_px : float, RMS of the residual vector length over every observation, px (NaN when one was not usable);
+        computed once, when first read.
     n_per_camera : (C,) int array, observations used per camera.
     iterations : int
     status : str, one of the ``STATUS_*`` constants.
@@ -80,6 +84,15 @@ class ResectionResult:
     def std(self) -> np.ndarray:
         """(6,) standard deviations (deg, deg, deg, mm, mm, mm)."""
         return np.sqrt(np.diag(self.covariance))
+
+    @functools.cached_property
+    def rms_px(self) -> float:
+        r = self.residuals_px
+        if not len(r):
+            return float("nan")
+        # np.sqrt(np.mean(np.sum(r ** 2, axis=1))) to the last bit (the same pairwise sums), without the
+        # wrappers' 10 us: the tracker reads it twice a frame
+        return math.sqrt(np.add.reduce(np.add.reduce(r * r, axis=1)) / len(r))
 
 
 from .losses import LOSS_CHOICES, LOSSES, ROBUST, Loss  # noqa: E402  (the names, light enough for the command line)

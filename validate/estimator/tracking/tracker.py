@@ -163,7 +163,8 @@ class Tracker:
                          sigma_px=sig, variance_known=known, options=self._resection[prior is None])
             if not res.ok:
                 return None, rows, leds
-            bad = ~(np.linalg.norm(res.residuals_px, axis=1) <= cfg.outlier_px)   # NaN: not usable
+            r = res.residuals_px                # each residual's length, as np.linalg.norm(r, axis=1) computes it
+            bad = ~(np.sqrt(np.add.reduce(r * r, axis=1)) <= cfg.outlier_px)   # NaN: not usable
             if not bad.any():
                 break
             rows, leds, prior = rows[~bad], leds[~bad], res.T_world_rig
@@ -171,8 +172,7 @@ class Tracker:
             return None, rows, leds
         if rows.size < cfg.min_matches:
             return None, rows, leds
-        rms = float(np.sqrt(np.mean(np.sum(res.residuals_px**2, axis=1))))
-        if rms > cfg.max_rms_px or (verify and not self._verified(res, cam_idx, rows)):
+        if res.rms_px > cfg.max_rms_px or (verify and not self._verified(res, cam_idx, rows)):
             return None, rows, leds
         return res, rows, leds
 
@@ -392,7 +392,7 @@ class Tracker:
             row[recs.std] = res.std
             row[recs.cov] = res.covariance[POSE_COV_INDEX]
             row[i["sigma0"]], row[i["iterations"]] = res.sigma0, res.iterations
-            row[i["rms_px"]] = np.sqrt(np.mean(np.sum(res.residuals_px**2, axis=1)))
+            row[i["rms_px"]] = res.rms_px
             self.times.append(fi.time_s)
             self.poses.append(T)
             del self.times[:-self.cfg.history], self.poses[:-self.cfg.history]
